@@ -580,3 +580,10 @@ def describe_model(params_path: str | Path, variant: str = "consistent",
                                "nonminimum_phase": pz["nonminimum_phase"]}
     json.dumps(out)  # fail here, not in the caller, if something is not serialisable
     return out
+
+
+def channel_step_response(lin: LinearModel, channel: str, t_s) -> np.ndarray:
+    """Pitch-rate response (rad/s) of the continuous model to a unit step (1 rad) on one channel."""
+    sub = channel_system(lin.system(), channel)
+    t = np.asarray(t_s, dtype=float)
+    return np.asarray(control.forced_response(sub, T=t, U=np.ones_like(t)).outputs).ravel()
