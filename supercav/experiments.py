@@ -52,7 +52,7 @@ def convergence_summary(result: TrialResult, dt: float, label: dict | None = Non
     """
     en = result.error_norms
     row = dict(label or {})
-    row["method"] = result.method
+    row.setdefault("method", result.method)
     for c in checkpoints:
         row[f"e_{c}"] = float(en[c]) if c < en.size else np.nan
     for frac in (1e-1, 1e-2, 1e-3):

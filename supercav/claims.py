@@ -1,0 +1,294 @@
+"""The claims table: each claim of the paper, its verdict under each model variant, with numbers.
+
+Verdicts are computed from the tables that notebooks 01-05 write into ``<out_dir>/tables``;
+nothing here is typed in by hand except the claim's wording, where it is made, and the
+criterion used. A table that is missing gives the verdict "not evaluated" (naming the
+table), so a partial run cannot pass for a complete one.
+
+Verdicts: ``holds``, ``fails``, ``partly`` (holds only in part, or only literally), or
+``not evaluated``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import pandas as pd
+
+__all__ = ["Claim", "CLAIMS", "evaluate_claims", "claims_markdown"]
+
+VARIANTS = ("paper", "consistent")
+
+
+@dataclass(frozen=True)
+class Claim:
+    """One claim: id, wording, where it is made, criterion, figure, and its evaluator.
+
+    ``evaluate(tables, variant)`` returns (verdict, evidence text).
+    """
+
+    claim_id: str
+    claim: str
+    where: str
+    criterion: str
+    figure: str
+    evaluate: Callable[[dict, str], tuple[str, str]]
+
+
+class _Missing(Exception):
+    pass
+
+
+def _table(tables: dict, name: str) -> pd.DataFrame:
+    if tables.get(name) is None:
+        raise _Missing(name)
+    return tables[name]
+
+
+def _rows(df: pd.DataFrame, **eq) -> pd.DataFrame:
+    mask = np.ones(len(df), dtype=bool)
+    for k, v in eq.items():
+        col = df[k]
+        mask &= (col.isna().to_numpy() if (isinstance(v, float) and np.isnan(v)) else (col == v).to_numpy())
+    return df[mask]
+
+
+# --------------------------------------------------------------------------------------
+# evaluators
+# --------------------------------------------------------------------------------------
+def _nmp_fin(tables, variant):
+    t = _rows(_table(tables, "model_poles_zeros"), variant=variant, channel="fin")
+    row = t.iloc[0]
+    nmp = str(row["nonminimum_phase"]).lower() in ("true", "1", "yes")
+    return ("holds" if nmp else "fails"), f"fin->q zero at s = {row['zeros']} 1/s"
+
+
+def _hht_indefinite(tables, variant):
+    row = _rows(_table(tables, "case1_setup"), variant=variant).iloc[0]
+    ind = row["HHt_verdict"] == "indefinite"
+    return ("holds" if ind else "fails"), (
+        f"eig(H+H^T) in [{row['HHt_eig_min']:.3g}, {row['HHt_eig_max']:.3g}], "
+        f"{int(row['HHt_n_positive'])} positive of {int(row['N'])} (default design)")
+
+
+def _h_eigs_mixed(tables, variant):
+    row = _rows(_table(tables, "case1_setup"), variant=variant).iloc[0]
+    return "partly", (f"H is lower triangular: all its eigenvalues equal h_l = {row['h_l']:.4g}; "
+                      f"only H+H^T can have mixed signs ({row['HHt_verdict']} here)")
+
+
+def _conv_row(tables, variant, method, qd_scale=None):
+    t = _rows(_table(tables, "case1_convergence"), variant=variant, method=method)
+    if qd_scale is not None:
+        t = t[np.isclose(t["qd_scale"].astype(float), qd_scale)]
+    if t.empty:
+        raise _Missing(f"case1_convergence ({variant}, {method})")
+    return t.iloc[0]
+
+
+def _n_trials(row) -> int:
+    cols = [c for c in row.index if c.startswith("e_") and not pd.isna(row[c])]
+    return max(int(c[2:]) for c in cols)
+
+
+def _classical_no_zero(tables, variant):
+    row = _conv_row(tables, variant, "classical POILC")
+    fr, n = float(row["final_ratio"]), _n_trials(row)
+    if fr >= 1e-2:
+        return "holds", f"||e_{n}||/||e_0|| = {fr:.3g} (stalls)"
+    return "fails", f"||e_{n}||/||e_0|| = {fr:.3g}: classical POILC converges on this H"
+
+
+def _classical_monotone(tables, variant):
+    row = _conv_row(tables, variant, "classical POILC")
+    wr = float(row["worst_ratio"])
+    return ("holds" if wr <= 1 + 1e-12 else "fails"), f"worst ||e_(j+1)||/||e_j|| = {wr:.6f}"
+
+
+def _adaptive_zero(tables, variant):
+    row = _conv_row(tables, variant, "adaptive POILC", 1.0)
+    wr, fr, n = float(row["worst_ratio"]), float(row["final_ratio"]), _n_trials(row)
+    mono = wr <= 1 + 1e-12
+    ev = f"worst ratio {wr:.6f}, ||e_{n}||/||e_0|| = {fr:.3g}"
+    if mono and fr < 1e-2:
+        return "holds", ev
+    if mono:
+        return "partly", ev + " (monotone, not yet near zero)"
+    return "fails", ev
+
+
+def _qd_faster(tables, variant):
+    t = _rows(_table(tables, "case1_convergence"), variant=variant, method="adaptive POILC")
+    t = t.dropna(subset=["qd_scale"]).drop_duplicates("qd_scale").sort_values("qd_scale")
+    if len(t) < 2:
+        raise _Missing("case1_convergence (several qd_scale)")
+    n = _n_trials(t.iloc[0])
+    finals = t[f"e_{n}"].to_numpy(float)
+    scales = t["qd_scale"].to_numpy(float)
+    dec = np.diff(finals) < 0
+    ev = "; ".join(f"x{s:g}: {f:.3g}" for s, f in zip(scales, finals)) + f" (||e_{n}||)"
+    eq = tables.get("case1_qd_w_equivalence")
+    if eq is not None:
+        sub = _rows(eq, variant=variant)
+        if len(sub):
+            ev += f"; same as w/c^2 to {sub['max_rel_diff'].max():.1e}"
+    if dec.all():
+        return "holds", ev
+    return ("partly" if dec.any() else "fails"), ev
+
+
+def _ilc_beats_lqr(tables, variant):
+    row = _conv_row(tables, variant, "adaptive POILC", 1.0)
+    e0, e2 = float(row["e_0"]), float(row["e_2"])
+    return ("holds" if e2 < e0 else "fails"), f"||e|| LQR alone {e0:.3g} -> ILC trial 2 {e2:.3g} ({e2 / e0:.2f}x)"
+
+
+def _gi_below_bound(tables, variant):
+    t = _table(tables, "gi_mu_sweep")
+    if "variant" in t.columns:
+        sub = _rows(t, variant=variant)
+        t = sub if len(sub) else t
+    frac = t["mu_fraction"].astype(float)
+    conv = t["converged"].astype(str).str.lower().isin(["true", "1", "yes"])
+    div = t["diverged"].astype(str).str.lower().isin(["true", "1", "yes"])
+    below, above = frac < 1, frac > 1
+    ok_below = bool(conv[below].all()) and below.any()
+    ev = (f"converged for mu/bound in {sorted(frac[below & conv].round(3).tolist())}; "
+          f"diverged for {sorted(frac[above & div].round(3).tolist())}")
+    return ("holds" if ok_below else "fails"), ev
+
+
+def _delta_small(tables, variant):
+    row = _rows(_table(tables, "case2_delta_distribution"), variant=variant).iloc[0]
+    f = float(row["fraction_below_0.2"])
+    ev = (f"median ||Delta|| = {row['delta_median']:.3g}, max {row['delta_max']:.3g}; "
+          f"{100 * f:.0f}% of {int(row['n_draws'])} draws below 0.2 (seed {int(row['seed'])})")
+    return ("holds" if f == 1.0 else "partly" if f >= 0.5 else "fails"), ev
+
+
+def _conv_below_one(tables, variant):
+    t = _rows(_table(tables, "case2_convergence"), variant=variant)
+    t = t[t["delta_norm"].astype(float) < 1.0]
+    if t.empty:
+        raise _Missing("case2_convergence (||Delta|| < 1)")
+    mono = float(t["monotone_fraction"].min())
+    worst_final = float(t["final_ratio"].max())
+    ev = (f"{len(t)} runs with ||Delta|| <= {t['delta_norm'].max():.3g}: monotone on "
+          f"{100 * mono:.0f}% of trials (worst run), worst final ||e||/||e_0|| = {worst_final:.3g}")
+    return ("holds" if mono == 1.0 and worst_final < 1 else "partly" if worst_final < 1 else "fails"), ev
+
+
+def _eq60_bound(tables, variant):
+    t = _rows(_table(tables, "case2_convergence"), variant=variant)
+    t = t[t["delta_norm"].astype(float) < 1.0]
+    if t.empty:
+        raise _Missing("case2_convergence (||Delta|| < 1)")
+    frac = float(t["eq60_holds_fraction"].mean())
+    ev = f"eq. (60) holds on {100 * frac:.0f}% of trials (mean over {len(t)} runs with ||Delta|| < 1)"
+    return ("holds" if frac == 1.0 else "partly" if frac > 0 else "fails"), ev
+
+
+def _no_guarantee_large(tables, variant):
+    t = _rows(_table(tables, "case2_convergence"), variant=variant)
+    t = t[t["delta_norm"].astype(float) > 1.0]
+    if t.empty:
+        raise _Missing("case2_convergence (||Delta|| > 1)")
+    parts, diverging = [], 0
+    for _, r in t.iterrows():
+        fr = float(r["final_ratio"])
+        diverging += fr > 1
+        parts.append(f"{r['case']}: ||e_end||/||e_0|| = {fr:.3g}")
+    return ("holds" if diverging else "fails"), "; ".join(parts)
+
+
+CLAIMS = [
+    Claim("C1", "The fin-to-pitch-rate channel is non-minimum phase", "Abstract; Sections 1, 2",
+          "a zero of delta_f -> q in the right half-plane", "figures/01_pole_zero_map.png", _nmp_fin),
+    Claim("C2", "H + H^T is indefinite for the vehicle's ILC channel", "Section 4.1",
+          "eigenvalues of H + H^T of both signs (default design)", "figures/02_eigenvalues_HHt.png",
+          _hht_indefinite),
+    Claim("C2b", "Some eigenvalues of H are positive and some negative", "Section 4.1",
+          "literal reading (H) vs meant reading (H + H^T)", "figures/02_eigenvalues_HHt.png", _h_eigs_mixed),
+    Claim("C3", "Classical POILC does not reach zero error", "Sections 3, 4.1; Conclusion (Figure 3)",
+          "||e_n||/||e_0|| >= 1e-2 after the Case 1 trials", "figures/fig3_error_norm.png",
+          _classical_no_zero),
+    Claim("C3b", "Classical POILC error norms decrease monotonically (eq. 46)", "Section 3, eq. (46)-(47)",
+          "worst ratio ||e_(j+1)||/||e_j|| <= 1", "figures/fig3_error_norm.png", _classical_monotone),
+    Claim("C4", "The proposed method converges monotonically to zero", "Sections 3.1, 4.1 (Figure 3)",
+          "monotone and ||e_n||/||e_0|| < 1e-2", "figures/fig3_error_norm.png", _adaptive_zero),
+    Claim("C5", "A larger Q_d converges faster", "Section 4.1 (Figure 4); Conclusion",
+          "||e_n|| strictly decreasing in the Q_d scale", "figures/fig4_qd_scaling.png", _qd_faster),
+    Claim("C6", "The ILC beats the LQR within two trials", "Section 4.1 (Figure 5)",
+          "||e_2|| < ||e_0|| (trial 0 = LQR alone)", "figures/fig5_lqr_vs_ilc_paper.png", _ilc_beats_lqr),
+    Claim("C7", "GI converges for mu below bound (56)", "Section 3.2, eqs. (55)-(56)",
+          "every mu/bound < 1 converges", "figures/03_gi_residual_vs_mu.png", _gi_below_bound),
+    Claim("C8", "10% parameter uncertainty keeps ||Delta|| < 0.2", "Section 4.2, eq. (63)",
+          "all seeded draws of 10% entry perturbations give ||Delta||_2 < 0.2",
+          "figures/case2_delta_histogram.png", _delta_small),
+    Claim("C9", "Convergence holds for ||Delta|| < 1", "Section 3.3 (Proposition 1); Section 4.2 (Figure 6)",
+          "every run with ||Delta|| < 1 decreases monotonically", "figures/fig6_uncertainty_small.png",
+          _conv_below_one),
+    Claim("C9b", "The bound of eq. (60) holds on every trial when ||Delta|| < 1", "Section 3.3, eq. (60)",
+          "||e_(j+1)||^2 + w alpha^2 <= RHS of eq. (60) on every trial", "figures/fig6_uncertainty_small.png",
+          _eq60_bound),
+    Claim("C10", "There is no guarantee for ||Delta|| = 1.2", "Section 4.2 (Figure 7)",
+          "at least one Delta of norm 1.2 makes the error grow", "figures/fig7_uncertainty_large.png",
+          _no_guarantee_large),
+]
+
+TABLES_USED = ("model_poles_zeros", "case1_setup", "case1_convergence", "case1_qd_w_equivalence",
+               "gi_mu_sweep", "case2_delta_distribution", "case2_convergence")
+
+
+def load_tables(tables_dir: str | Path) -> dict:
+    """Read the CSV tables the claims use; a missing table maps to None."""
+    tables_dir = Path(tables_dir)
+    out = {}
+    for name in TABLES_USED:
+        p = tables_dir / f"{name}.csv"
+        out[name] = pd.read_csv(p) if p.is_file() else None
+    return out
+
+
+def evaluate_claims(tables_dir: str | Path, variants=VARIANTS) -> pd.DataFrame:
+    """Evaluate every claim in :data:`CLAIMS` from the tables in ``tables_dir``.
+
+    Returns
+    -------
+    DataFrame
+        claim_id, claim, where, criterion, verdict_<variant>, evidence_<variant>, figure.
+    """
+    tables = load_tables(tables_dir)
+    rows = []
+    for c in CLAIMS:
+        row = {"claim_id": c.claim_id, "claim": c.claim, "where": c.where, "criterion": c.criterion}
+        for v in variants:
+            try:
+                verdict, evidence = c.evaluate(tables, v)
+            except _Missing as exc:
+                verdict, evidence = "not evaluated", f"table {exc} missing"
+            except (KeyError, IndexError) as exc:
+                verdict, evidence = "not evaluated", f"needed data absent ({exc!r})"
+            row[f"verdict_{v}"] = verdict
+            row[f"evidence_{v}"] = evidence
+        row["figure"] = c.figure
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def claims_markdown(df: pd.DataFrame) -> str:
+    """The claims section of ``reports/README.md``."""
+    lines = ["## Claims of the paper, checked", "",
+             "Each verdict is computed from the tables of this run (`tables/claims.csv`); "
+             "`paper` is the printed linearisation (eqs. 27-28), `consistent` the Jacobian of the "
+             "printed nonlinear model.", "",
+             "| id | claim | where | paper | consistent | evidence (paper / consistent) | figure |",
+             "|---|---|---|---|---|---|---|"]
+    for _, r in df.iterrows():
+        ev = f"{r.get('evidence_paper', '')} / {r.get('evidence_consistent', '')}".replace("|", "\\|")
+        lines.append(f"| {r['claim_id']} | {r['claim']} | {r['where']} | **{r.get('verdict_paper', '')}** | "
+                     f"**{r.get('verdict_consistent', '')}** | {ev} | [{Path(r['figure']).name}]({r['figure']}) |")
+    return "\n".join(lines) + "\n"

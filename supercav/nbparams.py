@@ -1,0 +1,515 @@
+"""Notebook parameter schemas and strict validation.
+
+Every notebook of the reproduction starts with a code cell tagged
+``parameters`` that contains only parameter assignments (papermill injects an
+``injected-parameters`` cell right after it), followed by a cell that does::
+
+    from supercav.nbparams import validate_parameters
+    params = validate_parameters(globals(), "04_case1")
+
+Call it before defining any other variable: every non-module, non-callable
+name in the namespace must be a parameter of the spec.
+
+Papermill only *warns* about parameters the notebook does not declare; here an
+unknown name (for example a misspelt ``n_trails``) is an error, and so is a
+value of the wrong type or outside its allowed range.
+
+Schemas are lists of :class:`ParamSpec` kept in :data:`NOTEBOOK_SPECS` and
+filled by :func:`register_spec` (normally from ``supercav.registry``, which is
+imported on demand when a spec is looked up and not yet registered, so a
+notebook kernel finds the specs without importing anything itself).
+
+Every spec implicitly accepts ``out_dir`` (:data:`OUT_DIR_SPEC`): the output
+root under which a notebook writes ``tables/``, ``figures/`` and ``data/``.
+A relative ``out_dir`` is resolved against the repository root.
+"""
+
+from __future__ import annotations
+
+import ast
+import builtins
+import importlib
+import json
+import types
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Iterable, Mapping
+
+__all__ = [
+    "ALLOWED_TYPES",
+    "NOTEBOOK_SPECS",
+    "OUT_DIR_SPEC",
+    "REGISTRY_MODULE",
+    "NotebookParameterError",
+    "ParamSpec",
+    "check_overrides",
+    "get_spec",
+    "in_range",
+    "load_registry",
+    "notebook_parameter_names",
+    "one_of",
+    "path_exists",
+    "positive",
+    "register_spec",
+    "repo_root",
+    "validate_parameters",
+]
+
+#: Parameter types a :class:`ParamSpec` may declare.
+ALLOWED_TYPES: tuple[type, ...] = (int, float, str, bool, list)
+
+#: Module imported on demand to register the real notebooks' specs.
+REGISTRY_MODULE = "supercav.registry"
+
+#: Names an IPython kernel puts into a notebook's globals.
+_IPYTHON_NAMES = frozenset({"In", "Out", "get_ipython", "exit", "quit", "open"})
+
+Check = Callable[[Any], "str | None"]
+
+
+def _type_problem(expected: type, value: Any) -> str | None:
+    """Describe why ``value`` is not of the ``expected`` parameter type, or return None."""
+    if expected is bool:
+        ok = isinstance(value, bool)
+    elif expected is int:
+        ok = isinstance(value, int) and not isinstance(value, bool)
+    elif expected is float:
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+    elif expected is list:
+        ok = isinstance(value, (list, tuple))
+    else:
+        ok = isinstance(value, expected)
+    if ok:
+        return None
+    wanted = "float (or int)" if expected is float else expected.__name__
+    return f"expected {wanted}, got {type(value).__name__} {value!r}"
+
+
+
+class NotebookParameterError(ValueError):
+    """A notebook parameter is unknown, of the wrong type or out of range."""
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """Schema of one notebook parameter.
+
+    Parameters
+    ----------
+    name : str
+        Parameter name, a valid Python identifier.
+    type : type
+        One of ``int``, ``float``, ``str``, ``bool``, ``list``. ``float``
+        parameters also accept ints (converted to float); ``int`` parameters
+        do not accept bools.
+    default : object
+        Value used when the notebook namespace does not define the name.
+    check : callable, optional
+        ``check(value) -> str | None``; returns a description of what was
+        expected (for example ``"expected a positive number"``) when the value
+        is not acceptable, ``None`` when it is.
+    doc : str
+        One-line description.
+    """
+
+    name: str
+    type: type
+    default: Any
+    check: Check | None = None
+    doc: str = ""
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.name, str) and self.name.isidentifier()):
+            raise ValueError(f"ParamSpec name must be a Python identifier, got {self.name!r}")
+        if self.type not in ALLOWED_TYPES:
+            allowed = ", ".join(t.__name__ for t in ALLOWED_TYPES)
+            raise ValueError(
+                f"ParamSpec {self.name!r}: type must be one of {allowed}, got {self.type!r}"
+            )
+        if self.check is not None and not callable(self.check):
+            raise ValueError(f"ParamSpec {self.name!r}: check must be callable, got {self.check!r}")
+        problem = _type_problem(self.type, self.default)
+        if problem is not None:
+            raise ValueError(f"ParamSpec {self.name!r}: default {problem}")
+
+
+#: The implicit standard parameter of every spec.
+OUT_DIR_SPEC = ParamSpec(
+    "out_dir",
+    str,
+    "reports",
+    doc="output root for tables/, figures/, data/ (relative: to the repository root)",
+)
+
+#: Registered schemas, keyed by spec name (usually the notebook name).
+NOTEBOOK_SPECS: dict[str, list[ParamSpec]] = {}
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def repo_root() -> Path:
+    """Return the repository root: the directory containing the ``supercav`` package.
+
+    Returns
+    -------
+    pathlib.Path
+        Absolute path.
+    """
+    return Path(__file__).resolve().parent.parent
+
+
+def positive(value: Any) -> str | None:
+    """Check that a number is strictly positive.
+
+    Parameters
+    ----------
+    value : int or float
+        Value to check.
+
+    Returns
+    -------
+    str or None
+        ``"expected a positive number"`` if ``value <= 0``, else ``None``.
+    """
+    return None if value > 0 else "expected a positive number"
+
+
+def in_range(lo: float, hi: float) -> Check:
+    """Make a check accepting numbers in the closed interval ``[lo, hi]``.
+
+    Parameters
+    ----------
+    lo, hi : float
+        Inclusive bounds, ``lo <= hi``.
+
+    Returns
+    -------
+    callable
+        The check.
+    """
+    if lo > hi:
+        raise ValueError(f"in_range: lower bound {lo!r} exceeds upper bound {hi!r}")
+
+    def check(value: Any) -> str | None:
+        return None if lo <= value <= hi else f"expected a value in [{lo}, {hi}]"
+
+    return check
+
+
+def one_of(*values: Any) -> Check:
+    """Make a check accepting only the given values.
+
+    Parameters
+    ----------
+    *values
+        The allowed values.
+
+    Returns
+    -------
+    callable
+        The check.
+    """
+    if not values:
+        raise ValueError("one_of: give at least one allowed value")
+    allowed = ", ".join(repr(v) for v in values)
+
+    def check(value: Any) -> str | None:
+        return None if value in values else f"expected one of {allowed}"
+
+    return check
+
+
+def path_exists(value: str) -> str | None:
+    """Check that a path (relative paths: to the repository root) exists.
+
+    Parameters
+    ----------
+    value : str
+        Path to check.
+
+    Returns
+    -------
+    str or None
+        A description of the expectation if the path does not exist.
+    """
+    path = Path(value)
+    if not path.is_absolute():
+        path = repo_root() / path
+    if path.exists():
+        return None
+    return f"expected an existing path (relative to the repository root; {path} not found)"
+
+
+# --------------------------------------------------------------------------- registry
+
+
+def load_registry(module: str = REGISTRY_MODULE) -> bool:
+    """Import the module that registers the real notebooks, if it exists.
+
+    Parameters
+    ----------
+    module : str
+        Dotted module name.
+
+    Returns
+    -------
+    bool
+        ``True`` if the module was imported, ``False`` if it does not exist.
+        Errors raised while importing an existing module propagate.
+    """
+    try:
+        importlib.import_module(module)
+    except ModuleNotFoundError as exc:
+        if exc.name != module:
+            raise
+        return False
+    return True
+
+
+def register_spec(name: str, specs: Iterable[ParamSpec]) -> list[ParamSpec]:
+    """Register the parameter schema of a notebook.
+
+    ``out_dir`` is added (as :data:`OUT_DIR_SPEC`) unless the schema declares
+    it itself, in which case it must be a ``str``. Registering a name again
+    replaces the earlier schema.
+
+    Parameters
+    ----------
+    name : str
+        Spec name used in ``validate_parameters(globals(), name)``.
+    specs : iterable of ParamSpec
+        The parameters.
+
+    Returns
+    -------
+    list of ParamSpec
+        The registered schema, including ``out_dir``.
+    """
+    specs = list(specs)
+    for spec in specs:
+        if not isinstance(spec, ParamSpec):
+            raise TypeError(f"register_spec({name!r}): expected ParamSpec items, got {spec!r}")
+    names = [spec.name for spec in specs]
+    duplicates = sorted({n for n in names if names.count(n) > 1})
+    if duplicates:
+        raise ValueError(f"register_spec({name!r}): duplicate parameter names {duplicates}")
+    declared = {spec.name: spec for spec in specs}
+    if "out_dir" in declared and declared["out_dir"].type is not str:
+        raise ValueError(f"register_spec({name!r}): parameter 'out_dir' must have type str")
+    if "out_dir" not in declared:
+        specs.append(OUT_DIR_SPEC)
+    NOTEBOOK_SPECS[name] = specs
+    return specs
+
+
+def get_spec(spec_name: str) -> list[ParamSpec]:
+    """Return a registered schema, importing ``supercav.registry`` if needed.
+
+    Parameters
+    ----------
+    spec_name : str
+        The spec name.
+
+    Returns
+    -------
+    list of ParamSpec
+
+    Raises
+    ------
+    NotebookParameterError
+        If no schema of that name is registered.
+    """
+    if spec_name not in NOTEBOOK_SPECS:
+        load_registry()
+    if spec_name not in NOTEBOOK_SPECS:
+        known = ", ".join(sorted(NOTEBOOK_SPECS)) or "(none registered)"
+        raise NotebookParameterError(
+            f"no parameter spec registered for notebook {spec_name!r}; registered: {known}"
+        )
+    return NOTEBOOK_SPECS[spec_name]
+
+
+# --------------------------------------------------------------------------- validation
+
+
+def _coerce(expected: type, value: Any) -> Any:
+    """Convert an accepted value to the canonical form of its parameter type."""
+    if expected is float:
+        return float(value)
+    if expected is list:
+        return list(value)
+    return value
+
+
+def _value_problem(spec: ParamSpec, value: Any) -> str | None:
+    """Return the type or check problem of ``value`` for ``spec``, or None."""
+    problem = _type_problem(spec.type, value)
+    if problem is not None:
+        return problem
+    if spec.check is not None:
+        expectation = spec.check(_coerce(spec.type, value))
+        if expectation:
+            return f"{expectation}, got {value!r}"
+    return None
+
+
+def _is_parameter_like(name: str, value: Any) -> bool:
+    """Whether a namespace entry could be a notebook parameter (and must be known)."""
+    if name.startswith("_") or name in _IPYTHON_NAMES:
+        return False
+    if isinstance(value, types.ModuleType) or callable(value):
+        return False
+    if hasattr(builtins, name) and getattr(builtins, name) is value:
+        return False
+    return True
+
+
+def _finalise(values: dict[str, Any]) -> dict[str, Any]:
+    """Resolve a relative ``out_dir`` against the repository root."""
+    out_dir = Path(values["out_dir"])
+    if not out_dir.is_absolute():
+        values["out_dir"] = str(repo_root() / out_dir)
+    return values
+
+
+def _validate(spec_name: str, given: Mapping[str, Any]) -> dict[str, Any]:
+    """Validate ``given`` against a schema; return all values, defaults filled in."""
+    specs = get_spec(spec_name)
+    by_name = {spec.name: spec for spec in specs}
+    allowed = ", ".join(sorted(by_name))
+    unknown = sorted(set(given) - set(by_name))
+    if unknown:
+        noun = "parameter" if len(unknown) == 1 else "parameters"
+        names = ", ".join(repr(n) for n in unknown)
+        raise NotebookParameterError(
+            f"unknown {noun} {names} for notebook {spec_name}; allowed: {allowed}"
+        )
+    problems = []
+    values: dict[str, Any] = {}
+    for spec in specs:
+        value = given.get(spec.name, spec.default)
+        problem = _value_problem(spec, value)
+        if problem is not None:
+            problems.append(f"parameter {spec.name!r} for notebook {spec_name}: {problem}")
+        else:
+            values[spec.name] = _coerce(spec.type, value)
+    if problems:
+        raise NotebookParameterError("; ".join(problems))
+    return _finalise(values)
+
+
+def validate_parameters(namespace: Mapping[str, Any], spec_name: str) -> types.SimpleNamespace:
+    """Validate a notebook's parameters as found in its namespace.
+
+    Parameters
+    ----------
+    namespace : mapping
+        Usually ``globals()`` of the notebook, right after the parameters
+        cells. Names starting with ``_``, modules, callables (functions,
+        classes), builtins and IPython's ``In``/``Out``/``get_ipython``/
+        ``exit``/``quit``/``open`` are ignored; every other name must be a
+        parameter of the spec.
+    spec_name : str
+        Registered spec name.
+
+    Returns
+    -------
+    types.SimpleNamespace
+        Every parameter of the spec: the namespace's value or the default,
+        ints converted to float for float parameters, tuples to lists, and
+        ``out_dir`` made absolute.
+
+    Raises
+    ------
+    NotebookParameterError
+        Naming the unknown parameters (and the allowed ones), or the
+        parameter, the expected type or range and the value received.
+    """
+    given = {k: v for k, v in namespace.items() if _is_parameter_like(k, v)}
+    return types.SimpleNamespace(**_validate(spec_name, given))
+
+
+def check_overrides(spec_name: str, overrides: Mapping[str, Any]) -> dict[str, Any]:
+    """Check parameter overrides before a notebook is executed.
+
+    Parameters
+    ----------
+    spec_name : str
+        Registered spec name.
+    overrides : mapping
+        Parameters that will be injected into the notebook.
+
+    Returns
+    -------
+    dict
+        The overrides, converted like :func:`validate_parameters` does (only
+        the names given, not the defaults).
+
+    Raises
+    ------
+    NotebookParameterError
+        As :func:`validate_parameters`.
+    """
+    values = _validate(spec_name, dict(overrides))
+    return {name: values[name] for name in overrides}
+
+
+# --------------------------------------------------------------------------- notebook files
+
+
+def _parameters_cell_source(nb: Mapping[str, Any], path: Path) -> str:
+    """Return the source of the first code cell tagged ``parameters``."""
+    for cell in nb.get("cells", []):
+        if cell.get("cell_type") == "code" and "parameters" in cell.get("metadata", {}).get(
+            "tags", []
+        ):
+            source = cell.get("source", "")
+            return "".join(source) if isinstance(source, list) else source
+    raise NotebookParameterError(f"{path}: no code cell tagged 'parameters'")
+
+
+def notebook_parameter_names(path: str | Path) -> list[str]:
+    """List the names assigned in a notebook's ``parameters`` cell.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        ``.ipynb`` file.
+
+    Returns
+    -------
+    list of str
+        Assigned names, in order of first assignment.
+
+    Raises
+    ------
+    NotebookParameterError
+        If the notebook has no ``parameters`` cell or the cell contains
+        anything other than assignments (comments and blank lines allowed).
+    """
+    path = Path(path)
+    nb = json.loads(path.read_text(encoding="utf-8"))
+    source = _parameters_cell_source(nb, path)
+    try:
+        tree = ast.parse(source)
+    except SyntaxError as exc:
+        raise NotebookParameterError(f"{path}: parameters cell is not valid Python: {exc}") from exc
+    names: list[str] = []
+    for node in tree.body:
+        if isinstance(node, ast.Assign):
+            targets = node.targets
+        elif isinstance(node, ast.AnnAssign):
+            targets = [node.target]
+        else:
+            raise NotebookParameterError(
+                f"{path}: parameters cell line {node.lineno}: expected only assignments"
+            )
+        for target in targets:
+            if not isinstance(target, ast.Name):
+                raise NotebookParameterError(
+                    f"{path}: parameters cell line {node.lineno}: expected 'name = value'"
+                )
+            if target.id not in names:
+                names.append(target.id)
+    return names
