@@ -1,0 +1,69 @@
+"""``python -m supercav model``: output, and bad input (exit 2, one line, no traceback)."""
+
+import json
+import re
+import subprocess
+import sys
+
+import pytest
+
+from conftest import ROOT, VEHICLE_FILE
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "supercav", *args], cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)
+
+
+@pytest.mark.parametrize("variant,fin_nmp", [("paper", True), ("consistent", False)])
+def test_model_json(variant, fin_nmp):
+    p = run_cli("model", "--params", str(VEHICLE_FILE), "--variant", variant, "--json")
+    assert p.returncode == 0, p.stderr
+    d = json.loads(p.stdout)
+    assert d["variant"] == variant
+    assert len(d["A"]) == 2 and len(d["B"][0]) == 2 and d["C"] == [[0.0, 1.0]]
+    assert d["channels"]["fin"]["nonminimum_phase"] is fin_nmp
+    assert d["trim"]["residual"] < 1e-10
+
+
+def test_model_text():
+    p = run_cli("model", "--params", str(VEHICLE_FILE), "--variant", "paper")
+    assert p.returncode == 0
+    for word in ("trim", "A:", "B:", "C:", "poles", "zeros"):
+        assert word in p.stdout
+
+
+def _mutated(tmp_path, old, new):
+    text = VEHICLE_FILE.read_text()
+    assert re.search(old, text, flags=re.M)
+    path = tmp_path / "bad.toml"
+    path.write_text(re.sub(old, new, text, flags=re.M))
+    return path
+
+
+BAD = [
+    ("missing key", r"^speed .*$", "", r"speed: missing key"),
+    ("unknown key", r"^\[vehicle\]$", '[vehicle]\nwingspan = { value = 1.0, unit = "m", source = "x" }', r"unknown key 'wingspan'"),
+    ("wrong type", r"^mass .*$", 'mass = { value = "22", unit = "kg", source = "x" }', r"mass: expected a number"),
+    ("non-finite", r"^mass .*$", 'mass = { value = nan, unit = "kg", source = "x" }', r"mass: expected a finite number"),
+    ("non-positive mass", r"^mass .*$", 'mass = { value = -1.0, unit = "kg", source = "x" }', r"mass: expected a value > 0"),
+    ("non-positive length", r"^vehicle_length .*$", 'vehicle_length = { value = 0.0, unit = "m", source = "x" }', r"vehicle_length: expected a value > 0"),
+    ("non-positive speed", r"^speed .*$", 'speed = { value = 0.0, unit = "m/s", source = "x" }', r"speed: expected a value > 0"),
+    ("non-positive inertia", r"^pitch_inertia .*$", 'pitch_inertia = { value = 0.0, unit = "kg m^2", source = "x" }', r"pitch_inertia: expected a value > 0"),
+]
+
+
+@pytest.mark.parametrize("label,old,new,pattern", BAD, ids=[b[0] for b in BAD])
+def test_model_bad_parameter_file(tmp_path, label, old, new, pattern):
+    path = _mutated(tmp_path, old, new)
+    p = run_cli("model", "--params", str(path), "--variant", "paper")
+    assert p.returncode == 2
+    assert "Traceback" not in p.stderr
+    lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, p.stderr
+    assert re.search(pattern, lines[0]) and str(path) in lines[0]
+
+
+def test_model_missing_file(tmp_path):
+    p = run_cli("model", "--params", str(tmp_path / "none.toml"), "--variant", "paper")
+    assert p.returncode == 2 and "not found" in p.stderr and "Traceback" not in p.stderr

@@ -1,0 +1,129 @@
+"""End-to-end: ``reproduce --quick`` into a temporary folder, then per-notebook checks.
+
+One quick regeneration (module fixture) serves as the smoke test of every registered
+notebook: each test below checks that notebook's files exist and that its key numbers are
+in range. A second run checks that the CSV tables and figures are byte-identical.
+"""
+
+import hashlib
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from supercav import reproduce as R
+from supercav.nbparams import load_registry
+
+pytestmark = pytest.mark.notebook
+
+# timing tables cannot be byte-identical between runs
+NONDETERMINISTIC = {"benchmarks.csv", "scaling_cost.csv"}
+
+
+def _run(out: Path) -> int:
+    load_registry()
+    return R.reproduce(out, quick=True, log=lambda *_: None)
+
+
+@pytest.fixture(scope="module")
+def quick_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("quick") / "reports"
+    rc = _run(out)
+    assert rc == 0
+    return out
+
+
+def test_every_expected_output_written(quick_run):
+    load_registry()
+    assert R.NOTEBOOKS, "no notebooks registered"
+    for nb in R.NOTEBOOKS:
+        assert (quick_run / "notebooks" / f"{nb.name}.ipynb").is_file(), nb.name
+        for rel in nb.expected_outputs:
+            p = quick_run / rel
+            assert p.is_file() and p.stat().st_size > 0, f"{nb.name}: {rel}"
+    summary = (quick_run / "README.md").read_text()
+    assert "Claims of the paper" in summary and "numpy" in summary
+    assert not list(quick_run.parent.glob(R.STAGING_PREFIX + "*"))
+
+
+def test_notebook_01_model(quick_run):
+    pz = pd.read_csv(quick_run / "tables/model_poles_zeros.csv")
+    assert set(pz.columns) >= {"variant", "channel", "poles", "zeros", "nonminimum_phase"}
+    assert len(pz) == 4
+    fin = pz.set_index(["variant", "channel"])["nonminimum_phase"]
+    assert bool(fin[("paper", "fin")]) and not bool(fin[("consistent", "fin")])
+    err = pd.read_csv(quick_run / "tables/linearization_errata.csv")
+    assert err["status"].str.startswith("confirmed").all()
+
+
+def test_notebook_04_case1(quick_run):
+    conv = pd.read_csv(quick_run / "tables/case1_convergence.csv")
+    adaptive = conv[(conv.method == "adaptive POILC") & (conv.qd_scale == 1.0)]
+    assert len(adaptive) == 2
+    assert (adaptive.worst_ratio <= 1 + 1e-12).all()  # monotone with the exact model
+    assert (adaptive.final_ratio < 0.1).all()
+    long = pd.read_csv(quick_run / "tables/case1_error_norms.csv")
+    assert list(long.columns) == ["variant", "method", "qd_scale", "w", "trial", "error_norm"]
+    eq = pd.read_csv(quick_run / "tables/case1_qd_w_equivalence.csv")
+    assert (eq.max_rel_diff < 1e-9).all()
+    for v in ("paper", "consistent"):
+        with np.load(quick_run / f"data/case1_{v}.npz") as z:
+            assert set(z.files) >= {"H", "r", "d", "w", "mu", "Qd", "P0", "n_trials", "t"}
+            assert z["H"].shape == (z["r"].size, z["r"].size)
+
+
+def test_case1_npz_reruns_independently(quick_run):
+    """Re-implement eqs. (48)-(54) from the npz alone and match the published norms."""
+    long = pd.read_csv(quick_run / "tables/case1_error_norms.csv")
+    for v in ("paper", "consistent"):
+        with np.load(quick_run / f"data/case1_{v}.npz") as z:
+            H, r, d, w, mu, Qd, P = z["H"], z["r"], z["d"], float(z["w"]), float(z["mu"]), z["Qd"], z["P0"].copy()
+            n = int(z["n_trials"])
+        u = np.zeros(r.size)
+        norms = []
+        for _ in range(n + 1):
+            e = r - d - H @ u
+            norms.append(np.linalg.norm(e))
+            P = P + mu * H.T @ (Qd - H @ P - P.T @ H.T)
+            g = H @ (P @ e)
+            u = u + (e @ g) / (w + g @ g) * (P @ e)
+        ref = long[(long.variant == v) & (long.method == "adaptive POILC") & (long.qd_scale == 1.0)]
+        np.testing.assert_allclose(norms, ref.error_norm.to_numpy(), rtol=1e-8)
+
+
+def test_notebook_05_case2(quick_run):
+    dist = pd.read_csv(quick_run / "tables/case2_delta_distribution.csv")
+    assert (dist.delta_min > 0).all() and (dist.delta_max >= dist.delta_median).all()
+    conv = pd.read_csv(quick_run / "tables/case2_convergence.csv")
+    worst = conv[conv.case.str.startswith("worst case")]
+    assert len(worst) == 2 and (worst.final_ratio > 1).all()  # Delta = -1.2 I diverges
+    small = conv[conv.delta_norm < 1]
+    assert (small.monotone_fraction == 1).all()
+
+
+def test_notebook_07_claims(quick_run):
+    claims = pd.read_csv(quick_run / "tables/claims.csv")
+    required = {"C1", "C2", "C3", "C4", "C5", "C6", "C7", "C8", "C9", "C10"}
+    assert required <= set(claims.claim_id)
+    verdicts = set(claims.verdict_paper) | set(claims.verdict_consistent)
+    assert verdicts <= {"holds", "fails", "partly", "not evaluated"}
+    by = claims.set_index("claim_id")
+    assert by.loc["C1", "verdict_paper"] == "holds" and by.loc["C1", "verdict_consistent"] == "fails"
+
+
+def _digests(root: Path) -> dict:
+    out = {}
+    for p in sorted(root.rglob("*")):
+        if p.is_file() and p.suffix in (".csv", ".png", ".svg", ".md", ".npz") and p.name not in NONDETERMINISTIC:
+            out[str(p.relative_to(root))] = hashlib.sha256(p.read_bytes()).hexdigest()
+    return out
+
+
+def test_second_run_is_byte_identical(quick_run, tmp_path):
+    out2 = tmp_path / "reports"
+    assert _run(out2) == 0
+    a, b = _digests(quick_run), _digests(out2)
+    assert a.keys() == b.keys()
+    differ = sorted(k for k in a if a[k] != b[k])
+    assert not differ, f"differ between runs: {differ}"
