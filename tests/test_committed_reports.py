@@ -1,0 +1,75 @@
+"""The committed ``reports/`` must match what the committed code and data produce.
+
+Re-runs the Case 1 configuration (default scenario, both variants, every Q_d scale) and the
+model tables, and compares them with the committed CSVs, so that a commit that changes
+``supercav/`` or ``data/`` without regenerating ``reports/`` fails CI.
+
+Tolerance: relative 1e-8 on error norms (the same arithmetic re-run on another machine or
+BLAS can differ in the last bits; genuine changes are many orders larger).
+"""
+
+import hashlib
+import re
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from supercav.experiments import adaptive_from_scenario
+from supercav.ilc import ClassicalPOILC, run_trials
+from supercav.model import poles_zeros_table
+from supercav.params import load_scenario, load_vehicle
+from supercav.scenario import build_vehicle_ilc
+
+from conftest import ROOT
+
+REPORTS = ROOT / "reports"
+SCENARIO = ROOT / "data" / "scenarios" / "default.toml"
+RTOL = 1e-8
+
+
+@pytest.fixture(scope="module")
+def committed_case1():
+    path = REPORTS / "tables" / "case1_error_norms.csv"
+    assert path.is_file(), "reports/ has not been regenerated and committed (case1_error_norms.csv missing)"
+    return pd.read_csv(path)
+
+
+@pytest.mark.parametrize("variant", ["paper", "consistent"])
+def test_case1_error_norms_match_committed(committed_case1, variant):
+    scenario = load_scenario(SCENARIO)
+    vehicle = load_vehicle(scenario.vehicle_path(ROOT))
+    with np.load(REPORTS / "data" / f"case1_{variant}.npz") as z:
+        n_trials = int(z["n_trials"])
+    setup = build_vehicle_ilc(vehicle, variant, scenario)
+    ilc = dict(scenario.ilc)
+    sub = committed_case1[committed_case1.variant == variant]
+    classical = run_trials(ClassicalPOILC(w=ilc["w"]), setup.problem, n_trials).error_norms
+    ref = sub[sub.method == "classical POILC"].error_norm.to_numpy()
+    np.testing.assert_allclose(classical, ref, rtol=RTOL, err_msg="classical POILC: reports/ is stale")
+    for c in sorted(set(ilc["qd_scales"]) | {1.0}):
+        got = run_trials(adaptive_from_scenario(setup, ilc, qd_scale=c), setup.problem, n_trials).error_norms
+        ref = sub[(sub.method == "adaptive POILC") & np.isclose(sub.qd_scale, c)].error_norm.to_numpy()
+        np.testing.assert_allclose(got, ref, rtol=RTOL, err_msg=f"adaptive POILC x{c}: reports/ is stale")
+
+
+def test_model_tables_match_committed():
+    committed = pd.read_csv(REPORTS / "tables" / "model_poles_zeros.csv")
+    vehicle = load_vehicle(ROOT / "data" / "vehicles" / "dzielski_kurdila.toml")
+    fresh = poles_zeros_table(vehicle, dt=float(committed["dt_s"].iloc[0]))
+    for col in ("variant", "channel", "nonminimum_phase", "discrete_nonminimum_phase"):
+        assert list(fresh[col]) == list(committed[col]), col
+    for col in ("zeros", "poles"):
+        for a, b in zip(fresh[col], committed[col]):
+            fa = [complex(x.replace("j", "j")) for x in str(a).split()]
+            fb = [complex(x) for x in str(b).split()]
+            np.testing.assert_allclose(fa, fb, rtol=1e-5)
+
+
+def test_parameter_file_hashes_recorded_in_summary():
+    """reports/README.md records the SHA-256 of every data/*.toml it was built from."""
+    summary = (REPORTS / "README.md").read_text(encoding="utf-8")
+    for path in sorted((ROOT / "data").rglob("*.toml")):
+        digest = hashlib.sha256(path.read_bytes()).hexdigest()
+        rel = path.relative_to(ROOT).as_posix()
+        assert re.search(re.escape(digest), summary), f"{rel} changed since reports/ was regenerated"
