@@ -148,16 +148,18 @@ def _ilc_beats_lqr(tables, variant):
 
 def _gi_below_bound(tables, variant):
     t = _table(tables, "gi_mu_sweep")
-    if "variant" in t.columns:
-        sub = _rows(t, variant=variant)
-        t = sub if len(sub) else t
+    note = ""
+    if "variant" in t.columns and len(_rows(t, variant=variant)):
+        t = _rows(t, variant=variant)
+    else:
+        note = " (sweep run on one H only: notebook 03's variant parameter)"
     frac = t["mu_fraction"].astype(float)
     conv = t["converged"].astype(str).str.lower().isin(["true", "1", "yes"])
     div = t["diverged"].astype(str).str.lower().isin(["true", "1", "yes"])
     below, above = frac < 1, frac > 1
     ok_below = bool(conv[below].all()) and below.any()
     ev = (f"converged for mu/bound in {sorted(frac[below & conv].round(3).tolist())}; "
-          f"diverged for {sorted(frac[above & div].round(3).tolist())}")
+          f"diverged for {sorted(frac[above & div].round(3).tolist())}{note}")
     return ("holds" if ok_below else "fails"), ev
 
 
