@@ -97,20 +97,28 @@ def qd_w_equivalence(setup: VehicleILC, ilc: dict, c: float, n_trials: int) -> d
 # --------------------------------------------------------------------------------------
 # uncertainty (Case 2)
 # --------------------------------------------------------------------------------------
-def multiplicative_uncertainty(H_true, H_model) -> np.ndarray:
+def multiplicative_uncertainty(H_true, H_model, max_condition: float = 1e12) -> np.ndarray:
     """Delta with H_true = (I + Delta) H_model, i.e. Delta = H_true H_model^-1 - I.
 
-    H_model is lower triangular; the inverse is applied with a triangular solve. Raises
-    ValueError if H_model is singular.
+    A lower-triangular H_model is inverted with a triangular solve, any other with an LU
+    solve. Raises ValueError if H_model is singular or cond(H_model) > max_condition.
     """
     Ht = H_true.dense() if isinstance(H_true, LiftedPlant) else np.asarray(H_true, dtype=float)
     Hm = H_model.dense() if isinstance(H_model, LiftedPlant) else np.asarray(H_model, dtype=float)
     if Ht.shape != Hm.shape:
         raise ValueError(f"H_true has shape {Ht.shape} but H_model has shape {Hm.shape}")
-    if np.any(np.diag(Hm) == 0):
-        raise ValueError("H_model is singular (zero on the diagonal): Delta is undefined")
-    # X Hm = Ht  <=>  Hm^T X^T = Ht^T, with Hm^T upper triangular
-    X = scipy.linalg.solve_triangular(Hm.T, Ht.T, lower=False).T
+    if not (np.all(np.isfinite(Ht)) and np.all(np.isfinite(Hm))):
+        raise ValueError("H_true and H_model must be finite")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cond = float(np.linalg.cond(Hm))
+    if not np.isfinite(cond) or cond > max_condition:
+        raise ValueError(f"H_model is singular or ill-conditioned (condition number {cond:.3g} > "
+                         f"max_condition = {max_condition:.3g}): Delta is undefined")
+    # X Hm = Ht  <=>  Hm^T X^T = Ht^T
+    if np.any(np.triu(Hm, 1)):  # not lower triangular (e.g. a dense LTV model)
+        X = scipy.linalg.solve(Hm.T, Ht.T).T
+    else:
+        X = scipy.linalg.solve_triangular(Hm.T, Ht.T, lower=False).T
     return X - np.eye(Hm.shape[0])
 
 

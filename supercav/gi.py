@@ -93,8 +93,22 @@ def _check_lyapunov(H, Qd):
     return H, Qd
 
 
+def _real_scalar(value) -> bool:
+    """Whether ``value`` is a real number (not a bool, string or array)."""
+    return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(
+        value, (bool, np.bool_)
+    )
+
+
+def _check_step(mu) -> float:
+    """``mu`` as a finite float > 0 (no bound check), else ValueError."""
+    if not _real_scalar(mu) or not np.isfinite(mu) or not mu > 0:
+        raise ValueError(f"mu must be a finite number > 0, got {mu!r}")
+    return float(mu)
+
+
 def _check_mu(mu, bound: float, allow_unstable_mu: bool) -> float:
-    if not np.isscalar(mu) or not np.isfinite(mu):
+    if not _real_scalar(mu) or not np.isfinite(mu):
         raise ValueError(f"mu must be a finite scalar, got {mu!r}")
     mu = float(mu)
     if not allow_unstable_mu and not (0.0 < mu < bound):
@@ -133,7 +147,8 @@ def gi_step(X, A, B, F, mu: float) -> np.ndarray:
     array([[1.]])
     """
     A, B, F = _check_shapes(A, B, F, X)
-    X = np.asarray(X, dtype=float)
+    X = _matrix(X, "X")
+    mu = _check_step(mu)
     R = F - A @ X - X.T @ B  # residual of eq. (53)
     X1 = X + mu * (A.T @ R)  # eq. (54)
     X2 = X + mu * (B @ R.T)  # eq. (54)
@@ -218,9 +233,10 @@ def gi_lyapunov_step(P, H, Qd, mu: float) -> np.ndarray:
     array([[-0.5]])
     """
     H, Qd = _check_lyapunov(H, Qd)
-    P = np.asarray(P, dtype=float)
+    P = _matrix(P, "P")
     if P.shape != H.shape:
         raise ValueError(f"P must have the shape of H {H.shape}, got {P.shape}")
+    mu = _check_step(mu)
     HP = H @ P
     R = Qd - HP - HP.T  # eq. (52) residual
     return P + mu * (H.T @ R)  # eq. (54), X1 = X2
@@ -244,7 +260,10 @@ def lyapunov_residual(P, H, Qd) -> float:
     0.0
     """
     H, Qd = _check_lyapunov(H, Qd)
-    HP = H @ np.asarray(P, dtype=float)
+    P = _matrix(P, "P")
+    if P.shape != H.shape:
+        raise ValueError(f"P must have the shape of H {H.shape}, got {P.shape}")
+    HP = H @ P
     return float(np.linalg.norm(HP + HP.T - Qd, "fro"))
 
 
@@ -358,20 +377,33 @@ def gi_solve(
     mu = DEFAULT_MU_FRACTION * bound if mu is None else _check_mu(mu, bound, allow_unstable_mu)
     if mu <= 0:
         raise ValueError(f"mu must be > 0, got {mu}")
-    if not tol > 0:
-        raise ValueError(f"tol must be > 0, got {tol}")
-    if isinstance(max_iter, bool) or int(max_iter) != max_iter or max_iter < 0:
+    if not _real_scalar(tol) or not tol > 0:
+        raise ValueError(f"tol must be > 0 (a number), got {tol!r}")
+    if not _real_scalar(max_iter) or int(max_iter) != max_iter or max_iter < 0:
         raise ValueError(f"max_iter must be an integer >= 0, got {max_iter!r}")
+    if not _real_scalar(divergence_factor) or not np.isfinite(divergence_factor) \
+            or not divergence_factor >= 1:
+        raise ValueError(f"divergence_factor must be a finite number >= 1, got {divergence_factor!r}")
     n, m = A.shape
-    X = np.zeros((m, n)) if X0 is None else np.array(X0, dtype=float)
+    X = np.zeros((m, n)) if X0 is None else _matrix(X0, "X0").copy()
 
-    scale = np.linalg.norm(F, "fro") or 1.0
+    with np.errstate(over="ignore", invalid="ignore"):
+        scale = float(np.linalg.norm(F, "fro")) or 1.0
     R = F - A @ X - X.T @ B
-    history = [float(np.linalg.norm(R, "fro"))]
+    with np.errstate(over="ignore", invalid="ignore"):
+        history = [float(np.linalg.norm(R, "fro"))]
     limit = divergence_factor * max(history[0], np.finfo(float).tiny)
     converged = history[0] <= tol * scale
     diverged = False
     it = 0
+    if not (np.isfinite(history[0]) and np.isfinite(scale)):
+        if not allow_unstable_mu:
+            raise GIDivergenceError(
+                f"GI residual is {history[0]:.3g} at iteration 0 (||F||_F = {scale:.3g}): the "
+                "data are too large to iterate on in floating point; rescale F"
+            )
+        converged, diverged = False, True
+        max_iter = 0
     while not converged and it < max_iter:
         X = X + 0.5 * mu * (A.T @ R + B @ R.T)  # eq. (54): (X1 + X2) / 2
         R = F - A @ X - X.T @ B

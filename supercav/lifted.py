@@ -88,6 +88,9 @@ def _siso_matrices(A, B, C, D=0.0):
     D = np.asarray(D, dtype=float)
     if D.size != 1:
         raise ValueError(f"D must be a scalar for a SISO system, got shape {D.shape}")
+    for name, M in (("A", A), ("B", B), ("C", C), ("D", D)):
+        if not np.all(np.isfinite(M)):
+            raise ValueError(f"{name} must be finite (no nan or inf entries)")
     return A, B.reshape(n), C.reshape(n), float(D.reshape(()))
 
 
@@ -108,13 +111,44 @@ def _check_positive_int(value, name: str, minimum: int = 1) -> int:
 
 
 def _as_vector(x, name: str, length: int | None = None) -> np.ndarray:
-    """Return a finite 1-D float array, checking its length if given."""
+    """Return a 1-D float array, checking its length if given (finiteness: see _finite)."""
     x = np.asarray(x, dtype=float)
     if x.ndim != 1:
         raise ValueError(f"{name} must be a 1-D array, got shape {x.shape}")
     if length is not None and x.shape[0] != length:
         raise ValueError(f"{name} must have length {length}, got {x.shape[0]}")
     return x
+
+
+def _finite(x: np.ndarray, name: str) -> np.ndarray:
+    """Return ``x`` if all its entries are finite, else raise ValueError naming it."""
+    if not np.all(np.isfinite(x)):
+        bad = np.flatnonzero(~np.isfinite(np.ravel(x)))
+        raise ValueError(
+            f"{name} must be finite: {bad.size} nan/inf entr{'y' if bad.size == 1 else 'ies'} "
+            f"(first at flat index {int(bad[0])})"
+        )
+    return x
+
+
+def _check_l_not_above_relative_degree(h: np.ndarray, l: int) -> None:
+    """Raise if an explicit ``l`` skips non-zero Markov parameters ``h[k]``, ``k < l``.
+
+    Such an ``l`` would silently drop the leading part of the impulse response from ``H``
+    (a wrong model). The zero test is the one of :func:`relative_degree`.
+    """
+    if l == 0:
+        return
+    finite = np.abs(h[np.isfinite(h)])
+    scale = finite.max() if finite.size else 0.0
+    lead = np.abs(h[:l])
+    nonzero = np.flatnonzero(lead > DEFAULT_RELATIVE_DEGREE_TOL * scale)
+    if scale > 0 and nonzero.size:
+        k = int(nonzero[0])
+        raise ValueError(
+            f"l = {l} exceeds the relative degree: h[{k}] = {h[k]:.3g} is non-zero "
+            f"(relative_degree(h) = {k}), so H would leave out the first Markov parameters"
+        )
 
 
 # ---------------------------------------------------------------------------
@@ -372,6 +406,8 @@ def lifted_matrix(h, N: int, l: int | None = None) -> np.ndarray:
     l = _check_positive_int(l, "l", minimum=0)
     if h.size < l + N:
         raise ValueError(f"h must have at least l + N = {l + N} Markov parameters, got {h.size}")
+    _finite(h[: l + N], "h")
+    _check_l_not_above_relative_degree(h, l)
     col = h[l : l + N]
     return scipy.linalg.toeplitz(col, np.zeros(N))  # eq. (37)
 
@@ -473,6 +509,8 @@ def lifted_matrix_ltv(A_seq, B_seq, C_seq, D_seq=None, l: int = 1, N: int | None
     B_arr = _sequence(B_arr, "B_seq", N, (n,))
     C_arr = _sequence(C_seq, "C_seq", n_steps, (n,))
     D_arr = np.zeros(n_steps) if D_seq is None else _sequence(D_seq, "D_seq", n_steps, ())
+    for name, arr in (("A_seq", A_arr), ("B_seq", B_arr), ("C_seq", C_arr), ("D_seq", D_arr)):
+        _finite(arr, name)
 
     H = np.zeros((N, N))
     Z = np.zeros((n, N))  # Z_k = d x(k) / d u
@@ -611,9 +649,10 @@ def free_response_ltv(
     if A_arr.ndim != 3 or A_arr.shape[1] != A_arr.shape[2]:
         raise ValueError(f"A_seq must have shape (K, n, n), got {A_arr.shape}")
     n = A_arr.shape[1]
-    A_arr = _sequence(A_arr, "A_seq", n_steps - 1, (n, n)) if n_steps > 1 else A_arr[:0]
-    C_arr = _sequence(C_seq, "C_seq", n_steps, (n,))
-    x = np.zeros(n) if x0 is None else _as_vector(x0, "x0", n).copy()
+    A_arr = _finite(_sequence(A_arr, "A_seq", n_steps - 1, (n, n)) if n_steps > 1 else A_arr[:0],
+                    "A_seq")
+    C_arr = _finite(_sequence(C_seq, "C_seq", n_steps, (n,)), "C_seq")
+    x = np.zeros(n) if x0 is None else _finite(_as_vector(x0, "x0", n).copy(), "x0")
 
     if B_other_seq is None and w_other is None:
         B_arr = np.zeros((n_steps, n, 0))
@@ -643,6 +682,9 @@ def free_response_ltv(
                     f"D_other must have shape (>= {n_steps},) or (>= {n_steps}, {p}), "
                     f"got {np.shape(D_other_seq)}"
                 )
+        _finite(B_arr[:n_steps], "B_other")
+        _finite(W, "w_other")
+        _finite(D_arr[:n_steps], "D_other")
 
     y = np.empty(n_steps)
     for k in range(n_steps):
@@ -738,6 +780,8 @@ class LiftedPlant:
         l = _check_positive_int(l, "l", minimum=0)
         if h.size < l + N:
             raise ValueError(f"h must have at least l + N = {l + N} Markov parameters, got {h.size}")
+        _finite(h[: l + N], "h")
+        _check_l_not_above_relative_degree(h, l)
         return cls(h_column=h[l : l + N], l=l)
 
     @classmethod
@@ -980,10 +1024,18 @@ class ILCProblem:
         if not (np.all(np.isfinite(self.r)) and np.all(np.isfinite(self.d))):
             raise ValueError("r and d must be finite")
         self.l = _check_positive_int(self.l, "l", minimum=0)
-        if self.dt is not None and not self.dt > 0:
-            raise ValueError(f"dt must be > 0 or None, got {self.dt}")
+        if self.plant.l is not None and self.plant.l != self.l:
+            raise ValueError(
+                f"l = {self.l} does not match the plant's relative degree l = {self.plant.l}: "
+                "r and d would be aligned with the wrong output samples"
+            )
+        if self.dt is not None and (
+            isinstance(self.dt, (bool, str)) or not np.isscalar(self.dt)
+            or not np.isfinite(self.dt) or not self.dt > 0
+        ):
+            raise ValueError(f"dt must be a finite number > 0 or None, got {self.dt!r}")
         if self.t is not None:
-            self.t = _as_vector(self.t, "t", N)
+            self.t = _finite(_as_vector(self.t, "t", N), "t")
 
     @property
     def N(self) -> int:

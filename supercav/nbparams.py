@@ -30,6 +30,7 @@ import ast
 import builtins
 import importlib
 import json
+import math
 import types
 from dataclasses import dataclass
 from pathlib import Path
@@ -47,6 +48,7 @@ __all__ = [
     "in_range",
     "load_registry",
     "notebook_parameter_names",
+    "notebook_parameter_values",
     "one_of",
     "path_exists",
     "positive",
@@ -79,10 +81,23 @@ def _type_problem(expected: type, value: Any) -> str | None:
         ok = isinstance(value, (list, tuple))
     else:
         ok = isinstance(value, expected)
-    if ok:
-        return None
-    wanted = "float (or int)" if expected is float else expected.__name__
-    return f"expected {wanted}, got {type(value).__name__} {value!r}"
+    if not ok:
+        wanted = "float (or int)" if expected is float else expected.__name__
+        return f"expected {wanted}, got {type(value).__name__} {value!r}"
+    if _has_non_finite(value):
+        return f"expected finite numbers (no nan or inf), got {value!r}"
+    return None
+
+
+def _has_non_finite(value: Any) -> bool:
+    """Whether a value is, or (in a list, tuple or dict) contains, a non-finite float."""
+    if isinstance(value, float):
+        return not math.isfinite(value)
+    if isinstance(value, (list, tuple)):
+        return any(_has_non_finite(item) for item in value)
+    if isinstance(value, dict):
+        return any(_has_non_finite(item) for item in value.values())
+    return False
 
 
 
@@ -348,7 +363,10 @@ def _value_problem(spec: ParamSpec, value: Any) -> str | None:
     if problem is not None:
         return problem
     if spec.check is not None:
-        expectation = spec.check(_coerce(spec.type, value))
+        try:
+            expectation = spec.check(_coerce(spec.type, value))
+        except Exception as exc:  # a check that cannot handle the value: still a bad value
+            expectation = f"a value its check accepts (the check raised {type(exc).__name__}: {exc})"
         if expectation:
             return f"{expectation}, got {value!r}"
     return None
@@ -458,11 +476,24 @@ def check_overrides(spec_name: str, overrides: Mapping[str, Any]) -> dict[str, A
 # --------------------------------------------------------------------------- notebook files
 
 
+def _read_notebook(path: Path) -> dict:
+    """Parse an ``.ipynb`` file; NotebookParameterError if it is not a readable notebook."""
+    try:
+        nb = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise NotebookParameterError(f"{path}: not a readable notebook ({exc})") from exc
+    if not isinstance(nb, dict) or not isinstance(nb.get("cells", []), list):
+        raise NotebookParameterError(f"{path}: not a notebook (no list of cells)")
+    return nb
+
+
 def _parameters_cell_source(nb: Mapping[str, Any], path: Path) -> str:
     """Return the source of the first code cell tagged ``parameters``."""
     for cell in nb.get("cells", []):
-        if cell.get("cell_type") == "code" and "parameters" in cell.get("metadata", {}).get(
-            "tags", []
+        if not isinstance(cell, dict) or not isinstance(cell.get("metadata", {}), dict):
+            continue
+        if cell.get("cell_type") == "code" and "parameters" in (
+            cell.get("metadata", {}).get("tags") or []
         ):
             source = cell.get("source", "")
             return "".join(source) if isinstance(source, list) else source
@@ -489,7 +520,7 @@ def notebook_parameter_names(path: str | Path) -> list[str]:
         anything other than assignments (comments and blank lines allowed).
     """
     path = Path(path)
-    nb = json.loads(path.read_text(encoding="utf-8"))
+    nb = _read_notebook(path)
     source = _parameters_cell_source(nb, path)
     try:
         tree = ast.parse(source)
@@ -513,3 +544,41 @@ def notebook_parameter_names(path: str | Path) -> list[str]:
             if target.id not in names:
                 names.append(target.id)
     return names
+
+
+def notebook_parameter_values(path: str | Path) -> dict[str, Any]:
+    """Values assigned in a notebook's ``parameters`` cell, where they are literals.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        ``.ipynb`` file.
+
+    Returns
+    -------
+    dict
+        ``name -> value`` for every assignment whose right-hand side is a Python
+        literal (:func:`ast.literal_eval`); the last assignment wins. Other
+        assignments are left out.
+
+    Raises
+    ------
+    NotebookParameterError
+        As :func:`notebook_parameter_names`.
+    """
+    path = Path(path)
+    notebook_parameter_names(path)  # validates the cell's form
+    nb = _read_notebook(path)
+    tree = ast.parse(_parameters_cell_source(nb, path))
+    values: dict[str, Any] = {}
+    for node in tree.body:
+        targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+        if node.value is None:
+            continue
+        try:
+            value = ast.literal_eval(node.value)
+        except (ValueError, TypeError, SyntaxError, MemoryError, RecursionError):
+            continue
+        for target in targets:
+            values[target.id] = value
+    return values

@@ -88,6 +88,14 @@ def _open_unit_interval(v):
     return None if 0 < v < 1 else "a value in (0, 1)"
 
 
+def _non_zero(v):
+    return None if v != 0 else "a non-zero value"
+
+
+def _non_empty(v):
+    return None if v.strip() else "a non-empty string"
+
+
 def _all_positive(vs):
     return None if all(x > 0 for x in vs) else "a list of values that are all > 0"
 
@@ -120,6 +128,8 @@ def _read_toml(path: Path) -> dict:
             return tomllib.load(fh)
     except tomllib.TOMLDecodeError as exc:
         raise ParameterError(f"{path}: not valid TOML ({exc})") from None
+    except RecursionError:
+        raise ParameterError(f"{path}: not valid TOML (nested too deeply to parse)") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ParameterError(f"{path}: cannot be read ({exc})") from None
 
@@ -159,6 +169,9 @@ def _validate_section(raw: Any, fields: tuple[Field, ...], where: str) -> dict[s
             if not isinstance(entry["source"], str) or not entry["source"].strip():
                 raise ParameterError(f"{key}: 'source' must be a non-empty string "
                                      "(a citation, or 'derived: how', or 'chosen: why')")
+            if "note" in entry and not isinstance(entry["note"], str):
+                raise ParameterError(f"{key}: 'note' must be a string, got "
+                                     f"{type(entry['note']).__name__} {entry['note']!r}")
             value = entry["value"]
         else:
             value = entry
@@ -338,8 +351,11 @@ def _int_at_least(n):
     return check
 
 
+#: Largest number of samples horizon / dt a scenario may ask for (dense N x N lifted matrices).
+MAX_SAMPLES = 20_000
+
 SCENARIO_SECTIONS: dict[str, tuple[Field, ...]] = {
-    "meta": META_FIELDS + (Field("vehicle_file", None, "str",
+    "meta": META_FIELDS + (Field("vehicle_file", None, "str", check=_non_empty,
                                  doc="vehicle parameter file, relative to the repository root"),),
     "sampling": (
         Field("dt", "s", check=_positive, doc="sample time of the ZOH discretisation"),
@@ -348,7 +364,8 @@ SCENARIO_SECTIONS: dict[str, tuple[Field, ...]] = {
     "command": (
         Field("shape", None, "str", check=_choice("smooth_pulse", "smooth_step"),
               doc="pitch-rate command profile"),
-        Field("amplitude", "rad/s", doc="peak commanded pitch rate"),
+        Field("amplitude", "rad/s", check=_non_zero,
+              doc="peak commanded pitch rate (non-zero: a zero command leaves nothing to learn)"),
         Field("rise_time", "s", check=_positive, doc="duration of each smooth transition"),
         Field("hold_time", "s", check=_non_negative, doc="time held at the peak"),
         Field("start_time", "s", check=_non_negative, doc="delay before the manoeuvre"),
@@ -370,8 +387,9 @@ SCENARIO_SECTIONS: dict[str, tuple[Field, ...]] = {
         Field("n_trials", None, "int", check=_int_at_least(1), doc="trials in Case 1"),
     ),
     "uncertainty": (
-        Field("relative_spread", "-", check=_positive,
-              doc="entries of A, B, C perturbed uniformly within +- this fraction"),
+        Field("relative_spread", "-", check=_open_unit_interval,
+              doc="entries of A, B, C perturbed uniformly within +- this fraction (< 1: no "
+                  "entry may change sign or vanish)"),
         Field("n_draws", None, "int", check=_int_at_least(1), doc="random draws"),
         Field("seed", None, "int", check=_non_negative, doc="seed of numpy's default_rng"),
         Field("bound_small", "-", check=_positive, doc="||Delta|| bound of Figure 6 (0.2)"),
@@ -415,6 +433,14 @@ def scenario_from_dict(raw: dict, where: str = "<dict>") -> ScenarioParams:
     if s["horizon"] < 5 * s["dt"]:
         raise ParameterError(f"{where} [sampling].horizon: expected at least 5 samples "
                              f"(horizon >= 5 dt = {5 * s['dt']} s), got {s['horizon']}")
+    ratio = s["horizon"] / s["dt"]
+    if ratio > MAX_SAMPLES:
+        raise ParameterError(f"{where} [sampling].horizon: expected at most {MAX_SAMPLES} samples "
+                             f"(the lifted matrices are N x N), got horizon / dt = {ratio:.6g}")
+    if abs(ratio - round(ratio)) > 1e-9 * ratio:
+        raise ParameterError(f"{where} [sampling].horizon: expected a whole number of samples "
+                             f"dt (horizon / dt = {ratio:.12g}; the trial would be cut to "
+                             f"{round(ratio)} samples)")
     c = out["command"]
     if c["start_time"] + 2 * c["rise_time"] + c["hold_time"] > s["horizon"] * (1 + 1e-12):
         raise ParameterError(f"{where} [command]: start_time + 2 rise_time + hold_time must fit "

@@ -14,31 +14,50 @@ writes only below it. The kernel is ipykernel running under the current
 interpreter, with the repository root as working directory and first on
 ``PYTHONPATH``.
 
-Atomicity policy
-----------------
+Atomicity policy: all or nothing
+--------------------------------
 * **Checks first.** Unknown ``--only`` names, missing notebook files, a
-  parameters cell that assigns names the spec does not know, and unknown or
-  invalid overrides (:func:`supercav.nbparams.check_overrides`) stop the run
-  with exit code 2 before any notebook runs or anything is written.
+  parameters cell that assigns names the spec does not know, unknown or
+  invalid overrides (:func:`supercav.nbparams.check_overrides`) and invalid
+  parameter files (``vehicle_file``/``scenario_file`` values, and the vehicle
+  file a scenario names, loaded with :mod:`supercav.params`) stop the run with
+  exit code 2 before any notebook runs or anything is written.
 * **Staging.** The run works in ``<out_dir.parent>/.reproduce-staging-XXXX``
   (same filesystem as ``out_dir``), seeded with a copy of ``out_dir``'s
-  current files (except ``README.md`` and ``notebooks/``), so a notebook can
-  read what earlier notebooks wrote. The notebooks' ``out_dir`` parameter is
-  this staging folder.
-* **Per-notebook commit.** When a notebook has finished and every one of its
-  expected outputs exists and is non-empty, the files it wrote (expected
-  outputs, any other new or modified file, and last its executed copy) are
-  moved into ``out_dir`` one by one with :func:`os.replace`.
-* **Failure.** If a notebook fails (an exception in a cell, a dead kernel,
-  an interrupt, a missing or empty expected output), nothing it wrote
-  reaches ``out_dir``, the run stops, the staging folder is removed and the
-  exit code is 1. Notebooks that completed earlier in the same run stay
-  committed (each is complete and consistent on its own). Nothing else is
-  written: in particular ``README.md`` is written only after *all* selected
-  notebooks succeeded, so after a failure it still describes the last
-  successful run. The failure message (stderr) names the notebook and, for a
-  cell error, the cell's 0-based index in the source notebook (markdown cells
-  counted) with the exception name and value.
+  current files (except ``README.md``, ``notebooks/`` and the commit marker),
+  so a notebook can read what earlier notebooks wrote. The notebooks'
+  ``out_dir`` parameter is this staging folder. Nothing in ``out_dir`` is
+  touched (nor is ``out_dir`` created) while notebooks run.
+* **Failure.** If any notebook fails (an exception in a cell, a dead kernel,
+  an interrupt, a missing or empty expected output), the run stops,
+  ``out_dir`` is left byte-for-byte as it was -- including the outputs of
+  notebooks that completed earlier in the same run, which are discarded --,
+  the staging folder is removed and the exit code is 1. The failure message
+  (stderr) names the notebook and, for a cell error, the cell's 0-based
+  index in the source notebook (markdown cells counted) with the exception
+  name and value.
+* **Commit.** Only when every selected notebook succeeded and every expected
+  output of every selected notebook exists, is non-empty and was written by
+  this run (a copy seeded from ``out_dir`` does not count) in the staging
+  folder, the commit starts. It is refused, with nothing moved, if
+  ``out_dir`` changed while the notebooks ran (another run, a hand edit, a
+  notebook writing there directly: the staged results could rest on stale
+  inputs) or if a move could not succeed (a directory where a file goes, a
+  file where a folder goes, no write permission). Then the marker
+  ``out_dir/.regeneration-in-progress`` is written, the files the notebooks
+  wrote (new or modified since seeding, grouped by notebook in run order) are
+  moved into ``out_dir`` one by one with :func:`os.replace` (copy, then
+  replace, across filesystems), then the executed copies, then ``README.md``
+  is written (atomically), and the marker is removed last.
+* **Interrupted commit.** Should the commit itself be interrupted (an
+  ``OSError``, Ctrl-C, a killed process), the marker stays; it lists the
+  notebooks whose outputs may now mix two runs. A later run that finds it
+  logs a warning and proceeds; it removes the marker only once it has
+  committed every notebook listed there (otherwise it keeps the marker with
+  the notebooks still outstanding), and :func:`write_summary` puts a warning
+  naming those notebooks at the top of ``README.md`` while the marker exists.
+  A marker that appears or changes while a run is in progress (a concurrent
+  run into the same ``out_dir``) makes that run fail before it moves anything.
 * Files are never deleted from ``out_dir``; outputs a notebook no longer
   writes stay until removed by hand.
 
@@ -47,12 +66,13 @@ Executed copies are made reproducible before they are committed: papermill's
 metadata are removed, the injected-parameters cell gets a fixed id, and the
 staging path is replaced by ``out_dir`` everywhere in the notebook.
 
-Exit codes: 0 success, 1 a notebook failed, 2 bad input.
+Exit codes: 0 success, 1 a notebook failed (or the commit failed), 2 bad input.
 """
 
 from __future__ import annotations
 
 import argparse
+import errno
 import hashlib
 import importlib.metadata
 import json
@@ -68,16 +88,19 @@ from pathlib import Path, PurePosixPath
 from typing import Any, Callable, Iterable, Mapping, Sequence
 from urllib.parse import quote
 
+from supercav.params import ParameterError, load_scenario, load_vehicle
 from supercav.nbparams import (
     NotebookParameterError,
     check_overrides,
     get_spec,
     load_registry,
     notebook_parameter_names,
+    notebook_parameter_values,
     repo_root,
 )
 
 __all__ = [
+    "COMMIT_MARKER",
     "EXIT_BAD_INPUT",
     "EXIT_NOTEBOOK_FAILED",
     "EXIT_OK",
@@ -92,6 +115,7 @@ __all__ = [
     "normalise_executed_notebook",
     "package_versions",
     "parameter_file_hashes",
+    "read_commit_marker",
     "register_notebook",
     "render_summary",
     "reproduce",
@@ -105,6 +129,10 @@ EXIT_BAD_INPUT = 2
 
 #: Prefix of the staging folder created next to ``out_dir``.
 STAGING_PREFIX = ".reproduce-staging-"
+#: Marker file in ``out_dir`` that exists only while outputs are being moved into it.
+COMMIT_MARKER = ".regeneration-in-progress"
+#: Prefix of the temporary files :func:`write_summary` creates in ``out_dir``.
+SUMMARY_TMP_PREFIX = ".README-"
 #: Folder (below the output root) of the executed notebooks.
 EXECUTED_DIR = "notebooks"
 #: Folders created in the output root for the notebooks to write into.
@@ -327,10 +355,48 @@ def _plan_one(
                 f"{notebook.spec_name}; allowed: {', '.join(sorted(allowed))}"
             )
         checked = check_overrides(notebook.spec_name, {**overrides, "out_dir": str(out_dir)})
+        cell_values = notebook_parameter_values(source)
     except NotebookParameterError as exc:
         raise _BadInput(f"notebook {notebook.name}: {exc}") from exc
     checked.pop("out_dir")
+    for name, check in PARAMETER_FILE_CHECKS.items():
+        if name not in allowed:
+            continue
+        default = next(spec.default for spec in get_spec(notebook.spec_name) if spec.name == name)
+        value = checked.get(name, cell_values.get(name, default))
+        if not isinstance(value, str):
+            continue  # a parameters-cell value of another type fails in the notebook's check
+        try:
+            check(_resolve(repo, value), repo)
+        except ParameterError as exc:
+            raise _BadInput(f"notebook {notebook.name}: parameter {name!r}: {exc}") from exc
     return _Run(notebook, source, checked)
+
+
+def _resolve(repo: Path, value: str) -> Path:
+    """A notebook path parameter as the notebooks resolve it (relative: to the repository)."""
+    path = Path(value).expanduser()
+    return path if path.is_absolute() else repo / path
+
+
+def _check_vehicle_file(path: Path, repo: Path) -> None:
+    load_vehicle(path)
+
+
+def _check_scenario_file(path: Path, repo: Path) -> None:
+    scenario = load_scenario(path)
+    vehicle = _resolve(repo, scenario.meta["vehicle_file"])
+    try:
+        load_vehicle(vehicle)
+    except ParameterError as exc:
+        raise ParameterError(f"{path} [meta].vehicle_file names an invalid vehicle file: {exc}") from exc
+
+
+#: Notebook parameters naming parameter files, loaded (strictly) before anything runs.
+PARAMETER_FILE_CHECKS: dict[str, Callable[[Path, Path], None]] = {
+    "vehicle_file": _check_vehicle_file,
+    "scenario_file": _check_scenario_file,
+}
 
 
 # --------------------------------------------------------------------------- execution
@@ -437,8 +503,19 @@ def _describe_cell_error(run: _Run, exc: Any) -> str:
     return "\n".join(lines)
 
 
-def _run_notebook(run: _Run, staging: Path, out_dir: Path, repo: Path) -> None:
-    """Execute one notebook into ``staging``; raise _NotebookFailure on any failure."""
+def _run_notebook(
+    run: _Run,
+    staging: Path,
+    out_dir: Path,
+    repo: Path,
+    before: Mapping[str, tuple[int, int]] | None = None,
+) -> None:
+    """Execute one notebook into ``staging``; raise _NotebookFailure on any failure.
+
+    ``before`` is the staging snapshot taken just before: an expected output
+    that is unchanged since then (a copy seeded from ``out_dir``) was not
+    written by this run and counts as missing.
+    """
     from nbclient.exceptions import DeadKernelError
     from papermill.exceptions import PapermillExecutionError
 
@@ -457,7 +534,7 @@ def _run_notebook(run: _Run, staging: Path, out_dir: Path, repo: Path) -> None:
         raise _NotebookFailure(
             f"notebook {name}: execution failed: {type(exc).__name__}: {exc}"
         ) from exc
-    problems = _missing_outputs(staging, run.notebook.expected_outputs)
+    problems = _missing_outputs(staging, run.notebook.expected_outputs, before)
     if problems:
         raise _NotebookFailure(
             f"notebook {name} did not write its expected outputs: " + ", ".join(problems)
@@ -468,8 +545,10 @@ def _run_notebook(run: _Run, staging: Path, out_dir: Path, repo: Path) -> None:
         raise _NotebookFailure(f"notebook {name}: cannot read its executed copy: {exc}") from exc
 
 
-def _missing_outputs(root: Path, expected: Iterable[str]) -> list[str]:
-    """Describe expected outputs that are missing or empty below ``root``."""
+def _missing_outputs(
+    root: Path, expected: Iterable[str], before: Mapping[str, tuple[int, int]] | None = None
+) -> list[str]:
+    """Describe expected outputs that are missing, empty or (with ``before``) not rewritten."""
     problems = []
     for rel in expected:
         path = root / rel
@@ -477,6 +556,8 @@ def _missing_outputs(root: Path, expected: Iterable[str]) -> list[str]:
             problems.append(f"{rel} (missing)")
         elif path.stat().st_size == 0:
             problems.append(f"{rel} (empty)")
+        elif before is not None and before.get(rel) == _stat_key(path):
+            problems.append(f"{rel} (not written by this run; only the previous run's copy exists)")
     return problems
 
 
@@ -568,42 +649,154 @@ def _files_below(root: Path) -> list[str]:
     return sorted(found)
 
 
+def _snapshot(root: Path) -> dict[str, tuple[int, int]]:
+    return {rel: _stat_key(root / rel) for rel in _files_below(root)}
+
+
+def _is_runner_file(rel: str) -> bool:
+    """Files of the runner itself in the output root: summary, marker, temporary files."""
+    return rel == SUMMARY_NAME or ("/" not in rel and rel.startswith("."))
+
+
 def _seed_staging(out_dir: Path, staging: Path) -> dict[str, tuple[int, int]]:
     """Copy ``out_dir``'s outputs into ``staging``; return the staging snapshot."""
     for rel in _files_below(out_dir):
-        if rel == SUMMARY_NAME or rel.startswith(f"{EXECUTED_DIR}/"):
+        if _is_runner_file(rel) or rel.startswith(f"{EXECUTED_DIR}/"):
             continue
         target = staging / rel
         target.parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(out_dir / rel, target)
     for sub in (*OUTPUT_SUBDIRS, EXECUTED_DIR):
         (staging / sub).mkdir(exist_ok=True)
-    return {rel: _stat_key(staging / rel) for rel in _files_below(staging)}
+    return _snapshot(staging)
 
 
-def _written_files(staging: Path, snapshot: Mapping[str, tuple[int, int]], executed: str) -> list[str]:
-    """Files new or modified since ``snapshot``; the executed copy last."""
-    changed = [
+def _changed_files(staging: Path, snapshot: Mapping[str, tuple[int, int]]) -> list[str]:
+    """Output files (not executed copies) new or modified in ``staging`` since ``snapshot``."""
+    return [
         rel
         for rel in _files_below(staging)
-        if rel != executed and snapshot.get(rel) != _stat_key(staging / rel)
+        if not rel.startswith(f"{EXECUTED_DIR}/") and not _is_runner_file(rel)
+        and snapshot.get(rel) != _stat_key(staging / rel)
     ]
-    return [*changed, executed]
 
 
-def _commit(
-    files: Iterable[str], staging: Path, out_dir: Path, snapshot: dict[str, tuple[int, int]]
-) -> None:
-    """Move ``files`` from staging into ``out_dir``; keep copies for later notebooks."""
-    for rel in files:
-        source, target = staging / rel, out_dir / rel
-        target.parent.mkdir(parents=True, exist_ok=True)
+def _commit_order(
+    plan: Sequence[_Run], written: Mapping[str, list[str]], changed: Iterable[str]
+) -> list[str]:
+    """Changed files grouped by the first notebook (in run order) that wrote them."""
+    pending = dict.fromkeys(changed)
+    ordered = []
+    for run in plan:
+        for rel in written.get(run.notebook.name, []):
+            if rel in pending:
+                ordered.append(rel)
+                del pending[rel]
+    return [*ordered, *pending]
+
+
+def _commit_obstacles(out_dir: Path, moves: Iterable[str]) -> list[str]:
+    """Problems that would stop a move part-way (checked before anything is moved)."""
+    problems = []
+    if out_dir.exists() and not os.access(out_dir, os.W_OK | os.X_OK):
+        problems.append(f"{out_dir} is not writable")
+    for rel in moves:
+        target = out_dir / rel
+        if target.is_dir():
+            problems.append(f"{rel} is a directory")
+        for parent in PurePosixPath(rel).parents:
+            folder = out_dir / parent
+            if str(parent) != "." and folder.exists() and not folder.is_dir():
+                problems.append(f"{parent.as_posix()} is not a directory")
+    return list(dict.fromkeys(problems))
+
+
+def _move(source: Path, target: Path) -> None:
+    """``os.replace``; across filesystems (``out_dir`` a mount point): copy, then replace."""
+    try:
         os.replace(source, target)
-        if rel.startswith(f"{EXECUTED_DIR}/"):
-            snapshot.pop(rel, None)
-            continue
-        shutil.copy2(target, source)
-        snapshot[rel] = _stat_key(source)
+    except OSError as exc:
+        if exc.errno != errno.EXDEV:
+            raise
+        tmp = target.with_name(f".{target.name}.reproduce-tmp")
+        try:
+            shutil.copy2(source, tmp)
+            os.replace(tmp, target)
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+
+
+# --------------------------------------------------------------------------- commit marker
+
+
+def _marker_bytes(out_dir: Path) -> bytes | None:
+    """Raw content of the commit marker, or None if there is none."""
+    try:
+        return (out_dir / COMMIT_MARKER).read_bytes()
+    except FileNotFoundError:
+        return None
+    except OSError:  # a directory or an unreadable file: present, content unknown
+        return b"<unreadable>"
+
+
+def read_commit_marker(
+    out_dir: str | os.PathLike, notebooks: Sequence[NotebookSpec] = ()
+) -> list[str] | None:
+    """Notebooks listed by ``out_dir``'s commit marker (see the module docstring).
+
+    Parameters
+    ----------
+    out_dir : path-like
+        Output root.
+    notebooks : sequence of NotebookSpec
+        All known notebooks: an unreadable or malformed marker lists them all.
+
+    Returns
+    -------
+    list of str or None
+        ``None`` when there is no marker (the last commit completed).
+    """
+    raw = _marker_bytes(Path(out_dir))
+    if raw is None:
+        return None
+    try:
+        names = json.loads(raw.decode("utf-8"))["notebooks"]
+        if isinstance(names, list) and names and all(isinstance(n, str) for n in names):
+            return names
+    except (ValueError, KeyError, TypeError):
+        pass
+    return [nb.name for nb in notebooks] or ["(unknown notebooks)"]
+
+
+def _write_marker(out_dir: Path, names: Sequence[str], exclusive: bool) -> None:
+    """Write the commit marker listing ``names``; ``exclusive``: fail if one exists."""
+    text = json.dumps(
+        {
+            "what": "python -m supercav reproduce is moving outputs into this folder, or was "
+                    "interrupted while doing so: the outputs of these notebooks may mix two "
+                    "runs until they are regenerated",
+            "notebooks": list(names),
+            "pid": os.getpid(),
+            "host": platform.node(),
+            "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        },
+        indent=1,
+    ) + "\n"
+    path = out_dir / COMMIT_MARKER
+    if exclusive:
+        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+        with os.fdopen(fd, "w", encoding="utf-8") as handle:
+            handle.write(text)
+        return
+    fd, tmp = tempfile.mkstemp(prefix=COMMIT_MARKER + "-", dir=out_dir)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as handle:
+            handle.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
 
 
 # --------------------------------------------------------------------------- summary
@@ -739,13 +932,34 @@ def _environment_section(repo: Path) -> list[str]:
     return [*lines, ""]
 
 
-def render_summary(out_dir: Path, notebooks: Sequence[NotebookSpec], repo: Path) -> str:
+def _interrupted_section(names: Sequence[str]) -> list[str]:
+    if not names:
+        return []
+    listed = ", ".join(f"`{n}`" for n in names)
+    return [
+        f"> **Warning: this folder may be inconsistent.** A regeneration was interrupted while "
+        f"moving its outputs here (marker `{COMMIT_MARKER}`). The outputs of {listed} may mix "
+        "two runs. Re-run `python -m supercav reproduce` for them before relying on them.",
+        "",
+    ]
+
+
+def render_summary(
+    out_dir: Path,
+    notebooks: Sequence[NotebookSpec],
+    repo: Path,
+    *,
+    interrupted: Sequence[str] | None = None,
+) -> str:
     """Return the summary Markdown for ``out_dir`` (see :func:`write_summary`)."""
+    if interrupted is None:
+        interrupted = read_commit_marker(out_dir, notebooks) or []
     lines = [
         "# Reproduction report",
         "",
         "Generated by `python -m supercav reproduce`; regenerate rather than edit.",
         "",
+        *_interrupted_section(interrupted),
         *_notebook_section(out_dir, notebooks),
         *_summary_sections(out_dir, notebooks),
         *_figures_section(out_dir, notebooks),
@@ -757,7 +971,11 @@ def render_summary(out_dir: Path, notebooks: Sequence[NotebookSpec], repo: Path)
 
 
 def write_summary(
-    out_dir: str | os.PathLike, notebooks: Sequence[NotebookSpec], repo: str | os.PathLike | None = None
+    out_dir: str | os.PathLike,
+    notebooks: Sequence[NotebookSpec],
+    repo: str | os.PathLike | None = None,
+    *,
+    interrupted: Sequence[str] | None = None,
 ) -> Path:
     """Write ``<out_dir>/README.md`` describing the outputs present in ``out_dir``.
 
@@ -770,6 +988,10 @@ def write_summary(
         each is listed with its executed copy and injected overrides if present.
     repo : path-like, optional
         Repository root (for ``data/**/*.toml``); default :func:`repo_root`.
+    interrupted : sequence of str, optional
+        Notebooks whose outputs may mix two runs (an interrupted commit);
+        default: those listed by ``out_dir``'s commit marker, if any. When
+        non-empty, a warning naming them opens the summary.
 
     Returns
     -------
@@ -787,12 +1009,16 @@ def write_summary(
     """
     out_dir = Path(out_dir)
     repo = Path(repo) if repo is not None else repo_root()
-    text = render_summary(out_dir, notebooks, repo)
+    text = render_summary(out_dir, notebooks, repo, interrupted=interrupted)
     target = out_dir / SUMMARY_NAME
-    fd, tmp = tempfile.mkstemp(prefix=".README-", suffix=".md", dir=out_dir)
-    with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as handle:
-        handle.write(text)
-    os.replace(tmp, target)
+    fd, tmp = tempfile.mkstemp(prefix=SUMMARY_TMP_PREFIX, suffix=".md", dir=out_dir)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as handle:
+            handle.write(text)
+        os.replace(tmp, target)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
     return target
 
 
@@ -840,8 +1066,10 @@ def reproduce(
     Returns
     -------
     int
-        0 success, 1 a notebook failed, 2 bad input (nothing ran). See the
-        module docstring for what is left in ``out_dir`` after a failure.
+        0 success, 1 a notebook failed or the commit was refused or failed,
+        2 bad input (nothing ran). See the module docstring for what is left
+        in ``out_dir`` after a failure (in short: nothing changed, unless the
+        commit itself broke off, which the commit marker records).
     """
     error_log = error_log or _print_stderr
     repo = Path(repo).resolve() if repo is not None else repo_root()
@@ -854,41 +1082,153 @@ def reproduce(
     except _BadInput as exc:
         error_log(f"error: {exc}")
         return EXIT_BAD_INPUT
-    out_dir.mkdir(parents=True, exist_ok=True)
+    marker_at_start = _marker_bytes(out_dir)
+    out_at_start = _snapshot(out_dir) if out_dir.is_dir() else {}
+    interrupted = read_commit_marker(out_dir, notebooks)
+    if interrupted is not None:
+        error_log(
+            f"warning: {out_dir / COMMIT_MARKER} exists: a previous run was interrupted while "
+            f"committing its outputs into {out_dir}; the outputs of {', '.join(interrupted)} "
+            "there may mix two runs. Proceeding; the marker is removed once all of them have "
+            "been regenerated."
+        )
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    for old in sorted(out_dir.parent.glob(STAGING_PREFIX + "*")):
+        error_log(
+            f"warning: found the staging folder {old}, left by a run that was killed (or one "
+            "still running into the same parent folder); remove it if no run is active"
+        )
     staging = Path(tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=out_dir.parent))
     try:
-        snapshot = _seed_staging(out_dir, staging)
-        for number, run in enumerate(plan, start=1):
-            label = f"[{number}/{len(plan)}] {run.notebook.name}"
-            log(f"{label} ...")
-            started = time.perf_counter()
-            try:
-                _run_notebook(run, staging, out_dir, repo)
-            except _NotebookFailure as exc:
-                log(f"{label} ... FAILED ({time.perf_counter() - started:.1f} s)")
-                error_log(f"error: {exc}")
+        try:
+            seed = _seed_staging(out_dir, staging)
+            written: dict[str, list[str]] = {}
+            for number, run in enumerate(plan, start=1):
+                label = f"[{number}/{len(plan)}] {run.notebook.name}"
+                log(f"{label} ...")
+                started = time.perf_counter()
+                before = _snapshot(staging)
+                try:
+                    _run_notebook(run, staging, out_dir, repo, before)
+                except _NotebookFailure as exc:
+                    log(f"{label} ... FAILED ({time.perf_counter() - started:.1f} s)")
+                    error_log(f"error: {exc}")
+                    error_log(
+                        f"error: stopped at {run.notebook.name}; nothing was written to {out_dir} "
+                        f"(all or nothing: the outputs of the {number - 1} notebook(s) that "
+                        f"completed in this run are discarded too); {SUMMARY_NAME} not updated"
+                    )
+                    return EXIT_NOTEBOOK_FAILED
+                written[run.notebook.name] = _changed_files(staging, before)
+                log(f"{label} ... ok ({time.perf_counter() - started:.1f} s)")
+            problems = [
+                f"{run.notebook.name}: {problem}"
+                for run in plan
+                for problem in _missing_outputs(staging, run.notebook.expected_outputs)
+            ]
+            if problems:
                 error_log(
-                    f"error: stopped at {run.notebook.name}; none of its files were written to "
-                    f"{out_dir}; {SUMMARY_NAME} not updated; "
-                    f"{number - 1} of {len(plan)} notebook(s) completed"
+                    "error: expected outputs missing or empty after all notebooks ran (removed or "
+                    f"emptied by a later notebook?): {', '.join(problems)}; nothing was written "
+                    f"to {out_dir}; {SUMMARY_NAME} not updated"
                 )
                 return EXIT_NOTEBOOK_FAILED
-            try:
-                _commit(_written_files(staging, snapshot, run.notebook.executed_path),
-                        staging, out_dir, snapshot)
-            except OSError as exc:
-                error_log(
-                    f"error: moving the outputs of {run.notebook.name} into {out_dir} failed "
-                    f"part-way ({exc}); its files there may be incomplete; "
-                    f"{SUMMARY_NAME} not updated"
-                )
-                return EXIT_NOTEBOOK_FAILED
-            log(f"{label} ... ok ({time.perf_counter() - started:.1f} s)")
-        summary = write_summary(out_dir, notebooks, repo)
-        log(f"summary: {summary}")
-        return EXIT_OK
+            files = _commit_order(plan, written, _changed_files(staging, seed))
+        except KeyboardInterrupt:
+            error_log(f"error: interrupted; nothing was written to {out_dir}; "
+                      f"{SUMMARY_NAME} not updated")
+            return EXIT_NOTEBOOK_FAILED
+        except OSError as exc:
+            error_log(f"error: the staging folder {staging} failed ({exc}); nothing was written "
+                      f"to {out_dir}; {SUMMARY_NAME} not updated")
+            return EXIT_NOTEBOOK_FAILED
+        return _commit_all(plan, files, staging, out_dir, notebooks, repo, marker_at_start,
+                           out_at_start, interrupted or [], log, error_log)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
+
+
+def _commit_all(
+    plan: Sequence[_Run],
+    files: Sequence[str],
+    staging: Path,
+    out_dir: Path,
+    notebooks: Sequence[NotebookSpec],
+    repo: Path,
+    marker_at_start: bytes | None,
+    out_at_start: Mapping[str, tuple[int, int]],
+    interrupted: Sequence[str],
+    log: Log,
+    error_log: Log,
+) -> int:
+    """Move every staged output, then the executed copies, then write the summary."""
+    names = [run.notebook.name for run in plan]
+    outstanding = [name for name in interrupted if name not in names]
+    marker = out_dir / COMMIT_MARKER
+    moves = [*files, *(run.notebook.executed_path for run in plan)]
+    nothing = f"nothing was moved; {SUMMARY_NAME} not updated"
+    concurrent = (
+        f"error: {marker} appeared or changed while this run was in progress (another run "
+        f"committing into {out_dir}?); {nothing}"
+    )
+    if _marker_bytes(out_dir) != marker_at_start:
+        error_log(concurrent)
+        return EXIT_NOTEBOOK_FAILED
+    now = _snapshot(out_dir) if out_dir.is_dir() else {}
+    changed = sorted(rel for rel in {*now, *out_at_start} if now.get(rel) != out_at_start.get(rel))
+    if changed:
+        listed = ", ".join(changed[:5]) + (f" and {len(changed) - 5} more" if len(changed) > 5 else "")
+        error_log(
+            f"error: {out_dir} changed while this run was in progress ({listed}): another run, "
+            "an editor, or a notebook writing there instead of into its out_dir parameter; the "
+            f"staged results may rest on stale inputs; {nothing}"
+        )
+        return EXIT_NOTEBOOK_FAILED
+    problems = _commit_obstacles(out_dir, moves)
+    if problems:
+        error_log(f"error: cannot commit into {out_dir}: {'; '.join(problems)}; {nothing}")
+        return EXIT_NOTEBOOK_FAILED
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        _write_marker(out_dir, list(dict.fromkeys([*interrupted, *names])),
+                      exclusive=marker_at_start is None)
+    except FileExistsError:
+        error_log(concurrent)
+        return EXIT_NOTEBOOK_FAILED
+    except (OSError, KeyboardInterrupt) as exc:
+        if marker_at_start is None:  # ours, if it got created: nothing was moved
+            marker.unlink(missing_ok=True)
+        error_log(f"error: cannot write {marker} ({exc!r}); {nothing}")
+        return EXIT_NOTEBOOK_FAILED
+    moved = 0
+    try:
+        for rel in moves:
+            target = out_dir / rel
+            target.parent.mkdir(parents=True, exist_ok=True)
+            _move(staging / rel, target)
+            moved += 1
+        summary = write_summary(out_dir, notebooks, repo, interrupted=outstanding)
+        if outstanding:
+            _write_marker(out_dir, outstanding, exclusive=False)
+        else:
+            marker.unlink()
+    except (OSError, KeyboardInterrupt) as exc:
+        what = "was interrupted" if isinstance(exc, KeyboardInterrupt) else f"failed ({exc})"
+        error_log(
+            f"error: moving the outputs into {out_dir} {what} after {moved} of {len(moves)} "
+            f"file(s); the files there may now mix two runs; {marker} is left in place (the "
+            "next run warns about it); re-run to restore a consistent state"
+        )
+        return EXIT_NOTEBOOK_FAILED
+    log(f"committed {len(files)} output file(s) and {len(plan)} executed notebook(s) "
+        f"into {out_dir}")
+    if outstanding:
+        error_log(
+            f"warning: the outputs of {', '.join(outstanding)} in {out_dir} may still mix two "
+            f"runs (the interrupted commit); {marker} is kept until they are regenerated"
+        )
+    log(f"summary: {summary}")
+    return EXIT_OK
 
 
 def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
@@ -913,11 +1253,29 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+def _interrupt_on_sigterm(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
 def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
-    """Command-line entry point of ``reproduce``; returns the exit code."""
+    """Command-line entry point of ``reproduce``; returns the exit code.
+
+    SIGTERM is handled like Ctrl-C (a clean failure: staging removed, ``out_dir``
+    untouched, or the commit marker left if the commit itself was cut short).
+    """
+    import signal
+    import threading
+
     args = build_parser(prog).parse_args(argv)
     out_dir = args.out if args.out is not None else repo_root() / "reports"
-    return reproduce(out_dir, quick=args.quick, only=args.only)
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _interrupt_on_sigterm)
+    try:
+        return reproduce(out_dir, quick=args.quick, only=args.only)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -1,9 +1,10 @@
-"""Tests for supercav.reproduce: staged, per-notebook-atomic batch regeneration.
+"""Tests for supercav.reproduce: staged, all-or-nothing batch regeneration.
 
 The fixture notebooks in ``tests/fixtures`` register their parameter specs
 from ``fixture_specs.py`` inside the kernel; the same module is imported
 here so that the runner's pre-checks see the same specs. Seven kernel
-start-ups in total.
+start-ups in total (tests marked ``notebook``); the other tests replace the
+kernel by :func:`fake_execute`, which writes outputs like a notebook would.
 """
 
 import json
@@ -143,15 +144,22 @@ def test_rerun_is_byte_identical(first_run):
 # --------------------------------------------------------------------------- failures
 
 
+def _old_reports(out):
+    """A previous run's out_dir: old outputs of nb_ok_a and nb_fail, copies, summary."""
+    for rel in [*A_OUTPUTS, "data/fx_a_extra.txt", "tables/fx_fail.csv"]:
+        (out / rel).parent.mkdir(parents=True, exist_ok=True)
+        (out / rel).write_bytes(b"old " + rel.encode() + b"\n")
+    (out / "notebooks").mkdir()
+    (out / "notebooks" / "nb_ok_a.ipynb").write_text('{"old": "a"}\n')
+    (out / "notebooks" / "nb_fail.ipynb").write_text('{"old": true}\n')
+    (out / "README.md").write_text("old summary\n")
+    return _files(out)
+
+
 @pytest.mark.notebook
 def test_failing_notebook_leaves_previous_files_and_summary(tmp_path):
     out = tmp_path / "reports"
-    (out / "tables").mkdir(parents=True)
-    (out / "notebooks").mkdir()
-    (out / "tables" / "fx_fail.csv").write_text("old\n")
-    (out / "notebooks" / "nb_fail.ipynb").write_text('{"old": true}\n')
-    (out / "README.md").write_text("old summary\n")
-    before = _files(out)
+    before = _old_reports(out)
     failing_copy = tmp_path / "copy" / "nb_fail.ipynb"
     failing_copy.parent.mkdir()
     shutil.copy(FIXTURES / "nb_fail.ipynb", failing_copy)
@@ -165,12 +173,11 @@ def test_failing_notebook_leaves_previous_files_and_summary(tmp_path):
     assert "ZeroDivisionError: division by zero" in err.text
     assert "value = 1 / (params.n - 1)" in err.text
     assert "README.md not updated" in err.text
-    assert "[2/2] nb_fail ... FAILED" in log.text
-    after = _files(out)
-    for rel in ("tables/fx_fail.csv", "notebooks/nb_fail.ipynb", "README.md"):
-        assert after[rel] == before[rel], rel
-    # policy: the notebook that completed before the failure stays committed
-    assert "tables/fx_a.csv" in after and "notebooks/nb_ok_a.ipynb" in after
+    assert "nothing was written to" in err.text and "1 notebook(s) that completed" in err.text
+    assert "[1/2] nb_ok_a ... ok" in log.text and "[2/2] nb_fail ... FAILED" in log.text
+    # all or nothing: the succeeding notebook's previous outputs are untouched too
+    assert _files(out) == before
+    assert not (out / rp.COMMIT_MARKER).exists()
     assert not _staging_dirs(out)
 
 
@@ -203,6 +210,305 @@ def test_interrupt_and_dead_kernel(tmp_path, monkeypatch, exception, message):
     assert message in err.text
     assert _files(out) == {}
     assert not _staging_dirs(out)
+
+
+# --------------------------------------------------------------------------- all or nothing
+# (no kernels: fake_execute writes what the fixture notebooks write)
+
+
+def fake_execute(behaviour):
+    """A stand-in for ``_execute_notebook``; ``behaviour[spec-file stem]`` says what to do."""
+    import nbformat
+
+    def execute(source, executed, parameters, repo):
+        out = Path(parameters["out_dir"])
+        action = behaviour.get(Path(source).stem, "ok")
+        if action in ("ok", "delete_a_table"):
+            name = Path(source).stem
+            for rel in {"nb_ok_a": [*A_OUTPUTS, "data/fx_a_extra.txt"],
+                        "nb_ok_b": ["tables/fx_b.csv", "figures/fx_b.png"]}[name]:
+                (out / rel).parent.mkdir(parents=True, exist_ok=True)
+                (out / rel).write_text(f"new {rel}\n")
+            if action == "delete_a_table":
+                (out / "tables" / "fx_a.csv").unlink()
+            nbformat.write(nbformat.v4.new_notebook(), str(executed))
+            return
+        (out / "tables" / "partial.csv").write_text("half\n")
+        if action == "interrupt":
+            raise KeyboardInterrupt
+        if action == "dead":
+            from nbclient.exceptions import DeadKernelError
+
+            raise DeadKernelError("kernel died")
+        if action == "cell_error":
+            from papermill.exceptions import PapermillExecutionError
+
+            raise PapermillExecutionError(3, 1, "x = 1 / 0", "ZeroDivisionError",
+                                          "division by zero", [])
+        if action == "no_output":
+            nbformat.write(nbformat.v4.new_notebook(), str(executed))
+            return
+        raise AssertionError(action)
+
+    return execute
+
+
+def _old_ab(out):
+    """A previous successful run's out_dir for [NB_A, NB_B] (old bytes everywhere)."""
+    for rel in [*A_OUTPUTS, "tables/fx_b.csv", "figures/fx_b.png", "notebooks/nb_ok_a.ipynb",
+                "notebooks/nb_ok_b.ipynb", "README.md", "tables/unrelated.csv"]:
+        (out / rel).parent.mkdir(parents=True, exist_ok=True)
+        (out / rel).write_bytes(b"old " + rel.encode() + b"\n")
+    return _files(out)
+
+
+@pytest.mark.parametrize(
+    "action, message",
+    [
+        ("cell_error", "notebook nb_ok_b failed in cell"),
+        ("interrupt", "notebook nb_ok_b: interrupted"),
+        ("dead", "notebook nb_ok_b: the kernel died"),
+        ("no_output", "notebook nb_ok_b did not write its expected outputs: tables/fx_b.csv (not "
+                      "written by this run; only the previous run's copy exists), figures/fx_b.png"),
+    ],
+)
+def test_failure_after_a_success_leaves_out_dir_byte_identical(tmp_path, monkeypatch, action,
+                                                                message):
+    monkeypatch.setattr(rp, "_execute_notebook", fake_execute({"nb_ok_b": action}))
+    out = tmp_path / "reports"
+    before = _old_ab(out)
+    mtimes = {p: p.stat().st_mtime_ns for p in out.rglob("*")}
+    log, err = Capture(), Capture()
+    assert reproduce(out, notebooks=[NB_A, NB_B], log=log, error_log=err) == 1
+    assert message in err.text
+    assert "stopped at nb_ok_b; nothing was written to" in err.text
+    assert "[1/2] nb_ok_a ... ok" in log.text and "[2/2] nb_ok_b ... FAILED" in log.text
+    assert _files(out) == before  # including nb_ok_a's previous outputs and executed copy
+    assert {p: p.stat().st_mtime_ns for p in out.rglob("*")} == mtimes
+    assert not _staging_dirs(out)
+
+
+def test_failure_does_not_create_out_dir(tmp_path, monkeypatch):
+    monkeypatch.setattr(rp, "_execute_notebook", fake_execute({"nb_ok_a": "interrupt"}))
+    out = tmp_path / "new" / "reports"
+    assert reproduce(out, notebooks=[NB_A], log=Capture(), error_log=Capture()) == 1
+    assert not out.exists() and not _staging_dirs(out)
+
+
+def test_interrupt_outside_the_kernel_is_a_clean_failure(tmp_path, monkeypatch):
+    def interrupt(*args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(rp, "_execute_notebook", fake_execute({}))
+    monkeypatch.setattr(rp, "normalise_executed_file", interrupt)
+    out = tmp_path / "reports"
+    before = _old_ab(out)
+    err = Capture()
+    assert reproduce(out, notebooks=[NB_A, NB_B], log=Capture(), error_log=err) == 1
+    assert "interrupted; nothing was written to" in err.text
+    assert _files(out) == before and not _staging_dirs(out)
+
+
+def test_expected_output_removed_by_a_later_notebook_fails(tmp_path, monkeypatch):
+    monkeypatch.setattr(rp, "_execute_notebook", fake_execute({"nb_ok_b": "delete_a_table"}))
+    out = tmp_path / "reports"
+    before = _old_ab(out)
+    err = Capture()
+    b_spec = NotebookSpec("nb_ok_b", NB_B.path, "fixture_b", {}, ["tables/fx_b.csv"])
+    assert reproduce(out, notebooks=[NB_A, b_spec], log=Capture(), error_log=err) == 1
+    assert "nb_ok_a: tables/fx_a.csv (missing)" in err.text
+    assert _files(out) == before
+
+
+def test_success_commits_outputs_then_copies_then_summary_and_removes_marker(tmp_path, monkeypatch):
+    monkeypatch.setattr(rp, "_execute_notebook", fake_execute({}))
+    moves = []
+    real_replace = os.replace
+
+    def recording_replace(src, dst):
+        moves.append((Path(dst).relative_to(out).as_posix(), (out / rp.COMMIT_MARKER).exists()))
+        real_replace(src, dst)
+
+    monkeypatch.setattr(rp.os, "replace", recording_replace)
+    out = tmp_path / "reports"
+    _old_ab(out)
+    log = Capture()
+    assert reproduce(out, notebooks=[NB_A, NB_B], log=log, error_log=Capture()) == 0
+    targets = [t for t, _ in moves if not t.startswith(".")]
+    assert all(marker for t, marker in moves if not t.startswith(".")), moves
+    a_files = {*A_OUTPUTS, "data/fx_a_extra.txt"}
+    assert set(targets[:5]) == a_files  # nb_ok_a's outputs first, then nb_ok_b's
+    assert set(targets[5:7]) == {"tables/fx_b.csv", "figures/fx_b.png"}
+    assert targets[7:] == ["notebooks/nb_ok_a.ipynb", "notebooks/nb_ok_b.ipynb", "README.md"]
+    assert not (out / rp.COMMIT_MARKER).exists()
+    assert (out / "tables" / "fx_a.csv").read_text() == "new tables/fx_a.csv\n"
+    assert (out / "tables" / "unrelated.csv").read_bytes() == b"old tables/unrelated.csv\n"
+    assert "Warning" not in (out / "README.md").read_text()
+    assert "committed 7 output file(s) and 2 executed notebook(s)" in log.text
+
+
+def test_interrupted_commit_leaves_marker_next_run_warns_and_repairs(tmp_path, monkeypatch):
+    monkeypatch.setattr(rp, "_execute_notebook", fake_execute({}))
+    out = tmp_path / "reports"
+    _old_ab(out)
+    real_replace = os.replace
+    calls = []
+
+    def replace_then_interrupt(src, dst):
+        calls.append(dst)
+        if len(calls) == 3:  # the marker is written directly (exclusive); 3rd output move
+            raise KeyboardInterrupt
+        real_replace(src, dst)
+
+    monkeypatch.setattr(rp.os, "replace", replace_then_interrupt)
+    err = Capture()
+    assert reproduce(out, notebooks=[NB_A, NB_B], log=Capture(), error_log=err) == 1
+    assert "was interrupted after 2 of 9 file(s)" in err.text
+    assert "may now mix two runs" in err.text
+    assert rp.read_commit_marker(out) == ["nb_ok_a", "nb_ok_b"]
+    assert (out / "README.md").read_bytes() == b"old README.md\n"  # not rewritten
+    assert not _staging_dirs(out)
+
+    # write_summary (e.g. run by hand) warns while the marker exists
+    summary = write_summary(out, [NB_A, NB_B], repo=tmp_path).read_text()
+    assert "may be inconsistent" in summary and "`nb_ok_a`, `nb_ok_b`" in summary
+
+    # a run of only one of them: warns at start, keeps the marker for the other one
+    monkeypatch.setattr(rp.os, "replace", real_replace)
+    err = Capture()
+    assert reproduce(out, notebooks=[NB_A, NB_B], only="nb_ok_a", log=Capture(), error_log=err) == 0
+    assert "a previous run was interrupted while committing" in err.lines[0]
+    assert "nb_ok_a, nb_ok_b there may mix two runs" in err.lines[0]
+    assert rp.read_commit_marker(out) == ["nb_ok_b"]
+    summary = (out / "README.md").read_text()
+    assert "may be inconsistent" in summary and "`nb_ok_b`" in summary and "`nb_ok_a`" not in summary
+    assert "nb_ok_b in" in err.text and "kept until they are regenerated" in err.text
+
+    # a run covering the rest removes the marker and the warning
+    err = Capture()
+    assert reproduce(out, notebooks=[NB_A, NB_B], log=Capture(), error_log=err) == 0
+    assert "interrupted while committing" in err.lines[0]
+    assert not (out / rp.COMMIT_MARKER).exists()
+    assert "may be inconsistent" not in (out / "README.md").read_text()
+    assert (out / "tables" / "fx_b.csv").read_text() == "new tables/fx_b.csv\n"
+
+
+def test_unreadable_marker_counts_as_all_notebooks(tmp_path):
+    out = tmp_path / "reports"
+    out.mkdir()
+    (out / rp.COMMIT_MARKER).write_text("garbage")
+    assert rp.read_commit_marker(out, [NB_A, NB_B]) == ["nb_ok_a", "nb_ok_b"]
+    assert rp.read_commit_marker(tmp_path) is None
+
+
+def test_marker_appearing_during_the_run_aborts_before_moving(tmp_path, monkeypatch):
+    out = tmp_path / "reports"
+    before = _old_ab(out)
+    inner = fake_execute({})
+
+    def execute_and_start_a_concurrent_commit(source, executed, parameters, repo):
+        inner(source, executed, parameters, repo)
+        (out / rp.COMMIT_MARKER).write_text('{"notebooks": ["nb_ok_a"]}')
+
+    monkeypatch.setattr(rp, "_execute_notebook", execute_and_start_a_concurrent_commit)
+    err = Capture()
+    assert reproduce(out, notebooks=[NB_A], log=Capture(), error_log=err) == 1
+    assert "appeared or changed while this run was in progress" in err.text
+    after = _files(out)
+    assert after.pop(rp.COMMIT_MARKER) == b'{"notebooks": ["nb_ok_a"]}'
+    assert after == before
+
+
+def test_out_dir_changed_during_the_run_aborts_before_moving(tmp_path, monkeypatch):
+    out = tmp_path / "reports"
+    _old_ab(out)
+    inner = fake_execute({})
+
+    def execute_and_edit_out_dir(source, executed, parameters, repo):
+        inner(source, executed, parameters, repo)
+        (out / "tables" / "fx_b.csv").write_text("edited by hand meanwhile\n")
+
+    monkeypatch.setattr(rp, "_execute_notebook", execute_and_edit_out_dir)
+    err = Capture()
+    assert reproduce(out, notebooks=[NB_A], log=Capture(), error_log=err) == 1
+    assert "changed while this run was in progress (tables/fx_b.csv)" in err.text
+    assert (out / "tables" / "fx_a.csv").read_bytes() == b"old tables/fx_a.csv\n"
+    assert not (out / rp.COMMIT_MARKER).exists()
+
+
+def test_obstacles_are_found_before_anything_is_moved(tmp_path, monkeypatch):
+    monkeypatch.setattr(rp, "_execute_notebook", fake_execute({}))
+    out = tmp_path / "reports"
+    (out / "figures" / "fx_a.png").mkdir(parents=True)  # a directory where a file goes
+    (out / "tables").mkdir()
+    (out / "tables" / "fx_a.csv").write_text("old\n")
+    before = _files(out)
+    err = Capture()
+    assert reproduce(out, notebooks=[NB_A], log=Capture(), error_log=err) == 1
+    assert "figures/fx_a.png is a directory" in err.text
+    assert "nothing was moved" in err.text
+    assert _files(out) == before and not (out / rp.COMMIT_MARKER).exists()
+    (tmp_path / "x" / "data").mkdir(parents=True)
+    (tmp_path / "x" / "data" / "sub").write_text("a file where a folder goes\n")
+    assert rp._commit_obstacles(tmp_path / "x", ["data/sub/a.npz", "data/b.npz"]) == [
+        "data/sub is not a directory"]
+
+
+def test_move_across_filesystems_copies_then_replaces(tmp_path, monkeypatch):
+    import errno
+
+    real_replace = os.replace
+    source, target = tmp_path / "staging.csv", tmp_path / "out" / "x.csv"
+    target.parent.mkdir()
+    source.write_text("new\n")
+    target.write_text("old\n")
+
+    def no_cross_device(src, dst):
+        if Path(src) == source:
+            raise OSError(errno.EXDEV, "Invalid cross-device link")
+        real_replace(src, dst)
+
+    monkeypatch.setattr(rp.os, "replace", no_cross_device)
+    rp._move(source, target)
+    assert target.read_text() == "new\n"
+    assert sorted(p.name for p in target.parent.iterdir()) == ["x.csv"]
+
+
+def test_commit_os_error_is_reported_with_the_marker_left(tmp_path, monkeypatch):
+    monkeypatch.setattr(rp, "_execute_notebook", fake_execute({}))
+    real_replace = os.replace
+
+    def full_disk(src, dst):
+        if Path(dst).name == "fx_a.svg":
+            raise OSError(28, "No space left on device")
+        real_replace(src, dst)
+
+    monkeypatch.setattr(rp.os, "replace", full_disk)
+    out = tmp_path / "reports"
+    _old_ab(out)
+    err = Capture()
+    assert reproduce(out, notebooks=[NB_A], log=Capture(), error_log=err) == 1
+    assert "No space left on device" in err.text and rp.COMMIT_MARKER in err.text
+    assert rp.read_commit_marker(out) == ["nb_ok_a"]
+
+
+def test_seeding_skips_runner_files(tmp_path, monkeypatch):
+    seen = {}
+
+    def execute(source, executed, parameters, repo):
+        staging = Path(parameters["out_dir"])
+        seen["files"] = sorted(p.relative_to(staging).as_posix() for p in staging.rglob("*")
+                               if p.is_file())
+        fake_execute({})(source, executed, parameters, repo)
+
+    monkeypatch.setattr(rp, "_execute_notebook", execute)
+    out = tmp_path / "reports"
+    _old_ab(out)
+    (out / ".README-abc.md").write_text("left over")
+    assert reproduce(out, notebooks=[NB_A], log=Capture(), error_log=Capture()) == 0
+    assert "README.md" not in seen["files"] and ".README-abc.md" not in seen["files"]
+    assert not any(f.startswith("notebooks/") for f in seen["files"])
+    assert "tables/unrelated.csv" in seen["files"]
 
 
 # --------------------------------------------------------------------------- bad input
@@ -324,6 +630,16 @@ def test_write_summary_is_deterministic_and_hashes_parameter_files(tmp_path):
     assert text.index("### nb_ok_a") < text.index("### Other figures")
     assert text.index("**alpha**") < text.index("**zeta**")
     assert "[pdf](figures/alpha.pdf)" in text and "| nb_ok_a | fixture A | not run |" in text
+
+
+def test_main_handles_sigterm_like_ctrl_c_and_restores_the_handler(tmp_path, no_execution):
+    import signal
+
+    before = signal.getsignal(signal.SIGTERM)
+    assert rp.main(["--only", "nosuch", "--out", str(tmp_path / "r")]) == 2
+    assert signal.getsignal(signal.SIGTERM) is before
+    with pytest.raises(KeyboardInterrupt):
+        rp._interrupt_on_sigterm(signal.SIGTERM, None)
 
 
 def test_kernel_environment_puts_repo_first(tmp_path):
