@@ -23,7 +23,7 @@ from .scenario import VehicleILC, build_vehicle_ilc
 __all__ = [
     "CHECKPOINTS", "adaptive_from_scenario", "convergence_summary", "long_error_table",
     "qd_w_equivalence", "multiplicative_uncertainty", "perturb_matrices",
-    "uncertainty_draws", "random_delta", "problem_with_true_plant", "proposition1_check",
+    "uncertainty_draws", "random_delta", "delta_generator", "problem_with_true_plant", "proposition1_check",
     "UncertainDraw",
 ]
 
@@ -160,6 +160,19 @@ def uncertainty_draws(vehicle, variant: str, scenario, nominal: VehicleILC, spre
         delta = multiplicative_uncertainty(true.H, nominal.H)
         draws.append(UncertainDraw(i, float(np.linalg.norm(delta, 2)), true.problem, mats))
     return draws
+
+
+RANDOM_DELTA_CASES = ("random Delta 0.2", "random Delta 1.2")
+
+
+def delta_generator(seed: int, variant: str, case: str) -> tuple[np.random.Generator, str]:
+    """A generator of its own for each (variant, random-Delta case), and its key as text.
+
+    Keyed by [seed, 1, variant index, case index], so a run of one variant or one case draws
+    the same Delta as the full run; the key is recorded in the output tables.
+    """
+    key = [int(seed), 1, ("paper", "consistent").index(variant), RANDOM_DELTA_CASES.index(case)]
+    return np.random.default_rng(key), "-".join(map(str, key))
 
 
 def random_delta(N: int, norm: float, rng: np.random.Generator) -> np.ndarray:

@@ -17,3 +17,13 @@ def root():
 def vehicle():
     from supercav.params import load_vehicle
     return load_vehicle(VEHICLE_FILE)
+
+
+# Hypothesis: the same examples on every run (CI is deterministic), no example database.
+try:
+    from hypothesis import settings
+
+    settings.register_profile("deterministic", derandomize=True, database=None, deadline=None)
+    settings.load_profile("deterministic")
+except ImportError:  # pragma: no cover - hypothesis is in the requirements
+    pass
