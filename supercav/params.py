@@ -194,17 +194,19 @@ def _validate_section(raw: Any, fields: tuple[Field, ...], where: str) -> dict[s
     return out
 
 
-def _validate_file(path: Path, sections: dict[str, tuple[Field, ...]]) -> dict[str, dict]:
-    raw = _read_toml(path)
+def _validate_sections(raw: Any, sections: dict[str, tuple[Field, ...]], where: str) -> dict[str, dict]:
+    """Validate a whole document: exactly the given sections, each against its fields."""
+    if not isinstance(raw, dict):
+        raise ParameterError(f"{where}: expected a TOML document")
     unknown = sorted(set(raw) - set(sections))
     if unknown:
-        raise ParameterError(f"{path}: unknown section [{unknown[0]}]; expected sections: "
+        raise ParameterError(f"{where}: unknown section [{unknown[0]}]; expected sections: "
                              + ", ".join(f"[{s}]" for s in sections))
     out = {}
     for name, fields in sections.items():
         if name not in raw:
-            raise ParameterError(f"{path}: missing section [{name}]")
-        out[name] = _validate_section(raw[name], fields, f"{path} [{name}]")
+            raise ParameterError(f"{where}: missing section [{name}]")
+        out[name] = _validate_section(raw[name], fields, f"{where} [{name}]")
     return out
 
 
@@ -288,16 +290,8 @@ class VehicleParams:
 
 def vehicle_from_dict(raw: dict, where: str = "<dict>") -> VehicleParams:
     """Build validated :class:`VehicleParams` from a parsed TOML mapping."""
-    if not isinstance(raw, dict):
-        raise ParameterError(f"{where}: expected a TOML document")
-    unknown = sorted(set(raw) - {"meta", "vehicle"})
-    if unknown:
-        raise ParameterError(f"{where}: unknown section [{unknown[0]}]; expected [meta], [vehicle]")
-    for s in ("meta", "vehicle"):
-        if s not in raw:
-            raise ParameterError(f"{where}: missing section [{s}]")
-    meta = _validate_section(raw["meta"], META_FIELDS, f"{where} [meta]")
-    veh = _validate_section(raw["vehicle"], VEHICLE_FIELDS, f"{where} [vehicle]")
+    sections = _validate_sections(raw, {"meta": META_FIELDS, "vehicle": VEHICLE_FIELDS}, where)
+    meta, veh = sections["meta"], sections["vehicle"]
     if veh["cavitator_radius"] >= veh["vehicle_radius"]:
         raise ParameterError(f"{where} [vehicle].cavitator_radius: expected a value smaller than "
                              f"vehicle_radius ({veh['vehicle_radius']}), got {veh['cavitator_radius']}")
@@ -420,15 +414,7 @@ class ScenarioParams:
 
 def scenario_from_dict(raw: dict, where: str = "<dict>") -> ScenarioParams:
     """Build validated :class:`ScenarioParams` from a parsed TOML mapping."""
-    unknown = sorted(set(raw) - set(SCENARIO_SECTIONS))
-    if unknown:
-        raise ParameterError(f"{where}: unknown section [{unknown[0]}]; expected sections: "
-                             + ", ".join(f"[{s}]" for s in SCENARIO_SECTIONS))
-    out = {}
-    for name, fields in SCENARIO_SECTIONS.items():
-        if name not in raw:
-            raise ParameterError(f"{where}: missing section [{name}]")
-        out[name] = _validate_section(raw[name], fields, f"{where} [{name}]")
+    out = _validate_sections(raw, SCENARIO_SECTIONS, where)
     s = out["sampling"]
     if s["horizon"] < 5 * s["dt"]:
         raise ParameterError(f"{where} [sampling].horizon: expected at least 5 samples "
