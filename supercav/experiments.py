@@ -35,8 +35,11 @@ def adaptive_from_scenario(setup: VehicleILC, ilc: dict, qd_scale: float = 1.0, 
     """The adaptive-compensation POILC configured from a scenario's [ilc] section.
 
     mu = ``mu_fraction`` times the bound of eq. (56) for this plant; Q_d = qd * qd_scale * I.
+    ``implementation`` (keyword) defaults to "auto": the exact fast path of
+    :mod:`supercav.fast`, equal to the literal path to rounding (tests/test_fast.py).
     """
     mu = ilc["mu_fraction"] * gi_lyapunov_bound(setup.H.dense())
+    kwargs.setdefault("implementation", "auto")  # exact fast path; "literal" forces the dense GI step
     return AdaptivePOILC(w=ilc["w"] if w is None else w, Qd=ilc["qd"], Qd_scale=qd_scale, mu=mu,
                          P0=ilc["p0"], name=kwargs.pop("name", f"adaptive POILC (Qd x {qd_scale:g})"),
                          **kwargs)
@@ -78,16 +81,18 @@ def long_error_table(results: list[tuple[dict, TrialResult]]) -> pd.DataFrame:
     return pd.concat(frames, ignore_index=True)
 
 
-def qd_w_equivalence(setup: VehicleILC, ilc: dict, c: float, n_trials: int) -> dict:
+def qd_w_equivalence(setup: VehicleILC, ilc: dict, c: float, n_trials: int,
+                     implementation: str = "auto") -> dict:
     """Check that Q_d -> c Q_d acts like w -> w / c^2 (notes §4).
 
     With P_0 = 0 the GI iterates scale exactly, P_j(c Q_d) = c P_j(Q_d), so
     alpha_j(c) c P_j = alpha_j(w / c^2) P_j and both runs give the same errors to rounding.
     Returns the largest relative difference of ||e_j|| between the two runs.
     """
-    a = run_trials(adaptive_from_scenario(setup, ilc, qd_scale=c), setup.problem, n_trials)
-    b = run_trials(adaptive_from_scenario(setup, ilc, qd_scale=1.0, w=ilc["w"] / c ** 2),
+    a = run_trials(adaptive_from_scenario(setup, ilc, qd_scale=c, implementation=implementation),
                    setup.problem, n_trials)
+    b = run_trials(adaptive_from_scenario(setup, ilc, qd_scale=1.0, w=ilc["w"] / c ** 2,
+                                          implementation=implementation), setup.problem, n_trials)
     rel = np.abs(a.error_norms - b.error_norms) / np.maximum(b.error_norms, 1e-300)
     return {"c": c, "w": ilc["w"], "w_over_c2": ilc["w"] / c ** 2, "p0": ilc["p0"],
             "max_rel_diff": float(rel.max()), "final_norm_qd_scaled": float(a.error_norms[-1]),

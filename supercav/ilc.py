@@ -30,6 +30,7 @@ from .gi import (
     gi_lyapunov_solve,
     DEFAULT_MU_FRACTION,
 )
+from . import fast as _fast
 from .lifted import ILCProblem, LiftedPlant
 
 __all__ = [
@@ -177,7 +178,7 @@ def _poilc_gain(e: np.ndarray, Ge: np.ndarray, w: float) -> tuple[float, float]:
     eGe = float(e @ Ge)
     denom = w + float(Ge @ Ge)
     alpha = eGe / denom  # eq. (44) / (50)
-    cost = float(e @ e) - eGe**2 / denom  # eq. (47) / (51)
+    cost = float(e @ e) - eGe * (eGe / denom)  # eq. (47) / (51); no ** (OverflowError)
     return alpha, cost
 
 
@@ -194,6 +195,11 @@ class ClassicalPOILC(ILCAlgorithm):
     w : float
         Gain penalty ``w > 0`` of eq. (43).
     name : str, optional
+    implementation : {"auto", "literal", "fast"}, optional
+        How ``H e`` is computed (:func:`supercav.fast.classical_operator`): ``"auto"``
+        (default) ``model.matvec`` (dense below ``STRUCTURED_THRESHOLD``, FFT above);
+        ``"literal"`` the dense product; ``"fast"`` the FFT Toeplitz product for Toeplitz
+        models (dense fallback for time-varying ones).
 
     Examples
     --------
@@ -205,13 +211,17 @@ class ClassicalPOILC(ILCAlgorithm):
     (array([0.66666667, 0.66666667]), 0.6666666666666666)
     """
 
-    def __init__(self, w: float, name: str = "POILC"):
+    def __init__(self, w: float, name: str = "POILC", implementation: str = "auto"):
         super().__init__()
         self.w = _positive(w, "w")
         self.name = name
+        self.implementation = _fast.check_implementation(implementation, _fast.CLASSICAL_IMPLEMENTATIONS)
+
+    def _reset(self, model):
+        self._He = _fast.classical_operator(model, self.implementation)
 
     def _update(self, u, e):
-        He = self.model.matvec(e)
+        He = self._He(e)
         alpha, cost = _poilc_gain(e, He, self.w)
         ee = float(e @ e)
         info = {
@@ -261,6 +271,15 @@ class AdaptivePOILC(ILCAlgorithm):
     symmetry_tol : float, optional
         Relative tolerance of the symmetry check of ``Qd``.
     name : str, optional
+    implementation : {"literal", "auto", "fast", "svd", "toeplitz"}, optional
+        ``"literal"`` (default): the dense GI step above, the reference.  The others use
+        the exact fast paths of :mod:`supercav.fast` for ``lyapunov="gi_step"`` (same
+        iterates up to rounding): ``"svd"`` (``P = V X U^T`` in the SVD basis of H, any
+        model / Qd / P0), ``"toeplitz"`` (FFT products, Toeplitz model, ``Qd = q I``,
+        ``P0 = 0``), ``"fast"`` (the better applicable one), ``"auto"`` (``"fast"`` for
+        ``gi_step``, else literal).  On a fast path ``P`` is None (see
+        ``fast_state.dense_P()``) and ``Qd`` stays the scalar ``q`` when given as a scalar;
+        set ``track_residual = False`` to skip the residual on the Toeplitz path.
 
     Examples
     --------
@@ -288,9 +307,13 @@ class AdaptivePOILC(ILCAlgorithm):
         gi_max_iter: int = 10_000,
         symmetry_tol: float = 1e-10,
         name: str | None = None,
+        implementation: str = "literal",
     ):
         super().__init__()
         self.w = _positive(w, "w")
+        self.implementation = _fast.check_implementation(implementation, _fast.ADAPTIVE_IMPLEMENTATIONS)
+        self.track_residual = True
+        self.fast_state = None
         if lyapunov not in self.LYAPUNOV_OPTIONS:
             raise ValueError(f"lyapunov must be one of {self.LYAPUNOV_OPTIONS}, got {lyapunov!r}")
         self.lyapunov = lyapunov
@@ -318,6 +341,9 @@ class AdaptivePOILC(ILCAlgorithm):
         self.mu_input = None if mu is None else _positive(mu, "mu")
         self.allow_unstable_mu = bool(allow_unstable_mu)
         self.gi_tol = _positive(gi_tol, "gi_tol")
+        if (isinstance(gi_max_iter, (bool, np.bool_))
+                or not isinstance(gi_max_iter, (int, np.integer)) or gi_max_iter < 0):
+            raise ValueError(f"gi_max_iter must be an integer >= 0, got {gi_max_iter!r}")
         self.gi_max_iter = int(gi_max_iter)
         self.symmetry_tol = _nonnegative(symmetry_tol, "symmetry_tol")
         self.name = name if name is not None else f"adaptive POILC ({lyapunov})"
@@ -326,6 +352,11 @@ class AdaptivePOILC(ILCAlgorithm):
         self.mu: float | None = None
         self.mu_bound: float | None = None
         self.gi_result = None
+        if self.implementation not in ("auto", "literal") and lyapunov != "gi_step":
+            raise ValueError(
+                f"implementation={implementation!r} has no fast path for lyapunov={lyapunov!r}; "
+                "use 'auto' or 'literal'"
+            )
 
     @staticmethod
     def _check_Qd(Qd: np.ndarray, symmetry_tol: float) -> None:
@@ -348,6 +379,11 @@ class AdaptivePOILC(ILCAlgorithm):
             )
 
     def _reset(self, model):
+        path = _fast.adaptive_path(self.implementation, self.lyapunov, model, self.Qd_input, self.P0)
+        if path is not None:  # exact fast path (supercav.fast)
+            self.fast_state = _fast.prepare_adaptive(self, model, path, self.track_residual)
+            return
+        self.fast_state = None
         H = model.dense()
         N = model.N
         if np.ndim(self.Qd_input) == 0:
@@ -405,16 +441,22 @@ class AdaptivePOILC(ILCAlgorithm):
         self._residual = float(np.linalg.norm(self._R, "fro"))
 
     def _update(self, u, e):
-        if self.lyapunov == "gi_step":
-            self._gi_advance()  # P_{j+1} from P_j
-        Pe = self.P @ e
-        HPe = self._HP @ e
+        if self.fast_state is not None:  # same step in other coordinates (supercav.fast)
+            self.fast_state.advance()
+            Pe, HPe = self.fast_state.apply(e)
+            residual = self.fast_state.residual
+        else:
+            if self.lyapunov == "gi_step":
+                self._gi_advance()  # P_{j+1} from P_j
+            Pe = self.P @ e
+            HPe = self._HP @ e
+            residual = self._residual
         alpha, cost = _poilc_gain(e, HPe, self.w)  # eqs. (50), (51)
         ee = float(e @ e)
         info = {
             "alpha": alpha,
             "cost_predicted": cost,
-            "lyapunov_residual": self._residual,
+            "lyapunov_residual": residual,
             "sym_rayleigh": 2.0 * float(e @ HPe) / ee if ee > 0 else np.nan,
         }
         return u + alpha * Pe, info  # eq. (48)
@@ -731,6 +773,11 @@ def run_trials(
     N = problem.N
     if model.N != N:
         raise ValueError(f"model has N = {model.N} but the true plant has N = {N}; they must match")
+    if model.l is not None and model.l != problem.l:
+        raise ValueError(
+            f"model has relative degree l = {model.l} but the problem has l = {problem.l}: "
+            "its errors would be aligned with other output samples"
+        )
     u = np.zeros(N) if u0 is None else np.array(u0, dtype=float)
     if u.shape != (N,):
         raise ValueError(f"u0 must have shape ({N},), got {u.shape}")
@@ -752,19 +799,29 @@ def run_trials(
             u, info = algorithm.update(u, e)
             e = problem.error(u)
             alpha = float(info.get("alpha", nan))
-            cost_actual = float(e @ e) + w * alpha**2 if w is not None else nan
+            cost_actual = float(e @ e) + w * alpha * alpha if w is not None else nan
             rows.append(_row(j, e, u, alpha, cost_actual, info, algorithm.name))
             us.append(u)
             es.append(e)
             norm = rows[-1]["error_norm"]
+            residual = rows[-1]["lyapunov_residual"]
+            if j == 1:
+                residual_1 = residual
+            what = None
             if not np.isfinite(norm) or norm > threshold:
-                what = "non-finite" if not np.isfinite(norm) else (
-                    f"{norm:.3g} > divergence_factor * ||e_0|| = {threshold:.3g}"
-                )
+                what = "error norm ||e_%d|| is %s" % (j, "non-finite" if not np.isfinite(norm) else (
+                    f"{norm:.3g} > divergence_factor * ||e_0|| = {threshold:.3g}"))
+            elif not np.all(np.isfinite(u)):
+                what = f"input u_{j} is non-finite"
+            elif "alpha" in info and not np.isfinite(alpha):
+                what = f"gain alpha_{j} is non-finite"
+            elif "lyapunov_residual" in info and np.isfinite(residual_1) and (
+                    not np.isfinite(residual) or residual > divergence_factor * max(residual_1, 1e-300)):
+                what = (f"Lyapunov residual ||H P + P^T H^T - Q_d||_F is {residual:.3g} "
+                        f"(> divergence_factor * its trial-1 value {residual_1:.3g}, or non-finite)")
+            if what is not None:
                 if stop_on_divergence:
-                    raise TrialDivergenceError(
-                        f"{algorithm.name}: trial {j} diverged, error norm ||e_{j}|| is {what}"
-                    )
+                    raise TrialDivergenceError(f"{algorithm.name}: trial {j} diverged, {what}")
                 diverged_at = j
                 break
 

@@ -35,6 +35,15 @@ def _nonneg_int_list(v):
     return None
 
 
+def _size_list(v):
+    if not v or not all(isinstance(x, int) and not isinstance(x, bool) and x >= 10 for x in v):
+        return "expected a non-empty list of integers >= 10"
+    return None
+
+
+IMPLEMENTATION_CHOICES = one_of("auto", "literal")
+
+
 def _nonempty_positive_list(v):
     if not v or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and x > 0 for x in v):
         return "expected a non-empty list of positive numbers"
@@ -72,6 +81,8 @@ SPECS: dict[str, list[ParamSpec]] = {
         ParamSpec("n_trials", int, 200, _positive_int, "ILC trials for the P0 comparison"),
     ],
     "04_case1": [
+        ParamSpec("implementation", str, "auto", IMPLEMENTATION_CHOICES,
+                  "adaptive POILC: exact fast path ('auto') or the literal dense GI step"),
         ParamSpec("scenario_file", str, "data/scenarios/default.toml", path_exists, "scenario TOML"),
         ParamSpec("variants", list, ["paper", "consistent"], _variant_list, "model variants to run"),
         ParamSpec("n_trials", int, 200, _positive_int, "ILC trials"),
@@ -80,11 +91,24 @@ SPECS: dict[str, list[ParamSpec]] = {
         ParamSpec("qd_equivalence_factors", list, [2.0, 3.0], _nonempty_positive_list, "c in Q_d -> c Q_d"),
     ],
     "05_case2": [
+        ParamSpec("implementation", str, "auto", IMPLEMENTATION_CHOICES,
+                  "adaptive POILC: exact fast path ('auto') or the literal dense GI step"),
         ParamSpec("scenario_file", str, "data/scenarios/default.toml", path_exists, "scenario TOML"),
         ParamSpec("variants", list, ["paper", "consistent"], _variant_list, "model variants to run"),
         ParamSpec("n_draws", int, 0, _nonneg_int, "random parameter draws (0: the scenario's)"),
         ParamSpec("n_trials_small", int, 0, _nonneg_int, "trials for ||Delta|| <= 0.2 (0: the scenario's)"),
         ParamSpec("n_trials_large", int, 0, _nonneg_int, "trials for ||Delta|| = 1.2 (0: the scenario's)"),
+    ],
+    "06_scaling": [
+        ParamSpec("scenario_file", str, "data/scenarios/default.toml", path_exists, "scenario TOML"),
+        ParamSpec("variant", str, "paper", VARIANT_CHOICES, "model variant"),
+        ParamSpec("sizes", list, [200, 400, 800, 1600], _size_list, "N of the timing sweep"),
+        ParamSpec("n_trials", int, 20, _positive_int, "ILC trials per timed run"),
+        ParamSpec("repeats", int, 3, _positive_int, "repeats of the timing sweep (median)"),
+        ParamSpec("dt_values", list, [0.02, 0.01, 0.005, 0.0025], _nonempty_positive_list,
+                  "sample times of the dt study (s)"),
+        ParamSpec("dt_horizon", float, 3.0, in_range(0.1, 60.0), "horizon of the dt study (s)"),
+        ParamSpec("dt_n_trials", int, 200, _positive_int, "ILC trials of the dt study"),
     ],
     "07_claims": [],
 }
@@ -136,6 +160,13 @@ NOTEBOOKS = [
                           "tables/case2_convergence.csv", "tables/case2_proposition1_trials.csv",
                           "tables/case2_proposition1_summary.csv"),
         description="Sections 3.3 and 4.2: uncertainty, Figures 6-7, Proposition 1 check"),
+    NotebookSpec(
+        name="06_scaling", path=Path("notebooks/06_scaling.ipynb"), spec_name="06_scaling",
+        quick_parameters={"sizes": [50, 100, 200], "n_trials": 5, "repeats": 1,
+                          "dt_values": [0.02, 0.01], "dt_n_trials": 30},
+        expected_outputs=("tables/scaling_cost.csv", "tables/scaling_dt_convergence.csv",
+                          "figures/06_cost_vs_N.png", "figures/06_convergence_vs_dt.png"),
+        description="Cost against N of the literal and fast ILC paths; convergence against dt"),
     NotebookSpec(
         name="07_claims", path=Path("notebooks/07_claims.ipynb"), spec_name="07_claims",
         quick_parameters={},

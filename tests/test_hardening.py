@@ -4,9 +4,7 @@ Only cases not already covered elsewhere (tests/test_ilc.py, test_gi.py, test_li
 test_params.py, test_nbparams.py, test_reproduce.py). Each test checks the exception type
 *and* that the message names what is wrong (the parameter, file and key, trial and quantity).
 
-Tests marked ``notebook`` start a kernel (about a second each). Gaps in modules this file may
-not fix (``supercav/ilc.py``, ``supercav/experiments.py``) are ``xfail(strict=True)``: they
-start failing (XPASS) once the module is fixed, and should then lose the marker.
+Tests marked ``notebook`` start a kernel (about a second each).
 """
 
 import json
@@ -337,8 +335,6 @@ def test_multiplicative_uncertainty_of_dense_or_near_singular_models():
         multiplicative_uncertainty(np.eye(2), np.diag([1.0, 1e-300]))  # today: Delta ~ 1e300
 
 
-@pytest.mark.xfail(strict=True, reason="supercav/ilc.py: run_trials checks the model's N against the "
-                   "true plant's but not its relative degree l (same N, different sample alignment)")
 def test_run_trials_model_with_another_relative_degree():
     true = ILCProblem(LiftedPlant.from_markov([0.0, 1.0, 0.5, 0.2], 2), np.ones(2), np.zeros(2), 1)
     model = LiftedPlant.from_markov([1.0, 0.5, 0.2], 2, l=0)
@@ -346,8 +342,6 @@ def test_run_trials_model_with_another_relative_degree():
         run_trials(ClassicalPOILC(1.0), true, 2, model=model)
 
 
-@pytest.mark.xfail(strict=True, reason="supercav/ilc.py: AdaptivePOILC does not validate gi_max_iter "
-                   "(2.5 is truncated to 2 silently, None raises a bare TypeError)")
 @pytest.mark.parametrize("value", [2.5, None, -1])
 def test_gi_max_iter_is_validated(value):
     with pytest.raises(ValueError, match="gi_max_iter must be an integer >= 0"):
@@ -401,19 +395,12 @@ def _unstable_adaptive(plant):
     return AdaptivePOILC(1e-3, mu=1.5 * gi_lyapunov_bound(plant.dense()), allow_unstable_mu=True)
 
 
-@pytest.mark.xfail(strict=True, raises=OverflowError,
-                   reason="supercav/ilc.py: GI divergence inside the trials (gi_step, "
-                   "allow_unstable_mu=True) ends in a bare OverflowError from _poilc_gain "
-                   "(eGe**2 on a Python float) instead of a TrialDivergenceError")
 def test_unstable_gi_step_inside_trials_raises_trial_divergence():
     plant = nmp_plant(20)
     with pytest.raises(TrialDivergenceError, match=r"trial \d+ diverged.*(lyapunov|alpha|non-finite)"):
         run_trials(_unstable_adaptive(plant), problem(plant), 3000)
 
 
-@pytest.mark.xfail(strict=True, raises=OverflowError,
-                   reason="supercav/ilc.py: same OverflowError with stop_on_divergence=False, so the "
-                   "divergence the caller asked to record is lost")
 def test_unstable_gi_step_inside_trials_is_recorded():
     plant = nmp_plant(20)
     res = run_trials(_unstable_adaptive(plant), problem(plant), 3000, stop_on_divergence=False)

@@ -18,7 +18,7 @@ from supercav.nbparams import load_registry
 pytestmark = pytest.mark.notebook
 
 # timing tables cannot be byte-identical between runs
-NONDETERMINISTIC = {"benchmarks.csv", "scaling_cost.csv"}
+NONDETERMINISTIC = {"benchmarks.csv", "benchmarks.md", "scaling_cost.csv", "06_cost_vs_N.png"}
 
 
 def _run(out: Path) -> int:

@@ -1,0 +1,87 @@
+"""Smoke tests of the benchmark suite (supercav.bench); no timing is asserted."""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from supercav import bench
+
+
+@pytest.fixture(scope="module")
+def quick_table(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench")
+    assert bench.main(["--quick", "--out", str(out)]) == 0
+    return out, pd.read_csv(out / "tables" / "benchmarks.csv")
+
+
+def test_quick_writes_all_columns_and_finite_ratios(quick_table):
+    out, df = quick_table
+    assert (out / "tables" / "benchmarks.md").exists()
+    for col in ["case", "N", "implementation", "seconds_median", "ratio_vs_reference",
+                "max_rel_diff", "peak_memory_mib"]:
+        assert col in df.columns
+    assert list(df.columns) == bench.COLUMNS
+    assert set(df["case"]) == {"markov", "response", "classical_poilc", "adaptive_poilc",
+                               "adaptive_poilc_p0_identity", "literal_overhead"}
+    assert set(df["N"]) == set(bench.QUICK_SIZES)
+    assert np.all(np.isfinite(df["ratio_vs_reference"])) and np.all(df["seconds_median"] > 0)
+    refs = df[df["implementation"] == df["reference"]]
+    np.testing.assert_allclose(refs["ratio_vs_reference"], 1.0)
+    timed_runs = df[df["case"] != "literal_overhead"]
+    assert np.all(np.isfinite(timed_runs["max_rel_diff"]))
+    assert np.all(timed_runs["peak_memory_mib"] > 0)
+
+
+def test_quick_fast_paths_agree(quick_table):
+    _, df = quick_table
+    ilc = df[df["case"].str.startswith(("adaptive", "classical"))]
+    assert ilc["max_rel_diff"].max() <= 1e-9
+    vec = df[df["case"].isin(["markov", "response"])]
+    assert vec["max_rel_diff"].max() <= 1e-9
+    impls = set(df.loc[df["case"] == "adaptive_poilc", "implementation"])
+    assert impls == {"literal", "svd", "toeplitz"}
+
+
+def test_cli_dispatches_to_bench(tmp_path):
+    from supercav.cli import main
+
+    assert main(["bench", "--quick", "--sizes", "20", "--trials", "3", "--no-memory",
+                 "--out", str(tmp_path)]) == 0
+    df = pd.read_csv(tmp_path / "tables" / "benchmarks.csv")
+    assert set(df["N"]) == {20} and df["peak_memory_mib"].isna().all()
+
+
+def test_bad_arguments_exit_2(tmp_path):
+    from supercav.cli import main
+
+    assert main(["bench", "--sizes", "a,b", "--out", str(tmp_path)]) == 2
+    assert main(["bench", "--trials", "0", "--out", str(tmp_path)]) == 2
+
+
+def test_probe_scaling_and_large_path(tmp_path):
+    """Literal runs above literal_max_n are probed and scaled; the large-N block runs."""
+    setup = bench.vehicle_setup(40)
+    rows = bench.bench_adaptive(setup, n_trials=12, repeats=1, memory=False, literal_max_n=30,
+                                probe_trials=2)
+    lit = next(r for r in rows if r["case"] == "adaptive_poilc" and r["implementation"] == "literal")
+    assert lit["trials"] == 2 and "scaled" in lit["note"]
+    large = bench.bench_large(n_trials=5, memory=False, ilc=None, literal_fit=(-20.0, 3.0), N=64,
+                              log=lambda m: None)
+    names = {r["implementation"] for r in large}
+    assert {"toeplitz", "toeplitz_no_residual", "literal_extrapolated_fit"} <= names
+    assert all(np.isfinite(r["seconds_median"]) for r in large)
+
+
+def test_fit_exponents():
+    N = np.array([100, 200, 400, 800])
+    df = pd.DataFrame({"method": "m", "implementation": "i", "N": N, "seconds": 3e-9 * N**2.5})
+    fit = bench.fit_exponents(df)
+    assert fit["exponent"].iloc[0] == pytest.approx(2.5)
+
+
+def test_dt_convergence_is_deterministic():
+    a = bench.dt_convergence([0.05, 0.025], horizon=1.0, n_trials=15)
+    b = bench.dt_convergence([0.05, 0.025], horizon=1.0, n_trials=15)
+    pd.testing.assert_frame_equal(a, b)
+    assert list(a["N"]) == [20, 40]
+    assert np.all(a["adaptive_final_ratio"] < 1)
