@@ -178,7 +178,7 @@ def _conv_below_one(tables, variant):
         raise _Missing("case2_convergence (||Delta|| < 1)")
     mono = float(t["monotone_fraction"].min())
     worst_final = float(t["final_ratio"].max())
-    ev = (f"{len(t)} runs with ||Delta|| <= {t['delta_norm'].max():.3g}: monotone on "
+    ev = (f"{len(t)} runs with ||Delta|| in [{t['delta_norm'].min():.3g}, {t['delta_norm'].max():.3g}]: monotone on "
           f"{100 * mono:.0f}% of trials (worst run), worst final ||e||/||e_0|| = {worst_final:.3g}")
     return ("holds" if mono == 1.0 and worst_final < 1 else "partly" if worst_final < 1 else "fails"), ev
 
@@ -231,7 +231,7 @@ CLAIMS = [
           "all seeded draws of 10% entry perturbations give ||Delta||_2 < 0.2",
           "figures/case2_delta_histogram.png", _delta_small),
     Claim("C9", "Convergence holds for ||Delta|| < 1", "Section 3.3 (Proposition 1); Section 4.2 (Figure 6)",
-          "every run with ||Delta|| < 1 decreases monotonically", "figures/fig6_uncertainty_small.png",
+          "every run with ||Delta|| < 1 decreases monotonically", "figures/case2_uncertainty_mid.png",
           _conv_below_one),
     Claim("C9b", "The bound of eq. (60) holds on every trial when ||Delta|| < 1", "Section 3.3, eq. (60)",
           "||e_(j+1)||^2 + w alpha^2 <= RHS of eq. (60) on every trial", "figures/fig6_uncertainty_small.png",

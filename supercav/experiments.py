@@ -167,7 +167,7 @@ def uncertainty_draws(vehicle, variant: str, scenario, nominal: VehicleILC, spre
     return draws
 
 
-RANDOM_DELTA_CASES = ("random Delta 0.2", "random Delta 1.2")
+RANDOM_DELTA_CASES = ("random Delta 0.2", "random Delta 1.2", "random Delta 0.5", "random Delta 0.9")
 
 
 def delta_generator(seed: int, variant: str, case: str) -> tuple[np.random.Generator, str]:
