@@ -9,8 +9,7 @@ from __future__ import annotations
 import matplotlib.pyplot as plt
 import numpy as np
 
-__all__ = ["pole_zero_map", "step_responses", "error_norms", "eigenvalue_plot",
-           "definiteness_map_plot", "tracking_plot", "block_diagram", "lqr_vs_ilc_plot"]
+__all__ = ["pole_zero_map", "step_responses", "error_norms", "definiteness_map_plot", "tracking_plot", "block_diagram", "lqr_vs_ilc_plot"]
 
 VARIANT_COLORS = {"paper": "tab:red", "consistent": "tab:blue"}
 CHANNEL_MARKERS = {"cavitator": "s", "fin": "o"}
@@ -69,22 +68,6 @@ def error_norms(series: list[dict], title: str, ylabel: str = "||e_j|| (rad/s)",
     ax.set_title(title)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3, which="both")
-    fig.tight_layout()
-    return fig
-
-
-def eigenvalue_plot(eigs: dict, title: str):
-    """Sorted eigenvalues of H + H^T per label (eigs[label] = array)."""
-    fig, ax = plt.subplots(figsize=(7, 4.2))
-    for label, ev in eigs.items():
-        ev = np.sort(ev)
-        ax.plot(np.arange(ev.size), ev, ".", ms=3, label=f"{label} ({int(np.sum(ev > 0))} positive)")
-    ax.axhline(0.0, color="k", lw=0.8)
-    ax.set_xlabel("index (sorted)")
-    ax.set_ylabel("eigenvalue of H + H^T")
-    ax.set_title(title)
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
     fig.tight_layout()
     return fig
 
