@@ -211,6 +211,9 @@ def build_vehicle_ilc(vehicle: VehicleParams, variant: str, scenario: ScenarioPa
                lq["q_pitch_rate"] if q_pitch_rate is None else q_pitch_rate,
                lq["r_fin"] if r_fin is None else r_fin)
     M = int(round(horizon / dt))
+    if not np.isclose(M * dt, horizon, rtol=1e-9, atol=0.0):
+        raise ValueError(f"horizon {horizon} s is not a whole number of samples of dt = {dt} s "
+                         f"({horizon / dt:.6g} samples)")
     if M < 4:
         raise ValueError(f"horizon {horizon} s with dt {dt} s gives {M} samples; need at least 4")
     t_full = np.arange(M + 1) * dt

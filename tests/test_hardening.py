@@ -495,3 +495,13 @@ def test_shipped_files_still_load():
     scenario = load_scenario(SCENARIO_FILE)
     load_vehicle(scenario.vehicle_path(ROOT))
     assert json.dumps(scenario.uncertainty)  # plain data
+
+
+def test_horizon_must_be_whole_number_of_samples():
+    from supercav.params import load_scenario, load_vehicle
+    from supercav.scenario import build_vehicle_ilc
+    root = Path(__file__).resolve().parents[1]
+    scenario = load_scenario(root / "data/scenarios/default.toml")
+    vehicle = load_vehicle(scenario.vehicle_path(root))
+    with pytest.raises(ValueError, match="not a whole number of samples"):
+        build_vehicle_ilc(vehicle, "paper", scenario, horizon=1.234)
