@@ -18,7 +18,7 @@ from typing import Callable
 import numpy as np
 import pandas as pd
 
-__all__ = ["Claim", "CLAIMS", "evaluate_claims", "claims_markdown"]
+__all__ = ["Claim", "CLAIMS", "evaluate_claims", "claims_markdown", "PAPER_ERRATA", "paper_errata_table"]
 
 VARIANTS = ("paper", "consistent")
 
@@ -294,3 +294,101 @@ def claims_markdown(df: pd.DataFrame) -> str:
         lines.append(f"| {r['claim_id']} | {r['claim']} | {r['where']} | **{r.get('verdict_paper', '')}** | "
                      f"**{r.get('verdict_consistent', '')}** | {ev} | [{Path(r['figure']).name}]({r['figure']}) |")
     return "\n".join(lines) + "\n"
+
+
+# --------------------------------------------------------------------------------------
+# errata of Sections 1, 3 and 4 (the model's errata are in tables/linearization_errata.csv)
+# --------------------------------------------------------------------------------------
+def _csv(tables_dir: Path, name: str) -> pd.DataFrame | None:
+    p = Path(tables_dir) / f"{name}.csv"
+    return pd.read_csv(p) if p.is_file() else None
+
+
+def _h_eigs_effect(td):
+    t = _csv(td, "case1_setup")
+    if t is None:
+        return "not evaluated (case1_setup missing)"
+    return "; ".join(f"{r.variant}: eig(H) = h_l = {r.h_l:.4g} (all equal), H+H^T {r.HHt_verdict}"
+                     for r in t.itertuples())
+
+
+def _eq60_effect(td):
+    t = _csv(td, "case2_proposition1_summary")
+    if t is None:
+        return "not evaluated (case2_proposition1_summary missing)"
+    t = t[t.delta_norm < 1]
+    return (f"eq. (60) held on {int(t.eq60_holds.sum())} of {int(t.trials.sum())} trials with ||Delta|| < 1, "
+            f"while ||e|| decreased on {int(t.monotone.sum())}")
+
+
+def _p0_effect(td):
+    t = _csv(td, "gi_p0_effect")
+    if t is None:
+        return "not evaluated (gi_p0_effect missing)"
+    parts = [f"P0 = {r['P0']}: ||e_end||/||e_0|| = {r['e_final/e_0']:.3g}" for _, r in t.iterrows()
+             if r["P0"] in ("zero", "identity")]
+    return "; ".join(parts) + f" after {int(t['trials'].iloc[0])} trials ({t['variant'].iloc[0]} model)"
+
+
+def _bound_effect(td):
+    t = _csv(td, "gi_exact_comparison")
+    if t is None:
+        return "not evaluated (gi_exact_comparison missing)"
+    rows = t[t["check"].astype(str).str.startswith("|(55) - (56)|")]
+    if rows.empty:
+        return "not evaluated (no bound row)"
+    r = rows.iloc[0]
+    return f"{r['check']}: {r['value']:.3g}"
+
+
+def _horizon_effect(td):
+    t = _csv(td, "ilc_definiteness_horizon")
+    if t is None:
+        return "not evaluated (ilc_definiteness_horizon missing)"
+    out = []
+    for v, sub in t.groupby("variant", sort=False):
+        ind = sub[sub.verdict == "indefinite"]
+        out.append(f"{v}: indefinite from {ind.horizon_s.min():g} s" if len(ind) else f"{v}: definite at every horizon tried")
+    return "; ".join(out)
+
+
+PAPER_ERRATA = [
+    ("P1", "eq. (1) vs eq. (52)", "G X + X^T G^T = -Q_d in eq. (1), H P + P^T H^T = Q_d in eq. (52)",
+     "one sign convention is needed; this repository uses eq. (52), so the paper's Q_d = -I is qd = -1",
+     lambda td: "none (convention); either sign gives a definite H P + P^T H^T"),
+    ("P2", "eqs. (44), (50)", "the gain uses e_k", "e_j (the error of the trial just run) is meant",
+     lambda td: "none (notation)"),
+    ("P3", "text after eq. (48)", "'by substituting new control law, i.e. (43)'", "the control law is eq. (48)",
+     lambda td: "none (cross-reference)"),
+    ("P4", "Section 4.1", "'some eigenvalues of matrix H were positive and some negative'",
+     "H is lower triangular with constant diagonal h_l: all its eigenvalues are h_l; only H + H^T can be indefinite",
+     _h_eigs_effect),
+    ("P5", "Section 3.3, eq. (58)", "e_{j+1} = H' e_j", "e_{j+1} = (I - alpha_{j+1} H' P_{j+1}) e_j with H' = (I + Delta) H",
+     lambda td: "none on the code; the bound (60) is checked with the corrected recursion"),
+    ("P6", "Section 3.3, eq. (60)", "J(alpha_{j+1}) < ||e_j||^2 - (1 - sigma^2) X/n - w sigma^2 X/n^2",
+     "the expansion of ||e - alpha (I + Delta) g||^2 has a cross term -2 alpha <e - alpha g, Delta g> that the bound drops; "
+     "it is not a valid inequality, though monotone decrease still held in every run", _eq60_effect),
+    ("P7", "Section 3.1-3.2", "P_0 (the first compensation matrix) is not given",
+     "it matters: P_0 = 0 makes the first update a gradient step; P_0 = I starts far from a solution of eq. (52)", _p0_effect),
+    ("P8", "eqs. (55)-(56)", "bound (56) stated for A = H, B = H^T", "confirmed: (55) reduces to (56) exactly",
+     _bound_effect),
+    ("P9", "Section 4.2", "a 'Figure 8' shows the divergent case", "there is no Figure 8; Figure 7 is meant",
+     lambda td: "none (text)"),
+    ("P10", "eq. (42)", "y_{j+1} = H u_{j+1}", "the output also has the trial-invariant free response d "
+     "(reference through the fin loop): e_j = r - d - H u_j; d cancels in the error recursion",
+     lambda td: "none on the recursion; d is in every table's e_0"),
+    ("P11", "Section 4", "the sample time, horizon, command, weights and P_0 are not given",
+     "chosen in data/scenarios/default.toml, each with its reason; definiteness of H + H^T depends on them",
+     _horizon_effect),
+    ("P12", "text after eq. (28)", "'coefficients of the linear state form of (17) are seen in (18-19)'",
+     "eqs. (24)-(28) are meant", lambda td: "none (cross-reference)"),
+]
+
+
+def paper_errata_table(tables_dir: str | Path) -> pd.DataFrame:
+    """Errata of the paper outside the linearisation, with their effect measured in this run."""
+    rows = []
+    for eid, where, printed, correct, effect in PAPER_ERRATA:
+        rows.append({"id": eid, "where": where, "printed": printed, "corrected": correct,
+                     "effect_in_this_run": effect(Path(tables_dir))})
+    return pd.DataFrame(rows)

@@ -171,7 +171,7 @@ NOTEBOOKS = [
     NotebookSpec(
         name="07_claims", path=Path("notebooks/07_claims.ipynb"), spec_name="07_claims",
         quick_parameters={},
-        expected_outputs=("tables/claims.csv", "summary_sections/07_claims.md"),
+        expected_outputs=("tables/claims.csv", "tables/paper_errata.csv", "summary_sections/07_claims.md"),
         description="Claims table: each claim of the paper, verdict per variant, with numbers"),
 ]
 

@@ -110,6 +110,9 @@ def test_notebook_07_claims(quick_run):
     assert verdicts <= {"holds", "fails", "partly", "not evaluated"}
     by = claims.set_index("claim_id")
     assert by.loc["C1", "verdict_paper"] == "holds" and by.loc["C1", "verdict_consistent"] == "fails"
+    errata = pd.read_csv(quick_run / "tables/paper_errata.csv").set_index("id")
+    assert "all equal" in errata.loc["P4", "effect_in_this_run"]
+    assert not errata["effect_in_this_run"].str.startswith("not evaluated").any()
 
 
 def _digests(root: Path) -> dict:
