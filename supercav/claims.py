@@ -171,11 +171,17 @@ def _delta_small(tables, variant):
     return ("holds" if f == 1.0 else "partly" if f >= 0.5 else "fails"), ev
 
 
-def _conv_below_one(tables, variant):
+def _runs_below_one(tables, variant) -> pd.DataFrame:
+    """The Case 2 runs of one variant with ||Delta|| < 1."""
     t = _rows(_table(tables, "case2_convergence"), variant=variant)
     t = t[t["delta_norm"].astype(float) < 1.0]
     if t.empty:
         raise _Missing("case2_convergence (||Delta|| < 1)")
+    return t
+
+
+def _conv_below_one(tables, variant):
+    t = _runs_below_one(tables, variant)
     mono = float(t["monotone_fraction"].min())
     worst_final = float(t["final_ratio"].max())
     ev = (f"{len(t)} runs with ||Delta|| in [{t['delta_norm'].min():.3g}, {t['delta_norm'].max():.3g}]: monotone on "
@@ -184,10 +190,7 @@ def _conv_below_one(tables, variant):
 
 
 def _eq60_bound(tables, variant):
-    t = _rows(_table(tables, "case2_convergence"), variant=variant)
-    t = t[t["delta_norm"].astype(float) < 1.0]
-    if t.empty:
-        raise _Missing("case2_convergence (||Delta|| < 1)")
+    t = _runs_below_one(tables, variant)
     frac = float(t["eq60_holds_fraction"].mean())
     ev = f"eq. (60) holds on {100 * frac:.0f}% of trials (mean over {len(t)} runs with ||Delta|| < 1)"
     return ("holds" if frac == 1.0 else "partly" if frac > 0 else "fails"), ev

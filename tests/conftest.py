@@ -8,6 +8,20 @@ ROOT = Path(__file__).resolve().parents[1]
 VEHICLE_FILE = ROOT / "data" / "vehicles" / "dzielski_kurdila.toml"
 
 
+class Capture:
+    """Collects log lines (a ``log=`` callable for supercav.reproduce)."""
+
+    def __init__(self):
+        self.lines = []
+
+    def __call__(self, line):
+        self.lines.append(line)
+
+    @property
+    def text(self):
+        return "\n".join(self.lines)
+
+
 @pytest.fixture(scope="session")
 def root():
     return ROOT

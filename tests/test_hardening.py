@@ -57,16 +57,7 @@ SCENARIO_FILE = ROOT / "data" / "scenarios" / "default.toml"
 VEHICLE_FILE = ROOT / "data" / "vehicles" / "dzielski_kurdila.toml"
 
 
-class Capture:
-    def __init__(self):
-        self.lines = []
-
-    def __call__(self, line):
-        self.lines.append(line)
-
-    @property
-    def text(self):
-        return "\n".join(self.lines)
+from conftest import Capture  # noqa: E402  (shared log collector)
 
 
 def nmp_plant(N=12):

@@ -38,18 +38,7 @@ NB_B = NotebookSpec(
 )
 
 
-class Capture:
-    """Collects log lines."""
-
-    def __init__(self):
-        self.lines = []
-
-    def __call__(self, line):
-        self.lines.append(line)
-
-    @property
-    def text(self):
-        return "\n".join(self.lines)
+from conftest import Capture  # noqa: E402  (shared log collector)
 
 
 def _files(root):
