@@ -1,0 +1,195 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.8
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 04 · Case 1: perfect model (paper Section 4.1, Figures 1–5)
+#
+# The fin LQR loop (trial 0, the paper's "conventional LQR") plus the cavitator ILC
+# feed-forward, with the ILC update using the exact lifted model of the loop. For each model
+# variant (`paper`: eqs. (27)–(28) as printed; `consistent`: the Jacobian of the nonlinear
+# model) this notebook reproduces
+#
+# * Figure 1 — the block diagram, drawn from the loop that is implemented;
+# * Figure 2 — pitch rate against the command for several trials;
+# * Figure 3 — ||e_j|| over the trials, proposed (adaptive compensation) against classical POILC;
+# * Figure 4 — ||e_j|| for several Q_d;
+# * Figure 5 — the ILC after two trials against the LQR alone, with the input signals;
+#
+# and checks that scaling Q_d by c acts like dividing w by c² (reproduction notes §4).
+# Every design choice comes from the scenario file in `data/scenarios/`.
+
+# %% tags=["parameters"]
+implementation = "auto"
+scenario_file = "data/scenarios/default.toml"
+variants = ["paper", "consistent"]
+n_trials = 200
+horizon = 0.0
+figure2_trials = [0, 1, 2, 5, 20, 200]
+qd_equivalence_factors = [2.0, 3.0]
+out_dir = "reports"
+
+# %%
+from supercav.nbparams import validate_parameters
+params = validate_parameters(globals(), "04_case1")
+
+# %%
+import numpy as np
+import pandas as pd
+from supercav import plots
+from supercav.experiments import (adaptive_from_scenario, convergence_summary, long_error_table,
+                                  qd_w_equivalence, CHECKPOINTS)
+from supercav.figures import apply_deterministic_style, save_figure
+from supercav.ilc import ClassicalPOILC, run_trials
+from supercav.nbparams import repo_root
+from supercav.params import load_scenario, load_vehicle
+from supercav.report import output_dirs, write_npz, write_table
+from supercav.scenario import build_vehicle_ilc, definiteness
+
+apply_deterministic_style()
+ROOT = repo_root()
+OUT = output_dirs(ROOT / params.out_dir)
+scenario = load_scenario(ROOT / params.scenario_file)
+vehicle = load_vehicle(scenario.vehicle_path(ROOT))
+ilc = dict(scenario.ilc)
+horizon_s = params.horizon if params.horizon > 0 else scenario.sampling["horizon"]
+setups = {v: build_vehicle_ilc(vehicle, v, scenario, horizon=horizon_s) for v in params.variants}
+setup_rows = []
+for v, s in setups.items():
+    dfn = definiteness(s.H)
+    setup_rows.append({"variant": v, **s.settings, "K_alpha": s.fin.K[0, 0], "K_q": s.fin.K[0, 1],
+                       "N_r": s.fin.N_r, "h_l": s.H.h_column[0], "HHt_eig_min": dfn["eig_min"],
+                       "HHt_eig_max": dfn["eig_max"], "HHt_n_positive": dfn["n_positive"],
+                       "HHt_verdict": dfn["verdict"]})
+setup_table = pd.DataFrame(setup_rows)
+write_table(setup_table, OUT["root"], "case1_setup", title="Case 1 set-up: fin LQR and definiteness of H + H^T")
+setup_table
+
+# %% [markdown]
+# ## Figure 1 — the loop as implemented
+# δ_f = −K x + N_r r (fin LQR, `control.dlqr`), δ_c = u_j (ILC feed-forward), output q.
+
+# %%
+first = params.variants[0]
+fig = plots.block_diagram(setups[first].fin.K, setups[first].fin.N_r, first)
+save_figure(fig, OUT["figures"] / "fig1_block_diagram.png")
+
+# %% [markdown]
+# ## Classical POILC against adaptive compensation (Figure 3)
+# Classical: eqs. (40), (44). Proposed: eqs. (48)–(51) with one GI step of eq. (54) per trial,
+# Q_d = qd·I in the convention of eq. (52), P_0 and μ from the scenario file. With
+# `implementation = "auto"` the adaptive runs use the exact fast path of `supercav/fast.py`
+# (same iterates, different arithmetic; `"literal"` forces the dense GI step of eq. (54)).
+
+# %%
+qd_scales = sorted(set(ilc["qd_scales"]) | {1.0})
+runs, qd_runs = {}, {}
+for v, s in setups.items():
+    runs[(v, "classical POILC")] = run_trials(ClassicalPOILC(w=ilc["w"]), s.problem, params.n_trials)
+    for c in qd_scales:  # the Q_d = qd I run (c = 1) is the "proposed" run of Figure 3
+        qd_runs[(v, c)] = run_trials(adaptive_from_scenario(s, ilc, qd_scale=c, implementation=params.implementation),
+                                     s.problem, params.n_trials)
+    runs[(v, "adaptive POILC")] = qd_runs[(v, 1.0)]
+series = []
+for (v, m), res in runs.items():
+    series.append({"trial": res.table["trial"], "value": res.error_norms, "label": f"{v}: {m}",
+                   "color": plots.VARIANT_COLORS[v], "ls": "-" if m.startswith("adaptive") else "--"})
+fig = plots.error_norms(series, "Figure 3: norm of the error, proposed vs classical POILC")
+save_figure(fig, OUT["figures"] / "fig3_error_norm.png")
+
+# %% [markdown]
+# ## Figure 2 — pitch rate against the command
+# The outputs are simulated in the time domain with `control.forced_response` of the closed
+# loop (independent of the lifted model); the largest difference from the lifted prediction
+# d + H u_j is printed as a check.
+
+# %%
+for v, s in setups.items():
+    res = runs[(v, "adaptive POILC")]
+    outs, worst = [], 0.0
+    for j in params.figure2_trials:
+        if j >= len(res.u):
+            continue
+        sim = s.simulate(res.u[j])
+        worst = max(worst, np.max(np.abs(sim["q"][s.problem.l:] - (s.problem.r - res.e[j]))))
+        outs.append({"q": sim["q"], "label": f"trial {j}" + (" (LQR only)" if j == 0 else "")})
+    print(f"{v}: max |q_sim - q_lifted| = {worst:.2e} rad/s")
+    assert worst < 1e-9 * max(1.0, np.abs(s.r_full).max())
+    fig = plots.tracking_plot(s.t_full, s.r_full, outs, f"Figure 2 ({v}): pitch-rate command tracking")
+    save_figure(fig, OUT["figures"] / f"fig2_tracking_{v}.png")
+
+# %% [markdown]
+# ## Figure 4 — several Q_d
+
+# %%
+series = [{"trial": r.table["trial"], "value": r.error_norms, "label": f"{v}: Q_d = {c:g} x ({ilc['qd']:g} I)",
+           "color": plots.VARIANT_COLORS[v], "ls": ["-", "--", "-.", ":"][i % 4]}
+          for i, ((v, c), r) in enumerate(qd_runs.items())]
+fig = plots.error_norms(series, "Figure 4: norm of the error for different desired Lyapunov matrices")
+save_figure(fig, OUT["figures"] / "fig4_qd_scaling.png")
+
+# %% [markdown]
+# ### Why a bigger Q_d converges faster: it is a smaller w
+# With P_0 = 0 the GI iterates scale exactly with Q_d, so the update with c·Q_d and w equals
+# the update with Q_d and w / c². The two runs below agree to rounding.
+
+# %%
+eq_rows = [{"variant": v, **qd_w_equivalence(s, ilc, c, params.n_trials, params.implementation)}
+           for v, s in setups.items() for c in params.qd_equivalence_factors]
+eq_table = pd.DataFrame(eq_rows)
+write_table(eq_table, OUT["root"], "case1_qd_w_equivalence", title="Q_d -> c Q_d against w -> w / c^2")
+eq_table
+
+# %% [markdown]
+# ## Figure 5 — two ILC trials against the LQR alone
+
+# %%
+for v, s in setups.items():
+    res = runs[(v, "adaptive POILC")]
+    lqr = s.simulate(np.zeros(s.H.N))
+    ilc2 = s.simulate(res.u[min(2, len(res.u) - 1)])
+    fig = plots.lqr_vs_ilc_plot(s.t_full, s.r_full, [
+        {**lqr, "label": f"LQR only (||e|| = {res.error_norms[0]:.3g})", "ls": "--"},
+        {**ilc2, "label": f"LQR + ILC, trial 2 (||e|| = {res.error_norms[min(2, len(res.u) - 1)]:.3g})"}],
+        f"Figure 5 ({v}): proposed ILC after two trials vs conventional LQR")
+    save_figure(fig, OUT["figures"] / f"fig5_lqr_vs_ilc_{v}.png")
+
+# %% [markdown]
+# ## Convergence tables
+
+# %%
+labelled = [({"variant": v, "method": "classical POILC", "qd_scale": np.nan, "w": ilc["w"]}, runs[(v, "classical POILC")])
+            for v in setups]
+labelled += [({"variant": v, "method": "adaptive POILC", "qd_scale": c, "w": ilc["w"]}, r)
+             for (v, c), r in qd_runs.items()]
+conv = pd.DataFrame([convergence_summary(r, setups[lab["variant"]].dt, {k: lab[k] for k in ("variant", "method", "qd_scale")})
+                     for lab, r in labelled])
+write_table(conv, OUT["root"], "case1_convergence", title="Case 1: convergence (||e_j|| in rad/s)")
+write_table(long_error_table(labelled), OUT["root"], "case1_error_norms", markdown=False)
+conv[["variant", "method", "qd_scale", "e_0", "e_2", "trials_to_0.01", "worst_ratio", "final_ratio", "u_peak_rad"]]
+
+# %% [markdown]
+# ## Data to re-run the Case 1 loop independently
+# `reports/data/case1_<variant>.npz` holds H, r, d, w, μ, Q_d, P_0, n_trials and t: enough to
+# re-implement eqs. (48)–(54) from scratch and compare with `case1_error_norms.csv`.
+
+# %%
+for v, s in setups.items():
+    alg = adaptive_from_scenario(s, ilc, implementation="literal")  # dense Q_d, P_0 for the file
+    alg.reset(s.H)
+    N = s.H.N
+    write_npz(OUT["data"] / f"case1_{v}.npz", H=s.H.dense(), r=s.problem.r, d=s.problem.d,
+              w=ilc["w"], mu=alg.mu, Qd=alg.Qd, P0=np.zeros((N, N)) if ilc["p0"] == "zero" else np.eye(N),
+              n_trials=params.n_trials, t=s.problem.t)
+sorted(p.name for p in OUT["data"].glob("case1_*.npz"))

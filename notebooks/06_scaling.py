@@ -1,0 +1,146 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.8
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 06 · Cost as the work grows
+#
+# The adaptive POILC of Section 3 (eqs. (48)–(54)) does, literally, one GI step
+# `P ← P + μ Hᵀ(Q_d − HP − PᵀHᵀ)` per trial: two dense N × N products, O(N³) per trial.
+# `supercav.fast` computes the same iterates in other coordinates:
+#
+# * **svd** — with `H = U S Vᵀ` and `P = V X Uᵀ` the step is `X ← X + μ S(Q̂ − SX − XᵀS)`,
+#   diagonal for `Q_d = qI`, `P₀ = 0`: one SVD, then O(N²) mat-vecs per trial;
+# * **toeplitz** — for an LTI plant, `P_j = μq Σ_{k<j} (I − 2μHᵀH)ᵏ Hᵀ`, applied by FFT
+#   Toeplitz products without forming P or H (O(j N log N) per trial, O(N) memory);
+# * classical POILC: `H e` by the FFT Toeplitz product instead of the dense mat-vec.
+#
+# This notebook times them against N (one quick sweep; the full benchmark is
+# `python -m supercav bench`) and shows how convergence changes when the same 3 s manoeuvre is
+# sampled more finely. Timings are not deterministic: `scaling_cost.csv` and the cost figure
+# differ from run to run; the dt table is deterministic.
+
+# %% tags=["parameters"]
+scenario_file = "data/scenarios/default.toml"
+variant = "paper"
+sizes = [200, 400, 800, 1600]
+n_trials = 20
+repeats = 3
+dt_values = [0.02, 0.01, 0.005, 0.0025]
+dt_horizon = 3.0
+dt_n_trials = 200
+out_dir = "reports"
+
+# %%
+from supercav.nbparams import validate_parameters
+params = validate_parameters(globals(), "06_scaling")
+
+# %%
+import matplotlib.pyplot as plt
+from supercav import bench
+from supercav.figures import apply_deterministic_style, save_figure
+from supercav.nbparams import repo_root
+from supercav.params import load_scenario, load_vehicle
+from supercav.report import output_dirs, write_table
+
+apply_deterministic_style()
+ROOT = repo_root()
+OUT = output_dirs(ROOT / params.out_dir)
+scenario = load_scenario(ROOT / params.scenario_file)
+vehicle = load_vehicle(scenario.vehicle_path(ROOT))
+
+# %% [markdown]
+# ## Cost against N
+# The vehicle's ILC channel over the scenario's horizon with `dt = horizon / N`. Each
+# implementation runs `n_trials` trials; its set-up (`reset`: the SVD, the eigenvalues, or
+# for the literal path the σ_max that sets μ₀) and its trials are timed separately, all
+# implementations side by side trial by trial, median of `repeats`. `max_rel_diff` is the
+# largest relative difference of any ‖e_j‖ from the literal (dense) run.
+
+# %%
+cost = bench.cost_sweep(params.sizes, params.n_trials, params.repeats, ilc=dict(scenario.ilc))
+# CSV only: a Markdown copy would put run-to-run timings into the reports summary
+write_table(cost, OUT["root"], "scaling_cost", markdown=False)
+exponents = (bench.fit_exponents(cost, y="per_trial_seconds")
+             .merge(bench.fit_exponents(cost, y="setup_seconds"), on=["method", "implementation"],
+                    suffixes=("_per_trial", "_setup"))
+             [["method", "implementation", "exponent_per_trial", "exponent_setup"]])
+exponents
+
+# %%
+fig, axes = plt.subplots(1, 2, figsize=(10, 4.2), sharex=True)
+for (method, impl), g in cost.groupby(["method", "implementation"], sort=False):
+    p = exponents.query("method == @method and implementation == @impl").iloc[0]
+    ls = "-" if method.startswith("adaptive") else "--"
+    axes[0].loglog(g["N"], g["per_trial_seconds"], ls, marker="o",
+                   label=f"{method}: {impl} (~N^{p['exponent_per_trial']:.2f})")
+    if method.startswith("adaptive"):
+        axes[1].loglog(g["N"], g["setup_seconds"], ls, marker="o",
+                       label=f"{impl} (~N^{p['exponent_setup']:.2f})")
+axes[0].set_ylabel(f"seconds per trial (mean of {params.n_trials})")
+axes[1].set_ylabel("seconds of set-up (reset)")
+axes[0].set_title("Per trial")
+axes[1].set_title("Set-up, adaptive POILC")
+for ax in axes:
+    ax.set_xlabel("N (learnable samples)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+fig.suptitle("Cost against N, fitted exponents")
+fig.tight_layout()
+save_figure(fig, OUT["figures"] / "06_cost_vs_N.png")
+
+# %% [markdown]
+# Per trial the literal step grows like N³ (two N × N products); the SVD path does O(N²)
+# mat-vecs; the Toeplitz path O(j N log N) (its 2j FFT products per trial grow with the
+# trial index j, so its per-trial mean depends on `n_trials`); classical POILC goes from the
+# dense O(N²) mat-vec to O(N log N). The set-ups are all O(N³) (σ_max for μ₀, the SVD, the
+# eigenvalues of HᵀH) but with very different constants, and are paid once. At small N fixed
+# overheads flatten the slopes, and the machine's load adds noise; `python -m supercav bench`
+# covers N up to 4000 (10⁴ with `--large`).
+
+# %% [markdown]
+# ## Convergence against dt for the same manoeuvre
+# Same horizon, finer sampling: N = horizon/dt. The scenario's w, Q_d, P₀ and μ fraction;
+# adaptive POILC on its fast path, classical POILC (FFT) for comparison.
+
+# %%
+conv = bench.dt_convergence(params.dt_values, params.dt_horizon, params.dt_n_trials,
+                            variant=params.variant, vehicle=vehicle, scenario=scenario)
+write_table(conv, OUT["root"], "scaling_dt_convergence",
+            title=f"Convergence against dt over {params.dt_horizon:g} s ({params.dt_n_trials} trials)")
+conv
+
+# %%
+fig, axes = plt.subplots(1, 2, figsize=(9, 3.8))
+for col, label, ls in (("adaptive", "adaptive POILC", "-"), ("classical", "classical POILC", "--")):
+    axes[0].semilogy(conv["dt_s"], conv[f"{col}_final_ratio"], ls, marker="o", label=label)
+    axes[1].plot(conv["dt_s"], conv[f"{col}_trials_to_1e-2"], ls, marker="o", label=label)
+for ax in axes:
+    ax.set_xscale("log")
+    ax.set_xlabel("dt (s)")
+    ax.grid(True, which="both", alpha=0.3)
+axes[0].set_ylabel(f"||e_n|| / ||e_0||, n = {params.dt_n_trials}")
+axes[1].set_ylabel("trials to ||e|| <= 1e-2 ||e_0||")
+axes[0].legend(fontsize=8)
+fig.suptitle(f"Same {params.dt_horizon:g} s manoeuvre, finer sampling")
+fig.tight_layout()
+save_figure(fig, OUT["figures"] / "06_convergence_vs_dt.png")
+
+# %% [markdown]
+# A finer dt makes the lifted plant larger (N = horizon/dt) and changes its spectrum: the
+# Markov parameters scale with dt (see `h_l`), σ_max and with it the GI step bound
+# μ₀ = 1/σ_max² change, and the fixed w weighs differently against ‖HPe‖². In the default
+# scenario the adaptive method needs a few more trials to reach 1e-2 as dt shrinks but ends
+# lower after the same number of trials, while classical POILC stalls (H + Hᵀ is indefinite)
+# at every dt. "Trials to 1e-2" is blank when a run never got there.

@@ -1,0 +1,56 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.8
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 07 · Claims of the paper, checked against this run
+#
+# Each claim is evaluated from the tables that notebooks 01–05 wrote into `out_dir/tables`
+# (`supercav/claims.py` holds the criteria). A missing table gives "not evaluated", never a
+# silent pass. Verdicts are given for both model variants: `paper` (eqs. (27)–(28) as
+# printed) and `consistent` (Jacobian of the printed nonlinear model).
+
+# %% tags=["parameters"]
+out_dir = "reports"
+
+# %%
+from supercav.nbparams import validate_parameters
+params = validate_parameters(globals(), "07_claims")
+
+# %%
+import pandas as pd
+from supercav.claims import claims_markdown, evaluate_claims, paper_errata_table
+from supercav.nbparams import repo_root
+from supercav.report import output_dirs, write_table
+
+OUT = output_dirs(repo_root() / params.out_dir)
+claims = evaluate_claims(OUT["tables"])
+write_table(claims, OUT["root"], "claims", markdown=False)
+(OUT["summary_sections"] / "07_claims.md").write_text(claims_markdown(claims), encoding="utf-8")
+pd.set_option("display.max_colwidth", 120)
+claims[["claim_id", "claim", "verdict_paper", "verdict_consistent"]]
+
+# %%
+claims[["claim_id", "evidence_paper", "evidence_consistent"]]
+
+# %% [markdown]
+# ## Errata outside the linearisation
+# The model's errata (eqs. (5)–(28)) are in `linearization_errata.csv` (notebook 01). These are
+# the other places where the paper's text or equations are wrong or incomplete, with their
+# effect measured in this run where there is one.
+
+# %%
+errata = paper_errata_table(OUT["tables"])
+write_table(errata, OUT["root"], "paper_errata", title="Errata of Sections 1, 3 and 4 (effect measured in this run)")
+errata
