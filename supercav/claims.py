@@ -18,6 +18,8 @@ from typing import Callable
 import numpy as np
 import pandas as pd
 
+from .report import markdown_table
+
 __all__ = ["Claim", "CLAIMS", "evaluate_claims", "claims_markdown", "PAPER_ERRATA", "paper_errata_table"]
 
 VARIANTS = ("paper", "consistent")
@@ -290,12 +292,15 @@ def claims_markdown(df: pd.DataFrame) -> str:
              "Each verdict is computed from the tables of this run (`tables/claims.csv`); "
              "`paper` is the printed linearisation (eqs. 27-28), `consistent` the Jacobian of the "
              "printed nonlinear model.", "",
-             "| id | claim | where | paper | consistent | evidence (paper / consistent) | figure |",
-             "|---|---|---|---|---|---|---|"]
+             ]
+    rows = []
     for _, r in df.iterrows():
-        ev = f"{r.get('evidence_paper', '')} / {r.get('evidence_consistent', '')}".replace("|", "\\|")
-        lines.append(f"| {r['claim_id']} | {r['claim']} | {r['where']} | **{r.get('verdict_paper', '')}** | "
-                     f"**{r.get('verdict_consistent', '')}** | {ev} | [{Path(r['figure']).name}]({r['figure']}) |")
+        ev = f"{r.get('evidence_paper', '')} / {r.get('evidence_consistent', '')}"
+        rows.append([r["claim_id"], r["claim"], r["where"], f"**{r.get('verdict_paper', '')}**",
+                     f"**{r.get('verdict_consistent', '')}**", ev, f"[{Path(r['figure']).name}]({r['figure']})"])
+    table = markdown_table(["id", "claim", "where", "paper", "consistent", "evidence (paper / consistent)",
+                            "figure"], rows)
+    lines.append(table.rstrip("\n"))
     return "\n".join(lines) + "\n"
 
 

@@ -89,6 +89,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 from urllib.parse import quote
 
 from supercav.params import ParameterError, load_scenario, load_vehicle
+from supercav.report import markdown_table
 from supercav.nbparams import (
     NotebookParameterError,
     check_overrides,
@@ -843,8 +844,7 @@ def _injected_parameters(executed: Path) -> dict[str, Any]:
 
 
 def _notebook_section(out_dir: Path, notebooks: Sequence[NotebookSpec]) -> list[str]:
-    lines = ["## Notebooks", "", "| Notebook | Description | Executed copy | Overrides |",
-             "|---|---|---|---|"]
+    lines, rows = ["## Notebooks", ""], []
     for nb in notebooks:
         executed = out_dir / nb.executed_path
         if executed.is_file():
@@ -853,8 +853,8 @@ def _notebook_section(out_dir: Path, notebooks: Sequence[NotebookSpec]) -> list[
             overrides = ", ".join(f"`{k}={v!r}`" for k, v in sorted(params.items())) or "none"
         else:
             link, overrides = "not run", ""
-        description = nb.description.replace("|", "\\|")
-        lines.append(f"| {nb.name} | {description} | {link} | {overrides} |")
+        rows.append([nb.name, nb.description, link, overrides])
+    lines.append(markdown_table(["Notebook", "Description", "Executed copy", "Overrides"], rows).rstrip("\n"))
     return [*lines, ""]
 
 
@@ -920,13 +920,12 @@ def _tables_section(out_dir: Path) -> list[str]:
 
 
 def _environment_section(repo: Path) -> list[str]:
-    lines = ["## Environment", "", "| Package | Version |", "|---|---|"]
-    lines += [f"| {name} | {version} |" for name, version in package_versions().items()]
+    lines = ["## Environment", "", markdown_table(["Package", "Version"], package_versions().items()).rstrip("\n")]
     lines += ["", "## Parameter files", ""]
     hashes = parameter_file_hashes(repo)
     if hashes:
-        lines += ["| File | SHA-256 |", "|---|---|"]
-        lines += [f"| `{rel}` | `{digest}` |" for rel, digest in hashes.items()]
+        lines.append(markdown_table(["File", "SHA-256"], ([f"`{rel}`", f"`{digest}`"] for rel, digest
+                                                         in hashes.items())).rstrip("\n"))
     else:
         lines.append("(no data/**/*.toml files)")
     return [*lines, ""]

@@ -73,3 +73,15 @@ def test_parameter_file_hashes_recorded_in_summary():
         digest = hashlib.sha256(path.read_bytes()).hexdigest()
         rel = path.relative_to(ROOT).as_posix()
         assert re.search(re.escape(digest), summary), f"{rel} changed since reports/ was regenerated"
+
+
+def test_committed_markdown_tables_render():
+    """Every Markdown table under reports/ has as many cells per row as its header.
+
+    (Fails on reports written before the table writer escaped every cell and header: rows
+    C8, C9, C9b and C10 of the claims table and the header of gi_p0_effect.md.)
+    """
+    from supercav.report import markdown_table_problems
+
+    problems = markdown_table_problems(REPORTS)
+    assert not problems, "Markdown tables that do not render:\n" + "\n".join(problems)
