@@ -391,6 +391,11 @@ SCENARIO_SECTIONS: dict[str, tuple[Field, ...]] = {
         Field("n_trials_small", None, "int", check=_int_at_least(1), doc="trials in Figure 6"),
         Field("n_trials_large", None, "int", check=_int_at_least(1), doc="trials in Figure 7"),
     ),
+    "validity": (
+        Field("small_angle_bound", "rad", check=_positive,
+              doc="largest |alpha|, |delta_f|, |delta_c| for which a trial counts as inside the "
+                  "linearisation about the zero trim; trials beyond it are flagged"),
+    ),
 }
 SCENARIO_FIELDS = SCENARIO_SECTIONS
 
@@ -405,6 +410,7 @@ class ScenarioParams:
     fin_lqr: dict
     ilc: dict
     uncertainty: dict
+    validity: dict = field(default_factory=dict)
     path: str = ""
 
     def vehicle_path(self, root: str | Path) -> Path:

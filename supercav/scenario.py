@@ -32,7 +32,11 @@ from .params import ScenarioParams, VehicleParams
 __all__ = [
     "pitch_rate_command", "FinLoop", "design_fin_lqr", "VehicleILC", "build_vehicle_ilc",
     "closed_loop_matrices", "lifted_from_matrices", "definiteness", "definiteness_map",
+    "trial_signals", "trial_peaks", "PEAK_COLUMNS",
 ]
+
+#: Columns of :func:`trial_peaks` (peak magnitudes over one trial, rad and rad/s).
+PEAK_COLUMNS = ("alpha_max_rad", "q_max_rad_s", "delta_f_max_rad", "delta_c_max_rad")
 
 
 def _smoothstep(tau):
@@ -297,3 +301,70 @@ def reference_step_response(setup: VehicleILC) -> dict:
                                   U=np.vstack([np.ones_like(t), np.zeros_like(t)]))
     q = np.asarray(res.outputs[0])
     return {"t": t, "q": q, "undershoot": float(max(0.0, -q.min())), "final": float(q[-1])}
+
+
+def trial_signals(setup: VehicleILC, U) -> dict:
+    """State and input histories of the loop for a batch of ILC inputs (time-domain recursion).
+
+    Runs x(k+1) = A x(k) + B_c delta_c(k) + B_f delta_f(k), delta_f(k) = -K x(k) + N_r r(k),
+    from x(0) = 0 on k = 0..M with the setup's own (possibly perturbed) ZOH matrices; this
+    is independent of the lifted model.
+
+    Parameters
+    ----------
+    setup : VehicleILC
+    U : array_like, shape (n_trials, N) or (N,)
+        ILC inputs u_j = delta_c on k = 0..N-1 (zero afterwards), rad.
+
+    Returns
+    -------
+    dict
+        ``alpha`` (rad), ``q`` (rad/s), ``delta_f``, ``delta_c`` (rad), each (n_trials, M+1).
+    """
+    U = np.atleast_2d(np.asarray(U, dtype=float))
+    n, n_samples = U.shape[0], setup.r_full.size
+    A, B = np.asarray(setup.sysd.A), np.asarray(setup.sysd.B)
+    K = np.asarray(setup.fin.K)[0]
+    dc = np.zeros((n, n_samples))
+    dc[:, :U.shape[1]] = U
+    x = np.zeros((n, 2))
+    alpha, q, df = (np.empty((n, n_samples)) for _ in range(3))
+    for k in range(n_samples):
+        alpha[:, k], q[:, k] = x[:, 0], x[:, 1]
+        df[:, k] = -(x @ K) + setup.fin.N_r * setup.r_full[k]
+        x = x @ A.T + np.outer(dc[:, k], B[:, 0]) + np.outer(df[:, k], B[:, 1])
+    return {"alpha": alpha, "q": q, "delta_f": df, "delta_c": dc}
+
+
+def trial_peaks(setup: VehicleILC, U, small_angle_bound: float) -> pd.DataFrame:
+    """Peak |alpha|, |q|, |delta_f|, |delta_c| of each trial, and whether it is inside the bound.
+
+    Parameters
+    ----------
+    setup : VehicleILC
+    U : array_like, shape (n_trials, N)
+        The inputs of trials 0, 1, ... (e.g. ``TrialResult.u``).
+    small_angle_bound : float
+        rad; ``[validity].small_angle_bound`` of the scenario file. A trial is inside when
+        |alpha|, |delta_f| and |delta_c| all stay at or below it (q is reported, not bounded).
+
+    Returns
+    -------
+    DataFrame
+        trial, alpha_max_rad, q_max_rad_s, delta_f_max_rad, delta_c_max_rad, inside_bound.
+
+    Examples
+    --------
+    >>> from supercav.params import load_scenario, load_vehicle
+    >>> sc = load_scenario("data/scenarios/default.toml")
+    >>> s = build_vehicle_ilc(load_vehicle(sc.vehicle_path(".")), "paper", sc)
+    >>> bool(trial_peaks(s, np.zeros((1, s.H.N)), 0.1)["inside_bound"].iloc[0])
+    True
+    """
+    sig = trial_signals(setup, U)
+    peaks = {col: np.max(np.abs(sig[key]), axis=1) for col, key in
+             zip(PEAK_COLUMNS, ("alpha", "q", "delta_f", "delta_c"))}
+    df = pd.DataFrame({"trial": np.arange(len(peaks["alpha_max_rad"])), **peaks})
+    df["inside_bound"] = ((df["alpha_max_rad"] <= small_angle_bound) & (df["delta_f_max_rad"] <= small_angle_bound)
+                          & (df["delta_c_max_rad"] <= small_angle_bound))
+    return df
