@@ -37,6 +37,7 @@ variants = ["paper", "consistent"]
 n_draws = 0
 n_trials_small = 0
 n_trials_large = 0
+search_draws = 4
 out_dir = "reports"
 
 # %%
@@ -55,7 +56,7 @@ from supercav.ilc import run_trials
 from supercav.nbparams import repo_root
 from supercav.params import load_scenario, load_vehicle
 from supercav.report import output_dirs, write_table
-from supercav.scenario import build_vehicle_ilc
+from supercav.scenario import build_vehicle_ilc, trial_peaks
 
 apply_deterministic_style()
 ROOT = repo_root()
@@ -67,6 +68,7 @@ n_draws = params.n_draws or unc["n_draws"]
 n_small = params.n_trials_small or unc["n_trials_small"]
 n_large = params.n_trials_large or unc["n_trials_large"]
 seed = unc["seed"]
+BOUND = scenario.validity["small_angle_bound"]  # rad, [validity] of the scenario file
 setups = {v: build_vehicle_ilc(vehicle, v, scenario) for v in params.variants}
 print(f"seed = {seed}, draws = {n_draws}, spread = {unc['relative_spread']:g}")
 
@@ -112,7 +114,12 @@ def run_case(v, label, problem, sigma, n, seed_key=""):
     chk = proposition1_check(res, ilc["w"], sigma)
     runs[(v, label)] = res
     checks.append(chk.assign(variant=v, case=label, delta_norm=sigma))
+    pk = trial_peaks(s, res.u, BOUND)  # the nominal loop driven by the run's inputs
     rows.append(convergence_summary(res, s.dt, {"variant": v, "case": label, "delta_norm": sigma, "seed_key": seed_key,
+                                                "alpha_max_rad": pk["alpha_max_rad"].max(), "q_max_rad_s": pk["q_max_rad_s"].max(),
+                                                "delta_f_max_rad": pk["delta_f_max_rad"].max(),
+                                                "delta_c_max_rad": pk["delta_c_max_rad"].max(),
+                                                "trials_outside_bound": int((~pk["inside_bound"]).sum()),
                                                 "eq60_holds_fraction": float(chk["bound_holds"].mean()) if len(chk) else np.nan,
                                                 "monotone_fraction": float(chk["monotone"].mean()) if len(chk) else np.nan,
                                                 "diverged_at": res.diverged_at if res.diverged_at is not None else np.nan},
@@ -200,3 +207,106 @@ prop_summary = (prop.groupby(["variant", "case"], sort=False)
 write_table(prop_summary, OUT["root"], "case2_proposition1_summary",
             title="Proposition 1: trials where eq. (60) holds and where ||e|| decreased")
 prop_summary
+
+# %% [markdown]
+# ## Proposition 1 against causal uncertainty: a search for counterexamples
+#
+# **The exact one-trial error.** The update is computed on the model: g = H P_{j+1} e_j and
+# α = ⟨e_j, g⟩ / (w + ‖g‖²) (eq. (50)). The true plant is (I + Δ) H, so
+# e_{j+1} = e_j − α (I + Δ) g = v − α Δ g with v = e_j − α g, and
+#
+#   ‖e_{j+1}‖² = ‖v‖² − 2 α ⟨v, Δ g⟩ + α² ‖Δ g‖²,   with   ‖v‖² + w α² = ‖e_j‖² − ⟨e_j, g⟩² / (w + ‖g‖²)  (eq. (51)).
+#
+# Adding w α² to both sides: J = ‖e_{j+1}‖² + w α² = J_nominal − 2 α ⟨e_j − α g, Δ g⟩ + α² ‖Δ g‖².
+# Eq. (60) keeps only the second-order term α² ‖Δ g‖² (bounded with σ²); the **cross term
+# −2 α ⟨e_j − α g, Δ g⟩** is first order in Δ and can have either sign, so no bound of the
+# form (60) holds on every trial, and the error can rise for ‖Δ‖ < 1 if Δ lines Δ g up
+# against v. The cell below checks the expression against the simulation (`run_trials`
+# with the true plant), recovering g from the recorded inputs (u_{j+1} − u_j = α P e_j).
+#
+# **The uncertainty must be a plant.** A dense Gaussian Δ makes (I + Δ) H non-causal. The
+# search therefore uses causal families (`supercav/uncertainty.py`): shifts Δ = c S^k
+# (true plant (1 + c z^−k) G, over k and the sign of c), random lower-triangular Toeplitz
+# (LTI) and random lower-triangular Δ, the causal part of the one-trial worst case, and the
+# parameter perturbations above (whose Δ is lower-triangular Toeplitz). The closed-form
+# worst case per trial, Δ = −σ sign(α) v gᵀ / (‖v‖ ‖g‖), is run too, labelled not causal;
+# dense Gaussian draws are a labelled extra. Every run uses the exact SVD fast path.
+
+# %%
+from supercav.uncertainty import (COUNTEREXAMPLE_COLUMNS, EQ60_COLUMNS, DeltaSpec, counterexample_search,
+                                  default_search_specs, nominal_channel, one_trial_terms, run_under_delta,
+                                  true_plant_row)
+
+exact_rows = []
+for v, s in setups.items():
+    N = s.H.N
+    for label, delta in ((f"shift -0.9 S^2", -0.9 * np.eye(N, k=-2)), ("parameter draw 0", None)):
+        if delta is None:
+            prob = draws[v][0].problem
+            Ht = prob.plant.dense()
+        else:
+            prob = problem_with_true_plant(s.problem, delta)
+            Ht = prob.plant.dense()
+        res = run_trials(adaptive_from_scenario(s, ilc, name="adaptive POILC", implementation=params.implementation),
+                         prob, min(n_small, 30), model=s.H)
+        H = s.H.dense()
+        worst, cross_max = 0.0, 0.0
+        for j in range(len(res.e) - 1):
+            a = float(res.table["alpha"].iloc[j + 1])
+            g = H @ (res.u[j + 1] - res.u[j]) / a
+            t = one_trial_terms(res.e[j], g, a, Ht @ ((res.u[j + 1] - res.u[j]) / a) - g, ilc["w"])
+            actual = float(res.e[j + 1] @ res.e[j + 1])
+            worst = max(worst, abs(t["e_next_sq"] - actual) / actual)
+            cross_max = max(cross_max, t["cross"] / float(res.e[j] @ res.e[j]))
+        exact_rows.append({"variant": v, "case": label, "trials": len(res.e) - 1,
+                           "max_rel_error_of_expression": worst, "max_cross_term_over_e_j_sq": cross_max})
+        assert worst < 1e-10, (v, label, worst)
+exact = pd.DataFrame(exact_rows)
+write_table(exact, OUT["root"], "prop1_exact_expression",
+            title="Exact ||e_(j+1)||^2 = ||e_j - alpha g||^2 - 2 alpha <e_j - alpha g, Delta g> + alpha^2 ||Delta g||^2 against the simulation")
+exact
+
+# %%
+levels = sorted({float(unc["bound_small"]), 0.5, 0.9, 0.99})
+channels = {v: nominal_channel(s, ilc) for v, s in setups.items()}
+search_rows, search_specs = [], {}
+for v, ch in channels.items():
+    search_specs[v] = default_search_specs(levels, n_random=params.search_draws, seed=seed)
+    search_rows += [{**row, "spec_index": i} for i, row in
+                    enumerate(counterexample_search(ch, search_specs[v], n_small))]
+    for d in draws[v]:
+        if d.delta_norm < 1.0:
+            search_rows.append(true_plant_row(ch, d.problem.plant.dense(), d.problem.r - d.problem.d,
+                                              "parameter", f"A, B, C entries x (1 + U(-{unc['relative_spread']:g}, "
+                                              f"{unc['relative_spread']:g})); draw {d.index}; seed {seed}", n_small))
+search = pd.DataFrame(search_rows)
+write_table(search[list(COUNTEREXAMPLE_COLUMNS)], OUT["root"], "prop1_counterexamples",
+            title="Proposition 1: every Delta tried (n_rises = trials where ||e|| rose)")
+write_table(search[list(EQ60_COLUMNS)], OUT["root"], "prop1_eq60_search",
+            title="Eq. (60) on every trial of the same runs (violation and cross term relative to ||e_j||^2)")
+summary = (search.assign(counterexample=search["n_rises"] > 0)
+           .groupby(["variant", "causal", "family"], sort=False)
+           .agg(tried=("n_rises", "size"), counterexamples=("counterexample", "sum"),
+                worst_ratio=("worst_ratio", "max")).reset_index())
+summary
+
+# %% [markdown]
+# The worst causal counterexample found for each variant (largest ‖e_{j+1}‖ / ‖e_j‖ among
+# causal Δ with ‖Δ‖ < 1), against the nominal run:
+
+# %%
+series = []
+for v, ch in channels.items():
+    causal = search[(search.variant == v) & search.causal & (search.delta_norm < 1) & (search.family != "parameter")]
+    if causal.empty:
+        continue
+    worst = causal.loc[causal["worst_ratio"].idxmax()]
+    run = run_under_delta(ch, search_specs[v][int(worst["spec_index"])], n_small)
+    nominal = run_under_delta(ch, DeltaSpec("shift", 0.0, (("k", 0), ("sign", 1))), n_small)
+    series.append({"trial": np.arange(run["error_norms"].size), "value": run["error_norms"] / run["error_norms"][0],
+                   "label": f"{v}: {worst['family']} ({worst['params']}), ||Delta|| = {worst['delta_norm']:g}",
+                   "color": plots.VARIANT_COLORS[v], "ls": "-"})
+    series.append({"trial": np.arange(nominal["error_norms"].size), "value": nominal["error_norms"] / nominal["error_norms"][0],
+                   "label": f"{v}: nominal (Delta = 0)", "color": plots.VARIANT_COLORS[v], "ls": ":"})
+fig = plots.error_norms(series, "Proposition 1: worst causal Delta found with ||Delta|| < 1", ylabel="||e_j|| / ||e_0||")
+save_figure(fig, OUT["figures"] / "prop1_counterexamples.png")

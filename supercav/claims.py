@@ -182,20 +182,48 @@ def _runs_below_one(tables, variant) -> pd.DataFrame:
     return t
 
 
+def _truthy(col: pd.Series) -> pd.Series:
+    return col.astype(str).str.lower().isin(["true", "1", "yes"])
+
+
+def _search_below_one(tables, variant, name="prop1_counterexamples") -> pd.DataFrame:
+    t = _rows(_table(tables, name), variant=variant)
+    t = t[t["delta_norm"].astype(float) < 1.0]
+    if t.empty:
+        raise _Missing(f"{name} (||Delta|| < 1)")
+    return t
+
+
 def _conv_below_one(tables, variant):
-    t = _runs_below_one(tables, variant)
-    mono = float(t["monotone_fraction"].min())
-    worst_final = float(t["final_ratio"].max())
-    ev = (f"{len(t)} runs with ||Delta|| in [{t['delta_norm'].min():.3g}, {t['delta_norm'].max():.3g}]: monotone on "
-          f"{100 * mono:.0f}% of trials (worst run), worst final ||e||/||e_0|| = {worst_final:.3g}")
-    return ("holds" if mono == 1.0 and worst_final < 1 else "partly" if worst_final < 1 else "fails"), ev
+    t = _search_below_one(tables, variant)
+    causal = t[_truthy(t["causal"])]
+    other = t[~_truthy(t["causal"])]
+    ce = causal[causal["n_rises"].astype(int) > 0]
+    M = len(causal)
+    fams = ", ".join(sorted(causal["family"].unique()))
+    n_other = int((other["n_rises"].astype(int) > 0).sum())
+    tail = (f"; not causal (closed-form worst case, dense Gaussian): {n_other} of {len(other)} rise"
+            if len(other) else "")
+    if ce.empty:
+        return "holds", (f"no counterexample among {M} causal Delta with ||Delta|| < 1 ({fams}); worst "
+                         f"||e_(j+1)||/||e_j|| = {causal['worst_ratio'].max():.4g}" + tail)
+    w = ce.loc[ce["worst_ratio"].astype(float).idxmax()]
+    smallest = float(ce["delta_norm"].astype(float).min())
+    return "fails", (f"{len(ce)} of {M} causal Delta with ||Delta|| < 1 make ||e_j|| rise ({fams} tried); "
+                     f"smallest ||Delta|| with a rise {smallest:.3g}; worst ||e_(j+1)||/||e_j|| = "
+                     f"{float(w['worst_ratio']):.4g} ({w['family']}, {w['params']}, ||Delta|| = "
+                     f"{float(w['delta_norm']):.3g})" + tail)
 
 
 def _eq60_bound(tables, variant):
-    t = _runs_below_one(tables, variant)
-    frac = float(t["eq60_holds_fraction"].mean())
-    ev = f"eq. (60) holds on {100 * frac:.0f}% of trials (mean over {len(t)} runs with ||Delta|| < 1)"
-    return ("holds" if frac == 1.0 else "partly" if frac > 0 else "fails"), ev
+    t = _search_below_one(tables, variant, "prop1_eq60_search")
+    t = t[_truthy(t["causal"])]
+    bad = t[t["eq60_violations"].astype(int) > 0]
+    n_tr, n_viol = int(t["n_trials"].sum()), int(t["eq60_violations"].sum())
+    ev = (f"eq. (60) violated in {len(bad)} of {len(t)} causal runs with ||Delta|| < 1 ({n_viol} of {n_tr} trials); "
+          f"largest (LHS - RHS)/||e_j||^2 = {t['eq60_max_violation_rel'].max():.3g}; the derivation drops the "
+          f"cross term -2 alpha <e_j - alpha g, Delta g> (largest {t['cross_term_max_rel'].max():.3g} ||e_j||^2)")
+    return ("holds" if bad.empty else "fails"), ev
 
 
 def _no_guarantee_large(tables, variant):
@@ -236,18 +264,20 @@ CLAIMS = [
           "all seeded draws of 10% entry perturbations give ||Delta||_2 < 0.2",
           "figures/case2_delta_histogram.png", _delta_small),
     Claim("C9", "Convergence holds for ||Delta|| < 1", "Section 3.3 (Proposition 1); Section 4.2 (Figure 6)",
-          "every run with ||Delta|| < 1 decreases monotonically", "figures/case2_uncertainty_mid.png",
-          _conv_below_one),
+          "no causal Delta with ||Delta||_2 < 1 makes ||e_j|| rise on any trial (search: shifts c S^k over k and "
+          "sign, LTI Toeplitz, causal random, causal worst case, parameter draws; one rise is a counterexample)",
+          "figures/prop1_counterexamples.png", _conv_below_one),
     Claim("C9b", "The bound of eq. (60) holds on every trial when ||Delta|| < 1", "Section 3.3, eq. (60)",
-          "||e_(j+1)||^2 + w alpha^2 <= RHS of eq. (60) on every trial", "figures/fig6_uncertainty_small.png",
-          _eq60_bound),
+          "||e_(j+1)||^2 + w alpha^2 <= RHS of eq. (60) on every trial of every causal run with ||Delta|| < 1 "
+          "(one violation fails)", "figures/prop1_counterexamples.png", _eq60_bound),
     Claim("C10", "There is no guarantee for ||Delta|| = 1.2", "Section 4.2 (Figure 7)",
           "at least one Delta of norm 1.2 makes the error grow", "figures/fig7_uncertainty_large.png",
           _no_guarantee_large),
 ]
 
 TABLES_USED = ("model_poles_zeros", "case1_setup", "case1_convergence", "case1_qd_w_equivalence",
-               "gi_mu_sweep", "case2_delta_distribution", "case2_convergence")
+               "gi_mu_sweep", "case2_delta_distribution", "case2_convergence", "prop1_counterexamples",
+               "prop1_eq60_search")
 
 
 def load_tables(tables_dir: str | Path) -> dict:

@@ -98,6 +98,8 @@ SPECS: dict[str, list[ParamSpec]] = {
         ParamSpec("n_draws", int, 0, _nonneg_int, "random parameter draws (0: the scenario's)"),
         ParamSpec("n_trials_small", int, 0, _nonneg_int, "trials for ||Delta|| <= 0.2 (0: the scenario's)"),
         ParamSpec("n_trials_large", int, 0, _nonneg_int, "trials for ||Delta|| = 1.2 (0: the scenario's)"),
+        ParamSpec("search_draws", int, 4, _positive_int,
+                  "random causal Delta per family and ||Delta|| level in the Proposition 1 search"),
     ],
     "06_scaling": [
         ParamSpec("scenario_file", str, "data/scenarios/default.toml", path_exists, "scenario TOML"),
@@ -154,12 +156,14 @@ NOTEBOOKS = [
         description="Section 4.1: Figures 1-5, convergence tables, Q_d / w equivalence"),
     NotebookSpec(
         name="05_case2", path=Path("notebooks/05_case2.ipynb"), spec_name="05_case2",
-        quick_parameters={"n_draws": 6, "n_trials_small": 15, "n_trials_large": 5},
+        quick_parameters={"n_draws": 6, "n_trials_small": 15, "n_trials_large": 5, "search_draws": 1},
         expected_outputs=("figures/case2_delta_histogram.png", "figures/fig6_uncertainty_small.png",
                           "figures/fig7_uncertainty_large.png", "figures/case2_uncertainty_mid.png",
                           "tables/case2_delta_distribution.csv",
                           "tables/case2_convergence.csv", "tables/case2_proposition1_trials.csv",
-                          "tables/case2_proposition1_summary.csv"),
+                          "tables/case2_proposition1_summary.csv",
+                          "tables/prop1_exact_expression.csv", "tables/prop1_counterexamples.csv",
+                          "tables/prop1_eq60_search.csv", "figures/prop1_counterexamples.png"),
         description="Sections 3.3 and 4.2: uncertainty, Figures 6-7, Proposition 1 check"),
     NotebookSpec(
         name="06_scaling", path=Path("notebooks/06_scaling.ipynb"), spec_name="06_scaling",
