@@ -101,6 +101,56 @@ fig.tight_layout()
 save_figure(fig, OUT["figures"] / "case2_delta_histogram.png")
 
 # %% [markdown]
+# ### What "parameters within 10 % of nominal" means for ‖Δ‖ (claim C8)
+# The histogram above is one reading: every entry of the continuous A, B, C multiplied by
+# 1 + U(−10 %, +10 %) (eq. (57)), horizon 3 s. The table below shows the others
+# (`supercav/delta_size.py`): each matrix alone, normal draws (standard deviation 5 %, so
+# 95 % fall inside ±10 %), the physical parameters of the vehicle file re-linearised (mass,
+# I_yy, l_c, x_fin, R_n, k1–k3, speed, fin effectiveness), and the worst corner of the ±10 %
+# box found by a seeded vertex search. The fin LQR is always the nominal design.
+
+# %%
+from supercav.delta_size import MATRIX_SETS, horizon_rows, nominal_loop, reading_row, vertex_search
+
+HORIZONS_DELTA = [1.0, 1.5, 3.0, 6.0]   # s: how ||Delta|| grows with the trial length
+n_reading = max(4, n_draws // 2)
+spread = unc["relative_spread"]
+reading_rows, corner_rows, horizon_table = [], [], []
+for vi, (v, s) in enumerate(setups.items()):
+    loop = nominal_loop(s)
+    readings = [(f"entries of {name}, {dist}", "matrix", which, dist)
+                for name, which in MATRIX_SETS.items() for dist in ("uniform", "normal")]
+    readings += [(f"physical parameters, {dist}", "physical", (), dist) for dist in ("uniform", "normal")]
+    for ri, (name, kind, which, dist) in enumerate(readings):
+        reading_rows.append(reading_row(loop, name, kind, which, dist, spread, n_reading, (seed, 8, vi, ri),
+                                        bound=unc["bound_small"]))
+    for ki, kind in enumerate(("matrix", "physical")):
+        corner_rows.append(vertex_search(loop, kind, spread, (seed, 9, vi, ki)))
+    loop_long = nominal_loop(s, n_max=int(round(max(HORIZONS_DELTA) / s.dt)) - s.problem.l + 1)
+    horizon_table += horizon_rows(loop_long, HORIZONS_DELTA, spread, n_reading, (seed, 10, vi), bound=unc["bound_small"])
+readings_table = pd.DataFrame(reading_rows)
+write_table(readings_table, OUT["root"], "case2_delta_readings",
+            title="||Delta||_2 under each reading of '10 % parameter uncertainty' (fraction below 0.2)")
+corners = pd.DataFrame(corner_rows)
+write_table(corners, OUT["root"], "case2_delta_worst_corner", title="Worst corner of the +-10 % box (seeded vertex search)")
+horizon_delta = pd.DataFrame(horizon_table)
+write_table(horizon_delta, OUT["root"], "case2_delta_horizon",
+            title="||Delta||_2 against the trial length (entries of A, B, C, uniform; the same draws at every horizon)")
+fig, ax = plt.subplots(figsize=(7, 4))
+for v, sub in horizon_delta.groupby("variant", sort=False):
+    ax.plot(sub["horizon_s"], sub["delta_median"], "o-", color=plots.VARIANT_COLORS[v], label=f"{v}: median")
+    ax.plot(sub["horizon_s"], sub["delta_max"], "s--", color=plots.VARIANT_COLORS[v], label=f"{v}: max")
+ax.axhline(unc["bound_small"], color="k", ls="--", lw=0.8, label="0.2 (eq. 63)")
+ax.axhline(1.0, color="k", ls=":", lw=0.8, label="1 (eq. 59)")
+ax.set_yscale("log"); ax.set_xlabel("horizon (s)"); ax.set_ylabel("||Delta||_2"); ax.legend(fontsize=8)
+ax.set_title("||Delta|| under 10 % entry perturbations against the trial length")
+fig.tight_layout()
+save_figure(fig, OUT["figures"] / "case2_delta_vs_horizon.png")
+display(readings_table[["variant", "reading", "delta_median", "fraction_below_bound", "delta_max"]])
+display(corners[["variant", "reading", "delta_max", "evaluations"]])
+horizon_delta
+
+# %% [markdown]
 # ## Figure 6 — ‖Δ‖ ≤ 0.2, 100 trials
 # Shown: every parameter draw with ‖Δ‖ ≤ 0.2 (thin lines), plus a random Δ with ‖Δ‖ = 0.2 exactly.
 

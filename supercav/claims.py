@@ -168,18 +168,23 @@ def _gi_below_bound(tables, variant):
 def _delta_small(tables, variant):
     row = _rows(_table(tables, "case2_delta_distribution"), variant=variant).iloc[0]
     f = float(row["fraction_below_0.2"])
-    ev = (f"median ||Delta|| = {row['delta_median']:.3g}, max {row['delta_max']:.3g}; "
-          f"{100 * f:.0f}% of {int(row['n_draws'])} draws below 0.2 (seed {int(row['seed'])})")
+    ev = (f"reading used: every entry of A, B, C x (1 + U(-10 %, +10 %)), 3 s horizon: median ||Delta|| = "
+          f"{row['delta_median']:.3g}, max {row['delta_max']:.3g}, {100 * f:.0f}% of {int(row['n_draws'])} "
+          f"draws below 0.2 (seed {int(row['seed'])})")
+    rd = tables.get("case2_delta_readings")
+    if rd is not None and len(_rows(rd, variant=variant)):
+        sub = _rows(rd, variant=variant)
+        ev += "; other readings (% below 0.2): " + ", ".join(
+            f"{r.reading} {100 * float(r.fraction_below_bound):.0f}%" for r in sub.itertuples())
+    wc = tables.get("case2_delta_worst_corner")
+    if wc is not None and len(_rows(wc, variant=variant)):
+        ev += "; worst corner of the box: " + ", ".join(
+            f"{r.reading.replace('worst corner ', '')} {float(r.delta_max):.3g}" for r in _rows(wc, variant=variant).itertuples())
+    hz = tables.get("case2_delta_horizon")
+    if hz is not None and len(_rows(hz, variant=variant)):
+        ev += "; median against horizon: " + ", ".join(
+            f"{float(r.horizon_s):g} s {float(r.delta_median):.3g}" for r in _rows(hz, variant=variant).itertuples())
     return ("holds" if f == 1.0 else "partly" if f >= 0.5 else "fails"), ev
-
-
-def _runs_below_one(tables, variant) -> pd.DataFrame:
-    """The Case 2 runs of one variant with ||Delta|| < 1."""
-    t = _rows(_table(tables, "case2_convergence"), variant=variant)
-    t = t[t["delta_norm"].astype(float) < 1.0]
-    if t.empty:
-        raise _Missing("case2_convergence (||Delta|| < 1)")
-    return t
 
 
 def _truthy(col: pd.Series) -> pd.Series:
@@ -261,7 +266,9 @@ CLAIMS = [
     Claim("C7", "GI converges for mu below bound (56)", "Section 3.2, eqs. (55)-(56)",
           "every mu/bound < 1 converges", "figures/03_gi_residual_vs_mu.png", _gi_below_bound),
     Claim("C8", "10% parameter uncertainty keeps ||Delta|| < 0.2", "Section 4.2, eq. (63)",
-          "all seeded draws of 10% entry perturbations give ||Delta||_2 < 0.2",
+          "all seeded draws of the reading 'every entry of A, B, C within +-10 %, uniform, 3 s horizon' give "
+          "||Delta||_2 < 0.2 (holds: all; partly: at least half; fails: fewer); the other readings, the worst "
+          "corner and the horizon are shown, not used for the verdict",
           "figures/case2_delta_histogram.png", _delta_small),
     Claim("C9", "Convergence holds for ||Delta|| < 1", "Section 3.3 (Proposition 1); Section 4.2 (Figure 6)",
           "no causal Delta with ||Delta||_2 < 1 makes ||e_j|| rise on any trial (search: shifts c S^k over k and "
@@ -277,7 +284,7 @@ CLAIMS = [
 
 TABLES_USED = ("model_poles_zeros", "case1_setup", "case1_convergence", "case1_qd_w_equivalence",
                "gi_mu_sweep", "case2_delta_distribution", "case2_convergence", "prop1_counterexamples",
-               "prop1_eq60_search")
+               "prop1_eq60_search", "case2_delta_readings", "case2_delta_worst_corner", "case2_delta_horizon")
 
 
 def load_tables(tables_dir: str | Path) -> dict:

@@ -163,7 +163,9 @@ NOTEBOOKS = [
                           "tables/case2_convergence.csv", "tables/case2_proposition1_trials.csv",
                           "tables/case2_proposition1_summary.csv",
                           "tables/prop1_exact_expression.csv", "tables/prop1_counterexamples.csv",
-                          "tables/prop1_eq60_search.csv", "figures/prop1_counterexamples.png"),
+                          "tables/prop1_eq60_search.csv", "figures/prop1_counterexamples.png",
+                          "tables/case2_delta_readings.csv", "tables/case2_delta_worst_corner.csv",
+                          "tables/case2_delta_horizon.csv", "figures/case2_delta_vs_horizon.png"),
         description="Sections 3.3 and 4.2: uncertainty, Figures 6-7, Proposition 1 check"),
     NotebookSpec(
         name="06_scaling", path=Path("notebooks/06_scaling.ipynb"), spec_name="06_scaling",
