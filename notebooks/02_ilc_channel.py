@@ -95,6 +95,13 @@ dfn_table
 # Each point rebuilds the fin LQR (`control.dlqr`, Q = diag(q_α, q_weight), R = r_fin) and the
 # lifted H, and counts the positive eigenvalues of H + H^T. The red square marks the default
 # scenario.
+#
+# Indefiniteness of H + H^T is necessary for classical POILC to stall, not sufficient
+# (whether the iterates reach a point with e^T (H + H^T) e = 0 at non-zero error depends on r
+# and d). So at every map point classical POILC is also run (`section3.design_point`), and
+# the second row of panels shows its final ratio. **Stall criterion**: ||e_n|| ≥ 10⁻² ||e_0||
+# (the threshold of claim C3) and ||e_n|| ≥ 0.99 ||e_m|| with m = n − 0.2 n (less than 1 %
+# decrease over the last fifth of the trials).
 
 # %%
 map_h = params.map_horizon if params.map_horizon > 0 else scenario.sampling["horizon"]
@@ -104,7 +111,15 @@ dmap = s3.mark_chosen(dmap, Q_DEFAULT, DT_DEFAULT)
 dmap.insert(3, "horizon_s", map_h)
 write_table(dmap, OUT["root"], "ilc_definiteness_map",
             title=f"Definiteness of H + H^T over the fin q weight and dt (horizon {map_h:g} s)")
-fig = plots.definiteness_map_plot(dmap, chosen=(Q_DEFAULT, DT_DEFAULT))
+# design sensitivity (claim C3): does classical POILC stall at each map point?
+design = pd.DataFrame([s3.design_point(vehicle, scenario, v, scenario.fin_lqr["q_alpha"], qq, scenario.fin_lqr["r_fin"],
+                                       dt, horizon=map_h, n_trials=params.n_trials)
+                       for v in params.variants for qq in params.q_pitch_rate_grid for dt in params.dt_grid])
+write_table(design[list(s3.DESIGN_COLUMNS)], OUT["root"], "design_sensitivity",
+            title=(f"Classical POILC over the design map ({params.n_trials} trials, horizon {map_h:g} s); stalls: "
+                   f"||e_n|| >= {s3.STALL_RATIO:g} ||e_0|| and less than {100 * (1 - s3.STALL_PROGRESS):g} % "
+                   f"decrease over the last {100 * s3.STALL_WINDOW:g} % of trials"))
+fig = plots.definiteness_map_plot(dmap, chosen=(Q_DEFAULT, DT_DEFAULT), design=design)
 save_figure(fig, OUT["figures"] / "02_definiteness_map.png")
 map_summary = s3.describe_map(dmap)
 chosen_rows = dmap[dmap["chosen"]][["variant", "q_pitch_rate", "dt_s", "N", "eig_max", "n_positive", "verdict"]]

@@ -97,11 +97,24 @@ def _n_trials(row) -> int:
 
 
 def _classical_no_zero(tables, variant):
-    row = _conv_row(tables, variant, "classical POILC")
-    fr, n = float(row["final_ratio"]), _n_trials(row)
-    if fr >= 1e-2:
-        return "holds", f"||e_{n}||/||e_0|| = {fr:.3g} (stalls)"
-    return "fails", f"||e_{n}||/||e_0|| = {fr:.3g}: classical POILC converges on this H"
+    setup = _rows(_table(tables, "case1_setup"), variant=variant).iloc[0]
+    d = _rows(_table(tables, "design_sensitivity"), variant=variant)
+    at = d[np.isclose(d["q_alpha"].astype(float), float(setup["q_alpha"]))
+           & np.isclose(d["q_pitch_rate"].astype(float), float(setup["q_pitch_rate"]))
+           & np.isclose(d["r_fin"].astype(float), float(setup["r_fin"]))
+           & np.isclose(d["dt"].astype(float), float(setup["dt"]))]
+    if at.empty:
+        raise _Missing("design_sensitivity (the default design)")
+    row = at.iloc[0]
+    stall = str(row["stalls"]).lower() in ("true", "1", "yes")
+    indef = d[d["n_positive"].astype(int) > 0]
+    n_stall = int(indef["stalls"].astype(str).str.lower().isin(["true", "1", "yes"]).sum())
+    n_stall_def = int((d[d["n_positive"].astype(int) == 0]["stalls"].astype(str).str.lower()
+                       .isin(["true", "1", "yes"])).sum())
+    ev = (f"default design: ||e_n||/||e_0|| = {float(row['classical_final_ratio']):.3g} "
+          f"({'stalls' if stall else 'no stall'}); stalls at {n_stall} of {len(indef)} indefinite designs of the map "
+          f"and at {n_stall_def} of {len(d) - len(indef)} definite ones")
+    return ("holds" if stall else "fails"), ev
 
 
 def _classical_monotone(tables, variant):
@@ -253,8 +266,9 @@ CLAIMS = [
     Claim("C2b", "Some eigenvalues of H are positive and some negative", "Section 4.1",
           "literal reading (H) vs meant reading (H + H^T)", "figures/02_eigenvalues_HHt.png", _h_eigs_mixed),
     Claim("C3", "Classical POILC does not reach zero error", "Sections 3, 4.1; Conclusion (Figure 3)",
-          "||e_n||/||e_0|| >= 1e-2 after the Case 1 trials", "figures/fig3_error_norm.png",
-          _classical_no_zero),
+          "classical POILC stalls at the default design: ||e_n|| >= 1e-2 ||e_0|| after the Case 1 trials and "
+          "less than 1 % decrease over their last 20 %; the count over the design map is reported",
+          "figures/02_definiteness_map.png", _classical_no_zero),
     Claim("C3b", "Classical POILC error norms decrease monotonically (eq. 46)", "Section 3, eq. (46)-(47)",
           "worst ratio ||e_(j+1)||/||e_j|| <= 1", "figures/fig3_error_norm.png", _classical_monotone),
     Claim("C4", "The proposed method converges monotonically to zero", "Sections 3.1, 4.1 (Figure 3)",
@@ -284,7 +298,8 @@ CLAIMS = [
 
 TABLES_USED = ("model_poles_zeros", "case1_setup", "case1_convergence", "case1_qd_w_equivalence",
                "gi_mu_sweep", "case2_delta_distribution", "case2_convergence", "prop1_counterexamples",
-               "prop1_eq60_search", "case2_delta_readings", "case2_delta_worst_corner", "case2_delta_horizon")
+               "prop1_eq60_search", "case2_delta_readings", "case2_delta_worst_corner", "case2_delta_horizon",
+               "design_sensitivity")
 
 
 def load_tables(tables_dir: str | Path) -> dict:

@@ -72,14 +72,31 @@ def error_norms(series: list[dict], title: str, ylabel: str = "||e_j|| (rad/s)",
     return fig
 
 
-def definiteness_map_plot(df, chosen: tuple[float, float] | None = None):
-    """Map of n_positive (eigenvalues of H + H^T > 0) over q-weight and dt, one panel per variant."""
+def definiteness_map_plot(df, chosen: tuple[float, float] | None = None, design=None):
+    """Map over q-weight and dt, one column of panels per variant.
+
+    Top row: n_positive (eigenvalues of H + H^T > 0). With ``design`` (the rows of
+    :func:`supercav.section3.design_point`: q_pitch_rate, dt, classical_final_ratio,
+    stalls), a second row shows classical POILC's ||e_n|| / ||e_0|| with "stall" marked.
+    """
     variants = list(dict.fromkeys(df["variant"]))
-    fig, axes = plt.subplots(1, len(variants), figsize=(5.5 * len(variants), 4.2), squeeze=False)
+    n_rows = 1 if design is None else 2
+    fig, axes = plt.subplots(n_rows, len(variants), figsize=(5.5 * len(variants), 4.2 * n_rows), squeeze=False)
+
+    def axes_grid(ax, sub, qcol, dtcol):
+        qs, dts = np.sort(sub[qcol].unique()), np.sort(sub[dtcol].unique())
+        ax.set_xticks(range(len(qs)), [f"{q:g}" for q in qs], rotation=45)
+        ax.set_yticks(range(len(dts)), [f"{d:g}" for d in dts])
+        ax.set_xlabel("fin LQR weight on q (s^2/rad^2)")
+        ax.set_ylabel("dt (s)")
+        if chosen is not None and chosen[0] in qs and chosen[1] in dts:
+            ax.plot(np.searchsorted(qs, chosen[0]), np.searchsorted(dts, chosen[1]), "s",
+                    mfc="none", mec="r", ms=22, mew=2)
+        return qs, dts
+
     for ax, variant in zip(axes[0], variants):
         sub = df[df["variant"] == variant]
-        qs = np.sort(sub["q_pitch_rate"].unique())
-        dts = np.sort(sub["dt_s"].unique())
+        qs, dts = axes_grid(ax, sub, "q_pitch_rate", "dt_s")
         grid = np.zeros((len(dts), len(qs)))
         for _, row in sub.iterrows():
             grid[np.searchsorted(dts, row["dt_s"]), np.searchsorted(qs, row["q_pitch_rate"])] = row["n_positive"]
@@ -89,15 +106,25 @@ def definiteness_map_plot(df, chosen: tuple[float, float] | None = None):
             for j in range(len(qs)):
                 ax.text(j, i, "def" if grid[i, j] == 0 else f"{int(grid[i, j])}+", ha="center",
                         va="center", color="w" if grid[i, j] == 0 else "k", fontsize=8)
-        ax.set_xticks(range(len(qs)), [f"{q:g}" for q in qs], rotation=45)
-        ax.set_yticks(range(len(dts)), [f"{d:g}" for d in dts])
-        ax.set_xlabel("fin LQR weight on q (s^2/rad^2)")
-        ax.set_ylabel("dt (s)")
         ax.set_title(f"{variant}: positive eigenvalues of H + H^T")
-        if chosen is not None and chosen[0] in qs and chosen[1] in dts:
-            ax.plot(np.searchsorted(qs, chosen[0]), np.searchsorted(dts, chosen[1]), "s",
-                    mfc="none", mec="r", ms=22, mew=2)
         fig.colorbar(im, ax=ax, label="count of positive eigenvalues")
+    if design is not None:
+        for ax, variant in zip(axes[1], variants):
+            sub = design[design["variant"] == variant]
+            qs, dts = axes_grid(ax, sub, "q_pitch_rate", "dt")
+            grid = np.full((len(dts), len(qs)), np.nan)
+            stall = np.zeros_like(grid, dtype=bool)
+            for _, row in sub.iterrows():
+                i, j = np.searchsorted(dts, row["dt"]), np.searchsorted(qs, row["q_pitch_rate"])
+                grid[i, j] = np.log10(max(row["classical_final_ratio"], 1e-16))
+                stall[i, j] = bool(row["stalls"])
+            im = ax.imshow(grid, origin="lower", aspect="auto", cmap="magma", vmin=-8, vmax=0)
+            for i in range(len(dts)):
+                for j in range(len(qs)):
+                    ax.text(j, i, "stall" if stall[i, j] else f"{grid[i, j]:.0f}", ha="center", va="center",
+                            color="k" if grid[i, j] > -4 else "w", fontsize=7)
+            ax.set_title(f"{variant}: classical POILC log10 ||e_n||/||e_0||")
+            fig.colorbar(im, ax=ax, label="log10 final ratio")
     fig.tight_layout()
     return fig
 

@@ -131,6 +131,7 @@ NOTEBOOKS = [
                           "tables/ilc_definiteness_map.csv", "tables/ilc_definiteness_map.md",
                           "tables/ilc_definiteness_horizon.csv", "tables/ilc_definiteness_horizon.md",
                           "tables/ilc_method_comparison.csv", "tables/ilc_method_comparison.md",
+                          "tables/design_sensitivity.csv",
                           "figures/02_eigenvalues_HHt.png", "figures/02_definiteness_map.png",
                           "figures/02_methods_paper.png", "figures/02_methods_consistent.png",
                           "figures/02_rayleigh.png"),

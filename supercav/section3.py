@@ -160,6 +160,74 @@ def describe_map(df: pd.DataFrame) -> pd.DataFrame:
 
 
 # ======================================================================================
+# notebook 02: design sensitivity of the classical POILC stall (claim C3)
+# ======================================================================================
+#: Columns of ``tables/design_sensitivity.csv`` (issue 9, exactly these).
+DESIGN_COLUMNS = ("variant", "q_alpha", "q_pitch_rate", "r_fin", "dt", "n_positive", "classical_final_ratio",
+                  "stalls")
+#: A run stalls when it ends above this fraction of ||e_0|| (the C3 threshold) ...
+STALL_RATIO = 1e-2
+#: ... and its last STALL_WINDOW fraction of trials reduced ||e|| by less than 1 - STALL_PROGRESS.
+STALL_PROGRESS = 0.99
+STALL_WINDOW = 0.2
+
+
+def stalls(error_norms, ratio: float = STALL_RATIO, progress: float = STALL_PROGRESS,
+           window: float = STALL_WINDOW) -> bool:
+    """The stall criterion: ||e_n|| >= ratio ||e_0|| and ||e_n|| >= progress ||e_m||, m = n - window n.
+
+    A run that is still far from zero and has (almost) stopped decreasing over the last
+    ``window`` fraction of its trials has stalled; a slow but steady decrease does not count.
+
+    Examples
+    --------
+    >>> stalls([1.0, 0.7, 0.66, 0.66, 0.66, 0.66])
+    True
+    >>> stalls([1.0, 0.5, 0.25, 0.125, 0.06, 0.03])
+    False
+    """
+    en = np.asarray(error_norms, dtype=float)
+    n = en.size - 1
+    m = max(0, n - max(1, int(round(window * n))))
+    return bool(en[-1] >= ratio * en[0] and en[-1] >= progress * en[m])
+
+
+def design_point(vehicle, scenario, variant: str, q_alpha: float, q_pitch_rate: float, r_fin: float,
+                 dt: float, horizon: float | None = None, n_trials: int = 200, w: float | None = None) -> dict:
+    """Classical POILC at one fin design: definiteness of H + H^T and whether it stalls (pure).
+
+    Parameters
+    ----------
+    vehicle : VehicleParams
+    scenario : ScenarioParams
+        Command and horizon (``horizon`` overrides); w from ``[ilc]`` unless given.
+    variant : {"paper", "consistent"}
+    q_alpha, q_pitch_rate, r_fin : float
+        Fin LQR weights.
+    dt : float
+        Sample time (s).
+    n_trials : int
+        Classical POILC trials (FFT fast path).
+
+    Returns
+    -------
+    dict
+        The :data:`DESIGN_COLUMNS` (stall criterion :func:`stalls`).
+    """
+    from .ilc import ClassicalPOILC, run_trials
+    from .scenario import build_vehicle_ilc, definiteness
+
+    setup = build_vehicle_ilc(vehicle, variant, scenario, dt=dt, horizon=horizon, q_alpha=q_alpha,
+                              q_pitch_rate=q_pitch_rate, r_fin=r_fin)
+    w = scenario.ilc["w"] if w is None else w
+    res = run_trials(ClassicalPOILC(w=w, implementation="fast"), setup.problem, n_trials)
+    en = res.error_norms
+    return {"variant": variant, "q_alpha": float(q_alpha), "q_pitch_rate": float(q_pitch_rate), "r_fin": float(r_fin),
+            "dt": float(dt), "n_positive": int(definiteness(setup.H)["n_positive"]),
+            "classical_final_ratio": float(en[-1] / en[0]), "stalls": stalls(en)}
+
+
+# ======================================================================================
 # notebook 02: method comparison
 # ======================================================================================
 def arimoto_gain(H, fraction: float = 0.5) -> float:

@@ -130,3 +130,29 @@ def test_second_run_is_byte_identical(quick_run, tmp_path):
     assert a.keys() == b.keys()
     differ = sorted(k for k in a if a[k] != b[k])
     assert not differ, f"differ between runs: {differ}"
+
+
+def test_design_sensitivity_has_a_row_per_map_point(quick_run):
+    from supercav.section3 import DESIGN_COLUMNS
+
+    design = pd.read_csv(quick_run / "tables/design_sensitivity.csv")
+    dmap = pd.read_csv(quick_run / "tables/ilc_definiteness_map.csv")
+    assert tuple(design.columns) == DESIGN_COLUMNS
+    points = lambda df, dt: sorted(zip(df.variant, df.q_pitch_rate.round(12), df[dt].round(12)))  # noqa: E731
+    assert points(design, "dt") == points(dmap, "dt_s") and len(design) == len(dmap)
+    merged = design.merge(dmap, left_on=["variant", "q_pitch_rate", "dt"], right_on=["variant", "q_pitch_rate", "dt_s"])
+    assert (merged.n_positive_x == merged.n_positive_y).all()
+    # a stall needs an indefinite H + H^T
+    assert not (design.stalls & (design.n_positive == 0)).any()
+
+
+def test_prop1_search_tables(quick_run):
+    from supercav.uncertainty import COUNTEREXAMPLE_COLUMNS
+
+    t = pd.read_csv(quick_run / "tables/prop1_counterexamples.csv")
+    assert tuple(t.columns) == COUNTEREXAMPLE_COLUMNS
+    assert {"shift", "lti_toeplitz", "causal_random", "parameter", "worst_rank_one", "dense_gaussian"} <= set(t.family)
+    assert not t[t.family.isin(["worst_rank_one", "dense_gaussian"])].causal.any()
+    assert t[t.family.isin(["shift", "lti_toeplitz", "causal_random", "parameter"])].causal.all()
+    exact = pd.read_csv(quick_run / "tables/prop1_exact_expression.csv")
+    assert (exact.max_rel_error_of_expression < 1e-10).all()
