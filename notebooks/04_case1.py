@@ -55,7 +55,8 @@ from supercav.ilc import ClassicalPOILC, run_trials
 from supercav.nbparams import repo_root
 from supercav.params import load_scenario, load_vehicle
 from supercav.report import output_dirs, write_npz, write_table
-from supercav.scenario import build_vehicle_ilc, definiteness
+from supercav.scenario import build_vehicle_ilc, definiteness, trial_peaks
+from supercav import baselines as bl
 
 apply_deterministic_style()
 ROOT = repo_root()
@@ -63,6 +64,7 @@ OUT = output_dirs(ROOT / params.out_dir)
 scenario = load_scenario(ROOT / params.scenario_file)
 vehicle = load_vehicle(scenario.vehicle_path(ROOT))
 ilc = dict(scenario.ilc)
+BOUND = scenario.validity["small_angle_bound"]  # rad, [validity] of the scenario file
 horizon_s = params.horizon if params.horizon > 0 else scenario.sampling["horizon"]
 setups = {v: build_vehicle_ilc(vehicle, v, scenario, horizon=horizon_s) for v in params.variants}
 setup_rows = []
@@ -155,15 +157,50 @@ eq_table
 # ## Figure 5 — two ILC trials against the LQR alone
 
 # %%
+# Baselines (claim C6): the ILC starts from the LQR trial, so "better than the LQR after two
+# trials" holds for any monotone ILC. Fairer references: zero output (||r||), the LQR with
+# N_r = 0 (the loop stays at rest, so the same), and a finite-horizon preview feed-forward on
+# the fin, delta_f = -K x + v with v chosen over the whole horizon (`supercav/baselines.py`):
+# once with the LQR's own weight ratio and once (almost) pure least squares, the best the fin
+# alone can do. H depends only on K, so none of these changes H.
+baseline_tables = []
 for v, s in setups.items():
     res = runs[(v, "adaptive POILC")]
+    weights = bl.preview_weights(s, scenario.fin_lqr)
+    rows_b = bl.baseline_rows(s, res.error_norms, weights, BOUND)
+    baseline_tables.append(pd.DataFrame(rows_b).assign(variant=v, n_trials=len(res.error_norms) - 1))
     lqr = s.simulate(np.zeros(s.H.N))
     ilc2 = s.simulate(res.u[min(2, len(res.u) - 1)])
+    ls_label = list(weights)[-1]
+    preview = bl.fin_preview(s, weights[ls_label])
     fig = plots.lqr_vs_ilc_plot(s.t_full, s.r_full, [
         {**lqr, "label": f"LQR only (||e|| = {res.error_norms[0]:.3g})", "ls": "--"},
-        {**ilc2, "label": f"LQR + ILC, trial 2 (||e|| = {res.error_norms[min(2, len(res.u) - 1)]:.3g})"}],
-        f"Figure 5 ({v}): proposed ILC after two trials vs conventional LQR")
+        {**ilc2, "label": f"LQR + ILC, trial 2 (||e|| = {res.error_norms[min(2, len(res.u) - 1)]:.3g})"},
+        {**preview, "label": f"fin least-squares preview, no ILC (||e|| = {preview['error_norm']:.3g})", "ls": ":"},
+        {"q": np.zeros_like(s.t_full), "delta_f": np.zeros_like(s.t_full), "delta_c": np.zeros_like(s.t_full),
+         "label": f"zero output = LQR with N_r = 0 (||e|| = ||r|| = {np.linalg.norm(s.problem.r):.3g})", "ls": "-."}],
+        f"Figure 5 ({v}): proposed ILC after two trials vs conventional LQR and baselines")
     save_figure(fig, OUT["figures"] / f"fig5_lqr_vs_ilc_{v}.png")
+baselines_table = pd.concat(baseline_tables, ignore_index=True)
+baselines_table = baselines_table[["variant", "baseline", "error_norm", "ilc_beats_at_trial", "n_trials", "alpha_max_rad",
+                                   "delta_f_max_rad", "inside_bound", "rho"]]
+write_table(baselines_table, OUT["root"], "case1_baselines",
+            title="Baselines against adaptive POILC (ilc_beats_at_trial: first trial with a smaller ||e||; empty: never)")
+series = []
+for v, s in setups.items():
+    res = runs[(v, "adaptive POILC")]
+    series.append({"trial": res.table["trial"], "value": res.error_norms, "label": f"{v}: adaptive POILC",
+                   "color": plots.VARIANT_COLORS[v], "ls": "-"})
+fig = plots.error_norms(series, "Adaptive POILC against the baselines (horizontal lines)")
+ax = fig.axes[0]
+for (v, b, val), ls in zip(baselines_table[["variant", "baseline", "error_norm"]].itertuples(index=False, name=None),
+                           ["--", ":", "-.", (0, (1, 3)), (0, (5, 2))] * 4):
+    if "N_r = 0" in b:
+        continue  # identical to the zero output
+    ax.axhline(val, color=plots.VARIANT_COLORS[v], ls=ls, lw=0.9, label=f"{v}: {b}")
+ax.legend(fontsize=6)
+save_figure(fig, OUT["figures"] / "fig5_baselines.png")
+baselines_table
 
 # %% [markdown]
 # ## Convergence tables
@@ -173,11 +210,60 @@ labelled = [({"variant": v, "method": "classical POILC", "qd_scale": np.nan, "w"
             for v in setups]
 labelled += [({"variant": v, "method": "adaptive POILC", "qd_scale": c, "w": ilc["w"]}, r)
              for (v, c), r in qd_runs.items()]
-conv = pd.DataFrame([convergence_summary(r, setups[lab["variant"]].dt, {k: lab[k] for k in ("variant", "method", "qd_scale")})
-                     for lab, r in labelled])
+def peak_label(lab, r):
+    pk = trial_peaks(setups[lab["variant"]], r.u, BOUND)
+    return {**{k: lab[k] for k in ("variant", "method", "qd_scale")},
+            "alpha_max_rad": pk["alpha_max_rad"].max(), "q_max_rad_s": pk["q_max_rad_s"].max(),
+            "delta_f_max_rad": pk["delta_f_max_rad"].max(), "delta_c_max_rad": pk["delta_c_max_rad"].max(),
+            "trial0_alpha_max_rad": pk["alpha_max_rad"].iloc[0], "trials_outside_bound": int((~pk["inside_bound"]).sum()),
+            "small_angle_bound_rad": BOUND}
+conv = pd.DataFrame([convergence_summary(r, setups[lab["variant"]].dt, peak_label(lab, r)) for lab, r in labelled])
 write_table(conv, OUT["root"], "case1_convergence", title="Case 1: convergence (||e_j|| in rad/s)")
 write_table(long_error_table(labelled), OUT["root"], "case1_error_norms", markdown=False)
-conv[["variant", "method", "qd_scale", "e_0", "e_2", "trials_to_0.01", "worst_ratio", "final_ratio", "u_peak_rad"]]
+conv[["variant", "method", "qd_scale", "e_0", "e_2", "trials_to_0.01", "worst_ratio", "final_ratio", "alpha_max_rad",
+      "delta_f_max_rad", "trials_outside_bound"]]
+
+# %% [markdown]
+# ## What makes the proposed method converge (claim C4)
+# With P_0 = 0 and Q_d = q I every GI iterate has the form P_j = Hᵀ s_j(H Hᵀ) for a
+# polynomial s_j (reproduction notes §6), so H P_j is symmetric and H P_j + P_jᵀ Hᵀ has the
+# sign of q from the first trial on: each update is a spectrally filtered gradient step. The
+# table checks this with dense P_j at a few trials (extreme eigenvalues, symmetry defect
+# ||H P − (H P)ᵀ||_F / ||H P||_F and the residual of eq. (52)); the figure shows the extreme
+# eigenvalues on every trial. With P_0 = I, H P_0 + P_0ᵀ Hᵀ = H + Hᵀ is indefinite and stays
+# so for several trials, and the run converges far more slowly (notebook 03, `gi_p0_effect`).
+
+# %%
+checkpoints = [t for t in (1, 2, 5, 10, 20, 50, 100, 200) if t <= params.n_trials]
+p_rows = []
+for v, s in setups.items():
+    for p0 in ("zero", "identity"):
+        p_rows += bl.p_structure_rows(s, ilc, checkpoints, p0=p0)
+p_structure = pd.DataFrame(p_rows)
+for p0 in ("zero", "identity"):
+    final = {}
+    for v, s in setups.items():
+        if p0 == "zero":
+            final[v] = float(runs[(v, "adaptive POILC")].error_norms[-1] / runs[(v, "adaptive POILC")].error_norms[0])
+        else:
+            r_id = run_trials(adaptive_from_scenario(s, {**ilc, "p0": "identity"}, implementation="svd"), s.problem,
+                              params.n_trials)
+            final[v] = float(r_id.error_norms[-1] / r_id.error_norms[0])
+    p_structure.loc[p_structure.p0 == p0, "final_ratio"] = p_structure.loc[p_structure.p0 == p0, "variant"].map(final)
+write_table(p_structure, OUT["root"], "case1_p_structure",
+            title="Adaptive POILC: H P_j + P_j^T H^T (extreme eigenvalues), symmetry of H P_j, residual of eq. (52)")
+series = []
+for v, s in setups.items():
+    st = bl.p_structure_by_trial(s, ilc, params.n_trials)
+    series.append({"trial": st["trial"], "value": -st["eig_max"], "label": f"{v}: -lambda_max(H P_j + P_j^T H^T)",
+                   "color": plots.VARIANT_COLORS[v], "ls": "-"})
+    series.append({"trial": st["trial"], "value": -st["eig_min"], "label": f"{v}: -lambda_min",
+                   "color": plots.VARIANT_COLORS[v], "ls": "--"})
+    series.append({"trial": st["trial"], "value": st["lyapunov_residual"], "label": f"{v}: ||Q_d - H P_j - P_j^T H^T||_F",
+                   "color": plots.VARIANT_COLORS[v], "ls": ":"})
+fig = plots.error_norms(series, "P_0 = 0: H P_j + P_j^T H^T is negative definite from trial 1", ylabel="value")
+save_figure(fig, OUT["figures"] / "case1_p_structure.png")
+p_structure
 
 # %% [markdown]
 # ## Data to re-run the Case 1 loop independently

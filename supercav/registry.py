@@ -152,7 +152,9 @@ NOTEBOOKS = [
                           "figures/fig4_qd_scaling.png", "figures/fig5_lqr_vs_ilc_paper.png",
                           "figures/fig5_lqr_vs_ilc_consistent.png", "tables/case1_convergence.csv",
                           "tables/case1_error_norms.csv", "tables/case1_qd_w_equivalence.csv",
-                          "tables/case1_setup.csv",
+                          "tables/case1_setup.csv", "tables/case1_baselines.csv",
+                          "tables/case1_p_structure.csv", "figures/fig5_baselines.png",
+                          "figures/case1_p_structure.png",
                           "data/case1_paper.npz", "data/case1_consistent.npz"),
         description="Section 4.1: Figures 1-5, convergence tables, Q_d / w equivalence"),
     NotebookSpec(
