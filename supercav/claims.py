@@ -123,11 +123,35 @@ def _classical_monotone(tables, variant):
     return ("holds" if wr <= 1 + 1e-12 else "fails"), f"worst ||e_(j+1)||/||e_j|| = {wr:.6f}"
 
 
+def _bound_note(tables, variant, name="case1_convergence") -> str:
+    """' [k trials outside the small-angle bound]' for runs of a variant, or ''."""
+    t = tables.get(name)
+    if t is None or "trials_outside_bound" not in t.columns:
+        return ""
+    sub = _rows(t, variant=variant)
+    n = int(pd.to_numeric(sub["trials_outside_bound"], errors="coerce").fillna(0).sum())
+    return f" [rests on {n} trials outside the small-angle bound]" if n else ""
+
+
 def _adaptive_zero(tables, variant):
     row = _conv_row(tables, variant, "adaptive POILC", 1.0)
     wr, fr, n = float(row["worst_ratio"]), float(row["final_ratio"]), _n_trials(row)
     mono = wr <= 1 + 1e-12
     ev = f"worst ratio {wr:.6f}, ||e_{n}||/||e_0|| = {fr:.3g}"
+    ps = tables.get("case1_p_structure")
+    if ps is not None and len(_rows(ps, variant=variant)):
+        sub = _rows(ps, variant=variant)
+        z, i = sub[sub["p0"] == "zero"], sub[sub["p0"] == "identity"]
+        if len(z):
+            last = z.iloc[-1]
+            ev += (f"; why: with P_0 = 0, H P_j is symmetric (defect <= {z['symmetry_defect'].max():.1e}) and "
+                   f"H P_j + P_j^T H^T in [{z['eig_min'].min():.3g}, {z['eig_max'].max():.3g}] < 0 from trial 1 "
+                   f"(sign-definite), while eq. (52) stays unsolved (residual {float(last['lyapunov_residual']):.3g} "
+                   f"of ||Q_d||_F = {float(last['qd_norm']):.3g} at trial {int(last['trial'])})")
+        if len(i):
+            ev += (f"; P_0 = I: H P + P^T H^T indefinite up to trial {int(i[i['eig_max'] > 0]['trial'].max()) if (i['eig_max'] > 0).any() else 0}"
+                   f", ||e_n||/||e_0|| = {float(i['final_ratio'].iloc[0]):.3g}")
+    ev += _bound_note(tables, variant)
     if mono and fr < 1e-2:
         return "holds", ev
     if mono:
@@ -158,7 +182,48 @@ def _qd_faster(tables, variant):
 def _ilc_beats_lqr(tables, variant):
     row = _conv_row(tables, variant, "adaptive POILC", 1.0)
     e0, e2 = float(row["e_0"]), float(row["e_2"])
-    return ("holds" if e2 < e0 else "fails"), f"||e|| LQR alone {e0:.3g} -> ILC trial 2 {e2:.3g} ({e2 / e0:.2f}x)"
+    ev = f"||e|| LQR alone {e0:.3g} -> ILC trial 2 {e2:.3g} ({e2 / e0:.2f}x)"
+    verdict = "holds" if e2 < e0 else "fails"
+    b = tables.get("case1_baselines")
+    if b is not None and len(_rows(b, variant=variant)):
+        sub = _rows(b, variant=variant)
+        parts, never = [], 0
+        for r in sub.itertuples():
+            j = r.ilc_beats_at_trial
+            never += pd.isna(j)
+            parts.append(f"{r.baseline} ||e|| = {float(r.error_norm):.3g}: "
+                         + (f"beaten at trial {int(j)}" if not pd.isna(j) else f"not beaten in {int(r.n_trials)} trials"))
+        ev += "; baselines: " + "; ".join(parts)
+        if verdict == "holds" and never:
+            verdict = "partly"
+            ev += " (literally true: the ILC starts from the LQR trial, so any monotone ILC beats it at trial 1)"
+    return verdict, ev + _bound_note(tables, variant)
+
+
+def _conventional_methods(tables, variant):
+    t = _rows(_table(tables, "ilc_method_comparison"), variant=variant)
+    conventional = t[~t["method"].astype(str).str.contains("POILC")]
+    if conventional.empty:
+        raise _Missing("ilc_method_comparison (conventional methods)")
+    hht = str(t["H+H^T"].iloc[0])
+    parts, reached = [], 0
+    for _, r in conventional.iterrows():
+        j, n = r["trials_to_0.001"], int(r["trials_run"])
+        ok = not pd.isna(j)
+        reached += ok
+        parts.append(f"{r['method']}: " + (f"1e-3 ||e_0|| at trial {int(j)}" if ok else
+                                           f"not within {n} trials (final ratio {float(r['final_ratio']):.3g})"))
+    ad = t[t["method"].astype(str) == "adaptive POILC"]
+    if len(ad):
+        j = ad.iloc[0]["trials_to_0.001"]
+        parts.append("proposed (adaptive POILC): " + (f"trial {int(j)}" if not pd.isna(j) else "not reached"))
+    ev = f"H + H^T {hht}; " + "; ".join(parts)
+    n_conv = len(conventional)
+    if reached == n_conv:
+        return "fails", ev + f" (all {n_conv} conventional methods reach it)"
+    if reached == 0:
+        return "holds", ev
+    return "partly", ev + f" ({reached} of {n_conv} conventional methods reach it)"
 
 
 def _gi_below_bound(tables, variant):
@@ -187,7 +252,7 @@ def _delta_small(tables, variant):
     rd = tables.get("case2_delta_readings")
     if rd is not None and len(_rows(rd, variant=variant)):
         sub = _rows(rd, variant=variant)
-        ev += "; other readings (% below 0.2): " + ", ".join(
+        ev += "; every reading (% below 0.2): " + ", ".join(
             f"{r.reading} {100 * float(r.fraction_below_bound):.0f}%" for r in sub.itertuples())
     wc = tables.get("case2_delta_worst_corner")
     if wc is not None and len(_rows(wc, variant=variant)):
@@ -254,7 +319,9 @@ def _no_guarantee_large(tables, variant):
         fr = float(r["final_ratio"])
         diverging += fr > 1
         parts.append(f"{r['case']}: ||e_end||/||e_0|| = {fr:.3g}")
-    return ("holds" if diverging else "fails"), "; ".join(parts)
+    n_out = int(pd.to_numeric(t.get("trials_outside_bound", pd.Series(dtype=float)), errors="coerce").fillna(0).sum())
+    note = f" [rests on {n_out} trials outside the small-angle bound]" if n_out else ""
+    return ("holds" if diverging else "fails"), "; ".join(parts) + note
 
 
 CLAIMS = [
@@ -272,11 +339,15 @@ CLAIMS = [
     Claim("C3b", "Classical POILC error norms decrease monotonically (eq. 46)", "Section 3, eq. (46)-(47)",
           "worst ratio ||e_(j+1)||/||e_j|| <= 1", "figures/fig3_error_norm.png", _classical_monotone),
     Claim("C4", "The proposed method converges monotonically to zero", "Sections 3.1, 4.1 (Figure 3)",
-          "monotone and ||e_n||/||e_0|| < 1e-2", "figures/fig3_error_norm.png", _adaptive_zero),
+          "monotone (worst ||e_(j+1)||/||e_j|| <= 1) and ||e_n||/||e_0|| < 1e-2; the evidence also says why: "
+          "sign of H P_j + P_j^T H^T per trial and the residual of eq. (52)", "figures/case1_p_structure.png",
+          _adaptive_zero),
     Claim("C5", "A larger Q_d converges faster", "Section 4.1 (Figure 4); Conclusion",
           "||e_n|| strictly decreasing in the Q_d scale", "figures/fig4_qd_scaling.png", _qd_faster),
     Claim("C6", "The ILC beats the LQR within two trials", "Section 4.1 (Figure 5)",
-          "||e_2|| < ||e_0|| (trial 0 = LQR alone)", "figures/fig5_lqr_vs_ilc_paper.png", _ilc_beats_lqr),
+          "||e_2|| < ||e_0|| (trial 0 = LQR alone); partly if a fair baseline (zero output, LQR with N_r = 0, fin "
+          "preview feed-forward) is not beaten within the Case 1 trials", "figures/fig5_baselines.png",
+          _ilc_beats_lqr),
     Claim("C7", "GI converges for mu below bound (56)", "Section 3.2, eqs. (55)-(56)",
           "every mu/bound < 1 converges", "figures/03_gi_residual_vs_mu.png", _gi_below_bound),
     Claim("C8", "10% parameter uncertainty keeps ||Delta|| < 0.2", "Section 4.2, eq. (63)",
@@ -294,12 +365,16 @@ CLAIMS = [
     Claim("C10", "There is no guarantee for ||Delta|| = 1.2", "Section 4.2 (Figure 7)",
           "at least one Delta of norm 1.2 makes the error grow", "figures/fig7_uncertainty_large.png",
           _no_guarantee_large),
+    Claim("C11", "With an indefinite H, norm convergence with conventional methods is challenging",
+          "Section 4.1", "conventional ILC (Arimoto P-type, gradient, norm-optimal, model inverse) on the same H "
+          "does not reach 1e-3 ||e_0|| within the trials of notebook 02 (holds: none does; partly: some do; "
+          "fails: all do)", "figures/02_methods_paper.png", _conventional_methods),
 ]
 
 TABLES_USED = ("model_poles_zeros", "case1_setup", "case1_convergence", "case1_qd_w_equivalence",
                "gi_mu_sweep", "case2_delta_distribution", "case2_convergence", "prop1_counterexamples",
                "prop1_eq60_search", "case2_delta_readings", "case2_delta_worst_corner", "case2_delta_horizon",
-               "design_sensitivity")
+               "design_sensitivity", "case1_baselines", "case1_p_structure", "ilc_method_comparison")
 
 
 def load_tables(tables_dir: str | Path) -> dict:
