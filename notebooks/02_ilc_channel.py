@@ -112,9 +112,10 @@ dmap.insert(3, "horizon_s", map_h)
 write_table(dmap, OUT["root"], "ilc_definiteness_map",
             title=f"Definiteness of H + H^T over the fin q weight and dt (horizon {map_h:g} s)")
 # design sensitivity (claim C3): does classical POILC stall at each map point?
-design = pd.DataFrame([s3.design_point(vehicle, scenario, v, scenario.fin_lqr["q_alpha"], qq, scenario.fin_lqr["r_fin"],
-                                       dt, horizon=map_h, n_trials=params.n_trials)
-                       for v in params.variants for qq in params.q_pitch_rate_grid for dt in params.dt_grid])
+design = pd.DataFrame([s3.design_point(vehicle, scenario, r.variant, scenario.fin_lqr["q_alpha"], r.q_pitch_rate,
+                                       scenario.fin_lqr["r_fin"], r.dt_s, horizon=map_h, n_trials=params.n_trials,
+                                       n_positive=r.n_positive)  # the map's eigenvalue count, not recomputed
+                       for r in dmap.itertuples()])
 write_table(design[list(s3.DESIGN_COLUMNS)], OUT["root"], "design_sensitivity",
             title=(f"Classical POILC over the design map ({params.n_trials} trials, horizon {map_h:g} s); stalls: "
                    f"||e_n|| >= {s3.STALL_RATIO:g} ||e_0|| and less than {100 * (1 - s3.STALL_PROGRESS):g} % "

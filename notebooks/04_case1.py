@@ -234,7 +234,7 @@ conv[["variant", "method", "qd_scale", "e_0", "e_2", "trials_to_0.01", "worst_ra
 # so for several trials, and the run converges far more slowly (notebook 03, `gi_p0_effect`).
 
 # %%
-checkpoints = [t for t in (1, 2, 5, 10, 20, 50, 100, 200) if t <= params.n_trials]
+checkpoints = sorted({t for t in (1, 2, 10, 50) if t <= params.n_trials} | {params.n_trials})
 p_rows = []
 for v, s in setups.items():
     for p0 in ("zero", "identity"):

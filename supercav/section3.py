@@ -193,7 +193,8 @@ def stalls(error_norms, ratio: float = STALL_RATIO, progress: float = STALL_PROG
 
 
 def design_point(vehicle, scenario, variant: str, q_alpha: float, q_pitch_rate: float, r_fin: float,
-                 dt: float, horizon: float | None = None, n_trials: int = 200, w: float | None = None) -> dict:
+                 dt: float, horizon: float | None = None, n_trials: int = 200, w: float | None = None,
+                 n_positive: int | None = None) -> dict:
     """Classical POILC at one fin design: definiteness of H + H^T and whether it stalls (pure).
 
     Parameters
@@ -208,6 +209,9 @@ def design_point(vehicle, scenario, variant: str, q_alpha: float, q_pitch_rate: 
         Sample time (s).
     n_trials : int
         Classical POILC trials (FFT fast path).
+    n_positive : int, optional
+        Positive eigenvalues of H + H^T if already known (e.g. from the definiteness map);
+        computed otherwise.
 
     Returns
     -------
@@ -223,7 +227,8 @@ def design_point(vehicle, scenario, variant: str, q_alpha: float, q_pitch_rate: 
     res = run_trials(ClassicalPOILC(w=w, implementation="fast"), setup.problem, n_trials)
     en = res.error_norms
     return {"variant": variant, "q_alpha": float(q_alpha), "q_pitch_rate": float(q_pitch_rate), "r_fin": float(r_fin),
-            "dt": float(dt), "n_positive": int(definiteness(setup.H)["n_positive"]),
+            "dt": float(dt),
+            "n_positive": int(definiteness(setup.H)["n_positive"] if n_positive is None else n_positive),
             "classical_final_ratio": float(en[-1] / en[0]), "stalls": stalls(en)}
 
 

@@ -49,7 +49,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.linalg
+import scipy.sparse.linalg
 
+from .delta_size import toeplitz_norm
 from .fast import SVDGIState, ToeplitzOperator
 
 __all__ = [
@@ -160,8 +162,23 @@ def shift_apply(g: np.ndarray, k: int, c: float) -> np.ndarray:
 
 
 def spectral_norm(D: np.ndarray) -> float:
-    """||D||_2, the largest singular value (LAPACK gesdd, values only)."""
-    return float(scipy.linalg.svdvals(D, check_finite=False)[0]) if D.size else 0.0
+    """||D||_2, the largest singular value.
+
+    Dense SVD (values only) below 200 x 200; above, Lanczos (``eigsh``, tol 1e-14) on
+    D^T D by mat-vecs, which agrees with the SVD to ~1e-14 relative at a fraction of the cost.
+    """
+    D = np.asarray(D, dtype=float)
+    if not D.size or not np.any(D):
+        return 0.0
+    if min(D.shape) < 200:
+        return float(scipy.linalg.svdvals(D, check_finite=False)[0])
+    A = scipy.sparse.linalg.LinearOperator((D.shape[1], D.shape[1]), matvec=lambda x: D.T @ (D @ x), dtype=float)
+    try:
+        lam = scipy.sparse.linalg.eigsh(A, k=1, which="LA", tol=1e-14, v0=np.ones(D.shape[1]) / np.sqrt(D.shape[1]),
+                                        return_eigenvectors=False, maxiter=20 * D.shape[1])
+    except scipy.sparse.linalg.ArpackNoConvergence:  # clustered top singular values: dense SVD
+        return float(scipy.linalg.svdvals(D, check_finite=False)[0])
+    return float(np.sqrt(max(float(lam[0]), 0.0)))
 
 
 def _scaled(D: np.ndarray, norm: float) -> np.ndarray:
@@ -176,7 +193,8 @@ def make_delta(spec: DeltaSpec, N: int) -> np.ndarray | None:
     if fam == "lti_toeplitz":
         rng = np.random.default_rng(list(spec.get("seed", (0,))))
         col = rng.standard_normal(N) * float(spec.get("decay", 1.0)) ** np.arange(N)
-        return _scaled(scipy.linalg.toeplitz(col, np.zeros(N)), sig)
+        col *= sig / toeplitz_norm(col)  # Lanczos with FFT products: no dense SVD
+        return scipy.linalg.toeplitz(col, np.zeros(N))
     if fam == "causal_random":
         rng = np.random.default_rng(list(spec.get("seed", (0,))))
         return _scaled(np.tril(rng.standard_normal((N, N))), sig)
@@ -326,7 +344,9 @@ def true_plant_row(channel: NominalChannel, H_true: np.ndarray, e0_true: np.ndar
     """
     H = channel.H
     delta = scipy.linalg.solve_triangular(H.T, H_true.T, lower=False).T - np.eye(channel.N)
-    sig = spectral_norm(delta)
+    toeplitz = np.allclose(delta, scipy.linalg.toeplitz(delta[:, 0], np.zeros(channel.N)), rtol=0,
+                           atol=1e-12 * max(1.0, np.abs(delta).max()))
+    sig = toeplitz_norm(delta[:, 0]) if toeplitz else spectral_norm(delta)
     gi = copy.copy(channel.gi)
     gi.start(channel.mu)
     e = np.asarray(e0_true, float).copy()
