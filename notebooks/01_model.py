@@ -32,14 +32,14 @@
 # All logic is in `supercav/`; this notebook only calls it, shows, and saves.
 
 # %% tags=["parameters"]
-vehicle_file = "data/vehicles/dzielski_kurdila.toml"
-scenario_file = "data/scenarios/default.toml"
-variant = "paper"
-trim_alpha = 0.0
-trim_q = 0.0
-dt = 0.01
-step_duration = 3.0
-out_dir = "reports"
+vehicle_file: str = "data/vehicles/dzielski_kurdila.toml"  # vehicle TOML
+scenario_file: str = "data/scenarios/default.toml"  # scenario TOML (fin LQR)
+variant: str = "paper"  # variant highlighted in the text; one of 'paper', 'consistent'
+trim_alpha: float = 0.0  # wanted trim angle of attack (rad); in [-0.2, 0.2]
+trim_q: float = 0.0  # wanted trim pitch rate (rad/s); in [-1.0, 1.0]
+dt: float = 0.01  # sample time for the discrete zeros (s); in [0.0001, 0.5]
+step_duration: float = 3.0  # length of the LQR step response (s); in [0.1, 60.0]
+out_dir: str = "reports"  # output root for tables/, figures/, data/ (relative: to the repository root)
 
 # %%
 from supercav.nbparams import validate_parameters

@@ -32,13 +32,13 @@
 # Sign convention: eq. (52) as written, H P + P^T H^T = Q_d, with the paper's Q_d = −I.
 
 # %% tags=["parameters"]
-scenario_file = "data/scenarios/default.toml"
-variant = "paper"
-gi_horizon = 1.0
-mu_fractions = [0.25, 0.5, 0.9, 0.99, 1.05, 1.5]
-max_iter = 20000
-n_trials = 200
-out_dir = "reports"
+scenario_file: str = "data/scenarios/default.toml"  # scenario TOML
+variant: str = "paper"  # model variant; one of 'paper', 'consistent'
+gi_horizon: float = 1.0  # trial length of the H used by GI (s); in [0.05, 10.0]
+mu_fractions: list[float] = [0.25, 0.5, 0.9, 0.99, 1.05, 1.5]  # GI steps as positive multiples of the bound of eq. (56); non-empty
+max_iter: int = 20000  # GI iteration limit per run; at least 1
+n_trials: int = 200  # ILC trials for the P0 comparison; at least 1
+out_dir: str = "reports"  # output root for tables/, figures/, data/ (relative: to the repository root)
 
 # %%
 from supercav.nbparams import validate_parameters

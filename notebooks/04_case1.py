@@ -31,14 +31,14 @@
 # Every design choice comes from the scenario file in `data/scenarios/`.
 
 # %% tags=["parameters"]
-implementation = "auto"
-scenario_file = "data/scenarios/default.toml"
-variants = ["paper", "consistent"]
-n_trials = 200
-horizon = 0.0
-figure2_trials = [0, 1, 2, 5, 20, 200]
-qd_equivalence_factors = [2.0, 3.0]
-out_dir = "reports"
+implementation: str = "auto"  # adaptive POILC: exact fast path ('auto') or the literal dense GI step ('literal'); one of 'auto', 'literal'
+scenario_file: str = "data/scenarios/default.toml"  # scenario TOML
+variants: list[str] = ["paper", "consistent"]  # model variants to run; non-empty
+n_trials: int = 200  # ILC trials; at least 1
+horizon: float = 0.0  # trial length in s (0: the scenario's); in [0.0, 60.0]
+figure2_trials: list[int] = [0, 1, 2, 5, 20, 200]  # trials drawn in Figure 2; each at least 0, non-empty
+qd_equivalence_factors: list[float] = [2.0, 3.0]  # positive factors c in Q_d -> c Q_d; non-empty
+out_dir: str = "reports"  # output root for tables/, figures/, data/ (relative: to the repository root)
 
 # %%
 from supercav.nbparams import validate_parameters

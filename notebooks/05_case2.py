@@ -31,13 +31,13 @@
 # Proposition 1's bound (eq. (60)) is checked on every trial.
 
 # %% tags=["parameters"]
-implementation = "auto"
-scenario_file = "data/scenarios/default.toml"
-variants = ["paper", "consistent"]
-n_draws = 0
-n_trials_small = 0
-n_trials_large = 0
-out_dir = "reports"
+implementation: str = "auto"  # adaptive POILC: exact fast path ('auto') or the literal dense GI step ('literal'); one of 'auto', 'literal'
+scenario_file: str = "data/scenarios/default.toml"  # scenario TOML
+variants: list[str] = ["paper", "consistent"]  # model variants to run; non-empty
+n_draws: int = 0  # random parameter draws (0: the scenario's); at least 0
+n_trials_small: int = 0  # trials for ||Delta|| up to 0.2 (0: the scenario's); at least 0
+n_trials_large: int = 0  # trials for ||Delta|| of 1.2 (0: the scenario's); at least 0
+out_dir: str = "reports"  # output root for tables/, figures/, data/ (relative: to the repository root)
 
 # %%
 from supercav.nbparams import validate_parameters

@@ -32,15 +32,15 @@
 # differ from run to run; the dt table is deterministic.
 
 # %% tags=["parameters"]
-scenario_file = "data/scenarios/default.toml"
-variant = "paper"
-sizes = [200, 400, 800, 1600]
-n_trials = 20
-repeats = 3
-dt_values = [0.02, 0.01, 0.005, 0.0025]
-dt_horizon = 3.0
-dt_n_trials = 200
-out_dir = "reports"
+scenario_file: str = "data/scenarios/default.toml"  # scenario TOML
+variant: str = "paper"  # model variant; one of 'paper', 'consistent'
+sizes: list[int] = [200, 400, 800, 1600]  # N of the timing sweep; each at least 10, non-empty
+n_trials: int = 20  # ILC trials per timed run; at least 1
+repeats: int = 3  # repeats of the timing sweep (median); at least 1
+dt_values: list[float] = [0.02, 0.01, 0.005, 0.0025]  # positive sample times of the dt study (s); non-empty
+dt_horizon: float = 3.0  # horizon of the dt study (s); in [0.1, 60.0]
+dt_n_trials: int = 200  # ILC trials of the dt study; at least 1
+out_dir: str = "reports"  # output root for tables/, figures/, data/ (relative: to the repository root)
 
 # %%
 from supercav.nbparams import validate_parameters

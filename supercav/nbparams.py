@@ -34,7 +34,7 @@ import math
 import types
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterable, Mapping
+from typing import Any, Callable, Iterable, Mapping, Sequence
 
 __all__ = [
     "ALLOWED_TYPES",
@@ -50,9 +50,11 @@ __all__ = [
     "notebook_parameter_names",
     "notebook_parameter_values",
     "one_of",
+    "parameter_cell_names",
     "path_exists",
     "positive",
     "register_spec",
+    "render_parameters_cell",
     "repo_root",
     "validate_parameters",
 ]
@@ -101,6 +103,39 @@ def _has_non_finite(value: Any) -> bool:
 
 
 
+#: Item types a ``list`` parameter may declare.
+_ITEM_TYPES: tuple[type, ...] = (int, float, str, bool)
+
+
+def _bounds_problem(spec: "ParamSpec", value: Any) -> str | None:
+    """Describe how ``value`` (already of the right type) breaks the spec's bounds, or None."""
+    if spec.type is list:
+        if spec.items is not None:
+            for item in value:
+                problem = _type_problem(spec.items, item)
+                if problem is not None:
+                    return f"list items: {problem}"
+        if spec.min_len is not None and len(value) < spec.min_len:
+            return f"expected at least {spec.min_len} item(s), got {len(value)}"
+        if spec.max_len is not None and len(value) > spec.max_len:
+            return f"expected at most {spec.max_len} items, got {len(value)}"
+        numbers = [v for v in value if isinstance(v, (int, float)) and not isinstance(v, bool)]
+        what = "list items"
+    elif spec.type in (int, float):
+        numbers, what = [value], "a value"
+    else:
+        return None
+    low, high = spec.low, spec.high
+    if low is None and high is None:
+        return None
+    for number in numbers:
+        if (low is not None and number < low) or (high is not None and number > high):
+            if low is not None and high is not None:
+                return f"expected {what} in [{low}, {high}]"
+            return f"expected {what} >= {low}" if low is not None else f"expected {what} <= {high}"
+    return None
+
+
 class NotebookParameterError(ValueError):
     """A notebook parameter is unknown, of the wrong type or out of range."""
 
@@ -124,7 +159,23 @@ class ParamSpec:
         expected (for example ``"expected a positive number"``) when the value
         is not acceptable, ``None`` when it is.
     doc : str
-        One-line description.
+        One-line description (the help text papermill shows; no ``=`` or
+        ``#``, which papermill's parameter parser cannot read in a comment).
+    low, high : int or float, optional
+        Inclusive bounds of the value, or of every item of a ``list``
+        parameter. Checked before ``check``; shown in :meth:`help_text`.
+    items : type, optional
+        Type of every item of a ``list`` parameter (``int``, ``float``,
+        ``str`` or ``bool``); shown in the annotation (``list[int]``).
+    min_len, max_len : int, optional
+        Inclusive bounds of the length of a ``list`` parameter.
+
+    Notes
+    -----
+    The notebook's ``parameters`` cell repeats the default, the type and the
+    help as ``name: type = default  # help`` (:func:`render_parameters_cell`
+    writes it), so that ``papermill --help-notebook`` can show them;
+    ``tests/test_notebook_parameters.py`` checks that the two agree.
     """
 
     name: str
@@ -132,6 +183,48 @@ class ParamSpec:
     default: Any
     check: Check | None = None
     doc: str = ""
+    low: int | float | None = None
+    high: int | float | None = None
+    items: type | None = None
+    min_len: int | None = None
+    max_len: int | None = None
+
+    @property
+    def annotation(self) -> str:
+        """Type annotation of the parameters cell, e.g. ``int`` or ``list[float]``."""
+        if self.type is list and self.items is not None:
+            return f"list[{self.items.__name__}]"
+        return self.type.__name__
+
+    @property
+    def bounds_text(self) -> str:
+        """The bounds in words (``"in [1, 100000]"``, ``"each at least 0, non-empty"``), or ``""``.
+
+        Words, not ``>=``: papermill's parser skips a parameter line with a second ``=``.
+        """
+        parts = []
+        if self.low is not None and self.high is not None:
+            parts.append(f"in [{self.low}, {self.high}]")
+        elif self.low is not None:
+            parts.append(f"at least {self.low}")
+        elif self.high is not None:
+            parts.append(f"at most {self.high}")
+        if self.type is list and parts:
+            parts[0] = f"each {parts[0]}"
+        if self.min_len is not None and self.max_len is not None:
+            parts.append(f"{self.min_len} to {self.max_len} items")
+        elif self.min_len == 1:
+            parts.append("non-empty")
+        elif self.min_len is not None:
+            parts.append(f"at least {self.min_len} items")
+        elif self.max_len is not None:
+            parts.append(f"at most {self.max_len} items")
+        return ", ".join(parts)
+
+    def help_text(self) -> str:
+        """One line of help: ``doc``, the bounds and what ``check`` accepts (its ``help``)."""
+        check_help = getattr(self.check, "help", "")
+        return "; ".join(part for part in (self.doc, self.bounds_text, check_help) if part)
 
     def __post_init__(self) -> None:
         if not (isinstance(self.name, str) and self.name.isidentifier()):
@@ -143,7 +236,33 @@ class ParamSpec:
             )
         if self.check is not None and not callable(self.check):
             raise ValueError(f"ParamSpec {self.name!r}: check must be callable, got {self.check!r}")
-        problem = _type_problem(self.type, self.default)
+        if not isinstance(self.doc, str) or any(c in self.doc for c in "=#\n"):
+            raise ValueError(
+                f"ParamSpec {self.name!r}: doc must be one line without '=' or '#' (papermill "
+                f"reads it from a comment of the parameters cell), got {self.doc!r}"
+            )
+        if self.items is not None and (self.type is not list or self.items not in _ITEM_TYPES):
+            raise ValueError(
+                f"ParamSpec {self.name!r}: items must be one of int, float, str, bool and "
+                f"only for a list parameter, got items={self.items!r} for type {self.type.__name__}"
+            )
+        for bound in ("low", "high"):
+            value = getattr(self, bound)
+            if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))
+                                      or not math.isfinite(value)):
+                raise ValueError(f"ParamSpec {self.name!r}: {bound} must be a finite number, got {value!r}")
+        if self.low is not None and self.high is not None and self.low > self.high:
+            raise ValueError(f"ParamSpec {self.name!r}: low {self.low!r} exceeds high {self.high!r}")
+        for bound in ("min_len", "max_len"):
+            value = getattr(self, bound)
+            if value is not None and (self.type is not list or not isinstance(value, int)
+                                      or isinstance(value, bool) or value < 0):
+                raise ValueError(
+                    f"ParamSpec {self.name!r}: {bound} must be an integer >= 0, for a list parameter"
+                )
+        if self.min_len is not None and self.max_len is not None and self.min_len > self.max_len:
+            raise ValueError(f"ParamSpec {self.name!r}: min_len exceeds max_len")
+        problem = _type_problem(self.type, self.default) or _bounds_problem(self, self.default)
         if problem is not None:
             raise ValueError(f"ParamSpec {self.name!r}: default {problem}")
 
@@ -209,6 +328,7 @@ def in_range(lo: float, hi: float) -> Check:
     def check(value: Any) -> str | None:
         return None if lo <= value <= hi else f"expected a value in [{lo}, {hi}]"
 
+    check.help = f"in [{lo}, {hi}]"
     return check
 
 
@@ -232,6 +352,7 @@ def one_of(*values: Any) -> Check:
     def check(value: Any) -> str | None:
         return None if value in values else f"expected one of {allowed}"
 
+    check.help = f"one of {allowed}"
     return check
 
 
@@ -362,6 +483,9 @@ def _value_problem(spec: ParamSpec, value: Any) -> str | None:
     problem = _type_problem(spec.type, value)
     if problem is not None:
         return problem
+    problem = _bounds_problem(spec, value)
+    if problem is not None:
+        return f"{problem}, got {value!r}"
     if spec.check is not None:
         try:
             expectation = spec.check(_coerce(spec.type, value))
@@ -417,19 +541,102 @@ def _validate(spec_name: str, given: Mapping[str, Any]) -> dict[str, Any]:
     return _finalise(values)
 
 
-def validate_parameters(namespace: Mapping[str, Any], spec_name: str) -> types.SimpleNamespace:
+#: First line of the cell papermill injects after the ``parameters`` cell.
+PAPERMILL_INJECTED_HEADER = "# Parameters"
+
+
+def _assigned_names(source: str) -> list[str] | None:
+    """Names assigned by a cell made only of ``name = value`` statements, else None."""
+    try:
+        tree = ast.parse(source)
+    except SyntaxError:
+        return None
+    names: list[str] = []
+    for node in tree.body:
+        if isinstance(node, ast.Assign) and all(isinstance(t, ast.Name) for t in node.targets):
+            names.extend(t.id for t in node.targets)
+        elif isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
+            names.append(node.target.id)
+        else:
+            return None
+    return names or None
+
+
+def _is_injected_cell(source: str) -> bool:
+    lines = [line.strip() for line in source.splitlines() if line.strip()]
+    return bool(lines) and lines[0] == PAPERMILL_INJECTED_HEADER
+
+
+def parameter_cell_names(history: Sequence[str], spec_names: Iterable[str]) -> list[str] | None:
+    """Names defined by the parameters cell and papermill's injected cell, from a kernel's history.
+
+    ``history`` is IPython's input history (``In``): its last entry is the
+    running (validation) cell. Walking back from the cell before it, an
+    injected cell (first line ``# Parameters``) is taken, then a cell made
+    only of assignments that assigns at least one name of the spec (the
+    ``parameters`` cell, possibly edited by hand).
+
+    Parameters
+    ----------
+    history : sequence of str
+        Cell sources in execution order, the running cell last.
+    spec_names : iterable of str
+        Names of the spec's parameters.
+
+    Returns
+    -------
+    list of str or None
+        The names, in order; ``None`` if neither cell is found just before
+        the running one (then only the spec's names are checked).
+    """
+    spec_names = set(spec_names)
+    names: list[str] = []
+    found = False
+    index = len(history) - 2
+    if index >= 0 and isinstance(history[index], str) and _is_injected_cell(history[index]):
+        names.extend(_assigned_names(history[index]) or [])
+        found = True
+        index -= 1
+    if index >= 0 and isinstance(history[index], str):
+        assigned = _assigned_names(history[index])
+        if assigned and spec_names.intersection(assigned):
+            names = assigned + names
+            found = True
+    return list(dict.fromkeys(names)) if found else None
+
+
+def validate_parameters(
+    namespace: Mapping[str, Any], spec_name: str, *, defined: Iterable[str] | None = None
+) -> types.SimpleNamespace:
     """Validate a notebook's parameters as found in its namespace.
+
+    Only the names that the ``parameters`` cell and papermill's injected cell
+    define are checked, so that running the whole notebook again in the same
+    kernel (where later cells have defined ``params``, ``OUT``, ...) works.
+    Those names are, in order of preference:
+
+    1. ``defined``, if given;
+    2. in an IPython kernel (the namespace holds its input history ``In``),
+       the names assigned by the injected cell and the parameters cell just
+       before the running cell (:func:`parameter_cell_names`); if neither is
+       found there (cells run out of order), the spec's names;
+    3. otherwise (a plain dict, or the ``.py`` source run as a script, where
+       the validation cell runs right after the parameters cell) every
+       parameter-like name of the namespace: names starting with ``_``,
+       modules, callables (functions, classes), builtins and IPython's
+       ``In``/``Out``/``get_ipython``/``exit``/``quit``/``open`` are ignored.
+
+    A checked name that the spec does not declare is an error.
 
     Parameters
     ----------
     namespace : mapping
         Usually ``globals()`` of the notebook, right after the parameters
-        cells. Names starting with ``_``, modules, callables (functions,
-        classes), builtins and IPython's ``In``/``Out``/``get_ipython``/
-        ``exit``/``quit``/``open`` are ignored; every other name must be a
-        parameter of the spec.
+        cells.
     spec_name : str
         Registered spec name.
+    defined : iterable of str, optional
+        The names to check (see above).
 
     Returns
     -------
@@ -443,9 +650,65 @@ def validate_parameters(namespace: Mapping[str, Any], spec_name: str) -> types.S
     NotebookParameterError
         Naming the unknown parameters (and the allowed ones), or the
         parameter, the expected type or range and the value received.
+
+    Examples
+    --------
+    >>> register_spec("doc_example", [ParamSpec("n_trials", int, 10, doc="trials", low=1)])
+    [...]
+    >>> ns = {"n_trials": 5, "OUT": {}, "In": ["n_trials: int = 5", "validate(...)"]}
+    >>> validate_parameters(ns, "doc_example").n_trials
+    5
     """
-    given = {k: v for k, v in namespace.items() if _is_parameter_like(k, v)}
+    spec_names = [spec.name for spec in get_spec(spec_name)]
+    if defined is None:
+        history = namespace.get("In")
+        if isinstance(history, list) and history and "get_ipython" in namespace:
+            defined = parameter_cell_names(history, spec_names)
+            if defined is None:
+                defined = spec_names
+        else:
+            defined = [k for k, v in namespace.items() if _is_parameter_like(k, v)]
+    given = {name: namespace[name] for name in defined if name in namespace}
     return types.SimpleNamespace(**_validate(spec_name, given))
+
+
+def render_parameters_cell(spec_name: str) -> str:
+    """Source of the ``parameters`` cell for a registered spec.
+
+    One line per parameter, ``name: type = default  # help``: the form
+    papermill's ``--help-notebook`` reads (type, default and help).
+
+    Parameters
+    ----------
+    spec_name : str
+        Registered spec name.
+
+    Returns
+    -------
+    str
+        The cell source (no trailing newline).
+
+    Examples
+    --------
+    >>> register_spec("doc_cell", [ParamSpec("n_trials", int, 200, doc="trials per run", low=1)])
+    [...]
+    >>> print(render_parameters_cell("doc_cell"))
+    n_trials: int = 200  # trials per run; at least 1
+    out_dir: str = "reports"  # output root for tables/, figures/, data/ (relative: to the repository root)
+    """
+    lines = []
+    for spec in get_spec(spec_name):
+        lines.append(f"{spec.name}: {spec.annotation} = {_literal(spec.default)}  # {spec.help_text()}")
+    return "\n".join(lines)
+
+
+def _literal(value: Any) -> str:
+    """Python literal of a parameter value, strings in double quotes."""
+    if isinstance(value, str):
+        return json.dumps(value, ensure_ascii=False)
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_literal(v) for v in value) + "]"
+    return repr(value)
 
 
 def check_overrides(spec_name: str, overrides: Mapping[str, Any]) -> dict[str, Any]:

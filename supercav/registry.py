@@ -9,106 +9,93 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from .nbparams import ParamSpec, in_range, one_of, path_exists, positive, register_spec
+from .nbparams import ParamSpec, one_of, path_exists, register_spec
 from .reproduce import NotebookSpec, register_notebook
 
 VARIANT_CHOICES = one_of("paper", "consistent")
-
-
-def _positive_int(v):
-    return None if v >= 1 else "expected an integer >= 1"
-
-
-def _nonneg_int(v):
-    return None if v >= 0 else "expected an integer >= 0"
-
-
-def _variant_list(v):
-    if not v or len(set(v)) != len(v) or any(x not in ("paper", "consistent") for x in v):
-        return "expected a non-empty list of distinct variants from 'paper', 'consistent'"
-    return None
-
-
-def _nonneg_int_list(v):
-    if not v or not all(isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in v):
-        return "expected a non-empty list of integers >= 0"
-    return None
-
-
-def _size_list(v):
-    if not v or not all(isinstance(x, int) and not isinstance(x, bool) and x >= 10 for x in v):
-        return "expected a non-empty list of integers >= 10"
-    return None
-
-
 IMPLEMENTATION_CHOICES = one_of("auto", "literal")
 
 
-def _nonempty_positive_list(v):
-    if not v or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and x > 0 for x in v):
-        return "expected a non-empty list of positive numbers"
+def _variant_list(v):
+    if len(set(v)) != len(v) or any(x not in ("paper", "consistent") for x in v):
+        return "expected a list of distinct variants from 'paper', 'consistent'"
     return None
 
 
+def _all_positive(v):
+    return None if all(x > 0 for x in v) else "expected positive numbers"
+
+
+# The defaults, types and help texts are repeated in each notebook's parameters cell (as
+# `name: type = default  # help`, for `papermill --help-notebook`);
+# tests/test_notebook_parameters.py checks that the cells and these specs agree, and
+# `python tools/sync_parameters_cells.py` rewrites the cells from these specs.
 SPECS: dict[str, list[ParamSpec]] = {
     "01_model": [
         ParamSpec("vehicle_file", str, "data/vehicles/dzielski_kurdila.toml", path_exists, "vehicle TOML"),
         ParamSpec("scenario_file", str, "data/scenarios/default.toml", path_exists, "scenario TOML (fin LQR)"),
         ParamSpec("variant", str, "paper", VARIANT_CHOICES, "variant highlighted in the text"),
-        ParamSpec("trim_alpha", float, 0.0, in_range(-0.2, 0.2), "wanted trim angle of attack (rad)"),
-        ParamSpec("trim_q", float, 0.0, in_range(-1.0, 1.0), "wanted trim pitch rate (rad/s)"),
-        ParamSpec("dt", float, 0.01, in_range(1e-4, 0.5), "sample time for the discrete zeros (s)"),
-        ParamSpec("step_duration", float, 3.0, in_range(0.1, 60.0), "length of the LQR step response (s)"),
+        ParamSpec("trim_alpha", float, 0.0, doc="wanted trim angle of attack (rad)", low=-0.2, high=0.2),
+        ParamSpec("trim_q", float, 0.0, doc="wanted trim pitch rate (rad/s)", low=-1.0, high=1.0),
+        ParamSpec("dt", float, 0.01, doc="sample time for the discrete zeros (s)", low=1e-4, high=0.5),
+        ParamSpec("step_duration", float, 3.0, doc="length of the LQR step response (s)", low=0.1, high=60.0),
     ],
     "02_ilc_channel": [
         ParamSpec("scenario_file", str, "data/scenarios/default.toml", path_exists, "scenario TOML"),
-        ParamSpec("variants", list, ["paper", "consistent"], _variant_list, "model variants to run"),
-        ParamSpec("n_trials", int, 200, _positive_int, "ILC trials per method"),
+        ParamSpec("variants", list, ["paper", "consistent"], _variant_list, "model variants to run",
+                  items=str, min_len=1),
+        ParamSpec("n_trials", int, 200, doc="ILC trials per method", low=1),
         ParamSpec("q_pitch_rate_grid", list, [0.001, 0.003, 0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0],
-                  _nonempty_positive_list, "fin LQR weights on q for the definiteness map (s^2/rad^2)"),
-        ParamSpec("dt_grid", list, [0.005, 0.01, 0.02], _nonempty_positive_list,
-                  "sample times for the definiteness map (s)"),
-        ParamSpec("map_horizon", float, 0.0, in_range(0.0, 60.0),
-                  "trial length of the definiteness map in s (0: the scenario's)"),
+                  _all_positive, "positive fin LQR weights on q for the definiteness map (s^2/rad^2)",
+                  items=float, min_len=1),
+        ParamSpec("dt_grid", list, [0.005, 0.01, 0.02], _all_positive,
+                  "positive sample times for the definiteness map (s)", items=float, min_len=1),
+        ParamSpec("map_horizon", float, 0.0,
+                  doc="trial length of the definiteness map in s (0: the scenario's)", low=0.0, high=60.0),
     ],
     "03_gi_solver": [
         ParamSpec("scenario_file", str, "data/scenarios/default.toml", path_exists, "scenario TOML"),
         ParamSpec("variant", str, "paper", VARIANT_CHOICES, "model variant"),
-        ParamSpec("gi_horizon", float, 1.0, in_range(0.05, 10.0), "trial length of the H used by GI (s)"),
-        ParamSpec("mu_fractions", list, [0.25, 0.5, 0.9, 0.99, 1.05, 1.5], _nonempty_positive_list,
-                  "GI steps as multiples of the bound of eq. (56)"),
-        ParamSpec("max_iter", int, 20000, _positive_int, "GI iteration limit per run"),
-        ParamSpec("n_trials", int, 200, _positive_int, "ILC trials for the P0 comparison"),
+        ParamSpec("gi_horizon", float, 1.0, doc="trial length of the H used by GI (s)", low=0.05, high=10.0),
+        ParamSpec("mu_fractions", list, [0.25, 0.5, 0.9, 0.99, 1.05, 1.5], _all_positive,
+                  "GI steps as positive multiples of the bound of eq. (56)", items=float, min_len=1),
+        ParamSpec("max_iter", int, 20000, doc="GI iteration limit per run", low=1),
+        ParamSpec("n_trials", int, 200, doc="ILC trials for the P0 comparison", low=1),
     ],
     "04_case1": [
         ParamSpec("implementation", str, "auto", IMPLEMENTATION_CHOICES,
-                  "adaptive POILC: exact fast path ('auto') or the literal dense GI step"),
+                  "adaptive POILC: exact fast path ('auto') or the literal dense GI step ('literal')"),
         ParamSpec("scenario_file", str, "data/scenarios/default.toml", path_exists, "scenario TOML"),
-        ParamSpec("variants", list, ["paper", "consistent"], _variant_list, "model variants to run"),
-        ParamSpec("n_trials", int, 200, _positive_int, "ILC trials"),
-        ParamSpec("horizon", float, 0.0, in_range(0.0, 60.0), "trial length in s (0: the scenario's)"),
-        ParamSpec("figure2_trials", list, [0, 1, 2, 5, 20, 200], _nonneg_int_list, "trials drawn in Figure 2"),
-        ParamSpec("qd_equivalence_factors", list, [2.0, 3.0], _nonempty_positive_list, "c in Q_d -> c Q_d"),
+        ParamSpec("variants", list, ["paper", "consistent"], _variant_list, "model variants to run",
+                  items=str, min_len=1),
+        ParamSpec("n_trials", int, 200, doc="ILC trials", low=1),
+        ParamSpec("horizon", float, 0.0, doc="trial length in s (0: the scenario's)", low=0.0, high=60.0),
+        ParamSpec("figure2_trials", list, [0, 1, 2, 5, 20, 200], doc="trials drawn in Figure 2",
+                  items=int, low=0, min_len=1),
+        ParamSpec("qd_equivalence_factors", list, [2.0, 3.0], _all_positive,
+                  "positive factors c in Q_d -> c Q_d", items=float, min_len=1),
     ],
     "05_case2": [
         ParamSpec("implementation", str, "auto", IMPLEMENTATION_CHOICES,
-                  "adaptive POILC: exact fast path ('auto') or the literal dense GI step"),
+                  "adaptive POILC: exact fast path ('auto') or the literal dense GI step ('literal')"),
         ParamSpec("scenario_file", str, "data/scenarios/default.toml", path_exists, "scenario TOML"),
-        ParamSpec("variants", list, ["paper", "consistent"], _variant_list, "model variants to run"),
-        ParamSpec("n_draws", int, 0, _nonneg_int, "random parameter draws (0: the scenario's)"),
-        ParamSpec("n_trials_small", int, 0, _nonneg_int, "trials for ||Delta|| <= 0.2 (0: the scenario's)"),
-        ParamSpec("n_trials_large", int, 0, _nonneg_int, "trials for ||Delta|| = 1.2 (0: the scenario's)"),
+        ParamSpec("variants", list, ["paper", "consistent"], _variant_list, "model variants to run",
+                  items=str, min_len=1),
+        ParamSpec("n_draws", int, 0, doc="random parameter draws (0: the scenario's)", low=0),
+        ParamSpec("n_trials_small", int, 0, doc="trials for ||Delta|| up to 0.2 (0: the scenario's)", low=0),
+        ParamSpec("n_trials_large", int, 0, doc="trials for ||Delta|| of 1.2 (0: the scenario's)", low=0),
     ],
     "06_scaling": [
         ParamSpec("scenario_file", str, "data/scenarios/default.toml", path_exists, "scenario TOML"),
         ParamSpec("variant", str, "paper", VARIANT_CHOICES, "model variant"),
-        ParamSpec("sizes", list, [200, 400, 800, 1600], _size_list, "N of the timing sweep"),
-        ParamSpec("n_trials", int, 20, _positive_int, "ILC trials per timed run"),
-        ParamSpec("repeats", int, 3, _positive_int, "repeats of the timing sweep (median)"),
-        ParamSpec("dt_values", list, [0.02, 0.01, 0.005, 0.0025], _nonempty_positive_list,
-                  "sample times of the dt study (s)"),
-        ParamSpec("dt_horizon", float, 3.0, in_range(0.1, 60.0), "horizon of the dt study (s)"),
-        ParamSpec("dt_n_trials", int, 200, _positive_int, "ILC trials of the dt study"),
+        ParamSpec("sizes", list, [200, 400, 800, 1600], doc="N of the timing sweep",
+                  items=int, low=10, min_len=1),
+        ParamSpec("n_trials", int, 20, doc="ILC trials per timed run", low=1),
+        ParamSpec("repeats", int, 3, doc="repeats of the timing sweep (median)", low=1),
+        ParamSpec("dt_values", list, [0.02, 0.01, 0.005, 0.0025], _all_positive,
+                  "positive sample times of the dt study (s)", items=float, min_len=1),
+        ParamSpec("dt_horizon", float, 3.0, doc="horizon of the dt study (s)", low=0.1, high=60.0),
+        ParamSpec("dt_n_trials", int, 200, doc="ILC trials of the dt study", low=1),
     ],
     "07_claims": [],
 }

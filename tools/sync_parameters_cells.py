@@ -1,0 +1,60 @@
+"""Rewrite each notebook's ``parameters`` cell from its spec in ``supercav/registry.py``.
+
+Usage (from the repository root)::
+
+    python tools/sync_parameters_cells.py [NAME ...]
+
+For every registered notebook (or only those named, e.g. ``04_case1``) the body of the cell
+``# %% tags=["parameters"]`` of the jupytext source ``notebooks/NN_name.py`` is replaced by
+:func:`supercav.nbparams.render_parameters_cell` (``name: type = default  # help`` lines),
+then ``jupytext --sync`` updates the paired ``.ipynb``. Only that cell changes. Run it after
+changing a default, a type, a help text or a bound in the registry;
+``tests/test_notebook_parameters.py`` fails until the cells agree with the specs.
+"""
+
+from __future__ import annotations
+
+import re
+import sys
+from pathlib import Path
+
+from jupytext.cli import jupytext as jupytext_cli
+
+from supercav.nbparams import load_registry, render_parameters_cell
+from supercav.reproduce import NOTEBOOKS
+
+PARAMETERS_MARKER = re.compile(r'^# %% tags=\["parameters"\]\s*$', re.M)
+NEXT_CELL = re.compile(r"^# %%", re.M)
+
+
+def replace_parameters_cell(text: str, cell: str, path: Path) -> str:
+    """Return ``text`` (a py:percent source) with the parameters cell body replaced by ``cell``."""
+    match = PARAMETERS_MARKER.search(text)
+    if match is None:
+        raise SystemExit(f"{path}: no cell '# %% tags=[\"parameters\"]'")
+    following = NEXT_CELL.search(text, match.end())
+    end = following.start() if following else len(text)
+    return text[: match.end()] + "\n" + cell + "\n\n" + text[end:]
+
+
+def main(argv: list[str]) -> int:
+    load_registry()
+    root = Path.cwd()
+    selected = [nb for nb in NOTEBOOKS if not argv or nb.name in argv]
+    unknown = sorted(set(argv) - {nb.name for nb in NOTEBOOKS})
+    if unknown:
+        print(f"unknown notebook(s) {unknown}; known: {[nb.name for nb in NOTEBOOKS]}", file=sys.stderr)
+        return 2
+    for nb in selected:
+        source = nb.source_path(root).with_suffix(".py")
+        text = source.read_text(encoding="utf-8")
+        new = replace_parameters_cell(text, render_parameters_cell(nb.spec_name), source)
+        if new != text:
+            source.write_text(new, encoding="utf-8")
+            print(f"rewrote the parameters cell of {source.relative_to(root)}")
+        jupytext_cli(["--sync", "--quiet", str(source)])
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))
