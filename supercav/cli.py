@@ -21,7 +21,8 @@ Exit codes
     A notebook failed (``reproduce``).
 2
     Bad input: unknown command or option, invalid parameter file or value,
-    unknown notebook name, missing module. A one-line ``error: ...`` is
+    unknown notebook name, missing module, no repository root found
+    (see :func:`supercav.nbparams.repo_root`). A one-line ``error: ...`` is
     printed to stderr, without a traceback.
 """
 
@@ -189,6 +190,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     int
         0 success, 1 a notebook failed, 2 bad input.
     """
+    from supercav.nbparams import RepositoryNotFoundError
+
     parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
     try:
@@ -200,6 +203,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if rest:
             parser.error(f"unrecognized arguments: {' '.join(rest)}")
         return _run_model(args)
+    except RepositoryNotFoundError as exc:  # non-editable install used outside a checkout
+        return _error(str(exc))
     except SystemExit as exc:  # argparse: --help (0) or usage error (2); sys.exit() in bench
         if exc.code is None or isinstance(exc.code, int):
             return exc.code or EXIT_OK

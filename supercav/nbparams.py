@@ -31,6 +31,7 @@ import builtins
 import importlib
 import json
 import math
+import os
 import types
 from dataclasses import dataclass
 from pathlib import Path
@@ -43,9 +44,12 @@ __all__ = [
     "REGISTRY_MODULE",
     "NotebookParameterError",
     "ParamSpec",
+    "ROOT_ENV",
+    "RepositoryNotFoundError",
     "check_overrides",
     "get_spec",
     "in_range",
+    "is_repository_root",
     "load_registry",
     "notebook_parameter_names",
     "notebook_parameter_values",
@@ -282,15 +286,77 @@ NOTEBOOK_SPECS: dict[str, list[ParamSpec]] = {}
 # --------------------------------------------------------------------------- helpers
 
 
+#: Environment variable naming the repository root (see :func:`repo_root`).
+ROOT_ENV = "SUPERCAV_ROOT"
+
+
+class RepositoryNotFoundError(RuntimeError):
+    """The repository root (with ``data/`` and ``notebooks/``) cannot be found."""
+
+
+def is_repository_root(path: str | os.PathLike) -> bool:
+    """Whether ``path`` is a checkout of the repository.
+
+    Parameters
+    ----------
+    path : path-like
+        Folder to test.
+
+    Returns
+    -------
+    bool
+        True if it holds ``pyproject.toml``, ``data/vehicles/`` and ``notebooks/``.
+    """
+    path = Path(path)
+    return (path / "pyproject.toml").is_file() and (path / "data" / "vehicles").is_dir() \
+        and (path / "notebooks").is_dir()
+
+
 def repo_root() -> Path:
-    """Return the repository root: the directory containing the ``supercav`` package.
+    """Return the repository root: where ``data/``, ``notebooks/`` and ``reports/`` are.
+
+    Looked for in this order:
+
+    1. the environment variable ``SUPERCAV_ROOT``, if set (it must name a checkout);
+    2. the checkout that holds the imported ``supercav`` package (an editable
+       install, ``pip install -e .``, or the source tree on ``sys.path``);
+    3. the working directory or its nearest parent that is a checkout (a
+       non-editable ``pip install .`` used from inside the repository, for
+       example a kernel started in ``notebooks/``).
 
     Returns
     -------
     pathlib.Path
         Absolute path.
+
+    Raises
+    ------
+    RepositoryNotFoundError
+        If ``SUPERCAV_ROOT`` names no checkout, or none of the above is one; the
+        message says what to do.
     """
-    return Path(__file__).resolve().parent.parent
+    env = os.environ.get(ROOT_ENV)
+    if env:
+        root = Path(env).expanduser().resolve()
+        if not is_repository_root(root):
+            raise RepositoryNotFoundError(
+                f"{ROOT_ENV}={env} is not a supercav-ilc checkout (expected pyproject.toml, "
+                f"data/vehicles/ and notebooks/ in {root}); set it to the repository root or unset it"
+            )
+        return root
+    package_parent = Path(__file__).resolve().parent.parent
+    if is_repository_root(package_parent):
+        return package_parent
+    cwd = Path.cwd().resolve()
+    for folder in (cwd, *cwd.parents):
+        if is_repository_root(folder):
+            return folder
+    raise RepositoryNotFoundError(
+        f"cannot find the supercav-ilc repository (data/, notebooks/): the package is installed in "
+        f"{package_parent}, not in a checkout, and neither the working directory {cwd} nor a parent "
+        f"is one. Run from inside the repository, set {ROOT_ENV}=/path/to/supercav-ilc, or install "
+        f"the checkout in editable mode (pip install -e .)"
+    )
 
 
 def positive(value: Any) -> str | None:
