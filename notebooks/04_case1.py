@@ -38,7 +38,7 @@ n_trials: int = 200  # ILC trials; at least 1
 horizon: float = 0.0  # trial length in s (0: the scenario's); in [0.0, 60.0]
 figure2_trials: list[int] = [0, 1, 2, 5, 20, 200]  # trials drawn in Figure 2; each at least 0, non-empty
 qd_equivalence_factors: list[float] = [2.0, 3.0]  # positive factors c in Q_d -> c Q_d; non-empty
-out_dir: str = "reports"  # output root for tables/, figures/, data/ (relative: to the repository root)
+out_dir: str = "scratch"  # output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)
 
 # %%
 from supercav.nbparams import validate_parameters

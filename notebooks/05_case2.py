@@ -37,7 +37,7 @@ variants: list[str] = ["paper", "consistent"]  # model variants to run; non-empt
 n_draws: int = 0  # random parameter draws (0: the scenario's); at least 0
 n_trials_small: int = 0  # trials for ||Delta|| up to 0.2 (0: the scenario's); at least 0
 n_trials_large: int = 0  # trials for ||Delta|| of 1.2 (0: the scenario's); at least 0
-out_dir: str = "reports"  # output root for tables/, figures/, data/ (relative: to the repository root)
+out_dir: str = "scratch"  # output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)
 
 # %%
 from supercav.nbparams import validate_parameters

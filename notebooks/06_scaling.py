@@ -40,7 +40,7 @@ repeats: int = 3  # repeats of the timing sweep (median); at least 1
 dt_values: list[float] = [0.02, 0.01, 0.005, 0.0025]  # positive sample times of the dt study (s); non-empty
 dt_horizon: float = 3.0  # horizon of the dt study (s); in [0.1, 60.0]
 dt_n_trials: int = 200  # ILC trials of the dt study; at least 1
-out_dir: str = "reports"  # output root for tables/, figures/, data/ (relative: to the repository root)
+out_dir: str = "scratch"  # output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)
 
 # %%
 from supercav.nbparams import validate_parameters

@@ -22,7 +22,7 @@
 # printed) and `consistent` (Jacobian of the printed nonlinear model).
 
 # %% tags=["parameters"]
-out_dir: str = "reports"  # output root for tables/, figures/, data/ (relative: to the repository root)
+out_dir: str = "scratch"  # output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)
 
 # %%
 from supercav.nbparams import validate_parameters

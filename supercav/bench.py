@@ -725,7 +725,8 @@ def build_parser(prog: str | None = "python -m supercav bench") -> argparse.Argu
                         f"{','.join(map(str, QUICK_SIZES))})")
     p.add_argument("--trials", type=_positive_int, default=None, help="ILC trials per run (default 200; --quick: 10)")
     p.add_argument("--repeats", type=_positive_int, default=None, help="repeats (default 3; --quick: 1)")
-    p.add_argument("--out", default=None, help="output root (default <repo>/reports): writes tables/benchmarks.*")
+    p.add_argument("--out", default=None, help="output root: writes tables/benchmarks.* (default <repo>/reports; with --quick "
+                        "the git-ignored <repo>/scratch)")
     p.add_argument("--quick", action="store_true", help="tiny sizes, few trials, one repeat (seconds)")
     p.add_argument("--large", action="store_true", help=f"also N = {LARGE_N} (fast paths; literal extrapolated)")
     p.add_argument("--large-n", type=_positive_int, default=LARGE_N, help=argparse.SUPPRESS)
@@ -748,10 +749,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     sizes = args.sizes or (list(QUICK_SIZES) if args.quick else list(DEFAULT_SIZES))
     n_trials = args.trials or (10 if args.quick else 200)
     repeats = args.repeats or (1 if args.quick else 3)
-    if args.out is None:
-        from .nbparams import repo_root
+    if args.out is None:  # only a full run replaces the committed reports/tables/benchmarks.*
+        from .nbparams import SCRATCH_DIR, repo_root
 
-        out = repo_root() / "reports"
+        out = repo_root() / (SCRATCH_DIR if args.quick else "reports")
     else:
         out = Path(args.out)
     t0 = time.perf_counter()

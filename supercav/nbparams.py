@@ -21,7 +21,10 @@ notebook kernel finds the specs without importing anything itself).
 
 Every spec implicitly accepts ``out_dir`` (:data:`OUT_DIR_SPEC`): the output
 root under which a notebook writes ``tables/``, ``figures/`` and ``data/``.
-A relative ``out_dir`` is resolved against the repository root.
+A relative ``out_dir`` is resolved against the repository root. Its default is
+the git-ignored :data:`SCRATCH_DIR`, so that a notebook run by hand never
+changes the committed ``reports/``; ``python -m supercav reproduce`` passes
+``reports`` (or its ``--out``) explicitly.
 """
 
 from __future__ import annotations
@@ -46,6 +49,7 @@ __all__ = [
     "ParamSpec",
     "ROOT_ENV",
     "RepositoryNotFoundError",
+    "SCRATCH_DIR",
     "check_overrides",
     "get_spec",
     "in_range",
@@ -271,12 +275,16 @@ class ParamSpec:
             raise ValueError(f"ParamSpec {self.name!r}: default {problem}")
 
 
+#: Default output root of a notebook run by hand (git-ignored), relative to the repository root.
+#: Only ``python -m supercav reproduce`` (or an explicit ``out_dir``) writes ``reports/``.
+SCRATCH_DIR = "scratch"
+
 #: The implicit standard parameter of every spec.
 OUT_DIR_SPEC = ParamSpec(
     "out_dir",
     str,
-    "reports",
-    doc="output root for tables/, figures/, data/ (relative: to the repository root)",
+    SCRATCH_DIR,
+    doc="output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)",
 )
 
 #: Registered schemas, keyed by spec name (usually the notebook name).
@@ -760,7 +768,7 @@ def render_parameters_cell(spec_name: str) -> str:
     [...]
     >>> print(render_parameters_cell("doc_cell"))
     n_trials: int = 200  # trials per run; at least 1
-    out_dir: str = "reports"  # output root for tables/, figures/, data/ (relative: to the repository root)
+    out_dir: str = "scratch"  # output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)
     """
     lines = []
     for spec in get_spec(spec_name):

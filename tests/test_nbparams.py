@@ -47,7 +47,7 @@ def test_defaults_pass_and_out_dir_is_implicit():
     params = validate_parameters({}, SPEC)
     assert params.n_trials == 10 and params.gain == 0.5 and params.variant == "paper"
     assert params.plot is True and params.channels == [0, 1]
-    assert params.out_dir == str(repo_root() / "reports")
+    assert params.out_dir == str(repo_root() / nbparams.SCRATCH_DIR)
 
 
 def test_absolute_out_dir_is_kept(tmp_path):
