@@ -24,6 +24,8 @@ from typing import Any, Iterable
 
 import matplotlib
 
+from .report import WrittenFiles
+
 __all__ = [
     "DETERMINISTIC_RC",
     "FORMAT_METADATA",
@@ -120,7 +122,9 @@ def save_figure(
     Returns
     -------
     list of pathlib.Path
-        The files written, in the order of ``formats``.
+        The files written, in the order of ``formats`` (a
+        :class:`~supercav.report.WrittenFiles`: a notebook cell ending in
+        ``save_figure(...)`` prints nothing).
     """
     formats = [str(f).lower().lstrip(".") for f in formats]
     if not formats:
@@ -136,7 +140,7 @@ def save_figure(
         raise ValueError(f"save_figure: keyword(s) {reserved} are set by save_figure")
     stem = _output_stem(Path(path))
     stem.parent.mkdir(parents=True, exist_ok=True)
-    written = []
+    written = WrittenFiles()
     for fmt in formats:
         target = stem.with_name(f"{stem.name}.{fmt}")
         fig.savefig(target, format=fmt, metadata=dict(FORMAT_METADATA[fmt]), **savefig_kwargs)

@@ -12,9 +12,21 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-__all__ = ["output_dirs", "write_table", "to_markdown", "write_npz", "FLOAT_FORMAT"]
+__all__ = ["output_dirs", "write_table", "to_markdown", "write_npz", "FLOAT_FORMAT", "WrittenFiles"]
 
 FLOAT_FORMAT = "%.12g"
+
+
+class WrittenFiles(list):
+    """The paths a writer returns: a plain list that a notebook does not display.
+
+    As the last line of a cell, ``write_table(...)`` or ``save_figure(...)`` would otherwise
+    print ``[PosixPath('/abs/path/...')]``, an absolute machine path in the executed copy.
+    IPython calls :meth:`_ipython_display_` instead of showing the value.
+    """
+
+    def _ipython_display_(self) -> None:
+        """Display nothing."""
 
 
 def output_dirs(out_dir: str | Path) -> dict[str, Path]:
@@ -66,7 +78,7 @@ def write_table(df: pd.DataFrame, out_dir: str | Path, name: str, markdown: bool
     tables.mkdir(parents=True, exist_ok=True)
     csv = tables / f"{name}.csv"
     df.to_csv(csv, index=False, float_format=FLOAT_FORMAT, lineterminator="\n")
-    out = [csv]
+    out = WrittenFiles([csv])
     if markdown:
         md = tables / f"{name}.md"
         text = (f"**{title}**\n\n" if title else "") + to_markdown(df, digits)

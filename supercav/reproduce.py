@@ -63,8 +63,13 @@ Atomicity policy: all or nothing
 
 Executed copies are made reproducible before they are committed: papermill's
 ``start_time``/``end_time``/``duration`` fields and nbclient's timing
-metadata are removed, the injected-parameters cell gets a fixed id, and the
-staging path is replaced by ``out_dir`` everywhere in the notebook.
+metadata are removed, the injected-parameters cell gets a fixed id, and no
+absolute path of the machine remains: the staging path and ``out_dir`` are
+replaced everywhere in the notebook (injected cell, papermill metadata,
+outputs) by ``out_dir`` relative to the repository (``reports``) when it is
+inside it, and other paths inside the repository are made relative to it
+(:func:`display_path`). Writers (``write_table``, ``save_figure``) display
+nothing, so a cell ending in one prints no path.
 
 Exit codes: 0 success, 1 a notebook failed (or the commit failed), 2 bad input.
 """
@@ -117,6 +122,7 @@ __all__ = [
     "parameter_file_hashes",
     "read_commit_marker",
     "register_notebook",
+    "display_path",
     "render_summary",
     "reproduce",
     "select_notebooks",
@@ -626,8 +632,53 @@ def normalise_executed_file(
         input_path = source.as_posix()
     output_path = executed.relative_to(staging).as_posix()
     raw = json.loads(executed.read_text(encoding="utf-8"))
-    clean = normalise_executed_notebook(raw, str(staging), str(out_dir), input_path, output_path)
+    shown = display_path(out_dir, repo)
+    clean = normalise_executed_notebook(raw, str(staging), shown, input_path, output_path)
+    for old, new in _machine_path_replacements(staging, out_dir, repo, shown):
+        clean = _replace_strings(clean, old, new)
     nbformat.write(nbformat.from_dict(clean), str(executed))
+
+
+def display_path(path: str | os.PathLike, repo: Path) -> str:
+    """``path`` as recorded in outputs: relative to ``repo`` (POSIX) when inside it.
+
+    Parameters
+    ----------
+    path : path-like
+        A path (relative paths are taken relative to the working directory).
+    repo : pathlib.Path
+        Repository root.
+
+    Returns
+    -------
+    str
+        ``"reports"`` for ``<repo>/reports``, ``"."`` for ``repo`` itself; a path
+        outside the repository stays absolute (the user chose it; it is never committed).
+    """
+    absolute = Path(path).expanduser().resolve()
+    try:
+        return absolute.relative_to(Path(repo).resolve()).as_posix() or "."
+    except ValueError:
+        return str(absolute)
+
+
+def _machine_path_replacements(
+    staging: Path, out_dir: Path, repo: Path, shown: str
+) -> list[tuple[str, str]]:
+    """Absolute paths of this machine to rewrite in an executed copy, most specific first.
+
+    The staging folder (whatever its location) and ``out_dir`` become ``shown``; any other
+    path inside the repository becomes repository-relative (``<repo>/data/x`` -> ``data/x``).
+    Both the given and the resolved (symlink-free) spellings are replaced.
+    """
+    pairs: list[tuple[str, str]] = []
+    for path, new in ((staging, shown), (out_dir, shown), (repo, None)):
+        for spelling in dict.fromkeys((str(Path(path)), str(Path(path).resolve()))):
+            if new is None:
+                pairs.append((spelling.rstrip("/") + "/", ""))
+            else:
+                pairs.append((spelling, new))
+    return [(old, new) for old, new in pairs if old and old != "/"]
 
 
 # --------------------------------------------------------------------------- staging and commit
