@@ -154,7 +154,18 @@ VOLATILE_PAPERMILL_KEYS = ("start_time", "end_time", "duration")
 INJECTED_TAG = "injected-parameters"
 FIGURE_SUFFIXES = (".png", ".svg", ".pdf", ".jpg", ".jpeg", ".gif")
 THUMBNAIL_SUFFIXES = (".png", ".jpg", ".jpeg", ".gif", ".svg")
-THUMBNAIL_WIDTH = 320
+#: Paper figures (``figures/fig<N>_*``) shown inline in the summary; Figure 1, the block
+#: diagram, is linked with notebook 04's outputs.
+PAPER_FIGURE = re.compile(r"^figures/fig(\d+)_[^/]*$")
+INLINE_PAPER_FIGURES = range(2, 8)
+INLINE_FIGURE_WIDTH = 600
+#: Tables whose name contains this are inlined in the summary's errata section.
+ERRATA_MARK = "errata"
+#: Timing tables written by ``python -m supercav bench`` (no notebook owns them).
+BENCH_OUTPUTS = ("tables/benchmarks.csv", "tables/benchmarks.md",
+                 "tables/benchmarks_large.csv", "tables/benchmarks_large.md")
+#: Upper bound of the summary's size in bytes (checked by tests/test_summary.py).
+SUMMARY_SIZE_LIMIT = 25_000
 
 Log = Callable[[str], Any]
 
@@ -178,6 +189,15 @@ class NotebookSpec:
         (e.g. ``"tables/model_poles_zeros.csv"``).
     description : str
         One line for the summary.
+    timing_outputs : sequence of str
+        Outputs (relative to the output root) that hold wall-clock timings:
+        they differ from run to run, and the summary lists them last.
+
+    Notes
+    -----
+    The summary (:func:`write_summary`) groups tables and figures by the
+    notebook whose ``expected_outputs`` name them, so a new notebook's
+    outputs appear there once it is registered.
     """
 
     name: str
@@ -186,6 +206,7 @@ class NotebookSpec:
     quick_parameters: Mapping[str, Any] = field(default_factory=dict)
     expected_outputs: tuple[str, ...] = ()
     description: str = ""
+    timing_outputs: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if not self.name or "/" in self.name or "\\" in self.name or self.name.startswith("."):
@@ -199,6 +220,10 @@ class NotebookSpec:
             )
         outputs = tuple(_relative_output(self.name, p) for p in self.expected_outputs)
         object.__setattr__(self, "expected_outputs", outputs)
+        if isinstance(self.timing_outputs, str):
+            raise ValueError(f"NotebookSpec {self.name}: timing_outputs must be a list of paths")
+        timing = tuple(_relative_output(self.name, p) for p in self.timing_outputs)
+        object.__setattr__(self, "timing_outputs", timing)
 
     @property
     def executed_path(self) -> str:
@@ -893,81 +918,229 @@ def _injected_parameters(executed: Path) -> dict[str, Any]:
     return params
 
 
-def _notebook_section(out_dir: Path, notebooks: Sequence[NotebookSpec]) -> list[str]:
-    lines = ["## Notebooks", "", "| Notebook | Description | Executed copy | Overrides |",
-             "|---|---|---|---|"]
-    for nb in notebooks:
-        executed = out_dir / nb.executed_path
-        if executed.is_file():
-            link = f"[{nb.executed_path}]({_link(nb.executed_path)})"
-            params = _injected_parameters(executed)
-            overrides = ", ".join(f"`{k}={v!r}`" for k, v in sorted(params.items())) or "none"
-        else:
-            link, overrides = "not run", ""
-        description = nb.description.replace("|", "\\|")
-        lines.append(f"| {nb.name} | {description} | {link} | {overrides} |")
-    return [*lines, ""]
+def _run_kind(out_dir: Path, nb: NotebookSpec) -> str | None:
+    """How a notebook's executed copy ran: "quick", "custom", "default", or None (not run)."""
+    executed = out_dir / nb.executed_path
+    if not executed.is_file():
+        return None
+    params = _injected_parameters(executed)
+    if not params:
+        return "default"
+    return "quick" if nb.quick_parameters and params == dict(nb.quick_parameters) else "custom"
+
+
+def _banner(out_dir: Path, notebooks: Sequence[NotebookSpec]) -> list[str]:
+    """A warning at the top when notebooks ran with ``--quick`` or other non-default parameters."""
+    kinds = {nb.name: _run_kind(out_dir, nb) for nb in notebooks}
+    quick = [name for name, kind in kinds.items() if kind == "quick"]
+    custom = [name for name, kind in kinds.items() if kind == "custom"]
+    lines = []
+    if quick:
+        lines += [
+            f"> **Quick run (`--quick`).** {', '.join(f'`{n}`' for n in quick)} ran with reduced "
+            "parameters (fewer trials, draws and grid points, shorter horizons): a smoke test, "
+            "not the reproduction. Run `python -m supercav reproduce` for the full results.", ""]
+    if custom:
+        lines += [
+            f"> **Non-default parameters:** {', '.join(f'`{n}`' for n in custom)} (listed under "
+            "[Notebooks, tables and figures](#notebooks-tables-and-figures)).", ""]
+    return lines
 
 
 def _summary_sections(out_dir: Path, notebooks: Sequence[NotebookSpec]) -> list[str]:
+    """``summary_sections/*.md``: the claims first, then in notebook order, then the others sorted."""
     folder = out_dir / SUMMARY_SECTIONS_DIR
     if not folder.is_dir():
         return []
     ordered = [folder / f"{nb.name}.md" for nb in notebooks]
     others = sorted(p for p in folder.glob("*.md") if p not in ordered)
+    paths = [p for p in ordered if p.is_file()] + others
+    paths.sort(key=lambda p: "claims" not in p.stem)  # stable: claims first, order kept otherwise
     lines = []
-    for path in [p for p in ordered if p.is_file()] + others:
+    for path in paths:
         rel = path.relative_to(out_dir).as_posix()
         lines += [f"<!-- from {rel} -->", path.read_text(encoding="utf-8").strip(), ""]
     return lines
 
 
-def _figure_entries(out_dir: Path, figures: Sequence[str]) -> list[str]:
-    """Markdown for figures (relative paths), one entry per stem."""
+def _present(out_dir: Path, folder: str) -> list[str]:
+    """Files below ``out_dir/folder`` as sorted output-relative POSIX paths."""
+    if not (out_dir / folder).is_dir():
+        return []
+    return [f"{folder}/{rel}" for rel in _files_below(out_dir / folder)]
+
+
+def _paper_figure_number(rel: str) -> int | None:
+    match = PAPER_FIGURE.match(rel)
+    return int(match.group(1)) if match else None
+
+
+def _paper_figures_section(out_dir: Path) -> list[str]:
+    """Figures 2-7 of the paper inline (one image per file, PNG preferred), in figure order."""
     by_stem: dict[str, list[str]] = {}
-    for rel in sorted(figures):
-        by_stem.setdefault(str(PurePosixPath(rel).with_suffix("")), []).append(rel)
-    lines = []
-    for stem, files in by_stem.items():
-        thumb = next((f for s in THUMBNAIL_SUFFIXES for f in files if f.endswith(s)), None)
-        formats = " · ".join(f"[{PurePosixPath(f).suffix[1:]}]({_link(f)})" for f in files)
-        lines.append(f"- **{PurePosixPath(stem).name}** ({formats})")
-        if thumb is not None:
-            lines += ["", f'  [<img src="{_link(thumb)}" alt="{PurePosixPath(stem).name}" '
-                          f'width="{THUMBNAIL_WIDTH}">]({_link(thumb)})', ""]
+    for rel in _present(out_dir, "figures"):
+        number = _paper_figure_number(rel)
+        if number in INLINE_PAPER_FIGURES and rel.lower().endswith(FIGURE_SUFFIXES):
+            by_stem.setdefault(str(PurePosixPath(rel).with_suffix("")), []).append(rel)
+    if not by_stem:
+        return []
+    lines = ["## Figures of the paper", "",
+             "As reproduced here (both model variants where they differ); each image links to its "
+             "file.", ""]
+    # in figure order; the printed model ("paper") before the consistent one
+    for stem in sorted(by_stem, key=lambda st: (_paper_figure_number(st + ".x"), "consistent" in st, st)):
+        files = by_stem[stem]
+        shown = next((f for suffix in THUMBNAIL_SUFFIXES for f in files if f.lower().endswith(suffix)),
+                     files[0])
+        name = PurePosixPath(stem).name
+        lines += [f"**Figure {_paper_figure_number(shown)}** · `{name}`", "",
+                  f'<a href="{_link(shown)}"><img src="{_link(shown)}" alt="{name}" '
+                  f'width="{INLINE_FIGURE_WIDTH}"></a>', ""]
     return lines
 
 
-def _figures_section(out_dir: Path, notebooks: Sequence[NotebookSpec]) -> list[str]:
-    present = [
-        f"figures/{rel}"
-        for rel in _files_below(out_dir / "figures")
-        if rel.lower().endswith(FIGURE_SUFFIXES)
-    ] if (out_dir / "figures").is_dir() else []
-    lines, claimed = ["## Figures", ""], set()
-    for nb in notebooks:
-        own = [rel for rel in nb.expected_outputs if rel in present]
-        claimed.update(own)
-        if own:
-            lines += [f"### {nb.name}", "", *_figure_entries(out_dir, own), ""]
-    others = [rel for rel in present if rel not in claimed]
-    if others:
-        lines += ["### Other figures", "", *_figure_entries(out_dir, others), ""]
-    if len(lines) == 2:
-        lines += ["(none)", ""]
-    return lines
-
-
-def _tables_section(out_dir: Path) -> list[str]:
-    lines = ["## Tables", ""]
-    tables = sorted((out_dir / "tables").glob("*.md")) if (out_dir / "tables").is_dir() else []
-    for path in tables:
-        rel = path.relative_to(out_dir).as_posix()
-        lines += [f"### {_title(path.stem)}", "", f"Source: [{rel}]({_link(rel)})", "",
-                  path.read_text(encoding="utf-8").strip(), ""]
+def _errata_section(out_dir: Path, notebooks: Sequence[NotebookSpec]) -> list[str]:
+    """Every ``tables/*errata*.md`` inline, in the order of the notebooks that write them."""
+    tables = [rel for rel in _present(out_dir, "tables")
+              if rel.endswith(".md") and ERRATA_MARK in PurePosixPath(rel).stem]
     if not tables:
-        lines += ["(none)", ""]
+        return []
+    order = {rel: i for i, rel in enumerate(_owned_stems(notebooks))}
+    tables.sort(key=lambda rel: (order.get(_stem(rel), len(order)), rel))
+    lines = ["## Errata", ""]
+    for rel in tables:
+        lines += [(out_dir / rel).read_text(encoding="utf-8").strip(), "",
+                  f"Source: [{rel}]({_link(rel)})", ""]
     return lines
+
+
+def _stem(rel: str) -> str:
+    return str(PurePosixPath(rel).with_suffix(""))
+
+
+def _owned_stems(notebooks: Sequence[NotebookSpec]) -> list[str]:
+    """Output stems (``tables/x``, ``figures/y``) in notebook order."""
+    stems: dict[str, None] = {}
+    for nb in notebooks:
+        for rel in (*nb.expected_outputs, *nb.timing_outputs):
+            stems[_stem(rel)] = None
+    return list(stems)
+
+
+def _table_title(path: Path) -> str:
+    """The bold first line ``**title**`` that :func:`supercav.report.write_table` writes, or ''."""
+    try:
+        with path.open(encoding="utf-8") as handle:
+            first = handle.readline().strip()
+    except OSError:
+        return ""
+    return first[2:-2].strip() if first.startswith("**") and first.endswith("**") else ""
+
+
+def _csv_rows(path: Path) -> int:
+    with path.open(encoding="utf-8") as handle:
+        return max(sum(1 for _ in handle) - 1, 0)
+
+
+def _table_entry(out_dir: Path, stem: str, files: Sequence[str]) -> str:
+    """One list item: the table's name linked to its Markdown copy (or CSV), title, CSV, rows."""
+    md = next((f for f in files if f.endswith(".md")), None)
+    csv = next((f for f in files if f.endswith(".csv")), None)
+    main = md or files[0]
+    name = PurePosixPath(stem).name
+    parts = [f"[{name}]({_link(main)})"]
+    title = _table_title(out_dir / md) if md else ""
+    if title:
+        parts.append(f"— {title}")
+    extra = []
+    if csv is not None:
+        csv_link = "csv" if csv == main else f"[csv]({_link(csv)})"
+        extra.append(f"{csv_link}, {_csv_rows(out_dir / csv)} rows")
+    extra += [f"[{PurePosixPath(f).suffix[1:]}]({_link(f)})" for f in files if f not in (md, csv)]
+    return f"- {' '.join(parts)}" + (f" ({'; '.join(extra)})" if extra else "")
+
+
+def _figure_entry(stem: str, files: Sequence[str]) -> str:
+    formats = " · ".join(f"[{PurePosixPath(f).suffix[1:]}]({_link(f)})" for f in files)
+    return f"- {PurePosixPath(stem).name} ({formats})"
+
+
+def _group(files: Iterable[str]) -> dict[str, list[str]]:
+    groups: dict[str, list[str]] = {}
+    for rel in sorted(files):
+        groups.setdefault(_stem(rel), []).append(rel)
+    return groups
+
+
+def _index_lines(out_dir: Path, stems: Sequence[str], groups: Mapping[str, list[str]]) -> list[str]:
+    tables = [st for st in stems if st.startswith("tables/") and st in groups]
+    figures = [st for st in stems if st.startswith("figures/") and st in groups]
+    lines = []
+    if tables:
+        lines += ["Tables:", "", *(_table_entry(out_dir, st, groups[st]) for st in tables), ""]
+    if figures:
+        lines += ["Figures:", "", *(_figure_entry(st, groups[st]) for st in figures), ""]
+    return lines
+
+
+def _timing_files(notebooks: Sequence[NotebookSpec]) -> set[str]:
+    return {*BENCH_OUTPUTS, *(rel for nb in notebooks for rel in nb.timing_outputs)}
+
+
+def _index_section(out_dir: Path, notebooks: Sequence[NotebookSpec]) -> list[str]:
+    """Links to every table and figure, grouped by the notebook that writes it (not inlined)."""
+    timing = {_stem(rel) for rel in _timing_files(notebooks)}
+    present = [rel for rel in _present(out_dir, "tables") + _present(out_dir, "figures")
+               if _stem(rel) not in timing]
+    groups = _group(present)
+    lines = ["## Notebooks, tables and figures", "",
+             "Every table in full, as Markdown and CSV, by the notebook that writes it.", ""]
+    claimed: set[str] = set()
+    for nb in notebooks:
+        stems = [_stem(rel) for rel in nb.expected_outputs]
+        stems = list(dict.fromkeys(st for st in stems if st not in timing))
+        # files of the same stem family the notebook did not declare (e.g. the .md of a .csv)
+        claimed.update(stems)
+        kind = _run_kind(out_dir, nb)
+        description = nb.description.replace("|", "\\|")
+        lines += [f"### {nb.name}", "", description, ""]
+        if kind is None:
+            lines += ["Not run into this folder.", ""]
+        else:
+            params = _injected_parameters(out_dir / nb.executed_path)
+            shown = ", ".join(f"`{k}={v!r}`" for k, v in sorted(params.items())) or "defaults"
+            label = " (`--quick`)" if kind == "quick" else ""
+            lines += [f"Executed copy: [{nb.executed_path}]({_link(nb.executed_path)}); "
+                      f"parameters: {shown}{label}.", ""]
+        lines += _index_lines(out_dir, stems, groups)
+    others = [st for st in groups if st not in claimed]
+    if others:
+        lines += ["### Other outputs", "", *_index_lines(out_dir, others, groups)]
+    return lines
+
+
+def _timing_section(out_dir: Path, notebooks: Sequence[NotebookSpec]) -> list[str]:
+    """Links to the timing tables and figures (wall-clock; they differ from run to run)."""
+    timing = _timing_files(notebooks)
+    present = [rel for rel in _present(out_dir, "tables") + _present(out_dir, "figures")
+               if rel in timing or _stem(rel) in {_stem(t) for t in timing}]
+    if not present:
+        return []
+    groups = _group(present)
+    owners = {"tables/benchmarks": "`python -m supercav bench`",
+              "tables/benchmarks_large": "`python -m supercav bench --large`"}
+    for nb in notebooks:
+        owners.update({_stem(rel): nb.name for rel in nb.timing_outputs})
+    lines = ["## Timing tables", "",
+             "Wall-clock measurements: not deterministic, they change on every run (speed ratios "
+             "are measured side by side in one run).", ""]
+    order = {name: i for i, name in enumerate(nb.name for nb in notebooks)}
+    # the benchmark command's tables first, then the notebooks' in notebook order
+    for stem in sorted(groups, key=lambda st: (order.get(owners.get(st, ""), -1), st)):
+        entry = (_table_entry(out_dir, stem, groups[stem]) if stem.startswith("tables/")
+                 else _figure_entry(stem, groups[stem]))
+        lines.append(f"{entry} — from {owners.get(stem, 'unknown')}")
+    return [*lines, ""]
 
 
 def _environment_section(repo: Path) -> list[str]:
@@ -1008,14 +1181,17 @@ def render_summary(
     lines = [
         "# Reproduction report",
         "",
-        "Generated by `python -m supercav reproduce`; regenerate rather than edit.",
-        "",
+        *_banner(out_dir, notebooks),
         *_interrupted_section(interrupted),
-        *_notebook_section(out_dir, notebooks),
+        "Generated by `python -m supercav reproduce`; regenerate rather than edit. Claims, the "
+        "paper's figures and the errata first; every table in full is linked below, by notebook.",
+        "",
         *_summary_sections(out_dir, notebooks),
-        *_figures_section(out_dir, notebooks),
-        *_tables_section(out_dir),
+        *_paper_figures_section(out_dir),
+        *_errata_section(out_dir, notebooks),
+        *_index_section(out_dir, notebooks),
         *_environment_section(repo),
+        *_timing_section(out_dir, notebooks),
     ]
     text = re.sub(r"\n{3,}", "\n\n", "\n".join(lines))
     return text.rstrip() + "\n"
@@ -1051,12 +1227,21 @@ def write_summary(
 
     Notes
     -----
-    Sections: notebooks; ``summary_sections/<name>.md`` contributed by the
-    notebooks (in notebook order, then any others sorted); a figure index
-    grouped by notebook (thumbnails linked to the files); every
-    ``tables/*.md`` inline; package versions; SHA-256 of ``data/**/*.toml``.
-    The content is deterministic: no timestamps, sorted listings, relative
-    links. The file is replaced atomically.
+    A page a reader scans in a minute (well under :data:`SUMMARY_SIZE_LIMIT`
+    bytes), built from the registry and the files present, so that a new
+    notebook or table appears without changes here. In order: a banner if
+    notebooks ran with ``--quick`` (or other non-default parameters); the
+    interrupted-commit warning, if any; ``summary_sections/<name>.md``
+    contributed by the notebooks (the claims first, then in notebook order,
+    then any others sorted); Figures 2-7 of the paper inline
+    (``figures/fig<N>_*``, :data:`INLINE_PAPER_FIGURES`); every
+    ``tables/*errata*.md`` inline; links to every other table (Markdown, CSV,
+    row count) and figure, grouped by the notebook whose ``expected_outputs``
+    name it (others under "Other outputs"); package versions and SHA-256 of
+    ``data/**/*.toml``; last, links to the timing tables
+    (``NotebookSpec.timing_outputs`` and :data:`BENCH_OUTPUTS`). The content
+    is deterministic: no timestamps, sorted listings, relative links. The
+    file is replaced atomically.
     """
     out_dir = Path(out_dir)
     repo = Path(repo) if repo is not None else repo_root()

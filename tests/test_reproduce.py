@@ -82,9 +82,10 @@ def test_summary_content(first_run):
     out = first_run[0]
     summary = (out / "README.md").read_text()
     assert "[notebooks/nb_ok_a.ipynb](notebooks/nb_ok_a.ipynb)" in summary
-    assert '[<img src="figures/fx_a.png"' in summary and "[svg](figures/fx_a.svg)" in summary
+    assert "- fx_a ([png](figures/fx_a.png) · [svg](figures/fx_a.svg))" in summary
     assert summary.index("### nb_ok_a") < summary.index("### nb_ok_b")
-    assert "### Fx a" in summary and "| 0.50 | 0.2500 |" in summary  # table inline
+    assert "[fx_a](tables/fx_a.md)" in summary  # tables are linked ...
+    assert "| 0.50 | 0.2500 |" not in summary  # ... not inlined (tests/test_summary.py)
     assert "CLAIM-A holds." in summary  # summary_sections/nb_ok_a.md
     assert "`n_points=3`" not in summary  # not a --quick run
     for package in ("python", "numpy", "scipy", "control", "matplotlib", "pandas", "papermill"):
