@@ -616,10 +616,11 @@ def test_write_summary_is_deterministic_and_hashes_parameter_files(tmp_path):
     assert f"| `data/vehicle.toml` | `{digest}` |" in text
     assert text.index("data/case.toml") < text.index("data/vehicle.toml")
     assert text.index("data/vehicle.toml") < text.index("data/vehicles/v1.toml")
-    assert text.index("### A table") < text.index("### B table")
-    assert text.index("### nb_ok_a") < text.index("### Other figures")
-    assert text.index("**alpha**") < text.index("**zeta**")
-    assert "[pdf](figures/alpha.pdf)" in text and "| nb_ok_a | fixture A | not run |" in text
+    assert text.index("[a_table](tables/a_table.md)") < text.index("[b_table](tables/b_table.md)")
+    assert text.index("### nb_ok_a") < text.index("### Other outputs")
+    assert text.index("- alpha (") < text.index("- zeta (")
+    assert "[pdf](figures/alpha.pdf)" in text
+    assert "### nb_ok_a\n\nfixture A\n\nNot run into this folder." in text
 
 
 def test_main_handles_sigterm_like_ctrl_c_and_restores_the_handler(tmp_path, no_execution):
