@@ -147,3 +147,27 @@ def test_papermill_from_the_notebooks_folder_without_pythonpath(tmp_path):
         cwd=ROOT / "notebooks", capture_output=True, text=True, env=_clean_env(), timeout=300)
     assert run.returncode == 0, run.stderr[-2000:]
     assert (tmp_path / "out" / "tables" / "claims.csv").is_file()
+
+
+def test_lock_file_pins_every_requirement_at_or_above_its_lower_bound():
+    from packaging.requirements import Requirement
+    from packaging.utils import canonicalize_name
+
+    lock = ROOT / "requirements-lock.txt"
+    lines = [line.strip() for line in lock.read_text().splitlines()
+             if line.strip() and not line.startswith("#")]
+    assert lines[-1] == "-e ."  # the package itself, relative (no machine path)
+    pins = {}
+    for line in lines[:-1]:
+        requirement = Requirement(line)
+        (spec,) = requirement.specifier  # exactly one '==' pin per line
+        assert spec.operator == "==", line
+        pins[canonicalize_name(requirement.name)] = spec.version
+    assert "supercav-ilc" not in pins
+    for line in _requirement_lines():
+        if line.startswith("-"):
+            continue
+        requirement = Requirement(line)
+        pinned = pins.get(canonicalize_name(requirement.name))
+        assert pinned is not None, f"{requirement.name} is not pinned in {lock.name}"
+        assert requirement.specifier.contains(pinned), f"{requirement.name}=={pinned} vs {line}"
