@@ -15,14 +15,15 @@ from pathlib import Path
 
 import pytest
 
-from supercav.nbparams import ROOT_ENV
+from supercav import reproduce as rp
+from supercav.nbparams import ROOT_ENV, load_registry
 
 ROOT = Path(__file__).resolve().parents[1]
 
-#: Files that may differ between the two runs: wall-clock timings (none in 01 and 04 today;
-#: named so that adding one to these notebooks is a conscious choice).
-TIMING_FILES = {"tables/benchmarks.csv", "tables/benchmarks.md", "tables/benchmarks_large.csv",
-                "tables/benchmarks_large.md", "tables/scaling_cost.csv", "figures/06_cost_vs_N.png"}
+#: Files that may differ between the two runs: the wall-clock timings, as named in the registry
+#: (``NotebookSpec.timing_outputs``) and by the bench command (none from 01 and 04 today).
+load_registry()
+TIMING_FILES = {*rp.BENCH_OUTPUTS, *(rel for nb in rp.NOTEBOOKS for rel in nb.timing_outputs)}
 
 
 def _clone(target: Path) -> Path:
@@ -56,6 +57,7 @@ def test_two_clones_at_different_paths_write_identical_reports(tmp_path):
         assert run.returncode == 0, stderr[-3000:]
     outputs = [_files(clone / "reports") for clone in clones]
     first, second = outputs
+    assert "tables/scaling_cost.csv" in TIMING_FILES
     assert sorted(first) == sorted(second)
     assert any(rel.startswith("notebooks/") for rel in first) and "README.md" in first
     differing = sorted(rel for rel in first if first[rel] != second[rel] and rel not in TIMING_FILES)
