@@ -436,6 +436,11 @@ PARAMETER_FILE_CHECKS: dict[str, Callable[[Path, Path], None]] = {
 def kernel_environment(repo: Path, base: Mapping[str, str] | None = None) -> dict[str, str]:
     """Environment of the notebook kernels: ``repo`` first on ``PYTHONPATH``.
 
+    With the package installed (``pip install -e .``) kernels import it anyway; the path
+    makes sure they import the ``supercav`` of the checkout being reproduced, the one whose
+    notebooks and data they run (another checkout, or a non-editable install, may be the
+    one installed).
+
     Parameters
     ----------
     repo : pathlib.Path
