@@ -119,10 +119,12 @@ def _bounds_problem(spec: "ParamSpec", value: Any) -> str | None:
     """Describe how ``value`` (already of the right type) breaks the spec's bounds, or None."""
     if spec.type is list:
         if spec.items is not None:
-            for item in value:
-                problem = _type_problem(spec.items, item)
-                if problem is not None:
-                    return f"list items: {problem}"
+            for index, item in enumerate(value):
+                if _type_problem(spec.items, item) is not None:
+                    wanted = {float: "a finite float (or int)", int: "an int", bool: "a bool",
+                              str: "a str"}[spec.items]
+                    return (f"expected every item to be {wanted} (item {index} is "
+                            f"{type(item).__name__} {item!r})")
         if spec.min_len is not None and len(value) < spec.min_len:
             return f"expected at least {spec.min_len} item(s), got {len(value)}"
         if spec.max_len is not None and len(value) > spec.max_len:

@@ -103,7 +103,7 @@ def test_bounds_are_checked_and_named(bounded_spec):
         ({"sizes": [10, 5001]}, "expected list items in [10, 5000], got [10, 5001]"),
         ({"sizes": []}, "expected at least 1 item(s), got 0"),
         ({"sizes": [10] * 5}, "expected at most 4 items, got 5"),
-        ({"sizes": [10, 20.5]}, "list items: expected int, got float 20.5"),
+        ({"sizes": [10, 20.5]}, "expected every item to be an int (item 1 is float 20.5), got [10, 20.5]"),
     ]
     for given, message in cases:
         with pytest.raises(NotebookParameterError) as info:
