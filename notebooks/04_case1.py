@@ -31,7 +31,7 @@
 # Every design choice comes from the scenario file in `data/scenarios/`.
 
 # %% tags=["parameters"]
-implementation: str = "auto"  # adaptive POILC: exact fast path ('auto') or the literal dense GI step ('literal'); one of 'auto', 'literal'
+implementation: str = "auto"  # adaptive POILC: exact fast path (auto) or the literal dense GI step (literal); one of 'auto', 'literal'
 scenario_file: str = "data/scenarios/default.toml"  # scenario TOML
 variants: list[str] = ["paper", "consistent"]  # model variants to run; non-empty
 n_trials: int = 200  # ILC trials; at least 1

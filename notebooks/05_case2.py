@@ -31,7 +31,7 @@
 # Proposition 1's bound (eq. (60)) is checked on every trial.
 
 # %% tags=["parameters"]
-implementation: str = "auto"  # adaptive POILC: exact fast path ('auto') or the literal dense GI step ('literal'); one of 'auto', 'literal'
+implementation: str = "auto"  # adaptive POILC: exact fast path (auto) or the literal dense GI step (literal); one of 'auto', 'literal'
 scenario_file: str = "data/scenarios/default.toml"  # scenario TOML
 variants: list[str] = ["paper", "consistent"]  # model variants to run; non-empty
 n_draws: int = 0  # random parameter draws (0: the scenario's); at least 0

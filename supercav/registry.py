@@ -64,7 +64,7 @@ SPECS: dict[str, list[ParamSpec]] = {
     ],
     "04_case1": [
         ParamSpec("implementation", str, "auto", IMPLEMENTATION_CHOICES,
-                  "adaptive POILC: exact fast path ('auto') or the literal dense GI step ('literal')"),
+                  "adaptive POILC: exact fast path (auto) or the literal dense GI step (literal)"),
         ParamSpec("scenario_file", str, "data/scenarios/default.toml", path_exists, "scenario TOML"),
         ParamSpec("variants", list, ["paper", "consistent"], _variant_list, "model variants to run",
                   items=str, min_len=1),
@@ -77,7 +77,7 @@ SPECS: dict[str, list[ParamSpec]] = {
     ],
     "05_case2": [
         ParamSpec("implementation", str, "auto", IMPLEMENTATION_CHOICES,
-                  "adaptive POILC: exact fast path ('auto') or the literal dense GI step ('literal')"),
+                  "adaptive POILC: exact fast path (auto) or the literal dense GI step (literal)"),
         ParamSpec("scenario_file", str, "data/scenarios/default.toml", path_exists, "scenario TOML"),
         ParamSpec("variants", list, ["paper", "consistent"], _variant_list, "model variants to run",
                   items=str, min_len=1),
