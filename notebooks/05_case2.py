@@ -2,11 +2,11 @@
 # jupyter:
 #   jupytext:
 #     formats: ipynb,py:percent
+#     notebook_metadata_filter: -jupytext.text_representation.jupytext_version
 #     text_representation:
 #       extension: .py
 #       format_name: percent
 #       format_version: '1.3'
-#       jupytext_version: 1.19.8
 #   kernelspec:
 #     display_name: Python 3
 #     language: python
@@ -31,14 +31,14 @@
 # Proposition 1's bound (eq. (60)) is checked on every trial.
 
 # %% tags=["parameters"]
-implementation = "auto"
-scenario_file = "data/scenarios/default.toml"
-variants = ["paper", "consistent"]
-n_draws = 0
-n_trials_small = 0
-n_trials_large = 0
-search_draws = 4
-out_dir = "reports"
+implementation: str = "auto"  # adaptive POILC: exact fast path (auto) or the literal dense GI step (literal); one of 'auto', 'literal'
+scenario_file: str = "data/scenarios/default.toml"  # scenario TOML
+variants: list[str] = ["paper", "consistent"]  # model variants to run; non-empty
+n_draws: int = 0  # random parameter draws (0: the scenario's); at least 0
+n_trials_small: int = 0  # trials for ||Delta|| up to 0.2 (0: the scenario's); at least 0
+n_trials_large: int = 0  # trials for ||Delta|| of 1.2 (0: the scenario's); at least 0
+search_draws: int = 4  # random causal Delta per family and ||Delta|| level in the Proposition 1 search; at least 1
+out_dir: str = "scratch"  # output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)
 
 # %%
 from supercav.nbparams import validate_parameters
