@@ -16,50 +16,56 @@ interpreter, with the repository root as working directory and first on
 
 Atomicity policy: all or nothing
 --------------------------------
-* **Checks first.** Unknown ``--only`` names, missing notebook files, a
-  parameters cell that assigns names the spec does not know, unknown or
-  invalid overrides (:func:`supercav.nbparams.check_overrides`) and invalid
-  parameter files (``vehicle_file``/``scenario_file`` values, and the vehicle
-  file a scenario names, loaded with :mod:`supercav.params`) stop the run with
-  exit code 2 before any notebook runs or anything is written.
-* **Staging.** The run works in ``<out_dir.parent>/.reproduce-staging-XXXX``
-  (same filesystem as ``out_dir``), seeded with a copy of ``out_dir``'s
-  current files (except ``README.md``, ``notebooks/`` and the commit marker),
-  so a notebook can read what earlier notebooks wrote. The notebooks'
-  ``out_dir`` parameter is this staging folder. Nothing in ``out_dir`` is
-  touched (nor is ``out_dir`` created) while notebooks run.
+Every run either succeeds (exit 0) or leaves ``out_dir`` byte-for-byte as it
+was (exit 1 or 2). The mechanism is in :mod:`supercav.staging`.
+
+* **Checks first (exit 2).** Unknown or empty ``--only`` names, missing
+  notebook files, a parameters cell that assigns names the spec does not
+  know, unknown or invalid overrides (:func:`supercav.nbparams.check_overrides`),
+  invalid parameter files (``vehicle_file``/``scenario_file`` values, and the
+  vehicle file a scenario names, loaded with :mod:`supercav.params`), and an
+  unusable output location: ``--out`` below a regular file, a parent or an
+  output folder that is not writable, a symbolic link or unreadable file in
+  it, a folder where a file is written (``README.md``, an expected output),
+  a top-level folder to be replaced that is not writable or is a mount
+  point. Nothing runs and nothing is written (``out_dir`` is not created).
+* **Staging.** The run works in ``out_dir/.reproduce-staging-XXXX/tree``, a
+  complete copy of ``out_dir`` (top-level dot entries and ``README.md``
+  excepted; read-only files copied writable), so a notebook reads what
+  earlier notebooks wrote and files the run does not produce (the user's,
+  other notebooks' outputs with ``--only``) are part of the new tree. The
+  notebooks' ``out_dir`` parameter is this tree; their kernels' connection
+  files go to ``.reproduce-staging-XXXX/kernel``. The staging folder is
+  locked by its run (``owner.json`` names the pid); a run removes the
+  staging folders of dead runs it finds. Nothing in ``out_dir`` itself is
+  touched while notebooks run.
 * **Failure.** If any notebook fails (an exception in a cell, a dead kernel,
-  an interrupt, a missing or empty expected output), the run stops,
-  ``out_dir`` is left byte-for-byte as it was -- including the outputs of
-  notebooks that completed earlier in the same run, which are discarded --,
-  the staging folder is removed and the exit code is 1. The failure message
-  (stderr) names the notebook and, for a cell error, the cell's 0-based
-  index in the source notebook (markdown cells counted) with the exception
-  name and value.
-* **Commit.** Only when every selected notebook succeeded and every expected
-  output of every selected notebook exists, is non-empty and was written by
-  this run (a copy seeded from ``out_dir`` does not count) in the staging
-  folder, the commit starts. It is refused, with nothing moved, if
-  ``out_dir`` changed while the notebooks ran (another run, a hand edit, a
-  notebook writing there directly: the staged results could rest on stale
-  inputs) or if a move could not succeed (a directory where a file goes, a
-  file where a folder goes, no write permission). Then the marker
-  ``out_dir/.regeneration-in-progress`` is written, the files the notebooks
-  wrote (new or modified since seeding, grouped by notebook in run order) are
-  moved into ``out_dir`` one by one with :func:`os.replace` (copy, then
-  replace, across filesystems), then the executed copies, then ``README.md``
-  is written (atomically), and the marker is removed last.
-* **Interrupted commit.** Should the commit itself be interrupted (an
-  ``OSError``, Ctrl-C, a killed process), the marker stays; it lists the
-  notebooks whose outputs may now mix two runs. A later run that finds it
-  logs a warning and proceeds; it removes the marker only once it has
-  committed every notebook listed there (otherwise it keeps the marker with
-  the notebooks still outstanding), and :func:`write_summary` puts a warning
-  naming those notebooks at the top of ``README.md`` while the marker exists.
-  A marker that appears or changes while a run is in progress (a concurrent
-  run into the same ``out_dir``) makes that run fail before it moves anything.
+  an interrupt, its time budget used up, a missing or empty expected
+  output), the run stops, the staging folder is removed and the exit code is
+  1, with ``out_dir`` unchanged -- including the outputs of notebooks that
+  completed earlier in the same run, which are discarded. The failure message
+  (stderr) names the notebook and, for a cell error or a timeout, the cell's
+  0-based index in the source notebook (markdown cells counted).
+* **Commit.** When every notebook succeeded and every expected output exists,
+  is non-empty and was written by this run, the summary ``README.md`` is
+  written *into the staging tree* and original file modes are restored
+  there. Then, with ``out_dir`` locked, the commit is refused (exit 1,
+  nothing changed) if ``out_dir`` changed while the notebooks ran or a
+  rename could fail (permissions, another filesystem); otherwise the
+  top-level entries that differ are swapped in with two renames each
+  (:func:`supercav.staging.swap_in`), with signals deferred. Nothing that
+  can fail is left after the first rename; should a rename fail anyway, the
+  renames done are undone.
+* **Killed during the swap.** The journal ``out_dir/.regeneration-in-progress``
+  names the staging folder and the entries; the next run completes the swap
+  from that (complete, checked) staging folder. Only if that is impossible
+  does the marker stay, listing the notebooks whose outputs may mix two
+  runs: later runs warn, :func:`write_summary` puts a warning naming them at
+  the top of ``README.md``, and the marker is removed once all of them have
+  been regenerated.
 * Files are never deleted from ``out_dir``; outputs a notebook no longer
-  writes stay until removed by hand.
+  writes stay until removed by hand (a file a notebook deletes in its
+  staging tree is restored).
 
 Executed copies are made reproducible before they are committed: papermill's
 ``start_time``/``end_time``/``duration`` fields and nbclient's timing
@@ -72,23 +78,26 @@ Exit codes: 0 success, 1 a notebook failed (or the commit failed), 2 bad input.
 from __future__ import annotations
 
 import argparse
-import errno
+import contextlib
 import hashlib
 import importlib.metadata
 import json
+import math
 import os
 import platform
 import re
-import shutil
 import sys
 import tempfile
 import time
+import uuid
 from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 from typing import Any, Callable, Iterable, Mapping, Sequence
 from urllib.parse import quote
 
+from supercav import staging
 from supercav.params import ParameterError, load_scenario, load_vehicle
+from supercav.staging import COMMIT_MARKER, STAGING_PREFIX
 from supercav.nbparams import (
     NotebookParameterError,
     check_overrides,
@@ -127,10 +136,10 @@ EXIT_OK = 0
 EXIT_NOTEBOOK_FAILED = 1
 EXIT_BAD_INPUT = 2
 
-#: Prefix of the staging folder created next to ``out_dir``.
-STAGING_PREFIX = ".reproduce-staging-"
-#: Marker file in ``out_dir`` that exists only while outputs are being moved into it.
-COMMIT_MARKER = ".regeneration-in-progress"
+#: Default wall-clock budget of one notebook (s), when its spec gives none.
+DEFAULT_TIMEOUT_S = 600.0
+#: Largest accepted ``--timeout`` (s): no run may be allowed to hang for hours.
+MAX_TIMEOUT_S = 4 * 3600.0
 #: Prefix of the temporary files :func:`write_summary` creates in ``out_dir``.
 SUMMARY_TMP_PREFIX = ".README-"
 #: Folder (below the output root) of the executed notebooks.
@@ -172,6 +181,9 @@ class NotebookSpec:
         (e.g. ``"tables/model_poles_zeros.csv"``).
     description : str
         One line for the summary.
+    timeout_s : float
+        Wall-clock budget of one execution in s (a few times its normal
+        duration); ``reproduce --timeout`` overrides it.
     """
 
     name: str
@@ -180,6 +192,7 @@ class NotebookSpec:
     quick_parameters: Mapping[str, Any] = field(default_factory=dict)
     expected_outputs: tuple[str, ...] = ()
     description: str = ""
+    timeout_s: float = DEFAULT_TIMEOUT_S
 
     def __post_init__(self) -> None:
         if not self.name or "/" in self.name or "\\" in self.name or self.name.startswith("."):
@@ -193,6 +206,10 @@ class NotebookSpec:
             )
         outputs = tuple(_relative_output(self.name, p) for p in self.expected_outputs)
         object.__setattr__(self, "expected_outputs", outputs)
+        if isinstance(self.timeout_s, bool) or not isinstance(self.timeout_s, (int, float)) \
+                or not 0 < self.timeout_s <= MAX_TIMEOUT_S:
+            raise ValueError(f"NotebookSpec {self.name}: timeout_s must be a number of seconds "
+                             f"in (0, {MAX_TIMEOUT_S}], got {self.timeout_s!r}")
 
     @property
     def executed_path(self) -> str:
@@ -282,7 +299,7 @@ def select_notebooks(
         All notebooks, in run order.
     only : str, iterable of str or None
         Names or prefixes (``"04"`` selects ``"04_case1"``); items may be
-        comma-separated. ``None`` or empty selects all.
+        comma-separated. ``None`` selects all; an empty name is an error.
 
     Returns
     -------
@@ -293,6 +310,11 @@ def select_notebooks(
     ValueError
         Naming the tokens that match nothing and listing the known names.
     """
+    if only is not None:
+        items = [only] if isinstance(only, str) else list(only)
+        if not items or any(not token.strip() for item in items for token in item.split(",")):
+            raise ValueError(f"--only: empty notebook name in {items!r}; give names or prefixes "
+                             "such as 04 (omit --only to run every notebook)")
     tokens = _split_names(only)
     if not tokens:
         return list(notebooks)
@@ -330,9 +352,36 @@ def _plan(
     unknown = sorted(set(parameters) - set(names))
     if unknown:
         raise _BadInput(f"parameters given for unknown notebook(s) {unknown}; known: {names}")
-    if out_dir.exists() and not out_dir.is_dir():
-        raise _BadInput(f"--out {out_dir} exists and is not a directory")
-    return [_plan_one(nb, quick, parameters.get(nb.name, {}), repo, out_dir) for nb in selected]
+    location = _out_location_problem(out_dir)
+    if location:
+        raise _BadInput(location)
+    runs = [_plan_one(nb, quick, parameters.get(nb.name, {}), repo, out_dir) for nb in selected]
+    targets = [rel for run in runs
+               for rel in (*run.notebook.expected_outputs, run.notebook.executed_path)]
+    problems = staging.out_tree_problems(out_dir, [*targets, SUMMARY_NAME])
+    if problems:
+        listed = "; ".join(problems[:3]) + (f" (and {len(problems) - 3} more)"
+                                            if len(problems) > 3 else "")
+        raise _BadInput(f"--out {out_dir} cannot be regenerated: {listed}")
+    return runs
+
+
+def _out_location_problem(out_dir: Path) -> str | None:
+    """Why ``out_dir`` cannot be used or created, or None."""
+    folder, missing = out_dir, False
+    while not os.path.lexists(folder):
+        folder, missing = folder.parent, True
+    if missing:
+        if not folder.is_dir():
+            return (f"--out {out_dir}: cannot be created, {folder} is a file, not a folder")
+        if not os.access(folder, os.W_OK | os.X_OK):
+            return f"--out {out_dir}: cannot be created, {folder} is not writable"
+        return None
+    if not out_dir.is_dir():
+        return f"--out {out_dir} exists and is not a folder"
+    if not os.access(out_dir, os.R_OK | os.W_OK | os.X_OK):
+        return f"--out {out_dir} is not writable (or not readable)"
+    return None
 
 
 def _plan_one(
@@ -424,12 +473,18 @@ def kernel_environment(repo: Path, base: Mapping[str, str] | None = None) -> dic
     return env
 
 
-def _kernel_manager_class(env: Mapping[str, str], cwd: Path) -> type:
+def _kernel_manager_class(
+    env: Mapping[str, str], cwd: Path, connection_dir: Path | None = None
+) -> type:
     """Kernel manager running ipykernel under ``sys.executable`` with ``env`` and ``cwd``.
 
     A ``python3`` kernelspec found on the Jupyter path may point at another
     interpreter; ipykernel's own spec (``sys.executable -m ipykernel_launcher``)
-    is used instead so the kernel sees the runner's packages.
+    is used instead so the kernel sees the runner's packages. With
+    ``connection_dir``, the connection file (it holds the session key) is
+    written there instead of the shared temporary folder: the runner removes
+    that folder on every exit it survives, and the next run removes the
+    folder of a run that was killed.
     """
     import zmq
     from ipykernel.kernelspec import RESOURCES, get_kernel_dict
@@ -444,6 +499,8 @@ def _kernel_manager_class(env: Mapping[str, str], cwd: Path) -> type:
             return self._kernel_spec
 
         async def start_kernel(self, **kw: Any) -> None:
+            if connection_dir is not None and not self.connection_file:
+                self.connection_file = str(connection_dir / f"kernel-{uuid.uuid4()}.json")
             kw["env"] = dict(env)
             kw["cwd"] = str(cwd)
             if zmq.has("curve"):  # encrypt the kernel's TCP sockets when pyzmq can
@@ -453,20 +510,58 @@ def _kernel_manager_class(env: Mapping[str, str], cwd: Path) -> type:
     return CurrentInterpreterKernelManager
 
 
-def _execute_notebook(source: Path, executed: Path, parameters: dict, repo: Path) -> None:
-    """Run one notebook with papermill, writing the executed copy to ``executed``."""
+class NotebookTimeout(Exception):
+    """A notebook used up its wall-clock budget; ``cell_source`` is the cell then running."""
+
+    def __init__(self, timeout_s: float, cell_source: str) -> None:
+        super().__init__(f"timed out after {timeout_s:g} s")
+        self.timeout_s = timeout_s
+        self.cell_source = cell_source
+
+
+def _execute_notebook(
+    source: Path,
+    executed: Path,
+    parameters: dict,
+    repo: Path,
+    *,
+    timeout_s: float | None = None,
+    kernel_dir: Path | None = None,
+) -> None:
+    """Run one notebook with papermill, writing the executed copy to ``executed``.
+
+    ``timeout_s`` is the budget of the whole notebook: each cell may run for
+    what is left of it (nbclient's ``timeout_func``), so the cell that uses
+    it up is stopped and named (:class:`NotebookTimeout`).
+    """
     import papermill
 
-    papermill.execute_notebook(
-        str(source),
-        str(executed),
-        parameters=parameters,
-        kernel_name=KERNEL_NAME,
-        cwd=str(repo),
-        progress_bar=False,
-        kernel_manager_class=_kernel_manager_class(kernel_environment(repo), repo),
-        record_timing=False,
-    )
+    running: dict[str, Any] = {}
+    extra: dict[str, Any] = {}
+    if timeout_s is not None:
+        deadline = time.monotonic() + timeout_s
+
+        def remaining(cell: Any) -> int:
+            running["source"] = cell.get("source", "")
+            return max(1, math.ceil(deadline - time.monotonic()))
+
+        extra["timeout_func"] = remaining
+    try:
+        papermill.execute_notebook(
+            str(source),
+            str(executed),
+            parameters=parameters,
+            kernel_name=KERNEL_NAME,
+            cwd=str(repo),
+            progress_bar=False,
+            kernel_manager_class=_kernel_manager_class(kernel_environment(repo), repo, kernel_dir),
+            record_timing=False,
+            **extra,
+        )
+    except TimeoutError as exc:  # nbclient's CellTimeoutError
+        if timeout_s is None:
+            raise
+        raise NotebookTimeout(timeout_s, running.get("source", "")) from exc
 
 
 _ANSI = re.compile(r"\x1b\[[0-9;]*[A-Za-z]")
@@ -503,12 +598,38 @@ def _describe_cell_error(run: _Run, exc: Any) -> str:
     return "\n".join(lines)
 
 
+def _cell_index_of(source: Path, cell_source: str) -> int | None:
+    """0-based index of the first cell of ``source`` with exactly this source text."""
+    try:
+        cells = json.loads(source.read_text(encoding="utf-8")).get("cells", [])
+    except (OSError, ValueError):
+        return None
+    for index, cell in enumerate(cells):
+        text = cell.get("source", "")
+        if ("".join(text) if isinstance(text, list) else text) == cell_source:
+            return index
+    return None
+
+
+def _describe_timeout(run: _Run, exc: NotebookTimeout) -> str:
+    index = _cell_index_of(run.source, exc.cell_source)
+    where = (f"in cell {index} of {run.source}" if index is not None
+             else f"in a cell of {run.source} (the injected parameters?)")
+    first = next((ln.strip() for ln in exc.cell_source.splitlines() if ln.strip()), "")
+    starts = f"; the cell starts with: {first[:100]}" if first else ""
+    return (f"notebook {run.notebook.name} timed out {where} after {exc.timeout_s:g} s "
+            f"(its budget; raise it with --timeout SECONDS){starts}")
+
+
 def _run_notebook(
     run: _Run,
     staging: Path,
     out_dir: Path,
     repo: Path,
     before: Mapping[str, tuple[int, int]] | None = None,
+    *,
+    timeout_s: float | None = None,
+    kernel_dir: Path | None = None,
 ) -> None:
     """Execute one notebook into ``staging``; raise _NotebookFailure on any failure.
 
@@ -522,8 +643,16 @@ def _run_notebook(
     name = run.notebook.name
     executed = staging / run.notebook.executed_path
     executed.parent.mkdir(parents=True, exist_ok=True)
+    options: dict[str, Any] = {}
+    if timeout_s is not None:
+        options["timeout_s"] = timeout_s
+    if kernel_dir is not None:
+        options["kernel_dir"] = kernel_dir
     try:
-        _execute_notebook(run.source, executed, {**run.overrides, "out_dir": str(staging)}, repo)
+        _execute_notebook(run.source, executed, {**run.overrides, "out_dir": str(staging)}, repo,
+                          **options)
+    except NotebookTimeout as exc:
+        raise _NotebookFailure(_describe_timeout(run, exc)) from exc
     except PapermillExecutionError as exc:
         raise _NotebookFailure(_describe_cell_error(run, exc)) from exc
     except DeadKernelError as exc:
@@ -630,7 +759,7 @@ def normalise_executed_file(
     nbformat.write(nbformat.from_dict(clean), str(executed))
 
 
-# --------------------------------------------------------------------------- staging and commit
+# --------------------------------------------------------------------------- staging helpers
 
 
 def _stat_key(path: Path) -> tuple[int, int]:
@@ -639,105 +768,21 @@ def _stat_key(path: Path) -> tuple[int, int]:
 
 
 def _files_below(root: Path) -> list[str]:
-    """Regular files (not symlinks) below ``root``, as sorted relative POSIX paths."""
-    found = []
-    for folder, _dirs, files in os.walk(root):
-        for file in files:
-            path = Path(folder) / file
-            if path.is_file() and not path.is_symlink():
-                found.append(path.relative_to(root).as_posix())
-    return sorted(found)
+    """Regular files below ``root`` (top-level dot entries excluded), sorted relative paths."""
+    return sorted(staging.snapshot(root))
 
 
 def _snapshot(root: Path) -> dict[str, tuple[int, int]]:
-    return {rel: _stat_key(root / rel) for rel in _files_below(root)}
+    return staging.snapshot(root)
 
 
-def _is_runner_file(rel: str) -> bool:
-    """Files of the runner itself in the output root: summary, marker, temporary files."""
-    return rel == SUMMARY_NAME or ("/" not in rel and rel.startswith("."))
-
-
-def _seed_staging(out_dir: Path, staging: Path) -> dict[str, tuple[int, int]]:
-    """Copy ``out_dir``'s outputs into ``staging``; return the staging snapshot."""
-    for rel in _files_below(out_dir):
-        if _is_runner_file(rel) or rel.startswith(f"{EXECUTED_DIR}/"):
-            continue
-        target = staging / rel
-        target.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy2(out_dir / rel, target)
-    for sub in (*OUTPUT_SUBDIRS, EXECUTED_DIR):
-        (staging / sub).mkdir(exist_ok=True)
-    return _snapshot(staging)
-
-
-def _changed_files(staging: Path, snapshot: Mapping[str, tuple[int, int]]) -> list[str]:
-    """Output files (not executed copies) new or modified in ``staging`` since ``snapshot``."""
+def _changed_files(root: Path, snapshot: Mapping[str, tuple[int, int]]) -> list[str]:
+    """Output files (not executed copies, not the summary) new or modified since ``snapshot``."""
     return [
-        rel
-        for rel in _files_below(staging)
-        if not rel.startswith(f"{EXECUTED_DIR}/") and not _is_runner_file(rel)
-        and snapshot.get(rel) != _stat_key(staging / rel)
+        rel for rel, key in staging.snapshot(root).items()
+        if not rel.startswith(f"{EXECUTED_DIR}/") and rel != SUMMARY_NAME
+        and snapshot.get(rel) != key
     ]
-
-
-def _commit_order(
-    plan: Sequence[_Run], written: Mapping[str, list[str]], changed: Iterable[str]
-) -> list[str]:
-    """Changed files grouped by the first notebook (in run order) that wrote them."""
-    pending = dict.fromkeys(changed)
-    ordered = []
-    for run in plan:
-        for rel in written.get(run.notebook.name, []):
-            if rel in pending:
-                ordered.append(rel)
-                del pending[rel]
-    return [*ordered, *pending]
-
-
-def _commit_obstacles(out_dir: Path, moves: Iterable[str]) -> list[str]:
-    """Problems that would stop a move part-way (checked before anything is moved)."""
-    problems = []
-    if out_dir.exists() and not os.access(out_dir, os.W_OK | os.X_OK):
-        problems.append(f"{out_dir} is not writable")
-    for rel in moves:
-        target = out_dir / rel
-        if target.is_dir():
-            problems.append(f"{rel} is a directory")
-        for parent in PurePosixPath(rel).parents:
-            folder = out_dir / parent
-            if str(parent) != "." and folder.exists() and not folder.is_dir():
-                problems.append(f"{parent.as_posix()} is not a directory")
-    return list(dict.fromkeys(problems))
-
-
-def _move(source: Path, target: Path) -> None:
-    """``os.replace``; across filesystems (``out_dir`` a mount point): copy, then replace."""
-    try:
-        os.replace(source, target)
-    except OSError as exc:
-        if exc.errno != errno.EXDEV:
-            raise
-        tmp = target.with_name(f".{target.name}.reproduce-tmp")
-        try:
-            shutil.copy2(source, tmp)
-            os.replace(tmp, target)
-        except BaseException:
-            tmp.unlink(missing_ok=True)
-            raise
-
-
-# --------------------------------------------------------------------------- commit marker
-
-
-def _marker_bytes(out_dir: Path) -> bytes | None:
-    """Raw content of the commit marker, or None if there is none."""
-    try:
-        return (out_dir / COMMIT_MARKER).read_bytes()
-    except FileNotFoundError:
-        return None
-    except OSError:  # a directory or an unreadable file: present, content unknown
-        return b"<unreadable>"
 
 
 def read_commit_marker(
@@ -757,7 +802,7 @@ def read_commit_marker(
     list of str or None
         ``None`` when there is no marker (the last commit completed).
     """
-    raw = _marker_bytes(Path(out_dir))
+    raw = staging.marker_bytes(Path(out_dir))
     if raw is None:
         return None
     try:
@@ -767,36 +812,6 @@ def read_commit_marker(
     except (ValueError, KeyError, TypeError):
         pass
     return [nb.name for nb in notebooks] or ["(unknown notebooks)"]
-
-
-def _write_marker(out_dir: Path, names: Sequence[str], exclusive: bool) -> None:
-    """Write the commit marker listing ``names``; ``exclusive``: fail if one exists."""
-    text = json.dumps(
-        {
-            "what": "python -m supercav reproduce is moving outputs into this folder, or was "
-                    "interrupted while doing so: the outputs of these notebooks may mix two "
-                    "runs until they are regenerated",
-            "notebooks": list(names),
-            "pid": os.getpid(),
-            "host": platform.node(),
-            "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-        },
-        indent=1,
-    ) + "\n"
-    path = out_dir / COMMIT_MARKER
-    if exclusive:
-        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
-        with os.fdopen(fd, "w", encoding="utf-8") as handle:
-            handle.write(text)
-        return
-    fd, tmp = tempfile.mkstemp(prefix=COMMIT_MARKER + "-", dir=out_dir)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as handle:
-            handle.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 # --------------------------------------------------------------------------- summary
@@ -867,8 +882,18 @@ def _summary_sections(out_dir: Path, notebooks: Sequence[NotebookSpec]) -> list[
     lines = []
     for path in [p for p in ordered if p.is_file()] + others:
         rel = path.relative_to(out_dir).as_posix()
-        lines += [f"<!-- from {rel} -->", path.read_text(encoding="utf-8").strip(), ""]
+        lines += [f"<!-- from {rel} -->", _markdown_of(path, rel), ""]
     return lines
+
+
+def _markdown_of(path: Path, rel: str) -> str:
+    """A Markdown file's text for the summary; a note instead if it is not readable UTF-8."""
+    try:
+        return path.read_bytes().decode("utf-8").strip()
+    except UnicodeDecodeError as exc:
+        return f"(`{rel}` is not shown: it is not UTF-8 text, {exc.reason} at byte {exc.start})"
+    except OSError as exc:
+        return f"(`{rel}` is not shown: it cannot be read, {exc.strerror or exc})"
 
 
 def _figure_entries(out_dir: Path, figures: Sequence[str]) -> list[str]:
@@ -913,7 +938,7 @@ def _tables_section(out_dir: Path) -> list[str]:
     for path in tables:
         rel = path.relative_to(out_dir).as_posix()
         lines += [f"### {_title(path.stem)}", "", f"Source: [{rel}]({_link(rel)})", "",
-                  path.read_text(encoding="utf-8").strip(), ""]
+                  _markdown_of(path, rel), ""]
     if not tables:
         lines += ["(none)", ""]
     return lines
@@ -1039,6 +1064,7 @@ def reproduce(
     *,
     parameters: Mapping[str, Mapping[str, Any]] | None = None,
     error_log: Log | None = None,
+    timeout: float | None = None,
 ) -> int:
     """Regenerate the outputs of the selected notebooks into ``out_dir``.
 
@@ -1062,14 +1088,16 @@ def reproduce(
         Extra overrides per notebook name (applied after the quick ones).
     error_log : callable, optional
         Receives error messages; default: print to stderr.
+    timeout : float, optional
+        Wall-clock budget of every notebook in s (default: each notebook's
+        ``timeout_s``). A notebook still running when it is used up fails the
+        run, naming the notebook and the cell.
 
     Returns
     -------
     int
-        0 success, 1 a notebook failed or the commit was refused or failed,
-        2 bad input (nothing ran). See the module docstring for what is left
-        in ``out_dir`` after a failure (in short: nothing changed, unless the
-        commit itself broke off, which the commit marker records).
+        0 success, 1 a notebook failed or the commit was refused, 2 bad input
+        (nothing ran). After 1 or 2, ``out_dir`` is byte-for-byte as it was.
     """
     error_log = error_log or _print_stderr
     repo = Path(repo).resolve() if repo is not None else repo_root()
@@ -1079,102 +1107,188 @@ def reproduce(
         notebooks = list(NOTEBOOKS)
     try:
         plan = _plan(notebooks, only, quick, parameters or {}, repo, out_dir)
+        if timeout is not None and not (isinstance(timeout, (int, float))
+                                        and 0 < timeout <= MAX_TIMEOUT_S):
+            raise _BadInput(f"--timeout: expected a number of seconds in (0, {MAX_TIMEOUT_S}], "
+                            f"got {timeout!r}")
+        created = _create_out_dir(out_dir)
     except _BadInput as exc:
         error_log(f"error: {exc}")
         return EXIT_BAD_INPUT
-    marker_at_start = _marker_bytes(out_dir)
-    out_at_start = _snapshot(out_dir) if out_dir.is_dir() else {}
-    interrupted = read_commit_marker(out_dir, notebooks)
-    if interrupted is not None:
-        error_log(
-            f"warning: {out_dir / COMMIT_MARKER} exists: a previous run was interrupted while "
-            f"committing its outputs into {out_dir}; the outputs of {', '.join(interrupted)} "
-            "there may mix two runs. Proceeding; the marker is removed once all of them have "
-            "been regenerated."
-        )
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
-    for old in sorted(out_dir.parent.glob(STAGING_PREFIX + "*")):
-        error_log(
-            f"warning: found the staging folder {old}, left by a run that was killed (or one "
-            "still running into the same parent folder); remove it if no run is active"
-        )
-    staging = Path(tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=out_dir.parent))
+    unchanged = f"nothing was changed in {out_dir}"
+    stage: staging.Staging | None = None
+    keep_staging = False
     try:
-        try:
-            seed = _seed_staging(out_dir, staging)
-            written: dict[str, list[str]] = {}
-            for number, run in enumerate(plan, start=1):
-                label = f"[{number}/{len(plan)}] {run.notebook.name}"
-                log(f"{label} ...")
-                started = time.perf_counter()
-                before = _snapshot(staging)
-                try:
-                    _run_notebook(run, staging, out_dir, repo, before)
-                except _NotebookFailure as exc:
-                    log(f"{label} ... FAILED ({time.perf_counter() - started:.1f} s)")
-                    error_log(f"error: {exc}")
-                    error_log(
-                        f"error: stopped at {run.notebook.name}; nothing was written to {out_dir} "
-                        f"(all or nothing: the outputs of the {number - 1} notebook(s) that "
-                        f"completed in this run are discarded too); {SUMMARY_NAME} not updated"
-                    )
-                    return EXIT_NOTEBOOK_FAILED
-                written[run.notebook.name] = _changed_files(staging, before)
-                log(f"{label} ... ok ({time.perf_counter() - started:.1f} s)")
-            problems = [
-                f"{run.notebook.name}: {problem}"
-                for run in plan
-                for problem in _missing_outputs(staging, run.notebook.expected_outputs)
-            ]
-            if problems:
+        with staging.locked(out_dir):
+            interrupted = staging.recover(out_dir, error_log)
+            if interrupted == []:
+                interrupted = [nb.name for nb in notebooks]
+            staging.clean_stale(out_dir, error_log)
+            if interrupted is not None:
                 error_log(
-                    "error: expected outputs missing or empty after all notebooks ran (removed or "
-                    f"emptied by a later notebook?): {', '.join(problems)}; nothing was written "
-                    f"to {out_dir}; {SUMMARY_NAME} not updated"
+                    f"warning: {out_dir / COMMIT_MARKER} exists: a previous run was interrupted "
+                    f"while committing its outputs into {out_dir}; the outputs of "
+                    f"{', '.join(interrupted)} there may mix two runs. Proceeding; the marker is "
+                    "removed once all of them have been regenerated."
                 )
+            stage = staging.Staging.create(out_dir)
+            marker_at_start = staging.marker_bytes(out_dir)
+            out_at_start = staging.snapshot(out_dir)
+            stage.seed()
+        tree = stage.tree
+        for sub in (*OUTPUT_SUBDIRS, EXECUTED_DIR):
+            (tree / sub).mkdir(exist_ok=True)
+        code = _run_all(plan, stage, out_dir, repo, log, error_log, timeout)
+        if code != EXIT_OK:
+            return code
+        names = [run.notebook.name for run in plan]
+        outstanding = [name for name in interrupted or [] if name not in names]
+        try:
+            stage.restore()
+            write_summary(tree, notebooks, repo, interrupted=outstanding)
+        except Exception as exc:  # noqa: BLE001 - any failure here must leave out_dir alone
+            error_log(f"error: cannot build the summary in the staging folder "
+                      f"({type(exc).__name__}: {exc}); {unchanged}")
+            return EXIT_NOTEBOOK_FAILED
+        written = _changed_files(tree, out_at_start)
+        with staging.locked(out_dir):
+            code = _check_before_swap(out_dir, stage, out_at_start, marker_at_start, error_log)
+            if code is not None:
+                return code
+            entries = staging.changed_entries(out_dir, tree, out_at_start)
+            problems = staging.swap_problems(out_dir, tree, entries)
+            if problems:
+                error_log(f"error: cannot commit into {out_dir}: {'; '.join(problems)}; "
+                          f"{unchanged}")
                 return EXIT_NOTEBOOK_FAILED
-            files = _commit_order(plan, written, _changed_files(staging, seed))
-        except KeyboardInterrupt:
-            error_log(f"error: interrupted; nothing was written to {out_dir}; "
-                      f"{SUMMARY_NAME} not updated")
-            return EXIT_NOTEBOOK_FAILED
-        except OSError as exc:
-            error_log(f"error: the staging folder {staging} failed ({exc}); nothing was written "
-                      f"to {out_dir}; {SUMMARY_NAME} not updated")
-            return EXIT_NOTEBOOK_FAILED
-        return _commit_all(plan, files, staging, out_dir, notebooks, repo, marker_at_start,
-                           out_at_start, interrupted or [], log, error_log)
+            try:
+                received = staging.swap_in(out_dir, stage, entries, names, outstanding,
+                                           marker_at_start)
+            except staging.SwapBroken as exc:
+                keep_staging = True
+                error_log(f"error: replacing the contents of {out_dir} failed ({exc}); "
+                          f"{out_dir / COMMIT_MARKER} and {stage.path} are kept: the next run "
+                          "completes the replacement")
+                return EXIT_NOTEBOOK_FAILED
+            except OSError as exc:
+                error_log(f"error: replacing the contents of {out_dir} failed ({exc}); the "
+                          f"renames done were undone; {unchanged}")
+                return EXIT_NOTEBOOK_FAILED
+        created.clear()
+        log(f"committed {len(written)} output file(s) and {len(plan)} executed notebook(s) "
+            f"into {out_dir}")
+        if outstanding:
+            error_log(
+                f"warning: the outputs of {', '.join(outstanding)} in {out_dir} may still mix "
+                f"two runs (the interrupted commit); {out_dir / COMMIT_MARKER} is kept until "
+                "they are regenerated"
+            )
+        if received:
+            error_log("warning: a signal arrived while the results were being swapped in; the "
+                      "swap was completed first")
+        log(f"summary: {out_dir / SUMMARY_NAME}")
+        return EXIT_OK
+    except KeyboardInterrupt:
+        error_log(f"error: interrupted; {unchanged}; {SUMMARY_NAME} not updated")
+        return EXIT_NOTEBOOK_FAILED
+    except staging.OutChanged as exc:
+        error_log(f"error: {out_dir} changed while this run was reading it ({exc}: another "
+                  f"run or an editor?); {unchanged}")
+        return EXIT_NOTEBOOK_FAILED
+    except OSError as exc:
+        where = f" {exc.filename}" if exc.filename else ""
+        error_log(f"error: staging failed at{where}: {exc.strerror or exc}; {unchanged}")
+        return EXIT_NOTEBOOK_FAILED
     finally:
-        shutil.rmtree(staging, ignore_errors=True)
+        if stage is not None:
+            stage.release() if keep_staging else stage.close()
+        for folder in reversed(created):  # created by this run, and the run failed: remove
+            with contextlib.suppress(OSError):
+                folder.rmdir()
 
 
-def _commit_all(
+def _create_out_dir(out_dir: Path) -> list[Path]:
+    """Create ``out_dir`` and its missing parents; return those created (outermost first)."""
+    missing = []
+    folder = out_dir
+    while not os.path.lexists(folder):
+        missing.append(folder)
+        folder = folder.parent
+    created = []
+    for folder in reversed(missing):
+        try:
+            folder.mkdir()
+        except OSError as exc:
+            for made in reversed(created):
+                with contextlib.suppress(OSError):
+                    made.rmdir()
+            raise _BadInput(f"--out {out_dir}: cannot create {folder}: "
+                            f"{exc.strerror or exc}") from exc
+        created.append(folder)
+    return created
+
+
+def _run_all(
     plan: Sequence[_Run],
-    files: Sequence[str],
-    staging: Path,
+    stage: staging.Staging,
     out_dir: Path,
-    notebooks: Sequence[NotebookSpec],
     repo: Path,
-    marker_at_start: bytes | None,
-    out_at_start: Mapping[str, tuple[int, int]],
-    interrupted: Sequence[str],
     log: Log,
     error_log: Log,
+    timeout: float | None,
 ) -> int:
-    """Move every staged output, then the executed copies, then write the summary."""
-    names = [run.notebook.name for run in plan]
-    outstanding = [name for name in interrupted if name not in names]
-    marker = out_dir / COMMIT_MARKER
-    moves = [*files, *(run.notebook.executed_path for run in plan)]
-    nothing = f"nothing was moved; {SUMMARY_NAME} not updated"
-    concurrent = (
-        f"error: {marker} appeared or changed while this run was in progress (another run "
-        f"committing into {out_dir}?); {nothing}"
-    )
-    if _marker_bytes(out_dir) != marker_at_start:
-        error_log(concurrent)
+    """Run every notebook into the staging tree and check the expected outputs."""
+    tree = stage.tree
+    for number, run in enumerate(plan, start=1):
+        label = f"[{number}/{len(plan)}] {run.notebook.name}"
+        log(f"{label} ...")
+        started = time.perf_counter()
+        before = staging.snapshot(tree)
+        budget = timeout if timeout is not None else run.notebook.timeout_s
+        try:
+            _run_notebook(run, tree, out_dir, repo, before, timeout_s=budget,
+                          kernel_dir=stage.kernel_dir)
+        except _NotebookFailure as exc:
+            log(f"{label} ... FAILED ({time.perf_counter() - started:.1f} s)")
+            error_log(f"error: {exc}")
+            error_log(
+                f"error: stopped at {run.notebook.name}; nothing was written to {out_dir} "
+                f"(all or nothing: the outputs of the {number - 1} notebook(s) that "
+                f"completed in this run are discarded too); {SUMMARY_NAME} not updated"
+            )
+            return EXIT_NOTEBOOK_FAILED
+        log(f"{label} ... ok ({time.perf_counter() - started:.1f} s)")
+    problems = [
+        f"{run.notebook.name}: {problem}"
+        for run in plan
+        for problem in _missing_outputs(tree, run.notebook.expected_outputs)
+    ]
+    if problems:
+        error_log(
+            "error: expected outputs missing or empty after all notebooks ran (removed or "
+            f"emptied by a later notebook?): {', '.join(problems)}; nothing was written "
+            f"to {out_dir}; {SUMMARY_NAME} not updated"
+        )
         return EXIT_NOTEBOOK_FAILED
-    now = _snapshot(out_dir) if out_dir.is_dir() else {}
+    return EXIT_OK
+
+
+def _check_before_swap(
+    out_dir: Path,
+    stage: staging.Staging,
+    out_at_start: Mapping[str, tuple[int, int]],
+    marker_at_start: bytes | None,
+    error_log: Log,
+) -> int | None:
+    """Refuse the swap if ``out_dir`` changed while the notebooks ran (None: go ahead)."""
+    nothing = f"nothing was changed in {out_dir}; {SUMMARY_NAME} not updated"
+    if staging.marker_bytes(out_dir) != marker_at_start:
+        error_log(
+            f"error: {out_dir / COMMIT_MARKER} appeared or changed while this run was in "
+            f"progress (another run committing into {out_dir}?); {nothing}"
+        )
+        return EXIT_NOTEBOOK_FAILED
+    now = staging.snapshot(out_dir)
     changed = sorted(rel for rel in {*now, *out_at_start} if now.get(rel) != out_at_start.get(rel))
     if changed:
         listed = ", ".join(changed[:5]) + (f" and {len(changed) - 5} more" if len(changed) > 5 else "")
@@ -1184,51 +1298,7 @@ def _commit_all(
             f"staged results may rest on stale inputs; {nothing}"
         )
         return EXIT_NOTEBOOK_FAILED
-    problems = _commit_obstacles(out_dir, moves)
-    if problems:
-        error_log(f"error: cannot commit into {out_dir}: {'; '.join(problems)}; {nothing}")
-        return EXIT_NOTEBOOK_FAILED
-    try:
-        out_dir.mkdir(parents=True, exist_ok=True)
-        _write_marker(out_dir, list(dict.fromkeys([*interrupted, *names])),
-                      exclusive=marker_at_start is None)
-    except FileExistsError:
-        error_log(concurrent)
-        return EXIT_NOTEBOOK_FAILED
-    except (OSError, KeyboardInterrupt) as exc:
-        if marker_at_start is None:  # ours, if it got created: nothing was moved
-            marker.unlink(missing_ok=True)
-        error_log(f"error: cannot write {marker} ({exc!r}); {nothing}")
-        return EXIT_NOTEBOOK_FAILED
-    moved = 0
-    try:
-        for rel in moves:
-            target = out_dir / rel
-            target.parent.mkdir(parents=True, exist_ok=True)
-            _move(staging / rel, target)
-            moved += 1
-        summary = write_summary(out_dir, notebooks, repo, interrupted=outstanding)
-        if outstanding:
-            _write_marker(out_dir, outstanding, exclusive=False)
-        else:
-            marker.unlink()
-    except (OSError, KeyboardInterrupt) as exc:
-        what = "was interrupted" if isinstance(exc, KeyboardInterrupt) else f"failed ({exc})"
-        error_log(
-            f"error: moving the outputs into {out_dir} {what} after {moved} of {len(moves)} "
-            f"file(s); the files there may now mix two runs; {marker} is left in place (the "
-            "next run warns about it); re-run to restore a consistent state"
-        )
-        return EXIT_NOTEBOOK_FAILED
-    log(f"committed {len(files)} output file(s) and {len(plan)} executed notebook(s) "
-        f"into {out_dir}")
-    if outstanding:
-        error_log(
-            f"warning: the outputs of {', '.join(outstanding)} in {out_dir} may still mix two "
-            f"runs (the interrupted commit); {marker} is kept until they are regenerated"
-        )
-    log(f"summary: {summary}")
-    return EXIT_OK
+    return None
 
 
 def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
@@ -1250,6 +1320,14 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
         metavar="NAME",
         help="run only these notebooks (name or prefix such as 04; repeatable or comma-separated)",
     )
+    parser.add_argument(
+        "--timeout",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help="wall-clock budget of each notebook (default: per notebook, a few times its "
+             f"normal duration; at most {MAX_TIMEOUT_S:g})",
+    )
     return parser
 
 
@@ -1257,25 +1335,31 @@ def _interrupt_on_sigterm(signum: int, frame: Any) -> None:
     raise KeyboardInterrupt(f"signal {signum}")
 
 
+#: Signals handled like Ctrl-C by :func:`main` (so that the clean-up runs).
+INTERRUPT_SIGNALS = ("SIGTERM", "SIGHUP")
+
+
 def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
     """Command-line entry point of ``reproduce``; returns the exit code.
 
-    SIGTERM is handled like Ctrl-C (a clean failure: staging removed, ``out_dir``
-    untouched, or the commit marker left if the commit itself was cut short).
+    SIGTERM and SIGHUP are handled like Ctrl-C (a clean failure: staging and
+    the kernel's connection file removed, ``out_dir`` untouched).
     """
     import signal
     import threading
 
     args = build_parser(prog).parse_args(argv)
     out_dir = args.out if args.out is not None else repo_root() / "reports"
-    previous = None
+    previous = {}
     if threading.current_thread() is threading.main_thread():
-        previous = signal.signal(signal.SIGTERM, _interrupt_on_sigterm)
+        for name in INTERRUPT_SIGNALS:
+            signum = getattr(signal, name)
+            previous[signum] = signal.signal(signum, _interrupt_on_sigterm)
     try:
-        return reproduce(out_dir, quick=args.quick, only=args.only)
+        return reproduce(out_dir, quick=args.quick, only=args.only, timeout=args.timeout)
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
 
 
 if __name__ == "__main__":  # pragma: no cover

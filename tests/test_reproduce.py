@@ -48,7 +48,8 @@ def _files(root):
 
 
 def _staging_dirs(out_dir):
-    return list(Path(out_dir).parent.glob(rp.STAGING_PREFIX + "*"))
+    out_dir = Path(out_dir)
+    return [*out_dir.parent.glob(rp.STAGING_PREFIX + "*"), *out_dir.glob(rp.STAGING_PREFIX + "*")]
 
 
 @pytest.fixture(scope="module")
@@ -188,7 +189,7 @@ def test_missing_expected_output_fails_naming_the_file(tmp_path):
 def test_interrupt_and_dead_kernel(tmp_path, monkeypatch, exception, message):
     from nbclient.exceptions import DeadKernelError
 
-    def fake_execute(source, executed, parameters, repo):
+    def fake_execute(source, executed, parameters, repo, **kwargs):
         partial = Path(parameters["out_dir"]) / "tables" / "partial.csv"
         partial.write_text("half\n")
         raise exception if exception is not None else DeadKernelError("kernel died")
@@ -209,7 +210,7 @@ def fake_execute(behaviour):
     """A stand-in for ``_execute_notebook``; ``behaviour[spec-file stem]`` says what to do."""
     import nbformat
 
-    def execute(source, executed, parameters, repo):
+    def execute(source, executed, parameters, repo, **kwargs):
         out = Path(parameters["out_dir"])
         action = behaviour.get(Path(source).stem, "ok")
         if action in ("ok", "delete_a_table"):
@@ -294,7 +295,7 @@ def test_interrupt_outside_the_kernel_is_a_clean_failure(tmp_path, monkeypatch):
     before = _old_ab(out)
     err = Capture()
     assert reproduce(out, notebooks=[NB_A, NB_B], log=Capture(), error_log=err) == 1
-    assert "interrupted; nothing was written to" in err.text
+    assert "interrupted; nothing was changed in" in err.text
     assert _files(out) == before and not _staging_dirs(out)
 
 
@@ -309,61 +310,94 @@ def test_expected_output_removed_by_a_later_notebook_fails(tmp_path, monkeypatch
     assert _files(out) == before
 
 
-def test_success_commits_outputs_then_copies_then_summary_and_removes_marker(tmp_path, monkeypatch):
+def test_success_swaps_changed_entries_with_the_journal_and_removes_it(tmp_path, monkeypatch):
+    from supercav import staging
+
     monkeypatch.setattr(rp, "_execute_notebook", fake_execute({}))
-    moves = []
-    real_replace = os.replace
+    renames = []
+    real_rename = staging._rename
 
-    def recording_replace(src, dst):
-        moves.append((Path(dst).relative_to(out).as_posix(), (out / rp.COMMIT_MARKER).exists()))
-        real_replace(src, dst)
+    def recording_rename(src, dst):
+        renames.append((Path(src).relative_to(out).as_posix(), Path(dst).relative_to(out).as_posix(),
+                        (out / rp.COMMIT_MARKER).exists()))
+        real_rename(src, dst)
 
-    monkeypatch.setattr(rp.os, "replace", recording_replace)
+    monkeypatch.setattr(staging, "_rename", recording_rename)
     out = tmp_path / "reports"
     _old_ab(out)
+    (out / "mine").mkdir()
+    (out / "mine" / "notes.txt").write_text("the user's file\n")
     log = Capture()
     assert reproduce(out, notebooks=[NB_A, NB_B], log=log, error_log=Capture()) == 0
-    targets = [t for t, _ in moves if not t.startswith(".")]
-    assert all(marker for t, marker in moves if not t.startswith(".")), moves
-    a_files = {*A_OUTPUTS, "data/fx_a_extra.txt"}
-    assert set(targets[:5]) == a_files  # nb_ok_a's outputs first, then nb_ok_b's
-    assert set(targets[5:7]) == {"tables/fx_b.csv", "figures/fx_b.png"}
-    assert targets[7:] == ["notebooks/nb_ok_a.ipynb", "notebooks/nb_ok_b.ipynb", "README.md"]
+    assert all(marker for *_, marker in renames), renames  # the journal exists throughout
+    moved_in = [dst for src, dst, _ in renames if "/tree/" in f"/{src}"]
+    assert moved_in == ["data", "figures", "notebooks", "tables", "README.md"]  # summary last
     assert not (out / rp.COMMIT_MARKER).exists()
     assert (out / "tables" / "fx_a.csv").read_text() == "new tables/fx_a.csv\n"
     assert (out / "tables" / "unrelated.csv").read_bytes() == b"old tables/unrelated.csv\n"
+    assert (out / "mine" / "notes.txt").read_text() == "the user's file\n"  # not even moved
     assert "Warning" not in (out / "README.md").read_text()
     assert "committed 7 output file(s) and 2 executed notebook(s)" in log.text
+    assert not _staging_dirs(out)
 
 
-def test_interrupted_commit_leaves_marker_next_run_warns_and_repairs(tmp_path, monkeypatch):
+def test_only_keeps_other_notebooks_outputs_and_copies(tmp_path, monkeypatch):
+    monkeypatch.setattr(rp, "_execute_notebook", fake_execute({}))
+    out = tmp_path / "reports"
+    before = _old_ab(out)
+    assert reproduce(out, notebooks=[NB_A, NB_B], only="nb_ok_b", log=Capture(),
+                     error_log=Capture()) == 0
+    after = _files(out)
+    for rel in [*A_OUTPUTS, "notebooks/nb_ok_a.ipynb", "tables/unrelated.csv"]:
+        assert after[rel] == before[rel], rel
+    assert after["tables/fx_b.csv"] == b"new tables/fx_b.csv\n"
+    assert b"nb_ok_b.ipynb" in after["README.md"] and b"nb_ok_a.ipynb" in after["README.md"]
+
+
+class _Killed(BaseException):
+    """Stands in for SIGKILL: no except clause of the runner catches it."""
+
+
+def test_killed_during_the_swap_is_completed_by_the_next_run(tmp_path, monkeypatch):
+    from supercav import staging
+
     monkeypatch.setattr(rp, "_execute_notebook", fake_execute({}))
     out = tmp_path / "reports"
     _old_ab(out)
-    real_replace = os.replace
+    real_rename = staging._rename
     calls = []
 
-    def replace_then_interrupt(src, dst):
+    def rename_then_die(src, dst):
         calls.append(dst)
-        if len(calls) == 3:  # the marker is written directly (exclusive); 3rd output move
-            raise KeyboardInterrupt
-        real_replace(src, dst)
+        if len(calls) == 5:  # data/ (new), figures/ (2 renames), then between notebooks/' two
+            raise _Killed
+        real_rename(src, dst)
 
-    monkeypatch.setattr(rp.os, "replace", replace_then_interrupt)
+    monkeypatch.setattr(staging, "_rename", rename_then_die)
+    monkeypatch.setattr(staging.Staging, "close", staging.Staging.release)  # no clean-up
+    with pytest.raises(_Killed):
+        reproduce(out, notebooks=[NB_A, NB_B], log=Capture(), error_log=Capture())
+    assert not (out / "notebooks").exists() and (out / rp.COMMIT_MARKER).exists()
+    monkeypatch.undo()
+    monkeypatch.setattr(rp, "_execute_notebook", fake_execute({"nb_ok_a": "cell_error"}))
     err = Capture()
-    assert reproduce(out, notebooks=[NB_A, NB_B], log=Capture(), error_log=err) == 1
-    assert "was interrupted after 2 of 9 file(s)" in err.text
-    assert "may now mix two runs" in err.text
-    assert rp.read_commit_marker(out) == ["nb_ok_a", "nb_ok_b"]
-    assert (out / "README.md").read_bytes() == b"old README.md\n"  # not rewritten
-    assert not _staging_dirs(out)
+    # even a run that fails first completes the killed run's swap (it was complete and checked)
+    assert reproduce(out, notebooks=[NB_A], log=Capture(), error_log=err) == 1
+    assert "completed the commit that pid" in err.lines[0]
+    assert not (out / rp.COMMIT_MARKER).exists() and not _staging_dirs(out)
+    assert (out / "figures" / "fx_b.png").read_text() == "new figures/fx_b.png\n"
+    assert (out / "tables" / "fx_a.csv").read_text() == "new tables/fx_a.csv\n"
+    assert "nb_ok_b" in (out / "README.md").read_text()
+    assert sorted(p.name for p in (out / "notebooks").iterdir()) == ["nb_ok_a.ipynb", "nb_ok_b.ipynb"]
 
-    # write_summary (e.g. run by hand) warns while the marker exists
+
+def test_unrecoverable_marker_warns_and_is_kept_until_its_notebooks_ran(tmp_path, monkeypatch):
+    monkeypatch.setattr(rp, "_execute_notebook", fake_execute({}))
+    out = tmp_path / "reports"
+    _old_ab(out)
+    (out / rp.COMMIT_MARKER).write_text('{"notebooks": ["nb_ok_a", "nb_ok_b"]}')  # no staging
     summary = write_summary(out, [NB_A, NB_B], repo=tmp_path).read_text()
     assert "may be inconsistent" in summary and "`nb_ok_a`, `nb_ok_b`" in summary
-
-    # a run of only one of them: warns at start, keeps the marker for the other one
-    monkeypatch.setattr(rp.os, "replace", real_replace)
     err = Capture()
     assert reproduce(out, notebooks=[NB_A, NB_B], only="nb_ok_a", log=Capture(), error_log=err) == 0
     assert "a previous run was interrupted while committing" in err.lines[0]
@@ -372,14 +406,11 @@ def test_interrupted_commit_leaves_marker_next_run_warns_and_repairs(tmp_path, m
     summary = (out / "README.md").read_text()
     assert "may be inconsistent" in summary and "`nb_ok_b`" in summary and "`nb_ok_a`" not in summary
     assert "nb_ok_b in" in err.text and "kept until they are regenerated" in err.text
-
-    # a run covering the rest removes the marker and the warning
     err = Capture()
     assert reproduce(out, notebooks=[NB_A, NB_B], log=Capture(), error_log=err) == 0
     assert "interrupted while committing" in err.lines[0]
     assert not (out / rp.COMMIT_MARKER).exists()
     assert "may be inconsistent" not in (out / "README.md").read_text()
-    assert (out / "tables" / "fx_b.csv").read_text() == "new tables/fx_b.csv\n"
 
 
 def test_unreadable_marker_counts_as_all_notebooks(tmp_path):
@@ -395,7 +426,7 @@ def test_marker_appearing_during_the_run_aborts_before_moving(tmp_path, monkeypa
     before = _old_ab(out)
     inner = fake_execute({})
 
-    def execute_and_start_a_concurrent_commit(source, executed, parameters, repo):
+    def execute_and_start_a_concurrent_commit(source, executed, parameters, repo, **kwargs):
         inner(source, executed, parameters, repo)
         (out / rp.COMMIT_MARKER).write_text('{"notebooks": ["nb_ok_a"]}')
 
@@ -413,7 +444,7 @@ def test_out_dir_changed_during_the_run_aborts_before_moving(tmp_path, monkeypat
     _old_ab(out)
     inner = fake_execute({})
 
-    def execute_and_edit_out_dir(source, executed, parameters, repo):
+    def execute_and_edit_out_dir(source, executed, parameters, repo, **kwargs):
         inner(source, executed, parameters, repo)
         (out / "tables" / "fx_b.csv").write_text("edited by hand meanwhile\n")
 
@@ -425,66 +456,71 @@ def test_out_dir_changed_during_the_run_aborts_before_moving(tmp_path, monkeypat
     assert not (out / rp.COMMIT_MARKER).exists()
 
 
-def test_obstacles_are_found_before_anything_is_moved(tmp_path, monkeypatch):
-    monkeypatch.setattr(rp, "_execute_notebook", fake_execute({}))
+def test_obstacles_are_found_before_anything_runs(tmp_path, no_execution):
+    from supercav import staging
+
     out = tmp_path / "reports"
-    (out / "figures" / "fx_a.png").mkdir(parents=True)  # a directory where a file goes
+    (out / "figures" / "fx_a.png").mkdir(parents=True)  # a folder where a file goes
     (out / "tables").mkdir()
     (out / "tables" / "fx_a.csv").write_text("old\n")
     before = _files(out)
     err = Capture()
-    assert reproduce(out, notebooks=[NB_A], log=Capture(), error_log=err) == 1
-    assert "figures/fx_a.png is a directory" in err.text
-    assert "nothing was moved" in err.text
-    assert _files(out) == before and not (out / rp.COMMIT_MARKER).exists()
+    assert reproduce(out, notebooks=[NB_A], log=Capture(), error_log=err) == 2
+    assert f"{out / 'figures' / 'fx_a.png'} is a folder where the run writes the file" in err.text
+    assert len(err.lines) == 1 and _files(out) == before and not _staging_dirs(out)
     (tmp_path / "x" / "data").mkdir(parents=True)
     (tmp_path / "x" / "data" / "sub").write_text("a file where a folder goes\n")
-    assert rp._commit_obstacles(tmp_path / "x", ["data/sub/a.npz", "data/b.npz"]) == [
-        "data/sub is not a directory"]
+    assert staging.out_tree_problems(tmp_path / "x", ["data/sub/a.npz", "data/b.npz"]) == [
+        f"{tmp_path / 'x' / 'data' / 'sub'} is not a folder, but data/sub/a.npz goes below it"]
 
 
-def test_move_across_filesystems_copies_then_replaces(tmp_path, monkeypatch):
-    import errno
+@pytest.mark.parametrize("failing", [1, 2, 4])
+def test_a_failing_rename_is_undone_and_out_dir_byte_identical(tmp_path, monkeypatch, failing):
+    from supercav import staging
 
-    real_replace = os.replace
-    source, target = tmp_path / "staging.csv", tmp_path / "out" / "x.csv"
-    target.parent.mkdir()
-    source.write_text("new\n")
-    target.write_text("old\n")
-
-    def no_cross_device(src, dst):
-        if Path(src) == source:
-            raise OSError(errno.EXDEV, "Invalid cross-device link")
-        real_replace(src, dst)
-
-    monkeypatch.setattr(rp.os, "replace", no_cross_device)
-    rp._move(source, target)
-    assert target.read_text() == "new\n"
-    assert sorted(p.name for p in target.parent.iterdir()) == ["x.csv"]
-
-
-def test_commit_os_error_is_reported_with_the_marker_left(tmp_path, monkeypatch):
     monkeypatch.setattr(rp, "_execute_notebook", fake_execute({}))
-    real_replace = os.replace
+    real_rename = staging._rename
+    calls = []
 
     def full_disk(src, dst):
-        if Path(dst).name == "fx_a.svg":
+        calls.append(dst)
+        if len(calls) == failing:
             raise OSError(28, "No space left on device")
-        real_replace(src, dst)
+        real_rename(src, dst)
 
-    monkeypatch.setattr(rp.os, "replace", full_disk)
+    monkeypatch.setattr(staging, "_rename", full_disk)
+    out = tmp_path / "reports"
+    before = _old_ab(out)
+    err = Capture()
+    assert reproduce(out, notebooks=[NB_A, NB_B], log=Capture(), error_log=err) == 1
+    assert "No space left on device" in err.text and "the renames done were undone" in err.text
+    assert _files(out) == before and not _staging_dirs(out)
+
+
+def test_swap_refused_when_a_folder_is_on_another_filesystem(tmp_path, monkeypatch):
+    from supercav import staging
+
     out = tmp_path / "reports"
     _old_ab(out)
-    err = Capture()
-    assert reproduce(out, notebooks=[NB_A], log=Capture(), error_log=err) == 1
-    assert "No space left on device" in err.text and rp.COMMIT_MARKER in err.text
-    assert rp.read_commit_marker(out) == ["nb_ok_a"]
+    real_lstat = os.lstat
+
+    class Other:
+        def __init__(self, st):
+            self._st = st
+
+        def __getattr__(self, name):
+            return 1 + self._st.st_dev if name == "st_dev" else getattr(self._st, name)
+
+    monkeypatch.setattr(staging.os, "lstat",
+                        lambda p: Other(real_lstat(p)) if Path(p).name == "tables" else real_lstat(p))
+    assert staging.swap_problems(out, tmp_path / "elsewhere", ["tables"]) == [
+        f"{out / 'tables'} is on another filesystem than {out}"]
 
 
-def test_seeding_skips_runner_files(tmp_path, monkeypatch):
+def test_seeding_copies_everything_but_the_runner_files(tmp_path, monkeypatch):
     seen = {}
 
-    def execute(source, executed, parameters, repo):
+    def execute(source, executed, parameters, repo, **kwargs):
         staging = Path(parameters["out_dir"])
         seen["files"] = sorted(p.relative_to(staging).as_posix() for p in staging.rglob("*")
                                if p.is_file())
@@ -496,8 +532,9 @@ def test_seeding_skips_runner_files(tmp_path, monkeypatch):
     (out / ".README-abc.md").write_text("left over")
     assert reproduce(out, notebooks=[NB_A], log=Capture(), error_log=Capture()) == 0
     assert "README.md" not in seen["files"] and ".README-abc.md" not in seen["files"]
-    assert not any(f.startswith("notebooks/") for f in seen["files"])
+    assert "notebooks/nb_ok_b.ipynb" in seen["files"]  # other notebooks' copies survive
     assert "tables/unrelated.csv" in seen["files"]
+    assert (out / ".README-abc.md").read_text() == "left over"  # dot entries: never touched
 
 
 # --------------------------------------------------------------------------- bad input
