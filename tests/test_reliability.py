@@ -1,0 +1,333 @@
+"""Issue 11: "all or nothing" in every failure mode, clean errors for unusable output folders.
+
+Every case of the issue is a test here; each snapshot-compares the output folder before and
+after (bytes *and* modes) where the run must not change it.
+
+Permission cases need a user that chmod restricts. As root (CI), they run ``tests/fault_run.py``
+in a subprocess under uid/gid 65534 with ``setpriv`` and skip (saying so) only if ``setpriv`` is
+missing; as an ordinary user they run the same subprocess directly. The other cases are
+root-safe: a path component that is a regular file, a folder where a file goes, fault
+injection by monkeypatching.
+"""
+
+import json
+import os
+import shutil
+import stat
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import pytest
+
+from conftest import Capture
+from supercav import reproduce as rp
+from supercav import staging
+
+ROOT = Path(__file__).resolve().parents[1]
+FIXTURES = ROOT / "tests" / "fixtures"
+sys.path.insert(0, str(FIXTURES))
+import fixture_specs  # noqa: E402,F401
+
+from test_reproduce import A_OUTPUTS, NB_A, NB_B, _old_ab, fake_execute  # noqa: E402
+
+NOBODY = 65534
+IS_ROOT = os.geteuid() == 0
+
+
+def tree_state(root):
+    """Bytes and mode of every file, mode of every folder, below ``root`` (dot entries too)."""
+    state = {}
+    for path in sorted(Path(root).rglob("*")):
+        rel = path.relative_to(root).as_posix()
+        st = path.lstat()
+        state[rel] = (stat.S_IMODE(st.st_mode),
+                      path.read_bytes() if stat.S_ISREG(st.st_mode) else None)
+    return state
+
+
+def staging_dirs(out):
+    return list(Path(out).glob(staging.STAGING_PREFIX + "*"))
+
+
+# --------------------------------------------------------------------------- unprivileged runs
+
+
+@pytest.fixture
+def workdir():
+    """A folder an unprivileged uid can reach (pytest's tmp_path is private to root)."""
+    path = Path(tempfile.mkdtemp(prefix="supercav-i11-"))
+    path.chmod(0o755)
+    yield path
+    subprocess.run(["chmod", "-R", "u+rwx", str(path)], check=False)
+    shutil.rmtree(path, ignore_errors=True)
+
+
+def _give_to_runner(path):
+    """Make the subprocess's user own ``path`` (as root: uid 65534), recursively."""
+    if IS_ROOT:
+        for folder, dirs, files in os.walk(path):
+            for name in [folder, *(os.path.join(folder, n) for n in [*dirs, *files])]:
+                os.lchown(name, NOBODY, NOBODY)
+
+
+def run_unprivileged(out):
+    """Run tests/fault_run.py into ``out`` as a user that permissions restrict."""
+    command = [sys.executable, str(ROOT / "tests" / "fault_run.py"), json.dumps({"out": str(out)})]
+    if IS_ROOT:
+        if shutil.which("setpriv") is None:
+            pytest.skip("running as root and setpriv is missing: chmod cannot restrict root")
+        command = ["setpriv", f"--reuid={NOBODY}", f"--regid={NOBODY}", "--clear-groups", *command]
+    env = {**os.environ, "PYTHONDONTWRITEBYTECODE": "1", "HOME": "/tmp", "MPLBACKEND": "Agg"}
+    return subprocess.run(command, capture_output=True, text=True, timeout=120, env=env, cwd="/")
+
+
+def _previous_run(out):
+    """An output folder as a previous run of tests/fault_run.py leaves it, plus a user file."""
+    for rel in ["tables/fx_a.csv", "figures/fx_a.png", "notebooks/nb_ok_a.ipynb", "README.md",
+                "tables/user_notes.txt"]:
+        (out / rel).parent.mkdir(parents=True, exist_ok=True)
+        (out / rel).write_bytes(b"old " + rel.encode() + b"\n")
+
+
+def test_unwritable_sub_folder_is_refused_before_running_and_changes_nothing(workdir):
+    out = workdir / "OUT"
+    _previous_run(out)
+    _give_to_runner(out)
+    (out / "figures").chmod(0o555)
+    before = tree_state(out)
+    result = run_unprivileged(out)
+    assert result.returncode == 2, result.stderr
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: --out ")
+    assert f"{out / 'figures'} is not writable (the run replaces it, to update figures/fx_a.png)" \
+        in lines[0]
+    assert tree_state(out) == before
+
+
+def test_unwritable_output_folder_and_parent_exit_2_naming_the_path(workdir):
+    out = workdir / "OUT"
+    _previous_run(out)
+    _give_to_runner(out)
+    out.chmod(0o555)
+    before = tree_state(out)
+    result = run_unprivileged(out)
+    assert result.returncode == 2 and result.stderr.count("\n") == 1, result.stderr
+    assert f"error: --out {out} is not writable" in result.stderr
+    assert tree_state(out) == before
+    # a new output folder whose parent the user cannot write (workdir belongs to root)
+    if IS_ROOT:
+        result = run_unprivileged(workdir / "new" / "out")
+        assert result.returncode == 2 and result.stderr.count("\n") == 1, result.stderr
+        assert f"--out {workdir / 'new' / 'out'}: cannot be created, {workdir} is not writable" \
+            in result.stderr
+        assert not (workdir / "new").exists()
+
+
+def test_read_only_files_and_target_files_are_replaced_keeping_their_modes(workdir):
+    out = workdir / "OUT"
+    _previous_run(out)
+    _give_to_runner(out)
+    for path in out.rglob("*"):
+        if path.is_file():
+            path.chmod(0o444)
+    result = run_unprivileged(out)
+    assert result.returncode == 0, result.stderr
+    after = tree_state(out)
+    assert after["figures/fx_a.png"] == (0o444, b"new figures/fx_a.png\n")
+    assert after["tables/fx_a.csv"] == (0o444, b"new tables/fx_a.csv\n")
+    assert after["tables/user_notes.txt"] == (0o444, b"old tables/user_notes.txt\n")
+    assert after["README.md"][1].startswith(b"# Reproduction report")
+    assert not staging_dirs(out)
+    # and again (the staging copies of 0444 files must stay writable for the notebook)
+    assert run_unprivileged(out).returncode == 0
+
+
+def test_read_only_files_in_process_keep_their_modes(tmp_path, monkeypatch):
+    """The same as root, in process: modes are carried over to the new tree."""
+    monkeypatch.setattr(rp, "_execute_notebook", fake_execute({}))
+    out = tmp_path / "reports"
+    _old_ab(out)
+    (out / "tables" / "fx_a.csv").chmod(0o444)
+    (out / "tables" / "unrelated.csv").chmod(0o400)
+    assert rp.reproduce(out, notebooks=[NB_A], log=Capture(), error_log=Capture()) == 0
+    assert stat.S_IMODE((out / "tables" / "fx_a.csv").stat().st_mode) == 0o444
+    assert stat.S_IMODE((out / "tables" / "unrelated.csv").stat().st_mode) == 0o400
+    assert (out / "tables" / "fx_a.csv").read_text() == "new tables/fx_a.csv\n"
+
+
+# --------------------------------------------------------------------------- summary failures
+
+
+def test_non_utf8_table_is_shown_as_a_note_and_every_run_succeeds(tmp_path, monkeypatch):
+    monkeypatch.setattr(rp, "_execute_notebook", fake_execute({}))
+    out = tmp_path / "reports"
+    _old_ab(out)
+    (out / "tables" / "notes.md").write_bytes(b"caf\xe9 \xff\n")
+    for _ in range(2):
+        err = Capture()
+        assert rp.reproduce(out, notebooks=[NB_A], log=Capture(), error_log=err) == 0, err.text
+        summary = (out / "README.md").read_text()
+        assert "(`tables/notes.md` is not shown: it is not UTF-8 text" in summary
+        assert (out / "tables" / "notes.md").read_bytes() == b"caf\xe9 \xff\n"
+        assert not (out / rp.COMMIT_MARKER).exists() and not staging_dirs(out)
+
+
+def test_a_failing_summary_leaves_out_dir_byte_identical(tmp_path, monkeypatch):
+    def broken(*args, **kwargs):
+        raise UnicodeDecodeError("utf-8", b"\xff", 0, 1, "invalid start byte")
+
+    monkeypatch.setattr(rp, "_execute_notebook", fake_execute({}))
+    monkeypatch.setattr(rp, "render_summary", broken)
+    out = tmp_path / "reports"
+    _old_ab(out)
+    before = tree_state(out)
+    err = Capture()
+    assert rp.reproduce(out, notebooks=[NB_A, NB_B], log=Capture(), error_log=err) == 1
+    assert len(err.lines) == 1 and "cannot build the summary in the staging folder" in err.text
+    assert tree_state(out) == before
+
+
+def test_readme_that_is_a_folder_exits_2_before_running(tmp_path, monkeypatch):
+    monkeypatch.setattr(rp, "_execute_notebook", fake_execute({"nb_ok_a": "no such action"}))
+    out = tmp_path / "reports"
+    _old_ab(out)
+    (out / "README.md").unlink()
+    (out / "README.md").mkdir()
+    (out / "README.md" / "keep.txt").write_text("mine\n")
+    before = tree_state(out)
+    err = Capture()
+    assert rp.reproduce(out, notebooks=[NB_A], log=Capture(), error_log=err) == 2
+    assert len(err.lines) == 1
+    assert f"{out / 'README.md'} is a folder where the run writes the file README.md" in err.text
+    assert tree_state(out) == before
+
+
+# --------------------------------------------------------------------------- output locations
+
+
+def test_out_below_a_regular_file_exits_2_with_one_line(tmp_path, capsys):
+    afile = tmp_path / "afile"
+    afile.write_text("not a folder\n")
+    assert rp.main(["--only", "07", "--out", str(afile / "sub" / "out")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"error: --out {afile / 'sub' / 'out'}: cannot be created, {afile} is a file, "
+                   "not a folder"]
+    assert afile.read_text() == "not a folder\n"
+
+
+def test_only_empty_is_an_error(tmp_path, capsys):
+    for only in ([""], ["04,"], [" "]):
+        assert rp.main([*(f"--only={o}" for o in only), "--out", str(tmp_path / "r")]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and "--only: empty notebook name" in err[0]
+    assert not (tmp_path / "r").exists()
+
+
+def test_symbolic_link_in_out_dir_exits_2(tmp_path, monkeypatch):
+    monkeypatch.setattr(rp, "_execute_notebook", fake_execute({}))
+    out = tmp_path / "reports"
+    _old_ab(out)
+    (out / "data").symlink_to(tmp_path)
+    err = Capture()
+    assert rp.reproduce(out, notebooks=[NB_A], log=Capture(), error_log=err) == 2
+    assert f"{out / 'data'} is a symbolic link" in err.text
+
+
+# --------------------------------------------------------------------------- interrupts, races
+
+
+def test_sigint_during_the_pre_commit_checks_is_one_line_rc_1(tmp_path, monkeypatch):
+    def interrupted(*args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(rp, "_execute_notebook", fake_execute({}))
+    monkeypatch.setattr(rp, "_check_before_swap", interrupted)
+    out = tmp_path / "reports"
+    _old_ab(out)
+    before = tree_state(out)
+    err = Capture()
+    assert rp.reproduce(out, notebooks=[NB_A, NB_B], log=Capture(), error_log=err) == 1
+    assert err.lines == [f"error: interrupted; nothing was changed in {out}; README.md not updated"]
+    assert tree_state(out) == before
+
+
+@pytest.mark.parametrize("when", ["start", "commit"])
+def test_a_file_vanishing_during_a_snapshot_is_one_line_rc_1(tmp_path, monkeypatch, when):
+    monkeypatch.setattr(rp, "_execute_notebook", fake_execute({}))
+    out = tmp_path / "reports"
+    _old_ab(out)
+    victim = out / "tables" / "unrelated.csv"
+    real_lstat = os.lstat
+    calls = {"n": 0}
+
+    def lstat(path, *args, **kwargs):
+        if Path(path) == victim:
+            calls["n"] += 1
+            if (when == "start" and calls["n"] == 2) or (when == "commit" and calls["n"] == 4):
+                raise FileNotFoundError(2, "No such file or directory", str(path))
+        return real_lstat(path, *args, **kwargs)
+
+    monkeypatch.setattr(staging.os, "lstat", lstat)
+    before = tree_state(out)
+    err = Capture()
+    assert rp.reproduce(out, notebooks=[NB_A], log=Capture(), error_log=err) == 1
+    assert len(err.lines) == 1, err.lines
+    assert f"{victim} vanished while it was being read" in err.text
+    monkeypatch.undo()
+    assert tree_state(out) == before and not staging_dirs(out)
+
+
+def test_stale_staging_of_dead_runs_is_removed_live_ones_are_kept(tmp_path, monkeypatch):
+    import fcntl
+
+    monkeypatch.setattr(rp, "_execute_notebook", fake_execute({}))
+    out = tmp_path / "reports"
+    _old_ab(out)
+    dead = out / (staging.STAGING_PREFIX + "dead")
+    (dead / "kernel").mkdir(parents=True)
+    (dead / "kernel" / "kernel-1.json").write_text('{"key": "secret"}')
+    (dead / "owner.json").write_text('{"pid": 999999999, "host": "h", "started": "t"}')
+    live = out / (staging.STAGING_PREFIX + "live")
+    live.mkdir()
+    fd = os.open(live, os.O_RDONLY)
+    fcntl.flock(fd, fcntl.LOCK_EX)
+    try:
+        err = Capture()
+        assert rp.reproduce(out, notebooks=[NB_A], log=Capture(), error_log=err) == 0
+    finally:
+        os.close(fd)
+    assert not dead.exists() and live.is_dir()
+    assert f"removed the staging folder {dead} left by pid 999999999 on h" in err.text
+    paths = ["reports/.reproduce-staging-x1/tree/a.csv", "reports/.regeneration-in-progress"]
+    assert {".reproduce-staging-*/", ".regeneration-in-progress"} <= set(
+        (ROOT / ".gitignore").read_text().splitlines())
+    if shutil.which("git") and (ROOT / ".git").exists():
+        ignored = subprocess.run(["git", "check-ignore", *paths], cwd=ROOT, capture_output=True,
+                                 text=True)
+        assert ignored.stdout.split() == paths
+
+
+@pytest.mark.notebook
+def test_kernel_connection_file_lives_in_staging_and_is_removed(tmp_path, monkeypatch):
+    seen = []
+    real_class = rp._kernel_manager_class
+
+    def recording_class(env, cwd, connection_dir=None):
+        base = real_class(env, cwd, connection_dir)
+
+        class Recording(base):
+            async def start_kernel(self, **kw):
+                await super().start_kernel(**kw)
+                seen.append(Path(self.connection_file))
+
+        return Recording
+
+    monkeypatch.setattr(rp, "_kernel_manager_class", recording_class)
+    out = tmp_path / "reports"
+    assert rp.reproduce(out, notebooks=[NB_A], log=Capture(), error_log=Capture()) == 0
+    (connection,) = seen
+    assert connection.parent.name == "kernel" and connection.parent.parent.parent == out
+    assert connection.parent.parent.name.startswith(staging.STAGING_PREFIX)
+    assert not connection.exists() and not staging_dirs(out)
