@@ -445,7 +445,19 @@ def validate_parameters(namespace: Mapping[str, Any], spec_name: str) -> types.S
         parameter, the expected type or range and the value received.
     """
     given = {k: v for k, v in namespace.items() if _is_parameter_like(k, v)}
-    return types.SimpleNamespace(**_validate(spec_name, given))
+    values = _validate(spec_name, given)
+    _check_limits(spec_name, values)
+    return types.SimpleNamespace(**values)
+
+
+def _check_limits(spec_name: str, values: Mapping[str, Any]) -> None:
+    """Scenario overrides and cost bounds of :mod:`supercav.limits` (the runner's checks)."""
+    from supercav.limits import LimitError, check_limits
+
+    try:
+        check_limits(spec_name, values, repo_root())
+    except LimitError as exc:
+        raise NotebookParameterError(str(exc)) from exc
 
 
 def check_overrides(spec_name: str, overrides: Mapping[str, Any]) -> dict[str, Any]:

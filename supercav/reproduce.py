@@ -96,6 +96,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 from urllib.parse import quote
 
 from supercav import staging
+from supercav.limits import LimitError, check_limits
 from supercav.params import ParameterError, load_scenario, load_vehicle
 from supercav.staging import COMMIT_MARKER, STAGING_PREFIX
 from supercav.nbparams import (
@@ -419,6 +420,13 @@ def _plan_one(
             check(_resolve(repo, value), repo)
         except ParameterError as exc:
             raise _BadInput(f"notebook {notebook.name}: parameter {name!r}: {exc}") from exc
+    specs = get_spec(notebook.spec_name)
+    values = {spec.name: checked.get(spec.name, cell_values.get(spec.name, spec.default))
+              for spec in specs if spec.name != "out_dir"}
+    try:
+        check_limits(notebook.spec_name, values, repo)
+    except LimitError as exc:
+        raise _BadInput(f"notebook {notebook.name}: {exc}") from exc
     return _Run(notebook, source, checked)
 
 

@@ -27,7 +27,7 @@ import pandas as pd
 
 from .lifted import ILCProblem, LiftedPlant, free_response, markov_parameters, relative_degree
 from .model import C_PITCH_RATE, discretize, linearize, trim
-from .params import ScenarioParams, VehicleParams
+from .params import ScenarioParams, VehicleParams, override_scenario
 
 __all__ = [
     "pitch_rate_command", "FinLoop", "design_fin_lqr", "VehicleILC", "build_vehicle_ilc",
@@ -186,6 +186,11 @@ class VehicleILC:
         return {"t": self.t_full, "q": res.outputs[0], "delta_f": res.outputs[1], "delta_c": uc}
 
 
+def _scenario_value(scenario: ScenarioParams, dotted: str):
+    section, _, name = dotted.partition(".")
+    return getattr(scenario, section)[name]
+
+
 def build_vehicle_ilc(vehicle: VehicleParams, variant: str, scenario: ScenarioParams, *,
                       dt: float | None = None, horizon: float | None = None,
                       q_alpha: float | None = None, q_pitch_rate: float | None = None,
@@ -216,6 +221,14 @@ def build_vehicle_ilc(vehicle: VehicleParams, variant: str, scenario: ScenarioPa
                          f"({horizon / dt:.6g} samples)")
     if M < 4:
         raise ValueError(f"horizon {horizon} s with dt {dt} s gives {M} samples; need at least 4")
+    overrides = {key: value for key, value in (("sampling.dt", dt), ("sampling.horizon", horizon),
+                                                ("fin_lqr.q_alpha", q_alpha),
+                                                ("fin_lqr.q_pitch_rate", q_pitch_rate),
+                                                ("fin_lqr.r_fin", r_fin))
+                 if value is not None and value != _scenario_value(scenario, key)}
+    if overrides:  # the same ranges and sampling checks as the file (not the command's fit)
+        override_scenario(scenario, overrides, "build_vehicle_ilc arguments " + ", ".join(
+            f"{k.split('.')[1]}={v!r}" for k, v in overrides.items()), command="ignore")
     t_full = np.arange(M + 1) * dt
     c = scenario.command
     r_full = pitch_rate_command(t_full, c["shape"], c["amplitude"], c["rise_time"],

@@ -145,8 +145,11 @@ KIND_PATTERNS = [
     ("bad note", r"'note' must be"),
     ("wrong type", r"expected (a number|an integer|a string|true or false|a non-empty list of numbers), got"),
     ("non-finite", r"expected (a )?finite number"),
-    ("out of range", r"expected (a value|a non-zero|an integer >=|one of|a list of values|a non-empty string)"),
-    ("inconsistent values", r"(smaller than|must not exceed|at least 5 samples|must fit|whole number|at most \d+ samples)"),
+    ("out of range", r"expected (a value|a non-zero|an integer >=|an integer in|one of|a list of values|"
+                     r"a non-empty string|a plausible|values in|a seed)"),
+    ("inconsistent values", r"(smaller than|must not exceed|at least 5 samples|must fit|whole number|at most \d+ samples|"
+                            r"mean body density|slenderness|cavitator_radius / vehicle_radius|"
+                            r"pitch_inertia / \(mass|says 'derived:'|source must start with)"),
     ("qd zero", r"non-zero number"),
 ]
 

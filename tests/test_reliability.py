@@ -331,3 +331,144 @@ def test_kernel_connection_file_lives_in_staging_and_is_removed(tmp_path, monkey
     assert connection.parent.name == "kernel" and connection.parent.parent.parent == out
     assert connection.parent.parent.name.startswith(staging.STAGING_PREFIX)
     assert not connection.exists() and not staging_dirs(out)
+
+
+# --------------------------------------------------------------------------- absurd physics
+
+VEHICLE_FILE = ROOT / "data" / "vehicles" / "dzielski_kurdila.toml"
+SCENARIO_FILE = ROOT / "data" / "scenarios" / "default.toml"
+
+
+def _with_value(path, key, value, tmp_path, source=None):
+    """Copy of a parameter file with ``key``'s value (and optionally its source) replaced."""
+    import re
+
+    lines = []
+    for line in path.read_text().splitlines():
+        if re.match(rf"^{key}\s*=", line):
+            line = re.sub(r"value = [^,]+,", f"value = {value},", line, count=1)
+            if source is not None:
+                line = re.sub(r'source = "[^"]*"', f'source = "{source}"', line, count=1)
+        lines.append(line)
+    target = tmp_path / path.name
+    target.write_text("\n".join(lines) + "\n")
+    return target
+
+
+ABSURD_VEHICLES = [
+    ("speed", "1e-9", r"\[vehicle\]\.speed: expected a plausible value in \[20, 300\] m/s \(supercavitation"),
+    ("speed", "1e9", r"\[vehicle\]\.speed: expected a plausible value in \[20, 300\] m/s"),
+    ("pitch_inertia", "1e30", r"\[vehicle\]\.pitch_inertia: expected pitch_inertia / \(mass "
+                              r"vehicle_length\^2\) in \[0\.01, 0\.25\]"),
+    ("k3", "1e-300", r"\[vehicle\]\.k3: expected a plausible value in \[0\.1, 2\] 1/rad"),
+    ("mass", "1e6", r"\[vehicle\]\.mass: expected a mean body density .* in \[1000, 8000\] "
+                    r"\(heavier than water, not denser than steel\), got 8\.8"),
+    ("vehicle_length", "1e9", r"\[vehicle\]\.vehicle_length: expected a plausible value in "
+                              r"\[0\.3, 15\] m \(a torpedo-sized body"),
+    ("cavity_number", "1e300", r"\[vehicle\]\.cavity_number: expected a plausible value in "
+                               r"\[0\.01, 0\.2\]"),
+    ("water_density", "13600.0", r"\[vehicle\]\.water_density: expected a plausible value"),
+    ("cavitator_radius", "0.001", r"\[vehicle\]\.cavitator_radius: expected cavitator_radius / "
+                                  r"vehicle_radius in \[0\.1, 0\.9\]"),
+]
+
+
+@pytest.mark.parametrize("key, value, pattern", ABSURD_VEHICLES,
+                         ids=[f"{k}={v}" for k, v, _ in ABSURD_VEHICLES])
+def test_physically_absurd_vehicle_values_name_file_key_and_range(tmp_path, key, value, pattern):
+    from supercav.params import ParameterError, load_vehicle
+
+    path = _with_value(VEHICLE_FILE, key, value, tmp_path)
+    with pytest.raises(ParameterError, match=pattern) as info:
+        load_vehicle(path)
+    assert str(info.value).startswith(f"{path} [vehicle].")
+
+
+def test_derived_entries_must_match_the_geometry_or_be_marked_overrides(tmp_path):
+    from supercav.params import ParameterError, load_vehicle
+
+    path = _with_value(VEHICLE_FILE, "pitch_inertia", "4.5", tmp_path)
+    with pytest.raises(ParameterError, match=r"\[vehicle\]\.pitch_inertia: the source says "
+                                             r"'derived:', so expected 3\.956050665 .*within a "
+                                             r"relative 1e-06\), got 4\.5"):
+        load_vehicle(path)
+    path = _with_value(VEHICLE_FILE, "pitch_inertia", "4.5", tmp_path,
+                       source="override: measured on the test body")
+    assert load_vehicle(path).pitch_inertia == 4.5
+    path = _with_value(VEHICLE_FILE, "cavitator_arm", "1.0", tmp_path, source="a citation")
+    with pytest.raises(ParameterError, match=r"cavitator_arm: its source must start with "
+                                             r"'derived:' .* or 'override:'"):
+        load_vehicle(path)
+
+
+ABSURD_SCENARIOS = [
+    ("amplitude", "1e300", r"\[command\]\.amplitude: expected a plausible \|value\| in \[0, 1\] "
+                           r"rad/s \(the model is linearised"),
+    ("qd", "-1e300", r"\[ilc\]\.qd: expected a plausible \|value\| in \[0\.001, 1000\]"),
+    ("w", "1e300", r"\[ilc\]\.w: expected a plausible value in \[1e-12, 1e\+06\]"),
+    ("r_fin", "1e-300", r"\[fin_lqr\]\.r_fin: expected a plausible value in \[1e-06, 1e\+06\]"),
+]
+
+
+@pytest.mark.parametrize("key, value, pattern", ABSURD_SCENARIOS,
+                         ids=[f"{k}={v}" for k, v, _ in ABSURD_SCENARIOS])
+def test_physically_absurd_scenario_values_exit_2_before_running(tmp_path, key, value, pattern,
+                                                                  monkeypatch):
+    import re
+
+    from supercav.params import ParameterError, load_scenario
+
+    path = _with_value(SCENARIO_FILE, key, value, tmp_path)
+    with pytest.raises(ParameterError, match=pattern):
+        load_scenario(path)
+    monkeypatch.setattr(rp, "_execute_notebook", fake_execute({"x": "never runs"}))
+    err = Capture()
+    code = rp.reproduce(tmp_path / "out", only="04", log=Capture(), error_log=err,
+                        parameters={"04_case1": {"scenario_file": str(path)}})
+    assert code == 2 and len(err.lines) == 1 and re.search(pattern, err.text)
+    assert not (tmp_path / "out").exists()
+
+
+def test_absurd_vehicle_through_reproduce_exits_2(tmp_path, monkeypatch):
+    monkeypatch.setattr(rp, "_execute_notebook", fake_execute({"x": "never runs"}))
+    path = _with_value(VEHICLE_FILE, "speed", "1e9", tmp_path)
+    err = Capture()
+    assert rp.reproduce(tmp_path / "out", only="01", log=Capture(), error_log=err,
+                        parameters={"01_model": {"vehicle_file": str(path)}}) == 2
+    assert f"parameter 'vehicle_file': {path} [vehicle].speed: expected a plausible value" in err.text
+
+
+@pytest.mark.parametrize("horizon, pattern", [
+    (0.04, r"\[sampling\]\.horizon: expected at least 5 samples"),
+    (0.2, r"\[sampling\]\.horizon: expected a horizon longer than the command's start_time "
+          r"\(0\.25 s\).*got 0\.2"),
+    (1.234, r"\[sampling\]\.horizon: expected a whole number of samples"),
+])
+def test_notebook_04_horizon_goes_through_the_scenario_validation(tmp_path, monkeypatch, horizon,
+                                                                   pattern):
+    import re
+
+    from supercav.nbparams import NotebookParameterError, validate_parameters
+
+    monkeypatch.setattr(rp, "_execute_notebook", fake_execute({"x": "never runs"}))
+    err = Capture()
+    assert rp.reproduce(tmp_path / "out", only="04", log=Capture(), error_log=err,
+                        parameters={"04_case1": {"horizon": horizon}}) == 2
+    assert len(err.lines) == 1 and re.search(pattern, err.text), err.text
+    assert f"(with notebook 04_case1's horizon = {horizon})" in err.text
+    # the same inside the notebook (a direct papermill run)
+    with pytest.raises(NotebookParameterError, match=pattern):
+        validate_parameters({"horizon": horizon}, "04_case1")
+    # the quick runs' shorter horizons stay valid
+    assert validate_parameters({"horizon": 1.5}, "04_case1").horizon == 1.5
+
+
+def test_build_vehicle_ilc_overrides_use_the_file_ranges(vehicle):
+    from supercav.params import ParameterError, load_scenario
+    from supercav.scenario import build_vehicle_ilc
+
+    scenario = load_scenario(SCENARIO_FILE)
+    with pytest.raises(ParameterError, match=r"\[fin_lqr\]\.r_fin: expected a plausible value"):
+        build_vehicle_ilc(vehicle, "paper", scenario, r_fin=1e-300)
+    with pytest.raises(ParameterError, match=r"\[sampling\]\.horizon: expected at most 20000 samples"):
+        build_vehicle_ilc(vehicle, "paper", scenario, dt=1e-4, horizon=3.0)
