@@ -113,6 +113,9 @@ SPECS: dict[str, list[ParamSpec]] = {
     "07_claims": [],
 }
 
+#: timeout_s: about five times each notebook's wall time in a full run on a loaded 2-core
+#: machine (five concurrent jobs: 01 12 s, 02 45 s, 03 18 s, 04 29 s, 05 200 s, 06 297 s,
+#: 07 2 s; a quiet machine is several times faster), at least two minutes.
 NOTEBOOKS = [
     NotebookSpec(
         name="01_model", path=Path("notebooks/01_model.ipynb"), spec_name="01_model",
@@ -120,7 +123,7 @@ NOTEBOOKS = [
         expected_outputs=("tables/model_poles_zeros.csv", "tables/linearization_errata.csv",
                           "tables/model_lqr_step.csv", "figures/01_pole_zero_map.png",
                           "figures/01_open_loop_steps.png", "figures/01_lqr_reference_steps.png"),
-        description="Section 2: model, trim, both linearisations, errata, poles and zeros"),
+        description="Section 2: model, trim, both linearisations, errata, poles and zeros", timeout_s=120),
     NotebookSpec(
         name="02_ilc_channel", path=Path("notebooks/02_ilc_channel.ipynb"), spec_name="02_ilc_channel",
         quick_parameters={"n_trials": 20, "q_pitch_rate_grid": [0.01, 10.0], "dt_grid": [0.01, 0.02],
@@ -132,7 +135,7 @@ NOTEBOOKS = [
                           "figures/02_eigenvalues_HHt.png", "figures/02_definiteness_map.png",
                           "figures/02_methods_paper.png", "figures/02_methods_consistent.png",
                           "figures/02_rayleigh.png"),
-        description="Sections 3, 3.1: definiteness of H + H^T, design map, POILC vs peer ILC methods"),
+        description="Sections 3, 3.1: definiteness of H + H^T, design map, POILC vs peer ILC methods", timeout_s=240),
     NotebookSpec(
         name="03_gi_solver", path=Path("notebooks/03_gi_solver.ipynb"), spec_name="03_gi_solver",
         quick_parameters={"gi_horizon": 0.5, "max_iter": 3000, "n_trials": 20},
@@ -140,7 +143,7 @@ NOTEBOOKS = [
                           "tables/gi_exact_comparison.csv", "tables/gi_exact_comparison.md",
                           "tables/gi_p0_effect.csv", "tables/gi_p0_effect.md",
                           "figures/03_gi_residual_vs_mu.png", "figures/03_gi_p0_effect.png"),
-        description="Section 3.2: GI solver of A X + X^T B = F, step bound, exact/min-norm solutions, P0"),
+        description="Section 3.2: GI solver of A X + X^T B = F, step bound, exact/min-norm solutions, P0", timeout_s=120),
     NotebookSpec(
         name="04_case1", path=Path("notebooks/04_case1.ipynb"), spec_name="04_case1",
         quick_parameters={"n_trials": 20, "horizon": 1.5, "figure2_trials": [0, 1, 2, 20]},
@@ -151,7 +154,7 @@ NOTEBOOKS = [
                           "tables/case1_error_norms.csv", "tables/case1_qd_w_equivalence.csv",
                           "tables/case1_setup.csv",
                           "data/case1_paper.npz", "data/case1_consistent.npz"),
-        description="Section 4.1: Figures 1-5, convergence tables, Q_d / w equivalence"),
+        description="Section 4.1: Figures 1-5, convergence tables, Q_d / w equivalence", timeout_s=180),
     NotebookSpec(
         name="05_case2", path=Path("notebooks/05_case2.ipynb"), spec_name="05_case2",
         quick_parameters={"n_draws": 6, "n_trials_small": 15, "n_trials_large": 5},
@@ -160,19 +163,19 @@ NOTEBOOKS = [
                           "tables/case2_delta_distribution.csv",
                           "tables/case2_convergence.csv", "tables/case2_proposition1_trials.csv",
                           "tables/case2_proposition1_summary.csv"),
-        description="Sections 3.3 and 4.2: uncertainty, Figures 6-7, Proposition 1 check"),
+        description="Sections 3.3 and 4.2: uncertainty, Figures 6-7, Proposition 1 check", timeout_s=1000),
     NotebookSpec(
         name="06_scaling", path=Path("notebooks/06_scaling.ipynb"), spec_name="06_scaling",
         quick_parameters={"sizes": [50, 100, 200], "n_trials": 5, "repeats": 1,
                           "dt_values": [0.02, 0.01], "dt_n_trials": 30},
         expected_outputs=("tables/scaling_cost.csv", "tables/scaling_dt_convergence.csv",
                           "figures/06_cost_vs_N.png", "figures/06_convergence_vs_dt.png"),
-        description="Cost against N of the literal and fast ILC paths; convergence against dt"),
+        description="Cost against N of the literal and fast ILC paths; convergence against dt", timeout_s=1500),
     NotebookSpec(
         name="07_claims", path=Path("notebooks/07_claims.ipynb"), spec_name="07_claims",
         quick_parameters={},
         expected_outputs=("tables/claims.csv", "tables/paper_errata.csv", "summary_sections/07_claims.md"),
-        description="Claims table: each claim of the paper, verdict per variant, with numbers"),
+        description="Claims table: each claim of the paper, verdict per variant, with numbers", timeout_s=120),
 ]
 
 for _name, _specs in SPECS.items():

@@ -1048,6 +1048,9 @@ def write_summary(
     try:
         with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as handle:
             handle.write(text)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 is for the temporary file only
         os.replace(tmp, target)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

@@ -472,3 +472,54 @@ def test_build_vehicle_ilc_overrides_use_the_file_ranges(vehicle):
         build_vehicle_ilc(vehicle, "paper", scenario, r_fin=1e-300)
     with pytest.raises(ParameterError, match=r"\[sampling\]\.horizon: expected at most 20000 samples"):
         build_vehicle_ilc(vehicle, "paper", scenario, dt=1e-4, horizon=3.0)
+
+
+# --------------------------------------------------------------------------- no hangs
+
+
+def _sleeping_notebook(path):
+    import nbformat
+
+    nb = nbformat.v4.new_notebook()
+    params = nbformat.v4.new_code_cell("n = 1")
+    params.metadata["tags"] = ["parameters"]
+    nb.cells = [nbformat.v4.new_markdown_cell("# sleeps"), params,
+                nbformat.v4.new_code_cell("x = n + 1"),
+                nbformat.v4.new_code_cell("import time\ntime.sleep(120)  # a hung computation")]
+    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3", "language": "python"}
+    nbformat.write(nb, str(path))
+    return path
+
+
+@pytest.mark.notebook
+def test_a_hung_notebook_times_out_naming_notebook_and_cell(tmp_path):
+    import time
+
+    source = _sleeping_notebook(tmp_path / "nb_sleep.ipynb")
+    spec = rp.NotebookSpec("nb_sleep", source, "fixture_fail", {}, ["tables/never.csv"])
+    out = tmp_path / "reports"
+    _old_ab(out)
+    before = tree_state(out)
+    err = Capture()
+    started = time.monotonic()
+    assert rp.reproduce(out, notebooks=[spec], log=Capture(), error_log=err, timeout=4) == 1
+    assert time.monotonic() - started < 60
+    assert f"error: notebook nb_sleep timed out in cell 3 of {source} after 4 s" in err.lines[0]
+    assert "the cell starts with: import time" in err.lines[0]
+    assert tree_state(out) == before and not staging_dirs(out)  # kernel/ with it
+
+
+def test_timeout_parameter_is_bounded(tmp_path, capsys):
+    for value in ("0", "-1", "1e9", "nan"):
+        assert rp.main(["--only", "07", "--timeout", value, "--out", str(tmp_path / "r")]) == 2
+        assert "--timeout: expected a number of seconds in (0, 14400" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="timeout_s must be a number of seconds"):
+        rp.NotebookSpec("x", "x.ipynb", "s", timeout_s=0)
+
+
+def test_registered_notebooks_have_timeouts_of_minutes():
+    from supercav.nbparams import load_registry
+
+    load_registry()
+    for nb in rp.NOTEBOOKS:
+        assert 60 <= nb.timeout_s <= 1800, (nb.name, nb.timeout_s)
