@@ -164,12 +164,15 @@ def test_non_utf8_table_is_shown_as_a_note_and_every_run_succeeds(tmp_path, monk
     monkeypatch.setattr(rp, "_execute_notebook", fake_execute({}))
     out = tmp_path / "reports"
     _old_ab(out)
-    (out / "tables" / "notes.md").write_bytes(b"caf\xe9 \xff\n")
+    (out / "tables" / "notes.md").write_bytes(b"caf\xe9 \xff\n")  # linked from the summary
+    (out / "tables" / "my_errata.md").write_bytes(b"**caf\xe9**\n\xff\n")  # shown inline
+    (out / "tables" / "my_errata.csv").write_bytes(b"a\n\xff\n")
     for _ in range(2):
         err = Capture()
         assert rp.reproduce(out, notebooks=[NB_A], log=Capture(), error_log=err) == 0, err.text
         summary = (out / "README.md").read_text()
-        assert "(`tables/notes.md` is not shown: it is not UTF-8 text" in summary
+        assert "tables/notes.md" in summary
+        assert "(`tables/my_errata.md` is not shown: it is not UTF-8 text" in summary
         assert (out / "tables" / "notes.md").read_bytes() == b"caf\xe9 \xff\n"
         assert not (out / rp.COMMIT_MARKER).exists() and not staging_dirs(out)
 

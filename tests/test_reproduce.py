@@ -83,9 +83,10 @@ def test_summary_content(first_run):
     out = first_run[0]
     summary = (out / "README.md").read_text()
     assert "[notebooks/nb_ok_a.ipynb](notebooks/nb_ok_a.ipynb)" in summary
-    assert '[<img src="figures/fx_a.png"' in summary and "[svg](figures/fx_a.svg)" in summary
+    assert "- fx_a ([png](figures/fx_a.png) · [svg](figures/fx_a.svg))" in summary
     assert summary.index("### nb_ok_a") < summary.index("### nb_ok_b")
-    assert "### Fx a" in summary and "| 0.50 | 0.2500 |" in summary  # table inline
+    assert "[fx_a](tables/fx_a.md)" in summary  # tables are linked ...
+    assert "| 0.50 | 0.2500 |" not in summary  # ... not inlined (tests/test_summary.py)
     assert "CLAIM-A holds." in summary  # summary_sections/nb_ok_a.md
     assert "`n_points=3`" not in summary  # not a --quick run
     for package in ("python", "numpy", "scipy", "control", "matplotlib", "pandas", "papermill"):
@@ -652,10 +653,11 @@ def test_write_summary_is_deterministic_and_hashes_parameter_files(tmp_path):
     assert f"| `data/vehicle.toml` | `{digest}` |" in text
     assert text.index("data/case.toml") < text.index("data/vehicle.toml")
     assert text.index("data/vehicle.toml") < text.index("data/vehicles/v1.toml")
-    assert text.index("### A table") < text.index("### B table")
-    assert text.index("### nb_ok_a") < text.index("### Other figures")
-    assert text.index("**alpha**") < text.index("**zeta**")
-    assert "[pdf](figures/alpha.pdf)" in text and "| nb_ok_a | fixture A | not run |" in text
+    assert text.index("[a_table](tables/a_table.md)") < text.index("[b_table](tables/b_table.md)")
+    assert text.index("### nb_ok_a") < text.index("### Other outputs")
+    assert text.index("- alpha (") < text.index("- zeta (")
+    assert "[pdf](figures/alpha.pdf)" in text
+    assert "### nb_ok_a\n\nfixture A\n\nNot run into this folder." in text
 
 
 def test_main_handles_sigterm_like_ctrl_c_and_restores_the_handler(tmp_path, no_execution):
