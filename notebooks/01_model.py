@@ -38,7 +38,7 @@ variant: str = "paper"  # variant highlighted in the text; one of 'paper', 'cons
 trim_alpha: float = 0.0  # wanted trim angle of attack (rad); in [-0.2, 0.2]
 trim_q: float = 0.0  # wanted trim pitch rate (rad/s); in [-1.0, 1.0]
 dt: float = 0.01  # sample time for the discrete zeros (s); in [0.0001, 0.5]
-step_duration: float = 3.0  # length of the LQR step response (s); in [0.1, 60.0]
+step_duration: float = 3.0  # length of the LQR step response (s); in [0.1, 20.0]
 out_dir: str = "scratch"  # output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)
 
 # %%

@@ -34,9 +34,9 @@
 implementation: str = "auto"  # adaptive POILC: exact fast path ('auto') or the literal dense GI step ('literal'); one of 'auto', 'literal'
 scenario_file: str = "data/scenarios/default.toml"  # scenario TOML
 variants: list[str] = ["paper", "consistent"]  # model variants to run; non-empty
-n_draws: int = 0  # random parameter draws (0: the scenario's); at least 0
-n_trials_small: int = 0  # trials for ||Delta|| up to 0.2 (0: the scenario's); at least 0
-n_trials_large: int = 0  # trials for ||Delta|| of 1.2 (0: the scenario's); at least 0
+n_draws: int = 0  # random parameter draws (0: the scenario's); in [0, 1000]
+n_trials_small: int = 0  # trials for ||Delta|| up to 0.2 (0: the scenario's); in [0, 5000]
+n_trials_large: int = 0  # trials for ||Delta|| of 1.2 (0: the scenario's); in [0, 5000]
 out_dir: str = "scratch"  # output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)
 
 # %%

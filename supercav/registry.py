@@ -10,6 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from .nbparams import ParamSpec, one_of, path_exists, register_spec
+from .params import MAX_DRAWS, MAX_TRIALS
 from .reproduce import NotebookSpec, register_notebook
 
 VARIANT_CHOICES = one_of("paper", "consistent")
@@ -30,6 +31,10 @@ def _all_positive(v):
 # `name: type = default  # help`, for `papermill --help-notebook`);
 # tests/test_notebook_parameters.py checks that the cells and these specs agree, and
 # `python tools/sync_parameters_cells.py` rewrites the cells from these specs.
+# Every size-like parameter has an upper bound (no value may make a run take hours): trial
+# and draw counts those of the scenario file (supercav.params.MAX_TRIALS, MAX_DRAWS),
+# horizons 20 s (N = 2000 at dt = 0.01 s), list lengths a few dozen; on top, supercav.limits
+# estimates each run's cost from N and the trial counts and refuses runs of more than 30 min.
 SPECS: dict[str, list[ParamSpec]] = {
     "01_model": [
         ParamSpec("vehicle_file", str, "data/vehicles/dzielski_kurdila.toml", path_exists, "vehicle TOML"),
@@ -38,29 +43,31 @@ SPECS: dict[str, list[ParamSpec]] = {
         ParamSpec("trim_alpha", float, 0.0, doc="wanted trim angle of attack (rad)", low=-0.2, high=0.2),
         ParamSpec("trim_q", float, 0.0, doc="wanted trim pitch rate (rad/s)", low=-1.0, high=1.0),
         ParamSpec("dt", float, 0.01, doc="sample time for the discrete zeros (s)", low=1e-4, high=0.5),
-        ParamSpec("step_duration", float, 3.0, doc="length of the LQR step response (s)", low=0.1, high=60.0),
+        ParamSpec("step_duration", float, 3.0, doc="length of the LQR step response (s)", low=0.1, high=20.0),
     ],
     "02_ilc_channel": [
         ParamSpec("scenario_file", str, "data/scenarios/default.toml", path_exists, "scenario TOML"),
         ParamSpec("variants", list, ["paper", "consistent"], _variant_list, "model variants to run",
                   items=str, min_len=1),
-        ParamSpec("n_trials", int, 200, doc="ILC trials per method", low=1),
+        ParamSpec("n_trials", int, 200, doc="ILC trials per method", low=1, high=MAX_TRIALS),
         ParamSpec("q_pitch_rate_grid", list, [0.001, 0.003, 0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0],
                   _all_positive, "positive fin LQR weights on q for the definiteness map (s^2/rad^2)",
-                  items=float, min_len=1),
+                  items=float, min_len=1, max_len=50),
         ParamSpec("dt_grid", list, [0.005, 0.01, 0.02], _all_positive,
-                  "positive sample times for the definiteness map (s)", items=float, min_len=1),
+                  "positive sample times for the definiteness map (s)", items=float, low=1e-4,
+                  min_len=1, max_len=10),
         ParamSpec("map_horizon", float, 0.0,
-                  doc="trial length of the definiteness map in s (0: the scenario's)", low=0.0, high=60.0),
+                  doc="trial length of the definiteness map in s (0: the scenario's)", low=0.0, high=20.0),
     ],
     "03_gi_solver": [
         ParamSpec("scenario_file", str, "data/scenarios/default.toml", path_exists, "scenario TOML"),
         ParamSpec("variant", str, "paper", VARIANT_CHOICES, "model variant"),
         ParamSpec("gi_horizon", float, 1.0, doc="trial length of the H used by GI (s)", low=0.05, high=10.0),
         ParamSpec("mu_fractions", list, [0.25, 0.5, 0.9, 0.99, 1.05, 1.5], _all_positive,
-                  "GI steps as positive multiples of the bound of eq. (56)", items=float, min_len=1),
-        ParamSpec("max_iter", int, 20000, doc="GI iteration limit per run", low=1),
-        ParamSpec("n_trials", int, 200, doc="ILC trials for the P0 comparison", low=1),
+                  "GI steps as positive multiples of the bound of eq. (56)", items=float, min_len=1,
+                  max_len=20),
+        ParamSpec("max_iter", int, 20000, doc="GI iteration limit per run", low=1, high=200_000),
+        ParamSpec("n_trials", int, 200, doc="ILC trials for the P0 comparison", low=1, high=MAX_TRIALS),
     ],
     "04_case1": [
         ParamSpec("implementation", str, "auto", IMPLEMENTATION_CHOICES,
@@ -68,12 +75,12 @@ SPECS: dict[str, list[ParamSpec]] = {
         ParamSpec("scenario_file", str, "data/scenarios/default.toml", path_exists, "scenario TOML"),
         ParamSpec("variants", list, ["paper", "consistent"], _variant_list, "model variants to run",
                   items=str, min_len=1),
-        ParamSpec("n_trials", int, 200, doc="ILC trials", low=1),
-        ParamSpec("horizon", float, 0.0, doc="trial length in s (0: the scenario's)", low=0.0, high=60.0),
+        ParamSpec("n_trials", int, 200, doc="ILC trials", low=1, high=MAX_TRIALS),
+        ParamSpec("horizon", float, 0.0, doc="trial length in s (0: the scenario's)", low=0.0, high=20.0),
         ParamSpec("figure2_trials", list, [0, 1, 2, 5, 20, 200], doc="trials drawn in Figure 2",
-                  items=int, low=0, min_len=1),
+                  items=int, low=0, high=MAX_TRIALS, min_len=1, max_len=20),
         ParamSpec("qd_equivalence_factors", list, [2.0, 3.0], _all_positive,
-                  "positive factors c in Q_d -> c Q_d", items=float, min_len=1),
+                  "positive factors c in Q_d -> c Q_d", items=float, min_len=1, max_len=10),
     ],
     "05_case2": [
         ParamSpec("implementation", str, "auto", IMPLEMENTATION_CHOICES,
@@ -81,21 +88,25 @@ SPECS: dict[str, list[ParamSpec]] = {
         ParamSpec("scenario_file", str, "data/scenarios/default.toml", path_exists, "scenario TOML"),
         ParamSpec("variants", list, ["paper", "consistent"], _variant_list, "model variants to run",
                   items=str, min_len=1),
-        ParamSpec("n_draws", int, 0, doc="random parameter draws (0: the scenario's)", low=0),
-        ParamSpec("n_trials_small", int, 0, doc="trials for ||Delta|| up to 0.2 (0: the scenario's)", low=0),
-        ParamSpec("n_trials_large", int, 0, doc="trials for ||Delta|| of 1.2 (0: the scenario's)", low=0),
+        ParamSpec("n_draws", int, 0, doc="random parameter draws (0: the scenario's)", low=0,
+                  high=MAX_DRAWS),
+        ParamSpec("n_trials_small", int, 0, doc="trials for ||Delta|| up to 0.2 (0: the scenario's)", low=0,
+                  high=MAX_TRIALS),
+        ParamSpec("n_trials_large", int, 0, doc="trials for ||Delta|| of 1.2 (0: the scenario's)", low=0,
+                  high=MAX_TRIALS),
     ],
     "06_scaling": [
         ParamSpec("scenario_file", str, "data/scenarios/default.toml", path_exists, "scenario TOML"),
         ParamSpec("variant", str, "paper", VARIANT_CHOICES, "model variant"),
         ParamSpec("sizes", list, [200, 400, 800, 1600], doc="N of the timing sweep",
-                  items=int, low=10, min_len=1),
-        ParamSpec("n_trials", int, 20, doc="ILC trials per timed run", low=1),
-        ParamSpec("repeats", int, 3, doc="repeats of the timing sweep (median)", low=1),
+                  items=int, low=10, high=4000, min_len=1, max_len=10),
+        ParamSpec("n_trials", int, 20, doc="ILC trials per timed run", low=1, high=200),
+        ParamSpec("repeats", int, 3, doc="repeats of the timing sweep (median)", low=1, high=10),
         ParamSpec("dt_values", list, [0.02, 0.01, 0.005, 0.0025], _all_positive,
-                  "positive sample times of the dt study (s)", items=float, min_len=1),
-        ParamSpec("dt_horizon", float, 3.0, doc="horizon of the dt study (s)", low=0.1, high=60.0),
-        ParamSpec("dt_n_trials", int, 200, doc="ILC trials of the dt study", low=1),
+                  "positive sample times of the dt study (s)", items=float, low=1e-4, min_len=1,
+                  max_len=10),
+        ParamSpec("dt_horizon", float, 3.0, doc="horizon of the dt study (s)", low=0.1, high=20.0),
+        ParamSpec("dt_n_trials", int, 200, doc="ILC trials of the dt study", low=1, high=MAX_TRIALS),
     ],
     "07_claims": [],
 }

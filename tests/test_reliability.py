@@ -526,3 +526,67 @@ def test_registered_notebooks_have_timeouts_of_minutes():
     load_registry()
     for nb in rp.NOTEBOOKS:
         assert 60 <= nb.timeout_s <= 1800, (nb.name, nb.timeout_s)
+
+
+@pytest.mark.parametrize("notebook, overrides, pattern", [
+    ("04", {"n_trials": 10 ** 9}, r"parameter 'n_trials' for notebook 04_case1: .*\[1, 5000\]"),
+    ("05", {"n_draws": 10 ** 9}, r"parameter 'n_draws' for notebook 05_case2: .*\[0, 1000\]"),
+    ("03", {"max_iter": 10 ** 9, "mu_fractions": [1.0]},
+     r"parameter 'max_iter' for notebook 03_gi_solver: .*\[1, 200000\]"),
+    ("04", {"horizon": 60.0}, r"parameter 'horizon' for notebook 04_case1: .*\[0\.0, 20\.0\]"),
+    ("06", {"sizes": [10 ** 6]}, r"parameter 'sizes' for notebook 06_scaling: .*\[10, 4000\]"),
+    ("06", {"dt_values": [1e-9]}, r"parameter 'dt_values' for notebook 06_scaling"),
+    # within every bound, but hours long: refused with the estimate
+    ("05", {"n_draws": 1000, "n_trials_small": 5000},
+     r"notebook 05_case2: these parameters would run for about \d+ min \(estimated from N = 300"),
+    ("03", {"gi_horizon": 10.0, "max_iter": 200_000},
+     r"notebook 03_gi_solver: these parameters would run for about \d+ min"),
+    ("02", {"map_horizon": 20.0, "dt_grid": [0.001]},
+     r"notebook 02_ilc_channel: trials of at most 5000 samples .*map_horizon / 0\.001 = 20000"),
+])
+def test_size_like_parameters_are_bounded_or_costed_exit_2(tmp_path, monkeypatch, notebook,
+                                                            overrides, pattern):
+    import re
+
+    from supercav.nbparams import load_registry
+
+    load_registry()
+    name = next(nb.name for nb in rp.NOTEBOOKS if nb.name.startswith(notebook))
+    monkeypatch.setattr(rp, "_execute_notebook", fake_execute({"x": "never runs"}))
+    err = Capture()
+    assert rp.reproduce(tmp_path / "out", only=notebook, quick=True, log=Capture(),
+                        error_log=err, parameters={name: overrides}) == 2
+    assert len(err.lines) == 1 and re.search(pattern, err.text), err.text
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("key, value", [("n_trials", 10 ** 9), ("n_draws", 10 ** 9),
+                                        ("n_trials_small", 10 ** 6)])
+def test_size_like_scenario_entries_are_bounded(tmp_path, monkeypatch, key, value):
+    import re
+
+    path = tmp_path / "scenario.toml"
+    path.write_text(re.sub(rf"^{key} *= *\d+", f"{key} = {value}", SCENARIO_FILE.read_text(),
+                           flags=re.M))
+    monkeypatch.setattr(rp, "_execute_notebook", fake_execute({"x": "never runs"}))
+    err = Capture()
+    assert rp.reproduce(tmp_path / "out", only="05", log=Capture(), error_log=err,
+                        parameters={"05_case2": {"scenario_file": str(path)}}) == 2
+    assert f"{path} [" in err.text and f"].{key}: expected an integer in [1, " in err.text
+
+
+def test_every_size_like_notebook_parameter_has_an_upper_bound_and_defaults_pass():
+    from supercav.limits import check_limits
+    from supercav.nbparams import get_spec, load_registry
+
+    load_registry()
+    for nb in rp.NOTEBOOKS:
+        specs = get_spec(nb.spec_name)
+        for spec in specs:
+            if spec.type is int or (spec.type is float and "horizon" in spec.name):
+                assert spec.high is not None, (nb.name, spec.name)
+            if spec.type is list:
+                assert spec.max_len is not None or spec.name == "variants", (nb.name, spec.name)
+        defaults = {spec.name: spec.default for spec in specs if spec.name != "out_dir"}
+        check_limits(nb.spec_name, defaults, ROOT)  # the full run is within the limits
+        check_limits(nb.spec_name, {**defaults, **nb.quick_parameters}, ROOT)
