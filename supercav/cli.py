@@ -2,10 +2,11 @@
 
 Commands
 --------
-reproduce [--out DIR] [--quick] [--only NAME ...]
+reproduce [--out DIR] [--quick] [--only NAME ...] [--timeout SECONDS]
     Re-run the notebooks with papermill and regenerate tables, figures,
-    executed copies and ``README.md`` (default ``DIR``: ``<repo>/reports``);
-    see :mod:`supercav.reproduce`.
+    executed copies and ``README.md`` (default ``DIR``: ``<repo>/reports``),
+    all or nothing; each notebook has a wall-clock budget (default: a few
+    times its normal duration); see :mod:`supercav.reproduce`.
 model --params FILE --variant paper|consistent [--json]
     Describe the trimmed, linearised model (trim, A, B, C, poles, zeros per
     channel) as returned by ``supercav.model.describe_model``; JSON with
@@ -18,7 +19,8 @@ Exit codes
 0
     Success.
 1
-    A notebook failed (``reproduce``).
+    A notebook failed, timed out or was interrupted, or the output folder
+    changed under the run (``reproduce``; the output folder is unchanged).
 2
     Bad input: unknown command or option, invalid parameter file or value,
     unknown notebook name, missing module, no repository root found

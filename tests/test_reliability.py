@@ -72,15 +72,32 @@ def _give_to_runner(path):
                 os.lchown(name, NOBODY, NOBODY)
 
 
+UNPRIVILEGED = ["setpriv", f"--reuid={NOBODY}", f"--regid={NOBODY}", "--clear-groups"]
+_ENV = {**os.environ, "PYTHONDONTWRITEBYTECODE": "1", "HOME": "/tmp", "MPLBACKEND": "Agg"}
+
+
+def _unprivileged_python_problem():
+    """Why uid 65534 cannot run this interpreter with supercav (None if it can)."""
+    if shutil.which("setpriv") is None:
+        return "running as root and setpriv is missing: chmod cannot restrict root"
+    probe = subprocess.run([*UNPRIVILEGED, sys.executable, "-c", "import supercav.reproduce"],
+                           capture_output=True, text=True, timeout=60, env=_ENV, cwd=str(ROOT))
+    if probe.returncode != 0:
+        return ("running as root and uid 65534 cannot run this interpreter: "
+                + (probe.stderr.strip().splitlines() or ["?"])[-1])
+    return None
+
+
 def run_unprivileged(out):
     """Run tests/fault_run.py into ``out`` as a user that permissions restrict."""
     command = [sys.executable, str(ROOT / "tests" / "fault_run.py"), json.dumps({"out": str(out)})]
     if IS_ROOT:
-        if shutil.which("setpriv") is None:
-            pytest.skip("running as root and setpriv is missing: chmod cannot restrict root")
-        command = ["setpriv", f"--reuid={NOBODY}", f"--regid={NOBODY}", "--clear-groups", *command]
-    env = {**os.environ, "PYTHONDONTWRITEBYTECODE": "1", "HOME": "/tmp", "MPLBACKEND": "Agg"}
-    return subprocess.run(command, capture_output=True, text=True, timeout=120, env=env, cwd="/")
+        if not hasattr(run_unprivileged, "problem"):
+            run_unprivileged.problem = _unprivileged_python_problem()
+        if run_unprivileged.problem:
+            pytest.skip(run_unprivileged.problem)
+        command = [*UNPRIVILEGED, *command]
+    return subprocess.run(command, capture_output=True, text=True, timeout=120, env=_ENV, cwd="/")
 
 
 def _previous_run(out):
