@@ -30,7 +30,7 @@ FIXTURES = ROOT / "tests" / "fixtures"
 sys.path.insert(0, str(FIXTURES))
 import fixture_specs  # noqa: E402,F401
 
-from test_reproduce import A_OUTPUTS, NB_A, NB_B, _old_ab, fake_execute  # noqa: E402
+from test_reproduce import NB_A, NB_B, _old_ab, fake_execute  # noqa: E402
 
 NOBODY = 65534
 IS_ROOT = os.geteuid() == 0
@@ -607,3 +607,27 @@ def test_every_size_like_notebook_parameter_has_an_upper_bound_and_defaults_pass
         defaults = {spec.name: spec.default for spec in specs if spec.name != "out_dir"}
         check_limits(nb.spec_name, defaults, ROOT)  # the full run is within the limits
         check_limits(nb.spec_name, {**defaults, **nb.quick_parameters}, ROOT)
+
+
+def test_ctrl_c_during_the_swap_is_deferred_until_it_is_complete(tmp_path, monkeypatch):
+    import signal
+
+    monkeypatch.setattr(rp, "_execute_notebook", fake_execute({}))
+    real_rename = staging._rename
+    sent = []
+
+    def rename_and_interrupt(src, dst):
+        if not sent:
+            sent.append(True)
+            os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C right at the first rename
+        real_rename(src, dst)
+
+    monkeypatch.setattr(staging, "_rename", rename_and_interrupt)
+    out = tmp_path / "reports"
+    _old_ab(out)
+    err = Capture()
+    assert rp.reproduce(out, notebooks=[NB_A, NB_B], log=Capture(), error_log=err) == 0
+    assert "a signal arrived while the results were being swapped in" in err.text
+    assert (out / "tables" / "fx_b.csv").read_text() == "new tables/fx_b.csv\n"
+    assert not (out / rp.COMMIT_MARKER).exists() and not staging_dirs(out)
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
