@@ -1349,7 +1349,9 @@ def reproduce(
     -------
     int
         0 success, 1 a notebook failed or the commit was refused, 2 bad input
-        (nothing ran). After 1 or 2, ``out_dir`` is byte-for-byte as it was.
+        (nothing ran). After 1 or 2, ``out_dir`` is byte-for-byte as it was
+        (except that a run first completes a swap that a killed run left
+        half-done, see :func:`supercav.staging.recover`).
     """
     error_log = error_log or _print_stderr
     repo = Path(repo).resolve() if repo is not None else repo_root()
