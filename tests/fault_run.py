@@ -4,6 +4,7 @@ Used by tests/test_reliability.py for the permission cases: run under an unprivi
 (``setpriv``) when the tests run as root, since chmod does not restrict root. Usage::
 
     python tests/fault_run.py '{"out": "/path/to/OUT"}'
+    python tests/fault_run.py '{"out": "/path/to/OUT", "outputs": ["tables/x.csv"]}'
 
 Exit code: that of :func:`supercav.reproduce.reproduce`; its error lines go to stderr.
 """
@@ -30,14 +31,18 @@ def fake_execute(source, executed, parameters, repo, **kwargs):
     import nbformat
 
     out = Path(parameters["out_dir"])
-    for rel in OUTPUTS:
+    for rel in NOTEBOOK.expected_outputs:
         (out / rel).parent.mkdir(parents=True, exist_ok=True)
         (out / rel).write_text(f"new {rel}\n")
     nbformat.write(nbformat.v4.new_notebook(), str(executed))
 
 
 def main() -> int:
+    global NOTEBOOK
     args = json.loads(sys.argv[1])
+    if "outputs" in args:  # another set of expected outputs (relative paths)
+        NOTEBOOK = rp.NotebookSpec(NOTEBOOK.name, NOTEBOOK.path, NOTEBOOK.spec_name, {},
+                                   args["outputs"], NOTEBOOK.description)
     rp._execute_notebook = fake_execute
     return rp.reproduce(args["out"], notebooks=[NOTEBOOK], log=lambda line: None,
                         error_log=lambda line: print(line, file=sys.stderr))

@@ -88,9 +88,10 @@ def _unprivileged_python_problem():
     return None
 
 
-def run_unprivileged(out):
+def run_unprivileged(out, outputs=None):
     """Run tests/fault_run.py into ``out`` as a user that permissions restrict."""
-    command = [sys.executable, str(ROOT / "tests" / "fault_run.py"), json.dumps({"out": str(out)})]
+    args = {"out": str(out), **({"outputs": outputs} if outputs is not None else {})}
+    command = [sys.executable, str(ROOT / "tests" / "fault_run.py"), json.dumps(args)]
     if IS_ROOT:
         if not hasattr(run_unprivileged, "problem"):
             run_unprivileged.problem = _unprivileged_python_problem()
@@ -159,6 +160,29 @@ def test_read_only_files_and_target_files_are_replaced_keeping_their_modes(workd
     assert not staging_dirs(out)
     # and again (the staging copies of 0444 files must stay writable for the notebook)
     assert run_unprivileged(out).returncode == 0
+
+
+def test_read_only_folders_the_run_does_not_touch_survive_and_staging_is_removed(workdir):
+    out = workdir / "OUT"
+    _previous_run(out)
+    (out / "figures" / "sub").mkdir()
+    (out / "figures" / "sub" / "keep.png").write_bytes(b"mine\n")
+    _give_to_runner(out)
+    for folder in (out / "figures" / "sub", out / "figures"):
+        for path in folder.iterdir():
+            path.chmod(0o444) if path.is_file() else None
+        folder.chmod(0o555)
+    (out / "tables" / "ro").mkdir()
+    (out / "tables" / "ro" / "old.csv").write_bytes(b"old\n")
+    _give_to_runner(out / "tables" / "ro")
+    (out / "tables" / "ro").chmod(0o555)  # below a folder the run replaces: moved with it
+    before = tree_state(out)
+    result = run_unprivileged(out, outputs=["tables/fx_a.csv"])
+    assert result.returncode == 0, result.stderr
+    after = tree_state(out)
+    changed = sorted(rel for rel in {*before, *after} if before.get(rel) != after.get(rel))
+    assert changed == ["README.md", "notebooks/nb_ok_a.ipynb", "tables/fx_a.csv"], changed
+    assert not staging_dirs(out)  # removed although it held copies of read-only folders
 
 
 def test_read_only_files_in_process_keep_their_modes(tmp_path, monkeypatch):
