@@ -745,7 +745,19 @@ def validate_parameters(
         else:
             defined = [k for k, v in namespace.items() if _is_parameter_like(k, v)]
     given = {name: namespace[name] for name in defined if name in namespace}
-    return types.SimpleNamespace(**_validate(spec_name, given))
+    values = _validate(spec_name, given)
+    _check_limits(spec_name, values)
+    return types.SimpleNamespace(**values)
+
+
+def _check_limits(spec_name: str, values: Mapping[str, Any]) -> None:
+    """Scenario overrides and cost bounds of :mod:`supercav.limits` (the runner's checks)."""
+    from supercav.limits import LimitError, check_limits
+
+    try:
+        check_limits(spec_name, values, repo_root())
+    except LimitError as exc:
+        raise NotebookParameterError(str(exc)) from exc
 
 
 def render_parameters_cell(spec_name: str) -> str:
