@@ -1062,6 +1062,33 @@ class ILCProblem:
         u = _as_vector(u, "u", self.N)
         return self.r - self.d - self.plant.matvec(u)
 
+    def error_batch(self, U, members=None) -> np.ndarray:
+        """Errors of several independent trials at once, one input per row.
+
+        The lifted plant is deterministic, so ``members`` (which run of a batch each row
+        belongs to, see :class:`supercav.ilc.TrialPlant`) is accepted and ignored.
+
+        Parameters
+        ----------
+        U : array_like, shape (B, N)
+        members : sequence of int, optional
+
+        Returns
+        -------
+        E : ndarray, shape (B, N)
+
+        Examples
+        --------
+        >>> prob = ILCProblem(LiftedPlant.from_dense(np.eye(2)), np.ones(2), np.zeros(2), 0)
+        >>> prob.error_batch([[1.0, 0.0], [0.0, 1.0]])
+        array([[0., 1.],
+               [1., 0.]])
+        """
+        U = np.asarray(U, dtype=float)
+        if U.ndim != 2 or U.shape[1] != self.N:
+            raise ValueError(f"U must have shape (B, {self.N}), got {U.shape}")
+        return (self.r - self.d)[None, :] - self.plant.matvec(U.T).T
+
     @classmethod
     def from_systems(cls, G_r, G_u, r_full, x0=None, x0_u=None) -> "ILCProblem":
         """Pose a problem as ``y = G_r r + G_u u`` (discrete python-control systems).
