@@ -42,6 +42,10 @@ __all__ = [
     "GradientILC",
     "NormOptimalILC",
     "ModelInverseILC",
+    "ModelFreeGradientILC",
+    "ConstrainedNormOptimalILC",
+    "QFilteredILC",
+    "estimate_plant_gain",
     "TrialDivergenceError",
     "TrialResult",
     "TrialPlant",
@@ -754,6 +758,254 @@ class ModelInverseILC(ILCAlgorithm):
         else:
             du = scipy.linalg.lu_solve(self._lu, e)
         return u + self.gamma * du, {}
+
+
+# ---------------------------------------------------------------------------
+# methods for the true (nonlinear, noisy, limited) plant
+# ---------------------------------------------------------------------------
+def _reverse(x: np.ndarray) -> np.ndarray:
+    """Time reversal T of a lifted signal (T = T^T = T^{-1})."""
+    return np.ascontiguousarray(x[..., ::-1])
+
+
+class ModelFreeGradientILC(ILCAlgorithm):
+    """Gradient ILC without a model: H^T e from one time-reversed experiment per trial.
+
+    For a lifted LTI plant H is lower-triangular Toeplitz, so ``H^T = T H T`` with T the
+    time reversal. Before each update the runner applies the probe input
+    ``u_j + gamma T e_j`` (:meth:`probe_inputs`, one extra experiment); its error is
+    ``e' = e_j - gamma H T e_j``, so ``H^T e_j = T (e_j - e') / gamma`` and
+    ``u_{j+1} = u_j + beta H^T e_j``: the gradient ILC ``u + beta H^T e`` with the adjoint
+    measured on the plant (the model-free ILC of IterativeLearningControl2.jl). On a
+    nonlinear or time-varying plant the probe gives the adjoint of its LTI part only.
+
+    Parameters
+    ----------
+    beta : float
+        Step (> 0); ``1 / ||H||_2^2`` is the usual choice (monotone below ``2 / ||H||_2^2``).
+    gamma : float
+        Probe gain (> 0): the probe perturbs u by ``gamma T e_j``.
+    name : str, optional
+
+    Examples
+    --------
+    >>> from supercav.lifted import LiftedPlant, ILCProblem
+    >>> prob = ILCProblem(LiftedPlant.from_markov([0.0, 1.0, 0.5], N=2), np.ones(2), np.zeros(2), 1)
+    >>> res = run_trials(ModelFreeGradientILC(beta=0.5, gamma=1.0), prob, 1)
+    >>> np.allclose(res.u[1], 0.5 * prob.plant.rmatvec(np.ones(2))), res.experiments.tolist()
+    (True, [1, 3])
+    """
+
+    n_probes = 1
+
+    def __init__(self, beta: float, gamma: float = 1.0, name: str = "model-free gradient"):
+        super().__init__()
+        self.beta = _positive(beta, "beta")
+        self.gamma = _positive(gamma, "gamma")
+        self.name = name
+        self._probe_e = None
+
+    def probe_inputs(self, u, e):
+        self._probe_e = np.array(e, dtype=float)
+        return (np.asarray(u, dtype=float) + self.gamma * _reverse(self._probe_e))[None, :]
+
+    def receive_probe_errors(self, E):
+        E = np.asarray(E, dtype=float)
+        self._adjoint = _reverse(self._probe_e - E[0]) / self.gamma  # = H^T e_j (LTI plant)
+
+    def _update(self, u, e):
+        if self._probe_e is None or not np.array_equal(self._probe_e, e):
+            raise RuntimeError("ModelFreeGradientILC needs its probe experiment for this e "
+                               "(run it through run_trials)")
+        self._probe_e = None
+        return u + self.beta * self._adjoint, {"beta": self.beta}
+
+
+def estimate_plant_gain(plant, n_iter: int = 6, seed: int = 0, scale: float = 1e-3) -> tuple[float, int]:
+    """Estimate ``||H||_2`` of a plant from experiments only (power iteration on H^T H).
+
+    ``H v`` is measured as ``e(0) - e(s v)`` over s and ``H^T w`` with the time-reversal
+    trick (see :class:`ModelFreeGradientILC`); each iteration costs two experiments, plus
+    one for e(0).
+
+    Parameters
+    ----------
+    plant : TrialPlant
+    n_iter : int
+        Power iterations.
+    seed : int
+        Seed of the random start vector.
+    scale : float
+        Norm of the probe perturbations (input units), small for a nonlinear plant.
+
+    Returns
+    -------
+    gain : float
+        Estimated largest singular value.
+    n_experiments : int
+
+    Examples
+    --------
+    >>> from supercav.lifted import LiftedPlant, ILCProblem
+    >>> H = LiftedPlant.from_markov([0.0, 1.0, 0.5, 0.25], N=3)
+    >>> prob = ILCProblem(H, np.ones(3), np.zeros(3), 1)
+    >>> g, n = estimate_plant_gain(prob, n_iter=30)
+    >>> bool(np.isclose(g, H.norm2())), n
+    (True, 61)
+    """
+    if isinstance(n_iter, bool) or int(n_iter) != n_iter or n_iter < 1:
+        raise ValueError(f"n_iter must be an integer >= 1, got {n_iter!r}")
+    scale = _positive(scale, "scale")
+    N = plant.N
+    e0 = np.asarray(plant.error(np.zeros(N)), dtype=float)
+    n_exp = 1
+    v = np.random.default_rng(seed).standard_normal(N)
+    v /= np.linalg.norm(v)
+    gain = 0.0
+    for _ in range(int(n_iter)):
+        Hv = (e0 - np.asarray(plant.error(scale * v))) / scale
+        nHv = float(np.linalg.norm(Hv))
+        w = Hv / nHv if nHv > 0 else Hv
+        HtW = _reverse(e0 - np.asarray(plant.error(scale * _reverse(w)))) / scale
+        n_exp += 2
+        gain = nHv  # ||H v|| with ||v|| = 1: tends to sigma_max as v -> top singular vector
+        nrm = float(np.linalg.norm(HtW))
+        if nrm == 0:
+            break
+        v = HtW / nrm
+    return gain, n_exp
+
+
+class ConstrainedNormOptimalILC(ILCAlgorithm):
+    """Norm-optimal ILC with a box on the cavitator deflection (bounded least squares).
+
+    Each trial solves, with ``scipy.optimize.lsq_linear``,
+    ``min ||e_j - H du||^2 + r ||du||^2`` subject to
+    ``lower <= offset + u_j + du <= upper``, and sets ``u_{j+1} = u_j + du``: the
+    simple-form :class:`NormOptimalILC` when the box is inactive. ``offset`` is the trim
+    deflection, so the box is on the absolute delta_c.
+
+    Parameters
+    ----------
+    r_weight : float
+        Input-change weight r > 0.
+    lower, upper : float
+        Bounds on the absolute cavitator deflection (rad), lower < upper.
+    offset : float
+        Trim deflection added to u to give delta_c (rad).
+    name : str, optional
+
+    Examples
+    --------
+    >>> from supercav.lifted import LiftedPlant
+    >>> alg = ConstrainedNormOptimalILC(1e-6, lower=-0.5, upper=0.5)
+    >>> alg.reset(LiftedPlant.from_dense(np.eye(2)))
+    >>> np.round(alg.update(np.zeros(2), np.array([2.0, 0.25]))[0], 6)
+    array([0.5 , 0.25])
+    """
+
+    def __init__(self, r_weight: float, lower: float, upper: float, offset: float = 0.0,
+                 name: str | None = None):
+        super().__init__()
+        self.r_weight = _positive(r_weight, "r_weight")
+        self.lower = float(lower)
+        self.upper = float(upper)
+        if not (np.isfinite(self.lower) and np.isfinite(self.upper) and self.lower < self.upper):
+            raise ValueError(f"the box must have finite lower < upper, got [{lower!r}, {upper!r}]")
+        self.offset = _finite_scalar(offset, "offset")
+        self.name = name if name is not None else f"constrained norm-optimal (r={self.r_weight:g})"
+
+    def _reset(self, model):
+        H = model.dense()
+        N = model.N
+        self._A = np.vstack([H, np.sqrt(self.r_weight) * np.eye(N)])
+        self._zeros = np.zeros(N)
+
+    def _update(self, u, e):
+        from scipy.optimize import lsq_linear
+
+        lo = self.lower - self.offset - u
+        hi = self.upper - self.offset - u
+        lo = np.minimum(lo, 0.0)  # u_j itself may sit outside the box (saturating plant)
+        hi = np.maximum(hi, 0.0)
+        sol = lsq_linear(self._A, np.concatenate([e, self._zeros]), bounds=(lo, hi),
+                         method="bvls", tol=1e-12)
+        du = sol.x
+        active = float(np.mean((du <= lo + 1e-12) | (du >= hi - 1e-12)))
+        return u + du, {"box_active_fraction": active}
+
+
+class QFilteredILC(ILCAlgorithm):
+    """Zero-phase Q-filter around another update: ``u_{j+1} = Q(update(u_j, e_j))``.
+
+    Q is a Butterworth low-pass applied forward and backward
+    (``scipy.signal.sosfiltfilt``), so it has zero phase and squared magnitude; it stops
+    the learning at frequencies above the cutoff, where measurement noise dominates.
+
+    Parameters
+    ----------
+    inner : ILCAlgorithm
+        The update law being filtered (its probes and model updates pass through).
+    cutoff_hz : float
+        Cutoff frequency in Hz, 0 < cutoff < the Nyquist frequency 1 / (2 dt).
+    dt : float
+        Sample time (s).
+    order : int
+        Butterworth order (the forward-backward filter has twice this order).
+
+    Examples
+    --------
+    >>> from supercav.lifted import LiftedPlant
+    >>> alg = QFilteredILC(ArimotoPType(1.0), cutoff_hz=5.0, dt=0.01)
+    >>> alg.reset(LiftedPlant.from_dense(np.eye(64)))
+    >>> u, _ = alg.update(np.zeros(64), np.ones(64))
+    >>> bool(np.allclose(u, 1.0))
+    True
+    """
+
+    def __init__(self, inner: ILCAlgorithm, cutoff_hz: float, dt: float, order: int = 2):
+        super().__init__()
+        from scipy.signal import butter
+
+        if not isinstance(inner, ILCAlgorithm):
+            raise ValueError(f"inner must be an ILCAlgorithm, got {type(inner).__name__}")
+        self.inner = inner
+        self.dt = _positive(dt, "dt")
+        nyquist = 0.5 / self.dt
+        cutoff = _positive(cutoff_hz, "cutoff_hz")
+        if not cutoff < nyquist:
+            raise ValueError(f"cutoff_hz must be below the Nyquist frequency 1/(2 dt) = "
+                             f"{nyquist:g} Hz, got {cutoff_hz!r}")
+        if isinstance(order, bool) or int(order) != order or order < 1:
+            raise ValueError(f"order must be an integer >= 1, got {order!r}")
+        self.cutoff_hz = cutoff
+        self.order = int(order)
+        self._sos = butter(self.order, cutoff, btype="low", fs=1.0 / self.dt, output="sos")
+        self.name = f"{inner.name} + Q ({cutoff:g} Hz)"
+        self.w = inner.w
+        self.n_probes = inner.n_probes
+
+    def attach_plant(self, plant):
+        self.inner.attach_plant(plant)
+
+    def probe_inputs(self, u, e):
+        return self.inner.probe_inputs(u, e)
+
+    def receive_probe_errors(self, E):
+        self.inner.receive_probe_errors(E)
+
+    def _reset(self, model):
+        self.inner.reset(model)
+
+    def update_model(self, model):
+        self.model = model
+        self.inner.update_model(model)
+
+    def _update(self, u, e):
+        from scipy.signal import sosfiltfilt
+
+        v, info = self.inner.update(u, e)
+        return sosfiltfilt(self._sos, v), info
 
 
 # ---------------------------------------------------------------------------

@@ -391,6 +391,19 @@ SCENARIO_SECTIONS: dict[str, tuple[Field, ...]] = {
         Field("n_trials_small", None, "int", check=_int_at_least(1), doc="trials in Figure 6"),
         Field("n_trials_large", None, "int", check=_int_at_least(1), doc="trials in Figure 7"),
     ),
+    # --- nonlinear-vehicle study (notebook 08, supercav.nonlinear) ---------------------
+    "nonlinear": (
+        Field("alpha_bound", "rad", check=_positive,
+              doc="domain of the nonlinear model: a trial with |alpha| beyond it has diverged"),
+        Field("sigma_alpha", "rad", check=_non_negative,
+              doc="standard deviation of the initial angle-of-attack error, drawn per trial"),
+        Field("sigma_q", "rad/s", check=_non_negative,
+              doc="standard deviation of the initial pitch-rate error, drawn per trial"),
+        Field("delta_c_max", "rad", check=_positive,
+              doc="cavitator deflection limit |delta_c| <= delta_c_max (plant saturation)"),
+        Field("delta_c_rate_max", "rad/s", check=_positive,
+              doc="cavitator rate limit |d delta_c / dt| <= delta_c_rate_max (plant saturation)"),
+    ),
 }
 SCENARIO_FIELDS = SCENARIO_SECTIONS
 
@@ -405,6 +418,7 @@ class ScenarioParams:
     fin_lqr: dict
     ilc: dict
     uncertainty: dict
+    nonlinear: dict
     path: str = ""
 
     def vehicle_path(self, root: str | Path) -> Path:
