@@ -202,16 +202,19 @@ def test_constrained_norm_optimal(setup):
     plain.reset(H)
     assert np.allclose(wide.update(np.zeros(H.N), e)[0], plain.update(np.zeros(H.N), e)[0],
                        atol=1e-9)
-    box = ConstrainedNormOptimalILC(1e-4, lower=-0.01, upper=0.01)
+    u_free = plain.update(np.zeros(H.N), e)[0]
+    b = 0.5 * np.max(np.abs(u_free))  # a box that binds
+    box = ConstrainedNormOptimalILC(1e-4, lower=-b, upper=b)
     box.reset(H)
     u1, info = box.update(np.zeros(H.N), e)
-    assert np.all(np.abs(u1) <= 0.01 + 1e-12) and info["box_active_fraction"] > 0
-    # KKT: the gradient of the objective points out of the box where a bound is active
+    assert np.all(np.abs(u1) <= b * (1 + 1e-12)) and info["box_active_fraction"] > 0
+    # KKT: zero gradient off the bounds, pointing out of the box where a bound is active
     Hd = H.dense()
     g = Hd.T @ (Hd @ u1 - e) + 1e-4 * u1
-    free = np.abs(np.abs(u1) - 0.01) > 1e-9
+    tol = 1e-9 * b
+    free = np.abs(np.abs(u1) - b) > tol
     assert np.max(np.abs(g[free])) < 1e-6 * np.max(np.abs(g))
-    assert np.all(g[u1 >= 0.01 - 1e-9] <= 1e-9) and np.all(g[u1 <= -0.01 + 1e-9] >= -1e-9)
+    assert np.all(g[u1 >= b - tol] <= 1e-12) and np.all(g[u1 <= -b + tol] >= -1e-12)
 
 
 def test_q_filter_is_zero_phase_and_validated(setup):
