@@ -1036,6 +1036,8 @@ class TrialResult:
     experiments : ndarray of int, shape (n + 1,)
         Plant experiments used up to and including trial ``j``: one per trial plus the
         probe experiments of model-free methods (:attr:`ILCAlgorithm.n_probes`).
+    plant_info : dict or None
+        The plant's ``last_info`` entry of the last recorded trial (e.g. its trajectory).
     """
 
     table: pd.DataFrame
@@ -1044,6 +1046,7 @@ class TrialResult:
     method: str
     diverged_at: int | None = None
     experiments: np.ndarray | None = None
+    plant_info: dict | None = None
 
     @property
     def error_norms(self) -> np.ndarray:
@@ -1352,7 +1355,8 @@ class _Run:
         ordered = list(TABLE_COLUMNS) + [c for c in table.columns if c not in TABLE_COLUMNS]
         return TrialResult(table=table[ordered], u=np.vstack(self.us), e=np.vstack(self.es),
                            method=self.alg.name, diverged_at=self.diverged_at,
-                           experiments=np.asarray(self.experiments, dtype=int))
+                           experiments=np.asarray(self.experiments, dtype=int),
+                           plant_info=self.last_info or None)
 
 
 def _row(j: int, e: np.ndarray, u: np.ndarray, alpha: float, cost_actual: float,

@@ -42,6 +42,10 @@ __all__ = [
 #: RK4 steps per sample interval (dt = 0.01 s: q within 3e-9 rad/s of solve_ivp at rtol 1e-10).
 DEFAULT_SUBSTEPS = 4
 
+#: Batches of at least this many runs use the numpy loop (one pass for all runs); smaller ones
+#: loop over runs on Python floats (numpy's per-call overhead dominates for few runs).
+VECTORISE_FROM = 8
+
 
 @dataclass(frozen=True)
 class InputLimits:
@@ -195,9 +199,12 @@ def simulate_loop(setup: VehicleILC, U, x0=None, *, substeps: int = DEFAULT_SUBS
     reasons: list = [None] * B
     bound = float(alpha_bound)
     h2, h6 = 0.5 * h, h / 6.0
-    if B == 1 and not force_vectorised:  # one run: Python floats beat numpy's per-call cost
-        _loop_one(c, K, Nr, r, tp, requested[0], lim, dt, h, substeps, bound, X[0],
-                  applied[0], delta_f[0], exit_sample, reasons)
+    if B < VECTORISE_FROM and not force_vectorised:  # few runs: Python floats beat numpy's per-call cost
+        for b in range(B):
+            one_exit, one_reason = np.full(1, -1), [None]
+            _loop_one(c, K, Nr, r, tp, requested[b], lim, dt, h, substeps, bound, X[b],
+                      applied[b], delta_f[b], one_exit, one_reason)
+            exit_sample[b], reasons[b] = one_exit[0], one_reason[0]
     else:
         with np.errstate(over="ignore", invalid="ignore"):
             for k in range(M):
@@ -348,13 +355,17 @@ class NonlinearLoopPlant:
         The linear scenario of the variant (command, dt, K, N_r, l, N, nominal lifted model).
     noise_sigma : float or sequence of float
         Standard deviation of the noise on the measured q, rad/s (one per member or shared).
-    x0_sigma : tuple (sigma_alpha rad, sigma_q rad/s)
-        Standard deviations of the initial-state error about trim, drawn per experiment.
+    x0_sigma : array_like, shape (2,) or (B, 2)
+        Standard deviations (sigma_alpha rad, sigma_q rad/s) of the initial-state error about
+        trim, drawn per experiment; one pair, or one per member.
     limits : InputLimits, optional
     alpha_bound : float
         |alpha| bound of the model's domain (rad); beyond it the trial has diverged.
     seed : int
         Base seed of the members' generators.
+    keys : sequence of sequence of int, optional
+        Seed key of each member's generator instead of ``[seed, member]`` (so that a run's
+        draws do not depend on the batch it is part of).
     substeps : int
         RK4 steps per sample.
     record : bool
@@ -375,7 +386,7 @@ class NonlinearLoopPlant:
 
     def __init__(self, setup: VehicleILC, *, noise_sigma=0.0, x0_sigma=(0.0, 0.0),
                  limits: InputLimits | None = None, alpha_bound: float = np.inf, seed: int = 0,
-                 substeps: int = DEFAULT_SUBSTEPS, record: bool = True):
+                 substeps: int = DEFAULT_SUBSTEPS, record: bool = True, keys=None):
         self.setup = setup
         self.N = setup.problem.N
         self.l = setup.problem.l
@@ -384,11 +395,14 @@ class NonlinearLoopPlant:
         if sig.ndim != 1 or not np.all(np.isfinite(sig)) or np.any(sig < 0):
             raise ValueError(f"noise_sigma must be finite and >= 0, got {noise_sigma!r}")
         self.noise_sigma = sig
-        xs = np.asarray(x0_sigma, dtype=float)
-        if xs.shape != (2,) or not np.all(np.isfinite(xs)) or np.any(xs < 0):
-            raise ValueError(f"x0_sigma must be two finite numbers >= 0 (sigma_alpha, sigma_q), "
-                             f"got {x0_sigma!r}")
+        xs = np.atleast_2d(np.asarray(x0_sigma, dtype=float))
+        if xs.ndim != 2 or xs.shape[1] != 2 or not np.all(np.isfinite(xs)) or np.any(xs < 0):
+            raise ValueError(f"x0_sigma must be pairs of finite numbers >= 0 (sigma_alpha, "
+                             f"sigma_q), one pair or one per member, got {x0_sigma!r}")
         self.x0_sigma = xs
+        if keys is not None:
+            keys = [tuple(int(k) for k in np.atleast_1d(key)) for key in keys]
+        self.keys = keys
         if not (isinstance(alpha_bound, (int, float)) and alpha_bound > 0):
             raise ValueError(f"alpha_bound must be a number > 0, got {alpha_bound!r}")
         self.alpha_bound = float(alpha_bound)
@@ -403,8 +417,14 @@ class NonlinearLoopPlant:
 
     def _rng(self, member: int) -> np.random.Generator:
         if member not in self._rngs:
-            self._rngs[member] = np.random.default_rng([self.seed, member])
+            key = [self.seed, member] if self.keys is None else list(self.keys[member])
+            self._rngs[member] = np.random.default_rng(key)
         return self._rngs[member]
+
+    def _x0_sigma(self, member: int) -> np.ndarray:
+        if self.x0_sigma.shape[0] == 1:
+            return self.x0_sigma[0]
+        return self.x0_sigma[member]
 
     def _sigma(self, member: int) -> float:
         if self.noise_sigma.size == 1:
@@ -434,8 +454,9 @@ class NonlinearLoopPlant:
         noise_draws = []
         for i, m in enumerate(members):  # draws in a fixed order: x0 first, then the noise
             rng = self._rng(m)
-            if np.any(self.x0_sigma > 0):
-                x0[i] += self.x0_sigma * rng.standard_normal(2)
+            xs = self._x0_sigma(m)
+            if np.any(xs > 0):
+                x0[i] += xs * rng.standard_normal(2)
             sigma = self._sigma(m)
             noise_draws.append(sigma * rng.standard_normal(self.N) if sigma > 0 else None)
         sim = simulate_loop(self.setup, U, x0, substeps=self.substeps, limits=self.limits,
