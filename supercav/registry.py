@@ -7,6 +7,7 @@ which ``--quick`` overrides, and which files each notebook must write).
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 from .nbparams import ParamSpec, in_range, one_of, path_exists, positive, register_spec
@@ -42,6 +43,24 @@ def _size_list(v):
 
 
 IMPLEMENTATION_CHOICES = one_of("auto", "literal")
+
+
+def _noise_sigmas(v):
+    if not v or not all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+                        and x >= 0 for x in v):
+        return "expected a non-empty list of finite noise levels >= 0 (rad/s)"
+    return None
+
+
+def _cutoff_below_nyquist(v):
+    """0 < cutoff < Nyquist of the default scenario's dt (notebook 08 re-checks its own dt)."""
+    from .params import load_scenario
+
+    dt = load_scenario(Path(__file__).resolve().parents[1] / "data/scenarios/default.toml").sampling["dt"]
+    nyq = 0.5 / dt
+    if not (math.isfinite(v) and 0 < v < nyq):
+        return f"expected a cutoff in (0, {nyq:g}) Hz, below the Nyquist frequency 1/(2 dt)"
+    return None
 
 
 def _nonempty_positive_list(v):
@@ -112,6 +131,22 @@ SPECS: dict[str, list[ParamSpec]] = {
         ParamSpec("dt_horizon", float, 3.0, in_range(0.1, 60.0), "horizon of the dt study (s)"),
         ParamSpec("dt_n_trials", int, 200, _positive_int, "ILC trials of the dt study"),
     ],
+    "08_nonlinear": [
+        ParamSpec("scenario_file", str, "data/scenarios/default.toml", path_exists,
+                  "scenario TOML (its [nonlinear] section: domain, IC error, cavitator limits)"),
+        ParamSpec("variants", list, ["paper", "consistent"], _variant_list, "model variants to run"),
+        ParamSpec("n_trials", int, 100, _positive_int, "ILC trials of the nominal and limits runs"),
+        ParamSpec("n_trials_conditions", int, 60, _positive_int, "ILC trials of the noise and IC runs"),
+        ParamSpec("large_amplitude", float, 0.075, in_range(1e-6, 1.0),
+                  "the larger command amplitude (rad/s)"),
+        ParamSpec("noise_sigmas", list, [0.0001, 0.001, 0.01], _noise_sigmas,
+                  "noise levels on the measured q (rad/s)"),
+        ParamSpec("q_cutoff_hz", float, 5.0, _cutoff_below_nyquist, "Q-filter cutoff (Hz)"),
+        ParamSpec("seeds", list, [1, 2, 3], _nonneg_int_list, "seeds of the noise and IC draws"),
+        ParamSpec("relinearize_every", int, 5, _positive_int,
+                  "trials between LTV re-linearisations (model b)"),
+        ParamSpec("norm_optimal_r", float, 0.0001, positive, "norm-optimal input-change weight r"),
+    ],
     "07_claims": [],
 }
 
@@ -175,6 +210,18 @@ NOTEBOOKS = [
         expected_outputs=("tables/scaling_cost.csv", "tables/scaling_dt_convergence.csv",
                           "figures/06_cost_vs_N.png", "figures/06_convergence_vs_dt.png"),
         description="Cost against N of the literal and fast ILC paths; convergence against dt"),
+    NotebookSpec(
+        name="08_nonlinear", path=Path("notebooks/08_nonlinear.ipynb"), spec_name="08_nonlinear",
+        quick_parameters={"n_trials": 15, "n_trials_conditions": 10, "seeds": [1],
+                          "noise_sigmas": [0.001, 0.01]},
+        expected_outputs=("tables/nonlinear_trials.csv", "tables/nonlinear_summary.csv",
+                          "tables/nonlinear_validity.csv", "tables/nonlinear_noise_floor.csv",
+                          "tables/nonlinear_initial_condition.csv", "tables/nonlinear_input_limits.csv",
+                          "data/nonlinear_paper.npz", "data/nonlinear_consistent.npz",
+                          "figures/08_nominal_consistent.png", "figures/08_noise_floor_consistent.png",
+                          "figures/08_initial_condition_consistent.png",
+                          "figures/08_input_limits_consistent.png"),
+        description="Beyond the paper: the ILC on the nonlinear vehicle, noise, IC error, limits, yaw"),
     NotebookSpec(
         name="07_claims", path=Path("notebooks/07_claims.ipynb"), spec_name="07_claims",
         quick_parameters={},

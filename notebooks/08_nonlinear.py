@@ -1,0 +1,228 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.8
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 08 · The ILC on the nonlinear vehicle (beyond the paper)
+#
+# Every other notebook runs the trials on the lifted linear model. Here the true plant is the
+# **nonlinear** model of Section 2 (`supercav.model.state_derivative`) in a sampled-data loop
+# (`supercav/nonlinear.py`): inputs held over each sample interval (ZOH) and integrated by a
+# fixed-step RK4 (checked against `solve_ivp` at rtol 1e-10 in `tests/test_nonlinear.py`); the
+# fin LQR acts on the sampled deviation from trim, δ_f(k) = δ_f,trim − K (x(k) − x_trim) + N_r r(k);
+# the cavitator gets δ_c,trim + u_j(k). K, N_r and the command are each variant's linear scenario.
+#
+# The update uses (a) the lifted LTI model at trim (`lti`), (b) an LTV lifted model re-linearised
+# along the previous trial every `relinearize_every` trials (`ltv`), or (c) no model: a
+# gradient ILC that measures Hᵀe with one extra, time-reversed experiment per trial (`none`;
+# its probes, and the experiments that estimate its step, are counted on every x-axis).
+# Conditions, each seeded: nominal at two amplitudes, measurement noise with and without a
+# zero-phase Q-filter, initial-condition error, and cavitator limits (the Conclusion's list).
+#
+# The `paper` variant's eqs. (27)–(28) are not the Jacobian of this plant; its runs here are a
+# model-mismatch study — and its fin LQR, designed on the printed model, does not stabilise
+# the nonlinear vehicle at all (trial 0 leaves the domain, see below).
+
+# %% tags=["parameters"]
+scenario_file = "data/scenarios/default.toml"
+variants = ["paper", "consistent"]
+n_trials = 100
+n_trials_conditions = 60
+large_amplitude = 0.075
+noise_sigmas = [0.0001, 0.001, 0.01]
+q_cutoff_hz = 5.0
+seeds = [1, 2, 3]
+relinearize_every = 5
+norm_optimal_r = 0.0001
+out_dir = "reports"
+
+# %%
+import os
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # small dense products; threads only contend on 2 cores
+from supercav.nbparams import validate_parameters
+params = validate_parameters(globals(), "08_nonlinear")
+
+# %%
+import time
+import numpy as np
+import pandas as pd
+from supercav.figures import apply_deterministic_style, save_figure
+from supercav.nbparams import repo_root
+from supercav.nonlinear import InputLimits, yaw_lifted_plant
+from supercav.nonlinear_study import (RunSpec, check_study_parameters, floor_summary, long_rows,
+                                      nominal_npz_arrays, run_specs, setups_at, validity_row)
+from supercav.params import load_scenario, load_vehicle
+from supercav import plots_nonlinear as plots
+from supercav.report import output_dirs, write_npz, write_table
+
+wall0, cpu0 = time.perf_counter(), time.process_time()
+apply_deterministic_style()
+ROOT = repo_root()
+scenario = load_scenario(ROOT / params.scenario_file)
+vehicle = load_vehicle(scenario.vehicle_path(ROOT))
+NL = scenario.nonlinear
+check_study_parameters(noise_sigmas=params.noise_sigmas, q_cutoff_hz=params.q_cutoff_hz,
+                       dt=scenario.sampling["dt"], relinearize_every=params.relinearize_every, limits=NL)
+OUT = output_dirs(ROOT / params.out_dir)
+A0 = scenario.command["amplitude"]
+amplitudes = [A0, params.large_amplitude]
+setups = {a: setups_at(vehicle, scenario, params.variants, a) for a in amplitudes}
+N = setups[A0][params.variants[0]].problem.N
+common = dict(r_weight=params.norm_optimal_r, q_cutoff_hz=params.q_cutoff_hz,
+              relinearize_every=params.relinearize_every, alpha_bound=NL["alpha_bound"])
+MODELS_OF = [("proposed", "lti"), ("proposed", "ltv"), ("norm-optimal", "lti"),
+             ("norm-optimal", "ltv"), ("model-free gradient", "none")]
+
+# %% [markdown]
+# ## Nominal: two command amplitudes, three models
+# The default amplitude is the scenario's; the larger one (`large_amplitude`) is chosen so that
+# the learnt manoeuvre stays inside the scenario's small-angle bound (`[validity]`) while the
+# nonlinearity is no longer negligible; the table below gives the peaks, the change of the
+# cavitator normal-force slope 3 k₂ α_c² / |k₃ − k₁|, and the gap between the nonlinear error
+# and the lifted prediction for the same input. The proposed method's gain penalty w is
+# scaled with the amplitude squared (POILC's gain is invariant under e → c e, w → c² w).
+
+# %%
+runs_nominal = []
+for key, a in enumerate(amplitudes):
+    specs = [RunSpec(v, m, mod, "nominal", a, params.seeds[0]) for v in params.variants for m, mod in MODELS_OF]
+    runs_nominal += run_specs(specs, setups[a], scenario.ilc, params.n_trials, w_scale=(a / A0) ** 2,
+                              key_base=key, **common)
+validity = pd.DataFrame([validity_row(setups[s.level][s.variant], r, scenario.validity["small_angle_bound"])
+                         for s, r, _ in runs_nominal
+                         if s.method == "proposed" and s.model == "lti" and r.diverged_at is None])
+write_table(validity, OUT["root"], "nonlinear_validity",
+            title="Nonlinear vehicle: how far the learnt manoeuvre goes into the nonlinearity")
+for v in params.variants:
+    save_figure(plots.nominal_figure(runs_nominal, amplitudes, v), OUT["figures"] / f"08_nominal_{v}.png")
+validity
+
+# %%
+for s, r, _ in runs_nominal:
+    if r.diverged_at is not None and s.method == "proposed" and s.model == "lti":
+        print(f"{s.variant} at {s.level:g} rad/s: trial {r.diverged_at} left the domain")
+
+# %% [markdown]
+# ## Measurement noise on q, with and without a zero-phase Q-filter
+# Gaussian noise, a fresh draw every experiment, at each `noise_sigmas` level and seed. The
+# Q-filter is a Butterworth low-pass applied forward and backward (`scipy.signal.sosfiltfilt`)
+# to the updated input, cutoff `q_cutoff_hz`. The floor (mean ||e_j|| over the last 10 trials,
+# measured error) is compared with σ√N, the measured error of perfect tracking.
+
+# %%
+noise_specs = [RunSpec(v, m, mod, cond, s, seed, noise_sigma=s, q_filter=(cond == "noise_qfilter"))
+               for v in params.variants for cond in ("noise", "noise_qfilter") for s in params.noise_sigmas
+               for seed in params.seeds
+               for m, mod in (("proposed", "lti"), ("norm-optimal", "lti"), ("model-free gradient", "none"))]
+ic_specs = [RunSpec(v, m, mod, "initial_condition", 1.0, seed, x0_sigma=(NL["sigma_alpha"], NL["sigma_q"]))
+            for v in params.variants for seed in params.seeds
+            for m, mod in (("proposed", "lti"), ("norm-optimal", "lti"), ("model-free gradient", "none"))]
+runs_cond = run_specs(noise_specs + ic_specs, setups[A0], scenario.ilc, params.n_trials_conditions,
+                      key_base=10, **common)
+summary_cond = floor_summary(runs_cond, N)
+cols = ["variant", "method", "condition", "level", "floor", "noise_floor", "trial_reaching_floor", "experiments"]
+noise_table = (summary_cond[summary_cond["condition"].isin(["noise", "noise_qfilter"])]
+               .groupby(["variant", "method", "condition", "level"], as_index=False)
+               .agg(floor=("floor", "mean"), floor_max=("floor", "max"), noise_floor=("noise_floor", "first"),
+                    trial_reaching_floor=("trial_reaching_floor", "max"), diverged=("diverged_at", "max"),
+                    experiments=("experiments", "max")))
+write_table(noise_table, OUT["root"], "nonlinear_noise_floor",
+            title="Error floor under measurement noise (mean and max over seeds), with sigma sqrt(N)")
+for v in params.variants:
+    save_figure(plots.noise_floor_figure(summary_cond, v, N), OUT["figures"] / f"08_noise_floor_{v}.png")
+noise_table
+
+# %% [markdown]
+# ## Initial-condition error
+# x₀ = x_trim + (σ_α n₁, σ_q n₂) drawn every trial (σ from the scenario's `[nonlinear]`). The
+# ILC cannot learn a random initial state; the question is the floor and whether the error
+# stays bounded.
+
+# %%
+ic_table = summary_cond[summary_cond["condition"] == "initial_condition"][
+    ["variant", "method", "seed", "e_0", "floor", "e_final", "trial_reaching_floor", "diverged_at", "experiments"]]
+write_table(ic_table, OUT["root"], "nonlinear_initial_condition",
+            title=f"Initial-condition error (sigma_alpha = {NL['sigma_alpha']:g} rad, sigma_q = {NL['sigma_q']:g} rad/s)")
+for v in params.variants:
+    save_figure(plots.initial_condition_figure(runs_cond, v), OUT["figures"] / f"08_initial_condition_{v}.png")
+ic_table
+
+# %% [markdown]
+# ## Cavitator limits
+# Deflection and rate limits from the scenario's `[nonlinear]` section, applied in the plant as
+# saturation (rate first, then magnitude), at the larger amplitude, where the unconstrained
+# learnt input exceeds them. The constrained norm-optimal ILC solves the bounded least-squares
+# update with `scipy.optimize.lsq_linear` (box on δ_c; the rate limit is not in the box and
+# still saturates in the plant); the unconstrained methods run on the saturating plant.
+
+# %%
+limits = InputLimits(delta_c_max=NL["delta_c_max"], rate_max=NL["delta_c_rate_max"])
+lim_specs = [RunSpec(v, m, "lti", "input_limits", NL["delta_c_max"], params.seeds[0])
+             for v in params.variants for m in ("proposed", "norm-optimal", "constrained norm-optimal")]
+runs_lim = run_specs(lim_specs, setups[params.large_amplitude], scenario.ilc, params.n_trials,
+                     w_scale=(params.large_amplitude / A0) ** 2, limits=limits, key_base=20, **common)
+summary_lim = floor_summary(runs_lim, N)
+write_table(summary_lim[["variant", "method", "e_0", "e_final", "u_peak_rad", "saturated_fraction",
+                         "diverged_at", "experiments"]],
+            OUT["root"], "nonlinear_input_limits",
+            title=f"Cavitator limits |delta_c| <= {limits.delta_c_max:g} rad, rate <= {limits.rate_max:g} rad/s")
+for v in params.variants:
+    save_figure(plots.limits_figure(runs_lim, setups[params.large_amplitude][v], limits, v),
+                OUT["figures"] / f"08_input_limits_{v}.png")
+summary_lim
+
+# %% [markdown]
+# ## Yaw channel
+# With gravity neglected and an axisymmetric body, a roll of 90° about the body x axis maps the
+# yaw plane onto the pitch plane: a motion (v, r) is the pitch motion (w, q) = (v, −r), so
+# β = α, r = −q, and a deflection about z is minus one about y. The yaw model is therefore
+# f_yaw(x, u) = S f_pitch(S x, −u) with S = diag(1, −1). On the ILC channel both the input
+# (cavitator yaw deflection) and the output (yaw rate) change sign, so the yaw lifted H equals
+# the pitch one, and the rudder LQR gain is −K S: everything learnt in the pitch channel carries
+# over with the sign map, and no separate study is needed. The check below builds the yaw H
+# independently (complex-step Jacobian of the mapped model, its own `dlqr`); the test
+# `tests/test_nonlinear.py::test_yaw_lifted_plant_is_pitch_up_to_sign_map` asserts it.
+
+# %%
+if "consistent" in params.variants:
+    s0 = setups[A0]["consistent"]
+    H_yaw, K_yaw = yaw_lifted_plant(s0)
+    print("max |H_yaw - H_pitch| =", float(np.max(np.abs(H_yaw.dense() - s0.H.dense()))),
+          "of max |H| =", float(np.max(np.abs(s0.H.dense()))), "; K_yaw =", K_yaw, "K_pitch =", s0.fin.K)
+
+# %% [markdown]
+# ## Tables and data
+# `nonlinear_trials.csv`: one row per (variant, method, model, condition, level, seed, trial).
+# `data/nonlinear_<variant>.npz`: the last trial of the nominal run of the proposed method
+# (model `lti`, default amplitude); ||r − q|| over the learnable samples equals that trial's
+# `error_norm` (checked here and in the tests).
+
+# %%
+all_runs = runs_nominal + runs_cond + runs_lim
+trials = long_rows(all_runs)
+write_table(trials, OUT["root"], "nonlinear_trials", markdown=False)
+summary = floor_summary(all_runs, N)
+write_table(summary, OUT["root"], "nonlinear_summary", markdown=False)
+for s, r, _ in runs_nominal:
+    if s.method == "proposed" and s.model == "lti" and s.level == A0:
+        setup = setups[A0][s.variant]
+        arrays = nominal_npz_arrays(setup, r, scenario.meta["vehicle_file"])
+        write_npz(OUT["data"] / f"nonlinear_{s.variant}.npz", **arrays)
+        l = int(arrays["l"])
+        e = arrays["r_full"][l:l + N] - arrays["q"][l:l + N]
+        row = trials[(trials.variant == s.variant) & (trials.method == "proposed") & (trials.model == "lti")
+                     & (trials.condition == "nominal") & (trials.level == A0)].iloc[-1]
+        assert np.isclose(np.linalg.norm(e[np.isfinite(e)]), row["error_norm"], rtol=1e-12), s.variant
+print(f"notebook 08: {len(all_runs)} runs, {len(trials)} table rows; "
+      f"wall {time.perf_counter() - wall0:.1f} s, CPU {time.process_time() - cpu0:.1f} s")
