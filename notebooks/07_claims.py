@@ -16,7 +16,8 @@
 # %% [markdown]
 # # 07 · Claims of the paper, checked against this run
 #
-# Each claim is evaluated from the tables that notebooks 01–05 wrote into `out_dir/tables`
+# Each claim is evaluated from the tables that notebooks 01–05 (and 08, for the rows B1, B2, ...
+# that go beyond the paper) wrote into `out_dir/tables`
 # (`supercav/claims.py` holds the criteria). A missing table gives "not evaluated", never a
 # silent pass. Verdicts are given for both model variants: `paper` (eqs. (27)–(28) as
 # printed) and `consistent` (Jacobian of the printed nonlinear model).
@@ -31,11 +32,14 @@ params = validate_parameters(globals(), "07_claims")
 # %%
 import pandas as pd
 from supercav.claims import claims_markdown, evaluate_claims, paper_errata_table
+from supercav.claims_beyond import evaluate_beyond_claims
 from supercav.nbparams import repo_root
 from supercav.report import output_dirs, write_table
 
 OUT = output_dirs(repo_root() / params.out_dir)
 claims = evaluate_claims(OUT["tables"])
+# rows B1, B2, ... beyond the paper (the nonlinear vehicle, notebook 08; supercav/claims_beyond.py)
+claims = pd.concat([claims, evaluate_beyond_claims(OUT["tables"])], ignore_index=True)
 write_table(claims, OUT["root"], "claims", markdown=False)
 (OUT["summary_sections"] / "07_claims.md").write_text(claims_markdown(claims), encoding="utf-8")
 pd.set_option("display.max_colwidth", 120)
