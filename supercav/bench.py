@@ -31,6 +31,10 @@ variant "paper", over the scenario's 3 s horizon with ``dt = 3 s / N``; at a fix
 * ``adaptive_poilc``: P0 = 0, Qd = -I: literal GI step (reference) vs the SVD (diagonal X)
   and the polynomial Toeplitz paths of :mod:`supercav.fast`.
 * ``adaptive_poilc_p0_identity``: P0 = I: literal vs the general-X SVD path.
+* ``nonlinear_trials``, ``nonlinear_batch``: the nonlinear sampled-data loop of
+  :mod:`supercav.nonlinear` as the true plant (``trials`` trials at N = 300, against the same
+  run on the lifted plant), and one experiment for 1 run against 50 runs batched
+  (:func:`bench_nonlinear`).
 * ``literal_overhead``: the literal run (whole, and its trial loop alone) vs its BLAS work
   alone: the step's two N x N products ``H^T R`` and ``H P``, timed right after every
   ``BLAS_EVERY``-th literal trial inside the same run (so drift in the machine's load hits
@@ -66,7 +70,7 @@ import pandas as pd
 __all__ = [
     "COLUMNS", "DEFAULT_SIZES", "QUICK_SIZES", "LARGE_N", "vehicle_setup", "bench_markov",
     "bench_response", "bench_classical", "bench_adaptive", "bench_adaptive_p0_identity",
-    "cost_sweep", "fit_exponents", "dt_convergence", "run_benchmarks", "build_parser", "main",
+    "bench_nonlinear", "cost_sweep", "fit_exponents", "dt_convergence", "run_benchmarks", "build_parser", "main",
 ]
 
 COLUMNS = ["case", "N", "implementation", "reference", "seconds_median", "ratio_vs_reference",
@@ -664,6 +668,66 @@ def _literal_fit(rows: list[dict], n_trials: int) -> tuple[float, float] | None:
     return float(a), float(b)
 
 
+
+# ---------------------------------------------------------------------------
+# the nonlinear trial plant (issue 12)
+# ---------------------------------------------------------------------------
+def bench_nonlinear(n_trials: int = 200, repeats: int = 3, batch: int = 50, log: Callable = print) -> list[dict]:
+    """The nonlinear sampled-data loop as the true plant (consistent variant, default scenario).
+
+    ``nonlinear_trials``: ``n_trials`` trials of the proposed method on the lifted plant
+    (reference) and on the nonlinear loop (target: 200 trials at N = 300 in <= 10 s); the
+    note gives the CPU (user + sys) seconds of the nonlinear run. ``nonlinear_batch``: one
+    experiment (one trial's simulation) for one run on the float loop (reference), one run on
+    the numpy batch loop, ``batch`` runs batched, and ``batch`` runs one after another on the
+    float loop (target: ``batch`` batched runs <= 5 x one run).
+    """
+    from .experiments import adaptive_from_scenario
+    from .ilc import run_trials
+    from .nonlinear import NonlinearLoopPlant, simulate_loop
+    from .scenario import build_vehicle_ilc
+
+    vehicle, scenario = _scenario()
+    setup = build_vehicle_ilc(vehicle, "consistent", scenario)
+    N = setup.problem.N
+    plant = NonlinearLoopPlant(setup, record=False)
+    makers = {"lifted LTI plant": lambda: run_trials(adaptive_from_scenario(setup, scenario.ilc),
+                                                     setup.problem, n_trials),
+              "nonlinear loop": lambda: run_trials(adaptive_from_scenario(setup, scenario.ilc),
+                                                   plant, n_trials)}
+    samples = {k: [] for k in makers}
+    cpu = []
+    out = {}
+    for _ in range(repeats):
+        for name, fn in makers.items():
+            c0 = time.process_time()
+            t, out[name] = _clock(fn)
+            samples[name].append(t)
+            if name == "nonlinear loop":
+                cpu.append(time.process_time() - c0)
+    med = {k: statistics.median(v) for k, v in samples.items()}
+    diffs = {"nonlinear loop": _rel_norms(out["nonlinear loop"].error_norms,
+                                          out["lifted LTI plant"].error_norms)}
+    notes = {"nonlinear loop": f"cpu_s={statistics.median(cpu):.3g}; max_rel_diff: gap to the lifted "
+                               "(linear) run, not an error"}
+    rows = _rows("nonlinear_trials", N, med, {}, diffs, {}, "lifted LTI plant", repeats, n_trials, notes)
+    log(f"[bench] nonlinear loop: {n_trials} trials in {med['nonlinear loop']:.2f} s")
+
+    u = np.tile(out["nonlinear loop"].u[-1], (batch, 1))
+    impls = {
+        "1 run, float loop": lambda: simulate_loop(setup, u[:1]),
+        "1 run, numpy loop": lambda: simulate_loop(setup, u[:1], force_vectorised=True),
+        f"{batch} runs, numpy batch": lambda: simulate_loop(setup, u),
+        f"{batch} runs, float loop one by one": lambda: [simulate_loop(setup, u[i:i + 1]) for i in range(batch)],
+    }
+    med, outs, reps = _measure(impls, repeats)
+    ref_q = outs["1 run, float loop"]["x"][0, :, 1]
+    diffs = {f"{batch} runs, numpy batch": _rel_vec(outs[f"{batch} runs, numpy batch"]["x"][-1, :, 1], ref_q),
+             "1 run, numpy loop": _rel_vec(outs["1 run, numpy loop"]["x"][0, :, 1], ref_q)}
+    rows += _rows("nonlinear_batch", N, med, {}, diffs, {}, "1 run, float loop", reps, 1)
+    return rows
+
+
 def run_benchmarks(sizes: Sequence[int], n_trials: int, repeats: int, large: bool = False,
                    memory: bool = True, literal_max_n: int = 2000, literal_p0i_max_n: int = 1000,
                    probe_trials: int = 3, budget: float | None = 150.0, large_n: int = LARGE_N,
@@ -691,6 +755,8 @@ def run_benchmarks(sizes: Sequence[int], n_trials: int, repeats: int, large: boo
                                            probe_trials=probe_trials, budget=budget,
                                            literal_memory=lit_mem)
         log(f"[bench] N={N}: done in {time.perf_counter() - t0:.1f} s")
+    log("[bench] nonlinear trial plant")
+    rows += bench_nonlinear(n_trials, repeats, log=log)
     if large:
         rows += bench_large(n_trials, memory, ilc, literal_fit=_literal_fit(rows, n_trials), N=large_n, log=log)
     df = pd.DataFrame(rows)

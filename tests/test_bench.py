@@ -22,14 +22,28 @@ def test_quick_writes_all_columns_and_finite_ratios(quick_table):
         assert col in df.columns
     assert list(df.columns) == bench.COLUMNS
     assert set(df["case"]) == {"markov", "response", "classical_poilc", "adaptive_poilc",
-                               "adaptive_poilc_p0_identity", "literal_overhead"}
-    assert set(df["N"]) == set(bench.QUICK_SIZES)
+                               "adaptive_poilc_p0_identity", "literal_overhead",
+                               "nonlinear_trials", "nonlinear_batch"}
+    nonlinear = df["case"].str.startswith("nonlinear")
+    assert set(df.loc[~nonlinear, "N"]) == set(bench.QUICK_SIZES)
     assert np.all(np.isfinite(df["ratio_vs_reference"])) and np.all(df["seconds_median"] > 0)
     refs = df[df["implementation"] == df["reference"]]
     np.testing.assert_allclose(refs["ratio_vs_reference"], 1.0)
-    timed_runs = df[df["case"] != "literal_overhead"]
+    timed_runs = df[(df["case"] != "literal_overhead") & ~nonlinear]
     assert np.all(np.isfinite(timed_runs["max_rel_diff"]))
     assert np.all(timed_runs["peak_memory_mib"] > 0)
+
+
+def test_quick_nonlinear_rows(quick_table):
+    """The batched nonlinear loop gives the single run's trajectory; every ratio is measured."""
+    _, df = quick_table
+    batch = df[df["case"] == "nonlinear_batch"].set_index("implementation")
+    assert {"1 run, float loop", "1 run, numpy loop", "50 runs, numpy batch",
+            "50 runs, float loop one by one"} == set(batch.index)
+    assert batch.loc["50 runs, numpy batch", "max_rel_diff"] <= 1e-12
+    assert batch.loc["1 run, numpy loop", "max_rel_diff"] <= 1e-12
+    trials = df[df["case"] == "nonlinear_trials"].set_index("implementation")
+    assert "cpu_s=" in trials.loc["nonlinear loop", "note"]
 
 
 def test_quick_fast_paths_agree(quick_table):
@@ -48,7 +62,9 @@ def test_cli_dispatches_to_bench(tmp_path):
     assert main(["bench", "--quick", "--sizes", "20", "--trials", "3", "--no-memory",
                  "--out", str(tmp_path)]) == 0
     df = pd.read_csv(tmp_path / "tables" / "benchmarks.csv")
-    assert set(df["N"]) == {20} and df["peak_memory_mib"].isna().all()
+    linear = ~df["case"].str.startswith("nonlinear")
+    assert set(df.loc[linear, "N"]) == {20} and df["peak_memory_mib"].isna().all()
+    assert set(df.loc[~linear, "N"]) == {300}  # the nonlinear loop runs the scenario's N
 
 
 def test_bad_arguments_exit_2(tmp_path):
