@@ -52,6 +52,26 @@ def _noise_sigmas(v):
     return None
 
 
+def _nl_int_at_least(n):
+    def check(v):
+        return None if v >= n else f"expected an integer >= {n}"
+    return check
+
+
+def _nl_positive(v):
+    return None if math.isfinite(v) and v > 0 else "expected a finite number > 0"
+
+
+def _nl_amplitude(v):
+    return None if math.isfinite(v) and 0 < v <= 1.0 else "expected an amplitude in (0, 1] rad/s"
+
+
+def _nl_seeds(v):
+    if not v or not all(isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in v):
+        return "expected a non-empty list of integers >= 0"
+    return None
+
+
 def _cutoff_below_nyquist(v):
     """0 < cutoff < Nyquist of the default scenario's dt (notebook 08 re-checks its own dt)."""
     from .params import load_scenario
@@ -135,17 +155,16 @@ SPECS: dict[str, list[ParamSpec]] = {
         ParamSpec("scenario_file", str, "data/scenarios/default.toml", path_exists,
                   "scenario TOML (its [nonlinear] section: domain, IC error, cavitator limits)"),
         ParamSpec("variants", list, ["paper", "consistent"], _variant_list, "model variants to run"),
-        ParamSpec("n_trials", int, 100, _positive_int, "ILC trials of the nominal and limits runs"),
-        ParamSpec("n_trials_conditions", int, 60, _positive_int, "ILC trials of the noise and IC runs"),
-        ParamSpec("large_amplitude", float, 0.075, in_range(1e-6, 1.0),
-                  "the larger command amplitude (rad/s)"),
+        ParamSpec("n_trials", int, 100, _nl_int_at_least(1), "ILC trials of the nominal and limits runs"),
+        ParamSpec("n_trials_conditions", int, 60, _nl_int_at_least(1), "ILC trials of the noise and IC runs"),
+        ParamSpec("large_amplitude", float, 0.075, _nl_amplitude, "the larger command amplitude (rad/s)"),
         ParamSpec("noise_sigmas", list, [0.0001, 0.001, 0.01], _noise_sigmas,
                   "noise levels on the measured q (rad/s)"),
         ParamSpec("q_cutoff_hz", float, 5.0, _cutoff_below_nyquist, "Q-filter cutoff (Hz)"),
-        ParamSpec("seeds", list, [1, 2, 3], _nonneg_int_list, "seeds of the noise and IC draws"),
-        ParamSpec("relinearize_every", int, 5, _positive_int,
+        ParamSpec("seeds", list, [1, 2, 3], _nl_seeds, "seeds of the noise and IC draws"),
+        ParamSpec("relinearize_every", int, 5, _nl_int_at_least(1),
                   "trials between LTV re-linearisations (model b)"),
-        ParamSpec("norm_optimal_r", float, 0.0001, positive, "norm-optimal input-change weight r"),
+        ParamSpec("norm_optimal_r", float, 0.0001, _nl_positive, "norm-optimal input-change weight r"),
     ],
     "07_claims": [],
 }
