@@ -600,6 +600,19 @@ SCENARIO_SECTIONS: dict[str, tuple[Field, ...]] = {
               doc="largest |alpha|, |delta_f|, |delta_c| for which a trial counts as inside the "
                   "linearisation about the zero trim; trials beyond it are flagged"),
     ),
+    # --- nonlinear-vehicle study (notebook 08, supercav.nonlinear) ---------------------
+    "nonlinear": (
+        Field("alpha_bound", "rad", check=_positive,
+              doc="domain of the nonlinear model: a trial with |alpha| beyond it has diverged"),
+        Field("sigma_alpha", "rad", check=_non_negative,
+              doc="standard deviation of the initial angle-of-attack error, drawn per trial"),
+        Field("sigma_q", "rad/s", check=_non_negative,
+              doc="standard deviation of the initial pitch-rate error, drawn per trial"),
+        Field("delta_c_max", "rad", check=_positive,
+              doc="cavitator deflection limit |delta_c| <= delta_c_max (plant saturation)"),
+        Field("delta_c_rate_max", "rad/s", check=_positive,
+              doc="cavitator rate limit |d delta_c / dt| <= delta_c_rate_max (plant saturation)"),
+    ),
 }
 SCENARIO_FIELDS = SCENARIO_SECTIONS
 
@@ -615,6 +628,7 @@ class ScenarioParams:
     ilc: dict
     uncertainty: dict
     validity: dict = field(default_factory=dict)
+    nonlinear: dict = field(default_factory=dict)
     path: str = ""
 
     def vehicle_path(self, root: str | Path) -> Path:

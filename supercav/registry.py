@@ -7,6 +7,7 @@ which ``--quick`` overrides, and which files each notebook must write).
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 from .nbparams import ParamSpec, one_of, path_exists, register_spec
@@ -20,6 +21,18 @@ IMPLEMENTATION_CHOICES = one_of("auto", "literal")
 def _variant_list(v):
     if len(set(v)) != len(v) or any(x not in ("paper", "consistent") for x in v):
         return "expected a list of distinct variants from 'paper', 'consistent'"
+    return None
+
+
+def _cutoff_below_nyquist(v):
+    """0 < cutoff < Nyquist of the default scenario's dt (notebook 08 re-checks its own dt)."""
+    from .nbparams import repo_root
+    from .params import load_scenario
+
+    dt = load_scenario(repo_root() / "data/scenarios/default.toml").sampling["dt"]
+    nyq = 0.5 / dt
+    if not (math.isfinite(v) and 0 < v < nyq):
+        return f"expected a cutoff in (0, {nyq:g}) Hz, below the Nyquist frequency 1/(2 dt)"
     return None
 
 
@@ -111,6 +124,25 @@ SPECS: dict[str, list[ParamSpec]] = {
         ParamSpec("dt_horizon", float, 3.0, doc="horizon of the dt study (s)", low=0.1, high=20.0),
         ParamSpec("dt_n_trials", int, 200, doc="ILC trials of the dt study", low=1, high=MAX_TRIALS),
     ],
+    "08_nonlinear": [
+        ParamSpec("scenario_file", str, "data/scenarios/default.toml", path_exists,
+                  "scenario TOML (its [nonlinear] section: domain, IC error, cavitator limits)"),
+        ParamSpec("variants", list, ["paper", "consistent"], _variant_list, "model variants to run",
+                  items=str, min_len=1),
+        ParamSpec("n_trials", int, 100, doc="ILC trials of the nominal and limits runs", low=1, high=1000),
+        ParamSpec("n_trials_conditions", int, 60, doc="ILC trials of the noise and IC runs", low=1, high=1000),
+        ParamSpec("large_amplitude", float, 0.075, doc="the larger command amplitude (rad/s)",
+                  low=1e-6, high=1.0),
+        ParamSpec("noise_sigmas", list, [0.0001, 0.001, 0.01], doc="noise levels on the measured q (rad/s)",
+                  items=float, low=0.0, high=1.0, min_len=1, max_len=10),
+        ParamSpec("q_cutoff_hz", float, 5.0, _cutoff_below_nyquist, "Q-filter cutoff (Hz), below Nyquist"),
+        ParamSpec("seeds", list, [1, 2, 3], doc="seeds of the noise and IC draws", items=int, low=0,
+                  min_len=1, max_len=20),
+        ParamSpec("relinearize_every", int, 5, doc="trials between LTV re-linearisations (model b)",
+                  low=1, high=1000),
+        ParamSpec("norm_optimal_r", float, 0.0001, doc="norm-optimal input-change weight r",
+                  low=1e-12, high=1e6),
+    ],
     "07_claims": [],
 }
 
@@ -181,6 +213,18 @@ NOTEBOOKS = [
         timing_outputs=("tables/scaling_cost.csv", "figures/06_cost_vs_N.png"),
         description="Cost against N of the literal and fast ILC paths; convergence against dt",
         timeout_s=1500),
+    NotebookSpec(
+        name="08_nonlinear", path=Path("notebooks/08_nonlinear.ipynb"), spec_name="08_nonlinear",
+        quick_parameters={"n_trials": 15, "n_trials_conditions": 10, "seeds": [1],
+                          "noise_sigmas": [0.001, 0.01]},
+        expected_outputs=("tables/nonlinear_trials.csv", "tables/nonlinear_summary.csv",
+                          "tables/nonlinear_validity.csv", "tables/nonlinear_noise_floor.csv",
+                          "tables/nonlinear_initial_condition.csv", "tables/nonlinear_input_limits.csv",
+                          "data/nonlinear_paper.npz", "data/nonlinear_consistent.npz",
+                          "figures/08_nominal_consistent.png", "figures/08_noise_floor_consistent.png",
+                          "figures/08_initial_condition_consistent.png",
+                          "figures/08_input_limits_consistent.png"),
+        description="Beyond the paper: the ILC on the nonlinear vehicle, noise, IC error, limits, yaw"),
     NotebookSpec(
         name="07_claims", path=Path("notebooks/07_claims.ipynb"), spec_name="07_claims",
         quick_parameters={},
