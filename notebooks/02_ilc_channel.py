@@ -116,10 +116,7 @@ design = pd.DataFrame([s3.design_point(vehicle, scenario, r.variant, scenario.fi
                                        scenario.fin_lqr["r_fin"], r.dt_s, horizon=map_h, n_trials=params.n_trials,
                                        n_positive=r.n_positive)  # the map's eigenvalue count, not recomputed
                        for r in dmap.itertuples()])
-write_table(design[list(s3.DESIGN_COLUMNS)], OUT["root"], "design_sensitivity",
-            title=(f"Classical POILC over the design map ({params.n_trials} trials, horizon {map_h:g} s); stalls: "
-                   f"||e_n|| >= {s3.STALL_RATIO:g} ||e_0|| and less than {100 * (1 - s3.STALL_PROGRESS):g} % "
-                   f"decrease over the last {100 * s3.STALL_WINDOW:g} % of trials"))
+write_table(design[list(s3.DESIGN_COLUMNS)], OUT["root"], "design_sensitivity", markdown=False)
 fig = plots.definiteness_map_plot(dmap, chosen=(Q_DEFAULT, DT_DEFAULT), design=design)
 save_figure(fig, OUT["figures"] / "02_definiteness_map.png")
 map_summary = s3.describe_map(dmap)
@@ -225,6 +222,10 @@ pd.DataFrame(checks)
 
 # %% [markdown]
 # ## What this shows
+# * Indefinite is not stalled: on the printed model classical POILC stalls (criterion above)
+#   at most, but not all, of the indefinite map points; at the others (q weight 0.1 and 0.3,
+#   and 0.03 at dt = 0.02 s in the full run) it converges although H + H^T has a positive
+#   eigenvalue. It never stalls at a definite point (`design_sensitivity.csv`, claim C3).
 # * With the printed model and the default design, H + H^T is indefinite (one positive
 #   eigenvalue); classical POILC then decreases ||e_j|| monotonically but stalls (about 66 % of
 #   ||e_0|| after 200 trials in the full run, not the 97 % of the notes' own set-up), with the

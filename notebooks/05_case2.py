@@ -330,14 +330,17 @@ for v, ch in channels.items():
                                               "parameter", f"A, B, C entries x (1 + U(-{unc['relative_spread']:g}, "
                                               f"{unc['relative_spread']:g})); draw {d.index}; seed {seed}", n_small))
 search = pd.DataFrame(search_rows)
-write_table(search[list(COUNTEREXAMPLE_COLUMNS)], OUT["root"], "prop1_counterexamples",
-            title="Proposition 1: every Delta tried (n_rises = trials where ||e|| rose)")
-write_table(search[list(EQ60_COLUMNS)], OUT["root"], "prop1_eq60_search",
-            title="Eq. (60) on every trial of the same runs (violation and cross term relative to ||e_j||^2)")
-summary = (search.assign(counterexample=search["n_rises"] > 0)
+# one row per Delta tried (hundreds): CSV only; the summary below goes into the reports README
+write_table(search[list(COUNTEREXAMPLE_COLUMNS)], OUT["root"], "prop1_counterexamples", markdown=False)
+write_table(search[list(EQ60_COLUMNS)], OUT["root"], "prop1_eq60_search", markdown=False)
+summary = (search.assign(counterexample=search["n_rises"] > 0, below_one=search["delta_norm"] < 1,
+                         eq60_violated=search["eq60_violations"] > 0)
            .groupby(["variant", "causal", "family"], sort=False)
-           .agg(tried=("n_rises", "size"), counterexamples=("counterexample", "sum"),
-                worst_ratio=("worst_ratio", "max")).reset_index())
+           .agg(tried=("n_rises", "size"), below_one=("below_one", "sum"), counterexamples=("counterexample", "sum"),
+                worst_ratio=("worst_ratio", "max"), eq60_violated_runs=("eq60_violated", "sum"),
+                eq60_max_violation_rel=("eq60_max_violation_rel", "max")).reset_index())
+write_table(summary, OUT["root"], "prop1_search_summary",
+            title="Proposition 1 search: Delta tried per family, counterexamples (||e|| rose on a trial), eq. (60) violations")
 summary
 
 # %% [markdown]

@@ -502,7 +502,8 @@ PAPER_ERRATA = [
      lambda td: "none on the code; the bound (60) is checked with the corrected recursion"),
     ("P6", "Section 3.3, eq. (60)", "J(alpha_{j+1}) < ||e_j||^2 - (1 - sigma^2) X/n - w sigma^2 X/n^2",
      "the expansion of ||e - alpha (I + Delta) g||^2 has a cross term -2 alpha <e - alpha g, Delta g> that the bound drops; "
-     "it is not a valid inequality, though monotone decrease still held in every run", _eq60_effect),
+     "it is not a valid inequality, and causal Delta with ||Delta|| < 1 exist that make ||e|| rise (claim C9)",
+     _eq60_effect),
     ("P7", "Section 3.1-3.2", "P_0 (the first compensation matrix) is not given",
      "it matters: P_0 = 0 makes the first update a gradient step; P_0 = I starts far from a solution of eq. (52)", _p0_effect),
     ("P8", "eqs. (55)-(56)", "bound (56) stated for A = H, B = H^T", "confirmed: (55) reduces to (56) exactly",

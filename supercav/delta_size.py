@@ -26,9 +26,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
-import scipy.sparse.linalg
-
-from .fast import ToeplitzOperator
 
 from .lifted import markov_parameters, relative_degree
 from .model import linearize, trim
@@ -115,29 +112,17 @@ def delta_column(nominal_column: np.ndarray, true_column: np.ndarray) -> np.ndar
     return x
 
 
-#: Below this size ||T||_2 comes from a dense SVD; above, from Lanczos on T^T T with FFT products.
-LANCZOS_MIN_N = 200
-
-
 def toeplitz_norm(column: np.ndarray, n: int | None = None) -> float:
     """||T||_2 of the n x n lower-triangular Toeplitz matrix with the given first column.
 
-    Lanczos (``scipy.sparse.linalg.eigsh``, tol 1e-14) on T^T T applied by FFT Toeplitz
-    products (:class:`supercav.fast.ToeplitzOperator`): O(N log N) per step instead of an
-    O(N^3) SVD; agrees with ``svdvals`` to ~1e-12 relative (tests/test_claims_review.py).
+    A dense SVD (values only). Lanczos on T^T T was tried and is slower here: the top
+    singular values of a Toeplitz Delta cluster (they sample |Delta(e^{i w})| near its peak),
+    so it needs thousands of iterations for a tight tolerance.
     """
     c = np.asarray(column[: (column.size if n is None else n)], dtype=float)
-    if c.size < LANCZOS_MIN_N or not np.any(c):
-        return float(scipy.linalg.svdvals(scipy.linalg.toeplitz(c, np.zeros(c.size)), check_finite=False)[0]) \
-            if c.size else 0.0
-    op = ToeplitzOperator(c)
-    A = scipy.sparse.linalg.LinearOperator((c.size, c.size), matvec=op.gram_matvec, dtype=float)
-    try:
-        lam = scipy.sparse.linalg.eigsh(A, k=1, which="LA", tol=1e-14, v0=np.ones(c.size) / np.sqrt(c.size),
-                                        return_eigenvectors=False, maxiter=20 * c.size)
-    except scipy.sparse.linalg.ArpackNoConvergence:  # clustered top singular values: dense SVD
-        return float(scipy.linalg.svdvals(scipy.linalg.toeplitz(c, np.zeros(c.size)), check_finite=False)[0])
-    return float(np.sqrt(max(float(lam[0]), 0.0)))
+    if not c.size:
+        return 0.0
+    return float(scipy.linalg.svdvals(scipy.linalg.toeplitz(c, np.zeros(c.size)), check_finite=False)[0])
 
 
 def delta_norm(loop: NominalLoop, A, B, C, n: int | None = None) -> float:

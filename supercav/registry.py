@@ -167,6 +167,7 @@ NOTEBOOKS = [
                           "tables/case2_proposition1_summary.csv",
                           "tables/prop1_exact_expression.csv", "tables/prop1_counterexamples.csv",
                           "tables/prop1_eq60_search.csv", "figures/prop1_counterexamples.png",
+                          "tables/prop1_search_summary.csv",
                           "tables/case2_delta_readings.csv", "tables/case2_delta_worst_corner.csv",
                           "tables/case2_delta_horizon.csv", "figures/case2_delta_vs_horizon.png"),
         description="Sections 3.3 and 4.2: uncertainty, Figures 6-7, Proposition 1 check"),

@@ -164,8 +164,10 @@ def shift_apply(g: np.ndarray, k: int, c: float) -> np.ndarray:
 def spectral_norm(D: np.ndarray) -> float:
     """||D||_2, the largest singular value.
 
-    Dense SVD (values only) below 200 x 200; above, Lanczos (``eigsh``, tol 1e-14) on
-    D^T D by mat-vecs, which agrees with the SVD to ~1e-14 relative at a fraction of the cost.
+    Dense SVD (values only) below 200 x 200; above, Lanczos (``eigsh``, tol 1e-14, at most
+    300 iterations) on D^T D by mat-vecs, which agrees with the SVD to ~1e-14 relative for the
+    random Delta of the search (well-separated top singular value); if Lanczos does not
+    converge in 300 iterations, the dense SVD.
     """
     D = np.asarray(D, dtype=float)
     if not D.size or not np.any(D):
@@ -175,7 +177,7 @@ def spectral_norm(D: np.ndarray) -> float:
     A = scipy.sparse.linalg.LinearOperator((D.shape[1], D.shape[1]), matvec=lambda x: D.T @ (D @ x), dtype=float)
     try:
         lam = scipy.sparse.linalg.eigsh(A, k=1, which="LA", tol=1e-14, v0=np.ones(D.shape[1]) / np.sqrt(D.shape[1]),
-                                        return_eigenvectors=False, maxiter=20 * D.shape[1])
+                                        return_eigenvectors=False, maxiter=300)
     except scipy.sparse.linalg.ArpackNoConvergence:  # clustered top singular values: dense SVD
         return float(scipy.linalg.svdvals(D, check_finite=False)[0])
     return float(np.sqrt(max(float(lam[0]), 0.0)))
