@@ -89,7 +89,6 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 from urllib.parse import quote
 
 from supercav.params import ParameterError, load_scenario, load_vehicle
-from supercav.report import markdown_table
 from supercav.nbparams import (
     NotebookParameterError,
     check_overrides,
@@ -844,6 +843,8 @@ def _injected_parameters(executed: Path) -> dict[str, Any]:
 
 
 def _notebook_section(out_dir: Path, notebooks: Sequence[NotebookSpec]) -> list[str]:
+    from supercav.report import markdown_table  # the one table writer (escapes every cell)
+
     lines, rows = ["## Notebooks", ""], []
     for nb in notebooks:
         executed = out_dir / nb.executed_path
@@ -920,6 +921,8 @@ def _tables_section(out_dir: Path) -> list[str]:
 
 
 def _environment_section(repo: Path) -> list[str]:
+    from supercav.report import markdown_table  # the one table writer (escapes every cell)
+
     lines = ["## Environment", "", markdown_table(["Package", "Version"], package_versions().items()).rstrip("\n")]
     lines += ["", "## Parameter files", ""]
     hashes = parameter_file_hashes(repo)
