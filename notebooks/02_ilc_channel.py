@@ -180,8 +180,10 @@ for v in params.variants:
     s = setups[(v, f"default (q weight {Q_DEFAULT:g})")]
     methods = s3.comparison_methods(s, ilc, ARIMOTO_FRACTION, NORM_OPTIMAL_R)
     runs[v] = s3.run_comparison(methods, s.problem, params.n_trials)
-    conv_rows.append(s3.comparison_table(runs[v], s.dt, {"variant": v,
-                                                          "H+H^T": definiteness(s.H)["verdict"]}))
+    table_v = s3.comparison_table(runs[v], s.dt, {"variant": v, "H+H^T": definiteness(s.H)["verdict"]})
+    for col, vals in s3.peak_columns(s, runs[v], scenario.validity["small_angle_bound"]).items():
+        table_v[col] = vals  # peak |alpha|, |q|, |delta_f|, |delta_c| over each run's trials
+    conv_rows.append(table_v)
     series = [{"trial": r.table["trial"], "value": np.maximum(r.error_norms, 1e-17), "label": name,
                "ls": "-" if "POILC" in name else "--"} for name, r in runs[v].items()]
     fig = plots.error_norms(series, f"{v} model, default design: ||e_j|| of the ILC methods")
@@ -190,7 +192,7 @@ comparison = pd.concat(conv_rows, ignore_index=True)
 write_table(comparison, OUT["root"], "ilc_method_comparison",
             title=f"ILC methods on the vehicle channel ({params.n_trials} trials, ||e_j|| in rad/s)")
 comparison[["variant", "H+H^T", "method", "e_0", "e_1", "e_10", "final_ratio", "trials_to_0.01",
-            "worst_ratio_above_floor", "monotone", "diverged_at", "u_peak_rad"]]
+            "worst_ratio_above_floor", "monotone", "diverged_at", "alpha_max_rad", "trials_outside_bound"]]
 
 # %% [markdown]
 # ## Where classical POILC stalls: e^T (H + H^T) e / ||e||^2

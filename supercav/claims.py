@@ -218,6 +218,10 @@ def _conventional_methods(tables, variant):
         j = ad.iloc[0]["trials_to_0.001"]
         parts.append("proposed (adaptive POILC): " + (f"trial {int(j)}" if not pd.isna(j) else "not reached"))
     ev = f"H + H^T {hht}; " + "; ".join(parts)
+    if "trials_outside_bound" in t.columns:
+        n_out = int(pd.to_numeric(t["trials_outside_bound"], errors="coerce").fillna(0).sum())
+        if n_out:
+            ev += f" [rests on {n_out} trials outside the small-angle bound]"
     n_conv = len(conventional)
     if reached == n_conv:
         return "fails", ev + f" (all {n_conv} conventional methods reach it)"

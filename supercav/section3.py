@@ -325,6 +325,22 @@ def comparison_table(runs: dict[str, TrialResult], dt: float, label: dict | None
     return pd.DataFrame(rows)
 
 
+def peak_columns(setup, runs: dict[str, TrialResult], small_angle_bound: float) -> dict[str, list]:
+    """Per run: peak |alpha|, |q|, |delta_f|, |delta_c| over its trials and the trials outside the bound.
+
+    Uses :func:`supercav.scenario.trial_peaks` (time-domain loop driven by each trial's input).
+    """
+    from .scenario import PEAK_COLUMNS, trial_peaks
+
+    out = {c: [] for c in (*PEAK_COLUMNS, "trials_outside_bound")}
+    for res in runs.values():
+        pk = trial_peaks(setup, res.u, small_angle_bound)
+        for c in PEAK_COLUMNS:
+            out[c].append(float(pk[c].max()))
+        out["trials_outside_bound"].append(int((~pk["inside_bound"]).sum()))
+    return out
+
+
 def sym_rayleigh(H, E) -> np.ndarray:
     """``e^T (H + H^T) e / ||e||^2`` for each row e of E (NaN for e = 0).
 
