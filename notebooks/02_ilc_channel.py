@@ -116,10 +116,7 @@ design = pd.DataFrame([s3.design_point(vehicle, scenario, r.variant, scenario.fi
                                        scenario.fin_lqr["r_fin"], r.dt_s, horizon=map_h, n_trials=params.n_trials,
                                        n_positive=r.n_positive)  # the map's eigenvalue count, not recomputed
                        for r in dmap.itertuples()])
-write_table(design[list(s3.DESIGN_COLUMNS)], OUT["root"], "design_sensitivity",
-            title=(f"Classical POILC over the design map ({params.n_trials} trials, horizon {map_h:g} s); stalls: "
-                   f"||e_n|| >= {s3.STALL_RATIO:g} ||e_0|| and less than {100 * (1 - s3.STALL_PROGRESS):g} % "
-                   f"decrease over the last {100 * s3.STALL_WINDOW:g} % of trials"))
+write_table(design[list(s3.DESIGN_COLUMNS)], OUT["root"], "design_sensitivity", markdown=False)
 fig = plots.definiteness_map_plot(dmap, chosen=(Q_DEFAULT, DT_DEFAULT), design=design)
 save_figure(fig, OUT["figures"] / "02_definiteness_map.png")
 map_summary = s3.describe_map(dmap)
@@ -183,8 +180,10 @@ for v in params.variants:
     s = setups[(v, f"default (q weight {Q_DEFAULT:g})")]
     methods = s3.comparison_methods(s, ilc, ARIMOTO_FRACTION, NORM_OPTIMAL_R)
     runs[v] = s3.run_comparison(methods, s.problem, params.n_trials)
-    conv_rows.append(s3.comparison_table(runs[v], s.dt, {"variant": v,
-                                                          "H+H^T": definiteness(s.H)["verdict"]}))
+    table_v = s3.comparison_table(runs[v], s.dt, {"variant": v, "H+H^T": definiteness(s.H)["verdict"]})
+    for col, vals in s3.peak_columns(s, runs[v], scenario.validity["small_angle_bound"]).items():
+        table_v[col] = vals  # peak |alpha|, |q|, |delta_f|, |delta_c| over each run's trials
+    conv_rows.append(table_v)
     series = [{"trial": r.table["trial"], "value": np.maximum(r.error_norms, 1e-17), "label": name,
                "ls": "-" if "POILC" in name else "--"} for name, r in runs[v].items()]
     fig = plots.error_norms(series, f"{v} model, default design: ||e_j|| of the ILC methods")
@@ -193,7 +192,7 @@ comparison = pd.concat(conv_rows, ignore_index=True)
 write_table(comparison, OUT["root"], "ilc_method_comparison",
             title=f"ILC methods on the vehicle channel ({params.n_trials} trials, ||e_j|| in rad/s)")
 comparison[["variant", "H+H^T", "method", "e_0", "e_1", "e_10", "final_ratio", "trials_to_0.01",
-            "worst_ratio_above_floor", "monotone", "diverged_at", "u_peak_rad"]]
+            "worst_ratio_above_floor", "monotone", "diverged_at", "alpha_max_rad", "trials_outside_bound"]]
 
 # %% [markdown]
 # ## Where classical POILC stalls: e^T (H + H^T) e / ||e||^2
@@ -225,6 +224,10 @@ pd.DataFrame(checks)
 
 # %% [markdown]
 # ## What this shows
+# * Indefinite is not stalled: on the printed model classical POILC stalls (criterion above)
+#   at most, but not all, of the indefinite map points; at the others (q weight 0.1 and 0.3,
+#   and 0.03 at dt = 0.02 s in the full run) it converges although H + H^T has a positive
+#   eigenvalue. It never stalls at a definite point (`design_sensitivity.csv`, claim C3).
 # * With the printed model and the default design, H + H^T is indefinite (one positive
 #   eigenvalue); classical POILC then decreases ||e_j|| monotonically but stalls (about 66 % of
 #   ||e_0|| after 200 trials in the full run, not the 97 % of the notes' own set-up), with the

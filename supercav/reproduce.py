@@ -103,7 +103,6 @@ from urllib.parse import quote
 from supercav import staging
 from supercav.limits import LimitError, check_limits
 from supercav.params import ParameterError, load_scenario, load_vehicle
-from supercav.report import markdown_table
 from supercav.staging import COMMIT_MARKER, STAGING_PREFIX
 from supercav.nbparams import (
     NotebookParameterError,
@@ -1183,6 +1182,8 @@ def _timing_section(out_dir: Path, notebooks: Sequence[NotebookSpec]) -> list[st
 
 
 def _environment_section(repo: Path) -> list[str]:
+    from supercav.report import markdown_table  # the one table writer (escapes every cell)
+
     lines = ["## Environment", "", markdown_table(["Package", "Version"], package_versions().items()).rstrip("\n")]
     lines += ["", "## Parameter files", ""]
     hashes = parameter_file_hashes(repo)
