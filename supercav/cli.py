@@ -12,6 +12,8 @@ model --params FILE --variant paper|consistent [--json]
     ``--json``, readable text otherwise.
 bench [ARGS ...]
     Forwarded to ``supercav.bench.main``.
+sweep SWEEP.toml [--workers N | --scheduler ADDRESS] [--out DIR] [--quiet]
+    Forwarded to ``supercav.sweep.main`` (exit 1: some tasks failed).
 
 Exit codes
 ----------
@@ -60,6 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
     model.add_argument("--variant", required=True, choices=MODEL_VARIANTS)
     model.add_argument("--json", action="store_true", help="print JSON")
     commands.add_parser("bench", add_help=False, help="benchmarks (see bench -h)")
+    commands.add_parser("sweep", add_help=False, help="run a parameter sweep (see sweep -h)")
     return parser
 
 
@@ -170,6 +173,12 @@ def _run_bench(rest: list[str]) -> int:
     return int(result or 0)
 
 
+def _run_sweep(rest: list[str]) -> int:
+    from supercav import sweep
+
+    return sweep.main(rest, prog=f"{PROG} sweep")
+
+
 def _run_reproduce(rest: list[str]) -> int:
     from supercav import reproduce
 
@@ -197,6 +206,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             return _run_reproduce(rest)
         if args.command == "bench":
             return _run_bench(rest)
+        if args.command == "sweep":
+            return _run_sweep(rest)
         if rest:
             parser.error(f"unrecognized arguments: {' '.join(rest)}")
         return _run_model(args)
