@@ -18,6 +18,8 @@ from typing import Callable
 import numpy as np
 import pandas as pd
 
+from .report import markdown_table
+
 __all__ = ["Claim", "CLAIMS", "evaluate_claims", "claims_markdown", "PAPER_ERRATA", "paper_errata_table"]
 
 VARIANTS = ("paper", "consistent")
@@ -95,11 +97,24 @@ def _n_trials(row) -> int:
 
 
 def _classical_no_zero(tables, variant):
-    row = _conv_row(tables, variant, "classical POILC")
-    fr, n = float(row["final_ratio"]), _n_trials(row)
-    if fr >= 1e-2:
-        return "holds", f"||e_{n}||/||e_0|| = {fr:.3g} (stalls)"
-    return "fails", f"||e_{n}||/||e_0|| = {fr:.3g}: classical POILC converges on this H"
+    setup = _rows(_table(tables, "case1_setup"), variant=variant).iloc[0]
+    d = _rows(_table(tables, "design_sensitivity"), variant=variant)
+    at = d[np.isclose(d["q_alpha"].astype(float), float(setup["q_alpha"]))
+           & np.isclose(d["q_pitch_rate"].astype(float), float(setup["q_pitch_rate"]))
+           & np.isclose(d["r_fin"].astype(float), float(setup["r_fin"]))
+           & np.isclose(d["dt"].astype(float), float(setup["dt"]))]
+    if at.empty:
+        raise _Missing("design_sensitivity (the default design)")
+    row = at.iloc[0]
+    stall = str(row["stalls"]).lower() in ("true", "1", "yes")
+    indef = d[d["n_positive"].astype(int) > 0]
+    n_stall = int(indef["stalls"].astype(str).str.lower().isin(["true", "1", "yes"]).sum())
+    n_stall_def = int((d[d["n_positive"].astype(int) == 0]["stalls"].astype(str).str.lower()
+                       .isin(["true", "1", "yes"])).sum())
+    ev = (f"default design: ||e_n||/||e_0|| = {float(row['classical_final_ratio']):.3g} "
+          f"({'stalls' if stall else 'no stall'}); stalls at {n_stall} of {len(indef)} indefinite designs of the map "
+          f"and at {n_stall_def} of {len(d) - len(indef)} definite ones")
+    return ("holds" if stall else "fails"), ev
 
 
 def _classical_monotone(tables, variant):
@@ -166,34 +181,67 @@ def _gi_below_bound(tables, variant):
 def _delta_small(tables, variant):
     row = _rows(_table(tables, "case2_delta_distribution"), variant=variant).iloc[0]
     f = float(row["fraction_below_0.2"])
-    ev = (f"median ||Delta|| = {row['delta_median']:.3g}, max {row['delta_max']:.3g}; "
-          f"{100 * f:.0f}% of {int(row['n_draws'])} draws below 0.2 (seed {int(row['seed'])})")
+    ev = (f"reading used: every entry of A, B, C x (1 + U(-10 %, +10 %)), 3 s horizon: median ||Delta|| = "
+          f"{row['delta_median']:.3g}, max {row['delta_max']:.3g}, {100 * f:.0f}% of {int(row['n_draws'])} "
+          f"draws below 0.2 (seed {int(row['seed'])})")
+    rd = tables.get("case2_delta_readings")
+    if rd is not None and len(_rows(rd, variant=variant)):
+        sub = _rows(rd, variant=variant)
+        ev += "; other readings (% below 0.2): " + ", ".join(
+            f"{r.reading} {100 * float(r.fraction_below_bound):.0f}%" for r in sub.itertuples())
+    wc = tables.get("case2_delta_worst_corner")
+    if wc is not None and len(_rows(wc, variant=variant)):
+        ev += "; worst corner of the box: " + ", ".join(
+            f"{r.reading.replace('worst corner ', '')} {float(r.delta_max):.3g}" for r in _rows(wc, variant=variant).itertuples())
+    hz = tables.get("case2_delta_horizon")
+    if hz is not None and len(_rows(hz, variant=variant)):
+        ev += "; median against horizon: " + ", ".join(
+            f"{float(r.horizon_s):g} s {float(r.delta_median):.3g}" for r in _rows(hz, variant=variant).itertuples())
     return ("holds" if f == 1.0 else "partly" if f >= 0.5 else "fails"), ev
 
 
-def _runs_below_one(tables, variant) -> pd.DataFrame:
-    """The Case 2 runs of one variant with ||Delta|| < 1."""
-    t = _rows(_table(tables, "case2_convergence"), variant=variant)
+def _truthy(col: pd.Series) -> pd.Series:
+    return col.astype(str).str.lower().isin(["true", "1", "yes"])
+
+
+def _search_below_one(tables, variant, name="prop1_counterexamples") -> pd.DataFrame:
+    t = _rows(_table(tables, name), variant=variant)
     t = t[t["delta_norm"].astype(float) < 1.0]
     if t.empty:
-        raise _Missing("case2_convergence (||Delta|| < 1)")
+        raise _Missing(f"{name} (||Delta|| < 1)")
     return t
 
 
 def _conv_below_one(tables, variant):
-    t = _runs_below_one(tables, variant)
-    mono = float(t["monotone_fraction"].min())
-    worst_final = float(t["final_ratio"].max())
-    ev = (f"{len(t)} runs with ||Delta|| in [{t['delta_norm'].min():.3g}, {t['delta_norm'].max():.3g}]: monotone on "
-          f"{100 * mono:.0f}% of trials (worst run), worst final ||e||/||e_0|| = {worst_final:.3g}")
-    return ("holds" if mono == 1.0 and worst_final < 1 else "partly" if worst_final < 1 else "fails"), ev
+    t = _search_below_one(tables, variant)
+    causal = t[_truthy(t["causal"])]
+    other = t[~_truthy(t["causal"])]
+    ce = causal[causal["n_rises"].astype(int) > 0]
+    M = len(causal)
+    fams = ", ".join(sorted(causal["family"].unique()))
+    n_other = int((other["n_rises"].astype(int) > 0).sum())
+    tail = (f"; not causal (closed-form worst case, dense Gaussian): {n_other} of {len(other)} rise"
+            if len(other) else "")
+    if ce.empty:
+        return "holds", (f"no counterexample among {M} causal Delta with ||Delta|| < 1 ({fams}); worst "
+                         f"||e_(j+1)||/||e_j|| = {causal['worst_ratio'].max():.4g}" + tail)
+    w = ce.loc[ce["worst_ratio"].astype(float).idxmax()]
+    smallest = float(ce["delta_norm"].astype(float).min())
+    return "fails", (f"{len(ce)} of {M} causal Delta with ||Delta|| < 1 make ||e_j|| rise ({fams} tried); "
+                     f"smallest ||Delta|| with a rise {smallest:.3g}; worst ||e_(j+1)||/||e_j|| = "
+                     f"{float(w['worst_ratio']):.4g} ({w['family']}, {w['params']}, ||Delta|| = "
+                     f"{float(w['delta_norm']):.3g})" + tail)
 
 
 def _eq60_bound(tables, variant):
-    t = _runs_below_one(tables, variant)
-    frac = float(t["eq60_holds_fraction"].mean())
-    ev = f"eq. (60) holds on {100 * frac:.0f}% of trials (mean over {len(t)} runs with ||Delta|| < 1)"
-    return ("holds" if frac == 1.0 else "partly" if frac > 0 else "fails"), ev
+    t = _search_below_one(tables, variant, "prop1_eq60_search")
+    t = t[_truthy(t["causal"])]
+    bad = t[t["eq60_violations"].astype(int) > 0]
+    n_tr, n_viol = int(t["n_trials"].sum()), int(t["eq60_violations"].sum())
+    ev = (f"eq. (60) violated in {len(bad)} of {len(t)} causal runs with ||Delta|| < 1 ({n_viol} of {n_tr} trials); "
+          f"largest (LHS - RHS)/||e_j||^2 = {t['eq60_max_violation_rel'].max():.3g}; the derivation drops the "
+          f"cross term -2 alpha <e_j - alpha g, Delta g> (largest {t['cross_term_max_rel'].max():.3g} ||e_j||^2)")
+    return ("holds" if bad.empty else "fails"), ev
 
 
 def _no_guarantee_large(tables, variant):
@@ -218,8 +266,9 @@ CLAIMS = [
     Claim("C2b", "Some eigenvalues of H are positive and some negative", "Section 4.1",
           "literal reading (H) vs meant reading (H + H^T)", "figures/02_eigenvalues_HHt.png", _h_eigs_mixed),
     Claim("C3", "Classical POILC does not reach zero error", "Sections 3, 4.1; Conclusion (Figure 3)",
-          "||e_n||/||e_0|| >= 1e-2 after the Case 1 trials", "figures/fig3_error_norm.png",
-          _classical_no_zero),
+          "classical POILC stalls at the default design: ||e_n|| >= 1e-2 ||e_0|| after the Case 1 trials and "
+          "less than 1 % decrease over their last 20 %; the count over the design map is reported",
+          "figures/02_definiteness_map.png", _classical_no_zero),
     Claim("C3b", "Classical POILC error norms decrease monotonically (eq. 46)", "Section 3, eq. (46)-(47)",
           "worst ratio ||e_(j+1)||/||e_j|| <= 1", "figures/fig3_error_norm.png", _classical_monotone),
     Claim("C4", "The proposed method converges monotonically to zero", "Sections 3.1, 4.1 (Figure 3)",
@@ -231,21 +280,26 @@ CLAIMS = [
     Claim("C7", "GI converges for mu below bound (56)", "Section 3.2, eqs. (55)-(56)",
           "every mu/bound < 1 converges", "figures/03_gi_residual_vs_mu.png", _gi_below_bound),
     Claim("C8", "10% parameter uncertainty keeps ||Delta|| < 0.2", "Section 4.2, eq. (63)",
-          "all seeded draws of 10% entry perturbations give ||Delta||_2 < 0.2",
+          "all seeded draws of the reading 'every entry of A, B, C within +-10 %, uniform, 3 s horizon' give "
+          "||Delta||_2 < 0.2 (holds: all; partly: at least half; fails: fewer); the other readings, the worst "
+          "corner and the horizon are shown, not used for the verdict",
           "figures/case2_delta_histogram.png", _delta_small),
     Claim("C9", "Convergence holds for ||Delta|| < 1", "Section 3.3 (Proposition 1); Section 4.2 (Figure 6)",
-          "every run with ||Delta|| < 1 decreases monotonically", "figures/case2_uncertainty_mid.png",
-          _conv_below_one),
+          "no causal Delta with ||Delta||_2 < 1 makes ||e_j|| rise on any trial (search: shifts c S^k over k and "
+          "sign, LTI Toeplitz, causal random, causal worst case, parameter draws; one rise is a counterexample)",
+          "figures/prop1_counterexamples.png", _conv_below_one),
     Claim("C9b", "The bound of eq. (60) holds on every trial when ||Delta|| < 1", "Section 3.3, eq. (60)",
-          "||e_(j+1)||^2 + w alpha^2 <= RHS of eq. (60) on every trial", "figures/fig6_uncertainty_small.png",
-          _eq60_bound),
+          "||e_(j+1)||^2 + w alpha^2 <= RHS of eq. (60) on every trial of every causal run with ||Delta|| < 1 "
+          "(one violation fails)", "figures/prop1_counterexamples.png", _eq60_bound),
     Claim("C10", "There is no guarantee for ||Delta|| = 1.2", "Section 4.2 (Figure 7)",
           "at least one Delta of norm 1.2 makes the error grow", "figures/fig7_uncertainty_large.png",
           _no_guarantee_large),
 ]
 
 TABLES_USED = ("model_poles_zeros", "case1_setup", "case1_convergence", "case1_qd_w_equivalence",
-               "gi_mu_sweep", "case2_delta_distribution", "case2_convergence")
+               "gi_mu_sweep", "case2_delta_distribution", "case2_convergence", "prop1_counterexamples",
+               "prop1_eq60_search", "case2_delta_readings", "case2_delta_worst_corner", "case2_delta_horizon",
+               "design_sensitivity")
 
 
 def load_tables(tables_dir: str | Path) -> dict:
@@ -290,12 +344,15 @@ def claims_markdown(df: pd.DataFrame) -> str:
              "Each verdict is computed from the tables of this run (`tables/claims.csv`); "
              "`paper` is the printed linearisation (eqs. 27-28), `consistent` the Jacobian of the "
              "printed nonlinear model.", "",
-             "| id | claim | where | paper | consistent | evidence (paper / consistent) | figure |",
-             "|---|---|---|---|---|---|---|"]
+             ]
+    rows = []
     for _, r in df.iterrows():
-        ev = f"{r.get('evidence_paper', '')} / {r.get('evidence_consistent', '')}".replace("|", "\\|")
-        lines.append(f"| {r['claim_id']} | {r['claim']} | {r['where']} | **{r.get('verdict_paper', '')}** | "
-                     f"**{r.get('verdict_consistent', '')}** | {ev} | [{Path(r['figure']).name}]({r['figure']}) |")
+        ev = f"{r.get('evidence_paper', '')} / {r.get('evidence_consistent', '')}"
+        rows.append([r["claim_id"], r["claim"], r["where"], f"**{r.get('verdict_paper', '')}**",
+                     f"**{r.get('verdict_consistent', '')}**", ev, f"[{Path(r['figure']).name}]({r['figure']})"])
+    table = markdown_table(["id", "claim", "where", "paper", "consistent", "evidence (paper / consistent)",
+                            "figure"], rows)
+    lines.append(table.rstrip("\n"))
     return "\n".join(lines) + "\n"
 
 
