@@ -4,25 +4,27 @@ Each task kind reads its parameters from the :class:`~supercav.sweep.TaskSpec`, 
 and vehicle from the :class:`~supercav.sweep.SweepContext` (text, parsed once per process),
 and returns a list of row dicts of plain scalars. Randomness comes only from ``spec.seed``.
 
-Task kinds:
+Task kinds (thin wrappers over the pure functions of :mod:`supercav.section3` and
+:mod:`supercav.uncertainty`):
 
 ``design_point``
     One point of the design map (fin LQR weights q_alpha, q_pitch_rate, r_fin; dt; horizon):
-    definiteness of H + H^T, classical POILC (final ratio, stall) and adaptive POILC (final
-    ratio, monotone), perfect model.
+    definiteness of H + H^T, classical POILC's final ratio and stall
+    (:func:`supercav.section3.design_point`, criterion :func:`supercav.section3.stalls`) and
+    adaptive POILC's final ratio and monotonicity, perfect model.
 ``case2_draw``
-    One Case-2 uncertainty draw: the entries of the continuous A, B, C perturbed by
-    1 + U(-spread, spread) (eq. (57)), the fin LQR kept nominal; the true lifted plant is then
-    lower-triangular Toeplitz, so Delta = H_true H^-1 - I is causal (LTI). ||Delta||_2,
-    monotonicity and the final ratio of the method run on the true plant with the nominal
-    model.
-``prop1_shift``
-    Proposition 1 counterexample search over shifts: Delta = sign * level * S^k (S the
-    one-sample delay), i.e. a true plant (1 + c z^-k) H, causal, ||Delta||_2 = level exactly;
-    rises of ||e_j|| and violations of eq. (60).
+    One Case-2 uncertainty draw: the entries of the continuous A, B, C multiplied by
+    1 + U(-spread, spread) (eq. (57)), the fin LQR kept nominal, run by
+    :func:`supercav.uncertainty.true_plant_row`: ||Delta||_2 (Delta = H_true H^-1 - I,
+    causal: both are lower-triangular Toeplitz), monotonicity, final ratio, eq. (60).
+``prop1_search``
+    One Delta of the Proposition 1 counterexample search
+    (:func:`supercav.uncertainty.search_row`): a family (``condition``: shift c S^k, LTI
+    Toeplitz, causal random, the causal worst-case projection, the non-causal rank-one worst
+    cases, dense Gaussian), a ||Delta|| level, and for shifts the depth k and the sign.
 ``selftest``
-    No model: returns its replicate and a seeded draw, optionally sleeps, and raises on
-    purpose for one replicate. For checking a cluster set-up and the runner's failure path.
+    No model: a seeded draw, an optional sleep, and a failure on purpose for one replicate.
+    For checking a cluster set-up and the runner's failure path.
 """
 
 from __future__ import annotations
@@ -32,19 +34,14 @@ import time
 import tomllib
 
 import numpy as np
-import scipy.linalg
 
 from .sweep import SweepParam, TaskKind, register_task
 
-__all__ = ["design_point", "case2_draw", "prop1_shift", "selftest", "toeplitz_norm2",
-           "causal_delta_column", "MAX_SWEEP_SAMPLES", "STALL_RATIO"]
+__all__ = ["design_point", "case2_draw", "prop1_search", "selftest", "MAX_SWEEP_SAMPLES"]
 
 #: Most samples horizon / dt a sweep task may use (dense N x N eigenvalues, an SVD per task).
 MAX_SWEEP_SAMPLES = 4000
-#: Default stall criterion of classical POILC: ||e_n|| / ||e_0|| above this after n trials.
-STALL_RATIO = 0.1
 VARIANTS = ("paper", "consistent")
-METHODS = ("adaptive", "classical")
 
 
 # --------------------------------------------------------------------------------------
@@ -104,6 +101,10 @@ def _int_range(lo, hi):
     return check
 
 
+def _unit_interval(v):
+    return None if 0 < v <= 1 else "a value in (0, 1]"
+
+
 def _open_unit(v):
     return None if 0 < v < 1 else "a value in (0, 1)"
 
@@ -147,182 +148,186 @@ def _design_params(n_trials_default) -> tuple[SweepParam, ...]:
 # --------------------------------------------------------------------------------------
 # helpers
 # --------------------------------------------------------------------------------------
-def _method(name: str, setup, ilc: dict):
-    from .experiments import adaptive_from_scenario
-    from .ilc import ClassicalPOILC
-
-    if name == "classical":
-        return ClassicalPOILC(w=ilc["w"])
-    return adaptive_from_scenario(setup, ilc)
-
-
 def _norm_stats(en: np.ndarray) -> dict:
-    """Ratios of a run's ||e_j||: rises (> 1 + 1e-12 relative), worst and final ratio."""
+    """Ratios of a run's ||e_j||: rises (relative tolerance RISE_RTOL), worst and final ratio."""
+    from .uncertainty import RISE_RTOL
+
     ratios = en[1:] / en[:-1] if en.size > 1 else np.array([np.nan])
-    rises = np.nonzero(ratios > 1 + 1e-12)[0]
-    return {"n_rises": int(rises.size), "first_rise": int(rises[0] + 1) if rises.size else -1,
-            "monotone": bool(rises.size == 0), "worst_ratio": float(np.max(ratios)),
-            "final_ratio": float(en[-1] / en[0]), "e0_norm": float(en[0])}
+    rises = np.nonzero(en[1:] > en[:-1] * (1 + RISE_RTOL))[0]
+    return {"n_rises": int(rises.size), "monotone": bool(rises.size == 0),
+            "worst_ratio": float(np.max(ratios)), "final_ratio": float(en[-1] / en[0])}
 
 
-def causal_delta_column(h_true, h_model) -> np.ndarray:
-    """First column of Delta = H_true H_model^-1 - I for lower-triangular Toeplitz H's.
+@functools.lru_cache(maxsize=4)
+def _channel(context, variant: str, dt: float, horizon: float, q_alpha: float,
+             q_pitch_rate: float, r_fin: float):
+    """The nominal channel of :mod:`supercav.uncertainty` (its SVD done once per process)."""
+    from .uncertainty import nominal_channel
 
-    Lower-triangular Toeplitz matrices commute, so Delta = H_model^-1 (H_true - H_model) is
-    lower-triangular Toeplitz too (causal, LTI), with first column
-    H_model^-1 (h_true - h_model): one triangular solve, O(N^2).
-    """
-    h_true, h_model = np.asarray(h_true, float), np.asarray(h_model, float)
-    H = scipy.linalg.toeplitz(h_model, np.zeros_like(h_model))
-    return scipy.linalg.solve_triangular(H, h_true - h_model, lower=True)
+    _, scenario = _load(context)
+    setup = _nominal(context, variant, dt, horizon, q_alpha, q_pitch_rate, r_fin)
+    return nominal_channel(setup, dict(scenario.ilc))
 
 
-def toeplitz_norm2(column, dense_max_n: int = 600) -> float:
-    """Spectral norm of the lower-triangular Toeplitz matrix T with this first column.
+def _design(spec):
+    p = spec.param
+    return spec.variant, p("dt"), p("horizon"), p("q_alpha"), p("q_pitch_rate"), p("r_fin")
 
-    Up to ``dense_max_n`` the largest dense singular value (``scipy.linalg.svdvals``); above,
-    the square root of the largest eigenvalue of T^T T, formed in O(N^2) by
-    :func:`supercav.fast.toeplitz_gram` and taken alone by ``scipy.linalg.eigh``
-    (``subset_by_index``): about 3 times faster than the SVD at N = 2000, and as accurate
-    for the largest singular value (tests compare both with ``numpy.linalg.norm(., 2)``).
-    ARPACK is not used: the top singular values of a Toeplitz matrix cluster near the peak
-    of its symbol, and it then fails to converge.
-    """
-    from .fast import ToeplitzOperator, toeplitz_gram
 
-    c = np.asarray(column, dtype=float)
-    N = c.size
-    if N <= dense_max_n:
-        return float(scipy.linalg.svdvals(ToeplitzOperator(c).dense())[0])
-    lam = scipy.linalg.eigh(toeplitz_gram(c), eigvals_only=True, subset_by_index=[N - 1, N - 1],
-                            driver="evr")
-    return float(np.sqrt(max(lam[0], 0.0)))
+def _search_columns(row: dict) -> dict:
+    """A row of supercav.uncertainty without the fields the spec already holds."""
+    out = {k: v for k, v in row.items() if k not in ("variant", "family", "params", "n_trials")}
+    out["trials_run"] = row["n_trials"]  # fewer than n_trials when the run diverged
+    out["monotone"] = out["n_rises"] == 0
+    return out
 
 
 # --------------------------------------------------------------------------------------
 # design_point
 # --------------------------------------------------------------------------------------
 def design_point(spec, context) -> list[dict]:
-    """Definiteness, classical stall and adaptive convergence at one design point."""
+    """Definiteness, classical stall (:func:`supercav.section3.design_point`) and adaptive
+    POILC's final ratio at one design point, perfect model."""
+    from .experiments import adaptive_from_scenario
     from .ilc import run_trials
     from .scenario import definiteness
+    from .section3 import design_point as classical_design_point
 
-    setup = _setup(spec, context)
-    _, scenario = _load(context)
-    ilc = dict(scenario.ilc)
+    vehicle, scenario = _load(context)
+    variant, dt, horizon, q_alpha, q_pitch_rate, r_fin = _design(spec)
     n = spec.param("n_trials")
+    cls = classical_design_point(vehicle, scenario, variant, q_alpha, q_pitch_rate, r_fin, dt,
+                                 horizon=horizon, n_trials=n)
+    setup = _setup(spec, context)
     d = definiteness(setup.H)
-    cls = run_trials(_method("classical", setup, ilc), setup.problem, n, stop_on_divergence=False)
-    ada = run_trials(_method("adaptive", setup, ilc), setup.problem, n, stop_on_divergence=False)
-    c, a = _norm_stats(cls.error_norms), _norm_stats(ada.error_norms)
-    stall = spec.param("stall_ratio")
+    ada = run_trials(adaptive_from_scenario(setup, dict(scenario.ilc)), setup.problem, n,
+                     stop_on_divergence=False)
+    a = _norm_stats(ada.error_norms)
     return [{"N": setup.H.N, "eig_min": d["eig_min"], "eig_max": d["eig_max"],
-             "n_positive": d["n_positive"], "indefinite": d["verdict"] == "indefinite",
-             "classical_final_ratio": c["final_ratio"], "classical_stalls": c["final_ratio"] > stall,
-             "classical_monotone": c["monotone"], "adaptive_final_ratio": a["final_ratio"],
-             "adaptive_monotone": a["monotone"], "adaptive_worst_ratio": a["worst_ratio"],
-             "e0_norm": c["e0_norm"],
-             "diverged": cls.diverged_at is not None or ada.diverged_at is not None}]
+             "n_positive": cls["n_positive"], "indefinite": d["verdict"] == "indefinite",
+             "classical_final_ratio": cls["classical_final_ratio"], "classical_stalls": cls["stalls"],
+             "adaptive_final_ratio": a["final_ratio"], "adaptive_monotone": a["monotone"],
+             "adaptive_worst_ratio": a["worst_ratio"], "adaptive_diverged": ada.diverged_at is not None}]
 
 
 register_task(TaskKind(
-    "design_point", design_point,
-    _design_params(lambda s: s.ilc["n_trials"]) + (
-        SweepParam("stall_ratio", "float", "-", STALL_RATIO, _open_unit,
-                   "classical POILC stalls when ||e_n|| / ||e_0|| exceeds this after n trials"),),
-    version=1, check=_sampling_check,
-    doc="design map point: H + H^T definiteness, classical stall, adaptive final ratio"))
+    "design_point", design_point, _design_params(lambda s: s.ilc["n_trials"]),
+    version=2, check=_sampling_check,
+    doc="design map point: H + H^T definiteness, classical stall (section3.stalls), adaptive final ratio"))
 
 
 # --------------------------------------------------------------------------------------
 # case2_draw
 # --------------------------------------------------------------------------------------
 def case2_draw(spec, context) -> list[dict]:
-    """One seeded parameter-perturbation draw: ||Delta||, monotonicity, final ratio."""
+    """One seeded parameter-perturbation draw (eq. (57)): ||Delta||, monotonicity, final ratio.
+
+    The true loop (perturbed A, B, C; nominal fin LQR) gives H_true and its own e_0;
+    :func:`supercav.uncertainty.true_plant_row` runs adaptive POILC on the nominal model
+    against it and reports ||Delta||_2 of Delta = H_true H^-1 - I and its causality.
+    """
     from .experiments import perturb_matrices
-    from .ilc import run_trials
-    from .lifted import ILCProblem, LiftedPlant
     from .model import linearize, trim
     from .scenario import build_vehicle_ilc
+    from .uncertainty import true_plant_row
 
     vehicle, scenario = _load(context)
-    ilc = dict(scenario.ilc)
-    nominal = _setup(spec, context)
-    p = spec.param
+    variant, dt, horizon, q_alpha, q_pitch_rate, r_fin = _design(spec)
+    channel = _channel(context, *_design(spec))
     rng = np.random.default_rng(spec.seed)
-    lin = linearize(vehicle, spec.variant, trim(vehicle))
-    mats = perturb_matrices(lin.A, lin.B, lin.C, p("spread"), rng)  # eq. (57)
-    true = build_vehicle_ilc(vehicle, spec.variant, scenario, dt=p("dt"), horizon=p("horizon"),
-                             q_alpha=p("q_alpha"), q_pitch_rate=p("q_pitch_rate"),
-                             r_fin=p("r_fin"), matrices=mats)
-    if true.problem.l != nominal.problem.l:
-        raise ValueError(f"perturbed plant has relative degree {true.problem.l}, nominal "
-                         f"{nominal.problem.l}")
-    delta_col = causal_delta_column(true.H.h_column, nominal.H.h_column)
-    delta_norm = toeplitz_norm2(delta_col)
-    res = run_trials(_method(spec.method, nominal, ilc), true.problem, p("n_trials"),
-                     model=nominal.H, stop_on_divergence=False)
-    st = _norm_stats(res.error_norms)
-    return [{"N": nominal.H.N, "delta_norm": delta_norm, "causal": True,
-             "delta_below_bound_small": delta_norm < scenario.uncertainty["bound_small"],
-             "delta_below_one": delta_norm < 1.0, **st,
-             "diverged_at": -1 if res.diverged_at is None else int(res.diverged_at)}]
+    lin = linearize(vehicle, variant, trim(vehicle))
+    mats = perturb_matrices(lin.A, lin.B, lin.C, spec.param("spread"), rng)  # eq. (57)
+    true = build_vehicle_ilc(vehicle, variant, scenario, dt=dt, horizon=horizon, q_alpha=q_alpha,
+                             q_pitch_rate=q_pitch_rate, r_fin=r_fin, matrices=mats)
+    l_nominal = _setup(spec, context).problem.l
+    if true.problem.l != l_nominal:
+        raise ValueError(f"perturbed plant has relative degree {true.problem.l}, the nominal {l_nominal}")
+    row = true_plant_row(channel, true.H.dense(), true.problem.r - true.problem.d, spec.condition,
+                         f"seed={spec.seed}", spec.param("n_trials"))
+    out = {"N": channel.N, **_search_columns(row)}
+    out["delta_below_bound_small"] = out["delta_norm"] < scenario.uncertainty["bound_small"]
+    out["delta_below_one"] = out["delta_norm"] < 1.0
+    return [out]
 
 
 register_task(TaskKind(
     "case2_draw", case2_draw,
     _design_params(lambda s: s.uncertainty["n_trials_small"]) + (
-        SweepParam("method", "str", None, "adaptive", _choice(*METHODS), "ILC method"),
+        SweepParam("method", "str", None, "adaptive", _choice("adaptive"), "ILC method"),
         SweepParam("condition", "str", None, "parameters", _choice("parameters"),
                    "uncertainty family: 'parameters' = entries of A, B, C (eq. (57))"),
         SweepParam("spread", "float", "-", lambda s: s.uncertainty["relative_spread"], _open_unit,
                    "relative spread of the entries"),),
-    version=1, check=_sampling_check,
+    version=2, check=_sampling_check,
     doc="Case 2 draw: causal parameter uncertainty, ||Delta||, monotonicity, final ratio"))
 
 
 # --------------------------------------------------------------------------------------
-# prop1_shift
+# prop1_search
 # --------------------------------------------------------------------------------------
-def prop1_shift(spec, context) -> list[dict]:
-    """Proposition 1 under Delta = sign * level * S^k: rises of ||e_j||, eq. (60) violations."""
-    from .experiments import proposition1_check
-    from .ilc import run_trials
-    from .lifted import ILCProblem, LiftedPlant
+def _delta_spec(spec):
+    """The :class:`supercav.uncertainty.DeltaSpec` of a task (random families seeded by spec.seed)."""
+    from .uncertainty import DeltaSpec
 
-    _, scenario = _load(context)
-    ilc = dict(scenario.ilc)
-    nominal = _setup(spec, context)
-    p = spec.param
-    k, c = p("shift"), p("sign") * p("level")
-    h = nominal.H.h_column
-    h_true = h + c * np.concatenate([np.zeros(k), h[:-k]])  # (1 + c z^-k) H: causal
-    prob = nominal.problem
-    true = ILCProblem(plant=LiftedPlant(h_column=h_true, l=prob.l), r=prob.r, d=prob.d, l=prob.l,
-                      dt=prob.dt, t=prob.t)
-    res = run_trials(_method(spec.method, nominal, ilc), true, p("n_trials"), model=nominal.H,
-                     stop_on_divergence=False)
-    st = _norm_stats(res.error_norms)
-    row = {"N": nominal.H.N, "delta_norm": abs(c), "causal": True, **st,
-           "diverged_at": -1 if res.diverged_at is None else int(res.diverged_at)}
-    if spec.method == "adaptive":
-        chk = proposition1_check(res, ilc["w"], abs(c))
-        row["eq60_violations"] = int((~chk["bound_holds"].astype(bool)).sum())
-    else:
-        row["eq60_violations"] = -1  # eq. (60) is a statement about the adaptive method
+    fam, level = spec.condition, spec.param("level")
+    if fam == "shift":
+        params = (("k", spec.param("shift")), ("sign", spec.param("sign")))
+    elif fam == "lti_toeplitz":
+        params = (("seed", (spec.seed,)), ("decay", spec.param("decay")))
+    elif fam in ("causal_random", "dense_gaussian"):
+        params = (("seed", (spec.seed,)),)
+    elif fam == "worst_rank_one":
+        params = (("per_trial", True),)
+    else:  # worst_tril_fixed, worst_rank_one_fixed
+        params = (("at_trial", 1),)
+    return DeltaSpec(fam, level, params)
+
+
+def prop1_search(spec, context) -> list[dict]:
+    """One Delta of the Proposition 1 counterexample search (:func:`supercav.uncertainty.search_row`)."""
+    from .uncertainty import search_row
+
+    channel = _channel(context, *_design(spec))
+    delta = _delta_spec(spec)
+    row = _search_columns(search_row(channel, delta, spec.param("n_trials")))
+    row["N"] = channel.N
+    row["delta_params"] = delta.label
+    # a counterexample to "||e_j|| decreases for every causal Delta with ||Delta|| < 1"
+    row["counterexample"] = bool(row["causal"] and row["delta_norm"] < 1 and row["n_rises"] > 0)
     return [row]
 
 
+def _prop1_check(params: dict, scenario):
+    problem = _sampling_check(params, scenario)
+    if problem:
+        return problem
+    fam = params["condition"]
+    if fam != "shift" and (params["shift"], params["sign"]) != (1, 1):
+        return "shift", f"shift and sign apply to condition 'shift' only, not {fam!r}"
+    if fam != "lti_toeplitz" and params["decay"] != 1.0:
+        return "decay", f"decay applies to condition 'lti_toeplitz' only, not {fam!r}"
+    return None
+
+
+def _family(v):
+    from .uncertainty import FAMILIES
+
+    return _choice(*FAMILIES)(v)
+
+
 register_task(TaskKind(
-    "prop1_shift", prop1_shift,
+    "prop1_search", prop1_search,
     _design_params(lambda s: s.uncertainty["n_trials_small"]) + (
-        SweepParam("method", "str", None, "adaptive", _choice(*METHODS), "ILC method"),
-        SweepParam("condition", "str", None, "shift", _choice("shift"), "uncertainty family"),
-        SweepParam("shift", "int", None, 1, _int_range(1, MAX_SWEEP_SAMPLES), "delay k of S^k (samples)"),
+        SweepParam("method", "str", None, "adaptive", _choice("adaptive"), "ILC method"),
+        SweepParam("condition", "str", None, "shift", _family, "uncertainty family of supercav.uncertainty"),
+        SweepParam("level", "float", "-", 0.5, _level, "||Delta||_2"),
+        SweepParam("shift", "int", None, 1, _int_range(0, MAX_SWEEP_SAMPLES),
+                   "delay k of Delta = c S^k (samples; 0: Delta = c I)"),
         SweepParam("sign", "int", None, 1, _choice(-1, 1), "sign of c in Delta = c S^k"),
-        SweepParam("level", "float", "-", 0.5, _level, "||Delta||_2 = |c|"),),
-    version=1, check=_sampling_check,
-    doc="Proposition 1 search over Delta = c S^k"))
+        SweepParam("decay", "float", "-", 1.0, _unit_interval,
+                   "decay of the first column of an lti_toeplitz Delta"),),
+    version=1, check=_prop1_check,
+    doc="Proposition 1 counterexample search: one Delta (family, level, shift, sign)"))
 
 
 # --------------------------------------------------------------------------------------

@@ -281,62 +281,103 @@ def test_bad_options_exit_2(tmp_path, capsys):
 
 
 # ------------------------------------------------------------------------------ the mathematics
-def test_causal_delta_and_its_norm_match_the_dense_computation():
-    from supercav.experiments import multiplicative_uncertainty, perturb_matrices
-    from supercav.model import linearize, trim
-    from supercav.params import load_scenario, load_vehicle
-    from supercav.scenario import build_vehicle_ilc
-    from supercav.sweep_tasks import causal_delta_column, toeplitz_norm2
-
-    scen = load_scenario(ROOT / "data" / "scenarios" / "default.toml")
-    veh = load_vehicle(scen.vehicle_path(ROOT))
-    for variant in ("paper", "consistent"):
-        nom = build_vehicle_ilc(veh, variant, scen)
-        lin = linearize(veh, variant, trim(veh))
-        mats = perturb_matrices(lin.A, lin.B, lin.C, 0.1, np.random.default_rng(3))
-        true = build_vehicle_ilc(veh, variant, scen, matrices=mats)
-        dense = multiplicative_uncertainty(true.H, nom.H)
-        col = causal_delta_column(true.H.h_column, nom.H.h_column)
-        np.testing.assert_allclose(col, dense[:, 0], rtol=0, atol=1e-9 * np.abs(dense).max())
-        assert np.abs(np.triu(dense, 1)).max() == 0  # causal
-        ref = np.linalg.norm(dense, 2)
-        for dense_max_n in (10**6, 0):  # both paths: dense SVD and the Toeplitz Gram matrix
-            assert abs(toeplitz_norm2(col, dense_max_n) - ref) < 1e-9 * ref
-
-
-def test_shift_uncertainty_has_the_stated_norm_and_is_causal(tmp_path):
-    from supercav.experiments import multiplicative_uncertainty
-
-    text = f"""
+SHIFT = """
 [sweep]
 name = "shift"
 description = "d"
-task = "prop1_shift"
+task = "prop1_search"
 scenario_file = "data/scenarios/default.toml"
 seed = 1
 [grid]
-shift = {{ values = [1, 7], reason = "depths" }}
+shift = {{ values = [0, 7], reason = "depths" }}
+sign = {{ values = [-1, 1], reason = "signs" }}
 [fixed]
+condition = {{ value = "{condition}", reason = "a family" }}
 level = {{ value = 0.7, unit = "-", reason = "a level" }}
-sign = {{ value = -1, reason = "a sign" }}
-n_trials = {{ value = 5, reason = "few" }}
+n_trials = {{ value = 8, reason = "few" }}
 horizon = {{ value = 2.5, unit = "s", reason = "short" }}
 dt = {{ value = 0.05, unit = "s", reason = "coarse" }}
 """
+
+
+def test_prop1_task_is_the_search_row_and_its_delta_has_the_stated_norm(tmp_path):
+    from supercav import sweep_tasks as st
+    from supercav import uncertainty as U
+    from supercav.experiments import multiplicative_uncertainty
+
     path = tmp_path / "shift.toml"
-    path.write_text(text)
+    path.write_text(SHIFT.format(condition="shift"))
     sweep = sw.load_sweep(path, root=ROOT)
     assert sw.run_sweep(sweep, tmp_path / "o", workers=0, quiet=True).exit_code == 0
     df = pd.read_csv(tmp_path / "o" / "results.csv")
-    assert (df["delta_norm"] == 0.7).all() and df["causal"].all()
-    # the same construction, checked densely: Delta = H_true H^-1 - I = -0.7 S^k
-    from supercav import sweep_tasks as st
+    assert len(df) == 4 and (df["delta_norm"] == 0.7).all() and df["causal"].all()
+    for spec, (_, row) in zip(sweep.tasks, df.iterrows()):
+        channel = st._channel(sweep.context, *st._design(spec))
+        k, c = spec.param("shift"), spec.param("sign") * 0.7
+        direct = U.search_row(channel, U.DeltaSpec("shift", 0.7, (("k", k), ("sign", spec.param("sign")))), 8)
+        assert row["final_ratio"] == pytest.approx(direct["final_ratio"], rel=1e-10)
+        assert row["n_rises"] == direct["n_rises"]
+        assert row["counterexample"] == (row["n_rises"] > 0)
+        # Delta = c S^k, formed densely from H and H_true = (I + c S^k) H
+        H = channel.H
+        D = multiplicative_uncertainty(H + c * np.eye(H.shape[0], k=-k) @ H, H)
+        np.testing.assert_allclose(D, c * np.eye(H.shape[0], k=-k), atol=1e-9)
+        assert abs(np.linalg.norm(D, 2) - 0.7) < 1e-9
 
-    spec = sweep.tasks[1]
-    nominal = st._setup(spec, sweep.context)
-    h = nominal.H.h_column
-    k = spec.param("shift")
-    Ht = scipy.linalg.toeplitz(h - 0.7 * np.r_[np.zeros(k), h[:-k]], np.zeros(h.size))
-    D = multiplicative_uncertainty(Ht, nominal.H)
-    np.testing.assert_allclose(D, -0.7 * np.eye(h.size, k=-k), atol=1e-9)
-    assert abs(np.linalg.norm(D, 2) - 0.7) < 1e-9
+
+def test_prop1_sweep_rejects_shift_parameters_for_other_families(tmp_path, capsys):
+    path = tmp_path / "bad.toml"
+    path.write_text(SHIFT.format(condition="causal_random"))
+    assert cli_main(["sweep", str(path), "--workers", "0", "--out", str(tmp_path / "o")]) == 2
+    assert "[grid].shift: shift and sign apply to condition 'shift' only" in capsys.readouterr().err
+
+
+def test_case2_task_agrees_with_the_generic_trial_runner(tmp_path):
+    """The draw's final ratio (uncertainty.true_plant_row, SVD fast path) against run_trials
+    on the true problem with the nominal model (literal dense GI step): two implementations."""
+    from supercav import sweep_tasks as st
+    from supercav.experiments import adaptive_from_scenario, perturb_matrices
+    from supercav.ilc import run_trials
+    from supercav.model import linearize, trim
+    from supercav.scenario import build_vehicle_ilc
+
+    text = SHIFT.format(condition="x").replace('task = "prop1_search"', 'task = "case2_draw"')
+    text = text.split("[grid]")[0] + """replicates = 2
+[grid]
+variant = { values = ["paper", "consistent"], reason = "both" }
+[fixed]
+n_trials = { value = 8, reason = "few" }
+horizon = { value = 2.5, unit = "s", reason = "short" }
+dt = { value = 0.05, unit = "s", reason = "coarse" }
+"""
+    path = tmp_path / "case2.toml"
+    path.write_text(text.replace("seed = 1\nreplicates", "seed = 1\nreplicates"))
+    sweep = sw.load_sweep(path, root=ROOT)
+    assert len(sweep.tasks) == 4
+    assert sw.run_sweep(sweep, tmp_path / "o", workers=0, quiet=True).exit_code == 0
+    df = pd.read_csv(tmp_path / "o" / "results.csv")
+    vehicle, scenario = st._load(sweep.context)
+    for spec, (_, row) in zip(sweep.tasks, df.iterrows()):
+        nominal = build_vehicle_ilc(vehicle, spec.variant, scenario, dt=0.05, horizon=2.5)
+        lin = linearize(vehicle, spec.variant, trim(vehicle))
+        mats = perturb_matrices(lin.A, lin.B, lin.C, 0.1, np.random.default_rng(spec.seed))
+        true = build_vehicle_ilc(vehicle, spec.variant, scenario, dt=0.05, horizon=2.5, matrices=mats)
+        alg = adaptive_from_scenario(nominal, dict(scenario.ilc), implementation="literal")
+        en = run_trials(alg, true.problem, 8, model=nominal.H).error_norms
+        assert row["final_ratio"] == pytest.approx(en[-1] / en[0], rel=1e-8)
+        assert row["causal"] and row["delta_norm"] > 0
+    assert df["seed"].is_unique  # each draw its own seed
+
+
+def test_design_point_task_is_section3_design_point(serial):
+    from supercav.params import load_scenario, load_vehicle
+    from supercav.section3 import design_point
+
+    scen = load_scenario(ROOT / "data" / "scenarios" / "default.toml")
+    veh = load_vehicle(scen.vehicle_path(ROOT))
+    df = pd.read_csv(serial)
+    for _, row in df.iloc[[0, 5]].iterrows():
+        ref = design_point(veh, scen, row["variant"], row["q_alpha"], row["q_pitch_rate"], row["r_fin"],
+                           row["dt"], horizon=row["horizon"], n_trials=int(row["n_trials"]))
+        assert row["classical_stalls"] == ref["stalls"] and row["n_positive"] == ref["n_positive"]
+        assert row["classical_final_ratio"] == pytest.approx(ref["classical_final_ratio"], rel=1e-10)
