@@ -493,13 +493,12 @@ def load_sweep(path: str | Path, root: str | Path | None = None) -> Sweep:
 # running one task
 # --------------------------------------------------------------------------------------
 def _plain(v: Any) -> Any:
-    """A JSON-safe scalar (numpy scalars to Python; non-finite floats kept as NaN/inf text)."""
+    """A plain scalar for the shard (numpy scalars to Python; NaN and inf are written as
+    Python's json writes them, NaN / Infinity, and read back as floats)."""
     if hasattr(v, "item") and not isinstance(v, (str, bytes)):
         v = v.item()
-    if isinstance(v, bool) or v is None or isinstance(v, (int, str)):
+    if v is None or isinstance(v, (bool, int, float, str)):
         return v
-    if isinstance(v, float):
-        return v if math.isfinite(v) else repr(v)  # "nan", "inf": JSON has no such numbers
     raise TypeError(f"row values must be scalars, got {type(v).__name__} {v!r}")
 
 
@@ -589,9 +588,6 @@ def results_table(tasks: Iterable[TaskSpec], store: ShardStore):
                 raise ValueError(f"task {spec.task}: row column {clash[0]!r} repeats a spec field")
             records.append({**label, **row})
     df = pd.DataFrame.from_records(records)
-    for col in df.columns:  # non-finite floats were stored as text in the shards
-        if df[col].dtype == object and df[col].isin(["nan", "inf", "-inf"]).any():
-            df[col] = pd.to_numeric(df[col], errors="ignore")
     return df
 
 
