@@ -36,6 +36,13 @@ variant "paper", over the scenario's 3 s horizon with ``dt = 3 s / N``; at a fix
   ``BLAS_EVERY``-th literal trial inside the same run (so drift in the machine's load hits
   both alike), mean x ``trials``.
 
+* ``sweep_design_map``: the design-map sweep (``data/sweeps/design_map.toml``, every
+  ``--sweep-every``-th task; ``--quick``: the smoke sweep) run by ``python -m supercav sweep``
+  serially (``--workers 0``, reference) and on a process pool of 2 workers, each in a fresh
+  interpreter with one BLAS thread, from an empty output folder; ``N`` is the number of tasks,
+  the note gives each run's user+sys CPU seconds, and ``max_rel_diff`` compares the two
+  ``results.csv`` (0: identical).
+
 Each implementation's whole run is timed in turn within a repeat (order rotating between
 repeats), not interleaved trial by trial: OpenBLAS threads spinning after the literal
 products would slow the single-threaded fast paths.
@@ -664,11 +671,99 @@ def _literal_fit(rows: list[dict], n_trials: int) -> tuple[float, float] | None:
     return float(a), float(b)
 
 
+SWEEP_FILE = "data/sweeps/design_map.toml"
+SWEEP_QUICK_FILE = "data/sweeps/smoke.toml"
+
+
+def _sweep_child(sweep_file: str, every: int, workers: int, out: str) -> None:
+    """Run every ``every``-th task of a sweep (in a fresh interpreter: see bench_sweep_pool)."""
+    import dataclasses
+
+    from . import sweep as sw
+
+    s = sw.load_sweep(sweep_file)
+    s = dataclasses.replace(s, tasks=s.tasks[::every])
+    summary = sw.run_sweep(s, out, workers=workers, quiet=True)
+    if summary.exit_code != 0:
+        raise SystemExit(summary.text())
+
+
+def bench_sweep_pool(sweep_file: str = SWEEP_FILE, every: int = 5, workers: int = 2,
+                     repeats: int = 1) -> list[dict]:
+    """Serial against a process pool of ``workers`` on the same sweep tasks (same-run ratio).
+
+    Each run is a fresh ``python`` process (one BLAS thread, as the pool's workers have), so
+    both include the interpreter's start and imports, and the pool its workers' start. Wall
+    time from ``time.perf_counter``; CPU (user + sys, the process and its workers) from
+    ``resource.getrusage(RUSAGE_CHILDREN)``.
+    """
+    import os
+    import resource
+    import subprocess
+    import sys
+    import tempfile
+
+    from .nbparams import repo_root
+
+    root = repo_root()
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
+           "PYTHONPATH": str(root) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    impls = {"serial": 0, f"process_pool_{workers}": workers}
+    times: dict[str, list[float]] = {k: [] for k in impls}
+    cpu: dict[str, list[float]] = {k: [] for k in impls}
+    tables: dict[str, bytes] = {}
+    n_tasks = None
+    for rep in range(repeats):
+        order = list(impls) if rep % 2 == 0 else list(reversed(impls))
+        for name in order:
+            with tempfile.TemporaryDirectory(prefix="supercav-bench-sweep-") as tmp:
+                code = (f"from supercav.bench import _sweep_child; "
+                        f"_sweep_child({str(root / sweep_file)!r}, {every}, {impls[name]}, {tmp!r})")
+                r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+                t0 = time.perf_counter()
+                subprocess.run([sys.executable, "-c", code], env=env, cwd=root, check=True)
+                times[name].append(time.perf_counter() - t0)
+                r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+                cpu[name].append((r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime))
+                tables[name] = (Path(tmp) / "results.csv").read_bytes()
+                n_tasks = len(tables[name].splitlines()) - 1
+    ref = statistics.median(times["serial"])
+    rows = []
+    for name in impls:
+        med = statistics.median(times[name])
+        same = tables[name] == tables["serial"]
+        diff = 0.0 if same else _table_rel_diff(tables[name], tables["serial"])
+        rows.append({"case": "sweep_design_map", "N": n_tasks, "implementation": name, "reference": "serial",
+                     "seconds_median": med, "ratio_vs_reference": med / ref, "speedup": ref / med,
+                     "max_rel_diff": diff, "peak_memory_mib": np.nan, "setup_seconds": np.nan,
+                     "repeats": repeats, "trials": np.nan,
+                     "note": (f"N = tasks ({sweep_file}, " + ("all" if every == 1 else f"every {every}th")
+                              + "); wall per run "
+                              + ", ".join(f"{t:.1f}" for t in times[name]) + " s; user+sys CPU "
+                              + ", ".join(f"{c:.1f}" for c in cpu[name]) + " s")})
+    return rows
+
+
+def _table_rel_diff(a: bytes, b: bytes) -> float:
+    import io
+
+    da, db = pd.read_csv(io.BytesIO(a)), pd.read_csv(io.BytesIO(b))
+    if da.shape != db.shape:
+        return float("inf")
+    num = da.select_dtypes("number").columns
+    x, y = da[num].to_numpy(float), db[num].to_numpy(float)
+    return float(np.nanmax(np.abs(x - y) / np.maximum(np.abs(y), 1e-300))) if num.size else 0.0
+
+
 def run_benchmarks(sizes: Sequence[int], n_trials: int, repeats: int, large: bool = False,
                    memory: bool = True, literal_max_n: int = 2000, literal_p0i_max_n: int = 1000,
                    probe_trials: int = 3, budget: float | None = 150.0, large_n: int = LARGE_N,
-                   log: Callable = print) -> pd.DataFrame:
-    """All cases at all sizes; returns the benchmark table (columns :data:`COLUMNS`)."""
+                   log: Callable = print, sweep_every: int | None = 5,
+                   sweep_file: str = SWEEP_FILE) -> pd.DataFrame:
+    """All cases at all sizes; returns the benchmark table (columns :data:`COLUMNS`).
+
+    ``sweep_every``: the sweep case on every such task of ``sweep_file`` (None: skipped).
+    """
     vehicle, scenario = _scenario()
     ilc = dict(scenario.ilc)
     rows: list[dict] = []
@@ -691,6 +786,9 @@ def run_benchmarks(sizes: Sequence[int], n_trials: int, repeats: int, large: boo
                                            probe_trials=probe_trials, budget=budget,
                                            literal_memory=lit_mem)
         log(f"[bench] N={N}: done in {time.perf_counter() - t0:.1f} s")
+    if sweep_every is not None:
+        log(f"[bench] sweep: {sweep_file}, every {sweep_every}th task, serial vs a process pool of 2")
+        rows += bench_sweep_pool(sweep_file, every=sweep_every, workers=2, repeats=1)
     if large:
         rows += bench_large(n_trials, memory, ilc, literal_fit=_literal_fit(rows, n_trials), N=large_n, log=log)
     df = pd.DataFrame(rows)
@@ -737,6 +835,10 @@ def build_parser(prog: str | None = "python -m supercav bench") -> argparse.Argu
     p.add_argument("--budget", type=float, default=150.0,
                    help="stop repeating a case at one N after this many seconds (default 150)")
     p.add_argument("--no-memory", action="store_true", help="skip the tracemalloc runs")
+    p.add_argument("--sweep-every", type=_positive_int, default=5,
+                   help="sweep case: every K-th task of the design-map sweep (default 5: 132 tasks)")
+    p.add_argument("--no-sweep", action="store_true", help="skip the sweep case (serial vs process pool)")
+    p.add_argument("--sweep-only", action="store_true", help="run the sweep case alone")
     return p
 
 
@@ -745,7 +847,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     from .report import to_markdown, write_table
 
     args = build_parser().parse_args(list(argv) if argv is not None else None)
+    if args.sweep_only and args.no_sweep:
+        build_parser().error("--sweep-only and --no-sweep exclude each other")
     sizes = args.sizes or (list(QUICK_SIZES) if args.quick else list(DEFAULT_SIZES))
+    if args.sweep_only:
+        sizes = []
     n_trials = args.trials or (10 if args.quick else 200)
     repeats = args.repeats or (1 if args.quick else 3)
     if args.out is None:
@@ -758,7 +864,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     log = (lambda msg: None) if args.quick else (lambda msg: print(msg, flush=True))
     df = run_benchmarks(sizes, n_trials, repeats, large=args.large, memory=not args.no_memory,
                         literal_max_n=args.literal_max_n, literal_p0i_max_n=args.literal_p0i_max_n,
-                        probe_trials=args.probe_trials, budget=args.budget, large_n=args.large_n, log=log)
+                        probe_trials=args.probe_trials, budget=args.budget, large_n=args.large_n, log=log,
+                        sweep_every=None if args.no_sweep else (1 if args.quick else args.sweep_every),
+                        sweep_file=SWEEP_QUICK_FILE if args.quick else SWEEP_FILE)
     paths = write_table(df, out, "benchmarks",
                         title="Benchmarks (timings: not deterministic; ratios measured side by side)")
     shown = df.drop(columns=["reference", "repeats", "note"])

@@ -661,8 +661,8 @@ class SweepSummary:
     def text(self) -> str:
         lines = [f"sweep {self.name}: {self.n_tasks} tasks, {self.n_reused} reused from shards, "
                  f"{self.n_ran} ran ({self.executor}), {self.n_failed} failed, {self.seconds:.1f} s"]
-        if self.task_seconds:
-            ts = sorted(self.task_seconds)
+        ts = sorted(t for t in self.task_seconds if math.isfinite(t))  # NaN: a lost worker
+        if ts:
             lines.append(f"  task wall time: mean {sum(ts) / len(ts):.3g} s, median "
                          f"{ts[len(ts) // 2]:.3g} s, max {ts[-1]:.3g} s")
         for f in self.failed:

@@ -22,7 +22,11 @@ def test_quick_writes_all_columns_and_finite_ratios(quick_table):
         assert col in df.columns
     assert list(df.columns) == bench.COLUMNS
     assert set(df["case"]) == {"markov", "response", "classical_poilc", "adaptive_poilc",
-                               "adaptive_poilc_p0_identity", "literal_overhead"}
+                               "adaptive_poilc_p0_identity", "literal_overhead", "sweep_design_map"}
+    sweep = df[df["case"] == "sweep_design_map"]  # --quick: the smoke sweep, 8 tasks
+    assert set(sweep["implementation"]) == {"serial", "process_pool_2"} and set(sweep["N"]) == {8}
+    assert (sweep["max_rel_diff"] == 0).all()  # the pool's results.csv is the serial one
+    df = df[df["case"] != "sweep_design_map"]
     assert set(df["N"]) == set(bench.QUICK_SIZES)
     assert np.all(np.isfinite(df["ratio_vs_reference"])) and np.all(df["seconds_median"] > 0)
     refs = df[df["implementation"] == df["reference"]]
@@ -45,7 +49,7 @@ def test_quick_fast_paths_agree(quick_table):
 def test_cli_dispatches_to_bench(tmp_path):
     from supercav.cli import main
 
-    assert main(["bench", "--quick", "--sizes", "20", "--trials", "3", "--no-memory",
+    assert main(["bench", "--quick", "--sizes", "20", "--trials", "3", "--no-memory", "--no-sweep",
                  "--out", str(tmp_path)]) == 0
     df = pd.read_csv(tmp_path / "tables" / "benchmarks.csv")
     assert set(df["N"]) == {20} and df["peak_memory_mib"].isna().all()
