@@ -113,6 +113,10 @@ SPECS: dict[str, list[ParamSpec]] = {
         ParamSpec("dt_n_trials", int, 200, _positive_int, "ILC trials of the dt study"),
     ],
     "07_claims": [],
+    "09_sweeps": [
+        ParamSpec("sweeps_dir", str, "reports/sweeps", path_exists,
+                  "committed sweep results (python -m supercav sweep), read and never run"),
+    ],
 }
 
 NOTEBOOKS = [
@@ -182,6 +186,15 @@ NOTEBOOKS = [
         quick_parameters={},
         expected_outputs=("tables/claims.csv", "tables/paper_errata.csv", "summary_sections/07_claims.md"),
         description="Claims table: each claim of the paper, verdict per variant, with numbers"),
+    NotebookSpec(
+        name="09_sweeps", path=Path("notebooks/09_sweeps.ipynb"), spec_name="09_sweeps",
+        quick_parameters={},
+        expected_outputs=("tables/sweeps_status.csv", "tables/sweeps_design_map.csv",
+                          "tables/sweeps_case2.csv", "tables/sweeps_prop1.csv", "tables/sweeps_prop1_verdict.csv",
+                          "figures/09_design_map_classical.png", "figures/09_design_map_adaptive.png",
+                          "figures/09_case2_draws.png", "figures/09_prop1_shift.png",
+                          "summary_sections/09_sweeps.md"),
+        description="Committed sweeps (read, not run): design map, Case 2 draws, Proposition 1 search"),
 ]
 
 for _name, _specs in SPECS.items():

@@ -48,6 +48,7 @@ import itertools
 import json
 import math
 import os
+import signal
 import sys
 import time
 import tomllib
@@ -61,7 +62,7 @@ from .params import ParameterError
 __all__ = [
     "SweepSpecError", "SchedulerError", "SweepParam", "TaskKind", "TaskSpec", "SweepContext",
     "Sweep", "SweepSummary", "TASKS", "register_task", "load_sweep", "derive_seed",
-    "execute_task", "ShardStore", "run_sweep", "connect_scheduler", "results_table",
+    "execute_task", "ShardStore", "run_sweep", "collect", "connect_scheduler", "results_table",
     "build_parser", "main", "MAX_TASKS", "EXIT_OK", "EXIT_FAILED", "EXIT_BAD_INPUT",
 ]
 
@@ -651,6 +652,7 @@ class SweepSummary:
     seconds: float = 0.0
     task_seconds: list[float] = field(default_factory=list)
     results: Path | None = None
+    n_done: int = 0
 
     @property
     def exit_code(self) -> int:
@@ -672,8 +674,10 @@ class SweepSummary:
         elif self.results is not None:
             lines.append(f"  wrote {self.results}")
         else:
-            lines.append("  results.csv not written (failed tasks; finished ones are in "
-                         "results_partial.csv); rerun to retry them")
+            missing = self.n_tasks - self.n_done
+            why = f"{self.n_failed} failed" if self.n_failed else f"{missing} tasks not run yet"
+            lines.append(f"  results.csv not written ({why}; the {self.n_done} finished tasks are in "
+                         "results_partial.csv); rerun to run the rest")
         return "\n".join(lines)
 
 
@@ -782,12 +786,28 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, workers: int | None = None,
         if own_client is not None:
             own_client.close()
     summary.seconds = time.perf_counter() - t0
+    collect(sweep, out_dir, summary, started)
+    return summary
+
+
+def collect(sweep: Sweep, out_dir: str | Path, summary: SweepSummary | None = None,
+            started: str | None = None) -> SweepSummary:
+    """Write the table and ``manifest.json`` from the shards (run nothing).
+
+    ``results.csv`` only when every task is done; ``results_partial.csv`` (the finished tasks)
+    otherwise, so that an incomplete table is never taken for the whole sweep. Called at the
+    end of every run; on its own (``--collect``) after a run that was killed.
+    """
+    store = ShardStore(out_dir)
     done = store.done()
+    if summary is None:
+        summary = SweepSummary(sweep.name, len(sweep.tasks), sum(s.key in done for s in sweep.tasks),
+                               0, 0, executor="collect only (no tasks run)")
+        summary.n_failed = len(list(store.failed.glob("*.json"))) if store.failed.is_dir() else 0
     complete = all(s.key in done for s in sweep.tasks)
-    # results.csv only when every task is done; results_partial.csv (finished tasks) otherwise,
-    # so that an incomplete table is never taken for the whole sweep
     full, partial = Path(out_dir) / "results.csv", Path(out_dir) / "results_partial.csv"
     finished = [s for s in sweep.tasks if s.key in done]
+    summary.n_done = len(finished)
     path, stale = (full, partial) if complete else (partial, full)
     with contextlib.suppress(FileNotFoundError):
         stale.unlink()
@@ -796,7 +816,7 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, workers: int | None = None,
         _atomic_write(path, df.to_csv(index=False, float_format=FLOAT_FORMAT, lineterminator="\n"))
     if complete:
         summary.results = path
-    _write_manifest(sweep, store, summary, started, complete)
+    _write_manifest(sweep, store, summary, started or _utc_now(), complete)
     return summary
 
 
@@ -854,7 +874,14 @@ def build_parser(prog: str = "python -m supercav sweep") -> argparse.ArgumentPar
                        help="address of a running Dask scheduler, e.g. tcp://127.0.0.1:8786")
     p.add_argument("--out", default=None, metavar="DIR", help="output directory (default reports/sweeps/NAME)")
     p.add_argument("--quiet", action="store_true", help="no progress bar and no summary on success")
+    p.add_argument("--collect", action="store_true",
+                   help="run nothing: write results(_partial).csv and manifest.json from the shards "
+                        "(e.g. after a run was killed)")
     return p
+
+
+def _terminate(signum, frame):
+    raise KeyboardInterrupt(f"signal {signum}")
 
 
 def main(argv: Sequence[str] | None = None, prog: str = "python -m supercav sweep") -> int:
@@ -871,6 +898,13 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m supercav swee
         out = repo_root() / "reports" / "sweeps" / sweep.name
     else:
         out = Path(args.out)
+    if args.collect:
+        if not ShardStore(out).shards.is_dir():
+            print(f"error: {out}: no shards to collect", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        summary = collect(sweep, out)
+        print(summary.text().replace("0 ran (collect only (no tasks run))", "none run (--collect)"))
+        return EXIT_OK
     client = None
     if args.scheduler is not None:
         try:
@@ -878,9 +912,11 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m supercav swee
         except SchedulerError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return EXIT_BAD_INPUT
+    previous = signal.signal(signal.SIGTERM, _terminate)  # kill: finish the bookkeeping, as Ctrl-C
     try:
         summary = run_sweep(sweep, out, workers=args.workers, client=client, quiet=args.quiet)
     finally:
+        signal.signal(signal.SIGTERM, previous)
         if client is not None:
             client.close()
     if summary.exit_code != EXIT_OK or not args.quiet:

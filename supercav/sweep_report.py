@@ -18,7 +18,7 @@ import numpy as np
 import pandas as pd
 
 __all__ = ["SWEEPS", "read_results", "read_manifest", "sweep_status", "age_text",
-           "design_map_summary", "case2_summary", "prop1_summary", "design_map_figure",
+           "design_map_summary", "case2_summary", "prop1_summary", "prop1_verdict", "design_map_figure",
            "case2_figure", "prop1_shift_figure"]
 
 #: The committed sweeps, in the order the notebook shows them.
@@ -140,6 +140,31 @@ def prop1_summary(frames: dict[str, pd.DataFrame]) -> pd.DataFrame:
                      "worst_ratio": float(worst["worst_ratio"]),
                      "worst_delta": f"{worst['delta_params']}; ||Delta|| = {worst['delta_norm']:.4g}",
                      "eq60_violating_runs": int((g["eq60_violations"] > 0).sum())})
+    return pd.DataFrame(rows)
+
+
+def prop1_verdict(frames: dict[str, pd.DataFrame]) -> pd.DataFrame:
+    """Per variant: the admissible Deltas tried (causal, ||Delta|| < 1) over every sweep, the
+    counterexamples among them and the worst ratio found, with its Delta; and the verdict on
+    "||e_j|| decreases for every Delta with ||Delta|| < 1" that follows from the search."""
+    df = pd.concat([f for f in frames.values() if f is not None], ignore_index=True)
+    rows = []
+    for variant, g in df.groupby("variant", sort=True):
+        adm = g[g["causal"].astype(bool) & (g["delta_norm"] < 1.0)]
+        bad = adm[adm["n_rises"] > 0]
+        worst = adm.loc[adm["worst_ratio"].idxmax()]
+        m = len(adm)
+        verdict = (f"fails: {len(bad)} counterexamples among {m} causal Deltas tried" if len(bad)
+                   else f"holds: no counterexample among {m} causal Deltas tried")
+        smallest = bad.loc[bad["delta_norm"].idxmin()] if len(bad) else None
+        rows.append({"variant": variant, "admissible_tried": m, "counterexamples": len(bad),
+                     "smallest_counterexample": ("" if smallest is None else
+                                                 f"{smallest['condition']} {smallest['delta_params']}; "
+                                                 f"||Delta|| = {smallest['delta_norm']:.4g}; N = {int(smallest['N'])}"),
+                     "worst_ratio": float(worst["worst_ratio"]),
+                     "worst_delta": (f"{worst['condition']} {worst['delta_params']}; ||Delta|| = "
+                                     f"{worst['delta_norm']:.4g}; N = {int(worst['N'])}"),
+                     "verdict": verdict})
     return pd.DataFrame(rows)
 
 

@@ -176,6 +176,11 @@ def test_kill_part_way_then_rerun_runs_only_the_missing_tasks(tmp_path):
     for name in kept:  # every shard is complete JSON: none is half-written
         assert json.loads((out / "shards" / name).read_text())["status"] == "ok"
     assert not (out / "results.csv").exists()
+    # --collect writes the finished part and the manifest from the shards, running nothing
+    assert cli_main(["sweep", str(spec), "--out", str(out), "--collect"]) == 0
+    assert len(pd.read_csv(out / "results_partial.csv")) == len(kept)
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["n_done"] == len(kept) and not manifest["complete"]
 
     summary = sw.run_sweep(sw.load_sweep(spec, root=ROOT), out, workers=0, quiet=True)
     assert summary.exit_code == 0
@@ -183,7 +188,29 @@ def test_kill_part_way_then_rerun_runs_only_the_missing_tasks(tmp_path):
     for name, mtime in kept.items():  # the finished tasks were not run again
         assert (out / "shards" / name).stat().st_mtime_ns == mtime
     assert (out / "results.csv").read_bytes() == (ref / "results.csv").read_bytes()
-    assert not list((out / "shards").glob(".*.tmp"))
+    assert not list((out / "shards").glob(".*.tmp")) and not (out / "results_partial.csv").exists()
+
+
+def test_sigterm_finishes_the_bookkeeping_and_exits_130(tmp_path):
+    spec = _selftest(tmp_path, replicates=10, sleep=0.15)
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "supercav", "sweep", str(spec), "--workers", "0",
+                             "--out", str(out), "--quiet"], env=ENV, cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        deadline = time.monotonic() + 60
+        while len(list((out / "shards").glob("*.json"))) < 2:
+            assert time.monotonic() < deadline and proc.poll() is None
+            time.sleep(0.01)
+        proc.terminate()
+        _, err = proc.communicate(timeout=30)
+    finally:
+        _stop(proc)
+    assert proc.returncode == 130 and "interrupted" in err
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["last_run"]["interrupted"] and 2 <= manifest["n_done"] < 20
+    assert len(pd.read_csv(out / "results_partial.csv")) == manifest["n_done"]
 
 
 def test_seeds_follow_the_spec_not_the_order(tmp_path):

@@ -1,0 +1,118 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: ipynb,py:percent
+#     text_representation:
+#       extension: .py
+#       format_name: percent
+#       format_version: '1.3'
+#       jupytext_version: 1.19.8
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 09 · Parameter sweeps: the design map, Case 2 with thousands of draws, the Proposition 1 search
+#
+# The sweeps are too long for `reproduce`, so this notebook **never runs them**: it reads the
+# committed results in `reports/sweeps/NAME/` (written by
+# `python -m supercav sweep data/sweeps/NAME.toml`, see the README), says how complete and how
+# old they are and whether their inputs are still current, and plots them.
+#
+# * `design_map`: over the fin LQR weights q_pitch_rate × r_fin and three sample times, both
+#   variants — indefiniteness of H + Hᵀ (Section 3), classical POILC's stall
+#   (`supercav.section3.stalls`), adaptive POILC's final ratio ‖e_n‖/‖e_0‖.
+# * `case2_n300`, `case2_n2000`: Case 2 (Section 4.2) with 10 % perturbations of every entry of
+#   A, B, C (eq. (57)); a perturbed loop is a causal plant, so Δ = H_true H⁻¹ − I is lower
+#   triangular. Per draw ‖Δ‖₂, monotonicity of ‖e_j‖, the final ratio and eq. (60).
+# * `prop1_*`: Proposition 1 says ‖e_j‖ decreases for every Δ with ‖Δ‖ < 1. The search tries
+#   Δ = c Sᵏ over depth k, sign and level (`prop1_shift`), random causal and LTI Δ, and
+#   constructed worst cases (`supercav.uncertainty`). One rise for one causal Δ with ‖Δ‖ < 1 is
+#   a counterexample; "no counterexample" is stated with the number tried.
+
+# %% tags=["parameters"]
+sweeps_dir = "reports/sweeps"
+out_dir = "reports"
+
+# %%
+from supercav.nbparams import validate_parameters
+params = validate_parameters(globals(), "09_sweeps")
+
+# %%
+import pandas as pd
+from supercav import sweep_report as sr
+from supercav.figures import apply_deterministic_style, save_figure
+from supercav.nbparams import repo_root
+from supercav.report import output_dirs, to_markdown, write_table
+
+apply_deterministic_style()
+ROOT = repo_root()
+OUT = output_dirs(ROOT / params.out_dir)
+SWEEPS = ROOT / params.sweeps_dir
+
+# %% [markdown]
+# ## Which results, how complete, how old
+# `current` is true when the sweep file, the scenario and the vehicle file still hash to what
+# the sweep ran with (then a rerun would reuse every shard and give the same table). The age
+# is printed here only: tables stay the same from run to run.
+
+# %%
+status = sr.sweep_status(SWEEPS, ROOT)
+write_table(status, OUT["root"], "sweeps_status", title="Committed sweeps: completeness, last run, inputs current")
+for row in status.itertuples():
+    print(f"{row.sweep:13s} {row.done}/{row.tasks} tasks, finished {row.finished_utc} "
+          f"({sr.age_text(row.finished_utc)}), inputs {'current' if row.current else 'CHANGED since'}")
+status
+
+# %% [markdown]
+# ## Design map
+
+# %%
+design = sr.read_results(SWEEPS, "design_map")
+design_summary = sr.design_map_summary(design)
+write_table(design_summary, OUT["root"], "sweeps_design_map", title="Design map: indefinite designs, classical stalls, adaptive final ratio")
+fig = sr.design_map_figure(design, "classical_final_ratio", "Classical POILC ||e_n|| / ||e_0||")
+save_figure(fig, OUT["figures"] / "09_design_map_classical.png")
+fig = sr.design_map_figure(design, "adaptive_final_ratio", "Adaptive POILC ||e_n|| / ||e_0||")
+save_figure(fig, OUT["figures"] / "09_design_map_adaptive.png")
+design_summary
+
+# %% [markdown]
+# ## Case 2 with many causal draws
+
+# %%
+case2 = {name: sr.read_results(SWEEPS, name) for name in ("case2_n300", "case2_n2000")}
+case2_summary = sr.case2_summary(pd.concat([d for d in case2.values() if d is not None]))
+write_table(case2_summary, OUT["root"], "sweeps_case2", title="Case 2: ||Delta|| under 10 % parameter perturbations, monotonicity, final ratio")
+fig = sr.case2_figure(case2)
+save_figure(fig, OUT["figures"] / "09_case2_draws.png")
+case2_summary
+
+# %% [markdown]
+# ## Proposition 1: counterexample search
+
+# %%
+prop1 = {name: sr.read_results(SWEEPS, name) for name in ("prop1_shift", "prop1_random", "prop1_lti", "prop1_worst")}
+prop1_summary = sr.prop1_summary(prop1)
+write_table(prop1_summary, OUT["root"], "sweeps_prop1", title="Proposition 1 search: Deltas tried, counterexamples (causal, ||Delta|| < 1, a rise of ||e_j||), worst ratio")
+fig = sr.prop1_shift_figure(prop1["prop1_shift"])
+save_figure(fig, OUT["figures"] / "09_prop1_shift.png")
+prop1_summary
+
+# %% [markdown]
+# The verdict follows from the search: one causal Δ with ‖Δ‖ < 1 under which ‖e_j‖ rises
+# is enough to fail the claim; otherwise it "holds" for the M Deltas tried, and no more.
+
+# %%
+prop1_verdict = sr.prop1_verdict(prop1)
+write_table(prop1_verdict, OUT["root"], "sweeps_prop1_verdict", title="Proposition 1 (||e_j|| decreases for every causal Delta with ||Delta|| < 1), from the search")
+prop1_verdict
+
+# %%
+lines = ["Sweeps (`reports/sweeps/`, run with `python -m supercav sweep`; read, not run, here):", "",
+         to_markdown(status, digits=4), "", "**Proposition 1 from the search**", "", to_markdown(prop1_verdict, digits=4), "",
+         "**Proposition 1 search by family**", "", to_markdown(prop1_summary, digits=4), "",
+         "**Case 2 draws**", "", to_markdown(case2_summary, digits=4)]
+(OUT["summary_sections"] / "09_sweeps.md").write_text("\n".join(lines), encoding="utf-8")
