@@ -113,8 +113,15 @@ def delta_column(nominal_column: np.ndarray, true_column: np.ndarray) -> np.ndar
 
 
 def toeplitz_norm(column: np.ndarray, n: int | None = None) -> float:
-    """||T||_2 of the n x n lower-triangular Toeplitz matrix with the given first column."""
-    c = column[: (column.size if n is None else n)]
+    """||T||_2 of the n x n lower-triangular Toeplitz matrix with the given first column.
+
+    A dense SVD (values only). Lanczos on T^T T was tried and is slower here: the top
+    singular values of a Toeplitz Delta cluster (they sample |Delta(e^{i w})| near its peak),
+    so it needs thousands of iterations for a tight tolerance.
+    """
+    c = np.asarray(column[: (column.size if n is None else n)], dtype=float)
+    if not c.size:
+        return 0.0
     return float(scipy.linalg.svdvals(scipy.linalg.toeplitz(c, np.zeros(c.size)), check_finite=False)[0])
 
 
