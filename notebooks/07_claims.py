@@ -31,7 +31,7 @@ params = validate_parameters(globals(), "07_claims")
 
 # %%
 import pandas as pd
-from supercav.claims import claims_markdown, evaluate_claims, paper_errata_table
+from supercav.claims import evaluate_claims, paper_errata_table, write_claims
 from supercav.claims_beyond import evaluate_beyond_claims
 from supercav.nbparams import repo_root
 from supercav.report import output_dirs, write_table
@@ -40,8 +40,7 @@ OUT = output_dirs(repo_root() / params.out_dir)
 claims = evaluate_claims(OUT["tables"])
 # rows B1, B2, ... beyond the paper (the nonlinear vehicle, notebook 08; supercav/claims_beyond.py)
 claims = pd.concat([claims, evaluate_beyond_claims(OUT["tables"])], ignore_index=True)
-write_table(claims, OUT["root"], "claims", markdown=False)
-(OUT["summary_sections"] / "07_claims.md").write_text(claims_markdown(claims), encoding="utf-8")
+_ = write_claims(claims, OUT)  # tables/claims.csv and .md, summary_sections/07_claims.md
 pd.set_option("display.max_colwidth", 120)
 claims[["claim_id", "claim", "verdict_paper", "verdict_consistent"]]
 

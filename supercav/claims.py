@@ -20,7 +20,7 @@ import pandas as pd
 
 from .report import markdown_table
 
-__all__ = ["Claim", "CLAIMS", "evaluate_claims", "claims_markdown", "PAPER_ERRATA", "paper_errata_table"]
+__all__ = ["Claim", "CLAIMS", "evaluate_claims", "claims_markdown", "write_claims", "PAPER_ERRATA", "paper_errata_table"]
 
 VARIANTS = ("paper", "consistent")
 
@@ -191,12 +191,13 @@ def _ilc_beats_lqr(tables, variant):
         for r in sub.itertuples():
             j = r.ilc_beats_at_trial
             never += pd.isna(j)
-            parts.append(f"{r.baseline} ||e|| = {float(r.error_norm):.3g}: "
-                         + (f"beaten at trial {int(j)}" if not pd.isna(j) else f"not beaten in {int(r.n_trials)} trials"))
-        ev += "; baselines: " + "; ".join(parts)
+            label = str(r.baseline).split(" (")[0]  # the name without its parenthetical detail
+            parts.append(f"{label} {float(r.error_norm):.3g}: "
+                         + (f"trial {int(j)}" if not pd.isna(j) else f"not in {int(r.n_trials)}"))
+        ev += "; baselines (||e||: trial the ILC beats it): " + "; ".join(parts)
         if verdict == "holds" and never:
             verdict = "partly"
-            ev += " (literally true: the ILC starts from the LQR trial, so any monotone ILC beats it at trial 1)"
+            ev += " (trial 0 is the LQR, so any monotone ILC beats it at trial 1)"
     return verdict, ev + _bound_note(tables, variant)
 
 
@@ -250,14 +251,16 @@ def _gi_below_bound(tables, variant):
 def _delta_small(tables, variant):
     row = _rows(_table(tables, "case2_delta_distribution"), variant=variant).iloc[0]
     f = float(row["fraction_below_0.2"])
-    ev = (f"reading used: every entry of A, B, C x (1 + U(-10 %, +10 %)), 3 s horizon: median ||Delta|| = "
+    ev = (f"the criterion's reading: median ||Delta|| = "
           f"{row['delta_median']:.3g}, max {row['delta_max']:.3g}, {100 * f:.0f}% of {int(row['n_draws'])} "
           f"draws below 0.2 (seed {int(row['seed'])})")
     rd = tables.get("case2_delta_readings")
     if rd is not None and len(_rows(rd, variant=variant)):
         sub = _rows(rd, variant=variant)
-        ev += "; every reading (% below 0.2): " + ", ".join(
-            f"{r.reading} {100 * float(r.fraction_below_bound):.0f}%" for r in sub.itertuples())
+        fr = pd.to_numeric(sub["fraction_below_bound"], errors="coerce")
+        lo = sub.loc[fr.idxmin()]
+        ev += (f"; the {len(sub)} readings of case2_delta_readings: {100 * fr.min():.0f}-{100 * fr.max():.0f}% "
+               f"below 0.2 (lowest: {lo['reading']})")
     wc = tables.get("case2_delta_worst_corner")
     if wc is not None and len(_rows(wc, variant=variant)):
         ev += "; worst corner of the box: " + ", ".join(
@@ -418,21 +421,54 @@ def evaluate_claims(tables_dir: str | Path, variants=VARIANTS) -> pd.DataFrame:
 
 
 def claims_markdown(df: pd.DataFrame) -> str:
-    """The claims section of ``reports/README.md``."""
+    """The claims section of ``reports/README.md``: criterion, verdicts and evidence per claim.
+
+    Where each claim is made and the figure that shows it are in the full table
+    (``tables/claims.md``, written by :func:`claims_full_table`), linked from the section.
+    """
     lines = ["## Claims of the paper, checked", "",
-             "Each verdict is computed from the tables of this run (`tables/claims.csv`); "
+             "Each verdict is computed from the tables of this run by the criterion in its row; "
              "`paper` is the printed linearisation (eqs. 27-28), `consistent` the Jacobian of the "
-             "printed nonlinear model.", "",
+             "printed nonlinear model; B rows go beyond the paper. Where each claim is made and the "
+             "figure that shows it: [tables/claims.md](tables/claims.md) (CSV: `tables/claims.csv`).", "",
              ]
     rows = []
     for _, r in df.iterrows():
         ev = f"{r.get('evidence_paper', '')} / {r.get('evidence_consistent', '')}"
-        rows.append([r["claim_id"], r["claim"], r["where"], f"**{r.get('verdict_paper', '')}**",
-                     f"**{r.get('verdict_consistent', '')}**", ev, f"[{Path(r['figure']).name}]({r['figure']})"])
-    table = markdown_table(["id", "claim", "where", "paper", "consistent", "evidence (paper / consistent)",
-                            "figure"], rows)
+        rows.append([r["claim_id"], r["claim"], r["criterion"], f"**{r.get('verdict_paper', '')}**",
+                     f"**{r.get('verdict_consistent', '')}**", ev])
+    table = markdown_table(["id", "claim", "criterion", "paper", "consistent", "evidence (paper / consistent)"],
+                           rows)
     lines.append(table.rstrip("\n"))
     return "\n".join(lines) + "\n"
+
+
+def write_claims(df: pd.DataFrame, out: dict) -> list[Path]:
+    """Write the claims: ``tables/claims.csv``, ``tables/claims.md`` (every column, figures
+    linked) and the summary section ``summary_sections/07_claims.md``.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        From :func:`evaluate_claims` (and any rows appended to it).
+    out : dict
+        The folders of :func:`supercav.report.output_dirs`.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The files written.
+    """
+    from .report import to_markdown, write_table
+
+    written = list(write_table(df, out["root"], "claims", markdown=False))
+    full = df.copy()
+    full["figure"] = [f"[{Path(f).name}](../{f})" for f in full["figure"]]
+    md = out["tables"] / "claims.md"
+    md.write_text("**Claims of the paper, checked (every column)**\n\n" + to_markdown(full), encoding="utf-8")
+    section = out["summary_sections"] / "07_claims.md"
+    section.write_text(claims_markdown(df), encoding="utf-8")
+    return [*written, md, section]
 
 
 # --------------------------------------------------------------------------------------

@@ -228,12 +228,15 @@ NOTEBOOKS = [
                           "data/nonlinear_paper.npz", "data/nonlinear_consistent.npz",
                           "figures/08_nominal_consistent.png", "figures/08_noise_floor_consistent.png",
                           "figures/08_initial_condition_consistent.png",
-                          "figures/08_input_limits_consistent.png"),
+                          "figures/08_input_limits_consistent.png", "figures/08_nominal_paper.png",
+                          "figures/08_noise_floor_paper.png", "figures/08_initial_condition_paper.png",
+                          "figures/08_input_limits_paper.png"),
         description="Beyond the paper: the ILC on the nonlinear vehicle, noise, IC error, limits, yaw"),
     NotebookSpec(
         name="07_claims", path=Path("notebooks/07_claims.ipynb"), spec_name="07_claims",
         quick_parameters={},
-        expected_outputs=("tables/claims.csv", "tables/paper_errata.csv", "summary_sections/07_claims.md"),
+        expected_outputs=("tables/claims.csv", "tables/claims.md", "tables/paper_errata.csv",
+                          "summary_sections/07_claims.md"),
         description="Claims table: each claim of the paper, verdict per variant, with numbers", timeout_s=120),
     NotebookSpec(
         name="09_sweeps", path=Path("notebooks/09_sweeps.ipynb"), spec_name="09_sweeps",

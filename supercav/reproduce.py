@@ -917,9 +917,15 @@ def package_versions(packages: Iterable[str] = KEY_PACKAGES) -> dict[str, str]:
     return versions
 
 
+#: Folders of ``data/`` that the notebooks read. ``data/sweeps/`` is the sweep command's: each
+#: sweep's manifest records its file's hash, and notebook 09 reports whether it is current.
+NOTEBOOK_INPUT_FOLDERS = ("data/vehicles", "data/scenarios")
+
+
 def parameter_file_hashes(repo: Path) -> dict[str, str]:
-    """SHA-256 of every parameter file ``data/**/*.toml`` of ``repo``, by relative path (sorted)."""
-    files = [p for p in (repo / "data").rglob("*.toml") if p.is_file()]
+    """SHA-256 of every parameter file the notebooks read (``*.toml`` below
+    :data:`NOTEBOOK_INPUT_FOLDERS`), by path relative to ``repo`` (sorted)."""
+    files = [p for folder in NOTEBOOK_INPUT_FOLDERS for p in (repo / folder).rglob("*.toml") if p.is_file()]
     return {
         rel: hashlib.sha256((repo / rel).read_bytes()).hexdigest()
         for rel in sorted(p.relative_to(repo).as_posix() for p in files)
@@ -976,19 +982,25 @@ def _banner(out_dir: Path, notebooks: Sequence[NotebookSpec]) -> list[str]:
 
 
 def _summary_sections(out_dir: Path, notebooks: Sequence[NotebookSpec]) -> list[str]:
-    """``summary_sections/*.md``: the claims first, then in notebook order, then the others sorted."""
+    """The claims sections of ``summary_sections/`` inline (notebook order, then sorted).
+
+    Other summary sections (for example notebook 09's sweep summary) are linked from the
+    index under the notebook that writes them, not inlined, so the page stays short.
+    """
+    lines = []
+    for path in _claims_sections(out_dir, notebooks):
+        rel = path.relative_to(out_dir).as_posix()
+        lines += [f"<!-- from {rel} -->", _markdown_of(path, rel), ""]
+    return lines
+
+
+def _claims_sections(out_dir: Path, notebooks: Sequence[NotebookSpec]) -> list[Path]:
     folder = out_dir / SUMMARY_SECTIONS_DIR
     if not folder.is_dir():
         return []
     ordered = [folder / f"{nb.name}.md" for nb in notebooks]
     others = sorted(p for p in folder.glob("*.md") if p not in ordered)
-    paths = [p for p in ordered if p.is_file()] + others
-    paths.sort(key=lambda p: "claims" not in p.stem)  # stable: claims first, order kept otherwise
-    lines = []
-    for path in paths:
-        rel = path.relative_to(out_dir).as_posix()
-        lines += [f"<!-- from {rel} -->", _markdown_of(path, rel), ""]
-    return lines
+    return [p for p in [*ordered, *others] if p.is_file() and "claims" in p.stem]
 
 
 def _markdown_of(path: Path, rel: str) -> str:
@@ -1047,9 +1059,33 @@ def _errata_section(out_dir: Path, notebooks: Sequence[NotebookSpec]) -> list[st
     tables.sort(key=lambda rel: (order.get(_stem(rel), len(order)), rel))
     lines = ["## Errata", ""]
     for rel in tables:
-        lines += [_markdown_of(out_dir / rel, rel), "",
-                  f"Source: [{rel}]({_link(rel)})", ""]
+        lines += [_errata_markdown(out_dir, rel), "",
+                  f"Full table: [{rel}]({_link(rel)})", ""]
     return lines
+
+
+#: Columns of an errata table left to its full copy in the summary, to keep the page short:
+#: the printed text (the correction column says what is meant) and the numbers of the fixed
+#: model that the claims and the fin-zero column already summarise.
+ERRATA_SUMMARY_DROP = ("printed", "effect_on_A_B", "poles_with_fix")
+
+
+def _errata_markdown(out_dir: Path, rel: str) -> str:
+    """An errata table for the summary: from its CSV without :data:`ERRATA_SUMMARY_DROP`, else as written."""
+    csv = out_dir / (rel[:-3] + ".csv")
+    md = _markdown_of(out_dir / rel, rel)
+    try:
+        import pandas as pd
+
+        from supercav.report import to_markdown
+
+        df = pd.read_csv(csv, dtype=str, keep_default_na=False)
+    except (OSError, ValueError, UnicodeDecodeError):
+        return md
+    kept = df[[c for c in df.columns if c not in ERRATA_SUMMARY_DROP]]
+    first = md.splitlines()[0] if md else ""
+    title = f"{first}\n\n" if first.startswith("**") else ""
+    return title + to_markdown(kept).strip()
 
 
 def _stem(rel: str) -> str:
@@ -1065,42 +1101,18 @@ def _owned_stems(notebooks: Sequence[NotebookSpec]) -> list[str]:
     return list(stems)
 
 
-def _table_title(path: Path) -> str:
-    """The bold first line ``**title**`` that :func:`supercav.report.write_table` writes, or ''."""
-    try:
-        with path.open(encoding="utf-8", errors="replace") as handle:
-            first = handle.readline().strip()
-    except OSError:
-        return ""
-    return first[2:-2].strip() if first.startswith("**") and first.endswith("**") else ""
-
-
-def _csv_rows(path: Path) -> int:
-    with path.open("rb") as handle:  # counting lines needs no decoding (nor valid UTF-8)
-        return max(sum(1 for _ in handle) - 1, 0)
-
-
 def _table_entry(out_dir: Path, stem: str, files: Sequence[str]) -> str:
-    """One list item: the table's name linked to its Markdown copy (or CSV), title, CSV, rows."""
+    """A table's name linked to its Markdown copy, else to its CSV."""
     md = next((f for f in files if f.endswith(".md")), None)
-    csv = next((f for f in files if f.endswith(".csv")), None)
-    main = md or files[0]
-    name = PurePosixPath(stem).name
-    parts = [f"[{name}]({_link(main)})"]
-    title = _table_title(out_dir / md) if md else ""
-    if title:
-        parts.append(f"— {title}")
-    extra = []
-    if csv is not None:
-        csv_link = "csv" if csv == main else f"[csv]({_link(csv)})"
-        extra.append(f"{csv_link}, {_csv_rows(out_dir / csv)} rows")
-    extra += [f"[{PurePosixPath(f).suffix[1:]}]({_link(f)})" for f in files if f not in (md, csv)]
-    return f"- {' '.join(parts)}" + (f" ({'; '.join(extra)})" if extra else "")
+    main = md or next((f for f in files if f.endswith(".csv")), files[0])
+    return f"[{PurePosixPath(stem).name}]({_link(main)})"
 
 
 def _figure_entry(stem: str, files: Sequence[str]) -> str:
-    formats = " · ".join(f"[{PurePosixPath(f).suffix[1:]}]({_link(f)})" for f in files)
-    return f"- {PurePosixPath(stem).name} ({formats})"
+    name = PurePosixPath(stem).name
+    if len(files) == 1:
+        return f"[{name}]({_link(files[0])})"
+    return f"{name} (" + ", ".join(f"[{PurePosixPath(f).suffix[1:]}]({_link(f)})" for f in files) + ")"
 
 
 def _group(files: Iterable[str]) -> dict[str, list[str]]:
@@ -1110,14 +1122,21 @@ def _group(files: Iterable[str]) -> dict[str, list[str]]:
     return groups
 
 
-def _index_lines(out_dir: Path, stems: Sequence[str], groups: Mapping[str, list[str]]) -> list[str]:
+def _index_lines(out_dir: Path, stems: Sequence[str], groups: Mapping[str, list[str]],
+                 list_figures: bool = False) -> list[str]:
     tables = [st for st in stems if st.startswith("tables/") and st in groups]
     figures = [st for st in stems if st.startswith("figures/") and st in groups]
+    sections = [st for st in stems if st.startswith(f"{SUMMARY_SECTIONS_DIR}/") and st in groups]
     lines = []
-    if tables:
-        lines += ["Tables:", "", *(_table_entry(out_dir, st, groups[st]) for st in tables), ""]
-    if figures:
-        lines += ["Figures:", "", *(_figure_entry(st, groups[st]) for st in figures), ""]
+    if tables:  # one line, like the figures: the page stays a summary (issue: under 25 KB)
+        lines += ["Tables: " + " · ".join(_table_entry(out_dir, st, groups[st]) for st in tables), ""]
+    if figures and list_figures:  # no executed copy shows these: link each
+        lines += ["Figures: " + " · ".join(_figure_entry(st, groups[st]) for st in figures), ""]
+    elif figures:  # counted, not listed: the executed copy shows each one (the page stays short)
+        lines += [f"Figures: {len(figures)}, shown in the executed copy (files in `figures/`).", ""]
+    if sections:
+        lines += ["Summary: " + " · ".join(f"[{PurePosixPath(st).name}]({_link(groups[st][0])})"
+                                           for st in sections), ""]
     return lines
 
 
@@ -1130,9 +1149,12 @@ def _index_section(out_dir: Path, notebooks: Sequence[NotebookSpec]) -> list[str
     timing = {_stem(rel) for rel in _timing_files(notebooks)}
     present = [rel for rel in _present(out_dir, "tables") + _present(out_dir, "figures")
                if _stem(rel) not in timing]
+    inlined = {p.relative_to(out_dir).as_posix() for p in _claims_sections(out_dir, notebooks)}
+    present += [rel for rel in _present(out_dir, SUMMARY_SECTIONS_DIR) if rel not in inlined]
     groups = _group(present)
     lines = ["## Notebooks, tables and figures", "",
-             "Every table in full, as Markdown and CSV, by the notebook that writes it.", ""]
+             "Every table in full, by the notebook that writes it: each link opens the Markdown copy "
+             "(the CSV of the same name sits beside it; tables of hundreds of rows are CSV only).", ""]
     claimed: set[str] = set()
     for nb in notebooks:
         stems = [_stem(rel) for rel in nb.expected_outputs]
@@ -1141,19 +1163,19 @@ def _index_section(out_dir: Path, notebooks: Sequence[NotebookSpec]) -> list[str
         claimed.update(stems)
         kind = _run_kind(out_dir, nb)
         description = nb.description.replace("|", "\\|")
-        lines += [f"### {nb.name}", "", description, ""]
+        lines += [f"### {nb.name}", ""]
         if kind is None:
-            lines += ["Not run into this folder.", ""]
+            lines += [f"{description}. Not run into this folder.", ""]
         else:
             params = _injected_parameters(out_dir / nb.executed_path)
-            shown = ", ".join(f"`{k}={v!r}`" for k, v in sorted(params.items())) or "defaults"
+            shown = ", ".join(f"`{k}={v!r}`" for k, v in sorted(params.items()))
             label = " (`--quick`)" if kind == "quick" else ""
-            lines += [f"Executed copy: [{nb.executed_path}]({_link(nb.executed_path)}); "
-                      f"parameters: {shown}{label}.", ""]
+            lines += [f"{description}. Executed copy: [{nb.executed_path}]({_link(nb.executed_path)})"
+                      + (f"; parameters: {shown}{label}." if shown else " (default parameters)."), ""]
         lines += _index_lines(out_dir, stems, groups)
     others = [st for st in groups if st not in claimed]
     if others:
-        lines += ["### Other outputs", "", *_index_lines(out_dir, others, groups)]
+        lines += ["### Other outputs", "", *_index_lines(out_dir, others, groups, list_figures=True)]
     return lines
 
 

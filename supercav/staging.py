@@ -81,9 +81,15 @@ class OutChanged(Exception):
 # --------------------------------------------------------------------------- walking OUT
 
 
+#: Top-level folders of OUT written by another command, never by a notebook: ``sweeps/`` is
+#: ``python -m supercav sweep``'s (resumable shards appear there while a sweep runs; notebook
+#: 09 reads the committed results from the repository, not from the staging tree).
+OWNED_ELSEWHERE = frozenset({"sweeps"})
+
+
 def _is_private(name: str) -> bool:
     """Top-level names the runner never copies, moves or deletes."""
-    return name.startswith(".")
+    return name.startswith(".") or name in OWNED_ELSEWHERE
 
 
 def _walk(root: Path) -> Iterator[tuple[str, os.stat_result]]:

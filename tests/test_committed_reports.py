@@ -67,9 +67,12 @@ def test_model_tables_match_committed():
 
 
 def test_parameter_file_hashes_recorded_in_summary():
-    """reports/README.md records the SHA-256 of every data/*.toml it was built from."""
+    """reports/README.md records the SHA-256 of every parameter file the notebooks read."""
+    from supercav.reproduce import NOTEBOOK_INPUT_FOLDERS
+
     summary = (REPORTS / "README.md").read_text(encoding="utf-8")
-    for path in sorted((ROOT / "data").rglob("*.toml")):
+    assert (ROOT / "data/vehicles/dzielski_kurdila.toml").is_file()
+    for path in sorted(p for folder in NOTEBOOK_INPUT_FOLDERS for p in (ROOT / folder).rglob("*.toml")):
         digest = hashlib.sha256(path.read_bytes()).hexdigest()
         rel = path.relative_to(ROOT).as_posix()
         assert re.search(re.escape(digest), summary), f"{rel} changed since reports/ was regenerated"

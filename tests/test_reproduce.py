@@ -83,11 +83,12 @@ def test_summary_content(first_run):
     out = first_run[0]
     summary = (out / "README.md").read_text()
     assert "[notebooks/nb_ok_a.ipynb](notebooks/nb_ok_a.ipynb)" in summary
-    assert "- fx_a ([png](figures/fx_a.png) · [svg](figures/fx_a.svg))" in summary
+    assert "Figures: 1, shown in the executed copy" in summary  # fx_a (png and svg) of nb_ok_a
     assert summary.index("### nb_ok_a") < summary.index("### nb_ok_b")
     assert "[fx_a](tables/fx_a.md)" in summary  # tables are linked ...
     assert "| 0.50 | 0.2500 |" not in summary  # ... not inlined (tests/test_summary.py)
-    assert "CLAIM-A holds." in summary  # summary_sections/nb_ok_a.md
+    # summary_sections/nb_ok_a.md is linked, not inlined (only claims sections are inlined)
+    assert "](summary_sections/nb_ok_a.md)" in summary and "CLAIM-A holds." not in summary
     assert "`n_points=3`" not in summary  # not a --quick run
     for package in ("python", "numpy", "scipy", "control", "matplotlib", "pandas", "papermill"):
         assert f"| {package} |" in summary
@@ -633,11 +634,13 @@ def test_normalise_executed_notebook():
 
 def test_write_summary_is_deterministic_and_hashes_parameter_files(tmp_path):
     repo, out = tmp_path / "repo", tmp_path / "out"
-    (repo / "data").mkdir(parents=True)
-    (repo / "data" / "vehicle.toml").write_text("a = 1\n")
-    (repo / "data" / "case.toml").write_text("b = 2\n")
+    (repo / "data" / "scenarios").mkdir(parents=True)
+    (repo / "data" / "scenarios" / "vehicle.toml").write_text("a = 1\n")
+    (repo / "data" / "scenarios" / "case.toml").write_text("b = 2\n")
     (repo / "data" / "vehicles").mkdir()
     (repo / "data" / "vehicles" / "v1.toml").write_text("c = 3\n")
+    (repo / "data" / "sweeps").mkdir()  # the sweep command's inputs: not hashed here
+    (repo / "data" / "sweeps" / "s.toml").write_text("d = 4\n")
     (out / "figures").mkdir(parents=True)
     for name in ("zeta.png", "alpha.pdf", "fx_a.png"):
         (out / "figures" / name).write_bytes(b"x")
@@ -650,14 +653,14 @@ def test_write_summary_is_deterministic_and_hashes_parameter_files(tmp_path):
     import hashlib
 
     digest = hashlib.sha256(b"a = 1\n").hexdigest()
-    assert f"| `data/vehicle.toml` | `{digest}` |" in text
-    assert text.index("data/case.toml") < text.index("data/vehicle.toml")
-    assert text.index("data/vehicle.toml") < text.index("data/vehicles/v1.toml")
+    assert f"| `data/scenarios/vehicle.toml` | `{digest}` |" in text
+    assert text.index("data/scenarios/case.toml") < text.index("data/scenarios/vehicle.toml")
+    assert text.index("data/scenarios/vehicle.toml") < text.index("data/vehicles/v1.toml")
+    assert "data/sweeps/s.toml" not in text
     assert text.index("[a_table](tables/a_table.md)") < text.index("[b_table](tables/b_table.md)")
     assert text.index("### nb_ok_a") < text.index("### Other outputs")
-    assert text.index("- alpha (") < text.index("- zeta (")
-    assert "[pdf](figures/alpha.pdf)" in text
-    assert "### nb_ok_a\n\nfixture A\n\nNot run into this folder." in text
+    assert text.index("[alpha](figures/alpha.pdf)") < text.index("[zeta](figures/zeta.png)")
+    assert "### nb_ok_a\n\nfixture A. Not run into this folder." in text
 
 
 def test_main_handles_sigterm_like_ctrl_c_and_restores_the_handler(tmp_path, no_execution):

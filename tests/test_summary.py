@@ -55,15 +55,20 @@ def test_committed_summary_inlines_figures_2_to_7_only(committed_summary):
 
 def test_committed_summary_links_every_table_and_inlines_only_claims_and_errata(committed_summary):
     tables = sorted(p for p in (REPORTS / "tables").iterdir() if p.suffix in (".md", ".csv"))
-    for path in tables:
-        rel = path.relative_to(REPORTS).as_posix()
-        assert f"]({rel})" in committed_summary or f"[{path.stem}]({rel})" in committed_summary, rel
+    for stem in sorted({p.stem for p in tables}):  # each table linked (its Markdown copy, else its CSV)
+        rels = [f"tables/{stem}{ext}" for ext in (".md", ".csv") if (REPORTS / "tables" / f"{stem}{ext}").is_file()]
+        assert any(f"]({rel})" in committed_summary for rel in rels), stem
+    errata = committed_summary.index("## Errata")
     for path in (REPORTS / "tables").glob("*.md"):
         rows = [line for line in path.read_text(encoding="utf-8").splitlines() if line.startswith("| ")]
         if len(rows) < 3:
             continue
-        inlined = rows[2] in committed_summary
-        assert inlined == ("errata" in path.stem), path.name
+        rel = path.relative_to(REPORTS).as_posix()
+        if "errata" in path.stem:  # inlined in the errata section (without its longest columns)
+            first_id = rows[2].split("|")[1].strip()
+            assert committed_summary.index(f"| {first_id} |", errata) and f"Full table: [{rel}]" in committed_summary
+        else:
+            assert rows[2] not in committed_summary, path.name
     index = committed_summary.index("## Notebooks, tables and figures")
     for name in ("01_model", "04_case1", "05_case2", "07_claims"):
         assert committed_summary.index(f"### {name}", index) > index
@@ -106,11 +111,12 @@ def test_new_notebook_and_tables_are_picked_up_from_the_registry(tmp_path):
     _executed(out, "08_prop1", {"n_cases": 3})
     text = render_summary(out, [nb07, nb08], tmp_path)
     assert len(text.encode()) < 5000
-    assert text.index("## Claims of the paper") < text.index("## Proposition 1 search")
+    # only the claims sections are inlined; other summary sections are linked from the index
+    assert "## Claims of the paper" in text and "## Proposition 1 search" not in text
+    assert "[08_prop1](summary_sections/08_prop1.md)" in text
     section = text[text.index("### 08_prop1"):]
-    assert ("[prop1_counterexamples](tables/prop1_counterexamples.md) — Worst cases found "
-            "([csv](tables/prop1_counterexamples.csv), 2 rows)") in section
-    assert "- 08_worst_case ([png](figures/08_worst_case.png))" in section
+    assert "Tables: [prop1_counterexamples](tables/prop1_counterexamples.md)" in section
+    assert "Figures: 1, shown in the executed copy" in section
     assert "| 19999 |" not in text
     other = text.index("### Other outputs")
     assert text.index("[design_sensitivity](tables/design_sensitivity.md)") > other
@@ -130,4 +136,4 @@ def test_custom_parameters_banner_and_no_banner_for_defaults(tmp_path):
     assert "> **Non-default parameters:** `09_x`" in render_summary(out, [nb], tmp_path)
     _executed(out, "09_x", {})
     text = render_summary(out, [nb], tmp_path)
-    assert "Quick run" not in text and "Non-default" not in text and "parameters: defaults." in text
+    assert "Quick run" not in text and "Non-default" not in text and "(default parameters)." in text
