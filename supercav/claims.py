@@ -20,7 +20,7 @@ import pandas as pd
 
 from .report import markdown_table
 
-__all__ = ["Claim", "CLAIMS", "evaluate_claims", "claims_markdown", "write_claims", "PAPER_ERRATA", "paper_errata_table"]
+__all__ = ["Claim", "CLAIMS", "evaluate_claims", "claims_markdown", "write_claims", "evaluate_claim_rows", "PAPER_ERRATA", "paper_errata_table"]
 
 VARIANTS = ("paper", "consistent")
 
@@ -384,27 +384,31 @@ TABLES_USED = ("model_poles_zeros", "case1_setup", "case1_convergence", "case1_q
                "design_sensitivity", "case1_baselines", "case1_p_structure", "ilc_method_comparison")
 
 
-def load_tables(tables_dir: str | Path) -> dict:
-    """Read the CSV tables the claims use; a missing table maps to None."""
+def load_tables(tables_dir: str | Path, names=None) -> dict:
+    """Read the CSV tables the claims use (``names``, default :data:`TABLES_USED`); a missing
+    table maps to None."""
     tables_dir = Path(tables_dir)
     out = {}
-    for name in TABLES_USED:
+    for name in (TABLES_USED if names is None else names):
         p = tables_dir / f"{name}.csv"
         out[name] = pd.read_csv(p) if p.is_file() else None
     return out
 
 
-def evaluate_claims(tables_dir: str | Path, variants=VARIANTS) -> pd.DataFrame:
-    """Evaluate every claim in :data:`CLAIMS` from the tables in ``tables_dir``.
+def evaluate_claim_rows(claims, tables: dict, variants=VARIANTS) -> pd.DataFrame:
+    """The claims table for ``claims``: each evaluated per variant on the loaded ``tables``.
+
+    A claim whose table is absent, or whose table lacks the rows it needs, is "not evaluated"
+    with the reason. Shared by :func:`evaluate_claims` and
+    :func:`supercav.claims_beyond.evaluate_beyond_claims`.
 
     Returns
     -------
     DataFrame
         claim_id, claim, where, criterion, verdict_<variant>, evidence_<variant>, figure.
     """
-    tables = load_tables(tables_dir)
     rows = []
-    for c in CLAIMS:
+    for c in claims:
         row = {"claim_id": c.claim_id, "claim": c.claim, "where": c.where, "criterion": c.criterion}
         for v in variants:
             try:
@@ -418,6 +422,17 @@ def evaluate_claims(tables_dir: str | Path, variants=VARIANTS) -> pd.DataFrame:
         row["figure"] = c.figure
         rows.append(row)
     return pd.DataFrame(rows)
+
+
+def evaluate_claims(tables_dir: str | Path, variants=VARIANTS) -> pd.DataFrame:
+    """Evaluate every claim in :data:`CLAIMS` from the tables in ``tables_dir``.
+
+    Returns
+    -------
+    DataFrame
+        claim_id, claim, where, criterion, verdict_<variant>, evidence_<variant>, figure.
+    """
+    return evaluate_claim_rows(CLAIMS, load_tables(tables_dir), variants)
 
 
 def claims_markdown(df: pd.DataFrame) -> str:

@@ -15,15 +15,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .claims import Claim
+from .claims import Claim, _table, evaluate_claim_rows, load_tables
 
 __all__ = ["BEYOND_CLAIMS", "evaluate_beyond_claims"]
 
 SUMMARY = "nonlinear_summary.csv"
-
-
-class _Missing(Exception):
-    pass
 
 
 def _runs(df: pd.DataFrame, variant: str, **eq) -> pd.DataFrame:
@@ -127,36 +123,43 @@ def _limits(df, variant):
     return ("holds" if ok else "fails"), "; ".join(parts)
 
 
+def _on_summary(evaluate):
+    """An evaluator of the loaded tables from one of the nonlinear summary's DataFrame."""
+    def on_tables(tables: dict, variant: str):
+        return evaluate(_table(tables, SUMMARY[:-4]), variant)
+    return on_tables
+
+
 BEYOND_CLAIMS = [
     Claim("B1", "Beyond the paper: the proposed method converges monotonically on the nonlinear "
           "vehicle (default command amplitude)", "not in the paper (Section 4 calls the vehicle "
           "nonlinear; every trial of Sections 4.1-4.2 runs on the linear model)",
           "nonlinear sampled-data loop as the true plant; ||e_j+1|| <= ||e_j|| (1 + 1e-9) + 1e-12 "
           "for every trial and ||e_n|| / ||e_0|| <= 1e-2, with the update's model (a) lifted LTI at "
-          "trim and (b) LTV re-linearised", "figures/08_nominal_consistent.png", _monotone(min)),
+          "trim and (b) LTV re-linearised", "figures/08_nominal_consistent.png", _on_summary(_monotone(min))),
     Claim("B2", "Beyond the paper: the same at a larger amplitude where the nonlinearity matters "
           "(inside the small-angle bound)", "not in the paper", "as B1 at notebook 08's "
           "large_amplitude (nonlinear_validity.csv gives its peaks and gap to the lifted model)",
-          "figures/08_nominal_consistent.png", _monotone(max)),
+          "figures/08_nominal_consistent.png", _on_summary(_monotone(max))),
     Claim("B3", "Beyond the paper: random measurement noise leaves an error floor above that of the "
           "noise alone", "Conclusion: 'zero convergence ... may be weakened by measurement noise'",
           "proposed method, model (a), noise on q at each sigma and seed: floor (mean ||e_j|| over "
           "the last 10 trials) > sigma sqrt(N) in every run", "figures/08_noise_floor_consistent.png",
-          _noise_floor_unfiltered),
+          _on_summary(_noise_floor_unfiltered)),
     Claim("B4", "Beyond the paper: a zero-phase Q-filter lowers the noise floor", "Conclusion: 'may "
           "be coped with using some filters'", "same runs with a Butterworth Q-filter applied "
           "forward and backward to the update: filtered floor < unfiltered floor for every "
-          "(sigma, seed)", "figures/08_noise_floor_consistent.png", _noise_floor_filtered),
+          "(sigma, seed)", "figures/08_noise_floor_consistent.png", _on_summary(_noise_floor_filtered)),
     Claim("B5", "Beyond the paper: under initial-condition error the error stays bounded at a floor",
           "Conclusion: 'misuse of initial condition may cause a problem to achieve zero convergence'",
           "x_0 drawn about trim every trial (scenario sigma_alpha, sigma_q), every method and seed: "
           "no divergence and ||e_n|| <= ||e_0||; the floor / ||e_0|| is reported",
-          "figures/08_initial_condition_consistent.png", _initial_condition),
+          "figures/08_initial_condition_consistent.png", _on_summary(_initial_condition)),
     Claim("B6", "Beyond the paper: within cavitator deflection limits, the constrained norm-optimal "
           "ILC tracks at least as well as the unconstrained methods on the saturating plant",
           "not in the paper", "limits of the scenario's [nonlinear] section as plant saturation, at "
           "the larger amplitude: ||e_n|| of the lsq_linear (box on delta_c) update <= the best "
-          "unconstrained one", "figures/08_input_limits_consistent.png", _limits),
+          "unconstrained one", "figures/08_input_limits_consistent.png", _on_summary(_limits)),
 ]
 
 
@@ -168,21 +171,4 @@ def evaluate_beyond_claims(tables_dir: str | Path, variants=("paper", "consisten
     DataFrame
         The columns of :func:`supercav.claims.evaluate_claims`.
     """
-    path = Path(tables_dir) / SUMMARY
-    df = pd.read_csv(path) if path.is_file() else None
-    rows = []
-    for c in BEYOND_CLAIMS:
-        row = {"claim_id": c.claim_id, "claim": c.claim, "where": c.where, "criterion": c.criterion}
-        for v in variants:
-            if df is None:
-                verdict, evidence = "not evaluated", f"table {SUMMARY[:-4]} missing"
-            else:
-                try:
-                    verdict, evidence = c.evaluate(df, v)
-                except (KeyError, IndexError) as exc:
-                    verdict, evidence = "not evaluated", f"needed data absent ({exc!r})"
-            row[f"verdict_{v}"] = verdict
-            row[f"evidence_{v}"] = evidence
-        row["figure"] = c.figure
-        rows.append(row)
-    return pd.DataFrame(rows)
+    return evaluate_claim_rows(BEYOND_CLAIMS, load_tables(tables_dir, (SUMMARY[:-4],)), variants)
