@@ -80,7 +80,9 @@ def _unprivileged_python_problem():
     """Why uid 65534 cannot run this interpreter with supercav (None if it can)."""
     if shutil.which("setpriv") is None:
         return "running as root and setpriv is missing: chmod cannot restrict root"
-    probe = subprocess.run([*UNPRIVILEGED, sys.executable, "-c", "import supercav.reproduce"],
+    # the modules tests/fault_run.py needs (a venv that uid 65534 cannot read runs as another
+    # Python without them: skip with that reason rather than fail)
+    probe = subprocess.run([*UNPRIVILEGED, sys.executable, "-c", "import supercav.reproduce, nbclient, papermill"],
                            capture_output=True, text=True, timeout=60, env=_ENV, cwd=str(ROOT))
     if probe.returncode != 0:
         return ("running as root and uid 65534 cannot run this interpreter: "
