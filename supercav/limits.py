@@ -152,6 +152,21 @@ def estimate(spec_name: str, values: Mapping[str, Any], base, scenario
     return 0.0, {"horizon / dt": n}
 
 
+def _nonlinear_study(values: Mapping[str, Any], scenario) -> None:
+    """Notebook 08: the study parameters against the scenario's dt (the Q-filter cutoff below
+    Nyquist) and its [nonlinear] limits, by the study's own check."""
+    from .nonlinear_study import check_study_parameters
+
+    check_study_parameters(noise_sigmas=values["noise_sigmas"], q_cutoff_hz=values["q_cutoff_hz"],
+                           dt=scenario.sampling["dt"], relinearize_every=values["relinearize_every"],
+                           limits=scenario.nonlinear or None)
+
+
+#: notebook spec -> check(values, scenario) of parameters whose range depends on the scenario
+#: file given (raises ValueError naming the parameter).
+SCENARIO_CHECKS = {"08_nonlinear": _nonlinear_study}
+
+
 def check_limits(spec_name: str, values: Mapping[str, Any], root: Path) -> None:
     """Check a notebook's parameters against the scenario and the cost bounds.
 
@@ -174,6 +189,14 @@ def check_limits(spec_name: str, values: Mapping[str, Any], root: Path) -> None:
 
     try:
         base, scenario = overridden_scenario(spec_name, values, root)
+    except ParameterError as exc:
+        raise LimitError(str(exc)) from exc
+    if scenario is not None and spec_name in SCENARIO_CHECKS:
+        try:
+            SCENARIO_CHECKS[spec_name](values, scenario)
+        except ValueError as exc:
+            raise LimitError(f"notebook {spec_name}: {exc} (scenario {values['scenario_file']})") from exc
+    try:
         seconds, samples = estimate(spec_name, values, base, scenario)
     except ParameterError as exc:
         raise LimitError(str(exc)) from exc

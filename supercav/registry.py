@@ -7,7 +7,6 @@ which ``--quick`` overrides, and which files each notebook must write).
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 from .nbparams import ParamSpec, one_of, path_exists, register_spec
@@ -21,18 +20,6 @@ IMPLEMENTATION_CHOICES = one_of("auto", "literal")
 def _variant_list(v):
     if len(set(v)) != len(v) or any(x not in ("paper", "consistent") for x in v):
         return "expected a list of distinct variants from 'paper', 'consistent'"
-    return None
-
-
-def _cutoff_below_nyquist(v):
-    """0 < cutoff < Nyquist of the default scenario's dt (notebook 08 re-checks its own dt)."""
-    from .nbparams import repo_root
-    from .params import load_scenario
-
-    dt = load_scenario(repo_root() / "data/scenarios/default.toml").sampling["dt"]
-    nyq = 0.5 / dt
-    if not (math.isfinite(v) and 0 < v < nyq):
-        return f"expected a cutoff in (0, {nyq:g}) Hz, below the Nyquist frequency 1/(2 dt)"
     return None
 
 
@@ -135,7 +122,8 @@ SPECS: dict[str, list[ParamSpec]] = {
                   low=1e-6, high=1.0),
         ParamSpec("noise_sigmas", list, [0.0001, 0.001, 0.01], doc="noise levels on the measured q (rad/s)",
                   items=float, low=0.0, high=1.0, min_len=1, max_len=10),
-        ParamSpec("q_cutoff_hz", float, 5.0, _cutoff_below_nyquist, "Q-filter cutoff (Hz), below Nyquist"),
+        ParamSpec("q_cutoff_hz", float, 5.0, doc="Q-filter cutoff (Hz), below the Nyquist frequency of the "
+                  "scenario's dt (checked against the scenario file)", low=1e-3, high=1e4),
         ParamSpec("seeds", list, [1, 2, 3], doc="seeds of the noise and IC draws", items=int, low=0,
                   min_len=1, max_len=20),
         ParamSpec("relinearize_every", int, 5, doc="trials between LTV re-linearisations (model b)",

@@ -120,3 +120,25 @@ def test_bad_scenario_limits_exit_2(tmp_path, no_execution, key):
                      log=lambda *a: None, error_log=err.append)
     assert code == 2 and key in " ".join(map(str, err))
     assert not out.exists()
+
+
+def test_cutoff_is_checked_against_the_given_scenario_dt(tmp_path, no_execution):
+    """dt = 0.05 s (Nyquist 10 Hz): a 12 Hz cutoff, valid for the default dt, is exit 2 naming
+    the parameter and the scenario, before anything runs; 5 Hz passes the check."""
+    text = SCENARIO.read_text().replace('vehicle_file = "data/', f'vehicle_file = "{ROOT}/data/')
+    coarse = tmp_path / "coarse.toml"
+    coarse.write_text(text.replace("dt      = { value = 0.01,", "dt      = { value = 0.05,", 1))
+    assert load_scenario(coarse).sampling["dt"] == 0.05
+    out, err = tmp_path / "reports", []
+    code = reproduce(out, only=["08"], parameters={"08_nonlinear": {"scenario_file": str(coarse),
+                                                                     "q_cutoff_hz": 12.0}},
+                     log=lambda *a: None, error_log=err.append)
+    message = " ".join(map(str, err))
+    assert code == 2 and "q_cutoff_hz" in message and "coarse.toml" in message and "(0, 10)" in message
+    assert not out.exists()
+    from supercav.limits import check_limits
+
+    values = {"scenario_file": str(coarse), "noise_sigmas": [1e-3], "q_cutoff_hz": 5.0,
+              "relinearize_every": 5, "n_trials": 10, "n_trials_conditions": 10, "seeds": [1],
+              "variants": ["consistent"], "large_amplitude": 0.075, "norm_optimal_r": 1e-4}
+    check_limits("08_nonlinear", values, ROOT)  # below Nyquist: no error
