@@ -48,8 +48,6 @@ norm_optimal_r: float = 0.0001  # norm-optimal input-change weight r; in [1e-12,
 out_dir: str = "scratch"  # output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)
 
 # %%
-import os
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # small dense products; threads only contend on 2 cores
 from supercav.nbparams import validate_parameters
 params = validate_parameters(globals(), "08_nonlinear")
 

@@ -21,6 +21,7 @@ import os
 import sys
 from pathlib import Path
 from typing import Any, Iterable
+from urllib.parse import quote
 
 import matplotlib
 
@@ -31,7 +32,9 @@ __all__ = [
     "FORMAT_METADATA",
     "apply_deterministic_style",
     "has_display",
+    "figure_reference",
     "save_figure",
+    "show_by_reference",
 ]
 
 #: rcParams set by :func:`apply_deterministic_style`.
@@ -145,4 +148,53 @@ def save_figure(
         target = stem.with_name(f"{stem.name}.{fmt}")
         fig.savefig(target, format=fmt, metadata=dict(FORMAT_METADATA[fmt]), **savefig_kwargs)
         written.append(target)
+    if "png" in formats:
+        show_by_reference(stem.with_name(f"{stem.name}.png"))
     return written
+
+
+def figure_reference(path: str | os.PathLike) -> str | None:
+    """Markdown image link to a saved figure, relative to the executed notebooks' folder.
+
+    The batch runner writes figures to ``OUT/figures/`` and executed copies to
+    ``OUT/notebooks/``, so a figure ``OUT/figures/name.png`` is ``../figures/name.png``
+    as seen from an executed copy. Returns ``None`` for a file outside a ``figures/`` folder.
+
+    Examples
+    --------
+    >>> figure_reference("reports/figures/fig3_error_norm.png")
+    '![fig3_error_norm](../figures/fig3_error_norm.png)'
+    """
+    path = Path(path)
+    if path.parent.name != "figures":
+        return None
+    return f"![{path.stem}](../figures/{quote(path.name)})"
+
+
+def show_by_reference(path: str | os.PathLike) -> bool:
+    """In a notebook kernel that does not draw inline, display a link to the saved figure.
+
+    The batch runner starts its kernels with the Agg backend, so that the executed copies do
+    not embed every figure as base64 (megabytes, and a diff whenever a pixel moves); the
+    reader still sees each figure, through a Markdown image that refers to the saved PNG.
+    With the inline backend (JupyterLab) the figure is already shown and nothing is added.
+
+    Returns
+    -------
+    bool
+        Whether a reference was displayed.
+    """
+    reference = figure_reference(path)
+    if reference is None or "inline" in matplotlib.get_backend().lower():
+        return False
+    try:
+        from IPython import get_ipython
+    except ImportError:  # pragma: no cover - IPython comes with ipykernel
+        return False
+    shell = get_ipython()
+    if shell is None or not hasattr(shell, "kernel"):
+        return False
+    from IPython.display import Markdown, display
+
+    display(Markdown(reference))
+    return True

@@ -124,6 +124,7 @@ __all__ = [
     "STAGING_PREFIX",
     "NotebookSpec",
     "build_parser",
+    "KERNEL_ENVIRONMENT",
     "kernel_environment",
     "main",
     "normalise_executed_file",
@@ -490,6 +491,18 @@ PARAMETER_FILE_CHECKS: dict[str, Callable[[Path, Path], None]] = {
 # --------------------------------------------------------------------------- execution
 
 
+#: Variables every notebook kernel gets, overriding the caller's (see :func:`kernel_environment`).
+KERNEL_ENVIRONMENT: dict[str, str] = {
+    "MPLBACKEND": "Agg",
+    "OPENBLAS_NUM_THREADS": "1",
+    "OMP_NUM_THREADS": "1",
+    "MKL_NUM_THREADS": "1",
+    "PYTHONHASHSEED": "0",
+}
+# A caller's matplotlibrc location or a BLAS core override would change the output too.
+_KERNEL_ENVIRONMENT_DROPPED = ("MATPLOTLIBRC", "OPENBLAS_CORETYPE", "OPENBLAS_VERBOSE")
+
+
 def kernel_environment(repo: Path, base: Mapping[str, str] | None = None) -> dict[str, str]:
     """Environment of the notebook kernels: ``repo`` first on ``PYTHONPATH``.
 
@@ -514,6 +527,13 @@ def kernel_environment(repo: Path, base: Mapping[str, str] | None = None) -> dic
     rest = [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p and p != str(repo)]
     env["PYTHONPATH"] = os.pathsep.join([str(repo), *rest])
     env.setdefault("PYDEVD_DISABLE_FILE_VALIDATION", "1")
+    # Whatever the caller's environment, every kernel computes and draws the same way:
+    # one BLAS thread (a multithreaded reduction sums in an order that depends on the
+    # thread count, which changes the last bits of every table) and the Agg backend
+    # (with the inline backend the executed copies embed every figure as base64).
+    env.update(KERNEL_ENVIRONMENT)
+    for name in _KERNEL_ENVIRONMENT_DROPPED:
+        env.pop(name, None)
     return env
 
 

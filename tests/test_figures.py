@@ -61,3 +61,26 @@ def test_bad_arguments(tmp_path):
         save_figure(_figure(), tmp_path / "f", formats=("jpg",))
     with pytest.raises(ValueError, match="set by save_figure"):
         save_figure(_figure(), tmp_path / "f", metadata={})
+
+
+def test_figure_reference_is_relative_to_the_executed_copies(tmp_path):
+    from supercav.figures import figure_reference
+    assert figure_reference(tmp_path / "reports" / "figures" / "fig 3.png") == "![fig 3](../figures/fig%203.png)"
+    assert figure_reference(tmp_path / "elsewhere" / "fig.png") is None
+
+
+def test_executed_copy_refers_to_figures_instead_of_embedding_them(tmp_path):
+    # a kernel with the Agg backend (as the batch runner starts it) shows each saved figure by reference
+    nbformat = pytest.importorskip("nbformat")
+    from nbclient import NotebookClient
+    out = tmp_path / "OUT"
+    code = ("import matplotlib\nmatplotlib.use('Agg')\nimport matplotlib.pyplot as plt\n"
+            "from supercav.figures import save_figure\n"
+            "fig, ax = plt.subplots(); ax.plot([0, 1])\n"
+            f"save_figure(fig, {str(out / 'figures' / 'f.png')!r})\n")
+    nb = nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell(code)])
+    NotebookClient(nb, kernel_name="python3", timeout=120).execute()
+    outputs = nb.cells[0].outputs
+    assert (out / "figures" / "f.png").stat().st_size > 0
+    assert [o["data"]["text/markdown"] for o in outputs if "data" in o] == ["![f](../figures/f.png)"]
+    assert not any("image/png" in o.get("data", {}) for o in outputs)

@@ -676,3 +676,16 @@ def test_main_handles_sigterm_like_ctrl_c_and_restores_the_handler(tmp_path, no_
 def test_kernel_environment_puts_repo_first(tmp_path):
     env = rp.kernel_environment(tmp_path, {"PYTHONPATH": os.pathsep.join(["/x", str(tmp_path)])})
     assert env["PYTHONPATH"].split(os.pathsep) == [str(tmp_path), "/x"]
+
+
+@pytest.mark.parametrize("caller", [
+    {},
+    {"MPLBACKEND": "module://matplotlib_inline.backend_inline", "OPENBLAS_NUM_THREADS": "2"},
+    {"MPLBACKEND": "svg", "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "8", "OPENBLAS_CORETYPE": "Prescott"},
+])
+def test_kernel_environment_does_not_depend_on_the_caller(tmp_path, caller):
+    # the kernels' backend and BLAS threads are the runner's, whatever the caller set
+    env = rp.kernel_environment(tmp_path, caller)
+    assert env["MPLBACKEND"] == "Agg"
+    assert env["OPENBLAS_NUM_THREADS"] == env["OMP_NUM_THREADS"] == env["MKL_NUM_THREADS"] == "1"
+    assert "OPENBLAS_CORETYPE" not in env
