@@ -26,16 +26,17 @@
 #   Toeplitz products without forming P or H (O(j N log N) per trial, O(N) memory);
 # * classical POILC: `H e` by the FFT Toeplitz product instead of the dense mat-vec.
 #
-# This notebook times them against N (one quick sweep; the full benchmark is
-# `python -m supercav bench`) and shows how convergence changes when the same 3 s manoeuvre is
+# This notebook times them against N (one quick sweep, N up to 800 by default so that the batch
+# run stays short: pass `-y 'sizes: [200, 400, 800, 1600]'` to papermill for more; the full
+# benchmark, N up to 4000, is `python -m supercav bench`) and shows how convergence changes when the same 3 s manoeuvre is
 # sampled more finely. Timings are not deterministic: `scaling_cost.csv` and the cost figure
 # differ from run to run; the dt table is deterministic.
 
 # %% tags=["parameters"]
 scenario_file: str = "data/scenarios/default.toml"  # scenario TOML
 variant: str = "paper"  # model variant; one of 'paper', 'consistent'
-sizes: list[int] = [200, 400, 800, 1600]  # N of the timing sweep; each in [10, 4000], 1 to 10 items
-n_trials: int = 20  # ILC trials per timed run; in [1, 200]
+sizes: list[int] = [100, 200, 400, 800]  # N of the timing sweep; each in [10, 4000], 1 to 10 items
+n_trials: int = 10  # ILC trials per timed run; in [1, 200]
 repeats: int = 3  # repeats of the timing sweep (median); in [1, 10]
 dt_values: list[float] = [0.02, 0.01, 0.005, 0.0025]  # positive sample times of the dt study (s); each at least 0.0001, 1 to 10 items
 dt_horizon: float = 3.0  # horizon of the dt study (s); in [0.1, 20.0]

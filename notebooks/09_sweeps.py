@@ -55,15 +55,17 @@ SWEEPS = ROOT / params.sweeps_dir
 # %% [markdown]
 # ## Which results, how complete, how old
 # `current` is true when the sweep file, the scenario and the vehicle file still hash to what
-# the sweep ran with (then a rerun would reuse every shard and give the same table). The age
-# is printed here only: tables stay the same from run to run.
+# the sweep ran with (then a rerun would reuse every shard and give the same table). Each
+# sweep's finishing time (UTC) says how old it is; no age against the clock is printed, so the
+# executed copy stays the same from run to run.
 
 # %%
 status = sr.sweep_status(SWEEPS, ROOT)
 write_table(status, OUT["root"], "sweeps_status", title="Committed sweeps: completeness, last run, inputs current")
 for row in status.itertuples():
-    print(f"{row.sweep:13s} {row.done}/{row.tasks} tasks, finished {row.finished_utc} "
-          f"({sr.age_text(row.finished_utc)}), inputs {'current' if row.current else 'CHANGED since'}")
+    # the finishing time, not an age: an age would change the executed copy on every run
+    print(f"{row.sweep:13s} {row.done}/{row.tasks} tasks, finished {row.finished_utc}, "
+          f"inputs {'current' if row.current else 'CHANGED since'}")
 status
 
 # %% [markdown]

@@ -101,9 +101,11 @@ SPECS: dict[str, list[ParamSpec]] = {
     "06_scaling": [
         ParamSpec("scenario_file", str, "data/scenarios/default.toml", path_exists, "scenario TOML"),
         ParamSpec("variant", str, "paper", VARIANT_CHOICES, "model variant"),
-        ParamSpec("sizes", list, [200, 400, 800, 1600], doc="N of the timing sweep",
+        # the batch run's sizes keep 06 to seconds (the literal path is O(N^3) per trial);
+        # enlarge them by parameter, or run `python -m supercav bench` for N up to 4000
+        ParamSpec("sizes", list, [100, 200, 400, 800], doc="N of the timing sweep",
                   items=int, low=10, high=4000, min_len=1, max_len=10),
-        ParamSpec("n_trials", int, 20, doc="ILC trials per timed run", low=1, high=200),
+        ParamSpec("n_trials", int, 10, doc="ILC trials per timed run", low=1, high=200),
         ParamSpec("repeats", int, 3, doc="repeats of the timing sweep (median)", low=1, high=10),
         ParamSpec("dt_values", list, [0.02, 0.01, 0.005, 0.0025], _all_positive,
                   "positive sample times of the dt study (s)", items=float, low=1e-4, min_len=1,

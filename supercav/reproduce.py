@@ -571,6 +571,15 @@ def _kernel_manager_class(
                 kw.setdefault("transport_encryption", "auto")
             await super().start_kernel(**kw)
 
+        async def _async_interrupt_kernel(self) -> None:
+            # jupyter_client interrupts every kernel before it asks it to shut down, and
+            # ipykernel logs "KeyboardInterrupt caught in kernel" when that SIGINT lands in
+            # its event loop: noise in a passing run. At shutdown the notebook has finished
+            # (or failed and been reported); the shutdown request, then a kill, follow anyway.
+            if self.shutting_down:
+                return
+            await super()._async_interrupt_kernel()
+
     return CurrentInterpreterKernelManager
 
 

@@ -689,3 +689,29 @@ def test_kernel_environment_does_not_depend_on_the_caller(tmp_path, caller):
     assert env["MPLBACKEND"] == "Agg"
     assert env["OPENBLAS_NUM_THREADS"] == env["OMP_NUM_THREADS"] == env["MKL_NUM_THREADS"] == "1"
     assert "OPENBLAS_CORETYPE" not in env
+
+
+def test_kernel_is_not_interrupted_when_it_is_shut_down(tmp_path):
+    # jupyter_client sends SIGINT before every shutdown; ipykernel then logs a stray
+    # "KeyboardInterrupt caught in kernel" in a passing run. The runner's kernels get none.
+    import asyncio
+    import signal as _signal
+
+    manager_class = rp._kernel_manager_class(rp.kernel_environment(tmp_path), tmp_path, tmp_path)
+    sent = []
+
+    class Recording(manager_class):
+        async def _async_signal_kernel(self, signum):
+            sent.append(signum)
+            await super()._async_signal_kernel(signum)
+
+    async def run():
+        km = Recording(kernel_name="python3")
+        await km.start_kernel()
+        try:
+            await km.interrupt_kernel()  # an interrupt while running still goes through
+        finally:
+            await km.shutdown_kernel()
+
+    asyncio.run(run())
+    assert sent == [_signal.SIGINT]
