@@ -125,6 +125,7 @@ __all__ = [
     "NotebookSpec",
     "build_parser",
     "KERNEL_ENVIRONMENT",
+    "cpu_pinning_environment",
     "kernel_environment",
     "main",
     "normalise_executed_file",
@@ -499,8 +500,10 @@ KERNEL_ENVIRONMENT: dict[str, str] = {
     "MKL_NUM_THREADS": "1",
     "PYTHONHASHSEED": "0",
 }
-# A caller's matplotlibrc location or a BLAS core override would change the output too.
-_KERNEL_ENVIRONMENT_DROPPED = ("MATPLOTLIBRC", "OPENBLAS_CORETYPE", "OPENBLAS_VERBOSE")
+# A caller's matplotlibrc location or a BLAS core / numpy CPU-feature override would change
+# the output too (cpu_pinning_environment sets the last two where it pins the kernels).
+_KERNEL_ENVIRONMENT_DROPPED = ("MATPLOTLIBRC", "OPENBLAS_CORETYPE", "OPENBLAS_VERBOSE",
+                               "NPY_DISABLE_CPU_FEATURES", "NPY_ENABLE_CPU_FEATURES")
 
 
 def kernel_environment(repo: Path, base: Mapping[str, str] | None = None) -> dict[str, str]:
@@ -534,7 +537,64 @@ def kernel_environment(repo: Path, base: Mapping[str, str] | None = None) -> dic
     env.update(KERNEL_ENVIRONMENT)
     for name in _KERNEL_ENVIRONMENT_DROPPED:
         env.pop(name, None)
+    env.update(cpu_pinning_environment())
     return env
+
+
+#: numpy's dispatched AVX-512 code paths (its exp, log, sin, sorting ... differ in the last
+#: bits from the AVX2 ones); disabled on x86-64 so that every AVX2 machine computes alike.
+_NUMPY_AVX512_FEATURES = ("AVX512F AVX512CD AVX512_KNL AVX512_KNM AVX512_SKX AVX512_CLX "
+                          "AVX512_CNL AVX512_ICL AVX512_SPR")
+
+
+def cpu_pinning_environment(machine: str | None = None, cpu_flags: Iterable[str] | None = None
+                            ) -> dict[str, str]:
+    """Variables that make x86-64 machines with AVX2 run the same floating-point kernels.
+
+    OpenBLAS picks its kernels by CPU model at run time (Haswell, Zen, SkylakeX, ...), and
+    numpy picks AVX2 or AVX-512 code paths; the choices differ in the last bits. On an x86-64
+    CPU with AVX2 and FMA the kernels are pinned to OpenBLAS's Haswell kernels (which it also
+    picks on AMD Zen) and numpy's AVX-512 paths are disabled, so results are the same on every
+    such machine. Elsewhere nothing is pinned (and results may differ in the last bits).
+
+    Parameters
+    ----------
+    machine : str, optional
+        ``platform.machine()``; given in tests.
+    cpu_flags : iterable of str, optional
+        The CPU's flags; default: read from ``/proc/cpuinfo`` (Linux).
+
+    Returns
+    -------
+    dict
+        ``OPENBLAS_CORETYPE`` and ``NPY_DISABLE_CPU_FEATURES``, or nothing.
+
+    Examples
+    --------
+    >>> cpu_pinning_environment("x86_64", {"avx2", "fma"})["OPENBLAS_CORETYPE"]
+    'Haswell'
+    >>> cpu_pinning_environment("aarch64", set())
+    {}
+    """
+    machine = (machine or platform.machine()).lower()
+    if machine not in ("x86_64", "amd64"):
+        return {}
+    flags = set(cpu_flags) if cpu_flags is not None else _cpu_flags()
+    if not {"avx2", "fma"} <= flags:
+        return {}
+    return {"OPENBLAS_CORETYPE": "Haswell", "NPY_DISABLE_CPU_FEATURES": _NUMPY_AVX512_FEATURES}
+
+
+def _cpu_flags() -> set[str]:
+    """The ``flags`` line of ``/proc/cpuinfo`` (empty where there is none)."""
+    try:
+        with open("/proc/cpuinfo", encoding="ascii", errors="replace") as fh:
+            for line in fh:
+                if line.startswith("flags"):
+                    return set(line.partition(":")[2].split())
+    except OSError:
+        pass
+    return set()
 
 
 def _kernel_manager_class(

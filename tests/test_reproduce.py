@@ -688,7 +688,27 @@ def test_kernel_environment_does_not_depend_on_the_caller(tmp_path, caller):
     env = rp.kernel_environment(tmp_path, caller)
     assert env["MPLBACKEND"] == "Agg"
     assert env["OPENBLAS_NUM_THREADS"] == env["OMP_NUM_THREADS"] == env["MKL_NUM_THREADS"] == "1"
-    assert "OPENBLAS_CORETYPE" not in env
+    assert env.get("OPENBLAS_CORETYPE") == rp.cpu_pinning_environment().get("OPENBLAS_CORETYPE")
+
+
+def test_cpu_pinning_only_where_the_pinned_kernels_run():
+    pinned = rp.cpu_pinning_environment("x86_64", {"avx", "avx2", "fma", "sse2"})
+    assert pinned["OPENBLAS_CORETYPE"] == "Haswell"
+    assert "AVX512F" in pinned["NPY_DISABLE_CPU_FEATURES"].split()
+    assert rp.cpu_pinning_environment("x86_64", {"avx", "sse2"}) == {}  # no AVX2: Haswell kernels would crash
+    assert rp.cpu_pinning_environment("aarch64", {"asimd"}) == {}
+
+
+def test_pinned_kernel_environment_imports_numpy_and_runs_blas(tmp_path):
+    # the pinned variables must not break numpy or OpenBLAS on this machine
+    import subprocess
+    env = rp.kernel_environment(tmp_path, dict(os.environ))
+    code = "import numpy as np; a = np.arange(9.0).reshape(3, 3); print(float((a @ a).sum()))"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    import numpy as np
+    a = np.arange(9.0).reshape(3, 3)
+    assert float(out.stdout) == float((a @ a).sum()) == 486.0
 
 
 def test_kernel_is_not_interrupted_when_it_is_shut_down(tmp_path):
