@@ -1,8 +1,15 @@
 """``python -m supercav``: see :mod:`supercav.cli`."""
 
+import os
 import sys
 
 from supercav.cli import main
 
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        code = main()
+        sys.stdout.flush()
+    except BrokenPipeError:  # output piped into a reader that stopped (`| head`): no traceback
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        code = 1
+    sys.exit(code)

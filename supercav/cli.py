@@ -36,6 +36,7 @@ import argparse
 import importlib
 import json
 import sys
+from pathlib import Path
 from types import ModuleType
 from typing import Any, Sequence
 
@@ -52,17 +53,29 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog=PROG,
         description="Reproduction of ILC for a supercavitating vehicle.",
-        epilog="Exit codes: 0 success, 1 a notebook failed, 2 bad input.",
+        epilog="Exit codes: 0 success; 1 a notebook failed (reproduce; with --check: outputs "
+               "differ) or a sweep task failed; 2 bad input (a file, key, parameter, notebook "
+               "name or scheduler address); 130 an interrupted sweep (rerun to resume).",
     )
+    parser.add_argument("--version", action="version", version=f"supercav-ilc {_version()}")
     commands = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     commands.add_parser(
         "reproduce",
         add_help=False,
         help="regenerate reports (options: --out DIR, --quick, --only NAME; see reproduce -h)",
     )
-    model = commands.add_parser("model", help="describe the linearised model")
-    model.add_argument("--params", required=True, metavar="FILE", help="vehicle parameter TOML")
-    model.add_argument("--variant", required=True, choices=MODEL_VARIANTS)
+    model = commands.add_parser(
+        "model", help="describe the linearised model",
+        description="Trim the vehicle, linearise it and print A, B, C and the poles and zeros of "
+                    "each input channel (cavitator and fin to pitch rate).",
+        epilog="Example: python -m supercav model --params data/vehicles/dzielski_kurdila.toml "
+               "--variant paper")
+    model.add_argument("--params", required=True, metavar="FILE",
+                       help="vehicle parameter TOML; a relative path is looked up in the working "
+                            "directory, then in the repository root (as notebook paths are)")
+    model.add_argument("--variant", required=True, choices=MODEL_VARIANTS,
+                       help="paper: the linearisation as printed (eqs. 27-28); consistent: the "
+                            "Jacobian of the printed nonlinear model")
     model.add_argument("--json", action="store_true", help="print JSON")
     commands.add_parser("bench", add_help=False, help="benchmarks (see bench -h)")
     commands.add_parser("sweep", add_help=False, help="run a parameter sweep (see sweep -h)")
@@ -153,12 +166,42 @@ def format_description(description: dict[str, Any]) -> str:
 # --------------------------------------------------------------------------- commands
 
 
+def _version() -> str:
+    from supercav import __version__
+
+    return __version__
+
+
+def resolve_input_path(given: str) -> Path:
+    """A relative input path: in the working directory if it is there, else in the repository root.
+
+    Raises
+    ------
+    FileNotFoundError
+        Naming both places looked in.
+    """
+    from supercav.nbparams import RepositoryNotFoundError, repo_root
+
+    path = Path(given).expanduser()
+    if path.is_absolute() or path.exists():
+        return path
+    try:
+        root = repo_root()
+    except RepositoryNotFoundError:
+        root = None
+    if root is not None and (root / path).exists():
+        return root / path
+    places = f"in {Path.cwd()}" + (f" or in the repository root {root}" if root is not None else "")
+    raise FileNotFoundError(f"--params {given}: no such file (looked {places})")
+
+
 def _run_model(args: argparse.Namespace) -> int:
     model = _import_optional("supercav.model")
     if model is None or not hasattr(model, "describe_model"):
         return _error("supercav.model.describe_model is not available")
     try:
-        description = model.describe_model(args.params, args.variant)
+        description = model.describe_model(resolve_input_path(args.params), args.variant)
+        description["parameter_file"] = args.params
     except (ValueError, FileNotFoundError) as exc:
         return _error(str(exc))
     if args.json:

@@ -25,6 +25,11 @@ __all__ = ["MAX_ESTIMATED_S", "SCENARIO_OVERRIDES", "LimitError", "check_limits"
 class LimitError(ValueError):
     """A notebook parameter (or its combination with the scenario) is out of bounds."""
 
+    def _render_traceback_(self) -> list[str]:
+        # IPython's hook for exceptions that format themselves: in a notebook (and in
+        # papermill's error) the failure is this one line, not a traceback through the checks
+        return [f"{type(self).__name__}: {self}"]
+
 
 #: notebook spec -> {parameter: (scenario entry, command check of override_scenario)}.
 #: A value of 0 means "the scenario's" and is not an override.

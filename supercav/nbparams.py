@@ -147,7 +147,15 @@ def _bounds_problem(spec: "ParamSpec", value: Any) -> str | None:
 
 
 class NotebookParameterError(ValueError):
-    """A notebook parameter is unknown, of the wrong type or out of range."""
+    """A notebook parameter is unknown, of the wrong type or out of range.
+
+    In a notebook, IPython shows it as its one message line instead of a traceback through
+    the validation code (:meth:`_render_traceback_`), so papermill's error ends in that line.
+    """
+
+    def _render_traceback_(self) -> list[str]:
+        # IPython's hook for exceptions that format themselves
+        return [f"{type(self).__name__}: {self}"]
 
 
 @dataclass(frozen=True)
@@ -557,6 +565,9 @@ def _coerce(expected: type, value: Any) -> Any:
 def _value_problem(spec: ParamSpec, value: Any) -> str | None:
     """Return the type or check problem of ``value`` for ``spec``, or None."""
     problem = _type_problem(spec.type, value)
+    if problem is not None and spec.type is list and isinstance(value, str):
+        # papermill's -p passes a list as a string; lists go through -y as YAML
+        return f"{problem}; pass a list with papermill's -y, e.g. -y '{spec.name}: [...]', not -p"
     if problem is not None:
         return problem
     problem = _bounds_problem(spec, value)

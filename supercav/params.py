@@ -43,6 +43,11 @@ __all__ = [
 class ParameterError(ValueError):
     """A parameter file is missing, unreadable or invalid. The message names file and key."""
 
+    def _render_traceback_(self) -> list[str]:
+        # IPython's hook for exceptions that format themselves: in a notebook (and in
+        # papermill's error) the failure is this one line, not a traceback through the checks
+        return [f"{type(self).__name__}: {self}"]
+
 
 # --------------------------------------------------------------------------------------
 # generic schema machinery

@@ -176,6 +176,9 @@ ERRATA_MARK = "errata"
 #: Timing tables written by ``python -m supercav bench`` (no notebook owns them).
 BENCH_OUTPUTS = ("tables/benchmarks.csv", "tables/benchmarks.md",
                  "tables/benchmarks_large.csv", "tables/benchmarks_large.md")
+#: Outputs of other commands under the output root (``sweep``, ``bench``): a check
+#: (``reproduce --check``) neither compares them nor calls them stale. A trailing ``/``: a folder.
+FOREIGN_OUTPUTS = ("sweeps/", *BENCH_OUTPUTS)
 #: Upper bound of the summary's size in bytes (checked by tests/test_summary.py).
 SUMMARY_SIZE_LIMIT = 25_000
 
@@ -1429,6 +1432,7 @@ def reproduce(
     parameters: Mapping[str, Mapping[str, Any]] | None = None,
     error_log: Log | None = None,
     timeout: float | None = None,
+    check: bool = False,
 ) -> int:
     """Regenerate the outputs of the selected notebooks into ``out_dir``.
 
@@ -1456,11 +1460,19 @@ def reproduce(
         Wall-clock budget of every notebook in s (default: each notebook's
         ``timeout_s``). A notebook still running when it is used up fails the
         run, naming the notebook and the cell.
+    check : bool
+        Regenerate into the staging folder as usual, then compare the result with
+        ``out_dir`` instead of swapping it in (:mod:`supercav.outputs_check`): every file
+        written must be byte-identical to its copy in ``out_dir`` except the timing outputs
+        (compared by structure), and after a full run no committed file may be left that no
+        notebook writes. ``out_dir`` is never changed. Returns 1, listing the files, if any
+        differ.
 
     Returns
     -------
     int
-        0 success, 1 a notebook failed or the commit was refused, 2 bad input
+        0 success (with ``check``: identical), 1 a notebook failed, the commit was
+        refused or (``check``) the outputs differ, 2 bad input
         (nothing ran). After 1 or 2, ``out_dir`` is byte-for-byte as it was
         (except that a run first completes a swap that a killed run left
         half-done, see :func:`supercav.staging.recover`).
@@ -1472,6 +1484,14 @@ def reproduce(
         load_registry()
         notebooks = list(NOTEBOOKS)
     try:
+        if check and quick:
+            raise _BadInput("--check compares with the committed outputs of a full run; "
+                            "--quick outputs cannot be checked against them")
+        if check and not out_dir.is_dir():
+            raise _BadInput(f"--check: {out_dir} is not a folder of committed outputs")
+        if check and os.path.lexists(out_dir / COMMIT_MARKER):
+            raise _BadInput(f"--check: {out_dir / COMMIT_MARKER} exists (an interrupted "
+                            "regeneration); run `python -m supercav reproduce` to complete it first")
         plan = _plan(notebooks, only, quick, parameters or {}, repo, out_dir)
         if timeout is not None and not (isinstance(timeout, (int, float))
                                         and 0 < timeout <= MAX_TIMEOUT_S):
@@ -1517,6 +1537,10 @@ def reproduce(
                       f"({type(exc).__name__}: {exc}); {unchanged}")
             return EXIT_NOTEBOOK_FAILED
         written = _changed_files(tree, out_at_start)
+        if check:  # every file the run wrote, executed copies and summary included
+            rewritten = [rel for rel, key in staging.snapshot(tree).items()
+                         if out_at_start.get(rel) != key]
+            return _check_outputs(tree, out_dir, repo, rewritten, plan, notebooks, log, error_log)
         with staging.locked(out_dir):
             code = _check_before_swap(out_dir, stage, out_at_start, marker_at_start, error_log)
             if code is not None:
@@ -1571,6 +1595,23 @@ def reproduce(
         for folder in reversed(created):  # created by this run, and the run failed: remove
             with contextlib.suppress(OSError):
                 folder.rmdir()
+
+
+def _check_outputs(tree: Path, out_dir: Path, repo: Path, written: Sequence[str],
+                   plan: Sequence[_Run], notebooks: Sequence[NotebookSpec], log: Log,
+                   error_log: Log) -> int:
+    """Compare a run's staging tree with ``out_dir`` (``reproduce --check``); 0 if identical."""
+    from supercav.outputs_check import compare_trees, format_report
+
+    timing = {rel for nb in notebooks for rel in nb.timing_outputs}
+    complete = {run.notebook.name for run in plan} == {nb.name for nb in notebooks}
+    differences = compare_trees(tree, out_dir, written, timing, complete=complete,
+                                foreign=FOREIGN_OUTPUTS)
+    lines = format_report(differences, display_path(out_dir, repo), len(written),
+                          sorted(timing & set(written)))
+    for line in lines:
+        (error_log if differences else log)(line)
+    return EXIT_NOTEBOOK_FAILED if differences else EXIT_OK
 
 
 def _create_out_dir(out_dir: Path) -> list[Path]:
@@ -1672,10 +1713,17 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog=prog,
         description="Re-run the notebooks and regenerate tables, figures and the summary.",
-        epilog="Exit codes: 0 success, 1 a notebook failed, 2 bad input.",
+        epilog="Exit codes: 0 success (with --check: identical), 1 a notebook failed (or, with "
+               "--check, outputs differ: listed; or interrupted), 2 bad input.",
     )
     parser.add_argument(
         "--out", type=Path, default=None, help="output root (default: <repo>/reports)"
+    )
+    parser.add_argument(
+        "--check", action="store_true",
+        help="regenerate into a scratch copy and compare with the output root instead of "
+             "replacing it: byte-identical except the timing outputs (compared by structure); "
+             "lists what differs (exit 1); the output root is not changed",
     )
     parser.add_argument(
         "--quick", action="store_true", help="use each notebook's quick parameters"
@@ -1722,7 +1770,8 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
             signum = getattr(signal, name)
             previous[signum] = signal.signal(signum, _interrupt_on_sigterm)
     try:
-        return reproduce(out_dir, quick=args.quick, only=args.only, timeout=args.timeout)
+        return reproduce(out_dir, quick=args.quick, only=args.only, timeout=args.timeout,
+                         check=args.check)
     finally:
         for signum, handler in previous.items():
             signal.signal(signum, handler)

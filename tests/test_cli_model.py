@@ -67,3 +67,25 @@ def test_model_bad_parameter_file(tmp_path, label, old, new, pattern):
 def test_model_missing_file(tmp_path):
     p = run_cli("model", "--params", str(tmp_path / "none.toml"), "--variant", "paper")
     assert p.returncode == 2 and "not found" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_version_and_help_texts(capsys):
+    from supercav import __version__
+    from supercav.cli import main
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out.strip() == f"supercav-ilc {__version__}"
+    assert main(["-h"]) == 0
+    assert "130" in capsys.readouterr().out
+    assert main(["model", "-h"]) == 0
+    text = capsys.readouterr().out
+    assert "poles and zeros" in text and "Jacobian of the printed nonlinear" in text
+
+
+def test_relative_params_resolve_against_the_repository_root(tmp_path, monkeypatch, capsys):
+    from supercav.cli import main
+    monkeypatch.chdir(tmp_path)  # not the repository root
+    assert main(["model", "--params", "data/vehicles/dzielski_kurdila.toml", "--variant", "paper"]) == 0
+    assert "parameter_file: data/vehicles/dzielski_kurdila.toml" in capsys.readouterr().out
+    assert main(["model", "--params", "data/vehicles/nope.toml", "--variant", "paper"]) == 2
+    err = capsys.readouterr().err
+    assert f"looked in {tmp_path}" in err and "repository root" in err

@@ -195,3 +195,17 @@ def test_any_float_in_range_passes(x):
 def test_bools_never_pass_as_int(b):
     with pytest.raises(NotebookParameterError):
         validate_parameters({"n_trials": b}, SPEC)
+
+
+def test_validation_errors_show_as_one_line_in_a_notebook():
+    # IPython calls _render_traceback_ instead of printing a traceback through the checks
+    from supercav.limits import LimitError
+    from supercav.params import ParameterError
+    for cls in (NotebookParameterError, LimitError, ParameterError):
+        assert cls("parameter 'x': expected int, got str 'a'")._render_traceback_() == [
+            f"{cls.__name__}: parameter 'x': expected int, got str 'a'"]
+
+
+def test_a_list_given_as_a_string_gets_the_papermill_hint():
+    with pytest.raises(NotebookParameterError, match=r"-y 'variants: \[\.\.\.\]', not -p"):
+        validate_parameters({"variants": "paper"}, "04_case1", defined=["variants"])
