@@ -205,7 +205,7 @@ NOTEBOOKS = [
                           "dt_values": [0.02, 0.01], "dt_n_trials": 30},
         expected_outputs=("tables/scaling_cost.csv", "tables/scaling_dt_convergence.csv",
                           "figures/06_cost_vs_N.png", "figures/06_convergence_vs_dt.png"),
-        timing_outputs=("tables/scaling_cost.csv", "figures/06_cost_vs_N.png"),
+        timing_outputs=("tables/scaling_cost.csv", "figures/06_cost_vs_N.png", "notebooks/06_scaling.ipynb"),
         description="Cost against N of the literal and fast ILC paths; convergence against dt",
         timeout_s=1500),
     NotebookSpec(
