@@ -172,38 +172,49 @@ def _version() -> str:
     return __version__
 
 
-def resolve_input_path(given: str) -> Path:
+def resolve_input_path(given: str) -> str:
     """A relative input path: in the working directory if it is there, else in the repository root.
 
-    Raises
-    ------
-    FileNotFoundError
-        Naming both places looked in.
+    Returns the path as given when it exists as given (or is absolute), the repository-root path
+    when only that exists, and the path as given otherwise (the reader then reports it missing;
+    see :func:`_missing_message`).
     """
     from supercav.nbparams import RepositoryNotFoundError, repo_root
 
     path = Path(given).expanduser()
     if path.is_absolute() or path.exists():
-        return path
+        return given
     try:
-        root = repo_root()
+        candidate = repo_root() / path
     except RepositoryNotFoundError:
-        root = None
-    if root is not None and (root / path).exists():
-        return root / path
-    places = f"in {Path.cwd()}" + (f" or in the repository root {root}" if root is not None else "")
-    raise FileNotFoundError(f"--params {given}: no such file (looked {places})")
+        return given
+    return str(candidate) if candidate.exists() else given
+
+
+def _missing_message(given: str) -> str:
+    """Where a missing relative ``--params`` file was looked for."""
+    from supercav.nbparams import RepositoryNotFoundError, repo_root
+
+    if Path(given).expanduser().is_absolute():
+        return f"--params {given}: file not found"
+    try:
+        root = f" or in the repository root {repo_root()}"
+    except RepositoryNotFoundError:
+        root = ""
+    return f"--params {given}: file not found (looked in {Path.cwd()}{root})"
 
 
 def _run_model(args: argparse.Namespace) -> int:
     model = _import_optional("supercav.model")
     if model is None or not hasattr(model, "describe_model"):
         return _error("supercav.model.describe_model is not available")
+    path = resolve_input_path(args.params)
     try:
-        description = model.describe_model(resolve_input_path(args.params), args.variant)
+        description = model.describe_model(path, args.variant)
+    except (ValueError, FileNotFoundError) as exc:  # a missing file: say where it was looked for
+        return _error(str(exc) if Path(path).expanduser().exists() else _missing_message(args.params))
+    if "parameter_file" in description:  # as given, not as found
         description["parameter_file"] = args.params
-    except (ValueError, FileNotFoundError) as exc:
-        return _error(str(exc))
     if args.json:
         print(json.dumps(description, indent=2))
     else:

@@ -168,12 +168,12 @@ def test_committed_reports_regenerate_identically_whatever_the_callers_environme
         cwd = tmp_path / f"c{index}" / "elsewhere"  # not the repository root
         cwd.mkdir()
         runs[label] = _check(checkout, changes, cwd, "04")
-    failed = {}
+    failed = []
     for label, run in runs.items():
         out, err = run.communicate(timeout=900)
         if run.returncode != 0:
-            failed[label] = (run.returncode, (out + err)[-2000:])
-    assert not failed, failed
+            failed.append(f"--- caller environment: {label} (exit {run.returncode})\n{(out + err)[-1500:]}")
+    assert not failed, "\n".join(failed)
 
 
 @pytest.mark.notebook
