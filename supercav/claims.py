@@ -5,12 +5,16 @@ nothing here is typed in by hand except the claim's wording, where it is made, a
 criterion used. A table that is missing gives the verdict "not evaluated" (naming the
 table), so a partial run cannot pass for a complete one.
 
-Verdicts: ``holds``, ``fails``, ``partly`` (holds only in part, or only literally), or
-``not evaluated``.
+Verdicts: ``holds``, ``fails``, ``partly`` (holds only in part, or only literally),
+``not testable`` (the experiment ran but could not exercise the claim, e.g. its premise does
+not arise or trial 0 already left the model's domain; the evidence gives the reason) and
+``not evaluated`` (a table or a value the verdict needs is missing, or NaN). A claim that is a
+bound is judged by the worst case found, not by a share of samples.
 """
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -20,9 +24,15 @@ import pandas as pd
 
 from .report import markdown_table
 
-__all__ = ["Claim", "CLAIMS", "evaluate_claims", "claims_markdown", "write_claims", "evaluate_claim_rows", "PAPER_ERRATA", "paper_errata_table"]
+__all__ = ["Claim", "CLAIMS", "evaluate_claims", "claims_markdown", "write_claims", "evaluate_claim_rows", "PAPER_ERRATA",
+           "paper_errata_table", "VERDICTS", "NOT_TESTABLE", "NOT_EVALUATED", "headline", "bound_text"]
 
 VARIANTS = ("paper", "consistent")
+HOLDS, FAILS, PARTLY, NOT_TESTABLE, NOT_EVALUATED = "holds", "fails", "partly", "not testable", "not evaluated"
+#: Every verdict a row may have.
+VERDICTS = (HOLDS, FAILS, PARTLY, NOT_TESTABLE, NOT_EVALUATED)
+#: A NaN in the evidence means a number the verdict was computed from is NaN (issue 19).
+_NAN = re.compile(r"\bnan\b", re.IGNORECASE)
 
 
 @dataclass(frozen=True)
@@ -42,6 +52,49 @@ class Claim:
 
 class _Missing(Exception):
     pass
+
+
+class _NotFinite(Exception):
+    """A value a verdict needs is NaN or infinite."""
+
+
+def _finite(x, what: str) -> float:
+    """``float(x)``, or :class:`_NotFinite` naming ``what`` when it is NaN or infinite."""
+    x = float(x)
+    if not np.isfinite(x):
+        raise _NotFinite(f"{what} is {x}")
+    return x
+
+
+def bound_text(value: float, bound: float) -> str:
+    """``"<= bound"`` for a rounding-level quantity known to be below ``bound`` (a re-run cannot
+    change the text), else the value itself.
+
+    Examples
+    --------
+    >>> bound_text(3.6e-15, 1e-13), bound_text(2e-9, 1e-13)
+    ('<= 1e-13', '2e-9')
+    """
+    return f"<= {bound:.0e}".replace("e-0", "e-") if value <= bound else f"{value:.1g}".replace("e-0", "e-")
+
+
+def headline(evidence: str) -> str:
+    """The evidence up to its first top-level ``"; "`` (not inside brackets): the summary's line.
+
+    Examples
+    --------
+    >>> headline("a (b; c); d")
+    'a (b; c)'
+    """
+    depth = 0
+    for i, ch in enumerate(evidence):
+        if ch in "([":
+            depth += 1
+        elif ch in ")]":
+            depth = max(0, depth - 1)
+        elif ch == ";" and depth == 0 and evidence[i + 1:i + 2] == " ":
+            return evidence[:i]
+    return evidence
 
 
 def _table(tables: dict, name: str) -> pd.DataFrame:
@@ -78,8 +131,11 @@ def _hht_indefinite(tables, variant):
 
 def _h_eigs_mixed(tables, variant):
     row = _rows(_table(tables, "case1_setup"), variant=variant).iloc[0]
-    return "partly", (f"H is lower triangular: all its eigenvalues equal h_l = {row['h_l']:.4g}; "
-                      f"only H+H^T can have mixed signs ({row['HHt_verdict']} here)")
+    h_l = _finite(row["h_l"], "h_l")
+    meant = row["HHt_verdict"] == "indefinite"
+    ev = (f"literal reading fails: H is lower triangular, all its eigenvalues equal h_l = {h_l:.4g}; "
+          f"meant reading (H + H^T of both signs) {'holds' if meant else 'fails'}: H + H^T {row['HHt_verdict']}")
+    return (PARTLY if meant else FAILS), ev
 
 
 def _conv_row(tables, variant, method, qd_scale=None):
@@ -96,7 +152,7 @@ def _n_trials(row) -> int:
     return max(int(c[2:]) for c in cols)
 
 
-def _classical_no_zero(tables, variant):
+def _default_design_row(tables, variant):
     setup = _rows(_table(tables, "case1_setup"), variant=variant).iloc[0]
     d = _rows(_table(tables, "design_sensitivity"), variant=variant)
     at = d[np.isclose(d["q_alpha"].astype(float), float(setup["q_alpha"]))
@@ -105,16 +161,79 @@ def _classical_no_zero(tables, variant):
            & np.isclose(d["dt"].astype(float), float(setup["dt"]))]
     if at.empty:
         raise _Missing("design_sensitivity (the default design)")
-    row = at.iloc[0]
+    return d, at.iloc[0]
+
+
+#: A design "converges" (claim C3c) when classical POILC ends below this fraction of ||e_0||.
+ZERO_CONVERGENCE_RATIO = 1e-3
+#: |e^T (H + H^T) e| / ||e||^2 at the last trial below this is a stall point (written rounded to it).
+STALL_POINT_TOL = 1e-12
+
+
+def _stall_point_text(row) -> str:
+    if "final_sym_rayleigh" not in row.index or pd.isna(row["final_sym_rayleigh"]):
+        return ""
+    q = abs(float(row["final_sym_rayleigh"]))
+    return (f", at a stall point: |e_n^T (H + H^T) e_n| / ||e_n||^2 <= {STALL_POINT_TOL:.0e}" if q <= STALL_POINT_TOL
+            else f", e_n^T (H + H^T) e_n / ||e_n||^2 = {float(row['final_sym_rayleigh']):.3g}")
+
+
+def _classical_no_zero(tables, variant):
+    d, row = _default_design_row(tables, variant)
     stall = str(row["stalls"]).lower() in ("true", "1", "yes")
     indef = d[d["n_positive"].astype(int) > 0]
     n_stall = int(indef["stalls"].astype(str).str.lower().isin(["true", "1", "yes"]).sum())
     n_stall_def = int((d[d["n_positive"].astype(int) == 0]["stalls"].astype(str).str.lower()
                        .isin(["true", "1", "yes"])).sum())
-    ev = (f"default design: ||e_n||/||e_0|| = {float(row['classical_final_ratio']):.3g} "
-          f"({'stalls' if stall else 'no stall'}); stalls at {n_stall} of {len(indef)} indefinite designs of the map "
-          f"and at {n_stall_def} of {len(d) - len(indef)} definite ones")
+    ev = (f"default design: ||e_n||/||e_0|| = {_finite(row['classical_final_ratio'], 'classical final ratio'):.3g} "
+          f"({'stalls' if stall else 'no stall'}{_stall_point_text(row) if stall else ''}); stalls at {n_stall} of "
+          f"{len(indef)} indefinite designs of the map and at {n_stall_def} of {len(d) - len(indef)} definite ones")
     return ("holds" if stall else "fails"), ev
+
+
+def _sweep_design_counts(tables, variant) -> str:
+    sw = tables.get("sweep:design_map")
+    if sw is None or not len(sw[sw["variant"] == variant]):
+        return ""
+    g = sw[sw["variant"] == variant]
+    ind = g[g["indefinite"].astype(bool)]
+    conv = ind[ind["classical_final_ratio"].astype(float) < ZERO_CONVERGENCE_RATIO]
+    return (f"; design_map sweep ({len(g)} designs, 3 sample times): {len(conv)} of {len(ind)} indefinite designs "
+            f"converge" + _sweep_note(tables, "design_map"))
+
+
+def _sweep_note(tables, name) -> str:
+    st = tables.get("sweep_status")
+    if st is None:
+        return ""
+    r = st[st["sweep"] == name]
+    if r.empty or bool(r.iloc[0]["current"]):
+        return ""
+    return " [its inputs changed since it ran]"
+
+
+def _classical_only_if(tables, variant):
+    d = _rows(_table(tables, "design_sensitivity"), variant=variant)
+    indef = d[d["n_positive"].astype(int) > 0]
+    sweep = _sweep_design_counts(tables, variant)
+    if indef.empty:
+        return NOT_TESTABLE, (f"no indefinite design among the {len(d)} of notebook 02's map: the 'only if' has "
+                              f"nothing to act on for this variant{sweep}")
+    ratio = indef["classical_final_ratio"].astype(float)
+    conv = indef[ratio < ZERO_CONVERGENCE_RATIO]
+    stalled = indef[indef["stalls"].astype(str).str.lower().isin(["true", "1", "yes"])]
+    ev = f"{len(conv)} of {len(indef)} indefinite designs of the map converge (||e_n|| < 1e-3 ||e_0||"
+    if len(conv):
+        best = conv.loc[conv["classical_final_ratio"].astype(float).idxmin()]
+        ev += (f"; e.g. {float(best['classical_final_ratio']):.2g} at q_pitch_rate = {float(best['q_pitch_rate']):g}, "
+               f"dt = {float(best['dt']):g} s")
+    ev += ")"
+    if "final_sym_rayleigh" in stalled.columns and len(stalled):
+        at_point = int((stalled["final_sym_rayleigh"].astype(float).abs() <= STALL_POINT_TOL).sum())
+        ev += (f"; the {len(stalled)} that stall end at a stall point in {at_point} cases "
+               f"(|e_n^T (H + H^T) e_n| / ||e_n||^2 <= {STALL_POINT_TOL:.0e})")
+    ev += sweep
+    return (FAILS if len(conv) else HOLDS), ev
 
 
 def _classical_monotone(tables, variant):
@@ -133,30 +252,64 @@ def _bound_note(tables, variant, name="case1_convergence") -> str:
     return f" [rests on {n} trials outside the small-angle bound]" if n else ""
 
 
+#: Symmetry defects ||H P - (H P)^T||_F / ||H P||_F are rounding noise; written as this bound.
+SYMMETRY_DEFECT_BOUND = 1e-13
+
+
+def _definite_trials_text(tables, variant) -> str:
+    """P_0 = I: on how many of the trials H P_j + P_j^T H^T is indefinite, and the last one."""
+    pd_ = tables.get("case1_p_definiteness")
+    if pd_ is None:
+        return ""
+    sub = _rows(pd_, variant=variant)
+    ident = sub[sub["p0"] == "identity"]
+    if ident.empty:
+        return ""
+    bad = ident[~_truthy(ident["definite"])]
+    n = len(ident)
+    if bad.empty:
+        return f"; P_0 = I: H P_j + P_j^T H^T sign-definite on all {n} trials checked"
+    odd = int((bad["trial"].astype(int) % 2 == 1).sum())
+    return (f"; P_0 = I: H P_j + P_j^T H^T indefinite on {len(bad)} of the {n} trials (every trial checked), "
+            f"the last at trial {int(bad['trial'].max())} ({odd} of them odd)")
+
+
 def _adaptive_zero(tables, variant):
     row = _conv_row(tables, variant, "adaptive POILC", 1.0)
-    wr, fr, n = float(row["worst_ratio"]), float(row["final_ratio"]), _n_trials(row)
+    wr = _finite(row["worst_ratio"], "worst ratio")
+    fr, n = _finite(row["final_ratio"], "final ratio"), _n_trials(row)
     mono = wr <= 1 + 1e-12
-    ev = f"worst ratio {wr:.6f}, ||e_{n}||/||e_0|| = {fr:.3g}"
+    ev = f"worst ratio {wr:.6f}, ||e_{n}||/||e_0|| = {fr:.3g} (P_0 = 0, which the paper does not give)"
     ps = tables.get("case1_p_structure")
     if ps is not None and len(_rows(ps, variant=variant)):
         sub = _rows(ps, variant=variant)
         z, i = sub[sub["p0"] == "zero"], sub[sub["p0"] == "identity"]
         if len(z):
             last = z.iloc[-1]
-            ev += (f"; why: with P_0 = 0, H P_j is symmetric (defect <= {z['symmetry_defect'].max():.1e}) and "
+            defect = (f"<= {z['symmetry_defect_below'].max():.0e}" if "symmetry_defect_below" in z.columns
+                      else bound_text(float(z["symmetry_defect"].max()), SYMMETRY_DEFECT_BOUND))
+            ev += (f"; why: with P_0 = 0, H P_j is symmetric (defect {defect}) and "
                    f"H P_j + P_j^T H^T in [{z['eig_min'].min():.3g}, {z['eig_max'].max():.3g}] < 0 from trial 1 "
                    f"(sign-definite), while eq. (52) stays unsolved (residual {float(last['lyapunov_residual']):.3g} "
                    f"of ||Q_d||_F = {float(last['qd_norm']):.3g} at trial {int(last['trial'])})")
-        if len(i):
+        every = _definite_trials_text(tables, variant)
+        if every:
+            ev += every
+        elif len(i):
             ev += (f"; P_0 = I: H P + P^T H^T indefinite up to trial {int(i[i['eig_max'] > 0]['trial'].max()) if (i['eig_max'] > 0).any() else 0}"
-                   f", ||e_n||/||e_0|| = {float(i['final_ratio'].iloc[0]):.3g}")
+                   f" of the trials {sorted(i['trial'].astype(int).tolist())} checked")
+        if len(i):
+            ev += f", ||e_n||/||e_0|| = {float(i['final_ratio'].iloc[0]):.3g} with P_0 = I: the verdict rests on P_0 = 0"
     ev += _bound_note(tables, variant)
     if mono and fr < 1e-2:
         return "holds", ev
     if mono:
         return "partly", ev + " (monotone, not yet near zero)"
     return "fails", ev
+
+
+#: Relative difference of the Q_d -> c Q_d and w -> w / c^2 runs (rounding); written as this bound.
+QD_W_BOUND = 1e-11
 
 
 def _qd_faster(tables, variant):
@@ -168,12 +321,13 @@ def _qd_faster(tables, variant):
     finals = t[f"e_{n}"].to_numpy(float)
     scales = t["qd_scale"].to_numpy(float)
     dec = np.diff(finals) < 0
-    ev = "; ".join(f"x{s:g}: {f:.3g}" for s, f in zip(scales, finals)) + f" (||e_{n}||)"
+    ev = f"||e_{n}||: " + ", ".join(f"x{s:g} {f:.3g}" for s, f in zip(scales, finals))
     eq = tables.get("case1_qd_w_equivalence")
     if eq is not None:
         sub = _rows(eq, variant=variant)
         if len(sub):
-            ev += f"; same as w/c^2 to {sub['max_rel_diff'].max():.1e}"
+            ev += ("; same as w/c^2 to " + (f"<= {sub['max_rel_diff_below'].max():.0e}" if "max_rel_diff_below" in sub.columns
+                                             else bound_text(float(sub["max_rel_diff"].max()), QD_W_BOUND)))
     if dec.all():
         return "holds", ev
     return ("partly" if dec.any() else "fails"), ev
@@ -194,11 +348,29 @@ def _ilc_beats_lqr(tables, variant):
             label = str(r.baseline).split(" (")[0]  # the name without its parenthetical detail
             parts.append(f"{label} {float(r.error_norm):.3g}: "
                          + (f"trial {int(j)}" if not pd.isna(j) else f"not in {int(r.n_trials)}"))
-        ev += "; baselines (||e||: trial the ILC beats it): " + "; ".join(parts)
+        ev += ("; baselines (||e||: trial the ILC beats it): " + "; ".join(parts)
+               + " (the least-squares preview uses the same perfect model as Case 1's ILC)")
         if verdict == "holds" and never:
             verdict = "partly"
             ev += " (trial 0 is the LQR, so any monotone ILC beats it at trial 1)"
     return verdict, ev + _bound_note(tables, variant)
+
+
+def _gradient_cause(tables, variant) -> str:
+    """Why gradient ILC is slow: the conditioning of H, from ilc_gradient_conditioning."""
+    g = tables.get("ilc_gradient_conditioning")
+    if g is None or not len(_rows(g, variant=variant)):
+        return ""
+    sub = _rows(g, variant=variant)
+    others = g[g["variant"] != variant].drop_duplicates("variant")
+    ratio = float(sub["sigma_ratio"].iloc[0])
+    other = "".join(f" ({r.variant}: {float(r.sigma_ratio):.3g})" for r in others.itertuples())
+    parts = [f"{r.method}: final ratio {float(r.final_ratio):.3g}, slowest mode predicted "
+             f"{float(r.slowest_mode_predicted):.3g}, measured {float(r.slowest_mode_measured):.3g}"
+             for r in sub.itertuples()]
+    return (f"; gradient ILC is slow from conditioning, not indefiniteness: sigma_min/sigma_max of H = {ratio:.3g}"
+            f"{other}, and gradient ILC contracts the i-th singular direction by |1 - gamma sigma_i^2| whatever "
+            "the sign of H + H^T (" + "; ".join(parts) + ")")
 
 
 def _conventional_methods(tables, variant):
@@ -207,28 +379,34 @@ def _conventional_methods(tables, variant):
     if conventional.empty:
         raise _Missing("ilc_method_comparison (conventional methods)")
     hht = str(t["H+H^T"].iloc[0])
-    parts, reached = [], 0
+    ad = t[t["method"].astype(str) == "adaptive POILC"]
+    j_prop = ad.iloc[0]["trials_to_0.001"] if len(ad) else np.nan
+    parts, faster, reached = [], [], 0
     for _, r in conventional.iterrows():
         j, n = r["trials_to_0.001"], int(r["trials_run"])
         ok = not pd.isna(j)
         reached += ok
-        parts.append(f"{r['method']}: " + (f"1e-3 ||e_0|| at trial {int(j)}" if ok else
+        if ok and (pd.isna(j_prop) or j < j_prop):
+            faster.append(r["method"])
+        parts.append(f"{r['method']}: " + (f"trial {int(j)}" if ok else
                                            f"not within {n} trials (final ratio {float(r['final_ratio']):.3g})"))
-    ad = t[t["method"].astype(str) == "adaptive POILC"]
-    if len(ad):
-        j = ad.iloc[0]["trials_to_0.001"]
-        parts.append("proposed (adaptive POILC): " + (f"trial {int(j)}" if not pd.isna(j) else "not reached"))
-    ev = f"H + H^T {hht}; " + "; ".join(parts)
+    prop = f"trial {int(j_prop)}" if not pd.isna(j_prop) else "not reached"
+    body = "1e-3 ||e_0|| reached by " + "; ".join(parts) + f"; proposed (adaptive POILC): {prop}"
     if "trials_outside_bound" in t.columns:
         n_out = int(pd.to_numeric(t["trials_outside_bound"], errors="coerce").fillna(0).sum())
         if n_out:
-            ev += f" [rests on {n_out} trials outside the small-angle bound]"
+            body += f" [rests on {n_out} trials outside the small-angle bound]"
+    cause = _gradient_cause(tables, variant)
     n_conv = len(conventional)
-    if reached == n_conv:
-        return "fails", ev + f" (all {n_conv} conventional methods reach it)"
+    if hht != "indefinite":
+        return NOT_TESTABLE, (f"H + H^T {hht}: the claim's premise (an indefinite H) does not arise for this "
+                              f"variant; for context, {body}{cause}")
+    head = f"{len(faster)} of {n_conv} conventional methods reach 1e-3 ||e_0|| before the proposed method ({prop})"
+    if faster:
+        return FAILS, f"{head}; {body}{cause}"
     if reached == 0:
-        return "holds", ev
-    return "partly", ev + f" ({reached} of {n_conv} conventional methods reach it)"
+        return HOLDS, f"none of {n_conv} conventional methods reaches 1e-3 ||e_0||; {body}{cause}"
+    return PARTLY, f"{head}; {reached} reach it later; {body}{cause}"
 
 
 def _gi_below_bound(tables, variant):
@@ -249,11 +427,27 @@ def _gi_below_bound(tables, variant):
 
 
 def _delta_small(tables, variant):
+    """C8 is a bound (eq. (63)): the worst ||Delta|| found decides, the share of draws is context."""
     row = _rows(_table(tables, "case2_delta_distribution"), variant=variant).iloc[0]
+    bound = 0.2
+    found = [("the criterion's draws", _finite(row["delta_max"], "largest ||Delta|| of the draws"))]
+    wc = tables.get("case2_delta_worst_corner")
+    corner = None
+    if wc is not None and len(_rows(wc, variant=variant)):
+        sub = _rows(wc, variant=variant)
+        m = sub[sub["reading"].astype(str).str.contains("matrix")]
+        if len(m):
+            corner = _finite(m["delta_max"].max(), "worst corner ||Delta||")
+            found.append(("the worst corner of the box (vertex search)", corner))
+    sw = tables.get("sweep:case2_n300")
+    if sw is not None and len(sw[sw["variant"] == variant]):
+        g = sw[sw["variant"] == variant]
+        found.append((f"{len(g)} draws of the case2_n300 sweep", _finite(g["delta_norm"].max(), "sweep ||Delta||")))
+    where, worst = max(found, key=lambda x: x[1])
     f = float(row["fraction_below_0.2"])
-    ev = (f"the criterion's reading: median ||Delta|| = "
-          f"{row['delta_median']:.3g}, max {row['delta_max']:.3g}, {100 * f:.0f}% of {int(row['n_draws'])} "
-          f"draws below 0.2 (seed {int(row['seed'])})")
+    ev = (f"worst ||Delta||_2 found {worst:.3g} ({where}) {'<' if worst < bound else '>='} {bound:g}; "
+          f"context: {100 * f:.0f}% of {int(row['n_draws'])} draws below 0.2 (median {row['delta_median']:.3g}, "
+          f"max {row['delta_max']:.3g}, seed {int(row['seed'])})")
     rd = tables.get("case2_delta_readings")
     if rd is not None and len(_rows(rd, variant=variant)):
         sub = _rows(rd, variant=variant)
@@ -261,7 +455,6 @@ def _delta_small(tables, variant):
         lo = sub.loc[fr.idxmin()]
         ev += (f"; the {len(sub)} readings of case2_delta_readings: {100 * fr.min():.0f}-{100 * fr.max():.0f}% "
                f"below 0.2 (lowest: {lo['reading']})")
-    wc = tables.get("case2_delta_worst_corner")
     if wc is not None and len(_rows(wc, variant=variant)):
         ev += "; worst corner of the box: " + ", ".join(
             f"{r.reading.replace('worst corner ', '')} {float(r.delta_max):.3g}" for r in _rows(wc, variant=variant).itertuples())
@@ -269,7 +462,7 @@ def _delta_small(tables, variant):
     if hz is not None and len(_rows(hz, variant=variant)):
         ev += "; median against horizon: " + ", ".join(
             f"{float(r.horizon_s):g} s {float(r.delta_median):.3g}" for r in _rows(hz, variant=variant).itertuples())
-    return ("holds" if f == 1.0 else "partly" if f >= 0.5 else "fails"), ev
+    return (HOLDS if worst < bound else FAILS), ev
 
 
 def _truthy(col: pd.Series) -> pd.Series:
@@ -294,15 +487,32 @@ def _conv_below_one(tables, variant):
     n_other = int((other["n_rises"].astype(int) > 0).sum())
     tail = (f"; not causal (closed-form worst case, dense Gaussian): {n_other} of {len(other)} rise"
             if len(other) else "")
+    final = _finite(causal["final_ratio"].astype(float).max(), "largest final ratio")
+    conv = (f"; every one of the {M} causal runs converges all the same (||e_n||/||e_0|| <= {final:.3g}): "
+            "what fails is monotonicity" if final < 1 else
+            f"; not every causal run ends below ||e_0|| (largest ||e_n||/||e_0|| = {final:.3g})")
+    adv = _adversarial_text(tables, variant)
     if ce.empty:
         return "holds", (f"no counterexample among {M} causal Delta with ||Delta|| < 1 ({fams}); worst "
-                         f"||e_(j+1)||/||e_j|| = {causal['worst_ratio'].max():.4g}" + tail)
+                         f"||e_(j+1)||/||e_j|| = {causal['worst_ratio'].max():.4g}" + conv + adv + tail)
     w = ce.loc[ce["worst_ratio"].astype(float).idxmax()]
-    smallest = float(ce["delta_norm"].astype(float).min())
-    return "fails", (f"{len(ce)} of {M} causal Delta with ||Delta|| < 1 make ||e_j|| rise ({fams} tried); "
-                     f"smallest ||Delta|| with a rise {smallest:.3g}; worst ||e_(j+1)||/||e_j|| = "
-                     f"{float(w['worst_ratio']):.4g} ({w['family']}, {w['params']}, ||Delta|| = "
-                     f"{float(w['delta_norm']):.3g})" + tail)
+    sm = ce.loc[ce["delta_norm"].astype(float).idxmin()]
+    return "fails", (f"{len(ce)} of {M} causal Delta with ||Delta|| < 1 make ||e_j|| rise; smallest ||Delta|| "
+                     f"with a rise {float(sm['delta_norm']):.3g} ({sm['family']}, {sm['params']}); worst "
+                     f"||e_(j+1)||/||e_j|| = {float(w['worst_ratio']):.4g} ({w['family']}, {w['params']}, "
+                     f"||Delta|| = {float(w['delta_norm']):.3g}); families tried: {fams}" + conv + adv + tail)
+
+
+def _adversarial_text(tables, variant) -> str:
+    """The smallest fixed causal counterexample of the P1c adversarial search, if any."""
+    s = tables.get("prop1_radius_summary")
+    if s is None or not len(_rows(s, variant=variant)):
+        return ""
+    r = _rows(s, variant=variant).iloc[0]
+    if pd.isna(r["causal_counterexample"]):
+        return ""
+    return (f"; the adversarial search of row P1c finds a smaller one: {float(r['causal_counterexample']):.3g} "
+            f"({r['causal_counterexample_method']})")
 
 
 def _eq60_bound(tables, variant):
@@ -331,6 +541,30 @@ def _no_guarantee_large(tables, variant):
     return ("holds" if diverging else "fails"), "; ".join(parts) + note
 
 
+def _prop1_corrected(tables, variant):
+    """P1c: the certified radius checked by every search, and the causal bracket."""
+    r = _rows(_table(tables, "prop1_radius_summary"), variant=variant)
+    if r.empty:
+        raise _Missing(f"prop1_radius_summary ({variant})")
+    r = r.iloc[0]
+    rises = int(r["verification_rises_certified"]) + int(r["sweep_rises_below_rcert"])
+    checked = int(r["verification_trials_certified"])
+    ev = (f"r_cert = 1/sqrt(kappa_t) from {_finite(r['r_cert_min'], 'r_cert'):.3g} (trial {int(r['r_cert_min_trial'])}) "
+          f"to {float(r['r_cert_last']):.3g} (trial {int(r['n_trials'])}); {rises} rises at certified trials "
+          f"({checked} trials of {int(r['verification_runs'])} search runs with ||Delta|| <= r_cert(t), closest "
+          f"||e_t||/||e_(t-1)|| = {float(r['closest_approach_ratio']):.4g}; {int(r['sweep_runs_below_rcert'])} "
+          f"sweep runs below min r_cert, {int(r['sweep_rises_below_rcert'])} rise)")
+    top = r["causal_counterexample"]
+    ev += (f"; causal bracket [{float(r['r_cert_min']):.3g}, "
+           + (f"{float(top):.3g}] (smallest fixed causal counterexample: {r['causal_counterexample_method']})"
+              if not pd.isna(top) else "not found]")
+           + f", lower end {float(r['r_cert_refined']):.3g} with the exact trial-1 causal radius; "
+           f"unstructured exact one-step radius min {float(r['r_unstructured_min']):.3g} (trial "
+           f"{int(r['r_unstructured_min_trial'])}); monotone for ||Delta|| <= {float(r['cost_delta']):g} by a smaller "
+           f"step: {r['cost_text']}")
+    return (HOLDS if rises == 0 else FAILS), ev
+
+
 CLAIMS = [
     Claim("C1", "The fin-to-pitch-rate channel is non-minimum phase", "Abstract; Sections 1, 2",
           "a zero of delta_f -> q in the right half-plane", "figures/01_pole_zero_map.png", _nmp_fin),
@@ -338,16 +572,24 @@ CLAIMS = [
           "eigenvalues of H + H^T of both signs (default design)", "figures/02_eigenvalues_HHt.png",
           _hht_indefinite),
     Claim("C2b", "Some eigenvalues of H are positive and some negative", "Section 4.1",
-          "literal reading (H) vs meant reading (H + H^T)", "figures/02_eigenvalues_HHt.png", _h_eigs_mixed),
+          "literal reading (eigenvalues of H of both signs) and meant reading (of H + H^T): partly if only the "
+          "meant one holds, fails if neither does", "figures/02_eigenvalues_HHt.png", _h_eigs_mixed),
     Claim("C3", "Classical POILC does not reach zero error", "Sections 3, 4.1; Conclusion (Figure 3)",
           "classical POILC stalls at the default design: ||e_n|| >= 1e-2 ||e_0|| after the Case 1 trials and "
           "less than 1 % decrease over their last 20 %; the count over the design map is reported",
           "figures/02_definiteness_map.png", _classical_no_zero),
     Claim("C3b", "Classical POILC error norms decrease monotonically (eq. 46)", "Section 3, eq. (46)-(47)",
           "worst ratio ||e_(j+1)||/||e_j|| <= 1", "figures/fig3_error_norm.png", _classical_monotone),
+    Claim("C3c", "Zero convergence of classical POILC is possible only if H + H^T is sign-definite",
+          "Section 3 (after eq. (47))",
+          "a counterexample is an indefinite design (notebook 02's map; the design_map sweep is reported) where "
+          "classical POILC reaches ||e_n|| < 1e-3 ||e_0||; one fails the claim; not testable without an indefinite "
+          "design; the stall itself is checked as e_n^T (H + H^T) e_n / ||e_n||^2 = 0",
+          "figures/02_definiteness_map.png", _classical_only_if),
     Claim("C4", "The proposed method converges monotonically to zero", "Sections 3.1, 4.1 (Figure 3)",
-          "monotone (worst ||e_(j+1)||/||e_j|| <= 1) and ||e_n||/||e_0|| < 1e-2; the evidence also says why: "
-          "sign of H P_j + P_j^T H^T per trial and the residual of eq. (52)", "figures/case1_p_structure.png",
+          "monotone (worst ||e_(j+1)||/||e_j|| <= 1) and ||e_n||/||e_0|| < 1e-2 with the scenario's P_0 = 0 (the "
+          "paper gives no P_0); the evidence also says why (sign of H P_j + P_j^T H^T, checked on every trial, and "
+          "the residual of eq. (52)) and what P_0 = I does", "figures/case1_p_structure.png",
           _adaptive_zero),
     Claim("C5", "A larger Q_d converges faster", "Section 4.1 (Figure 4); Conclusion",
           "||e_n|| strictly decreasing in the Q_d scale", "figures/fig4_qd_scaling.png", _qd_faster),
@@ -359,12 +601,15 @@ CLAIMS = [
           "every mu/bound < 1 converges", "figures/03_gi_residual_vs_mu.png", _gi_below_bound),
     Claim("C8", "10% parameter uncertainty keeps ||Delta|| < 0.2", "Section 4.2, eq. (63)",
           "all seeded draws of the reading 'every entry of A, B, C within +-10 %, uniform, 3 s horizon' give "
-          "||Delta||_2 < 0.2 (holds: all; partly: at least half; fails: fewer); the other readings, the worst "
-          "corner and the horizon are shown, not used for the verdict",
+          "||Delta||_2 < 0.2: eq. (63) is a bound, so the worst case found decides (the draws, the seeded vertex "
+          "search of the box and the case2_n300 sweep); the share of draws below 0.2, the other readings and the "
+          "horizon are context",
           "figures/case2_delta_histogram.png", _delta_small),
-    Claim("C9", "Convergence holds for ||Delta|| < 1", "Section 3.3 (Proposition 1); Section 4.2 (Figure 6)",
-          "no causal Delta with ||Delta||_2 < 1 makes ||e_j|| rise on any trial (search: shifts c S^k over k and "
-          "sign, LTI Toeplitz, causal random, causal worst case, parameter draws; one rise is a counterexample)",
+    Claim("C9", "Monotone convergence (||e_(j+1)|| <= ||e_j|| on every trial) holds for ||Delta|| < 1",
+          "Section 3.3 (Proposition 1); Section 4.2 (Figure 6)",
+          "no causal Delta with ||Delta||_2 < 1 makes ||e_j|| rise on any trial (the committed sweeps: shifts c S^k "
+          "over k and sign, LTI Toeplitz, causal random, causal worst case, parameter draws, at N = 300 and 2000; "
+          "one rise is a counterexample); whether the runs still converge is reported",
           "figures/prop1_counterexamples.png", _conv_below_one),
     Claim("C9b", "The bound of eq. (60) holds on every trial when ||Delta|| < 1", "Section 3.3, eq. (60)",
           "||e_(j+1)||^2 + w alpha^2 <= RHS of eq. (60) on every trial of every causal run with ||Delta|| < 1 "
@@ -373,33 +618,73 @@ CLAIMS = [
           "at least one Delta of norm 1.2 makes the error grow", "figures/fig7_uncertainty_large.png",
           _no_guarantee_large),
     Claim("C11", "With an indefinite H, norm convergence with conventional methods is challenging",
-          "Section 4.1", "conventional ILC (Arimoto P-type, gradient, norm-optimal, model inverse) on the same H "
-          "does not reach 1e-3 ||e_0|| within the trials of notebook 02 (holds: none does; partly: some do; "
-          "fails: all do)", "figures/02_methods_paper.png", _conventional_methods),
+          "Section 4.1", "conventional ILC (Arimoto P-type, gradient with three steps, norm-optimal, model inverse) "
+          "on the same H: fails if one reaches 1e-3 ||e_0|| before the proposed method, holds if none reaches it "
+          "within the trials of notebook 02, partly otherwise; not testable where H + H^T is definite (the "
+          "premise); the cause of a slow method is given", "figures/02_methods_paper.png", _conventional_methods),
+    Claim("P1c", "Beyond the paper: Proposition 1 corrected: with P_0 = 0 and Q_d = q I, ||e_t|| <= ||e_(t-1)|| "
+          "whenever ||Delta||_2 <= r_cert(t) = 1/sqrt(kappa(H P_t)), for any Delta (causal or not)",
+          "not in the paper (Section 3.3's Proposition 1 is false: C9, C9b); proof in notebook 05",
+          "holds if no search finds a rise at a trial t with ||Delta|| <= r_cert(t) (notebook 05's per-trial "
+          "search and the committed sweeps); the causal bracket [min r_cert, smallest fixed causal counterexample "
+          "found] and the cost of a monotone step are reported", "figures/prop1_radius.png", _prop1_corrected),
 ]
 
 TABLES_USED = ("model_poles_zeros", "case1_setup", "case1_convergence", "case1_qd_w_equivalence",
                "gi_mu_sweep", "case2_delta_distribution", "case2_convergence", "prop1_counterexamples",
                "prop1_eq60_search", "case2_delta_readings", "case2_delta_worst_corner", "case2_delta_horizon",
-               "design_sensitivity", "case1_baselines", "case1_p_structure", "ilc_method_comparison")
+               "design_sensitivity", "case1_baselines", "case1_p_structure", "ilc_method_comparison",
+               "case1_p_definiteness", "ilc_gradient_conditioning", "prop1_radius_summary")
+#: Committed sweeps the claims read (``reports/sweeps/NAME/results.csv``), as tables "sweep:NAME".
+SWEEPS_USED = ("design_map", "case2_n300")
 
 
-def load_tables(tables_dir: str | Path, names=None) -> dict:
+def load_tables(tables_dir: str | Path, names=None, sweeps_dir: str | Path | None = None,
+                root: str | Path | None = None) -> dict:
     """Read the CSV tables the claims use (``names``, default :data:`TABLES_USED`); a missing
-    table maps to None."""
+    table maps to None.
+
+    With ``sweeps_dir`` the committed sweeps of :data:`SWEEPS_USED` are read too, as
+    ``"sweep:NAME"`` (their ``results.csv``, or the finished part), and ``"sweep_status"``
+    says whether their inputs are still current (against the files under ``root``).
+    """
     tables_dir = Path(tables_dir)
     out = {}
     for name in (TABLES_USED if names is None else names):
         p = tables_dir / f"{name}.csv"
         out[name] = pd.read_csv(p) if p.is_file() else None
+    if sweeps_dir is not None:
+        from .sweep_report import read_results, sweep_status
+
+        for name in SWEEPS_USED:
+            out[f"sweep:{name}"] = read_results(sweeps_dir, name)
+        if root is not None:
+            out["sweep_status"] = sweep_status(sweeps_dir, root, SWEEPS_USED)
     return out
+
+
+def _verdict_of(claim: Claim, tables: dict, variant: str) -> tuple[str, str]:
+    """(verdict, evidence) of one claim and variant, with every failure mode made explicit."""
+    try:
+        verdict, evidence = claim.evaluate(tables, variant)
+    except _Missing as exc:
+        return NOT_EVALUATED, f"table {exc} missing"
+    except _NotFinite as exc:
+        return NOT_EVALUATED, f"a value the verdict needs is not finite: {exc}"
+    except (KeyError, IndexError) as exc:
+        return NOT_EVALUATED, f"needed data absent ({exc!r})"
+    if verdict not in VERDICTS:
+        raise ValueError(f"claim {claim.claim_id}: verdict {verdict!r} is not one of {VERDICTS}")
+    if verdict != NOT_EVALUATED and _NAN.search(evidence):
+        return NOT_EVALUATED, f"a number the verdict is computed from is NaN: {evidence}"
+    return verdict, evidence
 
 
 def evaluate_claim_rows(claims, tables: dict, variants=VARIANTS) -> pd.DataFrame:
     """The claims table for ``claims``: each evaluated per variant on the loaded ``tables``.
 
-    A claim whose table is absent, or whose table lacks the rows it needs, is "not evaluated"
-    with the reason. Shared by :func:`evaluate_claims` and
+    A claim whose table is absent, whose table lacks the rows it needs, or whose verdict would
+    rest on a NaN, is "not evaluated" with the reason. Shared by :func:`evaluate_claims` and
     :func:`supercav.claims_beyond.evaluate_beyond_claims`.
 
     Returns
@@ -411,50 +696,47 @@ def evaluate_claim_rows(claims, tables: dict, variants=VARIANTS) -> pd.DataFrame
     for c in claims:
         row = {"claim_id": c.claim_id, "claim": c.claim, "where": c.where, "criterion": c.criterion}
         for v in variants:
-            try:
-                verdict, evidence = c.evaluate(tables, v)
-            except _Missing as exc:
-                verdict, evidence = "not evaluated", f"table {exc} missing"
-            except (KeyError, IndexError) as exc:
-                verdict, evidence = "not evaluated", f"needed data absent ({exc!r})"
-            row[f"verdict_{v}"] = verdict
-            row[f"evidence_{v}"] = evidence
+            row[f"verdict_{v}"], row[f"evidence_{v}"] = _verdict_of(c, tables, v)
         row["figure"] = c.figure
         rows.append(row)
     return pd.DataFrame(rows)
 
 
-def evaluate_claims(tables_dir: str | Path, variants=VARIANTS) -> pd.DataFrame:
-    """Evaluate every claim in :data:`CLAIMS` from the tables in ``tables_dir``.
+def evaluate_claims(tables_dir: str | Path, variants=VARIANTS, sweeps_dir: str | Path | None = None,
+                    root: str | Path | None = None) -> pd.DataFrame:
+    """Evaluate every claim in :data:`CLAIMS` from the tables in ``tables_dir`` (and the
+    committed sweeps in ``sweeps_dir``, where a claim reports them).
 
     Returns
     -------
     DataFrame
         claim_id, claim, where, criterion, verdict_<variant>, evidence_<variant>, figure.
     """
-    return evaluate_claim_rows(CLAIMS, load_tables(tables_dir), variants)
+    return evaluate_claim_rows(CLAIMS, load_tables(tables_dir, sweeps_dir=sweeps_dir, root=root), variants)
+
+
+def _verdict_cell(verdict: str) -> str:
+    """Bold for holds / fails / partly; italic for the verdicts that are not a result."""
+    return f"*{verdict}*" if verdict in (NOT_TESTABLE, NOT_EVALUATED) else f"**{verdict}**"
 
 
 def claims_markdown(df: pd.DataFrame) -> str:
-    """The claims section of ``reports/README.md``: criterion, verdicts and evidence per claim.
-
-    Where each claim is made and the figure that shows it are in the full table
-    (``tables/claims.md``, written by :func:`claims_full_table`), linked from the section.
+    """The claims section of ``reports/README.md``: id, claim and the two verdicts; then one
+    evidence line per row (the first clause of each evidence). The criteria, where each claim
+    is made, the full evidence and the figures are in ``tables/claims.md``.
     """
     lines = ["## Claims of the paper, checked", "",
-             "Each verdict is computed from the tables of this run by the criterion in its row; "
-             "`paper` is the printed linearisation (eqs. 27-28), `consistent` the Jacobian of the "
-             "printed nonlinear model; B rows go beyond the paper. Where each claim is made and the "
-             "figure that shows it: [tables/claims.md](tables/claims.md) (CSV: `tables/claims.csv`).", "",
-             ]
-    rows = []
+             "`paper` is the printed linearisation (eqs. 27-28), `consistent` the Jacobian of the printed "
+             "nonlinear model; B and P rows go beyond the paper. *not testable*: the experiment could not "
+             "exercise the claim (the reason is in its evidence). Criteria, full evidence and figures: "
+             "[tables/claims.md](tables/claims.md) (CSV: `tables/claims.csv`).", ""]
+    rows = [[r["claim_id"], r["claim"], _verdict_cell(str(r.get("verdict_paper", ""))),
+             _verdict_cell(str(r.get("verdict_consistent", "")))] for _, r in df.iterrows()]
+    lines.append(markdown_table(["id", "claim", "paper", "consistent"], rows).rstrip("\n"))
+    lines += ["", "**Evidence** (first clause per variant; the rest in `tables/claims.md`)", ""]
     for _, r in df.iterrows():
-        ev = f"{r.get('evidence_paper', '')} / {r.get('evidence_consistent', '')}"
-        rows.append([r["claim_id"], r["claim"], r["criterion"], f"**{r.get('verdict_paper', '')}**",
-                     f"**{r.get('verdict_consistent', '')}**", ev])
-    table = markdown_table(["id", "claim", "criterion", "paper", "consistent", "evidence (paper / consistent)"],
-                           rows)
-    lines.append(table.rstrip("\n"))
+        p, c = headline(str(r.get("evidence_paper", ""))), headline(str(r.get("evidence_consistent", "")))
+        lines.append(f"- **{r['claim_id']}** paper: {p} · consistent: {c}".replace("|", "\\|"))
     return "\n".join(lines) + "\n"
 
 
@@ -520,6 +802,10 @@ def _p0_effect(td):
     return "; ".join(parts) + f" after {int(t['trials'].iloc[0])} trials ({t['variant'].iloc[0]} model)"
 
 
+#: |(55) - (56)| / (56) is rounding noise (two formulas for one number); written as this bound.
+BOUND_IDENTITY_TOL = 1e-14
+
+
 def _bound_effect(td):
     t = _csv(td, "gi_exact_comparison")
     if t is None:
@@ -528,7 +814,7 @@ def _bound_effect(td):
     if rows.empty:
         return "not evaluated (no bound row)"
     r = rows.iloc[0]
-    return f"{r['check']}: {r['value']:.3g}"
+    return f"{r['check']}: {bound_text(abs(float(r['value'])), BOUND_IDENTITY_TOL)} (rounding)"
 
 
 def _horizon_effect(td):
@@ -540,6 +826,12 @@ def _horizon_effect(td):
         ind = sub[sub.verdict == "indefinite"]
         out.append(f"{v}: indefinite from {ind.horizon_s.min():g} s" if len(ind) else f"{v}: definite at every horizon tried")
     return "; ".join(out)
+
+
+def _middle_line_effect(td):
+    t = _csv(td, "case2_proposition1_summary")
+    return ("none on the code: the eq. (60) checks use alpha^2 ||Delta g||^2; the printed middle line is n times it"
+            if t is not None else "not evaluated (case2_proposition1_summary missing)")
 
 
 PAPER_ERRATA = [
@@ -573,6 +865,10 @@ PAPER_ERRATA = [
      _horizon_effect),
     ("P12", "text after eq. (28)", "'coefficients of the linear state form of (17) are seen in (18-19)'",
      "eqs. (24)-(28) are meant", lambda td: "none (cross-reference)"),
+    ("P13", "Section 3.3, eq. (60), middle line",
+     "(<Delta H P e, Delta H P e> / (w + ||H P e||^2)) <e, H P e>^2",
+     "alpha^2 ||Delta g||^2 = <e, g>^2 ||Delta g||^2 / n^2 with n = w + ||g||^2, g = H P e: the printed term "
+     "divides by n where n^2 is needed", _middle_line_effect),
 ]
 
 

@@ -22,6 +22,13 @@ Task kinds (thin wrappers over the pure functions of :mod:`supercav.section3` an
     (:func:`supercav.uncertainty.search_row`): a family (``condition``: shift c S^k, LTI
     Toeplitz, causal random, the causal worst-case projection, the non-causal rank-one worst
     cases, dense Gaussian), a ||Delta|| level, and for shifts the depth k and the sign.
+``prop1_adversarial``
+    The top of the causal bracket of the corrected Proposition 1 (claim P1c,
+    :mod:`supercav.prop1_radius`): a fixed causal Delta aimed at one trial (``target_trial``)
+    and bisected on its norm, each level checked by a full run; ``condition``
+    ``causal_one_step`` (the exact one-step causal worst case from the nominal trajectory),
+    ``causal_history`` (re-aimed along its own trajectory) or ``lti_fir`` (a causal FIR of
+    bounded H-infinity norm, gradient ascent). A rise found is a genuine counterexample.
 ``selftest``
     No model: a seeded draw, an optional sleep, and a failure on purpose for one replicate.
     For checking a cluster set-up and the runner's failure path.
@@ -37,7 +44,7 @@ import numpy as np
 
 from .sweep import SweepParam, TaskKind, register_task
 
-__all__ = ["design_point", "case2_draw", "prop1_search", "selftest", "MAX_SWEEP_SAMPLES"]
+__all__ = ["design_point", "case2_draw", "prop1_search", "prop1_adversarial", "selftest", "MAX_SWEEP_SAMPLES"]
 
 #: Most samples horizon / dt a sweep task may use (dense N x N eigenvalues, an SVD per task).
 MAX_SWEEP_SAMPLES = 4000
@@ -328,6 +335,66 @@ register_task(TaskKind(
                    "decay of the first column of an lti_toeplitz Delta"),),
     version=1, check=_prop1_check,
     doc="Proposition 1 counterexample search: one Delta (family, level, shift, sign)"))
+
+
+# --------------------------------------------------------------------------------------
+# prop1_adversarial
+# --------------------------------------------------------------------------------------
+ADVERSARIAL_FAMILIES = ("causal_one_step", "causal_history", "lti_fir")
+
+
+def prop1_adversarial(spec, context) -> list[dict]:
+    """The smallest fixed causal Delta found that makes ||e_j|| rise, aimed at one trial
+    (:func:`supercav.prop1_radius.targeted_counterexample`, :func:`~supercav.prop1_radius.fir_adversary`).
+
+    The row also gives, at the target trial on the nominal trajectory, the certified radius
+    1 / sqrt(kappa_t) and the exact one-step radii (unstructured, causal).
+    """
+    from .prop1_radius import (_steps_under, causal_radius, certified_radius, condition_numbers,
+                               fir_adversary, targeted_counterexample, unstructured_radius)
+
+    channel = _channel(context, *_design(spec))
+    fam, t, n = spec.condition, spec.param("target_trial"), spec.param("n_trials")
+    if fam == "lti_fir":
+        res = fir_adversary(channel, t, n, taps=spec.param("taps"), seed=spec.seed, hi=spec.param("level_max"))
+        params = f"target_trial={t}; taps={spec.param('taps')}"
+    else:
+        hist = spec.param("history_iterations") if fam == "causal_history" else 0
+        res = targeted_counterexample(channel, t, n, hi=spec.param("level_max"), history_iterations=hist)
+        params = f"target_trial={t}; history_iterations={hist}"
+    e, g, a = _steps_under(channel, None, t)
+    kappa = condition_numbers(channel.gi.s, channel.mu, channel.q, t)[-1]
+    found = res["delta"] is not None
+    return [{"N": channel.N, "found": found, "level": res["delta"] if found else np.nan,
+             "delta_norm": res["delta_norm"], "first_rise_trial": res["first_rise_trial"],
+             "worst_ratio": res["worst_ratio"], "causal": True, "evaluations": res["evaluations"],
+             "kappa_target": float(kappa), "r_cert_target": float(certified_radius(kappa)),
+             "r_unstructured_target": unstructured_radius(e, g, a), "r_causal_one_step_target": causal_radius(e, g, a),
+             "delta_params": params}]
+
+
+def _adversarial_check(params: dict, scenario):
+    problem = _sampling_check(params, scenario)
+    if problem:
+        return problem
+    if params["target_trial"] > params["n_trials"]:
+        return "target_trial", f"expected a target trial at most n_trials ({params['n_trials']})"
+    return None
+
+
+register_task(TaskKind(
+    "prop1_adversarial", prop1_adversarial,
+    _design_params(lambda s: s.uncertainty["n_trials_small"]) + (
+        SweepParam("method", "str", None, "adaptive", _choice("adaptive"), "ILC method"),
+        SweepParam("condition", "str", None, "causal_one_step", _choice(*ADVERSARIAL_FAMILIES),
+                   "how the fixed causal Delta is aimed"),
+        SweepParam("target_trial", "int", None, 1, _int_range(1, 5000), "trial whose rise the Delta aims at"),
+        SweepParam("history_iterations", "int", None, 20, _int_range(0, 200),
+                   "re-aims along the Delta's own trajectory (causal_history)"),
+        SweepParam("taps", "int", None, 150, _int_range(1, MAX_SWEEP_SAMPLES), "FIR length (lti_fir)"),
+        SweepParam("level_max", "float", "-", 1.0, _level, "largest ||Delta|| tried (the top of the bisection)"),),
+    version=1, check=_adversarial_check,
+    doc="corrected Proposition 1: smallest fixed causal Delta found that makes ||e_j|| rise (aimed at one trial)"))
 
 
 # --------------------------------------------------------------------------------------
