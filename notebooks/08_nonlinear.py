@@ -37,12 +37,12 @@
 # %% tags=["parameters"]
 scenario_file: str = "data/scenarios/default.toml"  # scenario TOML (its [nonlinear] section: domain, IC error, cavitator limits)
 variants: list[str] = ["paper", "consistent"]  # model variants to run; non-empty
-n_trials: int = 100  # ILC trials of the nominal and limits runs; in [1, 1000]
+n_trials: int = 60  # ILC trials of the nominal and limits runs (60 keeps the batch run within its time budget; 100 or more for a longer study); in [1, 1000]
 n_trials_conditions: int = 60  # ILC trials of the noise and IC runs; in [1, 1000]
 large_amplitude: float = 0.075  # the larger command amplitude (rad/s); in [1e-06, 1.0]
 noise_sigmas: list[float] = [0.0001, 0.001, 0.01]  # noise levels on the measured q (rad/s); each in [0.0, 1.0], 1 to 10 items
 q_cutoff_hz: float = 5.0  # Q-filter cutoff (Hz), below the Nyquist frequency of the scenario's dt (checked against the scenario file); in [0.001, 10000.0]
-seeds: list[int] = [1, 2, 3]  # seeds of the noise and IC draws; each at least 0, 1 to 20 items
+seeds: list[int] = [1, 2]  # seeds of the noise and IC draws (add seeds for a larger study); each at least 0, 1 to 20 items
 relinearize_every: int = 5  # trials between LTV re-linearisations (model b); in [1, 1000]
 norm_optimal_r: float = 0.0001  # norm-optimal input-change weight r; in [1e-12, 1000000.0]
 out_dir: str = "scratch"  # output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)
@@ -58,8 +58,8 @@ import pandas as pd
 from supercav.figures import apply_deterministic_style, save_figure
 from supercav.nbparams import repo_root
 from supercav.nonlinear import InputLimits, yaw_lifted_plant
-from supercav.nonlinear_study import (RunSpec, check_study_parameters, floor_summary, long_rows,
-                                      nominal_npz_arrays, run_specs, setups_at, validity_row)
+from supercav.nonlinear_study import (RunSpec, check_study_parameters, fin_lqr_rows, floor_summary, long_rows,
+                                      nominal_npz_arrays, run_specs, setups_at, true_floors, validity_row)
 from supercav.params import load_scenario, load_vehicle
 from supercav import plots_nonlinear as plots
 from supercav.report import output_dirs, write_npz, write_table
@@ -112,11 +112,26 @@ for s, r, _ in runs_nominal:
         print(f"{s.variant} at {s.level:g} rad/s: trial {r.diverged_at} left the domain")
 
 # %% [markdown]
+# ### Does the fin LQR stabilise the nonlinear vehicle? (row B0)
+# The fin gain K of each variant is designed on that variant's linearisation; the nonlinear
+# vehicle's own linearisation at trim is the Jacobian (the `consistent` variant). Closing K on
+# the ZOH Jacobian gives the pole moduli below; a modulus above 1 is a growing mode
+# (rate ln|z| / dt), and trial 0 (the LQR alone) leaves the domain at the time shown.
+
+# %%
+fin_lqr = fin_lqr_rows(setups[A0], NL["alpha_bound"])
+write_table(fin_lqr, OUT["root"], "nonlinear_fin_lqr",
+            title="Fin LQR of each variant on the true Jacobian (the nonlinear vehicle at trim)")
+fin_lqr
+
+# %% [markdown]
 # ## Measurement noise on q, with and without a zero-phase Q-filter
 # Gaussian noise, a fresh draw every experiment, at each `noise_sigmas` level and seed. The
 # Q-filter is a Butterworth low-pass applied forward and backward (`scipy.signal.sosfiltfilt`)
-# to the updated input, cutoff `q_cutoff_hz`. The floor (mean ||e_j|| over the last 10 trials,
-# measured error) is compared with σ√N, the measured error of perfect tracking.
+# to the updated input, cutoff `q_cutoff_hz`. The measured floor (mean ||e_j|| over the last 10
+# trials) is at least about σ√N by construction (it contains the noise of that experiment), so
+# the claims use the **true** floor: each of the last 10 trials' learnt input replayed on the
+# noise-free loop (`nonlinear_study.true_floors`), against σ√N and the noise-free run.
 
 # %%
 noise_specs = [RunSpec(v, m, mod, cond, s, seed, noise_sigma=s, q_filter=(cond == "noise_qfilter"))
@@ -128,11 +143,13 @@ ic_specs = [RunSpec(v, m, mod, "initial_condition", 1.0, seed, x0_sigma=(NL["sig
             for m, mod in (("proposed", "lti"), ("norm-optimal", "lti"), ("model-free gradient", "none"))]
 runs_cond = run_specs(noise_specs + ic_specs, setups[A0], scenario.ilc, params.n_trials_conditions,
                       key_base=10, **common)
-summary_cond = floor_summary(runs_cond, N)
+true_cond = true_floors(runs_cond, setups[A0])  # the learnt inputs on the noise-free loop
+summary_cond = floor_summary(runs_cond, N, true=true_cond)
 cols = ["variant", "method", "condition", "level", "floor", "noise_floor", "trial_reaching_floor", "experiments"]
 noise_table = (summary_cond[summary_cond["condition"].isin(["noise", "noise_qfilter"])]
                .groupby(["variant", "method", "condition", "level"], as_index=False)
-               .agg(floor=("floor", "mean"), floor_max=("floor", "max"), noise_floor=("noise_floor", "first"),
+               .agg(floor=("floor", "mean"), floor_max=("floor", "max"), true_floor=("true_floor", "mean"),
+                    noise_floor=("noise_floor", "first"),
                     trial_reaching_floor=("trial_reaching_floor", "max"), diverged=("diverged_at", "max"),
                     experiments=("experiments", "max")))
 write_table(noise_table, OUT["root"], "nonlinear_noise_floor",
@@ -160,14 +177,17 @@ ic_table
 # ## Cavitator limits
 # Deflection and rate limits from the scenario's `[nonlinear]` section, applied in the plant as
 # saturation (rate first, then magnitude), at the larger amplitude, where the unconstrained
-# learnt input exceeds them. The constrained norm-optimal ILC solves the bounded least-squares
-# update with `scipy.optimize.lsq_linear` (box on δ_c; the rate limit is not in the box and
-# still saturates in the plant); the unconstrained methods run on the saturating plant.
+# learnt input exceeds them. The constrained norm-optimal ILC solves its update as a QP with
+# both limits as constraints (OSQP: the box on δ_c and |δ_c(k) − δ_c(k−1)| ≤ rate·dt), so the
+# input it asks for is one the plant applies. The unconstrained methods run on the saturating
+# plant twice: as they are (the requested input winds up beyond the box) and with their input
+# clipped to the box each trial (`ilc.ClippedILC`; the rate still saturates in the plant).
 
 # %%
 limits = InputLimits(delta_c_max=NL["delta_c_max"], rate_max=NL["delta_c_rate_max"])
 lim_specs = [RunSpec(v, m, "lti", "input_limits", NL["delta_c_max"], params.seeds[0])
-             for v in params.variants for m in ("proposed", "norm-optimal", "constrained norm-optimal")]
+             for v in params.variants for m in ("proposed", "norm-optimal", "proposed (clipped)",
+                                                "norm-optimal (clipped)", "constrained norm-optimal (box + rate, QP)")]
 runs_lim = run_specs(lim_specs, setups[params.large_amplitude], scenario.ilc, params.n_trials,
                      w_scale=(params.large_amplitude / A0) ** 2, limits=limits, key_base=20, **common)
 summary_lim = floor_summary(runs_lim, N)
@@ -210,7 +230,8 @@ if "consistent" in params.variants:
 all_runs = runs_nominal + runs_cond + runs_lim
 trials = long_rows(all_runs)
 write_table(trials, OUT["root"], "nonlinear_trials", markdown=False)
-summary = floor_summary(all_runs, N)
+n_before = len(runs_nominal)
+summary = floor_summary(all_runs, N, true={n_before + i: v for i, v in true_cond.items()})
 write_table(summary, OUT["root"], "nonlinear_summary", markdown=False)
 for s, r, _ in runs_nominal:
     if s.method == "proposed" and s.model == "lti" and s.level == A0:

@@ -43,6 +43,8 @@ __all__ = [
     "NormOptimalILC",
     "ModelInverseILC",
     "ModelFreeGradientILC",
+    "ClippedILC",
+    "RateConstrainedNormOptimalILC",
     "ConstrainedNormOptimalILC",
     "QFilteredILC",
     "estimate_plant_gain",
@@ -584,13 +586,18 @@ class ArimotoPType(ILCAlgorithm):
 class GradientILC(ILCAlgorithm):
     """Gradient (adjoint) ILC ``u <- u + beta H^T e``.
 
-    Monotone in ``||e||`` on the exact model for ``0 < beta < 2 / ||H||_2^2``.
+    Monotone in ``||e||`` on the exact model for ``0 < beta < 2 / ||H||_2^2``. On the exact
+    model ``e <- (I - beta H H^T) e``: the i-th left singular direction contracts by
+    ``|1 - beta sigma_i^2|``, whatever the sign of ``H + H^T``.
 
     Parameters
     ----------
     beta : float, optional
         Step; default ``1 / ||H||_2^2`` computed in :meth:`reset`.
     name : str, optional
+    line_search : bool
+        Step of each trial by exact line search on the model,
+        ``beta_j = ||H^T e||^2 / ||H H^T e||^2`` (steepest descent), instead of a fixed beta.
 
     Examples
     --------
@@ -601,10 +608,13 @@ class GradientILC(ILCAlgorithm):
     array([0.5, 0.5])
     """
 
-    def __init__(self, beta: float | None = None, name: str = "gradient"):
+    def __init__(self, beta: float | None = None, name: str = "gradient", line_search: bool = False):
         super().__init__()
+        if line_search and beta is not None:
+            raise ValueError("give either a fixed step beta or line_search=True, not both")
         self.beta_input = None if beta is None else _positive(beta, "beta")
         self.beta: float | None = None
+        self.line_search = bool(line_search)
         self.name = name
 
     def _reset(self, model):
@@ -617,7 +627,13 @@ class GradientILC(ILCAlgorithm):
             self.beta = self.beta_input
 
     def _update(self, u, e):
-        return u + self.beta * self.model.rmatvec(e), {"beta": self.beta}
+        g = self.model.rmatvec(e)
+        if self.line_search:  # exact line search on the model: min_beta ||e - beta H H^T e||
+            Hg = self.model.matvec(g)
+            d = float(Hg @ Hg)
+            beta = float(g @ g) / d if d > 0 else 0.0
+            return u + beta * g, {"beta": beta}
+        return u + self.beta * g, {"beta": self.beta}
 
 
 class NormOptimalILC(ILCAlgorithm):
@@ -933,6 +949,139 @@ class ConstrainedNormOptimalILC(ILCAlgorithm):
         du = sol.x
         active = float(np.mean((du <= lo + 1e-12) | (du >= hi - 1e-12)))
         return u + du, {"box_active_fraction": active}
+
+
+class ClippedILC(ILCAlgorithm):
+    """Another update with its result projected onto the deflection box each trial.
+
+    ``u_{j+1} = clip(update(u_j, e_j), lower - offset, upper - offset)``: the input the next
+    update starts from is the one the plant can apply (no wind-up of a requested input beyond
+    the box). The rate limit is not projected (the plant still saturates it).
+
+    Parameters
+    ----------
+    inner : ILCAlgorithm
+    lower, upper : float
+        Bounds on the absolute cavitator deflection (rad), lower < upper.
+    offset : float
+        Trim deflection added to u (rad).
+
+    Examples
+    --------
+    >>> from supercav.lifted import LiftedPlant
+    >>> alg = ClippedILC(ArimotoPType(1.0), lower=-0.5, upper=0.5)
+    >>> alg.reset(LiftedPlant.from_dense(np.eye(2)))
+    >>> alg.update(np.zeros(2), np.array([2.0, 0.25]))[0]
+    array([0.5 , 0.25])
+    """
+
+    def __init__(self, inner: ILCAlgorithm, lower: float, upper: float, offset: float = 0.0):
+        super().__init__()
+        if not isinstance(inner, ILCAlgorithm):
+            raise ValueError(f"inner must be an ILCAlgorithm, got {type(inner).__name__}")
+        self.inner = inner
+        self.lower, self.upper = float(lower), float(upper)
+        if not (np.isfinite(self.lower) and np.isfinite(self.upper) and self.lower < self.upper):
+            raise ValueError(f"the box must have finite lower < upper, got [{lower!r}, {upper!r}]")
+        self.offset = _finite_scalar(offset, "offset")
+        self.name = f"{inner.name} (clipped)"
+        self.w = inner.w
+        self.n_probes = inner.n_probes
+
+    def attach_plant(self, plant):
+        self.inner.attach_plant(plant)
+
+    def probe_inputs(self, u, e):
+        return self.inner.probe_inputs(u, e)
+
+    def receive_probe_errors(self, E):
+        self.inner.receive_probe_errors(E)
+
+    def _reset(self, model):
+        self.inner.reset(model)
+
+    def update_model(self, model):
+        self.model = model
+        self.inner.update_model(model)
+
+    def _update(self, u, e):
+        v, info = self.inner.update(u, e)
+        return np.clip(v, self.lower - self.offset, self.upper - self.offset), info
+
+
+class RateConstrainedNormOptimalILC(ILCAlgorithm):
+    """Norm-optimal ILC with the deflection box and the rate limit in the update (a QP, OSQP).
+
+    Each trial solves ``min ||e_j - H du||^2 + r ||du||^2`` subject to
+    ``lower <= offset + u_j + du <= upper`` and
+    ``|delta_c(k) - delta_c(k-1)| <= rate_max dt`` for every sample (``delta_c(-1)`` the trim
+    ``offset``), the limits of the plant's saturation, with OSQP (tolerances 1e-6, solution
+    polished); then ``u_{j+1} = u_j + du``. Without active constraints it is the simple-form
+    :class:`NormOptimalILC`.
+
+    Parameters
+    ----------
+    r_weight : float
+        Input-change weight r > 0.
+    lower, upper : float
+        Bounds on the absolute cavitator deflection (rad).
+    rate_max : float
+        Rate limit (rad/s), > 0.
+    dt : float
+        Sample time (s).
+    offset : float
+        Trim deflection (rad).
+    name : str, optional
+
+    Examples
+    --------
+    >>> from supercav.lifted import LiftedPlant
+    >>> alg = RateConstrainedNormOptimalILC(1e-9, lower=-1.0, upper=1.0, rate_max=10.0, dt=0.1)
+    >>> alg.reset(LiftedPlant.from_dense(np.eye(3)))
+    >>> np.round(alg.update(np.zeros(3), np.array([0.5, 3.0, 0.0]))[0], 6)
+    array([0.5, 1. , 0. ])
+    """
+
+    def __init__(self, r_weight: float, lower: float, upper: float, rate_max: float, dt: float,
+                 offset: float = 0.0, name: str | None = None):
+        super().__init__()
+        self.r_weight = _positive(r_weight, "r_weight")
+        self.lower, self.upper = float(lower), float(upper)
+        if not (np.isfinite(self.lower) and np.isfinite(self.upper) and self.lower < self.upper):
+            raise ValueError(f"the box must have finite lower < upper, got [{lower!r}, {upper!r}]")
+        self.rate_max = _positive(rate_max, "rate_max")
+        self.dt = _positive(dt, "dt")
+        self.offset = _finite_scalar(offset, "offset")
+        self.name = name if name is not None else f"constrained norm-optimal (box + rate, QP, r={self.r_weight:g})"
+
+    def _reset(self, model):
+        import osqp
+        import scipy.sparse as sp
+
+        H = model.dense()
+        N = model.N
+        self._H = H
+        P = sp.csc_matrix(np.triu(2.0 * (H.T @ H + self.r_weight * np.eye(N))))
+        D = sp.eye(N, format="csc") - sp.eye(N, k=-1, format="csc")  # (D x)_k = x_k - x_(k-1), x_(-1) = 0
+        self._D = D
+        A = sp.vstack([sp.eye(N, format="csc"), D], format="csc")
+        self._solver = osqp.OSQP()
+        zeros = np.zeros(N)
+        self._solver.setup(P, zeros, A, np.full(2 * N, -np.inf), np.full(2 * N, np.inf), verbose=False,
+                           eps_abs=1e-6, eps_rel=1e-6, max_iter=200_000, polishing=True, warm_starting=True)
+
+    def _update(self, u, e):
+        step = self.rate_max * self.dt
+        lo = np.concatenate([self.lower - self.offset - u, -step - self._D @ u])
+        hi = np.concatenate([self.upper - self.offset - u, step - self._D @ u])
+        lo, hi = np.minimum(lo, 0.0), np.maximum(hi, 0.0)  # u_j itself may violate a limit: du = 0 stays feasible
+        self._solver.update(q=-2.0 * (self._H.T @ e), l=lo, u=hi)
+        res = self._solver.solve(raise_error=False)
+        status = str(res.info.status)
+        if status.lower() != "solved" or res.x is None or not np.all(np.isfinite(res.x)):
+            raise FloatingPointError(f"{self.name}: OSQP did not solve the update QP (status {status!r})")
+        du = np.asarray(res.x, dtype=float)
+        return u + du, {"qp_iterations": float(res.info.iter)}
 
 
 class QFilteredILC(ILCAlgorithm):

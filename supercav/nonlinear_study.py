@@ -18,21 +18,23 @@ import pandas as pd
 
 from .experiments import adaptive_from_scenario
 from .ilc import (
-    ConstrainedNormOptimalILC, ModelFreeGradientILC, NormOptimalILC, QFilteredILC, TrialResult,
-    estimate_plant_gain, run_trials_batch,
+    ClippedILC, ConstrainedNormOptimalILC, ModelFreeGradientILC, NormOptimalILC, QFilteredILC,
+    RateConstrainedNormOptimalILC, TrialResult, estimate_plant_gain, run_trials_batch,
 )
-from .nonlinear import InputLimits, LTVRelinearization, NonlinearLoopPlant
+from .nonlinear import InputLimits, LTVRelinearization, NonlinearLoopPlant, simulate_loop
 from .scenario import build_vehicle_ilc
 
 __all__ = [
     "LONG_COLUMNS", "METHODS", "MODELS", "check_study_parameters", "setups_at", "RunSpec",
-    "run_specs", "long_rows", "floor_summary", "nominal_npz_arrays", "peak_state",
+    "run_specs", "long_rows", "floor_summary", "nominal_npz_arrays", "peak_state", "true_floors",
+    "fin_lqr_rows",
 ]
 
 #: Columns of reports/tables/nonlinear_trials.csv, in order (issue 12).
 LONG_COLUMNS = ("variant", "method", "model", "condition", "level", "seed", "trial",
                 "error_norm", "u_peak_rad", "saturated_fraction", "diverged")
-METHODS = ("proposed", "norm-optimal", "model-free gradient", "constrained norm-optimal")
+METHODS = ("proposed", "norm-optimal", "model-free gradient", "constrained norm-optimal",
+           "proposed (clipped)", "norm-optimal (clipped)", "constrained norm-optimal (box + rate, QP)")
 MODELS = ("lti", "ltv", "none")
 
 
@@ -96,6 +98,15 @@ def _method(spec: RunSpec, setup, ilc: dict, *, w_scale: float, r_weight: float,
     elif spec.method == "constrained norm-optimal":
         alg = ConstrainedNormOptimalILC(r_weight, lower=-limits.delta_c_max, upper=limits.delta_c_max,
                                         offset=trim_dc, name="constrained norm-optimal")
+    elif spec.method == "constrained norm-optimal (box + rate, QP)":
+        alg = RateConstrainedNormOptimalILC(r_weight, lower=-limits.delta_c_max, upper=limits.delta_c_max,
+                                            rate_max=limits.rate_max, dt=setup.dt, offset=trim_dc, name=spec.method)
+    elif spec.method in ("proposed (clipped)", "norm-optimal (clipped)"):
+        inner = _method(dataclasses.replace(spec, method=spec.method.split(" (")[0], q_filter=False), setup, ilc,
+                        w_scale=w_scale, r_weight=r_weight, q_cutoff_hz=q_cutoff_hz, gain=gain, limits=limits,
+                        trim_dc=trim_dc)
+        alg = ClippedILC(inner, lower=-limits.delta_c_max, upper=limits.delta_c_max, offset=trim_dc)
+        alg.name = spec.method
     else:
         raise ValueError(f"unknown method {spec.method!r}; expected one of {METHODS}")
     if spec.q_filter:
@@ -106,7 +117,10 @@ def _method(spec: RunSpec, setup, ilc: dict, *, w_scale: float, r_weight: float,
 def run_specs(specs: list[RunSpec], setups: dict, ilc: dict, n_trials: int, *, w_scale: float = 1.0,
               r_weight: float, q_cutoff_hz: float, relinearize_every: int, alpha_bound: float,
               limits: InputLimits | None = None, key_base: int = 0) -> list[tuple[RunSpec, TrialResult, int]]:
-    """Run the specs, batched per (variant, model) on one nonlinear plant each.
+    """Run the specs, batched on one nonlinear plant per variant (the ``ltv`` runs, whose
+    model update is shared by a batch, on a plant of their own): one simulation per trial
+    for all runs of a batch. Each run's draws come from its own key, so a run's result does
+    not depend on the batch it is part of.
 
     Returns (spec, result, extra experiments) per spec, where the extra experiments are
     those spent before the run (the model-free method's gain estimate, shared by its runs of
@@ -115,7 +129,7 @@ def run_specs(specs: list[RunSpec], setups: dict, ilc: dict, n_trials: int, *, w
     out = []
     groups: dict = {}
     for i, spec in enumerate(specs):
-        groups.setdefault((spec.variant, spec.model), []).append((i, spec))
+        groups.setdefault((spec.variant, "ltv" if spec.model == "ltv" else "fixed"), []).append((i, spec))
     results: dict = {}
     for (variant, model), members in groups.items():
         setup = setups[variant]
@@ -166,7 +180,7 @@ def long_rows(runs) -> pd.DataFrame:
     return df
 
 
-def floor_summary(runs, N: int, tail: int = 10, within: float = 1.1) -> pd.DataFrame:
+def floor_summary(runs, N: int, tail: int = 10, within: float = 1.1, true: dict | None = None) -> pd.DataFrame:
     """Per run: e_0, final error, the floor and the trial reaching it, and experiments used.
 
     The floor is the mean ||e_j|| over the last ``tail`` trials; the trial reaching it is
@@ -174,9 +188,10 @@ def floor_summary(runs, N: int, tail: int = 10, within: float = 1.1) -> pd.DataF
     measured error of perfect tracking. ``experiments`` counts every plant experiment
     (trials, probes, the model-free gain estimate); ``monotone`` says whether ||e_j|| never
     rose by more than 1e-9 relative (or 1e-12 absolute) from one trial to the next.
+    ``true_floor`` comes from ``true`` (:func:`true_floors`, by run index; NaN if absent).
     """
     rows = []
-    for spec, res, extra in runs:
+    for i, (spec, res, extra) in enumerate(runs):
         en = res.error_norms
         floor = float(np.mean(en[-tail:])) if res.diverged_at is None else np.nan
         hit = np.nonzero(en <= within * floor)[0] if np.isfinite(floor) else np.array([])
@@ -187,6 +202,7 @@ def floor_summary(runs, N: int, tail: int = 10, within: float = 1.1) -> pd.DataF
             "trials": int(len(en) - 1), "diverged_at": -1 if res.diverged_at is None else int(res.diverged_at),
             "e_0": float(en[0]), "e_final": float(en[-1]), "floor": floor,
             "noise_floor": float(spec.noise_sigma * np.sqrt(N)),
+            "true_floor": float((true or {}).get(i, np.nan)),
             "trial_reaching_floor": int(hit[0]) if hit.size else -1,
             "monotone": bool(np.all(rise <= 0)) if res.diverged_at is None else False,
             "max_rise_ratio": float(np.max(en[1:] / np.maximum(en[:-1], 1e-300))) if len(en) > 1 else np.nan,
@@ -240,3 +256,70 @@ def validity_row(setup, res: TrialResult, small_angle_bound: float) -> dict:
                                  and p["alpha_c_peak_rad"] <= small_angle_bound),
             "cavitator_slope_change": float(3 * v.k2 * p["alpha_c_peak_rad"] ** 2 / abs(v.k3 - v.k1)),
             "relative_gap_to_lifted": float(gap)}
+
+
+def true_floors(runs, setups: dict, tail: int = 10, conditions=("noise", "noise_qfilter")) -> dict:
+    """Per run index: the true floor, mean ||r - q|| over the last ``tail`` trials when each
+    trial's learnt input is replayed on the noise-free loop (trim initial state, no limits).
+
+    The measured error of a noisy run includes the noise of that experiment, so its floor is
+    at least about sigma sqrt(N) by construction; the true floor is what the learnt input
+    does. Runs of other conditions, and diverged runs, get NaN. The replays of one variant
+    are simulated in one batch.
+    """
+    out = {i: float("nan") for i in range(len(runs))}
+    by_variant: dict = {}
+    for i, (spec, res, _) in enumerate(runs):
+        if spec.condition in conditions and res.diverged_at is None:
+            by_variant.setdefault(spec.variant, []).append((i, np.vstack(res.u[-tail:])))
+    for variant, items in by_variant.items():
+        setup = setups[variant]
+        sim = simulate_loop(setup, np.vstack([U for _, U in items]))
+        l, N = setup.problem.l, setup.problem.N
+        norms = np.linalg.norm(setup.r_full[l:l + N][None, :] - sim["x"][:, l:l + N, 1], axis=1)
+        k = 0
+        for i, U in items:
+            out[i] = float(np.mean(norms[k:k + U.shape[0]]))
+            k += U.shape[0]
+    return out
+
+
+def _moduli_text(z) -> str:
+    return "{" + ", ".join(f"{m:.4g}" for m in sorted(np.abs(z))) + "}"
+
+
+def fin_lqr_rows(setups: dict, alpha_bound: float) -> pd.DataFrame:
+    """Row B0: each variant's fin LQR gain on the true Jacobian (the nonlinear model at trim).
+
+    The gain K of the variant's linear scenario (designed on its own linearisation: for
+    ``paper`` eqs. (27)-(28)) closes the loop on the ZOH discretisation of the consistent
+    Jacobian; the table gives the closed-loop pole moduli and the growth rate ln(max |z|) / dt,
+    the open-loop poles of the Jacobian (continuous), the moduli on the design model, and the
+    sample at which trial 0 of the nonlinear loop (no ILC input) leaves the domain.
+    """
+    import control
+
+    from .model import jacobian_consistent, trim
+
+    rows = []
+    for v, s in setups.items():
+        veh = s.vehicle
+        tp = trim(veh)
+        A, B = jacobian_consistent(veh, tp)
+        sysd = control.c2d(control.ss(A, B, [[0.0, 1.0]], np.zeros((1, 2))), s.dt, method="zoh")
+        Ad, Bd = np.asarray(sysd.A), np.asarray(sysd.B)
+        K = np.asarray(s.fin.K, dtype=float).reshape(1, 2)
+        z_true = np.linalg.eigvals(Ad - Bd[:, [1]] @ K)
+        Ad_m, Bd_m = np.asarray(s.sysd.A), np.asarray(s.sysd.B)
+        z_model = np.linalg.eigvals(Ad_m - Bd_m[:, [1]] @ K)
+        sim = simulate_loop(s, np.zeros((1, s.problem.N)), alpha_bound=alpha_bound)
+        exit_k = int(sim["exit_sample"][0])
+        rows.append({"variant": v, "K_alpha": float(K[0, 0]), "K_q": float(K[0, 1]),
+                     "closed_loop_moduli": _moduli_text(z_true),
+                     "closed_loop_max_modulus": float(np.abs(z_true).max()),
+                     "closed_loop_growth_rate": float(np.log(np.abs(z_true).max()) / s.dt),
+                     "open_loop_poles": " ".join(f"{p:.4g}" for p in sorted(np.linalg.eigvals(A), key=lambda c: (c.real, c.imag))),
+                     "design_moduli": _moduli_text(z_model),
+                     "trial0_exit_sample": exit_k,
+                     "trial0_exit_time_s": float(exit_k * s.dt) if exit_k >= 0 else float("nan")})
+    return pd.DataFrame(rows)

@@ -10,7 +10,9 @@ __all__ = ["nominal_figure", "noise_floor_figure", "initial_condition_figure", "
 _STYLE = {("proposed", "lti"): ("C0", "-"), ("proposed", "ltv"): ("C0", "--"),
           ("norm-optimal", "lti"): ("C1", "-"), ("norm-optimal", "ltv"): ("C1", "--"),
           ("model-free gradient", "none"): ("C2", "-"),
-          ("constrained norm-optimal", "lti"): ("C3", "-")}
+          ("constrained norm-optimal", "lti"): ("C3", "-"),
+          ("constrained norm-optimal (box + rate, QP)", "lti"): ("C3", "-"),
+          ("proposed (clipped)", "lti"): ("C0", ":"), ("norm-optimal (clipped)", "lti"): ("C1", ":")}
 
 
 def nominal_figure(runs, amplitudes, variant: str):
@@ -34,13 +36,20 @@ def nominal_figure(runs, amplitudes, variant: str):
 
 
 def noise_floor_figure(summary, variant: str, N: int):
-    """Error floor against sigma, with and without the Q-filter, next to sigma sqrt(N)."""
+    """Error floor against sigma, with and without the Q-filter, next to sigma sqrt(N).
+
+    Solid and dashed: the measured floor; dots: the true floor of the proposed method (its
+    learnt inputs replayed on the noise-free loop, column ``true_floor``).
+    """
     fig, ax = plt.subplots(figsize=(7, 4.2))
     s = summary[(summary["variant"] == variant) & summary["condition"].isin(["noise", "noise_qfilter"])]
     for (method, cond), g in s.groupby(["method", "condition"], sort=True):
-        g = g.groupby("level")["floor"].mean()
-        ax.plot(g.index, g.to_numpy(), marker="o", ls="-" if cond == "noise" else "--",
-                label=f"{method}{' + Q-filter' if cond == 'noise_qfilter' else ''}")
+        q = " + Q-filter" if cond == "noise_qfilter" else ""
+        gm = g.groupby("level")["floor"].mean()
+        ax.plot(gm.index, gm.to_numpy(), marker="o", ls="-" if cond == "noise" else "--", label=f"{method}{q} (measured)")
+        if "true_floor" in g and g["true_floor"].notna().any():
+            gt = g.groupby("level")["true_floor"].mean()
+            ax.plot(gt.index, gt.to_numpy(), marker="s", ls=":", label=f"{method}{q} (true error)")
     sig = np.array(sorted(s["level"].unique()))
     if sig.size:
         ax.plot(sig, sig * np.sqrt(N), "k:", label="sigma sqrt(N) (noise alone)")

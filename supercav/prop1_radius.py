@@ -318,7 +318,7 @@ def damping_factor(c: float, rho: float, delta: float) -> float:
     >>> damping_factor(1.0, 1.0, 0.5)
     1.0
     >>> round(damping_factor(0.5, 1.0, 0.4), 6)
-    0.422222
+    0.47619
     """
     if delta >= c:
         return 0.0

@@ -116,7 +116,8 @@ SPECS: dict[str, list[ParamSpec]] = {
                   "scenario TOML (its [nonlinear] section: domain, IC error, cavitator limits)"),
         ParamSpec("variants", list, ["paper", "consistent"], _variant_list, "model variants to run",
                   items=str, min_len=1),
-        ParamSpec("n_trials", int, 100, doc="ILC trials of the nominal and limits runs", low=1, high=1000),
+        ParamSpec("n_trials", int, 60, doc="ILC trials of the nominal and limits runs (60 keeps the batch run "
+                  "within its time budget; 100 or more for a longer study)", low=1, high=1000),
         ParamSpec("n_trials_conditions", int, 60, doc="ILC trials of the noise and IC runs", low=1, high=1000),
         ParamSpec("large_amplitude", float, 0.075, doc="the larger command amplitude (rad/s)",
                   low=1e-6, high=1.0),
@@ -124,7 +125,8 @@ SPECS: dict[str, list[ParamSpec]] = {
                   items=float, low=0.0, high=1.0, min_len=1, max_len=10),
         ParamSpec("q_cutoff_hz", float, 5.0, doc="Q-filter cutoff (Hz), below the Nyquist frequency of the "
                   "scenario's dt (checked against the scenario file)", low=1e-3, high=1e4),
-        ParamSpec("seeds", list, [1, 2, 3], doc="seeds of the noise and IC draws", items=int, low=0,
+        ParamSpec("seeds", list, [1, 2], doc="seeds of the noise and IC draws (add seeds for a larger study)",
+                  items=int, low=0,
                   min_len=1, max_len=20),
         ParamSpec("relinearize_every", int, 5, doc="trials between LTV re-linearisations (model b)",
                   low=1, high=1000),
@@ -213,6 +215,7 @@ NOTEBOOKS = [
         expected_outputs=("tables/nonlinear_trials.csv", "tables/nonlinear_summary.csv",
                           "tables/nonlinear_validity.csv", "tables/nonlinear_noise_floor.csv",
                           "tables/nonlinear_initial_condition.csv", "tables/nonlinear_input_limits.csv",
+                          "tables/nonlinear_fin_lqr.csv",
                           "data/nonlinear_paper.npz", "data/nonlinear_consistent.npz",
                           "figures/08_nominal_consistent.png", "figures/08_noise_floor_consistent.png",
                           "figures/08_initial_condition_consistent.png",
