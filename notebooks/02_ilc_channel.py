@@ -172,7 +172,8 @@ hz
 #   Q_d, μ, P_0 and w from the scenario file);
 # * Arimoto P-type u ← u + γ e with γ = 0.5 / h_l (asymptotically stable: I − γH has all
 #   eigenvalues 0.5, but monotone decrease of ||e|| is not guaranteed);
-# * gradient ILC u ← u + H^T e / ||H||²; norm-optimal ILC with r = 1; model-inverse ILC.
+# * gradient ILC u ← u + β H^T e with β = 1/||H||², 1.9/||H||² and an exact line search;
+#   norm-optimal ILC with r = 1; model-inverse ILC.
 
 # %%
 runs, conv_rows = {}, []
@@ -189,6 +190,11 @@ for v in params.variants:
     fig = plots.error_norms(series, f"{v} model, default design: ||e_j|| of the ILC methods")
     save_figure(fig, OUT["figures"] / f"02_methods_{v}.png")
 comparison = pd.concat(conv_rows, ignore_index=True)
+grad = pd.DataFrame([row for v in params.variants
+                     for row in s3.gradient_conditioning(setups[(v, f"default (q weight {Q_DEFAULT:g})")], runs[v])])
+write_table(grad, OUT["root"], "ilc_gradient_conditioning",
+            title="Gradient ILC: conditioning of H and the slowest mode's contraction, predicted and measured")
+display(grad)
 write_table(comparison, OUT["root"], "ilc_method_comparison",
             title=f"ILC methods on the vehicle channel ({params.n_trials} trials, ||e_j|| in rad/s)")
 comparison[["variant", "H+H^T", "method", "e_0", "e_1", "e_10", "final_ratio", "trials_to_0.01",
@@ -242,6 +248,11 @@ pd.DataFrame(checks)
 #   ratio ≈ 1.06, ||e_10|| > ||e_0||) before it collapses around trial 15–20. The
 #   `monotone` column ignores ratios once ||e_j|| < 1e−10 ||e_0|| (rounding noise). This
 #   comparison is on a perfect model only; Case 2 (notebook 05) treats model uncertainty.
+# * Gradient ILC is slow because of the conditioning of H, not its indefiniteness: each left
+#   singular direction contracts by |1 − β σ_i²| whatever the sign of H + H^T, and
+#   σ_min/σ_max of H is far smaller for the printed model than for the consistent one
+#   (`ilc_gradient_conditioning`: the slowest mode's predicted contraction equals the measured
+#   one). A larger step (1.9/||H||²) or an exact line search barely helps (claim C11).
 # * On the consistent model adaptive POILC (P_0 = 0, one GI step per trial) is *slower* than
 #   classical POILC in the long run (≈ 4e−4 against ≈ 1e−5 of ||e_0|| after 200 trials):
 #   compensation is only an advantage where H + H^T is indefinite.

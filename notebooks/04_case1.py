@@ -150,6 +150,10 @@ save_figure(fig, OUT["figures"] / "fig4_qd_scaling.png")
 eq_rows = [{"variant": v, **qd_w_equivalence(s, ilc, c, params.n_trials, params.implementation)}
            for v, s in setups.items() for c in params.qd_equivalence_factors]
 eq_table = pd.DataFrame(eq_rows)
+# the difference is rounding noise: checked against a bound, and the bound is what the table says
+QD_W_BOUND = 1e-11
+assert (eq_table["max_rel_diff"] <= QD_W_BOUND).all(), eq_table["max_rel_diff"].max()
+eq_table = eq_table.drop(columns="max_rel_diff").assign(max_rel_diff_below=QD_W_BOUND)
 write_table(eq_table, OUT["root"], "case1_qd_w_equivalence", title="Q_d -> c Q_d against w -> w / c^2")
 eq_table
 
@@ -231,7 +235,10 @@ conv[["variant", "method", "qd_scale", "e_0", "e_2", "trials_to_0.01", "worst_ra
 # table checks this with dense P_j at a few trials (extreme eigenvalues, symmetry defect
 # ||H P − (H P)ᵀ||_F / ||H P||_F and the residual of eq. (52)); the figure shows the extreme
 # eigenvalues on every trial. With P_0 = I, H P_0 + P_0ᵀ Hᵀ = H + Hᵀ is indefinite and stays
-# so for several trials, and the run converges far more slowly (notebook 03, `gi_p0_effect`).
+# so for several trials, and the run converges far more slowly (notebook 03, `gi_p0_effect`);
+# `case1_p_definiteness` checks the sign-definiteness on **every** trial for both P_0 (a
+# Cholesky factorisation of S X + Xᵀ S in the SVD basis). The paper does not give P_0, so the
+# verdict of claim C4 rests on the scenario's P_0 = 0.
 
 # %%
 checkpoints = sorted({t for t in (1, 2, 10, 50) if t <= params.n_trials} | {params.n_trials})
@@ -240,6 +247,16 @@ for v, s in setups.items():
     for p0 in ("zero", "identity"):
         p_rows += bl.p_structure_rows(s, ilc, checkpoints, p0=p0)
 p_structure = pd.DataFrame(p_rows)
+# the symmetry defect is rounding noise: checked against a bound, and the bound is what the table says
+SYMMETRY_DEFECT_BOUND = 1e-13
+zero_rows = p_structure.p0 == "zero"
+assert (p_structure.loc[zero_rows, "symmetry_defect"] <= SYMMETRY_DEFECT_BOUND).all()
+p_structure.loc[zero_rows, "symmetry_defect_below"] = SYMMETRY_DEFECT_BOUND
+p_structure = p_structure.drop(columns="symmetry_defect")
+p_definite = pd.DataFrame([row for v, s in setups.items() for p0 in ("zero", "identity")
+                           for row in bl.p_definiteness_by_trial(s, ilc, params.n_trials, p0=p0)])
+write_table(p_definite, OUT["root"], "case1_p_definiteness", markdown=False)
+display(p_definite[~p_definite.definite].groupby(["variant", "p0"]).trial.agg(["size", "max"]))
 for p0 in ("zero", "identity"):
     final = {}
     for v, s in setups.items():

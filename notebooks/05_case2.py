@@ -37,7 +37,9 @@ variants: list[str] = ["paper", "consistent"]  # model variants to run; non-empt
 n_draws: int = 0  # random parameter draws (0: the scenario's); in [0, 1000]
 n_trials_small: int = 0  # trials for ||Delta|| up to 0.2 (0: the scenario's); in [0, 5000]
 n_trials_large: int = 0  # trials for ||Delta|| of 1.2 (0: the scenario's); in [0, 5000]
-search_draws: int = 4  # random causal Delta per family and ||Delta|| level in the Proposition 1 search; in [1, 50]
+figure_draws: int = 8  # parameter draws run for Figure 6 and the 0.2-1 figure, per variant (the smallest ||Delta|| first; 0: all); in [0, 1000]
+n_reading_draws: int = 10  # draws per reading of '10 % uncertainty' (and per horizon) in the ||Delta|| readings table (more for a finer table); in [2, 1000]
+sweeps_dir: str = "reports/sweeps"  # committed sweep results of the Proposition 1 search (python -m supercav sweep), read and never run
 out_dir: str = "scratch"  # output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)
 
 # %%
@@ -113,7 +115,7 @@ save_figure(fig, OUT["figures"] / "case2_delta_histogram.png")
 from supercav.delta_size import MATRIX_SETS, horizon_rows, nominal_loop, reading_row, vertex_search
 
 HORIZONS_DELTA = [1.0, 1.5, 3.0, 6.0]   # s: how ||Delta|| grows with the trial length
-n_reading = max(4, n_draws // 2)
+n_reading = params.n_reading_draws
 spread = unc["relative_spread"]
 reading_rows, corner_rows, horizon_table = [], [], []
 for vi, (v, s) in enumerate(setups.items()):
@@ -179,6 +181,7 @@ def run_case(v, label, problem, sigma, n, seed_key=""):
 series = []
 for v, s in setups.items():
     small = [d for d in draws[v] if d.delta_norm <= unc["bound_small"]]
+    small = small if params.figure_draws == 0 else small[:params.figure_draws]
     for d in small:
         res = run_case(v, f"draw {d.index}", d.problem, d.delta_norm, n_small, f"{seed}/draw {d.index}")
         series.append({"trial": res.table["trial"], "value": res.error_norms / res.error_norms[0],
@@ -204,6 +207,7 @@ save_figure(fig, OUT["figures"] / "fig6_uncertainty_small.png")
 series = []
 for v, s in setups.items():
     mid = [d for d in draws[v] if unc["bound_small"] < d.delta_norm < 1.0]
+    mid = mid if params.figure_draws == 0 else mid[:params.figure_draws]
     for d in mid:
         res = run_case(v, f"draw {d.index}", d.problem, d.delta_norm, n_small, f"{seed}/draw {d.index}")
         series.append({"trial": res.table["trial"], "value": res.error_norms / res.error_norms[0],
@@ -283,9 +287,8 @@ prop_summary
 # dense Gaussian draws are a labelled extra. Every run uses the exact SVD fast path.
 
 # %%
-from supercav.uncertainty import (COUNTEREXAMPLE_COLUMNS, EQ60_COLUMNS, DeltaSpec, counterexample_search,
-                                  default_search_specs, nominal_channel, one_trial_terms, run_under_delta,
-                                  true_plant_row)
+from supercav.uncertainty import (COUNTEREXAMPLE_COLUMNS, EQ60_COLUMNS, DeltaSpec, nominal_channel,
+                                  one_trial_terms, run_under_delta, spectral_norm)
 
 exact_rows = []
 for v, s in setups.items():
@@ -316,50 +319,200 @@ write_table(exact, OUT["root"], "prop1_exact_expression",
             title="Exact ||e_(j+1)||^2 = ||e_j - alpha g||^2 - 2 alpha <e_j - alpha g, Delta g> + alpha^2 ||Delta g||^2 against the simulation")
 exact
 
+# %% [markdown]
+# ### The search, from the committed sweeps
+# The search over causal Δ runs as sweeps (`data/sweeps/prop1_*.toml`, `case2_n300`,
+# `case2_n2000`; committed in `reports/sweeps/`, run with `python -m supercav sweep`), finer than
+# a notebook can afford: ‖Δ‖ from 0.05 to 0.99, shifts up to 200 samples, N = 300 and 2000,
+# 2000 parameter draws per variant. This notebook reads them (never runs them), checks that
+# their inputs are still the ones they ran with, and writes the tables the claims use.
+
 # %%
-levels = sorted({float(unc["bound_small"]), 0.5, 0.9, 0.99})
-channels = {v: nominal_channel(s, ilc) for v, s in setups.items()}
-search_rows, search_specs = [], {}
-for v, ch in channels.items():
-    search_specs[v] = default_search_specs(levels, n_random=params.search_draws, seed=seed)
-    search_rows += [{**row, "spec_index": i} for i, row in
-                    enumerate(counterexample_search(ch, search_specs[v], n_small))]
-    for d in draws[v]:
-        if d.delta_norm < 1.0:
-            search_rows.append(true_plant_row(ch, d.problem.plant.dense(), d.problem.r - d.problem.d,
-                                              "parameter", f"A, B, C entries x (1 + U(-{unc['relative_spread']:g}, "
-                                              f"{unc['relative_spread']:g})); draw {d.index}; seed {seed}", n_small))
-search = pd.DataFrame(search_rows)
-# one row per Delta tried (hundreds): CSV only; the summary below goes into the reports README
+from supercav import sweep_report as sr
+
+SWEEPS = ROOT / params.sweeps_dir
+SEARCH_SWEEPS = ("prop1_shift", "prop1_random", "prop1_lti", "prop1_worst", "case2_n300", "case2_n2000")
+status = sr.sweep_status(SWEEPS, ROOT, SEARCH_SWEEPS + ("prop1_adversarial",))
+for row in status.itertuples():
+    print(f"{row.sweep:18s} {row.done}/{row.tasks} tasks, inputs {'current' if row.current else 'CHANGED since it ran'}")
+frames = {name: sr.read_results(SWEEPS, name) for name in SEARCH_SWEEPS}
+search = pd.concat([f.assign(sweep=name) for name, f in frames.items() if f is not None], ignore_index=True)
+search = search[search.variant.isin(params.variants)]
+search["family"] = search["condition"].replace({"parameters": "parameter"})
+search["params"] = ("sweep=" + search["sweep"] + "; N=" + search["N"].astype(int).astype(str) + "; "
+                    + search["delta_params"].fillna("").astype(str))
+search["n_trials"] = search["trials_run"]
+# one row per Delta tried (thousands): CSV only; the summary below goes into the reports README
 write_table(search[list(COUNTEREXAMPLE_COLUMNS)], OUT["root"], "prop1_counterexamples", markdown=False)
 write_table(search[list(EQ60_COLUMNS)], OUT["root"], "prop1_eq60_search", markdown=False)
-summary = (search.assign(counterexample=search["n_rises"] > 0, below_one=search["delta_norm"] < 1,
-                         eq60_violated=search["eq60_violations"] > 0)
-           .groupby(["variant", "causal", "family"], sort=False)
+summary = (search.assign(counterexample=(search["n_rises"] > 0) & search["causal"] & (search["delta_norm"] < 1),
+                         below_one=search["delta_norm"] < 1, eq60_violated=search["eq60_violations"] > 0)
+           .groupby(["variant", "sweep", "N", "causal", "family"], sort=True)
            .agg(tried=("n_rises", "size"), below_one=("below_one", "sum"), counterexamples=("counterexample", "sum"),
-                worst_ratio=("worst_ratio", "max"), eq60_violated_runs=("eq60_violated", "sum"),
-                eq60_max_violation_rel=("eq60_max_violation_rel", "max")).reset_index())
+                smallest_counterexample=("delta_norm", lambda x: x[search.loc[x.index, "n_rises"] > 0].min()),
+                worst_ratio=("worst_ratio", "max"), eq60_violated_runs=("eq60_violated", "sum")).reset_index())
+summary["inputs_current"] = summary["sweep"].map(dict(zip(status.sweep, status.current)))
 write_table(summary, OUT["root"], "prop1_search_summary",
-            title="Proposition 1 search: Delta tried per family, counterexamples (||e|| rose on a trial), eq. (60) violations")
+            title="Proposition 1 search (committed sweeps): Delta tried per family, counterexamples (||e|| rose on a trial), eq. (60) violations")
 summary
 
 # %% [markdown]
-# The worst causal counterexample found for each variant (largest ‖e_{j+1}‖ / ‖e_j‖ among
-# causal Δ with ‖Δ‖ < 1), against the nominal run:
+# The worst causal counterexample of the N = 300 sweeps for each variant (largest
+# ‖e_{j+1}‖ / ‖e_j‖ among causal Δ with ‖Δ‖ < 1), re-run here against the nominal run:
 
 # %%
+from supercav.sweep_tasks import prop1_delta_spec
+
+channels = {v: nominal_channel(s, ilc) for v, s in setups.items()}
 series = []
 for v, ch in channels.items():
-    causal = search[(search.variant == v) & search.causal & (search.delta_norm < 1) & (search.family != "parameter")]
+    causal = search[(search.variant == v) & search.causal & (search.delta_norm < 1) & (search.N == ch.N)
+                    & (search.family != "parameter")]
     if causal.empty:
         continue
     worst = causal.loc[causal["worst_ratio"].idxmax()]
-    run = run_under_delta(ch, search_specs[v][int(worst["spec_index"])], n_small)
+    spec = prop1_delta_spec(worst)
+    run = run_under_delta(ch, spec, int(worst["n_trials"]))
+    assert np.isclose(np.max(run["error_norms"][1:] / run["error_norms"][:-1]), worst["worst_ratio"], rtol=1e-9)
     nominal = run_under_delta(ch, DeltaSpec("shift", 0.0, (("k", 0), ("sign", 1))), n_small)
     series.append({"trial": np.arange(run["error_norms"].size), "value": run["error_norms"] / run["error_norms"][0],
-                   "label": f"{v}: {worst['family']} ({worst['params']}), ||Delta|| = {worst['delta_norm']:g}",
+                   "label": f"{v}: {worst['family']} ({worst['delta_params']}), ||Delta|| = {worst['delta_norm']:g}",
                    "color": plots.VARIANT_COLORS[v], "ls": "-"})
     series.append({"trial": np.arange(nominal["error_norms"].size), "value": nominal["error_norms"] / nominal["error_norms"][0],
                    "label": f"{v}: nominal (Delta = 0)", "color": plots.VARIANT_COLORS[v], "ls": ":"})
 fig = plots.error_norms(series, "Proposition 1: worst causal Delta found with ||Delta|| < 1", ylabel="||e_j|| / ||e_0||")
 save_figure(fig, OUT["figures"] / "prop1_counterexamples.png")
+
+# %% [markdown]
+# ## What is true: Proposition 1 corrected (claim P1c)
+#
+# **Proposition (P1c).** Let P_0 = 0, Q_d = q I (q ≠ 0) and 0 < μ < 1/σ_max(H)² (bound (56)).
+# Let S_t = H P_t, and κ_t the condition number of S_t. If at trial t the true plant is
+# (I + Δ_t) H with ‖Δ_t‖₂ ≤ 1/√κ_t — Δ_t any matrix, causal or not, the same or another on
+# every trial — then the update (48)–(50) gives ‖e_t‖ ≤ ‖e_{t−1}‖. In particular
+# ‖Δ‖₂ ≤ min_t 1/√κ_t makes every trial monotone.
+#
+# **Proof.**
+# 1. *S_t is symmetric and sign-definite.* Write H = U diag(σ) Vᵀ. With P_0 = 0 and
+#    Q_d = q I the GI step (54) keeps P_t = V diag(x_t) Uᵀ, with
+#    x ← x + μ σ (q − 2 σ x) per mode, so S_t = U diag(λ_t) Uᵀ with
+#    λ_i(t) = (q/2)(1 − (1 − 2 μ σ_i²)^t) (`prop1_radius.mode_gains`; checked against the GI
+#    iterate in the tests). For 0 < μ σ_i² < 1 the factor |1 − 2 μ σ_i²| < 1, so every λ_i(t)
+#    has the sign of q: M_t = sign(q) S_t is symmetric positive definite with condition number
+#    κ_t = max_i λ_i(t) / min_i λ_i(t).
+# 2. *One trial.* Write e = e_{t−1}, g = S_t e, α = ⟨e, g⟩/(w + ‖g‖²) (eq. (50)). The true error
+#    is e_t = e − α (I + Δ) g = v − α Δ g with v = e − α g, so by the triangle inequality
+#    ‖e_t‖ ≤ ‖v‖ + |α| ‖Δ‖ ‖g‖ (with equality for the rank-one Δ = −δ sign(α) v gᵀ/(‖v‖ ‖g‖)).
+# 3. *In terms of an angle.* Let c = ⟨e, M e⟩/(‖e‖ ‖M e‖) be the cosine of e and M e, and
+#    ρ = ‖g‖²/(w + ‖g‖²) ∈ (0, 1). From α's own formula, |α| ‖g‖ = c ρ ‖e‖ and
+#    |α| ⟨e, M e⟩ = c² ρ ‖e‖², so ‖v‖² = ‖e‖² (1 − c² ρ (2 − ρ)). Hence ‖e_t‖ ≤ ‖e‖ whenever
+#    √(1 − c² ρ (2 − ρ)) + δ c ρ ≤ 1, i.e. δ ≤ f(c, ρ) = (2 − ρ) c / (1 + √(1 − ρ (2 − ρ) c²)).
+# 4. *Monotonicity of f.* f increases with c (numerator up, denominator down). With
+#    τ = 1 − ρ, f = c (1 + τ)/(1 + R) with R = √(1 − c² + c² τ²), and ∂f/∂τ has the sign of
+#    R (1 + R) − c² τ (1 + τ) = R + (1 − c²) − c² τ ≥ c τ − c² τ ≥ 0 (R ≥ c τ, c ≤ 1):
+#    f decreases with ρ. So f(c, ρ) ≥ f(c_K, 1) for any c ≥ c_K and ρ < 1.
+# 5. *Kantorovich.* For a symmetric positive definite M with condition number κ,
+#    ⟨e, M e⟩ ≥ (2√κ/(1 + κ)) ‖e‖ ‖M e‖ for every e: c ≥ c_K = 2√κ/(1 + κ). With it,
+#    √(1 − c_K²) = (κ − 1)/(κ + 1), and f(c_K, 1) = c_K/(1 + √(1 − c_K²)) = 1/√κ. ∎
+#
+# The bound uses nothing about Δ but its norm, so it holds for causal plants a fortiori, and
+# it does not depend on e: trial by trial, whatever happened before. With w > 0 and
+# ρ ≤ ρ̄ = λ_max² ‖e_0‖²/(w + λ_max² ‖e_0‖²) it improves to f(c_K, ρ̄) (column `r_cert_rho`;
+# here by less than 1e−4 relative, so the tables use 1/√κ_t). At trial 1 κ_1 = (σ_max/σ_min)²,
+# so min_t r_cert = σ_min/σ_max: the conditioning of H sets the guaranteed radius.
+#
+# **Checked below**: (i) no search finds a rise at a trial t with ‖Δ‖ ≤ r_cert(t) (this
+# notebook's per-trial search and the committed sweeps; the closest approach is reported);
+# (ii) the exact one-step worst cases along the nominal trajectory, over all Δ (rank one,
+# ‖v‖ + |α| δ ‖g‖) and over causal Δ (`prop1_radius.causal_worst_case`), lie above r_cert;
+# (iii) the top of the causal bracket, the smallest **fixed causal** Δ found that makes ‖e_j‖
+# rise (the `prop1_adversarial` sweep: the exact one-step causal worst case aimed at one
+# trial, re-aimed along its own trajectory, and causal FIR of bounded H∞ norm, bisected on
+# ‖Δ‖ and each level checked by a full run), re-verified here; (iv) the cost of a monotone
+# method: α scaled by the largest β_t ≤ 1 with f(c_t, β_t ρ_t) ≥ δ.
+
+# %%
+from supercav import prop1_radius as p1
+
+radius = {v: p1.radius_table(ch, n_small) for v, ch in channels.items()}
+adv = sr.read_results(SWEEPS, "prop1_adversarial")
+adv = adv[adv.variant.isin(params.variants) & adv.found.astype(bool)] if adv is not None else pd.DataFrame()
+radius_rows, summary_rows, cost_tables = [], [], []
+for v, ch in channels.items():
+    R = radius[v]
+    assert np.all(R["r_cert"] <= R["r_unstructured_exact"] * (1 + 1e-9))        # (ii)
+    assert np.all(R["r_unstructured_exact"] <= R["r_causal_one_step"] * (1 + 1e-9))
+    rc_min = float(R["r_cert"].min())
+    # (i) per-trial search at levels just inside the certificate, and the committed sweeps
+    levels = sorted({0.99 * rc_min, *(0.99 * float(R["r_cert"][t - 1]) for t in (10, n_small) if t <= n_small)})
+    ver = p1.verification_search(ch, R["r_cert"], levels, n_small, seed, n_random=1, shifts=(0, 1, 2, 5, 20))
+    sw = p1.sweep_below_certificate(search[search.variant == v], rc_min)
+    # the rank-one worst case just above the unstructured radius of trial 1 rises there, just below it does not
+    for factor, rises in ((1.001, True), (0.999, False)):
+        run = run_under_delta(ch, DeltaSpec("worst_rank_one", factor * float(R["r_unstructured_exact"][0]),
+                                            (("per_trial", True),)), 1)
+        assert (run["error_norms"][1] > run["error_norms"][0]) == rises, (v, factor)
+    # (iii) the smallest fixed causal counterexample, rebuilt and re-run
+    a = adv[adv.variant == v]
+    top, method = np.nan, ""
+    if len(a):
+        best = a.loc[a["delta_norm"].idxmin()]
+        t_target = int(best["target_trial"])
+        hist = 0 if best["condition"] == "causal_one_step" else int(best["history_iterations"])
+        if best["condition"] != "lti_fir":
+            D = p1.targeted_delta(ch, t_target, float(best["level"]), hist)
+            norms = p1.run_fixed_delta(ch, lambda x: D @ x, int(best["n_trials"]))
+            assert not np.any(np.triu(D, 1)) and abs(spectral_norm(D) - best["delta_norm"]) <= 1e-9
+            assert p1._first_rise(norms) == int(best["first_rise_trial"])
+        top = float(best["delta_norm"])
+        method = (f"{best['condition']}, aimed at trial {t_target}, first rise at trial {int(best['first_rise_trial'])}, "
+                  f"sweep prop1_adversarial")
+    per_trial = a.groupby("first_rise_trial")
+    for i, t in enumerate(R["trial"]):
+        at = a[a["first_rise_trial"] == t]
+        row = {"variant": v, "trial": int(t), "kappa": float(R["kappa"][i]), "r_cert": float(R["r_cert"][i]),
+               "r_unstructured_exact": float(R["r_unstructured_exact"][i]), "r_causal_counterexample": np.nan,
+               "method": "exact formulas (nominal trajectory); no fixed causal counterexample first rises here"}
+        if len(at):
+            b = at.loc[at["delta_norm"].idxmin()]
+            row["r_causal_counterexample"] = float(b["delta_norm"])
+            row["method"] = (f"exact formulas; counterexample: {b['condition']} aimed at trial {int(b['target_trial'])} "
+                             "(prop1_adversarial sweep)")
+        radius_rows.append(row)
+    # (iv) the cost of a monotone step
+    cost = pd.DataFrame(p1.cost_rows(ch, [0.1, float(unc["bound_small"]), 0.5, 0.9], ilc["n_trials"]))
+    cost_tables.append(cost)
+    c = cost[(cost["delta"] == unc["bound_small"]) & (cost["rule"] == "online")].iloc[0]
+    cost_text = (f"the online rule reaches 1e-3 ||e_0|| at trial {c['trials_to_1e-3']} instead of "
+                 f"{c['undamped_trials_to_1e-3']} ({c['slowdown_to_1e-3']:.2g}x), worst ratio against the "
+                 f"per-trial worst Delta {c['worst_ratio_under_worst_delta']:.4g}")
+    sweep_top = search[(search.variant == v) & search.causal & (search.delta_norm < 1) & (search.n_rises > 0)]
+    sweep_best = sweep_top.loc[sweep_top["delta_norm"].idxmin()] if len(sweep_top) else None
+    refined = min(float(R["r_causal_one_step"][0]), float(R["r_cert"][1:].min())) if n_small > 1 else rc_min
+    summary_rows.append({
+        "variant": v, "n_trials": n_small, "r_cert_min": rc_min, "r_cert_min_trial": int(np.argmin(R["r_cert"]) + 1),
+        "r_cert_last": float(R["r_cert"][-1]), "r_cert_refined": refined,
+        "r_cert_rho_gain_max": float(np.max(R["r_cert_rho"] / R["r_cert"] - 1)),
+        "r_unstructured_min": float(R["r_unstructured_exact"].min()),
+        "r_unstructured_min_trial": int(np.argmin(R["r_unstructured_exact"]) + 1),
+        "r_causal_one_step_min": float(R["r_causal_one_step"].min()),
+        "causal_counterexample": top, "causal_counterexample_method": method,
+        "sweep_counterexample": float(sweep_best["delta_norm"]) if sweep_best is not None else np.nan,
+        "sweep_counterexample_source": (f"{sweep_best['family']} {sweep_best['params']}" if sweep_best is not None else ""),
+        "verification_runs": ver["runs"], "verification_trials_certified": ver["trials_certified"],
+        "verification_rises_certified": ver["rises_certified"], "closest_approach_ratio": ver["closest_ratio"],
+        "min_delta_over_rcert_at_rise": ver["min_delta_over_rcert_at_rise"],
+        "sweep_runs_below_rcert": sw["runs"], "sweep_rises_below_rcert": sw["rises"],
+        "sweep_closest_ratio": sw["closest_ratio"], "cost_delta": float(unc["bound_small"]), "cost_text": cost_text})
+prop1_radius = pd.DataFrame(radius_rows)[list(p1.RADIUS_COLUMNS)]
+write_table(prop1_radius, OUT["root"], "prop1_radius", markdown=False)
+radius_summary = pd.DataFrame(summary_rows)
+write_table(radius_summary, OUT["root"], "prop1_radius_summary",
+            title="Corrected Proposition 1: certified radius, its verification, the causal bracket, the cost")
+step_cost = pd.concat(cost_tables, ignore_index=True)
+write_table(step_cost, OUT["root"], "prop1_step_cost",
+            title="A monotone step for ||Delta|| <= delta: alpha scaled by beta_t (online: measured cosine; a_priori: Kantorovich)")
+fig = plots.prop1_radius_figure(radius, adv, {r["variant"]: r["causal_counterexample"] for r in summary_rows})
+save_figure(fig, OUT["figures"] / "prop1_radius.png")
+display(radius_summary.T)
+step_cost

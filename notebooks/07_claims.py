@@ -19,10 +19,14 @@
 # Each claim is evaluated from the tables that notebooks 01–05 (and 08, for the rows B1, B2, ...
 # that go beyond the paper) wrote into `out_dir/tables`
 # (`supercav/claims.py` holds the criteria). A missing table gives "not evaluated", never a
-# silent pass. Verdicts are given for both model variants: `paper` (eqs. (27)–(28) as
-# printed) and `consistent` (Jacobian of the printed nonlinear model).
+# silent pass; a verdict that would rest on a NaN is "not evaluated" with the reason; a row
+# whose experiment could not exercise the claim is "not testable" (reason in its evidence).
+# Verdicts are given for both model variants: `paper` (eqs. (27)–(28) as printed) and
+# `consistent` (Jacobian of the printed nonlinear model). Rows C3c and C8 also read the
+# committed sweeps (`sweeps_dir`, never run here) and say when their inputs changed.
 
 # %% tags=["parameters"]
+sweeps_dir: str = "reports/sweeps"  # committed sweep results read by the claims that report them (C3c, C8)
 out_dir: str = "scratch"  # output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)
 
 # %%
@@ -37,7 +41,7 @@ from supercav.nbparams import repo_root
 from supercav.report import output_dirs, write_table
 
 OUT = output_dirs(repo_root() / params.out_dir)
-claims = evaluate_claims(OUT["tables"])
+claims = evaluate_claims(OUT["tables"], sweeps_dir=repo_root() / params.sweeps_dir, root=repo_root())
 # rows B1, B2, ... beyond the paper (the nonlinear vehicle, notebook 08; supercav/claims_beyond.py)
 claims = pd.concat([claims, evaluate_beyond_claims(OUT["tables"])], ignore_index=True)
 _ = write_claims(claims, OUT)  # tables/claims.csv and .md, summary_sections/07_claims.md

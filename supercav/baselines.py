@@ -28,7 +28,7 @@ from .fast import SVDGIState
 from .lifted import LiftedPlant, markov_parameters
 
 __all__ = ["fin_feedforward_plant", "fin_preview", "preview_weights", "baseline_rows", "first_trial_below",
-           "p_structure_rows", "p_structure_by_trial", "LEAST_SQUARES_RHO"]
+           "p_structure_rows", "p_structure_by_trial", "p_definiteness_by_trial", "LEAST_SQUARES_RHO"]
 
 #: rho of the least-squares preview, relative to ||H_f||_2^2: small enough that the error is
 #: set by what the fin can reach, large enough to keep the solve well conditioned.
@@ -194,3 +194,37 @@ def p_structure_by_trial(setup, ilc: dict, n_trials: int) -> dict:
         res.append(gi.residual)
     return {"trial": np.arange(1, n_trials + 1), "eig_min": np.array(lo), "eig_max": np.array(hi),
             "lyapunov_residual": np.array(res)}
+
+
+def _is_definite(M: np.ndarray) -> bool:
+    """True when the symmetric M is positive or negative definite (a Cholesky factor exists)."""
+    for sign in (-1.0, 1.0):
+        try:
+            np.linalg.cholesky(sign * M)
+            return True
+        except np.linalg.LinAlgError:
+            continue
+    return False
+
+
+def p_definiteness_by_trial(setup, ilc: dict, n_trials: int, p0: str = "zero") -> list[dict]:
+    """Whether H P_j + P_j^T H^T is sign-definite on every trial j = 1..n (any P_0).
+
+    In the SVD basis H = U S V^T with P = V X U^T, H P + P^T H^T = U (S X + X^T S) U^T, so its
+    definiteness is that of S X + X^T S (a Cholesky factorisation per trial, of one sign or
+    the other). For P_0 = 0 and Q_d = q I the iterate is diagonal and the test reads the
+    signs of 2 s x directly.
+    """
+    gi = SVDGIState(setup.H.dense(), float(ilc["qd"]), p0)
+    gi.start(float(ilc["mu_fraction"]) * gi.mu_bound)
+    rows = []
+    for j in range(1, n_trials + 1):
+        gi.advance()
+        if gi.diagonal:
+            ev = 2.0 * gi.s * gi.x
+            definite = bool(np.all(ev < 0) or np.all(ev > 0))
+        else:
+            SX = gi.s[:, None] * gi.X
+            definite = _is_definite(SX + SX.T)
+        rows.append({"variant": setup.variant, "p0": p0, "trial": j, "definite": definite})
+    return rows

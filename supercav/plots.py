@@ -207,3 +207,39 @@ def block_diagram(K, N_r: float, variant: str):
     ax.set_title("Figure 1 (as implemented): fin LQR loop with cavitator ILC feed-forward")
     fig.tight_layout()
     return fig
+
+
+def prop1_radius_figure(radius: dict, counterexamples, bracket_top: dict):
+    """Corrected Proposition 1: radius against trial, one panel per variant.
+
+    ``radius[variant]`` is :func:`supercav.prop1_radius.radius_table`; ``counterexamples`` a
+    DataFrame with variant, first_rise_trial, delta_norm, condition (the adversarial sweep's
+    rows that found one); ``bracket_top[variant]`` the smallest causal counterexample.
+    """
+    import matplotlib.pyplot as plt
+
+    variants = list(radius)
+    fig, axes = plt.subplots(1, len(variants), figsize=(5.6 * len(variants), 4.2), squeeze=False, sharey=True)
+    marks = {"causal_one_step": "o", "causal_history": "s", "lti_fir": "^"}
+    for ax, v in zip(axes[0], variants):
+        R = radius[v]
+        t = R["trial"]
+        ax.plot(t, R["r_cert"], color="C0", lw=2, label="certified 1/sqrt(kappa_t) (any Delta)")
+        ax.plot(t, R["r_unstructured_exact"], color="C1", ls="--", label="unstructured exact, one step (nominal e)")
+        ax.plot(t, R["r_causal_one_step"], color="C2", ls=":", label="causal exact, one step (nominal e)")
+        ce = counterexamples[counterexamples["variant"] == v]
+        for fam, g in ce.groupby("condition"):
+            ax.plot(g["first_rise_trial"], g["delta_norm"], marks.get(fam, "x"), color="C3", ms=5, ls="none",
+                    alpha=0.7, label=f"fixed causal counterexample ({fam}), at its first rise")
+        if np.isfinite(bracket_top.get(v, np.nan)):
+            ax.axhline(bracket_top[v], color="C3", lw=0.8, ls="-.", label=f"smallest found {bracket_top[v]:.3g}")
+        ax.axhline(1.0, color="k", lw=0.8, ls=":", label="||Delta|| = 1 (Proposition 1 as printed)")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("trial t")
+        ax.set_title(f"{v}: radius of monotone convergence")
+        ax.grid(alpha=0.3, which="both")
+    axes[0, 0].set_ylabel("||Delta||_2")
+    axes[0, -1].legend(fontsize=6, loc="lower right")
+    fig.tight_layout()
+    return fig

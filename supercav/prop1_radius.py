@@ -580,3 +580,82 @@ def fir_adversary(channel: NominalChannel, target_trial: int, n_trials: int, tap
     norms = run_fixed_delta(channel, _fir_apply(h, N), n_trials)
     return {**out, "delta_norm": toeplitz_norm(np.r_[h, np.zeros(N - L)]), "first_rise_trial": _first_rise(norms),
             "worst_ratio": float(np.max(norms[1:] / norms[:-1])), "taps": [float(x) for x in h]}
+
+
+# --------------------------------------------------------------------------------------
+# notebook 05: verification, bracket and cost, as tables
+# --------------------------------------------------------------------------------------
+def verification_search(channel: NominalChannel, r_cert: np.ndarray, levels, n_trials: int, seed: int,
+                        n_random: int = 2, shifts=(0, 1, 2, 5, 10, 50)) -> dict:
+    """Every search family at each level, with the per-trial check of the certificate.
+
+    For each Delta (:func:`supercav.uncertainty.default_search_specs`: shifts, LTI Toeplitz,
+    causal random, the causal worst-case projection, the rank-one worst cases per trial and
+    fixed, dense Gaussian) the run's ratios ||e_t|| / ||e_(t-1)|| are checked at every trial t
+    with ||Delta|| <= r_cert(t): the certificate says none of them exceeds 1.
+
+    Returns
+    -------
+    dict
+        ``runs``, ``trials_certified``, ``rises_certified`` (must be 0),
+        ``closest_ratio`` (largest ratio at a certified trial), ``min_delta_over_rcert_at_rise``
+        (over every rise found: ||Delta|| / r_cert(t) at the rising trial, > 1).
+    """
+    from .uncertainty import default_search_specs, run_under_delta
+
+    specs = default_search_specs(sorted(float(x) for x in levels), n_random=n_random, seed=seed, shifts=shifts,
+                                 n_dense=1)
+    runs = certified = rises = 0
+    closest, over = 0.0, np.inf
+    for spec in specs:
+        norms = run_under_delta(channel, spec, n_trials)["error_norms"]
+        ratio = norms[1:] / norms[:-1]
+        t = np.arange(1, ratio.size + 1)
+        ok = spec.delta_norm <= r_cert[t - 1]
+        runs += 1
+        certified += int(ok.sum())
+        rise = ratio > 1 + RISE_RTOL
+        rises += int((rise & ok).sum())
+        if ok.any():
+            closest = max(closest, float(ratio[ok].max()))
+        if rise.any():
+            over = min(over, float(np.min(spec.delta_norm / r_cert[t[rise] - 1])))
+    return {"runs": runs, "trials_certified": certified, "rises_certified": rises, "closest_ratio": closest,
+            "min_delta_over_rcert_at_rise": over}
+
+
+def sweep_below_certificate(frame, r_cert_min: float) -> dict:
+    """Committed sweep runs (any family, causal or not) with ||Delta|| <= min_t r_cert(t):
+    how many, how many rose (must be 0), and the largest ratio among them."""
+    below = frame[frame["delta_norm"].astype(float) <= r_cert_min]
+    return {"runs": int(len(below)), "rises": int((below["n_rises"].astype(int) > 0).sum()),
+            "closest_ratio": float(below["worst_ratio"].max()) if len(below) else float("nan")}
+
+
+def trials_to(error_norms: np.ndarray, fraction: float):
+    """First trial with ||e_j|| <= fraction ||e_0||, or None."""
+    hit = np.nonzero(error_norms <= fraction * error_norms[0])[0]
+    return int(hit[0]) if hit.size else None
+
+
+def cost_rows(channel: NominalChannel, deltas, n_trials: int) -> list[dict]:
+    """What a monotone step costs: the damped update (:func:`run_damped`) for each delta and
+    rule against the undamped one on the nominal plant (Case 1), and its worst rise against
+    the per-trial worst Delta of that norm (the certificate says none, for the online rule)."""
+    base = run_damped(channel, 0.0, n_trials)["error_norms"]
+    b2, b3 = trials_to(base, 1e-2), trials_to(base, 1e-3)
+    rows = []
+    for delta in deltas:
+        for rule in ("online", "a_priori"):
+            nom = run_damped(channel, float(delta), n_trials, rule=rule)
+            adv = run_damped(channel, float(delta), n_trials, rule=rule, adversary="worst_rank_one")
+            en, ea = nom["error_norms"], adv["error_norms"]
+            t3 = trials_to(en, 1e-3)
+            rows.append({"variant": channel.variant, "delta": float(delta), "rule": rule, "trials": n_trials,
+                         "beta_trial1": float(nom["beta"][0]), "skipped_trials": int(np.sum(nom["beta"] == 0)),
+                         "trials_to_1e-2": trials_to(en, 1e-2), "trials_to_1e-3": t3,
+                         "undamped_trials_to_1e-2": b2, "undamped_trials_to_1e-3": b3,
+                         "final_ratio": float(en[-1] / en[0]), "undamped_final_ratio": float(base[-1] / base[0]),
+                         "slowdown_to_1e-3": (float(t3 / b3) if (t3 is not None and b3) else float("nan")),
+                         "worst_ratio_under_worst_delta": float(np.max(ea[1:] / ea[:-1]))})
+    return rows

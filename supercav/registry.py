@@ -94,9 +94,12 @@ SPECS: dict[str, list[ParamSpec]] = {
                   high=MAX_TRIALS),
         ParamSpec("n_trials_large", int, 0, doc="trials for ||Delta|| of 1.2 (0: the scenario's)", low=0,
                   high=MAX_TRIALS),
-        ParamSpec("search_draws", int, 4,
-                  doc="random causal Delta per family and ||Delta|| level in the Proposition 1 search", low=1,
-                  high=50),
+        ParamSpec("figure_draws", int, 8, doc="parameter draws run for Figure 6 and the 0.2-1 figure, per variant "
+                  "(the smallest ||Delta|| first; 0: all)", low=0, high=MAX_DRAWS),
+        ParamSpec("n_reading_draws", int, 10, doc="draws per reading of '10 % uncertainty' (and per horizon) "
+                  "in the ||Delta|| readings table (more for a finer table)", low=2, high=MAX_DRAWS),
+        ParamSpec("sweeps_dir", str, "reports/sweeps", path_exists,
+                  "committed sweep results of the Proposition 1 search (python -m supercav sweep), read and never run"),
     ],
     "06_scaling": [
         ParamSpec("scenario_file", str, "data/scenarios/default.toml", path_exists, "scenario TOML"),
@@ -133,7 +136,10 @@ SPECS: dict[str, list[ParamSpec]] = {
         ParamSpec("norm_optimal_r", float, 0.0001, doc="norm-optimal input-change weight r",
                   low=1e-12, high=1e6),
     ],
-    "07_claims": [],
+    "07_claims": [
+        ParamSpec("sweeps_dir", str, "reports/sweeps", path_exists,
+                  "committed sweep results read by the claims that report them (C3c, C8)"),
+    ],
     "09_sweeps": [
         ParamSpec("sweeps_dir", str, "reports/sweeps", path_exists,
                   "committed sweep results (python -m supercav sweep), read and never run"),
@@ -159,6 +165,7 @@ NOTEBOOKS = [
                           "tables/ilc_definiteness_map.csv", "tables/ilc_definiteness_map.md",
                           "tables/ilc_definiteness_horizon.csv", "tables/ilc_definiteness_horizon.md",
                           "tables/ilc_method_comparison.csv", "tables/ilc_method_comparison.md",
+                          "tables/ilc_gradient_conditioning.csv", "tables/ilc_gradient_conditioning.md",
                           "tables/design_sensitivity.csv",
                           "figures/02_eigenvalues_HHt.png", "figures/02_definiteness_map.png",
                           "figures/02_methods_paper.png", "figures/02_methods_consistent.png",
@@ -181,13 +188,14 @@ NOTEBOOKS = [
                           "figures/fig5_lqr_vs_ilc_consistent.png", "tables/case1_convergence.csv",
                           "tables/case1_error_norms.csv", "tables/case1_qd_w_equivalence.csv",
                           "tables/case1_setup.csv", "tables/case1_baselines.csv",
-                          "tables/case1_p_structure.csv", "figures/fig5_baselines.png",
+                          "tables/case1_p_structure.csv", "tables/case1_p_definiteness.csv",
+                          "figures/fig5_baselines.png",
                           "figures/case1_p_structure.png",
                           "data/case1_paper.npz", "data/case1_consistent.npz"),
         description="Section 4.1: Figures 1-5, convergence tables, Q_d / w equivalence", timeout_s=180),
     NotebookSpec(
         name="05_case2", path=Path("notebooks/05_case2.ipynb"), spec_name="05_case2",
-        quick_parameters={"n_draws": 6, "n_trials_small": 15, "n_trials_large": 5, "search_draws": 1},
+        quick_parameters={"n_draws": 6, "n_trials_small": 15, "n_trials_large": 5},
         expected_outputs=("figures/case2_delta_histogram.png", "figures/fig6_uncertainty_small.png",
                           "figures/fig7_uncertainty_large.png", "figures/case2_uncertainty_mid.png",
                           "tables/case2_delta_distribution.csv",
@@ -197,7 +205,9 @@ NOTEBOOKS = [
                           "tables/prop1_eq60_search.csv", "figures/prop1_counterexamples.png",
                           "tables/prop1_search_summary.csv",
                           "tables/case2_delta_readings.csv", "tables/case2_delta_worst_corner.csv",
-                          "tables/case2_delta_horizon.csv", "figures/case2_delta_vs_horizon.png"),
+                          "tables/case2_delta_horizon.csv", "figures/case2_delta_vs_horizon.png",
+                          "tables/prop1_radius.csv", "tables/prop1_radius_summary.csv",
+                          "tables/prop1_step_cost.csv", "figures/prop1_radius.png"),
         description="Sections 3.3 and 4.2: uncertainty, Figures 6-7, Proposition 1 check", timeout_s=1000),
     NotebookSpec(
         name="06_scaling", path=Path("notebooks/06_scaling.ipynb"), spec_name="06_scaling",

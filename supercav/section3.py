@@ -44,7 +44,7 @@ from .lifted import ILCProblem, LiftedPlant
 
 __all__ = [
     "dense", "definiteness_rows", "definiteness_vs_horizon", "mark_chosen", "describe_map", "arimoto_gain",
-    "comparison_methods", "run_comparison", "worst_ratio_above_floor", "comparison_table", "sym_rayleigh",
+    "comparison_methods", "gradient_methods", "gradient_conditioning", "run_comparison", "worst_ratio_above_floor", "comparison_table", "sym_rayleigh",
     "rayleigh_by_error_trial", "random_skew", "random_well_conditioned", "min_norm_certificate",
     "mu_sweep", "lyapunov_exact_checks", "small_case_checks", "general_form_checks",
     "bound_identity", "p0_gi_comparison", "first_update_diagnostics", "cosine",
@@ -164,7 +164,10 @@ def describe_map(df: pd.DataFrame) -> pd.DataFrame:
 # ======================================================================================
 #: Columns of ``tables/design_sensitivity.csv`` (issue 9, exactly these).
 DESIGN_COLUMNS = ("variant", "q_alpha", "q_pitch_rate", "r_fin", "dt", "n_positive", "classical_final_ratio",
-                  "stalls")
+                  "stalls", "final_sym_rayleigh")
+#: The Rayleigh quotient of a stalled run is rounding noise near 0: written rounded to this
+#: absolute precision, so that a re-run cannot change it (claim C3c checks |value| <= it).
+RAYLEIGH_DECIMALS = 12
 #: A run stalls when it ends above this fraction of ||e_0|| (the C3 threshold) ...
 STALL_RATIO = 1e-2
 #: ... and its last STALL_WINDOW fraction of trials reduced ||e|| by less than 1 - STALL_PROGRESS.
@@ -216,7 +219,9 @@ def design_point(vehicle, scenario, variant: str, q_alpha: float, q_pitch_rate: 
     Returns
     -------
     dict
-        The :data:`DESIGN_COLUMNS` (stall criterion :func:`stalls`).
+        The :data:`DESIGN_COLUMNS` (stall criterion :func:`stalls`); ``final_sym_rayleigh`` is
+        e_n^T (H + H^T) e_n / ||e_n||^2 of the last error, rounded to :data:`RAYLEIGH_DECIMALS`
+        decimals (0 at a stall point, where the classical update has nothing left to learn).
     """
     from .ilc import ClassicalPOILC, run_trials
     from .scenario import build_vehicle_ilc, definiteness
@@ -226,10 +231,12 @@ def design_point(vehicle, scenario, variant: str, q_alpha: float, q_pitch_rate: 
     w = scenario.ilc["w"] if w is None else w
     res = run_trials(ClassicalPOILC(w=w, implementation="fast"), setup.problem, n_trials)
     en = res.error_norms
+    quotient = float(sym_rayleigh(setup.H, res.e[-1][None, :])[0])
     return {"variant": variant, "q_alpha": float(q_alpha), "q_pitch_rate": float(q_pitch_rate), "r_fin": float(r_fin),
             "dt": float(dt),
             "n_positive": int(definiteness(setup.H)["n_positive"] if n_positive is None else n_positive),
-            "classical_final_ratio": float(en[-1] / en[0]), "stalls": stalls(en)}
+            "classical_final_ratio": float(en[-1] / en[0]), "stalls": stalls(en),
+            "final_sym_rayleigh": float(np.round(quotient, RAYLEIGH_DECIMALS)) + 0.0}
 
 
 # ======================================================================================
@@ -272,10 +279,48 @@ def comparison_methods(setup, ilc: dict, arimoto_fraction: float = 0.5,
         ClassicalPOILC(w=ilc["w"], name="classical POILC"),
         adaptive_from_scenario(setup, ilc, name="adaptive POILC"),
         ArimotoPType(gamma, name=f"Arimoto P-type ({arimoto_fraction:g}/h_l)"),
-        GradientILC(name="gradient (1/||H||^2)"),
+        *gradient_methods(setup),
         NormOptimalILC(r_weight=norm_optimal_r),
         ModelInverseILC(),
     ]
+
+
+def gradient_methods(setup) -> list[ILCAlgorithm]:
+    """Gradient ILC with three steps: 1/||H||^2, 1.9/||H||^2 (near the monotonicity bound 2/||H||^2)
+    and an exact line search per trial."""
+    s = setup.H.norm2()
+    return [GradientILC(name="gradient (1/||H||^2)"),
+            GradientILC(beta=1.9 / s ** 2, name="gradient (1.9/||H||^2)"),
+            GradientILC(line_search=True, name="gradient (exact line search)")]
+
+
+def gradient_conditioning(setup, runs: dict) -> list[dict]:
+    """Why gradient ILC is slow on H: its conditioning, checked mode by mode.
+
+    On the exact model gradient ILC gives e_(j+1) = (I - beta_j H H^T) e_j, so the component of
+    e along the left singular vector of sigma_min contracts by |1 - beta_j sigma_min^2| per
+    trial, whatever the sign of H + H^T. For each gradient run: the predicted contraction of
+    that component over the run, prod_j |1 - beta_j sigma_min^2|, and the measured one,
+    |u_min^T e_n| / |u_min^T e_0|.
+    """
+    import scipy.linalg
+
+    H = setup.H.dense()
+    U, sv, _ = scipy.linalg.svd(H)
+    u_min, s_min = U[:, -1], sv[-1]
+    rows = []
+    for name, res in runs.items():
+        if not name.startswith("gradient"):
+            continue
+        betas = res.table["beta"].to_numpy(float)[1:]
+        predicted = float(np.prod(np.abs(1.0 - betas * s_min ** 2)))
+        measured = float(abs(u_min @ res.e[-1]) / abs(u_min @ res.e[0]))
+        rows.append({"variant": setup.variant, "sigma_min": float(s_min), "sigma_max": float(sv[0]),
+                     "sigma_ratio": float(s_min / sv[0]), "method": name, "trials": int(betas.size),
+                     "final_ratio": float(res.error_norms[-1] / res.error_norms[0]),
+                     "slowest_mode_predicted": predicted, "slowest_mode_measured": measured,
+                     "prediction_holds": bool(abs(measured - predicted) <= 1e-6 * max(predicted, 1e-300) + 1e-12)})
+    return rows
 
 
 def run_comparison(methods, problem: ILCProblem, n_trials: int) -> dict[str, TrialResult]:

@@ -44,7 +44,8 @@ import numpy as np
 
 from .sweep import SweepParam, TaskKind, register_task
 
-__all__ = ["design_point", "case2_draw", "prop1_search", "prop1_adversarial", "selftest", "MAX_SWEEP_SAMPLES"]
+__all__ = ["design_point", "case2_draw", "prop1_search", "prop1_delta_spec", "prop1_adversarial", "selftest",
+           "MAX_SWEEP_SAMPLES"]
 
 #: Most samples horizon / dt a sweep task may use (dense N x N eigenvalues, an SVD per task).
 MAX_SWEEP_SAMPLES = 4000
@@ -286,6 +287,25 @@ def _delta_spec(spec):
     elif fam == "worst_rank_one":
         params = (("per_trial", True),)
     else:  # worst_tril_fixed, worst_rank_one_fixed
+        params = (("at_trial", 1),)
+    return DeltaSpec(fam, level, params)
+
+
+def prop1_delta_spec(row):
+    """The :class:`supercav.uncertainty.DeltaSpec` of one row of a ``prop1_search`` sweep's
+    results (the same as its task's), so that a notebook can re-run a Delta it read."""
+    from .uncertainty import DeltaSpec
+
+    fam, level = str(row["condition"]), float(row["level"])
+    if fam == "shift":
+        params = (("k", int(row["shift"])), ("sign", int(row["sign"])))
+    elif fam == "lti_toeplitz":
+        params = (("seed", (int(row["seed"]),)), ("decay", float(row["decay"])))
+    elif fam in ("causal_random", "dense_gaussian"):
+        params = (("seed", (int(row["seed"]),)),)
+    elif fam == "worst_rank_one":
+        params = (("per_trial", True),)
+    else:
         params = (("at_trial", 1),)
     return DeltaSpec(fam, level, params)
 
