@@ -180,7 +180,7 @@ def run_case(v, label, problem, sigma, n, seed_key=""):
 
 series = []
 for v, s in setups.items():
-    small = [d for d in draws[v] if d.delta_norm <= unc["bound_small"]]
+    small = sorted((d for d in draws[v] if d.delta_norm <= unc["bound_small"]), key=lambda d: d.delta_norm)
     small = small if params.figure_draws == 0 else small[:params.figure_draws]
     for d in small:
         res = run_case(v, f"draw {d.index}", d.problem, d.delta_norm, n_small, f"{seed}/draw {d.index}")
@@ -206,7 +206,7 @@ save_figure(fig, OUT["figures"] / "fig6_uncertainty_small.png")
 # %%
 series = []
 for v, s in setups.items():
-    mid = [d for d in draws[v] if unc["bound_small"] < d.delta_norm < 1.0]
+    mid = sorted((d for d in draws[v] if unc["bound_small"] < d.delta_norm < 1.0), key=lambda d: d.delta_norm)
     mid = mid if params.figure_draws == 0 else mid[:params.figure_draws]
     for d in mid:
         res = run_case(v, f"draw {d.index}", d.problem, d.delta_norm, n_small, f"{seed}/draw {d.index}")
@@ -288,7 +288,7 @@ prop_summary
 
 # %%
 from supercav.uncertainty import (COUNTEREXAMPLE_COLUMNS, EQ60_COLUMNS, DeltaSpec, nominal_channel,
-                                  one_trial_terms, run_under_delta, spectral_norm)
+                                  one_trial_terms, run_under_delta, search_rows_from_sweeps, spectral_norm)
 
 exact_rows = []
 for v, s in setups.items():
@@ -335,13 +335,8 @@ SEARCH_SWEEPS = ("prop1_shift", "prop1_random", "prop1_lti", "prop1_worst", "cas
 status = sr.sweep_status(SWEEPS, ROOT, SEARCH_SWEEPS + ("prop1_adversarial",))
 for row in status.itertuples():
     print(f"{row.sweep:18s} {row.done}/{row.tasks} tasks, inputs {'current' if row.current else 'CHANGED since it ran'}")
-frames = {name: sr.read_results(SWEEPS, name) for name in SEARCH_SWEEPS}
-search = pd.concat([f.assign(sweep=name) for name, f in frames.items() if f is not None], ignore_index=True)
+search = search_rows_from_sweeps({name: sr.read_results(SWEEPS, name) for name in SEARCH_SWEEPS})
 search = search[search.variant.isin(params.variants)]
-search["family"] = search["condition"].replace({"parameters": "parameter"})
-search["params"] = ("sweep=" + search["sweep"] + "; N=" + search["N"].astype(int).astype(str) + "; "
-                    + search["delta_params"].fillna("").astype(str))
-search["n_trials"] = search["trials_run"]
 # one row per Delta tried (thousands): CSV only; the summary below goes into the reports README
 write_table(search[list(COUNTEREXAMPLE_COLUMNS)], OUT["root"], "prop1_counterexamples", markdown=False)
 write_table(search[list(EQ60_COLUMNS)], OUT["root"], "prop1_eq60_search", markdown=False)

@@ -58,7 +58,7 @@ __all__ = [
     "NominalChannel", "nominal_channel", "DeltaSpec", "FAMILIES", "CAUSAL_FAMILIES",
     "COUNTEREXAMPLE_COLUMNS", "EQ60_COLUMNS", "spectral_norm", "shift_apply", "make_delta", "is_causal",
     "one_trial_terms", "worst_rank_one_delta", "run_under_delta", "search_row",
-    "true_plant_row", "default_search_specs", "counterexample_search",
+    "true_plant_row", "default_search_specs", "counterexample_search", "search_rows_from_sweeps",
 ]
 
 #: Columns of ``tables/prop1_counterexamples.csv`` (issue 9, exactly these).
@@ -402,3 +402,23 @@ def default_search_specs(levels, n_random: int = 4, seed: int = 0, shifts=DEFAUL
 def counterexample_search(channel: NominalChannel, specs, n_trials: int, map_fn=map) -> list[dict]:
     """Run :func:`search_row` for every spec (``map_fn`` may be a pool's map); rows in spec order."""
     return list(map_fn(search_row, [channel] * len(specs), specs, [n_trials] * len(specs)))
+
+
+def search_rows_from_sweeps(frames: dict):
+    """The counterexample-search table (:data:`COUNTEREXAMPLE_COLUMNS` and :data:`EQ60_COLUMNS`)
+    from committed sweep results (``{sweep name: results DataFrame}``, ``prop1_search`` and
+    ``case2_draw`` tasks): one row per Delta tried, ``params`` naming the sweep and N.
+
+    The sweeps' ``parameters`` condition becomes the family ``parameter``.
+    """
+    import pandas as pd
+
+    parts = [f.assign(sweep=name) for name, f in frames.items() if f is not None]
+    if not parts:
+        return pd.DataFrame(columns=list(dict.fromkeys(COUNTEREXAMPLE_COLUMNS + EQ60_COLUMNS)) + ["sweep", "N"])
+    df = pd.concat(parts, ignore_index=True)
+    df["family"] = df["condition"].replace({"parameters": "parameter"})
+    df["params"] = ("sweep=" + df["sweep"] + "; N=" + df["N"].astype(int).astype(str) + "; "
+                    + df["delta_params"].fillna("").astype(str))
+    df["n_trials"] = df["trials_run"]
+    return df
