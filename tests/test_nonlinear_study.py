@@ -70,7 +70,7 @@ def test_beyond_claims_from_summary(small_study, tmp_path):
     d = evaluate_beyond_claims(tmp_path)
     assert list(d["claim_id"]) == [c.claim_id for c in BEYOND_CLAIMS]
     b1 = d[d.claim_id == "B1"].iloc[0]
-    assert b1["verdict_paper"] == "fails" and "domain" in b1["evidence_paper"]
+    assert b1["verdict_paper"] == "not testable" and "domain" in b1["evidence_paper"]  # trial 0 left it
     assert b1["verdict_consistent"] in ("holds", "fails")
     assert (evaluate_beyond_claims(tmp_path / "none")["verdict_consistent"] == "not evaluated").all()
 

@@ -66,7 +66,7 @@ def test_notebook_04_case1(quick_run):
     long = pd.read_csv(quick_run / "tables/case1_error_norms.csv")
     assert list(long.columns) == ["variant", "method", "qd_scale", "w", "trial", "error_norm"]
     eq = pd.read_csv(quick_run / "tables/case1_qd_w_equivalence.csv")
-    assert (eq.max_rel_diff < 1e-9).all()
+    assert (eq.max_rel_diff_below <= 1e-11).all()  # rounding noise, written as its bound
     for v in ("paper", "consistent"):
         with np.load(quick_run / f"data/case1_{v}.npz") as z:
             assert set(z.files) >= {"H", "r", "d", "w", "mu", "Qd", "P0", "n_trials", "t"}
@@ -104,10 +104,10 @@ def test_notebook_05_case2(quick_run):
 
 def test_notebook_07_claims(quick_run):
     claims = pd.read_csv(quick_run / "tables/claims.csv")
-    required = {"C1", "C2", "C3", "C4", "C5", "C6", "C7", "C8", "C9", "C10"}
+    required = {"C1", "C2", "C3", "C3c", "C4", "C5", "C6", "C7", "C8", "C9", "C10", "C11", "P1c", "B0"}
     assert required <= set(claims.claim_id)
     verdicts = set(claims.verdict_paper) | set(claims.verdict_consistent)
-    assert verdicts <= {"holds", "fails", "partly", "not evaluated"}
+    assert verdicts <= {"holds", "fails", "partly", "not testable", "not evaluated"}
     by = claims.set_index("claim_id")
     assert by.loc["C1", "verdict_paper"] == "holds" and by.loc["C1", "verdict_consistent"] == "fails"
     errata = pd.read_csv(quick_run / "tables/paper_errata.csv").set_index("id")
