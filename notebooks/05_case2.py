@@ -478,9 +478,10 @@ for v, ch in channels.items():
     cost = pd.DataFrame(p1.cost_rows(ch, [0.1, float(unc["bound_small"]), 0.5, 0.9], ilc["n_trials"]))
     cost_tables.append(cost)
     c = cost[(cost["delta"] == unc["bound_small"]) & (cost["rule"] == "online")].iloc[0]
-    cost_text = (f"the online rule reaches 1e-3 ||e_0|| at trial {c['trials_to_1e-3']} instead of "
-                 f"{c['undamped_trials_to_1e-3']} ({c['slowdown_to_1e-3']:.2g}x), worst ratio against the "
-                 f"per-trial worst Delta {c['worst_ratio_under_worst_delta']:.4g}")
+    fmt = lambda x: "not within the trials" if pd.isna(x) else f"trial {int(x)}"  # noqa: E731
+    cost_text = (f"the online rule reaches 1e-3 ||e_0|| at {fmt(c['trials_to_1e-3'])} instead of "
+                 f"{fmt(c['undamped_trials_to_1e-3'])}, worst ratio against the per-trial worst Delta "
+                 f"{c['worst_ratio_under_worst_delta']:.4g}")
     sweep_top = search[(search.variant == v) & search.causal & (search.delta_norm < 1) & (search.n_rises > 0)]
     sweep_best = sweep_top.loc[sweep_top["delta_norm"].idxmin()] if len(sweep_top) else None
     refined = min(float(R["r_causal_one_step"][0]), float(R["r_cert"][1:].min())) if n_small > 1 else rc_min

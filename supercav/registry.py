@@ -121,7 +121,8 @@ SPECS: dict[str, list[ParamSpec]] = {
                   items=str, min_len=1),
         ParamSpec("n_trials", int, 60, doc="ILC trials of the nominal and limits runs (60 keeps the batch run "
                   "within its time budget; 100 or more for a longer study)", low=1, high=1000),
-        ParamSpec("n_trials_conditions", int, 60, doc="ILC trials of the noise and IC runs", low=1, high=1000),
+        ParamSpec("n_trials_conditions", int, 50, doc="ILC trials of the noise and IC runs (the floor is the mean "
+                  "of the last 10; more for a longer study)", low=1, high=1000),
         ParamSpec("large_amplitude", float, 0.075, doc="the larger command amplitude (rad/s)",
                   low=1e-6, high=1.0),
         ParamSpec("noise_sigmas", list, [0.0001, 0.001, 0.01], doc="noise levels on the measured q (rad/s)",
