@@ -232,7 +232,8 @@ def prop1_radius_figure(radius: dict, counterexamples, bracket_top: dict):
             ax.plot(g["first_rise_trial"], g["delta_norm"], marks.get(fam, "x"), color="C3", ms=5, ls="none",
                     alpha=0.7, label=f"fixed causal counterexample ({fam}), at its first rise")
         if np.isfinite(bracket_top.get(v, np.nan)):
-            ax.axhline(bracket_top[v], color="C3", lw=0.8, ls="-.", label=f"smallest found {bracket_top[v]:.3g}")
+            ax.axhline(bracket_top[v], color="C3", lw=0.8, ls="-.", label="smallest fixed causal counterexample found")
+            ax.text(t[-1], bracket_top[v], f"{bracket_top[v]:.3g}", color="C3", ha="right", va="bottom", fontsize=8)
         ax.axhline(1.0, color="k", lw=0.8, ls=":", label="||Delta|| = 1 (Proposition 1 as printed)")
         ax.set_xscale("log")
         ax.set_yscale("log")

@@ -165,14 +165,15 @@ def test_comparison_methods_and_table():
     setup = small_setup()
     methods = s3.comparison_methods(setup, ILC, arimoto_fraction=0.5, norm_optimal_r=1.0)
     names = [m.name for m in methods]
-    assert names[0] == "classical POILC" and names[1] == "adaptive POILC" and len(set(names)) == 6
+    assert names[0] == "classical POILC" and names[1] == "adaptive POILC" and len(set(names)) == 8  # 3 gradient steps
     runs = s3.run_comparison(methods, setup.problem, 30)
     table = s3.comparison_table(runs, setup.dt, {"variant": "toy"})
-    assert len(table) == 6 and (table["variant"] == "toy").all()
+    assert len(table) == 8 and (table["variant"] == "toy").all()
     assert (table["trials_run"] == 30).all()
     by = table.set_index("method")
     # monotone on the exact model: POILC (cost identity), gradient, norm-optimal, model inverse
-    for name in ("classical POILC", "adaptive POILC", "gradient (1/||H||^2)", "norm-optimal (r=1)", "model inverse"):
+    for name in ("classical POILC", "adaptive POILC", "gradient (1/||H||^2)", "gradient (1.9/||H||^2)",
+                 "gradient (exact line search)", "norm-optimal (r=1)", "model inverse"):
         assert by.loc[name, "monotone"], name
     assert by.loc["model inverse", "e_1"] < 1e-10 * by.loc["model inverse", "e_0"]
     assert np.isfinite(by.loc["classical POILC", "final_sym_rayleigh"])
