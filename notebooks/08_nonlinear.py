@@ -52,7 +52,6 @@ from supercav.nbparams import validate_parameters
 params = validate_parameters(globals(), "08_nonlinear")
 
 # %%
-import time
 import numpy as np
 import pandas as pd
 from supercav.figures import apply_deterministic_style, save_figure
@@ -64,7 +63,6 @@ from supercav.params import load_scenario, load_vehicle
 from supercav import plots_nonlinear as plots
 from supercav.report import output_dirs, write_npz, write_table
 
-wall0, cpu0 = time.perf_counter(), time.process_time()
 apply_deterministic_style()
 ROOT = repo_root()
 scenario = load_scenario(ROOT / params.scenario_file)
@@ -243,5 +241,5 @@ for s, r, _ in runs_nominal:
         row = trials[(trials.variant == s.variant) & (trials.method == "proposed") & (trials.model == "lti")
                      & (trials.condition == "nominal") & (trials.level == A0)].iloc[-1]
         assert np.isclose(np.linalg.norm(e[np.isfinite(e)]), row["error_norm"], rtol=1e-12), s.variant
-print(f"notebook 08: {len(all_runs)} runs, {len(trials)} table rows; "
-      f"wall {time.perf_counter() - wall0:.1f} s, CPU {time.process_time() - cpu0:.1f} s")
+# no wall-clock print: the executed copy must be the same on every run (reproduce reports the time)
+print(f"notebook 08: {len(all_runs)} runs, {len(trials)} table rows")
