@@ -57,9 +57,13 @@ was (exit 1 or 2). The mechanism is in :mod:`supercav.staging`.
   can fail is left after the first rename; should a rename fail anyway, the
   renames done are undone.
 * **Killed during the swap.** The journal ``out_dir/.regeneration-in-progress``
-  names the staging folder and the entries; the next run completes the swap
-  from that (complete, checked) staging folder. Only if that is impossible
-  does the marker stay, listing the notebooks whose outputs may mix two
+  (written durably before the first rename) names the staging folder and the
+  entries; the next run completes the swap from that (complete, checked)
+  staging folder. A journal that cannot be read, fails its schema or would
+  move anything outside ``out_dir`` stops the run (exit 1, one line naming
+  it, saying how to recover by hand) with nothing moved or deleted; see
+  :mod:`supercav.staging`. If the staging folder it names is gone, the
+  marker stays, listing the notebooks whose outputs may mix two
   runs: later runs warn, :func:`write_summary` puts a warning naming them at
   the top of ``README.md``, and the marker is removed once all of them have
   been regenerated.
@@ -1417,9 +1421,7 @@ def reproduce(
     keep_staging = False
     try:
         with staging.locked(out_dir):
-            interrupted = staging.recover(out_dir, error_log)
-            if interrupted == []:
-                interrupted = [nb.name for nb in notebooks]
+            interrupted = staging.recover(out_dir, error_log)  # JournalError: nothing moved
             staging.clean_stale(out_dir, error_log)
             if interrupted is not None:
                 error_log(
@@ -1487,6 +1489,9 @@ def reproduce(
         return EXIT_OK
     except KeyboardInterrupt:
         error_log(f"error: interrupted; {unchanged}; {SUMMARY_NAME} not updated")
+        return EXIT_NOTEBOOK_FAILED
+    except staging.JournalError as exc:  # an untrusted, unreadable or unfinishable journal
+        error_log(f"error: {exc}")
         return EXIT_NOTEBOOK_FAILED
     except staging.OutChanged as exc:
         error_log(f"error: {out_dir} changed while this run was reading it ({exc}: another "

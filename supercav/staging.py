@@ -28,7 +28,39 @@ starts with a dot are the runner's (or private) and are never copied, moved or d
 Locks: ``OUT`` itself is ``flock``-ed while a run inspects or changes it (recovery, clean-up of
 stale staging folders, creation of its staging folder, the final checks and the swap); each
 staging folder is ``flock``-ed by its run for the run's whole life. A staging folder whose lock
-can be taken belongs to a dead run (``owner.json`` names its pid) and is removed.
+can be taken belongs to a dead run (``owner.json`` names its pid) and is removed, unless it may
+hold the only copy of something (below).
+
+Guarantees about the journal (everything found in ``OUT`` is untrusted input)
+------------------------------------------------------------------------------
+* **Durable before the first rename.** The journal is written to a temporary file in the
+  staging folder, ``fsync``-ed, renamed into place, and ``OUT`` itself is ``fsync``-ed, all
+  before the first rename of the swap (:func:`write_marker`).
+* **Strict schema** (:func:`read_journal`): a JSON object with the known fields only, each of
+  its type (``notebooks`` and ``outstanding_after``: lists of notebook names; ``staging``: the
+  name of a staging folder, ``.reproduce-staging-`` and letters, digits or ``_``; ``entries``:
+  distinct single path components, no ``/``, no ``..``, no name starting with a dot; ``pid``:
+  a positive integer; ``what``, ``host``, ``written``: strings), at most 1 MiB, a regular file
+  (opened without following a link, never blocking on a FIFO).
+* **Moves stay inside OUT.** Before anything is moved, :func:`recover` checks with ``lstat``
+  (never following a link) that the staging folder is a real directory directly inside
+  ``OUT`` with real ``tree/`` and ``old/``, that every entry to move is a regular file or a
+  real folder, that no rename would replace an existing file of ``old/``, and that all of it
+  is on ``OUT``'s filesystem. Only then are the renames done.
+* **Nothing is lost on a bad journal.** A journal that fails any check, cannot be read (an
+  empty or truncated file, a folder, a link, a FIFO), or whose roll-forward fails part way,
+  raises :class:`JournalError`: nothing is moved or deleted, and the message names the
+  journal, what is wrong, and how to recover by hand. ``reproduce`` reports it on one line and
+  exits 1.
+* **Stale staging folders** are removed by :func:`clean_stale` only when no journal may refer
+  to them: never while a journal exists that cannot be read or checked, never the folder a
+  journal names, and never one whose ``old/`` holds an entry missing from ``OUT`` (a swap
+  interrupted between its two renames whose journal is gone: ``old/`` then holds the only
+  copy of the previous version, ``tree/`` of the new one); such a folder stops the run with a
+  :class:`JournalError` saying what to move back.
+* **No chmod outside the staging folder.** :func:`rmtree` never follows a link, refuses a
+  root that is not a real directory, and only changes the mode of folders below the root it
+  removes (to get past read-only sub-folders).
 """
 
 from __future__ import annotations
@@ -39,6 +71,7 @@ import fcntl
 import json
 import os
 import platform
+import re
 import shutil
 import signal
 import stat
@@ -52,11 +85,14 @@ from typing import Any, Callable, Iterator, Mapping, Sequence
 __all__ = [
     "COMMIT_MARKER",
     "STAGING_PREFIX",
+    "Journal",
+    "JournalError",
     "OutChanged",
     "Staging",
     "clean_stale",
     "locked",
     "out_tree_problems",
+    "read_journal",
     "recover",
     "rmtree",
     "snapshot",
@@ -173,6 +209,7 @@ def out_tree_problems(out_dir: Path, targets: Sequence[str], check_access: bool 
         problems.append(f"cannot read {exc.filename or out_dir}: {exc.strerror or exc}")
     except OutChanged as exc:
         problems.append(str(exc))
+    unwritable: dict[Path, list[str]] = {}  # one line per folder, not one per file in it
     for rel in targets:
         parts = rel.split("/")
         for depth in range(1, len(parts)):
@@ -186,7 +223,10 @@ def out_tree_problems(out_dir: Path, targets: Sequence[str], check_access: bool 
         top = out_dir / parts[0]
         if (check_access and len(parts) > 1 and top.is_dir()
                 and not os.access(top, os.W_OK)):
-            problems.append(f"{top} is not writable (the run replaces it, to update {rel})")
+            unwritable.setdefault(top, []).append(rel)
+    for top, rels in unwritable.items():
+        more = f" and {len(rels) - 1} other file(s) in it" if len(rels) > 1 else ""
+        problems.append(f"{top} is not writable (the run replaces it, to update {rels[0]}{more})")
     return list(dict.fromkeys(problems))
 
 
@@ -205,9 +245,12 @@ def locked(folder: Path) -> Iterator[None]:
 
 
 def _try_lock(folder: Path) -> int | None:
-    """A descriptor holding an exclusive lock on ``folder``, or None if another process has it."""
+    """A descriptor holding an exclusive lock on ``folder``, or None if another process has it.
+
+    ``folder`` itself is never followed if it is a symbolic link (None then, too).
+    """
     try:
-        fd = os.open(folder, os.O_RDONLY)
+        fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW)
     except OSError:
         return None
     try:
@@ -218,31 +261,89 @@ def _try_lock(folder: Path) -> int | None:
     return fd
 
 
+def _read_regular(path: Path, limit: int) -> bytes:
+    """The bytes of ``path`` if it is a regular file of at most ``limit`` bytes.
+
+    Never follows a symbolic link and never blocks (a FIFO is refused, not opened for good).
+
+    Raises
+    ------
+    FileNotFoundError
+        If there is no such entry.
+    OSError
+        For a link, a folder, a FIFO or device, a file above ``limit``, or a read error
+        (``strerror`` says which).
+    """
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_NOCTTY)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            raise OSError(errno.ELOOP, "is a symbolic link", str(path)) from None
+        if exc.errno == errno.EISDIR:
+            raise OSError(errno.EISDIR, "is a folder, not a file", str(path)) from None
+        raise
+    try:
+        st = os.fstat(fd)
+        if stat.S_ISDIR(st.st_mode):
+            raise OSError(errno.EISDIR, "is a folder, not a file", str(path))
+        if not stat.S_ISREG(st.st_mode):
+            raise OSError(errno.EINVAL, "is not a regular file", str(path))
+        if st.st_size > limit:
+            raise OSError(errno.EFBIG, f"is larger than {limit} bytes", str(path))
+        with os.fdopen(os.dup(fd), "rb") as handle:
+            data = handle.read(limit + 1)
+        if len(data) > limit:
+            raise OSError(errno.EFBIG, f"is larger than {limit} bytes", str(path))
+        return data
+    finally:
+        os.close(fd)
+
+
 def _owner(folder: Path) -> str:
     try:
-        info = json.loads((folder / OWNER_FILE).read_text(encoding="utf-8"))
-        return f"pid {info['pid']} on {info['host']}, started {info['started']}"
+        info = json.loads(_read_regular(folder / OWNER_FILE, 1 << 16).decode("utf-8"))
+        return f"pid {int(info['pid'])} on {str(info['host'])[:100]}, started {str(info['started'])[:40]}"
     except (OSError, ValueError, KeyError, TypeError):
         return "an unknown run"
 
 
+def _is_real_dir(path: str | os.PathLike) -> bool:
+    """``path`` is a folder and not a symbolic link (``lstat``)."""
+    try:
+        return stat.S_ISDIR(os.lstat(path).st_mode)
+    except OSError:
+        return False
+
+
 def rmtree(path: Path) -> None:
-    """Remove a folder tree, also where a read-only sub-folder blocks it (never raises)."""
+    """Remove a folder tree, also where a read-only sub-folder blocks it (never raises).
+
+    Never follows a symbolic link: a ``path`` that is not a real folder is left alone, links
+    inside are removed as links. Modes are only changed on ``path`` and folders below it,
+    never on its parent or anything outside it.
+    """
+    root = os.path.abspath(path)
+    if not _is_real_dir(root):
+        return
+
+    def inside(name: str) -> bool:
+        name = os.path.abspath(name)
+        return name == root or name.startswith(root + os.sep)
 
     def unblock(function: Any, name: str, exc: Any) -> None:
         try:
-            parent = os.path.dirname(name)
-            os.chmod(parent, stat.S_IRWXU)
-            if os.path.isdir(name) and not os.path.islink(name):
+            parent = os.path.dirname(os.path.abspath(name))
+            if inside(parent) and _is_real_dir(parent):
+                os.chmod(parent, stat.S_IRWXU)
+            if inside(name) and _is_real_dir(name):
                 os.chmod(name, stat.S_IRWXU)
                 shutil.rmtree(name, ignore_errors=True)
-            else:
+            elif inside(name) and name != root:
                 os.unlink(name)
         except OSError:
             pass
 
-    if os.path.lexists(path):
-        shutil.rmtree(path, onerror=unblock)
+    shutil.rmtree(root, onerror=unblock)
 
 
 # --------------------------------------------------------------------------- staging
@@ -374,18 +475,35 @@ def deferred_signals() -> Iterator[list[int]]:
             signal.signal(signum, handler)
 
 
+#: Largest journal read (a real one is well under 1 KiB per entry).
+MAX_JOURNAL_BYTES = 1 << 20
+
+
 def marker_bytes(out_dir: Path) -> bytes | None:
-    """Raw content of the commit marker, or None if there is none."""
+    """Raw content of the commit marker, or None if there is none (never follows a link)."""
     try:
-        return (out_dir / COMMIT_MARKER).read_bytes()
+        return _read_regular(out_dir / COMMIT_MARKER, MAX_JOURNAL_BYTES)
     except FileNotFoundError:
         return None
-    except OSError:  # a folder or an unreadable file: present, content unknown
-        return b"<unreadable>"
+    except OSError as exc:  # a folder, a link, a FIFO, unreadable: present, content unknown
+        return f"<unreadable: {exc.strerror or exc}>".encode()
+
+
+def _fsync_dir(folder: Path) -> None:
+    """Make a rename or a new entry in ``folder`` durable."""
+    fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 def write_marker(out_dir: Path, content: Mapping[str, Any], tmp_dir: Path) -> None:
-    """Write the commit marker atomically (its temporary file lives in ``tmp_dir``)."""
+    """Write the commit marker atomically and durably (its temporary file lives in ``tmp_dir``).
+
+    The file is ``fsync``-ed before it is renamed into place and ``out_dir`` after, so that
+    the journal is on disk before the first rename of a swap.
+    """
     text = json.dumps({
         "what": "python -m supercav reproduce is replacing the contents of this folder, or "
                 "was interrupted while doing so; the next run completes or reports it",
@@ -398,10 +516,13 @@ def write_marker(out_dir: Path, content: Mapping[str, Any], tmp_dir: Path) -> No
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as handle:
             handle.write(text)
+            handle.flush()
+            os.fsync(handle.fileno())
         os.replace(tmp, out_dir / COMMIT_MARKER)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+    _fsync_dir(out_dir)
 
 
 def finish_marker(out_dir: Path, outstanding: Sequence[str], tmp_dir: Path) -> None:
@@ -410,6 +531,7 @@ def finish_marker(out_dir: Path, outstanding: Sequence[str], tmp_dir: Path) -> N
         write_marker(out_dir, {"notebooks": list(outstanding)}, tmp_dir)
     else:
         (out_dir / COMMIT_MARKER).unlink(missing_ok=True)
+        _fsync_dir(out_dir)
 
 
 def _rename(source: Path, target: Path) -> None:
@@ -501,55 +623,268 @@ class SwapBroken(Exception):
 # --------------------------------------------------------------------------- recovery
 
 
+class JournalError(Exception):
+    """The journal cannot be read or trusted, or completing its swap failed.
+
+    Nothing was moved or deleted by the check that raised it; the message (one line) names
+    the journal, says what is wrong and how to recover by hand.
+    """
+
+
+@dataclass(frozen=True)
+class Journal:
+    """A checked journal (see the module docstring for its schema)."""
+
+    notebooks: tuple[str, ...]
+    outstanding_after: tuple[str, ...] = ()
+    staging: str | None = None
+    entries: tuple[str, ...] = ()
+
+
+_NOTEBOOK_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]{0,127}")
+_STAGING_NAME = re.compile(re.escape(STAGING_PREFIX) + r"[A-Za-z0-9_]{1,64}")
+_STRING_FIELDS = ("what", "host", "written")
+_JOURNAL_FIELDS = ("what", "notebooks", "outstanding_after", "staging", "entries", "pid", "host",
+                   "written")
+
+
+def _entry_problem(name: Any) -> str | None:
+    """Why ``name`` is not a top-level entry a swap may move (None if it is one)."""
+    if not isinstance(name, str):
+        return f"expected a string, got {type(name).__name__}"
+    if not name or name in (".", "..") or "/" in name or "\0" in name or len(name) > 255:
+        return f"{name!r} is not a single path component"
+    if _is_private(name):
+        return f"{name!r} is a private name (starts with a dot or belongs to another command)"
+    return None
+
+
+def _names(raw: Any, field_name: str, check: Callable[[Any], str | None]) -> tuple[str, ...]:
+    if not isinstance(raw, list):
+        raise ValueError(f"field '{field_name}': expected a list, got {type(raw).__name__}")
+    for index, item in enumerate(raw):
+        problem = check(item)
+        if problem:
+            raise ValueError(f"field '{field_name}'[{index}]: {problem}")
+    if len(set(raw)) != len(raw):
+        raise ValueError(f"field '{field_name}': names repeat")
+    return tuple(raw)
+
+
+def _notebook_problem(name: Any) -> str | None:
+    if not isinstance(name, str):
+        return f"expected a notebook name, got {type(name).__name__}"
+    if not _NOTEBOOK_NAME.fullmatch(name):
+        return f"{name[:80]!r} is not a notebook name"
+    return None
+
+
+def parse_journal(raw: bytes) -> Journal:
+    """Check a journal's content against the schema (see the module docstring).
+
+    Raises
+    ------
+    ValueError
+        Naming the field and what was expected.
+    """
+    if not raw.strip():
+        raise ValueError("it is empty (truncated?)")
+    try:
+        data = json.loads(raw.decode("utf-8"))
+    except (UnicodeDecodeError, ValueError) as exc:
+        raise ValueError(f"it is not valid JSON ({str(exc)[:100]}; truncated?)") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"expected a JSON object, got {type(data).__name__}")
+    unknown = sorted(set(data) - set(_JOURNAL_FIELDS))
+    if unknown:
+        raise ValueError(f"unknown field {unknown[0][:80]!r} (known: {', '.join(_JOURNAL_FIELDS)})")
+    if "notebooks" not in data:
+        raise ValueError("field 'notebooks' is missing")
+    for name in _STRING_FIELDS:
+        if name in data and not isinstance(data[name], str):
+            raise ValueError(f"field '{name}': expected a string, got {type(data[name]).__name__}")
+    if "pid" in data and not (isinstance(data["pid"], int) and not isinstance(data["pid"], bool)
+                              and data["pid"] > 0):
+        raise ValueError(f"field 'pid': expected a positive integer, got {data['pid']!r}"[:200])
+    notebooks = _names(data["notebooks"], "notebooks", _notebook_problem)
+    outstanding = _names(data.get("outstanding_after", []), "outstanding_after", _notebook_problem)
+    if not set(outstanding) <= set(notebooks):
+        raise ValueError("field 'outstanding_after': expected a subset of 'notebooks'")
+    if ("staging" in data) != ("entries" in data):
+        raise ValueError("fields 'staging' and 'entries' go together")
+    staging_name = data.get("staging")
+    if staging_name is not None and not (isinstance(staging_name, str)
+                                         and _STAGING_NAME.fullmatch(staging_name)):
+        raise ValueError(f"field 'staging': expected the name of a staging folder "
+                         f"({STAGING_PREFIX}XXXX, letters, digits or _), got {staging_name!r}"[:300])
+    entries = _names(data.get("entries", []), "entries", _entry_problem)
+    return Journal(notebooks, outstanding, staging_name, entries)
+
+
+def _by_hand(out_dir: Path) -> str:
+    """How to complete an interrupted swap by hand (one sentence)."""
+    return (f"to recover by hand: for each NAME in {out_dir}/{STAGING_PREFIX}*/old/ that is "
+            f"missing from {out_dir}, move that staging folder's tree/NAME (the new version) or "
+            f"old/NAME (the previous one) back into {out_dir}; then delete "
+            f"{out_dir / COMMIT_MARKER} and run again")
+
+
+def read_journal(out_dir: Path) -> Journal | None:
+    """The checked journal of ``out_dir``, or None if there is none.
+
+    Raises
+    ------
+    JournalError
+        If it cannot be read or fails the schema (nothing is moved or deleted).
+    """
+    path = out_dir / COMMIT_MARKER
+    try:
+        raw = _read_regular(path, MAX_JOURNAL_BYTES)
+    except FileNotFoundError:
+        return None
+    except OSError as exc:
+        raise JournalError(f"the swap journal {path} cannot be read ({exc.strerror or exc}); "
+                           f"nothing was moved or deleted; {_by_hand(out_dir)}") from None
+    try:
+        return parse_journal(raw)
+    except ValueError as exc:
+        raise JournalError(f"the swap journal {path} is not valid: {exc}; nothing was moved or "
+                           f"deleted; {_by_hand(out_dir)}") from None
+
+
+def _staging_problems(out_dir: Path, staging_path: Path, entries: Sequence[str]) -> list[str]:
+    """What makes a roll-forward from ``staging_path`` unsafe (``lstat`` only, no links)."""
+    problems = []
+    device = os.lstat(out_dir).st_dev
+    st = os.lstat(staging_path)
+    if not stat.S_ISDIR(st.st_mode):
+        kind = "a symbolic link" if stat.S_ISLNK(st.st_mode) else "not a folder"
+        return [f"the staging folder {staging_path} is {kind}"]
+    for sub in ("tree", "old"):
+        try:
+            sub_st = os.lstat(staging_path / sub)
+        except FileNotFoundError:
+            problems.append(f"{staging_path / sub} is missing")
+            continue
+        if not stat.S_ISDIR(sub_st.st_mode):
+            kind = "a symbolic link" if stat.S_ISLNK(sub_st.st_mode) else "not a folder"
+            problems.append(f"{staging_path / sub} is {kind}")
+        elif sub_st.st_dev != device:
+            problems.append(f"{staging_path / sub} is on another filesystem than {out_dir}")
+    if problems:
+        return problems
+    tree, old = staging_path / "tree", staging_path / "old"
+    for name in entries:
+        try:
+            new_st = os.lstat(tree / name)
+        except FileNotFoundError:
+            continue  # moved in already
+        if not (stat.S_ISREG(new_st.st_mode) or stat.S_ISDIR(new_st.st_mode)):
+            problems.append(f"{tree / name} is not a regular file or folder")
+        elif new_st.st_dev != device:
+            problems.append(f"{tree / name} is on another filesystem than {out_dir}")
+        if os.path.lexists(out_dir / name):
+            cur_st = os.lstat(out_dir / name)
+            if stat.S_ISLNK(cur_st.st_mode):
+                problems.append(f"{out_dir / name} is a symbolic link")
+            if os.path.lexists(old / name):
+                problems.append(f"both {out_dir / name} and {old / name} exist (moving one onto "
+                                "the other would lose it)")
+    return problems
+
+
 def recover(out_dir: Path, log: Log) -> list[str] | None:
     """Complete a swap a killed run left half-done; return notebooks still possibly mixed.
 
     Call with ``out_dir`` locked. Returns ``None`` when there is no marker (the last commit
-    completed, or was completed now), else the notebooks whose outputs may mix two runs.
+    completed, or was completed now), else the notebooks whose outputs may mix two runs (a
+    journal that names no staging folder, or one that no longer exists).
+
+    Raises
+    ------
+    JournalError
+        The journal cannot be read, fails the schema, names a staging folder that is not safe
+        to move from (see :func:`_staging_problems`), one locked by a live process, or a
+        rename of the roll-forward failed. Nothing is moved or deleted by the checks; a failed
+        roll-forward keeps the journal and the staging folder (the next run resumes it).
     """
-    raw = marker_bytes(out_dir)
-    if raw is None:
+    journal = read_journal(out_dir)
+    if journal is None:
         return None
-    try:
-        journal = json.loads(raw.decode("utf-8"))
-        notebooks = [str(n) for n in journal["notebooks"]]
-    except (ValueError, KeyError, TypeError):
-        return []  # unreadable: the caller lists every notebook
-    name = journal.get("staging")
-    entries = journal.get("entries")
-    staging_path = out_dir / name if isinstance(name, str) and name.startswith(STAGING_PREFIX) \
-        else None
-    if staging_path is None or not isinstance(entries, list) or not staging_path.is_dir():
-        return notebooks
+    path = out_dir / COMMIT_MARKER
+    if journal.staging is None or not os.path.lexists(out_dir / journal.staging):
+        return list(journal.notebooks) or None
+    staging_path = out_dir / journal.staging
+    problems = _staging_problems(out_dir, staging_path, journal.entries)
+    if problems:
+        raise JournalError(f"the swap journal {path} is not safe to complete: "
+                           f"{'; '.join(problems[:3])}; nothing was moved or deleted; "
+                           f"{_by_hand(out_dir)}")
     fd = _try_lock(staging_path)
     if fd is None:
-        return notebooks  # pragma: no cover - its owner holds out_dir's lock while swapping
+        raise JournalError(f"the swap journal {path} names {staging_path}, which a running process "
+                           "holds locked; nothing was moved or deleted; run again when it has ended")
     try:
-        _roll_forward(out_dir, staging_path, [str(e) for e in entries])
-        outstanding = [str(n) for n in journal.get("outstanding_after", [])]
-        finish_marker(out_dir, outstanding, staging_path)
-    except OSError as exc:
-        log(f"warning: could not complete the interrupted commit recorded in "
-            f"{out_dir / COMMIT_MARKER} ({exc})")
+        try:
+            _roll_forward(out_dir, staging_path, journal.entries)
+            finish_marker(out_dir, journal.outstanding_after, staging_path)
+        except OSError as exc:
+            raise JournalError(
+                f"completing the interrupted commit recorded in {path} failed ({exc}); the "
+                f"journal and {staging_path} are kept; fix the cause and run again") from None
+        log(f"warning: completed the commit that {_owner(staging_path)} left unfinished in "
+            f"{out_dir} (it was killed while swapping its results in)")
+    finally:
         os.close(fd)
-        return notebooks
-    log(f"warning: completed the commit that {_owner(staging_path)} left unfinished in "
-        f"{out_dir} (it was killed while swapping its results in)")
-    os.close(fd)
     rmtree(staging_path)
-    return outstanding or None
+    return list(journal.outstanding_after) or None
+
+
+def _only_copies(out_dir: Path, staging_path: Path) -> list[str]:
+    """Entries of ``staging_path/old`` missing from ``out_dir`` (old/ holds their only copy)."""
+    old = staging_path / "old"
+    if not _is_real_dir(old):
+        return []
+    try:
+        names = sorted(os.listdir(old))
+    except OSError:
+        return ["old/ (unreadable)"]
+    return [name for name in names if not os.path.lexists(out_dir / name)]
 
 
 def clean_stale(out_dir: Path, log: Log) -> None:
-    """Remove staging folders of dead runs (their lock is free); call with ``out_dir`` locked."""
+    """Remove staging folders of dead runs (their lock is free); call with ``out_dir`` locked.
+
+    Never removes a folder a journal may refer to: nothing at all while a journal exists that
+    cannot be read or checked, not the folder a journal names, and not a folder whose old/
+    holds an entry missing from ``out_dir``.
+
+    Raises
+    ------
+    JournalError
+        From :func:`read_journal`, or for a dead run's folder that holds the only copy of an
+        entry (nothing removed).
+    """
+    journal = read_journal(out_dir)
+    named = journal.staging if journal is not None else None
     for path in sorted(out_dir.glob(STAGING_PREFIX + "*")):
-        if not path.is_dir() or path.is_symlink():
+        if path.name == named or not _is_real_dir(path):
             continue
         fd = _try_lock(path)
         if fd is None:
             continue  # a live run
-        owner = _owner(path)
-        os.close(fd)
+        try:
+            owner = _owner(path)
+            kept = _only_copies(out_dir, path)
+            if kept:
+                raise JournalError(
+                    f"the staging folder {path}, left by {owner}, holds the only copy of "
+                    f"{', '.join(kept[:5])} (missing from {out_dir}: a commit interrupted between "
+                    f"its renames, whose journal {out_dir / COMMIT_MARKER} is gone); nothing was "
+                    f"moved or deleted; move {path / 'tree'}/NAME (new) or {path / 'old'}/NAME "
+                    f"(previous) back into {out_dir} for each, then delete {path} and run again")
+        finally:
+            os.close(fd)
         rmtree(path)
         log(f"warning: removed the staging folder {path} left by {owner}, which is no longer "
             "running")
