@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 __all__ = ["MAX_ESTIMATED_S", "SCENARIO_OVERRIDES", "LimitError", "check_limits",
-           "overridden_scenario"]
+           "decomposition_seconds", "overridden_scenario", "samples", "trial_seconds"]
 
 
 class LimitError(ValueError):
@@ -91,6 +91,41 @@ def _eig_s(n: float) -> float:
 
 def _samples(horizon: float, dt: float) -> int:
     return max(1, int(round(horizon / dt)))
+
+
+# The same cost model, for the sweeps (supercav.sweep composes a task's estimate from these).
+
+
+def trial_seconds(n_samples: float, literal: bool = False) -> float:
+    """Upper estimate of one ILC trial of ``n_samples`` samples (s).
+
+    Parameters
+    ----------
+    n_samples : float
+        Samples per trial, N.
+    literal : bool
+        The literal dense GI step (~ N^3) instead of the exact fast path (~ N^2).
+
+    Returns
+    -------
+    float
+
+    Examples
+    --------
+    >>> round(trial_seconds(4000), 3)
+    2.405
+    """
+    return _trial_s(n_samples, literal)
+
+
+def decomposition_seconds(n_samples: float) -> float:
+    """Upper estimate of one dense N x N decomposition (symmetric eigenvalues, an SVD) (s)."""
+    return _eig_s(n_samples)
+
+
+def samples(horizon: float, dt: float) -> int:
+    """Samples N of a trial of ``horizon`` s at sample time ``dt`` s (at least 1)."""
+    return _samples(horizon, dt)
 
 
 def estimate(spec_name: str, values: Mapping[str, Any], base, scenario
