@@ -13,8 +13,12 @@ model --params FILE --variant paper|consistent [--json]
     ``--json``, readable text otherwise.
 bench [ARGS ...]
     Forwarded to ``supercav.bench.main``.
-sweep SWEEP.toml [--workers N | --scheduler ADDRESS] [--out DIR] [--quiet]
-    Forwarded to ``supercav.sweep.main`` (exit 1: some tasks failed).
+sweep SWEEP.toml [--workers N | --scheduler ADDRESS [--worker-wait S]] [--out DIR]
+      [--allow-long] [--quiet] [--collect]
+    Forwarded to ``supercav.sweep.main``: exit 1 when some tasks failed, the pool
+    broke or a write failed (a rerun resumes), 2 for bad input (the sweep file,
+    ``--out``, a scheduler that cannot be used, an estimate above the limit),
+    130 when interrupted; see :mod:`supercav.sweep` for what is guaranteed.
 
 Exit codes
 ----------

@@ -1273,6 +1273,14 @@ class _Stop:
             self.raise_at = previous
 
 
+class _WriteFailed(Exception):
+    """Writing a shard or failure record failed (``error``: the OSError)."""
+
+    def __init__(self, error: OSError) -> None:
+        super().__init__(str(error))
+        self.error = error
+
+
 class _ExecutorBroken(Exception):
     """The pool or the cluster itself failed (not one task): recorded once."""
 
@@ -1535,7 +1543,10 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, workers: int | None = None,
     bar = None
 
     def record(outcome: dict) -> None:
-        store.write(outcome)
+        try:
+            store.write(outcome)
+        except OSError as exc:
+            raise _WriteFailed(exc) from exc
         summary.n_ran += 1
         summary.task_seconds.append(outcome["seconds"])
         if outcome["status"] == "ok":
@@ -1551,7 +1562,8 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, workers: int | None = None,
         try:
             if client is not None:
                 n_workers = len(client.scheduler_info()["workers"])
-                summary.executor = f"dask {client.scheduler.address}, {n_workers} workers"
+                summary.executor = (f"dask {client.scheduler.address}, {n_workers} "
+                                    f"worker{'' if n_workers == 1 else 's'}")
                 backend = _DaskBackend(client, sweep.task) if todo else None  # warm-up before the bar starts
             elif workers == 0:
                 summary.executor = "serial"
@@ -1578,8 +1590,8 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, workers: int | None = None,
                 _run_backend(backend, todo, sweep.context, record, stop, grace, summary, log)
         except KeyboardInterrupt:
             summary.interrupted = True
-        except OSError as exc:  # a shard could not be written (a full disk, ...)
-            summary.write_error = _write_error(exc, store, len(scan.shards))
+        except _WriteFailed as exc:  # a shard could not be written (a full disk, ...)
+            summary.write_error = _write_error(exc.error, store, len(scan.shards))
         finally:
             if bar is not None:
                 bar.close()
@@ -1768,9 +1780,18 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m supercav swee
     """``python -m supercav sweep``; returns the exit code.
 
     Every check that can refuse the run (the sweep file, ``--out``, the cost estimate, the
-    scheduler and its workers) comes before anything is written.
+    scheduler and its workers) comes before anything is written. Ctrl-C before the tasks
+    start (while the sweep file is read or the scheduler asked) is one line, exit 130.
     """
     args = build_parser(prog).parse_args(list(argv) if argv is not None else None)
+    try:
+        return _main(args)
+    except KeyboardInterrupt:
+        _stderr("error: interrupted; nothing is half-written (every file is written atomically)")
+        return EXIT_INTERRUPTED
+
+
+def _main(args: argparse.Namespace) -> int:
     if args.scheduler is not None:
         try:
             parse_scheduler_address(args.scheduler)  # no network: a typo is refused at once

@@ -490,6 +490,37 @@ def test_a_second_interrupt_stops_the_workers_at_once(tmp_path, how):
     assert len(_shards(out)) == 2
 
 
+def test_an_interrupt_on_dask_cancels_the_queue_and_keeps_finishing_tasks(tmp_path, monkeypatch):
+    from distributed import Client, LocalCluster
+
+    spec = _sweep_file(tmp_path, sleeps=[0.0, 1.0, 30.0])
+    out, signalled = tmp_path / "out", []
+    monkeypatch.setattr(sw, "INTERRUPT_GRACE_S", 3.0, raising=False)
+
+    def as_the_old_main_did(signum, frame):  # so that the old code is interrupted, not killed
+        raise KeyboardInterrupt
+
+    def interrupt_after_two_shards():
+        deadline = time.monotonic() + 60
+        while len(_shards(out)) < 2 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        signalled.append(time.monotonic())
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    previous = signal.signal(signal.SIGTERM, as_the_old_main_did)
+    try:
+        with LocalCluster(n_workers=1, threads_per_worker=2, processes=True, host="127.0.0.1",
+                          dashboard_address=None) as cluster, Client(cluster) as client:
+            threading.Thread(target=interrupt_after_two_shards, daemon=True).start()
+            summary = sw.run_sweep(sw.load_sweep(spec), out, client=client, quiet=True)
+            elapsed = time.monotonic() - signalled[0]
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    assert summary.exit_code == 130 and summary.interrupted
+    assert elapsed < 3.0 + 5, elapsed  # the grace, not the 30-s tasks
+    assert len(_shards(out)) == 4  # the 1-s tasks running at the signal were kept
+
+
 @pytest.mark.parametrize("signals", [1, 2])
 def test_sigterm_during_the_bookkeeping_no_traceback_no_hang(tmp_path, signals):
     spec = _sweep_file(tmp_path, replicates=1)
