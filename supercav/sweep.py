@@ -1156,8 +1156,6 @@ def connect_scheduler(address: str, timeout: float | None = None, worker_wait: f
         Within about ``timeout + worker_wait`` s: a malformed address, nothing listening, not
         a Dask scheduler, no worker after ``worker_wait`` s, a failed client connection.
     """
-    import distributed
-
     timeout = SCHEDULER_TIMEOUT_S if timeout is None else timeout
     worker_wait = WORKER_WAIT_S if worker_wait is None else worker_wait
     log = log or _stderr
@@ -1175,6 +1173,8 @@ def connect_scheduler(address: str, timeout: float | None = None, worker_wait: f
                 f"scheduler {url} has no workers (found {info.get('n_workers', 0)} workers, "
                 f"{info.get('total_threads', 0)} threads after waiting {worker_wait:g} s); start "
                 f"some with: dask worker {url} --nthreads 1")
+    import distributed  # after the checks: an unreachable address is refused without it
+
     try:
         return distributed.Client(url, timeout=f"{timeout}s", set_as_default=False)
     except Exception as exc:  # noqa: BLE001
