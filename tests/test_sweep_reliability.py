@@ -156,15 +156,23 @@ def _http_server():
         server.server_close()
 
 
+#: The handshake's deadline in these tests (the default is 5 s): a shorter wait, same path.
+DEADLINE_S = 1.0
+
+
 def _sweep_against(address, out, *extra):
+    """``sweep --scheduler address`` in a subprocess (the old code could hang for good)."""
+    proc = _start([SMOKE, "--scheduler", address, "--out", out, *extra],
+                  set={"SCHEDULER_TIMEOUT_S": DEADLINE_S})
     t0 = time.monotonic()
     try:
-        run = subprocess.run([sys.executable, "-m", "supercav", "sweep", str(SMOKE), "--scheduler",
-                              address, "--out", str(out), *extra], env=ENV, cwd=ROOT,
-                             capture_output=True, text=True, timeout=60)
+        stdout, stderr = proc.communicate(timeout=60)
     except subprocess.TimeoutExpired:
         pytest.fail(f"sweep --scheduler {address} did not answer within 60 s")
-    return run, time.monotonic() - t0
+    finally:
+        _stop(proc)
+    return subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr), \
+        time.monotonic() - t0
 
 
 JUNK = {
@@ -175,14 +183,14 @@ JUNK = {
 }
 
 
-@pytest.mark.parametrize("kind", list(JUNK))
-def test_a_scheduler_that_is_silent_or_answers_junk_is_one_line_in_bounded_time(tmp_path, kind):
-    with _listener(JUNK[kind]) as address:
+def test_a_silent_scheduler_address_is_one_line_in_bounded_time(tmp_path):
+    with _listener(None) as address:
         run, elapsed = _sweep_against(address, tmp_path / "out")
     lines = run.stderr.strip().splitlines()
     assert run.returncode == 2 and len(lines) == 1, run.stderr
-    assert lines[0].startswith(f"error: scheduler {address} does not answer as a Dask scheduler")
-    assert elapsed < sw.SCHEDULER_TIMEOUT_S + 15  # the handshake's deadline, plus start-up
+    assert lines[0].startswith(f"error: scheduler {address} does not answer as a Dask scheduler "
+                               f"(no answer to distributed's handshake within {DEADLINE_S:g} s")
+    assert elapsed < DEADLINE_S + 15  # the handshake's deadline, plus start-up
     assert not (tmp_path / "out").exists()
 
 
@@ -192,7 +200,19 @@ def test_a_plain_http_server_is_one_line_in_bounded_time(tmp_path):
     lines = run.stderr.strip().splitlines()
     assert run.returncode == 2 and len(lines) == 1, run.stderr
     assert f"scheduler {address} does not answer as a Dask scheduler" in lines[0]
-    assert elapsed < sw.SCHEDULER_TIMEOUT_S + 15 and not (tmp_path / "out").exists()
+    assert elapsed < DEADLINE_S + 15 and not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("kind", [k for k in JUNK if JUNK[k] is not None])
+def test_a_scheduler_address_answering_junk_is_one_line(tmp_path, capsys, kind):
+    """In process (each ends within distributed's own timeouts even on the old code)."""
+    with _listener(JUNK[kind]) as address:
+        code, _, err, elapsed = _cli([SMOKE, "--scheduler", address, "--out", tmp_path / "out"],
+                                     capsys)
+    assert code == 2 and err.count("\n") == 1 and "Traceback" not in err, err
+    assert err.startswith(f"error: scheduler {address} does not answer as a Dask scheduler (its "
+                          "answer is not distributed's protocol: ")
+    assert elapsed < sw.SCHEDULER_TIMEOUT_S + 5 and not (tmp_path / "out").exists()
 
 
 def test_a_scheduler_without_workers_is_waited_for_then_refused(tmp_path):
@@ -440,7 +460,7 @@ def test_workers_are_capped_by_the_tasks_and_the_cpus(tmp_path, capsys, monkeypa
 def test_a_first_interrupt_cancels_the_queue_keeps_finishing_tasks_and_exits_130(tmp_path, how):
     spec = _sweep_file(tmp_path, sleeps=[0.0, 1.0, 60.0])  # 2 instant, 2 of 1 s, 2 of 60 s
     out = tmp_path / "out"
-    grace = 4.0
+    grace = 3.0
     proc = _start([spec, "--workers", "2", "--out", out, "--quiet"], set={"INTERRUPT_GRACE_S": grace})
     try:
         _wait_for(lambda: len(_shards(out)) >= 2, proc)  # the 1-s tasks are running now
