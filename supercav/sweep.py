@@ -1299,6 +1299,24 @@ class _PoolBackend:
         return self.executor.submit(execute_task, spec, context)
 
     @staticmethod
+    @contextlib.contextmanager
+    def spawning() -> Iterator[None]:
+        """SIGINT blocked while tasks are submitted: the pool spawns its workers inside
+        ``submit``, and a child inherits the blocked mask, so a Ctrl-C to the process group
+        cannot reach a worker before its initializer ignores it (this process gets it when
+        the block ends: pending, not lost)."""
+        import threading
+
+        if threading.current_thread() is not threading.main_thread():
+            yield
+            return
+        previous = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            yield
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+    @staticmethod
     def wait(pending: set, timeout: float) -> tuple[list, set]:
         done, pending = cf.wait(pending, timeout=timeout, return_when=cf.FIRST_COMPLETED)
         return list(done), set(pending)
@@ -1349,6 +1367,10 @@ class _DaskBackend:
     def submit(self, spec: TaskSpec, context: SweepContext):
         return self.client.submit(execute_task, spec, context, pure=False,
                                   key=f"sweep-task-{spec.key}")
+
+    @staticmethod
+    def spawning() -> contextlib.AbstractContextManager:
+        return contextlib.nullcontext()  # the workers are the cluster's
 
     @staticmethod
     def wait(pending: set, timeout: float) -> tuple[list, set]:
@@ -1621,7 +1643,8 @@ def _run_backend(backend, todo: Sequence[TaskSpec], context: SweepContext,
     workers at once. The pool or cluster failing is recorded once (:class:`_ExecutorBroken`).
     Any exception (a full disk) stops the workers at once as well.
     """
-    futures = {backend.submit(spec, context): spec for spec in todo}
+    with backend.spawning():
+        futures = {backend.submit(spec, context): spec for spec in todo}
     order = {spec.key: i for i, spec in enumerate(todo)}
     pending = set(futures)
     deadline = None

@@ -510,6 +510,21 @@ def test_a_second_interrupt_stops_the_workers_at_once(tmp_path, how):
     assert len(_shards(out)) == 2
 
 
+def test_pool_workers_cannot_get_a_ctrl_c_before_they_ignore_it():
+    """The pool spawns its workers inside submit(): SIGINT is blocked around it, so a worker
+    still starting (before its initializer ignores SIGINT) cannot print a traceback at a
+    Ctrl-C to the process group. (A stress of 10 runs, Ctrl-C at a random moment of the
+    start-up, gave one worker traceback without the block, none with it.)"""
+    backend = sw._PoolBackend(1, "selftest")
+    try:
+        with backend.spawning():
+            fut = backend.executor.submit(signal.pthread_sigmask, signal.SIG_BLOCK, [])
+        assert signal.SIGINT in fut.result(timeout=60)  # blocked in the worker from its birth
+        assert signal.SIGINT not in signal.pthread_sigmask(signal.SIG_BLOCK, [])  # not here
+    finally:
+        backend.close(cancel=True)
+
+
 def test_an_interrupt_on_dask_cancels_the_queue_and_keeps_finishing_tasks(tmp_path, monkeypatch):
     from distributed import Client, LocalCluster
 
