@@ -67,8 +67,8 @@ Guarantees
   ones :data:`INTERRUPT_GRACE_S` s to finish (each finished one is written as a shard), then
   stops the pool's workers; a second one stops them at once. The run then writes
   ``results_partial.csv`` and the manifest and exits 130, within about ``INTERRUPT_GRACE_S`` +
-  a few seconds of the first signal. Pool workers ignore SIGINT (a terminal's Ctrl-C reaches
-  the whole process group; the main process decides). A signal during the final bookkeeping is
+  a few seconds of the first signal. Pool workers start with SIGINT blocked, then ignore
+  it (a terminal's Ctrl-C reaches the whole process group; the main process decides). A signal during the final bookkeeping is
   noted (exit 130); one more stops it without a traceback (its files are atomic). Serially,
   the first signal stops the running task at once.
 * **Failures of the executor, not of a task.** A pool whose worker died (OOM killer, ``kill``)
