@@ -31,6 +31,9 @@
 #   Δ = c Sᵏ over depth k, sign and level (`prop1_shift`), random causal and LTI Δ, and
 #   constructed worst cases (`supercav.uncertainty`). One rise for one causal Δ with ‖Δ‖ < 1 is
 #   a counterexample; "no counterexample" is stated with the number tried.
+# * `prop1_adversarial`: the causal bracket of the corrected Proposition 1 (claim P1c): the
+#   smallest fixed causal Δ found that makes ‖e_j‖ rise, aimed at one trial; read and verified by
+#   notebook 05 (only its status is shown here).
 
 # %% tags=["parameters"]
 sweeps_dir: str = "reports/sweeps"  # committed sweep results (python -m supercav sweep), read and never run
