@@ -27,7 +27,7 @@
 # * **consistent** — the Jacobian of the nonlinear model itself (analytic, checked against
 #   complex-step and central differences in `tests/test_model.py`).
 #
-# Conventions (see `supercav/model.py`): body axes x forward, z down, q positive nose-up;
+# Conventions (see `supercav/vehicle/model.py`): body axes x forward, z down, q positive nose-up;
 # `fin_position` is a *signed* body coordinate, negative aft of the centre of gravity.
 # All logic is in `supercav/`; this notebook only calls it, shows, and saves.
 
@@ -42,19 +42,20 @@ step_duration: float = 3.0  # length of the LQR step response (s); in [0.1, 20.0
 out_dir: str = "scratch"  # output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)
 
 # %%
-from supercav.nbparams import validate_parameters
+from supercav.runner.nbparams import validate_parameters
 params = validate_parameters(globals(), "01_model")
 
 # %%
 import numpy as np
 import pandas as pd
 import matplotlib.pyplot as plt
-from supercav import model as M, plots
-from supercav.figures import apply_deterministic_style, save_figure
-from supercav.nbparams import repo_root
-from supercav.params import load_vehicle, load_scenario
-from supercav.report import output_dirs, write_table
-from supercav.scenario import build_vehicle_ilc, reference_step_response
+from supercav.vehicle import model as M
+from supercav.report import plots
+from supercav.report.figures import apply_deterministic_style, save_figure
+from supercav.runner.nbparams import repo_root
+from supercav.vehicle.params import load_vehicle, load_scenario
+from supercav.report.tables import output_dirs, write_table
+from supercav.vehicle.scenario import build_vehicle_ilc, reference_step_response
 
 apply_deterministic_style()
 ROOT = repo_root()
@@ -65,10 +66,10 @@ scenario = load_scenario(ROOT / params.scenario_file)
 # %% [markdown]
 # ## Vehicle parameters and their sources
 # Every value in the parameter file carries a unit and a source; derived values are recomputed
-# by `supercav.geometry` in the tests.
+# by `supercav.vehicle.geometry` in the tests.
 
 # %%
-from supercav.params import VEHICLE_FIELDS
+from supercav.vehicle.params import VEHICLE_FIELDS
 pd.DataFrame([{"key": f.name, "value": getattr(vehicle, f.name), "unit": f.unit,
                "meaning": f.doc, "source": vehicle.sources[f.name]} for f in VEHICLE_FIELDS])
 

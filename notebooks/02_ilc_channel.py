@@ -42,19 +42,19 @@ map_horizon: float = 0.0  # trial length of the definiteness map in s (0: the sc
 out_dir: str = "scratch"  # output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)
 
 # %%
-from supercav.nbparams import validate_parameters
+from supercav.runner.nbparams import validate_parameters
 params = validate_parameters(globals(), "02_ilc_channel")
 
 # %%
 import numpy as np
 import pandas as pd
-from supercav import plots
-from supercav import section3 as s3
-from supercav.figures import apply_deterministic_style, save_figure
-from supercav.nbparams import repo_root
-from supercav.params import load_scenario, load_vehicle
-from supercav.report import output_dirs, write_table
-from supercav.scenario import build_vehicle_ilc, definiteness, definiteness_map
+from supercav.report import plots
+from supercav.studies import section3 as s3
+from supercav.report.figures import apply_deterministic_style, save_figure
+from supercav.runner.nbparams import repo_root
+from supercav.vehicle.params import load_scenario, load_vehicle
+from supercav.report.tables import output_dirs, write_table
+from supercav.vehicle.scenario import build_vehicle_ilc, definiteness, definiteness_map
 
 apply_deterministic_style()
 ROOT = repo_root()

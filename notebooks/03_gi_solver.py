@@ -41,19 +41,19 @@ n_trials: int = 200  # ILC trials for the P0 comparison; in [1, 5000]
 out_dir: str = "scratch"  # output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)
 
 # %%
-from supercav.nbparams import validate_parameters
+from supercav.runner.nbparams import validate_parameters
 params = validate_parameters(globals(), "03_gi_solver")
 
 # %%
 import numpy as np
 import pandas as pd
-from supercav import section3 as s3
-from supercav.figures import apply_deterministic_style, save_figure
-from supercav.gi import gi_lyapunov_bound
-from supercav.nbparams import repo_root
-from supercav.params import load_scenario, load_vehicle
-from supercav.report import output_dirs, write_table
-from supercav.scenario import build_vehicle_ilc, definiteness
+from supercav.studies import section3 as s3
+from supercav.report.figures import apply_deterministic_style, save_figure
+from supercav.ilc.gi import gi_lyapunov_bound
+from supercav.runner.nbparams import repo_root
+from supercav.vehicle.params import load_scenario, load_vehicle
+from supercav.report.tables import output_dirs, write_table
+from supercav.vehicle.scenario import build_vehicle_ilc, definiteness
 
 apply_deterministic_style()
 ROOT = repo_root()

@@ -41,22 +41,22 @@ qd_equivalence_factors: list[float] = [2.0, 3.0]  # positive factors c in Q_d ->
 out_dir: str = "scratch"  # output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)
 
 # %%
-from supercav.nbparams import validate_parameters
+from supercav.runner.nbparams import validate_parameters
 params = validate_parameters(globals(), "04_case1")
 
 # %%
 import numpy as np
 import pandas as pd
-from supercav import plots
-from supercav.experiments import (adaptive_from_scenario, convergence_summary, long_error_table,
+from supercav.report import plots
+from supercav.studies.experiments import (adaptive_from_scenario, convergence_summary, long_error_table,
                                   qd_w_equivalence, CHECKPOINTS)
-from supercav.figures import apply_deterministic_style, save_figure
-from supercav.ilc import ClassicalPOILC, run_trials
-from supercav.nbparams import repo_root
-from supercav.params import load_scenario, load_vehicle
-from supercav.report import output_dirs, write_npz, write_table
-from supercav.scenario import build_vehicle_ilc, definiteness, trial_peaks
-from supercav import baselines as bl
+from supercav.report.figures import apply_deterministic_style, save_figure
+from supercav.ilc.algorithms import ClassicalPOILC, run_trials
+from supercav.runner.nbparams import repo_root
+from supercav.vehicle.params import load_scenario, load_vehicle
+from supercav.report.tables import output_dirs, write_npz, write_table
+from supercav.vehicle.scenario import build_vehicle_ilc, definiteness, trial_peaks
+from supercav.studies import baselines as bl
 
 apply_deterministic_style()
 ROOT = repo_root()
@@ -91,7 +91,7 @@ save_figure(fig, OUT["figures"] / "fig1_block_diagram.png")
 # ## Classical POILC against adaptive compensation (Figure 3)
 # Classical: eqs. (40), (44). Proposed: eqs. (48)–(51) with one GI step of eq. (54) per trial,
 # Q_d = qd·I in the convention of eq. (52), P_0 and μ from the scenario file. With
-# `implementation = "auto"` the adaptive runs use the exact fast path of `supercav/fast.py`
+# `implementation = "auto"` the adaptive runs use the exact fast path of `supercav/ilc/fast.py`
 # (same iterates, different arithmetic; `"literal"` forces the dense GI step of eq. (54)).
 
 # %%
@@ -164,7 +164,7 @@ eq_table
 # Baselines (claim C6): the ILC starts from the LQR trial, so "better than the LQR after two
 # trials" holds for any monotone ILC. Fairer references: zero output (||r||), the LQR with
 # N_r = 0 (the loop stays at rest, so the same), and a finite-horizon preview feed-forward on
-# the fin, delta_f = -K x + v with v chosen over the whole horizon (`supercav/baselines.py`):
+# the fin, delta_f = -K x + v with v chosen over the whole horizon (`supercav/studies/baselines.py`):
 # once with the LQR's own weight ratio and once (almost) pure least squares, the best the fin
 # alone can do. H depends only on K, so none of these changes H.
 baseline_tables = []

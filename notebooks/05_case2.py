@@ -43,22 +43,22 @@ sweeps_dir: str = "reports/sweeps"  # committed sweep results of the Proposition
 out_dir: str = "scratch"  # output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)
 
 # %%
-from supercav.nbparams import validate_parameters
+from supercav.runner.nbparams import validate_parameters
 params = validate_parameters(globals(), "05_case2")
 
 # %%
 import numpy as np
 import pandas as pd
-from supercav import plots
-from supercav.experiments import (adaptive_from_scenario, delta_generator, convergence_summary, long_error_table,
+from supercav.report import plots
+from supercav.studies.experiments import (adaptive_from_scenario, delta_generator, convergence_summary, long_error_table,
                                   problem_with_true_plant, proposition1_check, random_delta,
                                   uncertainty_draws)
-from supercav.figures import apply_deterministic_style, save_figure
-from supercav.ilc import run_trials
-from supercav.nbparams import repo_root
-from supercav.params import load_scenario, load_vehicle
-from supercav.report import output_dirs, write_table
-from supercav.scenario import build_vehicle_ilc, trial_peaks
+from supercav.report.figures import apply_deterministic_style, save_figure
+from supercav.ilc.algorithms import run_trials
+from supercav.runner.nbparams import repo_root
+from supercav.vehicle.params import load_scenario, load_vehicle
+from supercav.report.tables import output_dirs, write_table
+from supercav.vehicle.scenario import build_vehicle_ilc, trial_peaks
 
 apply_deterministic_style()
 ROOT = repo_root()
@@ -106,13 +106,13 @@ save_figure(fig, OUT["figures"] / "case2_delta_histogram.png")
 # ### What "parameters within 10 % of nominal" means for ‖Δ‖ (claim C8)
 # The histogram above is one reading: every entry of the continuous A, B, C multiplied by
 # 1 + U(−10 %, +10 %) (eq. (57)), horizon 3 s. The table below shows the others
-# (`supercav/delta_size.py`): each matrix alone, normal draws (standard deviation 5 %, so
+# (`supercav/studies/delta_size.py`): each matrix alone, normal draws (standard deviation 5 %, so
 # 95 % fall inside ±10 %), the physical parameters of the vehicle file re-linearised (mass,
 # I_yy, l_c, x_fin, R_n, k1–k3, speed, fin effectiveness), and the worst corner of the ±10 %
 # box found by a seeded vertex search. The fin LQR is always the nominal design.
 
 # %%
-from supercav.delta_size import MATRIX_SETS, horizon_rows, nominal_loop, reading_row, vertex_search
+from supercav.studies.delta_size import MATRIX_SETS, horizon_rows, nominal_loop, reading_row, vertex_search
 
 HORIZONS_DELTA = [1.0, 1.5, 3.0, 6.0]   # s: how ||Delta|| grows with the trial length
 n_reading = params.n_reading_draws
@@ -279,7 +279,7 @@ prop_summary
 # with the true plant), recovering g from the recorded inputs (u_{j+1} − u_j = α P e_j).
 #
 # **The uncertainty must be a plant.** A dense Gaussian Δ makes (I + Δ) H non-causal. The
-# search therefore uses causal families (`supercav/uncertainty.py`): shifts Δ = c S^k
+# search therefore uses causal families (`supercav/studies/uncertainty.py`): shifts Δ = c S^k
 # (true plant (1 + c z^−k) G, over k and the sign of c), random lower-triangular Toeplitz
 # (LTI) and random lower-triangular Δ, the causal part of the one-trial worst case, and the
 # parameter perturbations above (whose Δ is lower-triangular Toeplitz). The closed-form
@@ -287,7 +287,7 @@ prop_summary
 # dense Gaussian draws are a labelled extra. Every run uses the exact SVD fast path.
 
 # %%
-from supercav.uncertainty import (COUNTEREXAMPLE_COLUMNS, EQ60_COLUMNS, DeltaSpec, nominal_channel,
+from supercav.studies.uncertainty import (COUNTEREXAMPLE_COLUMNS, EQ60_COLUMNS, DeltaSpec, nominal_channel,
                                   one_trial_terms, run_under_delta, search_rows_from_sweeps, spectral_norm)
 
 exact_rows = []
@@ -328,7 +328,7 @@ exact
 # their inputs are still the ones they ran with, and writes the tables the claims use.
 
 # %%
-from supercav import sweep_report as sr
+from supercav.studies import sweep_report as sr
 
 SWEEPS = ROOT / params.sweeps_dir
 SEARCH_SWEEPS = ("prop1_shift", "prop1_random", "prop1_lti", "prop1_worst", "case2_n300", "case2_n2000")
@@ -356,7 +356,7 @@ summary
 # ‖e_{j+1}‖ / ‖e_j‖ among causal Δ with ‖Δ‖ < 1), re-run here against the nominal run:
 
 # %%
-from supercav.sweep_tasks import prop1_delta_spec
+from supercav.studies.sweep_tasks import prop1_delta_spec
 
 channels = {v: nominal_channel(s, ilc) for v, s in setups.items()}
 series = []
@@ -427,7 +427,7 @@ save_figure(fig, OUT["figures"] / "prop1_counterexamples.png")
 # method: α scaled by the largest β_t ≤ 1 with f(c_t, β_t ρ_t) ≥ δ.
 
 # %%
-from supercav import prop1_radius as p1
+from supercav.studies import prop1_radius as p1
 
 radius = {v: p1.radius_table(ch, n_small) for v, ch in channels.items()}
 adv = sr.read_results(SWEEPS, "prop1_adversarial")

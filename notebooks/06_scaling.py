@@ -18,7 +18,7 @@
 #
 # The adaptive POILC of Section 3 (eqs. (48)–(54)) does, literally, one GI step
 # `P ← P + μ Hᵀ(Q_d − HP − PᵀHᵀ)` per trial: two dense N × N products, O(N³) per trial.
-# `supercav.fast` computes the same iterates in other coordinates:
+# `supercav.ilc.fast` computes the same iterates in other coordinates:
 #
 # * **svd** — with `H = U S Vᵀ` and `P = V X Uᵀ` the step is `X ← X + μ S(Q̂ − SX − XᵀS)`,
 #   diagonal for `Q_d = qI`, `P₀ = 0`: one SVD, then O(N²) mat-vecs per trial;
@@ -44,16 +44,16 @@ dt_n_trials: int = 200  # ILC trials of the dt study; in [1, 5000]
 out_dir: str = "scratch"  # output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)
 
 # %%
-from supercav.nbparams import validate_parameters
+from supercav.runner.nbparams import validate_parameters
 params = validate_parameters(globals(), "06_scaling")
 
 # %%
 import matplotlib.pyplot as plt
-from supercav import bench
-from supercav.figures import apply_deterministic_style, save_figure
-from supercav.nbparams import repo_root
-from supercav.params import load_scenario, load_vehicle
-from supercav.report import output_dirs, write_table
+from supercav.runner import bench
+from supercav.report.figures import apply_deterministic_style, save_figure
+from supercav.runner.nbparams import repo_root
+from supercav.vehicle.params import load_scenario, load_vehicle
+from supercav.report.tables import output_dirs, write_table
 
 apply_deterministic_style()
 ROOT = repo_root()

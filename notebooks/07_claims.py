@@ -18,7 +18,7 @@
 #
 # Each claim is evaluated from the tables that notebooks 01–05 (and 08, for the rows B1, B2, ...
 # that go beyond the paper) wrote into `out_dir/tables`
-# (`supercav/claims.py` holds the criteria). A missing table gives "not evaluated", never a
+# (`supercav/studies/claims.py` holds the criteria). A missing table gives "not evaluated", never a
 # silent pass; a verdict that would rest on a NaN is "not evaluated" with the reason; a row
 # whose experiment could not exercise the claim is "not testable" (reason in its evidence).
 # Verdicts are given for both model variants: `paper` (eqs. (27)–(28) as printed) and
@@ -30,19 +30,19 @@ sweeps_dir: str = "reports/sweeps"  # committed sweep results read by the claims
 out_dir: str = "scratch"  # output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)
 
 # %%
-from supercav.nbparams import validate_parameters
+from supercav.runner.nbparams import validate_parameters
 params = validate_parameters(globals(), "07_claims")
 
 # %%
 import pandas as pd
-from supercav.claims import evaluate_claims, paper_errata_table, write_claims
-from supercav.claims_beyond import evaluate_beyond_claims
-from supercav.nbparams import repo_root
-from supercav.report import output_dirs, write_table
+from supercav.studies.claims import evaluate_claims, paper_errata_table, write_claims
+from supercav.studies.claims_beyond import evaluate_beyond_claims
+from supercav.runner.nbparams import repo_root
+from supercav.report.tables import output_dirs, write_table
 
 OUT = output_dirs(repo_root() / params.out_dir)
 claims = evaluate_claims(OUT["tables"], sweeps_dir=repo_root() / params.sweeps_dir, root=repo_root())
-# rows B1, B2, ... beyond the paper (the nonlinear vehicle, notebook 08; supercav/claims_beyond.py)
+# rows B1, B2, ... beyond the paper (the nonlinear vehicle, notebook 08; supercav/studies/claims_beyond.py)
 claims = pd.concat([claims, evaluate_beyond_claims(OUT["tables"])], ignore_index=True)
 _ = write_claims(claims, OUT)  # tables/claims.csv and .md, summary_sections/07_claims.md
 pd.set_option("display.max_colwidth", 120)

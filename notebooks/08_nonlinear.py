@@ -17,8 +17,8 @@
 # # 08 · The ILC on the nonlinear vehicle (beyond the paper)
 #
 # Every other notebook runs the trials on the lifted linear model. Here the true plant is the
-# **nonlinear** model of Section 2 (`supercav.model.state_derivative`) in a sampled-data loop
-# (`supercav/nonlinear.py`): inputs held over each sample interval (ZOH) and integrated by a
+# **nonlinear** model of Section 2 (`supercav.vehicle.model.state_derivative`) in a sampled-data loop
+# (`supercav/vehicle/nonlinear.py`): inputs held over each sample interval (ZOH) and integrated by a
 # fixed-step RK4 (checked against `solve_ivp` at rtol 1e-10 in `tests/test_nonlinear.py`); the
 # fin LQR acts on the sampled deviation from trim, δ_f(k) = δ_f,trim − K (x(k) − x_trim) + N_r r(k);
 # the cavitator gets δ_c,trim + u_j(k). K, N_r and the command are each variant's linear scenario.
@@ -48,20 +48,20 @@ norm_optimal_r: float = 0.0001  # norm-optimal input-change weight r; in [1e-12,
 out_dir: str = "scratch"  # output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)
 
 # %%
-from supercav.nbparams import validate_parameters
+from supercav.runner.nbparams import validate_parameters
 params = validate_parameters(globals(), "08_nonlinear")
 
 # %%
 import numpy as np
 import pandas as pd
-from supercav.figures import apply_deterministic_style, save_figure
-from supercav.nbparams import repo_root
-from supercav.nonlinear import InputLimits, yaw_lifted_plant
-from supercav.nonlinear_study import (RunSpec, check_study_parameters, fin_lqr_rows, floor_summary, long_rows,
+from supercav.report.figures import apply_deterministic_style, save_figure
+from supercav.runner.nbparams import repo_root
+from supercav.vehicle.nonlinear import InputLimits, yaw_lifted_plant
+from supercav.studies.nonlinear_vehicle import (RunSpec, check_study_parameters, fin_lqr_rows, floor_summary, long_rows,
                                       nominal_npz_arrays, run_specs, setups_at, true_floors, validity_row)
-from supercav.params import load_scenario, load_vehicle
-from supercav import plots_nonlinear as plots
-from supercav.report import output_dirs, write_npz, write_table
+from supercav.vehicle.params import load_scenario, load_vehicle
+from supercav.report import plots_nonlinear as plots
+from supercav.report.tables import output_dirs, write_npz, write_table
 
 apply_deterministic_style()
 ROOT = repo_root()

@@ -23,13 +23,13 @@
 #
 # * `design_map`: over the fin LQR weights q_pitch_rate × r_fin and three sample times, both
 #   variants — indefiniteness of H + Hᵀ (Section 3), classical POILC's stall
-#   (`supercav.section3.stalls`), adaptive POILC's final ratio ‖e_n‖/‖e_0‖.
+#   (`supercav.studies.section3.stalls`), adaptive POILC's final ratio ‖e_n‖/‖e_0‖.
 # * `case2_n300`, `case2_n2000`: Case 2 (Section 4.2) with 10 % perturbations of every entry of
 #   A, B, C (eq. (57)); a perturbed loop is a causal plant, so Δ = H_true H⁻¹ − I is lower
 #   triangular. Per draw ‖Δ‖₂, monotonicity of ‖e_j‖, the final ratio and eq. (60).
 # * `prop1_*`: Proposition 1 says ‖e_j‖ decreases for every Δ with ‖Δ‖ < 1. The search tries
 #   Δ = c Sᵏ over depth k, sign and level (`prop1_shift`), random causal and LTI Δ, and
-#   constructed worst cases (`supercav.uncertainty`). One rise for one causal Δ with ‖Δ‖ < 1 is
+#   constructed worst cases (`supercav.studies.uncertainty`). One rise for one causal Δ with ‖Δ‖ < 1 is
 #   a counterexample; "no counterexample" is stated with the number tried.
 # * `prop1_adversarial`: the causal bracket of the corrected Proposition 1 (claim P1c): the
 #   smallest fixed causal Δ found that makes ‖e_j‖ rise, aimed at one trial; read and verified by
@@ -40,15 +40,15 @@ sweeps_dir: str = "reports/sweeps"  # committed sweep results (python -m superca
 out_dir: str = "scratch"  # output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)
 
 # %%
-from supercav.nbparams import validate_parameters
+from supercav.runner.nbparams import validate_parameters
 params = validate_parameters(globals(), "09_sweeps")
 
 # %%
 import pandas as pd
-from supercav import sweep_report as sr
-from supercav.figures import apply_deterministic_style, save_figure
-from supercav.nbparams import repo_root
-from supercav.report import output_dirs, to_markdown, write_table
+from supercav.studies import sweep_report as sr
+from supercav.report.figures import apply_deterministic_style, save_figure
+from supercav.runner.nbparams import repo_root
+from supercav.report.tables import output_dirs, to_markdown, write_table
 
 apply_deterministic_style()
 ROOT = repo_root()

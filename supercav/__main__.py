@@ -1,9 +1,9 @@
-"""``python -m supercav``: see :mod:`supercav.cli`."""
+"""``python -m supercav``: see :mod:`supercav.runner.cli`."""
 
 import os
 import sys
 
-from supercav.cli import main
+from supercav.runner.cli import main
 
 if __name__ == "__main__":
     try:

@@ -9,7 +9,7 @@ VEHICLE_FILE = ROOT / "data" / "vehicles" / "dzielski_kurdila.toml"
 
 
 class Capture:
-    """Collects log lines (a ``log=`` callable for supercav.reproduce)."""
+    """Collects log lines (a ``log=`` callable for supercav.runner.reproduce)."""
 
     def __init__(self):
         self.lines = []
@@ -29,7 +29,7 @@ def root():
 
 @pytest.fixture(scope="session")
 def vehicle():
-    from supercav.params import load_vehicle
+    from supercav.vehicle.params import load_vehicle
     return load_vehicle(VEHICLE_FILE)
 
 

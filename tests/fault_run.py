@@ -1,4 +1,4 @@
-"""Run ``supercav.reproduce`` with a stand-in notebook executor, as a separate process.
+"""Run ``supercav.runner.reproduce`` with a stand-in notebook executor, as a separate process.
 
 Used by tests/test_reliability.py for the permission cases: run under an unprivileged uid
 (``setpriv``) when the tests run as root, since chmod does not restrict root. Usage::
@@ -6,7 +6,7 @@ Used by tests/test_reliability.py for the permission cases: run under an unprivi
     python tests/fault_run.py '{"out": "/path/to/OUT"}'
     python tests/fault_run.py '{"out": "/path/to/OUT", "outputs": ["tables/x.csv"]}'
 
-Exit code: that of :func:`supercav.reproduce.reproduce`; its error lines go to stderr.
+Exit code: that of :func:`supercav.runner.reproduce.reproduce`; its error lines go to stderr.
 """
 
 import json
@@ -19,7 +19,7 @@ sys.path.insert(0, str(ROOT / "tests" / "fixtures"))
 
 import fixture_specs  # noqa: E402,F401  (registers the fixture specs)
 
-from supercav import reproduce as rp  # noqa: E402
+from supercav.runner import reproduce as rp  # noqa: E402
 
 OUTPUTS = ("tables/fx_a.csv", "figures/fx_a.png")
 NOTEBOOK = rp.NotebookSpec("nb_ok_a", ROOT / "tests" / "fixtures" / "nb_ok_a.ipynb", "fixture_ok",

@@ -1,10 +1,10 @@
-"""Smoke tests of the benchmark suite (supercav.bench); no timing is asserted."""
+"""Smoke tests of the benchmark suite (supercav.runner.bench); no timing is asserted."""
 
 import numpy as np
 import pandas as pd
 import pytest
 
-from supercav import bench
+from supercav.runner import bench
 
 
 @pytest.fixture(scope="module")
@@ -61,7 +61,7 @@ def test_quick_fast_paths_agree(quick_table):
 
 
 def test_cli_dispatches_to_bench(tmp_path):
-    from supercav.cli import main
+    from supercav.runner.cli import main
 
     assert main(["bench", "--quick", "--sizes", "20", "--trials", "3", "--no-memory", "--no-sweep",
                  "--out", str(tmp_path)]) == 0
@@ -72,7 +72,7 @@ def test_cli_dispatches_to_bench(tmp_path):
 
 
 def test_bad_arguments_exit_2(tmp_path):
-    from supercav.cli import main
+    from supercav.runner.cli import main
 
     assert main(["bench", "--sizes", "a,b", "--out", str(tmp_path)]) == 2
     assert main(["bench", "--trials", "0", "--out", str(tmp_path)]) == 2

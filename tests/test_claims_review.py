@@ -5,15 +5,15 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from supercav import baselines as bl
-from supercav import delta_size as ds
-from supercav import section3 as s3
-from supercav.claims import CLAIMS, evaluate_claims
-from supercav.experiments import adaptive_from_scenario, multiplicative_uncertainty
-from supercav.ilc import run_trials
-from supercav.params import load_scenario
-from supercav.scenario import build_vehicle_ilc, trial_peaks, trial_signals
-from supercav.uncertainty import COUNTEREXAMPLE_COLUMNS, EQ60_COLUMNS
+from supercav.studies import baselines as bl
+from supercav.studies import delta_size as ds
+from supercav.studies import section3 as s3
+from supercav.studies.claims import CLAIMS, evaluate_claims
+from supercav.studies.experiments import adaptive_from_scenario, multiplicative_uncertainty
+from supercav.ilc.algorithms import run_trials
+from supercav.vehicle.params import load_scenario
+from supercav.vehicle.scenario import build_vehicle_ilc, trial_peaks, trial_signals
+from supercav.studies.uncertainty import COUNTEREXAMPLE_COLUMNS, EQ60_COLUMNS
 
 from conftest import ROOT
 
@@ -48,7 +48,7 @@ def test_trial_signals_match_the_closed_loop_simulation(setups):
 
 
 def test_default_scenario_keeps_case1_inside_the_bound_and_paper_indefinite(setups, scenario):
-    from supercav.scenario import definiteness
+    from supercav.vehicle.scenario import definiteness
     bound = scenario.validity["small_angle_bound"]
     ilc = dict(scenario.ilc)
     assert definiteness(setups["paper"].H)["verdict"] == "indefinite"
@@ -148,7 +148,7 @@ def test_every_claim_states_a_criterion():
 
 def test_lanczos_norms_agree_with_the_dense_svd():
     import scipy.linalg
-    from supercav.uncertainty import spectral_norm
+    from supercav.studies.uncertainty import spectral_norm
     rng = np.random.default_rng(7)
     for n, decay in ((250, 0.9), (300, 1.0), (400, 0.99)):
         c = rng.standard_normal(n) * decay ** np.arange(n)

@@ -10,12 +10,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from supercav import prop1_radius as p1
-from supercav.claims import (CLAIMS, NOT_EVALUATED, NOT_TESTABLE, PAPER_ERRATA, claims_markdown, evaluate_claim_rows,
+from supercav.studies import prop1_radius as p1
+from supercav.studies.claims import (CLAIMS, NOT_EVALUATED, NOT_TESTABLE, PAPER_ERRATA, claims_markdown, evaluate_claim_rows,
                              evaluate_claims, load_tables, paper_errata_table)
-from supercav.params import load_scenario
-from supercav.scenario import build_vehicle_ilc
-from supercav.uncertainty import DeltaSpec, nominal_channel, run_under_delta, search_rows_from_sweeps
+from supercav.vehicle.params import load_scenario
+from supercav.vehicle.scenario import build_vehicle_ilc
+from supercav.studies.uncertainty import DeltaSpec, nominal_channel, run_under_delta, search_rows_from_sweeps
 
 from conftest import ROOT
 
@@ -50,8 +50,8 @@ def test_c11_fails_for_paper_and_is_not_testable_without_an_indefinite_h(committ
 
 
 def test_c11_gives_the_cause_of_the_slow_gradient(channels, vehicle, scenario):
-    from supercav import section3 as s3
-    from supercav.scenario import definiteness
+    from supercav.studies import section3 as s3
+    from supercav.vehicle.scenario import definiteness
 
     s = build_vehicle_ilc(vehicle, "paper", scenario)
     runs = s3.run_comparison(s3.gradient_methods(s), s.problem, 200)
@@ -87,7 +87,7 @@ def test_c3c_counts_indefinite_designs_that_converge(committed):
 
 
 def test_stall_is_a_true_stall_point(vehicle, scenario):
-    from supercav import section3 as s3
+    from supercav.studies import section3 as s3
 
     lq = scenario.fin_lqr
     row = s3.design_point(vehicle, scenario, "paper", lq["q_alpha"], lq["q_pitch_rate"], lq["r_fin"], 0.01,
@@ -124,7 +124,7 @@ def _nonlinear_summary(paper_diverged_at=0):
 
 
 def test_rows_whose_trial_0_left_the_domain_are_not_testable(tmp_path):
-    from supercav.claims_beyond import evaluate_beyond_claims
+    from supercav.studies.claims_beyond import evaluate_beyond_claims
 
     _nonlinear_summary().to_csv(tmp_path / "nonlinear_summary.csv", index=False)
     c = evaluate_beyond_claims(tmp_path).set_index("claim_id")
@@ -141,7 +141,7 @@ def test_rows_whose_trial_0_left_the_domain_are_not_testable(tmp_path):
 
 def test_not_testable_renders_distinctly(tmp_path):
     _nonlinear_summary().to_csv(tmp_path / "nonlinear_summary.csv", index=False)
-    from supercav.claims_beyond import evaluate_beyond_claims
+    from supercav.studies.claims_beyond import evaluate_beyond_claims
 
     text = claims_markdown(evaluate_beyond_claims(tmp_path))
     assert "| *not testable* |" in text and "| **holds** |" in text
@@ -151,8 +151,8 @@ def test_not_testable_renders_distinctly(tmp_path):
 
 
 def test_b0_the_printed_models_lqr_destabilises_the_nonlinear_vehicle(vehicle, scenario, tmp_path):
-    from supercav.claims_beyond import evaluate_beyond_claims
-    from supercav.nonlinear_study import fin_lqr_rows, setups_at
+    from supercav.studies.claims_beyond import evaluate_beyond_claims
+    from supercav.studies.nonlinear_vehicle import fin_lqr_rows, setups_at
 
     rows = fin_lqr_rows(setups_at(vehicle, scenario, ("paper", "consistent"), 0.005),
                         scenario.nonlinear["alpha_bound"]).set_index("variant")
@@ -175,7 +175,7 @@ def test_a_nan_gives_not_evaluated_not_fails(tmp_path):
     assert c.loc["C3b", "verdict_paper"] == NOT_EVALUATED
     assert "nan" in c.loc["C3b", "evidence_paper"].lower()
     # the generic guard: any evaluator whose evidence carries a NaN
-    from supercav.claims import Claim
+    from supercav.studies.claims import Claim
 
     nan_claim = Claim("X", "x", "x", "x", "figures/x.png", lambda t, v: ("holds", "ratio nan"))
     row = evaluate_claim_rows([nan_claim], {}, ("paper",)).iloc[0]
@@ -186,7 +186,7 @@ def test_a_nan_gives_not_evaluated_not_fails(tmp_path):
 # 3. B3, B4 on the true error; B6 with clipped baselines and the rate limit in a QP
 # --------------------------------------------------------------------------------------
 def test_b3_b4_use_the_true_error(tmp_path):
-    from supercav.claims_beyond import evaluate_beyond_claims
+    from supercav.studies.claims_beyond import evaluate_beyond_claims
 
     df = _nonlinear_summary()
     # measured floor far above sigma sqrt(N), but the learnt input tracks like the noise-free run:
@@ -197,7 +197,7 @@ def test_b3_b4_use_the_true_error(tmp_path):
 
 
 def test_true_floor_replays_the_learnt_input_without_noise(vehicle, scenario):
-    from supercav.nonlinear_study import RunSpec, run_specs, setups_at, true_floors
+    from supercav.studies.nonlinear_vehicle import RunSpec, run_specs, setups_at, true_floors
 
     st = setups_at(vehicle, scenario, ("consistent",), 0.005)
     common = dict(r_weight=1e-4, q_cutoff_hz=5.0, relinearize_every=5, alpha_bound=scenario.nonlinear["alpha_bound"])
@@ -211,8 +211,8 @@ def test_true_floor_replays_the_learnt_input_without_noise(vehicle, scenario):
 
 
 def test_rate_constrained_update_respects_both_limits_and_is_norm_optimal_when_inactive():
-    from supercav.ilc import ClippedILC, NormOptimalILC, RateConstrainedNormOptimalILC
-    from supercav.lifted import LiftedPlant
+    from supercav.ilc.algorithms import ClippedILC, NormOptimalILC, RateConstrainedNormOptimalILC
+    from supercav.ilc.lifted import LiftedPlant
 
     rng = np.random.default_rng(0)
     N = 40
@@ -234,7 +234,7 @@ def test_rate_constrained_update_respects_both_limits_and_is_norm_optimal_when_i
 
 
 def test_b6_compares_with_clipped_baselines_and_the_qp(tmp_path):
-    from supercav.claims_beyond import evaluate_beyond_claims
+    from supercav.studies.claims_beyond import evaluate_beyond_claims
 
     df = _nonlinear_summary()
     extra = df[(df.condition == "input_limits") & (df.method == "proposed")].assign(method="proposed (clipped)",
@@ -248,7 +248,7 @@ def test_b6_compares_with_clipped_baselines_and_the_qp(tmp_path):
 # 4. evidence that was wrong or partial
 # --------------------------------------------------------------------------------------
 def test_c4_checks_every_trial_and_says_it_rests_on_p0_zero(vehicle, scenario, committed):
-    from supercav import baselines as bl
+    from supercav.studies import baselines as bl
 
     last = {}
     for v in ("paper", "consistent"):
@@ -262,12 +262,12 @@ def test_c4_checks_every_trial_and_says_it_rests_on_p0_zero(vehicle, scenario, c
 
 
 def test_c9_is_about_monotone_convergence_and_takes_the_sweeps_smallest(tmp_path):
-    from supercav import sweep_report as sr
+    from supercav.studies import sweep_report as sr
 
     frames = {n: sr.read_results(SWEEPS, n) for n in ("prop1_shift", "prop1_random", "prop1_lti", "prop1_worst",
                                                       "case2_n300", "case2_n2000")}
     search = search_rows_from_sweeps(frames)
-    from supercav.uncertainty import COUNTEREXAMPLE_COLUMNS, EQ60_COLUMNS
+    from supercav.studies.uncertainty import COUNTEREXAMPLE_COLUMNS, EQ60_COLUMNS
 
     search[list(COUNTEREXAMPLE_COLUMNS)].to_csv(tmp_path / "prop1_counterexamples.csv", index=False)
     search[list(EQ60_COLUMNS)].to_csv(tmp_path / "prop1_eq60_search.csv", index=False)
@@ -405,7 +405,7 @@ def test_p1c_row_follows_from_its_summary(tmp_path):
 
 
 def test_adversarial_sweep_is_committed_and_current():
-    from supercav import sweep_report as sr
+    from supercav.studies import sweep_report as sr
 
     st = sr.sweep_status(SWEEPS, ROOT, ("prop1_adversarial",)).iloc[0]
     assert st["complete"] and st["current"]

@@ -71,7 +71,7 @@ def test_model_missing_file(tmp_path):
 
 def test_version_and_help_texts(capsys):
     from supercav import __version__
-    from supercav.cli import main
+    from supercav.runner.cli import main
     assert main(["--version"]) == 0
     assert capsys.readouterr().out.strip() == f"supercav-ilc {__version__}"
     assert main(["-h"]) == 0
@@ -82,7 +82,7 @@ def test_version_and_help_texts(capsys):
 
 
 def test_relative_params_resolve_against_the_repository_root(tmp_path, monkeypatch, capsys):
-    from supercav.cli import main
+    from supercav.runner.cli import main
     monkeypatch.chdir(tmp_path)  # not the repository root
     assert main(["model", "--params", "data/vehicles/dzielski_kurdila.toml", "--variant", "paper"]) == 0
     assert "parameter_file: data/vehicles/dzielski_kurdila.toml" in capsys.readouterr().out

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from supercav import cli
+from supercav.runner import cli
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -58,9 +58,9 @@ def fake_model(monkeypatch):
             raise FileNotFoundError("missing.toml")
         return DESCRIPTION
 
-    module = types.ModuleType("supercav.model")
+    module = types.ModuleType("supercav.vehicle.model")
     module.describe_model = describe_model
-    monkeypatch.setitem(sys.modules, "supercav.model", module)
+    monkeypatch.setitem(sys.modules, "supercav.vehicle.model", module)
     return calls
 
 
@@ -101,21 +101,21 @@ def test_model_bad_variant_exits_2(fake_model, capsys):
 
 
 def test_model_module_missing_exits_2(monkeypatch, capsys):
-    monkeypatch.setitem(sys.modules, "supercav.model", types.ModuleType("supercav.model"))
+    monkeypatch.setitem(sys.modules, "supercav.vehicle.model", types.ModuleType("supercav.vehicle.model"))
     assert cli.main(["model", "--params", "v.toml", "--variant", "paper"]) == 2
     assert "describe_model is not available" in capsys.readouterr().err
 
 
 def test_bench_forwards_arguments(monkeypatch):
     received = []
-    module = types.ModuleType("supercav.bench")
+    module = types.ModuleType("supercav.runner.bench")
     module.main = lambda argv: received.append(argv) or 0
-    monkeypatch.setitem(sys.modules, "supercav.bench", module)
+    monkeypatch.setitem(sys.modules, "supercav.runner.bench", module)
     assert cli.main(["bench", "--trials", "3", "-h"]) == 0
     assert received == [["--trials", "3", "-h"]]
 
 
 def test_bench_missing_exits_2(monkeypatch, capsys):
-    monkeypatch.setitem(sys.modules, "supercav.bench", None)
+    monkeypatch.setitem(sys.modules, "supercav.runner.bench", None)
     assert cli.main(["bench"]) == 2
-    assert "supercav.bench is not available" in capsys.readouterr().err
+    assert "supercav.runner.bench is not available" in capsys.readouterr().err

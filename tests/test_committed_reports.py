@@ -15,11 +15,11 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from supercav.experiments import adaptive_from_scenario
-from supercav.ilc import ClassicalPOILC, run_trials
-from supercav.model import poles_zeros_table
-from supercav.params import load_scenario, load_vehicle
-from supercav.scenario import build_vehicle_ilc
+from supercav.studies.experiments import adaptive_from_scenario
+from supercav.ilc.algorithms import ClassicalPOILC, run_trials
+from supercav.vehicle.model import poles_zeros_table
+from supercav.vehicle.params import load_scenario, load_vehicle
+from supercav.vehicle.scenario import build_vehicle_ilc
 
 from conftest import ROOT
 
@@ -68,7 +68,7 @@ def test_model_tables_match_committed():
 
 def test_parameter_file_hashes_recorded_in_summary():
     """reports/README.md records the SHA-256 of every parameter file the notebooks read."""
-    from supercav.reproduce import NOTEBOOK_INPUT_FOLDERS
+    from supercav.runner.reproduce import NOTEBOOK_INPUT_FOLDERS
 
     summary = (REPORTS / "README.md").read_text(encoding="utf-8")
     assert (ROOT / "data/vehicles/dzielski_kurdila.toml").is_file()
@@ -84,7 +84,7 @@ def test_committed_markdown_tables_render():
     (Fails on reports written before the table writer escaped every cell and header: rows
     C8, C9, C9b and C10 of the claims table and the header of gi_p0_effect.md.)
     """
-    from supercav.report import markdown_table_problems
+    from supercav.report.tables import markdown_table_problems
 
     problems = markdown_table_problems(REPORTS)
     assert not problems, "Markdown tables that do not render:\n" + "\n".join(problems)

@@ -1,12 +1,12 @@
-"""Exact fast paths (supercav.fast) against the literal implementations of supercav.ilc."""
+"""Exact fast paths (supercav.ilc.fast) against the literal implementations of supercav.ilc.algorithms."""
 
 import numpy as np
 import pytest
 import scipy.linalg
 
-from supercav import fast
-from supercav.ilc import AdaptivePOILC, ClassicalPOILC, run_trials
-from supercav.lifted import ILCProblem, LiftedPlant, lifted_matrix_ltv
+from supercav.ilc import fast
+from supercav.ilc.algorithms import AdaptivePOILC, ClassicalPOILC, run_trials
+from supercav.ilc.lifted import ILCProblem, LiftedPlant, lifted_matrix_ltv
 
 N_TRIALS = 200
 
@@ -32,7 +32,7 @@ def dense_plant(seed, N=40):
 
 
 def ltv_plant(seed, N=40):
-    """Lifted matrix of a random linear time-varying system (supercav.lifted.lifted_matrix_ltv)."""
+    """Lifted matrix of a random linear time-varying system (supercav.ilc.lifted.lifted_matrix_ltv)."""
     rng = np.random.default_rng(seed)
     A = np.array([[0.6, 0.3], [-0.3, 0.6]]) + 0.15 * rng.standard_normal((N + 2, 2, 2))
     B = np.array([1.0, 0.5]) + 0.2 * rng.standard_normal((N + 2, 2))
@@ -51,10 +51,10 @@ def make_problem(plant, seed=0):
 
 @pytest.fixture(scope="module")
 def vehicle_problem(vehicle):
-    from supercav.params import load_scenario
+    from supercav.vehicle.params import load_scenario
     from tests.conftest import ROOT
 
-    from supercav.scenario import build_vehicle_ilc
+    from supercav.vehicle.scenario import build_vehicle_ilc
 
     scenario = load_scenario(ROOT / "data" / "scenarios" / "default.toml")
     setup = build_vehicle_ilc(vehicle, "paper", scenario, horizon=1.5)

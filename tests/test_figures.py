@@ -1,10 +1,10 @@
-"""Tests for supercav.figures: byte-reproducible figure files."""
+"""Tests for supercav.report.figures: byte-reproducible figure files."""
 
 import matplotlib
 import numpy as np
 import pytest
 
-from supercav.figures import apply_deterministic_style, save_figure
+from supercav.report.figures import apply_deterministic_style, save_figure
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -64,7 +64,7 @@ def test_bad_arguments(tmp_path):
 
 
 def test_figure_reference_is_relative_to_the_executed_copies(tmp_path):
-    from supercav.figures import figure_reference
+    from supercav.report.figures import figure_reference
     assert figure_reference(tmp_path / "reports" / "figures" / "fig 3.png") == "![fig 3](../figures/fig%203.png)"
     assert figure_reference(tmp_path / "elsewhere" / "fig.png") is None
 
@@ -75,7 +75,7 @@ def test_executed_copy_refers_to_figures_instead_of_embedding_them(tmp_path):
     from nbclient import NotebookClient
     out = tmp_path / "OUT"
     code = ("import matplotlib\nmatplotlib.use('Agg')\nimport matplotlib.pyplot as plt\n"
-            "from supercav.figures import save_figure\n"
+            "from supercav.report.figures import save_figure\n"
             "fig, ax = plt.subplots(); ax.plot([0, 1])\n"
             f"save_figure(fig, {str(out / 'figures' / 'f.png')!r})\n")
     nb = nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell(code)])

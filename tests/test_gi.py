@@ -1,4 +1,4 @@
-"""Tests of supercav.gi: the gradient-iterative solver of A X + X^T B = F (Section 3.2)."""
+"""Tests of supercav.ilc.gi: the gradient-iterative solver of A X + X^T B = F (Section 3.2)."""
 
 import re
 
@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from supercav.gi import (
+from supercav.ilc.gi import (
     GIDivergenceError,
     ax_xtb_kron_matrix,
     commutation_matrix,

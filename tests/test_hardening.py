@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from supercav import reproduce as rp
-from supercav.experiments import multiplicative_uncertainty, problem_with_true_plant
-from supercav.gi import (
+from supercav.runner import reproduce as rp
+from supercav.studies.experiments import multiplicative_uncertainty, problem_with_true_plant
+from supercav.ilc.gi import (
     GIDivergenceError,
     exact_lyapunov_solution,
     gi_lyapunov_bound,
@@ -26,7 +26,7 @@ from supercav.gi import (
     gi_step,
     lyapunov_residual,
 )
-from supercav.ilc import (
+from supercav.ilc.algorithms import (
     AdaptivePOILC,
     ArimotoPType,
     ClassicalPOILC,
@@ -34,7 +34,7 @@ from supercav.ilc import (
     TrialDivergenceError,
     run_trials,
 )
-from supercav.lifted import (
+from supercav.ilc.lifted import (
     ILCProblem,
     LiftedPlant,
     free_response,
@@ -42,7 +42,7 @@ from supercav.lifted import (
     lifted_matrix_ltv,
     markov_parameters,
 )
-from supercav.nbparams import (
+from supercav.runner.nbparams import (
     NotebookParameterError,
     ParamSpec,
     check_overrides,
@@ -50,7 +50,7 @@ from supercav.nbparams import (
     register_spec,
     validate_parameters,
 )
-from supercav.params import ParameterError, load_scenario, load_vehicle
+from supercav.vehicle.params import ParameterError, load_scenario, load_vehicle
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO_FILE = ROOT / "data" / "scenarios" / "default.toml"
@@ -491,8 +491,8 @@ def test_shipped_files_still_load():
 
 
 def test_horizon_must_be_whole_number_of_samples():
-    from supercav.params import load_scenario, load_vehicle
-    from supercav.scenario import build_vehicle_ilc
+    from supercav.vehicle.params import load_scenario, load_vehicle
+    from supercav.vehicle.scenario import build_vehicle_ilc
     root = Path(__file__).resolve().parents[1]
     scenario = load_scenario(root / "data/scenarios/default.toml")
     vehicle = load_vehicle(scenario.vehicle_path(root))

@@ -1,11 +1,11 @@
-"""Tests of supercav.ilc: the mathematics of the ILC update laws and the runner."""
+"""Tests of supercav.ilc.algorithms: the mathematics of the ILC update laws and the runner."""
 
 import control
 import numpy as np
 import pytest
 
-from supercav.gi import gi_lyapunov_bound, gi_lyapunov_step
-from supercav.ilc import (
+from supercav.ilc.gi import gi_lyapunov_bound, gi_lyapunov_step
+from supercav.ilc.algorithms import (
     AdaptivePOILC,
     ArimotoPType,
     ClassicalPOILC,
@@ -16,7 +16,7 @@ from supercav.ilc import (
     TrialDivergenceError,
     run_trials,
 )
-from supercav.lifted import ILCProblem, LiftedPlant
+from supercav.ilc.lifted import ILCProblem, LiftedPlant
 
 
 # ---------------------------------------------------------------------------

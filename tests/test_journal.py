@@ -20,8 +20,8 @@ from pathlib import Path
 import pytest
 
 from conftest import Capture
-from supercav import reproduce as rp
-from supercav import staging
+from supercav.runner import reproduce as rp
+from supercav.runner import staging
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests" / "fixtures"))

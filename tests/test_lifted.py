@@ -1,4 +1,4 @@
-"""Tests of supercav.lifted: Markov parameters, lifted operators, free responses.
+"""Tests of supercav.ilc.lifted: Markov parameters, lifted operators, free responses.
 
 The independent computations are python-control's ``forced_response`` (LTI) and a
 plain time loop (LTV); the lifted form must reproduce them.
@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from supercav.lifted import (
+from supercav.ilc.lifted import (
     ILCProblem,
     LiftedPlant,
     free_response,

@@ -2,7 +2,7 @@
 
 A bare ``|`` inside a cell (``||Delta||``, ``||P_1 - P_0||_2``) splits the cell on a code
 host: GitHub then drops the extra cells and the row loses its verdict. All tables go
-through :func:`supercav.report.markdown_table`, which escapes every header and cell.
+through :func:`supercav.report.tables.markdown_table`, which escapes every header and cell.
 """
 
 import numpy as np
@@ -10,8 +10,8 @@ import pandas as pd
 import pytest
 from hypothesis import given, strategies as st
 
-from supercav.claims import claims_markdown, evaluate_claims
-from supercav.report import (escape_cell, markdown_table, markdown_table_problems, markdown_tables,
+from supercav.studies.claims import claims_markdown, evaluate_claims
+from supercav.report.tables import (escape_cell, markdown_table, markdown_table_problems, markdown_tables,
                              split_markdown_row, to_markdown, write_table)
 
 from conftest import ROOT

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from supercav import model as M
+from supercav.vehicle import model as M
 
 
 TRIM_POINTS = [M.TrimPoint(), M.TrimPoint(0.02, 0.1, 0.01, -0.005), M.TrimPoint(-0.03, -0.2, 0.02, 0.01)]

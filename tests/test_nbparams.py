@@ -1,4 +1,4 @@
-"""Tests for supercav.nbparams: schemas, strict validation, helpers."""
+"""Tests for supercav.runner.nbparams: schemas, strict validation, helpers."""
 
 import math
 import os
@@ -8,8 +8,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from supercav import nbparams
-from supercav.nbparams import (
+from supercav.runner import nbparams
+from supercav.runner.nbparams import (
     NotebookParameterError,
     ParamSpec,
     check_overrides,
@@ -153,7 +153,7 @@ def test_register_spec_rejects_bad_schemas():
 
 
 def test_path_exists_is_relative_to_repo_root():
-    assert path_exists("supercav/nbparams.py") is None
+    assert path_exists("supercav/runner/nbparams.py") is None
     assert "not found" in path_exists("no/such/file.toml")
 
 
@@ -199,8 +199,8 @@ def test_bools_never_pass_as_int(b):
 
 def test_validation_errors_show_as_one_line_in_a_notebook():
     # IPython calls _render_traceback_ instead of printing a traceback through the checks
-    from supercav.limits import LimitError
-    from supercav.params import ParameterError
+    from supercav.runner.limits import LimitError
+    from supercav.vehicle.params import ParameterError
     for cls in (NotebookParameterError, LimitError, ParameterError):
         assert cls("parameter 'x': expected int, got str 'a'")._render_traceback_() == [
             f"{cls.__name__}: parameter 'x': expected int, got str 'a'"]

@@ -1,24 +1,24 @@
-"""The nonlinear sampled-data trial plant (supercav.nonlinear) and the methods run on it."""
+"""The nonlinear sampled-data trial plant (supercav.vehicle.nonlinear) and the methods run on it."""
 
 import dataclasses
 
 import numpy as np
 import pytest
 
-from supercav.ilc import (
+from supercav.ilc.algorithms import (
     ConstrainedNormOptimalILC, GradientILC, ModelFreeGradientILC, NormOptimalILC, QFilteredILC,
     TrialDivergenceError, TrialPlant, run_trials, run_trials_batch, ArimotoPType,
 )
-from supercav.lifted import ILCProblem, LiftedPlant
-from supercav.model import state_derivative
-from supercav.nbparams import repo_root
-from supercav.nonlinear import (
+from supercav.ilc.lifted import ILCProblem, LiftedPlant
+from supercav.vehicle.model import state_derivative
+from supercav.runner.nbparams import repo_root
+from supercav.vehicle.nonlinear import (
     InputLimits, LTVRelinearization, NonlinearLoopPlant, ltv_lifted_model, reference_solve_ivp,
     rhs_coefficients, rhs_held, simulate_loop, yaw_lifted_plant, yaw_state_derivative,
     YAW_STATE_MAP,
 )
-from supercav.params import load_scenario, load_vehicle
-from supercav.scenario import build_vehicle_ilc
+from supercav.vehicle.params import load_scenario, load_vehicle
+from supercav.vehicle.scenario import build_vehicle_ilc
 
 ROOT = repo_root()
 

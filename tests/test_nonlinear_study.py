@@ -4,14 +4,14 @@ import numpy as np
 import pandas as pd
 import pytest
 
-import supercav.reproduce as rp
-from supercav.claims_beyond import BEYOND_CLAIMS, evaluate_beyond_claims
-from supercav.nbparams import repo_root
-from supercav.nonlinear_study import (LONG_COLUMNS, RunSpec, check_study_parameters, floor_summary,
+import supercav.runner.reproduce as rp
+from supercav.studies.claims_beyond import BEYOND_CLAIMS, evaluate_beyond_claims
+from supercav.runner.nbparams import repo_root
+from supercav.studies.nonlinear_vehicle import (LONG_COLUMNS, RunSpec, check_study_parameters, floor_summary,
                                       long_rows, nominal_npz_arrays, run_specs, setups_at)
-from supercav.params import load_scenario, load_vehicle
-from supercav.reproduce import reproduce
-from supercav.report import write_npz
+from supercav.vehicle.params import load_scenario, load_vehicle
+from supercav.runner.reproduce import reproduce
+from supercav.report.tables import write_npz
 
 ROOT = repo_root()
 SCENARIO = ROOT / "data/scenarios/default.toml"
@@ -136,7 +136,7 @@ def test_cutoff_is_checked_against_the_given_scenario_dt(tmp_path, no_execution)
     message = " ".join(map(str, err))
     assert code == 2 and "q_cutoff_hz" in message and "coarse.toml" in message and "(0, 10)" in message
     assert not out.exists()
-    from supercav.limits import check_limits
+    from supercav.runner.limits import check_limits
 
     values = {"scenario_file": str(coarse), "noise_sigmas": [1e-3], "q_cutoff_hz": 5.0,
               "relinearize_every": 5, "n_trials": 10, "n_trials_conditions": 10, "seeds": [1],

@@ -17,8 +17,8 @@ from pathlib import Path
 
 import pytest
 
-from supercav import nbparams
-from supercav.nbparams import (
+from supercav.runner import nbparams
+from supercav.runner.nbparams import (
     NotebookParameterError,
     ParamSpec,
     get_spec,
@@ -28,7 +28,7 @@ from supercav.nbparams import (
     render_parameters_cell,
     validate_parameters,
 )
-from supercav.reproduce import NOTEBOOKS
+from supercav.runner.reproduce import NOTEBOOKS
 
 ROOT = Path(__file__).resolve().parents[1]
 load_registry()

@@ -17,9 +17,9 @@ from pathlib import Path
 
 import pytest
 
-from supercav import outputs_check as oc
-from supercav import reproduce as rp
-from supercav.nbparams import ROOT_ENV, load_registry
+from supercav.runner import outputs_check as oc
+from supercav.runner import reproduce as rp
+from supercav.runner.nbparams import ROOT_ENV, load_registry
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from supercav import nbparams
-from supercav.nbparams import ROOT_ENV, RepositoryNotFoundError, repo_root
+from supercav import paths
+from supercav.runner.nbparams import ROOT_ENV, RepositoryNotFoundError, repo_root
 
 ROOT = Path(__file__).resolve().parents[1]
 REQUIREMENTS = ROOT / "environment-free-requirements.txt"
@@ -63,7 +63,7 @@ def test_repo_root_order_and_error(tmp_path, monkeypatch):
     assert repo_root() == clone.resolve()  # the variable wins over the package's checkout
     # a package outside any checkout: the working directory (or a parent), else a clear error
     monkeypatch.delenv(ROOT_ENV)
-    monkeypatch.setattr(nbparams, "__file__", str(tmp_path / "site-packages" / "supercav" / "nbparams.py"))
+    monkeypatch.setattr(paths, "__file__", str(tmp_path / "site-packages" / "supercav" / "paths.py"))
     monkeypatch.chdir(clone / "notebooks")
     assert repo_root() == clone.resolve()
     monkeypatch.chdir(tmp_path)
@@ -109,7 +109,7 @@ def test_non_editable_install_runs_from_other_directories(tmp_path):
         return subprocess.run([str(python), *args], cwd=cwd, capture_output=True, text=True,
                               env=_clean_env(**env), timeout=300)
 
-    where = run("-c", "import supercav, supercav.nbparams as n; print(supercav.__file__)")
+    where = run("-c", "import supercav, supercav.runner.nbparams as n; print(supercav.__file__)")
     assert where.returncode == 0, where.stderr
     assert Path(where.stdout.strip()).is_relative_to(tmp_path / "venv"), where.stdout
     # outside any checkout, without SUPERCAV_ROOT: exit 2 and a message saying what to do
@@ -118,7 +118,7 @@ def test_non_editable_install_runs_from_other_directories(tmp_path):
     assert "cannot find the supercav-ilc repository" in lost.stderr and ROOT_ENV in lost.stderr
     assert not (tmp_path / "r").exists()
     # with SUPERCAV_ROOT, or from a folder inside the checkout
-    root = "import supercav.nbparams as n; print(n.repo_root())"
+    root = "import supercav.runner.nbparams as n; print(n.repo_root())"
     assert run("-c", root, SUPERCAV_ROOT=str(ROOT)).stdout.strip() == str(ROOT)
     assert run("-c", root, cwd=ROOT / "notebooks").stdout.strip() == str(ROOT)
     described = run("-m", "supercav", "model", "--params",

@@ -6,8 +6,8 @@ import tomllib
 
 import pytest
 
-from supercav.geometry import cone_cylinder_mass_properties
-from supercav.params import ParameterError, load_scenario, load_vehicle, VEHICLE_FIELDS
+from supercav.vehicle.geometry import cone_cylinder_mass_properties
+from supercav.vehicle.params import ParameterError, load_scenario, load_vehicle, VEHICLE_FIELDS
 
 from conftest import ROOT, VEHICLE_FILE
 

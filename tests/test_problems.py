@@ -4,9 +4,9 @@ import control
 import numpy as np
 import pytest
 
-from supercav.ilc import AdaptivePOILC, ClassicalPOILC, NormOptimalILC, run_trials
-from supercav.lifted import ILCProblem
-from supercav.problems import double_mass_problem
+from supercav.ilc.algorithms import AdaptivePOILC, ClassicalPOILC, NormOptimalILC, run_trials
+from supercav.ilc.lifted import ILCProblem
+from supercav.ilc.problems import double_mass_problem
 
 
 @pytest.fixture(scope="module")

@@ -22,8 +22,9 @@ from pathlib import Path
 import pytest
 
 from conftest import Capture
-from supercav import reproduce as rp
-from supercav import staging
+from supercav.runner import reproduce as rp
+from supercav.runner import summary
+from supercav.runner import staging
 
 ROOT = Path(__file__).resolve().parents[1]
 FIXTURES = ROOT / "tests" / "fixtures"
@@ -82,7 +83,7 @@ def _unprivileged_python_problem():
         return "running as root and setpriv is missing: chmod cannot restrict root"
     # the modules tests/fault_run.py needs (a venv that uid 65534 cannot read runs as another
     # Python without them: skip with that reason rather than fail)
-    probe = subprocess.run([*UNPRIVILEGED, sys.executable, "-c", "import supercav.reproduce, nbclient, papermill"],
+    probe = subprocess.run([*UNPRIVILEGED, sys.executable, "-c", "import supercav.runner.reproduce, nbclient, papermill"],
                            capture_output=True, text=True, timeout=60, env=_ENV, cwd=str(ROOT))
     if probe.returncode != 0:
         return ("running as root and uid 65534 cannot run this interpreter: "
@@ -225,7 +226,7 @@ def test_a_failing_summary_leaves_out_dir_byte_identical(tmp_path, monkeypatch):
         raise UnicodeDecodeError("utf-8", b"\xff", 0, 1, "invalid start byte")
 
     monkeypatch.setattr(rp, "_execute_notebook", fake_execute({}))
-    monkeypatch.setattr(rp, "render_summary", broken)
+    monkeypatch.setattr(summary, "render_summary", broken)
     out = tmp_path / "reports"
     _old_ab(out)
     before = tree_state(out)
@@ -422,7 +423,7 @@ ABSURD_VEHICLES = [
 @pytest.mark.parametrize("key, value, pattern", ABSURD_VEHICLES,
                          ids=[f"{k}={v}" for k, v, _ in ABSURD_VEHICLES])
 def test_physically_absurd_vehicle_values_name_file_key_and_range(tmp_path, key, value, pattern):
-    from supercav.params import ParameterError, load_vehicle
+    from supercav.vehicle.params import ParameterError, load_vehicle
 
     path = _with_value(VEHICLE_FILE, key, value, tmp_path)
     with pytest.raises(ParameterError, match=pattern) as info:
@@ -431,7 +432,7 @@ def test_physically_absurd_vehicle_values_name_file_key_and_range(tmp_path, key,
 
 
 def test_derived_entries_must_match_the_geometry_or_be_marked_overrides(tmp_path):
-    from supercav.params import ParameterError, load_vehicle
+    from supercav.vehicle.params import ParameterError, load_vehicle
 
     path = _with_value(VEHICLE_FILE, "pitch_inertia", "4.5", tmp_path)
     with pytest.raises(ParameterError, match=r"\[vehicle\]\.pitch_inertia: the source says "
@@ -462,7 +463,7 @@ def test_physically_absurd_scenario_values_exit_2_before_running(tmp_path, key, 
                                                                   monkeypatch):
     import re
 
-    from supercav.params import ParameterError, load_scenario
+    from supercav.vehicle.params import ParameterError, load_scenario
 
     path = _with_value(SCENARIO_FILE, key, value, tmp_path)
     with pytest.raises(ParameterError, match=pattern):
@@ -494,7 +495,7 @@ def test_notebook_04_horizon_goes_through_the_scenario_validation(tmp_path, monk
                                                                    pattern):
     import re
 
-    from supercav.nbparams import NotebookParameterError, validate_parameters
+    from supercav.runner.nbparams import NotebookParameterError, validate_parameters
 
     monkeypatch.setattr(rp, "_execute_notebook", fake_execute({"x": "never runs"}))
     err = Capture()
@@ -510,8 +511,8 @@ def test_notebook_04_horizon_goes_through_the_scenario_validation(tmp_path, monk
 
 
 def test_build_vehicle_ilc_overrides_use_the_file_ranges(vehicle):
-    from supercav.params import ParameterError, load_scenario
-    from supercav.scenario import build_vehicle_ilc
+    from supercav.vehicle.params import ParameterError, load_scenario
+    from supercav.vehicle.scenario import build_vehicle_ilc
 
     scenario = load_scenario(SCENARIO_FILE)
     with pytest.raises(ParameterError, match=r"\[fin_lqr\]\.r_fin: expected a plausible value"):
@@ -564,7 +565,7 @@ def test_timeout_parameter_is_bounded(tmp_path, capsys):
 
 
 def test_registered_notebooks_have_timeouts_of_minutes():
-    from supercav.nbparams import load_registry
+    from supercav.runner.nbparams import load_registry
 
     load_registry()
     for nb in rp.NOTEBOOKS:
@@ -591,7 +592,7 @@ def test_size_like_parameters_are_bounded_or_costed_exit_2(tmp_path, monkeypatch
                                                             overrides, pattern):
     import re
 
-    from supercav.nbparams import load_registry
+    from supercav.runner.nbparams import load_registry
 
     load_registry()
     name = next(nb.name for nb in rp.NOTEBOOKS if nb.name.startswith(notebook))
@@ -619,8 +620,8 @@ def test_size_like_scenario_entries_are_bounded(tmp_path, monkeypatch, key, valu
 
 
 def test_every_size_like_notebook_parameter_has_an_upper_bound_and_defaults_pass():
-    from supercav.limits import check_limits
-    from supercav.nbparams import get_spec, load_registry
+    from supercav.runner.limits import check_limits
+    from supercav.runner.nbparams import get_spec, load_registry
 
     load_registry()
     for nb in rp.NOTEBOOKS:

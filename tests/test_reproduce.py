@@ -1,4 +1,4 @@
-"""Tests for supercav.reproduce: staged, all-or-nothing batch regeneration.
+"""Tests for supercav.runner.reproduce: staged, all-or-nothing batch regeneration.
 
 The fixture notebooks in ``tests/fixtures`` register their parameter specs
 from ``fixture_specs.py`` inside the kernel; the same module is imported
@@ -16,9 +16,9 @@ from pathlib import Path
 
 import pytest
 
-from supercav import reproduce as rp
-from supercav.nbparams import repo_root
-from supercav.reproduce import NotebookSpec, reproduce, select_notebooks, write_summary
+from supercav.runner import reproduce as rp
+from supercav.runner.nbparams import repo_root
+from supercav.runner.reproduce import NotebookSpec, reproduce, select_notebooks, write_summary
 
 FIXTURES = Path(__file__).parent / "fixtures"
 sys.path.insert(0, str(FIXTURES))
@@ -313,7 +313,7 @@ def test_expected_output_removed_by_a_later_notebook_fails(tmp_path, monkeypatch
 
 
 def test_success_swaps_changed_entries_with_the_journal_and_removes_it(tmp_path, monkeypatch):
-    from supercav import staging
+    from supercav.runner import staging
 
     monkeypatch.setattr(rp, "_execute_notebook", fake_execute({}))
     renames = []
@@ -361,7 +361,7 @@ class _Killed(BaseException):
 
 
 def test_killed_during_the_swap_is_completed_by_the_next_run(tmp_path, monkeypatch):
-    from supercav import staging
+    from supercav.runner import staging
 
     monkeypatch.setattr(rp, "_execute_notebook", fake_execute({}))
     out = tmp_path / "reports"
@@ -459,7 +459,7 @@ def test_out_dir_changed_during_the_run_aborts_before_moving(tmp_path, monkeypat
 
 
 def test_obstacles_are_found_before_anything_runs(tmp_path, no_execution):
-    from supercav import staging
+    from supercav.runner import staging
 
     out = tmp_path / "reports"
     (out / "figures" / "fx_a.png").mkdir(parents=True)  # a folder where a file goes
@@ -478,7 +478,7 @@ def test_obstacles_are_found_before_anything_runs(tmp_path, no_execution):
 
 @pytest.mark.parametrize("failing", [1, 2, 4])
 def test_a_failing_rename_is_undone_and_out_dir_byte_identical(tmp_path, monkeypatch, failing):
-    from supercav import staging
+    from supercav.runner import staging
 
     monkeypatch.setattr(rp, "_execute_notebook", fake_execute({}))
     real_rename = staging._rename
@@ -500,7 +500,7 @@ def test_a_failing_rename_is_undone_and_out_dir_byte_identical(tmp_path, monkeyp
 
 
 def test_swap_refused_when_a_folder_is_on_another_filesystem(tmp_path, monkeypatch):
-    from supercav import staging
+    from supercav.runner import staging
 
     out = tmp_path / "reports"
     _old_ab(out)

@@ -12,8 +12,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from supercav import reproduce as R
-from supercav.nbparams import load_registry
+from supercav.runner import reproduce as R
+from supercav.runner.nbparams import load_registry
 
 pytestmark = pytest.mark.notebook
 
@@ -133,7 +133,7 @@ def test_second_run_is_byte_identical(quick_run, tmp_path):
 
 
 def test_design_sensitivity_has_a_row_per_map_point(quick_run):
-    from supercav.section3 import DESIGN_COLUMNS
+    from supercav.studies.section3 import DESIGN_COLUMNS
 
     design = pd.read_csv(quick_run / "tables/design_sensitivity.csv")
     dmap = pd.read_csv(quick_run / "tables/ilc_definiteness_map.csv")
@@ -147,7 +147,7 @@ def test_design_sensitivity_has_a_row_per_map_point(quick_run):
 
 
 def test_prop1_search_tables(quick_run):
-    from supercav.uncertainty import COUNTEREXAMPLE_COLUMNS
+    from supercav.studies.uncertainty import COUNTEREXAMPLE_COLUMNS
 
     t = pd.read_csv(quick_run / "tables/prop1_counterexamples.csv")
     assert tuple(t.columns) == COUNTEREXAMPLE_COLUMNS

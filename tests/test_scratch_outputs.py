@@ -10,9 +10,9 @@ from pathlib import Path
 
 import pytest
 
-from supercav import bench
-from supercav.nbparams import SCRATCH_DIR, get_spec, load_registry
-from supercav.reproduce import NOTEBOOKS
+from supercav.runner import bench
+from supercav.runner.nbparams import SCRATCH_DIR, get_spec, load_registry
+from supercav.runner.reproduce import NOTEBOOKS
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -1,4 +1,4 @@
-"""Tests of supercav.section3: the helpers of notebooks 02 (ILC channel) and 03 (GI solver)."""
+"""Tests of supercav.studies.section3: the helpers of notebooks 02 (ILC channel) and 03 (GI solver)."""
 
 import types
 
@@ -10,11 +10,11 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 import pytest  # noqa: E402
 
-from supercav import section3 as s3  # noqa: E402
-from supercav.gi import exact_lyapunov_solution, gi_lyapunov_bound, solve_ax_xtb_kron  # noqa: E402
-from supercav.ilc import ClassicalPOILC, GradientILC, ModelInverseILC, run_trials  # noqa: E402
-from supercav.lifted import ILCProblem, LiftedPlant  # noqa: E402
-from supercav.scenario import definiteness  # noqa: E402
+from supercav.studies import section3 as s3  # noqa: E402
+from supercav.ilc.gi import exact_lyapunov_solution, gi_lyapunov_bound, solve_ax_xtb_kron  # noqa: E402
+from supercav.ilc.algorithms import ClassicalPOILC, GradientILC, ModelInverseILC, run_trials  # noqa: E402
+from supercav.ilc.lifted import ILCProblem, LiftedPlant  # noqa: E402
+from supercav.vehicle.scenario import definiteness  # noqa: E402
 
 ILC = {"w": 1e-4, "qd": -1.0, "mu_fraction": 0.9, "p0": "zero"}
 
@@ -83,9 +83,9 @@ def test_mark_chosen_and_describe_map():
 
 def test_definiteness_vs_horizon_interlacing(vehicle):
     """Shorter trials give leading principal submatrices: eig_max is non-decreasing in N."""
-    from supercav.params import load_scenario
-    from supercav.nbparams import repo_root
-    from supercav.scenario import build_vehicle_ilc
+    from supercav.vehicle.params import load_scenario
+    from supercav.runner.nbparams import repo_root
+    from supercav.vehicle.scenario import build_vehicle_ilc
 
     scenario = load_scenario(repo_root() / "data/scenarios/default.toml")
     hz = s3.definiteness_vs_horizon(lambda v, **kw: build_vehicle_ilc(vehicle, v, scenario, **kw),
@@ -108,7 +108,7 @@ def test_arimoto_gain_spectrum():
 
 def test_arimoto_gain_converges_on_problem():
     setup = small_setup()
-    from supercav.ilc import ArimotoPType
+    from supercav.ilc.algorithms import ArimotoPType
     res = run_trials(ArimotoPType(s3.arimoto_gain(setup.H, 0.5)), setup.problem, 200,
                      stop_on_divergence=False)
     assert res.error_norms[-1] < 1e-8 * res.error_norms[0]

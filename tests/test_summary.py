@@ -10,9 +10,9 @@ from pathlib import Path
 
 import pytest
 
-from supercav import reproduce as rp
-from supercav.nbparams import load_registry
-from supercav.reproduce import NotebookSpec, render_summary
+from supercav.runner import reproduce as rp
+from supercav.runner.nbparams import load_registry
+from supercav.runner.reproduce import NotebookSpec, render_summary
 
 ROOT = Path(__file__).resolve().parents[1]
 REPORTS = ROOT / "reports"

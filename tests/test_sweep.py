@@ -1,4 +1,4 @@
-"""The sweep runner (supercav.sweep): executors agree, resumability, failures, bad input.
+"""The sweep runner (supercav.runner.sweep): executors agree, resumability, failures, bad input.
 
 Runs the seconds-long ``data/sweeps/smoke.toml`` serially, on a process pool of 2, on a Dask
 ``LocalCluster`` and on a real ``dask scheduler`` with two ``dask worker`` processes (localhost
@@ -21,8 +21,8 @@ import pandas as pd
 import pytest
 import scipy.linalg
 
-from supercav import sweep as sw
-from supercav.cli import main as cli_main
+from supercav.runner import sweep as sw
+from supercav.runner.cli import main as cli_main
 
 ROOT = Path(__file__).resolve().parents[1]
 SMOKE = ROOT / "data" / "sweeps" / "smoke.toml"
@@ -328,9 +328,9 @@ dt = {{ value = 0.05, unit = "s", reason = "coarse" }}
 
 
 def test_prop1_task_is_the_search_row_and_its_delta_has_the_stated_norm(tmp_path):
-    from supercav import sweep_tasks as st
-    from supercav import uncertainty as U
-    from supercav.experiments import multiplicative_uncertainty
+    from supercav.studies import sweep_tasks as st
+    from supercav.studies import uncertainty as U
+    from supercav.studies.experiments import multiplicative_uncertainty
 
     path = tmp_path / "shift.toml"
     path.write_text(SHIFT.format(condition="shift"))
@@ -362,11 +362,11 @@ def test_prop1_sweep_rejects_shift_parameters_for_other_families(tmp_path, capsy
 def test_case2_task_agrees_with_the_generic_trial_runner(tmp_path):
     """The draw's final ratio (uncertainty.true_plant_row, SVD fast path) against run_trials
     on the true problem with the nominal model (literal dense GI step): two implementations."""
-    from supercav import sweep_tasks as st
-    from supercav.experiments import adaptive_from_scenario, perturb_matrices
-    from supercav.ilc import run_trials
-    from supercav.model import linearize, trim
-    from supercav.scenario import build_vehicle_ilc
+    from supercav.studies import sweep_tasks as st
+    from supercav.studies.experiments import adaptive_from_scenario, perturb_matrices
+    from supercav.ilc.algorithms import run_trials
+    from supercav.vehicle.model import linearize, trim
+    from supercav.vehicle.scenario import build_vehicle_ilc
 
     text = SHIFT.format(condition="x").replace('task = "prop1_search"', 'task = "case2_draw"')
     text = text.split("[grid]")[0] + """replicates = 2
@@ -397,8 +397,8 @@ dt = { value = 0.05, unit = "s", reason = "coarse" }
 
 
 def test_design_point_task_is_section3_design_point(serial):
-    from supercav.params import load_scenario, load_vehicle
-    from supercav.section3 import design_point
+    from supercav.vehicle.params import load_scenario, load_vehicle
+    from supercav.studies.section3 import design_point
 
     scen = load_scenario(ROOT / "data" / "scenarios" / "default.toml")
     veh = load_vehicle(scen.vehicle_path(ROOT))

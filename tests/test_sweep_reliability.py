@@ -26,8 +26,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from supercav import sweep as sw
-from supercav.cli import main as cli_main
+from supercav.runner import sweep as sw
+from supercav.runner.cli import main as cli_main
 
 from test_reliability import IS_ROOT, UNPRIVILEGED, _ENV, _unprivileged_python_problem, workdir  # noqa: F401
 from test_sweep import ENV, ROOT, SMOKE, _free_port, _stop
@@ -48,12 +48,12 @@ sleep_s = {{ values = {sleeps}, unit = "s", reason = "short and long tasks" }}
 fail_replicate = {{ value = {fail}, reason = "the failure path" }}
 """
 
-#: Runs ``supercav.sweep.main`` with module constants set and, optionally, a slow collection
+#: Runs ``supercav.runner.sweep.main`` with module constants set and, optionally, a slow collection
 #: that touches a marker file when it starts (so a test can signal during it).
 WRAPPER = """
 import json, sys, time
 from pathlib import Path
-import supercav.sweep as sw
+import supercav.runner.sweep as sw
 cfg = json.loads(sys.argv[1])
 for name, value in cfg.get("set", {}).items():
     setattr(sw, name, value)

@@ -1,4 +1,4 @@
-"""The committed sweep results (reports/sweeps/) and their summaries (supercav.sweep_report).
+"""The committed sweep results (reports/sweeps/) and their summaries (supercav.studies.sweep_report).
 
 These read the committed tables only (no sweep runs): what theory promises must hold in them
 (a classical stall needs an indefinite H + H^T; a shift Delta = c S^k has ||Delta|| = |c|;
@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from supercav import sweep_report as sr
+from supercav.studies import sweep_report as sr
 
 ROOT = Path(__file__).resolve().parents[1]
 SWEEPS = ROOT / "reports" / "sweeps"

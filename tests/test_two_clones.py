@@ -15,8 +15,8 @@ from pathlib import Path
 
 import pytest
 
-from supercav import reproduce as rp
-from supercav.nbparams import ROOT_ENV, load_registry
+from supercav.runner import reproduce as rp
+from supercav.runner.nbparams import ROOT_ENV, load_registry
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -72,7 +72,7 @@ def test_two_clones_at_different_paths_write_identical_reports(tmp_path):
 
 
 def test_display_path_and_machine_paths_in_an_executed_copy(tmp_path):
-    from supercav.reproduce import _machine_path_replacements, _replace_strings, display_path
+    from supercav.runner.executed import _machine_path_replacements, _replace_strings, display_path
 
     assert display_path(ROOT / "reports", ROOT) == "reports"
     assert display_path(ROOT, ROOT) == "."

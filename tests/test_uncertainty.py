@@ -1,15 +1,15 @@
-"""Causal uncertainty families and the Proposition 1 counterexample search (supercav.uncertainty)."""
+"""Causal uncertainty families and the Proposition 1 counterexample search (supercav.studies.uncertainty)."""
 
 import pickle
 
 import numpy as np
 import pytest
 
-from supercav.experiments import adaptive_from_scenario, problem_with_true_plant
-from supercav.ilc import run_trials
-from supercav.params import load_scenario
-from supercav.scenario import build_vehicle_ilc
-from supercav.uncertainty import (CAUSAL_FAMILIES, COUNTEREXAMPLE_COLUMNS, DeltaSpec, default_search_specs,
+from supercav.studies.experiments import adaptive_from_scenario, problem_with_true_plant
+from supercav.ilc.algorithms import run_trials
+from supercav.vehicle.params import load_scenario
+from supercav.vehicle.scenario import build_vehicle_ilc
+from supercav.studies.uncertainty import (CAUSAL_FAMILIES, COUNTEREXAMPLE_COLUMNS, DeltaSpec, default_search_specs,
                                   is_causal, make_delta, nominal_channel, one_trial_terms, run_under_delta,
                                   search_row, shift_apply, spectral_norm, true_plant_row,
                                   worst_rank_one_delta)

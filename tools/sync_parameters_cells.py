@@ -1,4 +1,4 @@
-"""Rewrite each notebook's ``parameters`` cell from its spec in ``supercav/registry.py``.
+"""Rewrite each notebook's ``parameters`` cell from its spec in ``supercav/runner/registry.py``.
 
 Usage (from the repository root)::
 
@@ -6,7 +6,7 @@ Usage (from the repository root)::
 
 For every registered notebook (or only those named, e.g. ``04_case1``) the body of the cell
 ``# %% tags=["parameters"]`` of the jupytext source ``notebooks/NN_name.py`` is replaced by
-:func:`supercav.nbparams.render_parameters_cell` (``name: type = default  # help`` lines),
+:func:`supercav.runner.nbparams.render_parameters_cell` (``name: type = default  # help`` lines),
 then ``jupytext --sync`` updates the paired ``.ipynb``. Only that cell changes. Run it after
 changing a default, a type, a help text or a bound in the registry;
 ``tests/test_notebook_parameters.py`` fails until the cells agree with the specs.
@@ -20,8 +20,8 @@ from pathlib import Path
 
 from jupytext.cli import jupytext as jupytext_cli
 
-from supercav.nbparams import load_registry, render_parameters_cell
-from supercav.reproduce import NOTEBOOKS
+from supercav.runner.nbparams import load_registry, render_parameters_cell
+from supercav.runner.reproduce import NOTEBOOKS
 
 PARAMETERS_MARKER = re.compile(r'^# %% tags=\["parameters"\]\s*$', re.M)
 NEXT_CELL = re.compile(r"^# %%", re.M)

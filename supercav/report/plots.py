@@ -1,0 +1,246 @@
+"""Figures of the reproduction. Each function takes computed data and returns a Figure.
+
+Notebooks call these and save the result with :func:`supercav.report.figures.save_figure`; no
+computation happens here beyond what drawing needs.
+"""
+
+from __future__ import annotations
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+__all__ = ["pole_zero_map", "step_responses", "error_norms", "definiteness_map_plot", "tracking_plot", "block_diagram", "lqr_vs_ilc_plot"]
+
+VARIANT_COLORS = {"paper": "tab:red", "consistent": "tab:blue"}
+CHANNEL_MARKERS = {"cavitator": "s", "fin": "o"}
+
+
+def pole_zero_map(pz: dict):
+    """Pole-zero map: pz[(variant, channel)] = {"poles": array, "zeros": array} (1/s)."""
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    seen = set()
+    for (variant, channel), d in pz.items():
+        c = VARIANT_COLORS.get(variant, "k")
+        if variant not in seen:
+            ax.plot(d["poles"].real, d["poles"].imag, "x", color=c, ms=10, mew=2,
+                    label=f"{variant}: poles")
+            seen.add(variant)
+        ax.plot(d["zeros"].real, d["zeros"].imag, CHANNEL_MARKERS[channel], mfc="none", color=c,
+                ms=9, mew=1.5, label=f"{variant}: zero of {channel} -> q")
+    ax.axvline(0.0, color="0.5", lw=0.8)
+    ax.axhline(0.0, color="0.5", lw=0.8)
+    ax.set_xlabel("Re s (1/s)")
+    ax.set_ylabel("Im s (1/s)")
+    ax.set_title("Poles and zeros of delta_c -> q and delta_f -> q")
+    ax.legend(fontsize=8, loc="best")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def step_responses(curves: list[dict], title: str):
+    """Step responses; curves: dicts with t (s), y, label, variant, optional ls."""
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for cv in curves:
+        ax.plot(cv["t"], cv["y"], color=VARIANT_COLORS.get(cv.get("variant"), None),
+                ls=cv.get("ls", "-"), label=cv["label"])
+    ax.axhline(0.0, color="0.5", lw=0.8)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("pitch rate q (rad/s)")
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def error_norms(series: list[dict], title: str, ylabel: str = "||e_j|| (rad/s)", logy: bool = True,
+                xlabel: str = "trial j"):
+    """||e_j|| against trial; series: dicts with trial, value, label, optional color/ls/marker."""
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for s in series:
+        ax.plot(s["trial"], s["value"], label=s["label"], color=s.get("color"), ls=s.get("ls", "-"),
+                marker=s.get("marker"), ms=4)
+    if logy:
+        ax.set_yscale("log")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3, which="both")
+    fig.tight_layout()
+    return fig
+
+
+def definiteness_map_plot(df, chosen: tuple[float, float] | None = None, design=None):
+    """Map over q-weight and dt, one column of panels per variant.
+
+    Top row: n_positive (eigenvalues of H + H^T > 0). With ``design`` (the rows of
+    :func:`supercav.studies.section3.design_point`: q_pitch_rate, dt, classical_final_ratio,
+    stalls), a second row shows classical POILC's ||e_n|| / ||e_0|| with "stall" marked.
+    """
+    variants = list(dict.fromkeys(df["variant"]))
+    n_rows = 1 if design is None else 2
+    fig, axes = plt.subplots(n_rows, len(variants), figsize=(5.5 * len(variants), 4.2 * n_rows), squeeze=False)
+
+    def axes_grid(ax, sub, qcol, dtcol):
+        qs, dts = np.sort(sub[qcol].unique()), np.sort(sub[dtcol].unique())
+        ax.set_xticks(range(len(qs)), [f"{q:g}" for q in qs], rotation=45)
+        ax.set_yticks(range(len(dts)), [f"{d:g}" for d in dts])
+        ax.set_xlabel("fin LQR weight on q (s^2/rad^2)")
+        ax.set_ylabel("dt (s)")
+        if chosen is not None and chosen[0] in qs and chosen[1] in dts:
+            ax.plot(np.searchsorted(qs, chosen[0]), np.searchsorted(dts, chosen[1]), "s",
+                    mfc="none", mec="r", ms=22, mew=2)
+        return qs, dts
+
+    for ax, variant in zip(axes[0], variants):
+        sub = df[df["variant"] == variant]
+        qs, dts = axes_grid(ax, sub, "q_pitch_rate", "dt_s")
+        grid = np.zeros((len(dts), len(qs)))
+        for _, row in sub.iterrows():
+            grid[np.searchsorted(dts, row["dt_s"]), np.searchsorted(qs, row["q_pitch_rate"])] = row["n_positive"]
+        im = ax.imshow(grid, origin="lower", aspect="auto", cmap="viridis",
+                       vmin=0, vmax=max(1, df["n_positive"].max()))
+        for i in range(len(dts)):
+            for j in range(len(qs)):
+                ax.text(j, i, "def" if grid[i, j] == 0 else f"{int(grid[i, j])}+", ha="center",
+                        va="center", color="w" if grid[i, j] == 0 else "k", fontsize=8)
+        ax.set_title(f"{variant}: positive eigenvalues of H + H^T")
+        fig.colorbar(im, ax=ax, label="count of positive eigenvalues")
+    if design is not None:
+        for ax, variant in zip(axes[1], variants):
+            sub = design[design["variant"] == variant]
+            qs, dts = axes_grid(ax, sub, "q_pitch_rate", "dt")
+            grid = np.full((len(dts), len(qs)), np.nan)
+            stall = np.zeros_like(grid, dtype=bool)
+            for _, row in sub.iterrows():
+                i, j = np.searchsorted(dts, row["dt"]), np.searchsorted(qs, row["q_pitch_rate"])
+                grid[i, j] = np.log10(max(row["classical_final_ratio"], 1e-16))
+                stall[i, j] = bool(row["stalls"])
+            im = ax.imshow(grid, origin="lower", aspect="auto", cmap="magma", vmin=-8, vmax=0)
+            for i in range(len(dts)):
+                for j in range(len(qs)):
+                    ax.text(j, i, "stall" if stall[i, j] else f"{grid[i, j]:.0f}", ha="center", va="center",
+                            color="k" if grid[i, j] > -4 else "w", fontsize=7)
+            ax.set_title(f"{variant}: classical POILC log10 ||e_n||/||e_0||")
+            fig.colorbar(im, ax=ax, label="log10 final ratio")
+    fig.tight_layout()
+    return fig
+
+
+def tracking_plot(t, r, outputs: list[dict], title: str):
+    """Pitch rate against the command for several trials (Figure 2)."""
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    ax.plot(t, r, "k--", lw=2, label="command q_com")
+    cmap = plt.get_cmap("viridis")
+    for i, o in enumerate(outputs):
+        ax.plot(t, o["q"], color=cmap(i / max(1, len(outputs) - 1)), label=o["label"])
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("pitch rate q (rad/s)")
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+def lqr_vs_ilc_plot(t, r, runs: list[dict], title: str):
+    """Figure 5: q against the command, and the fin / cavitator inputs, for each run."""
+    fig, axes = plt.subplots(3, 1, figsize=(7, 7.5), sharex=True)
+    axes[0].plot(t, r, "k--", lw=2, label="command")
+    for run in runs:
+        axes[0].plot(t, run["q"], label=run["label"], ls=run.get("ls", "-"))
+        axes[1].plot(t, run["delta_f"], label=run["label"], ls=run.get("ls", "-"))
+        axes[2].plot(t, run["delta_c"], label=run["label"], ls=run.get("ls", "-"))
+    axes[0].set_ylabel("q (rad/s)")
+    axes[1].set_ylabel("fin delta_f (rad)")
+    axes[2].set_ylabel("cavitator delta_c (rad)")
+    axes[2].set_xlabel("time (s)")
+    axes[0].set_title(title)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    return fig
+
+
+def block_diagram(K, N_r: float, variant: str):
+    """Figure 1 drawn from the implemented loop: LQR fin loop plus cavitator ILC."""
+    fig, ax = plt.subplots(figsize=(9, 4))
+    ax.set_xlim(0, 10)
+    ax.set_ylim(0, 5)
+    ax.axis("off")
+
+    def box(x, y, w, h, text, fc="#e8eef7"):
+        ax.add_patch(plt.Rectangle((x, y), w, h, fc=fc, ec="k"))
+        ax.text(x + w / 2, y + h / 2, text, ha="center", va="center", fontsize=9)
+
+    def arrow(x0, y0, x1, y1, text=None, dy=0.15):
+        ax.annotate("", xy=(x1, y1), xytext=(x0, y0), arrowprops=dict(arrowstyle="->", lw=1.2))
+        if text:
+            ax.text((x0 + x1) / 2, (y0 + y1) / 2 + dy, text, ha="center", fontsize=8)
+
+    k = np.ravel(K)
+    box(0.3, 3.4, 1.6, 0.9, "ILC memory\nu_j (trial j)", "#f7efe0")
+    box(2.6, 3.4, 2.2, 0.9, "update (48)-(51)\nu_{j+1}=u_j+a P e_j", "#f7efe0")
+    box(1.6, 1.2, 1.3, 0.9, f"N_r = {N_r:.3g}")
+    box(5.3, 1.0, 2.2, 1.6, f"vehicle ({variant})\nZOH, x=[alpha, q]\ninputs delta_c, delta_f")
+    box(3.6, 0.05, 1.9, 0.7, f"-K = [{-k[0]:.3g}, {-k[1]:.3g}]")
+    ax.text(0.2, 1.65, "r = q_com", fontsize=9)
+    arrow(1.1, 1.65, 1.6, 1.65)
+    ax.text(3.3, 1.65, "+", fontsize=12)
+    arrow(2.9, 1.65, 5.3, 1.65, "delta_f (fin)")
+    arrow(1.1, 3.4, 1.1, 2.9)
+    ax.plot([1.1, 4.6], [2.9, 2.9], "k", lw=1.2)
+    arrow(4.6, 2.9, 5.3, 2.3, "delta_c = u_j (cavitator)")
+    arrow(7.5, 1.8, 9.5, 1.8, "q")
+    ax.plot([8.6, 8.6], [1.8, 0.4], "k", lw=1.2)
+    arrow(8.6, 0.4, 5.5, 0.4, "x (state feedback)")
+    ax.plot([3.6, 3.4], [0.4, 0.4], "k", lw=1.2)
+    arrow(3.4, 0.4, 3.4, 1.55)
+    ax.plot([9.2, 9.2], [1.8, 4.6], "k", lw=1.2)
+    ax.plot([9.2, 3.7], [4.6, 4.6], "k", lw=1.2)
+    ax.text(6.4, 4.7, "e_j = q_com - q_j (recorded over trial j)", ha="center", fontsize=8)
+    arrow(3.7, 4.6, 3.7, 4.3)
+    arrow(2.6, 3.85, 1.9, 3.85)
+    ax.set_title("Figure 1 (as implemented): fin LQR loop with cavitator ILC feed-forward")
+    fig.tight_layout()
+    return fig
+
+
+def prop1_radius_figure(radius: dict, counterexamples, bracket_top: dict):
+    """Corrected Proposition 1: radius against trial, one panel per variant.
+
+    ``radius[variant]`` is :func:`supercav.studies.prop1_radius.radius_table`; ``counterexamples`` a
+    DataFrame with variant, first_rise_trial, delta_norm, condition (the adversarial sweep's
+    rows that found one); ``bracket_top[variant]`` the smallest causal counterexample.
+    """
+    import matplotlib.pyplot as plt
+
+    variants = list(radius)
+    fig, axes = plt.subplots(1, len(variants), figsize=(5.6 * len(variants), 4.2), squeeze=False, sharey=True)
+    marks = {"causal_one_step": "o", "causal_history": "s", "lti_fir": "^"}
+    for ax, v in zip(axes[0], variants):
+        R = radius[v]
+        t = R["trial"]
+        ax.plot(t, R["r_cert"], color="C0", lw=2, label="certified 1/sqrt(kappa_t) (any Delta)")
+        ax.plot(t, R["r_unstructured_exact"], color="C1", ls="--", label="unstructured exact, one step (nominal e)")
+        ax.plot(t, R["r_causal_one_step"], color="C2", ls=":", label="causal exact, one step (nominal e)")
+        ce = counterexamples[counterexamples["variant"] == v]
+        for fam, g in ce.groupby("condition"):
+            ax.plot(g["first_rise_trial"], g["delta_norm"], marks.get(fam, "x"), color="C3", ms=5, ls="none",
+                    alpha=0.7, label=f"fixed causal counterexample ({fam}), at its first rise")
+        if np.isfinite(bracket_top.get(v, np.nan)):
+            ax.axhline(bracket_top[v], color="C3", lw=0.8, ls="-.", label="smallest fixed causal counterexample found")
+            ax.text(t[-1], bracket_top[v], f"{bracket_top[v]:.3g}", color="C3", ha="right", va="bottom", fontsize=8)
+        ax.axhline(1.0, color="k", lw=0.8, ls=":", label="||Delta|| = 1 (Proposition 1 as printed)")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("trial t")
+        ax.set_title(f"{v}: radius of monotone convergence")
+        ax.grid(alpha=0.3, which="both")
+    axes[0, 0].set_ylabel("||Delta||_2")
+    axes[0, -1].legend(fontsize=6, loc="lower right")
+    fig.tight_layout()
+    return fig

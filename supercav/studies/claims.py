@@ -1,0 +1,881 @@
+"""The claims table: each claim of the paper, its verdict under each model variant, with numbers.
+
+Verdicts are computed from the tables that notebooks 01-05 write into ``<out_dir>/tables``;
+nothing here is typed in by hand except the claim's wording, where it is made, and the
+criterion used. A table that is missing gives the verdict "not evaluated" (naming the
+table), so a partial run cannot pass for a complete one.
+
+Verdicts: ``holds``, ``fails``, ``partly`` (holds only in part, or only literally),
+``not testable`` (the experiment ran but could not exercise the claim, e.g. its premise does
+not arise or trial 0 already left the model's domain; the evidence gives the reason) and
+``not evaluated`` (a table or a value the verdict needs is missing, or NaN). A claim that is a
+bound is judged by the worst case found, not by a share of samples.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import pandas as pd
+
+from supercav.report.tables import markdown_table
+
+__all__ = ["Claim", "CLAIMS", "evaluate_claims", "claims_markdown", "write_claims", "evaluate_claim_rows", "PAPER_ERRATA",
+           "paper_errata_table", "VERDICTS", "NOT_TESTABLE", "NOT_EVALUATED", "headline", "bound_text"]
+
+VARIANTS = ("paper", "consistent")
+HOLDS, FAILS, PARTLY, NOT_TESTABLE, NOT_EVALUATED = "holds", "fails", "partly", "not testable", "not evaluated"
+#: Every verdict a row may have.
+VERDICTS = (HOLDS, FAILS, PARTLY, NOT_TESTABLE, NOT_EVALUATED)
+#: A NaN in the evidence means a number the verdict was computed from is NaN (issue 19).
+_NAN = re.compile(r"\bnan\b", re.IGNORECASE)
+
+
+@dataclass(frozen=True)
+class Claim:
+    """One claim: id, wording, where it is made, criterion, figure, and its evaluator.
+
+    ``evaluate(tables, variant)`` returns (verdict, evidence text).
+    """
+
+    claim_id: str
+    claim: str
+    where: str
+    criterion: str
+    figure: str
+    evaluate: Callable[[dict, str], tuple[str, str]]
+
+
+class _Missing(Exception):
+    pass
+
+
+class _NotFinite(Exception):
+    """A value a verdict needs is NaN or infinite."""
+
+
+def _finite(x, what: str) -> float:
+    """``float(x)``, or :class:`_NotFinite` naming ``what`` when it is NaN or infinite."""
+    x = float(x)
+    if not np.isfinite(x):
+        raise _NotFinite(f"{what} is {x}")
+    return x
+
+
+def bound_text(value: float, bound: float) -> str:
+    """``"<= bound"`` for a rounding-level quantity known to be below ``bound`` (a re-run cannot
+    change the text), else the value itself.
+
+    Examples
+    --------
+    >>> bound_text(3.6e-15, 1e-13), bound_text(2e-9, 1e-13)
+    ('<= 1e-13', '2e-9')
+    """
+    return f"<= {bound:.0e}".replace("e-0", "e-") if value <= bound else f"{value:.1g}".replace("e-0", "e-")
+
+
+def headline(evidence: str) -> str:
+    """The evidence up to its first top-level ``"; "`` (not inside brackets): the summary's line.
+
+    Examples
+    --------
+    >>> headline("a (b; c); d")
+    'a (b; c)'
+    """
+    depth = 0
+    for i, ch in enumerate(evidence):
+        if ch in "([":
+            depth += 1
+        elif ch in ")]":
+            depth = max(0, depth - 1)
+        elif ch == ";" and depth == 0 and evidence[i + 1:i + 2] == " ":
+            return evidence[:i]
+    return evidence
+
+
+def _table(tables: dict, name: str) -> pd.DataFrame:
+    if tables.get(name) is None:
+        raise _Missing(name)
+    return tables[name]
+
+
+def _rows(df: pd.DataFrame, **eq) -> pd.DataFrame:
+    mask = np.ones(len(df), dtype=bool)
+    for k, v in eq.items():
+        col = df[k]
+        mask &= (col.isna().to_numpy() if (isinstance(v, float) and np.isnan(v)) else (col == v).to_numpy())
+    return df[mask]
+
+
+# --------------------------------------------------------------------------------------
+# evaluators
+# --------------------------------------------------------------------------------------
+def _nmp_fin(tables, variant):
+    t = _rows(_table(tables, "model_poles_zeros"), variant=variant, channel="fin")
+    row = t.iloc[0]
+    nmp = str(row["nonminimum_phase"]).lower() in ("true", "1", "yes")
+    return ("holds" if nmp else "fails"), f"fin->q zero at s = {row['zeros']} 1/s"
+
+
+def _hht_indefinite(tables, variant):
+    row = _rows(_table(tables, "case1_setup"), variant=variant).iloc[0]
+    ind = row["HHt_verdict"] == "indefinite"
+    return ("holds" if ind else "fails"), (
+        f"eig(H+H^T) in [{row['HHt_eig_min']:.3g}, {row['HHt_eig_max']:.3g}], "
+        f"{int(row['HHt_n_positive'])} positive of {int(row['N'])} (default design)")
+
+
+def _h_eigs_mixed(tables, variant):
+    row = _rows(_table(tables, "case1_setup"), variant=variant).iloc[0]
+    h_l = _finite(row["h_l"], "h_l")
+    meant = row["HHt_verdict"] == "indefinite"
+    ev = (f"literal reading fails: H is lower triangular, all its eigenvalues equal h_l = {h_l:.4g}; "
+          f"meant reading (H + H^T of both signs) {'holds' if meant else 'fails'}: H + H^T {row['HHt_verdict']}")
+    return (PARTLY if meant else FAILS), ev
+
+
+def _conv_row(tables, variant, method, qd_scale=None):
+    t = _rows(_table(tables, "case1_convergence"), variant=variant, method=method)
+    if qd_scale is not None:
+        t = t[np.isclose(t["qd_scale"].astype(float), qd_scale)]
+    if t.empty:
+        raise _Missing(f"case1_convergence ({variant}, {method})")
+    return t.iloc[0]
+
+
+def _n_trials(row) -> int:
+    cols = [c for c in row.index if c.startswith("e_") and not pd.isna(row[c])]
+    return max(int(c[2:]) for c in cols)
+
+
+def _default_design_row(tables, variant):
+    setup = _rows(_table(tables, "case1_setup"), variant=variant).iloc[0]
+    d = _rows(_table(tables, "design_sensitivity"), variant=variant)
+    at = d[np.isclose(d["q_alpha"].astype(float), float(setup["q_alpha"]))
+           & np.isclose(d["q_pitch_rate"].astype(float), float(setup["q_pitch_rate"]))
+           & np.isclose(d["r_fin"].astype(float), float(setup["r_fin"]))
+           & np.isclose(d["dt"].astype(float), float(setup["dt"]))]
+    if at.empty:
+        raise _Missing("design_sensitivity (the default design)")
+    return d, at.iloc[0]
+
+
+#: A design "converges" (claim C3c) when classical POILC ends below this fraction of ||e_0||.
+ZERO_CONVERGENCE_RATIO = 1e-3
+#: |e^T (H + H^T) e| / ||e||^2 at the last trial below this is a stall point (written rounded to it).
+STALL_POINT_TOL = 1e-12
+
+
+def _stall_point_text(row) -> str:
+    if "final_sym_rayleigh" not in row.index or pd.isna(row["final_sym_rayleigh"]):
+        return ""
+    q = abs(float(row["final_sym_rayleigh"]))
+    return (f", at a stall point: |e_n^T (H + H^T) e_n| / ||e_n||^2 <= {STALL_POINT_TOL:.0e}" if q <= STALL_POINT_TOL
+            else f", e_n^T (H + H^T) e_n / ||e_n||^2 = {float(row['final_sym_rayleigh']):.3g}")
+
+
+def _classical_no_zero(tables, variant):
+    d, row = _default_design_row(tables, variant)
+    stall = str(row["stalls"]).lower() in ("true", "1", "yes")
+    indef = d[d["n_positive"].astype(int) > 0]
+    n_stall = int(indef["stalls"].astype(str).str.lower().isin(["true", "1", "yes"]).sum())
+    n_stall_def = int((d[d["n_positive"].astype(int) == 0]["stalls"].astype(str).str.lower()
+                       .isin(["true", "1", "yes"])).sum())
+    ev = (f"default design: ||e_n||/||e_0|| = {_finite(row['classical_final_ratio'], 'classical final ratio'):.3g} "
+          f"({'stalls' if stall else 'no stall'}{_stall_point_text(row) if stall else ''}); stalls at {n_stall} of "
+          f"{len(indef)} indefinite designs of the map and at {n_stall_def} of {len(d) - len(indef)} definite ones")
+    return ("holds" if stall else "fails"), ev
+
+
+def _sweep_design_counts(tables, variant) -> str:
+    sw = tables.get("sweep:design_map")
+    if sw is None or not len(sw[sw["variant"] == variant]):
+        return ""
+    g = sw[sw["variant"] == variant]
+    ind = g[g["indefinite"].astype(bool)]
+    conv = ind[ind["classical_final_ratio"].astype(float) < ZERO_CONVERGENCE_RATIO]
+    return (f"; design_map sweep ({len(g)} designs, 3 sample times): {len(conv)} of {len(ind)} indefinite designs "
+            f"converge" + _sweep_note(tables, "design_map"))
+
+
+def _sweep_note(tables, name) -> str:
+    st = tables.get("sweep_status")
+    if st is None:
+        return ""
+    r = st[st["sweep"] == name]
+    if r.empty or bool(r.iloc[0]["current"]):
+        return ""
+    return " [its inputs changed since it ran]"
+
+
+def _classical_only_if(tables, variant):
+    d = _rows(_table(tables, "design_sensitivity"), variant=variant)
+    indef = d[d["n_positive"].astype(int) > 0]
+    sweep = _sweep_design_counts(tables, variant)
+    if indef.empty:
+        return NOT_TESTABLE, (f"no indefinite design among the {len(d)} of notebook 02's map: the 'only if' has "
+                              f"nothing to act on for this variant{sweep}")
+    ratio = indef["classical_final_ratio"].astype(float)
+    conv = indef[ratio < ZERO_CONVERGENCE_RATIO]
+    stalled = indef[indef["stalls"].astype(str).str.lower().isin(["true", "1", "yes"])]
+    ev = f"{len(conv)} of {len(indef)} indefinite designs of the map converge (||e_n|| < 1e-3 ||e_0||"
+    if len(conv):
+        best = conv.loc[conv["classical_final_ratio"].astype(float).idxmin()]
+        ev += (f"; e.g. {float(best['classical_final_ratio']):.2g} at q_pitch_rate = {float(best['q_pitch_rate']):g}, "
+               f"dt = {float(best['dt']):g} s")
+    ev += ")"
+    if "final_sym_rayleigh" in stalled.columns and len(stalled):
+        at_point = int((stalled["final_sym_rayleigh"].astype(float).abs() <= STALL_POINT_TOL).sum())
+        ev += (f"; the {len(stalled)} that stall end at a stall point in {at_point} cases "
+               f"(|e_n^T (H + H^T) e_n| / ||e_n||^2 <= {STALL_POINT_TOL:.0e})")
+    ev += sweep
+    return (FAILS if len(conv) else HOLDS), ev
+
+
+def _classical_monotone(tables, variant):
+    row = _conv_row(tables, variant, "classical POILC")
+    wr = float(row["worst_ratio"])
+    return ("holds" if wr <= 1 + 1e-12 else "fails"), f"worst ||e_(j+1)||/||e_j|| = {wr:.6f}"
+
+
+def _bound_note(tables, variant, name="case1_convergence") -> str:
+    """' [k trials outside the small-angle bound]' for runs of a variant, or ''."""
+    t = tables.get(name)
+    if t is None or "trials_outside_bound" not in t.columns:
+        return ""
+    sub = _rows(t, variant=variant)
+    n = int(pd.to_numeric(sub["trials_outside_bound"], errors="coerce").fillna(0).sum())
+    return f" [rests on {n} trials outside the small-angle bound]" if n else ""
+
+
+#: Symmetry defects ||H P - (H P)^T||_F / ||H P||_F are rounding noise; written as this bound.
+SYMMETRY_DEFECT_BOUND = 1e-13
+
+
+def _definite_trials_text(tables, variant) -> str:
+    """P_0 = I: on how many of the trials H P_j + P_j^T H^T is indefinite, and the last one."""
+    pd_ = tables.get("case1_p_definiteness")
+    if pd_ is None:
+        return ""
+    sub = _rows(pd_, variant=variant)
+    ident = sub[sub["p0"] == "identity"]
+    if ident.empty:
+        return ""
+    bad = ident[~_truthy(ident["definite"])]
+    n = len(ident)
+    if bad.empty:
+        return f"; P_0 = I: H P_j + P_j^T H^T sign-definite on all {n} trials checked"
+    odd = int((bad["trial"].astype(int) % 2 == 1).sum())
+    return (f"; P_0 = I: H P_j + P_j^T H^T indefinite on {len(bad)} of the {n} trials (every trial checked), "
+            f"the last at trial {int(bad['trial'].max())} ({odd} of them odd)")
+
+
+def _adaptive_zero(tables, variant):
+    row = _conv_row(tables, variant, "adaptive POILC", 1.0)
+    wr = _finite(row["worst_ratio"], "worst ratio")
+    fr, n = _finite(row["final_ratio"], "final ratio"), _n_trials(row)
+    mono = wr <= 1 + 1e-12
+    ev = f"worst ratio {wr:.6f}, ||e_{n}||/||e_0|| = {fr:.3g} (P_0 = 0, which the paper does not give)"
+    ps = tables.get("case1_p_structure")
+    if ps is not None and len(_rows(ps, variant=variant)):
+        sub = _rows(ps, variant=variant)
+        z, i = sub[sub["p0"] == "zero"], sub[sub["p0"] == "identity"]
+        if len(z):
+            last = z.iloc[-1]
+            defect = (f"<= {z['symmetry_defect_below'].max():.0e}" if "symmetry_defect_below" in z.columns
+                      else bound_text(float(z["symmetry_defect"].max()), SYMMETRY_DEFECT_BOUND))
+            ev += (f"; why: with P_0 = 0, H P_j is symmetric (defect {defect}) and "
+                   f"H P_j + P_j^T H^T in [{z['eig_min'].min():.3g}, {z['eig_max'].max():.3g}] < 0 from trial 1 "
+                   f"(sign-definite), while eq. (52) stays unsolved (residual {float(last['lyapunov_residual']):.3g} "
+                   f"of ||Q_d||_F = {float(last['qd_norm']):.3g} at trial {int(last['trial'])})")
+        every = _definite_trials_text(tables, variant)
+        if every:
+            ev += every
+        elif len(i):
+            ev += (f"; P_0 = I: H P + P^T H^T indefinite up to trial {int(i[i['eig_max'] > 0]['trial'].max()) if (i['eig_max'] > 0).any() else 0}"
+                   f" of the trials {sorted(i['trial'].astype(int).tolist())} checked")
+        if len(i):
+            ev += f", ||e_n||/||e_0|| = {float(i['final_ratio'].iloc[0]):.3g} with P_0 = I: the verdict rests on P_0 = 0"
+    ev += _bound_note(tables, variant)
+    if mono and fr < 1e-2:
+        return "holds", ev
+    if mono:
+        return "partly", ev + " (monotone, not yet near zero)"
+    return "fails", ev
+
+
+#: Relative difference of the Q_d -> c Q_d and w -> w / c^2 runs (rounding); written as this bound.
+QD_W_BOUND = 1e-11
+
+
+def _qd_faster(tables, variant):
+    t = _rows(_table(tables, "case1_convergence"), variant=variant, method="adaptive POILC")
+    t = t.dropna(subset=["qd_scale"]).drop_duplicates("qd_scale").sort_values("qd_scale")
+    if len(t) < 2:
+        raise _Missing("case1_convergence (several qd_scale)")
+    n = _n_trials(t.iloc[0])
+    finals = t[f"e_{n}"].to_numpy(float)
+    scales = t["qd_scale"].to_numpy(float)
+    dec = np.diff(finals) < 0
+    ev = f"||e_{n}||: " + ", ".join(f"x{s:g} {f:.3g}" for s, f in zip(scales, finals))
+    eq = tables.get("case1_qd_w_equivalence")
+    if eq is not None:
+        sub = _rows(eq, variant=variant)
+        if len(sub):
+            ev += ("; same as w/c^2 to " + (f"<= {sub['max_rel_diff_below'].max():.0e}" if "max_rel_diff_below" in sub.columns
+                                             else bound_text(float(sub["max_rel_diff"].max()), QD_W_BOUND)))
+    if dec.all():
+        return "holds", ev
+    return ("partly" if dec.any() else "fails"), ev
+
+
+def _ilc_beats_lqr(tables, variant):
+    row = _conv_row(tables, variant, "adaptive POILC", 1.0)
+    e0, e2 = float(row["e_0"]), float(row["e_2"])
+    ev = f"||e|| LQR alone {e0:.3g} -> ILC trial 2 {e2:.3g} ({e2 / e0:.2f}x)"
+    verdict = "holds" if e2 < e0 else "fails"
+    b = tables.get("case1_baselines")
+    if b is not None and len(_rows(b, variant=variant)):
+        sub = _rows(b, variant=variant)
+        parts, never = [], 0
+        for r in sub.itertuples():
+            j = r.ilc_beats_at_trial
+            never += pd.isna(j)
+            label = str(r.baseline).split(" (")[0]  # the name without its parenthetical detail
+            parts.append(f"{label} {float(r.error_norm):.3g}: "
+                         + (f"trial {int(j)}" if not pd.isna(j) else f"not in {int(r.n_trials)}"))
+        ev += ("; baselines (||e||: trial the ILC beats it): " + "; ".join(parts)
+               + " (the least-squares preview uses the same perfect model as Case 1's ILC)")
+        if verdict == "holds" and never:
+            verdict = "partly"
+            ev += " (trial 0 is the LQR, so any monotone ILC beats it at trial 1)"
+    return verdict, ev + _bound_note(tables, variant)
+
+
+def _gradient_cause(tables, variant) -> str:
+    """Why gradient ILC is slow: the conditioning of H, from ilc_gradient_conditioning."""
+    g = tables.get("ilc_gradient_conditioning")
+    if g is None or not len(_rows(g, variant=variant)):
+        return ""
+    sub = _rows(g, variant=variant)
+    others = g[g["variant"] != variant].drop_duplicates("variant")
+    ratio = float(sub["sigma_ratio"].iloc[0])
+    other = "".join(f" ({r.variant}: {float(r.sigma_ratio):.3g})" for r in others.itertuples())
+    parts = [f"{r.method}: final ratio {float(r.final_ratio):.3g}, slowest mode predicted "
+             f"{float(r.slowest_mode_predicted):.3g}, measured {float(r.slowest_mode_measured):.3g}"
+             for r in sub.itertuples()]
+    return (f"; gradient ILC is slow from conditioning, not indefiniteness: sigma_min/sigma_max of H = {ratio:.3g}"
+            f"{other}, and gradient ILC contracts the i-th singular direction by |1 - gamma sigma_i^2| whatever "
+            "the sign of H + H^T (" + "; ".join(parts) + ")")
+
+
+def _conventional_methods(tables, variant):
+    t = _rows(_table(tables, "ilc_method_comparison"), variant=variant)
+    conventional = t[~t["method"].astype(str).str.contains("POILC")]
+    if conventional.empty:
+        raise _Missing("ilc_method_comparison (conventional methods)")
+    hht = str(t["H+H^T"].iloc[0])
+    ad = t[t["method"].astype(str) == "adaptive POILC"]
+    j_prop = ad.iloc[0]["trials_to_0.001"] if len(ad) else np.nan
+    parts, faster, reached = [], [], 0
+    for _, r in conventional.iterrows():
+        j, n = r["trials_to_0.001"], int(r["trials_run"])
+        ok = not pd.isna(j)
+        reached += ok
+        if ok and (pd.isna(j_prop) or j < j_prop):
+            faster.append(r["method"])
+        parts.append(f"{r['method']}: " + (f"trial {int(j)}" if ok else
+                                           f"not within {n} trials (final ratio {float(r['final_ratio']):.3g})"))
+    prop = f"trial {int(j_prop)}" if not pd.isna(j_prop) else "not reached"
+    body = "1e-3 ||e_0|| reached by " + "; ".join(parts) + f"; proposed (adaptive POILC): {prop}"
+    if "trials_outside_bound" in t.columns:
+        n_out = int(pd.to_numeric(t["trials_outside_bound"], errors="coerce").fillna(0).sum())
+        if n_out:
+            body += f" [rests on {n_out} trials outside the small-angle bound]"
+    cause = _gradient_cause(tables, variant)
+    n_conv = len(conventional)
+    if hht != "indefinite":
+        return NOT_TESTABLE, (f"H + H^T {hht}: the claim's premise (an indefinite H) does not arise for this "
+                              f"variant; for context, {body}{cause}")
+    head = f"{len(faster)} of {n_conv} conventional methods reach 1e-3 ||e_0|| before the proposed method ({prop})"
+    if faster:
+        return FAILS, f"{head}; {body}{cause}"
+    if reached == 0:
+        return HOLDS, f"none of {n_conv} conventional methods reaches 1e-3 ||e_0||; {body}{cause}"
+    return PARTLY, f"{head}; {reached} reach it later; {body}{cause}"
+
+
+def _gi_below_bound(tables, variant):
+    t = _table(tables, "gi_mu_sweep")
+    note = ""
+    if "variant" in t.columns and len(_rows(t, variant=variant)):
+        t = _rows(t, variant=variant)
+    else:
+        note = " (sweep run on one H only: notebook 03's variant parameter)"
+    frac = t["mu_fraction"].astype(float)
+    conv = t["converged"].astype(str).str.lower().isin(["true", "1", "yes"])
+    div = t["diverged"].astype(str).str.lower().isin(["true", "1", "yes"])
+    below, above = frac < 1, frac > 1
+    ok_below = bool(conv[below].all()) and below.any()
+    ev = (f"converged for mu/bound in {sorted(frac[below & conv].round(3).tolist())}; "
+          f"diverged for {sorted(frac[above & div].round(3).tolist())}{note}")
+    return ("holds" if ok_below else "fails"), ev
+
+
+def _delta_small(tables, variant):
+    """C8 is a bound (eq. (63)): the worst ||Delta|| found decides, the share of draws is context."""
+    row = _rows(_table(tables, "case2_delta_distribution"), variant=variant).iloc[0]
+    bound = 0.2
+    found = [("the criterion's draws", _finite(row["delta_max"], "largest ||Delta|| of the draws"))]
+    wc = tables.get("case2_delta_worst_corner")
+    corner = None
+    if wc is not None and len(_rows(wc, variant=variant)):
+        sub = _rows(wc, variant=variant)
+        m = sub[sub["reading"].astype(str).str.contains("matrix")]
+        if len(m):
+            corner = _finite(m["delta_max"].max(), "worst corner ||Delta||")
+            found.append(("the worst corner of the box (vertex search)", corner))
+    sw = tables.get("sweep:case2_n300")
+    if sw is not None and len(sw[sw["variant"] == variant]):
+        g = sw[sw["variant"] == variant]
+        found.append((f"{len(g)} draws of the case2_n300 sweep", _finite(g["delta_norm"].max(), "sweep ||Delta||")))
+    where, worst = max(found, key=lambda x: x[1])
+    f = float(row["fraction_below_0.2"])
+    ev = (f"worst ||Delta||_2 found {worst:.3g} ({where}) {'<' if worst < bound else '>='} {bound:g}; "
+          f"context: {100 * f:.0f}% of {int(row['n_draws'])} draws below 0.2 (median {row['delta_median']:.3g}, "
+          f"max {row['delta_max']:.3g}, seed {int(row['seed'])})")
+    rd = tables.get("case2_delta_readings")
+    if rd is not None and len(_rows(rd, variant=variant)):
+        sub = _rows(rd, variant=variant)
+        fr = pd.to_numeric(sub["fraction_below_bound"], errors="coerce")
+        lo = sub.loc[fr.idxmin()]
+        ev += (f"; the {len(sub)} readings of case2_delta_readings: {100 * fr.min():.0f}-{100 * fr.max():.0f}% "
+               f"below 0.2 (lowest: {lo['reading']})")
+    if wc is not None and len(_rows(wc, variant=variant)):
+        ev += "; worst corner of the box: " + ", ".join(
+            f"{r.reading.replace('worst corner ', '')} {float(r.delta_max):.3g}" for r in _rows(wc, variant=variant).itertuples())
+    hz = tables.get("case2_delta_horizon")
+    if hz is not None and len(_rows(hz, variant=variant)):
+        ev += "; median against horizon: " + ", ".join(
+            f"{float(r.horizon_s):g} s {float(r.delta_median):.3g}" for r in _rows(hz, variant=variant).itertuples())
+    return (HOLDS if worst < bound else FAILS), ev
+
+
+def _truthy(col: pd.Series) -> pd.Series:
+    return col.astype(str).str.lower().isin(["true", "1", "yes"])
+
+
+def _search_below_one(tables, variant, name="prop1_counterexamples") -> pd.DataFrame:
+    t = _rows(_table(tables, name), variant=variant)
+    t = t[t["delta_norm"].astype(float) < 1.0]
+    if t.empty:
+        raise _Missing(f"{name} (||Delta|| < 1)")
+    return t
+
+
+def _conv_below_one(tables, variant):
+    t = _search_below_one(tables, variant)
+    causal = t[_truthy(t["causal"])]
+    other = t[~_truthy(t["causal"])]
+    ce = causal[causal["n_rises"].astype(int) > 0]
+    M = len(causal)
+    fams = ", ".join(sorted(causal["family"].unique()))
+    n_other = int((other["n_rises"].astype(int) > 0).sum())
+    tail = (f"; not causal (closed-form worst case, dense Gaussian): {n_other} of {len(other)} rise"
+            if len(other) else "")
+    final = _finite(causal["final_ratio"].astype(float).max(), "largest final ratio")
+    conv = (f"; every one of the {M} causal runs converges all the same (||e_n||/||e_0|| <= {final:.3g}): "
+            "what fails is monotonicity" if final < 1 else
+            f"; not every causal run ends below ||e_0|| (largest ||e_n||/||e_0|| = {final:.3g})")
+    adv = _adversarial_text(tables, variant)
+    if ce.empty:
+        return "holds", (f"no counterexample among {M} causal Delta with ||Delta|| < 1 ({fams}); worst "
+                         f"||e_(j+1)||/||e_j|| = {causal['worst_ratio'].max():.4g}" + conv + adv + tail)
+    w = ce.loc[ce["worst_ratio"].astype(float).idxmax()]
+    sm = ce.loc[ce["delta_norm"].astype(float).idxmin()]
+    return "fails", (f"{len(ce)} of {M} causal Delta with ||Delta|| < 1 make ||e_j|| rise; smallest ||Delta|| "
+                     f"with a rise {float(sm['delta_norm']):.3g} ({sm['family']}, {sm['params']}); worst "
+                     f"||e_(j+1)||/||e_j|| = {float(w['worst_ratio']):.4g} ({w['family']}, {w['params']}, "
+                     f"||Delta|| = {float(w['delta_norm']):.3g}); families tried: {fams}" + conv + adv + tail)
+
+
+def _adversarial_text(tables, variant) -> str:
+    """The smallest fixed causal counterexample of the P1c adversarial search, if any."""
+    s = tables.get("prop1_radius_summary")
+    if s is None or not len(_rows(s, variant=variant)):
+        return ""
+    r = _rows(s, variant=variant).iloc[0]
+    if pd.isna(r["causal_counterexample"]):
+        return ""
+    return (f"; the adversarial search of row P1c finds a smaller one: {float(r['causal_counterexample']):.3g} "
+            f"({r['causal_counterexample_method']})")
+
+
+def _eq60_bound(tables, variant):
+    t = _search_below_one(tables, variant, "prop1_eq60_search")
+    t = t[_truthy(t["causal"])]
+    bad = t[t["eq60_violations"].astype(int) > 0]
+    n_tr, n_viol = int(t["n_trials"].sum()), int(t["eq60_violations"].sum())
+    ev = (f"eq. (60) violated in {len(bad)} of {len(t)} causal runs with ||Delta|| < 1 ({n_viol} of {n_tr} trials); "
+          f"largest (LHS - RHS)/||e_j||^2 = {t['eq60_max_violation_rel'].max():.3g}; the derivation drops the "
+          f"cross term -2 alpha <e_j - alpha g, Delta g> (largest {t['cross_term_max_rel'].max():.3g} ||e_j||^2)")
+    return ("holds" if bad.empty else "fails"), ev
+
+
+def _no_guarantee_large(tables, variant):
+    t = _rows(_table(tables, "case2_convergence"), variant=variant)
+    t = t[t["delta_norm"].astype(float) > 1.0]
+    if t.empty:
+        raise _Missing("case2_convergence (||Delta|| > 1)")
+    parts, diverging = [], 0
+    for _, r in t.iterrows():
+        fr = float(r["final_ratio"])
+        diverging += fr > 1
+        parts.append(f"{r['case']}: ||e_end||/||e_0|| = {fr:.3g}")
+    n_out = int(pd.to_numeric(t.get("trials_outside_bound", pd.Series(dtype=float)), errors="coerce").fillna(0).sum())
+    note = f" [rests on {n_out} trials outside the small-angle bound]" if n_out else ""
+    return ("holds" if diverging else "fails"), "; ".join(parts) + note
+
+
+def _prop1_corrected(tables, variant):
+    """P1c: the certified radius checked by every search, and the causal bracket."""
+    r = _rows(_table(tables, "prop1_radius_summary"), variant=variant)
+    if r.empty:
+        raise _Missing(f"prop1_radius_summary ({variant})")
+    r = r.iloc[0]
+    rises = int(r["verification_rises_certified"]) + int(r["sweep_rises_below_rcert"])
+    checked = int(r["verification_trials_certified"])
+    ev = (f"r_cert = 1/sqrt(kappa_t) from {_finite(r['r_cert_min'], 'r_cert'):.3g} (trial {int(r['r_cert_min_trial'])}) "
+          f"to {float(r['r_cert_last']):.3g} (trial {int(r['n_trials'])}); {rises} rises at certified trials "
+          f"({checked} trials of {int(r['verification_runs'])} search runs with ||Delta|| <= r_cert(t), closest "
+          f"||e_t||/||e_(t-1)|| = {float(r['closest_approach_ratio']):.4g}; {int(r['sweep_runs_below_rcert'])} "
+          f"sweep runs below min r_cert, {int(r['sweep_rises_below_rcert'])} rise)")
+    top = r["causal_counterexample"]
+    ev += (f"; causal bracket [{float(r['r_cert_min']):.3g}, "
+           + (f"{float(top):.3g}] (smallest fixed causal counterexample: {r['causal_counterexample_method']})"
+              if not pd.isna(top) else "not found]")
+           + f", lower end {float(r['r_cert_refined']):.3g} with the exact trial-1 causal radius; "
+           f"unstructured exact one-step radius min {float(r['r_unstructured_min']):.3g} (trial "
+           f"{int(r['r_unstructured_min_trial'])}); monotone for ||Delta|| <= {float(r['cost_delta']):g} by a smaller "
+           f"step: {r['cost_text']}")
+    return (HOLDS if rises == 0 else FAILS), ev
+
+
+CLAIMS = [
+    Claim("C1", "The fin-to-pitch-rate channel is non-minimum phase", "Abstract; Sections 1, 2",
+          "a zero of delta_f -> q in the right half-plane", "figures/01_pole_zero_map.png", _nmp_fin),
+    Claim("C2", "H + H^T is indefinite for the vehicle's ILC channel", "Section 4.1",
+          "eigenvalues of H + H^T of both signs (default design)", "figures/02_eigenvalues_HHt.png",
+          _hht_indefinite),
+    Claim("C2b", "Some eigenvalues of H are positive and some negative", "Section 4.1",
+          "literal reading (eigenvalues of H of both signs) and meant reading (of H + H^T): partly if only the "
+          "meant one holds, fails if neither does", "figures/02_eigenvalues_HHt.png", _h_eigs_mixed),
+    Claim("C3", "Classical POILC does not reach zero error", "Sections 3, 4.1; Conclusion (Figure 3)",
+          "classical POILC stalls at the default design: ||e_n|| >= 1e-2 ||e_0|| after the Case 1 trials and "
+          "less than 1 % decrease over their last 20 %; the count over the design map is reported",
+          "figures/02_definiteness_map.png", _classical_no_zero),
+    Claim("C3b", "Classical POILC error norms decrease monotonically (eq. 46)", "Section 3, eq. (46)-(47)",
+          "worst ratio ||e_(j+1)||/||e_j|| <= 1", "figures/fig3_error_norm.png", _classical_monotone),
+    Claim("C3c", "Zero convergence of classical POILC is possible only if H + H^T is sign-definite",
+          "Section 3 (after eq. (47))",
+          "a counterexample is an indefinite design (notebook 02's map; the design_map sweep is reported) where "
+          "classical POILC reaches ||e_n|| < 1e-3 ||e_0||; one fails the claim; not testable without an indefinite "
+          "design; the stall itself is checked as e_n^T (H + H^T) e_n / ||e_n||^2 = 0",
+          "figures/02_definiteness_map.png", _classical_only_if),
+    Claim("C4", "The proposed method converges monotonically to zero", "Sections 3.1, 4.1 (Figure 3)",
+          "monotone (worst ||e_(j+1)||/||e_j|| <= 1) and ||e_n||/||e_0|| < 1e-2 with the scenario's P_0 = 0 (the "
+          "paper gives no P_0); the evidence also says why (sign of H P_j + P_j^T H^T, checked on every trial, and "
+          "the residual of eq. (52)) and what P_0 = I does", "figures/case1_p_structure.png",
+          _adaptive_zero),
+    Claim("C5", "A larger Q_d converges faster", "Section 4.1 (Figure 4); Conclusion",
+          "||e_n|| strictly decreasing in the Q_d scale", "figures/fig4_qd_scaling.png", _qd_faster),
+    Claim("C6", "The ILC beats the LQR within two trials", "Section 4.1 (Figure 5)",
+          "||e_2|| < ||e_0|| (trial 0 = LQR alone); partly if a fair baseline (zero output, LQR with N_r = 0, fin "
+          "preview feed-forward) is not beaten within the Case 1 trials", "figures/fig5_baselines.png",
+          _ilc_beats_lqr),
+    Claim("C7", "GI converges for mu below bound (56)", "Section 3.2, eqs. (55)-(56)",
+          "every mu/bound < 1 converges", "figures/03_gi_residual_vs_mu.png", _gi_below_bound),
+    Claim("C8", "10% parameter uncertainty keeps ||Delta|| < 0.2", "Section 4.2, eq. (63)",
+          "all seeded draws of the reading 'every entry of A, B, C within +-10 %, uniform, 3 s horizon' give "
+          "||Delta||_2 < 0.2: eq. (63) is a bound, so the worst case found decides (the draws, the seeded vertex "
+          "search of the box and the case2_n300 sweep); the share of draws below 0.2, the other readings and the "
+          "horizon are context",
+          "figures/case2_delta_histogram.png", _delta_small),
+    Claim("C9", "Monotone convergence (||e_(j+1)|| <= ||e_j|| on every trial) holds for ||Delta|| < 1",
+          "Section 3.3 (Proposition 1); Section 4.2 (Figure 6)",
+          "no causal Delta with ||Delta||_2 < 1 makes ||e_j|| rise on any trial (the committed sweeps: shifts c S^k "
+          "over k and sign, LTI Toeplitz, causal random, causal worst case, parameter draws, at N = 300 and 2000; "
+          "one rise is a counterexample); whether the runs still converge is reported",
+          "figures/prop1_counterexamples.png", _conv_below_one),
+    Claim("C9b", "The bound of eq. (60) holds on every trial when ||Delta|| < 1", "Section 3.3, eq. (60)",
+          "||e_(j+1)||^2 + w alpha^2 <= RHS of eq. (60) on every trial of every causal run with ||Delta|| < 1 "
+          "(one violation fails)", "figures/prop1_counterexamples.png", _eq60_bound),
+    Claim("C10", "There is no guarantee for ||Delta|| = 1.2", "Section 4.2 (Figure 7)",
+          "at least one Delta of norm 1.2 makes the error grow", "figures/fig7_uncertainty_large.png",
+          _no_guarantee_large),
+    Claim("C11", "With an indefinite H, norm convergence with conventional methods is challenging",
+          "Section 4.1", "conventional ILC (Arimoto P-type, gradient with three steps, norm-optimal, model inverse) "
+          "on the same H: fails if one reaches 1e-3 ||e_0|| before the proposed method, holds if none reaches it "
+          "within the trials of notebook 02, partly otherwise; not testable where H + H^T is definite (the "
+          "premise); the cause of a slow method is given", "figures/02_methods_paper.png", _conventional_methods),
+    Claim("P1c", "Beyond the paper: Proposition 1 corrected: with P_0 = 0 and Q_d = q I, ||e_t|| <= ||e_(t-1)|| "
+          "whenever ||Delta||_2 <= r_cert(t) = 1/sqrt(kappa(H P_t)), for any Delta (causal or not)",
+          "not in the paper (Section 3.3's Proposition 1 is false: C9, C9b); proof in notebook 05",
+          "holds if no search finds a rise at a trial t with ||Delta|| <= r_cert(t) (notebook 05's per-trial "
+          "search and the committed sweeps); the causal bracket [min r_cert, smallest fixed causal counterexample "
+          "found] and the cost of a monotone step are reported", "figures/prop1_radius.png", _prop1_corrected),
+]
+
+TABLES_USED = ("model_poles_zeros", "case1_setup", "case1_convergence", "case1_qd_w_equivalence",
+               "gi_mu_sweep", "case2_delta_distribution", "case2_convergence", "prop1_counterexamples",
+               "prop1_eq60_search", "case2_delta_readings", "case2_delta_worst_corner", "case2_delta_horizon",
+               "design_sensitivity", "case1_baselines", "case1_p_structure", "ilc_method_comparison",
+               "case1_p_definiteness", "ilc_gradient_conditioning", "prop1_radius_summary")
+#: Committed sweeps the claims read (``reports/sweeps/NAME/results.csv``), as tables "sweep:NAME".
+SWEEPS_USED = ("design_map", "case2_n300")
+
+
+def load_tables(tables_dir: str | Path, names=None, sweeps_dir: str | Path | None = None,
+                root: str | Path | None = None) -> dict:
+    """Read the CSV tables the claims use (``names``, default :data:`TABLES_USED`); a missing
+    table maps to None.
+
+    With ``sweeps_dir`` the committed sweeps of :data:`SWEEPS_USED` are read too, as
+    ``"sweep:NAME"`` (their ``results.csv``, or the finished part), and ``"sweep_status"``
+    says whether their inputs are still current (against the files under ``root``).
+    """
+    tables_dir = Path(tables_dir)
+    out = {}
+    for name in (TABLES_USED if names is None else names):
+        p = tables_dir / f"{name}.csv"
+        out[name] = pd.read_csv(p) if p.is_file() else None
+    if sweeps_dir is not None:
+        from supercav.studies.sweep_report import read_results, sweep_status
+
+        for name in SWEEPS_USED:
+            out[f"sweep:{name}"] = read_results(sweeps_dir, name)
+        if root is not None:
+            out["sweep_status"] = sweep_status(sweeps_dir, root, SWEEPS_USED)
+    return out
+
+
+def _verdict_of(claim: Claim, tables: dict, variant: str) -> tuple[str, str]:
+    """(verdict, evidence) of one claim and variant, with every failure mode made explicit."""
+    try:
+        verdict, evidence = claim.evaluate(tables, variant)
+    except _Missing as exc:
+        return NOT_EVALUATED, f"table {exc} missing"
+    except _NotFinite as exc:
+        return NOT_EVALUATED, f"a value the verdict needs is not finite: {exc}"
+    except (KeyError, IndexError) as exc:
+        return NOT_EVALUATED, f"needed data absent ({exc!r})"
+    if verdict not in VERDICTS:
+        raise ValueError(f"claim {claim.claim_id}: verdict {verdict!r} is not one of {VERDICTS}")
+    if verdict != NOT_EVALUATED and _NAN.search(evidence):
+        return NOT_EVALUATED, f"a number the verdict is computed from is NaN: {evidence}"
+    return verdict, evidence
+
+
+def evaluate_claim_rows(claims, tables: dict, variants=VARIANTS) -> pd.DataFrame:
+    """The claims table for ``claims``: each evaluated per variant on the loaded ``tables``.
+
+    A claim whose table is absent, whose table lacks the rows it needs, or whose verdict would
+    rest on a NaN, is "not evaluated" with the reason. Shared by :func:`evaluate_claims` and
+    :func:`supercav.studies.claims_beyond.evaluate_beyond_claims`.
+
+    Returns
+    -------
+    DataFrame
+        claim_id, claim, where, criterion, verdict_<variant>, evidence_<variant>, figure.
+    """
+    rows = []
+    for c in claims:
+        row = {"claim_id": c.claim_id, "claim": c.claim, "where": c.where, "criterion": c.criterion}
+        for v in variants:
+            row[f"verdict_{v}"], row[f"evidence_{v}"] = _verdict_of(c, tables, v)
+        row["figure"] = c.figure
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def evaluate_claims(tables_dir: str | Path, variants=VARIANTS, sweeps_dir: str | Path | None = None,
+                    root: str | Path | None = None) -> pd.DataFrame:
+    """Evaluate every claim in :data:`CLAIMS` from the tables in ``tables_dir`` (and the
+    committed sweeps in ``sweeps_dir``, where a claim reports them).
+
+    Returns
+    -------
+    DataFrame
+        claim_id, claim, where, criterion, verdict_<variant>, evidence_<variant>, figure.
+    """
+    return evaluate_claim_rows(CLAIMS, load_tables(tables_dir, sweeps_dir=sweeps_dir, root=root), variants)
+
+
+def _verdict_cell(verdict: str) -> str:
+    """Bold for holds / fails / partly; italic for the verdicts that are not a result."""
+    return f"*{verdict}*" if verdict in (NOT_TESTABLE, NOT_EVALUATED) else f"**{verdict}**"
+
+
+def claims_markdown(df: pd.DataFrame) -> str:
+    """The claims section of ``reports/README.md``: id, claim and the two verdicts; then one
+    evidence line per row (the first clause of each evidence). The criteria, where each claim
+    is made, the full evidence and the figures are in ``tables/claims.md``.
+    """
+    lines = ["## Claims of the paper, checked", "",
+             "`paper` is the printed linearisation (eqs. 27-28), `consistent` the Jacobian of the printed "
+             "nonlinear model; B and P rows go beyond the paper. *not testable*: the experiment could not "
+             "exercise the claim (the reason is in its evidence). Criteria, full evidence and figures: "
+             "[tables/claims.md](tables/claims.md) (CSV: `tables/claims.csv`).", ""]
+    rows = [[r["claim_id"], r["claim"], _verdict_cell(str(r.get("verdict_paper", ""))),
+             _verdict_cell(str(r.get("verdict_consistent", "")))] for _, r in df.iterrows()]
+    lines.append(markdown_table(["id", "claim", "paper", "consistent"], rows).rstrip("\n"))
+    lines += ["", "**Evidence** (first clause per variant; the rest in `tables/claims.md`)", ""]
+    for _, r in df.iterrows():
+        p, c = headline(str(r.get("evidence_paper", ""))), headline(str(r.get("evidence_consistent", "")))
+        lines.append(f"- **{r['claim_id']}** paper: {p} · consistent: {c}".replace("|", "\\|"))
+    return "\n".join(lines) + "\n"
+
+
+def write_claims(df: pd.DataFrame, out: dict) -> list[Path]:
+    """Write the claims: ``tables/claims.csv``, ``tables/claims.md`` (every column, figures
+    linked) and the summary section ``summary_sections/07_claims.md``.
+
+    Parameters
+    ----------
+    df : pandas.DataFrame
+        From :func:`evaluate_claims` (and any rows appended to it).
+    out : dict
+        The folders of :func:`supercav.report.tables.output_dirs`.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The files written.
+    """
+    from supercav.report.tables import to_markdown, write_table
+
+    written = list(write_table(df, out["root"], "claims", markdown=False))
+    full = df.copy()
+    full["figure"] = [f"[{Path(f).name}](../{f})" for f in full["figure"]]
+    md = out["tables"] / "claims.md"
+    md.write_text("**Claims of the paper, checked (every column)**\n\n" + to_markdown(full), encoding="utf-8")
+    section = out["summary_sections"] / "07_claims.md"
+    section.write_text(claims_markdown(df), encoding="utf-8")
+    return [*written, md, section]
+
+
+# --------------------------------------------------------------------------------------
+# errata of Sections 1, 3 and 4 (the model's errata are in tables/linearization_errata.csv)
+# --------------------------------------------------------------------------------------
+def _csv(tables_dir: Path, name: str) -> pd.DataFrame | None:
+    p = Path(tables_dir) / f"{name}.csv"
+    return pd.read_csv(p) if p.is_file() else None
+
+
+def _h_eigs_effect(td):
+    t = _csv(td, "case1_setup")
+    if t is None:
+        return "not evaluated (case1_setup missing)"
+    return "; ".join(f"{r.variant}: eig(H) = h_l = {r.h_l:.4g} (all equal), H+H^T {r.HHt_verdict}"
+                     for r in t.itertuples())
+
+
+def _eq60_effect(td):
+    t = _csv(td, "case2_proposition1_summary")
+    if t is None:
+        return "not evaluated (case2_proposition1_summary missing)"
+    t = t[t.delta_norm < 1]
+    return (f"eq. (60) held on {int(t.eq60_holds.sum())} of {int(t.trials.sum())} trials with ||Delta|| < 1, "
+            f"while ||e|| decreased on {int(t.monotone.sum())}")
+
+
+def _p0_effect(td):
+    t = _csv(td, "gi_p0_effect")
+    if t is None:
+        return "not evaluated (gi_p0_effect missing)"
+    parts = [f"P0 = {r['P0']}: ||e_end||/||e_0|| = {r['e_final/e_0']:.3g}" for _, r in t.iterrows()
+             if r["P0"] in ("zero", "identity")]
+    return "; ".join(parts) + f" after {int(t['trials'].iloc[0])} trials ({t['variant'].iloc[0]} model)"
+
+
+#: |(55) - (56)| / (56) is rounding noise (two formulas for one number); written as this bound.
+BOUND_IDENTITY_TOL = 1e-14
+
+
+def _bound_effect(td):
+    t = _csv(td, "gi_exact_comparison")
+    if t is None:
+        return "not evaluated (gi_exact_comparison missing)"
+    rows = t[t["check"].astype(str).str.startswith("|(55) - (56)|")]
+    if rows.empty:
+        return "not evaluated (no bound row)"
+    r = rows.iloc[0]
+    return f"{r['check']}: {bound_text(abs(float(r['value'])), BOUND_IDENTITY_TOL)} (rounding)"
+
+
+def _horizon_effect(td):
+    t = _csv(td, "ilc_definiteness_horizon")
+    if t is None:
+        return "not evaluated (ilc_definiteness_horizon missing)"
+    out = []
+    for v, sub in t.groupby("variant", sort=False):
+        ind = sub[sub.verdict == "indefinite"]
+        out.append(f"{v}: indefinite from {ind.horizon_s.min():g} s" if len(ind) else f"{v}: definite at every horizon tried")
+    return "; ".join(out)
+
+
+def _middle_line_effect(td):
+    t = _csv(td, "case2_proposition1_summary")
+    return ("none on the code: the eq. (60) checks use alpha^2 ||Delta g||^2; the printed middle line is n times it"
+            if t is not None else "not evaluated (case2_proposition1_summary missing)")
+
+
+PAPER_ERRATA = [
+    ("P1", "eq. (1) vs eq. (52)", "G X + X^T G^T = -Q_d in eq. (1), H P + P^T H^T = Q_d in eq. (52)",
+     "one sign convention is needed; this repository uses eq. (52), so the paper's Q_d = -I is qd = -1",
+     lambda td: "none (convention); either sign gives a definite H P + P^T H^T"),
+    ("P2", "eqs. (44), (50)", "the gain uses e_k", "e_j (the error of the trial just run) is meant",
+     lambda td: "none (notation)"),
+    ("P3", "text after eq. (48)", "'by substituting new control law, i.e. (43)'", "the control law is eq. (48)",
+     lambda td: "none (cross-reference)"),
+    ("P4", "Section 4.1", "'some eigenvalues of matrix H were positive and some negative'",
+     "H is lower triangular with constant diagonal h_l: all its eigenvalues are h_l; only H + H^T can be indefinite",
+     _h_eigs_effect),
+    ("P5", "Section 3.3, eq. (58)", "e_{j+1} = H' e_j", "e_{j+1} = (I - alpha_{j+1} H' P_{j+1}) e_j with H' = (I + Delta) H",
+     lambda td: "none on the code; the bound (60) is checked with the corrected recursion"),
+    ("P6", "Section 3.3, eq. (60)", "J(alpha_{j+1}) < ||e_j||^2 - (1 - sigma^2) X/n - w sigma^2 X/n^2",
+     "the expansion of ||e - alpha (I + Delta) g||^2 has a cross term -2 alpha <e - alpha g, Delta g> that the bound drops; "
+     "it is not a valid inequality, and causal Delta with ||Delta|| < 1 exist that make ||e|| rise (claim C9)",
+     _eq60_effect),
+    ("P7", "Section 3.1-3.2", "P_0 (the first compensation matrix) is not given",
+     "it matters: P_0 = 0 makes the first update a gradient step; P_0 = I starts far from a solution of eq. (52)", _p0_effect),
+    ("P8", "eqs. (55)-(56)", "bound (56) stated for A = H, B = H^T", "confirmed: (55) reduces to (56) exactly",
+     _bound_effect),
+    ("P9", "Section 4.2", "a 'Figure 8' shows the divergent case", "there is no Figure 8; Figure 7 is meant",
+     lambda td: "none (text)"),
+    ("P10", "eq. (42)", "y_{j+1} = H u_{j+1}", "the output also has the trial-invariant free response d "
+     "(reference through the fin loop): e_j = r - d - H u_j; d cancels in the error recursion",
+     lambda td: "none on the recursion; d is in every table's e_0"),
+    ("P11", "Section 4", "the sample time, horizon, command, weights and P_0 are not given",
+     "chosen in data/scenarios/default.toml, each with its reason; definiteness of H + H^T depends on them",
+     _horizon_effect),
+    ("P12", "text after eq. (28)", "'coefficients of the linear state form of (17) are seen in (18-19)'",
+     "eqs. (24)-(28) are meant", lambda td: "none (cross-reference)"),
+    ("P13", "Section 3.3, eq. (60), middle line",
+     "(<Delta H P e, Delta H P e> / (w + ||H P e||^2)) <e, H P e>^2",
+     "alpha^2 ||Delta g||^2 = <e, g>^2 ||Delta g||^2 / n^2 with n = w + ||g||^2, g = H P e: the printed term "
+     "divides by n where n^2 is needed", _middle_line_effect),
+]
+
+
+def paper_errata_table(tables_dir: str | Path) -> pd.DataFrame:
+    """Errata of the paper outside the linearisation, with their effect measured in this run."""
+    rows = []
+    for eid, where, printed, correct, effect in PAPER_ERRATA:
+        rows.append({"id": eid, "where": where, "printed": printed, "corrected": correct,
+                     "effect_in_this_run": effect(Path(tables_dir))})
+    return pd.DataFrame(rows)

@@ -1,0 +1,234 @@
+"""Claims beyond the paper (ids B1, B2, ...): the ILC on the nonlinear vehicle (notebook 08).
+
+Rows in the same form as :func:`supercav.studies.claims.evaluate_claims`, evaluated from
+``tables/nonlinear_summary.csv`` (one row per run of notebook 08). Notebook 07 appends them to
+the claims table. A missing table gives "not evaluated". The paper makes none of these
+claims; its Conclusion names noise, initial-condition error and the yaw channel as open, and
+Section 4 says the vehicle is nonlinear. Verdicts: ``holds`` (no counterexample among the M
+runs tried, M given), ``partly``, ``fails``, ``not testable`` (every run left the model's domain
+at trial 0, before any learning: row B0 says why), ``not evaluated``.
+
+Row B0 (from ``tables/nonlinear_fin_lqr.csv``) is about the loop itself: whether the fin LQR
+designed on the variant's linearisation stabilises the nonlinear vehicle.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from supercav.studies.claims import FAILS, HOLDS, NOT_TESTABLE, PARTLY, Claim, _finite, _table, evaluate_claim_rows, load_tables
+
+__all__ = ["BEYOND_CLAIMS", "evaluate_beyond_claims"]
+
+SUMMARY = "nonlinear_summary.csv"
+FIN_LQR = "nonlinear_fin_lqr"
+
+
+def _runs(df: pd.DataFrame, variant: str, **eq) -> pd.DataFrame:
+    m = df["variant"] == variant
+    for k, v in eq.items():
+        m &= df[k] == v
+    out = df[m]
+    if out.empty:
+        raise KeyError(f"no {variant} runs with {eq}")
+    return out
+
+
+class _Untestable(Exception):
+    """Every run of a row left the model's domain at trial 0: no ILC trial was exercised."""
+
+
+def _diverged(runs: pd.DataFrame) -> str | None:
+    """None when no run left the domain; raises :class:`_Untestable` when all did at trial 0."""
+    bad = runs[runs["diverged_at"] >= 0]
+    if bad.empty:
+        return None
+    if len(bad) == len(runs) and int(bad["diverged_at"].max()) == 0:
+        raise _Untestable(f"all {len(runs)} runs left the model's domain at trial 0, before any ILC update: "
+                          "the fin LQR of this variant does not stabilise the nonlinear vehicle (row B0)")
+    return (f"{len(bad)} of {len(runs)} runs left the model's domain (first at trial "
+            f"{int(bad['diverged_at'].min())})")
+
+
+def _monotone(level_pick):
+    def evaluate(df, variant):
+        nominal = df[(df["variant"] == variant) & (df["condition"] == "nominal")]
+        if nominal.empty:
+            raise KeyError(f"no nominal {variant} runs")
+        level = level_pick(sorted(nominal["level"].unique()))
+        runs = _runs(df, variant, condition="nominal", method="proposed", level=level)
+        msg = _diverged(runs)
+        if msg:
+            return "fails", f"at {level:g} rad/s: {msg}"
+        parts, ok = [], True
+        for _, r in runs.iterrows():
+            ratio = r["e_final"] / r["e_0"]
+            good = bool(r["monotone"]) and ratio <= 1e-2
+            ok &= good
+            parts.append(f"model {r['model']}: monotone {'yes' if r['monotone'] else 'no'} "
+                         f"(max ||e_j+1||/||e_j|| = {r['max_rise_ratio']:.4g}), ||e_{int(r['trials'])}||/||e_0|| "
+                         f"= {ratio:.3g}")
+        return ("holds" if ok else "fails"), f"at {level:g} rad/s, {len(runs)} runs: " + "; ".join(parts)
+    return evaluate
+
+
+def _noise_floor_unfiltered(df, variant):
+    """B3 on the true error: the learnt inputs replayed on the noise-free loop (``true_floor``)."""
+    runs = _runs(df, variant, condition="noise", method="proposed")
+    msg = _diverged(runs)
+    if msg:
+        return FAILS, msg
+    ref = _runs(df, variant, condition="nominal", method="proposed", model="lti")
+    ref = ref[np.isclose(ref["level"], ref["level"].min())]
+    e_ref = _finite(ref["e_final"].iloc[0], "the noise-free run's final error")
+    true = runs["true_floor"].astype(float)
+    above = bool(np.all(true > e_ref))
+    ratio = true / runs["noise_floor"]
+    meas = runs["floor"] / runs["noise_floor"]
+    text = ", ".join(f"sigma {lv:g}: true floor / (sigma sqrt N) = {g.min():.3g}-{g.max():.3g}"
+                     for lv, g in runs.assign(r=ratio).groupby("level")["r"])
+    ev = (f"true floor above the noise-free ||e_n|| = {e_ref:.3g} in {int((true > e_ref).sum())} of {len(runs)} runs "
+          f"(levels x seeds); {text}; context: the measured floor / (sigma sqrt N) = {meas.min():.3g}-"
+          f"{meas.max():.3g} is at least about 1 by construction")
+    return (HOLDS if above else FAILS), ev
+
+
+def _noise_floor_filtered(df, variant):
+    """B4 on the true error: the filtered true floor against the unfiltered one, per (sigma, seed)."""
+    plain = _runs(df, variant, condition="noise", method="proposed")
+    filt = _runs(df, variant, condition="noise_qfilter", method="proposed")
+    msg = _diverged(plain) or _diverged(filt)
+    if msg:
+        return FAILS, msg
+    key = ["level", "seed"]
+    m = plain[key + ["true_floor", "noise_floor"]].merge(filt[key + ["true_floor"]], on=key, suffixes=("", "_q"))
+    lower = m["true_floor_q"] < m["true_floor"]
+    text = ", ".join(
+        f"sigma {lv:g}: filtered/unfiltered true floor {(g['true_floor_q'] / g['true_floor']).min():.3g}-"
+        f"{(g['true_floor_q'] / g['true_floor']).max():.3g}, filtered / (sigma sqrt N) "
+        f"{(g['true_floor_q'] / g['noise_floor']).mean():.3g}"
+        for lv, g in m.groupby("level"))
+    n_low = int(lower.sum())
+    verdict = HOLDS if n_low == len(m) else (PARTLY if n_low else FAILS)
+    return verdict, f"true floor lower in {n_low} of {len(m)} (level, seed) pairs; {text}"
+
+
+def _initial_condition(df, variant):
+    runs = _runs(df, variant, condition="initial_condition")
+    msg = _diverged(runs)
+    if msg:
+        return "fails", msg
+    bounded = runs["e_final"] <= runs["e_0"]
+    parts = [f"{meth}: floor / ||e_0|| = {(g['floor'] / g['e_0']).min():.3g}-{(g['floor'] / g['e_0']).max():.3g}"
+             for meth, g in runs.groupby("method")]
+    verdict = "holds" if bool(bounded.all()) else "fails"
+    return verdict, (f"{len(runs)} runs (methods x seeds), none diverged, final below e_0 in "
+                     f"{int(bounded.sum())}; " + "; ".join(parts))
+
+
+#: The constrained update of B6 and the unconstrained updates it is compared with.
+CONSTRAINED = "constrained norm-optimal (box + rate, QP)"
+
+
+def _limits(df, variant):
+    """B6: the constrained update (box and rate limit in the QP) against the unconstrained
+    methods, raw (winding up on the saturating plant) and clipped to the box each trial."""
+    runs = _runs(df, variant, condition="input_limits")
+    msg = _diverged(runs)
+    if msg:
+        return FAILS, msg
+    con = runs[runs["method"] == CONSTRAINED]
+    if con.empty:
+        raise KeyError(f"no {CONSTRAINED!r} run")
+    con = con.iloc[0]
+    others = runs[~runs["method"].astype(str).str.startswith("constrained")]
+    best = others.loc[others["e_final"].astype(float).idxmin()]
+    ok = con["e_final"] <= float(best["e_final"]) * (1 + 1e-6) + 1e-12
+    parts = [f"{r['method']}: ||e_final|| = {r['e_final']:.3g}, saturated {100 * r['saturated_fraction']:.1f} %"
+             for _, r in runs.iterrows()]
+    head = (f"{CONSTRAINED} ||e_n|| = {con['e_final']:.3g} against the best other {float(best['e_final']):.3g} "
+            f"({best['method']})")
+    return (HOLDS if ok else FAILS), head + f"; ||e_0|| = {float(con['e_0']):.3g}; " + "; ".join(parts)
+
+
+def _fin_lqr_stabilises(tables, variant):
+    """B0: the variant's fin LQR on the true Jacobian (the nonlinear vehicle at trim) and trial 0."""
+    t = _table(tables, FIN_LQR)
+    r = t[t["variant"] == variant]
+    if r.empty:
+        raise KeyError(f"no {variant} row in {FIN_LQR}")
+    r = r.iloc[0]
+    rho = _finite(r["closed_loop_max_modulus"], "closed-loop pole modulus")
+    ok = rho < 1 and int(r["trial0_exit_sample"]) < 0
+    ev = (f"closed-loop pole moduli with this gain on the true Jacobian {r['closed_loop_moduli']} "
+          f"(growth rate {float(r['closed_loop_growth_rate']):+.3g} 1/s); open-loop vehicle poles "
+          f"{r['open_loop_poles']} 1/s; on the design model the moduli are {r['design_moduli']}; trial 0 of the "
+          + (f"nonlinear run leaves the domain at t = {float(r['trial0_exit_time_s']):.2f} s"
+             if int(r["trial0_exit_sample"]) >= 0 else "nonlinear run stays in the domain"))
+    return (HOLDS if ok else FAILS), ev
+
+
+def _on_summary(evaluate):
+    """An evaluator of the loaded tables from one of the nonlinear summary's DataFrame."""
+    def on_tables(tables: dict, variant: str):
+        try:
+            return evaluate(_table(tables, SUMMARY[:-4]), variant)
+        except _Untestable as exc:
+            return NOT_TESTABLE, str(exc)
+    return on_tables
+
+
+BEYOND_CLAIMS = [
+    Claim("B0", "Beyond the paper: the fin LQR designed on the variant's linearisation (for paper: eqs. (27)-(28)) "
+          "stabilises the nonlinear vehicle", "not in the paper (its 'conventional LQR', Figure 5, runs on the "
+          "linear model only)", "the largest closed-loop pole modulus of that gain on the true Jacobian (the "
+          "nonlinear model at trim, ZOH) is below 1 and trial 0 of notebook 08's nonlinear run stays in the domain",
+          "figures/08_nominal_paper.png", _fin_lqr_stabilises),
+    Claim("B1", "Beyond the paper: the proposed method converges monotonically on the nonlinear "
+          "vehicle (default command amplitude)", "not in the paper (Section 4 calls the vehicle "
+          "nonlinear; every trial of Sections 4.1-4.2 runs on the linear model)",
+          "nonlinear sampled-data loop as the true plant; ||e_j+1|| <= ||e_j|| (1 + 1e-9) + 1e-12 "
+          "for every trial and ||e_n|| / ||e_0|| <= 1e-2, with the update's model (a) lifted LTI at "
+          "trim and (b) LTV re-linearised", "figures/08_nominal_consistent.png", _on_summary(_monotone(min))),
+    Claim("B2", "Beyond the paper: the same at a larger amplitude where the nonlinearity matters "
+          "(inside the small-angle bound)", "not in the paper", "as B1 at notebook 08's "
+          "large_amplitude (nonlinear_validity.csv gives its peaks and gap to the lifted model)",
+          "figures/08_nominal_consistent.png", _on_summary(_monotone(max))),
+    Claim("B3", "Beyond the paper: random measurement noise leaves a floor on the true tracking error",
+          "Conclusion: 'zero convergence ... may be weakened by measurement noise'",
+          "proposed method, model (a), noise on q at each sigma and seed: the true floor (each trial's learnt "
+          "input replayed on the noise-free loop, mean ||r - q|| over the last 10 trials) is above the "
+          "noise-free run's ||e_n|| in every run; true floor / (sigma sqrt N) is reported, the measured floor "
+          "(at least about sigma sqrt N by construction) is context", "figures/08_noise_floor_consistent.png",
+          _on_summary(_noise_floor_unfiltered)),
+    Claim("B4", "Beyond the paper: a zero-phase Q-filter lowers the noise floor", "Conclusion: 'may "
+          "be coped with using some filters'", "same runs with a Butterworth Q-filter applied "
+          "forward and backward to the update: filtered true floor < unfiltered true floor for every "
+          "(sigma, seed)", "figures/08_noise_floor_consistent.png", _on_summary(_noise_floor_filtered)),
+    Claim("B5", "Beyond the paper: under initial-condition error the error stays bounded at a floor",
+          "Conclusion: 'misuse of initial condition may cause a problem to achieve zero convergence'",
+          "x_0 drawn about trim every trial (scenario sigma_alpha, sigma_q), every method and seed: "
+          "no divergence and ||e_n|| <= ||e_0||; the floor / ||e_0|| is reported",
+          "figures/08_initial_condition_consistent.png", _on_summary(_initial_condition)),
+    Claim("B6", "Beyond the paper: within cavitator deflection limits, the constrained norm-optimal "
+          "ILC tracks at least as well as the unconstrained methods on the saturating plant",
+          "not in the paper", "limits of the scenario's [nonlinear] section as plant saturation (magnitude and "
+          "rate), at the larger amplitude: ||e_n|| of the constrained norm-optimal update (a QP with the box and "
+          "the rate limit, OSQP) <= the best of the unconstrained methods, raw and with the input clipped to "
+          "the box each trial", "figures/08_input_limits_consistent.png", _on_summary(_limits)),
+]
+
+
+def evaluate_beyond_claims(tables_dir: str | Path, variants=("paper", "consistent")) -> pd.DataFrame:
+    """Evaluate :data:`BEYOND_CLAIMS` from ``tables_dir/nonlinear_summary.csv`` (and
+    ``nonlinear_fin_lqr.csv`` for B0).
+
+    Returns
+    -------
+    DataFrame
+        The columns of :func:`supercav.studies.claims.evaluate_claims`.
+    """
+    return evaluate_claim_rows(BEYOND_CLAIMS, load_tables(tables_dir, (SUMMARY[:-4], FIN_LQR)), variants)

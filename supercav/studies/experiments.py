@@ -1,0 +1,229 @@
+"""The paper's Section 4 experiments, as functions that notebooks 04 and 05 call.
+
+Case 1 (perfect model): classical POILC against adaptive-compensation POILC, several Q_d,
+the Q_d / w scaling equivalence, and convergence tables.
+Case 2 (uncertainty, Sections 3.3 and 4.2): multiplicative uncertainty H_true = (I + Delta) H,
+parameter perturbations of A, B, C, and a trial-by-trial check of Proposition 1 (eq. (60)).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pandas as pd
+import scipy.linalg
+
+from supercav.ilc.gi import gi_lyapunov_bound
+from supercav.ilc.algorithms import AdaptivePOILC, ClassicalPOILC, TrialResult, run_trials
+from supercav.ilc.lifted import ILCProblem, LiftedPlant
+from supercav.vehicle.model import linearize, trim
+from supercav.vehicle.scenario import VehicleILC, build_vehicle_ilc
+
+__all__ = [
+    "CHECKPOINTS", "adaptive_from_scenario", "convergence_summary", "long_error_table",
+    "qd_w_equivalence", "multiplicative_uncertainty", "perturb_matrices",
+    "uncertainty_draws", "random_delta", "delta_generator", "problem_with_true_plant", "proposition1_check",
+    "UncertainDraw",
+]
+
+CHECKPOINTS = (0, 1, 2, 5, 10, 20, 50, 100, 200)
+
+
+def adaptive_from_scenario(setup: VehicleILC, ilc: dict, qd_scale: float = 1.0, w: float | None = None,
+                           **kwargs) -> AdaptivePOILC:
+    """The adaptive-compensation POILC configured from a scenario's [ilc] section.
+
+    mu = ``mu_fraction`` times the bound of eq. (56) for this plant; Q_d = qd * qd_scale * I.
+    ``implementation`` (keyword) defaults to "auto": the exact fast path of
+    :mod:`supercav.ilc.fast`, equal to the literal path to rounding (tests/test_fast.py).
+    """
+    mu = ilc["mu_fraction"] * gi_lyapunov_bound(setup.H.dense())
+    kwargs.setdefault("implementation", "auto")  # exact fast path; "literal" forces the dense GI step
+    return AdaptivePOILC(w=ilc["w"] if w is None else w, Qd=ilc["qd"], Qd_scale=qd_scale, mu=mu,
+                         P0=ilc["p0"], name=kwargs.pop("name", f"adaptive POILC (Qd x {qd_scale:g})"),
+                         **kwargs)
+
+
+def convergence_summary(result: TrialResult, dt: float, label: dict | None = None,
+                        checkpoints=CHECKPOINTS) -> dict:
+    """One row of the convergence table for a run.
+
+    Holds ||e_j|| at the checkpoints (NaN past the run's end), the first trial reaching
+    1e-1, 1e-2 and 1e-3 of ||e_0|| (NaN if never), the worst ratio ||e_{j+1}|| / ||e_j||,
+    and the peak |u| (rad) and energy sum(u^2) dt (rad^2 s) of the final input.
+    """
+    en = result.error_norms
+    row = dict(label or {})
+    row.setdefault("method", result.method)
+    for c in checkpoints:
+        row[f"e_{c}"] = float(en[c]) if c < en.size else np.nan
+    for frac in (1e-1, 1e-2, 1e-3):
+        hit = np.nonzero(en <= frac * en[0])[0]
+        row[f"trials_to_{frac:g}"] = int(hit[0]) if hit.size else np.nan
+    ratios = en[1:] / en[:-1] if en.size > 1 else np.array([np.nan])
+    row["worst_ratio"] = float(np.max(ratios))
+    row["final_ratio"] = float(en[-1] / en[0])
+    u = result.u[-1]
+    row["u_peak_rad"] = float(np.max(np.abs(u)))
+    row["u_energy_rad2_s"] = float(np.sum(u ** 2) * dt)
+    return row
+
+
+def long_error_table(results: list[tuple[dict, TrialResult]]) -> pd.DataFrame:
+    """Long-form table of ||e_j||: one row per (label..., trial)."""
+    frames = []
+    for label, res in results:
+        df = pd.DataFrame({"trial": res.table["trial"].to_numpy(), "error_norm": res.error_norms})
+        for k, v in reversed(list(label.items())):
+            df.insert(0, k, v)
+        frames.append(df)
+    return pd.concat(frames, ignore_index=True)
+
+
+def qd_w_equivalence(setup: VehicleILC, ilc: dict, c: float, n_trials: int,
+                     implementation: str = "auto") -> dict:
+    """Check that Q_d -> c Q_d acts like w -> w / c^2 (notes §4).
+
+    With P_0 = 0 the GI iterates scale exactly, P_j(c Q_d) = c P_j(Q_d), so
+    alpha_j(c) c P_j = alpha_j(w / c^2) P_j and both runs give the same errors to rounding.
+    Returns the largest relative difference of ||e_j|| between the two runs.
+    """
+    a = run_trials(adaptive_from_scenario(setup, ilc, qd_scale=c, implementation=implementation),
+                   setup.problem, n_trials)
+    b = run_trials(adaptive_from_scenario(setup, ilc, qd_scale=1.0, w=ilc["w"] / c ** 2,
+                                          implementation=implementation), setup.problem, n_trials)
+    rel = np.abs(a.error_norms - b.error_norms) / np.maximum(b.error_norms, 1e-300)
+    return {"c": c, "w": ilc["w"], "w_over_c2": ilc["w"] / c ** 2, "p0": ilc["p0"],
+            "max_rel_diff": float(rel.max()), "final_norm_qd_scaled": float(a.error_norms[-1]),
+            "final_norm_w_scaled": float(b.error_norms[-1])}
+
+
+# --------------------------------------------------------------------------------------
+# uncertainty (Case 2)
+# --------------------------------------------------------------------------------------
+def multiplicative_uncertainty(H_true, H_model, max_condition: float = 1e12) -> np.ndarray:
+    """Delta with H_true = (I + Delta) H_model, i.e. Delta = H_true H_model^-1 - I.
+
+    A lower-triangular H_model is inverted with a triangular solve, any other with an LU
+    solve. Raises ValueError if H_model is singular or cond(H_model) > max_condition.
+    """
+    Ht = H_true.dense() if isinstance(H_true, LiftedPlant) else np.asarray(H_true, dtype=float)
+    Hm = H_model.dense() if isinstance(H_model, LiftedPlant) else np.asarray(H_model, dtype=float)
+    if Ht.shape != Hm.shape:
+        raise ValueError(f"H_true has shape {Ht.shape} but H_model has shape {Hm.shape}")
+    if not (np.all(np.isfinite(Ht)) and np.all(np.isfinite(Hm))):
+        raise ValueError("H_true and H_model must be finite")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cond = float(np.linalg.cond(Hm))
+    if not np.isfinite(cond) or cond > max_condition:
+        raise ValueError(f"H_model is singular or ill-conditioned (condition number {cond:.3g} > "
+                         f"max_condition = {max_condition:.3g}): Delta is undefined")
+    # X Hm = Ht  <=>  Hm^T X^T = Ht^T
+    if np.any(np.triu(Hm, 1)):  # not lower triangular (e.g. a dense LTV model)
+        X = scipy.linalg.solve(Hm.T, Ht.T).T
+    else:
+        X = scipy.linalg.solve_triangular(Hm.T, Ht.T, lower=False).T
+    return X - np.eye(Hm.shape[0])
+
+
+def perturb_matrices(A, B, C, spread: float, rng: np.random.Generator):
+    """Entries of (A, B, C) each multiplied by 1 + U(-spread, spread) (eq. (57))."""
+    out = []
+    for M in (A, B, C):
+        M = np.asarray(M, dtype=float)
+        out.append(M * (1.0 + rng.uniform(-spread, spread, size=M.shape)))
+    return tuple(out)
+
+
+@dataclass
+class UncertainDraw:
+    """One perturbed plant: its index, ||Delta||_2, and the true ILC problem."""
+
+    index: int
+    delta_norm: float
+    problem: ILCProblem
+    matrices: tuple
+
+
+def uncertainty_draws(vehicle, variant: str, scenario, nominal: VehicleILC, spread: float,
+                      n_draws: int, seed: int) -> list[UncertainDraw]:
+    """Seeded random perturbations of the continuous (A, B, C); the fin LQR stays nominal.
+
+    Each draw's true loop is rebuilt (same K, N_r, command), giving its lifted H_true and
+    free response; ||Delta||_2 is computed against the nominal H.
+    """
+    rng = np.random.default_rng(seed)
+    lin = linearize(vehicle, variant, trim(vehicle))
+    draws = []
+    s = nominal.settings
+    for i in range(n_draws):
+        mats = perturb_matrices(lin.A, lin.B, lin.C, spread, rng)
+        true = build_vehicle_ilc(vehicle, variant, scenario, dt=s["dt"], horizon=s["horizon"],
+                                 q_alpha=s["q_alpha"], q_pitch_rate=s["q_pitch_rate"],
+                                 r_fin=s["r_fin"], matrices=mats)
+        delta = multiplicative_uncertainty(true.H, nominal.H)
+        draws.append(UncertainDraw(i, float(np.linalg.norm(delta, 2)), true.problem, mats))
+    return draws
+
+
+RANDOM_DELTA_CASES = ("random Delta 0.2", "random Delta 1.2", "random Delta 0.5", "random Delta 0.9")
+
+
+def delta_generator(seed: int, variant: str, case: str) -> tuple[np.random.Generator, str]:
+    """A generator of its own for each (variant, random-Delta case), and its key as text.
+
+    Keyed by [seed, 1, variant index, case index], so a run of one variant or one case draws
+    the same Delta as the full run; the key is recorded in the output tables.
+    """
+    key = [int(seed), 1, ("paper", "consistent").index(variant), RANDOM_DELTA_CASES.index(case)]
+    return np.random.default_rng(key), "-".join(map(str, key))
+
+
+def random_delta(N: int, norm: float, rng: np.random.Generator) -> np.ndarray:
+    """A Gaussian random N x N Delta scaled to the given spectral norm."""
+    D = rng.standard_normal((N, N))
+    return D * (norm / np.linalg.norm(D, 2))
+
+
+def problem_with_true_plant(nominal: ILCProblem, delta: np.ndarray) -> ILCProblem:
+    """The nominal problem with the true plant H_true = (I + Delta) H (same r and d)."""
+    H = nominal.plant.dense()
+    Ht = H + delta @ H
+    return ILCProblem(plant=LiftedPlant.from_dense(Ht, l=nominal.l), r=nominal.r, d=nominal.d,
+                      l=nominal.l, dt=nominal.dt, t=nominal.t)
+
+
+def proposition1_check(result: TrialResult, w: float, sigma: float) -> pd.DataFrame:
+    """Trial-by-trial check of eq. (60) and of monotone decrease.
+
+    For each update j -> j+1 (with g = H P_{j+1} e_j computed on the model), eq. (60) claims
+    ||e_{j+1}||^2 + w alpha^2 < ||e_j||^2 - (1 - sigma^2) X / n - w sigma^2 X / n^2,
+    X = <e_j, g>^2, n = w + ||g||^2. X / n and n are recovered exactly from the recorded
+    gain and predicted cost: X / n = ||e_j||^2 - J_pred, <e_j, g> = (X / n) / alpha.
+
+    Returns
+    -------
+    DataFrame
+        trial (j+1), lhs, rhs, bound_holds, monotone (||e_{j+1}|| <= ||e_j||).
+    """
+    tab = result.table
+    en = result.error_norms
+    rows = []
+    for j in range(1, len(tab)):
+        alpha = float(tab["alpha"].iloc[j])
+        jpred = float(tab["cost_predicted"].iloc[j])
+        e2 = en[j - 1] ** 2
+        x_over_n = e2 - jpred
+        if alpha == 0 or not np.isfinite(alpha):
+            rows.append({"trial": j, "lhs": en[j] ** 2, "rhs": e2, "bound_holds": en[j] ** 2 <= e2,
+                         "monotone": en[j] <= en[j - 1]})
+            continue
+        inner = x_over_n / alpha
+        n = inner / alpha
+        X = x_over_n * n
+        lhs = en[j] ** 2 + w * alpha ** 2
+        rhs = e2 - (1 - sigma ** 2) * X / n - w * sigma ** 2 * X / n ** 2
+        rows.append({"trial": j, "lhs": lhs, "rhs": rhs, "bound_holds": bool(lhs <= rhs * (1 + 1e-12)),
+                     "monotone": bool(en[j] <= en[j - 1] * (1 + 1e-12))})
+    return pd.DataFrame(rows)

@@ -1,0 +1,506 @@
+"""Task functions of the sweeps (:mod:`supercav.runner.sweep`): pure functions ``(spec, context) -> rows``.
+
+Each task kind reads its parameters from the :class:`~supercav.runner.sweep.TaskSpec`, the scenario
+and vehicle from the :class:`~supercav.runner.sweep.SweepContext` (text, parsed once per process),
+and returns a list of row dicts of plain scalars. Randomness comes only from ``spec.seed``.
+
+Task kinds (thin wrappers over the pure functions of :mod:`supercav.studies.section3` and
+:mod:`supercav.studies.uncertainty`):
+
+``design_point``
+    One point of the design map (fin LQR weights q_alpha, q_pitch_rate, r_fin; dt; horizon):
+    definiteness of H + H^T, classical POILC's final ratio and stall
+    (:func:`supercav.studies.section3.design_point`, criterion :func:`supercav.studies.section3.stalls`) and
+    adaptive POILC's final ratio and monotonicity, perfect model.
+``case2_draw``
+    One Case-2 uncertainty draw: the entries of the continuous A, B, C multiplied by
+    1 + U(-spread, spread) (eq. (57)), the fin LQR kept nominal, run by
+    :func:`supercav.studies.uncertainty.true_plant_row`: ||Delta||_2 (Delta = H_true H^-1 - I,
+    causal: both are lower-triangular Toeplitz), monotonicity, final ratio, eq. (60).
+``prop1_search``
+    One Delta of the Proposition 1 counterexample search
+    (:func:`supercav.studies.uncertainty.search_row`): a family (``condition``: shift c S^k, LTI
+    Toeplitz, causal random, the causal worst-case projection, the non-causal rank-one worst
+    cases, dense Gaussian), a ||Delta|| level, and for shifts the depth k and the sign.
+``prop1_adversarial``
+    The top of the causal bracket of the corrected Proposition 1 (claim P1c,
+    :mod:`supercav.studies.prop1_radius`): a fixed causal Delta aimed at one trial (``target_trial``)
+    and bisected on its norm, each level checked by a full run; ``condition``
+    ``causal_one_step`` (the exact one-step causal worst case from the nominal trajectory),
+    ``causal_history`` (re-aimed along its own trajectory) or ``lti_fir`` (a causal FIR of
+    bounded H-infinity norm, gradient ascent). A rise found is a genuine counterexample.
+``selftest``
+    No model: a seeded draw, an optional sleep, and a failure on purpose for one replicate.
+    For checking a cluster set-up and the runner's failure path.
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+import tomllib
+
+import numpy as np
+
+from dataclasses import dataclass
+from typing import Any, Callable
+
+__all__ = ["SweepParam", "TaskKind", "TASKS", "register_task", "design_point", "case2_draw", "prop1_search", "prop1_delta_spec", "prop1_adversarial", "selftest",
+           "MAX_SWEEP_SAMPLES"]
+
+#: Most samples horizon / dt a sweep task may use (dense N x N eigenvalues, an SVD per task).
+MAX_SWEEP_SAMPLES = 4000
+VARIANTS = ("paper", "consistent")
+
+
+# --------------------------------------------------------------------------------------
+# task kinds and their parameters
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class SweepParam:
+    """One parameter of a task kind, as a sweep file may set it.
+
+    Parameters
+    ----------
+    name : str
+        Key in ``[grid]`` or ``[fixed]``.
+    kind : {"float", "int", "str"}
+    unit : str or None
+        Unit the file must state (``None``: a plain value such as a name or a count).
+    default : object or callable
+        Value when the file does not set it; a callable ``default(scenario)`` reads it from
+        the scenario (so that the spec, and hence its key, holds the value used).
+    check : callable, optional
+        ``check(value) -> str | None``: what was expected, when the value is bad.
+    doc : str
+    """
+
+    name: str
+    kind: str
+    unit: str | None
+    default: Any
+    check: Callable[[Any], str | None] | None = None
+    doc: str = ""
+
+
+@dataclass(frozen=True)
+class TaskKind:
+    """A pure task function and the parameters it takes.
+
+    ``function(spec, context) -> list[dict]``: rows of plain scalars (str, int, float,
+    bool). ``version`` enters every task key: bump it when the function's output changes, so
+    old shards are not reused. ``check(params, scenario)`` returns ``(name, what is wrong)``
+    for a parameter combination the function cannot run (checked when the file is loaded).
+    ``columns``, if given, are the columns of every row: a shard whose rows have others is
+    moved aside (without it, the columns most of the sweep's shards have are expected).
+    """
+
+    name: str
+    function: Callable[["supercav.runner.sweep.TaskSpec", "supercav.runner.sweep.SweepContext"], list[dict]]
+    params: tuple[SweepParam, ...]
+    version: int = 1
+    doc: str = ""
+    check: Callable[[dict, Any], tuple[str, str] | None] | None = None
+    columns: tuple[str, ...] | None = None
+
+    def param(self, name: str) -> SweepParam | None:
+        return next((p for p in self.params if p.name == name), None)
+
+
+TASKS: dict[str, TaskKind] = {}
+
+
+def register_task(kind: TaskKind) -> TaskKind:
+    """Add a task kind to :data:`TASKS` (the names a sweep file's ``task`` may use)."""
+    TASKS[kind.name] = kind
+    return kind
+
+
+# --------------------------------------------------------------------------------------
+# inputs, parsed once per process
+# --------------------------------------------------------------------------------------
+@functools.lru_cache(maxsize=4)
+def _inputs(scenario_text: str, vehicle_text: str, scenario_file: str, vehicle_file: str):
+    from supercav.vehicle.params import scenario_from_dict, vehicle_from_dict
+
+    scenario = scenario_from_dict(tomllib.loads(scenario_text), where=scenario_file)
+    vehicle = vehicle_from_dict(tomllib.loads(vehicle_text), where=vehicle_file)
+    return vehicle, scenario
+
+
+def _load(context):
+    return _inputs(context.scenario_text, context.vehicle_text, context.scenario_file,
+                   context.vehicle_file)
+
+
+@functools.lru_cache(maxsize=8)
+def _nominal(context, variant: str, dt: float, horizon: float, q_alpha: float,
+             q_pitch_rate: float, r_fin: float):
+    """The nominal set-up (cached: several draws of one sweep share it; read-only)."""
+    from supercav.vehicle.scenario import build_vehicle_ilc
+
+    vehicle, scenario = _load(context)
+    return build_vehicle_ilc(vehicle, variant, scenario, dt=dt, horizon=horizon, q_alpha=q_alpha,
+                             q_pitch_rate=q_pitch_rate, r_fin=r_fin)
+
+
+def _setup(spec, context):
+    p = spec.param
+    return _nominal(context, spec.variant, p("dt"), p("horizon"), p("q_alpha"), p("q_pitch_rate"),
+                    p("r_fin"))
+
+
+# --------------------------------------------------------------------------------------
+# parameter checks
+# --------------------------------------------------------------------------------------
+def _choice(*allowed):
+    def check(v):
+        return None if v in allowed else "one of " + ", ".join(repr(a) for a in allowed)
+    return check
+
+
+def _positive(v):
+    return None if v > 0 else "a value > 0"
+
+
+def _non_negative(v):
+    return None if v >= 0 else "a value >= 0"
+
+
+def _int_range(lo, hi):
+    def check(v):
+        return None if lo <= v <= hi else f"an integer in [{lo}, {hi}]"
+    return check
+
+
+def _unit_interval(v):
+    return None if 0 < v <= 1 else "a value in (0, 1]"
+
+
+def _open_unit(v):
+    return None if 0 < v < 1 else "a value in (0, 1)"
+
+
+def _level(v):
+    return None if 0 < v <= 10 else "a value in (0, 10]"
+
+
+def _sampling_check(params: dict, scenario):
+    """Whole number of samples, at most MAX_SWEEP_SAMPLES, command inside the horizon."""
+    dt, horizon = params["dt"], params["horizon"]
+    ratio = horizon / dt
+    if abs(ratio - round(ratio)) > 1e-9 * ratio:
+        return "horizon", f"expected a whole number of samples dt (horizon / dt = {ratio:.12g})"
+    if not 5 <= round(ratio) <= MAX_SWEEP_SAMPLES:
+        return "horizon", f"expected 5 to {MAX_SWEEP_SAMPLES} samples, got horizon / dt = {round(ratio)}"
+    c = scenario.command
+    if c["start_time"] + 2 * c["rise_time"] + c["hold_time"] > horizon * (1 + 1e-12):
+        return "horizon", ("expected the scenario's command (start_time + 2 rise_time + hold_time) "
+                           "to fit in the horizon")
+    if "shift" in params and params["shift"] >= round(ratio):
+        return "shift", f"expected a shift below the number of samples ({round(ratio)})"
+    return None
+
+
+def _design_params(n_trials_default) -> tuple[SweepParam, ...]:
+    return (
+        SweepParam("variant", "str", None, "paper", _choice(*VARIANTS), "model variant"),
+        SweepParam("q_alpha", "float", "1/rad^2", lambda s: s.fin_lqr["q_alpha"], _non_negative,
+                   "fin LQR weight on alpha"),
+        SweepParam("q_pitch_rate", "float", "s^2/rad^2", lambda s: s.fin_lqr["q_pitch_rate"],
+                   _non_negative, "fin LQR weight on q"),
+        SweepParam("r_fin", "float", "1/rad^2", lambda s: s.fin_lqr["r_fin"], _positive,
+                   "fin LQR weight on the fin"),
+        SweepParam("dt", "float", "s", lambda s: s.sampling["dt"], _positive, "sample time"),
+        SweepParam("horizon", "float", "s", lambda s: s.sampling["horizon"], _positive, "trial length"),
+        SweepParam("n_trials", "int", None, n_trials_default, _int_range(1, 5000), "ILC trials per run"),
+    )
+
+
+# --------------------------------------------------------------------------------------
+# helpers
+# --------------------------------------------------------------------------------------
+def _norm_stats(en: np.ndarray) -> dict:
+    """Ratios of a run's ||e_j||: rises (relative tolerance RISE_RTOL), worst and final ratio."""
+    from supercav.studies.uncertainty import RISE_RTOL
+
+    ratios = en[1:] / en[:-1] if en.size > 1 else np.array([np.nan])
+    rises = np.nonzero(en[1:] > en[:-1] * (1 + RISE_RTOL))[0]
+    return {"n_rises": int(rises.size), "monotone": bool(rises.size == 0),
+            "worst_ratio": float(np.max(ratios)), "final_ratio": float(en[-1] / en[0])}
+
+
+@functools.lru_cache(maxsize=4)
+def _channel(context, variant: str, dt: float, horizon: float, q_alpha: float,
+             q_pitch_rate: float, r_fin: float):
+    """The nominal channel of :mod:`supercav.studies.uncertainty` (its SVD done once per process)."""
+    from supercav.studies.uncertainty import nominal_channel
+
+    _, scenario = _load(context)
+    setup = _nominal(context, variant, dt, horizon, q_alpha, q_pitch_rate, r_fin)
+    return nominal_channel(setup, dict(scenario.ilc))
+
+
+def _design(spec):
+    p = spec.param
+    return spec.variant, p("dt"), p("horizon"), p("q_alpha"), p("q_pitch_rate"), p("r_fin")
+
+
+def _search_columns(row: dict) -> dict:
+    """A row of supercav.studies.uncertainty without the fields the spec already holds."""
+    out = {k: v for k, v in row.items() if k not in ("variant", "family", "params", "n_trials")}
+    out["trials_run"] = row["n_trials"]  # fewer than n_trials when the run diverged
+    out["monotone"] = out["n_rises"] == 0
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# design_point
+# --------------------------------------------------------------------------------------
+def design_point(spec, context) -> list[dict]:
+    """Definiteness, classical stall (:func:`supercav.studies.section3.design_point`) and adaptive
+    POILC's final ratio at one design point, perfect model."""
+    from supercav.studies.experiments import adaptive_from_scenario
+    from supercav.ilc.algorithms import run_trials
+    from supercav.vehicle.scenario import definiteness
+    from supercav.studies.section3 import design_point as classical_design_point
+
+    vehicle, scenario = _load(context)
+    variant, dt, horizon, q_alpha, q_pitch_rate, r_fin = _design(spec)
+    n = spec.param("n_trials")
+    cls = classical_design_point(vehicle, scenario, variant, q_alpha, q_pitch_rate, r_fin, dt,
+                                 horizon=horizon, n_trials=n)
+    setup = _setup(spec, context)
+    d = definiteness(setup.H)
+    ada = run_trials(adaptive_from_scenario(setup, dict(scenario.ilc)), setup.problem, n,
+                     stop_on_divergence=False)
+    a = _norm_stats(ada.error_norms)
+    return [{"N": setup.H.N, "eig_min": d["eig_min"], "eig_max": d["eig_max"],
+             "n_positive": cls["n_positive"], "indefinite": d["verdict"] == "indefinite",
+             "classical_final_ratio": cls["classical_final_ratio"], "classical_stalls": cls["stalls"],
+             "adaptive_final_ratio": a["final_ratio"], "adaptive_monotone": a["monotone"],
+             "adaptive_worst_ratio": a["worst_ratio"], "adaptive_diverged": ada.diverged_at is not None}]
+
+
+register_task(TaskKind(
+    "design_point", design_point, _design_params(lambda s: s.ilc["n_trials"]),
+    version=2, check=_sampling_check,
+    doc="design map point: H + H^T definiteness, classical stall (section3.stalls), adaptive final ratio"))
+
+
+# --------------------------------------------------------------------------------------
+# case2_draw
+# --------------------------------------------------------------------------------------
+def case2_draw(spec, context) -> list[dict]:
+    """One seeded parameter-perturbation draw (eq. (57)): ||Delta||, monotonicity, final ratio.
+
+    The true loop (perturbed A, B, C; nominal fin LQR) gives H_true and its own e_0;
+    :func:`supercav.studies.uncertainty.true_plant_row` runs adaptive POILC on the nominal model
+    against it and reports ||Delta||_2 of Delta = H_true H^-1 - I and its causality.
+    """
+    from supercav.studies.experiments import perturb_matrices
+    from supercav.vehicle.model import linearize, trim
+    from supercav.vehicle.scenario import build_vehicle_ilc
+    from supercav.studies.uncertainty import true_plant_row
+
+    vehicle, scenario = _load(context)
+    variant, dt, horizon, q_alpha, q_pitch_rate, r_fin = _design(spec)
+    channel = _channel(context, *_design(spec))
+    rng = np.random.default_rng(spec.seed)
+    lin = linearize(vehicle, variant, trim(vehicle))
+    mats = perturb_matrices(lin.A, lin.B, lin.C, spec.param("spread"), rng)  # eq. (57)
+    true = build_vehicle_ilc(vehicle, variant, scenario, dt=dt, horizon=horizon, q_alpha=q_alpha,
+                             q_pitch_rate=q_pitch_rate, r_fin=r_fin, matrices=mats)
+    l_nominal = _setup(spec, context).problem.l
+    if true.problem.l != l_nominal:
+        raise ValueError(f"perturbed plant has relative degree {true.problem.l}, the nominal {l_nominal}")
+    row = true_plant_row(channel, true.H.dense(), true.problem.r - true.problem.d, spec.condition,
+                         f"seed={spec.seed}", spec.param("n_trials"))
+    out = {"N": channel.N, **_search_columns(row)}
+    out["delta_below_bound_small"] = out["delta_norm"] < scenario.uncertainty["bound_small"]
+    out["delta_below_one"] = out["delta_norm"] < 1.0
+    return [out]
+
+
+register_task(TaskKind(
+    "case2_draw", case2_draw,
+    _design_params(lambda s: s.uncertainty["n_trials_small"]) + (
+        SweepParam("method", "str", None, "adaptive", _choice("adaptive"), "ILC method"),
+        SweepParam("condition", "str", None, "parameters", _choice("parameters"),
+                   "uncertainty family: 'parameters' = entries of A, B, C (eq. (57))"),
+        SweepParam("spread", "float", "-", lambda s: s.uncertainty["relative_spread"], _open_unit,
+                   "relative spread of the entries"),),
+    version=2, check=_sampling_check,
+    doc="Case 2 draw: causal parameter uncertainty, ||Delta||, monotonicity, final ratio"))
+
+
+# --------------------------------------------------------------------------------------
+# prop1_search
+# --------------------------------------------------------------------------------------
+def _delta_spec(spec):
+    """The :class:`supercav.studies.uncertainty.DeltaSpec` of a task (random families seeded by spec.seed)."""
+    from supercav.studies.uncertainty import DeltaSpec
+
+    fam, level = spec.condition, spec.param("level")
+    if fam == "shift":
+        params = (("k", spec.param("shift")), ("sign", spec.param("sign")))
+    elif fam == "lti_toeplitz":
+        params = (("seed", (spec.seed,)), ("decay", spec.param("decay")))
+    elif fam in ("causal_random", "dense_gaussian"):
+        params = (("seed", (spec.seed,)),)
+    elif fam == "worst_rank_one":
+        params = (("per_trial", True),)
+    else:  # worst_tril_fixed, worst_rank_one_fixed
+        params = (("at_trial", 1),)
+    return DeltaSpec(fam, level, params)
+
+
+def prop1_delta_spec(row):
+    """The :class:`supercav.studies.uncertainty.DeltaSpec` of one row of a ``prop1_search`` sweep's
+    results (the same as its task's), so that a notebook can re-run a Delta it read."""
+    from supercav.studies.uncertainty import DeltaSpec
+
+    fam, level = str(row["condition"]), float(row["level"])
+    if fam == "shift":
+        params = (("k", int(row["shift"])), ("sign", int(row["sign"])))
+    elif fam == "lti_toeplitz":
+        params = (("seed", (int(row["seed"]),)), ("decay", float(row["decay"])))
+    elif fam in ("causal_random", "dense_gaussian"):
+        params = (("seed", (int(row["seed"]),)),)
+    elif fam == "worst_rank_one":
+        params = (("per_trial", True),)
+    else:
+        params = (("at_trial", 1),)
+    return DeltaSpec(fam, level, params)
+
+
+def prop1_search(spec, context) -> list[dict]:
+    """One Delta of the Proposition 1 counterexample search (:func:`supercav.studies.uncertainty.search_row`)."""
+    from supercav.studies.uncertainty import search_row
+
+    channel = _channel(context, *_design(spec))
+    delta = _delta_spec(spec)
+    row = _search_columns(search_row(channel, delta, spec.param("n_trials")))
+    row["N"] = channel.N
+    row["delta_params"] = delta.label
+    # a counterexample to "||e_j|| decreases for every causal Delta with ||Delta|| < 1"
+    row["counterexample"] = bool(row["causal"] and row["delta_norm"] < 1 and row["n_rises"] > 0)
+    return [row]
+
+
+def _prop1_check(params: dict, scenario):
+    problem = _sampling_check(params, scenario)
+    if problem:
+        return problem
+    fam = params["condition"]
+    if fam != "shift" and (params["shift"], params["sign"]) != (1, 1):
+        return "shift", f"shift and sign apply to condition 'shift' only, not {fam!r}"
+    if fam != "lti_toeplitz" and params["decay"] != 1.0:
+        return "decay", f"decay applies to condition 'lti_toeplitz' only, not {fam!r}"
+    return None
+
+
+def _family(v):
+    from supercav.studies.uncertainty import FAMILIES
+
+    return _choice(*FAMILIES)(v)
+
+
+register_task(TaskKind(
+    "prop1_search", prop1_search,
+    _design_params(lambda s: s.uncertainty["n_trials_small"]) + (
+        SweepParam("method", "str", None, "adaptive", _choice("adaptive"), "ILC method"),
+        SweepParam("condition", "str", None, "shift", _family, "uncertainty family of supercav.studies.uncertainty"),
+        SweepParam("level", "float", "-", 0.5, _level, "||Delta||_2"),
+        SweepParam("shift", "int", None, 1, _int_range(0, MAX_SWEEP_SAMPLES),
+                   "delay k of Delta = c S^k (samples; 0: Delta = c I)"),
+        SweepParam("sign", "int", None, 1, _choice(-1, 1), "sign of c in Delta = c S^k"),
+        SweepParam("decay", "float", "-", 1.0, _unit_interval,
+                   "decay of the first column of an lti_toeplitz Delta"),),
+    version=1, check=_prop1_check,
+    doc="Proposition 1 counterexample search: one Delta (family, level, shift, sign)"))
+
+
+# --------------------------------------------------------------------------------------
+# prop1_adversarial
+# --------------------------------------------------------------------------------------
+ADVERSARIAL_FAMILIES = ("causal_one_step", "causal_history", "lti_fir")
+
+
+def prop1_adversarial(spec, context) -> list[dict]:
+    """The smallest fixed causal Delta found that makes ||e_j|| rise, aimed at one trial
+    (:func:`supercav.studies.prop1_radius.targeted_counterexample`, :func:`~supercav.studies.prop1_radius.fir_adversary`).
+
+    The row also gives, at the target trial on the nominal trajectory, the certified radius
+    1 / sqrt(kappa_t) and the exact one-step radii (unstructured, causal).
+    """
+    from supercav.studies.prop1_radius import (_steps_under, causal_radius, certified_radius, condition_numbers,
+                               fir_adversary, targeted_counterexample, unstructured_radius)
+
+    channel = _channel(context, *_design(spec))
+    fam, t, n = spec.condition, spec.param("target_trial"), spec.param("n_trials")
+    if fam == "lti_fir":
+        res = fir_adversary(channel, t, n, taps=spec.param("taps"), seed=spec.seed, hi=spec.param("level_max"))
+        params = f"target_trial={t}; taps={spec.param('taps')}"
+    else:
+        hist = spec.param("history_iterations") if fam == "causal_history" else 0
+        res = targeted_counterexample(channel, t, n, hi=spec.param("level_max"), history_iterations=hist)
+        params = f"target_trial={t}; history_iterations={hist}"
+    e, g, a = _steps_under(channel, None, t)
+    kappa = condition_numbers(channel.gi.s, channel.mu, channel.q, t)[-1]
+    found = res["delta"] is not None
+    return [{"N": channel.N, "found": found, "level": res["delta"] if found else np.nan,
+             "delta_norm": res["delta_norm"], "first_rise_trial": res["first_rise_trial"],
+             "worst_ratio": res["worst_ratio"], "causal": True, "evaluations": res["evaluations"],
+             "kappa_target": float(kappa), "r_cert_target": float(certified_radius(kappa)),
+             "r_unstructured_target": unstructured_radius(e, g, a), "r_causal_one_step_target": causal_radius(e, g, a),
+             "delta_params": params}]
+
+
+def _adversarial_check(params: dict, scenario):
+    problem = _sampling_check(params, scenario)
+    if problem:
+        return problem
+    if params["target_trial"] > params["n_trials"]:
+        return "target_trial", f"expected a target trial at most n_trials ({params['n_trials']})"
+    return None
+
+
+register_task(TaskKind(
+    "prop1_adversarial", prop1_adversarial,
+    _design_params(lambda s: s.uncertainty["n_trials_small"]) + (
+        SweepParam("method", "str", None, "adaptive", _choice("adaptive"), "ILC method"),
+        SweepParam("condition", "str", None, "causal_one_step", _choice(*ADVERSARIAL_FAMILIES),
+                   "how the fixed causal Delta is aimed"),
+        SweepParam("target_trial", "int", None, 1, _int_range(1, 5000), "trial whose rise the Delta aims at"),
+        SweepParam("history_iterations", "int", None, 20, _int_range(0, 200),
+                   "re-aims along the Delta's own trajectory (causal_history)"),
+        SweepParam("taps", "int", None, 150, _int_range(1, MAX_SWEEP_SAMPLES), "FIR length (lti_fir)"),
+        SweepParam("level_max", "float", "-", 1.0, _level, "largest ||Delta|| tried (the top of the bisection)"),),
+    version=1, check=_adversarial_check,
+    doc="corrected Proposition 1: smallest fixed causal Delta found that makes ||e_j|| rise (aimed at one trial)"))
+
+
+# --------------------------------------------------------------------------------------
+# selftest
+# --------------------------------------------------------------------------------------
+class SelfTestFailure(RuntimeError):
+    """Raised on purpose by the ``selftest`` task for its ``fail_replicate``."""
+
+
+def selftest(spec, context) -> list[dict]:
+    """A seeded draw, an optional sleep, and a deliberate failure for one replicate."""
+    if spec.replicate == spec.param("fail_replicate"):
+        raise SelfTestFailure(f"selftest: replicate {spec.replicate} fails on purpose")
+    time.sleep(spec.param("sleep_s"))
+    rng = np.random.default_rng(spec.seed)
+    return [{"draw": float(rng.standard_normal()), "scale_draw": spec.param("scale") * float(rng.uniform())}]
+
+
+register_task(TaskKind(
+    "selftest", selftest,
+    (SweepParam("scale", "float", "-", 1.0, None, "multiplies the second draw (an axis to sweep)"),
+     SweepParam("sleep_s", "float", "s", 0.0, lambda v: None if 0 <= v <= 60 else "a value in [0, 60]",
+                "sleep per task"),
+     SweepParam("fail_replicate", "int", None, -1, None, "replicate that raises (-1: none)")),
+    version=1, doc="runner self-test (no model)"))

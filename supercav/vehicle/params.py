@@ -1,0 +1,742 @@
+"""Strictly validated TOML parameter files.
+
+Every physical value in ``data/*.toml`` is written as an inline table that carries its
+unit and its source::
+
+    speed = { value = 75.0, unit = "m/s", source = "Dzielski & Kurdila (2003) benchmark" }
+
+The loaders here check every file completely: a missing key, an unknown key, a wrong type, a
+wrong unit, a non-finite value or a non-physical value (a non-positive mass, length, speed or
+inertia, say) raise :class:`ParameterError`, whose message names the file, the key and what
+was expected. Nothing downstream ever sees a half-valid parameter set.
+
+Two kinds of file exist:
+
+* vehicle files (``data/vehicles/*.toml``), loaded by :func:`load_vehicle`;
+* scenario files (``data/scenarios/*.toml``), loaded by :func:`load_scenario`, which hold
+  the design choices the paper leaves open (sample time, horizon, command, weights ...).
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+__all__ = [
+    "ParameterError",
+    "Field",
+    "VehicleParams",
+    "ScenarioParams",
+    "VEHICLE_FIELDS",
+    "SCENARIO_FIELDS",
+    "load_vehicle",
+    "load_scenario",
+    "vehicle_from_dict",
+    "scenario_from_dict",
+    "override_scenario",
+]
+
+
+class ParameterError(ValueError):
+    """A parameter file is missing, unreadable or invalid. The message names file and key."""
+
+    def _render_traceback_(self) -> list[str]:
+        # IPython's hook for exceptions that format themselves: in a notebook (and in
+        # papermill's error) the failure is this one line, not a traceback through the checks
+        return [f"{type(self).__name__}: {self}"]
+
+
+# --------------------------------------------------------------------------------------
+# generic schema machinery
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Field:
+    """Schema of one parameter.
+
+    Parameters
+    ----------
+    name : str
+        Key in the file.
+    unit : str
+        The unit the file must state ("-" for dimensionless). ``None`` for plain values
+        (strings, lists, integers) that are written without a value/unit/source table.
+    kind : {"float", "int", "str", "float_list", "bool"}
+        Expected type of the value.
+    check : callable, optional
+        ``check(value) -> str | None``; returns what was expected when the value is bad.
+    doc : str
+        One-line meaning, used in generated documentation.
+    """
+
+    name: str
+    unit: str | None
+    kind: str = "float"
+    check: Callable[[Any], str | None] | None = None
+    doc: str = ""
+
+
+def _positive(v):
+    return None if v > 0 else "a value > 0"
+
+
+def _non_negative(v):
+    return None if v >= 0 else "a value >= 0"
+
+
+def _negative(v):
+    return None if v < 0 else "a value < 0 (signed body coordinate, negative aft of the CG)"
+
+
+def _open_unit_interval(v):
+    return None if 0 < v < 1 else "a value in (0, 1)"
+
+
+def _non_zero(v):
+    return None if v != 0 else "a non-zero value"
+
+
+def _non_empty(v):
+    return None if v.strip() else "a non-empty string"
+
+
+def _all_positive(vs):
+    return None if all(x > 0 for x in vs) else "a list of values that are all > 0"
+
+
+def _plausible(lo, hi, unit, why, sign=None, magnitude=False):
+    """Check: ``lo <= value <= hi`` (of ``|value|`` with ``magnitude``), with the reason.
+
+    ``sign`` (``"positive"``, ``"non-negative"``, ``"negative"``, ``"non-zero"``) is checked
+    first, with the plain messages of :func:`_positive` and friends.
+    """
+    first = {"positive": _positive, "non-negative": _non_negative, "negative": _negative,
+             "non-zero": _non_zero, None: None}[sign]
+    unit_text = "" if unit in (None, "-") else f" {unit}"
+    what = "|value|" if magnitude else "value"
+
+    def check(v):
+        if first is not None and first(v):
+            return first(v)
+        x = abs(v) if magnitude else v
+        if lo <= x <= hi:
+            return None
+        return f"a plausible {what} in [{lo:g}, {hi:g}]{unit_text} ({why})"
+
+    check.range = (lo, hi)
+    check.why = why
+    return check
+
+
+def _all_plausible(lo, hi, why):
+    def check(vs):
+        bad = [x for x in vs if not lo <= x <= hi]
+        return None if not bad else f"values in [{lo:g}, {hi:g}] ({why}); {bad[0]!r} is not"
+    check.range = (lo, hi)
+    check.why = why
+    return check
+
+
+def _type_ok(kind: str, v: Any) -> bool:
+    if kind == "float":
+        return isinstance(v, (int, float)) and not isinstance(v, bool)
+    if kind == "int":
+        return isinstance(v, int) and not isinstance(v, bool)
+    if kind == "str":
+        return isinstance(v, str)
+    if kind == "bool":
+        return isinstance(v, bool)
+    if kind == "float_list":
+        return (isinstance(v, list) and len(v) > 0
+                and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v))
+    raise AssertionError(f"unknown field kind {kind!r}")
+
+
+_KIND_TEXT = {"float": "a number", "int": "an integer", "str": "a string",
+              "bool": "true or false", "float_list": "a non-empty list of numbers"}
+
+
+def _read_toml(path: Path) -> dict:
+    path = Path(path)
+    if not path.is_file():
+        raise ParameterError(f"{path}: parameter file not found")
+    try:
+        with path.open("rb") as fh:
+            return tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        raise ParameterError(f"{path}: not valid TOML ({exc})") from None
+    except RecursionError:
+        raise ParameterError(f"{path}: not valid TOML (nested too deeply to parse)") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ParameterError(f"{path}: cannot be read ({exc})") from None
+
+
+def _validate_section(raw: Any, fields: tuple[Field, ...], where: str) -> dict[str, Any]:
+    """Validate one TOML table against ``fields``; return {name: value}."""
+    if not isinstance(raw, dict):
+        raise ParameterError(f"{where}: expected a table of parameters, got {type(raw).__name__}")
+    known = {f.name for f in fields}
+    unknown = sorted(set(raw) - known)
+    if unknown:
+        raise ParameterError(
+            f"{where}: unknown key '{unknown[0]}'"
+            + (f" (and {len(unknown) - 1} more)" if len(unknown) > 1 else "")
+            + f"; expected one of: {', '.join(sorted(known))}")
+    out: dict[str, Any] = {}
+    for f in fields:
+        key = f"{where}.{f.name}"
+        if f.name not in raw:
+            raise ParameterError(f"{key}: missing key (expected {_KIND_TEXT[f.kind]}"
+                                 + (f" in {f.unit}" if f.unit else "") + ")")
+        entry = raw[f.name]
+        if f.unit is not None:
+            if not isinstance(entry, dict):
+                raise ParameterError(
+                    f"{key}: expected an inline table {{ value = ..., unit = \"{f.unit}\", "
+                    f"source = \"...\" }}, got {type(entry).__name__}")
+            extra = sorted(set(entry) - {"value", "unit", "source", "note"})
+            if extra:
+                raise ParameterError(f"{key}: unknown field '{extra[0]}' "
+                                     "(allowed: value, unit, source, note)")
+            for sub in ("value", "unit", "source"):
+                if sub not in entry:
+                    raise ParameterError(f"{key}: missing '{sub}'")
+            if entry["unit"] != f.unit:
+                raise ParameterError(f"{key}: unit must be \"{f.unit}\", got \"{entry['unit']}\"")
+            if not isinstance(entry["source"], str) or not entry["source"].strip():
+                raise ParameterError(f"{key}: 'source' must be a non-empty string "
+                                     "(a citation, or 'derived: how', or 'chosen: why')")
+            if "note" in entry and not isinstance(entry["note"], str):
+                raise ParameterError(f"{key}: 'note' must be a string, got "
+                                     f"{type(entry['note']).__name__} {entry['note']!r}")
+            value = entry["value"]
+        else:
+            value = entry
+        out[f.name] = _check_value(f, value, key)
+    return out
+
+
+def _check_value(f: Field, value: Any, key: str) -> Any:
+    """Type, finiteness and range of one value; return it converted (float, list of float)."""
+    if not _type_ok(f.kind, value):
+        raise ParameterError(f"{key}: expected {_KIND_TEXT[f.kind]}, got "
+                             f"{type(value).__name__} {value!r}")
+    if f.kind == "float":
+        value = float(value)
+        if not math.isfinite(value):
+            raise ParameterError(f"{key}: expected a finite number, got {value!r}")
+    if f.kind == "float_list":
+        value = [float(x) for x in value]
+        if not all(math.isfinite(x) for x in value):
+            raise ParameterError(f"{key}: expected finite numbers, got {value!r}")
+    if f.check is not None:
+        problem = f.check(value)
+        if problem:
+            raise ParameterError(f"{key}: expected {problem}, got {value!r}")
+    return value
+
+
+def _validate_sections(raw: Any, sections: dict[str, tuple[Field, ...]], where: str) -> dict[str, dict]:
+    """Validate a whole document: exactly the given sections, each against its fields."""
+    if not isinstance(raw, dict):
+        raise ParameterError(f"{where}: expected a TOML document")
+    unknown = sorted(set(raw) - set(sections))
+    if unknown:
+        raise ParameterError(f"{where}: unknown section [{unknown[0]}]; expected sections: "
+                             + ", ".join(f"[{s}]" for s in sections))
+    out = {}
+    for name, fields in sections.items():
+        if name not in raw:
+            raise ParameterError(f"{where}: missing section [{name}]")
+        out[name] = _validate_section(raw[name], fields, f"{where} [{name}]")
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# vehicle
+# --------------------------------------------------------------------------------------
+META_FIELDS = (
+    Field("name", None, "str", doc="short name of the parameter set"),
+    Field("description", None, "str", doc="what the set is and where it comes from"),
+)
+
+# Plausible ranges of the physical parameters, each with its reason. They are wide (they
+# admit every supercavitating vehicle of the literature) but exclude values for which the
+# model of the paper means nothing (and which make the trim, the LQR or the lifted operator
+# overflow or fail with a LinAlgError deep inside a notebook).
+VEHICLE_FIELDS = (
+    Field("water_density", "kg/m^3",
+          check=_plausible(950.0, 1100.0, "kg/m^3", "liquid water, fresh to sea water",
+                           "positive"),
+          doc="rho, liquid density"),
+    Field("speed", "m/s",
+          check=_plausible(20.0, 300.0, "m/s", "supercavitation: below ~20 m/s no cavity "
+                           "envelops the body even with ventilation; the incompressible force "
+                           "model of eqs. (18)-(22) is not meant for more than a fraction of "
+                           "the speed of sound in water (~1480 m/s)", "positive"),
+          doc="u, forward speed (constant, u_dot = 0)"),
+    Field("vehicle_length", "m",
+          check=_plausible(0.3, 15.0, "m", "a torpedo-sized body: tunnel models ~0.3 m, "
+                           "Shkval ~8 m", "positive"),
+          doc="L, body length"),
+    Field("vehicle_radius", "m",
+          check=_plausible(0.005, 1.0, "m", "a torpedo-sized body; see also the slenderness "
+                           "check", "positive"),
+          doc="R, radius of the cylindrical body"),
+    Field("cavitator_radius", "m",
+          check=_plausible(0.001, 0.5, "m", "a disk cavitator of a torpedo-sized body; see "
+                           "also the check against vehicle_radius", "positive"),
+          doc="R_n, disk cavitator radius (d_c = 2 R_n)"),
+    Field("mass", "kg", check=_positive,
+          doc="m, vehicle mass; its mean density over the cone-cylinder volume is checked"),
+    Field("pitch_inertia", "kg m^2", check=_positive,
+          doc="I_yy about the centre of gravity; checked against m L^2 and, if derived, "
+              "against the geometry"),
+    Field("cavitator_arm", "m", check=_positive,
+          doc="l_c (the paper's I_c), distance CG -> cavitator, cavitator ahead of the CG"),
+    Field("fin_position", "m", check=_negative,
+          doc="x_fin, signed body x coordinate of the fins (negative: aft of the CG)"),
+    Field("cavity_number", "-",
+          check=_plausible(0.01, 0.2, "-", "a supercavity forms for sigma below ~0.1 (natural) "
+                           "to ~0.2 (ventilated); the cavitator fit of eq. (21) is for small "
+                           "sigma", "positive"),
+          doc="sigma, eq. (1)"),
+    Field("k1", "-",
+          check=_plausible(0.5, 1.2, "-", "drag coefficient of a disk cavitator, "
+                           "C_x0 (1 + sigma) with C_x0 ~ 0.82", "positive"),
+          doc="C_D = k1 - k2 alpha_c^2, eq. (21)"),
+    Field("k2", "1/rad^2",
+          check=_plausible(0.0, 5.0, "1/rad^2", "drag loss with the cavitator angle; the "
+                           "paper's 0.66 halves the drag only at 50 deg", "non-negative"),
+          doc="eq. (21)"),
+    Field("k3", "1/rad",
+          check=_plausible(0.1, 2.0, "1/rad", "lift slope of a disk cavitator, of the order "
+                           "of its drag coefficient (paper: 0.72)", "positive"),
+          doc="C_L = -k3 alpha_c, eq. (21)"),
+    Field("fin_effectiveness", "-",
+          check=_plausible(0.05, 5.0, "-", "fin normal-force slope relative to the "
+                           "cavitator's; Dzielski-Kurdila use n = 0.5", "positive"),
+          doc="n: fin normal-force slope as a multiple of the cavitator's (k1 qbar A_c)"),
+)
+
+#: Mean body density m / V (V = 7/9 pi R^2 L, the cone-cylinder body of supercav.vehicle.geometry):
+#: a supercavitating body is heavier than water (it is carried by the cavitator and the fins,
+#: not by buoyancy) and not denser than steel.
+BODY_DENSITY_RANGE = (1000.0, 8000.0)
+#: Slenderness L / R of the body: the slender-body model (one cavity enveloping a cylinder).
+SLENDERNESS_RANGE = (5.0, 100.0)
+#: R_n / R: a cavitator much smaller than the body cannot open a cavity around it.
+CAVITATOR_RATIO_RANGE = (0.1, 0.9)
+#: I_yy / (m L^2): 1/12 for a uniform rod, 1/4 with all the mass at both ends (its maximum
+#: for a body of length L); below 1/100 the mass would sit in a point.
+INERTIA_RATIO_RANGE = (0.01, 0.25)
+#: Relative tolerance of entries whose source says "derived:" against supercav.vehicle.geometry.
+DERIVED_TOLERANCE = 1e-6
+#: Entries derived from the geometry: their source starts with "derived:" (then they are
+#: checked against the geometry within DERIVED_TOLERANCE) or with "override:" (a value taken
+#: from elsewhere, deliberately not the uniform body's: only the ranges are checked).
+DERIVED_KEYS = ("pitch_inertia", "cavitator_arm", "fin_position")
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """Physical parameters of a supercavitating vehicle (SI units, angles in rad).
+
+    Attributes mirror :data:`VEHICLE_FIELDS`; ``sources`` maps each key to its source text and
+    ``path`` records the file it came from.
+    """
+
+    name: str
+    description: str
+    water_density: float
+    speed: float
+    vehicle_length: float
+    vehicle_radius: float
+    cavitator_radius: float
+    mass: float
+    pitch_inertia: float
+    cavitator_arm: float
+    fin_position: float
+    cavity_number: float
+    k1: float
+    k2: float
+    k3: float
+    fin_effectiveness: float
+    sources: dict = field(default_factory=dict, compare=False, repr=False)
+    path: str = field(default="", compare=False)
+
+    @property
+    def cavitator_area(self) -> float:
+        """A_c = pi d_c^2 / 4 in m^2, eq. (18)."""
+        return math.pi * (2.0 * self.cavitator_radius) ** 2 / 4.0
+
+    @property
+    def dynamic_pressure(self) -> float:
+        """qbar_c = rho u^2 / 2 in Pa, eq. (20)."""
+        return 0.5 * self.water_density * self.speed ** 2
+
+    @property
+    def fin_lift_term(self) -> float:
+        """rho c_La S_fin in kg/m (the coefficient in eqs. (7)-(8)).
+
+        Chosen so that the fin's normal-force slope, rho c_La S_fin u^2 in N/rad, is
+        ``fin_effectiveness`` times the cavitator's drag-based slope k1 qbar A_c (the
+        Dzielski-Kurdila convention "fin effectiveness n relative to the cavitator").
+        """
+        return self.fin_effectiveness * self.k1 * self.dynamic_pressure * self.cavitator_area \
+            / self.speed ** 2
+
+
+def _check_vehicle_consistency(veh: dict, sources: dict, where: str) -> None:
+    """Cross-checks of a vehicle: geometry ratios, derived values against supercav.vehicle.geometry."""
+    from supercav.vehicle.geometry import cone_cylinder_mass_properties
+
+    key = f"{where} [vehicle]"
+    if veh["cavitator_radius"] >= veh["vehicle_radius"]:
+        raise ParameterError(f"{key}.cavitator_radius: expected a value smaller than "
+                             f"vehicle_radius ({veh['vehicle_radius']}), got {veh['cavitator_radius']}")
+    if veh["cavitator_arm"] + abs(veh["fin_position"]) > veh["vehicle_length"] * (1 + 1e-9):
+        raise ParameterError(f"{key}.cavitator_arm: cavitator_arm + |fin_position| "
+                             f"must not exceed vehicle_length ({veh['vehicle_length']} m)")
+    length, radius = veh["vehicle_length"], veh["vehicle_radius"]
+
+    def within(name, value, bounds, what, why):
+        lo, hi = bounds
+        if not lo <= value <= hi:
+            raise ParameterError(f"{key}.{name}: expected {what} in [{lo:g}, {hi:g}] ({why}), "
+                                 f"got {value:.6g}")
+
+    within("vehicle_radius", length / radius, SLENDERNESS_RANGE,
+           "a slenderness vehicle_length / vehicle_radius", "a slender body")
+    within("cavitator_radius", veh["cavitator_radius"] / radius, CAVITATOR_RATIO_RANGE,
+           "cavitator_radius / vehicle_radius", "a cavitator much smaller than the body "
+           "cannot open a cavity around it")
+    volume = 7.0 / 9.0 * math.pi * radius ** 2 * length
+    density = veh["mass"] / volume
+    within("mass", density, BODY_DENSITY_RANGE,
+           "a mean body density mass / (7/9 pi R^2 L) in kg/m^3",
+           "heavier than water, not denser than steel")
+    within("pitch_inertia", veh["pitch_inertia"] / (veh["mass"] * length ** 2),
+           INERTIA_RATIO_RANGE, "pitch_inertia / (mass vehicle_length^2)",
+           "1/12 for a uniform rod, at most 1/4 for a body of that length")
+    derived = cone_cylinder_mass_properties(radius, length, density)
+    expected = {"pitch_inertia": derived.pitch_inertia, "cavitator_arm": derived.cg_from_nose,
+                "fin_position": -(length - derived.cg_from_nose)}
+    for name in DERIVED_KEYS:
+        source = sources[name].strip()
+        if source.startswith("override:"):
+            continue
+        if not source.startswith("derived:"):
+            raise ParameterError(
+                f"{key}.{name}: its source must start with 'derived:' (then the value is "
+                "checked against the cone-cylinder body of supercav.vehicle.geometry) or 'override:' "
+                f"(a value deliberately not the uniform body's), got {source[:40]!r}")
+        if not math.isclose(veh[name], expected[name], rel_tol=DERIVED_TOLERANCE):
+            raise ParameterError(
+                f"{key}.{name}: the source says 'derived:', so expected {expected[name]:.10g} "
+                f"(the uniform cone-cylinder body of this length, radius and mass, within a "
+                f"relative {DERIVED_TOLERANCE:g}), got {veh[name]:.10g}; fix the value or mark "
+                "the source 'override: why'")
+
+
+def vehicle_from_dict(raw: dict, where: str = "<dict>") -> VehicleParams:
+    """Build validated :class:`VehicleParams` from a parsed TOML mapping.
+
+    Besides each entry's type, unit and plausible range (:data:`VEHICLE_FIELDS`), the
+    geometry must be consistent: slenderness, cavitator size, a mean body density in
+    :data:`BODY_DENSITY_RANGE`, an inertia ratio in :data:`INERTIA_RATIO_RANGE`, and the
+    entries of :data:`DERIVED_KEYS` marked ``derived:`` equal to what supercav.vehicle.geometry gives
+    (within :data:`DERIVED_TOLERANCE`) unless marked ``override:``.
+    """
+    sections = _validate_sections(raw, {"meta": META_FIELDS, "vehicle": VEHICLE_FIELDS}, where)
+    meta, veh = sections["meta"], sections["vehicle"]
+    sources = {k: raw["vehicle"][k]["source"] for k in veh}
+    _check_vehicle_consistency(veh, sources, where)
+    return VehicleParams(**meta, **veh, sources=sources, path=str(where))
+
+
+def load_vehicle(path: str | Path) -> VehicleParams:
+    """Load and validate a vehicle parameter file.
+
+    Parameters
+    ----------
+    path : str or Path
+        TOML file with sections ``[meta]`` and ``[vehicle]``.
+
+    Returns
+    -------
+    VehicleParams
+
+    Raises
+    ------
+    ParameterError
+        For a missing file, bad TOML, or any invalid entry; the message names file and key.
+
+    Examples
+    --------
+    >>> from supercav.vehicle.params import load_vehicle
+    >>> v = load_vehicle("data/vehicles/dzielski_kurdila.toml")  # doctest: +SKIP
+    >>> round(v.mass, 2)  # doctest: +SKIP
+    22.7
+    """
+    path = Path(path)
+    return vehicle_from_dict(_read_toml(path), where=str(path))
+
+
+# --------------------------------------------------------------------------------------
+# scenario (design choices the paper leaves open)
+# --------------------------------------------------------------------------------------
+def _choice(*allowed):
+    def check(v):
+        return None if v in allowed else "one of " + ", ".join(repr(a) for a in allowed)
+    return check
+
+
+def _int_at_least(n, at_most=None, why=""):
+    def check(v):
+        if v < n:
+            return f"an integer >= {n}"
+        if at_most is not None and v > at_most:
+            return f"an integer in [{n}, {at_most}] ({why})"
+        return None
+    check.range = (n, at_most)
+    check.why = why
+    return check
+
+
+#: Largest number of samples horizon / dt a scenario may ask for (dense N x N lifted matrices).
+MAX_SAMPLES = 20_000
+#: Upper bounds of the size-like scenario entries: each keeps a notebook within minutes at the
+#: default horizon (a trial costs ~10 ms at N = 300; notebook 04 runs ~20 trial sequences).
+#: The runner also estimates the cost from N and the trial count (supercav.runner.limits).
+MAX_TRIALS = 5_000
+MAX_DRAWS = 1_000
+_TRIALS_WHY = "a trial costs ~10 ms at N = 300 and Case 1 runs ~20 sequences of them"
+
+_QD_RANGE = _plausible(1e-3, 1e3, "-", "Q_d = qd I scales the compensation of eq. (52); the "
+                       "paper uses |qd| = 1, and far from it the GI iterates over- or underflow",
+                       magnitude=True)
+_LQR_WHY = "LQR weights beyond 1e6 of each other make control.dlqr ill-conditioned"
+
+SCENARIO_SECTIONS: dict[str, tuple[Field, ...]] = {
+    "meta": META_FIELDS + (Field("vehicle_file", None, "str", check=_non_empty,
+                                 doc="vehicle parameter file, relative to the repository root"),),
+    "sampling": (
+        Field("dt", "s", check=_plausible(1e-4, 0.5, "s", "the ~1.7 Hz pitch mode needs more "
+                                           "than one sample per period; below 0.1 ms N explodes",
+                                           "positive"),
+              doc="sample time of the ZOH discretisation"),
+        Field("horizon", "s", check=_plausible(0.0, 60.0, "s", "a manoeuvre of at most a minute; "
+                                                "longer trials make the N x N lifted model huge",
+                                                "positive"),
+              doc="trial length T, eq. (29)"),
+    ),
+    "command": (
+        Field("shape", None, "str", check=_choice("smooth_pulse", "smooth_step"),
+              doc="pitch-rate command profile"),
+        Field("amplitude", "rad/s",
+              check=_plausible(0.0, 1.0, "rad/s", "the model is linearised about a zero trim: a "
+                               "pitch rate beyond ~1 rad/s (57 deg/s) leaves its small-angle range",
+                               "non-zero", magnitude=True),
+              doc="peak commanded pitch rate (non-zero: a zero command leaves nothing to learn)"),
+        Field("rise_time", "s", check=_plausible(0.0, 60.0, "s", "within the longest horizon",
+                                                  "positive"),
+              doc="duration of each smooth transition"),
+        Field("hold_time", "s", check=_plausible(0.0, 60.0, "s", "within the longest horizon",
+                                                  "non-negative"),
+              doc="time held at the peak"),
+        Field("start_time", "s", check=_plausible(0.0, 60.0, "s", "within the longest horizon",
+                                                   "non-negative"),
+              doc="delay before the manoeuvre"),
+    ),
+    "fin_lqr": (
+        Field("q_alpha", "1/rad^2", check=_plausible(0.0, 1e6, "1/rad^2", _LQR_WHY, "non-negative"),
+              doc="LQR state weight on alpha"),
+        Field("q_pitch_rate", "s^2/rad^2",
+              check=_plausible(0.0, 1e6, "s^2/rad^2", _LQR_WHY, "non-negative"),
+              doc="LQR state weight on q"),
+        Field("r_fin", "1/rad^2", check=_plausible(1e-6, 1e6, "1/rad^2", _LQR_WHY, "positive"),
+              doc="LQR weight on the fin deflection"),
+    ),
+    "ilc": (
+        Field("w", "-", check=_plausible(1e-12, 1e6, "-", "the gain penalty of eq. (43) against "
+                                          "||H e||^2 ~ 1e-2; outside, the gain is 0 or 1/w "
+                                          "round-off", "positive"),
+              doc="gain penalty w in eq. (43)"),
+        Field("qd", "-", check=lambda v: (
+            "a non-zero number (Q_d = qd I must be sign-definite)" if v == 0 else _QD_RANGE(v)),
+              doc="Q_d = qd * I in eq. (52); its sign fixes the sign convention"),
+        Field("qd_scales", "-", "float_list",
+              check=lambda vs: _all_positive(vs) or _all_plausible(
+                  1e-3, 1e3, "multiples of Q_d, within the range of qd")(vs),
+              doc="multiples of Q_d compared in Figure 4"),
+        Field("mu_fraction", "-", check=_open_unit_interval,
+              doc="GI step size as a fraction of the bound (56)"),
+        Field("p0", None, "str", check=_choice("zero", "identity"),
+              doc="initial compensation matrix P_0"),
+        Field("n_trials", None, "int", check=_int_at_least(1, MAX_TRIALS, _TRIALS_WHY),
+              doc="trials in Case 1"),
+    ),
+    "uncertainty": (
+        Field("relative_spread", "-", check=_open_unit_interval,
+              doc="entries of A, B, C perturbed uniformly within +- this fraction (< 1: no "
+                  "entry may change sign or vanish)"),
+        Field("n_draws", None, "int",
+              check=_int_at_least(1, MAX_DRAWS, "each draw builds and runs a perturbed plant"),
+              doc="random draws"),
+        Field("seed", None, "int",
+              check=lambda v: _non_negative(v) or (None if v < 2 ** 63 else "a seed < 2**63"),
+              doc="seed of numpy's default_rng"),
+        Field("bound_small", "-", check=_plausible(0.0, 10.0, "-", "a norm of the relative "
+                                                    "uncertainty Delta", "positive"),
+              doc="||Delta|| bound of Figure 6 (0.2)"),
+        Field("bound_large", "-", check=_plausible(0.0, 10.0, "-", "a norm of the relative "
+                                                    "uncertainty Delta", "positive"),
+              doc="||Delta|| of Figure 7 (1.2)"),
+        Field("n_trials_small", None, "int", check=_int_at_least(1, MAX_TRIALS, _TRIALS_WHY),
+              doc="trials in Figure 6"),
+        Field("n_trials_large", None, "int", check=_int_at_least(1, MAX_TRIALS, _TRIALS_WHY),
+              doc="trials in Figure 7"),
+    ),
+    "validity": (
+        Field("small_angle_bound", "rad", check=_positive,
+              doc="largest |alpha|, |delta_f|, |delta_c| for which a trial counts as inside the "
+                  "linearisation about the zero trim; trials beyond it are flagged"),
+    ),
+    # --- nonlinear-vehicle study (notebook 08, supercav.vehicle.nonlinear) ---------------------
+    "nonlinear": (
+        Field("alpha_bound", "rad", check=_positive,
+              doc="domain of the nonlinear model: a trial with |alpha| beyond it has diverged"),
+        Field("sigma_alpha", "rad", check=_non_negative,
+              doc="standard deviation of the initial angle-of-attack error, drawn per trial"),
+        Field("sigma_q", "rad/s", check=_non_negative,
+              doc="standard deviation of the initial pitch-rate error, drawn per trial"),
+        Field("delta_c_max", "rad", check=_positive,
+              doc="cavitator deflection limit |delta_c| <= delta_c_max (plant saturation)"),
+        Field("delta_c_rate_max", "rad/s", check=_positive,
+              doc="cavitator rate limit |d delta_c / dt| <= delta_c_rate_max (plant saturation)"),
+    ),
+}
+SCENARIO_FIELDS = SCENARIO_SECTIONS
+
+
+@dataclass(frozen=True)
+class ScenarioParams:
+    """Validated scenario: one mapping per section, plus the file it came from."""
+
+    meta: dict
+    sampling: dict
+    command: dict
+    fin_lqr: dict
+    ilc: dict
+    uncertainty: dict
+    validity: dict = field(default_factory=dict)
+    nonlinear: dict = field(default_factory=dict)
+    path: str = ""
+
+    def vehicle_path(self, root: str | Path) -> Path:
+        """Absolute path of the vehicle file named in ``[meta].vehicle_file``."""
+        return Path(root) / self.meta["vehicle_file"]
+
+
+def scenario_from_dict(raw: dict, where: str = "<dict>") -> ScenarioParams:
+    """Build validated :class:`ScenarioParams` from a parsed TOML mapping."""
+    out = _validate_sections(raw, SCENARIO_SECTIONS, where)
+    _check_scenario_consistency(out, where)
+    return ScenarioParams(**out, path=str(where))
+
+
+def _check_scenario_consistency(out: dict, where: str, command: str = "fit") -> None:
+    """Cross-checks between scenario entries (``out``: validated sections).
+
+    ``command``: ``"fit"`` the whole command must fit in the horizon (the file), ``"start"``
+    the horizon must end after the command starts, ``"ignore"`` no check of the command
+    against the horizon (a set-up whose command is not used, e.g. a step response).
+    """
+    s = out["sampling"]
+    if s["horizon"] < 5 * s["dt"]:
+        raise ParameterError(f"{where} [sampling].horizon: expected at least 5 samples "
+                             f"(horizon >= 5 dt = {5 * s['dt']} s), got {s['horizon']}")
+    ratio = s["horizon"] / s["dt"]
+    if ratio > MAX_SAMPLES:
+        raise ParameterError(f"{where} [sampling].horizon: expected at most {MAX_SAMPLES} samples "
+                             f"(the lifted matrices are N x N), got horizon / dt = {ratio:.6g}")
+    if abs(ratio - round(ratio)) > 1e-9 * ratio:
+        raise ParameterError(f"{where} [sampling].horizon: expected a whole number of samples "
+                             f"dt (horizon / dt = {ratio:.12g}; the trial would be cut to "
+                             f"{round(ratio)} samples)")
+    c = out["command"]
+    if command == "start":
+        if s["horizon"] <= c["start_time"]:
+            raise ParameterError(
+                f"{where} [sampling].horizon: expected a horizon longer than the command's "
+                f"start_time ({c['start_time']:g} s): a trial that ends before the command "
+                f"starts has a zero command and nothing to learn, got {s['horizon']:g}")
+    elif command == "fit" and \
+            c["start_time"] + 2 * c["rise_time"] + c["hold_time"] > s["horizon"] * (1 + 1e-12):
+        raise ParameterError(f"{where} [command]: start_time + 2 rise_time + hold_time must fit "
+                             f"in the horizon ({s['horizon']} s)")
+    if out["ilc"]["qd"] == 0.0:
+        raise ParameterError(f"{where} [ilc].qd: expected a non-zero number (Q_d = qd I must be "
+                             "sign-definite), got 0.0")
+
+
+def override_scenario(scenario: ScenarioParams, changes: dict[str, Any], origin: str, *,
+                      command: str = "start") -> ScenarioParams:
+    """Return ``scenario`` with some entries replaced, validated exactly like the file.
+
+    Parameters
+    ----------
+    scenario : ScenarioParams
+        A validated scenario.
+    changes : dict
+        ``{"section.key": value}``, e.g. ``{"sampling.horizon": 1.5}``.
+    origin : str
+        Where the values come from, for messages (e.g. ``"notebook 04_case1's horizon"``).
+    command : {"start", "fit", "ignore"}
+        ``"start"``: a shorter horizon may cut the command short (the quick runs do), but it
+        must end after the command starts; ``"fit"``: the whole command must fit, as in the
+        file; ``"ignore"``: for set-ups that do not use the command.
+
+    Returns
+    -------
+    ScenarioParams
+
+    Raises
+    ------
+    ParameterError
+        Naming the file, the key, the origin and the expected range.
+
+    Examples
+    --------
+    >>> sc = load_scenario("data/scenarios/default.toml")  # doctest: +SKIP
+    >>> override_scenario(sc, {"sampling.horizon": 0.04}, "horizon = 0.04")  # doctest: +SKIP
+    Traceback (most recent call last):
+    ParameterError: data/scenarios/default.toml (with horizon = 0.04) [sampling].horizon: ...
+    """
+    where = f"{scenario.path or '<scenario>'} (with {origin})"
+    sections = {name: dict(getattr(scenario, name)) for name in SCENARIO_SECTIONS}
+    for dotted, value in changes.items():
+        section, _, name = dotted.partition(".")
+        fields = {f.name: f for f in SCENARIO_SECTIONS.get(section, ())}
+        if name not in fields:
+            raise ParameterError(f"{where}: no scenario entry {dotted!r} to override")
+        sections[section][name] = _check_value(fields[name], value, f"{where} [{section}].{name}")
+    if command not in ("start", "fit", "ignore"):
+        raise ValueError(f"command must be 'start', 'fit' or 'ignore', got {command!r}")
+    _check_scenario_consistency(sections, where, command=command)
+    return ScenarioParams(**sections, path=scenario.path)
+
+
+def load_scenario(path: str | Path) -> ScenarioParams:
+    """Load and validate a scenario file (see :data:`SCENARIO_SECTIONS` for its keys).
+
+    Raises
+    ------
+    ParameterError
+        For any missing, unknown, mistyped or out-of-range entry; names file and key.
+    """
+    path = Path(path)
+    return scenario_from_dict(_read_toml(path), where=str(path))

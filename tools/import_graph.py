@@ -1,0 +1,182 @@
+"""The package's import graph: which module imports which, by reading the import statements.
+
+Every ``import`` / ``from ... import`` counts, also those inside functions (a lazy import is
+still a dependency). Run as a script to print the wings' sizes, the levels and any cycle or
+upward import::
+
+    python tools/import_graph.py
+"""
+
+from __future__ import annotations
+
+import ast
+import functools
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / "supercav"
+
+#: Wing of each top-level name; modules directly in supercav/ are the base.
+WINGS = ("vehicle", "ilc", "report", "studies", "runner")
+#: What each wing may import (besides itself and the base).
+ALLOWED = {
+    "base": set(),
+    "ilc": set(),
+    "report": set(),
+    "vehicle": {"ilc"},
+    "studies": {"vehicle", "ilc", "report"},
+    "runner": {"vehicle", "ilc", "report", "studies"},
+}
+
+
+def module_name(path: Path) -> str:
+    rel = path.relative_to(ROOT).with_suffix("")
+    parts = list(rel.parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+def modules() -> dict[str, Path]:
+    return {module_name(p): p for p in sorted(PACKAGE.rglob("*.py"))}
+
+
+def wing(module: str) -> str:
+    if module == "supercav.__main__":  # ``python -m supercav``: the runner's entry point
+        return "runner"
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 and parts[1] in WINGS else "base"
+
+
+def _resolve(module: str, is_package: bool, node: ast.ImportFrom) -> str:
+    if node.level == 0:
+        return node.module or ""
+    base = module.split(".") if is_package else module.split(".")[:-1]
+    base = base[: len(base) - (node.level - 1)]
+    return ".".join(base + ([node.module] if node.module else []))
+
+
+def _is_type_checking(node: ast.AST) -> bool:
+    """``if TYPE_CHECKING:`` -- imports for annotations only, never run."""
+    return isinstance(node, ast.If) and isinstance(node.test, ast.Name) and node.test.id == "TYPE_CHECKING"
+
+
+def imports(known: dict[str, Path] | None = None) -> dict[str, set[str]]:
+    """module -> the package modules it imports (``from a import b`` counts b if b is a module)."""
+    known = known or modules()
+    graph: dict[str, set[str]] = {}
+    for name, path in known.items():
+        tree = ast.parse(path.read_text(), str(path))
+        found: set[str] = set()
+        type_only = {id(n) for block in ast.walk(tree) if _is_type_checking(block)
+                     for n in ast.walk(block)}
+        for node in ast.walk(tree):
+            if id(node) in type_only:
+                continue
+            targets = []
+            if isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                target = _resolve(name, path.name == "__init__.py", node)
+                targets = [f"{target}.{a.name}" for a in node.names] + [target]
+            for t in targets:
+                # the longest known prefix: `from supercav.ilc import lifted` -> supercav.ilc.lifted
+                while t and t not in known:
+                    t = t.rpartition(".")[0]
+                if t and t != name and t.startswith("supercav"):
+                    found.add(t)
+        graph[name] = found
+    return graph
+
+
+def upward(graph: dict[str, set[str]]) -> list[tuple[str, str]]:
+    """Imports against the direction runner -> studies -> (vehicle -> ilc, report) -> base."""
+    bad = []
+    for a, targets in graph.items():
+        for b in targets:
+            wa, wb = wing(a), wing(b)
+            if b == "supercav" or wa == wb or wb == "base":
+                continue
+            if wb not in ALLOWED[wa]:
+                bad.append((a, b))
+    return sorted(bad)
+
+
+def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """Strongly connected components with more than one module (Tarjan)."""
+    index, low, stack, on, out = {}, {}, [], set(), []
+    counter = [0]
+
+    def visit(v):
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        on.add(v)
+        for w in sorted(graph.get(v, ())):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    sys.setrecursionlimit(10_000)
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def levels(graph: dict[str, set[str]]) -> dict[str, int]:
+    """Level of each module: 1 for one that imports no package module, else 1 + the highest
+    level it imports (the graph must be acyclic). Package ``__init__`` files that only
+    describe their wing import nothing and do not add a level."""
+
+    @functools.lru_cache(maxsize=None)
+    def level(v: str) -> int:
+        return 1 + max((level(w) for w in graph.get(v, ())), default=0)
+
+    return {v: level(v) for v in graph}
+
+
+def line_counts(known: dict[str, Path] | None = None) -> dict[str, int]:
+    """``wc -l`` of each wing (base modules under "base")."""
+    known = known or modules()
+    counts: dict[str, int] = {}
+    for name, path in known.items():
+        counts[wing(name)] = counts.get(wing(name), 0) + len(path.read_text().splitlines())
+    return counts
+
+
+def main() -> int:
+    graph = imports()
+    found_cycles = cycles(graph)
+    print("cycles:", found_cycles or "none")
+    print("upward imports:", upward(graph) or "none")
+    if not found_cycles:
+        lv = levels(graph)
+        print("levels:", max(lv.values()))
+        chain, v = [], max(lv, key=lambda m: (lv[m], m))
+        while v:
+            chain.append(v)
+            v = max(graph[v], key=lambda m: (lv[m], m), default=None)
+        print("longest chain:", " -> ".join(chain))
+    counts = line_counts()
+    for w in ("base", *WINGS):
+        print(f"{w:8s} {counts.get(w, 0):6d} lines")
+    print(f"{'package':8s} {sum(counts.values()):6d} lines")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
