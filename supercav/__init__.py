@@ -1,12 +1,19 @@
-"""supercav: shared code for the supercav-ilc reproduction.
+"""supercav: the shared code of the supercav-ilc reproduction, in five wings.
 
-Modules
--------
-params     TOML parameter files (vehicle, scenario) with strict validation.
-model      Nonlinear two-state model, trim, linearisations (paper / consistent), errata.
-lifted     Markov parameters, lifted (supervector) operators, free response.
-gi         Gradient-iterative solver for A X + X^T B = F (paper Section 3.2).
-ilc        ILC algorithms behind one interface, and the trial runner.
+Wings (imports run downwards only: runner -> studies -> vehicle -> ilc, and studies -> report)
+------------------------------------------------------------------------------------------------
+runner    The machinery: ``python -m supercav`` (reproduce, sweep, bench, model), staging,
+          notebook parameters, limits.
+studies   One module per paper section or study: the functions its notebook calls, the
+          claims table, the sweep tasks.
+vehicle   Parameter files, the nonlinear model, linearisations, the fin loop and ILC channel,
+          the sampled-data nonlinear plant.
+ilc       Lifted operators, the ILC algorithms behind one interface, the trial runner, exact
+          fast paths, the GI solver.
+report    Deterministic figures and tables, and the plots.
+
+Base modules, imported by any wing: :mod:`supercav.paths` (the repository root).
+``tests/test_layout.py`` checks the direction (tools/import_graph.py prints the graph).
 """
 
 __version__ = "0.1.0"

@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from supercav.runner import reproduce as rp
+from supercav.runner import summary
 from supercav.runner.nbparams import load_registry
 from supercav.runner.reproduce import NotebookSpec, render_summary
 
@@ -31,7 +32,7 @@ def committed_summary():
 
 def test_committed_summary_is_small(committed_summary):
     size = len(committed_summary.encode("utf-8"))
-    assert size < rp.SUMMARY_SIZE_LIMIT == 25_000, size
+    assert size < summary.SUMMARY_SIZE_LIMIT == 25_000, size
 
 
 def test_committed_summary_order(committed_summary):

@@ -79,7 +79,9 @@ def imports(known: dict[str, Path] | None = None) -> dict[str, set[str]]:
                 targets = [a.name for a in node.names]
             elif isinstance(node, ast.ImportFrom):
                 target = _resolve(name, path.name == "__init__.py", node)
-                targets = [f"{target}.{a.name}" for a in node.names] + [target]
+                # `from pkg import mod` depends on pkg.mod; `from pkg import name` on pkg itself
+                targets = [f"{target}.{a.name}" if f"{target}.{a.name}" in known else target
+                           for a in node.names]
             for t in targets:
                 # the longest known prefix: `from supercav.ilc import lifted` -> supercav.ilc.lifted
                 while t and t not in known:

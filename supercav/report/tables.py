@@ -33,7 +33,18 @@ class WrittenFiles(list):
 
 
 def output_dirs(out_dir: str | Path) -> dict[str, Path]:
-    """Create and return ``tables/``, ``figures/``, ``data/`` and ``summary_sections/`` under out_dir."""
+    """Create and return the output folders under ``out_dir``.
+
+    Parameters
+    ----------
+    out_dir : str or pathlib.Path
+        The output root (``reports/`` in a batch run).
+
+    Returns
+    -------
+    dict of str to pathlib.Path
+        ``tables``, ``figures``, ``data``, ``summary_sections`` (created) and ``root``.
+    """
     root = Path(out_dir)
     dirs = {name: root / name for name in ("tables", "figures", "data", "summary_sections")}
     for p in dirs.values():
@@ -225,7 +236,19 @@ def write_table(df: pd.DataFrame, out_dir: str | Path, name: str, markdown: bool
 
 
 def write_npz(path: str | Path, **arrays) -> Path:
-    """Write an uncompressed ``.npz`` (deterministic bytes for identical arrays)."""
+    """Write an uncompressed ``.npz`` (deterministic bytes for identical arrays).
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The file to write (its folder is created).
+    **arrays : array_like
+        The arrays, by name.
+
+    Returns
+    -------
+    pathlib.Path
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "wb") as fh:

@@ -115,6 +115,20 @@ def state_derivative(v: VehicleParams, x, u):
 
     alpha_dot = (F_cz + F_fz) / (m u) + q and q_dot = (M_cy + M_fy) / I_yy. Accepts complex
     arguments (used for complex-step derivatives).
+
+    Parameters
+    ----------
+    v : VehicleParams
+        The vehicle (:func:`supercav.vehicle.params.load_vehicle`).
+    x : array_like, shape (2,)
+        State [alpha (rad), q (rad/s)].
+    u : array_like, shape (2,)
+        Inputs [delta_c (rad), delta_f (rad)]: cavitator and fin deflections.
+
+    Returns
+    -------
+    ndarray, shape (2,)
+        [alpha_dot (rad/s), q_dot (rad/s^2)].
     """
     f = forces_and_moments(v, x, u)
     alpha_dot = (f["cavitator_force_z"] + f["fin_force_z"]) / (v.mass * v.speed) + x[1]

@@ -733,6 +733,15 @@ def override_scenario(scenario: ScenarioParams, changes: dict[str, Any], origin:
 def load_scenario(path: str | Path) -> ScenarioParams:
     """Load and validate a scenario file (see :data:`SCENARIO_SECTIONS` for its keys).
 
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The scenario TOML file (for example ``data/scenarios/default.toml``).
+
+    Returns
+    -------
+    ScenarioParams
+
     Raises
     ------
     ParameterError

@@ -103,6 +103,22 @@ def design_fin_lqr(sysd: control.StateSpace, q_alpha: float, q_pitch_rate: float
     """Discrete LQR on the fin input with a unit-DC-gain reference feed-forward.
 
     Minimises sum q_alpha alpha^2 + q_pitch_rate q^2 + r_fin delta_f^2 with ``control.dlqr``.
+
+    Parameters
+    ----------
+    sysd : control.StateSpace
+        The discretised vehicle, states [alpha (rad), q (rad/s)], inputs [delta_c, delta_f] (rad).
+    q_alpha : float
+        Weight on alpha^2 (1/rad^2).
+    q_pitch_rate : float
+        Weight on q^2 (s^2/rad^2).
+    r_fin : float
+        Weight on delta_f^2 (1/rad^2).
+
+    Returns
+    -------
+    FinLoop
+        The gain K, the feed-forward N_r (unit DC gain from r to q) and the closed-loop poles.
     """
     A, B, C = np.asarray(sysd.A), np.asarray(sysd.B), np.asarray(sysd.C)
     Bf = B[:, [1]]
@@ -265,6 +281,17 @@ def definiteness(H) -> dict:
     Returns the extreme eigenvalues, the counts of positive and negative eigenvalues and a
     verdict: "negative definite", "positive definite" or "indefinite". H's own eigenvalues
     all equal its diagonal h_l (it is lower triangular), so only H + H^T can be indefinite.
+
+    Parameters
+    ----------
+    H : LiftedPlant or array_like, shape (N, N)
+        The lifted plant.
+
+    Returns
+    -------
+    dict
+        ``eig_min``, ``eig_max``, ``n_positive``, ``n_negative`` (eigenvalues of H + H^T
+        beyond 1e-12 of the largest modulus) and ``verdict``.
     """
     H = H.dense() if isinstance(H, LiftedPlant) else np.asarray(H)
     ev = np.linalg.eigvalsh(H + H.T)
