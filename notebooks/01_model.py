@@ -51,17 +51,12 @@ import pandas as pd
 import matplotlib.pyplot as plt
 from supercav.vehicle import model as M
 from supercav.report import plots
-from supercav.report.figures import apply_deterministic_style, save_figure
-from supercav.runner.nbparams import repo_root
-from supercav.vehicle.params import load_vehicle, load_scenario
-from supercav.report.tables import output_dirs, write_table
+from supercav.report.figures import save_figure
+from supercav.report.tables import write_table
+from supercav.studies.notebook import notebook_context
 from supercav.vehicle.scenario import build_vehicle_ilc, reference_step_response
 
-apply_deterministic_style()
-ROOT = repo_root()
-OUT = output_dirs(ROOT / params.out_dir)
-vehicle = load_vehicle(ROOT / params.vehicle_file)
-scenario = load_scenario(ROOT / params.scenario_file)
+ctx = notebook_context(params)  # style, root, output folders, the vehicle file and the scenario
 
 # %% [markdown]
 # ## Vehicle parameters and their sources
@@ -70,8 +65,8 @@ scenario = load_scenario(ROOT / params.scenario_file)
 
 # %%
 from supercav.vehicle.params import VEHICLE_FIELDS
-pd.DataFrame([{"key": f.name, "value": getattr(vehicle, f.name), "unit": f.unit,
-               "meaning": f.doc, "source": vehicle.sources[f.name]} for f in VEHICLE_FIELDS])
+pd.DataFrame([{"key": f.name, "value": getattr(ctx.vehicle, f.name), "unit": f.unit,
+               "meaning": f.doc, "source": ctx.vehicle.sources[f.name]} for f in VEHICLE_FIELDS])
 
 # %% [markdown]
 # ## Forces and moments (eqs. (7), (8), (17), (19))
@@ -79,7 +74,7 @@ pd.DataFrame([{"key": f.name, "value": getattr(vehicle, f.name), "unit": f.unit,
 
 # %%
 x_probe, u_probe = (0.01, 0.05), (0.005, 0.005)
-pd.Series(M.forces_and_moments(vehicle, x_probe, u_probe), name="N or N m at alpha=0.01, q=0.05, dc=df=0.005")
+pd.Series(M.forces_and_moments(ctx.vehicle, x_probe, u_probe), name="N or N m at alpha=0.01, q=0.05, dc=df=0.005")
 
 # %% [markdown]
 # ## Trim (α̇ = q̇ = 0)
@@ -87,7 +82,7 @@ pd.Series(M.forces_and_moments(vehicle, x_probe, u_probe), name="N or N m at alp
 # its residual (infinity norm of the state derivative) is reported.
 
 # %%
-tp = M.trim(vehicle, alpha=params.trim_alpha, q=params.trim_q)
+tp = M.trim(ctx.vehicle, alpha=params.trim_alpha, q=params.trim_q)
 pd.Series(tp.as_dict(), name="trim")
 
 # %% [markdown]
@@ -95,7 +90,7 @@ pd.Series(tp.as_dict(), name="trim")
 # Matrices in SI units: rows (α̇, q̇), columns (α, q) for A and (δ_c, δ_f) for B.
 
 # %%
-lins = {v: M.linearize(vehicle, v, tp) for v in M.VARIANTS}
+lins = {v: M.linearize(ctx.vehicle, v, tp) for v in M.VARIANTS}
 for v, lin in lins.items():
     print(f"--- {v}")
     print("A =\n", np.array2string(lin.A, precision=6))
@@ -108,8 +103,8 @@ for v, lin in lins.items():
 # resulting poles and fin→q zero. The row ALL applies every fix and must equal the Jacobian.
 
 # %%
-errata = M.errata_table(vehicle, tp)
-write_table(errata, OUT["root"], "linearization_errata", title="Errata of the printed linearisation (eqs. (27)-(28))")
+errata = M.errata_table(ctx.vehicle, tp)
+write_table(errata, ctx.out["root"], "linearization_errata", title="Errata of the printed linearisation (eqs. (27)-(28))")
 errata[["id", "where", "status", "effect_on_A_B", "poles_with_fix", "fin_to_q_zero_with_fix"]]
 
 # %% [markdown]
@@ -119,8 +114,8 @@ errata[["id", "where", "status", "effect_on_A_B", "poles_with_fix", "fin_to_q_ze
 # s = a11 − a21 b1 / b2 (tested against python-control in the test suite).
 
 # %%
-pz_table = M.poles_zeros_table(vehicle, tp, dt=params.dt)
-write_table(pz_table, OUT["root"], "model_poles_zeros", title="Poles and zeros per variant and channel")
+pz_table = M.poles_zeros_table(ctx.vehicle, tp, dt=params.dt)
+write_table(pz_table, ctx.out["root"], "model_poles_zeros", title="Poles and zeros per variant and channel")
 pz_table
 
 # %%
@@ -129,7 +124,7 @@ for v, lin in lins.items():
     for ch in M.CHANNELS:
         pz[(v, ch)] = M.channel_poles_zeros(lin.system(), ch)
 fig = plots.pole_zero_map(pz)
-save_figure(fig, OUT["figures"] / "01_pole_zero_map.png")
+save_figure(fig, ctx.out["figures"] / "01_pole_zero_map.png")
 
 # %% [markdown]
 # ## Step responses
@@ -146,20 +141,20 @@ for v, lin in lins.items():
         curves.append({"t": t_short, "y": M.channel_step_response(lin, ch, t_short), "variant": v,
                        "ls": ls, "label": f"{v}: unit step on {ch}"})
 fig = plots.step_responses(curves, "Open-loop pitch-rate response to a 1 rad step")
-save_figure(fig, OUT["figures"] / "01_open_loop_steps.png")
+save_figure(fig, ctx.out["figures"] / "01_open_loop_steps.png")
 
 # %%
 steps, rows = [], []
 for v in M.VARIANTS:
-    setup = build_vehicle_ilc(vehicle, v, scenario, dt=params.dt, horizon=params.step_duration)
+    setup = build_vehicle_ilc(ctx.vehicle, v, ctx.scenario, dt=params.dt, horizon=params.step_duration)
     sr = reference_step_response(setup)
     steps.append({"t": sr["t"], "y": sr["q"], "variant": v, "label": f"{v}: fin LQR loop, unit command step"})
     rows.append({"variant": v, "undershoot_rad_s": sr["undershoot"], "final_value": sr["final"],
                  "inverse_response": sr["undershoot"] > 1e-6})
 fig = plots.step_responses(steps, "Fin LQR loop: pitch rate for a unit step of the command")
-save_figure(fig, OUT["figures"] / "01_lqr_reference_steps.png")
+save_figure(fig, ctx.out["figures"] / "01_lqr_reference_steps.png")
 step_table = pd.DataFrame(rows)
-write_table(step_table, OUT["root"], "model_lqr_step", title="Fin LQR loop: inverse response to a command step")
+write_table(step_table, ctx.out["root"], "model_lqr_step", title="Fin LQR loop: inverse response to a command step")
 step_table
 
 # %% [markdown]

@@ -50,25 +50,20 @@ import numpy as np
 import pandas as pd
 from supercav.report import plots
 from supercav.studies import section3 as s3
-from supercav.report.figures import apply_deterministic_style, save_figure
-from supercav.runner.nbparams import repo_root
-from supercav.vehicle.params import load_scenario, load_vehicle
-from supercav.report.tables import output_dirs, write_table
+from supercav.report.figures import save_figure
+from supercav.report.tables import write_table
+from supercav.studies.notebook import notebook_context
 from supercav.vehicle.scenario import build_vehicle_ilc, definiteness, definiteness_map
 
-apply_deterministic_style()
-ROOT = repo_root()
-OUT = output_dirs(ROOT / params.out_dir)
-scenario = load_scenario(ROOT / params.scenario_file)
-vehicle = load_vehicle(scenario.vehicle_path(ROOT))
-ilc = dict(scenario.ilc)
-Q_DEFAULT = scenario.fin_lqr["q_pitch_rate"]
-DT_DEFAULT = scenario.sampling["dt"]
+ctx = notebook_context(params)  # style, root, output folders, scenario and its vehicle
+ilc = dict(ctx.scenario.ilc)
+Q_DEFAULT = ctx.scenario.fin_lqr["q_pitch_rate"]
+DT_DEFAULT = ctx.scenario.sampling["dt"]
 Q_DEFINITE = 10.0          # heavy pitch-rate weight: the contrast design (reproduction notes §3)
 ARIMOTO_FRACTION = 0.5     # P-type gain 0.5 / h_l: I - gamma H has spectral radius 0.5
 NORM_OPTIMAL_R = 1.0       # r of the norm-optimal cost ||e_{j+1}||^2 + r ||u_{j+1} - u_j||^2
 HORIZONS = [0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0]   # trial lengths (s) for the horizon check
-print(f"default design: q weight {Q_DEFAULT:g}, dt {DT_DEFAULT:g} s, horizon {scenario.sampling['horizon']:g} s")
+print(f"default design: q weight {Q_DEFAULT:g}, dt {DT_DEFAULT:g} s, horizon {ctx.scenario.sampling['horizon']:g} s")
 
 # %% [markdown]
 # ## Eigenvalues of H + H^T (Section 3)
@@ -80,14 +75,14 @@ print(f"default design: q weight {Q_DEFAULT:g}, dt {DT_DEFAULT:g} s, horizon {sc
 # %%
 setups = {}
 for v in params.variants:
-    setups[(v, f"default (q weight {Q_DEFAULT:g})")] = build_vehicle_ilc(vehicle, v, scenario)
-    setups[(v, f"definite (q weight {Q_DEFINITE:g})")] = build_vehicle_ilc(vehicle, v, scenario,
+    setups[(v, f"default (q weight {Q_DEFAULT:g})")] = build_vehicle_ilc(ctx.vehicle, v, ctx.scenario)
+    setups[(v, f"definite (q weight {Q_DEFINITE:g})")] = build_vehicle_ilc(ctx.vehicle, v, ctx.scenario,
                                                                           q_pitch_rate=Q_DEFINITE)
 dfn_table = s3.definiteness_rows(setups, definiteness)
-write_table(dfn_table, OUT["root"], "ilc_definiteness", title="Eigenvalues of H + H^T on the ILC channel")
+write_table(dfn_table, ctx.out["root"], "ilc_definiteness", title="Eigenvalues of H + H^T on the ILC channel")
 eigs = {f"{v}, {d}": definiteness(s.H)["eigenvalues"] for (v, d), s in setups.items()}
 fig = s3.eigenvalue_figure(eigs, f"Eigenvalues of H + H^T (dt = {DT_DEFAULT:g} s, N = {dfn_table['N'].iloc[0]})")
-save_figure(fig, OUT["figures"] / "02_eigenvalues_HHt.png")
+save_figure(fig, ctx.out["figures"] / "02_eigenvalues_HHt.png")
 dfn_table
 
 # %% [markdown]
@@ -104,21 +99,21 @@ dfn_table
 # decrease over the last fifth of the trials).
 
 # %%
-map_h = params.map_horizon if params.map_horizon > 0 else scenario.sampling["horizon"]
-dmap = definiteness_map(vehicle, scenario, params.variants, params.q_pitch_rate_grid, params.dt_grid,
+map_h = params.map_horizon if params.map_horizon > 0 else ctx.scenario.sampling["horizon"]
+dmap = definiteness_map(ctx.vehicle, ctx.scenario, params.variants, params.q_pitch_rate_grid, params.dt_grid,
                         horizon=map_h)
 dmap = s3.mark_chosen(dmap, Q_DEFAULT, DT_DEFAULT)
 dmap.insert(3, "horizon_s", map_h)
-write_table(dmap, OUT["root"], "ilc_definiteness_map",
+write_table(dmap, ctx.out["root"], "ilc_definiteness_map",
             title=f"Definiteness of H + H^T over the fin q weight and dt (horizon {map_h:g} s)")
 # design sensitivity (claim C3): does classical POILC stall at each map point?
-design = pd.DataFrame([s3.design_point(vehicle, scenario, r.variant, scenario.fin_lqr["q_alpha"], r.q_pitch_rate,
-                                       scenario.fin_lqr["r_fin"], r.dt_s, horizon=map_h, n_trials=params.n_trials,
+design = pd.DataFrame([s3.design_point(ctx.vehicle, ctx.scenario, r.variant, ctx.scenario.fin_lqr["q_alpha"], r.q_pitch_rate,
+                                       ctx.scenario.fin_lqr["r_fin"], r.dt_s, horizon=map_h, n_trials=params.n_trials,
                                        n_positive=r.n_positive)  # the map's eigenvalue count, not recomputed
                        for r in dmap.itertuples()])
-write_table(design[list(s3.DESIGN_COLUMNS)], OUT["root"], "design_sensitivity", markdown=False)
+write_table(design[list(s3.DESIGN_COLUMNS)], ctx.out["root"], "design_sensitivity", markdown=False)
 fig = plots.definiteness_map_plot(dmap, chosen=(Q_DEFAULT, DT_DEFAULT), design=design)
-save_figure(fig, OUT["figures"] / "02_definiteness_map.png")
+save_figure(fig, ctx.out["figures"] / "02_definiteness_map.png")
 map_summary = s3.describe_map(dmap)
 chosen_rows = dmap[dmap["chosen"]][["variant", "q_pitch_rate", "dt_s", "N", "eig_max", "n_positive", "verdict"]]
 display(map_summary)
@@ -131,9 +126,9 @@ chosen_rows
 # largest eigenvalue can only grow with N (Cauchy interlacing).
 
 # %%
-hz = s3.definiteness_vs_horizon(lambda v, **kw: build_vehicle_ilc(vehicle, v, scenario, **kw), definiteness,
+hz = s3.definiteness_vs_horizon(lambda v, **kw: build_vehicle_ilc(ctx.vehicle, v, ctx.scenario, **kw), definiteness,
                                 params.variants, HORIZONS)
-write_table(hz, OUT["root"], "ilc_definiteness_horizon",
+write_table(hz, ctx.out["root"], "ilc_definiteness_horizon",
             title=f"Definiteness of H + H^T against the trial length (default design, dt = {DT_DEFAULT:g} s)")
 hz
 
@@ -182,20 +177,20 @@ for v in params.variants:
     methods = s3.comparison_methods(s, ilc, ARIMOTO_FRACTION, NORM_OPTIMAL_R)
     runs[v] = s3.run_comparison(methods, s.problem, params.n_trials)
     table_v = s3.comparison_table(runs[v], s.dt, {"variant": v, "H+H^T": definiteness(s.H)["verdict"]})
-    for col, vals in s3.peak_columns(s, runs[v], scenario.validity["small_angle_bound"]).items():
+    for col, vals in s3.peak_columns(s, runs[v], ctx.scenario.validity["small_angle_bound"]).items():
         table_v[col] = vals  # peak |alpha|, |q|, |delta_f|, |delta_c| over each run's trials
     conv_rows.append(table_v)
     series = [{"trial": r.table["trial"], "value": np.maximum(r.error_norms, 1e-17), "label": name,
                "ls": "-" if "POILC" in name else "--"} for name, r in runs[v].items()]
     fig = plots.error_norms(series, f"{v} model, default design: ||e_j|| of the ILC methods")
-    save_figure(fig, OUT["figures"] / f"02_methods_{v}.png")
+    save_figure(fig, ctx.out["figures"] / f"02_methods_{v}.png")
 comparison = pd.concat(conv_rows, ignore_index=True)
 grad = pd.DataFrame([row for v in params.variants
                      for row in s3.gradient_conditioning(setups[(v, f"default (q weight {Q_DEFAULT:g})")], runs[v])])
-write_table(grad, OUT["root"], "ilc_gradient_conditioning",
+write_table(grad, ctx.out["root"], "ilc_gradient_conditioning",
             title="Gradient ILC: conditioning of H and the slowest mode's contraction, predicted and measured")
 display(grad)
-write_table(comparison, OUT["root"], "ilc_method_comparison",
+write_table(comparison, ctx.out["root"], "ilc_method_comparison",
             title=f"ILC methods on the vehicle channel ({params.n_trials} trials, ||e_j|| in rad/s)")
 comparison[["variant", "H+H^T", "method", "e_0", "e_1", "e_10", "final_ratio", "trials_to_0.01",
             "worst_ratio_above_floor", "monotone", "diverged_at", "alpha_max_rad", "trials_outside_bound"]]
@@ -225,7 +220,7 @@ for v in params.variants:
     ray_series.append({"trial": t_ad, "value": col_ad, "label": f"{v}: adaptive, M = H P + P^T H^T",
                        "color": plots.VARIANT_COLORS[v], "ls": "--"})
 fig = s3.rayleigh_figure(ray_series, "Rayleigh quotient of the POILC updates (magnitude)")
-save_figure(fig, OUT["figures"] / "02_rayleigh.png")
+save_figure(fig, ctx.out["figures"] / "02_rayleigh.png")
 pd.DataFrame(checks)
 
 # %% [markdown]

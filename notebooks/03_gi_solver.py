@@ -48,25 +48,20 @@ params = validate_parameters(globals(), "03_gi_solver")
 import numpy as np
 import pandas as pd
 from supercav.studies import section3 as s3
-from supercav.report.figures import apply_deterministic_style, save_figure
+from supercav.report.figures import save_figure
 from supercav.ilc.gi import gi_lyapunov_bound
-from supercav.runner.nbparams import repo_root
-from supercav.vehicle.params import load_scenario, load_vehicle
-from supercav.report.tables import output_dirs, write_table
+from supercav.report.tables import write_table
+from supercav.studies.notebook import notebook_context
 from supercav.vehicle.scenario import build_vehicle_ilc, definiteness
 
-apply_deterministic_style()
-ROOT = repo_root()
-OUT = output_dirs(ROOT / params.out_dir)
-scenario = load_scenario(ROOT / params.scenario_file)
-vehicle = load_vehicle(scenario.vehicle_path(ROOT))
-ilc = dict(scenario.ilc)
+ctx = notebook_context(params)  # style, root, output folders, scenario and its vehicle
+ilc = dict(ctx.scenario.ilc)
 SEED = 3          # random test matrices (small cases, skew S)
 SMALL_N = 10      # size of the random Lyapunov case solved by Kronecker lstsq (N^2 unknowns)
 GENERAL_SIZES = [(6, 6), (4, 6)]   # (n, m) of the random A X + X^T B = F cases
 TOL = 1e-8        # relative residual that counts as converged in the mu sweep
 
-gi_setup = build_vehicle_ilc(vehicle, params.variant, scenario, horizon=params.gi_horizon)
+gi_setup = build_vehicle_ilc(ctx.vehicle, params.variant, ctx.scenario, horizon=params.gi_horizon)
 H = gi_setup.H.dense()
 N = H.shape[0]
 Qd = ilc["qd"] * np.eye(N)
@@ -87,10 +82,10 @@ print(f"{params.variant} model, horizon {params.gi_horizon:g} s: H is {N} x {N},
 sweep, histories = s3.mu_sweep(H, Qd, params.mu_fractions, params.max_iter, tol=TOL)
 sweep.insert(0, "N", N)
 sweep.insert(0, "variant", params.variant)
-write_table(sweep, OUT["root"], "gi_mu_sweep", title=f"GI on H P + P^T H^T = Qd against mu (N = {N})")
+write_table(sweep, ctx.out["root"], "gi_mu_sweep", title=f"GI on H P + P^T H^T = Qd against mu (N = {N})")
 fig = s3.gi_residual_figure(histories, np.linalg.norm(Qd),
                             f"GI residual against mu ({params.variant} model, N = {N})")
-save_figure(fig, OUT["figures"] / "03_gi_residual_vs_mu.png")
+save_figure(fig, ctx.out["figures"] / "03_gi_residual_vs_mu.png")
 sweep[["mu_fraction", "mu", "converged", "iterations", "final_relative_residual", "diverged", "residual_monotone"]]
 
 # %% [markdown]
@@ -123,7 +118,7 @@ for n, m in GENERAL_SIZES:
 rows += s3.bound_identity(H)
 exact = pd.DataFrame(rows)
 exact.insert(0, "seed", SEED)  # the draws above all come from default_rng(SEED)
-write_table(exact, OUT["root"], "gi_exact_comparison", title="GI against exact, minimum-norm and Kronecker solutions")
+write_table(exact, ctx.out["root"], "gi_exact_comparison", title="GI against exact, minimum-norm and Kronecker solutions")
 pd.set_option("display.max_colwidth", 70)
 exact
 
@@ -147,14 +142,14 @@ exact
 
 # %%
 gi_rows, gi_hist = s3.p0_gi_comparison(H, Qd, mu_fraction=ilc["mu_fraction"], tol=TOL, max_iter=params.max_iter)
-channel = build_vehicle_ilc(vehicle, params.variant, scenario)
+channel = build_vehicle_ilc(ctx.vehicle, params.variant, ctx.scenario)
 ilc_rows, ilc_runs = s3.first_update_diagnostics(channel, ilc, params.n_trials)
 p0_table = pd.DataFrame([{"P0": k, "variant": params.variant, "gi_N": N, "ilc_N": channel.H.N,
                           **gi_rows.get(k, {}), **ilc_rows[k]} for k in ("zero", "identity", "classical")])
-write_table(p0_table, OUT["root"], "gi_p0_effect", title="Effect of P0 on GI and on adaptive POILC")
+write_table(p0_table, ctx.out["root"], "gi_p0_effect", title="Effect of P0 on GI and on adaptive POILC")
 fig = s3.p0_effect_figure(gi_hist, np.linalg.norm(Qd), ilc_runs,
                           f"Effect of P0 ({params.variant} model; GI N = {N}, ILC N = {channel.H.N})")
-save_figure(fig, OUT["figures"] / "03_gi_p0_effect.png")
+save_figure(fig, ctx.out["figures"] / "03_gi_p0_effect.png")
 p0_table.T
 
 # %% [markdown]

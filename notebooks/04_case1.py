@@ -50,23 +50,18 @@ import pandas as pd
 from supercav.report import plots
 from supercav.studies.experiments import (adaptive_from_scenario, convergence_summary, long_error_table,
                                   qd_w_equivalence, CHECKPOINTS)
-from supercav.report.figures import apply_deterministic_style, save_figure
+from supercav.report.figures import save_figure
 from supercav.ilc.algorithms import ClassicalPOILC, run_trials
-from supercav.runner.nbparams import repo_root
-from supercav.vehicle.params import load_scenario, load_vehicle
-from supercav.report.tables import output_dirs, write_npz, write_table
+from supercav.report.tables import write_npz, write_table
 from supercav.vehicle.scenario import build_vehicle_ilc, definiteness, trial_peaks
 from supercav.studies import baselines as bl
+from supercav.studies.notebook import notebook_context
 
-apply_deterministic_style()
-ROOT = repo_root()
-OUT = output_dirs(ROOT / params.out_dir)
-scenario = load_scenario(ROOT / params.scenario_file)
-vehicle = load_vehicle(scenario.vehicle_path(ROOT))
-ilc = dict(scenario.ilc)
-BOUND = scenario.validity["small_angle_bound"]  # rad, [validity] of the scenario file
-horizon_s = params.horizon if params.horizon > 0 else scenario.sampling["horizon"]
-setups = {v: build_vehicle_ilc(vehicle, v, scenario, horizon=horizon_s) for v in params.variants}
+ctx = notebook_context(params)  # style, root, output folders, scenario and its vehicle
+ilc = dict(ctx.scenario.ilc)
+BOUND = ctx.scenario.validity["small_angle_bound"]  # rad, [validity] of the scenario file
+horizon_s = params.horizon if params.horizon > 0 else ctx.scenario.sampling["horizon"]
+setups = {v: build_vehicle_ilc(ctx.vehicle, v, ctx.scenario, horizon=horizon_s) for v in params.variants}
 setup_rows = []
 for v, s in setups.items():
     dfn = definiteness(s.H)
@@ -75,7 +70,7 @@ for v, s in setups.items():
                        "HHt_eig_max": dfn["eig_max"], "HHt_n_positive": dfn["n_positive"],
                        "HHt_verdict": dfn["verdict"]})
 setup_table = pd.DataFrame(setup_rows)
-write_table(setup_table, OUT["root"], "case1_setup", title="Case 1 set-up: fin LQR and definiteness of H + H^T")
+write_table(setup_table, ctx.out["root"], "case1_setup", title="Case 1 set-up: fin LQR and definiteness of H + H^T")
 setup_table
 
 # %% [markdown]
@@ -85,7 +80,7 @@ setup_table
 # %%
 first = params.variants[0]
 fig = plots.block_diagram(setups[first].fin.K, setups[first].fin.N_r, first)
-save_figure(fig, OUT["figures"] / "fig1_block_diagram.png")
+save_figure(fig, ctx.out["figures"] / "fig1_block_diagram.png")
 
 # %% [markdown]
 # ## Classical POILC against adaptive compensation (Figure 3)
@@ -108,7 +103,7 @@ for (v, m), res in runs.items():
     series.append({"trial": res.table["trial"], "value": res.error_norms, "label": f"{v}: {m}",
                    "color": plots.VARIANT_COLORS[v], "ls": "-" if m.startswith("adaptive") else "--"})
 fig = plots.error_norms(series, "Figure 3: norm of the error, proposed vs classical POILC")
-save_figure(fig, OUT["figures"] / "fig3_error_norm.png")
+save_figure(fig, ctx.out["figures"] / "fig3_error_norm.png")
 
 # %% [markdown]
 # ## Figure 2 — pitch rate against the command
@@ -129,7 +124,7 @@ for v, s in setups.items():
     print(f"{v}: max |q_sim - q_lifted| = {worst:.2e} rad/s")
     assert worst < 1e-9 * max(1.0, np.abs(s.r_full).max())
     fig = plots.tracking_plot(s.t_full, s.r_full, outs, f"Figure 2 ({v}): pitch-rate command tracking")
-    save_figure(fig, OUT["figures"] / f"fig2_tracking_{v}.png")
+    save_figure(fig, ctx.out["figures"] / f"fig2_tracking_{v}.png")
 
 # %% [markdown]
 # ## Figure 4 — several Q_d
@@ -139,7 +134,7 @@ series = [{"trial": r.table["trial"], "value": r.error_norms, "label": f"{v}: Q_
            "color": plots.VARIANT_COLORS[v], "ls": ["-", "--", "-.", ":"][i % 4]}
           for i, ((v, c), r) in enumerate(qd_runs.items())]
 fig = plots.error_norms(series, "Figure 4: norm of the error for different desired Lyapunov matrices")
-save_figure(fig, OUT["figures"] / "fig4_qd_scaling.png")
+save_figure(fig, ctx.out["figures"] / "fig4_qd_scaling.png")
 
 # %% [markdown]
 # ### Why a bigger Q_d converges faster: it is a smaller w
@@ -154,7 +149,7 @@ eq_table = pd.DataFrame(eq_rows)
 QD_W_BOUND = 1e-11
 assert (eq_table["max_rel_diff"] <= QD_W_BOUND).all(), eq_table["max_rel_diff"].max()
 eq_table = eq_table.drop(columns="max_rel_diff").assign(max_rel_diff_below=QD_W_BOUND)
-write_table(eq_table, OUT["root"], "case1_qd_w_equivalence", title="Q_d -> c Q_d against w -> w / c^2")
+write_table(eq_table, ctx.out["root"], "case1_qd_w_equivalence", title="Q_d -> c Q_d against w -> w / c^2")
 eq_table
 
 # %% [markdown]
@@ -170,7 +165,7 @@ eq_table
 baseline_tables = []
 for v, s in setups.items():
     res = runs[(v, "adaptive POILC")]
-    weights = bl.preview_weights(s, scenario.fin_lqr)
+    weights = bl.preview_weights(s, ctx.scenario.fin_lqr)
     rows_b = bl.baseline_rows(s, res.error_norms, weights, BOUND)
     baseline_tables.append(pd.DataFrame(rows_b).assign(variant=v, n_trials=len(res.error_norms) - 1))
     lqr = s.simulate(np.zeros(s.H.N))
@@ -184,11 +179,11 @@ for v, s in setups.items():
         {"q": np.zeros_like(s.t_full), "delta_f": np.zeros_like(s.t_full), "delta_c": np.zeros_like(s.t_full),
          "label": f"zero output = LQR with N_r = 0 (||e|| = ||r|| = {np.linalg.norm(s.problem.r):.3g})", "ls": "-."}],
         f"Figure 5 ({v}): proposed ILC after two trials vs conventional LQR and baselines")
-    save_figure(fig, OUT["figures"] / f"fig5_lqr_vs_ilc_{v}.png")
+    save_figure(fig, ctx.out["figures"] / f"fig5_lqr_vs_ilc_{v}.png")
 baselines_table = pd.concat(baseline_tables, ignore_index=True)
 baselines_table = baselines_table[["variant", "baseline", "error_norm", "ilc_beats_at_trial", "n_trials", "alpha_max_rad",
                                    "delta_f_max_rad", "inside_bound", "rho"]]
-write_table(baselines_table, OUT["root"], "case1_baselines",
+write_table(baselines_table, ctx.out["root"], "case1_baselines",
             title="Baselines against adaptive POILC (ilc_beats_at_trial: first trial with a smaller ||e||; empty: never)")
 series = []
 for v, s in setups.items():
@@ -203,7 +198,7 @@ for (v, b, val), ls in zip(baselines_table[["variant", "baseline", "error_norm"]
         continue  # identical to the zero output
     ax.axhline(val, color=plots.VARIANT_COLORS[v], ls=ls, lw=0.9, label=f"{v}: {b}")
 ax.legend(fontsize=6)
-save_figure(fig, OUT["figures"] / "fig5_baselines.png")
+save_figure(fig, ctx.out["figures"] / "fig5_baselines.png")
 baselines_table
 
 # %% [markdown]
@@ -222,8 +217,8 @@ def peak_label(lab, r):
             "trial0_alpha_max_rad": pk["alpha_max_rad"].iloc[0], "trials_outside_bound": int((~pk["inside_bound"]).sum()),
             "small_angle_bound_rad": BOUND}
 conv = pd.DataFrame([convergence_summary(r, setups[lab["variant"]].dt, peak_label(lab, r)) for lab, r in labelled])
-write_table(conv, OUT["root"], "case1_convergence", title="Case 1: convergence (||e_j|| in rad/s)")
-write_table(long_error_table(labelled), OUT["root"], "case1_error_norms", markdown=False)
+write_table(conv, ctx.out["root"], "case1_convergence", title="Case 1: convergence (||e_j|| in rad/s)")
+write_table(long_error_table(labelled), ctx.out["root"], "case1_error_norms", markdown=False)
 conv[["variant", "method", "qd_scale", "e_0", "e_2", "trials_to_0.01", "worst_ratio", "final_ratio", "alpha_max_rad",
       "delta_f_max_rad", "trials_outside_bound"]]
 
@@ -255,7 +250,7 @@ p_structure.loc[zero_rows, "symmetry_defect_below"] = SYMMETRY_DEFECT_BOUND
 p_structure = p_structure.drop(columns="symmetry_defect")
 p_definite = pd.DataFrame([row for v, s in setups.items() for p0 in ("zero", "identity")
                            for row in bl.p_definiteness_by_trial(s, ilc, params.n_trials, p0=p0)])
-write_table(p_definite, OUT["root"], "case1_p_definiteness", markdown=False)
+write_table(p_definite, ctx.out["root"], "case1_p_definiteness", markdown=False)
 display(p_definite[~p_definite.definite].groupby(["variant", "p0"]).trial.agg(["size", "max"]))
 for p0 in ("zero", "identity"):
     final = {}
@@ -267,7 +262,7 @@ for p0 in ("zero", "identity"):
                               params.n_trials)
             final[v] = float(r_id.error_norms[-1] / r_id.error_norms[0])
     p_structure.loc[p_structure.p0 == p0, "final_ratio"] = p_structure.loc[p_structure.p0 == p0, "variant"].map(final)
-write_table(p_structure, OUT["root"], "case1_p_structure",
+write_table(p_structure, ctx.out["root"], "case1_p_structure",
             title="Adaptive POILC: H P_j + P_j^T H^T (extreme eigenvalues), symmetry of H P_j, residual of eq. (52)")
 series = []
 for v, s in setups.items():
@@ -279,7 +274,7 @@ for v, s in setups.items():
     series.append({"trial": st["trial"], "value": st["lyapunov_residual"], "label": f"{v}: ||Q_d - H P_j - P_j^T H^T||_F",
                    "color": plots.VARIANT_COLORS[v], "ls": ":"})
 fig = plots.error_norms(series, "P_0 = 0: H P_j + P_j^T H^T is negative definite from trial 1", ylabel="value")
-save_figure(fig, OUT["figures"] / "case1_p_structure.png")
+save_figure(fig, ctx.out["figures"] / "case1_p_structure.png")
 p_structure
 
 # %% [markdown]
@@ -292,7 +287,7 @@ for v, s in setups.items():
     alg = adaptive_from_scenario(s, ilc, implementation="literal")  # dense Q_d, P_0 for the file
     alg.reset(s.H)
     N = s.H.N
-    write_npz(OUT["data"] / f"case1_{v}.npz", H=s.H.dense(), r=s.problem.r, d=s.problem.d,
+    write_npz(ctx.out["data"] / f"case1_{v}.npz", H=s.H.dense(), r=s.problem.r, d=s.problem.d,
               w=ilc["w"], mu=alg.mu, Qd=alg.Qd, P0=np.zeros((N, N)) if ilc["p0"] == "zero" else np.eye(N),
               n_trials=params.n_trials, t=s.problem.t)
-sorted(p.name for p in OUT["data"].glob("case1_*.npz"))
+sorted(p.name for p in ctx.out["data"].glob("case1_*.npz"))

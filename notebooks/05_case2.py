@@ -50,35 +50,29 @@ params = validate_parameters(globals(), "05_case2")
 import numpy as np
 import pandas as pd
 from supercav.report import plots
-from supercav.studies.experiments import (adaptive_from_scenario, delta_generator, convergence_summary, long_error_table,
-                                  problem_with_true_plant, proposition1_check, random_delta,
-                                  uncertainty_draws)
-from supercav.report.figures import apply_deterministic_style, save_figure
+from supercav.studies.experiments import (DeltaCase, adaptive_from_scenario, problem_with_true_plant,
+                                          run_uncertainty_cases, uncertainty_draws)
+from supercav.report.figures import save_figure
 from supercav.ilc.algorithms import run_trials
-from supercav.runner.nbparams import repo_root
-from supercav.vehicle.params import load_scenario, load_vehicle
-from supercav.report.tables import output_dirs, write_table
-from supercav.vehicle.scenario import build_vehicle_ilc, trial_peaks
+from supercav.report.tables import write_table
+from supercav.studies.notebook import notebook_context
+from supercav.vehicle.scenario import build_vehicle_ilc
 
-apply_deterministic_style()
-ROOT = repo_root()
-OUT = output_dirs(ROOT / params.out_dir)
-scenario = load_scenario(ROOT / params.scenario_file)
-vehicle = load_vehicle(scenario.vehicle_path(ROOT))
-ilc, unc = dict(scenario.ilc), dict(scenario.uncertainty)
+ctx = notebook_context(params)  # style, root, output folders, scenario and its vehicle, the sweeps' folder
+ilc, unc = dict(ctx.scenario.ilc), dict(ctx.scenario.uncertainty)
 n_draws = params.n_draws or unc["n_draws"]
 n_small = params.n_trials_small or unc["n_trials_small"]
 n_large = params.n_trials_large or unc["n_trials_large"]
 seed = unc["seed"]
-BOUND = scenario.validity["small_angle_bound"]  # rad, [validity] of the scenario file
-setups = {v: build_vehicle_ilc(vehicle, v, scenario) for v in params.variants}
+BOUND = ctx.scenario.validity["small_angle_bound"]  # rad, [validity] of the scenario file
+setups = {v: build_vehicle_ilc(ctx.vehicle, v, ctx.scenario) for v in params.variants}
 print(f"seed = {seed}, draws = {n_draws}, spread = {unc['relative_spread']:g}")
 
 # %% [markdown]
 # ## Does 10 % parameter uncertainty give ‖Δ‖ < 0.2?
 
 # %%
-draws = {v: uncertainty_draws(vehicle, v, scenario, s, unc["relative_spread"], n_draws, seed)
+draws = {v: uncertainty_draws(ctx.vehicle, v, ctx.scenario, s, unc["relative_spread"], n_draws, seed)
          for v, s in setups.items()}
 dist_rows = []
 for v, ds in draws.items():
@@ -88,7 +82,7 @@ for v, ds in draws.items():
                       "delta_max": dn.max(), "fraction_below_0.2": float(np.mean(dn < unc["bound_small"])),
                       "fraction_below_1": float(np.mean(dn < 1.0))})
 dist = pd.DataFrame(dist_rows)
-write_table(dist, OUT["root"], "case2_delta_distribution", title="||Delta||_2 under 10 % perturbations of A, B, C")
+write_table(dist, ctx.out["root"], "case2_delta_distribution", title="||Delta||_2 under 10 % perturbations of A, B, C")
 dist
 
 # %%
@@ -100,7 +94,7 @@ ax.axvline(unc["bound_small"], color="k", ls="--", label="0.2 (eq. 63)")
 ax.axvline(1.0, color="k", ls=":", label="1 (eq. 59)")
 ax.set_xlabel("||Delta||_2"); ax.set_ylabel("draws"); ax.legend(); ax.set_title("Uncertainty size of 10 % parameter perturbations")
 fig.tight_layout()
-save_figure(fig, OUT["figures"] / "case2_delta_histogram.png")
+save_figure(fig, ctx.out["figures"] / "case2_delta_histogram.png")
 
 # %% [markdown]
 # ### What "parameters within 10 % of nominal" means for ‖Δ‖ (claim C8)
@@ -131,12 +125,12 @@ for vi, (v, s) in enumerate(setups.items()):
     loop_long = nominal_loop(s, n_max=int(round(max(HORIZONS_DELTA) / s.dt)) - s.problem.l + 1)
     horizon_table += horizon_rows(loop_long, HORIZONS_DELTA, spread, n_reading, (seed, 10, vi), bound=unc["bound_small"])
 readings_table = pd.DataFrame(reading_rows)
-write_table(readings_table, OUT["root"], "case2_delta_readings",
+write_table(readings_table, ctx.out["root"], "case2_delta_readings",
             title="||Delta||_2 under each reading of '10 % parameter uncertainty' (fraction below 0.2)")
 corners = pd.DataFrame(corner_rows)
-write_table(corners, OUT["root"], "case2_delta_worst_corner", title="Worst corner of the +-10 % box (seeded vertex search)")
+write_table(corners, ctx.out["root"], "case2_delta_worst_corner", title="Worst corner of the +-10 % box (seeded vertex search)")
 horizon_delta = pd.DataFrame(horizon_table)
-write_table(horizon_delta, OUT["root"], "case2_delta_horizon",
+write_table(horizon_delta, ctx.out["root"], "case2_delta_horizon",
             title="||Delta||_2 against the trial length (entries of A, B, C, uniform; the same draws at every horizon)")
 fig, ax = plt.subplots(figsize=(7, 4))
 for v, sub in horizon_delta.groupby("variant", sort=False):
@@ -147,7 +141,7 @@ ax.axhline(1.0, color="k", ls=":", lw=0.8, label="1 (eq. 59)")
 ax.set_yscale("log"); ax.set_xlabel("horizon (s)"); ax.set_ylabel("||Delta||_2"); ax.legend(fontsize=8)
 ax.set_title("||Delta|| under 10 % entry perturbations against the trial length")
 fig.tight_layout()
-save_figure(fig, OUT["figures"] / "case2_delta_vs_horizon.png")
+save_figure(fig, ctx.out["figures"] / "case2_delta_vs_horizon.png")
 display(readings_table[["variant", "reading", "delta_median", "fraction_below_bound", "delta_max"]])
 display(corners[["variant", "reading", "delta_max", "evaluations"]])
 horizon_delta
@@ -157,45 +151,15 @@ horizon_delta
 # Shown: every parameter draw with ‖Δ‖ ≤ 0.2 (thin lines), plus a random Δ with ‖Δ‖ = 0.2 exactly.
 
 # %%
-runs, checks, rows = {}, [], []
-def run_case(v, label, problem, sigma, n, seed_key=""):
-    s = setups[v]
-    res = run_trials(adaptive_from_scenario(s, ilc, name="adaptive POILC", implementation=params.implementation),
-                     problem, n, model=s.H,
-                     stop_on_divergence=False, divergence_factor=1e8)
-    chk = proposition1_check(res, ilc["w"], sigma)
-    runs[(v, label)] = res
-    checks.append(chk.assign(variant=v, case=label, delta_norm=sigma))
-    pk = trial_peaks(s, res.u, BOUND)  # the nominal loop driven by the run's inputs
-    rows.append(convergence_summary(res, s.dt, {"variant": v, "case": label, "delta_norm": sigma, "seed_key": seed_key,
-                                                "alpha_max_rad": pk["alpha_max_rad"].max(), "q_max_rad_s": pk["q_max_rad_s"].max(),
-                                                "delta_f_max_rad": pk["delta_f_max_rad"].max(),
-                                                "delta_c_max_rad": pk["delta_c_max_rad"].max(),
-                                                "trials_outside_bound": int((~pk["inside_bound"]).sum()),
-                                                "eq60_holds_fraction": float(chk["bound_holds"].mean()) if len(chk) else np.nan,
-                                                "monotone_fraction": float(chk["monotone"].mean()) if len(chk) else np.nan,
-                                                "diverged_at": res.diverged_at if res.diverged_at is not None else np.nan},
-                                     checkpoints=(0, 1, 2, 5, 10, 20, 50, 100)))
-    return res
-
-series = []
-for v, s in setups.items():
-    small = sorted((d for d in draws[v] if d.delta_norm <= unc["bound_small"]), key=lambda d: d.delta_norm)
-    small = small if params.figure_draws == 0 else small[:params.figure_draws]
-    for d in small:
-        res = run_case(v, f"draw {d.index}", d.problem, d.delta_norm, n_small, f"{seed}/draw {d.index}")
-        series.append({"trial": res.table["trial"], "value": res.error_norms / res.error_norms[0],
-                       "label": None, "color": plots.VARIANT_COLORS[v], "ls": "-"})
-    rng, key = delta_generator(seed, v, "random Delta 0.2")
-    res = run_case(v, "random Delta 0.2", problem_with_true_plant(s.problem, random_delta(s.H.N, unc["bound_small"], rng)),
-                   unc["bound_small"], n_small, key)
-    series.append({"trial": res.table["trial"], "value": res.error_norms / res.error_norms[0],
-                   "label": f"{v}: random ||Delta|| = 0.2 ({len(small)} draws <= 0.2 thin)", "color": plots.VARIANT_COLORS[v], "ls": "--"})
-fig = plots.error_norms(series, "Figure 6: norm of the error, ||Delta|| <= 0.2", ylabel="||e_j|| / ||e_0||")
-for line in fig.axes[0].lines:
-    if line.get_label().startswith("_"):
-        line.set_linewidth(0.6)
-save_figure(fig, OUT["figures"] / "fig6_uncertainty_small.png")
+case_options = dict(seed=seed, bound=BOUND, implementation=params.implementation)
+small = run_uncertainty_cases(
+    setups, ilc, n_small, [DeltaCase("random Delta 0.2", "random", unc["bound_small"],
+                                     "random ||Delta|| = 0.2 ({n_draws} draws <= 0.2 thin)", ls="--")],
+    draws={v: [d for d in ds if d.delta_norm <= unc["bound_small"]] for v, ds in draws.items()},
+    max_draws=params.figure_draws, **case_options)
+fig = plots.error_norms(small.series, "Figure 6: norm of the error, ||Delta|| <= 0.2", ylabel="||e_j|| / ||e_0||",
+                        unlabelled_lw=0.6)
+save_figure(fig, ctx.out["figures"] / "fig6_uncertainty_small.png")
 
 # %% [markdown]
 # ## Beyond Figure 6: 0.2 < ‖Δ‖ < 1
@@ -204,29 +168,16 @@ save_figure(fig, OUT["figures"] / "fig6_uncertainty_small.png")
 # (the true plant is 0.1 H: same direction, a tenth of the gain).
 
 # %%
-series = []
-for v, s in setups.items():
-    mid = sorted((d for d in draws[v] if unc["bound_small"] < d.delta_norm < 1.0), key=lambda d: d.delta_norm)
-    mid = mid if params.figure_draws == 0 else mid[:params.figure_draws]
-    for d in mid:
-        res = run_case(v, f"draw {d.index}", d.problem, d.delta_norm, n_small, f"{seed}/draw {d.index}")
-        series.append({"trial": res.table["trial"], "value": res.error_norms / res.error_norms[0],
-                       "label": None, "color": plots.VARIANT_COLORS[v], "ls": "-"})
-    for sig in (0.5, 0.9):
-        rng, key = delta_generator(seed, v, f"random Delta {sig:g}")
-        res = run_case(v, f"random Delta {sig:g}", problem_with_true_plant(s.problem, random_delta(s.H.N, sig, rng)),
-                       sig, n_small, key)
-        series.append({"trial": res.table["trial"], "value": res.error_norms / res.error_norms[0],
-                       "label": f"{v}: random ||Delta|| = {sig:g}", "color": plots.VARIANT_COLORS[v],
-                       "ls": "--" if sig == 0.5 else "-.", "marker": None})
-    res = run_case(v, "constructed -0.9 I", problem_with_true_plant(s.problem, -0.9 * np.eye(s.H.N)), 0.9, n_small)
-    series.append({"trial": res.table["trial"], "value": res.error_norms / res.error_norms[0],
-                   "label": f"{v}: Delta = -0.9 I ({len(mid)} draws in (0.2, 1) thin)", "color": plots.VARIANT_COLORS[v], "ls": ":"})
-fig = plots.error_norms(series, "Norm of the error for 0.2 < ||Delta|| < 1", ylabel="||e_j|| / ||e_0||")
-for line in fig.axes[0].lines:
-    if line.get_label().startswith("_"):
-        line.set_linewidth(0.6)
-save_figure(fig, OUT["figures"] / "case2_uncertainty_mid.png")
+mid = run_uncertainty_cases(
+    setups, ilc, n_small, [DeltaCase("random Delta 0.5", "random", 0.5, "random ||Delta|| = 0.5", ls="--"),
+                           DeltaCase("random Delta 0.9", "random", 0.9, "random ||Delta|| = 0.9", ls="-."),
+                           DeltaCase("constructed -0.9 I", "scaled_identity", 0.9,
+                                     "Delta = -0.9 I ({n_draws} draws in (0.2, 1) thin)", ls=":")],
+    draws={v: [d for d in ds if unc["bound_small"] < d.delta_norm < 1.0] for v, ds in draws.items()},
+    max_draws=params.figure_draws, **case_options)
+fig = plots.error_norms(mid.series, "Norm of the error for 0.2 < ||Delta|| < 1", ylabel="||e_j|| / ||e_0||",
+                        unlabelled_lw=0.6)
+save_figure(fig, ctx.out["figures"] / "case2_uncertainty_mid.png")
 
 # %% [markdown]
 # ## Figure 7 — ‖Δ‖ = 1.2, 10 trials
@@ -234,31 +185,27 @@ save_figure(fig, OUT["figures"] / "case2_uncertainty_mid.png")
 # −0.2 H: every model-based step goes the wrong way).
 
 # %%
-series = []
-for v, s in setups.items():
-    sig = unc["bound_large"]
-    rng, key = delta_generator(seed, v, "random Delta 1.2")
-    r1 = run_case(v, "random Delta 1.2", problem_with_true_plant(s.problem, random_delta(s.H.N, sig, rng)), sig, n_large, key)
-    r2 = run_case(v, "worst case -1.2 I", problem_with_true_plant(s.problem, -sig * np.eye(s.H.N)), sig, n_large)
-    series.append({"trial": r1.table["trial"], "value": r1.error_norms / r1.error_norms[0],
-                   "label": f"{v}: random Delta, ||Delta|| = {sig:g}", "color": plots.VARIANT_COLORS[v], "ls": "-", "marker": "o"})
-    series.append({"trial": r2.table["trial"], "value": r2.error_norms / r2.error_norms[0],
-                   "label": f"{v}: Delta = -{sig:g} I (worst case)", "color": plots.VARIANT_COLORS[v], "ls": "--", "marker": "s"})
-fig = plots.error_norms(series, "Figure 7: norm of the error, ||Delta|| = 1.2", ylabel="||e_j|| / ||e_0||")
-save_figure(fig, OUT["figures"] / "fig7_uncertainty_large.png")
+sig = unc["bound_large"]
+large = run_uncertainty_cases(
+    setups, ilc, n_large, [DeltaCase("random Delta 1.2", "random", sig, f"random Delta, ||Delta|| = {sig:g}", marker="o"),
+                           DeltaCase("worst case -1.2 I", "scaled_identity", sig, f"Delta = -{sig:g} I (worst case)",
+                                     ls="--", marker="s")],
+    **case_options)
+fig = plots.error_norms(large.series, "Figure 7: norm of the error, ||Delta|| = 1.2", ylabel="||e_j|| / ||e_0||")
+save_figure(fig, ctx.out["figures"] / "fig7_uncertainty_large.png")
 
 # %% [markdown]
 # ## Tables: convergence per case and Proposition 1 (eq. (60)) trial by trial
 
 # %%
-conv = pd.DataFrame(rows)
-write_table(conv, OUT["root"], "case2_convergence", title="Case 2: convergence under uncertainty")
-prop = pd.concat(checks, ignore_index=True)
-write_table(prop, OUT["root"], "case2_proposition1_trials", markdown=False)
+conv = pd.DataFrame(small.rows + mid.rows + large.rows)
+write_table(conv, ctx.out["root"], "case2_convergence", title="Case 2: convergence under uncertainty")
+prop = pd.concat(small.checks + mid.checks + large.checks, ignore_index=True)
+write_table(prop, ctx.out["root"], "case2_proposition1_trials", markdown=False)
 prop_summary = (prop.groupby(["variant", "case"], sort=False)
                 .agg(delta_norm=("delta_norm", "first"), trials=("trial", "size"),
                      eq60_holds=("bound_holds", "sum"), monotone=("monotone", "sum")).reset_index())
-write_table(prop_summary, OUT["root"], "case2_proposition1_summary",
+write_table(prop_summary, ctx.out["root"], "case2_proposition1_summary",
             title="Proposition 1: trials where eq. (60) holds and where ||e|| decreased")
 prop_summary
 
@@ -315,7 +262,7 @@ for v, s in setups.items():
                            "max_rel_error_of_expression": worst, "max_cross_term_over_e_j_sq": cross_max})
         assert worst < 1e-10, (v, label, worst)
 exact = pd.DataFrame(exact_rows)
-write_table(exact, OUT["root"], "prop1_exact_expression",
+write_table(exact, ctx.out["root"], "prop1_exact_expression",
             title="Exact ||e_(j+1)||^2 = ||e_j - alpha g||^2 - 2 alpha <e_j - alpha g, Delta g> + alpha^2 ||Delta g||^2 against the simulation")
 exact
 
@@ -330,16 +277,15 @@ exact
 # %%
 from supercav.studies import sweep_report as sr
 
-SWEEPS = ROOT / params.sweeps_dir
 SEARCH_SWEEPS = ("prop1_shift", "prop1_random", "prop1_lti", "prop1_worst", "case2_n300", "case2_n2000")
-status = sr.sweep_status(SWEEPS, ROOT, SEARCH_SWEEPS + ("prop1_adversarial",))
+status = sr.sweep_status(ctx.sweeps, ctx.root, SEARCH_SWEEPS + ("prop1_adversarial",))
 for row in status.itertuples():
     print(f"{row.sweep:18s} {row.done}/{row.tasks} tasks, inputs {'current' if row.current else 'CHANGED since it ran'}")
-search = search_rows_from_sweeps({name: sr.read_results(SWEEPS, name) for name in SEARCH_SWEEPS})
+search = search_rows_from_sweeps({name: sr.read_results(ctx.sweeps, name) for name in SEARCH_SWEEPS})
 search = search[search.variant.isin(params.variants)]
 # one row per Delta tried (thousands): CSV only; the summary below goes into the reports README
-write_table(search[list(COUNTEREXAMPLE_COLUMNS)], OUT["root"], "prop1_counterexamples", markdown=False)
-write_table(search[list(EQ60_COLUMNS)], OUT["root"], "prop1_eq60_search", markdown=False)
+write_table(search[list(COUNTEREXAMPLE_COLUMNS)], ctx.out["root"], "prop1_counterexamples", markdown=False)
+write_table(search[list(EQ60_COLUMNS)], ctx.out["root"], "prop1_eq60_search", markdown=False)
 summary = (search.assign(counterexample=(search["n_rises"] > 0) & search["causal"] & (search["delta_norm"] < 1),
                          below_one=search["delta_norm"] < 1, eq60_violated=search["eq60_violations"] > 0)
            .groupby(["variant", "sweep", "N", "causal", "family"], sort=True)
@@ -347,7 +293,7 @@ summary = (search.assign(counterexample=(search["n_rises"] > 0) & search["causal
                 smallest_counterexample=("delta_norm", lambda x: x[search.loc[x.index, "n_rises"] > 0].min()),
                 worst_ratio=("worst_ratio", "max"), eq60_violated_runs=("eq60_violated", "sum")).reset_index())
 summary["inputs_current"] = summary["sweep"].map(dict(zip(status.sweep, status.current)))
-write_table(summary, OUT["root"], "prop1_search_summary",
+write_table(summary, ctx.out["root"], "prop1_search_summary",
             title="Proposition 1 search (committed sweeps): Delta tried per family, counterexamples (||e|| rose on a trial), eq. (60) violations")
 summary
 
@@ -376,7 +322,7 @@ for v, ch in channels.items():
     series.append({"trial": np.arange(nominal["error_norms"].size), "value": nominal["error_norms"] / nominal["error_norms"][0],
                    "label": f"{v}: nominal (Delta = 0)", "color": plots.VARIANT_COLORS[v], "ls": ":"})
 fig = plots.error_norms(series, "Proposition 1: worst causal Delta found with ||Delta|| < 1", ylabel="||e_j|| / ||e_0||")
-save_figure(fig, OUT["figures"] / "prop1_counterexamples.png")
+save_figure(fig, ctx.out["figures"] / "prop1_counterexamples.png")
 
 # %% [markdown]
 # ## What is true: Proposition 1 corrected (claim P1c)
@@ -430,7 +376,7 @@ save_figure(fig, OUT["figures"] / "prop1_counterexamples.png")
 from supercav.studies import prop1_radius as p1
 
 radius = {v: p1.radius_table(ch, n_small) for v, ch in channels.items()}
-adv = sr.read_results(SWEEPS, "prop1_adversarial")
+adv = sr.read_results(ctx.sweeps, "prop1_adversarial")
 adv = adv[adv.variant.isin(params.variants) & adv.found.astype(bool)] if adv is not None else pd.DataFrame()
 radius_rows, summary_rows, cost_tables = [], [], []
 for v, ch in channels.items():
@@ -501,14 +447,14 @@ for v, ch in channels.items():
         "sweep_runs_below_rcert": sw["runs"], "sweep_rises_below_rcert": sw["rises"],
         "sweep_closest_ratio": sw["closest_ratio"], "cost_delta": float(unc["bound_small"]), "cost_text": cost_text})
 prop1_radius = pd.DataFrame(radius_rows)[list(p1.RADIUS_COLUMNS)]
-write_table(prop1_radius, OUT["root"], "prop1_radius", markdown=False)
+write_table(prop1_radius, ctx.out["root"], "prop1_radius", markdown=False)
 radius_summary = pd.DataFrame(summary_rows)
-write_table(radius_summary, OUT["root"], "prop1_radius_summary",
+write_table(radius_summary, ctx.out["root"], "prop1_radius_summary",
             title="Corrected Proposition 1: certified radius, its verification, the causal bracket, the cost")
 step_cost = pd.concat(cost_tables, ignore_index=True)
-write_table(step_cost, OUT["root"], "prop1_step_cost",
+write_table(step_cost, ctx.out["root"], "prop1_step_cost",
             title="A monotone step for ||Delta|| <= delta: alpha scaled by beta_t (online: measured cosine; a_priori: Kantorovich)")
 fig = plots.prop1_radius_figure(radius, adv, {r["variant"]: r["causal_counterexample"] for r in summary_rows})
-save_figure(fig, OUT["figures"] / "prop1_radius.png")
+save_figure(fig, ctx.out["figures"] / "prop1_radius.png")
 display(radius_summary.T)
 step_cost

@@ -50,16 +50,11 @@ params = validate_parameters(globals(), "06_scaling")
 # %%
 import matplotlib.pyplot as plt
 from supercav.runner import bench
-from supercav.report.figures import apply_deterministic_style, save_figure
-from supercav.runner.nbparams import repo_root
-from supercav.vehicle.params import load_scenario, load_vehicle
-from supercav.report.tables import output_dirs, write_table
+from supercav.report.figures import save_figure
+from supercav.report.tables import write_table
+from supercav.studies.notebook import notebook_context
 
-apply_deterministic_style()
-ROOT = repo_root()
-OUT = output_dirs(ROOT / params.out_dir)
-scenario = load_scenario(ROOT / params.scenario_file)
-vehicle = load_vehicle(scenario.vehicle_path(ROOT))
+ctx = notebook_context(params)  # style, root, output folders, scenario and its vehicle
 
 # %% [markdown]
 # ## Cost against N
@@ -70,9 +65,9 @@ vehicle = load_vehicle(scenario.vehicle_path(ROOT))
 # largest relative difference of any ‖e_j‖ from the literal (dense) run.
 
 # %%
-cost = bench.cost_sweep(params.sizes, params.n_trials, params.repeats, ilc=dict(scenario.ilc))
+cost = bench.cost_sweep(params.sizes, params.n_trials, params.repeats, ilc=dict(ctx.scenario.ilc))
 # CSV only: a Markdown copy would put run-to-run timings into the reports summary
-write_table(cost, OUT["root"], "scaling_cost", markdown=False)
+write_table(cost, ctx.out["root"], "scaling_cost", markdown=False)
 exponents = (bench.fit_exponents(cost, y="per_trial_seconds")
              .merge(bench.fit_exponents(cost, y="setup_seconds"), on=["method", "implementation"],
                     suffixes=("_per_trial", "_setup"))
@@ -99,7 +94,7 @@ for ax in axes:
     ax.legend(fontsize=7)
 fig.suptitle("Cost against N, fitted exponents")
 fig.tight_layout()
-save_figure(fig, OUT["figures"] / "06_cost_vs_N.png")
+save_figure(fig, ctx.out["figures"] / "06_cost_vs_N.png")
 
 # %% [markdown]
 # Per trial the literal step grows like N³ (two N × N products); the SVD path does O(N²)
@@ -117,8 +112,8 @@ save_figure(fig, OUT["figures"] / "06_cost_vs_N.png")
 
 # %%
 conv = bench.dt_convergence(params.dt_values, params.dt_horizon, params.dt_n_trials,
-                            variant=params.variant, vehicle=vehicle, scenario=scenario)
-write_table(conv, OUT["root"], "scaling_dt_convergence",
+                            variant=params.variant, vehicle=ctx.vehicle, scenario=ctx.scenario)
+write_table(conv, ctx.out["root"], "scaling_dt_convergence",
             title=f"Convergence against dt over {params.dt_horizon:g} s ({params.dt_n_trials} trials)")
 conv
 
@@ -136,7 +131,7 @@ axes[1].set_ylabel("trials to ||e|| <= 1e-2 ||e_0||")
 axes[0].legend(fontsize=8)
 fig.suptitle(f"Same {params.dt_horizon:g} s manoeuvre, finer sampling")
 fig.tight_layout()
-save_figure(fig, OUT["figures"] / "06_convergence_vs_dt.png")
+save_figure(fig, ctx.out["figures"] / "06_convergence_vs_dt.png")
 
 # %% [markdown]
 # A finer dt makes the lifted plant larger (N = horizon/dt) and changes its spectrum: the

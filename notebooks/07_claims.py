@@ -37,14 +37,14 @@ params = validate_parameters(globals(), "07_claims")
 import pandas as pd
 from supercav.studies.claims import evaluate_claims, paper_errata_table, write_claims
 from supercav.studies.claims_beyond import evaluate_beyond_claims
-from supercav.runner.nbparams import repo_root
-from supercav.report.tables import output_dirs, write_table
+from supercav.report.tables import write_table
+from supercav.studies.notebook import notebook_context
 
-OUT = output_dirs(repo_root() / params.out_dir)
-claims = evaluate_claims(OUT["tables"], sweeps_dir=repo_root() / params.sweeps_dir, root=repo_root())
+ctx = notebook_context(params)  # root, output folders, the sweeps' folder (no scenario: the claims read the tables)
+claims = evaluate_claims(ctx.out["tables"], sweeps_dir=ctx.sweeps, root=ctx.root)
 # rows B1, B2, ... beyond the paper (the nonlinear vehicle, notebook 08; supercav/studies/claims_beyond.py)
-claims = pd.concat([claims, evaluate_beyond_claims(OUT["tables"])], ignore_index=True)
-_ = write_claims(claims, OUT)  # tables/claims.csv and .md, summary_sections/07_claims.md
+claims = pd.concat([claims, evaluate_beyond_claims(ctx.out["tables"])], ignore_index=True)
+_ = write_claims(claims, ctx.out)  # tables/claims.csv and .md, summary_sections/07_claims.md
 pd.set_option("display.max_colwidth", 120)
 claims[["claim_id", "claim", "verdict_paper", "verdict_consistent"]]
 
@@ -58,6 +58,6 @@ claims[["claim_id", "evidence_paper", "evidence_consistent"]]
 # effect measured in this run where there is one.
 
 # %%
-errata = paper_errata_table(OUT["tables"])
-write_table(errata, OUT["root"], "paper_errata", title="Errata of Sections 1, 3 and 4 (effect measured in this run)")
+errata = paper_errata_table(ctx.out["tables"])
+write_table(errata, ctx.out["root"], "paper_errata", title="Errata of Sections 1, 3 and 4 (effect measured in this run)")
 errata

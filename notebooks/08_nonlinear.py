@@ -54,26 +54,21 @@ params = validate_parameters(globals(), "08_nonlinear")
 # %%
 import numpy as np
 import pandas as pd
-from supercav.report.figures import apply_deterministic_style, save_figure
-from supercav.runner.nbparams import repo_root
+from supercav.report.figures import save_figure
 from supercav.vehicle.nonlinear import InputLimits, yaw_lifted_plant
 from supercav.studies.nonlinear_vehicle import (RunSpec, check_study_parameters, fin_lqr_rows, floor_summary, long_rows,
                                       nominal_npz_arrays, run_specs, setups_at, true_floors, validity_row)
-from supercav.vehicle.params import load_scenario, load_vehicle
 from supercav.report import plots_nonlinear as plots
-from supercav.report.tables import output_dirs, write_npz, write_table
+from supercav.report.tables import write_npz, write_table
+from supercav.studies.notebook import notebook_context
 
-apply_deterministic_style()
-ROOT = repo_root()
-scenario = load_scenario(ROOT / params.scenario_file)
-vehicle = load_vehicle(scenario.vehicle_path(ROOT))
-NL = scenario.nonlinear
+ctx = notebook_context(params)  # style, root, output folders, scenario and its vehicle
+NL = ctx.scenario.nonlinear
 check_study_parameters(noise_sigmas=params.noise_sigmas, q_cutoff_hz=params.q_cutoff_hz,
-                       dt=scenario.sampling["dt"], relinearize_every=params.relinearize_every, limits=NL)
-OUT = output_dirs(ROOT / params.out_dir)
-A0 = scenario.command["amplitude"]
+                       dt=ctx.scenario.sampling["dt"], relinearize_every=params.relinearize_every, limits=NL)
+A0 = ctx.scenario.command["amplitude"]
 amplitudes = [A0, params.large_amplitude]
-setups = {a: setups_at(vehicle, scenario, params.variants, a) for a in amplitudes}
+setups = {a: setups_at(ctx.vehicle, ctx.scenario, params.variants, a) for a in amplitudes}
 N = setups[A0][params.variants[0]].problem.N
 common = dict(r_weight=params.norm_optimal_r, q_cutoff_hz=params.q_cutoff_hz,
               relinearize_every=params.relinearize_every, alpha_bound=NL["alpha_bound"])
@@ -93,15 +88,15 @@ MODELS_OF = [("proposed", "lti"), ("proposed", "ltv"), ("norm-optimal", "lti"),
 runs_nominal = []
 for key, a in enumerate(amplitudes):
     specs = [RunSpec(v, m, mod, "nominal", a, params.seeds[0]) for v in params.variants for m, mod in MODELS_OF]
-    runs_nominal += run_specs(specs, setups[a], scenario.ilc, params.n_trials, w_scale=(a / A0) ** 2,
+    runs_nominal += run_specs(specs, setups[a], ctx.scenario.ilc, params.n_trials, w_scale=(a / A0) ** 2,
                               key_base=key, **common)
-validity = pd.DataFrame([validity_row(setups[s.level][s.variant], r, scenario.validity["small_angle_bound"])
+validity = pd.DataFrame([validity_row(setups[s.level][s.variant], r, ctx.scenario.validity["small_angle_bound"])
                          for s, r, _ in runs_nominal
                          if s.method == "proposed" and s.model == "lti" and r.diverged_at is None])
-write_table(validity, OUT["root"], "nonlinear_validity",
+write_table(validity, ctx.out["root"], "nonlinear_validity",
             title="Nonlinear vehicle: how far the learnt manoeuvre goes into the nonlinearity")
 for v in params.variants:
-    save_figure(plots.nominal_figure(runs_nominal, amplitudes, v), OUT["figures"] / f"08_nominal_{v}.png")
+    save_figure(plots.nominal_figure(runs_nominal, amplitudes, v), ctx.out["figures"] / f"08_nominal_{v}.png")
 validity
 
 # %%
@@ -118,7 +113,7 @@ for s, r, _ in runs_nominal:
 
 # %%
 fin_lqr = fin_lqr_rows(setups[A0], NL["alpha_bound"])
-write_table(fin_lqr, OUT["root"], "nonlinear_fin_lqr",
+write_table(fin_lqr, ctx.out["root"], "nonlinear_fin_lqr",
             title="Fin LQR of each variant on the true Jacobian (the nonlinear vehicle at trim)")
 fin_lqr
 
@@ -139,7 +134,7 @@ noise_specs = [RunSpec(v, m, mod, cond, s, seed, noise_sigma=s, q_filter=(cond =
 ic_specs = [RunSpec(v, m, mod, "initial_condition", 1.0, seed, x0_sigma=(NL["sigma_alpha"], NL["sigma_q"]))
             for v in params.variants for seed in params.seeds
             for m, mod in (("proposed", "lti"), ("norm-optimal", "lti"), ("model-free gradient", "none"))]
-runs_cond = run_specs(noise_specs + ic_specs, setups[A0], scenario.ilc, params.n_trials_conditions,
+runs_cond = run_specs(noise_specs + ic_specs, setups[A0], ctx.scenario.ilc, params.n_trials_conditions,
                       key_base=10, **common)
 true_cond = true_floors(runs_cond, setups[A0])  # the learnt inputs on the noise-free loop
 summary_cond = floor_summary(runs_cond, N, true=true_cond)
@@ -150,10 +145,10 @@ noise_table = (summary_cond[summary_cond["condition"].isin(["noise", "noise_qfil
                     noise_floor=("noise_floor", "first"),
                     trial_reaching_floor=("trial_reaching_floor", "max"), diverged=("diverged_at", "max"),
                     experiments=("experiments", "max")))
-write_table(noise_table, OUT["root"], "nonlinear_noise_floor",
+write_table(noise_table, ctx.out["root"], "nonlinear_noise_floor",
             title="Error floor under measurement noise (mean and max over seeds), with sigma sqrt(N)")
 for v in params.variants:
-    save_figure(plots.noise_floor_figure(summary_cond, v, N), OUT["figures"] / f"08_noise_floor_{v}.png")
+    save_figure(plots.noise_floor_figure(summary_cond, v, N), ctx.out["figures"] / f"08_noise_floor_{v}.png")
 noise_table
 
 # %% [markdown]
@@ -165,10 +160,10 @@ noise_table
 # %%
 ic_table = summary_cond[summary_cond["condition"] == "initial_condition"][
     ["variant", "method", "seed", "e_0", "floor", "e_final", "trial_reaching_floor", "diverged_at", "experiments"]]
-write_table(ic_table, OUT["root"], "nonlinear_initial_condition",
+write_table(ic_table, ctx.out["root"], "nonlinear_initial_condition",
             title=f"Initial-condition error (sigma_alpha = {NL['sigma_alpha']:g} rad, sigma_q = {NL['sigma_q']:g} rad/s)")
 for v in params.variants:
-    save_figure(plots.initial_condition_figure(runs_cond, v), OUT["figures"] / f"08_initial_condition_{v}.png")
+    save_figure(plots.initial_condition_figure(runs_cond, v), ctx.out["figures"] / f"08_initial_condition_{v}.png")
 ic_table
 
 # %% [markdown]
@@ -186,16 +181,16 @@ limits = InputLimits(delta_c_max=NL["delta_c_max"], rate_max=NL["delta_c_rate_ma
 lim_specs = [RunSpec(v, m, "lti", "input_limits", NL["delta_c_max"], params.seeds[0])
              for v in params.variants for m in ("proposed", "norm-optimal", "proposed (clipped)",
                                                 "norm-optimal (clipped)", "constrained norm-optimal (box + rate, QP)")]
-runs_lim = run_specs(lim_specs, setups[params.large_amplitude], scenario.ilc, params.n_trials,
+runs_lim = run_specs(lim_specs, setups[params.large_amplitude], ctx.scenario.ilc, params.n_trials,
                      w_scale=(params.large_amplitude / A0) ** 2, limits=limits, key_base=20, **common)
 summary_lim = floor_summary(runs_lim, N)
 write_table(summary_lim[["variant", "method", "e_0", "e_final", "u_peak_rad", "saturated_fraction",
                          "diverged_at", "experiments"]],
-            OUT["root"], "nonlinear_input_limits",
+            ctx.out["root"], "nonlinear_input_limits",
             title=f"Cavitator limits |delta_c| <= {limits.delta_c_max:g} rad, rate <= {limits.rate_max:g} rad/s")
 for v in params.variants:
     save_figure(plots.limits_figure(runs_lim, setups[params.large_amplitude][v], limits, v),
-                OUT["figures"] / f"08_input_limits_{v}.png")
+                ctx.out["figures"] / f"08_input_limits_{v}.png")
 summary_lim
 
 # %% [markdown]
@@ -227,15 +222,15 @@ if "consistent" in params.variants:
 # %%
 all_runs = runs_nominal + runs_cond + runs_lim
 trials = long_rows(all_runs)
-write_table(trials, OUT["root"], "nonlinear_trials", markdown=False)
+write_table(trials, ctx.out["root"], "nonlinear_trials", markdown=False)
 n_before = len(runs_nominal)
 summary = floor_summary(all_runs, N, true={n_before + i: v for i, v in true_cond.items()})
-write_table(summary, OUT["root"], "nonlinear_summary", markdown=False)
+write_table(summary, ctx.out["root"], "nonlinear_summary", markdown=False)
 for s, r, _ in runs_nominal:
     if s.method == "proposed" and s.model == "lti" and s.level == A0:
         setup = setups[A0][s.variant]
-        arrays = nominal_npz_arrays(setup, r, scenario.meta["vehicle_file"])
-        write_npz(OUT["data"] / f"nonlinear_{s.variant}.npz", **arrays)
+        arrays = nominal_npz_arrays(setup, r, ctx.scenario.meta["vehicle_file"])
+        write_npz(ctx.out["data"] / f"nonlinear_{s.variant}.npz", **arrays)
         l = int(arrays["l"])
         e = arrays["r_full"][l:l + N] - arrays["q"][l:l + N]
         row = trials[(trials.variant == s.variant) & (trials.method == "proposed") & (trials.model == "lti")

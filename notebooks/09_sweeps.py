@@ -46,14 +46,11 @@ params = validate_parameters(globals(), "09_sweeps")
 # %%
 import pandas as pd
 from supercav.studies import sweep_report as sr
-from supercav.report.figures import apply_deterministic_style, save_figure
-from supercav.runner.nbparams import repo_root
-from supercav.report.tables import output_dirs, to_markdown, write_table
+from supercav.report.figures import save_figure
+from supercav.report.tables import to_markdown, write_table
+from supercav.studies.notebook import notebook_context
 
-apply_deterministic_style()
-ROOT = repo_root()
-OUT = output_dirs(ROOT / params.out_dir)
-SWEEPS = ROOT / params.sweeps_dir
+ctx = notebook_context(params)  # style, root, output folders, the sweeps' folder (no scenario)
 
 # %% [markdown]
 # ## Which results, how complete, how old
@@ -63,8 +60,8 @@ SWEEPS = ROOT / params.sweeps_dir
 # executed copy stays the same from run to run.
 
 # %%
-status = sr.sweep_status(SWEEPS, ROOT)
-write_table(status, OUT["root"], "sweeps_status", title="Committed sweeps: completeness, last run, inputs current")
+status = sr.sweep_status(ctx.sweeps, ctx.root)
+write_table(status, ctx.out["root"], "sweeps_status", title="Committed sweeps: completeness, last run, inputs current")
 for row in status.itertuples():
     # the finishing time, not an age: an age would change the executed copy on every run
     print(f"{row.sweep:13s} {row.done}/{row.tasks} tasks, finished {row.finished_utc}, "
@@ -75,35 +72,35 @@ status
 # ## Design map
 
 # %%
-design = sr.read_results(SWEEPS, "design_map")
+design = sr.read_results(ctx.sweeps, "design_map")
 design_summary = sr.design_map_summary(design)
-write_table(design_summary, OUT["root"], "sweeps_design_map", title="Design map: indefinite designs, classical stalls, adaptive final ratio")
+write_table(design_summary, ctx.out["root"], "sweeps_design_map", title="Design map: indefinite designs, classical stalls, adaptive final ratio")
 fig = sr.design_map_figure(design, "classical_final_ratio", "Classical POILC ||e_n|| / ||e_0||")
-save_figure(fig, OUT["figures"] / "09_design_map_classical.png")
+save_figure(fig, ctx.out["figures"] / "09_design_map_classical.png")
 fig = sr.design_map_figure(design, "adaptive_final_ratio", "Adaptive POILC ||e_n|| / ||e_0||")
-save_figure(fig, OUT["figures"] / "09_design_map_adaptive.png")
+save_figure(fig, ctx.out["figures"] / "09_design_map_adaptive.png")
 design_summary
 
 # %% [markdown]
 # ## Case 2 with many causal draws
 
 # %%
-case2 = {name: sr.read_results(SWEEPS, name) for name in ("case2_n300", "case2_n2000")}
+case2 = {name: sr.read_results(ctx.sweeps, name) for name in ("case2_n300", "case2_n2000")}
 case2_summary = sr.case2_summary(pd.concat([d for d in case2.values() if d is not None]))
-write_table(case2_summary, OUT["root"], "sweeps_case2", title="Case 2: ||Delta|| under 10 % parameter perturbations, monotonicity, final ratio")
+write_table(case2_summary, ctx.out["root"], "sweeps_case2", title="Case 2: ||Delta|| under 10 % parameter perturbations, monotonicity, final ratio")
 fig = sr.case2_figure(case2)
-save_figure(fig, OUT["figures"] / "09_case2_draws.png")
+save_figure(fig, ctx.out["figures"] / "09_case2_draws.png")
 case2_summary
 
 # %% [markdown]
 # ## Proposition 1: counterexample search
 
 # %%
-prop1 = {name: sr.read_results(SWEEPS, name) for name in ("prop1_shift", "prop1_random", "prop1_lti", "prop1_worst")}
+prop1 = {name: sr.read_results(ctx.sweeps, name) for name in ("prop1_shift", "prop1_random", "prop1_lti", "prop1_worst")}
 prop1_summary = sr.prop1_summary(prop1)
-write_table(prop1_summary, OUT["root"], "sweeps_prop1", title="Proposition 1 search: Deltas tried, counterexamples (causal, ||Delta|| < 1, a rise of ||e_j||), worst ratio")
+write_table(prop1_summary, ctx.out["root"], "sweeps_prop1", title="Proposition 1 search: Deltas tried, counterexamples (causal, ||Delta|| < 1, a rise of ||e_j||), worst ratio")
 fig = sr.prop1_shift_figure(prop1["prop1_shift"])
-save_figure(fig, OUT["figures"] / "09_prop1_shift.png")
+save_figure(fig, ctx.out["figures"] / "09_prop1_shift.png")
 prop1_summary
 
 # %% [markdown]
@@ -112,7 +109,7 @@ prop1_summary
 
 # %%
 prop1_verdict = sr.prop1_verdict(prop1)
-write_table(prop1_verdict, OUT["root"], "sweeps_prop1_verdict", title="Proposition 1 (||e_j|| decreases for every causal Delta with ||Delta|| < 1), from the search")
+write_table(prop1_verdict, ctx.out["root"], "sweeps_prop1_verdict", title="Proposition 1 (||e_j|| decreases for every causal Delta with ||Delta|| < 1), from the search")
 prop1_verdict
 
 # %%
@@ -120,4 +117,4 @@ lines = ["Sweeps (`reports/sweeps/`, run with `python -m supercav sweep`; read, 
          to_markdown(status, digits=4), "", "**Proposition 1 from the search**", "", to_markdown(prop1_verdict, digits=4), "",
          "**Proposition 1 search by family**", "", to_markdown(prop1_summary, digits=4), "",
          "**Case 2 draws**", "", to_markdown(case2_summary, digits=4)]
-(OUT["summary_sections"] / "09_sweeps.md").write_text("\n".join(lines), encoding="utf-8")
+(ctx.out["summary_sections"] / "09_sweeps.md").write_text("\n".join(lines), encoding="utf-8")

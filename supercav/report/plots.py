@@ -55,8 +55,12 @@ def step_responses(curves: list[dict], title: str):
 
 
 def error_norms(series: list[dict], title: str, ylabel: str = "||e_j|| (rad/s)", logy: bool = True,
-                xlabel: str = "trial j"):
-    """||e_j|| against trial; series: dicts with trial, value, label, optional color/ls/marker."""
+                xlabel: str = "trial j", unlabelled_lw: float | None = None):
+    """||e_j|| against trial; series: dicts with trial, value, label, optional color/ls/marker.
+
+    ``unlabelled_lw``: line width of the series whose label is None (for example many
+    parameter draws drawn thin under the labelled cases); None keeps the default width.
+    """
     fig, ax = plt.subplots(figsize=(7, 4.2))
     for s in series:
         ax.plot(s["trial"], s["value"], label=s["label"], color=s.get("color"), ls=s.get("ls", "-"),
@@ -69,6 +73,10 @@ def error_norms(series: list[dict], title: str, ylabel: str = "||e_j|| (rad/s)",
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3, which="both")
     fig.tight_layout()
+    if unlabelled_lw is not None:
+        for line in ax.lines:
+            if line.get_label().startswith("_"):
+                line.set_linewidth(unlabelled_lw)
     return fig
 
 

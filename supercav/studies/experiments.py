@@ -18,13 +18,13 @@ from supercav.ilc.gi import gi_lyapunov_bound
 from supercav.ilc.algorithms import AdaptivePOILC, ClassicalPOILC, TrialResult, run_trials
 from supercav.ilc.lifted import ILCProblem, LiftedPlant
 from supercav.vehicle.model import linearize, trim
-from supercav.vehicle.scenario import VehicleILC, build_vehicle_ilc
+from supercav.vehicle.scenario import VehicleILC, build_vehicle_ilc, trial_peaks
 
 __all__ = [
     "CHECKPOINTS", "adaptive_from_scenario", "convergence_summary", "long_error_table",
     "qd_w_equivalence", "multiplicative_uncertainty", "perturb_matrices",
     "uncertainty_draws", "random_delta", "delta_generator", "problem_with_true_plant", "proposition1_check",
-    "UncertainDraw",
+    "UncertainDraw", "CASE2_CHECKPOINTS", "DeltaCase", "UncertaintyRuns", "run_uncertainty_cases",
 ]
 
 CHECKPOINTS = (0, 1, 2, 5, 10, 20, 50, 100, 200)
@@ -227,3 +227,162 @@ def proposition1_check(result: TrialResult, w: float, sigma: float) -> pd.DataFr
         rows.append({"trial": j, "lhs": lhs, "rhs": rhs, "bound_holds": bool(lhs <= rhs * (1 + 1e-12)),
                      "monotone": bool(en[j] <= en[j - 1] * (1 + 1e-12))})
     return pd.DataFrame(rows)
+
+
+#: Checkpoints of the Case 2 convergence table (trials).
+CASE2_CHECKPOINTS = (0, 1, 2, 5, 10, 20, 50, 100)
+
+
+@dataclass(frozen=True)
+class DeltaCase:
+    """A constructed uncertainty of Case 2, run for every variant after the parameter draws.
+
+    Attributes
+    ----------
+    case : str
+        Its label in the tables (``case`` column). For ``kind="random"`` also the key of its
+        generator (:func:`delta_generator`), so one of :data:`RANDOM_DELTA_CASES`.
+    kind : {"random", "scaled_identity"}
+        ``"random"``: Delta = :func:`random_delta` (Gaussian, scaled to ``delta_norm``);
+        ``"scaled_identity"``: Delta = -delta_norm I (the true plant is (1 - delta_norm) H).
+    delta_norm : float
+        ||Delta||_2 (dimensionless), also the sigma of the eq. (60) check.
+    legend : str
+        Legend text after ``"variant: "``; ``{n_draws}`` is replaced by the number of
+        parameter draws shown for that variant.
+    ls : str
+        Line style.
+    marker : str or None
+        Marker.
+    """
+
+    case: str
+    kind: str
+    delta_norm: float
+    legend: str
+    ls: str = "-"
+    marker: str | None = None
+
+    def delta(self, N: int, seed: int, variant: str) -> tuple[np.ndarray, str]:
+        """The N x N Delta of this case for one variant, and its seed key ("" if not random)."""
+        if self.kind == "random":
+            rng, key = delta_generator(seed, variant, self.case)
+            return random_delta(N, self.delta_norm, rng), key
+        if self.kind == "scaled_identity":
+            return -self.delta_norm * np.eye(N), ""
+        raise ValueError(f"DeltaCase.kind must be 'random' or 'scaled_identity', got {self.kind!r}")
+
+
+@dataclass(frozen=True)
+class UncertaintyRuns:
+    """The runs of one Case 2 figure (:func:`run_uncertainty_cases`).
+
+    Attributes
+    ----------
+    runs : dict
+        (variant, case) -> :class:`~supercav.ilc.algorithms.TrialResult`.
+    checks : list of DataFrame
+        Per run, :func:`proposition1_check` with the columns variant, case, delta_norm added.
+    rows : list of dict
+        Per run, one row of the convergence table (:func:`convergence_summary` at
+        :data:`CASE2_CHECKPOINTS`, with the peaks of the nominal loop driven by the run's
+        inputs in rad and rad/s, the fractions of trials where eq. (60) holds and where
+        ||e_j|| decreased, and the trial of divergence).
+    series : list of dict
+        Per run, ||e_j|| / ||e_0|| against the trial, for
+        :func:`supercav.report.plots.error_norms`: the parameter draws without a label (thin
+        lines with ``unlabelled_lw``), the constructed cases labelled.
+    """
+
+    runs: dict
+    checks: list
+    rows: list
+    series: list
+
+
+def run_uncertainty_cases(setups: dict, ilc: dict, n_trials: int, cases=(), *, seed: int, bound: float,
+                          draws: dict | None = None, max_draws: int = 0,
+                          implementation: str = "auto") -> UncertaintyRuns:
+    """Run adaptive POILC under parameter draws and constructed Deltas (Case 2, notebook 05).
+
+    For each variant, in this order: the parameter draws given (smallest ||Delta|| first, at
+    most ``max_draws``), then each of ``cases``. Every run uses the nominal model H and the
+    true plant of the draw or (I + Delta) H, does not stop on divergence (factor 1e8), and
+    is checked trial by trial against eq. (60) with sigma = ||Delta||.
+
+    Parameters
+    ----------
+    setups : dict
+        variant -> :class:`~supercav.vehicle.scenario.VehicleILC`, the nominal set-ups.
+    ilc : dict
+        The scenario's ``[ilc]`` section (w, qd, mu_fraction, p0).
+    n_trials : int
+        Trials per run.
+    cases : sequence of DeltaCase
+        The constructed uncertainties, run for every variant.
+    seed : int
+        The scenario's ``[uncertainty].seed``: the seed of the random Deltas (one generator
+        per variant and case, :func:`delta_generator`) and of the draws' keys.
+    bound : float
+        rad, the scenario's ``[validity].small_angle_bound``: a trial whose alpha, delta_f
+        or delta_c exceeds it counts in ``trials_outside_bound``.
+    draws : dict, optional
+        variant -> list of :class:`UncertainDraw`, the parameter draws to run (already
+        selected, e.g. those with ||Delta|| <= 0.2); ``None``: none.
+    max_draws : int
+        At most this many draws per variant, the smallest ||Delta|| first (0: all).
+    implementation : {"auto", "literal"}
+        Adaptive POILC's GI step (:func:`adaptive_from_scenario`).
+
+    Returns
+    -------
+    UncertaintyRuns
+        The runs, their eq. (60) checks, convergence rows and the series of the figure.
+
+    Examples
+    --------
+    >>> from supercav.vehicle.params import load_scenario, load_vehicle
+    >>> sc = load_scenario("data/scenarios/default.toml")
+    >>> s = build_vehicle_ilc(load_vehicle(sc.vehicle_path(".")), "paper", sc, horizon=0.5)
+    >>> out = run_uncertainty_cases({"paper": s}, sc.ilc, 3, [DeltaCase("worst", "scaled_identity", 0.5, "-0.5 I")],
+    ...                             seed=0, bound=0.1)
+    >>> [(r["case"], r["delta_norm"]) for r in out.rows], out.series[0]["label"]
+    ([('worst', 0.5)], 'paper: -0.5 I')
+    """
+    from supercav.report.plots import VARIANT_COLORS  # here: the sweeps' workers import this module, not pyplot
+
+    runs, checks, rows, series = {}, [], [], []
+
+    def run_case(v, label, problem, sigma, seed_key=""):
+        s = setups[v]
+        res = run_trials(adaptive_from_scenario(s, ilc, name="adaptive POILC", implementation=implementation),
+                         problem, n_trials, model=s.H, stop_on_divergence=False, divergence_factor=1e8)
+        chk = proposition1_check(res, ilc["w"], sigma)
+        runs[(v, label)] = res
+        checks.append(chk.assign(variant=v, case=label, delta_norm=sigma))
+        pk = trial_peaks(s, res.u, bound)  # the nominal loop driven by the run's inputs
+        rows.append(convergence_summary(res, s.dt, {
+            "variant": v, "case": label, "delta_norm": sigma, "seed_key": seed_key,
+            "alpha_max_rad": pk["alpha_max_rad"].max(), "q_max_rad_s": pk["q_max_rad_s"].max(),
+            "delta_f_max_rad": pk["delta_f_max_rad"].max(), "delta_c_max_rad": pk["delta_c_max_rad"].max(),
+            "trials_outside_bound": int((~pk["inside_bound"]).sum()),
+            "eq60_holds_fraction": float(chk["bound_holds"].mean()) if len(chk) else np.nan,
+            "monotone_fraction": float(chk["monotone"].mean()) if len(chk) else np.nan,
+            "diverged_at": res.diverged_at if res.diverged_at is not None else np.nan},
+            checkpoints=CASE2_CHECKPOINTS))
+        return res
+
+    for v, s in setups.items():
+        shown = sorted((draws or {}).get(v, []), key=lambda d: d.delta_norm)
+        shown = shown if max_draws == 0 else shown[:max_draws]
+        for d in shown:
+            res = run_case(v, f"draw {d.index}", d.problem, d.delta_norm, f"{seed}/draw {d.index}")
+            series.append({"trial": res.table["trial"], "value": res.error_norms / res.error_norms[0],
+                           "label": None, "color": VARIANT_COLORS[v], "ls": "-"})
+        for case in cases:
+            delta, key = case.delta(s.H.N, seed, v)
+            res = run_case(v, case.case, problem_with_true_plant(s.problem, delta), case.delta_norm, key)
+            series.append({"trial": res.table["trial"], "value": res.error_norms / res.error_norms[0],
+                           "label": f"{v}: {case.legend.format(n_draws=len(shown))}", "color": VARIANT_COLORS[v],
+                           "ls": case.ls, "marker": case.marker})
+    return UncertaintyRuns(runs=runs, checks=checks, rows=rows, series=series)
