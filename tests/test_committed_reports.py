@@ -68,7 +68,7 @@ def test_model_tables_match_committed():
 
 def test_parameter_file_hashes_recorded_in_summary():
     """reports/README.md records the SHA-256 of every parameter file the notebooks read."""
-    from supercav.runner.reproduce import NOTEBOOK_INPUT_FOLDERS
+    from supercav.runner.summary import NOTEBOOK_INPUT_FOLDERS
 
     summary = (REPORTS / "README.md").read_text(encoding="utf-8")
     assert (ROOT / "data/vehicles/dzielski_kurdila.toml").is_file()

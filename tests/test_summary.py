@@ -13,6 +13,7 @@ import pytest
 from supercav.runner import reproduce as rp
 from supercav.runner.nbparams import load_registry
 from supercav.runner.reproduce import NotebookSpec, render_summary
+from supercav.runner.summary import SUMMARY_SIZE_LIMIT
 
 ROOT = Path(__file__).resolve().parents[1]
 REPORTS = ROOT / "reports"
@@ -31,7 +32,7 @@ def committed_summary():
 
 def test_committed_summary_is_small(committed_summary):
     size = len(committed_summary.encode("utf-8"))
-    assert size < rp.SUMMARY_SIZE_LIMIT == 25_000, size
+    assert size < SUMMARY_SIZE_LIMIT == 25_000, size
 
 
 def test_committed_summary_order(committed_summary):
