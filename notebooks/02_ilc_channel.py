@@ -116,7 +116,9 @@ design = pd.DataFrame([s3.design_point(vehicle, scenario, r.variant, scenario.fi
                                        scenario.fin_lqr["r_fin"], r.dt_s, horizon=map_h, n_trials=params.n_trials,
                                        n_positive=r.n_positive)  # the map's eigenvalue count, not recomputed
                        for r in dmap.itertuples()])
-write_table(design[list(s3.DESIGN_COLUMNS)], OUT["root"], "design_sensitivity", markdown=False)
+# 8 significant digits: the final ratios end 200 trials of an iteration whose rounding differs
+# between CPUs at the 11th-12th digit (docs/reproducibility.md); 8 are more than any check needs
+write_table(design[list(s3.DESIGN_COLUMNS)], OUT["root"], "design_sensitivity", markdown=False, csv_digits=8)
 fig = plots.definiteness_map_plot(dmap, chosen=(Q_DEFAULT, DT_DEFAULT), design=design)
 save_figure(fig, OUT["figures"] / "02_definiteness_map.png")
 map_summary = s3.describe_map(dmap)

@@ -196,7 +196,7 @@ def to_markdown(df: pd.DataFrame, digits: int = 4) -> str:
 
 
 def write_table(df: pd.DataFrame, out_dir: str | Path, name: str, markdown: bool = True,
-                title: str | None = None, digits: int = 4) -> list[Path]:
+                title: str | None = None, digits: int = 4, csv_digits: int | None = None) -> list[Path]:
     """Write ``tables/<name>.csv`` (and ``tables/<name>.md``); return the paths written.
 
     Parameters
@@ -210,11 +210,20 @@ def write_table(df: pd.DataFrame, out_dir: str | Path, name: str, markdown: bool
         Also write a Markdown copy, which the reports summary includes.
     title : str, optional
         Heading line of the Markdown copy.
+    digits : int
+        Significant digits of the Markdown copy.
+    csv_digits : int, optional
+        Significant digits of the CSV; default :data:`FLOAT_FORMAT` (12). Fewer for a table
+        whose values end a long iteration, where the rounding of one CPU's kernels differs
+        from another's beyond the 12th digit (``design_sensitivity``: 8).
     """
+    if csv_digits is not None and not (isinstance(csv_digits, int) and 1 <= csv_digits <= 17):
+        raise ValueError(f"csv_digits: expected an integer in [1, 17], got {csv_digits!r}")
     tables = Path(out_dir) / "tables"
     tables.mkdir(parents=True, exist_ok=True)
     csv = tables / f"{name}.csv"
-    df.to_csv(csv, index=False, float_format=FLOAT_FORMAT, lineterminator="\n")
+    float_format = FLOAT_FORMAT if csv_digits is None else f"%.{csv_digits}g"
+    df.to_csv(csv, index=False, float_format=float_format, lineterminator="\n")
     out = WrittenFiles([csv])
     if markdown:
         md = tables / f"{name}.md"

@@ -1066,7 +1066,8 @@ def _reproducibility_note(notebooks: Sequence[NotebookSpec]) -> list[str]:
     digits = FLOAT_FORMAT.strip("%g").lstrip(".")
     timing = sorted({rel for nb in notebooks for rel in nb.timing_outputs})
     return [
-        f"Floats in the CSV tables have {digits} significant digits, in the Markdown copies 4. "
+        f"Floats in the CSV tables have {digits} significant digits (`design_sensitivity` 8: its "
+        "values end a long iteration whose rounding differs between CPUs), in the Markdown copies 4. "
         "In the environment of `requirements-lock.txt` a rerun reproduces every file byte for "
         "byte (`python -m supercav reproduce --check` shows it) except the wall-clock timings: "
         + ", ".join(f"`{rel}`" for rel in timing) + ".", ""]

@@ -67,3 +67,24 @@ def test_claims_section_renders_from_the_committed_tables(tmp_path):
     (table,) = markdown_tables((tmp_path / "07_claims.md").read_text())
     assert len(table["header"]) == 4 and len(table["rows"]) == len(claims)
     assert markdown_table_problems(tmp_path) == []
+
+
+def test_csv_digits_sets_the_significant_digits_of_one_table(tmp_path):
+    df = pd.DataFrame({"ratio": [9.19321413224e-06, 9.19321413226e-06], "name": ["a", "b"]})
+    write_table(df, tmp_path, "full", markdown=False)
+    write_table(df, tmp_path, "eight", markdown=False, csv_digits=8)
+    full = (tmp_path / "tables/full.csv").read_text().splitlines()
+    eight = (tmp_path / "tables/eight.csv").read_text().splitlines()
+    assert full[1:] == ["9.19321413224e-06,a", "9.19321413226e-06,b"]
+    # the two differ at the 12th digit only: at 8 digits they are one value
+    assert eight[1:] == ["9.1932141e-06,a", "9.1932141e-06,b"]
+    with pytest.raises(ValueError, match="csv_digits"):
+        write_table(df, tmp_path, "bad", csv_digits=0)
+
+
+def test_design_sensitivity_is_written_with_8_significant_digits():
+    rows = (ROOT / "reports/tables/design_sensitivity.csv").read_text().splitlines()[1:]
+    # classical_final_ratio and final_sym_rayleigh
+    mantissas = [r.split(",")[i].split("e")[0].lstrip("-") for r in rows for i in (6, 8)]
+    digits = [len(m.replace(".", "").lstrip("0")) for m in mantissas if m not in ("0",)]
+    assert digits and max(digits) <= 8
