@@ -2,8 +2,11 @@
 
 Modules
 -------
-experiments        Shared experiment set-ups: adaptive POILC from the scenario, Delta draws,
-                   convergence summaries (notebooks 04, 05, 08).
+notebook           The notebooks' set-up in one call: ``ctx = notebook_context(params)`` gives
+                   the root, the output folders, the scenario and its vehicle (all notebooks).
+experiments        Shared experiment set-ups: adaptive POILC from the scenario, Delta draws and
+                   the uncertainty cases (:func:`run_uncertainty_cases`), convergence summaries
+                   (notebooks 04, 05, 08).
 section3           The ILC channel's definiteness map and the GI solver of Section 3 (02, 03).
 baselines          Case 1 (Section 4.1): P_j structure and the non-ILC baselines (04).
 uncertainty        Case 2 (Section 4.2): causal Delta families, eq. (60), Proposition 1 (05).
