@@ -824,15 +824,6 @@ def _stat_key(path: Path) -> tuple[int, int]:
     return stat.st_size, stat.st_mtime_ns
 
 
-def _files_below(root: Path) -> list[str]:
-    """Regular files below ``root`` (top-level dot entries excluded), sorted relative paths."""
-    return sorted(staging.snapshot(root))
-
-
-def _snapshot(root: Path) -> dict[str, tuple[int, int]]:
-    return staging.snapshot(root)
-
-
 def _changed_files(root: Path, snapshot: Mapping[str, tuple[int, int]]) -> list[str]:
     """Output files (not executed copies, not the summary) new or modified since ``snapshot``."""
     return [
@@ -840,9 +831,6 @@ def _changed_files(root: Path, snapshot: Mapping[str, tuple[int, int]]) -> list[
         if not rel.startswith(f"{EXECUTED_DIR}/") and rel != SUMMARY_NAME
         and snapshot.get(rel) != key
     ]
-
-
-# --------------------------------------------------------------------------- summary
 
 
 def _print_stderr(message: str) -> None:

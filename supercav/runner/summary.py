@@ -110,11 +110,6 @@ def _link(rel: str) -> str:
     return quote(rel, safe="/-_.~")
 
 
-def _title(stem: str) -> str:
-    words = stem.replace("_", " ").replace("-", " ").strip()
-    return words[:1].upper() + words[1:]
-
-
 def _injected_parameters(executed: Path) -> dict[str, Any]:
     """Parameters recorded in an executed copy (without ``out_dir``)."""
     try:
