@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import ast
 import builtins
+import functools
 import importlib
 import json
 import math
@@ -38,7 +39,12 @@ import os
 import types
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Iterable, Mapping, Sequence
+from typing import Annotated, Any, Callable, Iterable, Mapping, Sequence
+
+from pydantic_core import PydanticCustomError
+
+from .validation import (NON_FINITE, BeforeValidator, Bound, Number, ValidationError, adapter,
+                         errors, is_finite, model)
 
 __all__ = [
     "ALLOWED_TYPES",
@@ -79,70 +85,75 @@ _IPYTHON_NAMES = frozenset({"In", "Out", "get_ipython", "exit", "quit", "open"})
 Check = Callable[[Any], "str | None"]
 
 
-def _type_problem(expected: type, value: Any) -> str | None:
-    """Describe why ``value`` is not of the ``expected`` parameter type, or return None."""
-    if expected is bool:
-        ok = isinstance(value, bool)
-    elif expected is int:
-        ok = isinstance(value, int) and not isinstance(value, bool)
-    elif expected is float:
-        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
-    elif expected is list:
-        ok = isinstance(value, (list, tuple))
-    else:
-        ok = isinstance(value, expected)
-    if not ok:
-        wanted = "float (or int)" if expected is float else expected.__name__
-        return f"expected {wanted}, got {type(value).__name__} {value!r}"
-    if _has_non_finite(value):
-        return f"expected finite numbers (no nan or inf), got {value!r}"
-    return None
-
-
-def _has_non_finite(value: Any) -> bool:
-    """Whether a value is, or (in a list, tuple or dict) contains, a non-finite float."""
-    if isinstance(value, float):
-        return not math.isfinite(value)
-    if isinstance(value, (list, tuple)):
-        return any(_has_non_finite(item) for item in value)
-    if isinstance(value, dict):
-        return any(_has_non_finite(item) for item in value.values())
-    return False
-
-
-
 #: Item types a ``list`` parameter may declare.
 _ITEM_TYPES: tuple[type, ...] = (int, float, str, bool)
+#: The pydantic types of the parameter types (strict: no bool for an int, an int for a float).
+_TYPES = {bool: bool, int: int, float: Number, str: str}
 
 
-def _bounds_problem(spec: "ParamSpec", value: Any) -> str | None:
-    """Describe how ``value`` (already of the right type) breaks the spec's bounds, or None."""
-    if spec.type is list:
-        if spec.items is not None:
-            for index, item in enumerate(value):
-                if _type_problem(spec.items, item) is not None:
-                    wanted = {float: "a finite float (or int)", int: "an int", bool: "a bool",
-                              str: "a str"}[spec.items]
-                    return (f"expected every item to be {wanted} (item {index} is "
-                            f"{type(item).__name__} {item!r})")
-        if spec.min_len is not None and len(value) < spec.min_len:
-            return f"expected at least {spec.min_len} item(s), got {len(value)}"
-        if spec.max_len is not None and len(value) > spec.max_len:
-            return f"expected at most {spec.max_len} items, got {len(value)}"
-        numbers = [v for v in value if isinstance(v, (int, float)) and not isinstance(v, bool)]
-        what = "list items"
-    elif spec.type in (int, float):
-        numbers, what = [value], "a value"
-    else:
-        return None
-    low, high = spec.low, spec.high
-    if low is None and high is None:
-        return None
-    for number in numbers:
-        if (low is not None and number < low) or (high is not None and number > high):
+def _finite_list(value: Any) -> Any:
+    """A tuple is accepted for a list; a non-finite number anywhere in it is refused first."""
+    if isinstance(value, tuple):
+        value = list(value)
+    if isinstance(value, list) and not is_finite(value):
+        raise PydanticCustomError(NON_FINITE, "Input should be a finite number")
+    return value
+
+
+def _numbers(value: list) -> list:
+    return [v for v in value if isinstance(v, (int, float)) and not isinstance(v, bool)]
+
+
+def _stages(spec: "ParamSpec") -> list[tuple[str, Any]]:
+    """The pydantic checks of a parameter, in the order their problems are reported.
+
+    ``type`` (the type, finiteness and the items' type), ``length`` (a list's), ``bounds``
+    (``low``/``high`` of the value or of every number of a list).
+    """
+    bounds = Bound(ge=spec.low, le=spec.high)
+    if spec.type is not list:
+        stages = [("type", _TYPES[spec.type])]
+        if spec.type in (int, float) and (spec.low is not None or spec.high is not None):
+            stages.append(("bounds", Annotated[_TYPES[spec.type], bounds]))
+        return [(name, adapter(t)) for name, t in stages]
+    item = _TYPES.get(spec.items, Any)
+    stages = [("type", Annotated[list[item], BeforeValidator(_finite_list)])]
+    if spec.min_len is not None or spec.max_len is not None:
+        stages.append(("length", Annotated[list, BeforeValidator(list),
+                                           Bound(min_length=spec.min_len, max_length=spec.max_len)]))
+    if spec.low is not None or spec.high is not None:
+        stages.append(("bounds", Annotated[list[Annotated[Number, bounds]],
+                                           BeforeValidator(_numbers)]))
+    return [(name, adapter(t)) for name, t in stages]
+
+
+def _problem(spec: "ParamSpec", value: Any) -> tuple[str, str] | None:
+    """``(stage, what was expected)`` for a value that ``spec`` refuses (its check aside), or None."""
+    for stage, check in spec.stages:
+        try:
+            check.validate_python(value)
+            continue
+        except ValidationError as exc:
+            issue = min(errors(exc), key=lambda i: i.loc)
+        if stage == "bounds":
+            low, high = spec.low, spec.high
+            what = "list items" if spec.type is list else "a value"
             if low is not None and high is not None:
-                return f"expected {what} in [{low}, {high}]"
-            return f"expected {what} >= {low}" if low is not None else f"expected {what} <= {high}"
+                return stage, f"expected {what} in [{low}, {high}]"
+            return stage, f"expected {what} >= {low}" if low is not None else f"expected {what} <= {high}"
+        if stage == "length":
+            if issue.type == "too_short":
+                return stage, f"expected at least {spec.min_len} item(s), got {len(value)}"
+            return stage, f"expected at most {spec.max_len} items, got {len(value)}"
+        if issue.type == NON_FINITE:
+            return stage, f"expected finite numbers (no nan or inf), got {value!r}"
+        if issue.loc:  # an item of a list
+            wanted = {float: "a finite float (or int)", int: "an int", bool: "a bool",
+                      str: "a str"}[spec.items]
+            return "items", (f"expected every item to be {wanted} (item {issue.loc[0]} is "
+                             f"{type(issue.input).__name__} {issue.input!r})")
+        wanted = "float (or int)" if spec.type is float else spec.type.__name__
+        return stage, f"expected {wanted}, got {type(value).__name__} {value!r}"
     return None
 
 
@@ -280,9 +291,14 @@ class ParamSpec:
                 )
         if self.min_len is not None and self.max_len is not None and self.min_len > self.max_len:
             raise ValueError(f"ParamSpec {self.name!r}: min_len exceeds max_len")
-        problem = _type_problem(self.type, self.default) or _bounds_problem(self, self.default)
+        problem = _problem(self, self.default)
         if problem is not None:
-            raise ValueError(f"ParamSpec {self.name!r}: default {problem}")
+            raise ValueError(f"ParamSpec {self.name!r}: default {problem[1]}")
+
+    @functools.cached_property
+    def stages(self) -> list[tuple[str, Any]]:
+        """The pydantic checks of the value (:func:`_stages`)."""
+        return _stages(self)
 
 
 #: Default output root of a notebook run by hand (git-ignored), relative to the repository root.
@@ -564,15 +580,12 @@ def _coerce(expected: type, value: Any) -> Any:
 
 def _value_problem(spec: ParamSpec, value: Any) -> str | None:
     """Return the type or check problem of ``value`` for ``spec``, or None."""
-    problem = _type_problem(spec.type, value)
-    if problem is not None and spec.type is list and isinstance(value, str):
+    problem = _problem(spec, value)
+    if problem is not None and problem[0] == "type" and spec.type is list and isinstance(value, str):
         # papermill's -p passes a list as a string; lists go through -y as YAML
-        return f"{problem}; pass a list with papermill's -y, e.g. -y '{spec.name}: [...]', not -p"
+        return f"{problem[1]}; pass a list with papermill's -y, e.g. -y '{spec.name}: [...]', not -p"
     if problem is not None:
-        return problem
-    problem = _bounds_problem(spec, value)
-    if problem is not None:
-        return f"{problem}, got {value!r}"
+        return problem[1] if problem[0] == "type" else f"{problem[1]}, got {value!r}"
     if spec.check is not None:
         try:
             expectation = spec.check(_coerce(spec.type, value))
@@ -607,7 +620,11 @@ def _validate(spec_name: str, given: Mapping[str, Any]) -> dict[str, Any]:
     specs = get_spec(spec_name)
     by_name = {spec.name: spec for spec in specs}
     allowed = ", ".join(sorted(by_name))
-    unknown = sorted(set(given) - set(by_name))
+    try:  # the names (unknown ones refused); the values are _problem's
+        model(spec_name, {spec.name: (Any, spec.default) for spec in specs}).model_validate(given)
+        unknown = []
+    except ValidationError as exc:
+        unknown = sorted(issue.loc[0] for issue in errors(exc) if issue.extra)
     if unknown:
         noun = "parameter" if len(unknown) == 1 else "parameters"
         names = ", ".join(repr(n) for n in unknown)
@@ -862,6 +879,39 @@ def _parameters_cell_source(nb: Mapping[str, Any], path: Path) -> str:
     raise NotebookParameterError(f"{path}: no code cell tagged 'parameters'")
 
 
+def _inspect(path: Path) -> dict[str, dict]:
+    """The parameters cell of a notebook, read by :func:`papermill.inspect_notebook`.
+
+    The cell must hold only ``name = value`` assignments (comments and blank lines allowed),
+    which papermill's parser would skip silently: that form is checked first.
+    """
+    nb = _read_notebook(path)
+    source = _parameters_cell_source(nb, path)
+    try:
+        tree = ast.parse(source)
+    except SyntaxError as exc:
+        raise NotebookParameterError(f"{path}: parameters cell is not valid Python: {exc}") from exc
+    for node in tree.body:
+        if not isinstance(node, (ast.Assign, ast.AnnAssign)):
+            raise NotebookParameterError(
+                f"{path}: parameters cell line {node.lineno}: expected only assignments"
+            )
+        if not all(isinstance(t, ast.Name)
+                   for t in (node.targets if isinstance(node, ast.Assign) else [node.target])):
+            raise NotebookParameterError(
+                f"{path}: parameters cell line {node.lineno}: expected 'name = value'"
+            )
+    import nbformat
+    import papermill
+    from papermill.translators import PythonTranslator
+
+    try:
+        return papermill.inspect_notebook(path)
+    except ValueError:  # no kernel name or language in the metadata: papermill's Python parser
+        cell = nbformat.from_dict({"cell_type": "code", "source": source, "metadata": {}})
+        return {p.name: p._asdict() for p in PythonTranslator.inspect(cell)}
+
+
 def notebook_parameter_names(path: str | Path) -> list[str]:
     """List the names assigned in a notebook's ``parameters`` cell.
 
@@ -873,7 +923,8 @@ def notebook_parameter_names(path: str | Path) -> list[str]:
     Returns
     -------
     list of str
-        Assigned names, in order of first assignment.
+        Assigned names, in order of first assignment (as :func:`papermill.inspect_notebook`
+        reads them).
 
     Raises
     ------
@@ -881,31 +932,7 @@ def notebook_parameter_names(path: str | Path) -> list[str]:
         If the notebook has no ``parameters`` cell or the cell contains
         anything other than assignments (comments and blank lines allowed).
     """
-    path = Path(path)
-    nb = _read_notebook(path)
-    source = _parameters_cell_source(nb, path)
-    try:
-        tree = ast.parse(source)
-    except SyntaxError as exc:
-        raise NotebookParameterError(f"{path}: parameters cell is not valid Python: {exc}") from exc
-    names: list[str] = []
-    for node in tree.body:
-        if isinstance(node, ast.Assign):
-            targets = node.targets
-        elif isinstance(node, ast.AnnAssign):
-            targets = [node.target]
-        else:
-            raise NotebookParameterError(
-                f"{path}: parameters cell line {node.lineno}: expected only assignments"
-            )
-        for target in targets:
-            if not isinstance(target, ast.Name):
-                raise NotebookParameterError(
-                    f"{path}: parameters cell line {node.lineno}: expected 'name = value'"
-                )
-            if target.id not in names:
-                names.append(target.id)
-    return names
+    return list(_inspect(Path(path)))
 
 
 def notebook_parameter_values(path: str | Path) -> dict[str, Any]:
@@ -919,28 +946,19 @@ def notebook_parameter_values(path: str | Path) -> dict[str, Any]:
     Returns
     -------
     dict
-        ``name -> value`` for every assignment whose right-hand side is a Python
-        literal (:func:`ast.literal_eval`); the last assignment wins. Other
-        assignments are left out.
+        ``name -> value`` for every assignment whose right-hand side (the default
+        :func:`papermill.inspect_notebook` reads) is a Python literal
+        (:func:`ast.literal_eval`); the last assignment wins. Other assignments are left out.
 
     Raises
     ------
     NotebookParameterError
         As :func:`notebook_parameter_names`.
     """
-    path = Path(path)
-    notebook_parameter_names(path)  # validates the cell's form
-    nb = _read_notebook(path)
-    tree = ast.parse(_parameters_cell_source(nb, path))
     values: dict[str, Any] = {}
-    for node in tree.body:
-        targets = node.targets if isinstance(node, ast.Assign) else [node.target]
-        if node.value is None:
-            continue
+    for name, parameter in _inspect(Path(path)).items():
         try:
-            value = ast.literal_eval(node.value)
+            values[name] = ast.literal_eval(parameter["default"])
         except (ValueError, TypeError, SyntaxError, MemoryError, RecursionError):
             continue
-        for target in targets:
-            values[target.id] = value
     return values

@@ -8,7 +8,10 @@ unit and its source::
 The loaders here check every file completely: a missing key, an unknown key, a wrong type, a
 wrong unit, a non-finite value or a non-physical value (a non-positive mass, length, speed or
 inertia, say) raise :class:`ParameterError`, whose message names the file, the key and what
-was expected. Nothing downstream ever sees a half-valid parameter set.
+was expected. Nothing downstream ever sees a half-valid parameter set. Keys, types, units and
+finiteness are checked by pydantic models built from the :class:`Field` declarations
+(:mod:`supercav.validation`); the plausible ranges with their reasons, the cross-checks and
+the derived values are checked here.
 
 Two kinds of file exist:
 
@@ -19,11 +22,15 @@ Two kinds of file exist:
 
 from __future__ import annotations
 
+import functools
 import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Annotated, Any, Callable, Literal
+
+from .validation import (CHECK, NON_FINITE, Bound, Issue, Number, ValidationError, adapter,
+                         checked, errors, model)
 
 __all__ = [
     "ParameterError",
@@ -139,23 +146,10 @@ def _all_plausible(lo, hi, why):
     return check
 
 
-def _type_ok(kind: str, v: Any) -> bool:
-    if kind == "float":
-        return isinstance(v, (int, float)) and not isinstance(v, bool)
-    if kind == "int":
-        return isinstance(v, int) and not isinstance(v, bool)
-    if kind == "str":
-        return isinstance(v, str)
-    if kind == "bool":
-        return isinstance(v, bool)
-    if kind == "float_list":
-        return (isinstance(v, list) and len(v) > 0
-                and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v))
-    raise AssertionError(f"unknown field kind {kind!r}")
-
-
 _KIND_TEXT = {"float": "a number", "int": "an integer", "str": "a string",
               "bool": "true or false", "float_list": "a non-empty list of numbers"}
+_VALUE_TYPES = {"float": Number, "int": int, "str": str, "bool": bool,
+                "float_list": Annotated[list[Number], Bound(min_length=1)]}
 
 
 def _read_toml(path: Path) -> dict:
@@ -173,85 +167,160 @@ def _read_toml(path: Path) -> dict:
         raise ParameterError(f"{path}: cannot be read ({exc})") from None
 
 
-def _validate_section(raw: Any, fields: tuple[Field, ...], where: str) -> dict[str, Any]:
-    """Validate one TOML table against ``fields``; return {name: value}."""
-    if not isinstance(raw, dict):
-        raise ParameterError(f"{where}: expected a table of parameters, got {type(raw).__name__}")
-    known = {f.name for f in fields}
-    unknown = sorted(set(raw) - known)
-    if unknown:
-        raise ParameterError(
-            f"{where}: unknown key '{unknown[0]}'"
-            + (f" (and {len(unknown) - 1} more)" if len(unknown) > 1 else "")
-            + f"; expected one of: {', '.join(sorted(known))}")
-    out: dict[str, Any] = {}
-    for f in fields:
-        key = f"{where}.{f.name}"
-        if f.name not in raw:
-            raise ParameterError(f"{key}: missing key (expected {_KIND_TEXT[f.kind]}"
-                                 + (f" in {f.unit}" if f.unit else "") + ")")
-        entry = raw[f.name]
-        if f.unit is not None:
-            if not isinstance(entry, dict):
-                raise ParameterError(
-                    f"{key}: expected an inline table {{ value = ..., unit = \"{f.unit}\", "
-                    f"source = \"...\" }}, got {type(entry).__name__}")
-            extra = sorted(set(entry) - {"value", "unit", "source", "note"})
-            if extra:
-                raise ParameterError(f"{key}: unknown field '{extra[0]}' "
-                                     "(allowed: value, unit, source, note)")
-            for sub in ("value", "unit", "source"):
-                if sub not in entry:
-                    raise ParameterError(f"{key}: missing '{sub}'")
-            if entry["unit"] != f.unit:
-                raise ParameterError(f"{key}: unit must be \"{f.unit}\", got \"{entry['unit']}\"")
-            if not isinstance(entry["source"], str) or not entry["source"].strip():
-                raise ParameterError(f"{key}: 'source' must be a non-empty string "
-                                     "(a citation, or 'derived: how', or 'chosen: why')")
-            if "note" in entry and not isinstance(entry["note"], str):
-                raise ParameterError(f"{key}: 'note' must be a string, got "
-                                     f"{type(entry['note']).__name__} {entry['note']!r}")
-            value = entry["value"]
-        else:
-            value = entry
-        out[f.name] = _check_value(f, value, key)
-    return out
+# --------------------------------------------------------------------------------------
+# the pydantic models of the files (supercav.validation), built from the fields
+# --------------------------------------------------------------------------------------
+def _value_type(f: Field) -> Any:
+    """Annotation of a field's value: its kind (strict, finite), then its check."""
+    kind = _VALUE_TYPES[f.kind]
+    return Annotated[kind, checked(f.check)] if f.check is not None else kind
+
+
+@functools.cache
+def _value_adapter(f: Field):
+    return adapter(_value_type(f))
+
+
+def _field_type(f: Field) -> Any:
+    """A plain value, or the inline table ``{ value, unit, source, note }`` of a unit field."""
+    if f.unit is None:
+        return _value_type(f)
+    return model(f"{f.name}_entry", {"value": _value_type(f), "unit": Literal[f.unit],
+                                     "source": Annotated[str, Bound(pattern=r"\S")],
+                                     "note": (str, "")})
+
+
+@functools.cache
+def _document_model(sections: tuple[tuple[str, tuple[Field, ...]], ...]) -> type:
+    return model("document", {section: model(section, {f.name: _field_type(f) for f in fields})
+                              for section, fields in sections})
+
+
+#: Reading order inside an entry: unknown fields, missing value/unit/source, then the checks.
+_ENTRY_ORDER = ("unit", "source", "note", "value")
+_MISSING_ORDER = ("value", "unit", "source")
+
+
+def _value_rank(issue: Issue) -> int:
+    """Type before finiteness before the check (the whole list is reported, whichever item)."""
+    return {NON_FINITE: 1, CHECK: 2}.get(issue.type, 0)
+
+
+def _reading_order(sections: dict[str, tuple[Field, ...]]):
+    """Sort key of an issue: the order in which the hand-written loaders met the problems."""
+    order = {name: (i, {f.name: j for j, f in enumerate(fields)}) for i, (name, fields)
+             in enumerate(sections.items())}
+
+    def key(issue: Issue) -> tuple:
+        loc = issue.loc
+        if not loc:
+            return (-2,)
+        if len(loc) == 1 and issue.extra:
+            return (-1, loc[0])
+        index, fields = order[loc[0]]
+        if len(loc) == 1:
+            return (index, -2)
+        if len(loc) == 2 and issue.extra:
+            return (index, -1, loc[1])
+        rest = loc[2:]
+        if not rest or isinstance(rest[0], int):  # the value of a plain field
+            return (index, fields[loc[1]], 3, _value_rank(issue) if rest or not issue.missing else -1)
+        if len(rest) == 1 and issue.extra:
+            return (index, fields[loc[1]], 0)
+        if len(rest) == 1 and issue.missing:
+            return (index, fields[loc[1]], 1, _MISSING_ORDER.index(rest[0]))
+        return (index, fields[loc[1]], 2, _ENTRY_ORDER.index(rest[0]), _value_rank(issue))
+
+    return key
+
+
+def _at(raw: Any, loc: tuple) -> Any:
+    for part in loc:
+        raw = raw[part]
+    return raw
 
 
 def _check_value(f: Field, value: Any, key: str) -> Any:
     """Type, finiteness and range of one value; return it converted (float, list of float)."""
-    if not _type_ok(f.kind, value):
-        raise ParameterError(f"{key}: expected {_KIND_TEXT[f.kind]}, got "
-                             f"{type(value).__name__} {value!r}")
-    if f.kind == "float":
-        value = float(value)
-        if not math.isfinite(value):
-            raise ParameterError(f"{key}: expected a finite number, got {value!r}")
-    if f.kind == "float_list":
-        value = [float(x) for x in value]
-        if not all(math.isfinite(x) for x in value):
-            raise ParameterError(f"{key}: expected finite numbers, got {value!r}")
-    if f.check is not None:
-        problem = f.check(value)
-        if problem:
-            raise ParameterError(f"{key}: expected {problem}, got {value!r}")
-    return value
+    try:
+        return _value_adapter(f).validate_python(value)
+    except ValidationError as exc:
+        issue = min(errors(exc), key=_value_rank)
+        raise ParameterError(_value_message(f, issue, value, key)) from None
+
+
+def _value_message(f: Field, issue: Issue, value: Any, key: str) -> str:
+    if issue.type == CHECK:
+        return f"{key}: expected {issue.ctx['expected']}, got {issue.ctx['value']!r}"
+    if issue.type == NON_FINITE and f.kind == "float":
+        return f"{key}: expected a finite number, got {float(value)!r}"
+    if issue.type == NON_FINITE:
+        return f"{key}: expected finite numbers, got {[float(x) for x in value]!r}"
+    return f"{key}: expected {_KIND_TEXT[f.kind]}, got {type(value).__name__} {value!r}"
+
+
+def _message(issue: Issue, raw: Any, sections: dict[str, tuple[Field, ...]], where: str,
+             extras: int) -> str:
+    """The one-line message of an issue (``extras``: unknown keys of its table)."""
+    loc = issue.loc
+    if not loc:
+        return f"{where}: expected a TOML document"
+    if len(loc) == 1 and issue.extra:
+        return (f"{where}: unknown section [{loc[0]}]; expected sections: "
+                + ", ".join(f"[{s}]" for s in sections))
+    fields = {f.name: f for f in sections[loc[0]]}
+    table = f"{where} [{loc[0]}]"
+    if len(loc) == 1:
+        if issue.missing:
+            return f"{where}: missing section [{loc[0]}]"
+        return f"{table}: expected a table of parameters, got {type(issue.input).__name__}"
+    if len(loc) == 2 and issue.extra:
+        return (f"{table}: unknown key '{loc[1]}'"
+                + (f" (and {extras - 1} more)" if extras > 1 else "")
+                + f"; expected one of: {', '.join(sorted(fields))}")
+    f, key, rest = fields[loc[1]], f"{table}.{loc[1]}", loc[2:]
+    if len(loc) == 2 and issue.missing:
+        return (f"{key}: missing key (expected {_KIND_TEXT[f.kind]}"
+                + (f" in {f.unit}" if f.unit else "") + ")")
+    if f.unit is None:
+        return _value_message(f, issue, _at(raw, loc[:2]), key)
+    if not rest:
+        return (f"{key}: expected an inline table {{ value = ..., unit = \"{f.unit}\", "
+                f"source = \"...\" }}, got {type(issue.input).__name__}")
+    if len(rest) == 1 and issue.extra:
+        return f"{key}: unknown field '{rest[0]}' (allowed: value, unit, source, note)"
+    if len(rest) == 1 and issue.missing:
+        return f"{key}: missing '{rest[0]}'"
+    if rest[0] == "value":
+        return _value_message(f, issue, _at(raw, loc[:3]), key)
+    entry = _at(raw, loc[:2])
+    if rest[0] == "unit":
+        return f"{key}: unit must be \"{f.unit}\", got \"{entry['unit']}\""
+    if rest[0] == "source":
+        return (f"{key}: 'source' must be a non-empty string "
+                "(a citation, or 'derived: how', or 'chosen: why')")
+    return f"{key}: 'note' must be a string, got {type(entry['note']).__name__} {entry['note']!r}"
 
 
 def _validate_sections(raw: Any, sections: dict[str, tuple[Field, ...]], where: str) -> dict[str, dict]:
-    """Validate a whole document: exactly the given sections, each against its fields."""
-    if not isinstance(raw, dict):
-        raise ParameterError(f"{where}: expected a TOML document")
-    unknown = sorted(set(raw) - set(sections))
-    if unknown:
-        raise ParameterError(f"{where}: unknown section [{unknown[0]}]; expected sections: "
-                             + ", ".join(f"[{s}]" for s in sections))
+    """Validate a whole document: exactly the given sections, each against its fields.
+
+    Returns {section: {name: value}}, values converted (ints of float fields to float).
+    """
+    try:
+        doc = _document_model(tuple(sections.items())).model_validate(raw)
+    except ValidationError as exc:
+        issues = errors(exc)
+        issue = min(issues, key=_reading_order(sections))
+        extras = sum(1 for i in issues if i.extra and i.loc[:-1] == issue.loc[:-1])
+        raise ParameterError(_message(issue, raw, sections, where, extras)) from None
     out = {}
     for name, fields in sections.items():
-        if name not in raw:
-            raise ParameterError(f"{where}: missing section [{name}]")
-        out[name] = _validate_section(raw[name], fields, f"{where} [{name}]")
+        section = getattr(doc, name)
+        out[name] = {f.name: getattr(section, f.name) if f.unit is None
+                     else getattr(section, f.name).value for f in fields}
     return out
+
 
 
 # --------------------------------------------------------------------------------------

@@ -87,6 +87,7 @@ import concurrent.futures as cf
 import contextlib
 import datetime as _dt
 import errno
+import functools
 import hashlib
 import itertools
 import json
@@ -100,10 +101,11 @@ import tomllib
 import traceback
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterable, Iterator, Sequence
+from typing import Annotated, Any, Callable, Iterable, Iterator, Literal, Sequence
 
 from .limits import MAX_ESTIMATED_S
 from .params import ParameterError
+from .validation import CHECK, Bound, Issue, Number, ValidationError, adapter, checked, errors, model
 
 __all__ = [
     "SweepSpecError", "SchedulerError", "OutDirError", "SweepParam", "TaskKind", "TaskSpec",
@@ -327,16 +329,54 @@ def derive_seed(sweep_seed: int, task: str, variant: str, method: str, condition
 SWEEP_KEYS = {"name": "str", "description": "str", "task": "str", "scenario_file": "str",
               "seed": "int", "replicates": "int"}
 _KIND_TEXT = {"float": "a number", "int": "an integer", "str": "a string"}
+_KINDS = {"float": Number, "int": int, "str": str}
 
 
-def _type_ok(kind: str, v: Any) -> bool:
-    if kind == "float":
-        return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-    if kind == "int":
-        return isinstance(v, int) and not isinstance(v, bool)
-    if kind == "str":
-        return isinstance(v, str)
-    raise AssertionError(kind)
+def _non_empty(v):
+    return None if v.strip() else "a non-empty string"
+
+
+def _name_chars(v):
+    return None if v.replace("_", "").replace("-", "").isalnum() else (
+        f"letters, digits, '_' or '-', got {v!r}")
+
+
+def _task_known(v):
+    return None if v in TASKS else f"one of {', '.join(sorted(TASKS))}, got {v!r}"
+
+
+#: ``[sweep]``: the types (each key in turn), then the values (in this order: blank strings,
+#: the name's characters, the task, the bounds).
+_HEAD = {"name": Annotated[str, checked(_non_empty), checked(_name_chars)],
+         "description": Annotated[str, checked(_non_empty)],
+         "task": Annotated[str, checked(_task_known)],
+         "scenario_file": Annotated[str, checked(_non_empty)],
+         "seed": Annotated[int, Bound(ge=0)],
+         "replicates": (Annotated[int, Bound(ge=1)], 1)}
+_HEAD_MODEL = model("sweep", _HEAD)
+_VALUE_ORDER = ("description", "scenario_file", "name", "task", "seed", "replicates")
+
+
+def _head_key(issue: Issue) -> tuple:
+    name = issue.loc[0]
+    if issue.type == CHECK or issue.type.startswith("greater_than"):
+        blank = name == "name" and not issue.input.strip()
+        return (1, -1 if blank else _VALUE_ORDER.index(name))
+    return (0, -1, name) if issue.extra else (0, list(SWEEP_KEYS).index(name))
+
+
+def _head_message(issue: Issue) -> str:
+    key = issue.loc[0]
+    if issue.extra:
+        return f"[sweep]: unknown key '{key}'; expected one of: {', '.join(sorted(SWEEP_KEYS))}"
+    if issue.missing:
+        return f"[sweep].{key}: missing key (expected {_KIND_TEXT[SWEEP_KEYS[key]]})"
+    if issue.type == CHECK:
+        return f"[sweep].{key}: expected {issue.ctx['expected']}"
+    if issue.type == "greater_than_equal":
+        return f"[sweep].{key}: expected an integer >= {issue.ctx['ge']}, got {issue.input}"
+    return (f"[sweep].{key}: expected {_KIND_TEXT[SWEEP_KEYS[key]]}, got "
+            f"{type(issue.input).__name__} {issue.input!r}")
 
 
 @dataclass(frozen=True)
@@ -363,44 +403,70 @@ def _err(where: str, msg: str) -> SweepSpecError:
     return SweepSpecError(f"{where}: {msg}")
 
 
+def _item_type(param: SweepParam) -> Any:
+    kind = _KINDS[param.kind]
+    return Annotated[kind, checked(param.check)] if param.check is not None else kind
+
+
+@functools.cache
+def _entry_model(param: SweepParam, listed: bool) -> type:
+    values = ("values", Annotated[list[_item_type(param)], Bound(min_length=1)]) if listed \
+        else ("value", _item_type(param))
+    fields = dict([values, ("reason", Annotated[str, Bound(pattern=r"\S")])])
+    if param.unit is not None:
+        fields["unit"] = Literal[param.unit]
+    return model(f"{param.name}_entry", fields)
+
+
+def _value_message(param: SweepParam, issue: Issue, key: str) -> str:
+    if issue.type == CHECK:
+        return f"{key}: expected {issue.ctx['expected']}, got {issue.ctx['value']!r}"
+    return f"{key}: expected {_KIND_TEXT[param.kind]}, got {type(issue.input).__name__} {issue.input!r}"
+
+
 def _value(param: SweepParam, v: Any, key: str) -> Any:
-    if not _type_ok(param.kind, v):
-        raise SweepSpecError(f"{key}: expected {_KIND_TEXT[param.kind]}, got {type(v).__name__} {v!r}")
-    v = float(v) if param.kind == "float" else v
-    if param.check is not None:
-        problem = param.check(v)
-        if problem:
-            raise SweepSpecError(f"{key}: expected {problem}, got {v!r}")
-    return v
+    try:
+        return adapter(_item_type(param)).validate_python(v)
+    except ValidationError as exc:
+        raise SweepSpecError(_value_message(param, errors(exc)[0], key)) from None
 
 
 def _entry(raw: Any, param: SweepParam, key: str, listed: bool) -> list:
     """Values of one ``[grid]`` (listed) or ``[fixed]`` entry, checked."""
     vkey = "values" if listed else "value"
-    allowed = {vkey, "reason"} | ({"unit"} if param.unit is not None else set())
+    allowed = sorted({vkey, "reason"} | ({"unit"} if param.unit is not None else set()))
     shape = "{ " + vkey + " = " + ("[...]" if listed else "...") + (
         f', unit = "{param.unit}"' if param.unit else "") + ', reason = "..." }'
-    if not isinstance(raw, dict):
-        raise SweepSpecError(f"{key}: expected an inline table {shape}, got {type(raw).__name__} {raw!r}")
-    extra = sorted(set(raw) - allowed)
-    if extra:
-        raise SweepSpecError(f"{key}: unknown key '{extra[0]}' (allowed: {', '.join(sorted(allowed))})")
-    for sub in sorted(allowed):
-        if sub not in raw:
-            raise SweepSpecError(f"{key}: missing '{sub}' (expected {shape})")
-    if not isinstance(raw["reason"], str) or not raw["reason"].strip():
-        raise SweepSpecError(f"{key}.reason: expected a non-empty string saying why")
-    if param.unit is not None and raw["unit"] != param.unit:
-        raise SweepSpecError(f"{key}.unit: expected \"{param.unit}\", got {raw['unit']!r}")
-    if listed:
-        values = raw["values"]
-        if not isinstance(values, list) or not values:
-            raise SweepSpecError(f"{key}.values: expected a non-empty list, got {values!r}")
-        out = [_value(param, v, f"{key}.values[{i}]") for i, v in enumerate(values)]
-        if len(set(out)) != len(out):
-            raise SweepSpecError(f"{key}.values: expected distinct values, got {values!r}")
-        return out
-    return [_value(param, raw["value"], f"{key}.value")]
+    try:
+        entry = _entry_model(param, listed).model_validate(raw)
+    except ValidationError as exc:
+        # reading order: the table, unknown keys, missing keys, reason, unit, the values
+        order = ("", "extra", "missing", "reason", "unit", vkey)
+        issue = min(errors(exc), key=lambda i: (
+            order.index("extra" if i.extra else "missing" if i.missing else i.loc[0] if i.loc else ""),
+            allowed.index(i.loc[0]) if i.missing else i.loc[0] if i.extra else i.loc[1:]))
+        sub = issue.loc[0] if issue.loc else None
+        if sub is None:
+            message = f"{key}: expected an inline table {shape}, got {type(raw).__name__} {raw!r}"
+        elif issue.extra:
+            message = f"{key}: unknown key '{sub}' (allowed: {', '.join(allowed)})"
+        elif issue.missing:
+            message = f"{key}: missing '{sub}' (expected {shape})"
+        elif sub == "reason":
+            message = f"{key}.reason: expected a non-empty string saying why"
+        elif sub == "unit":
+            message = f"{key}.unit: expected \"{param.unit}\", got {raw['unit']!r}"
+        elif len(issue.loc) == 1 and listed:
+            message = f"{key}.values: expected a non-empty list, got {raw['values']!r}"
+        else:
+            message = _value_message(param, issue, f"{key}.{vkey}" + (
+                f"[{issue.loc[1]}]" if listed else ""))
+        raise SweepSpecError(message) from None
+    if not listed:
+        return [entry.value]
+    if len(set(entry.values)) != len(entry.values):
+        raise SweepSpecError(f"{key}.values: expected distinct values, got {raw['values']!r}")
+    return entry.values
 
 
 def _read_text(path: Path, where: str, what: str) -> str:
@@ -453,29 +519,11 @@ def load_sweep(path: str | Path, root: str | Path | None = None) -> Sweep:
     head = raw.get("sweep")
     if not isinstance(head, dict):
         raise _err(where, "missing section [sweep]")
-    extra = sorted(set(head) - set(SWEEP_KEYS))
-    if extra:
-        raise _err(where, f"[sweep]: unknown key '{extra[0]}'; expected one of: {', '.join(sorted(SWEEP_KEYS))}")
-    for key, kind in SWEEP_KEYS.items():
-        if key == "replicates" and key not in head:
-            continue
-        if key not in head:
-            raise _err(where, f"[sweep].{key}: missing key (expected {_KIND_TEXT[kind]})")
-        if not _type_ok(kind, head[key]):
-            raise _err(where, f"[sweep].{key}: expected {_KIND_TEXT[kind]}, got "
-                              f"{type(head[key]).__name__} {head[key]!r}")
-    for key in ("name", "description", "scenario_file"):
-        if not head[key].strip():
-            raise _err(where, f"[sweep].{key}: expected a non-empty string")
-    if not head["name"].replace("_", "").replace("-", "").isalnum():
-        raise _err(where, f"[sweep].name: expected letters, digits, '_' or '-', got {head['name']!r}")
-    if head["task"] not in TASKS:
-        raise _err(where, f"[sweep].task: expected one of {', '.join(sorted(TASKS))}, got {head['task']!r}")
-    if head["seed"] < 0:
-        raise _err(where, f"[sweep].seed: expected an integer >= 0, got {head['seed']}")
-    replicates = head.get("replicates", 1)
-    if replicates < 1:
-        raise _err(where, f"[sweep].replicates: expected an integer >= 1, got {replicates}")
+    try:
+        head = _HEAD_MODEL.model_validate(head).model_dump()
+    except ValidationError as exc:
+        raise _err(where, _head_message(min(errors(exc), key=_head_key))) from None
+    replicates = head["replicates"]
     kind = TASKS[head["task"]]
 
     # scenario and vehicle: validated in full, carried as text
