@@ -883,7 +883,8 @@ def _inspect(path: Path) -> dict[str, dict]:
     """The parameters cell of a notebook, read by :func:`papermill.inspect_notebook`.
 
     The cell must hold only ``name = value`` assignments (comments and blank lines allowed),
-    which papermill's parser would skip silently: that form is checked first.
+    one per line and without a second ``=`` (papermill's parser skips such lines, and anything
+    else, silently): that form is checked here.
     """
     nb = _read_notebook(path)
     source = _parameters_cell_source(nb, path)
@@ -891,25 +892,34 @@ def _inspect(path: Path) -> dict[str, dict]:
         tree = ast.parse(source)
     except SyntaxError as exc:
         raise NotebookParameterError(f"{path}: parameters cell is not valid Python: {exc}") from exc
+    lines: dict[str, int] = {}
     for node in tree.body:
         if not isinstance(node, (ast.Assign, ast.AnnAssign)):
             raise NotebookParameterError(
                 f"{path}: parameters cell line {node.lineno}: expected only assignments"
             )
-        if not all(isinstance(t, ast.Name)
-                   for t in (node.targets if isinstance(node, ast.Assign) else [node.target])):
+        targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+        if not all(isinstance(t, ast.Name) for t in targets):
             raise NotebookParameterError(
                 f"{path}: parameters cell line {node.lineno}: expected 'name = value'"
             )
+        lines.update((t.id, node.lineno) for t in targets if t.id not in lines)
     import nbformat
     import papermill
     from papermill.translators import PythonTranslator
 
     try:
-        return papermill.inspect_notebook(path)
+        found = papermill.inspect_notebook(path)
     except ValueError:  # no kernel name or language in the metadata: papermill's Python parser
         cell = nbformat.from_dict({"cell_type": "code", "source": source, "metadata": {}})
-        return {p.name: p._asdict() for p in PythonTranslator.inspect(cell)}
+        found = {p.name: p._asdict() for p in PythonTranslator.inspect(cell)}
+    unread = [name for name in lines if name not in found]
+    if unread:
+        raise NotebookParameterError(
+            f"{path}: parameters cell line {lines[unread[0]]}: papermill cannot read the "
+            f"assignment of {unread[0]!r} (expected one 'name = value' per line, no other '=')"
+        )
+    return found
 
 
 def notebook_parameter_names(path: str | Path) -> list[str]:

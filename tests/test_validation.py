@@ -10,6 +10,7 @@ says what was expected and, for a bad value, what was got; the CLI exits 2.
 tests/compare_validation_with_main.py: identical for every case.)
 """
 
+import json
 import math
 import re
 import tomllib
@@ -18,7 +19,9 @@ import pytest
 
 import corrupt_inputs as ci
 from supercav import cli, sweep
-from supercav.nbparams import NotebookParameterError, ParamSpec, check_overrides, validate_parameters
+from supercav.nbparams import (NotebookParameterError, ParamSpec, check_overrides,
+                               notebook_parameter_names, notebook_parameter_values,
+                               validate_parameters)
 from supercav.params import ParameterError, load_scenario, load_vehicle, override_scenario
 from supercav.registry import SPECS
 from supercav.sweep import SweepSpecError, load_sweep
@@ -201,3 +204,27 @@ def test_cli_sweep_bad_file_exits_2(tmp_path, capsys, old, new, key):
     line = _one_error_line(capsys.readouterr().err)
     assert str(file) in line and key in line and "expected" in line, line
     assert not (tmp_path / "out").exists()
+
+
+def _notebook(path, source, metadata):
+    path.write_text(json.dumps({"cells": [{"id": "p", "cell_type": "code", "execution_count": None,
+                                           "metadata": {"tags": ["parameters"]}, "outputs": [],
+                                           "source": source}],
+                                "metadata": metadata, "nbformat": 4, "nbformat_minor": 5}))
+    return path
+
+
+def test_parameters_cell_is_read_by_papermill(tmp_path):
+    kernel = {"kernelspec": {"name": "python3", "language": "python"}}
+    cell = 'n: int = 3  # trials\nxs = [1,\n      2]\nlabel = "a"\n'
+    for metadata in (kernel, {}):  # without a kernel name: papermill's Python parser itself
+        path = _notebook(tmp_path / "nb.ipynb", cell, metadata)
+        assert notebook_parameter_names(path) == ["n", "xs", "label"]
+        assert notebook_parameter_values(path) == {"n": 3, "xs": [1, 2], "label": "a"}
+    # papermill skips a line with a second '=': refused, not silently dropped
+    for source, line, name in (("n = 3\na = b = 1\n", 2, "a"), ('label = "x=y"\n', 1, "label")):
+        path = _notebook(tmp_path / "bad.ipynb", source, kernel)
+        with pytest.raises(NotebookParameterError,
+                           match=rf"bad\.ipynb: parameters cell line {line}: papermill cannot read "
+                                 rf"the assignment of '{name}'"):
+            notebook_parameter_names(path)
