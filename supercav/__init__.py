@@ -12,7 +12,9 @@ ilc       Lifted operators, the ILC algorithms behind one interface, the trial r
           fast paths, the GI solver.
 report    Deterministic figures and tables, and the plots.
 
-Base modules, imported by any wing: :mod:`supercav.paths` (the repository root).
+Base modules, imported by any wing: :mod:`supercav.paths` (the repository root) and
+:mod:`supercav.validation` (the pydantic base of every input check: parameter files, notebook
+parameters, sweep files).
 ``tests/test_layout.py`` checks the direction (tools/import_graph.py prints the graph).
 """
 

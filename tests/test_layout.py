@@ -33,7 +33,7 @@ def graph():
 
 def test_every_module_belongs_to_a_wing_or_the_base():
     base = {m for m in graph_tool.modules() if graph_tool.wing(m) == "base"}
-    assert base == {"supercav", "supercav.paths"}, "a new top-level module: put it in a wing"
+    assert base == {"supercav", "supercav.paths", "supercav.validation"}, "a new top-level module: put it in a wing"
     for wing in WINGS:
         assert (ROOT / "supercav" / wing / "__init__.py").is_file()
 
