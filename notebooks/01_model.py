@@ -27,7 +27,7 @@
 # * **consistent** — the Jacobian of the nonlinear model itself (analytic, checked against
 #   complex-step and central differences in `tests/test_model.py`).
 #
-# Conventions (see `supercav/model.py`): body axes x forward, z down, q positive nose-up;
+# Conventions (see `supercav/vehicle/model.py`): body axes x forward, z down, q positive nose-up;
 # `fin_position` is a *signed* body coordinate, negative aft of the centre of gravity.
 # All logic is in `supercav/`; this notebook only calls it, shows, and saves.
 
@@ -42,35 +42,31 @@ step_duration: float = 3.0  # length of the LQR step response (s); in [0.1, 20.0
 out_dir: str = "scratch"  # output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)
 
 # %%
-from supercav.nbparams import validate_parameters
+from supercav.runner.nbparams import validate_parameters
 params = validate_parameters(globals(), "01_model")
 
 # %%
 import numpy as np
 import pandas as pd
 import matplotlib.pyplot as plt
-from supercav import model as M, plots
-from supercav.figures import apply_deterministic_style, save_figure
-from supercav.nbparams import repo_root
-from supercav.params import load_vehicle, load_scenario
-from supercav.report import output_dirs, write_table
-from supercav.scenario import build_vehicle_ilc, reference_step_response
+from supercav.vehicle import model as M
+from supercav.report import plots
+from supercav.report.figures import save_figure
+from supercav.report.tables import write_table
+from supercav.studies.notebook import notebook_context
+from supercav.vehicle.scenario import build_vehicle_ilc, reference_step_response
 
-apply_deterministic_style()
-ROOT = repo_root()
-OUT = output_dirs(ROOT / params.out_dir)
-vehicle = load_vehicle(ROOT / params.vehicle_file)
-scenario = load_scenario(ROOT / params.scenario_file)
+ctx = notebook_context(params)  # style, root, output folders, the vehicle file and the scenario
 
 # %% [markdown]
 # ## Vehicle parameters and their sources
 # Every value in the parameter file carries a unit and a source; derived values are recomputed
-# by `supercav.geometry` in the tests.
+# by `supercav.vehicle.geometry` in the tests.
 
 # %%
-from supercav.params import VEHICLE_FIELDS
-pd.DataFrame([{"key": f.name, "value": getattr(vehicle, f.name), "unit": f.unit,
-               "meaning": f.doc, "source": vehicle.sources[f.name]} for f in VEHICLE_FIELDS])
+from supercav.vehicle.params import VEHICLE_FIELDS
+pd.DataFrame([{"key": f.name, "value": getattr(ctx.vehicle, f.name), "unit": f.unit,
+               "meaning": f.doc, "source": ctx.vehicle.sources[f.name]} for f in VEHICLE_FIELDS])
 
 # %% [markdown]
 # ## Forces and moments (eqs. (7), (8), (17), (19))
@@ -78,7 +74,7 @@ pd.DataFrame([{"key": f.name, "value": getattr(vehicle, f.name), "unit": f.unit,
 
 # %%
 x_probe, u_probe = (0.01, 0.05), (0.005, 0.005)
-pd.Series(M.forces_and_moments(vehicle, x_probe, u_probe), name="N or N m at alpha=0.01, q=0.05, dc=df=0.005")
+pd.Series(M.forces_and_moments(ctx.vehicle, x_probe, u_probe), name="N or N m at alpha=0.01, q=0.05, dc=df=0.005")
 
 # %% [markdown]
 # ## Trim (α̇ = q̇ = 0)
@@ -86,7 +82,7 @@ pd.Series(M.forces_and_moments(vehicle, x_probe, u_probe), name="N or N m at alp
 # its residual (infinity norm of the state derivative) is reported.
 
 # %%
-tp = M.trim(vehicle, alpha=params.trim_alpha, q=params.trim_q)
+tp = M.trim(ctx.vehicle, alpha=params.trim_alpha, q=params.trim_q)
 pd.Series(tp.as_dict(), name="trim")
 
 # %% [markdown]
@@ -94,7 +90,7 @@ pd.Series(tp.as_dict(), name="trim")
 # Matrices in SI units: rows (α̇, q̇), columns (α, q) for A and (δ_c, δ_f) for B.
 
 # %%
-lins = {v: M.linearize(vehicle, v, tp) for v in M.VARIANTS}
+lins = {v: M.linearize(ctx.vehicle, v, tp) for v in M.VARIANTS}
 for v, lin in lins.items():
     print(f"--- {v}")
     print("A =\n", np.array2string(lin.A, precision=6))
@@ -107,8 +103,8 @@ for v, lin in lins.items():
 # resulting poles and fin→q zero. The row ALL applies every fix and must equal the Jacobian.
 
 # %%
-errata = M.errata_table(vehicle, tp)
-write_table(errata, OUT["root"], "linearization_errata", title="Errata of the printed linearisation (eqs. (27)-(28))")
+errata = M.errata_table(ctx.vehicle, tp)
+write_table(errata, ctx.out["root"], "linearization_errata", title="Errata of the printed linearisation (eqs. (27)-(28))")
 errata[["id", "where", "status", "effect_on_A_B", "poles_with_fix", "fin_to_q_zero_with_fix"]]
 
 # %% [markdown]
@@ -118,8 +114,8 @@ errata[["id", "where", "status", "effect_on_A_B", "poles_with_fix", "fin_to_q_ze
 # s = a11 − a21 b1 / b2 (tested against python-control in the test suite).
 
 # %%
-pz_table = M.poles_zeros_table(vehicle, tp, dt=params.dt)
-write_table(pz_table, OUT["root"], "model_poles_zeros", title="Poles and zeros per variant and channel")
+pz_table = M.poles_zeros_table(ctx.vehicle, tp, dt=params.dt)
+write_table(pz_table, ctx.out["root"], "model_poles_zeros", title="Poles and zeros per variant and channel")
 pz_table
 
 # %%
@@ -128,7 +124,7 @@ for v, lin in lins.items():
     for ch in M.CHANNELS:
         pz[(v, ch)] = M.channel_poles_zeros(lin.system(), ch)
 fig = plots.pole_zero_map(pz)
-save_figure(fig, OUT["figures"] / "01_pole_zero_map.png")
+save_figure(fig, ctx.out["figures"] / "01_pole_zero_map.png")
 
 # %% [markdown]
 # ## Step responses
@@ -145,20 +141,20 @@ for v, lin in lins.items():
         curves.append({"t": t_short, "y": M.channel_step_response(lin, ch, t_short), "variant": v,
                        "ls": ls, "label": f"{v}: unit step on {ch}"})
 fig = plots.step_responses(curves, "Open-loop pitch-rate response to a 1 rad step")
-save_figure(fig, OUT["figures"] / "01_open_loop_steps.png")
+save_figure(fig, ctx.out["figures"] / "01_open_loop_steps.png")
 
 # %%
 steps, rows = [], []
 for v in M.VARIANTS:
-    setup = build_vehicle_ilc(vehicle, v, scenario, dt=params.dt, horizon=params.step_duration)
+    setup = build_vehicle_ilc(ctx.vehicle, v, ctx.scenario, dt=params.dt, horizon=params.step_duration)
     sr = reference_step_response(setup)
     steps.append({"t": sr["t"], "y": sr["q"], "variant": v, "label": f"{v}: fin LQR loop, unit command step"})
     rows.append({"variant": v, "undershoot_rad_s": sr["undershoot"], "final_value": sr["final"],
                  "inverse_response": sr["undershoot"] > 1e-6})
 fig = plots.step_responses(steps, "Fin LQR loop: pitch rate for a unit step of the command")
-save_figure(fig, OUT["figures"] / "01_lqr_reference_steps.png")
+save_figure(fig, ctx.out["figures"] / "01_lqr_reference_steps.png")
 step_table = pd.DataFrame(rows)
-write_table(step_table, OUT["root"], "model_lqr_step", title="Fin LQR loop: inverse response to a command step")
+write_table(step_table, ctx.out["root"], "model_lqr_step", title="Fin LQR loop: inverse response to a command step")
 step_table
 
 # %% [markdown]
