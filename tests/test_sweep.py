@@ -25,6 +25,8 @@ from supercav.runner import sweep as sw
 from supercav.runner.cli import main as cli_main
 
 ROOT = Path(__file__).resolve().parents[1]
+#: The dask command of this interpreter's environment, found even when its bin/ is not on PATH.
+DASK = next((str(p) for p in (Path(sys.executable).with_name("dask"),) if p.exists()), "dask")
 SMOKE = ROOT / "data" / "sweeps" / "smoke.toml"
 ENV = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
 
@@ -123,10 +125,10 @@ def test_real_dask_scheduler_and_two_workers(serial, tmp_path):
                   start_new_session=True)
     procs = []
     try:
-        procs.append(subprocess.Popen(["dask", "scheduler", "--host", "127.0.0.1", "--port", str(port),
+        procs.append(subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port),
                                        "--no-dashboard", "--no-show"], **common))
         for _ in range(2):
-            procs.append(subprocess.Popen(["dask", "worker", address, "--host", "127.0.0.1",
+            procs.append(subprocess.Popen([DASK, "worker", address, "--host", "127.0.0.1",
                                            "--nthreads", "1", "--no-dashboard"], **common))
         from distributed import Client
 

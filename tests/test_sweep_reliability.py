@@ -30,7 +30,7 @@ from supercav.runner import sweep as sw
 from supercav.runner.cli import main as cli_main
 
 from test_reliability import IS_ROOT, UNPRIVILEGED, _ENV, _unprivileged_python_problem, workdir  # noqa: F401
-from test_sweep import ENV, ROOT, SMOKE, _free_port, _stop
+from test_sweep import DASK, ENV, ROOT, SMOKE, _free_port, _stop
 
 SWEEP = """
 [sweep]
@@ -218,7 +218,7 @@ def test_a_scheduler_address_answering_junk_is_one_line(tmp_path, capsys, kind):
 def test_a_scheduler_without_workers_is_waited_for_then_refused(tmp_path):
     port = _free_port()
     address = f"tcp://127.0.0.1:{port}"
-    proc = subprocess.Popen(["dask", "scheduler", "--host", "127.0.0.1", "--port", str(port),
+    proc = subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port),
                              "--no-dashboard", "--no-show"], env=ENV, cwd=tmp_path,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)
