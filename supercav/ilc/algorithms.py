@@ -32,7 +32,7 @@ from supercav.ilc.gi import (
     DEFAULT_MU_FRACTION,
 )
 from supercav.ilc import fast as _fast
-from supercav.ilc.lifted import ILCProblem, LiftedPlant
+from supercav.ilc.lifted import LiftedPlant
 
 __all__ = [
     "ILCAlgorithm",
@@ -1379,7 +1379,6 @@ def run_trials_batch(
         alg.attach_plant(problem)
         alg.reset(model)
 
-    nan = float("nan")
     runs = [_Run(alg, m, u) for alg, m, u in zip(algorithms, members, us0)]
     E, infos = _plant_errors(problem, np.vstack(us0), members)
     for run, e, info in zip(runs, E, infos):

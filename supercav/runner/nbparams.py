@@ -35,7 +35,6 @@ import functools
 import importlib
 import json
 import math
-import os
 import types
 from dataclasses import dataclass
 from pathlib import Path

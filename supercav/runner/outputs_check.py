@@ -18,7 +18,7 @@ import json
 import struct
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Mapping, Sequence
+from typing import Iterable, Sequence
 
 __all__ = ["RESULT_PACKAGES", "Difference", "compare_trees", "environment_differences", "format_report",
            "same_structure"]

@@ -19,7 +19,6 @@ eigenvalues of H P_j + P_j^T H^T, its symmetry defect and the Lyapunov residual 
 
 from __future__ import annotations
 
-import copy
 
 import numpy as np
 import scipy.linalg

@@ -15,7 +15,7 @@ import pandas as pd
 import scipy.linalg
 
 from supercav.ilc.gi import gi_lyapunov_bound
-from supercav.ilc.algorithms import AdaptivePOILC, ClassicalPOILC, TrialResult, run_trials
+from supercav.ilc.algorithms import AdaptivePOILC, TrialResult, run_trials
 from supercav.ilc.lifted import ILCProblem, LiftedPlant
 from supercav.vehicle.model import linearize, trim
 from supercav.vehicle.scenario import VehicleILC, build_vehicle_ilc, trial_peaks

@@ -96,7 +96,7 @@ class TaskKind:
     """
 
     name: str
-    function: Callable[["supercav.runner.sweep.TaskSpec", "supercav.runner.sweep.SweepContext"], list[dict]]
+    function: Callable[[Any, Any], list[dict]]  # (TaskSpec, SweepContext) of supercav.runner.sweep
     params: tuple[SweepParam, ...]
     version: int = 1
     doc: str = ""

@@ -172,7 +172,7 @@ def simulate_loop(setup: VehicleILC, U, x0=None, *, substeps: int = DEFAULT_SUBS
     v = setup.vehicle
     tp = trim(v) if trim_point is None else trim_point
     M = setup.r_full.size - 1
-    N, l = setup.problem.N, setup.problem.l
+    N = setup.problem.N
     U = np.atleast_2d(np.asarray(U, dtype=float))
     if U.shape[1] != N:
         raise ValueError(f"U must have shape (B, {N}), got {U.shape}")

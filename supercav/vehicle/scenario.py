@@ -26,7 +26,7 @@ import numpy as np
 import pandas as pd
 
 from supercav.ilc.lifted import ILCProblem, LiftedPlant, free_response, markov_parameters, relative_degree
-from supercav.vehicle.model import C_PITCH_RATE, discretize, linearize, trim
+from supercav.vehicle.model import discretize, linearize, trim
 from supercav.vehicle.params import ScenarioParams, VehicleParams, override_scenario
 
 __all__ = [
