@@ -171,3 +171,57 @@ def test_lock_file_pins_every_requirement_at_or_above_its_lower_bound():
         pinned = pins.get(canonicalize_name(requirement.name))
         assert pinned is not None, f"{requirement.name} is not pinned in {lock.name}"
         assert requirement.specifier.contains(pinned), f"{requirement.name}=={pinned} vs {line}"
+
+
+def _lock_tool():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("lock_requirements",
+                                                  ROOT / "tools" / "lock_requirements.py")
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    return tool
+
+
+def test_lock_tool_refuses_a_version_that_the_oldest_admitted_python_cannot_install():
+    tool = _lock_tool()
+    assert tool.oldest_python(">=3.11") == "3.11.0"
+    assert tool.oldest_python(">= 3.11.5") == "3.11.5"
+    with pytest.raises(ValueError, match="requires-python"):
+        tool.oldest_python("~=3.11")
+    resolved = [  # the shape of `pip install --report`'s "install" list
+        {"metadata": {"name": "soupsieve", "version": "4.1.5", "requires_python": ">=3.11.5"}},
+        {"metadata": {"name": "soupsieve", "version": "2.10", "requires_python": ">=3.10"}},
+        {"metadata": {"name": "six", "version": "1.17.0"}},  # no Requires-Python: any
+    ]
+    assert tool.pins_excluding(resolved, "3.11.0") == ["soupsieve==4.1.5 (Requires-Python >=3.11.5)"]
+    assert tool.pins_excluding(resolved, "3.11.7") == []
+
+
+def test_lock_pins_install_on_the_oldest_python_the_project_admits():
+    """Every pin of the lock that is installed here at its pinned version (all of them in the
+    quick start's environment) admits the oldest Python of ``requires-python`` (Debian 12 has
+    3.11.2; soupsieve 4.1.5 needed 3.11.5 and broke the quick start there)."""
+    from packaging.requirements import Requirement
+    from packaging.specifiers import SpecifierSet
+
+    tool = _lock_tool()
+    project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+    oldest = tool.oldest_python(project["requires-python"])
+    checked, excluding = 0, []
+    for line in (ROOT / "requirements-lock.txt").read_text().splitlines():
+        if not line.strip() or line.startswith(("#", "-")):
+            continue
+        requirement = Requirement(line)
+        try:
+            installed = importlib.metadata.distribution(requirement.name)
+        except importlib.metadata.PackageNotFoundError:
+            continue
+        if installed.version != next(iter(requirement.specifier)).version:
+            continue  # another version here (the newest-versions environment of CI's tests)
+        checked += 1
+        requires = installed.metadata.get("Requires-Python")
+        if requires and not SpecifierSet(requires).contains(oldest, prereleases=True):
+            excluding.append(f"{line} (Requires-Python {requires})")
+    assert checked > 0
+    assert excluding == [], f"pins that Python {oldest} cannot install: {excluding}"

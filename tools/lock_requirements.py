@@ -9,11 +9,17 @@ pip resolves ``environment-free-requirements.txt`` as for a fresh venv (``--dry-
 --ignore-installed``), constrained to the versions installed here (``pip freeze``), and the
 resolved set is written pinned with ``==``. The package itself is not pinned: the lock ends
 with a relative ``-e .`` line, so ``pip install -r requirements-lock.txt`` sets up everything.
+
+Every pin must install on the oldest Python the project admits (``requires-python`` of
+``pyproject.toml``, for ``>=3.11`` Python 3.11.0: Debian 12's own is 3.11.2). A resolved version
+whose ``Requires-Python`` excludes it (soupsieve 4.1.5 asks for 3.11.5) is named and nothing is
+written: install an older version of it in this environment and run again.
 """
 
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 import tempfile
@@ -22,6 +28,7 @@ from pathlib import Path
 REQUIREMENTS = Path("environment-free-requirements.txt")
 LOCK = Path("requirements-lock.txt")
 SELF = "supercav-ilc"
+PYPROJECT = Path("pyproject.toml")
 
 HEADER = """\
 # Exact versions of the environment that produced the committed reports/ (Python {python}).
@@ -30,6 +37,31 @@ HEADER = """\
 # `pip install -r requirements-lock.txt`); environment-free-requirements.txt keeps
 # lower bounds only and installs the newest versions.
 """
+
+
+def oldest_python(requires_python: str) -> str:
+    """The oldest release a ``requires-python`` of the form ``>=X.Y[.Z]`` admits, as ``X.Y.Z``."""
+    match = re.fullmatch(r"\s*>=\s*(\d+)\.(\d+)(?:\.(\d+))?\s*", requires_python)
+    if match is None:
+        raise ValueError(f"requires-python {requires_python!r}: expected '>=X.Y' or '>=X.Y.Z'")
+    major, minor, micro = match.groups()
+    return f"{major}.{minor}.{micro or 0}"
+
+
+def pins_excluding(resolved: list[dict], python: str) -> list[str]:
+    """``name==version (Requires-Python ...)`` of every resolved item that excludes ``python``.
+
+    ``resolved`` is the ``install`` list of a ``pip install --report``.
+    """
+    from packaging.specifiers import SpecifierSet
+
+    excluding = []
+    for item in resolved:
+        metadata = item["metadata"]
+        requires = metadata.get("requires_python")
+        if requires and not SpecifierSet(requires).contains(python, prereleases=True):
+            excluding.append(f"{metadata['name']}=={metadata['version']} (Requires-Python {requires})")
+    return sorted(excluding, key=str.lower)
 
 
 def main() -> int:
@@ -48,6 +80,15 @@ def main() -> int:
                         "--ignore-installed", "--report", str(report), "-r", str(requirements),
                         "-c", str(constraints)], check=True)
         resolved = json.loads(report.read_text())["install"]
+    requires_python = re.search(r'^requires-python\s*=\s*"([^"]+)"', PYPROJECT.read_text(),
+                                re.MULTILINE).group(1)
+    oldest = oldest_python(requires_python)
+    excluding = pins_excluding(resolved, oldest)
+    if excluding:
+        print(f"not written: {len(excluding)} resolved version(s) do not install on Python {oldest} "
+              f"(the oldest that {PYPROJECT} admits, requires-python {requires_python!r}): "
+              + "; ".join(excluding), file=sys.stderr)
+        return 2
     pins = sorted(((item["metadata"]["name"], item["metadata"]["version"]) for item in resolved),
                   key=lambda pin: pin[0].lower())
     python = ".".join(map(str, sys.version_info[:3]))
