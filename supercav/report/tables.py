@@ -245,21 +245,50 @@ def write_table(df: pd.DataFrame, out_dir: str | Path, name: str, markdown: bool
 
 
 def write_npz(path: str | Path, **arrays) -> Path:
-    """Write an uncompressed ``.npz`` (deterministic bytes for identical arrays).
+    """Write an uncompressed ``.npz`` whose bytes depend only on the arrays.
+
+    ``numpy.savez`` writes through :mod:`zipfile` with ``force_zip64=True``, and
+    what a ZIP64 entry's headers hold changed between CPython patch releases
+    (3.11.2 writes "version made by" 2.0, 3.11.7 writes 4.5, for the same data).
+    Here each array is serialised with :func:`numpy.lib.format.write_array` and
+    stored with a fixed :class:`zipfile.ZipInfo` (1980-01-01 00:00, stored,
+    Unix, mode 0600), so the file is plain ZIP 2.0 unless an entry needs ZIP64
+    (4 GiB or more), whatever the Python release or the platform.
 
     Parameters
     ----------
     path : str or pathlib.Path
         The file to write (its folder is created).
     **arrays : array_like
-        The arrays, by name.
+        The arrays, by name (each stored as ``name.npy``, as ``numpy.savez`` does).
 
     Returns
     -------
     pathlib.Path
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> p = write_npz(Path(tempfile.mkdtemp()) / "a.npz", x=[1.0, 2.0])
+    >>> np.load(p)["x"].tolist()
+    [1.0, 2.0]
     """
+    import io
+    import zipfile
+
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    with open(path, "wb") as fh:
-        np.savez(fh, **{k: np.asarray(v) for k, v in arrays.items()})
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_STORED) as zf:
+        for name, value in arrays.items():
+            buffer = io.BytesIO()
+            np.lib.format.write_array(buffer, np.asarray(value), allow_pickle=False)
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=NPZ_DATE_TIME)
+            info.compress_type = zipfile.ZIP_STORED
+            info.create_system = 3  # Unix, whatever the platform (zipfile uses 0 on Windows)
+            info.external_attr = 0o600 << 16
+            zf.writestr(info, buffer.getvalue())
     return path
+
+
+#: Time stamp of every entry of a :func:`write_npz` file (the earliest a ZIP file can hold).
+NPZ_DATE_TIME = (1980, 1, 1, 0, 0, 0)

@@ -50,7 +50,9 @@ def normalise_executed_notebook(
     dict
         A new notebook without papermill's ``start_time``/``end_time``/
         ``duration`` (notebook and cells) and nbclient's ``execution`` timing,
-        and with the injected-parameters cell's id fixed.
+        and with the injected-parameters cell's id fixed; the kernel's
+        ``language_info.version`` is kept as its release series (``"3.11"``),
+        since the patch release changes no output.
     """
     nb = _replace_strings(nb, staging, out_dir)
     meta = nb.setdefault("metadata", {}).get("papermill")
@@ -59,6 +61,9 @@ def normalise_executed_notebook(
             meta.pop(key, None)
         meta["input_path"] = input_path
         meta["output_path"] = output_path
+    language = nb["metadata"].get("language_info")
+    if isinstance(language, dict) and isinstance(language.get("version"), str):
+        language["version"] = ".".join(language["version"].split(".")[:2])
     for cell in nb.get("cells", []):
         cell_meta = cell.setdefault("metadata", {})
         cell_meta.pop("execution", None)

@@ -80,9 +80,26 @@ def read_commit_marker(
     return [nb.name for nb in notebooks] or ["(unknown notebooks)"]
 
 
+def python_series(version: str | None = None) -> str:
+    """``"major.minor"`` of a Python version string (default: the running interpreter's).
+
+    Examples
+    --------
+    >>> python_series("3.11.2")
+    '3.11'
+    """
+    version = platform.python_version() if version is None else version
+    return ".".join(version.split(".")[:2])
+
+
 def package_versions(packages: Iterable[str] = KEY_PACKAGES) -> dict[str, str]:
-    """Versions of Python and the given distributions (``"not installed"`` if absent)."""
-    versions = {"python": platform.python_version()}
+    """Versions of Python and the given distributions (``"not installed"`` if absent).
+
+    Python is given as its release series (``"3.11"``): the outputs do not depend
+    on the patch release (``reproduce --check`` passes on 3.11.2 and on 3.11.7),
+    and the summary must be the same file on every Python the project admits.
+    """
+    versions = {"python": python_series()}
     for name in packages:
         try:
             versions[name] = importlib.metadata.version(name)
