@@ -13,6 +13,7 @@ import os
 from pathlib import Path
 from typing import Any
 
+from supercav.runner.summary import python_series
 
 
 #: Papermill metadata fields that change on every run.
@@ -63,7 +64,7 @@ def normalise_executed_notebook(
         meta["output_path"] = output_path
     language = nb["metadata"].get("language_info")
     if isinstance(language, dict) and isinstance(language.get("version"), str):
-        language["version"] = ".".join(language["version"].split(".")[:2])
+        language["version"] = python_series(language["version"])
     for cell in nb.get("cells", []):
         cell_meta = cell.setdefault("metadata", {})
         cell_meta.pop("execution", None)
