@@ -73,7 +73,51 @@ def normalise_executed_notebook(
                 cell_meta["papermill"].pop(key, None)
         if INJECTED_TAG in cell_meta.get("tags", []) and "id" in cell:
             cell["id"] = INJECTED_TAG
+        if isinstance(cell.get("outputs"), list):
+            cell["outputs"] = coalesce_streams(cell["outputs"])
     return nb
+
+
+def coalesce_streams(outputs: list) -> list:
+    r"""Join consecutive stream outputs of the same stream into one.
+
+    How a cell's printed text is cut into stream messages depends on when the
+    kernel flushes its output buffer, i.e. on timing: under load ``print(x)``
+    may arrive as ``x`` and ``"\n"`` in two outputs. The text is the same
+    either way; one output per run of a stream makes the executed copy so.
+
+    Parameters
+    ----------
+    outputs : list of dict
+        A code cell's outputs (nbformat 4).
+
+    Returns
+    -------
+    list of dict
+        The outputs, each run of ``stream`` outputs with the same ``name`` as one
+        output whose ``text`` is their texts joined.
+
+    Examples
+    --------
+    >>> coalesce_streams([{"output_type": "stream", "name": "stdout", "text": ["a = 1"]},
+    ...                   {"output_type": "stream", "name": "stdout", "text": "\n"}])
+    [{'output_type': 'stream', 'name': 'stdout', 'text': 'a = 1\n'}]
+    """
+    merged: list = []
+    for output in outputs:
+        previous = merged[-1] if merged else None
+        if (isinstance(output, dict) and output.get("output_type") == "stream"
+                and isinstance(previous, dict) and previous.get("output_type") == "stream"
+                and previous.get("name") == output.get("name")):
+            merged[-1] = {**previous, "text": _stream_text(previous) + _stream_text(output)}
+        else:
+            merged.append(output)
+    return merged
+
+
+def _stream_text(output: dict) -> str:
+    text = output.get("text", "")
+    return "".join(text) if isinstance(text, list) else str(text)
 
 
 def normalise_executed_file(
