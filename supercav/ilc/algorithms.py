@@ -951,7 +951,36 @@ class ConstrainedNormOptimalILC(ILCAlgorithm):
         return u + du, {"box_active_fraction": active}
 
 
-class ClippedILC(ILCAlgorithm):
+class _WrapperILC(ILCAlgorithm):
+    """An update law that transforms another one's result: probes, the plant and model
+    updates pass through to ``inner``; subclasses define ``_update``."""
+
+    def __init__(self, inner: ILCAlgorithm):
+        super().__init__()
+        if not isinstance(inner, ILCAlgorithm):
+            raise ValueError(f"inner must be an ILCAlgorithm, got {type(inner).__name__}")
+        self.inner = inner
+        self.w = inner.w
+        self.n_probes = inner.n_probes
+
+    def attach_plant(self, plant):
+        self.inner.attach_plant(plant)
+
+    def probe_inputs(self, u, e):
+        return self.inner.probe_inputs(u, e)
+
+    def receive_probe_errors(self, E):
+        self.inner.receive_probe_errors(E)
+
+    def _reset(self, model):
+        self.inner.reset(model)
+
+    def update_model(self, model):
+        self.model = model
+        self.inner.update_model(model)
+
+
+class ClippedILC(_WrapperILC):
     """Another update with its result projected onto the deflection box each trial.
 
     ``u_{j+1} = clip(update(u_j, e_j), lower - offset, upper - offset)``: the input the next
@@ -976,33 +1005,12 @@ class ClippedILC(ILCAlgorithm):
     """
 
     def __init__(self, inner: ILCAlgorithm, lower: float, upper: float, offset: float = 0.0):
-        super().__init__()
-        if not isinstance(inner, ILCAlgorithm):
-            raise ValueError(f"inner must be an ILCAlgorithm, got {type(inner).__name__}")
-        self.inner = inner
+        super().__init__(inner)
         self.lower, self.upper = float(lower), float(upper)
         if not (np.isfinite(self.lower) and np.isfinite(self.upper) and self.lower < self.upper):
             raise ValueError(f"the box must have finite lower < upper, got [{lower!r}, {upper!r}]")
         self.offset = _finite_scalar(offset, "offset")
         self.name = f"{inner.name} (clipped)"
-        self.w = inner.w
-        self.n_probes = inner.n_probes
-
-    def attach_plant(self, plant):
-        self.inner.attach_plant(plant)
-
-    def probe_inputs(self, u, e):
-        return self.inner.probe_inputs(u, e)
-
-    def receive_probe_errors(self, E):
-        self.inner.receive_probe_errors(E)
-
-    def _reset(self, model):
-        self.inner.reset(model)
-
-    def update_model(self, model):
-        self.model = model
-        self.inner.update_model(model)
 
     def _update(self, u, e):
         v, info = self.inner.update(u, e)
@@ -1084,7 +1092,7 @@ class RateConstrainedNormOptimalILC(ILCAlgorithm):
         return u + du, {"qp_iterations": float(res.info.iter)}
 
 
-class QFilteredILC(ILCAlgorithm):
+class QFilteredILC(_WrapperILC):
     """Zero-phase Q-filter around another update: ``u_{j+1} = Q(update(u_j, e_j))``.
 
     Q is a Butterworth low-pass applied forward and backward
@@ -1113,12 +1121,9 @@ class QFilteredILC(ILCAlgorithm):
     """
 
     def __init__(self, inner: ILCAlgorithm, cutoff_hz: float, dt: float, order: int = 2):
-        super().__init__()
+        super().__init__(inner)
         from scipy.signal import butter
 
-        if not isinstance(inner, ILCAlgorithm):
-            raise ValueError(f"inner must be an ILCAlgorithm, got {type(inner).__name__}")
-        self.inner = inner
         self.dt = _positive(dt, "dt")
         nyquist = 0.5 / self.dt
         cutoff = _positive(cutoff_hz, "cutoff_hz")
@@ -1131,24 +1136,6 @@ class QFilteredILC(ILCAlgorithm):
         self.order = int(order)
         self._sos = butter(self.order, cutoff, btype="low", fs=1.0 / self.dt, output="sos")
         self.name = f"{inner.name} + Q ({cutoff:g} Hz)"
-        self.w = inner.w
-        self.n_probes = inner.n_probes
-
-    def attach_plant(self, plant):
-        self.inner.attach_plant(plant)
-
-    def probe_inputs(self, u, e):
-        return self.inner.probe_inputs(u, e)
-
-    def receive_probe_errors(self, E):
-        self.inner.receive_probe_errors(E)
-
-    def _reset(self, model):
-        self.inner.reset(model)
-
-    def update_model(self, model):
-        self.model = model
-        self.inner.update_model(model)
 
     def _update(self, u, e):
         from scipy.signal import sosfiltfilt
