@@ -1,7 +1,7 @@
 """The one validation layer: pydantic v2 models for the repository's input files and parameters.
 
-The vehicle and scenario files (:mod:`supercav.params`), the sweep files (:mod:`supercav.sweep`)
-and the notebook parameters (:mod:`supercav.nbparams`) are each validated by a pydantic model
+The vehicle and scenario files (:mod:`supercav.vehicle.params`), the sweep files
+(:mod:`supercav.runner.sweep`) and the notebook parameters (:mod:`supercav.runner.nbparams`) are each validated by a pydantic model
 built from their declarations (``params.Field``, ``sweep.SweepParam``, ``nbparams.ParamSpec``)
 with :data:`STRICT`: unknown keys forbidden, strict types (no ``"1"`` for 1, no ``True`` for 1,
 an int accepted for a float and converted), no NaN or infinity, ``Field`` bounds and ``Literal``
@@ -26,8 +26,20 @@ from pydantic import (AfterValidator, BeforeValidator, ConfigDict, TypeAdapter, 
 from pydantic import Field as Bound
 from pydantic_core import PydanticCustomError
 
-__all__ = ["STRICT", "Issue", "Number", "checked", "errors", "model", "adapter", "is_finite",
+__all__ = ["STRICT", "Issue", "OneLineError", "Number", "checked", "errors", "model", "adapter", "is_finite",
            "ValidationError", "Bound", "BeforeValidator", "NON_FINITE", "CHECK"]
+
+class OneLineError(ValueError):
+    """Bad input whose message names the file, key or parameter: shown as that one line.
+
+    IPython calls :meth:`_render_traceback_` for exceptions that format themselves, so in a
+    notebook (and in papermill's error) the failure is this line, not a traceback through the
+    checks.
+    """
+
+    def _render_traceback_(self) -> list[str]:
+        return [f"{type(self).__name__}: {self}"]
+
 
 #: Model configuration of every input: unknown keys are errors, types strict, floats finite.
 STRICT = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)

@@ -19,18 +19,14 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from supercav import studies  # the wing: each study owns its pre-run check
+from supercav.validation import OneLineError
 
 __all__ = ["MAX_ESTIMATED_S", "SCENARIO_OVERRIDES", "LimitError", "check_limits",
            "decomposition_seconds", "overridden_scenario", "samples", "trial_seconds"]
 
 
-class LimitError(ValueError):
+class LimitError(OneLineError):
     """A notebook parameter (or its combination with the scenario) is out of bounds."""
-
-    def _render_traceback_(self) -> list[str]:
-        # IPython's hook for exceptions that format themselves: in a notebook (and in
-        # papermill's error) the failure is this one line, not a traceback through the checks
-        return [f"{type(self).__name__}: {self}"]
 
 
 #: notebook spec -> {parameter: (scenario entry, command check of override_scenario)}.

@@ -42,7 +42,7 @@ from typing import Annotated, Any, Callable, Iterable, Mapping, Sequence
 
 from pydantic_core import PydanticCustomError
 
-from supercav.validation import (NON_FINITE, BeforeValidator, Bound, Number, ValidationError, adapter,
+from supercav.validation import (NON_FINITE, BeforeValidator, Bound, Number, OneLineError, ValidationError, adapter,
                          errors, is_finite, model)
 
 from supercav.paths import ROOT_ENV, RepositoryNotFoundError, is_repository_root, repo_root
@@ -158,16 +158,12 @@ def _problem(spec: "ParamSpec", value: Any) -> tuple[str, str] | None:
     return None
 
 
-class NotebookParameterError(ValueError):
+class NotebookParameterError(OneLineError):
     """A notebook parameter is unknown, of the wrong type or out of range.
 
     In a notebook, IPython shows it as its one message line instead of a traceback through
     the validation code (:meth:`_render_traceback_`), so papermill's error ends in that line.
     """
-
-    def _render_traceback_(self) -> list[str]:
-        # IPython's hook for exceptions that format themselves
-        return [f"{type(self).__name__}: {self}"]
 
 
 @dataclass(frozen=True)

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any, Callable, Literal
 
-from supercav.validation import (CHECK, NON_FINITE, Bound, Issue, Number, ValidationError, adapter,
+from supercav.validation import (CHECK, NON_FINITE, Bound, Issue, Number, OneLineError, ValidationError, adapter,
                          checked, errors, model)
 
 __all__ = [
@@ -47,13 +47,8 @@ __all__ = [
 ]
 
 
-class ParameterError(ValueError):
+class ParameterError(OneLineError):
     """A parameter file is missing, unreadable or invalid. The message names file and key."""
-
-    def _render_traceback_(self) -> list[str]:
-        # IPython's hook for exceptions that format themselves: in a notebook (and in
-        # papermill's error) the failure is this one line, not a traceback through the checks
-        return [f"{type(self).__name__}: {self}"]
 
 
 # --------------------------------------------------------------------------------------
