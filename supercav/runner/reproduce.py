@@ -379,7 +379,7 @@ def _plan(
     unknown = sorted(set(parameters) - set(names))
     if unknown:
         raise _BadInput(f"parameters given for unknown notebook(s) {unknown}; known: {names}")
-    location = _out_location_problem(out_dir)
+    location = staging.out_location_problem(out_dir)
     if location:
         raise _BadInput(location)
     runs = [_plan_one(nb, quick, parameters.get(nb.name, {}), repo, out_dir) for nb in selected]
@@ -393,17 +393,6 @@ def _plan(
     return runs
 
 
-def _out_location_problem(out_dir: Path) -> str | None:
-    """Why ``out_dir`` cannot be used or created, or None."""
-    folder, missing = out_dir, False
-    while not os.path.lexists(folder):
-        folder, missing = folder.parent, True
-    if missing:
-        if not folder.is_dir():
-            return (f"--out {out_dir}: cannot be created, {folder} is a file, not a folder")
-        if not os.access(folder, os.W_OK | os.X_OK):
-            return f"--out {out_dir}: cannot be created, {folder} is not writable"
-        return None
     if not out_dir.is_dir():
         return f"--out {out_dir} exists and is not a folder"
     if not os.access(out_dir, os.R_OK | os.W_OK | os.X_OK):

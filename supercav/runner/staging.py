@@ -91,6 +91,7 @@ __all__ = [
     "Staging",
     "clean_stale",
     "locked",
+    "out_location_problem",
     "out_tree_problems",
     "read_journal",
     "recover",
@@ -163,6 +164,29 @@ def snapshot(root: Path) -> dict[str, StatKey]:
                 if stat.S_ISREG(st.st_mode)}
     except FileNotFoundError as exc:  # a folder vanished under os.walk
         raise OutChanged(f"{exc.filename} vanished while it was being read") from exc
+
+
+def out_location_problem(out_dir: Path) -> str | None:
+    """Why ``out_dir`` (an ``--out`` folder) cannot be used or created, or None.
+
+    A path below a regular file, an existing non-folder, or a folder (or, for one still to be
+    created, its nearest existing parent) this user cannot write.
+    """
+    out_dir = Path(out_dir)
+    folder, missing = out_dir, False
+    while not os.path.lexists(folder):
+        folder, missing = folder.parent, True
+    if missing:
+        if not folder.is_dir():
+            return f"--out {out_dir}: cannot be created, {folder} is a file, not a folder"
+        if not os.access(folder, os.W_OK | os.X_OK):
+            return f"--out {out_dir}: cannot be created, {folder} is not writable"
+        return None
+    if not out_dir.is_dir():
+        return f"--out {out_dir} exists and is not a folder"
+    if not os.access(out_dir, os.R_OK | os.W_OK | os.X_OK):
+        return f"--out {out_dir} is not writable (or not readable)"
+    return None
 
 
 def out_tree_problems(out_dir: Path, targets: Sequence[str], check_access: bool = True) -> list[str]:

@@ -104,6 +104,7 @@ from pathlib import Path
 from typing import Annotated, Any, Callable, Iterable, Iterator, Literal, Sequence
 
 from supercav.runner.limits import MAX_ESTIMATED_S
+from supercav.runner.staging import out_location_problem
 from supercav.studies.sweep_tasks import TASKS, SweepParam, TaskKind, register_task
 from supercav.vehicle.params import ParameterError
 from supercav.validation import CHECK, Bound, Issue, Number, ValidationError, adapter, checked, errors, model
@@ -973,19 +974,9 @@ def out_dir_problem(out_dir: Path) -> str | None:
     are not real folders (links are not followed into).
     """
     out_dir = Path(out_dir)
-    folder, missing = out_dir, False
-    while not os.path.lexists(folder):
-        folder, missing = folder.parent, True
-    if missing:
-        if not folder.is_dir():
-            return f"--out {out_dir}: cannot be created, {folder} is a file, not a folder"
-        if not os.access(folder, os.W_OK | os.X_OK):
-            return f"--out {out_dir}: cannot be created, {folder} is not writable"
-        return None
-    if not out_dir.is_dir():
-        return f"--out {out_dir} exists and is not a folder"
-    if not os.access(out_dir, os.R_OK | os.W_OK | os.X_OK):
-        return f"--out {out_dir} is not writable (or not readable)"
+    problem = out_location_problem(out_dir)
+    if problem or not out_dir.is_dir():
+        return problem
     for sub in ("shards", "failed", "rejected"):
         path = out_dir / sub
         if os.path.lexists(path):
