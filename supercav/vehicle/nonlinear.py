@@ -129,6 +129,19 @@ def _f(c, alpha, q, dc, p0, p2, f0):
     return (fc + ff) * c["inv_mu"] + q, c["mc"] * fc + c["mf"] * ff  # eqs. (5), (6)
 
 
+def _rk4_hold(c, alpha, q, held, h, substeps):
+    """``substeps`` classical RK4 steps of size ``h`` with the inputs held (zero-order hold)."""
+    h2, h6 = 0.5 * h, h / 6.0
+    for _ in range(substeps):
+        a1, q1 = _f(c, alpha, q, *held)
+        a2, q2 = _f(c, alpha + h2 * a1, q + h2 * q1, *held)
+        a3, q3 = _f(c, alpha + h2 * a2, q + h2 * q2, *held)
+        a4, q4 = _f(c, alpha + h * a3, q + h * q3, *held)
+        alpha = alpha + h6 * (a1 + 2.0 * (a2 + a3) + a4)
+        q = q + h6 * (q1 + 2.0 * (q2 + q3) + q4)
+    return alpha, q
+
+
 # --------------------------------------------------------------------------------------
 # the sampled-data loop
 # --------------------------------------------------------------------------------------
@@ -198,7 +211,6 @@ def simulate_loop(setup: VehicleILC, U, x0=None, *, substeps: int = DEFAULT_SUBS
     exit_sample = np.full(B, -1)
     reasons: list = [None] * B
     bound = float(alpha_bound)
-    h2, h6 = 0.5 * h, h / 6.0
     if B < VECTORISE_FROM and not force_vectorised:  # few runs: Python floats beat numpy's per-call cost
         for b in range(B):
             one_exit, one_reason = np.full(1, -1), [None]
@@ -218,14 +230,7 @@ def simulate_loop(setup: VehicleILC, U, x0=None, *, substeps: int = DEFAULT_SUBS
                 prev = dc
                 df = tp.delta_f - K[0] * (alpha - tp.alpha) - K[1] * (q - tp.q) + Nr * r[k]
                 delta_f[:, k] = df
-                held = _held_terms(c, dc, df)
-                for _ in range(substeps):  # classical RK4, inputs held (ZOH)
-                    a1, q1 = _f(c, alpha, q, *held)
-                    a2, q2 = _f(c, alpha + h2 * a1, q + h2 * q1, *held)
-                    a3, q3 = _f(c, alpha + h2 * a2, q + h2 * q2, *held)
-                    a4, q4 = _f(c, alpha + h * a3, q + h * q3, *held)
-                    alpha = alpha + h6 * (a1 + 2.0 * (a2 + a3) + a4)
-                    q = q + h6 * (q1 + 2.0 * (q2 + q3) + q4)
+                alpha, q = _rk4_hold(c, alpha, q, _held_terms(c, dc, df), h, substeps)
                 X[:, k + 1, 0], X[:, k + 1, 1] = alpha, q
                 bad = ~(np.abs(alpha) <= bound) | ~np.isfinite(q)
                 if bad.any():
@@ -255,7 +260,6 @@ def _loop_one(c, K, Nr, r, tp, requested, lim, dt, h, substeps, bound, X, applie
     K0, K1 = float(K[0]), float(K[1])
     step = lim.rate_max * dt
     dmax = lim.delta_c_max
-    h2, h6 = 0.5 * h, h / 6.0
     M = requested.size
     xs = [(alpha, q)]
     dcs, dfs = [], []
@@ -276,15 +280,8 @@ def _loop_one(c, K, Nr, r, tp, requested, lim, dt, h, substeps, bound, X, applie
         df = tp.delta_f - K0 * (alpha - tp.alpha) - K1 * (q - tp.q) + Nr * rr[k]
         dcs.append(dc)
         dfs.append(df)
-        held = _held_terms(c, dc, df)
         try:
-            for _ in range(substeps):
-                a1, q1 = _f(c, alpha, q, *held)
-                a2, q2 = _f(c, alpha + h2 * a1, q + h2 * q1, *held)
-                a3, q3 = _f(c, alpha + h2 * a2, q + h2 * q2, *held)
-                a4, q4 = _f(c, alpha + h * a3, q + h * q3, *held)
-                alpha = alpha + h6 * (a1 + 2.0 * (a2 + a3) + a4)
-                q = q + h6 * (q1 + 2.0 * (q2 + q3) + q4)
+            alpha, q = _rk4_hold(c, alpha, q, _held_terms(c, dc, df), h, substeps)
         except OverflowError:
             alpha = q = float("nan")
         xs.append((alpha, q))
