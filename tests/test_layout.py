@@ -163,3 +163,29 @@ def test_public_names_are_importable_from_the_wing_and_documented(wing):
 def test_the_issue_s_example_import_works():
     from supercav.ilc import AdaptivePOILC, run_trials  # noqa: F401
     from supercav.vehicle import build_vehicle_ilc, load_scenario, load_vehicle  # noqa: F401
+
+
+def test_line_kinds_split_wc_l_exactly(tmp_path):
+    """The size report's kinds partition each file's lines (their sum is ``wc -l``), and a file
+    of known content is split as written: docstrings (module, class, function), comments,
+    blank lines, code."""
+    sample = tmp_path / "sample.py"
+    sample.write_text('"""Module\ndocstring."""\n\n# a comment\nX = 1  # trailing comment is code\n\n\n'
+                      'class A:\n    """One line."""\n\n    def f(self):\n        """Two\n        lines."""\n'
+                      '        return """not a\n        docstring"""\n')
+    assert graph_tool.line_kinds(sample) == {"code": 5, "docstring": 5, "comment": 1, "blank": 4}
+    for path in graph_tool.modules().values():
+        assert sum(graph_tool.line_kinds(path).values()) == len(path.read_text().splitlines()), path
+
+
+def test_wing_levels_count_only_the_wing_s_own_modules():
+    graph = {"supercav.report": {"supercav.report.figures"},
+             "supercav.report.figures": {"supercav.report.tables", "supercav.ilc.algorithms"},
+             "supercav.report.tables": {"supercav.paths"},
+             "supercav.ilc.algorithms": {"supercav.ilc.fast"}, "supercav.ilc.fast": set(),
+             "supercav.paths": set()}
+    assert graph_tool.wing_levels(graph, "report") == 2  # figures -> tables; ilc and base not counted
+    assert graph_tool.wing_levels(graph, "ilc") == 2
+    graph["supercav.report.tables"].add("supercav.report.plots")
+    graph["supercav.report.plots"] = set()
+    assert graph_tool.wing_levels(graph, "report") == 3

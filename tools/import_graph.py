@@ -1,8 +1,9 @@
 """The package's import graph: which module imports which, by reading the import statements.
 
 Every ``import`` / ``from ... import`` counts, also those inside functions (a lazy import is
-still a dependency). Run as a script to print the wings' sizes, the levels and any cycle or
-upward import::
+still a dependency). Run as a script to print the levels, any cycle or upward import, and
+the wings' sizes (``wc -l``, split into code, docstrings, comments and blank lines) with the
+depth of the graph inside each wing::
 
     python tools/import_graph.py
 """
@@ -160,6 +161,34 @@ def line_counts(known: dict[str, Path] | None = None) -> dict[str, int]:
     return counts
 
 
+def line_kinds(path: Path) -> dict[str, int]:
+    """Lines of one file by kind: ``docstring`` (module, class and function docstrings),
+    ``comment`` (lines that hold only a comment), ``blank`` and ``code`` (the rest); they add
+    up to ``wc -l``."""
+    src = path.read_text()
+    lines = src.splitlines()
+    doc_lines: set[int] = set()
+    for node in ast.walk(ast.parse(src, str(path))):
+        if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)):
+            first = node.body[0] if node.body else None
+            if (isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant)
+                    and isinstance(first.value.value, str)):
+                doc_lines.update(range(first.lineno, first.end_lineno + 1))
+    kinds = {"code": 0, "docstring": 0, "comment": 0, "blank": 0}
+    for number, line in enumerate(lines, start=1):
+        kind = ("docstring" if number in doc_lines else "blank" if not line.strip()
+                else "comment" if line.strip().startswith("#") else "code")
+        kinds[kind] += 1
+    return kinds
+
+
+def wing_levels(graph: dict[str, set[str]], name: str) -> int:
+    """Depth of the import graph inside one wing (its own modules only, ``__init__`` aside)."""
+    inner = {m: {t for t in targets if wing(t) == name and t != f"supercav.{name}"}
+             for m, targets in graph.items() if wing(m) == name and m != f"supercav.{name}"}
+    return max(levels(inner).values(), default=0)
+
+
 def main() -> int:
     graph = imports()
     found_cycles = cycles(graph)
@@ -173,10 +202,20 @@ def main() -> int:
             chain.append(v)
             v = max(graph[v], key=lambda m: (lv[m], m), default=None)
         print("longest chain:", " -> ".join(chain))
-    counts = line_counts()
+    known = modules()
+    kinds: dict[str, dict[str, int]] = {}
+    for name, path in known.items():
+        for kind, n in line_kinds(path).items():
+            kinds.setdefault(wing(name), {}).setdefault(kind, 0)
+            kinds[wing(name)][kind] += n
+    total = {k: sum(kinds[w].get(k, 0) for w in kinds) for k in ("code", "docstring", "comment", "blank")}
+    print(f"{'':8s} {'lines':>6s} {'code':>6s} {'docs':>6s} {'comm':>6s} {'blank':>6s}  levels inside")
     for w in ("base", *WINGS):
-        print(f"{w:8s} {counts.get(w, 0):6d} lines")
-    print(f"{'package':8s} {sum(counts.values()):6d} lines")
+        k = kinds.get(w, {})
+        print(f"{w:8s} {sum(k.values()):6d} {k.get('code', 0):6d} {k.get('docstring', 0):6d} "
+              f"{k.get('comment', 0):6d} {k.get('blank', 0):6d}  {wing_levels(graph, w) if not found_cycles else '?'}")
+    print(f"{'package':8s} {sum(total.values()):6d} {total['code']:6d} {total['docstring']:6d} "
+          f"{total['comment']:6d} {total['blank']:6d}")
     return 0
 
 
