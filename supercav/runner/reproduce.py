@@ -393,13 +393,6 @@ def _plan(
     return runs
 
 
-    if not out_dir.is_dir():
-        return f"--out {out_dir} exists and is not a folder"
-    if not os.access(out_dir, os.R_OK | os.W_OK | os.X_OK):
-        return f"--out {out_dir} is not writable (or not readable)"
-    return None
-
-
 def _plan_one(
     notebook: NotebookSpec, quick: bool, extra: Mapping[str, Any], repo: Path, out_dir: Path
 ) -> _Run:
