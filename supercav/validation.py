@@ -1,8 +1,8 @@
 """The one validation layer: pydantic v2 models for the repository's input files and parameters.
 
 The vehicle and scenario files (:mod:`supercav.vehicle.params`), the sweep files
-(:mod:`supercav.runner.sweep`) and the notebook parameters (:mod:`supercav.runner.nbparams`) are each validated by a pydantic model
-built from their declarations (``params.Field``, ``sweep.SweepParam``, ``nbparams.ParamSpec``)
+(:mod:`supercav.runner.sweep`) and the notebook parameters (:mod:`supercav.runner.nbparams`) are
+each validated by a pydantic model built from their declarations (``params.Field``, ``sweep.SweepParam``, ``nbparams.ParamSpec``)
 with :data:`STRICT`: unknown keys forbidden, strict types (no ``"1"`` for 1, no ``True`` for 1,
 an int accepted for a float and converted), no NaN or infinity, ``Field`` bounds and ``Literal``
 choices. What pydantic does not know stays with the modules: units and sources, physical ranges
@@ -26,8 +26,8 @@ from pydantic import (AfterValidator, BeforeValidator, ConfigDict, TypeAdapter, 
 from pydantic import Field as Bound
 from pydantic_core import PydanticCustomError
 
-__all__ = ["STRICT", "Issue", "OneLineError", "Number", "checked", "errors", "model", "adapter", "is_finite",
-           "ValidationError", "Bound", "BeforeValidator", "NON_FINITE", "CHECK"]
+__all__ = ["STRICT", "Issue", "OneLineError", "Number", "checked", "errors", "model", "adapter",
+           "is_finite", "ValidationError", "Bound", "BeforeValidator", "NON_FINITE", "CHECK"]
 
 class OneLineError(ValueError):
     """Bad input whose message names the file, key or parameter: shown as that one line.

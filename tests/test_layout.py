@@ -176,6 +176,10 @@ def test_line_kinds_split_wc_l_exactly(tmp_path):
     assert graph_tool.line_kinds(sample) == {"code": 5, "docstring": 5, "comment": 1, "blank": 4}
     for path in graph_tool.modules().values():
         assert sum(graph_tool.line_kinds(path).values()) == len(path.read_text().splitlines()), path
+    per_wing = graph_tool.wing_line_kinds()
+    assert set(per_wing) == {"base", *WINGS}
+    assert sum(sum(k.values()) for k in per_wing.values()) == sum(
+        len(p.read_text().splitlines()) for p in graph_tool.modules().values())
 
 
 def test_wing_levels_count_only_the_wing_s_own_modules():

@@ -152,13 +152,8 @@ def levels(graph: dict[str, set[str]]) -> dict[str, int]:
     return {v: level(v) for v in graph}
 
 
-def line_counts(known: dict[str, Path] | None = None) -> dict[str, int]:
-    """``wc -l`` of each wing (base modules under "base")."""
-    known = known or modules()
-    counts: dict[str, int] = {}
-    for name, path in known.items():
-        counts[wing(name)] = counts.get(wing(name), 0) + len(path.read_text().splitlines())
-    return counts
+#: The kinds of line :func:`line_kinds` counts.
+KINDS = ("code", "docstring", "comment", "blank")
 
 
 def line_kinds(path: Path) -> dict[str, int]:
@@ -174,12 +169,23 @@ def line_kinds(path: Path) -> dict[str, int]:
             if (isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant)
                     and isinstance(first.value.value, str)):
                 doc_lines.update(range(first.lineno, first.end_lineno + 1))
-    kinds = {"code": 0, "docstring": 0, "comment": 0, "blank": 0}
+    kinds = dict.fromkeys(KINDS, 0)
     for number, line in enumerate(lines, start=1):
         kind = ("docstring" if number in doc_lines else "blank" if not line.strip()
                 else "comment" if line.strip().startswith("#") else "code")
         kinds[kind] += 1
     return kinds
+
+
+def wing_line_kinds(known: dict[str, Path] | None = None) -> dict[str, dict[str, int]]:
+    """:func:`line_kinds` summed over each wing (base modules under "base")."""
+    known = known or modules()
+    sums: dict[str, dict[str, int]] = {}
+    for name, path in known.items():
+        wing_sum = sums.setdefault(wing(name), dict.fromkeys(KINDS, 0))
+        for kind, n in line_kinds(path).items():
+            wing_sum[kind] += n
+    return sums
 
 
 def wing_levels(graph: dict[str, set[str]], name: str) -> int:
@@ -202,18 +208,14 @@ def main() -> int:
             chain.append(v)
             v = max(graph[v], key=lambda m: (lv[m], m), default=None)
         print("longest chain:", " -> ".join(chain))
-    known = modules()
-    kinds: dict[str, dict[str, int]] = {}
-    for name, path in known.items():
-        for kind, n in line_kinds(path).items():
-            kinds.setdefault(wing(name), {}).setdefault(kind, 0)
-            kinds[wing(name)][kind] += n
-    total = {k: sum(kinds[w].get(k, 0) for w in kinds) for k in ("code", "docstring", "comment", "blank")}
+    kinds = wing_line_kinds()
+    total = {k: sum(kinds[w][k] for w in kinds) for k in KINDS}
     print(f"{'':8s} {'lines':>6s} {'code':>6s} {'docs':>6s} {'comm':>6s} {'blank':>6s}  levels inside")
     for w in ("base", *WINGS):
-        k = kinds.get(w, {})
-        print(f"{w:8s} {sum(k.values()):6d} {k.get('code', 0):6d} {k.get('docstring', 0):6d} "
-              f"{k.get('comment', 0):6d} {k.get('blank', 0):6d}  {wing_levels(graph, w) if not found_cycles else '?'}")
+        k = kinds.get(w, dict.fromkeys(KINDS, 0))
+        depth = "?" if found_cycles else wing_levels(graph, w)
+        print(f"{w:8s} {sum(k.values()):6d} {k['code']:6d} {k['docstring']:6d} "
+              f"{k['comment']:6d} {k['blank']:6d}  {depth}")
     print(f"{'package':8s} {sum(total.values()):6d} {total['code']:6d} {total['docstring']:6d} "
           f"{total['comment']:6d} {total['blank']:6d}")
     return 0

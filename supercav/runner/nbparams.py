@@ -42,8 +42,8 @@ from typing import Annotated, Any, Callable, Iterable, Mapping, Sequence
 
 from pydantic_core import PydanticCustomError
 
-from supercav.validation import (NON_FINITE, BeforeValidator, Bound, Number, OneLineError, ValidationError, adapter,
-                         errors, is_finite, model)
+from supercav.validation import (NON_FINITE, BeforeValidator, Bound, Number, OneLineError,
+                                 ValidationError, adapter, errors, is_finite, model)
 
 from supercav.paths import ROOT_ENV, RepositoryNotFoundError, is_repository_root, repo_root
 

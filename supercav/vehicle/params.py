@@ -29,8 +29,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any, Callable, Literal
 
-from supercav.validation import (CHECK, NON_FINITE, Bound, Issue, Number, OneLineError, ValidationError, adapter,
-                         checked, errors, model)
+from supercav.validation import (CHECK, NON_FINITE, Bound, Issue, Number, OneLineError,
+                                 ValidationError, adapter, checked, errors, model)
 
 __all__ = [
     "ParameterError",
