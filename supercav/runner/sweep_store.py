@@ -1,0 +1,573 @@
+"""Sweep files, task specs and the output folder of :mod:`supercav.runner.sweep`.
+
+A sweep file expands into :class:`TaskSpec` (the shard key: SHA-256 of the spec, the inputs'
+fingerprint included). Every file written goes through ``tempfile.mkstemp`` in its folder and
+``os.replace``, under ``publish.out_write_lock``; every file read back is untrusted: no link
+followed, size and nesting bounded, one strict pydantic model checked against its task, and what
+fails is moved into ``OUT/rejected/`` (real folders only, never overwriting).
+"""
+from __future__ import annotations
+
+import contextlib
+import datetime as _dt
+import hashlib
+import itertools
+import json
+import math
+import os
+import stat
+import tempfile
+import time
+import tomllib
+import traceback
+from collections import Counter
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Annotated, Any, Literal, Sequence
+
+from pydantic import BaseModel, ConfigDict, StrictBool, StrictFloat, StrictInt, StrictStr
+
+from supercav.studies.sweep_tasks import TASKS, SweepParam, TaskKind, register_task
+from supercav.validation import Bound, Number, ValidationError, adapter, checked, errors, model
+from supercav.vehicle.params import ParameterError
+
+try:  # a shared flock: reproduce does not exchange reports/ in the middle of a write
+    from supercav.runner.publish import out_write_lock
+except ImportError:  # until supercav.runner.publish (branch i24-publish) lands
+    def out_write_lock(out_dir):
+        return contextlib.nullcontext()
+
+__all__ = ["SweepSpecError", "SchedulerError", "OutDirError", "SweepParam", "TaskKind", "TaskSpec",
+           "SweepContext", "Sweep", "SweepSummary", "Outcome", "TASKS", "register_task", "load_sweep",
+           "derive_seed", "execute_task", "task_seconds", "estimate", "scan", "write_outcome",
+           "collect", "results_table", "out_dir_problem", "default_out_dir"]
+
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+MAX_TASKS = 50_000  # a typo in a grid must not mean a week
+MAX_TASK_ESTIMATED_S, MAX_SWEEP_ESTIMATED_S = 1800.0, 24 * 3600.0  # one task (as a notebook), all
+MAX_SHARD_BYTES = 16 << 20  # a real shard is a few KB
+FLOAT_FORMAT = "%.12g"  # as supercav.report.tables: byte-identical re-runs
+SPEC_FIELDS = ("task", "variant", "method", "condition", "replicate", "seed")
+
+
+class SweepSpecError(ParameterError):
+    """A sweep file is missing or invalid, or its estimate too long; names the file and key."""
+
+
+class SchedulerError(RuntimeError):
+    """A Dask scheduler address is malformed, unreachable or has no workers; names it."""
+
+
+class OutDirError(OSError):
+    """The output folder cannot be used (exit 2); the message names the path."""
+
+
+def _canonical(obj: Any) -> str:
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False)
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """One task: kind, variant, method, condition (``"-"``: none), replicate, seed, the other
+    parameters sorted by name, the inputs' fingerprint, the kind's version."""
+
+    task: str
+    variant: str
+    method: str
+    condition: str
+    replicate: int
+    seed: int
+    overrides: tuple[tuple[str, Any], ...]
+    context: str
+    version: int = 1
+
+    def param(self, name: str) -> Any:
+        """Value of a spec field or an override (KeyError if none)."""
+        return self.as_dict()[name]
+
+    def as_dict(self) -> dict:
+        return {**{k: getattr(self, k) for k in SPEC_FIELDS}, **dict(self.overrides)}
+
+    @property
+    def key(self) -> str:
+        """SHA-256 (hex) of the whole spec: the name of its shard."""
+        return hashlib.sha256(_canonical(asdict(self)).encode()).hexdigest()
+
+
+@dataclass(frozen=True)
+class SweepContext:
+    """The scenario and vehicle files as text (a remote worker needs only the package)."""
+
+    scenario_text: str
+    vehicle_text: str
+    scenario_file: str
+    vehicle_file: str
+
+    @property
+    def fingerprint(self) -> str:
+        h = hashlib.sha256()
+        for text in (self.scenario_text, self.vehicle_text):
+            h.update(hashlib.sha256(text.encode()).digest())
+        return h.hexdigest()[:16]
+
+
+def derive_seed(sweep_seed: int, task: str, variant: str, method: str, condition: str, replicate: int,
+                overrides: Sequence[tuple[str, Any]]) -> int:
+    """Seed of one task in ``[0, 2**63)``: a hash of the sweep seed and the task's identity."""
+    ident = _canonical([int(sweep_seed), task, variant, method, condition, int(replicate),
+                        [list(kv) for kv in sorted(overrides)]])
+    return int.from_bytes(hashlib.sha256(ident.encode()).digest()[:8], "big") >> 1
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """A validated sweep file, expanded into its tasks (in a fixed order)."""
+
+    name: str
+    description: str
+    task: str
+    path: str
+    seed: int
+    replicates: int
+    tasks: tuple[TaskSpec, ...]
+    context: SweepContext
+    axes: tuple[str, ...]
+    file_sha256: str
+
+
+# ------------------------------------------------------------------------ sweep files
+def _text(what: str) -> Any:
+    return Annotated[str, checked(lambda v: None if v.strip() else what)]
+
+
+_HEAD = model("sweep", {
+    "name": Annotated[_text("a non-empty string"), checked(
+        lambda v: None if v.replace("_", "").replace("-", "").isalnum() else "letters, digits, '_' or '-'")],
+    "description": _text("a non-empty string"), "scenario_file": _text("a non-empty string"),
+    "task": Annotated[str, checked(lambda v: None if v in TASKS else f"one of {', '.join(sorted(TASKS))}")],
+    "seed": Annotated[int, Bound(ge=0)], "replicates": (Annotated[int, Bound(ge=1)], 1)})
+
+
+def _item(p: SweepParam) -> Any:
+    kind = {"float": Number, "int": int, "str": str}[p.kind]
+    return Annotated[kind, checked(p.check)] if p.check else kind
+
+
+def _file_model(kind: TaskKind) -> type:
+    """The whole file for ``kind``: ``[grid]`` entries ``{values = [...], unit, reason}``, ``[fixed]``
+    entries ``{value = ..., unit, reason}``, the unit required when the parameter has one."""
+    def entry(p: SweepParam, listed: bool) -> type:
+        values = Annotated[list[_item(p)], Bound(min_length=1),
+                           checked(lambda v: None if len(set(v)) == len(v) else "distinct values")]
+        fields = {"values" if listed else "value": values if listed else _item(p),
+                  "reason": _text("a non-empty string saying why"), **({"unit": Literal[p.unit]} if p.unit else {})}
+        return model(f"{p.name}_entry", fields)
+    tables = {sec: (model(sec, {p.name: (entry(p, sec == "grid"), None) for p in kind.params}), None)
+              for sec in ("grid", "fixed")}
+    return model("sweep_file", {"sweep": dict, **tables})
+
+
+def _validate(top: type, data: Any, where: str, prefix: tuple = ()) -> Any:
+    """``top.model_validate(data)``, or SweepSpecError ``where: [sec].key: expected ..., got ...``."""
+    try:
+        return top.model_validate(data)
+    except ValidationError as exc:
+        issue, message = errors(exc)[0], exc.errors(include_url=False)[0]["msg"]
+    loc = prefix + issue.loc
+    key = f"[{loc[0]}]" + "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in loc[1:])
+    if issue.extra:
+        for part in issue.loc[:-1]:  # down to the model the unknown key is in
+            top = top.model_fields[part].annotation
+        text = f"unknown key; expected one of: {', '.join(top.model_fields)}"
+    elif issue.missing:
+        text = "missing key"
+    elif issue.type == "check":
+        text = f"expected {issue.ctx['expected']}, got {issue.ctx['value']!r}"
+    else:
+        want = issue.ctx.get("expected") or message.replace("Input should be ", "")
+        text = f"expected {want}, got {type(issue.input).__name__} {issue.input!r}"
+    raise SweepSpecError(f"{where}: {key}: {text}")
+
+
+def load_sweep(path: str | Path, root: str | Path | None = None) -> Sweep:
+    """Read, validate and expand a sweep file (``scenario_file`` relative to ``root``, default the
+    repository root).
+
+    Raises
+    ------
+    SweepSpecError
+        One line naming the file and the key: an unknown section or key, a wrong type, a missing
+        reason or unit, an invalid scenario, more than :data:`MAX_TASKS` tasks, or a combination
+        the task kind rejects.
+    """
+    from supercav.paths import repo_root
+    from supercav.vehicle.params import scenario_from_dict, vehicle_from_dict
+
+    where, root, doc = str(path), repo_root() if root is None else Path(root), None
+    try:
+        raw_bytes = Path(path).read_bytes()
+        raw = tomllib.loads(raw_bytes.decode("utf-8"))
+        if not isinstance(raw.get("sweep"), dict):
+            raise SweepSpecError(f"{where}: [sweep]: missing section (expected a table)")
+        head = _validate(_HEAD, raw["sweep"], where, ("sweep",))
+        kind = TASKS[head.task]
+        doc = _validate(_file_model(kind), raw, where)
+        files = [head.scenario_file, (root / head.scenario_file).read_text(encoding="utf-8")]
+        scenario = scenario_from_dict(tomllib.loads(files[1]), where=head.scenario_file)
+        files += [scenario.meta["vehicle_file"], (root / scenario.meta["vehicle_file"]).read_text(encoding="utf-8")]
+        vehicle_from_dict(tomllib.loads(files[3]), where=files[2])
+    except SweepSpecError:
+        raise
+    except ParameterError as exc:  # the scenario or vehicle file, named in the message
+        raise SweepSpecError(f"{where}: [sweep].scenario_file: {exc}") from None
+    except (OSError, ValueError) as exc:  # unreadable, not UTF-8, not TOML (the sweep file or an input)
+        what = "sweep file" if doc is None else "[sweep].scenario_file"
+        raise SweepSpecError(f"{where}: {what}: cannot be read ({type(exc).__name__}: {exc})") from None
+    context = SweepContext(files[1], files[3], files[0], files[2])
+    grid, fixed = ({k: v for k, v in (table or ()) if v is not None} for table in (doc.grid, doc.fixed))
+    if set(grid) & set(fixed):
+        raise SweepSpecError(f"{where}: [fixed].{min(set(grid) & set(fixed))}: also in [grid]; "
+                             "expected each parameter once")
+    axes = [(p.name, grid[p.name].values if p.name in grid else [fixed[p.name].value] if p.name in fixed
+             else [adapter(_item(p)).validate_python(p.default(scenario) if callable(p.default) else p.default)])
+            for p in kind.params]  # the task kind's order, whatever the file's
+    n_tasks = math.prod(len(v) for _, v in axes) * head.replicates
+    if n_tasks > MAX_TASKS:
+        raise SweepSpecError(f"{where}: [grid]: expected at most {MAX_TASKS} tasks, got {n_tasks}")
+    tasks = []
+    for combo in itertools.product(*(v for _, v in axes)):
+        params = dict(zip((n for n, _ in axes), combo))
+        problem = kind.check(params, scenario) if kind.check else None
+        if problem:
+            sec = "grid" if problem[0] in grid else "fixed" if problem[0] in fixed else "sweep"
+            raise SweepSpecError(f"{where}: [{sec}].{problem[0]}: {problem[1]} (at {params})")
+        variant, method, condition = (params.pop(k, "-") for k in ("variant", "method", "condition"))
+        overrides = tuple(sorted(params.items()))
+        tasks += [TaskSpec(kind.name, variant, method, condition, rep,
+                           derive_seed(head.seed, kind.name, variant, method, condition, rep, overrides),
+                           overrides, context.fingerprint, kind.version) for rep in range(head.replicates)]
+    return Sweep(head.name, head.description, kind.name, where, head.seed, head.replicates, tuple(tasks),
+                 context, tuple(raw.get("grid", {})), hashlib.sha256(raw_bytes).hexdigest())
+
+
+def _plain(v: Any) -> Any:
+    v = v.item() if hasattr(v, "item") and not isinstance(v, (str, bytes)) else v
+    if v is None or isinstance(v, (bool, int, float, str)):
+        return v
+    raise TypeError(f"row values must be scalars, got {type(v).__name__} {v!r}")
+
+
+def execute_task(spec: TaskSpec, context: SweepContext) -> dict:
+    """Run one task: its outcome (key, spec, status, rows, error, seconds, pid); never raises for
+    an error of the task itself."""
+    t0 = time.perf_counter()
+    try:
+        rows = [{k: _plain(v) for k, v in row.items()} for row in TASKS[spec.task].function(spec, context)]
+        status, error = "ok", None
+    except Exception as exc:  # recorded per task; the sweep goes on
+        rows, status, error = [], "failed", f"{type(exc).__name__}: {exc}\n" + traceback.format_exc(limit=8)
+    return {"key": spec.key, "spec": spec.as_dict(), "status": status, "rows": rows, "error": error,
+            "seconds": time.perf_counter() - t0, "pid": os.getpid()}
+
+
+# ------------------------------------------------------------------------ cost, before running
+#: task kind -> (ILC runs of n_trials trials, dense N x N decompositions); other kinds (2, 3).
+TASK_WORK = {"design_point": (2, 2), "case2_draw": (1, 3), "prop1_search": (1, 3)}
+
+
+def task_seconds(spec: TaskSpec) -> float | None:
+    """Upper estimate of one task (s): a trial ~ N^2, a decomposition ~ N^3, fitted generously on a
+    loaded 2-core machine; None for a kind without dt, horizon, n_trials.
+
+    >>> round(task_seconds(TaskSpec("design_point", "paper", "-", "-", 0, 1,
+    ...     (("dt", 0.001), ("horizon", 4.0), ("n_trials", 5000)), "x")) / 3600, 1)
+    6.8
+    """
+    if spec.task == "selftest":
+        return float(spec.param("sleep_s"))
+    try:
+        n, trials = max(1, round(spec.param("horizon") / spec.param("dt"))), spec.param("n_trials")
+    except KeyError:
+        return None
+    runs, decompositions = TASK_WORK.get(spec.task, (2, 3))
+    return runs * trials * (5e-3 + 1.5e-7 * n ** 2) + decompositions * (1e-3 + 2e-9 * n ** 3)
+
+
+def _duration(s: float) -> str:
+    return f"{s:.3g} s" if s < 120 else f"{s / 60:.3g} min" if s < 7200 else f"{s / 3600:.3g} h"
+
+
+def estimate(sweep: Sweep, workers: int = 0) -> tuple[str, str | None]:
+    """The estimate as one line (on ``workers`` workers), and why it is too long to start without
+    ``--allow-long`` (None if it is not)."""
+    secs = [task_seconds(spec) for spec in sweep.tasks]
+    total, longest = sum(s for s in secs if s is not None), max((s for s in secs if s is not None), default=0.0)
+    text = (f"{len(sweep.tasks)} tasks, at most about {_duration(total)} of task time in all"
+            + (f", about {_duration(total / workers)} on {workers} workers" if workers > 1 else "")
+            + f"; longest task {_duration(longest)}" + (f"; {secs.count(None)} task(s) without a cost model "
+                                                        "not counted" if None in secs else "") + " (upper estimate)")
+    if longest > MAX_TASK_ESTIMATED_S:
+        return text, f"one task is estimated at {_duration(longest)}, above {_duration(MAX_TASK_ESTIMATED_S)}"
+    if total > MAX_SWEEP_ESTIMATED_S:
+        return text, f"the tasks are estimated at {_duration(total)} in all, above {_duration(MAX_SWEEP_ESTIMATED_S)}"
+    return text, None
+
+
+# ------------------------------------------------------------------------ shards, read as untrusted input
+_Scalar = StrictBool | StrictInt | StrictFloat | StrictStr | None
+
+
+class Outcome(BaseModel):
+    """A shard or failure record: strict types, nothing extra (NaN allowed: a lost Dask worker)."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
+    key: Annotated[str, Bound(pattern=r"^[0-9a-f]{64}$")]
+    spec: dict[str, _Scalar]
+    status: Literal["ok", "failed"]
+    rows: list[dict[str, _Scalar]]
+    error: str | None
+    seconds: Annotated[float, checked(lambda s: "a duration >= 0" if s < 0 else None)]
+    pid: StrictInt | None
+
+    def problem(self, spec: TaskSpec, status: str) -> str | None:
+        """Why this is not a record of ``spec`` with ``status`` (None if it is)."""
+        ok = self.status == "ok"
+        if self.spec != spec.as_dict() or self.key != spec.key or self.status != status:
+            return "its spec, key or status is not the task's"
+        if ok != (self.error is None) or ok != bool(self.rows) or (ok and not math.isfinite(self.seconds)):
+            return "rows, error and seconds do not fit its status (no rows, an error with rows)"
+        if len({tuple(r) for r in self.rows}) > 1 or set(self.rows[0] if ok else ()) & {"key", *self.spec}:
+            return "its rows have different columns, or a column repeats a spec field"
+        return None
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    """Through ``tempfile.mkstemp`` (O_EXCL, unpredictable name) in the same folder, fsync-ed, then
+    ``os.replace`` (a link planted at ``path`` is replaced, never written through)."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        raise
+
+
+def _read_untrusted(path: Path) -> bytes:
+    """A regular file's bytes, at most :data:`MAX_SHARD_BYTES`, no link followed."""
+    with os.fdopen(os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK), "rb") as fh:
+        st = os.fstat(fh.fileno())
+        if not stat.S_ISREG(st.st_mode) or st.st_size > MAX_SHARD_BYTES:
+            raise ValueError(f"not a regular file of at most {MAX_SHARD_BYTES} bytes")
+        return fh.read(MAX_SHARD_BYTES + 1)
+
+
+def _real_dir(path: Path, out: Path) -> Path:
+    """``path`` in ``out``, created if missing; OutDirError unless a real folder (lstat)."""
+    with contextlib.suppress(FileExistsError):
+        os.mkdir(path)
+    if not stat.S_ISDIR(os.lstat(path).st_mode):
+        raise OutDirError(f"--out {out}: {path} is a link or a file, not a folder")
+    return path
+
+
+def _move_aside(out: Path, path: Path, reason: str) -> dict:
+    """Move a bad file into ``OUT/rejected/<its folder>/`` (real folders) under a free name."""
+    folder = _real_dir(_real_dir(out / "rejected", out) / path.parent.name, out)
+    for n in itertools.count():
+        target = folder / (path.name + (f".{n}" if n else ""))
+        try:
+            os.link(path, target, follow_symlinks=False)  # never onto a taken name
+            os.unlink(path)
+        except FileExistsError:
+            continue
+        except OSError:  # a folder cannot be hard-linked
+            if os.path.lexists(target):
+                continue
+            os.rename(path, target)
+        return {"path": path.relative_to(out).as_posix(), "reason": reason, "moved_to": target.relative_to(out).as_posix()}
+
+
+def _kind(v: Any) -> str:
+    return "bool" if isinstance(v, bool) else "number" if isinstance(v, (int, float)) else "str"
+
+
+def scan(sweep: Sweep, out: Path) -> tuple[dict[str, Outcome], dict[str, Outcome], list[dict]]:
+    """The checked shards and failure records (key -> Outcome) of ``sweep``'s tasks, and the bad
+    files moved aside. Beyond :class:`Outcome`: a shard whose columns, or the kind of a value (number, bool, str;
+    null fits any), differ from what most of the sweep's shards have is bad too. Files of other
+    tasks are left alone; a failure record of a task that has a shard is removed.
+    """
+    tasks, shards, failed, bad = {s.key: s for s in sweep.tasks}, {}, {}, []
+    for folder, status, into in (("shards", "ok", shards), ("failed", "failed", failed)):
+        for name in sorted(os.listdir(out / folder)) if (out / folder).is_dir() else ():
+            key, path = name[:-5], out / folder / name
+            if not name.endswith(".json") or key not in tasks:
+                continue
+            if key in shards:  # a stale failure record
+                path.unlink()
+                continue
+            try:  # pydantic's JSON parser bounds the nesting depth (no RecursionError)
+                data = Outcome.model_validate_json(_read_untrusted(path))
+                problem = data.problem(tasks[key], status)
+            except ValidationError as exc:
+                e = exc.errors(include_url=False)[0]
+                problem = f"{'.'.join(map(str, e['loc'])) or 'JSON'}: {e['msg']}"[:160]
+            except (OSError, ValueError) as exc:
+                problem = f"cannot be read ({exc})"[:160]
+            bad += [(path, problem)] if problem else []
+            into.update({} if problem else {key: data})
+    kinds: dict[str, Counter] = {}
+    for row in (r for d in shards.values() for r in d.rows):
+        for k, v in row.items():
+            kinds.setdefault(k, Counter())[_kind(v)] += v is not None
+    want = {k: c.most_common(1)[0][0] for k, c in kinds.items()}
+    columns = Counter(tuple(sorted(d.rows[0])) for d in shards.values()).most_common(1)
+    for key, d in list(shards.items()):
+        wrong = [f"{k}: expected a {want[k]}, got {v!r}"[:120] for r in d.rows for k, v in r.items()
+                 if v is not None and _kind(v) != want[k]]
+        if wrong or tuple(sorted(d.rows[0])) != columns[0][0]:
+            bad.append((out / "shards" / f"{key}.json", (wrong or ["its columns differ from the other shards'"])[0]))
+            del shards[key]
+    return shards, failed, [_move_aside(out, path, why) for path, why in bad]
+
+
+def write_outcome(out: Path, outcome: dict) -> None:
+    """A shard when the task succeeded (its failure record removed), else a failure record."""
+    name = f"{outcome['key']}.json"
+    with out_write_lock(out):
+        _atomic_write(out / ("shards" if outcome["status"] == "ok" else "failed") / name,
+                      json.dumps(outcome, indent=1) + "\n")
+        if outcome["status"] == "ok":
+            with contextlib.suppress(FileNotFoundError):
+                (out / "failed" / name).unlink()
+
+
+def results_table(tasks: Sequence[TaskSpec], shards: dict[str, Outcome]):
+    """All rows of these tasks, in this order, as one DataFrame (spec columns first)."""
+    import pandas as pd
+
+    return pd.DataFrame.from_records([{"key": s.key[:12], **s.as_dict(), **row}
+                                      for s in tasks for row in shards[s.key].rows])
+
+
+def out_dir_problem(out: Path) -> str | None:
+    """Why ``out`` cannot hold a sweep: a file, below a file, not writable, or ``shards/``,
+    ``failed/``, ``rejected/`` (and its two folders) not real folders; None if it can."""
+    folder = Path(out)
+    while not os.path.lexists(folder):
+        folder = folder.parent
+    if not folder.is_dir() or not os.access(folder, os.W_OK | os.X_OK):
+        return f"--out {out}: {folder} is not a writable folder"
+    for sub in ("shards", "failed", "rejected", "rejected/shards", "rejected/failed"):
+        if os.path.lexists(Path(out, sub)) and not stat.S_ISDIR(os.lstat(Path(out, sub)).st_mode):
+            return f"--out {out}: {Path(out, sub)} is a link or a file, not a folder"
+    return None
+
+
+def default_out_dir(sweep: Sweep, root: Path | None = None) -> Path:
+    """``reports/sweeps/NAME`` for a committed sweep (its own ``data/sweeps/NAME.toml``, in
+    :data:`supercav.studies.sweep_report.SWEEPS`), else ``scratch/sweeps/NAME``."""
+    from supercav.paths import repo_root
+    from supercav.studies.sweep_report import SWEEPS
+
+    root = repo_root() if root is None else Path(root)
+    own = root / "data" / "sweeps" / f"{sweep.name}.toml"
+    committed = sweep.name in SWEEPS and own.is_file() and Path(sweep.path).resolve() == own.resolve()
+    return root / ("reports" if committed else "scratch") / "sweeps" / sweep.name
+
+
+# ------------------------------------------------------------------------ summary and manifest
+@dataclass
+class SweepSummary:
+    """What one run did; ``exit_code`` and ``text()`` for the command line."""
+
+    name: str
+    n_tasks: int
+    n_reused: int = 0
+    n_ran: int = 0
+    n_failed: int = 0
+    n_done: int = 0
+    executor: str = ""
+    seconds: float = 0.0
+    failed: list[dict] = field(default_factory=list)
+    task_seconds: list[float] = field(default_factory=list)
+    rejected: list[dict] = field(default_factory=list)
+    interrupted: bool = False
+    broken: str | None = None  # the pool or cluster failed: once, not per task
+    write_error: str | None = None
+    results: Path | None = None
+
+    @property
+    def exit_code(self) -> int:
+        if self.write_error or (not self.interrupted and (self.n_failed or self.broken)):
+            return EXIT_FAILED
+        return EXIT_INTERRUPTED if self.interrupted else EXIT_OK
+
+    def text(self) -> str:
+        if self.write_error:
+            return f"error: {self.write_error}"
+        ts = sorted(t for t in self.task_seconds if math.isfinite(t))
+        lines = [f"sweep {self.name}: {self.n_tasks} tasks, {self.n_reused} reused from shards, {self.n_ran} ran "
+                 f"({self.executor}), {self.n_failed} failed, {self.seconds:.1f} s"]
+        lines += [f"  task wall time: mean {sum(ts) / len(ts):.3g} s, median {ts[len(ts) // 2]:.3g} s, "
+                  f"max {ts[-1]:.3g} s"] if ts else []
+        lines += [f"  moved aside {r['path']} -> {r['moved_to']} ({r['reason']}); its task runs again"
+                  for r in self.rejected]
+        lines += [f"  FAILED {f['key'][:12]} {f['spec']}: {f['error'].splitlines()[0]}" for f in self.failed]
+        lines += [f"  {self.broken}; the unfinished tasks are not recorded as failures; rerun to resume"] \
+            if self.broken else []
+        if self.interrupted:
+            lines.append("  interrupted during start-up, before any task finished; rerun to resume" if not self.n_ran
+                         else "  interrupted: finished tasks are kept in shards; rerun to resume")
+        else:
+            lines.append(f"  wrote {self.results}" if self.results else f"  results.csv not written "
+                         f"({self.n_tasks - self.n_done} tasks missing or failed; the {self.n_done} finished "
+                         "are in results_partial.csv); rerun to run the rest")
+        return "\n".join(lines)
+
+
+def _utc_now() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+
+
+def collect(sweep: Sweep, out: str | Path, summary: SweepSummary | None = None, started: str | None = None,
+            found: tuple | None = None) -> SweepSummary:
+    """Write ``results.csv`` (every task done) or ``results_partial.csv``, and ``manifest.json``."""
+    out = Path(out)
+    with out_write_lock(out):
+        shards, failed, rejected = found or scan(sweep, out)
+        summary = summary or SweepSummary(sweep.name, len(sweep.tasks), executor="collect only (no tasks run)",
+                                          rejected=rejected, n_failed=len(failed))
+        finished = [s for s in sweep.tasks if s.key in shards]
+        summary.n_done, complete = len(finished), len(finished) == len(sweep.tasks)
+        path, stale = (out / "results.csv", out / "results_partial.csv")[::1 if complete else -1]
+        with contextlib.suppress(FileNotFoundError):
+            stale.unlink()
+        if finished:
+            _atomic_write(path, results_table(finished, shards).to_csv(
+                index=False, float_format=FLOAT_FORMAT, lineterminator="\n"))
+        summary.results = path if complete else None
+        secs = [shards[s.key].seconds for s in finished]
+        last = {"started_utc": started or _utc_now(), "finished_utc": _utc_now(), "executor": summary.executor,
+                "ran": summary.n_ran, "reused": summary.n_reused, "wall_seconds": round(summary.seconds, 3),
+                "interrupted": summary.interrupted, **({"broken": summary.broken} if summary.broken else {}),
+                **({"moved_aside": summary.rejected} if summary.rejected else {})}
+        sweep_file = Path(sweep.path)
+        manifest = {
+            "sweep": sweep.name, "description": sweep.description,
+            "sweep_file": sweep_file.name if sweep_file.is_absolute() else sweep_file.as_posix(),
+            "sweep_file_sha256": sweep.file_sha256, "task": sweep.task, "scenario_file": sweep.context.scenario_file,
+            "vehicle_file": sweep.context.vehicle_file, "inputs_fingerprint": sweep.context.fingerprint,
+            "seed": sweep.seed, "n_tasks": len(sweep.tasks), "n_done": len(finished), "complete": complete,
+            "failed": [{"key": s.key[:12], "error": failed[s.key].error.splitlines()[0]}
+                       for s in sorted(sweep.tasks, key=lambda s: s.key) if s.key in failed],
+            "last_run": last,
+            "task_seconds": {"sum": round(sum(secs), 3), "mean": round(sum(secs) / len(secs), 4),
+                             "max": round(max(secs), 4), "n": len(secs)} if secs else None}
+        _atomic_write(out / "manifest.json", json.dumps(manifest, indent=1) + "\n")
+    return summary
