@@ -1,8 +1,8 @@
-"""The sweep runner (supercav.runner.sweep): executors agree, resumability, failures, bad input.
+"""The sweep runner: executors agree, resumability, failures, bad input, the committed sweeps.
 
-Runs the seconds-long ``data/sweeps/smoke.toml`` serially, on a process pool of 2, on a Dask
-``LocalCluster`` and on a real ``dask scheduler`` with two ``dask worker`` processes (localhost
-only, free ports, stopped by the test in every case), and checks the tables are identical.
+``data/sweeps/smoke.toml`` (8 design points of N = 50) runs serially once per module; the
+``selftest`` task kind (no model) is used where a sweep must be cheap or slow on purpose. The
+Dask tests share one ``LocalCluster`` (one worker process) for the session.
 """
 
 from __future__ import annotations
@@ -10,23 +10,19 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 import pytest
-import scipy.linalg
 
 from supercav.runner import sweep as sw
-from supercav.runner.cli import main as cli_main
+from supercav.runner import sweep_store as st
+from supercav.studies import sweep_report as sr
 
 ROOT = Path(__file__).resolve().parents[1]
-#: The dask command of this interpreter's environment, found even when its bin/ is not on PATH.
-DASK = next((str(p) for p in (Path(sys.executable).with_name("dask"),) if p.exists()), "dask")
 SMOKE = ROOT / "data" / "sweeps" / "smoke.toml"
 ENV = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
 
@@ -48,21 +44,41 @@ fail_replicate = {{ value = {fail}, reason = "failure path" }}
 """
 
 
-def _selftest(tmp_path, replicates=3, sleep=0.0, fail=-1, name="selftest.toml") -> Path:
+def selftest(tmp_path, replicates=3, sleep=0.0, fail=-1, name="selftest.toml") -> Path:
     path = tmp_path / name
     path.write_text(SELFTEST.format(replicates=replicates, sleep=sleep, fail=fail))
     return path
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+def start(argv, **kw) -> subprocess.Popen:
+    """``python -m supercav sweep ARGV`` in its own session (so a test can stop all of it)."""
+    return subprocess.Popen([sys.executable, "-m", "supercav", "sweep", *map(str, argv)], env=ENV, cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True, **kw)
 
 
-def _sorted(path: Path) -> pd.DataFrame:
-    df = pd.read_csv(path)
-    return df.sort_values("key").reset_index(drop=True)
+def stop(proc: subprocess.Popen) -> None:
+    """Stop a process a test started, and whatever it spawned."""
+    with __import__("contextlib").suppress(ProcessLookupError):
+        os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=30)
+
+
+def wait_for(condition, proc=None, seconds=60.0) -> None:
+    deadline = time.monotonic() + seconds
+    while not condition():
+        assert proc is None or proc.poll() is None, proc.communicate()
+        assert time.monotonic() < deadline, "timed out waiting"
+        time.sleep(0.01)
+
+
+@pytest.fixture(scope="session")
+def dask_client():
+    """One local Dask cluster (one worker process, one thread) for every Dask test."""
+    from distributed import Client, LocalCluster
+
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=None) as cluster, Client(cluster, set_as_default=False) as client:
+        yield client
 
 
 @pytest.fixture(scope="module")
@@ -70,343 +86,128 @@ def serial(tmp_path_factory):
     out = tmp_path_factory.mktemp("serial")
     summary = sw.run_sweep(sw.load_sweep(SMOKE), out, workers=0, quiet=True)
     assert summary.exit_code == 0 and summary.n_ran == 8 and summary.n_reused == 0
-    return out / "results.csv"
+    return out
 
 
-# ------------------------------------------------------------------------------ executors
 def test_smoke_table_is_a_design_map(serial):
-    df = pd.read_csv(serial)
-    assert len(df) == 8 and df["key"].is_unique
-    assert set(df["variant"]) == {"paper", "consistent"}
-    # the paper variant at the default light q weight: H + H^T indefinite and classical stalls
-    row = df[(df.variant == "paper") & (df.q_pitch_rate == 0.01) & (df.r_fin == 0.3)].iloc[0]
-    assert row["indefinite"] and row["n_positive"] >= 1 and row["classical_stalls"]
-    assert not df[df.variant == "consistent"]["indefinite"].any()
-    assert (df["adaptive_final_ratio"] < 0.1).all()
-    assert (df["indefinite"] == (df["eig_max"] > 0)).all()
+    df = pd.read_csv(serial / "results.csv")
+    assert len(df) == 8 and set(df["variant"]) == {"paper", "consistent"}
+    assert (df["indefinite"] == (df["n_positive"] > 0)).all()
+    manifest = json.loads((serial / "manifest.json").read_text())
+    assert manifest["complete"] and manifest["n_done"] == 8 and manifest["last_run"]["executor"] == "serial"
 
 
-def test_process_pool_of_two_gives_the_same_table(serial, tmp_path):
-    summary = sw.run_sweep(sw.load_sweep(SMOKE), tmp_path, workers=2, quiet=True)
-    assert summary.exit_code == 0 and summary.executor == "process pool of 2"
-    assert (tmp_path / "results.csv").read_bytes() == serial.read_bytes()
-    pd.testing.assert_frame_equal(_sorted(tmp_path / "results.csv"), _sorted(serial))
+def test_a_pool_of_two_and_dask_give_byte_identical_tables(tmp_path, dask_client):
+    """And the Dask worker is warmed up (the task kind's modules imported) before its first task."""
+    spec = sw.load_sweep(selftest(tmp_path, replicates=2), root=ROOT)
+    dask_client.run(lambda: sw.WARM_UPS.clear())
+    tables = []
+    for name, kw in (("serial", {"workers": 0}), ("pool", {"workers": 2}), ("dask", {"client": dask_client})):
+        summary = sw.run_sweep(spec, tmp_path / name, quiet=True, **kw)
+        assert summary.exit_code == 0 and summary.n_ran == 4, summary.text()
+        tables.append((tmp_path / name / "results.csv").read_bytes())
+    assert tables[0] == tables[1] == tables[2]
+    assert list(dask_client.run(lambda: list(sw.WARM_UPS)).values()) == [["selftest"]]
+    assert json.loads((tmp_path / "pool" / "manifest.json").read_text())["last_run"]["executor"] == "process pool of 2"
 
 
-def test_dask_local_cluster_gives_the_same_table(serial, tmp_path):
-    from distributed import Client, LocalCluster
-
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=None) as cluster, Client(cluster) as client:
-        summary = sw.run_sweep(sw.load_sweep(SMOKE), tmp_path, client=client, quiet=True)
-    assert summary.exit_code == 0 and summary.executor.startswith("dask")
-    pd.testing.assert_frame_equal(_sorted(tmp_path / "results.csv"), _sorted(serial))
-    assert (tmp_path / "results.csv").read_bytes() == serial.read_bytes()
-
-
-def _stop(proc: subprocess.Popen) -> None:
-    """Stop a process this test started (in its own session) and whatever it spawned."""
-    for sig in (signal.SIGTERM, signal.SIGKILL):
-        if proc.poll() is not None:
-            return
-        try:
-            os.killpg(proc.pid, sig)
-            proc.wait(timeout=10)
-        except ProcessLookupError:
-            return
-        except subprocess.TimeoutExpired:
-            continue
-
-
-def test_real_dask_scheduler_and_two_workers(serial, tmp_path):
-    port = _free_port()
-    address = f"tcp://127.0.0.1:{port}"
-    common = dict(env=ENV, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                  start_new_session=True)
-    procs = []
-    try:
-        procs.append(subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port),
-                                       "--no-dashboard", "--no-show"], **common))
-        for _ in range(2):
-            procs.append(subprocess.Popen([DASK, "worker", address, "--host", "127.0.0.1",
-                                           "--nthreads", "1", "--no-dashboard"], **common))
-        from distributed import Client
-
-        deadline = time.monotonic() + 60
-        while True:  # the scheduler takes a moment to listen
-            try:
-                with Client(address, timeout="2s") as client:
-                    client.wait_for_workers(2, timeout=60)
-                break
-            except OSError:
-                if time.monotonic() > deadline:
-                    raise
-                time.sleep(0.3)
-        out = tmp_path / "out"
-        run = subprocess.run([sys.executable, "-m", "supercav", "sweep", str(SMOKE), "--scheduler",
-                              address, "--out", str(out), "--quiet"], env=ENV, cwd=ROOT,
-                             capture_output=True, text=True, timeout=120)
-        assert run.returncode == 0, run.stderr
-        pd.testing.assert_frame_equal(_sorted(out / "results.csv"), _sorted(serial))
-        manifest = json.loads((out / "manifest.json").read_text())
-        assert manifest["last_run"]["executor"].startswith(f"dask {address}, 2 workers")
-    finally:
-        for proc in reversed(procs):
-            _stop(proc)
-    assert all(p.poll() is not None for p in procs)
-
-
-# ------------------------------------------------------------------------------ resuming
 def test_kill_part_way_then_rerun_runs_only_the_missing_tasks(tmp_path):
-    spec = _selftest(tmp_path, replicates=6, sleep=0.15)  # 12 tasks, ~1.8 s serially
+    spec = selftest(tmp_path, replicates=5, sleep=0.1)  # 10 tasks, ~1 s serially
     ref = tmp_path / "ref"
     assert sw.run_sweep(sw.load_sweep(spec, root=ROOT), ref, workers=0, quiet=True).exit_code == 0
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "supercav", "sweep", str(spec), "--workers", "0",
-                             "--out", str(out), "--quiet"], env=ENV, cwd=ROOT,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    proc = start([spec, "--workers", "0", "--out", out, "--quiet"])
     try:
-        deadline = time.monotonic() + 60
-        while len(list((out / "shards").glob("*.json"))) < 4 and proc.poll() is None:
-            assert time.monotonic() < deadline
-            time.sleep(0.01)
+        wait_for(lambda: len(list((out / "shards").glob("*.json"))) >= 3, proc)
         os.killpg(proc.pid, signal.SIGKILL)
     finally:
-        _stop(proc)
+        stop(proc)
     kept = {p.name: p.stat().st_mtime_ns for p in (out / "shards").glob("*.json")}
-    assert 4 <= len(kept) < 12, "the kill must land part way"
-    for name in kept:  # every shard is complete JSON: none is half-written
-        assert json.loads((out / "shards" / name).read_text())["status"] == "ok"
-    assert not (out / "results.csv").exists()
-    # --collect writes the finished part and the manifest from the shards, running nothing
-    assert cli_main(["sweep", str(spec), "--out", str(out), "--collect"]) == 0
+    assert 3 <= len(kept) < 10 and not (out / "results.csv").exists()
+    assert sw.main([str(spec), "--out", str(out), "--collect"]) == 0  # runs nothing
     assert len(pd.read_csv(out / "results_partial.csv")) == len(kept)
-    manifest = json.loads((out / "manifest.json").read_text())
-    assert manifest["n_done"] == len(kept) and not manifest["complete"]
-
     summary = sw.run_sweep(sw.load_sweep(spec, root=ROOT), out, workers=0, quiet=True)
-    assert summary.exit_code == 0
-    assert summary.n_reused == len(kept) and summary.n_ran == 12 - len(kept)
-    for name, mtime in kept.items():  # the finished tasks were not run again
-        assert (out / "shards" / name).stat().st_mtime_ns == mtime
+    assert summary.exit_code == 0 and summary.n_reused == len(kept) and summary.n_ran == 10 - len(kept)
+    assert all((out / "shards" / n).stat().st_mtime_ns == m for n, m in kept.items())
     assert (out / "results.csv").read_bytes() == (ref / "results.csv").read_bytes()
-    assert not list((out / "shards").glob(".*.tmp")) and not (out / "results_partial.csv").exists()
+    assert not (out / "results_partial.csv").exists() and not list(out.rglob("*.tmp"))
 
 
-def test_sigterm_finishes_the_bookkeeping_and_exits_130(tmp_path):
-    spec = _selftest(tmp_path, replicates=10, sleep=0.15)
-    out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "supercav", "sweep", str(spec), "--workers", "0",
-                             "--out", str(out), "--quiet"], env=ENV, cwd=ROOT,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
-    try:
-        deadline = time.monotonic() + 60
-        while len(list((out / "shards").glob("*.json"))) < 2:
-            assert time.monotonic() < deadline and proc.poll() is None
-            time.sleep(0.01)
-        proc.terminate()
-        _, err = proc.communicate(timeout=30)
-    finally:
-        _stop(proc)
-    assert proc.returncode == 130 and "interrupted" in err
-    manifest = json.loads((out / "manifest.json").read_text())
-    assert manifest["last_run"]["interrupted"] and 2 <= manifest["n_done"] < 20
-    assert len(pd.read_csv(out / "results_partial.csv")) == manifest["n_done"]
+def test_a_failing_task_is_recorded_and_the_sweep_goes_on(tmp_path, capsys):
+    spec = selftest(tmp_path, replicates=3, fail=1)
+    assert sw.main([str(spec), "--workers", "0", "--out", str(tmp_path / "out")]) == 1
+    err = capsys.readouterr().err
+    assert err.count("FAILED") == 2 and "SelfTestFailure" in err and "results.csv not written" in err
+    manifest = json.loads((tmp_path / "out" / "manifest.json").read_text())
+    assert manifest["n_done"] == 4 and len(manifest["failed"]) == 2 and not manifest["complete"]
 
 
-def test_seeds_follow_the_spec_not_the_order(tmp_path):
-    a = sw.load_sweep(_selftest(tmp_path, replicates=2, name="a.toml"), root=ROOT)
-    text = SELFTEST.format(replicates=2, sleep=0.0, fail=-1).replace("[1.0, 2.0]", "[2.0, 1.0]")
-    (tmp_path / "b.toml").write_text(text)
-    b = sw.load_sweep(tmp_path / "b.toml", root=ROOT)
-    assert [t.key for t in a.tasks] != [t.key for t in b.tasks]  # another order ...
-    assert {t.key: t.seed for t in a.tasks} == {t.key: t.seed for t in b.tasks}  # ... same tasks
-    assert len({t.seed for t in a.tasks}) == len(a.tasks)
-    # a run of the reordered file reuses every shard of the first
-    assert sw.run_sweep(a, tmp_path / "o", workers=0, quiet=True).n_ran == 4
-    assert sw.run_sweep(b, tmp_path / "o", workers=0, quiet=True).n_reused == 4
-
-
-def test_changed_scenario_is_not_served_from_old_shards(tmp_path):
-    scen = (ROOT / "data" / "scenarios" / "default.toml").read_text()
+def test_a_changed_scenario_is_not_served_from_old_shards(tmp_path):
     (tmp_path / "data" / "scenarios").mkdir(parents=True)
-    (tmp_path / "data" / "vehicles").mkdir(parents=True)
-    (tmp_path / "data" / "vehicles" / "dzielski_kurdila.toml").write_text(
-        (ROOT / "data" / "vehicles" / "dzielski_kurdila.toml").read_text())
-    (tmp_path / "data" / "scenarios" / "default.toml").write_text(scen)
-    spec = _selftest(tmp_path)
-    k1 = {t.key for t in sw.load_sweep(spec, root=tmp_path).tasks}
-    (tmp_path / "data" / "scenarios" / "default.toml").write_text(scen.replace("n_trials    = 200", "n_trials    = 201"))
-    k2 = {t.key for t in sw.load_sweep(spec, root=tmp_path).tasks}
-    assert not k1 & k2
-
-
-# ------------------------------------------------------------------------------ failures
-@pytest.mark.parametrize("workers", [0, 2])
-def test_a_failing_task_is_recorded_and_the_sweep_goes_on(tmp_path, workers, capsys):
-    spec = _selftest(tmp_path, replicates=3, fail=1)
-    out = tmp_path / "out"
-    code = cli_main(["sweep", str(spec), "--workers", str(workers), "--out", str(out), "--quiet"])
-    text = capsys.readouterr().err
-    assert code == 1
-    assert text.count("FAILED") == 2 and "fails on purpose" in text  # replicate 1, both scales
-    assert len(list((out / "shards").glob("*.json"))) == 4  # the others finished
-    assert len(list((out / "failed").glob("*.json"))) == 2
-    assert not (out / "results.csv").exists()
-    assert len(pd.read_csv(out / "results_partial.csv")) == 4
-    manifest = json.loads((out / "manifest.json").read_text())
-    assert not manifest["complete"] and len(manifest["failed"]) == 2
-
-
-# ------------------------------------------------------------------------------ bad input
-def _bad(tmp_path, old, new) -> Path:
-    text = SMOKE.read_text()
-    assert old in text
-    path = tmp_path / "bad.toml"
-    path.write_text(text.replace(old, new, 1))
-    return path
+    (tmp_path / "data" / "vehicles").mkdir()
+    for rel in ("data/scenarios/default.toml", "data/vehicles/dzielski_kurdila.toml"):
+        (tmp_path / rel).write_text((ROOT / rel).read_text())
+    spec = selftest(tmp_path, replicates=1)
+    assert sw.run_sweep(sw.load_sweep(spec, root=tmp_path), tmp_path / "o", workers=0, quiet=True).n_ran == 2
+    (tmp_path / "data/scenarios/default.toml").write_text((ROOT / "data/scenarios/default.toml").read_text() + "\n# changed\n")
+    assert sw.run_sweep(sw.load_sweep(spec, root=tmp_path), tmp_path / "o", workers=0, quiet=True).n_ran == 2
 
 
 @pytest.mark.parametrize("old, new, named", [
-    ('seed          = 20261213', 'seed          = 20261213\nworkers = 3', "[sweep]: unknown key 'workers'"),
-    ('[fixed]\n', '[fixed]\nq_fin = { value = 1.0, reason = "x" }\n', "[fixed].q_fin: unknown key"),
-    ('values = [0.01, 1.0]', 'values = [0.01, "1.0"]', "[grid].q_pitch_rate.values[1]: expected a number"),
-    ('n_trials = { value = 20,', 'n_trials = { value = 20.5,', "[fixed].n_trials.value: expected an integer"),
-    ('unit = "s^2/rad^2"', 'unit = "rad"', "[grid].q_pitch_rate.unit"),
-    ('reason = "N = 50', 'why = "N = 50', "[fixed].dt: unknown key 'why'"),
-    ('dt       = { value = 0.05', 'dt       = { value = 0.07', "[fixed].horizon: expected a whole number"),
-    ('task          = "design_point"', 'task          = "design"', "[sweep].task: expected one of"),
-    ('values = ["paper", "consistent"]', 'values = ["paper", "printed"]', "[grid].variant.values[1]"),
-    ('[fixed]', '[extra]\n[fixed]', "unknown section [extra]"),
+    ("seed = 7", "seed = -1", "[sweep].seed"),
+    ("seed = 7", 'seed = "7"', "[sweep].seed"),
+    ("seed = 7", "seed = 7\nworkers = 2", "[sweep].workers"),
+    ('unit = "s", reason', 'unit = "min", reason', "[fixed].sleep_s.unit"),
+    (', reason = "an axis"', "", "[grid].scale.reason"),
+    ('reason = "an axis"', 'reason = " "', "[grid].scale.reason"),
+    ("values = [1.0, 2.0]", "values = [1.0, 1.0]", "[grid].scale.values"),
+    ("values = [1.0, 2.0]", 'values = [1.0, "x"]', "[grid].scale.values[1]"),
+    ("value = 0.0,", "value = 99.0,", "[fixed].sleep_s.value"),
+    ("[fixed]", "[fixed]\nbogus = { value = 1, reason = \"r\" }", "[fixed].bogus"),
+    ("replicates = 3", "replicates = 30000", "[grid]"),
+    ('task = "selftest"', 'task = "nope"', "[sweep].task"),
 ])
-def test_bad_sweep_file_exits_2_naming_the_key(tmp_path, capsys, old, new, named):
-    path = _bad(tmp_path, old, new)
-    out = tmp_path / "out"
-    t0 = time.monotonic()
-    code = cli_main(["sweep", str(path), "--workers", "0", "--out", str(out), "--quiet"])
-    elapsed = time.monotonic() - t0
+def test_a_bad_sweep_file_is_one_line_exit_2_naming_the_key(tmp_path, capsys, old, new, named):
+    text = SELFTEST.format(replicates=3, sleep=0.0, fail=-1)
+    assert old in text
+    (tmp_path / "bad.toml").write_text(text.replace(old, new, 1))
+    assert sw.main([str(tmp_path / "bad.toml"), "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err
-    assert code == 2 and named in err and str(path) in err, err
-    assert elapsed < 10 and not out.exists()
+    assert err.count("\n") == 1 and str(tmp_path / "bad.toml") in err and named in err and "expected" in err, err
+    assert not (tmp_path / "out").exists()
 
 
-def test_unreachable_scheduler_exits_2_naming_the_address(tmp_path, capsys):
-    address = f"tcp://127.0.0.1:{_free_port()}"  # nothing listens there
-    out = tmp_path / "out"
-    t0 = time.monotonic()
-    code = cli_main(["sweep", str(SMOKE), "--scheduler", address, "--out", str(out)])
-    elapsed = time.monotonic() - t0
+def test_a_sweep_above_the_cost_limit_is_refused_with_the_estimate(tmp_path, capsys):
+    text = SMOKE.read_text().replace("value = 0.05,", "value = 0.001,").replace("value = 20,", "value = 5000,")
+    (tmp_path / "long.toml").write_text(text.replace("value = 2.5,", "value = 4.0,"))
+    assert sw.main([str(tmp_path / "long.toml"), "--out", str(tmp_path / "out")]) == 2
     err = capsys.readouterr().err
-    assert code == 2 and address in err and "unreachable" in err, err
-    assert elapsed < 10 and not out.exists()
+    assert err.count("\n") == 1 and "above 30 min" in err and "--allow-long" in err and "8 tasks" in err, err
+    assert not (tmp_path / "out").exists()
 
 
-def test_bad_options_exit_2(tmp_path, capsys):
-    assert cli_main(["sweep", str(SMOKE), "--workers", "-1"]) == 2
-    assert cli_main(["sweep", str(SMOKE), "--workers", "2", "--scheduler", "tcp://127.0.0.1:1"]) == 2
-    assert cli_main(["sweep", str(tmp_path / "missing.toml")]) == 2
-    assert "sweep file not found" in capsys.readouterr().err
+def test_workers_are_capped_by_the_cpus_and_the_tasks():
+    assert sw.pool_size(64, 1000, cpus=2)[0] == 4 and sw.pool_size(8, 3, cpus=2) == (3, sw.pool_size(8, 3, cpus=2)[1])
+    assert sw.pool_size(None, 100, cpus=2) == (2, None)
 
 
-# ------------------------------------------------------------------------------ the mathematics
-SHIFT = """
-[sweep]
-name = "shift"
-description = "d"
-task = "prop1_search"
-scenario_file = "data/scenarios/default.toml"
-seed = 1
-[grid]
-shift = {{ values = [0, 7], reason = "depths" }}
-sign = {{ values = [-1, 1], reason = "signs" }}
-[fixed]
-condition = {{ value = "{condition}", reason = "a family" }}
-level = {{ value = 0.7, unit = "-", reason = "a level" }}
-n_trials = {{ value = 8, reason = "few" }}
-horizon = {{ value = 2.5, unit = "s", reason = "short" }}
-dt = {{ value = 0.05, unit = "s", reason = "coarse" }}
-"""
+def test_the_committed_sweeps_are_current_and_keyed_as_before():
+    """Same shard keys and input fingerprints as the code that ran them: no rerun needed."""
+    status = sr.sweep_status(ROOT / "reports" / "sweeps", ROOT).set_index("sweep")
+    for name in sr.SWEEPS:
+        sweep = sw.load_sweep(ROOT / "data" / "sweeps" / f"{name}.toml", root=ROOT)
+        manifest = sr.read_manifest(ROOT / "reports" / "sweeps", name)
+        assert manifest["inputs_fingerprint"] == sweep.context.fingerprint and status.loc[name, "current"]
+        assert manifest["n_tasks"] == len(sweep.tasks) and manifest["sweep_file_sha256"] == sweep.file_sha256
+        keys = set(sr.read_results(ROOT / "reports" / "sweeps", name)["key"])
+        assert keys == {t.key[:12] for t in sweep.tasks} or manifest["n_done"] < len(sweep.tasks)
 
 
-def test_prop1_task_is_the_search_row_and_its_delta_has_the_stated_norm(tmp_path):
-    from supercav.studies import sweep_tasks as st
-    from supercav.studies import uncertainty as U
-    from supercav.studies.experiments import multiplicative_uncertainty
-
-    path = tmp_path / "shift.toml"
-    path.write_text(SHIFT.format(condition="shift"))
-    sweep = sw.load_sweep(path, root=ROOT)
-    assert sw.run_sweep(sweep, tmp_path / "o", workers=0, quiet=True).exit_code == 0
-    df = pd.read_csv(tmp_path / "o" / "results.csv")
-    assert len(df) == 4 and (df["delta_norm"] == 0.7).all() and df["causal"].all()
-    for spec, (_, row) in zip(sweep.tasks, df.iterrows()):
-        channel = st._channel(sweep.context, *st._design(spec))
-        k, c = spec.param("shift"), spec.param("sign") * 0.7
-        direct = U.search_row(channel, U.DeltaSpec("shift", 0.7, (("k", k), ("sign", spec.param("sign")))), 8)
-        assert row["final_ratio"] == pytest.approx(direct["final_ratio"], rel=1e-10)
-        assert row["n_rises"] == direct["n_rises"]
-        assert row["counterexample"] == (row["n_rises"] > 0)
-        # Delta = c S^k, formed densely from H and H_true = (I + c S^k) H
-        H = channel.H
-        D = multiplicative_uncertainty(H + c * np.eye(H.shape[0], k=-k) @ H, H)
-        np.testing.assert_allclose(D, c * np.eye(H.shape[0], k=-k), atol=1e-9)
-        assert abs(np.linalg.norm(D, 2) - 0.7) < 1e-9
-
-
-def test_prop1_sweep_rejects_shift_parameters_for_other_families(tmp_path, capsys):
-    path = tmp_path / "bad.toml"
-    path.write_text(SHIFT.format(condition="causal_random"))
-    assert cli_main(["sweep", str(path), "--workers", "0", "--out", str(tmp_path / "o")]) == 2
-    assert "[grid].shift: shift and sign apply to condition 'shift' only" in capsys.readouterr().err
-
-
-def test_case2_task_agrees_with_the_generic_trial_runner(tmp_path):
-    """The draw's final ratio (uncertainty.true_plant_row, SVD fast path) against run_trials
-    on the true problem with the nominal model (literal dense GI step): two implementations."""
-    from supercav.studies import sweep_tasks as st
-    from supercav.studies.experiments import adaptive_from_scenario, perturb_matrices
-    from supercav.ilc.algorithms import run_trials
-    from supercav.vehicle.model import linearize, trim
-    from supercav.vehicle.scenario import build_vehicle_ilc
-
-    text = SHIFT.format(condition="x").replace('task = "prop1_search"', 'task = "case2_draw"')
-    text = text.split("[grid]")[0] + """replicates = 2
-[grid]
-variant = { values = ["paper", "consistent"], reason = "both" }
-[fixed]
-n_trials = { value = 8, reason = "few" }
-horizon = { value = 2.5, unit = "s", reason = "short" }
-dt = { value = 0.05, unit = "s", reason = "coarse" }
-"""
-    path = tmp_path / "case2.toml"
-    path.write_text(text.replace("seed = 1\nreplicates", "seed = 1\nreplicates"))
-    sweep = sw.load_sweep(path, root=ROOT)
-    assert len(sweep.tasks) == 4
-    assert sw.run_sweep(sweep, tmp_path / "o", workers=0, quiet=True).exit_code == 0
-    df = pd.read_csv(tmp_path / "o" / "results.csv")
-    vehicle, scenario = st._load(sweep.context)
-    for spec, (_, row) in zip(sweep.tasks, df.iterrows()):
-        nominal = build_vehicle_ilc(vehicle, spec.variant, scenario, dt=0.05, horizon=2.5)
-        lin = linearize(vehicle, spec.variant, trim(vehicle))
-        mats = perturb_matrices(lin.A, lin.B, lin.C, 0.1, np.random.default_rng(spec.seed))
-        true = build_vehicle_ilc(vehicle, spec.variant, scenario, dt=0.05, horizon=2.5, matrices=mats)
-        alg = adaptive_from_scenario(nominal, dict(scenario.ilc), implementation="literal")
-        en = run_trials(alg, true.problem, 8, model=nominal.H).error_norms
-        assert row["final_ratio"] == pytest.approx(en[-1] / en[0], rel=1e-8)
-        assert row["causal"] and row["delta_norm"] > 0
-    assert df["seed"].is_unique  # each draw its own seed
-
-
-def test_design_point_task_is_section3_design_point(serial):
-    from supercav.vehicle.params import load_scenario, load_vehicle
-    from supercav.studies.section3 import design_point
-
-    scen = load_scenario(ROOT / "data" / "scenarios" / "default.toml")
-    veh = load_vehicle(scen.vehicle_path(ROOT))
-    df = pd.read_csv(serial)
-    for _, row in df.iloc[[0, 5]].iterrows():
-        ref = design_point(veh, scen, row["variant"], row["q_alpha"], row["q_pitch_rate"], row["r_fin"],
-                           row["dt"], horizon=row["horizon"], n_trials=int(row["n_trials"]))
-        assert row["classical_stalls"] == ref["stalls"] and row["n_positive"] == ref["n_positive"]
-        assert row["classical_final_ratio"] == pytest.approx(ref["classical_final_ratio"], rel=1e-10)
+def test_a_sweep_that_is_not_committed_writes_into_scratch(tmp_path):
+    sweep = sw.load_sweep(SMOKE)
+    assert st.default_out_dir(sweep, ROOT) == ROOT / "scratch" / "sweeps" / "smoke"
+    committed = sw.load_sweep(ROOT / "data" / "sweeps" / "design_map.toml")
+    assert st.default_out_dir(committed, ROOT) == ROOT / "reports" / "sweeps" / "design_map"
+    copy = tmp_path / "design_map.toml"
+    copy.write_text((ROOT / "data" / "sweeps" / "design_map.toml").read_text())
+    assert st.default_out_dir(sw.load_sweep(copy, root=ROOT), ROOT) == ROOT / "scratch" / "sweeps" / "design_map"

@@ -27,7 +27,6 @@ from supercav.runner import sweep_store as st
 from supercav.runner.sweep_store import (EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, OutDirError,
                                          SchedulerError, SweepSpecError, SweepSummary, collect, default_out_dir,
                                          estimate, load_sweep, out_dir_problem)
-from supercav.vehicle.params import ParameterError
 
 __all__ = ["load_sweep", "run_sweep", "collect", "connect_scheduler", "parse_scheduler_address", "pool_size", "main"]
 
@@ -253,6 +252,8 @@ def _loop(executor, in_flight: int, pooled: bool, todo, sweep, record, stop: _St
                 outcome = {"key": spec.key, "spec": spec.as_dict(), "status": "failed", "rows": [], "pid": None,
                            "error": f"{type(exc).__name__}: {exc} (worker lost)", "seconds": math.nan}
             record(outcome)
+        if stop.count and not summary.n_ran:  # during start-up (nothing finished yet): stop at once
+            raise KeyboardInterrupt
         if stop.count and deadline is None and running:
             deadline = time.monotonic() + grace
             say(f"\ninterrupted: no more tasks start; waiting up to {grace:g} s for the {len(running)} running "
@@ -345,7 +346,7 @@ def run_sweep(sweep, out_dir: str | Path, workers: int | None = None, scheduler:
             if own is not None:
                 with contextlib.suppress(Exception):
                     own.close(timeout=SCHEDULER_TIMEOUT_S)
-        summary.seconds = time.perf_counter() - t0
+        summary.seconds, summary.interrupted = time.perf_counter() - t0, summary.interrupted or stop.count > 0
         stop.raise_at = 2 if stop.count else None  # one more signal stops the bookkeeping (atomic files)
         try:
             collect(sweep, out, summary, started, found)
@@ -385,6 +386,8 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m supercav swee
     p.add_argument("--quiet", action="store_true", help="no progress, no estimate, no summary on success")
     p.add_argument("--collect", action="store_true", help="run nothing: write the tables and the manifest")
     args, client = p.parse_args(argv), None
+    stop = _Stop().__enter__()  # a signal before the run: one line, exit 130
+    stop.raise_at = 1
     try:
         if args.scheduler is not None:
             parse_scheduler_address(args.scheduler)  # no network: a typo is refused at once
@@ -405,16 +408,17 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m supercav swee
                 args.workers, len(sweep.tasks))[0]
             say(f"estimate: {estimate(sweep, n)[0]}" + (" (--allow-long)" if too_long else ""))
         summary = run_sweep(sweep, out, workers=args.workers, client=client, quiet=args.quiet)
-    except (ParameterError, SchedulerError, OutDirError) as exc:
+    except (SweepSpecError, SchedulerError, OutDirError) as exc:
         say(f"error: {exc}")
         return EXIT_BAD_INPUT
     except OSError as exc:  # a write of --collect failed (a full disk)
         say(f"error: cannot write {exc.filename or ''} ({exc.strerror or exc}); rerun to resume")
         return EXIT_FAILED
     except KeyboardInterrupt:
-        say("error: interrupted before any task ran; nothing is half-written")
+        say("error: interrupted during start-up, before any task ran; nothing is half-written")
         return EXIT_INTERRUPTED
     finally:
+        stop.__exit__()
         if client is not None:
             with contextlib.suppress(Exception):
                 client.close(timeout=SCHEDULER_TIMEOUT_S)

@@ -28,8 +28,7 @@ from typing import Annotated, Any, Literal, Sequence
 from pydantic import BaseModel, ConfigDict, StrictBool, StrictFloat, StrictInt, StrictStr
 
 from supercav.studies.sweep_tasks import TASKS, SweepParam, TaskKind, register_task
-from supercav.validation import Bound, Number, ValidationError, adapter, checked, errors, model
-from supercav.vehicle.params import ParameterError
+from supercav.validation import Bound, Number, OneLineError, ValidationError, adapter, checked, errors, model
 
 try:  # a shared flock: reproduce does not exchange reports/ in the middle of a write
     from supercav.runner.publish import out_write_lock
@@ -50,7 +49,7 @@ FLOAT_FORMAT = "%.12g"  # as supercav.report.tables: byte-identical re-runs
 SPEC_FIELDS = ("task", "variant", "method", "condition", "replicate", "seed")
 
 
-class SweepSpecError(ParameterError):
+class SweepSpecError(OneLineError):
     """A sweep file is missing or invalid, or its estimate too long; names the file and key."""
 
 
@@ -175,12 +174,10 @@ def _validate(top: type, data: Any, where: str, prefix: tuple = ()) -> Any:
         issue, message = errors(exc)[0], exc.errors(include_url=False)[0]["msg"]
     loc = prefix + issue.loc
     key = f"[{loc[0]}]" + "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in loc[1:])
-    if issue.extra:
-        for part in issue.loc[:-1]:  # down to the model the unknown key is in
+    if issue.extra or issue.missing:
+        for part in issue.loc[:-1]:  # down to the model the key is (or is not) in
             top = top.model_fields[part].annotation
-        text = f"unknown key; expected one of: {', '.join(top.model_fields)}"
-    elif issue.missing:
-        text = "missing key"
+        text = f"{'unknown' if issue.extra else 'missing'} key; expected the keys: {', '.join(top.model_fields)}"
     elif issue.type == "check":
         text = f"expected {issue.ctx['expected']}, got {issue.ctx['value']!r}"
     else:
@@ -201,7 +198,7 @@ def load_sweep(path: str | Path, root: str | Path | None = None) -> Sweep:
         the task kind rejects.
     """
     from supercav.paths import repo_root
-    from supercav.vehicle.params import scenario_from_dict, vehicle_from_dict
+    from supercav.vehicle.params import ParameterError, scenario_from_dict, vehicle_from_dict  # not in workers
 
     where, root, doc = str(path), repo_root() if root is None else Path(root), None
     try:
