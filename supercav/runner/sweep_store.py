@@ -219,7 +219,8 @@ def load_sweep(path: str | Path, root: str | Path | None = None) -> Sweep:
         raise SweepSpecError(f"{where}: [sweep].scenario_file: {exc}") from None
     except (OSError, ValueError) as exc:  # unreadable, not UTF-8, not TOML (the sweep file or an input)
         what = "sweep file" if doc is None else "[sweep].scenario_file"
-        raise SweepSpecError(f"{where}: {what}: cannot be read ({type(exc).__name__}: {exc})") from None
+        raise SweepSpecError(f"{where}: {what}: expected a readable UTF-8 TOML file ({type(exc).__name__}: "
+                             f"{str(exc).splitlines()[0] if str(exc) else ''})") from None
     context = SweepContext(files[1], files[3], files[0], files[2])
     grid, fixed = ({k: v for k, v in (table or ()) if v is not None} for table in (doc.grid, doc.fixed))
     if set(grid) & set(fixed):
