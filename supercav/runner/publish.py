@@ -56,9 +56,7 @@ def _walk(root: Path) -> Iterator[tuple[str, os.stat_result]]:
 
 def _snapshot(root: Path) -> dict[str, tuple]:
     """``{relative path: (type, mode, size, mtime) of files, (type, mode) of folders, link target}``."""
-    if not os.path.isdir(root) or os.path.islink(root):
-        return {}
-    return {rel: ("link", os.readlink(root / rel)) if stat.S_ISLNK(st.st_mode) else
+    return {} if not os.path.isdir(root) else {rel: ("link", os.readlink(root / rel)) if stat.S_ISLNK(st.st_mode) else
             ("dir", stat.S_IMODE(st.st_mode)) if stat.S_ISDIR(st.st_mode) else
             ("file", stat.S_IMODE(st.st_mode), st.st_size, st.st_mtime_ns) for rel, st in _walk(root)}
 
@@ -215,26 +213,29 @@ class Staging:
                     finally:
                         os.close(stale)
         self.folder = Path(tempfile.mkdtemp(prefix=f".{name}.staging-", dir=parent))
-        self._fds.append(_lock(self.folder.name, fcntl.LOCK_EX | fcntl.LOCK_NB, parent_fd, folder=True))
+        self._fds.append(folder_fd := _lock(self.folder.name, fcntl.LOCK_EX | fcntl.LOCK_NB, parent_fd, folder=True))
+        os.mkdir("tree", dir_fd=folder_fd)
+        self._fds.append(tree_fd := os.open("tree", os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW, dir_fd=folder_fd))
         self.tree, self._write_lock = self.folder / "tree", parent / f".{name}.write.lock"
+        # the run's own writes go through the open folder (on Linux), never through a name someone may swap
+        self._own = own if (own := Path(f"/proc/self/fd/{tree_fd}")).is_dir() else self.tree
         write_lock = _lock(self._write_lock, fcntl.LOCK_EX)  # cooperating writers wait for the copy
         try:
-            self.tree.mkdir()
             for rel, st in _walk(self.out) if os.path.isdir(self.out) else ():
-                _copy_entry(self.out / rel, self.tree / rel, st)
+                _copy_entry(self.out / rel, self._own / rel, st)
             self._out_at_start = _snapshot(self.out)
             for rel, key in sorted(self._out_at_start.items(), reverse=True):
-                os.chmod(self.tree / rel, key[1]) if key[0] == "dir" else None
-            os.chmod(self.tree, stat.S_IMODE(os.stat(self.out).st_mode)) if os.path.isdir(self.out) else None
+                os.chmod(self._own / rel, key[1]) if key[0] == "dir" else None
+            os.chmod(self._own, stat.S_IMODE(os.stat(self.out).st_mode)) if os.path.isdir(self.out) else None
         finally:
             os.close(write_lock)
-        self._tree_at_start = _snapshot(self.tree)
+        self._tree_at_start = _snapshot(self._own)
 
     def publish(self) -> None:
         """Under the exclusive write lock: re-sync, exchange ``tree`` and OUT; then remove the old tree."""
         if self._published:
             return
-        write_lock, (parent_fd, _, folder_fd) = _lock(self._write_lock, fcntl.LOCK_EX), self._fds
+        write_lock, (parent_fd, _, folder_fd, _) = _lock(self._write_lock, fcntl.LOCK_EX), self._fds
         with _signals_deferred():  # delivered when publish returns, never between re-sync and exchange
             try:
                 if problem := out_problem(self.out):
@@ -254,7 +255,7 @@ class Staging:
 
     def _resync(self) -> None:
         """Copy into ``tree`` what others changed in OUT since the copy; changed by both: PublishError."""
-        then, now, mine_then, mine = self._out_at_start, _snapshot(self.out), self._tree_at_start, _snapshot(self.tree)
+        then, now, mine_then, mine = self._out_at_start, _snapshot(self.out), self._tree_at_start, _snapshot(self._own)
         theirs = sorted(p for p in then.keys() | now.keys() if then.get(p) != now.get(p))
         ours = {p for p in mine_then.keys() | mine.keys() if mine_then.get(p) != mine.get(p)}
         below_ours = {str(parent) for p in ours for parent in Path(p).parents}
@@ -265,11 +266,11 @@ class Staging:
                                f"while it ran ({len(conflicts)} path(s)); {self.out} is unchanged", 1)
         for rel in theirs:
             if kind(mine, rel) not in ("none", kind(now, rel) if kind(now, rel) == "dir" else "-"):
-                shutil.rmtree(self.tree / rel) if kind(mine, rel) == "dir" else os.unlink(self.tree / rel)
-            if kind(now, rel) != "none" and not os.path.isdir(self.tree / rel):
-                _copy_entry(self.out / rel, self.tree / rel, os.lstat(self.out / rel))
+                shutil.rmtree(self._own / rel) if kind(mine, rel) == "dir" else os.unlink(self._own / rel)
+            if kind(now, rel) != "none" and not os.path.isdir(self._own / rel):
+                _copy_entry(self.out / rel, self._own / rel, os.lstat(self.out / rel))
         for rel in reversed(theirs):
-            os.chmod(self.tree / rel, now[rel][1]) if kind(now, rel) == "dir" else None
+            os.chmod(self._own / rel, now[rel][1]) if kind(now, rel) == "dir" else None
 
     def __exit__(self, *exc: object) -> None:
         """Remove the staging folder (whatever it holds), release the locks; OUT is never touched."""
