@@ -491,11 +491,11 @@ def test_disk_full_during_the_copy_is_one_line_exit_1_out_unchanged(tmp_path, mo
     old_tree(out)
     before, real, calls = state(out), publish._copy_entry, []
 
-    def full(src, dst, st):
+    def full(src, dst):
         calls.append(src)
         if len(calls) == 6:
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(dst))
-        real(src, dst, st)
+        real(src, dst)
 
     monkeypatch.setattr(publish, "_copy_entry", full)
     with pytest.raises(PublishError) as error:

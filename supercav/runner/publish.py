@@ -115,18 +115,14 @@ def exchange(a: Path | str, b: Path | str, fd_a: int | None = None, fd_b: int | 
     os.rename(parked, b, src_dir_fd=fd_a, dst_dir_fd=fd_b)
 
 
-def _lock(path: Path | str, how: int, dir_fd: int | None = None, folder: bool = False) -> int:
-    """Open ``path`` (a lock file, created if missing, or a folder) without following a link; flock it."""
+def _open(path: Path | str, dir_fd: int | None = None, folder: bool = False) -> int:
+    """Open a lock file (created if missing, a regular file) or a folder, never through a link."""
     flags = os.O_RDONLY | os.O_DIRECTORY if folder else os.O_RDWR | os.O_CREAT | os.O_NONBLOCK
     fd = os.open(path, flags | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644, dir_fd=dir_fd)
-    try:
-        if not (folder or stat.S_ISREG(os.fstat(fd).st_mode)):
-            raise PublishError(f"the lock file {path} is not a regular file", 2)
-        fcntl.flock(fd, how)
-        return fd
-    except BaseException:
+    if not (folder or stat.S_ISREG(os.fstat(fd).st_mode)):
         os.close(fd)
-        raise
+        raise PublishError(f"the lock file {path} is not a regular file", 2)
+    return fd
 
 
 @contextlib.contextmanager
@@ -135,18 +131,9 @@ def out_write_lock(folder: Path) -> Iterator[None]:
     with contextlib.ExitStack() as stack:
         for tree in reversed([folder := Path(os.path.abspath(folder)), *folder.parents][:-1]):
             if os.path.isfile(lock := tree.parent / f".{tree.name}.write.lock"):
-                stack.callback(os.close, _lock(lock, fcntl.LOCK_SH))
+                stack.callback(os.close, fd := _open(lock))
+                fcntl.flock(fd, fcntl.LOCK_SH)
         yield
-
-
-@contextlib.contextmanager
-def _signals_deferred() -> Iterator[None]:
-    """Block SIGINT, SIGTERM and SIGHUP in this thread; they are delivered when the block ends."""
-    signal.pthread_sigmask(signal.SIG_BLOCK, SIGNALS)
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_UNBLOCK, SIGNALS)
 
 
 def _remove(parent_fd: int, name: str, folder_fd: int) -> None:
@@ -160,9 +147,9 @@ def _remove(parent_fd: int, name: str, folder_fd: int) -> None:
     os.rmdir(name, dir_fd=parent_fd)  # fails unless the name still is that (now empty) folder
 
 
-def _copy_entry(src: Path, dst: Path, st: os.stat_result) -> None:
+def _copy_entry(src: Path, dst: Path) -> None:
     """Copy a folder (empty, mode 0700 for now), a link as a link, or a file with its mode and times."""
-    if stat.S_ISDIR(st.st_mode) or stat.S_ISLNK(st.st_mode):
+    if stat.S_ISDIR((st := os.lstat(src)).st_mode) or stat.S_ISLNK(st.st_mode):
         return os.mkdir(dst, 0o700) if stat.S_ISDIR(st.st_mode) else os.symlink(os.readlink(src), dst)
     with open(os.open(src, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC), "rb") as source:
         if not stat.S_ISREG((st := os.fstat(source.fileno())).st_mode):
@@ -173,12 +160,16 @@ def _copy_entry(src: Path, dst: Path, st: os.stat_result) -> None:
     os.utime(dst, ns=(st.st_atime_ns, st.st_mtime_ns))
 
 
+def _kind(snapshot: dict[str, tuple], rel: str) -> str:
+    return snapshot.get(rel, ("none",))[0]
+
+
 class Staging:
     """The new tree of ``out_dir`` in a private staging folder beside it: ``with Staging(out) as stage:``."""
 
     def __init__(self, out_dir: Path, *, wait: bool = False) -> None:
         self.out, self.wait, self._fds, self._published = Path(os.path.abspath(out_dir)), wait, [], False
-        self.folder: Path | None = None  # the staging folder (mode 0700); ``tree`` is in it
+        self.folder: Path | None = None  # the staging folder (mode 0700) holding ``tree``
         self.tree: Path | None = None
 
     def __enter__(self) -> "Staging":
@@ -194,64 +185,76 @@ class Staging:
         return self
 
     def _enter(self, parent: Path, name: str) -> None:
-        self._fds.append(parent_fd := os.open(parent, os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC))
+        self._fds += [parent_fd := os.open(parent, os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC),
+                      run_lock := _open(parent / f".{name}.lock")]
         try:
-            self._fds.append(fd := _lock(run_lock := parent / f".{name}.lock", fcntl.LOCK_EX | fcntl.LOCK_NB * (not self.wait)))
+            fcntl.flock(run_lock, fcntl.LOCK_EX | fcntl.LOCK_NB * (not self.wait))
         except BlockingIOError:
-            pid = re.sub(r"\D", "", run_lock.read_text(errors="replace")[:20]) or "?"
+            pid = re.sub(r"\D", "", os.pread(run_lock, 20, 0).decode(errors="replace")) or "?"
             raise PublishError(f"another reproduce is writing {self.out} (pid {pid})", 2) from None
-        os.ftruncate(fd, 0)
-        os.write(fd, f"{os.getpid()}\n".encode())
-        kind = re.compile(re.escape(f".{name}.staging-") + r"[A-Za-z0-9_]+")
+        os.ftruncate(run_lock, 0)
+        os.write(run_lock, f"{os.getpid()}\n".encode())
+        ours = re.compile(re.escape(f".{name}.staging-") + r"[A-Za-z0-9_]+")
         for entry in list(os.scandir(parent)):  # stale staging folders of dead runs
             st = entry.stat(follow_symlinks=False)
-            if kind.fullmatch(entry.name) and stat.S_ISDIR(st.st_mode) and st.st_uid == os.getuid():
+            if ours.fullmatch(entry.name) and stat.S_ISDIR(st.st_mode) and st.st_uid == os.getuid():
                 with contextlib.suppress(OSError):  # locked by a live run, gone, or not a folder any more
-                    stale = _lock(entry.name, fcntl.LOCK_EX | fcntl.LOCK_NB, parent_fd, folder=True)
+                    stale = _open(entry.name, parent_fd, folder=True)
                     try:
+                        fcntl.flock(stale, fcntl.LOCK_EX | fcntl.LOCK_NB)
                         _remove(parent_fd, entry.name, stale) if os.path.samestat(st, os.fstat(stale)) else None
                     finally:
                         os.close(stale)
         self.folder = Path(tempfile.mkdtemp(prefix=f".{name}.staging-", dir=parent))
-        self._fds.append(folder_fd := _lock(self.folder.name, fcntl.LOCK_EX | fcntl.LOCK_NB, parent_fd, folder=True))
+        self._fds.append(folder_fd := _open(self.folder.name, parent_fd, folder=True))
+        fcntl.flock(folder_fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         os.mkdir("tree", dir_fd=folder_fd)
-        self._fds.append(tree_fd := os.open("tree", os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW, dir_fd=folder_fd))
+        self._fds.append(tree_fd := _open("tree", folder_fd, folder=True))
         self.tree, self._write_lock = self.folder / "tree", parent / f".{name}.write.lock"
-        # the run's own writes go through the open folder (on Linux), never through a name someone may swap
+        # this run's own writes go through the open folder (on Linux), not through names one may swap
         self._own = own if (own := Path(f"/proc/self/fd/{tree_fd}")).is_dir() else self.tree
-        write_lock = _lock(self._write_lock, fcntl.LOCK_EX)  # cooperating writers wait for the copy
+        fcntl.flock(write_lock := _open(self._write_lock), fcntl.LOCK_EX)  # cooperating writers wait
         try:
-            for rel, st in _walk(self.out) if os.path.isdir(self.out) else ():
-                _copy_entry(self.out / rel, self._own / rel, st)
             self._out_at_start = _snapshot(self.out)
-            for rel, key in sorted(self._out_at_start.items(), reverse=True):
-                os.chmod(self._own / rel, key[1]) if key[0] == "dir" else None
+            self._sync(self._out_at_start, sorted(self._out_at_start), {})
             os.chmod(self._own, stat.S_IMODE(os.stat(self.out).st_mode)) if os.path.isdir(self.out) else None
         finally:
             os.close(write_lock)
         self._tree_at_start = _snapshot(self._own)
 
+    def _sync(self, now: dict[str, tuple], paths: list[str], mine: dict[str, tuple]) -> None:
+        """Make each of ``paths`` in ``tree`` (``mine``) what it is in OUT (``now``); modes of folders last."""
+        for rel in paths:
+            if _kind(mine, rel) not in ("none", "dir" if _kind(now, rel) == "dir" else "-"):
+                shutil.rmtree(self._own / rel) if _kind(mine, rel) == "dir" else os.unlink(self._own / rel)
+            if _kind(now, rel) != "none" and not _kind(mine, rel) == _kind(now, rel) == "dir":
+                _copy_entry(self.out / rel, self._own / rel)
+        for rel in reversed(paths):
+            os.chmod(self._own / rel, now[rel][1]) if _kind(now, rel) == "dir" else None
+
     def publish(self) -> None:
         """Under the exclusive write lock: re-sync, exchange ``tree`` and OUT; then remove the old tree."""
         if self._published:
             return
-        write_lock, (parent_fd, _, folder_fd, _) = _lock(self._write_lock, fcntl.LOCK_EX), self._fds
-        with _signals_deferred():  # delivered when publish returns, never between re-sync and exchange
-            try:
-                if problem := out_problem(self.out):
-                    raise PublishError(problem, 1)
-                self._resync()
-                if existed := os.path.lexists(self.out):
-                    exchange("tree", self.out.name, folder_fd, parent_fd)
-                else:
-                    os.rename("tree", self.out.name, src_dir_fd=folder_fd, dst_dir_fd=parent_fd)
-                self._published = True
-            except OSError as exc:
-                raise PublishError(f"cannot publish {self.tree} as {self.out}: {exc.strerror or exc}", 1) from exc
-            finally:
-                os.close(write_lock)
+        parent_fd, _, folder_fd, _ = self._fds
+        fcntl.flock(write_lock := _open(self._write_lock), fcntl.LOCK_EX)
+        signal.pthread_sigmask(signal.SIG_BLOCK, SIGNALS)  # delivered at the end, never between the steps
+        try:
+            if problem := out_problem(self.out):
+                raise PublishError(problem, 1)
+            self._resync()
+            if existed := os.path.lexists(self.out):
+                exchange("tree", self.out.name, folder_fd, parent_fd)
+            else:
+                os.rename("tree", self.out.name, src_dir_fd=folder_fd, dst_dir_fd=parent_fd)
+            self._published = True
             with contextlib.suppress(OSError):
                 shutil.rmtree("tree", dir_fd=folder_fd) if existed else None
+        except OSError as exc:
+            raise PublishError(f"cannot publish {self.tree} as {self.out}: {exc.strerror or exc}", 1) from exc
+        finally:
+            os.close(write_lock)
+            signal.pthread_sigmask(signal.SIG_UNBLOCK, SIGNALS)
 
     def _resync(self) -> None:
         """Copy into ``tree`` what others changed in OUT since the copy; changed by both: PublishError."""
@@ -259,18 +262,12 @@ class Staging:
         theirs = sorted(p for p in then.keys() | now.keys() if then.get(p) != now.get(p))
         ours = {p for p in mine_then.keys() | mine.keys() if mine_then.get(p) != mine.get(p)}
         below_ours = {str(parent) for p in ours for parent in Path(p).parents}
-        kind = lambda snap, p: snap.get(p, ("none",))[0]  # noqa: E731
         if conflicts := [p for p in theirs if now.get(p) != mine.get(p) and (
-                (p in ours and not kind(now, p) == kind(mine, p) == "dir") or (p in below_ours and kind(now, p) != "dir"))]:
+                (p in ours and not _kind(now, p) == _kind(mine, p) == "dir")
+                or (p in below_ours and _kind(now, p) != "dir"))]:
             raise PublishError(f"{self.out / conflicts[0]} was changed both by this run and by another writer "
                                f"while it ran ({len(conflicts)} path(s)); {self.out} is unchanged", 1)
-        for rel in theirs:
-            if kind(mine, rel) not in ("none", kind(now, rel) if kind(now, rel) == "dir" else "-"):
-                shutil.rmtree(self._own / rel) if kind(mine, rel) == "dir" else os.unlink(self._own / rel)
-            if kind(now, rel) != "none" and not os.path.isdir(self._own / rel):
-                _copy_entry(self.out / rel, self._own / rel, os.lstat(self.out / rel))
-        for rel in reversed(theirs):
-            os.chmod(self._own / rel, now[rel][1]) if kind(now, rel) == "dir" else None
+        self._sync(now, theirs, mine)
 
     def __exit__(self, *exc: object) -> None:
         """Remove the staging folder (whatever it holds), release the locks; OUT is never touched."""
