@@ -1,24 +1,21 @@
 """Publish a regenerated output folder ``OUT`` by one atomic directory exchange.
 
-:class:`Staging` builds the new tree in a private folder beside ``OUT`` (same filesystem),
-``OUT.parent/.NAME.staging-XXXX/tree``: a copy of ``OUT`` (links copied as links, never followed),
-then the caller's outputs. :meth:`Staging.publish` swaps ``tree`` and ``OUT`` in one exchange
-(``renameat2(RENAME_EXCHANGE)`` on Linux, ``renameatx_np(RENAME_SWAP)`` on macOS, elsewhere three
-renames, not atomic) and removes the old tree. Nothing is read back from ``OUT`` or a staging
-folder: a run killed at any moment leaves ``OUT`` old or new, at worst with a stale staging folder
-beside it, which a later run removes if it is of its kind (name, real folder, this uid) and not
-``flock``-ed by a live run. Locks beside ``OUT`` (never deleted): ``.NAME.lock``, one run at a
-time; ``.NAME.write.lock``, shared by writers into ``OUT`` (:func:`out_write_lock`), exclusive
-while the run copies ``OUT`` and while it re-syncs (what others changed in ``OUT`` since is copied
-into ``tree``) and exchanges. The caller turns SIGTERM and SIGHUP into KeyboardInterrupt.
+:class:`Staging` copies ``OUT`` (links as links, never followed) into ``tree`` in a private staging
+folder beside it, ``.NAME.staging-XXXX``; the caller writes its outputs there; :meth:`~Staging.publish`
+swaps ``tree`` and ``OUT`` with one ``renameat2(RENAME_EXCHANGE)`` (Linux) or ``renameatx_np(RENAME_SWAP)``
+(macOS; elsewhere three renames, not atomic) and removes the old tree. Nothing is read back from ``OUT``
+or a staging folder: a run killed at any moment leaves ``OUT`` old or new, at worst with a stale staging
+folder, removed by a later run if it is of its kind (name, real folder, this uid) and not flock-ed by a
+live run. Locks beside ``OUT``: ``.NAME.lock``, one run at a time; ``.NAME.write.lock``, shared by writers
+into ``OUT`` (:func:`out_write_lock`), exclusive while a run copies ``OUT`` and while it re-syncs (copies
+what others changed in ``OUT`` into ``tree``) and exchanges. The caller turns SIGTERM into Ctrl-C.
 """
-
-from __future__ import annotations
 
 import contextlib
 import ctypes
 import errno
 import fcntl
+import itertools
 import os
 import re
 import shutil
@@ -32,11 +29,12 @@ from typing import Iterator
 __all__ = ["PublishError", "Staging", "exchange", "out_problem", "out_write_lock"]
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
-RENAME_EXCHANGE = 2  # linux/fs.h; macOS's RENAME_SWAP is 2 too
+SWAP_CALL = {"linux": "renameat2", "darwin": "renameatx_np"}  # renameat2: glibc >= 2.28
+LOCK_FLAGS = os.O_RDWR | os.O_CREAT | os.O_NONBLOCK | os.O_NOFOLLOW | os.O_CLOEXEC  # never via a link
 
 
 class PublishError(Exception):
-    """One line naming the path and what is wrong; ``exit_code`` 2: refused, 1: failed."""
+    """One line naming the path and what is wrong; ``exit_code`` 2: refused, 1: failed (OUT unchanged)."""
 
     def __init__(self, message: str, exit_code: int) -> None:
         super().__init__(message)
@@ -47,8 +45,7 @@ def _walk(root: Path) -> Iterator[tuple[str, os.stat_result]]:
     """(relative path, lstat) of every entry below ``root``, parents first, links not followed."""
     stack = [""]
     while stack:
-        folder = stack.pop()
-        with os.scandir(root / folder) as entries:
+        with os.scandir(root / (folder := stack.pop())) as entries:
             for entry in sorted(entries, key=lambda entry: entry.name):
                 yield (rel := f"{folder}/{entry.name}".lstrip("/")), (st := entry.stat(follow_symlinks=False))
                 stack += [rel] if stat.S_ISDIR(st.st_mode) else []
@@ -61,15 +58,6 @@ def _snapshot(root: Path) -> dict[str, tuple]:
             ("file", stat.S_IMODE(st.st_mode), st.st_size, st.st_mtime_ns) for rel, st in _walk(root)}
 
 
-def _mount_points() -> set[str]:
-    """Mount points listed by /proc/self/mountinfo (bind mounts too), where it exists."""
-    with contextlib.suppress(OSError):
-        lines = Path("/proc/self/mountinfo").read_bytes().splitlines()
-        unescape = lambda m: bytes([int(m[1], 8)])  # noqa: E731 (mountinfo writes "\040" for a space)
-        return {os.fsdecode(re.sub(rb"\\([0-7]{3})", unescape, line.split()[4])) for line in lines}
-    return set()
-
-
 def out_problem(out_dir: Path) -> str | None:
     """Why ``out_dir`` cannot be published into (one line naming the path), or None; no side effects."""
     out = Path(os.path.abspath(out_dir))
@@ -79,14 +67,15 @@ def out_problem(out_dir: Path) -> str | None:
         return f"--out {out}: its parent {out.parent} is not a writable folder"
     if not os.path.lexists(out):
         return None
-    st, real, mounts = os.lstat(out), os.path.realpath(out), _mount_points()
-    if not stat.S_ISDIR(st.st_mode):
+    if not stat.S_ISDIR((st := os.lstat(out)).st_mode):
         return f"--out {out} is a {'symbolic link' if stat.S_ISLNK(st.st_mode) else 'file'}, not a folder"
-    if st.st_dev != os.stat(out.parent).st_dev or real in mounts:
-        return f"--out {out} is a mount point (publishing replaces it by a folder of {out.parent})"
-    for rel, sub in [("", st), *_walk(out)]:
+    info = Path("/proc/self/mountinfo")  # the mount points, bind mounts too ("\040" is a space)
+    mounts = {os.fsdecode(re.sub(rb"\\([0-7]{3})", lambda m: bytes([int(m[1], 8)]), line.split()[4]))
+              for line in (info.read_bytes().splitlines() if info.exists() else [])}
+    dev, real = os.stat(out.parent).st_dev, os.path.realpath(out)
+    for rel, sub in itertools.chain([("", st)], _walk(out)):  # lazily: a folder is checked, then read
         path, mode = out / rel, sub.st_mode
-        if sub.st_dev != st.st_dev or (rel and os.path.join(real, rel) in mounts):
+        if sub.st_dev != dev or os.path.normpath(os.path.join(real, rel)) in mounts:
             return f"--out {out}: {path} is a mount point"
         if not (stat.S_ISDIR(mode) or stat.S_ISREG(mode) or stat.S_ISLNK(mode)):
             return f"--out {out}: {path} is a special file (FIFO, socket or device)"
@@ -95,17 +84,12 @@ def out_problem(out_dir: Path) -> str | None:
     return None
 
 
-#: The C call that exchanges two names atomically: renameat2 (glibc >= 2.28), renameatx_np (macOS).
-SWAP_CALL = {"linux": "renameat2", "darwin": "renameatx_np"}
-
-
 def exchange(a: Path | str, b: Path | str, fd_a: int | None = None, fd_b: int | None = None) -> None:
-    """Swap the folders ``a`` and ``b`` (names relative to the folder fds ``fd_a``, ``fd_b`` if given)
-    atomically on Linux and macOS; elsewhere by three renames, not atomic. OSError on failure."""
+    """Swap folders ``a`` and ``b`` (relative to folder fds ``fd_a``, ``fd_b``), atomically on Linux and macOS."""
     swap = getattr(ctypes.CDLL(None, use_errno=True), SWAP_CALL.get(sys.platform, "-"), None)
-    at = lambda fd: -100 if fd is None else fd  # noqa: E731 (AT_FDCWD)
+    fds = [-100 if fd is None else fd for fd in (fd_a, fd_b)]  # -100: AT_FDCWD
     if swap is not None:
-        if swap(at(fd_a), os.fsencode(a), at(fd_b), os.fsencode(b), RENAME_EXCHANGE) == 0:
+        if swap(fds[0], os.fsencode(a), fds[1], os.fsencode(b), 2) == 0:  # RENAME_EXCHANGE, RENAME_SWAP
             return
         if (code := ctypes.get_errno()) not in (errno.ENOSYS, errno.EINVAL, errno.ENOTSUP):  # else: the fs lacks it
             raise OSError(code, os.strerror(code), str(a), None, str(b))
@@ -115,53 +99,38 @@ def exchange(a: Path | str, b: Path | str, fd_a: int | None = None, fd_b: int | 
     os.rename(parked, b, src_dir_fd=fd_a, dst_dir_fd=fd_b)
 
 
-def _open(path: Path | str, dir_fd: int | None = None, folder: bool = False) -> int:
-    """Open a lock file (created if missing, a regular file) or a folder, never through a link."""
-    flags = os.O_RDONLY | os.O_DIRECTORY if folder else os.O_RDWR | os.O_CREAT | os.O_NONBLOCK
-    fd = os.open(path, flags | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644, dir_fd=dir_fd)
-    if not (folder or stat.S_ISREG(os.fstat(fd).st_mode)):
-        os.close(fd)
-        raise PublishError(f"the lock file {path} is not a regular file", 2)
-    return fd
-
-
 @contextlib.contextmanager
 def out_write_lock(folder: Path) -> Iterator[None]:
     """Hold a shared lock on every exchanged tree that contains ``folder`` while writing into it."""
     with contextlib.ExitStack() as stack:
         for tree in reversed([folder := Path(os.path.abspath(folder)), *folder.parents][:-1]):
             if os.path.isfile(lock := tree.parent / f".{tree.name}.write.lock"):
-                stack.callback(os.close, fd := _open(lock))
+                stack.callback(os.close, fd := os.open(lock, LOCK_FLAGS, 0o644))
                 fcntl.flock(fd, fcntl.LOCK_SH)
         yield
 
 
-def _remove(parent_fd: int, name: str, folder_fd: int) -> None:
-    """Empty the folder open as ``folder_fd`` through the fd (links not followed), rmdir it by name."""
+def _remove(parent_fd: int, name: str, st: os.stat_result | None = None) -> None:
+    """Remove folder ``name`` of ``parent_fd`` (if still ``st``, not flock-ed) through an fd, following no link."""
     assert shutil.rmtree.avoids_symlink_attacks  # noqa: S101 (the guarantee rests on it)
-    for entry in os.listdir(folder_fd):
-        if stat.S_ISDIR(os.stat(entry, dir_fd=folder_fd, follow_symlinks=False).st_mode):
-            shutil.rmtree(entry, dir_fd=folder_fd)
-        else:
-            os.unlink(entry, dir_fd=folder_fd)
-    os.rmdir(name, dir_fd=parent_fd)  # fails unless the name still is that (now empty) folder
+    fd = os.open(name, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW | os.O_CLOEXEC, dir_fd=parent_fd)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # BlockingIOError: a live run holds it
+        if st is not None and not os.path.samestat(st, os.fstat(fd)):
+            raise FileNotFoundError(errno.ENOENT, "not the folder that was seen", name)
+        for entry in os.listdir(fd):
+            is_dir = stat.S_ISDIR(os.stat(entry, dir_fd=fd, follow_symlinks=False).st_mode)
+            (shutil.rmtree if is_dir else os.unlink)(entry, dir_fd=fd)
+        os.rmdir(name, dir_fd=parent_fd)  # fails unless the name still is that (now empty) folder
+    finally:
+        os.close(fd)
 
 
 def _copy_entry(src: Path, dst: Path) -> None:
-    """Copy a folder (empty, mode 0700 for now), a link as a link, or a file with its mode and times."""
-    if stat.S_ISDIR((st := os.lstat(src)).st_mode) or stat.S_ISLNK(st.st_mode):
-        return os.mkdir(dst, 0o700) if stat.S_ISDIR(st.st_mode) else os.symlink(os.readlink(src), dst)
-    with open(os.open(src, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC), "rb") as source:
-        if not stat.S_ISREG((st := os.fstat(source.fileno())).st_mode):
-            raise OSError(errno.EINVAL, "not a file, folder or link", str(src))
-        with open(dst, "xb") as target:
-            shutil.copyfileobj(source, target)
-    os.chmod(dst, stat.S_IMODE(st.st_mode))
-    os.utime(dst, ns=(st.st_atime_ns, st.st_mtime_ns))
-
-
-def _kind(snapshot: dict[str, tuple], rel: str) -> str:
-    return snapshot.get(rel, ("none",))[0]
+    """Copy a folder (empty, mode 0700 for now), a link as a link, a file with its mode and times."""
+    if stat.S_ISDIR(os.lstat(src).st_mode):
+        return os.mkdir(dst, 0o700)
+    shutil.copy2(src, dst, follow_symlinks=False)  # a FIFO: SpecialFileError, an OSError
 
 
 class Staging:
@@ -169,75 +138,57 @@ class Staging:
 
     def __init__(self, out_dir: Path, *, wait: bool = False) -> None:
         self.out, self.wait, self._fds, self._published = Path(os.path.abspath(out_dir)), wait, [], False
-        self.folder: Path | None = None  # the staging folder (mode 0700) holding ``tree``
-        self.tree: Path | None = None
+        self.folder = self.tree = None  # once entered: the staging folder (mode 0700), the tree in it
+        self._out_at_start: dict[str, tuple] = {}
 
     def __enter__(self) -> "Staging":
         if problem := out_problem(self.out):
             raise PublishError(problem, 2)
         try:
             self._enter(self.out.parent, self.out.name)
+            return self
         except BaseException as exc:
             self.__exit__()
             if isinstance(exc, OSError):
                 raise PublishError(f"cannot copy {self.out} into {self.folder}: {exc.strerror or exc}", 1) from exc
             raise
-        return self
 
     def _enter(self, parent: Path, name: str) -> None:
         self._fds += [parent_fd := os.open(parent, os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC),
-                      run_lock := _open(parent / f".{name}.lock")]
+                      run_lock := os.open(parent / f".{name}.lock", LOCK_FLAGS, 0o644)]
         try:
             fcntl.flock(run_lock, fcntl.LOCK_EX | fcntl.LOCK_NB * (not self.wait))
         except BlockingIOError:
-            pid = re.sub(r"\D", "", os.pread(run_lock, 20, 0).decode(errors="replace")) or "?"
+            pid = re.sub(r"\D", "", os.pread(run_lock, 24, 0).decode(errors="replace")) or "?"
             raise PublishError(f"another reproduce is writing {self.out} (pid {pid})", 2) from None
-        os.ftruncate(run_lock, 0)
-        os.write(run_lock, f"{os.getpid()}\n".encode())
+        os.pwrite(run_lock, f"{os.getpid():<23}\n".encode(), 0)
         ours = re.compile(re.escape(f".{name}.staging-") + r"[A-Za-z0-9_]+")
         for entry in list(os.scandir(parent)):  # stale staging folders of dead runs
             st = entry.stat(follow_symlinks=False)
             if ours.fullmatch(entry.name) and stat.S_ISDIR(st.st_mode) and st.st_uid == os.getuid():
                 with contextlib.suppress(OSError):  # locked by a live run, gone, or not a folder any more
-                    stale = _open(entry.name, parent_fd, folder=True)
-                    try:
-                        fcntl.flock(stale, fcntl.LOCK_EX | fcntl.LOCK_NB)
-                        _remove(parent_fd, entry.name, stale) if os.path.samestat(st, os.fstat(stale)) else None
-                    finally:
-                        os.close(stale)
+                    _remove(parent_fd, entry.name, st)
         self.folder = Path(tempfile.mkdtemp(prefix=f".{name}.staging-", dir=parent))
-        self._fds.append(folder_fd := _open(self.folder.name, parent_fd, folder=True))
+        self._fds.append(folder_fd := os.open(self.folder.name, os.O_RDONLY | os.O_NOFOLLOW, dir_fd=parent_fd))
         fcntl.flock(folder_fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         os.mkdir("tree", dir_fd=folder_fd)
-        self._fds.append(tree_fd := _open("tree", folder_fd, folder=True))
+        self._fds.append(tree_fd := os.open("tree", os.O_RDONLY | os.O_NOFOLLOW, dir_fd=folder_fd))
         self.tree, self._write_lock = self.folder / "tree", parent / f".{name}.write.lock"
         # this run's own writes go through the open folder (on Linux), not through names one may swap
         self._own = own if (own := Path(f"/proc/self/fd/{tree_fd}")).is_dir() else self.tree
-        fcntl.flock(write_lock := _open(self._write_lock), fcntl.LOCK_EX)  # cooperating writers wait
+        fcntl.flock(write_lock := os.open(self._write_lock, LOCK_FLAGS, 0o644), fcntl.LOCK_EX)  # cooperating writers wait
         try:
-            self._out_at_start = _snapshot(self.out)
-            self._sync(self._out_at_start, sorted(self._out_at_start), {})
+            self._out_at_start = self._resync()  # from nothing: the copy
             os.chmod(self._own, stat.S_IMODE(os.stat(self.out).st_mode)) if os.path.isdir(self.out) else None
         finally:
             os.close(write_lock)
-        self._tree_at_start = _snapshot(self._own)
-
-    def _sync(self, now: dict[str, tuple], paths: list[str], mine: dict[str, tuple]) -> None:
-        """Make each of ``paths`` in ``tree`` (``mine``) what it is in OUT (``now``); modes of folders last."""
-        for rel in paths:
-            if _kind(mine, rel) not in ("none", "dir" if _kind(now, rel) == "dir" else "-"):
-                shutil.rmtree(self._own / rel) if _kind(mine, rel) == "dir" else os.unlink(self._own / rel)
-            if _kind(now, rel) != "none" and not _kind(mine, rel) == _kind(now, rel) == "dir":
-                _copy_entry(self.out / rel, self._own / rel)
-        for rel in reversed(paths):
-            os.chmod(self._own / rel, now[rel][1]) if _kind(now, rel) == "dir" else None
 
     def publish(self) -> None:
         """Under the exclusive write lock: re-sync, exchange ``tree`` and OUT; then remove the old tree."""
         if self._published:
             return
         parent_fd, _, folder_fd, _ = self._fds
-        fcntl.flock(write_lock := _open(self._write_lock), fcntl.LOCK_EX)
+        fcntl.flock(write_lock := os.open(self._write_lock, LOCK_FLAGS, 0o644), fcntl.LOCK_EX)
         signal.pthread_sigmask(signal.SIG_BLOCK, SIGNALS)  # delivered at the end, never between the steps
         try:
             if problem := out_problem(self.out):
@@ -256,24 +207,31 @@ class Staging:
             os.close(write_lock)
             signal.pthread_sigmask(signal.SIG_UNBLOCK, SIGNALS)
 
-    def _resync(self) -> None:
-        """Copy into ``tree`` what others changed in OUT since the copy; changed by both: PublishError."""
-        then, now, mine_then, mine = self._out_at_start, _snapshot(self.out), self._tree_at_start, _snapshot(self._own)
+    def _resync(self) -> dict[str, tuple]:
+        """Copy into ``tree`` what others changed in OUT (all of it at first); returns OUT's snapshot."""
+        then, now, mine = self._out_at_start, _snapshot(self.out), _snapshot(self._own)
         theirs = sorted(p for p in then.keys() | now.keys() if then.get(p) != now.get(p))
-        ours = {p for p in mine_then.keys() | mine.keys() if mine_then.get(p) != mine.get(p)}
+        ours = {p for p in then.keys() | mine.keys() if then.get(p) != mine.get(p)}  # tree began as OUT
         below_ours = {str(parent) for p in ours for parent in Path(p).parents}
+        _kind = lambda snapshot, rel: snapshot.get(rel, ("none",))[0]  # noqa: E731
         if conflicts := [p for p in theirs if now.get(p) != mine.get(p) and (
-                (p in ours and not _kind(now, p) == _kind(mine, p) == "dir")
-                or (p in below_ours and _kind(now, p) != "dir"))]:
+                (p in ours and not _kind(now, p) == _kind(mine, p) == "dir") or (p in below_ours and _kind(now, p) != "dir"))]:
             raise PublishError(f"{self.out / conflicts[0]} was changed both by this run and by another writer "
                                f"while it ran ({len(conflicts)} path(s)); {self.out} is unchanged", 1)
-        self._sync(now, theirs, mine)
+        for rel in theirs:
+            if _kind(mine, rel) not in ("none", "dir" if _kind(now, rel) == "dir" else "-"):
+                shutil.rmtree(self._own / rel) if _kind(mine, rel) == "dir" else os.unlink(self._own / rel)
+            if _kind(now, rel) != "none" and not _kind(mine, rel) == _kind(now, rel) == "dir":
+                _copy_entry(self.out / rel, self._own / rel)
+        for rel in reversed(theirs):
+            os.chmod(self._own / rel, now[rel][1]) if _kind(now, rel) == "dir" else None
+        return now
 
     def __exit__(self, *exc: object) -> None:
         """Remove the staging folder (whatever it holds), release the locks; OUT is never touched."""
-        try:
-            with contextlib.suppress(OSError):
-                _remove(self._fds[0], self.folder.name, self._fds[2]) if len(self._fds) > 2 else None
-        finally:
-            while self._fds:
-                os.close(self._fds.pop())
+        while len(self._fds) > 2:
+            os.close(self._fds.pop())
+        with contextlib.suppress(OSError):
+            _remove(self._fds[0], self.folder.name) if self.folder else None
+        while self._fds:
+            os.close(self._fds.pop())
