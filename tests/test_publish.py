@@ -102,12 +102,12 @@ out, target, wait = Path(sys.argv[1]), sys.argv[2], float(sys.argv[3])
 def mark(name):
     print(name, flush=True)
     time.sleep(wait if name == target else 0)
-real_copy, real_exchange, real_rmtree, copies = publish._copy_entry, publish.exchange, shutil.rmtree, []
-def copy(*args):
+real_copy, real_exchange, real_rmtree, copies = shutil.copy2, publish.exchange, shutil.rmtree, []
+def copy(*args, **kw):
     copies.append(1)
     if len(copies) == 5:
         mark("copy")
-    real_copy(*args)
+    return real_copy(*args, **kw)
 def exchange(*args):
     mark("before-exchange")
     real_exchange(*args)
@@ -118,7 +118,7 @@ def rmtree(path, dir_fd=None, **kw):
         mark("rmtree")
     real_rmtree(path, dir_fd=dir_fd, **kw)
 rmtree.avoids_symlink_attacks = real_rmtree.avoids_symlink_attacks
-publish._copy_entry, publish.exchange, shutil.rmtree = copy, exchange, rmtree
+shutil.copy2, publish.exchange, shutil.rmtree = copy, exchange, rmtree
 mark("start")
 with publish.Staging(out) as stage:
     mark("entered")
@@ -489,15 +489,15 @@ def test_mount_points_are_refused(tmp_path):
 def test_disk_full_during_the_copy_is_one_line_exit_1_out_unchanged(tmp_path, monkeypatch):
     out = tmp_path / "OUT"
     old_tree(out)
-    before, real, calls = state(out), publish._copy_entry, []
+    before, real, calls = state(out), shutil.copy2, []
 
-    def full(src, dst):
+    def full(src, dst, **kw):
         calls.append(src)
-        if len(calls) == 6:
+        if len(calls) == 4:
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(dst))
-        real(src, dst)
+        return real(src, dst, **kw)
 
-    monkeypatch.setattr(publish, "_copy_entry", full)
+    monkeypatch.setattr(shutil, "copy2", full)
     with pytest.raises(PublishError) as error:
         run(out)
     message = str(error.value)

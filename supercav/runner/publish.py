@@ -1,21 +1,19 @@
 """Publish a regenerated output folder ``OUT`` by one atomic directory exchange.
 
 :class:`Staging` copies ``OUT`` (links as links, never followed) into ``tree`` in a private staging
-folder beside it, ``.NAME.staging-XXXX``; the caller writes its outputs there; :meth:`~Staging.publish`
-swaps ``tree`` and ``OUT`` with one ``renameat2(RENAME_EXCHANGE)`` (Linux) or ``renameatx_np(RENAME_SWAP)``
-(macOS; elsewhere three renames, not atomic) and removes the old tree. Nothing is read back from ``OUT``
-or a staging folder: a run killed at any moment leaves ``OUT`` old or new, at worst with a stale staging
-folder, removed by a later run if it is of its kind (name, real folder, this uid) and not flock-ed by a
-live run. Locks beside ``OUT``: ``.NAME.lock``, one run at a time; ``.NAME.write.lock``, shared by writers
-into ``OUT`` (:func:`out_write_lock`), exclusive while a run copies ``OUT`` and while it re-syncs (copies
-what others changed in ``OUT`` into ``tree``) and exchanges. The caller turns SIGTERM into Ctrl-C.
+folder beside it; the caller writes its outputs there; :meth:`~Staging.publish` swaps ``tree`` and
+``OUT`` in one ``renameat2(RENAME_EXCHANGE)`` (Linux) or ``renameatx_np(RENAME_SWAP)`` (macOS; elsewhere
+three renames, not atomic). Nothing is read back from ``OUT`` or a staging folder: a run killed at any
+moment leaves ``OUT`` old or new, at worst with a stale staging folder, which a later run removes if it
+is of its kind (name, real folder, this uid) and no live run flock-s it. Locks beside ``OUT``:
+``.NAME.lock``, one run at a time; ``.NAME.write.lock``, shared by writers into ``OUT``
+(:func:`out_write_lock`), exclusive while a run copies ``OUT`` and while it re-syncs and exchanges.
 """
 
 import contextlib
 import ctypes
 import errno
 import fcntl
-import itertools
 import os
 import re
 import shutil
@@ -28,9 +26,10 @@ from typing import Iterator
 
 __all__ = ["PublishError", "Staging", "exchange", "out_problem", "out_write_lock"]
 
-SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)  # the caller turns the last two into Ctrl-C
 SWAP_CALL = {"linux": "renameat2", "darwin": "renameatx_np"}  # renameat2: glibc >= 2.28
 LOCK_FLAGS = os.O_RDWR | os.O_CREAT | os.O_NONBLOCK | os.O_NOFOLLOW | os.O_CLOEXEC  # never via a link
+FOLDER_FLAGS = os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW | os.O_CLOEXEC
 
 
 class PublishError(Exception):
@@ -42,7 +41,8 @@ class PublishError(Exception):
 
 
 def _walk(root: Path) -> Iterator[tuple[str, os.stat_result]]:
-    """(relative path, lstat) of every entry below ``root``, parents first, links not followed."""
+    """``("", stat of root)``, then (relative path, lstat) of every entry below it, parents first."""
+    yield "", os.stat(root)
     stack = [""]
     while stack:
         with os.scandir(root / (folder := stack.pop())) as entries:
@@ -73,7 +73,7 @@ def out_problem(out_dir: Path) -> str | None:
     mounts = {os.fsdecode(re.sub(rb"\\([0-7]{3})", lambda m: bytes([int(m[1], 8)]), line.split()[4]))
               for line in (info.read_bytes().splitlines() if info.exists() else [])}
     dev, real = os.stat(out.parent).st_dev, os.path.realpath(out)
-    for rel, sub in itertools.chain([("", st)], _walk(out)):  # lazily: a folder is checked, then read
+    for rel, sub in _walk(out):  # lazily: a folder is checked before it is read
         path, mode = out / rel, sub.st_mode
         if sub.st_dev != dev or os.path.normpath(os.path.join(real, rel)) in mounts:
             return f"--out {out}: {path} is a mount point"
@@ -105,19 +105,17 @@ def out_write_lock(folder: Path) -> Iterator[None]:
     with contextlib.ExitStack() as stack:
         for tree in reversed([folder := Path(os.path.abspath(folder)), *folder.parents][:-1]):
             if os.path.isfile(lock := tree.parent / f".{tree.name}.write.lock"):
-                stack.callback(os.close, fd := os.open(lock, LOCK_FLAGS, 0o644))
-                fcntl.flock(fd, fcntl.LOCK_SH)
+                fcntl.flock(stack.enter_context(open(os.open(lock, LOCK_FLAGS, 0o644))), fcntl.LOCK_SH)
         yield
 
 
-def _remove(parent_fd: int, name: str, st: os.stat_result | None = None) -> None:
-    """Remove folder ``name`` of ``parent_fd`` (if still ``st``, not flock-ed) through an fd, following no link."""
+def _remove(parent_fd: int, name: str, fd: int) -> None:
+    """Remove folder ``name`` of ``parent_fd``, open as ``fd``, through the fd unless locked or not ours."""
     assert shutil.rmtree.avoids_symlink_attacks  # noqa: S101 (the guarantee rests on it)
-    fd = os.open(name, os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW | os.O_CLOEXEC, dir_fd=parent_fd)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)  # BlockingIOError: a live run holds it
-        if st is not None and not os.path.samestat(st, os.fstat(fd)):
-            raise FileNotFoundError(errno.ENOENT, "not the folder that was seen", name)
+        if os.fstat(fd).st_uid != os.getuid():
+            raise PermissionError(errno.EPERM, "owned by another user", name)
         for entry in os.listdir(fd):
             is_dir = stat.S_ISDIR(os.stat(entry, dir_fd=fd, follow_symlinks=False).st_mode)
             (shutil.rmtree if is_dir else os.unlink)(entry, dir_fd=fd)
@@ -126,20 +124,12 @@ def _remove(parent_fd: int, name: str, st: os.stat_result | None = None) -> None
         os.close(fd)
 
 
-def _copy_entry(src: Path, dst: Path) -> None:
-    """Copy a folder (empty, mode 0700 for now), a link as a link, a file with its mode and times."""
-    if stat.S_ISDIR(os.lstat(src).st_mode):
-        return os.mkdir(dst, 0o700)
-    shutil.copy2(src, dst, follow_symlinks=False)  # a FIFO: SpecialFileError, an OSError
-
-
 class Staging:
     """The new tree of ``out_dir`` in a private staging folder beside it: ``with Staging(out) as stage:``."""
 
     def __init__(self, out_dir: Path, *, wait: bool = False) -> None:
-        self.out, self.wait, self._fds, self._published = Path(os.path.abspath(out_dir)), wait, [], False
+        self.out, self.wait, self._fds, self._published, self._out_at_start = Path(os.path.abspath(out_dir)), wait, [], False, {}
         self.folder = self.tree = None  # once entered: the staging folder (mode 0700), the tree in it
-        self._out_at_start: dict[str, tuple] = {}
 
     def __enter__(self) -> "Staging":
         if problem := out_problem(self.out):
@@ -162,32 +152,25 @@ class Staging:
             pid = re.sub(r"\D", "", os.pread(run_lock, 24, 0).decode(errors="replace")) or "?"
             raise PublishError(f"another reproduce is writing {self.out} (pid {pid})", 2) from None
         os.pwrite(run_lock, f"{os.getpid():<23}\n".encode(), 0)
-        ours = re.compile(re.escape(f".{name}.staging-") + r"[A-Za-z0-9_]+")
-        for entry in list(os.scandir(parent)):  # stale staging folders of dead runs
-            st = entry.stat(follow_symlinks=False)
-            if ours.fullmatch(entry.name) and stat.S_ISDIR(st.st_mode) and st.st_uid == os.getuid():
-                with contextlib.suppress(OSError):  # locked by a live run, gone, or not a folder any more
-                    _remove(parent_fd, entry.name, st)
+        for stale in filter(re.compile(re.escape(f".{name}.staging-") + r"[A-Za-z0-9_]+").fullmatch, os.listdir(parent)):
+            with contextlib.suppress(OSError):  # a link, not a folder, locked by a live run, not ours, gone
+                _remove(parent_fd, stale, os.open(stale, FOLDER_FLAGS, dir_fd=parent_fd))
         self.folder = Path(tempfile.mkdtemp(prefix=f".{name}.staging-", dir=parent))
-        self._fds.append(folder_fd := os.open(self.folder.name, os.O_RDONLY | os.O_NOFOLLOW, dir_fd=parent_fd))
+        self._fds.append(folder_fd := os.open(self.folder.name, FOLDER_FLAGS, dir_fd=parent_fd))
         fcntl.flock(folder_fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         os.mkdir("tree", dir_fd=folder_fd)
-        self._fds.append(tree_fd := os.open("tree", os.O_RDONLY | os.O_NOFOLLOW, dir_fd=folder_fd))
+        self._fds.append(tree_fd := os.open("tree", FOLDER_FLAGS, dir_fd=folder_fd))
         self.tree, self._write_lock = self.folder / "tree", parent / f".{name}.write.lock"
         # this run's own writes go through the open folder (on Linux), not through names one may swap
         self._own = own if (own := Path(f"/proc/self/fd/{tree_fd}")).is_dir() else self.tree
-        fcntl.flock(write_lock := os.open(self._write_lock, LOCK_FLAGS, 0o644), fcntl.LOCK_EX)  # cooperating writers wait
-        try:
+        with open(os.open(self._write_lock, LOCK_FLAGS, 0o644)) as write_lock:  # closing it unlocks
+            fcntl.flock(write_lock, fcntl.LOCK_EX)  # cooperating writers wait for the copy
             self._out_at_start = self._resync()  # from nothing: the copy
-            os.chmod(self._own, stat.S_IMODE(os.stat(self.out).st_mode)) if os.path.isdir(self.out) else None
-        finally:
-            os.close(write_lock)
 
     def publish(self) -> None:
         """Under the exclusive write lock: re-sync, exchange ``tree`` and OUT; then remove the old tree."""
         if self._published:
             return
-        parent_fd, _, folder_fd, _ = self._fds
         fcntl.flock(write_lock := os.open(self._write_lock, LOCK_FLAGS, 0o644), fcntl.LOCK_EX)
         signal.pthread_sigmask(signal.SIG_BLOCK, SIGNALS)  # delivered at the end, never between the steps
         try:
@@ -195,12 +178,12 @@ class Staging:
                 raise PublishError(problem, 1)
             self._resync()
             if existed := os.path.lexists(self.out):
-                exchange("tree", self.out.name, folder_fd, parent_fd)
+                exchange("tree", self.out.name, self._fds[2], self._fds[0])
             else:
-                os.rename("tree", self.out.name, src_dir_fd=folder_fd, dst_dir_fd=parent_fd)
+                os.rename("tree", self.out.name, src_dir_fd=self._fds[2], dst_dir_fd=self._fds[0])
             self._published = True
             with contextlib.suppress(OSError):
-                shutil.rmtree("tree", dir_fd=folder_fd) if existed else None
+                shutil.rmtree("tree", dir_fd=self._fds[2]) if existed else None
         except OSError as exc:
             raise PublishError(f"cannot publish {self.tree} as {self.out}: {exc.strerror or exc}", 1) from exc
         finally:
@@ -213,25 +196,25 @@ class Staging:
         theirs = sorted(p for p in then.keys() | now.keys() if then.get(p) != now.get(p))
         ours = {p for p in then.keys() | mine.keys() if then.get(p) != mine.get(p)}  # tree began as OUT
         below_ours = {str(parent) for p in ours for parent in Path(p).parents}
-        _kind = lambda snapshot, rel: snapshot.get(rel, ("none",))[0]  # noqa: E731
+        kind = lambda snapshot, rel: snapshot.get(rel, ("none",))[0]  # noqa: E731
         if conflicts := [p for p in theirs if now.get(p) != mine.get(p) and (
-                (p in ours and not _kind(now, p) == _kind(mine, p) == "dir") or (p in below_ours and _kind(now, p) != "dir"))]:
+                (p in ours and not kind(now, p) == kind(mine, p) == "dir") or (p in below_ours and kind(now, p) != "dir"))]:
             raise PublishError(f"{self.out / conflicts[0]} was changed both by this run and by another writer "
                                f"while it ran ({len(conflicts)} path(s)); {self.out} is unchanged", 1)
         for rel in theirs:
-            if _kind(mine, rel) not in ("none", "dir" if _kind(now, rel) == "dir" else "-"):
-                shutil.rmtree(self._own / rel) if _kind(mine, rel) == "dir" else os.unlink(self._own / rel)
-            if _kind(now, rel) != "none" and not _kind(mine, rel) == _kind(now, rel) == "dir":
-                _copy_entry(self.out / rel, self._own / rel)
+            if kind(mine, rel) != "none" and not kind(mine, rel) == kind(now, rel) == "dir":
+                (shutil.rmtree if kind(mine, rel) == "dir" else os.unlink)(self._own / rel)
+            if kind(now, rel) == "dir" and kind(mine, rel) != "dir":
+                os.mkdir(self._own / rel, 0o700)  # its mode once its entries are in
+            elif kind(now, rel) not in ("none", "dir"):  # a link as a link; a FIFO: SpecialFileError
+                shutil.copy2(self.out / rel, self._own / rel, follow_symlinks=False)
         for rel in reversed(theirs):
-            os.chmod(self._own / rel, now[rel][1]) if _kind(now, rel) == "dir" else None
+            os.chmod(self._own / rel, now[rel][1]) if kind(now, rel) == "dir" else None
         return now
 
     def __exit__(self, *exc: object) -> None:
         """Remove the staging folder (whatever it holds), release the locks; OUT is never touched."""
-        while len(self._fds) > 2:
-            os.close(self._fds.pop())
         with contextlib.suppress(OSError):
-            _remove(self._fds[0], self.folder.name) if self.folder else None
+            _remove(self._fds[0], self.folder.name, self._fds.pop(2)) if len(self._fds) > 2 else None
         while self._fds:
             os.close(self._fds.pop())
