@@ -1,14 +1,13 @@
 """Publish a regenerated output folder ``OUT`` by one atomic directory exchange.
 
-:class:`Staging` copies ``OUT`` (links as links, never followed) into ``tree`` in a private staging
-folder beside it; the caller writes its outputs there; :meth:`~Staging.publish` swaps ``tree`` and
-``OUT`` in one ``renameat2(RENAME_EXCHANGE)`` (Linux) or ``renameatx_np(RENAME_SWAP)`` (macOS; elsewhere
-three renames, not atomic). Nothing is read back from ``OUT`` or a staging folder: a run killed at any
-moment leaves ``OUT`` old or new, at worst with a stale staging folder, which a later run removes if it
-is of its kind (name, real folder, this uid) and no live run flock-s it. Locks beside ``OUT``:
-``.NAME.lock``, one run at a time; ``.NAME.write.lock``, shared by writers into ``OUT``
-(:func:`out_write_lock`), exclusive while a run copies ``OUT`` and while it re-syncs and exchanges.
-"""
+:class:`Staging` copies ``OUT`` (links as links) into ``tree`` in a private staging folder beside it;
+the caller writes its outputs there; :meth:`~Staging.publish` swaps ``tree`` and ``OUT`` in one
+``renameat2(RENAME_EXCHANGE)`` (Linux) or ``renameatx_np(RENAME_SWAP)`` (macOS; elsewhere three renames,
+not atomic). Nothing is read back from ``OUT`` or a staging folder: a run killed at any moment leaves
+``OUT`` old or new, at worst with a stale staging folder, which a later run removes if it is of its kind
+(name, real folder, this uid) and no live run flock-s it. Locks beside ``OUT``: ``.NAME.lock`` (one run
+at a time), ``.NAME.write.lock`` (shared by writers, :func:`out_write_lock`; exclusive while a run copies
+``OUT``, and while it re-syncs and exchanges)."""
 
 import contextlib
 import ctypes
@@ -28,6 +27,7 @@ __all__ = ["PublishError", "Staging", "exchange", "out_problem", "out_write_lock
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)  # the caller turns the last two into Ctrl-C
 SWAP_CALL = {"linux": "renameat2", "darwin": "renameatx_np"}  # renameat2: glibc >= 2.28
+AT_FDCWD = -2 if sys.platform == "darwin" else -100  # <fcntl.h>
 LOCK_FLAGS = os.O_RDWR | os.O_CREAT | os.O_NONBLOCK | os.O_NOFOLLOW | os.O_CLOEXEC  # never via a link
 FOLDER_FLAGS = os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW | os.O_CLOEXEC
 
@@ -41,14 +41,15 @@ class PublishError(Exception):
 
 
 def _walk(root: Path) -> Iterator[tuple[str, os.stat_result]]:
-    """``("", stat of root)``, then (relative path, lstat) of every entry below it, parents first."""
+    """``("", stat of root)``, then (relative path, lstat) below it, parents first, skipping what vanishes."""
     yield "", os.stat(root)
     stack = [""]
     while stack:
-        with os.scandir(root / (folder := stack.pop())) as entries:
+        with contextlib.suppress(FileNotFoundError), os.scandir(root / (folder := stack.pop())) as entries:
             for entry in sorted(entries, key=lambda entry: entry.name):
-                yield (rel := f"{folder}/{entry.name}".lstrip("/")), (st := entry.stat(follow_symlinks=False))
-                stack += [rel] if stat.S_ISDIR(st.st_mode) else []
+                with contextlib.suppress(FileNotFoundError):
+                    yield (rel := f"{folder}/{entry.name}".lstrip("/")), (st := entry.stat(follow_symlinks=False))
+                    stack += [rel] if stat.S_ISDIR(st.st_mode) else []
 
 
 def _snapshot(root: Path) -> dict[str, tuple]:
@@ -84,12 +85,11 @@ def out_problem(out_dir: Path) -> str | None:
     return None
 
 
-def exchange(a: Path | str, b: Path | str, fd_a: int | None = None, fd_b: int | None = None) -> None:
+def exchange(a: Path | str, b: Path | str, fd_a: int = AT_FDCWD, fd_b: int = AT_FDCWD) -> None:
     """Swap folders ``a`` and ``b`` (relative to folder fds ``fd_a``, ``fd_b``), atomically on Linux and macOS."""
     swap = getattr(ctypes.CDLL(None, use_errno=True), SWAP_CALL.get(sys.platform, "-"), None)
-    fds = [-100 if fd is None else fd for fd in (fd_a, fd_b)]  # -100: AT_FDCWD
     if swap is not None:
-        if swap(fds[0], os.fsencode(a), fds[1], os.fsencode(b), 2) == 0:  # RENAME_EXCHANGE, RENAME_SWAP
+        if swap(fd_a, os.fsencode(a), fd_b, os.fsencode(b), 2) == 0:  # RENAME_EXCHANGE, RENAME_SWAP
             return
         if (code := ctypes.get_errno()) not in (errno.ENOSYS, errno.EINVAL, errno.ENOTSUP):  # else: the fs lacks it
             raise OSError(code, os.strerror(code), str(a), None, str(b))
@@ -128,8 +128,8 @@ class Staging:
     """The new tree of ``out_dir`` in a private staging folder beside it: ``with Staging(out) as stage:``."""
 
     def __init__(self, out_dir: Path, *, wait: bool = False) -> None:
-        self.out, self.wait, self._fds, self._published, self._out_at_start = Path(os.path.abspath(out_dir)), wait, [], False, {}
-        self.folder = self.tree = None  # once entered: the staging folder (mode 0700), the tree in it
+        self.out, self.wait, self._fds, self._published = Path(os.path.abspath(out_dir)), wait, [], False
+        self.folder = self.tree = self._out_at_start = None  # once entered: the staging folder (0700), its tree
 
     def __enter__(self) -> "Staging":
         if problem := out_problem(self.out):
@@ -140,7 +140,7 @@ class Staging:
         except BaseException as exc:
             self.__exit__()
             if isinstance(exc, OSError):
-                raise PublishError(f"cannot copy {self.out} into {self.folder}: {exc.strerror or exc}", 1) from exc
+                raise PublishError(f"cannot copy {self.out} into {self.folder or self.out.parent}: {exc.strerror or exc}", 1) from exc
             raise
 
     def _enter(self, parent: Path, name: str) -> None:
@@ -177,13 +177,13 @@ class Staging:
             if problem := out_problem(self.out):
                 raise PublishError(problem, 1)
             self._resync()
-            if existed := os.path.lexists(self.out):
+            if os.path.lexists(self.out):
                 exchange("tree", self.out.name, self._fds[2], self._fds[0])
             else:
                 os.rename("tree", self.out.name, src_dir_fd=self._fds[2], dst_dir_fd=self._fds[0])
             self._published = True
-            with contextlib.suppress(OSError):
-                shutil.rmtree("tree", dir_fd=self._fds[2]) if existed else None
+            with contextlib.suppress(OSError):  # the old tree (none if OUT was new)
+                shutil.rmtree("tree", dir_fd=self._fds[2])
         except OSError as exc:
             raise PublishError(f"cannot publish {self.tree} as {self.out}: {exc.strerror or exc}", 1) from exc
         finally:
@@ -192,7 +192,7 @@ class Staging:
 
     def _resync(self) -> dict[str, tuple]:
         """Copy into ``tree`` what others changed in OUT (all of it at first); returns OUT's snapshot."""
-        then, now, mine = self._out_at_start, _snapshot(self.out), _snapshot(self._own)
+        then, now, mine = self._out_at_start or {}, _snapshot(self.out), _snapshot(self._own)
         theirs = sorted(p for p in then.keys() | now.keys() if then.get(p) != now.get(p))
         ours = {p for p in then.keys() | mine.keys() if then.get(p) != mine.get(p)}  # tree began as OUT
         below_ours = {str(parent) for p in ours for parent in Path(p).parents}
