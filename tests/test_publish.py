@@ -15,6 +15,7 @@ import signal
 import stat
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -415,22 +416,36 @@ def unprivileged(code, *args):
     pytest.skip("uid 65534 cannot run a Python that imports publish.py: " + "; ".join(problems))
 
 
-def test_parent_not_writable_is_refused_before_anything_is_created(tmp_path):
-    parent = tmp_path / "ro"
-    (parent / "OUT").mkdir(parents=True)
-    for folder in [tmp_path, parent]:
-        folder.chmod(0o755)
+@pytest.fixture
+def workdir():
+    """A folder uid 65534 can reach (pytest's tmp_path is below a folder private to root)."""
+    path = Path(tempfile.mkdtemp(prefix="supercav-publish-"))
+    path.chmod(0o755)
+    yield path
+    subprocess.run(["chmod", "-R", "u+rwx", str(path)], check=False)
+    shutil.rmtree(path, ignore_errors=True)
+
+
+ENTER = ("import sys\nfrom pathlib import Path\nfrom supercav.runner.publish import *\n"
+         "try:\n    Staging(Path(sys.argv[1])).__enter__()\nexcept PublishError as e:\n    print(e.exit_code, e)")
+
+
+def test_parent_or_a_folder_not_writable_is_refused_before_anything_is_created(workdir):
+    """As uid 65534 (root ignores permissions): an unwritable parent, then an unwritable folder in OUT."""
+    parent = workdir / "ro"
+    old_tree(parent / "OUT")
+    if IS_ROOT:
+        subprocess.run(["chown", "-R", f"{NOBODY}:{NOBODY}", str(parent / "OUT")], check=True)
     parent.chmod(0o555)
-    try:
-        result = unprivileged(
-            "import sys\nfrom pathlib import Path\nfrom supercav.runner.publish import *\n"
-            "try:\n    Staging(Path(sys.argv[1])).__enter__()\nexcept PublishError as e:\n"
-            "    print(e.exit_code, e)", parent / "OUT")
-        assert result.stdout.strip() == f"2 --out {parent / 'OUT'}: its parent {parent} is not a writable folder", \
-            result.stderr
-        assert os.listdir(parent) == ["OUT"]
-    finally:
-        parent.chmod(0o755)
+    result = unprivileged(ENTER, parent / "OUT")
+    assert result.stdout.strip() == f"2 --out {parent / 'OUT'}: its parent {parent} is not a writable folder", \
+        result.stderr
+    assert os.listdir(parent) == ["OUT"]
+    parent.chmod(0o777)
+    (parent / "OUT" / "figures").chmod(0o555)
+    result = unprivileged(ENTER, parent / "OUT")
+    assert result.stdout.strip() == f"2 --out {parent / 'OUT'}: {parent / 'OUT' / 'figures'} is not writable"
+    assert os.listdir(parent) == ["OUT"]
 
 
 @pytest.mark.parametrize("case", ["fifo", "socket", "symlink", "file", "below a file", "no parent"])
@@ -547,3 +562,35 @@ def test_exchange_falls_back_to_renames_without_an_exchange_call(tmp_path, monke
     old_tree(tmp_path / "OUT")
     run(tmp_path / "OUT")
     assert (tmp_path / "OUT" / "tables" / "t2.csv").read_text() == "new t2\n"
+
+
+def test_files_appearing_and_vanishing_while_out_is_read_are_no_error(tmp_path):
+    """A writer's temporary files come and go while OUT is checked and copied (not under the lock)."""
+    out = tmp_path / "OUT"
+    old_tree(out)
+    stop = threading.Event()
+
+    def churn():
+        while not stop.is_set():
+            for i in range(20):
+                (out / "sweeps" / "s1" / f".k{i}.tmp").write_text("x")
+            for i in range(20):
+                (out / "sweeps" / "s1" / f".k{i}.tmp").unlink()
+
+    thread = threading.Thread(target=churn)
+    thread.start()
+    try:
+        for _ in range(20):
+            assert out_problem(out) is None
+    finally:
+        stop.set()
+        thread.join()
+    run(out)
+    assert not [p for p in (out / "sweeps" / "s1").iterdir() if p.suffix == ".tmp"]
+
+
+def test_git_ignores_the_staging_folders_and_locks_beside_out():
+    names = ["reports/../.reports.staging-a1_b/tree/x.csv", ".reports.lock", ".reports.write.lock",
+             "scratch/../.scratch.staging-zz/tree"]
+    result = subprocess.run(["git", "check-ignore", "--no-index", *names], cwd=ROOT, capture_output=True, text=True)
+    assert result.stdout.split() == names

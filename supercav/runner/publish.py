@@ -80,7 +80,8 @@ def out_problem(out_dir: Path) -> str | None:
             return f"--out {out}: {path} is a mount point"
         if not (stat.S_ISDIR(mode) or stat.S_ISREG(mode) or stat.S_ISLNK(mode)):
             return f"--out {out}: {path} is a special file (FIFO, socket or device)"
-        if not stat.S_ISLNK(mode) and not os.access(path, os.R_OK | (os.W_OK | os.X_OK) * stat.S_ISDIR(mode)):
+        need = os.R_OK | (os.W_OK | os.X_OK) * stat.S_ISDIR(mode)  # (what vanished meanwhile is no problem)
+        if not stat.S_ISLNK(mode) and not os.access(path, need) and os.path.lexists(path):
             return f"--out {out}: {path} is not {'writable' if stat.S_ISDIR(mode) else 'readable'}"
     return None
 
@@ -88,11 +89,10 @@ def out_problem(out_dir: Path) -> str | None:
 def exchange(a: Path | str, b: Path | str, fd_a: int = AT_FDCWD, fd_b: int = AT_FDCWD) -> None:
     """Swap folders ``a`` and ``b`` (relative to folder fds ``fd_a``, ``fd_b``), atomically on Linux and macOS."""
     swap = getattr(ctypes.CDLL(None, use_errno=True), SWAP_CALL.get(sys.platform, "-"), None)
-    if swap is not None:
-        if swap(fd_a, os.fsencode(a), fd_b, os.fsencode(b), 2) == 0:  # RENAME_EXCHANGE, RENAME_SWAP
-            return
-        if (code := ctypes.get_errno()) not in (errno.ENOSYS, errno.EINVAL, errno.ENOTSUP):  # else: the fs lacks it
-            raise OSError(code, os.strerror(code), str(a), None, str(b))
+    if swap is not None and swap(fd_a, os.fsencode(a), fd_b, os.fsencode(b), 2) == 0:  # RENAME_EXCHANGE, _SWAP
+        return
+    if swap is not None and (code := ctypes.get_errno()) not in (errno.ENOSYS, errno.EINVAL, errno.ENOTSUP):
+        raise OSError(code, os.strerror(code), str(a), None, str(b))  # else the filesystem cannot: renames
     parked = os.path.join(os.path.dirname(a), f".{os.path.basename(a)}.exchange-{os.getpid()}")
     os.rename(a, parked, src_dir_fd=fd_a, dst_dir_fd=fd_a)
     os.rename(b, a, src_dir_fd=fd_b, dst_dir_fd=fd_a)  # until the next rename, b does not exist
