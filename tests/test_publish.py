@@ -241,7 +241,7 @@ def test_forged_journal_and_staging_folder_are_the_users_files(tmp_path, outside
 def test_staging_folder_swapped_for_a_link_while_publishing_moves_nothing_outside(tmp_path, outside):
     out = tmp_path / "OUT"
     before_outside = state(outside)
-    stop = threading.Event()
+    stop, swaps = threading.Event(), []
 
     def swap_loop():
         while not stop.is_set():
@@ -251,6 +251,7 @@ def test_staging_folder_swapped_for_a_link_while_publishing_moves_nothing_outsid
                     if not path.is_symlink():
                         path.rename(tmp_path / ("moved" + name))
                         path.symlink_to(outside)
+                        swaps.append(name)
                         time.sleep(0.0005)
                         path.unlink()
                         (tmp_path / ("moved" + name)).rename(path)
@@ -261,6 +262,8 @@ def test_staging_folder_swapped_for_a_link_while_publishing_moves_nothing_outsid
         old_tree(out)
         with Staging(out) as stage:
             write_outputs(stage.tree)
+            for i in range(30):  # another writer's files, which the re-sync copies into the tree
+                (out / "tables" / f"other{i}.csv").write_text("other\n")
             thread = threading.Thread(target=swap_loop)
             stop.clear()
             thread.start()
@@ -277,6 +280,7 @@ def test_staging_folder_swapped_for_a_link_while_publishing_moves_nothing_outsid
             if name.startswith("moved"):
                 shutil.rmtree(tmp_path / name)
     assert state(outside) == before_outside, results
+    assert len(swaps) >= 15  # the loop did swap while the runs published
 
 
 def test_stale_folders_not_ours_are_never_removed(tmp_path, outside):
