@@ -329,6 +329,9 @@ def test_users_and_other_writers_files_survive_the_publish(tmp_path):
             (out / "sweeps" / "s1" / "shards").mkdir()
             (out / "sweeps" / "s1" / "shards" / "k.json").write_text("{}")
             (out / "sweeps" / "s1" / "shards").chmod(0o750)
+        shutil.rmtree(out / "deep" / "a")  # a folder deleted, another replaced by a file
+        shutil.rmtree(out / "figures")
+        (out / "figures").write_text("a file now\n")
         (out / "user_new.txt").write_text("written meanwhile\n")
         (out / ".hidden").unlink()
         (out / "tables" / "latest").unlink()
@@ -340,6 +343,8 @@ def test_users_and_other_writers_files_survive_the_publish(tmp_path):
     assert after["user_new.txt"][2] == b"written meanwhile\n" and ".hidden" not in after
     assert after["tables/latest"] == ("link", "t2.csv") and after["tables/t2.csv"][2] == b"new t2\n"
     assert after["tables/user_notes.txt"][2] == b"mine\n"
+    assert after["figures"][2] == b"a file now\n" and after["deep"][0] == "dir"
+    assert not [rel for rel in after if rel.startswith(("deep/a", "figures/"))]
 
 
 def test_out_write_lock_is_shared_with_writers_and_excludes_the_publish(tmp_path):

@@ -202,7 +202,7 @@ class Staging:
             raise PublishError(f"{self.out / conflicts[0]} was changed both by this run and by another writer "
                                f"while it ran ({len(conflicts)} path(s)); {self.out} is unchanged", 1)
         for rel in theirs:
-            if kind(mine, rel) != "none" and not kind(mine, rel) == kind(now, rel) == "dir":
+            if os.path.lexists(self._own / rel) and not kind(mine, rel) == kind(now, rel) == "dir":
                 (shutil.rmtree if kind(mine, rel) == "dir" else os.unlink)(self._own / rel)
             if kind(now, rel) == "dir" and kind(mine, rel) != "dir":
                 os.mkdir(self._own / rel, 0o700)  # its mode once its entries are in
