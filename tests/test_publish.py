@@ -7,6 +7,7 @@ each stage and sleeps, and the test kills it on the marker. Permission cases run
 (``os.setuid`` in a subprocess) when the tests run as root, since root ignores permissions.
 """
 
+import contextlib
 import errno
 import fcntl
 import os
@@ -247,7 +248,7 @@ def test_staging_folder_swapped_for_a_link_while_publishing_moves_nothing_outsid
         while not stop.is_set():
             for name in stagings(tmp_path):
                 path = tmp_path / name
-                with __import__("contextlib").suppress(OSError):
+                with contextlib.suppress(OSError):
                     if not path.is_symlink():
                         path.rename(tmp_path / ("moved" + name))
                         path.symlink_to(outside)
