@@ -40,11 +40,7 @@ from supercav.runner.sweep_exec import SchedulerError, connect_scheduler, parse_
 from supercav.studies.sweep_tasks import TASKS, SweepParam, TaskKind, register_task
 from supercav.validation import Bound, Number, OneLineError, ValidationError, adapter, checked, errors, model
 
-try:  # a shared flock: reproduce does not exchange reports/ in the middle of a write
-    from supercav.runner.publish import out_write_lock
-except ImportError:  # until supercav.runner.publish (branch i24-publish) lands
-    def out_write_lock(out_dir):
-        return contextlib.nullcontext()
+from supercav.runner.publish import out_write_lock  # shared: reproduce never exchanges reports/ mid-write
 
 __all__ = ["SweepSpecError", "SchedulerError", "OutDirError", "SweepParam", "TaskKind", "TaskSpec",
            "SweepContext", "Sweep", "SweepSummary", "Outcome", "TASKS", "register_task", "load_sweep",
