@@ -318,3 +318,21 @@ def test_a_full_disk_is_one_line_exit_1_and_the_shards_are_kept(tmp_path, capsys
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "No space left on device" in err and "rerun" in err, err
     assert len(shards(out)) == 2 and not list(out.rglob("*.tmp"))
+
+
+def test_writes_wait_for_an_exchange_of_a_folder_above_out(tmp_path):
+    """``reproduce`` holds ``.reports.write.lock`` exclusively while it exchanges ``reports/``."""
+    import fcntl
+
+    lock = tmp_path / ".reports.write.lock"
+    lock.touch()
+    out = tmp_path / "reports" / "sweeps" / "selftest"
+    with open(lock) as held:
+        fcntl.flock(held, fcntl.LOCK_EX)
+        runner = threading.Thread(target=sw.run_sweep, args=(sw.load_sweep(selftest(tmp_path), root=ROOT), out),
+                                  kwargs={"workers": 0, "quiet": True})
+        runner.start()
+        time.sleep(1.0)
+        assert not out.exists() or not shards(out)  # waiting for the exchange to end
+    runner.join(30)
+    assert not runner.is_alive() and len(shards(out)) == 6 and (out / "results.csv").is_file()
