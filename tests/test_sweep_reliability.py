@@ -47,15 +47,16 @@ def sleeps(tmp_path, slow: float) -> Path:
     return path
 
 
-def pool_workers(pid: int) -> list[int]:
-    """Process-pool workers of ``pid`` (its children running multiprocessing's spawn_main)."""
+def pool_workers(pid: int, before: frozenset = frozenset()) -> list[int]:
+    """Process-pool workers of ``pid`` (its children running multiprocessing's spawn_main), but not
+    those in ``before`` (a Dask worker of the session's cluster is one too)."""
     found = []
     for entry in os.listdir("/proc"):
         with contextlib.suppress(OSError, IndexError, ValueError):
             if entry.isdigit() and int(Path(f"/proc/{entry}/stat").read_text().rsplit(")", 1)[1].split()[1]) == pid \
                     and b"spawn_main" in Path(f"/proc/{entry}/cmdline").read_bytes():
                 found.append(int(entry))
-    return found
+    return [pid for pid in found if pid not in before]
 
 
 def alive(pids) -> list[int]:
@@ -123,8 +124,9 @@ def test_a_truncated_shard_is_moved_aside_without_overwriting_and_rerun(finished
 
 # ------------------------------------------------------------------------ shards with wrong types
 @pytest.mark.parametrize("forge", ["string_in_a_float_column", "empty_rows", "wrong_spec", "bool_as_seconds",
-                                   "extra_field", "nested_100k_deep", "failure_record_nested_100k_deep"])
-def test_a_forged_shard_is_rejected_and_its_task_rerun(finished, forge):
+                                   "extra_field", "nested_100k_deep", "failure_record_nested_100k_deep",
+                                   "link_to_a_valid_shard_outside"])
+def test_a_forged_shard_is_rejected_and_its_task_rerun(finished, forge, tmp_path):
     spec, out, table = finished
     path = shards(out)[1]
     data = json.loads(path.read_text())
@@ -145,12 +147,18 @@ def test_a_forged_shard_is_rejected_and_its_task_rerun(finished, forge):
         path = out / "failed" / path.name
         path.unlink(missing_ok=True)
         (out / "shards" / path.name).unlink()
-    path.write_text(text)
+    if forge.startswith("link"):  # read without following it; the link itself is moved aside
+        (tmp_path / "outside.json").write_text(text)
+        path.unlink()
+        path.symlink_to(tmp_path / "outside.json")
+    else:
+        path.write_text(text)
     summary = sw.run_sweep(sw.load_sweep(spec, root=ROOT), out, workers=0, quiet=True)
     assert summary.exit_code == 0 and summary.n_ran == 1 and len(summary.rejected) == 1, summary.text()
     assert (out / "results.csv").read_bytes() == table and b"evil" not in table
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["complete"] and manifest["last_run"]["moved_aside"][0]["moved_to"].startswith("rejected/")
+    assert not forge.startswith("link") or (tmp_path / "outside.json").read_text() == text
 
 
 # ------------------------------------------------------------------------ scheduler addresses
@@ -269,17 +277,18 @@ def signal_when(condition, signals=1) -> threading.Thread:
 
 
 def test_sigterm_while_the_workers_start_stops_without_a_traceback(tmp_path, capfd):
-    signal_when(lambda: pool_workers(os.getpid()))  # spawned, not yet warmed up
+    before = frozenset(pool_workers(os.getpid()))
+    signal_when(lambda: pool_workers(os.getpid(), before))  # spawned, not yet warmed up
     summary = sw.run_sweep(sw.load_sweep(SMOKE), tmp_path / "out", workers=2)
     err = capfd.readouterr().err
     assert summary.exit_code == 130 and "Traceback" not in err and "Error" not in err, err
     assert "interrupted during start-up" in summary.text() and summary.n_ran == 0
-    wait_for(lambda: not pool_workers(os.getpid()), seconds=10)
+    wait_for(lambda: not pool_workers(os.getpid(), before), seconds=10)
 
 
 @pytest.mark.parametrize("signals", [1, 2])
 def test_an_interrupt_keeps_the_finishing_tasks_and_a_second_stops_at_once(tmp_path, capfd, signals):
-    out = tmp_path / "out"
+    out, before = tmp_path / "out", frozenset(pool_workers(os.getpid()))
     signal_when(lambda: len(shards(out)) >= 2, signals)  # the two quick ones; the slow ones run
     t0 = time.monotonic()
     summary = sw.run_sweep(sw.load_sweep(sleeps(tmp_path, 1.5 if signals == 1 else 60.0), root=ROOT), out, workers=2)
@@ -289,13 +298,14 @@ def test_an_interrupt_keeps_the_finishing_tasks_and_a_second_stops_at_once(tmp_p
     assert len(pd.read_csv(out / "results_partial.csv" if signals == 2 else out / "results.csv")) == len(shards(out))
     assert json.loads((out / "manifest.json").read_text())["last_run"]["interrupted"]
     if signals == 2:
-        assert time.monotonic() - t0 < 20 and not alive(pool_workers(os.getpid()))
+        assert time.monotonic() - t0 < 20 and not alive(pool_workers(os.getpid(), before))
 
 
 def test_a_dead_pool_worker_is_one_broken_pool(tmp_path):
-    spec = sw.load_sweep(sleeps(tmp_path, 60.0), root=ROOT)
+    spec, before = sw.load_sweep(sleeps(tmp_path, 60.0), root=ROOT), frozenset(pool_workers(os.getpid()))
     killer = threading.Thread(target=lambda: (wait_for(lambda: len(shards(tmp_path / "out")) >= 2),
-                                              os.kill(pool_workers(os.getpid())[0], signal.SIGKILL)), daemon=True)
+                                              os.kill(pool_workers(os.getpid(), before)[0], signal.SIGKILL)),
+                              daemon=True)
     killer.start()
     summary = sw.run_sweep(spec, tmp_path / "out", workers=2, quiet=True)
     assert summary.exit_code == 1 and summary.broken.startswith("the process pool broke"), summary.text()

@@ -14,8 +14,8 @@ failed, the pool broke or a write failed (a rerun resumes), 2 bad input, 130 int
 """
 from __future__ import annotations
 
-import contextlib
 import argparse
+import contextlib
 import datetime as _dt
 import hashlib
 import itertools
@@ -36,11 +36,10 @@ from typing import Annotated, Any, Literal, Sequence
 from pydantic import BaseModel, ConfigDict, StrictBool, StrictFloat, StrictInt, StrictStr
 
 from supercav.runner import sweep_exec as ex
+from supercav.runner.publish import out_write_lock  # shared: reproduce never exchanges reports/ mid-write
 from supercav.runner.sweep_exec import SchedulerError, connect_scheduler, parse_scheduler_address, pool_size
 from supercav.studies.sweep_tasks import TASKS, SweepParam, TaskKind, register_task
 from supercav.validation import Bound, Number, OneLineError, ValidationError, adapter, checked, errors, model
-
-from supercav.runner.publish import out_write_lock  # shared: reproduce never exchanges reports/ mid-write
 
 __all__ = ["SweepSpecError", "SchedulerError", "OutDirError", "SweepParam", "TaskKind", "TaskSpec",
            "SweepContext", "Sweep", "SweepSummary", "Outcome", "TASKS", "register_task", "load_sweep",
