@@ -11,6 +11,7 @@ executed       Normalising executed notebooks (volatile metadata, machine paths)
 summary        The summary page ``reports/README.md``.
 staging        The swap of a finished staging tree into the output folder, its journal and
                recovery (an untrusted journal is validated, never followed out of the folder).
+publish        Publishing a finished tree by one directory exchange; the output folders' write lock.
 outputs_check  Comparing a regenerated tree with the committed ``reports/``.
 nbparams       Notebook parameter specs, their validation inside a kernel and the generated
                parameters cells.
