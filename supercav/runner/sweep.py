@@ -106,10 +106,8 @@ class SweepContext:
 
     @property
     def fingerprint(self) -> str:
-        h = hashlib.sha256()
-        for text in (self.scenario_text, self.vehicle_text):
-            h.update(hashlib.sha256(text.encode()).digest())
-        return h.hexdigest()[:16]
+        return hashlib.sha256(b"".join(hashlib.sha256(t.encode()).digest()
+                                       for t in (self.scenario_text, self.vehicle_text))).hexdigest()[:16]
 
 
 def derive_seed(sweep_seed: int, task: str, variant: str, method: str, condition: str, replicate: int,
@@ -598,14 +596,11 @@ def run_sweep(sweep, out_dir: str | Path, workers: int | None = None, scheduler:
             summary.write_error = (f"cannot write {exc.filename or out} ({exc.strerror or exc}); the finished tasks "
                                    f"are kept in {out / 'shards'}; free some space and rerun to resume")
             raise KeyboardInterrupt from None
-        summary.n_ran += 1
+        ok, summary.n_ran = outcome["status"] == "ok", summary.n_ran + 1
         summary.task_seconds.append(outcome["seconds"])
-        (shards if outcome["status"] == "ok" else failed)[outcome["key"]] = Outcome.model_construct(**outcome)
-        if outcome["status"] == "ok":
-            failed.pop(outcome["key"], None)
-        else:
-            summary.n_failed += 1
-            summary.failed.append(outcome)
+        (shards if ok else failed)[outcome["key"]] = Outcome.model_construct(**outcome)
+        failed.pop(outcome["key"], None) if ok else summary.failed.append(outcome)
+        summary.n_failed = len(summary.failed)
         bar.update(1)
         if not quiet and not tty and (summary.n_ran == len(todo) or summary.n_ran % max(1, len(todo) // 10) == 0):
             ex.say(f"sweep {sweep.name}: {summary.n_ran}/{len(todo)} tasks")  # each line once, not a bar
