@@ -527,9 +527,9 @@ def collect(sweep: Sweep, out: str | Path, summary: SweepSummary | None = None, 
     out = Path(out)
     with out_write_lock(out):
         shards, failed, rejected = found or scan(sweep, out)
-        summary = summary or SweepSummary(sweep.name, len(sweep.tasks), executor="collect only (no tasks run)",
-                                          rejected=rejected, n_failed=len(failed))
         finished = [s for s in sweep.tasks if s.key in shards]
+        summary = summary or SweepSummary(sweep.name, len(sweep.tasks), executor="--collect: none run",
+                                          rejected=rejected, n_failed=len(failed), n_reused=len(finished))
         summary.n_done, complete = len(finished), len(finished) == len(sweep.tasks)
         path, stale = (out / "results.csv", out / "results_partial.csv")[::1 if complete else -1]
         with contextlib.suppress(FileNotFoundError):
