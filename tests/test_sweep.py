@@ -19,7 +19,6 @@ import pandas as pd
 import pytest
 
 from supercav.runner import sweep as sw
-from supercav.runner import sweep_exec as ex
 from supercav.studies import sweep_report as sr
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -100,14 +99,14 @@ def test_smoke_table_is_a_design_map(serial):
 def test_a_pool_of_two_and_dask_give_byte_identical_tables(tmp_path, dask_client):
     """And the Dask worker is warmed up (the task kind's modules imported) before its first task."""
     spec = sw.load_sweep(selftest(tmp_path, replicates=2), root=ROOT)
-    dask_client.run(lambda: ex.WARM_UPS.clear())
+    dask_client.run(lambda: sw.WARM_UPS.clear())
     tables = []
     for name, kw in (("serial", {"workers": 0}), ("pool", {"workers": 2}), ("dask", {"client": dask_client})):
         summary = sw.run_sweep(spec, tmp_path / name, quiet=True, **kw)
         assert summary.exit_code == 0 and summary.n_ran == 4, summary.text()
         tables.append((tmp_path / name / "results.csv").read_bytes())
     assert tables[0] == tables[1] == tables[2]
-    assert list(dask_client.run(lambda: list(ex.WARM_UPS)).values()) == [["selftest"]]
+    assert list(dask_client.run(lambda: list(sw.WARM_UPS)).values()) == [["selftest"]]
     assert json.loads((tmp_path / "pool" / "manifest.json").read_text())["last_run"]["executor"] == "process pool of 2"
 
 

@@ -24,7 +24,6 @@ import pandas as pd
 import pytest
 
 from supercav.runner import sweep as sw
-from supercav.runner import sweep_exec as ex
 from test_sweep import ROOT, SMOKE, selftest, start, stop, wait_for
 
 SLEEPS = """
@@ -207,7 +206,7 @@ DEADLINE_S = 2.0  # the handshake's deadline in these tests (default 5 s); these
 
 @pytest.mark.parametrize("kind", ["silent", "http_server", "bytes_ff", "http_reply", "random"])
 def test_an_address_that_is_not_a_scheduler_is_one_line_in_bounded_time(tmp_path, capsys, monkeypatch, kind):
-    monkeypatch.setattr(ex, "SCHEDULER_TIMEOUT_S", DEADLINE_S)
+    monkeypatch.setattr(sw, "SCHEDULER_TIMEOUT_S", DEADLINE_S)
     junk = {"silent": None, "bytes_ff": b"\xff" * 64, "random": random.Random(19).randbytes(4096),
             "http_reply": b"HTTP/1.1 400 Bad Request\r\nContent-Length: 0\r\n\r\n"}
     with (http_server() if kind == "http_server" else listener(junk[kind])) as address:

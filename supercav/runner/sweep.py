@@ -1,30 +1,29 @@
 """Parameter sweeps: ``python -m supercav sweep SWEEP.toml [--workers N | --scheduler ADDRESS]``.
 
-A sweep file (``data/sweeps/*.toml``) expands into :class:`TaskSpec` (the shard key: SHA-256 of
-the spec, the inputs' fingerprint included), each run by a pure function of
-:mod:`supercav.studies.sweep_tasks` through one executor loop (:mod:`supercav.runner.sweep_exec`).
-Bad input is one line naming file and key, exit 2, before anything is written. Every file is
-written through ``tempfile.mkstemp`` in its folder and ``os.replace``, under
-``publish.out_write_lock``; every file read back is untrusted: no link followed, size and nesting
-bounded, one strict pydantic model checked against its task, and what fails is moved into
-``OUT/rejected/`` (real folders only, never overwriting) and its task runs again. A first
-Ctrl-C / SIGTERM lets the running tasks finish (``INTERRUPT_GRACE_S``), a second stops them; a
-dead pool worker is one broken pool; a failed write is one line, exit 1. Exit: 0 done, 1 tasks
-failed, the pool broke or a write failed (a rerun resumes), 2 bad input, 130 interrupted.
+A sweep file expands into :class:`TaskSpec` (shard key: SHA-256 of the spec and the inputs), each
+run by a pure function of :mod:`supercav.studies.sweep_tasks` in one loop over a
+``concurrent.futures`` executor: in-process, a ``ProcessPoolExecutor`` of spawned workers, or a Dask
+``Client.get_executor()`` after a bounded handshake. Writes go through ``tempfile.mkstemp`` and
+``os.replace`` under ``publish.out_write_lock``; shards read back are untrusted and a bad one is
+moved into ``OUT/rejected/`` and rerun. The guarantees and their tests: ``docs/reliability.md``.
+Exit: 0 done, 1 tasks failed, the pool broke or a write failed, 2 bad input, 130 interrupted.
 """
 from __future__ import annotations
 
 import argparse
+import concurrent.futures as cf
 import contextlib
-import datetime as _dt
 import hashlib
 import itertools
 import json
 import math
+import multiprocessing
 import os
+import signal
 import stat
 import sys
 import tempfile
+import threading
 import time
 import tomllib
 import traceback
@@ -35,17 +34,12 @@ from typing import Annotated, Any, Literal, Sequence
 
 from pydantic import BaseModel, ConfigDict, StrictBool, StrictFloat, StrictInt, StrictStr
 
-from supercav.runner import sweep_exec as ex
-from supercav.runner.publish import out_write_lock  # shared: reproduce never exchanges reports/ mid-write
-from supercav.runner.sweep_exec import SchedulerError, connect_scheduler, parse_scheduler_address, pool_size
-from supercav.studies.sweep_tasks import TASKS, SweepParam, TaskKind, register_task
+from supercav.runner.publish import out_write_lock  # reproduce never exchanges reports/ mid-write
+from supercav.studies.sweep_tasks import TASKS, SweepParam, TaskKind
 from supercav.validation import Bound, Number, OneLineError, ValidationError, adapter, checked, errors, model
 
-__all__ = ["SweepSpecError", "SchedulerError", "OutDirError", "SweepParam", "TaskKind", "TaskSpec",
-           "SweepContext", "Sweep", "SweepSummary", "Outcome", "TASKS", "register_task", "load_sweep",
-           "derive_seed", "execute_task", "task_seconds", "estimate", "scan", "write_outcome",
-           "collect", "results_table", "out_dir_problem", "default_out_dir", "run_sweep", "main",
-           "connect_scheduler", "parse_scheduler_address", "pool_size"]
+__all__ = ["SweepSpecError", "SchedulerError", "OutDirError", "TaskSpec", "SweepContext", "Sweep", "SweepSummary",
+           "load_sweep", "estimate", "collect", "default_out_dir", "run_sweep", "main", "connect_scheduler"]
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 MAX_TASKS = 50_000  # a typo in a grid must not mean a week
@@ -53,6 +47,16 @@ MAX_TASK_ESTIMATED_S, MAX_SWEEP_ESTIMATED_S = 1800.0, 24 * 3600.0  # one task (a
 MAX_SHARD_BYTES = 16 << 20  # a real shard is a few KB
 FLOAT_FORMAT = "%.12g"  # as supercav.report.tables: byte-identical re-runs
 SPEC_FIELDS = ("task", "variant", "method", "condition", "replicate", "seed")
+SCHEDULER_TIMEOUT_S = 5.0  # each exchange with a Dask scheduler
+WORKER_WAIT_S = 30.0  # for a first worker on a scheduler that has none
+INTERRUPT_GRACE_S = 10.0  # for the running tasks after a first signal
+MAX_WORKERS_PER_CPU = 2  # the tasks are CPU-bound: more only costs memory
+WARM_UP_MODULES = {"selftest": ()}  # what workers import before a first task; default the model's
+_MODEL_MODULES = ("supercav.studies.experiments", "supercav.ilc.algorithms", "supercav.vehicle.scenario",
+                  "supercav.studies.section3", "supercav.studies.uncertainty")
+WARM_UPS = []  # one entry per warm-up of this process (the tests read it on Dask workers)
+#: task kind -> (ILC runs of n_trials trials, dense N x N decompositions); other kinds (2, 3).
+TASK_WORK = {"design_point": (2, 2), "case2_draw": (1, 3), "prop1_search": (1, 3)}
 
 
 class SweepSpecError(OneLineError):
@@ -63,19 +67,30 @@ class OutDirError(OSError):
     """The output folder cannot be used (exit 2); the message names the path."""
 
 
+class SchedulerError(RuntimeError):
+    """A Dask scheduler address is malformed, unreachable or has no workers; names it."""
+
+
+def say(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
 def _canonical(obj: Any) -> str:
     return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False)
 
 
+def _sha256(data: str | bytes) -> str:
+    return hashlib.sha256(data.encode() if isinstance(data, str) else data).hexdigest()
+
+
 @dataclass(frozen=True)
 class TaskSpec:
-    """One task: kind, variant, method, condition (``"-"``: none), replicate, seed, the other
-    parameters sorted by name, the inputs' fingerprint, the kind's version."""
+    """One task: its fields, the other parameters sorted by name, the inputs' fingerprint."""
 
     task: str
     variant: str
     method: str
-    condition: str
+    condition: str  # "-": none
     replicate: int
     seed: int
     overrides: tuple[tuple[str, Any], ...]
@@ -92,7 +107,7 @@ class TaskSpec:
     @property
     def key(self) -> str:
         """SHA-256 (hex) of the whole spec: the name of its shard."""
-        return hashlib.sha256(_canonical(asdict(self)).encode()).hexdigest()
+        return _sha256(_canonical(asdict(self)))
 
 
 @dataclass(frozen=True)
@@ -106,16 +121,8 @@ class SweepContext:
 
     @property
     def fingerprint(self) -> str:
-        return hashlib.sha256(b"".join(hashlib.sha256(t.encode()).digest()
-                                       for t in (self.scenario_text, self.vehicle_text))).hexdigest()[:16]
-
-
-def derive_seed(sweep_seed: int, task: str, variant: str, method: str, condition: str, replicate: int,
-                overrides: Sequence[tuple[str, Any]]) -> int:
-    """Seed of one task in ``[0, 2**63)``: a hash of the sweep seed and the task's identity."""
-    ident = _canonical([int(sweep_seed), task, variant, method, condition, int(replicate),
-                        [list(kv) for kv in sorted(overrides)]])
-    return int.from_bytes(hashlib.sha256(ident.encode()).digest()[:8], "big") >> 1
+        return _sha256(b"".join(hashlib.sha256(t.encode()).digest()
+                                for t in (self.scenario_text, self.vehicle_text)))[:16]
 
 
 @dataclass(frozen=True)
@@ -127,24 +134,23 @@ class Sweep:
     task: str
     path: str
     seed: int
-    replicates: int
     tasks: tuple[TaskSpec, ...]
     context: SweepContext
     axes: tuple[str, ...]
     file_sha256: str
 
 
-# ------------------------------------------------------------------------ sweep files
-def _text(what: str) -> Any:
+def _text(what: str = "a non-empty string") -> Any:
     return Annotated[str, checked(lambda v: None if v.strip() else what)]
 
 
-_HEAD = model("sweep", {
-    "name": Annotated[_text("a non-empty string"), checked(
-        lambda v: None if v.replace("_", "").replace("-", "").isalnum() else "letters, digits, '_' or '-'")],
-    "description": _text("a non-empty string"), "scenario_file": _text("a non-empty string"),
+_HEAD = model("sweep_file", {"sweep": model("sweep", {
+    "name": Annotated[_text(), checked(lambda v: None if v.replace("_", "").replace("-", "").isalnum()
+                                       else "letters, digits, '_' or '-'")],
+    "description": _text(), "scenario_file": _text(),
     "task": Annotated[str, checked(lambda v: None if v in TASKS else f"one of {', '.join(sorted(TASKS))}")],
-    "seed": Annotated[int, Bound(ge=0)], "replicates": (Annotated[int, Bound(ge=1)], 1)})
+    "seed": Annotated[int, Bound(ge=0)], "replicates": (Annotated[int, Bound(ge=1)], 1)}),
+    "grid": (dict, None), "fixed": (dict, None)})
 
 
 def _item(p: SweepParam) -> Any:
@@ -153,27 +159,25 @@ def _item(p: SweepParam) -> Any:
 
 
 def _file_model(kind: TaskKind) -> type:
-    """The whole file for ``kind``: ``[grid]`` entries ``{values = [...], unit, reason}``, ``[fixed]``
-    entries ``{value = ..., unit, reason}``, the unit required when the parameter has one."""
+    """``[grid]`` entries ``{values = [...], unit, reason}``, ``[fixed]`` ``{value = ..., unit, reason}``."""
     def entry(p: SweepParam, listed: bool) -> type:
         values = Annotated[list[_item(p)], Bound(min_length=1),
                            checked(lambda v: None if len(set(v)) == len(v) else "distinct values")]
-        fields = {"values" if listed else "value": values if listed else _item(p),
-                  "reason": _text("a non-empty string saying why"), **({"unit": Literal[p.unit]} if p.unit else {})}
-        return model(f"{p.name}_entry", fields)
+        return model(f"{p.name}_entry", {"values" if listed else "value": values if listed else _item(p),
+                                         "reason": _text("a non-empty string saying why"),
+                                         **({"unit": Literal[p.unit]} if p.unit else {})})
     tables = {sec: (model(sec, {p.name: (entry(p, sec == "grid"), None) for p in kind.params}), None)
               for sec in ("grid", "fixed")}
     return model("sweep_file", {"sweep": dict, **tables})
 
 
-def _validate(top: type, data: Any, where: str, prefix: tuple = ()) -> Any:
+def _validate(top: type, data: Any, where: str) -> Any:
     """``top.model_validate(data)``, or SweepSpecError ``where: [sec].key: expected ..., got ...``."""
     try:
         return top.model_validate(data)
     except ValidationError as exc:
         issue, message = errors(exc)[0], exc.errors(include_url=False)[0]["msg"]
-    loc = prefix + issue.loc
-    key = f"[{loc[0]}]" + "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in loc[1:])
+    key = f"[{issue.loc[0]}]" + "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in issue.loc[1:])
     if issue.extra or issue.missing:
         for part in issue.loc[:-1]:  # down to the model the key is (or is not) in
             top = top.model_fields[part].annotation
@@ -196,11 +200,8 @@ def load_sweep(path: str | Path, root: str | Path | None = None) -> Sweep:
     try:
         raw_bytes = Path(path).read_bytes()
         raw = tomllib.loads(raw_bytes.decode("utf-8"))
-        if not isinstance(raw.get("sweep"), dict):
-            raise SweepSpecError(f"{where}: [sweep]: missing section (expected a table)")
-        head = _validate(_HEAD, raw["sweep"], where, ("sweep",))
-        kind = TASKS[head.task]
-        doc = _validate(_file_model(kind), raw, where)
+        head = _validate(_HEAD, raw, where).sweep
+        doc = _validate(_file_model(kind := TASKS[head.task]), raw, where)
         files = [head.scenario_file, (root / head.scenario_file).read_text(encoding="utf-8")]
         scenario = scenario_from_dict(tomllib.loads(files[1]), where=head.scenario_file)
         files += [scenario.meta["vehicle_file"], (root / scenario.meta["vehicle_file"]).read_text(encoding="utf-8")]
@@ -210,8 +211,8 @@ def load_sweep(path: str | Path, root: str | Path | None = None) -> Sweep:
     except ParameterError as exc:  # the scenario or vehicle file, named in the message
         raise SweepSpecError(f"{where}: [sweep].scenario_file: {exc}") from None
     except (OSError, ValueError) as exc:  # unreadable, not UTF-8, not TOML (the sweep file or an input)
-        what = "sweep file" if doc is None else "[sweep].scenario_file"
-        raise SweepSpecError(f"{where}: {what}: expected a readable UTF-8 TOML file ({type(exc).__name__}: "
+        raise SweepSpecError(f"{where}: {'sweep file' if doc is None else '[sweep].scenario_file'}: expected a "
+                             f"readable UTF-8 TOML file ({type(exc).__name__}: "
                              f"{str(exc).splitlines()[0] if str(exc) else ''})") from None
     context = SweepContext(files[1], files[3], files[0], files[2])
     grid, fixed = ({k: v for k, v in (table or ()) if v is not None} for table in (doc.grid, doc.fixed))
@@ -221,54 +222,43 @@ def load_sweep(path: str | Path, root: str | Path | None = None) -> Sweep:
     axes = [(p.name, grid[p.name].values if p.name in grid else [fixed[p.name].value] if p.name in fixed
              else [adapter(_item(p)).validate_python(p.default(scenario) if callable(p.default) else p.default)])
             for p in kind.params]  # the task kind's order, whatever the file's
-    n_tasks = math.prod(len(v) for _, v in axes) * head.replicates
-    if n_tasks > MAX_TASKS:
+    if (n_tasks := math.prod(len(v) for _, v in axes) * head.replicates) > MAX_TASKS:
         raise SweepSpecError(f"{where}: [grid]: expected at most {MAX_TASKS} tasks, got {n_tasks}")
     tasks = []
     for combo in itertools.product(*(v for _, v in axes)):
         params = dict(zip((n for n, _ in axes), combo))
-        problem = kind.check(params, scenario) if kind.check else None
-        if problem:
+        if problem := kind.check(params, scenario) if kind.check else None:
             sec = "grid" if problem[0] in grid else "fixed" if problem[0] in fixed else "sweep"
             raise SweepSpecError(f"{where}: [{sec}].{problem[0]}: {problem[1]} (at {params})")
-        variant, method, condition = (params.pop(k, "-") for k in ("variant", "method", "condition"))
+        ident = [params.pop(k, "-") for k in ("variant", "method", "condition")]
         overrides = tuple(sorted(params.items()))
-        tasks += [TaskSpec(kind.name, variant, method, condition, rep,
-                           derive_seed(head.seed, kind.name, variant, method, condition, rep, overrides),
-                           overrides, context.fingerprint, kind.version) for rep in range(head.replicates)]
-    return Sweep(head.name, head.description, kind.name, where, head.seed, head.replicates, tuple(tasks),
-                 context, tuple(raw.get("grid", {})), hashlib.sha256(raw_bytes).hexdigest())
-
-
-def _plain(v: Any) -> Any:
-    v = v.item() if hasattr(v, "item") and not isinstance(v, (str, bytes)) else v
-    if v is None or isinstance(v, (bool, int, float, str)):
-        return v
-    raise TypeError(f"row values must be scalars, got {type(v).__name__} {v!r}")
+        for rep in range(head.replicates):  # the seed: a hash of the sweep seed and the task's identity
+            seed = _canonical([int(head.seed), kind.name, *ident, rep, [list(kv) for kv in overrides]])
+            seed = int.from_bytes(hashlib.sha256(seed.encode()).digest()[:8], "big") >> 1
+            tasks.append(TaskSpec(kind.name, *ident, rep, seed, overrides, context.fingerprint, kind.version))
+    return Sweep(head.name, head.description, kind.name, where, head.seed, tuple(tasks),
+                 context, tuple(raw.get("grid", {})), _sha256(raw_bytes))
 
 
 def execute_task(spec: TaskSpec, context: SweepContext) -> dict:
-    """Run one task: its outcome (key, spec, status, rows, error, seconds, pid); never raises for
-    an error of the task itself."""
-    t0 = time.perf_counter()
+    """Run one task: its outcome (a shard's fields); an error of the task is recorded, not raised."""
+    def _plain(v: Any) -> Any:
+        v = v.item() if hasattr(v, "item") and not isinstance(v, (str, bytes)) else v
+        if v is None or isinstance(v, (bool, int, float, str)):
+            return v
+        raise TypeError(f"row values must be scalars, got {type(v).__name__} {v!r}")
+    t0, status, error = time.perf_counter(), "ok", None
     try:
         rows = [{k: _plain(v) for k, v in row.items()} for row in TASKS[spec.task].function(spec, context)]
-        status, error = "ok", None
     except Exception as exc:  # recorded per task; the sweep goes on
         rows, status, error = [], "failed", f"{type(exc).__name__}: {exc}\n" + traceback.format_exc(limit=8)
     return {"key": spec.key, "spec": spec.as_dict(), "status": status, "rows": rows, "error": error,
             "seconds": time.perf_counter() - t0, "pid": os.getpid()}
 
 
-# ------------------------------------------------------------------------ cost, before running
-#: task kind -> (ILC runs of n_trials trials, dense N x N decompositions); other kinds (2, 3).
-TASK_WORK = {"design_point": (2, 2), "case2_draw": (1, 3), "prop1_search": (1, 3)}
-
-
 def task_seconds(spec: TaskSpec) -> float | None:
     """Upper estimate of one task (s): a trial ~ N^2, a decomposition ~ N^3, fitted generously on a
-    loaded 2-core machine (N = 4000, 5000 trials: a design point is 6.8 h); None without dt,
-    horizon, n_trials."""
+    loaded 2-core machine (N = 4000, 5000 trials: a design point is 6.8 h); None without a model."""
     if spec.task == "selftest":
         return float(spec.param("sleep_s"))
     try:
@@ -284,22 +274,23 @@ def _duration(s: float) -> str:
 
 
 def estimate(sweep: Sweep, workers: int = 0) -> tuple[str, str | None]:
-    """The estimate as one line (on ``workers`` workers), and why it is too long to start without
-    ``--allow-long`` (None if it is not)."""
+    """The estimate on ``workers`` workers as one line, and why it needs ``--allow-long`` (or None)."""
     secs = [task_seconds(spec) for spec in sweep.tasks]
-    total, longest = sum(s for s in secs if s is not None), max((s for s in secs if s is not None), default=0.0)
+    known = [s for s in secs if s is not None]
+    total, longest = sum(known), max(known, default=0.0)
     text = (f"{len(sweep.tasks)} tasks, at most about {_duration(total)} of task time in all"
             + (f", about {_duration(total / workers)} on {workers} workers" if workers > 1 else "")
-            + f"; longest task {_duration(longest)}" + (f"; {secs.count(None)} task(s) without a cost model "
-                                                        "not counted" if None in secs else "") + " (upper estimate)")
+            + f"; longest task {_duration(longest)}"
+            + (f"; {len(secs) - len(known)} task(s) without a cost model not counted" if None in secs else "")
+            + " (upper estimate)")
     if longest > MAX_TASK_ESTIMATED_S:
         return text, f"one task is estimated at {_duration(longest)}, above {_duration(MAX_TASK_ESTIMATED_S)}"
     if total > MAX_SWEEP_ESTIMATED_S:
-        return text, f"the tasks are estimated at {_duration(total)} in all, above {_duration(MAX_SWEEP_ESTIMATED_S)}"
+        return text, (f"the tasks are estimated at {_duration(total)} in all, above "
+                      f"{_duration(MAX_SWEEP_ESTIMATED_S)}")
     return text, None
 
 
-# ------------------------------------------------------------------------ shards, read as untrusted input
 _Scalar = StrictBool | StrictInt | StrictFloat | StrictStr | None
 
 
@@ -328,8 +319,7 @@ class Outcome(BaseModel):
 
 
 def _atomic_write(path: Path, text: str) -> None:
-    """Through ``tempfile.mkstemp`` (O_EXCL, unpredictable name) in the same folder, fsync-ed, then
-    ``os.replace`` (a link planted at ``path`` is replaced, never written through)."""
+    """Through ``tempfile.mkstemp`` in the same folder, fsync-ed, then ``os.replace`` (never through a link)."""
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
@@ -341,15 +331,6 @@ def _atomic_write(path: Path, text: str) -> None:
         with contextlib.suppress(OSError):
             os.unlink(tmp)
         raise
-
-
-def _read_untrusted(path: Path) -> bytes:
-    """A regular file's bytes, at most :data:`MAX_SHARD_BYTES`, no link followed."""
-    with os.fdopen(os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK), "rb") as fh:
-        st = os.fstat(fh.fileno())
-        if not stat.S_ISREG(st.st_mode) or st.st_size > MAX_SHARD_BYTES:
-            raise ValueError(f"not a regular file of at most {MAX_SHARD_BYTES} bytes")
-        return fh.read(MAX_SHARD_BYTES + 1)
 
 
 def _real_dir(path: Path, out: Path) -> Path:
@@ -375,19 +356,15 @@ def _move_aside(out: Path, path: Path, reason: str) -> dict:
             if os.path.lexists(target):
                 continue
             os.rename(path, target)
-        return {"path": path.relative_to(out).as_posix(), "reason": reason, "moved_to": target.relative_to(out).as_posix()}
-
-
-def _kind(v: Any) -> str:
-    return "bool" if isinstance(v, bool) else "number" if isinstance(v, (int, float)) else "str"
+        return {"path": path.relative_to(out).as_posix(), "reason": reason,
+                "moved_to": target.relative_to(out).as_posix()}
 
 
 def scan(sweep: Sweep, out: Path) -> tuple[dict[str, Outcome], dict[str, Outcome], list[dict]]:
-    """The checked shards and failure records (key -> Outcome) of ``sweep``'s tasks, and the bad
-    files moved aside. Beyond :class:`Outcome`: a shard whose columns, or the kind of a value (number, bool, str;
-    null fits any), differ from what most of the sweep's shards have is bad too. Files of other
-    tasks are left alone; a failure record of a task that has a shard is removed.
-    """
+    """The valid shards and failure records (key -> Outcome) of ``sweep``'s tasks, and the bad files
+    moved aside (also a shard whose columns or value kinds are not those of most shards)."""
+    def _kind(v: Any) -> str:
+        return "bool" if isinstance(v, bool) else "number" if isinstance(v, (int, float)) else "str"
     tasks, shards, failed, bad = {s.key: s for s in sweep.tasks}, {}, {}, []
     for folder, status, into in (("shards", "ok", shards), ("failed", "failed", failed)):
         for name in sorted(os.listdir(out / folder)) if (out / folder).is_dir() else ():
@@ -397,8 +374,11 @@ def scan(sweep: Sweep, out: Path) -> tuple[dict[str, Outcome], dict[str, Outcome
             if key in shards:  # a stale failure record
                 path.unlink()
                 continue
-            try:  # pydantic's JSON parser bounds the nesting depth (no RecursionError)
-                data = Outcome.model_validate_json(_read_untrusted(path))
+            try:  # no link followed, size bounded; pydantic's JSON parser bounds the depth (no RecursionError)
+                with os.fdopen(os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK), "rb") as fh:
+                    if not stat.S_ISREG((st := os.fstat(fh.fileno())).st_mode) or st.st_size > MAX_SHARD_BYTES:
+                        raise ValueError(f"not a regular file of at most {MAX_SHARD_BYTES} bytes")
+                    data = Outcome.model_validate_json(fh.read(MAX_SHARD_BYTES + 1))
                 problem = data.problem(tasks[key], status)
             except ValidationError as exc:
                 e = exc.errors(include_url=False)[0]
@@ -417,33 +397,13 @@ def scan(sweep: Sweep, out: Path) -> tuple[dict[str, Outcome], dict[str, Outcome
         wrong = [f"{k}: expected a {want[k]}, got {v!r}"[:120] for r in d.rows for k, v in r.items()
                  if v is not None and _kind(v) != want[k]]
         if wrong or tuple(sorted(d.rows[0])) != columns[0][0]:
-            bad.append((out / "shards" / f"{key}.json", (wrong or ["its columns differ from the other shards'"])[0]))
+            bad.append((out / "shards" / f"{key}.json", (wrong or ["its columns differ from the others'"])[0]))
             del shards[key]
     return shards, failed, [_move_aside(out, path, why) for path, why in bad]
 
 
-def write_outcome(out: Path, outcome: dict) -> None:
-    """A shard when the task succeeded (its failure record removed), else a failure record."""
-    name = f"{outcome['key']}.json"
-    with out_write_lock(out):
-        _atomic_write(out / ("shards" if outcome["status"] == "ok" else "failed") / name,
-                      json.dumps(outcome, indent=1) + "\n")
-        if outcome["status"] == "ok":
-            with contextlib.suppress(FileNotFoundError):
-                (out / "failed" / name).unlink()
-
-
-def results_table(tasks: Sequence[TaskSpec], shards: dict[str, Outcome]):
-    """All rows of these tasks, in this order, as one DataFrame (spec columns first)."""
-    import pandas as pd
-
-    return pd.DataFrame.from_records([{"key": s.key[:12], **s.as_dict(), **row}
-                                      for s in tasks for row in shards[s.key].rows])
-
-
 def out_dir_problem(out: Path) -> str | None:
-    """Why ``out`` cannot hold a sweep: a file, below a file, not writable, or ``shards/``,
-    ``failed/``, ``rejected/`` (and its two folders) not real folders; None if it can."""
+    """Why ``out`` cannot hold a sweep (not a writable folder, a subfolder not real), or None."""
     folder = Path(out)
     while not os.path.lexists(folder):
         folder = folder.parent
@@ -456,8 +416,7 @@ def out_dir_problem(out: Path) -> str | None:
 
 
 def default_out_dir(sweep: Sweep, root: Path | None = None) -> Path:
-    """``reports/sweeps/NAME`` for a committed sweep (its own ``data/sweeps/NAME.toml``, in
-    :data:`supercav.studies.sweep_report.SWEEPS`), else ``scratch/sweeps/NAME``."""
+    """``reports/sweeps/NAME`` for a committed sweep run from its own file, else ``scratch/sweeps/NAME``."""
     from supercav.paths import repo_root
     from supercav.studies.sweep_report import SWEEPS
 
@@ -467,7 +426,6 @@ def default_out_dir(sweep: Sweep, root: Path | None = None) -> Path:
     return root / ("reports" if committed else "scratch") / "sweeps" / sweep.name
 
 
-# ------------------------------------------------------------------------ summary and manifest
 @dataclass
 class SweepSummary:
     """What one run did; ``exit_code`` and ``text()`` for the command line."""
@@ -497,19 +455,18 @@ class SweepSummary:
     def text(self) -> str:
         if self.write_error:
             return f"error: {self.write_error}"
-        ts = sorted(t for t in self.task_seconds if math.isfinite(t))
-        lines = [f"sweep {self.name}: {self.n_tasks} tasks, {self.n_reused} reused from shards, {self.n_ran} ran "
-                 f"({self.executor}), {self.n_failed} failed, {self.seconds:.1f} s"]
+        ts = sorted(t for t in self.task_seconds if math.isfinite(t)) or [math.nan]
+        lines = [f"sweep {self.name}: {self.n_tasks} tasks, {self.n_reused} reused from shards, {self.n_ran} "
+                 f"ran ({self.executor}), {self.n_failed} failed, {self.seconds:.1f} s"]
         lines += [f"  task wall time: mean {sum(ts) / len(ts):.3g} s, median {ts[len(ts) // 2]:.3g} s, "
-                  f"max {ts[-1]:.3g} s"] if ts else []
+                  f"max {ts[-1]:.3g} s"] * math.isfinite(ts[0])
         lines += [f"  moved aside {r['path']} -> {r['moved_to']} ({r['reason']}); its task runs again"
                   for r in self.rejected]
         lines += [f"  FAILED {f['key'][:12]} {f['spec']}: {f['error'].splitlines()[0]}" for f in self.failed]
-        lines += [f"  {self.broken}; the unfinished tasks are not recorded as failures; rerun to resume"] \
-            if self.broken else []
+        lines += [f"  {self.broken}; the unfinished tasks are not recorded as failures; rerun to resume"] * bool(self.broken)
         if self.interrupted:
-            lines.append("  interrupted during start-up, before any task finished; rerun to resume" if not self.n_ran
-                         else "  interrupted: finished tasks are kept in shards; rerun to resume")
+            lines.append("  interrupted: finished tasks are kept in shards; rerun to resume" if self.n_ran
+                         else "  interrupted during start-up, before any task finished; rerun to resume")
         else:
             lines.append(f"  wrote {self.results}" if self.results else f"  results.csv not written "
                          f"({self.n_tasks - self.n_done} tasks missing or failed; the {self.n_done} finished "
@@ -518,12 +475,14 @@ class SweepSummary:
 
 
 def _utc_now() -> str:
-    return _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+    return time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
 
 
 def collect(sweep: Sweep, out: str | Path, summary: SweepSummary | None = None, started: str | None = None,
             found: tuple | None = None) -> SweepSummary:
     """Write ``results.csv`` (every task done) or ``results_partial.csv``, and ``manifest.json``."""
+    import pandas as pd
+
     out = Path(out)
     with out_write_lock(out):
         shards, failed, rejected = found or scan(sweep, out)
@@ -534,41 +493,226 @@ def collect(sweep: Sweep, out: str | Path, summary: SweepSummary | None = None, 
         path, stale = (out / "results.csv", out / "results_partial.csv")[::1 if complete else -1]
         with contextlib.suppress(FileNotFoundError):
             stale.unlink()
-        if finished:
-            _atomic_write(path, results_table(finished, shards).to_csv(
-                index=False, float_format=FLOAT_FORMAT, lineterminator="\n"))
+        if finished:  # the rows in the sweep's order, spec columns first
+            table = pd.DataFrame.from_records([{"key": s.key[:12], **s.as_dict(), **row}
+                                               for s in finished for row in shards[s.key].rows])
+            _atomic_write(path, table.to_csv(index=False, float_format=FLOAT_FORMAT, lineterminator="\n"))
         summary.results = path if complete else None
-        secs = [shards[s.key].seconds for s in finished]
-        last = {"started_utc": started or _utc_now(), "finished_utc": _utc_now(), "executor": summary.executor,
-                "ran": summary.n_ran, "reused": summary.n_reused, "wall_seconds": round(summary.seconds, 3),
-                "interrupted": summary.interrupted, **({"broken": summary.broken} if summary.broken else {}),
-                **({"moved_aside": summary.rejected} if summary.rejected else {})}
-        sweep_file = Path(sweep.path)
-        manifest = {
-            "sweep": sweep.name, "description": sweep.description,
-            "sweep_file": sweep_file.name if sweep_file.is_absolute() else sweep_file.as_posix(),
-            "sweep_file_sha256": sweep.file_sha256, "task": sweep.task, "scenario_file": sweep.context.scenario_file,
-            "vehicle_file": sweep.context.vehicle_file, "inputs_fingerprint": sweep.context.fingerprint,
-            "seed": sweep.seed, "n_tasks": len(sweep.tasks), "n_done": len(finished), "complete": complete,
-            "failed": [{"key": s.key[:12], "error": failed[s.key].error.splitlines()[0]}
-                       for s in sorted(sweep.tasks, key=lambda s: s.key) if s.key in failed],
-            "last_run": last,
-            "task_seconds": {"sum": round(sum(secs), 3), "mean": round(sum(secs) / len(secs), 4),
-                             "max": round(max(secs), 4), "n": len(secs)} if secs else None}
+        secs, sweep_file = [shards[s.key].seconds for s in finished], Path(sweep.path)
+        manifest = {"sweep": sweep.name, "description": sweep.description,
+                    "sweep_file": sweep_file.name if sweep_file.is_absolute() else sweep_file.as_posix(),
+                    "sweep_file_sha256": sweep.file_sha256, "task": sweep.task,
+                    "scenario_file": sweep.context.scenario_file, "vehicle_file": sweep.context.vehicle_file,
+                    "inputs_fingerprint": sweep.context.fingerprint, "seed": sweep.seed,
+                    "n_tasks": len(sweep.tasks), "n_done": len(finished), "complete": complete,
+                    "failed": [{"key": s.key[:12], "error": failed[s.key].error.splitlines()[0]}
+                               for s in sorted(sweep.tasks, key=lambda s: s.key) if s.key in failed],
+                    "last_run": {"started_utc": started or _utc_now(), "finished_utc": _utc_now(),
+                                 "executor": summary.executor, "ran": summary.n_ran, "reused": summary.n_reused,
+                                 "wall_seconds": round(summary.seconds, 3), "interrupted": summary.interrupted,
+                                 **({"broken": summary.broken} if summary.broken else {}),
+                                 **({"moved_aside": summary.rejected} if summary.rejected else {})},
+                    "task_seconds": {"sum": round(sum(secs), 3), "mean": round(sum(secs) / len(secs), 4),
+                                     "max": round(max(secs), 4), "n": len(secs)} if secs else None}
         _atomic_write(out / "manifest.json", json.dumps(manifest, indent=1) + "\n")
     return summary
 
 
-def run_sweep(sweep, out_dir: str | Path, workers: int | None = None, scheduler: str | None = None,
+def _warm_up(task: str) -> None:
+    """Import what ``task`` uses before the first task, so a task's time is its own."""
+    for module in WARM_UP_MODULES.get(task, _MODEL_MODULES):
+        __import__(module)
+    WARM_UPS.append(task)
+
+
+def _worker_init(task: str, parent: int) -> None:
+    """A pool worker: Ctrl-C is the main process's; exit when the parent is gone; warm up."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.5)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True).start()
+    _warm_up(task)
+
+
+class _Serial(cf.Executor):
+    """``--workers 0``: each task runs inside ``submit``, in this process."""
+
+    def submit(self, fn, /, *args, **kwargs) -> cf.Future:
+        fut = cf.Future()
+        fut.set_result(fn(*args, **kwargs))
+        return fut
+
+
+@contextlib.contextmanager
+def _spawn_guard(pooled: bool):
+    """Children started inside get one BLAS thread and SIGINT blocked (until they ignore it)."""
+    if not pooled or threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    saved = {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")}
+    os.environ.update(dict.fromkeys(saved, "1"))
+    mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
+        for k, v in saved.items():
+            os.environ.pop(k, None) if v is None else os.environ.__setitem__(k, v)
+
+
+def pool_size(requested: int | None, n_todo: int, cpus: int | None = None) -> tuple[int, str | None]:
+    """Workers of the pool, and a note when ``requested`` was capped (per CPU, by the tasks)."""
+    cpus = cpus or os.cpu_count() or 1
+    n = max(1, min(requested or cpus, MAX_WORKERS_PER_CPU * cpus, n_todo or 1))
+    return n, (f"--workers {requested} capped to {n} (at most {MAX_WORKERS_PER_CPU} per CPU, {cpus} CPUs, "
+               f"{n_todo} tasks to run)" if requested and n < requested else None)
+
+
+class _Stop:
+    """SIGINT, SIGTERM and SIGHUP counted (main thread only); KeyboardInterrupt once ``raise_at``."""
+
+    def __init__(self, raise_at: int | None = None) -> None:
+        self.count, self.raise_at, self._previous = 0, raise_at, {}
+        if threading.current_thread() is threading.main_thread():
+            for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+                self._previous[signum] = signal.signal(signum, self._handle)
+
+    def close(self) -> None:
+        for signum, handler in self._previous.items():
+            signal.signal(signum, handler)
+
+    def _handle(self, signum, frame) -> None:
+        self.count += 1
+        if self.raise_at is not None and self.count >= self.raise_at:
+            raise KeyboardInterrupt
+
+
+def parse_scheduler_address(address: str) -> tuple[str, str, int]:
+    """``(tcp://HOST:PORT, HOST, PORT)``, checked without the network (``HOST:PORT`` is tcp)."""
+    expected = "expected tcp://HOST:PORT, e.g. tcp://10.0.0.1:8786"
+    scheme, sep, rest = address.strip().partition("://")
+    scheme, rest = (scheme, rest) if sep else ("tcp", scheme)
+    host, sep, port = rest.rpartition(":")
+    if scheme.lower() != "tcp":
+        raise SchedulerError(f"--scheduler {address}: scheme '{scheme}://' is not supported; {expected}")
+    if not sep or not host.strip("[]") or "/" in host or (":" in host and host[0] + host[-1] != "[]"):
+        raise SchedulerError(f"--scheduler {address}: {expected}")
+    if not (port.isascii() and port.isdigit() and 1 <= int(port) <= 65535):
+        raise SchedulerError(f"--scheduler {address}: port {port!r} is not an integer in [1, 65535]; {expected}")
+    return f"tcp://{host}:{int(port)}", host.strip("[]"), int(port)
+
+
+def _identity(url: str, host: str, port: int, timeout: float) -> dict:
+    """The scheduler's ``identity``: a TCP connection, then the handshake and request under one deadline."""
+    import asyncio
+    import socket
+
+    from distributed.comm import connect
+
+    async def ask():
+        comm = await connect(url, timeout=timeout)
+        try:
+            await comm.write({"op": "identity", "reply": True})
+            return await comm.read()
+        finally:
+            comm.abort()
+
+    try:
+        socket.create_connection((host, port), timeout=timeout).close()
+    except OSError as exc:
+        why = f"no answer within {timeout:g} s" if isinstance(exc, TimeoutError) else exc.strerror or exc
+        raise SchedulerError(f"scheduler {url} is unreachable ({why})") from None
+    try:
+        info = asyncio.run(asyncio.wait_for(ask(), timeout))
+        why = None if isinstance(info, dict) and info.get("type") == "Scheduler" else \
+            f"it answers as a {type(info).__name__}"
+    except TimeoutError:
+        why = f"no answer to distributed's handshake within {timeout:g} s; is it the scheduler's port?"
+    except (Exception, asyncio.CancelledError) as exc:  # noqa: BLE001 - junk can raise anything
+        why = (f"its answer is not distributed's protocol: {type(exc).__name__}: "
+               f"{(str(exc).splitlines() or [''])[0][:100]}")
+    if why:
+        raise SchedulerError(f"scheduler {url} does not answer as a Dask scheduler ({why})")
+    return info
+
+
+def connect_scheduler(address: str, timeout: float | None = None, worker_wait: float | None = None):
+    """A ``distributed.Client`` on a scheduler with a worker, or SchedulerError in ``timeout + worker_wait`` s."""
+    import distributed
+
+    timeout = SCHEDULER_TIMEOUT_S if timeout is None else timeout
+    worker_wait = WORKER_WAIT_S if worker_wait is None else worker_wait
+    parsed = parse_scheduler_address(address)
+    url, deadline = parsed[0], time.monotonic() + worker_wait
+    for attempt in itertools.count():
+        if _identity(*parsed, timeout).get("n_workers", 0) >= 1:
+            break
+        if not attempt:
+            say(f"waiting up to {worker_wait:g} s for a worker to join the scheduler at {url} (it has none)")
+        if time.monotonic() >= deadline:
+            raise SchedulerError(f"scheduler {url} has no workers (found 0 workers after waiting "
+                                 f"{worker_wait:g} s); start some with: dask worker {url} --nthreads 1")
+        time.sleep(0.5)
+    try:
+        return distributed.Client(url, timeout=f"{timeout}s", set_as_default=False)
+    except Exception as exc:  # noqa: BLE001
+        raise SchedulerError(f"scheduler {url}: the client could not connect ({type(exc).__name__})") from None
+
+
+def _close(client) -> None:
+    with contextlib.suppress(Exception):
+        client.close(timeout=SCHEDULER_TIMEOUT_S)
+
+
+def _run_loop(executor, in_flight: int, todo, context, record, stop: _Stop, grace: float,
+              summary: SweepSummary) -> None:
+    """``execute_task`` for each spec, ``in_flight`` at most, until a signal; KeyboardInterrupt to stop.
+    Nothing is cancelled, only no more submitted: a pool never meets a cancelled future."""
+    pooled, queue, running, deadline = isinstance(executor, cf.ProcessPoolExecutor), iter(todo), {}, None
+    while True:
+        while not stop.count and len(running) < in_flight and (spec := next(queue, None)) is not None:
+            with _spawn_guard(pooled):  # a pool spawns its workers inside submit
+                stop.raise_at = 1 if isinstance(executor, _Serial) else None  # serially: stop at once
+                running[executor.submit(execute_task, spec, context)] = spec
+                stop.raise_at = None
+        if not running:
+            return
+        for fut in cf.wait(running, timeout=0.2, return_when=cf.FIRST_COMPLETED)[0]:
+            spec = running.pop(fut)
+            try:
+                outcome = fut.result()
+            except Exception as exc:  # noqa: BLE001 - the executor's (a task's error is in its outcome)
+                if type(exc).__name__ != "KilledWorker":  # Dask: this task killed workers, its failure
+                    summary.broken = None if stop.count else \
+                        f"the {'process pool' if pooled else 'cluster'} broke ({type(exc).__name__}: a worker died)"
+                    raise KeyboardInterrupt from None
+                outcome = {"key": spec.key, "spec": spec.as_dict(), "status": "failed", "rows": [], "pid": None,
+                           "error": f"{type(exc).__name__}: {exc} (worker lost)", "seconds": math.nan}
+            record(outcome)
+        if stop.count and not summary.n_ran:  # during start-up (nothing finished yet): stop at once
+            raise KeyboardInterrupt
+        if stop.count and deadline is None and running:
+            deadline = time.monotonic() + grace
+            say(f"\ninterrupted: no more tasks start; waiting up to {grace:g} s for the {len(running)} "
+                "running task(s) (interrupt again to stop them now)")
+        if running and stop.count and (stop.count >= 2 or time.monotonic() > deadline):
+            raise KeyboardInterrupt
+
+
+def run_sweep(sweep: Sweep, out_dir: str | Path, workers: int | None = None, scheduler: str | None = None,
               client=None, quiet: bool = False, interrupt_grace: float | None = None) -> SweepSummary:
     """Run the missing tasks of a sweep, then write the tables and the manifest.
 
     ``workers``: 0 serially in this process, N a process pool (default one per CPU, capped);
     ``scheduler`` (an address) or ``client`` (a ``distributed.Client``) instead of a pool;
-    ``interrupt_grace``: seconds the running tasks get after a first signal. Raises OutDirError
-    or SchedulerError before any task runs.
-    """
-    out, grace = Path(out_dir), ex.INTERRUPT_GRACE_S if interrupt_grace is None else interrupt_grace
+    ``interrupt_grace``: seconds the running tasks get after a first signal."""
+    from tqdm import tqdm
+
+    out, grace = Path(out_dir), INTERRUPT_GRACE_S if interrupt_grace is None else interrupt_grace
     started, t0 = _utc_now(), time.perf_counter()
     own = connect_scheduler(scheduler) if scheduler is not None and client is None else None
     client = client or own
@@ -580,52 +724,68 @@ def run_sweep(sweep, out_dir: str | Path, workers: int | None = None, scheduler:
             _real_dir(out / "shards", out), _real_dir(out / "failed", out)
             shards, failed, rejected = found = scan(sweep, out)
     except BaseException:
-        own is not None and own.close()
+        own is not None and _close(own)
         raise
     todo = [s for s in sweep.tasks if s.key not in shards]
     summary = SweepSummary(sweep.name, len(sweep.tasks), n_reused=len(sweep.tasks) - len(todo), rejected=rejected)
-    executor, pooled, finished, tty = None, False, False, sys.stderr.isatty() and not quiet
-    from tqdm import tqdm
-
+    executor, finished, tty = None, False, sys.stderr.isatty() and not quiet
     bar = tqdm(total=len(todo), desc=f"sweep {sweep.name}", unit="task", file=sys.stderr, disable=not tty)
 
     def record(outcome: dict) -> None:
+        """Write a shard (its failure record removed) or a failure record; count it."""
+        ok, name = outcome["status"] == "ok", f"{outcome['key']}.json"
         try:
-            write_outcome(out, outcome)
+            with out_write_lock(out):
+                _atomic_write(out / ("shards" if ok else "failed") / name, json.dumps(outcome, indent=1) + "\n")
+                with contextlib.suppress(FileNotFoundError):
+                    ok and (out / "failed" / name).unlink()
         except OSError as exc:
-            summary.write_error = (f"cannot write {exc.filename or out} ({exc.strerror or exc}); the finished tasks "
-                                   f"are kept in {out / 'shards'}; free some space and rerun to resume")
+            summary.write_error = (f"cannot write {exc.filename or out} ({exc.strerror or exc}); the finished "
+                                   f"tasks are kept in {out / 'shards'}; free some space and rerun to resume")
             raise KeyboardInterrupt from None
-        ok, summary.n_ran = outcome["status"] == "ok", summary.n_ran + 1
+        summary.n_ran += 1
         summary.task_seconds.append(outcome["seconds"])
         (shards if ok else failed)[outcome["key"]] = Outcome.model_construct(**outcome)
         failed.pop(outcome["key"], None) if ok else summary.failed.append(outcome)
         summary.n_failed = len(summary.failed)
         bar.update(1)
         if not quiet and not tty and (summary.n_ran == len(todo) or summary.n_ran % max(1, len(todo) // 10) == 0):
-            ex.say(f"sweep {sweep.name}: {summary.n_ran}/{len(todo)} tasks")  # each line once, not a bar
+            say(f"sweep {sweep.name}: {summary.n_ran}/{len(todo)} tasks")  # each line once, not a bar
 
-    with ex._Stop() as stop:
+    with contextlib.closing(_Stop()) as stop:
         try:
             if todo:
                 stop.raise_at = 1  # a signal while the executor starts stops at once
-                with ex._spawn_guard(workers != 0 and client is None):
-                    executor, summary.executor, in_flight, pooled = ex.make_executor(sweep.task, len(todo), workers,
-                                                                                    client)
+                if client is not None:
+                    client.run(_warm_up, sweep.task)  # on every worker before its first task
+                    info = client.scheduler_info()["workers"]
+                    executor, in_flight = client.get_executor(pure=False), sum(w["nthreads"] for w in info.values())
+                    summary.executor = f"dask {client.scheduler.address}, {len(info)} worker{'s' * (len(info) != 1)}"
+                elif workers == 0:
+                    _warm_up(sweep.task)
+                    executor, in_flight, summary.executor = _Serial(), 1, "serial"
+                else:
+                    in_flight, note = pool_size(workers, len(todo))
+                    note and say(f"note: {note}")
+                    with _spawn_guard(True):
+                        executor = cf.ProcessPoolExecutor(in_flight, multiprocessing.get_context("spawn"),
+                                                          _worker_init, (sweep.task, os.getpid()))
+                    summary.executor = f"process pool of {in_flight}"
                 stop.raise_at = None
-                ex.run_loop(executor, in_flight, pooled, todo, execute_task, sweep.context, record, stop, grace,
-                            summary)
+                _run_loop(executor, in_flight, todo, sweep.context, record, stop, grace, summary)
             finished = True
         except KeyboardInterrupt:
-            summary.interrupted = stop.count > 0
+            pass
         finally:
             bar.close()
-            if executor is not None:
-                executor.shutdown(wait=True) if finished else ex.stop_now(executor, pooled)
-            if own is not None:
-                with contextlib.suppress(Exception):
-                    own.close(timeout=ex.SCHEDULER_TIMEOUT_S)
-        summary.seconds, summary.interrupted = time.perf_counter() - t0, summary.interrupted or stop.count > 0
+            if executor is not None and not finished and isinstance(executor, cf.ProcessPoolExecutor):
+                for proc in list((executor._processes or {}).values()):  # stop now: the tasks are lost
+                    with contextlib.suppress(Exception):
+                        proc.kill()
+            if executor is not None:  # a pool waits for its killed workers, Dask cancels its tasks
+                executor.shutdown(wait=finished or isinstance(executor, cf.ProcessPoolExecutor))
+            own is not None and _close(own)
+        summary.seconds, summary.interrupted = time.perf_counter() - t0, stop.count > 0
         stop.raise_at = 2 if stop.count else None  # one more signal stops the bookkeeping (atomic files)
         try:
             collect(sweep, out, summary, started, found)
@@ -633,33 +793,32 @@ def run_sweep(sweep, out_dir: str | Path, workers: int | None = None, scheduler:
             pass
         except OSError as exc:
             summary.write_error = summary.write_error or f"cannot write {exc.filename or out} ({exc.strerror})"
-        summary.interrupted = summary.interrupted or stop.count > 0
+        summary.interrupted = stop.count > 0
     return summary
 
 
 def main(argv: Sequence[str] | None = None, prog: str = "python -m supercav sweep") -> int:
     """``python -m supercav sweep``; returns the exit code (every refusal comes before any write)."""
-    p = argparse.ArgumentParser(prog=prog, description="Run a parameter sweep (resumable).", epilog="Exit codes: "
-                                "0 done, 1 tasks failed, the pool broke or a write failed (a rerun resumes), 2 bad "
-                                "input, 130 interrupted.")
+    p = argparse.ArgumentParser(prog=prog, description="Run a parameter sweep (resumable).",
+                                epilog="Exit codes: 0 done, 1 tasks failed, the pool broke or a write failed "
+                                "(a rerun resumes), 2 bad input, 130 interrupted.")
     p.add_argument("sweep_file", metavar="SWEEP.toml", help="sweep file, e.g. data/sweeps/smoke.toml")
     where = p.add_mutually_exclusive_group()
-    where.add_argument("--workers", type=int, metavar="N", help="process pool of N (default one per "
-                       f"CPU; at most {ex.MAX_WORKERS_PER_CPU} per CPU, one per task); 0: serially in this process")
+    where.add_argument("--workers", type=int, metavar="N", help="process pool of N (default one per CPU; at "
+                       f"most {MAX_WORKERS_PER_CPU} per CPU, one per task); 0: serially in this process")
     where.add_argument("--scheduler", metavar="ADDRESS", help="a running Dask scheduler, tcp://HOST:PORT")
-    p.add_argument("--worker-wait", type=float, default=ex.WORKER_WAIT_S, metavar="SECONDS",
-                   help=f"with --scheduler: how long to wait for a first worker (default {ex.WORKER_WAIT_S:g})")
-    p.add_argument("--out", metavar="DIR", help="output folder (default reports/sweeps/NAME for the committed "
-                   "sweeps, scratch/sweeps/NAME otherwise)")
-    p.add_argument("--allow-long", action="store_true", help="run even if estimated above 24 h in all or 30 min "
-                   "per task")
+    p.add_argument("--worker-wait", type=float, default=WORKER_WAIT_S, metavar="SECONDS",
+                   help=f"with --scheduler: how long to wait for a first worker (default {WORKER_WAIT_S:g})")
+    p.add_argument("--out", metavar="DIR", help="output folder (default reports/sweeps/NAME for the "
+                   "committed sweeps, scratch/sweeps/NAME otherwise)")
+    p.add_argument("--allow-long", action="store_true", help="run even if estimated above 24 h in all or "
+                   "30 min per task")
     p.add_argument("--quiet", action="store_true", help="no progress, no estimate, no summary on success")
     p.add_argument("--collect", action="store_true", help="run nothing: write the tables and the manifest")
     args, client = p.parse_args(argv), None
     if (args.workers or 0) < 0 or not 0 <= args.worker_wait <= 600:
         p.error("expected --workers >= 0 and --worker-wait in [0, 600] s")
-    stop = ex._Stop().__enter__()  # a signal before the run: one line, exit 130
-    stop.raise_at = 1
+    stop = _Stop(raise_at=1)  # a signal before the run: one line, exit 130
     try:
         if args.scheduler is not None:
             parse_scheduler_address(args.scheduler)  # no network: a typo is refused at once
@@ -672,28 +831,26 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m supercav swee
             return EXIT_OK
         text, too_long = estimate(sweep)
         if too_long and not args.allow_long:
-            raise SweepSpecError(f"{sweep.path}: {too_long}: {text}; pass --allow-long to run it anyway, or use "
-                                 "fewer tasks, trials or samples")
+            raise SweepSpecError(f"{sweep.path}: {too_long}: {text}; pass --allow-long to run it anyway, or "
+                                 "use fewer tasks, trials or samples")
         client = connect_scheduler(args.scheduler, worker_wait=args.worker_wait) if args.scheduler else None
         if not args.quiet:
-            n = len(client.scheduler_info()["workers"]) if client else 0 if args.workers == 0 else pool_size(
-                args.workers, len(sweep.tasks))[0]
-            ex.say(f"estimate: {estimate(sweep, n)[0]}" + (" (--allow-long)" if too_long else ""))
+            n = len(client.scheduler_info()["workers"]) if client else \
+                0 if args.workers == 0 else pool_size(args.workers, len(sweep.tasks))[0]
+            say(f"estimate: {estimate(sweep, n)[0]}" + (" (--allow-long)" if too_long else ""))
         summary = run_sweep(sweep, out, workers=args.workers, client=client, quiet=args.quiet)
     except (SweepSpecError, SchedulerError, OutDirError) as exc:
-        ex.say(f"error: {exc}")
+        say(f"error: {exc}")
         return EXIT_BAD_INPUT
     except OSError as exc:  # a write of --collect failed (a full disk)
-        ex.say(f"error: cannot write {exc.filename or ''} ({exc.strerror or exc}); rerun to resume")
+        say(f"error: cannot write {exc.filename or ''} ({exc.strerror or exc}); rerun to resume")
         return EXIT_FAILED
     except KeyboardInterrupt:
-        ex.say("error: interrupted during start-up, before any task ran; nothing is half-written")
+        say("error: interrupted during start-up, before any task ran; nothing is half-written")
         return EXIT_INTERRUPTED
     finally:
-        stop.__exit__()
-        if client is not None:
-            with contextlib.suppress(Exception):
-                client.close(timeout=ex.SCHEDULER_TIMEOUT_S)
+        stop.close()
+        client is not None and _close(client)
     if summary.exit_code != EXIT_OK or not args.quiet:
         print(summary.text(), file=sys.stderr if summary.exit_code else sys.stdout)
     return summary.exit_code
