@@ -18,8 +18,7 @@ nbparams       Notebook parameter specs, their validation inside a kernel and th
 registry       The notebooks, their parameters and expected outputs.
 limits         Cost bounds and scenario overrides checked before a run (each study owns its
                own pre-run check: :func:`supercav.studies.scenario_check`).
-sweep          Parameter sweeps on a process pool or a Dask cluster, resumable shards.
-sweep_exec     The sweeps' executors and their one loop (in-process, a pool, Dask).
+sweep          Parameter sweeps, resumable shards, one executor loop (in-process, a pool, Dask).
 bench          Speed and memory benchmarks (ratios measured side by side in one run).
 
 Imports: any wing. This ``__init__`` imports nothing, so that a notebook kernel that validates

@@ -38,8 +38,9 @@ from supercav.runner.publish import out_write_lock  # reproduce never exchanges 
 from supercav.studies.sweep_tasks import TASKS, SweepParam, TaskKind
 from supercav.validation import Bound, Number, OneLineError, ValidationError, adapter, checked, errors, model
 
-__all__ = ["SweepSpecError", "SchedulerError", "OutDirError", "TaskSpec", "SweepContext", "Sweep", "SweepSummary",
-           "load_sweep", "estimate", "collect", "default_out_dir", "run_sweep", "main", "connect_scheduler"]
+__all__ = ["SweepSpecError", "SchedulerError", "OutDirError", "TaskSpec", "SweepContext", "Sweep",
+           "SweepSummary", "load_sweep", "estimate", "collect", "default_out_dir", "run_sweep", "main",
+           "connect_scheduler"]
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 MAX_TASKS = 50_000  # a typo in a grid must not mean a week
@@ -47,8 +48,7 @@ MAX_TASK_ESTIMATED_S, MAX_SWEEP_ESTIMATED_S = 1800.0, 24 * 3600.0  # one task (a
 MAX_SHARD_BYTES = 16 << 20  # a real shard is a few KB
 FLOAT_FORMAT = "%.12g"  # as supercav.report.tables: byte-identical re-runs
 SPEC_FIELDS = ("task", "variant", "method", "condition", "replicate", "seed")
-SCHEDULER_TIMEOUT_S = 5.0  # each exchange with a Dask scheduler
-WORKER_WAIT_S = 30.0  # for a first worker on a scheduler that has none
+SCHEDULER_TIMEOUT_S, WORKER_WAIT_S = 5.0, 30.0  # each exchange with a scheduler; for its first worker
 INTERRUPT_GRACE_S = 10.0  # for the running tasks after a first signal
 MAX_WORKERS_PER_CPU = 2  # the tasks are CPU-bound: more only costs memory
 WARM_UP_MODULES = {"selftest": ()}  # what workers import before a first task; default the model's
@@ -75,12 +75,11 @@ def say(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
 
 
-def _canonical(obj: Any) -> str:
-    return json.dumps(obj, sort_keys=True, separators=(",", ":"), allow_nan=False)
-
-
-def _sha256(data: str | bytes) -> str:
-    return hashlib.sha256(data.encode() if isinstance(data, str) else data).hexdigest()
+def _sha256(obj: Any) -> bytes:
+    """SHA-256 of bytes, or of an object's canonical JSON (the shard keys and seeds)."""
+    data = obj if isinstance(obj, bytes) else json.dumps(obj, sort_keys=True, separators=(",", ":"),
+                                                         allow_nan=False).encode()
+    return hashlib.sha256(data).digest()
 
 
 @dataclass(frozen=True)
@@ -107,7 +106,7 @@ class TaskSpec:
     @property
     def key(self) -> str:
         """SHA-256 (hex) of the whole spec: the name of its shard."""
-        return _sha256(_canonical(asdict(self)))
+        return _sha256(asdict(self)).hex()
 
 
 @dataclass(frozen=True)
@@ -121,8 +120,7 @@ class SweepContext:
 
     @property
     def fingerprint(self) -> str:
-        return _sha256(b"".join(hashlib.sha256(t.encode()).digest()
-                                for t in (self.scenario_text, self.vehicle_text)))[:16]
+        return _sha256(_sha256(self.scenario_text.encode()) + _sha256(self.vehicle_text.encode())).hex()[:16]
 
 
 @dataclass(frozen=True)
@@ -181,7 +179,8 @@ def _validate(top: type, data: Any, where: str) -> Any:
     if issue.extra or issue.missing:
         for part in issue.loc[:-1]:  # down to the model the key is (or is not) in
             top = top.model_fields[part].annotation
-        text = f"{'unknown' if issue.extra else 'missing'} key; expected the keys: {', '.join(top.model_fields)}"
+        keys = ", ".join(top.model_fields)
+        text = f"{'missing' if issue.missing else 'unknown'} key; expected the keys: {keys}"
     elif issue.type == "check":
         text = f"expected {issue.ctx['expected']}, got {issue.ctx['value']!r}"
     else:
@@ -194,7 +193,7 @@ def load_sweep(path: str | Path, root: str | Path | None = None) -> Sweep:
     """Read, validate and expand a sweep file (``scenario_file`` relative to ``root``, default the
     repository root); SweepSpecError, one line naming the file and the key, if it is invalid."""
     from supercav.paths import repo_root
-    from supercav.vehicle.params import ParameterError, scenario_from_dict, vehicle_from_dict  # not in workers
+    from supercav.vehicle.params import ParameterError, scenario_from_dict, vehicle_from_dict
 
     where, root, doc = str(path), repo_root() if root is None else Path(root), None
     try:
@@ -203,24 +202,24 @@ def load_sweep(path: str | Path, root: str | Path | None = None) -> Sweep:
         head = _validate(_HEAD, raw, where).sweep
         doc = _validate(_file_model(kind := TASKS[head.task]), raw, where)
         files = [head.scenario_file, (root / head.scenario_file).read_text(encoding="utf-8")]
-        scenario = scenario_from_dict(tomllib.loads(files[1]), where=head.scenario_file)
-        files += [scenario.meta["vehicle_file"], (root / scenario.meta["vehicle_file"]).read_text(encoding="utf-8")]
-        vehicle_from_dict(tomllib.loads(files[3]), where=files[2])
+        scenario = scenario_from_dict(tomllib.loads(files[1]), where=files[0])
+        files += [(vehicle := scenario.meta["vehicle_file"]), (root / vehicle).read_text(encoding="utf-8")]
+        vehicle_from_dict(tomllib.loads(files[3]), where=vehicle)
     except SweepSpecError:
         raise
     except ParameterError as exc:  # the scenario or vehicle file, named in the message
         raise SweepSpecError(f"{where}: [sweep].scenario_file: {exc}") from None
     except (OSError, ValueError) as exc:  # unreadable, not UTF-8, not TOML (the sweep file or an input)
-        raise SweepSpecError(f"{where}: {'sweep file' if doc is None else '[sweep].scenario_file'}: expected a "
-                             f"readable UTF-8 TOML file ({type(exc).__name__}: "
+        raise SweepSpecError(f"{where}: {'sweep file' if doc is None else '[sweep].scenario_file'}: expected "
+                             f"a readable UTF-8 TOML file ({type(exc).__name__}: "
                              f"{str(exc).splitlines()[0] if str(exc) else ''})") from None
     context = SweepContext(files[1], files[3], files[0], files[2])
     grid, fixed = ({k: v for k, v in (table or ()) if v is not None} for table in (doc.grid, doc.fixed))
     if set(grid) & set(fixed):
         raise SweepSpecError(f"{where}: [fixed].{min(set(grid) & set(fixed))}: also in [grid]; "
                              "expected each parameter once")
-    axes = [(p.name, grid[p.name].values if p.name in grid else [fixed[p.name].value] if p.name in fixed
-             else [adapter(_item(p)).validate_python(p.default(scenario) if callable(p.default) else p.default)])
+    axes = [(p.name, grid[p.name].values if p.name in grid else [fixed[p.name].value] if p.name in fixed else
+             [adapter(_item(p)).validate_python(p.default(scenario) if callable(p.default) else p.default)])
             for p in kind.params]  # the task kind's order, whatever the file's
     if (n_tasks := math.prod(len(v) for _, v in axes) * head.replicates) > MAX_TASKS:
         raise SweepSpecError(f"{where}: [grid]: expected at most {MAX_TASKS} tasks, got {n_tasks}")
@@ -233,11 +232,11 @@ def load_sweep(path: str | Path, root: str | Path | None = None) -> Sweep:
         ident = [params.pop(k, "-") for k in ("variant", "method", "condition")]
         overrides = tuple(sorted(params.items()))
         for rep in range(head.replicates):  # the seed: a hash of the sweep seed and the task's identity
-            seed = _canonical([int(head.seed), kind.name, *ident, rep, [list(kv) for kv in overrides]])
-            seed = int.from_bytes(hashlib.sha256(seed.encode()).digest()[:8], "big") >> 1
+            seed = _sha256([int(head.seed), kind.name, *ident, rep, [list(kv) for kv in overrides]])
+            seed = int.from_bytes(seed[:8], "big") >> 1
             tasks.append(TaskSpec(kind.name, *ident, rep, seed, overrides, context.fingerprint, kind.version))
     return Sweep(head.name, head.description, kind.name, where, head.seed, tuple(tasks),
-                 context, tuple(raw.get("grid", {})), _sha256(raw_bytes))
+                 context, tuple(raw.get("grid", {})), _sha256(raw_bytes).hex())
 
 
 def execute_task(spec: TaskSpec, context: SweepContext) -> dict:
@@ -269,12 +268,10 @@ def task_seconds(spec: TaskSpec) -> float | None:
     return runs * trials * (5e-3 + 1.5e-7 * n ** 2) + decompositions * (1e-3 + 2e-9 * n ** 3)
 
 
-def _duration(s: float) -> str:
-    return f"{s:.3g} s" if s < 120 else f"{s / 60:.3g} min" if s < 7200 else f"{s / 3600:.3g} h"
-
-
 def estimate(sweep: Sweep, workers: int = 0) -> tuple[str, str | None]:
     """The estimate on ``workers`` workers as one line, and why it needs ``--allow-long`` (or None)."""
+    def _duration(s: float) -> str:
+        return f"{s:.3g} s" if s < 120 else f"{s / 60:.3g} min" if s < 7200 else f"{s / 3600:.3g} h"
     secs = [task_seconds(spec) for spec in sweep.tasks]
     known = [s for s in secs if s is not None]
     total, longest = sum(known), max(known, default=0.0)
@@ -283,11 +280,10 @@ def estimate(sweep: Sweep, workers: int = 0) -> tuple[str, str | None]:
             + f"; longest task {_duration(longest)}"
             + (f"; {len(secs) - len(known)} task(s) without a cost model not counted" if None in secs else "")
             + " (upper estimate)")
-    if longest > MAX_TASK_ESTIMATED_S:
-        return text, f"one task is estimated at {_duration(longest)}, above {_duration(MAX_TASK_ESTIMATED_S)}"
-    if total > MAX_SWEEP_ESTIMATED_S:
-        return text, (f"the tasks are estimated at {_duration(total)} in all, above "
-                      f"{_duration(MAX_SWEEP_ESTIMATED_S)}")
+    for value, limit, what in ((longest, MAX_TASK_ESTIMATED_S, "one task is estimated at {}"),
+                               (total, MAX_SWEEP_ESTIMATED_S, "the tasks are estimated at {} in all")):
+        if value > limit:
+            return text, f"{what.format(_duration(value))}, above {_duration(limit)}"
     return text, None
 
 
@@ -319,7 +315,7 @@ class Outcome(BaseModel):
 
 
 def _atomic_write(path: Path, text: str) -> None:
-    """Through ``tempfile.mkstemp`` in the same folder, fsync-ed, then ``os.replace`` (never through a link)."""
+    """Through ``tempfile.mkstemp`` in the folder, fsync-ed, then ``os.replace`` (never through a link)."""
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
@@ -374,9 +370,10 @@ def scan(sweep: Sweep, out: Path) -> tuple[dict[str, Outcome], dict[str, Outcome
             if key in shards:  # a stale failure record
                 path.unlink()
                 continue
-            try:  # no link followed, size bounded; pydantic's JSON parser bounds the depth (no RecursionError)
+            try:  # no link followed, size bounded; pydantic's JSON parser bounds the depth
                 with os.fdopen(os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK), "rb") as fh:
-                    if not stat.S_ISREG((st := os.fstat(fh.fileno())).st_mode) or st.st_size > MAX_SHARD_BYTES:
+                    st = os.fstat(fh.fileno())
+                    if not stat.S_ISREG(st.st_mode) or st.st_size > MAX_SHARD_BYTES:
                         raise ValueError(f"not a regular file of at most {MAX_SHARD_BYTES} bytes")
                     data = Outcome.model_validate_json(fh.read(MAX_SHARD_BYTES + 1))
                 problem = data.problem(tasks[key], status)
@@ -397,7 +394,7 @@ def scan(sweep: Sweep, out: Path) -> tuple[dict[str, Outcome], dict[str, Outcome
         wrong = [f"{k}: expected a {want[k]}, got {v!r}"[:120] for r in d.rows for k, v in r.items()
                  if v is not None and _kind(v) != want[k]]
         if wrong or tuple(sorted(d.rows[0])) != columns[0][0]:
-            bad.append((out / "shards" / f"{key}.json", (wrong or ["its columns differ from the others'"])[0]))
+            bad.append((out / "shards" / f"{key}.json", (wrong or ["its columns differ from the others"])[0]))
             del shards[key]
     return shards, failed, [_move_aside(out, path, why) for path, why in bad]
 
@@ -463,7 +460,8 @@ class SweepSummary:
         lines += [f"  moved aside {r['path']} -> {r['moved_to']} ({r['reason']}); its task runs again"
                   for r in self.rejected]
         lines += [f"  FAILED {f['key'][:12]} {f['spec']}: {f['error'].splitlines()[0]}" for f in self.failed]
-        lines += [f"  {self.broken}; the unfinished tasks are not recorded as failures; rerun to resume"] * bool(self.broken)
+        lines += [f"  {self.broken}; the unfinished tasks are not recorded as failures; rerun to resume"
+                  ] * bool(self.broken)
         if self.interrupted:
             lines.append("  interrupted: finished tasks are kept in shards; rerun to resume" if self.n_ran
                          else "  interrupted during start-up, before any task finished; rerun to resume")
@@ -508,8 +506,9 @@ def collect(sweep: Sweep, out: str | Path, summary: SweepSummary | None = None, 
                     "failed": [{"key": s.key[:12], "error": failed[s.key].error.splitlines()[0]}
                                for s in sorted(sweep.tasks, key=lambda s: s.key) if s.key in failed],
                     "last_run": {"started_utc": started or _utc_now(), "finished_utc": _utc_now(),
-                                 "executor": summary.executor, "ran": summary.n_ran, "reused": summary.n_reused,
-                                 "wall_seconds": round(summary.seconds, 3), "interrupted": summary.interrupted,
+                                 "executor": summary.executor, "ran": summary.n_ran,
+                                 "reused": summary.n_reused, "wall_seconds": round(summary.seconds, 3),
+                                 "interrupted": summary.interrupted,
                                  **({"broken": summary.broken} if summary.broken else {}),
                                  **({"moved_aside": summary.rejected} if summary.rejected else {})},
                     "task_seconds": {"sum": round(sum(secs), 3), "mean": round(sum(secs) / len(secs), 4),
@@ -602,16 +601,23 @@ def parse_scheduler_address(address: str) -> tuple[str, str, int]:
     if not sep or not host.strip("[]") or "/" in host or (":" in host and host[0] + host[-1] != "[]"):
         raise SchedulerError(f"--scheduler {address}: {expected}")
     if not (port.isascii() and port.isdigit() and 1 <= int(port) <= 65535):
-        raise SchedulerError(f"--scheduler {address}: port {port!r} is not an integer in [1, 65535]; {expected}")
+        raise SchedulerError(f"--scheduler {address}: port {port!r} is not an integer in [1, 65535]; "
+                             + expected)
     return f"tcp://{host}:{int(port)}", host.strip("[]"), int(port)
 
 
-def _identity(url: str, host: str, port: int, timeout: float) -> dict:
-    """The scheduler's ``identity``: a TCP connection, then the handshake and request under one deadline."""
+def connect_scheduler(address: str, timeout: float | None = None, worker_wait: float | None = None):
+    """A ``distributed.Client`` on a scheduler with a worker, or SchedulerError in bounded time: a TCP
+    connection, then distributed's handshake and an ``identity`` request under one deadline each."""
     import asyncio
     import socket
 
+    import distributed
     from distributed.comm import connect
+
+    timeout = SCHEDULER_TIMEOUT_S if timeout is None else timeout
+    worker_wait = WORKER_WAIT_S if worker_wait is None else worker_wait
+    url, host, port = parse_scheduler_address(address)
 
     async def ask():
         comm = await connect(url, timeout=timeout)
@@ -621,35 +627,28 @@ def _identity(url: str, host: str, port: int, timeout: float) -> dict:
         finally:
             comm.abort()
 
-    try:
-        socket.create_connection((host, port), timeout=timeout).close()
-    except OSError as exc:
-        why = f"no answer within {timeout:g} s" if isinstance(exc, TimeoutError) else exc.strerror or exc
-        raise SchedulerError(f"scheduler {url} is unreachable ({why})") from None
-    try:
-        info = asyncio.run(asyncio.wait_for(ask(), timeout))
-        why = None if isinstance(info, dict) and info.get("type") == "Scheduler" else \
-            f"it answers as a {type(info).__name__}"
-    except TimeoutError:
-        why = f"no answer to distributed's handshake within {timeout:g} s; is it the scheduler's port?"
-    except (Exception, asyncio.CancelledError) as exc:  # noqa: BLE001 - junk can raise anything
-        why = (f"its answer is not distributed's protocol: {type(exc).__name__}: "
-               f"{(str(exc).splitlines() or [''])[0][:100]}")
-    if why:
-        raise SchedulerError(f"scheduler {url} does not answer as a Dask scheduler ({why})")
-    return info
+    def n_workers() -> int:
+        try:
+            socket.create_connection((host, port), timeout=timeout).close()
+        except OSError as exc:
+            why = f"no answer within {timeout:g} s" if isinstance(exc, TimeoutError) else exc.strerror or exc
+            raise SchedulerError(f"scheduler {url} is unreachable ({why})") from None
+        try:
+            info = asyncio.run(asyncio.wait_for(ask(), timeout))
+            why = None if isinstance(info, dict) and info.get("type") == "Scheduler" else \
+                f"it answers as a {type(info).__name__}"
+        except TimeoutError:
+            why = f"no answer to distributed's handshake within {timeout:g} s; is it the scheduler's port?"
+        except (Exception, asyncio.CancelledError) as exc:  # noqa: BLE001 - junk can raise anything
+            why = (f"its answer is not distributed's protocol: {type(exc).__name__}: "
+                   f"{(str(exc).splitlines() or [''])[0][:100]}")
+        if why:
+            raise SchedulerError(f"scheduler {url} does not answer as a Dask scheduler ({why})")
+        return info.get("n_workers", 0)
 
-
-def connect_scheduler(address: str, timeout: float | None = None, worker_wait: float | None = None):
-    """A ``distributed.Client`` on a scheduler with a worker, or SchedulerError in ``timeout + worker_wait`` s."""
-    import distributed
-
-    timeout = SCHEDULER_TIMEOUT_S if timeout is None else timeout
-    worker_wait = WORKER_WAIT_S if worker_wait is None else worker_wait
-    parsed = parse_scheduler_address(address)
-    url, deadline = parsed[0], time.monotonic() + worker_wait
+    deadline = time.monotonic() + worker_wait
     for attempt in itertools.count():
-        if _identity(*parsed, timeout).get("n_workers", 0) >= 1:
+        if n_workers() >= 1:
             break
         if not attempt:
             say(f"waiting up to {worker_wait:g} s for a worker to join the scheduler at {url} (it has none)")
@@ -660,12 +659,8 @@ def connect_scheduler(address: str, timeout: float | None = None, worker_wait: f
     try:
         return distributed.Client(url, timeout=f"{timeout}s", set_as_default=False)
     except Exception as exc:  # noqa: BLE001
-        raise SchedulerError(f"scheduler {url}: the client could not connect ({type(exc).__name__})") from None
-
-
-def _close(client) -> None:
-    with contextlib.suppress(Exception):
-        client.close(timeout=SCHEDULER_TIMEOUT_S)
+        raise SchedulerError(f"scheduler {url}: the client could not connect ({type(exc).__name__})") \
+            from None
 
 
 def _run_loop(executor, in_flight: int, todo, context, record, stop: _Stop, grace: float,
@@ -687,11 +682,12 @@ def _run_loop(executor, in_flight: int, todo, context, record, stop: _Stop, grac
                 outcome = fut.result()
             except Exception as exc:  # noqa: BLE001 - the executor's (a task's error is in its outcome)
                 if type(exc).__name__ != "KilledWorker":  # Dask: this task killed workers, its failure
-                    summary.broken = None if stop.count else \
-                        f"the {'process pool' if pooled else 'cluster'} broke ({type(exc).__name__}: a worker died)"
+                    summary.broken = None if stop.count else (f"the {'process pool' if pooled else 'cluster'}"
+                                                              f" broke ({type(exc).__name__}: a worker died)")
                     raise KeyboardInterrupt from None
-                outcome = {"key": spec.key, "spec": spec.as_dict(), "status": "failed", "rows": [], "pid": None,
-                           "error": f"{type(exc).__name__}: {exc} (worker lost)", "seconds": math.nan}
+                outcome = {"key": spec.key, "spec": spec.as_dict(), "status": "failed", "rows": [],
+                           "pid": None, "error": f"{type(exc).__name__}: {exc} (worker lost)",
+                           "seconds": math.nan}
             record(outcome)
         if stop.count and not summary.n_ran:  # during start-up (nothing finished yet): stop at once
             raise KeyboardInterrupt
@@ -703,31 +699,25 @@ def _run_loop(executor, in_flight: int, todo, context, record, stop: _Stop, grac
             raise KeyboardInterrupt
 
 
-def run_sweep(sweep: Sweep, out_dir: str | Path, workers: int | None = None, scheduler: str | None = None,
-              client=None, quiet: bool = False, interrupt_grace: float | None = None) -> SweepSummary:
+def run_sweep(sweep: Sweep, out_dir: str | Path, workers: int | None = None, client=None, quiet: bool = False,
+              interrupt_grace: float | None = None) -> SweepSummary:
     """Run the missing tasks of a sweep, then write the tables and the manifest.
 
     ``workers``: 0 serially in this process, N a process pool (default one per CPU, capped);
-    ``scheduler`` (an address) or ``client`` (a ``distributed.Client``) instead of a pool;
+    ``client``: a ``distributed.Client`` (:func:`connect_scheduler`) instead of a pool;
     ``interrupt_grace``: seconds the running tasks get after a first signal."""
     from tqdm import tqdm
 
     out, grace = Path(out_dir), INTERRUPT_GRACE_S if interrupt_grace is None else interrupt_grace
     started, t0 = _utc_now(), time.perf_counter()
-    own = connect_scheduler(scheduler) if scheduler is not None and client is None else None
-    client = client or own
-    try:
-        with out_write_lock(out):
-            if out_dir_problem(out):
-                raise OutDirError(out_dir_problem(out))
-            out.mkdir(parents=True, exist_ok=True)
-            _real_dir(out / "shards", out), _real_dir(out / "failed", out)
-            shards, failed, rejected = found = scan(sweep, out)
-    except BaseException:
-        own is not None and _close(own)
-        raise
+    with out_write_lock(out):
+        if out_dir_problem(out):
+            raise OutDirError(out_dir_problem(out))
+        out.mkdir(parents=True, exist_ok=True)
+        _real_dir(out / "shards", out), _real_dir(out / "failed", out)
+        shards, failed, rejected = found = scan(sweep, out)
     todo = [s for s in sweep.tasks if s.key not in shards]
-    summary = SweepSummary(sweep.name, len(sweep.tasks), n_reused=len(sweep.tasks) - len(todo), rejected=rejected)
+    summary = SweepSummary(sweep.name, len(sweep.tasks), len(sweep.tasks) - len(todo), rejected=rejected)
     executor, finished, tty = None, False, sys.stderr.isatty() and not quiet
     bar = tqdm(total=len(todo), desc=f"sweep {sweep.name}", unit="task", file=sys.stderr, disable=not tty)
 
@@ -736,12 +726,14 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, workers: int | None = None, sch
         ok, name = outcome["status"] == "ok", f"{outcome['key']}.json"
         try:
             with out_write_lock(out):
-                _atomic_write(out / ("shards" if ok else "failed") / name, json.dumps(outcome, indent=1) + "\n")
+                _atomic_write(out / ("shards" if ok else "failed") / name,
+                              json.dumps(outcome, indent=1) + "\n")
                 with contextlib.suppress(FileNotFoundError):
                     ok and (out / "failed" / name).unlink()
         except OSError as exc:
-            summary.write_error = (f"cannot write {exc.filename or out} ({exc.strerror or exc}); the finished "
-                                   f"tasks are kept in {out / 'shards'}; free some space and rerun to resume")
+            summary.write_error = (f"cannot write {exc.filename or out} ({exc.strerror or exc}); the "
+                                   f"finished tasks are kept in {out / 'shards'}; free some space and "
+                                   "rerun to resume")
             raise KeyboardInterrupt from None
         summary.n_ran += 1
         summary.task_seconds.append(outcome["seconds"])
@@ -749,7 +741,7 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, workers: int | None = None, sch
         failed.pop(outcome["key"], None) if ok else summary.failed.append(outcome)
         summary.n_failed = len(summary.failed)
         bar.update(1)
-        if not quiet and not tty and (summary.n_ran == len(todo) or summary.n_ran % max(1, len(todo) // 10) == 0):
+        if not (quiet or tty) and (summary.n_ran == len(todo) or not summary.n_ran % max(1, len(todo) // 10)):
             say(f"sweep {sweep.name}: {summary.n_ran}/{len(todo)} tasks")  # each line once, not a bar
 
     with contextlib.closing(_Stop()) as stop:
@@ -759,17 +751,17 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, workers: int | None = None, sch
                 if client is not None:
                     client.run(_warm_up, sweep.task)  # on every worker before its first task
                     info = client.scheduler_info()["workers"]
-                    executor, in_flight = client.get_executor(pure=False), sum(w["nthreads"] for w in info.values())
-                    summary.executor = f"dask {client.scheduler.address}, {len(info)} worker{'s' * (len(info) != 1)}"
+                    in_flight = max(1, sum(w["nthreads"] for w in info.values()))
+                    executor, summary.executor = client.get_executor(pure=False), \
+                        f"dask {client.scheduler.address}, {len(info)} worker{'s' * (len(info) != 1)}"
                 elif workers == 0:
                     _warm_up(sweep.task)
                     executor, in_flight, summary.executor = _Serial(), 1, "serial"
-                else:
+                else:  # its workers are spawned inside submit (_spawn_guard)
                     in_flight, note = pool_size(workers, len(todo))
                     note and say(f"note: {note}")
-                    with _spawn_guard(True):
-                        executor = cf.ProcessPoolExecutor(in_flight, multiprocessing.get_context("spawn"),
-                                                          _worker_init, (sweep.task, os.getpid()))
+                    executor = cf.ProcessPoolExecutor(in_flight, multiprocessing.get_context("spawn"),
+                                                      _worker_init, (sweep.task, os.getpid()))
                     summary.executor = f"process pool of {in_flight}"
                 stop.raise_at = None
                 _run_loop(executor, in_flight, todo, sweep.context, record, stop, grace, summary)
@@ -784,7 +776,6 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, workers: int | None = None, sch
                         proc.kill()
             if executor is not None:  # a pool waits for its killed workers, Dask cancels its tasks
                 executor.shutdown(wait=finished or isinstance(executor, cf.ProcessPoolExecutor))
-            own is not None and _close(own)
         summary.seconds, summary.interrupted = time.perf_counter() - t0, stop.count > 0
         stop.raise_at = 2 if stop.count else None  # one more signal stops the bookkeeping (atomic files)
         try:
@@ -792,7 +783,8 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, workers: int | None = None, sch
         except KeyboardInterrupt:
             pass
         except OSError as exc:
-            summary.write_error = summary.write_error or f"cannot write {exc.filename or out} ({exc.strerror})"
+            summary.write_error = summary.write_error or \
+                f"cannot write {exc.filename or out} ({exc.strerror})"
         summary.interrupted = stop.count > 0
     return summary
 
@@ -850,7 +842,8 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m supercav swee
         return EXIT_INTERRUPTED
     finally:
         stop.close()
-        client is not None and _close(client)
+        with contextlib.suppress(Exception):
+            client is not None and client.close(timeout=SCHEDULER_TIMEOUT_S)
     if summary.exit_code != EXIT_OK or not args.quiet:
         print(summary.text(), file=sys.stderr if summary.exit_code else sys.stdout)
     return summary.exit_code
