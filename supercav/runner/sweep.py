@@ -38,9 +38,8 @@ from supercav.runner.publish import out_write_lock  # reproduce never exchanges 
 from supercav.studies.sweep_tasks import TASKS, SweepParam, TaskKind
 from supercav.validation import Bound, Number, OneLineError, ValidationError, adapter, checked, errors, model
 
-__all__ = ["SweepSpecError", "SchedulerError", "OutDirError", "TaskSpec", "SweepContext", "Sweep",
-           "SweepSummary", "load_sweep", "estimate", "collect", "default_out_dir", "run_sweep", "main",
-           "connect_scheduler"]
+__all__ = ["SweepSpecError", "TaskSpec", "SweepContext", "Sweep", "SweepSummary", "load_sweep", "estimate",
+           "collect", "default_out_dir", "run_sweep", "main", "connect_scheduler"]
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 MAX_TASKS = 50_000  # a typo in a grid must not mean a week
@@ -60,15 +59,7 @@ TASK_WORK = {"design_point": (2, 2), "case2_draw": (1, 3), "prop1_search": (1, 3
 
 
 class SweepSpecError(OneLineError):
-    """A sweep file is missing or invalid, or its estimate too long; names the file and key."""
-
-
-class OutDirError(OSError):
-    """The output folder cannot be used (exit 2); the message names the path."""
-
-
-class SchedulerError(RuntimeError):
-    """A Dask scheduler address is malformed, unreachable or has no workers; names it."""
+    """Bad input (exit 2): the sweep file, its estimate, ``--out`` or ``--scheduler``; one line naming it."""
 
 
 def say(line: str) -> None:
@@ -330,11 +321,11 @@ def _atomic_write(path: Path, text: str) -> None:
 
 
 def _real_dir(path: Path, out: Path) -> Path:
-    """``path`` in ``out``, created if missing; OutDirError unless a real folder (lstat)."""
+    """``path`` in ``out``, created if missing; SweepSpecError unless a real folder (lstat)."""
     with contextlib.suppress(FileExistsError):
         os.mkdir(path)
     if not stat.S_ISDIR(os.lstat(path).st_mode):
-        raise OutDirError(f"--out {out}: {path} is a link or a file, not a folder")
+        raise SweepSpecError(f"--out {out}: {path} is a link or a file, not a folder")
     return path
 
 
@@ -597,17 +588,17 @@ def parse_scheduler_address(address: str) -> tuple[str, str, int]:
     scheme, rest = (scheme, rest) if sep else ("tcp", scheme)
     host, sep, port = rest.rpartition(":")
     if scheme.lower() != "tcp":
-        raise SchedulerError(f"--scheduler {address}: scheme '{scheme}://' is not supported; {expected}")
+        raise SweepSpecError(f"--scheduler {address}: scheme '{scheme}://' is not supported; {expected}")
     if not sep or not host.strip("[]") or "/" in host or (":" in host and host[0] + host[-1] != "[]"):
-        raise SchedulerError(f"--scheduler {address}: {expected}")
+        raise SweepSpecError(f"--scheduler {address}: {expected}")
     if not (port.isascii() and port.isdigit() and 1 <= int(port) <= 65535):
-        raise SchedulerError(f"--scheduler {address}: port {port!r} is not an integer in [1, 65535]; "
+        raise SweepSpecError(f"--scheduler {address}: port {port!r} is not an integer in [1, 65535]; "
                              + expected)
     return f"tcp://{host}:{int(port)}", host.strip("[]"), int(port)
 
 
 def connect_scheduler(address: str, timeout: float | None = None, worker_wait: float | None = None):
-    """A ``distributed.Client`` on a scheduler with a worker, or SchedulerError in bounded time: a TCP
+    """A ``distributed.Client`` on a scheduler with a worker, or SweepSpecError in bounded time: a TCP
     connection, then distributed's handshake and an ``identity`` request under one deadline each."""
     import asyncio
     import socket
@@ -632,7 +623,7 @@ def connect_scheduler(address: str, timeout: float | None = None, worker_wait: f
             socket.create_connection((host, port), timeout=timeout).close()
         except OSError as exc:
             why = f"no answer within {timeout:g} s" if isinstance(exc, TimeoutError) else exc.strerror or exc
-            raise SchedulerError(f"scheduler {url} is unreachable ({why})") from None
+            raise SweepSpecError(f"scheduler {url} is unreachable ({why})") from None
         try:
             info = asyncio.run(asyncio.wait_for(ask(), timeout))
             why = None if isinstance(info, dict) and info.get("type") == "Scheduler" else \
@@ -643,7 +634,7 @@ def connect_scheduler(address: str, timeout: float | None = None, worker_wait: f
             why = (f"its answer is not distributed's protocol: {type(exc).__name__}: "
                    f"{(str(exc).splitlines() or [''])[0][:100]}")
         if why:
-            raise SchedulerError(f"scheduler {url} does not answer as a Dask scheduler ({why})")
+            raise SweepSpecError(f"scheduler {url} does not answer as a Dask scheduler ({why})")
         return info.get("n_workers", 0)
 
     deadline = time.monotonic() + worker_wait
@@ -653,13 +644,13 @@ def connect_scheduler(address: str, timeout: float | None = None, worker_wait: f
         if not attempt:
             say(f"waiting up to {worker_wait:g} s for a worker to join the scheduler at {url} (it has none)")
         if time.monotonic() >= deadline:
-            raise SchedulerError(f"scheduler {url} has no workers (found 0 workers after waiting "
+            raise SweepSpecError(f"scheduler {url} has no workers (found 0 workers after waiting "
                                  f"{worker_wait:g} s); start some with: dask worker {url} --nthreads 1")
         time.sleep(0.5)
     try:
         return distributed.Client(url, timeout=f"{timeout}s", set_as_default=False)
     except Exception as exc:  # noqa: BLE001
-        raise SchedulerError(f"scheduler {url}: the client could not connect ({type(exc).__name__})") \
+        raise SweepSpecError(f"scheduler {url}: the client could not connect ({type(exc).__name__})") \
             from None
 
 
@@ -712,7 +703,7 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, workers: int | None = None, cli
     started, t0 = _utc_now(), time.perf_counter()
     with out_write_lock(out):
         if out_dir_problem(out):
-            raise OutDirError(out_dir_problem(out))
+            raise SweepSpecError(out_dir_problem(out))
         out.mkdir(parents=True, exist_ok=True)
         _real_dir(out / "shards", out), _real_dir(out / "failed", out)
         shards, failed, rejected = found = scan(sweep, out)
@@ -782,9 +773,9 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, workers: int | None = None, cli
             collect(sweep, out, summary, started, found)
         except KeyboardInterrupt:
             pass
-        except OSError as exc:
-            summary.write_error = summary.write_error or \
-                f"cannot write {exc.filename or out} ({exc.strerror})"
+        except (OSError, SweepSpecError) as exc:  # a full disk; a link planted in rejected/ meanwhile
+            why = f"{exc.filename or out} ({exc.strerror or exc})" if isinstance(exc, OSError) else exc
+            summary.write_error = summary.write_error or f"cannot write {why}"
         summary.interrupted = stop.count > 0
     return summary
 
@@ -817,7 +808,7 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m supercav swee
         sweep = load_sweep(args.sweep_file)
         out = default_out_dir(sweep) if args.out is None else Path(args.out).expanduser()
         if out_dir_problem(out) or (args.collect and not (out / "shards").is_dir()):
-            raise OutDirError(out_dir_problem(out) or f"--out {out}: no shards to collect")
+            raise SweepSpecError(out_dir_problem(out) or f"--out {out}: no shards to collect")
         if args.collect:
             print(collect(sweep, out).text())
             return EXIT_OK
@@ -831,7 +822,7 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m supercav swee
                 0 if args.workers == 0 else pool_size(args.workers, len(sweep.tasks))[0]
             say(f"estimate: {estimate(sweep, n)[0]}" + (" (--allow-long)" if too_long else ""))
         summary = run_sweep(sweep, out, workers=args.workers, client=client, quiet=args.quiet)
-    except (SweepSpecError, SchedulerError, OutDirError) as exc:
+    except SweepSpecError as exc:
         say(f"error: {exc}")
         return EXIT_BAD_INPUT
     except OSError as exc:  # a write of --collect failed (a full disk)
