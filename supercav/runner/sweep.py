@@ -618,40 +618,36 @@ def connect_scheduler(address: str, timeout: float | None = None, worker_wait: f
         finally:
             comm.abort()
 
-    def n_workers() -> int:
-        try:
-            socket.create_connection((host, port), timeout=timeout).close()
-        except OSError as exc:
-            why = f"no answer within {timeout:g} s" if isinstance(exc, TimeoutError) else exc.strerror or exc
-            raise SweepSpecError(f"scheduler {url} is unreachable ({why})") from None
-        try:
-            info = asyncio.run(asyncio.wait_for(ask(), timeout))
-            why = None if isinstance(info, dict) and info.get("type") == "Scheduler" else \
-                f"it answers as a {type(info).__name__}"
-        except TimeoutError:
-            why = f"no answer to distributed's handshake within {timeout:g} s; is it the scheduler's port?"
-        except (Exception, asyncio.CancelledError) as exc:  # noqa: BLE001 - junk can raise anything
-            why = (f"its answer is not distributed's protocol: {type(exc).__name__}: "
-                   f"{(str(exc).splitlines() or [''])[0][:100]}")
-        if why:
-            raise SweepSpecError(f"scheduler {url} does not answer as a Dask scheduler ({why})")
-        return info.get("n_workers", 0)
-
-    deadline = time.monotonic() + worker_wait
-    for attempt in itertools.count():
-        if n_workers() >= 1:
-            break
-        if not attempt:
-            say(f"waiting up to {worker_wait:g} s for a worker to join the scheduler at {url} (it has none)")
-        if time.monotonic() >= deadline:
-            raise SweepSpecError(f"scheduler {url} has no workers (found 0 workers after waiting "
-                                 f"{worker_wait:g} s); start some with: dask worker {url} --nthreads 1")
-        time.sleep(0.5)
     try:
-        return distributed.Client(url, timeout=f"{timeout}s", set_as_default=False)
+        socket.create_connection((host, port), timeout=timeout).close()
+    except OSError as exc:
+        why = f"no answer within {timeout:g} s" if isinstance(exc, TimeoutError) else exc.strerror or exc
+        raise SweepSpecError(f"scheduler {url} is unreachable ({why})") from None
+    try:
+        info = asyncio.run(asyncio.wait_for(ask(), timeout))
+        why = None if isinstance(info, dict) and info.get("type") == "Scheduler" else \
+            f"it answers as a {type(info).__name__}"
+    except TimeoutError:
+        why = f"no answer to distributed's handshake within {timeout:g} s; is it the scheduler's port?"
+    except (Exception, asyncio.CancelledError) as exc:  # noqa: BLE001 - junk can raise anything
+        why = (f"its answer is not distributed's protocol: {type(exc).__name__}: "
+               f"{(str(exc).splitlines() or [''])[0][:100]}")
+    if why:
+        raise SweepSpecError(f"scheduler {url} does not answer as a Dask scheduler ({why})")
+    if not info.get("n_workers"):
+        say(f"waiting up to {worker_wait:g} s for a worker to join the scheduler at {url} (it has none)")
+    try:
+        client = distributed.Client(url, timeout=f"{timeout}s", set_as_default=False)
     except Exception as exc:  # noqa: BLE001
         raise SweepSpecError(f"scheduler {url}: the client could not connect ({type(exc).__name__})") \
             from None
+    try:  # its timeout 0 would mean none
+        client.wait_for_workers(1, timeout=max(worker_wait, 1e-3))
+    except TimeoutError:
+        client.close(timeout=timeout)
+        raise SweepSpecError(f"scheduler {url} has no workers (found 0 workers after waiting "
+                             f"{worker_wait:g} s); start some with: dask worker {url} --nthreads 1") from None
+    return client
 
 
 def _run_loop(executor, in_flight: int, todo, context, record, stop: _Stop, grace: float,
