@@ -16,11 +16,12 @@ import sys
 import zlib
 from pathlib import Path
 
+import nbformat
 import numpy as np
 import pytest
 
 from supercav.report.tables import write_npz
-from supercav.runner.executed import normalise_executed_notebook
+from supercav.runner.executed import normalise
 from supercav.runner.summary import package_versions, python_series
 
 REPO = Path(__file__).resolve().parents[1]
@@ -80,8 +81,8 @@ def test_committed_npz_files_are_in_the_release_independent_form(path, tmp_path)
 
 @pytest.mark.parametrize("version", ["3.11.2", "3.11.7", "3.11.11"])
 def test_executed_copies_record_the_python_series_only(version):
-    nb = {"metadata": {"language_info": {"name": "python", "version": version}}, "cells": []}
-    clean = normalise_executed_notebook(nb, "/tmp/staging", "reports", "notebooks/a.ipynb", "a.ipynb")
+    nb = nbformat.v4.new_notebook(metadata={"language_info": {"name": "python", "version": version}})
+    clean = normalise(nb, {"/tmp/staging": "reports"})
     assert clean["metadata"]["language_info"] == {"name": "python", "version": "3.11"}
 
 
