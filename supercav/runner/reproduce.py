@@ -1,26 +1,20 @@
 """``python -m supercav reproduce``: run the notebooks with papermill and publish their outputs.
 
-Guarantees (docs/reliability.md):
-
-* **Checked first (exit 2, one line, nothing run or written):** ``--only`` names, the notebook
-  files, each parameters cell (only its model's names), the parameters and parameter files
-  (:func:`supercav.runner.nbparams.check_parameters`), ``--out``
-  (:func:`supercav.runner.publish.out_problem`), ``--timeout``.
-* **All or nothing:** the notebooks run into ``stage.tree``, a complete copy of ``OUT`` in a
-  private staging folder beside it (:class:`supercav.runner.publish.Staging`); only when every
-  notebook succeeded and wrote its outputs are the executed copies normalised, the summary
-  written and the tree published by one atomic directory exchange. A failure (cell error, dead
-  kernel, time budget used up, missing output), an interrupt (SIGINT, SIGTERM, SIGHUP: exit 130)
-  or a full disk leaves ``OUT`` as it was; a SIGKILL leaves the old or the new tree.
-* **Deterministic kernels:** ipykernel under ``sys.executable``, the repository as working
-  directory and first on ``PYTHONPATH``, and :func:`kernel_environment` (Agg, one BLAS thread,
-  fixed hash seed, the same floating-point kernels on every AVX2 machine).
-* ``--quick`` writes into ``scratch/quick`` unless ``--out`` is given, never into ``reports/``.
-  ``--check`` regenerates into a staging copy that is never published and compares it byte for
-  byte with ``OUT`` (timing outputs by structure).
-
-Exit codes: 0 success (``--check``: identical), 1 a notebook failed, a write failed or
-(``--check``) outputs differ, 2 bad input, 130 interrupted.
+Guarantees (docs/reliability.md): **checked first** (exit 2, one line, nothing run or written):
+``--only`` names, notebook files, each parameters cell (only its model's names), parameters and
+parameter files (:func:`~supercav.runner.nbparams.check_parameters`), ``--out``
+(:func:`~supercav.runner.publish.out_problem`), ``--timeout``. **All or nothing**: the notebooks
+run into ``stage.tree``, a complete copy of ``OUT`` beside it
+(:class:`~supercav.runner.publish.Staging`); only when every notebook succeeded and wrote its
+outputs are the executed copies normalised, the summary written and the tree published by one
+atomic directory exchange. A failure (cell error, dead kernel, time budget, missing output), an
+interrupt (SIGINT, SIGTERM, SIGHUP: exit 130) or a full disk leaves ``OUT`` as it was; a SIGKILL
+leaves the old or the new tree. **Deterministic kernels**: ipykernel under ``sys.executable``,
+the repository as working directory and first on ``PYTHONPATH``, :func:`kernel_environment`.
+``--quick`` writes into ``scratch/quick`` unless ``--out`` says otherwise, never into
+``reports/``; ``--check`` compares a never-published regeneration with ``OUT`` byte for byte
+(timing outputs by structure). Exit codes: 0 success (``--check``: identical), 1 a notebook or
+a write failed or (``--check``) outputs differ, 2 bad input, 130 interrupted.
 """
 
 from __future__ import annotations
@@ -39,29 +33,24 @@ import uuid
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
+from supercav.paths import repo_root
 from supercav.runner import executed, nbparams, outputs_check, publish, summary
 
-__all__ = ["EXIT_BAD_INPUT", "EXIT_FAILED", "EXIT_INTERRUPTED", "EXIT_OK", "KERNEL_ENVIRONMENT",
-           "build_parser", "cpu_pinning_environment", "kernel_environment", "main", "reproduce",
-           "select_notebooks"]
+__all__ = ["KERNEL_ENVIRONMENT", "build_parser", "cpu_pinning_environment", "kernel_environment",
+           "main", "reproduce", "select_notebooks"]
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 #: Largest accepted ``--timeout`` (s): no run may be allowed to hang for hours.
 MAX_TIMEOUT_S = 4 * 3600.0
-#: Default output folder of ``--quick`` (inside the git-ignored scratch folder).
-QUICK_OUT = f"{nbparams.SCRATCH_DIR}/quick"
+QUICK_OUT, LOCK = f"{nbparams.SCRATCH_DIR}/quick", "requirements-lock.txt"
 Log = Callable[[str], Any]
-
-# --------------------------------------------------------------------------- kernel environment
+#: Signals that interrupt a run (exit 130, OUT unchanged); blocked during the publication.
+INTERRUPTS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 #: Variables every notebook kernel gets, overriding the caller's (see :func:`kernel_environment`).
-KERNEL_ENVIRONMENT: dict[str, str] = {
-    "MPLBACKEND": "Agg",
-    "OPENBLAS_NUM_THREADS": "1",
-    "OMP_NUM_THREADS": "1",
-    "MKL_NUM_THREADS": "1",
-    "PYTHONHASHSEED": "0",
-}
+KERNEL_ENVIRONMENT: dict[str, str] = {"MPLBACKEND": "Agg", "OPENBLAS_NUM_THREADS": "1",
+                                      "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
+                                      "PYTHONHASHSEED": "0"}
 # A caller's matplotlibrc location or a BLAS core / numpy CPU-feature override would change
 # the output too (cpu_pinning_environment sets the last two where it pins the kernels).
 _KERNEL_ENVIRONMENT_DROPPED = ("MATPLOTLIBRC", "OPENBLAS_CORETYPE", "OPENBLAS_VERBOSE",
@@ -69,27 +58,17 @@ _KERNEL_ENVIRONMENT_DROPPED = ("MATPLOTLIBRC", "OPENBLAS_CORETYPE", "OPENBLAS_VE
 
 
 def kernel_environment(repo: Path, base: Mapping[str, str] | None = None) -> dict[str, str]:
-    """Environment of the notebook kernels: ``repo`` first on ``PYTHONPATH``, deterministic maths.
-
-    Parameters
-    ----------
-    repo : pathlib.Path
-        Repository root (its ``supercav`` is the one the kernels import).
-    base : mapping, optional
-        Starting environment; default ``os.environ``.
-    """
+    """Environment of the kernels (from ``base``, default ``os.environ``): ``repo`` first on
+    ``PYTHONPATH`` (the checkout reproduced is the one imported), deterministic maths."""
     env = dict(os.environ if base is None else base)
     rest = [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p and p != str(repo)]
     env["PYTHONPATH"] = os.pathsep.join([str(repo), *rest])
     env.setdefault("PYDEVD_DISABLE_FILE_VALIDATION", "1")
-    # One BLAS thread (a multithreaded reduction sums in an order that depends on the thread
-    # count, which changes the last bits of every table) and the Agg backend (with the inline
-    # backend the executed copies embed every figure as base64).
+    # One BLAS thread (a threaded reduction's order, hence the last bits, depends on the thread
+    # count) and Agg (with the inline backend the executed copies embed figures as base64).
     env.update(KERNEL_ENVIRONMENT)
-    for name in _KERNEL_ENVIRONMENT_DROPPED:
-        env.pop(name, None)
-    env.update(cpu_pinning_environment())
-    return env
+    env = {k: v for k, v in env.items() if k not in _KERNEL_ENVIRONMENT_DROPPED}
+    return {**env, **cpu_pinning_environment()}
 
 
 #: numpy's dispatched AVX-512 code paths (its exp, log, sin, sorting ... differ in the last
@@ -103,16 +82,9 @@ def cpu_pinning_environment(machine: str | None = None, cpu_flags: Iterable[str]
     """Variables that make x86-64 machines with AVX2 run the same floating-point kernels.
 
     OpenBLAS picks its kernels by CPU model and numpy picks AVX2 or AVX-512 paths; the choices
-    differ in the last bits. On x86-64 with AVX2 and FMA, OpenBLAS is pinned to its Haswell
-    kernels (which it also picks on AMD Zen) and numpy's AVX-512 paths are disabled; elsewhere
-    nothing is pinned.
-
-    Parameters
-    ----------
-    machine : str, optional
-        ``platform.machine()``; given in tests.
-    cpu_flags : iterable of str, optional
-        The CPU's flags; default: read from ``/proc/cpuinfo`` (Linux).
+    differ in the last bits. On x86-64 with AVX2 and FMA (``machine``, ``cpu_flags``: default
+    this machine's), OpenBLAS is pinned to its Haswell kernels (which it also picks on AMD Zen)
+    and numpy's AVX-512 paths are disabled; elsewhere nothing is pinned.
 
     Examples
     --------
@@ -121,11 +93,8 @@ def cpu_pinning_environment(machine: str | None = None, cpu_flags: Iterable[str]
     >>> cpu_pinning_environment("aarch64", set())
     {}
     """
-    machine = (machine or platform.machine()).lower()
-    if machine not in ("x86_64", "amd64"):
-        return {}
-    flags = set(cpu_flags) if cpu_flags is not None else _cpu_flags()
-    if not {"avx2", "fma"} <= flags:
+    if (machine or platform.machine()).lower() not in ("x86_64", "amd64") or not {"avx2", "fma"} \
+            <= (set(cpu_flags) if cpu_flags is not None else _cpu_flags()):
         return {}
     return {"OPENBLAS_CORETYPE": "Haswell", "NPY_DISABLE_CPU_FEATURES": _NUMPY_AVX512_FEATURES}
 
@@ -133,21 +102,16 @@ def cpu_pinning_environment(machine: str | None = None, cpu_flags: Iterable[str]
 def _cpu_flags() -> set[str]:
     """The ``flags`` line of ``/proc/cpuinfo`` (empty where there is none)."""
     try:
-        with open("/proc/cpuinfo", encoding="ascii", errors="replace") as fh:
-            for line in fh:
-                if line.startswith("flags"):
-                    return set(line.partition(":")[2].split())
+        lines = Path("/proc/cpuinfo").read_text(encoding="ascii", errors="replace").splitlines()
     except OSError:
-        pass
-    return set()
+        return set()
+    return next((set(ln.partition(":")[2].split()) for ln in lines if ln.startswith("flags")),
+                set())
 
 
 def _kernel_manager_class(env: Mapping[str, str], cwd: Path, connection_dir: Path) -> type:
-    """ipykernel under ``sys.executable`` with ``env`` and ``cwd``, connection file in a private folder.
-
-    A ``python3`` kernelspec on the Jupyter path may point at another interpreter, so
-    ipykernel's own spec is used.
-    """
+    """ipykernel's own spec (a ``python3`` kernelspec may name another interpreter) under
+    ``sys.executable`` with ``env`` and ``cwd``, its connection file in ``connection_dir``."""
     import zmq
     from ipykernel.kernelspec import RESOURCES, get_kernel_dict
     from jupyter_client import AsyncKernelManager
@@ -176,11 +140,9 @@ def _kernel_manager_class(env: Mapping[str, str], cwd: Path, connection_dir: Pat
     return CurrentInterpreterKernelManager
 
 
-# --------------------------------------------------------------------------- planning
-
-
 class BadInput(Exception):
     """Invalid request, found before anything runs (exit 2)."""
+    exit_code = EXIT_BAD_INPUT
 
 
 class NotebookFailed(Exception):
@@ -189,13 +151,8 @@ class NotebookFailed(Exception):
 
 def select_notebooks(notebooks: Sequence[nbparams.Notebook], only: Iterable[str] | str | None
                      ) -> list[nbparams.Notebook]:
-    """The notebooks named by ``--only`` (names or prefixes, comma-separated), in run order.
-
-    Raises
-    ------
-    BadInput
-        An empty name, or names matching nothing (the known names are listed).
-    """
+    """The notebooks named by ``--only`` (names or prefixes, comma-separated), in run order;
+    :class:`BadInput` for an empty name or names matching nothing (the known ones listed)."""
     if only is None:
         return list(notebooks)
     tokens = [t.strip() for item in ([only] if isinstance(only, str) else only)
@@ -242,31 +199,21 @@ def _plan(notebooks: Sequence[nbparams.Notebook], only: Any, quick: bool, repo: 
     return runs
 
 
-# --------------------------------------------------------------------------- execution
-
-
 def _cell_text(cell: Mapping) -> str:
     text = cell.get("source", "")
     return "".join(text) if isinstance(text, list) else str(text)
 
 
-def _source_cell_index(source: Path, cell_source: str, near: int = 0) -> int | None:
-    """0-based index in ``source`` (markdown cells counted) of the cell with this text."""
+def _where(name: str, source: Path, cell_source: str, near: int = 0) -> str:
+    """'notebook NAME failed in cell I of FILE': I 0-based in the source (markdown counted)."""
     try:
         cells = json.loads(source.read_text(encoding="utf-8")).get("cells", [])
+        found = [i for i, cell in enumerate(cells) if _cell_text(cell) == cell_source]
     except (OSError, ValueError, AttributeError):
-        return None
-    found = [i for i, cell in enumerate(cells) if _cell_text(cell) == cell_source]
-    return min(found, key=lambda i: abs(i - near)) if found else None
-
-
-_ANSI = re.compile(r"\x1b\[[0-9;]*[A-Za-z]")
-
-
-def _where(name: str, source: Path, cell_source: str, near: int = 0) -> str:
-    index = _source_cell_index(source, cell_source, near)
+        found = []
     first = next((ln.strip() for ln in cell_source.splitlines() if ln.strip()), "")
-    cell = f"cell {index}" if index is not None else "a cell (the injected parameters?)"
+    cell = (f"cell {min(found, key=lambda i: abs(i - near))}" if found
+            else "a cell (the injected parameters?)")
     return f"notebook {name} failed in {cell} of {source}" + (
         f" (starts with: {first[:100]})" if first else "")
 
@@ -286,15 +233,10 @@ def _missing_outputs(tree: Path, nb: nbparams.Notebook, before: Mapping | None =
                      ) -> list[str]:
     """Expected outputs missing, empty or (given ``before``) not rewritten by this run."""
     now = _snapshot(tree)
-    problems = []
-    for rel in nb.outputs:
-        if rel not in now or not (tree / rel).is_file():
-            problems.append(f"{rel} (missing)")
-        elif now[rel][1] == 0:
-            problems.append(f"{rel} (empty)")
-        elif before is not None and before.get(rel) == now[rel]:
-            problems.append(f"{rel} (not written by this run; only the previous copy exists)")
-    return problems
+    return [f"{rel} (missing)" if rel not in now else f"{rel} (empty)" if now[rel][1] == 0
+            else f"{rel} (not written by this run; only the previous copy exists)"
+            for rel in nb.outputs
+            if rel not in now or now[rel][1] == 0 or (before or {}).get(rel) == now[rel]]
 
 
 def _run_notebook(nb: nbparams.Notebook, source: Path, values: dict, tree: Path, repo: Path,
@@ -325,13 +267,14 @@ def _run_notebook(nb: nbparams.Notebook, source: Path, values: dict, tree: Path,
     except PapermillExecutionError as exc:
         if exc.ename == "KeyboardInterrupt":  # the terminal's Ctrl-C reached the kernel too
             raise KeyboardInterrupt from exc
-        tail = _ANSI.sub("", "\n".join(exc.traceback or [])).strip().splitlines()[-12:]
+        text = re.sub(r"\x1b\[[0-9;]*[A-Za-z]", "", "\n".join(exc.traceback or []))
+        tail = text.strip().splitlines()[-12:]
         raise NotebookFailed(
             f"{_where(nb.name, source, exc.source, exc.cell_index - 1)}: {exc.ename}: "
             f"{exc.evalue}" + "".join(f"\n    {line}" for line in tail)) from exc
     except DeadKernelError as exc:
         raise NotebookFailed(f"notebook {nb.name}: the kernel died ({exc})") from exc
-    except (KeyboardInterrupt, OSError):
+    except OSError:  # a full disk: reported as such
         raise
     except Exception as exc:  # papermill, nbclient or zmq errors: report, do not crash
         raise NotebookFailed(f"notebook {nb.name}: execution failed: "
@@ -343,57 +286,40 @@ def _run_notebook(nb: nbparams.Notebook, source: Path, values: dict, tree: Path,
 
 
 def _replacements(tree: Path, out_dir: Path, repo: Path) -> dict[str, str]:
-    """Absolute paths to rewrite in the executed copies, most specific first."""
-    try:
-        shown = out_dir.relative_to(repo).as_posix() or "."
-    except ValueError:
-        shown = str(out_dir)  # outside the repository: the user's choice, never committed
-    pairs = {str(tree): shown, str(tree.resolve()): shown, str(out_dir): shown}
-    return {**pairs, f"{repo}/": "", f"{repo.resolve()}/": ""}
-
-
-# --------------------------------------------------------------------------- the command
-
-
-def _print_stderr(line: str) -> None:
-    print(line, file=sys.stderr, flush=True)
+    """Absolute paths to rewrite in the executed copies (OUT outside the repository stays)."""
+    shown = executed.display_path(out_dir, repo)
+    return {str(tree): shown, str(tree.resolve()): shown, str(out_dir): shown, f"{repo}/": "",
+            f"{repo.resolve()}/": ""}
 
 
 def reproduce(out_dir: str | os.PathLike, *, quick: bool = False, only: Any = None,
               timeout: float | None = None, check: bool = False,
               repo: str | os.PathLike | None = None,
               notebooks: Sequence[nbparams.Notebook] | None = None,
-              log: Log = print, error_log: Log = _print_stderr) -> int:
+              log: Log = print, error_log: Log | None = None) -> int:
     """Regenerate the selected notebooks' outputs into ``out_dir``; return the exit code.
 
     Parameters
     ----------
-    out_dir : path-like
-        Output folder ``OUT`` (created by the publication if missing).
-    quick : bool
-        Each notebook's quick parameters (a smoke run; the summary says so).
     only : str or iterable of str, optional
         Names or prefixes to run (:func:`select_notebooks`); the others' outputs are kept.
     timeout : float, optional
         Wall-clock budget of every notebook in s (default: each notebook's ``timeout_s``).
     check : bool
         Compare the regenerated tree with ``out_dir`` instead of publishing it.
-    repo : path-like, optional
-        Repository root (kernel working directory, base of notebook paths).
-    notebooks : sequence of Notebook, optional
-        Default :data:`supercav.runner.nbparams.NOTEBOOKS`.
+    repo, notebooks : optional
+        Repository root (the kernels' cwd) and notebooks in run order; default this package's.
     """
-    repo = Path(repo).resolve() if repo is not None else nbparams.repo_root()
+    error_log = error_log or (lambda line: print(line, file=sys.stderr, flush=True))
+    repo = Path(repo).resolve() if repo is not None else repo_root()
     out_dir = Path(out_dir).expanduser().resolve()
     notebooks = list(nbparams.NOTEBOOKS if notebooks is None else notebooks)
     unchanged = f"{out_dir} unchanged"
     stage_name = "staging copy"
     try:
-        if check and quick:
-            raise BadInput("--check compares with the committed outputs of a full run; "
-                           "--quick outputs cannot be checked against them")
-        if check and not out_dir.is_dir():
-            raise BadInput(f"--check: {out_dir} is not a folder of outputs to compare with")
+        if check and (quick or not out_dir.is_dir()):
+            raise BadInput(f"--check compares a full run with the folder of its outputs: "
+                           f"{'not with --quick' if quick else f'{out_dir} is not a folder'}")
         runs = _plan(notebooks, only, quick, repo, out_dir, timeout)
         with publish.Staging(out_dir) as stage, \
                 tempfile.TemporaryDirectory(prefix="supercav-kernels-") as kernel_dir:
@@ -424,28 +350,31 @@ def reproduce(out_dir: str | os.PathLike, *, quick: bool = False, only: Any = No
                 executed.normalise_executed_file(tree / nb.executed_path, replacements)
             summary.write_summary(tree, notebooks, repo, quick=quick)
             if check:
-                now = _snapshot(tree)
-                written = sorted(rel for rel in now if at_start.get(rel) != now[rel])
+                written = sorted(rel for rel, key in _snapshot(tree).items()
+                                 if at_start.get(rel) != key)
                 timing = {rel for nb in notebooks for rel in nb.timing_outputs}
-                differences = outputs_check.compare_trees(tree, out_dir, written, timing)
-                (error_log if differences else log)(
-                    outputs_check.format_report(differences, len(written)))
-                return EXIT_FAILED if differences else EXIT_OK
+                diffs = outputs_check.compare_trees(tree, out_dir, written, timing)
+                report = outputs_check.format_report(diffs, len(written),
+                                                     shown=executed.display_path(out_dir, repo))
+                note = diffs and (repo / LOCK).is_file() and outputs_check.lock_note(repo / LOCK)
+                (error_log if diffs else log)(report + (f"\n{note}" if note else ""))
+                return EXIT_FAILED if diffs else EXIT_OK
             stage_name = "publication"
-            stage.publish()
+            blocked = signal.pthread_sigmask(signal.SIG_BLOCK, INTERRUPTS)
+            try:  # an interrupt now is taken when the tree is published (and says so)
+                stage.publish()
+                stage_name = "published"
+            finally:
+                signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
         log(f"published {len(runs)} notebook(s)' outputs into {out_dir}; summary: "
-            f"{out_dir / summary.SUMMARY_NAME}")
-        if quick:
-            log("a --quick run (reduced sizes): a smoke test, not the reproduction")
+            f"{out_dir / summary.SUMMARY_NAME}" + (" (--quick: not the reproduction)" * quick))
         return EXIT_OK
-    except BadInput as exc:
-        error_log(f"error: {exc}")
-        return EXIT_BAD_INPUT
-    except publish.PublishError as exc:
+    except (BadInput, publish.PublishError) as exc:  # PublishError: 2 before anything ran, or 1
         error_log(f"error: {exc}")
         return exc.exit_code
     except KeyboardInterrupt:
-        error_log(f"error: interrupted; {unchanged}")
+        error_log("error: interrupted; " + (unchanged if stage_name != "published" else
+                                            f"after {out_dir} was published"))
         return EXIT_INTERRUPTED
     except OSError as exc:  # a full disk, a vanished file: one line
         where = f" ({exc.filename})" if exc.filename else ""
@@ -456,11 +385,10 @@ def reproduce(out_dir: str | os.PathLike, *, quick: bool = False, only: Any = No
 def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     """Argument parser of the ``reproduce`` command."""
     parser = argparse.ArgumentParser(
-        prog=prog, description="Re-run the notebooks and regenerate tables, figures, executed "
-                               "copies and the summary, all or nothing.",
+        prog=prog, description="Re-run the notebooks and regenerate reports, all or nothing.",
         epilog="Exit codes: 0 success (--check: identical), 1 a notebook failed or (--check) "
                "outputs differ, 2 bad input, 130 interrupted; OUT is unchanged unless 0.")
-    parser.add_argument("--out", type=Path, default=None, metavar="OUT",
+    parser.add_argument("--out", type=Path, metavar="OUT",
                         help=f"output folder (default: reports/, with --quick {QUICK_OUT}/)")
     parser.add_argument("--check", action="store_true",
                         help="regenerate into a staging copy and compare with OUT byte for byte "
@@ -470,32 +398,21 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     parser.add_argument("--only", action="append", metavar="NAME",
                         help="run only these notebooks (name or prefix such as 04; repeatable or "
                              "comma-separated); the others' outputs are kept")
-    parser.add_argument("--timeout", type=float, default=None, metavar="SECONDS",
-                        help="wall-clock budget of each notebook (default: per notebook; "
-                             f"at most {MAX_TIMEOUT_S:g})")
+    parser.add_argument("--timeout", type=float, metavar="SECONDS",
+                        help=f"each notebook's wall-clock budget (at most {MAX_TIMEOUT_S:g})")
     return parser
-
-
-def _interrupt(signum: int, frame: Any) -> None:
-    raise KeyboardInterrupt(f"signal {signum}")
 
 
 def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
     """Entry point of ``reproduce``: SIGTERM and SIGHUP are handled like Ctrl-C (exit 130)."""
     args = build_parser(prog).parse_args(argv)
-    repo = nbparams.repo_root()
-    out_dir = args.out
-    if out_dir is None:
-        out_dir = repo / (QUICK_OUT if args.quick else "reports")
-        if args.quick:
-            print(f"--quick: writing into {out_dir} (reduced sizes, not the reproduction; "
-                  "--out OUT to choose)", flush=True)
-    previous = {}
-    try:
-        for signum in (signal.SIGTERM, signal.SIGHUP):
-            previous[signum] = signal.signal(signum, _interrupt)
-    except ValueError:  # not the main thread: leave the handlers alone
-        pass
+    repo = repo_root()
+    out_dir = args.out or repo / (QUICK_OUT if args.quick else "reports")
+    if args.quick and args.out is None:
+        print(f"--quick: writing into {out_dir} (reduced sizes, not the reproduction; "
+              "--out OUT to choose)", flush=True)
+    previous = {signum: signal.signal(signum, signal.default_int_handler)
+                for signum in INTERRUPTS[1:]}
     try:
         return reproduce(out_dir, quick=args.quick, only=args.only, timeout=args.timeout,
                          check=args.check, repo=repo)
