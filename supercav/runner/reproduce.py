@@ -51,8 +51,7 @@ INTERRUPTS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 KERNEL_ENVIRONMENT: dict[str, str] = {"MPLBACKEND": "Agg", "OPENBLAS_NUM_THREADS": "1",
                                       "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
                                       "PYTHONHASHSEED": "0"}
-# A caller's matplotlibrc location or a BLAS core / numpy CPU-feature override would change
-# the output too (cpu_pinning_environment sets the last two where it pins the kernels).
+# A caller's matplotlibrc or BLAS-core / numpy CPU-feature overrides would change outputs.
 _KERNEL_ENVIRONMENT_DROPPED = ("MATPLOTLIBRC", "OPENBLAS_CORETYPE", "OPENBLAS_VERBOSE",
                                "NPY_DISABLE_CPU_FEATURES", "NPY_ENABLE_CPU_FEATURES")
 
