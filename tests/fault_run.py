@@ -1,51 +1,47 @@
-"""Run ``supercav.runner.reproduce`` with a stand-in notebook executor, as a separate process.
+"""Run ``reproduce`` on the fixture notebooks nb_ok_a and nb_ok_b in this process (for kill tests).
 
-Used by tests/test_reliability.py for the permission cases: run under an unprivileged uid
-(``setpriv``) when the tests run as root, since chmod does not restrict root. Usage::
-
-    python tests/fault_run.py '{"out": "/path/to/OUT"}'
-    python tests/fault_run.py '{"out": "/path/to/OUT", "outputs": ["tables/x.csv"]}'
-
-Exit code: that of :func:`supercav.runner.reproduce.reproduce`; its error lines go to stderr.
+Usage: ``python tests/fault_run.py OUT``. Prints (flushed) ``start``, the run's log lines, and
+``before-exchange`` / ``after-exchange`` around :meth:`supercav.runner.publish.Staging.publish`,
+pausing 0.3 s at each marker so that a test can kill the process at that moment. Exit code: that
+of :func:`supercav.runner.reproduce.main` (SIGTERM and SIGHUP handled as in the command).
 """
 
-import json
+import signal
 import sys
+import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tests" / "fixtures"))
+sys.path[:0] = [str(ROOT), str(ROOT / "tests" / "fixtures")]
 
-import fixture_specs  # noqa: E402,F401  (registers the fixture specs)
+from fixture_specs import FIXTURE_NOTEBOOKS  # noqa: E402
 
-from supercav.runner import reproduce as rp  # noqa: E402
-
-OUTPUTS = ("tables/fx_a.csv", "figures/fx_a.png")
-NOTEBOOK = rp.NotebookSpec("nb_ok_a", ROOT / "tests" / "fixtures" / "nb_ok_a.ipynb", "fixture_ok",
-                           {}, OUTPUTS, "fixture A")
+from supercav.runner import publish, reproduce  # noqa: E402
 
 
-def fake_execute(source, executed, parameters, repo, **kwargs):
-    """Write what the notebook would write (``new <path>`` in every expected output)."""
-    import nbformat
-
-    out = Path(parameters["out_dir"])
-    for rel in NOTEBOOK.expected_outputs:
-        (out / rel).parent.mkdir(parents=True, exist_ok=True)
-        (out / rel).write_text(f"new {rel}\n")
-    nbformat.write(nbformat.v4.new_notebook(), str(executed))
+def marker(text: str) -> None:
+    print(text, flush=True)
+    time.sleep(0.3)
 
 
 def main() -> int:
-    global NOTEBOOK
-    args = json.loads(sys.argv[1])
-    if "outputs" in args:  # another set of expected outputs (relative paths)
-        NOTEBOOK = rp.NotebookSpec(NOTEBOOK.name, NOTEBOOK.path, NOTEBOOK.spec_name, {},
-                                   args["outputs"], NOTEBOOK.description)
-    rp._execute_notebook = fake_execute
-    return rp.reproduce(args["out"], notebooks=[NOTEBOOK], log=lambda line: None,
-                        error_log=lambda line: print(line, file=sys.stderr))
+    exchange = publish.Staging.publish
+
+    def publish_with_markers(self, *args, **kwargs):
+        marker("before-exchange")
+        result = exchange(self, *args, **kwargs)
+        marker("after-exchange")
+        return result
+
+    publish.Staging.publish = publish_with_markers
+    for signum in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(signum, signal.default_int_handler)
+    notebooks = [nb for nb in FIXTURE_NOTEBOOKS if nb.name in ("nb_ok_a", "nb_ok_b")]
+    marker("start")
+    code = reproduce.reproduce(sys.argv[1], notebooks=notebooks, repo=ROOT,
+                               log=lambda line: print(line, flush=True))
+    marker(f"exit {code}")
+    return code
 
 
 if __name__ == "__main__":

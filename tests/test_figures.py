@@ -69,18 +69,17 @@ def test_figure_reference_is_relative_to_the_executed_copies(tmp_path):
     assert figure_reference(tmp_path / "elsewhere" / "fig.png") is None
 
 
-def test_executed_copy_refers_to_figures_instead_of_embedding_them(tmp_path):
-    # a kernel with the Agg backend (as the batch runner starts it) shows each saved figure by reference
-    nbformat = pytest.importorskip("nbformat")
-    from nbclient import NotebookClient
-    out = tmp_path / "OUT"
-    code = ("import matplotlib\nmatplotlib.use('Agg')\nimport matplotlib.pyplot as plt\n"
-            "from supercav.report.figures import save_figure\n"
-            "fig, ax = plt.subplots(); ax.plot([0, 1])\n"
-            f"save_figure(fig, {str(out / 'figures' / 'f.png')!r})\n")
-    nb = nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell(code)])
-    NotebookClient(nb, kernel_name="python3", timeout=120).execute()
-    outputs = nb.cells[0].outputs
-    assert (out / "figures" / "f.png").stat().st_size > 0
-    assert [o["data"]["text/markdown"] for o in outputs if "data" in o] == ["![f](../figures/f.png)"]
-    assert not any("image/png" in o.get("data", {}) for o in outputs)
+@pytest.mark.notebook
+def test_executed_copies_refer_to_figures_instead_of_embedding_them(quick_reports):
+    # the kernels' Agg backend (as reproduce starts them): each saved figure shown by reference
+    import json
+
+    shown = []
+    for path in sorted((quick_reports / "notebooks").glob("*.ipynb")):
+        for cell in json.loads(path.read_text(encoding="utf-8"))["cells"]:
+            for output in cell.get("outputs", []):
+                assert "image/png" not in output.get("data", {}), path.name
+                text = output.get("data", {}).get("text/markdown", "")
+                text = "".join(text) if isinstance(text, list) else text
+                shown += [text] if "](../figures/" in text else []
+    assert len(shown) >= 9 and all(t.startswith("![") for t in shown)

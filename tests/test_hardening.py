@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import Capture
 from supercav.runner import reproduce as rp
 from supercav.studies.experiments import multiplicative_uncertainty, problem_with_true_plant
 from supercav.ilc.gi import (
@@ -42,22 +43,12 @@ from supercav.ilc.lifted import (
     lifted_matrix_ltv,
     markov_parameters,
 )
-from supercav.runner.nbparams import (
-    NotebookParameterError,
-    ParamSpec,
-    check_overrides,
-    notebook_parameter_names,
-    register_spec,
-    validate_parameters,
-)
+from supercav.runner.nbparams import NOTEBOOKS
 from supercav.vehicle.params import ParameterError, load_scenario, load_vehicle
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO_FILE = ROOT / "data" / "scenarios" / "default.toml"
 VEHICLE_FILE = ROOT / "data" / "vehicles" / "dzielski_kurdila.toml"
-
-
-from conftest import Capture  # noqa: E402  (shared log collector)
 
 
 def nmp_plant(N=12):
@@ -73,134 +64,191 @@ def problem(plant):
                       l=plant.l or 0)
 
 
-# =========================================================================== papermill
+# =========================================================================== papermill, reproduce
 
 
-def _papermill(notebook, parameters, tmp_path):
+@pytest.mark.notebook
+def test_papermill_unknown_parameter_and_wrong_type_fail_in_the_validate_cell(tmp_path):
+    import papermill
     from papermill.exceptions import PapermillExecutionError
 
-    with pytest.raises(PapermillExecutionError) as info:
-        rp._execute_notebook(ROOT / "notebooks" / notebook, tmp_path / "executed.ipynb",
-                             {"out_dir": str(tmp_path / "out"), **parameters}, ROOT)
-    return info.value
-
-
-@pytest.mark.notebook
-def test_papermill_unknown_parameter_is_an_error_not_a_warning(tmp_path, caplog):
-    exc = _papermill("07_claims.ipynb", {"out_dri": "/tmp/x"}, tmp_path)
-    assert "Passed unknown parameter: out_dri" in caplog.text  # papermill alone only warns
-    assert exc.ename == "NotebookParameterError"
-    assert exc.evalue.startswith("unknown parameter 'out_dri' for notebook 07_claims; allowed: out_dir")
+    for parameters, name in (({"out_dri": "/tmp/x"}, "out_dri"), ({"out_dir": 5}, "out_dir")):
+        with pytest.raises(PapermillExecutionError) as info:  # papermill alone only warns
+            papermill.execute_notebook(str(ROOT / "notebooks" / "07_claims.ipynb"),
+                                       str(tmp_path / "executed.ipynb"), progress_bar=False,
+                                       parameters={"out_dir": str(tmp_path / "out"), **parameters},
+                                       cwd=str(ROOT), kernel_name="python3")
+        assert info.value.ename == "NotebookParameterError" and name in info.value.evalue
     assert not (tmp_path / "out").exists()  # stopped before anything was written
-
-
-@pytest.mark.notebook
-def test_papermill_wrong_type_and_out_of_range(tmp_path):
-    exc = _papermill("07_claims.ipynb", {"out_dir": 5}, tmp_path)
-    assert exc.ename == "NotebookParameterError"
-    assert exc.evalue == "parameter 'out_dir' for notebook 07_claims: expected str, got int 5"
-    exc = _papermill("01_model.ipynb", {"dt": -1}, tmp_path)
-    assert exc.ename == "NotebookParameterError"
-    assert "parameter 'dt' for notebook 01_model: expected a value in [0.0001, 0.5], got -1" \
-        in exc.evalue
 
 
 @pytest.fixture
 def no_execution(monkeypatch):
-    def fail(*args):
+    import papermill
+
+    def fail(*args, **kwargs):
         raise AssertionError("a notebook was executed")
 
-    monkeypatch.setattr(rp, "_execute_notebook", fail)
+    monkeypatch.setattr(papermill, "execute_notebook", fail)
 
 
-def _reproduce(tmp_path, **kwargs):
+def _with_defaults(name, **defaults):
+    """Notebook ``name`` whose parameters default to ``defaults`` (their bounds and checks kept)."""
+    import dataclasses
+
+    from pydantic import create_model
+    from pydantic.fields import FieldInfo
+
+    nb = next(nb for nb in NOTEBOOKS if nb.name == name)
+    fields = {key: (nb.params.model_fields[key].annotation,
+                    FieldInfo.merge_field_infos(nb.params.model_fields[key], default=value))
+              for key, value in defaults.items()}
+    return dataclasses.replace(nb, params=create_model(f"{nb.params.__name__}Test",
+                                                       __base__=nb.params, **fields))
+
+
+def _reproduce(tmp_path, notebook):
     err = Capture()
-    code = rp.reproduce(tmp_path / "reports", log=Capture(), error_log=err, **kwargs)
-    assert not (tmp_path / "reports").exists()
-    assert not list(tmp_path.glob(rp.STAGING_PREFIX + "*"))
-    return code, err.text
+    code = rp.reproduce(tmp_path / "reports", notebooks=[notebook], repo=ROOT, log=Capture(),
+                        error_log=err)
+    assert code == 2 and len(err.lines) == 1, err.text
+    assert sorted(p.name for p in tmp_path.iterdir() if p.name != "inputs") == []  # nothing written
+    assert err.text.startswith(f"error: notebook {notebook.name}: ")
+    return err.text
 
 
 def _corrupt(path, tmp_path, old, new, name=None):
     text = path.read_text()
     assert old in text, old
-    target = tmp_path / (name or path.name)
+    (tmp_path / "inputs").mkdir(exist_ok=True)
+    target = tmp_path / "inputs" / (name or path.name)
     target.write_text(text.replace(old, new))
     return target
-
-
-@pytest.mark.parametrize(
-    "overrides, expected",
-    [
-        ({"dt": -1}, "parameter 'dt' for notebook 01_model: expected a value in [0.0001, 0.5], got -1"),
-        ({"dt": "0.01"}, "parameter 'dt' for notebook 01_model: expected float (or int), got str"),
-        ({"dt": float("nan")}, "parameter 'dt' for notebook 01_model: expected finite numbers"),
-        ({"dtt": 0.01}, "unknown parameter 'dtt' for notebook 01_model"),
-        ({"variant": "printed"}, "parameter 'variant' for notebook 01_model: expected one of 'paper'"),
-        ({"vehicle_file": "data/vehicles/nope.toml"}, "parameter 'vehicle_file' for notebook 01_model: "
-                                                      "expected an existing path"),
-    ],
-)
-def test_reproduce_only_01_bad_override_exits_2_before_running(tmp_path, no_execution, overrides,
-                                                              expected):
-    code, err = _reproduce(tmp_path, only="01", parameters={"01_model": overrides})
-    assert code == 2
-    assert err.startswith("error: notebook 01_model: ") and expected in err
 
 
 def test_reproduce_bad_vehicle_file_exits_2_naming_file_and_key(tmp_path, no_execution):
     bad = _corrupt(VEHICLE_FILE, tmp_path, "mass              = { value = 22.7004950635679",
                    "mass              = { value = -22.7")
-    code, err = _reproduce(tmp_path, only="01", parameters={"01_model": {"vehicle_file": str(bad)}})
-    assert code == 2
-    assert "notebook 01_model: parameter 'vehicle_file':" in err
-    assert f"{bad} [vehicle].mass: expected a value > 0, got -22.7" in err
+    err = _reproduce(tmp_path, _with_defaults("01_model", vehicle_file=str(bad)))
+    assert "vehicle_file" in err and f"{bad} [vehicle].mass" in err
 
 
 def test_reproduce_bad_scenario_and_bad_vehicle_named_by_scenario_exit_2(tmp_path, no_execution):
     bad = _corrupt(SCENARIO_FILE, tmp_path, "n_trials    = 200", "n_trials    = 2.5")
-    code, err = _reproduce(tmp_path, only="04", parameters={"04_case1": {"scenario_file": str(bad)}})
-    assert code == 2
-    assert f"parameter 'scenario_file': {bad} [ilc].n_trials: expected an integer, got float 2.5" in err
+    err = _reproduce(tmp_path, _with_defaults("04_case1", scenario_file=str(bad)))
+    assert "scenario_file" in err and f"{bad} [ilc].n_trials" in err
     vehicle = _corrupt(VEHICLE_FILE, tmp_path, 'unit = "m/s"', 'unit = "km/h"')
     scenario = _corrupt(SCENARIO_FILE, tmp_path, 'vehicle_file = "data/vehicles/dzielski_kurdila.toml"',
                         f'vehicle_file = "{vehicle}"', name="s2.toml")
-    code, err = _reproduce(tmp_path, only="05", parameters={"05_case2": {"scenario_file": str(scenario)}})
-    assert code == 2
-    assert f"{scenario} [meta].vehicle_file names an invalid vehicle file: {vehicle} [vehicle].speed: " \
-           'unit must be "m/s", got "km/h"' in err
+    err = _reproduce(tmp_path, _with_defaults("05_case2", scenario_file=str(scenario)))
+    assert str(scenario) in err and f"{vehicle} [vehicle].speed" in err
 
 
-def test_reproduce_parameters_for_unknown_notebook_and_corrupt_notebook_file(tmp_path, no_execution):
-    code, err = _reproduce(tmp_path, parameters={"04_case": {"n_trials": 3}})
-    assert code == 2 and "parameters given for unknown notebook(s) ['04_case']" in err
-    broken = tmp_path / "broken.ipynb"
+@pytest.mark.parametrize("name, defaults", [
+    ("04_case1", {"n_trials": 10 ** 9}), ("05_case2", {"n_draws": 10 ** 9}),
+    ("03_gi_solver", {"max_iter": 10 ** 9}), ("04_case1", {"horizon": 60.0}),
+    ("06_scaling", {"sizes": [10 ** 6]}), ("01_model", {"dt": -1.0}),
+])
+def test_reproduce_parameters_that_would_run_for_hours_exit_2(tmp_path, no_execution, name, defaults):
+    err = _reproduce(tmp_path, _with_defaults(name, **defaults))
+    assert next(iter(defaults)) in err
+
+
+def test_reproduce_corrupt_notebook_file_exits_2(tmp_path, no_execution):
+    import dataclasses
+
+    broken = tmp_path / "inputs" / "broken.ipynb"
+    broken.parent.mkdir()
     broken.write_text('{"cells": [')
-    code, err = _reproduce(tmp_path, notebooks=[rp.NotebookSpec("x", broken, "07_claims")])
-    assert code == 2 and f"{broken}: not a readable notebook" in err
+    nb = dataclasses.replace(next(nb for nb in NOTEBOOKS if nb.name == "07_claims"), path=broken)
+    assert str(broken) in _reproduce(tmp_path, nb)
 
 
-def test_nbparams_non_finite_floats_and_raising_checks_are_parameter_errors():
-    def fragile(v):  # a check that raises on values it does not expect
-        return None if len(set(v)) == len(v) else "distinct items"
+def _with_value(path, key, value, tmp_path, source=None):
+    """Copy of a parameter file with ``key``'s value (and optionally its source) replaced."""
+    import re
 
-    register_spec("t_hardening", [ParamSpec("gain", float, 1.0), ParamSpec("items", list, [1], fragile)])
-    for value in (float("inf"), float("-inf"), float("nan")):
-        with pytest.raises(NotebookParameterError, match="parameter 'gain' .*expected finite numbers"):
-            check_overrides("t_hardening", {"gain": value})
-    with pytest.raises(NotebookParameterError, match="parameter 'items' .*expected finite numbers"):
-        validate_parameters({"items": [1.0, float("nan")]}, "t_hardening")
-    with pytest.raises(NotebookParameterError,
-                       match=r"parameter 'items' .*the check raised TypeError: unhashable type"):
-        validate_parameters({"items": [{"a": 1}]}, "t_hardening")
+    lines = []
+    for line in path.read_text().splitlines():
+        if re.match(rf"^{key}\s*=", line):
+            line = re.sub(r"value = [^,]+,", f"value = {value},", line, count=1)
+            if source is not None:
+                line = re.sub(r'source = "[^"]*"', f'source = "{source}"', line, count=1)
+        lines.append(line)
+    target = tmp_path / path.name
+    target.write_text("\n".join(lines) + "\n")
+    return target
 
 
-def test_notebook_parameter_names_of_non_notebooks(tmp_path):
-    for text in ("not json", "[1, 2]", '{"cells": {}}'):
-        path = tmp_path / "x.ipynb"
-        path.write_text(text)
-        with pytest.raises(NotebookParameterError, match=re.escape(str(path))):
-            notebook_parameter_names(path)
+ABSURD_VEHICLES = [
+    ("speed", "1e-9", r"\[vehicle\]\.speed: expected a plausible value in \[20, 300\] m/s \(supercavitation"),
+    ("speed", "1e9", r"\[vehicle\]\.speed: expected a plausible value in \[20, 300\] m/s"),
+    ("pitch_inertia", "1e30", r"\[vehicle\]\.pitch_inertia: expected pitch_inertia / \(mass "
+                              r"vehicle_length\^2\) in \[0\.01, 0\.25\]"),
+    ("k3", "1e-300", r"\[vehicle\]\.k3: expected a plausible value in \[0\.1, 2\] 1/rad"),
+    ("mass", "1e6", r"\[vehicle\]\.mass: expected a mean body density .* in \[1000, 8000\] "
+                    r"\(heavier than water, not denser than steel\), got 8\.8"),
+    ("vehicle_length", "1e9", r"\[vehicle\]\.vehicle_length: expected a plausible value in "
+                              r"\[0\.3, 15\] m \(a torpedo-sized body"),
+    ("cavity_number", "1e300", r"\[vehicle\]\.cavity_number: expected a plausible value in "
+                               r"\[0\.01, 0\.2\]"),
+    ("water_density", "13600.0", r"\[vehicle\]\.water_density: expected a plausible value"),
+    ("cavitator_radius", "0.001", r"\[vehicle\]\.cavitator_radius: expected cavitator_radius / "
+                                  r"vehicle_radius in \[0\.1, 0\.9\]"),
+]
+
+
+@pytest.mark.parametrize("key, value, pattern", ABSURD_VEHICLES,
+                         ids=[f"{k}={v}" for k, v, _ in ABSURD_VEHICLES])
+def test_physically_absurd_vehicle_values_name_file_key_and_range(tmp_path, key, value, pattern):
+    path = _with_value(VEHICLE_FILE, key, value, tmp_path)
+    with pytest.raises(ParameterError, match=pattern) as info:
+        load_vehicle(path)
+    assert str(info.value).startswith(f"{path} [vehicle].")
+
+
+def test_derived_entries_must_match_the_geometry_or_be_marked_overrides(tmp_path):
+    path = _with_value(VEHICLE_FILE, "pitch_inertia", "4.5", tmp_path)
+    with pytest.raises(ParameterError, match=r"\[vehicle\]\.pitch_inertia: the source says "
+                                             r"'derived:', so expected 3\.956050665 .*within a "
+                                             r"relative 1e-06\), got 4\.5"):
+        load_vehicle(path)
+    path = _with_value(VEHICLE_FILE, "pitch_inertia", "4.5", tmp_path,
+                       source="override: measured on the test body")
+    assert load_vehicle(path).pitch_inertia == 4.5
+    path = _with_value(VEHICLE_FILE, "cavitator_arm", "1.0", tmp_path, source="a citation")
+    with pytest.raises(ParameterError, match=r"cavitator_arm: its source must start with "
+                                             r"'derived:' .* or 'override:'"):
+        load_vehicle(path)
+
+
+ABSURD_SCENARIOS = [
+    ("amplitude", "1e300", r"\[command\]\.amplitude: expected a plausible \|value\| in \[0, 1\] "
+                           r"rad/s \(the model is linearised"),
+    ("qd", "-1e300", r"\[ilc\]\.qd: expected a plausible \|value\| in \[0\.001, 1000\]"),
+    ("w", "1e300", r"\[ilc\]\.w: expected a plausible value in \[1e-12, 1e\+06\]"),
+    ("r_fin", "1e-300", r"\[fin_lqr\]\.r_fin: expected a plausible value in \[1e-06, 1e\+06\]"),
+]
+
+
+@pytest.mark.parametrize("key, value, pattern", ABSURD_SCENARIOS,
+                         ids=[f"{k}={v}" for k, v, _ in ABSURD_SCENARIOS])
+def test_physically_absurd_scenario_values_name_file_key_and_range(tmp_path, key, value, pattern):
+    path = _with_value(SCENARIO_FILE, key, value, tmp_path)
+    with pytest.raises(ParameterError, match=pattern):
+        load_scenario(path)
+
+
+def test_build_vehicle_ilc_overrides_use_the_file_ranges(vehicle):
+    from supercav.vehicle.params import ParameterError, load_scenario
+    from supercav.vehicle.scenario import build_vehicle_ilc
+
+    scenario = load_scenario(SCENARIO_FILE)
+    with pytest.raises(ParameterError, match=r"\[fin_lqr\]\.r_fin: expected a plausible value"):
+        build_vehicle_ilc(vehicle, "paper", scenario, r_fin=1e-300)
+    with pytest.raises(ParameterError, match=r"\[sampling\]\.horizon: expected at most 20000 samples"):
+        build_vehicle_ilc(vehicle, "paper", scenario, dt=1e-4, horizon=3.0)
+
 
 
 # =========================================================================== ILC settings

@@ -1,83 +1,62 @@
-"""End-to-end: ``reproduce --quick`` into a temporary folder, then per-notebook checks.
+"""The session's quick regeneration (``quick_reports``, tests/conftest.py), per notebook.
 
-One quick regeneration (module fixture) serves as the smoke test of every registered
-notebook: each test below checks that notebook's files exist and that its key numbers are
-in range. A second run checks that the CSV tables and figures are byte-identical.
+The one quick regeneration of the session is the smoke test of every notebook: each test below
+checks that notebook's files exist and that its key numbers are in range. That a rerun is
+byte-identical is what CI's ``reproduce --check`` proves against the committed reports/.
 """
-
-import hashlib
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 
-from supercav.runner import reproduce as R
-from supercav.runner.nbparams import load_registry
+from supercav.runner.nbparams import NOTEBOOKS
 
 pytestmark = pytest.mark.notebook
 
-# timing tables cannot be byte-identical between runs
-NONDETERMINISTIC = {"benchmarks.csv", "benchmarks.md", "scaling_cost.csv", "06_cost_vs_N.png"}
 
-
-def _run(out: Path) -> int:
-    load_registry()
-    return R.reproduce(out, quick=True, log=lambda *_: None)
-
-
-@pytest.fixture(scope="module")
-def quick_run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("quick") / "reports"
-    rc = _run(out)
-    assert rc == 0
-    return out
-
-
-def test_every_expected_output_written(quick_run):
-    load_registry()
-    assert R.NOTEBOOKS, "no notebooks registered"
-    for nb in R.NOTEBOOKS:
-        assert (quick_run / "notebooks" / f"{nb.name}.ipynb").is_file(), nb.name
-        for rel in nb.expected_outputs:
-            p = quick_run / rel
+def test_every_expected_output_written(quick_reports):
+    assert len(NOTEBOOKS) == 9
+    for nb in NOTEBOOKS:
+        assert (quick_reports / "notebooks" / f"{nb.name}.ipynb").is_file(), nb.name
+        for rel in nb.outputs:
+            p = quick_reports / rel
             assert p.is_file() and p.stat().st_size > 0, f"{nb.name}: {rel}"
-    summary = (quick_run / "README.md").read_text()
+    summary = (quick_reports / "README.md").read_text()
     assert "Claims of the paper" in summary and "numpy" in summary
-    assert not list(quick_run.parent.glob(R.STAGING_PREFIX + "*"))
+    assert sorted(p.name for p in quick_reports.parent.iterdir()) == ["quick"]  # no staging left
 
 
-def test_notebook_01_model(quick_run):
-    pz = pd.read_csv(quick_run / "tables/model_poles_zeros.csv")
+def test_notebook_01_model(quick_reports):
+    pz = pd.read_csv(quick_reports / "tables/model_poles_zeros.csv")
     assert set(pz.columns) >= {"variant", "channel", "poles", "zeros", "nonminimum_phase"}
     assert len(pz) == 4
     fin = pz.set_index(["variant", "channel"])["nonminimum_phase"]
     assert bool(fin[("paper", "fin")]) and not bool(fin[("consistent", "fin")])
-    err = pd.read_csv(quick_run / "tables/linearization_errata.csv")
+    err = pd.read_csv(quick_reports / "tables/linearization_errata.csv")
     assert err["status"].str.startswith("confirmed").all()
 
 
-def test_notebook_04_case1(quick_run):
-    conv = pd.read_csv(quick_run / "tables/case1_convergence.csv")
+def test_notebook_04_case1(quick_reports):
+    conv = pd.read_csv(quick_reports / "tables/case1_convergence.csv")
     adaptive = conv[(conv.method == "adaptive POILC") & (conv.qd_scale == 1.0)]
     assert len(adaptive) == 2
     assert (adaptive.worst_ratio <= 1 + 1e-12).all()  # monotone with the exact model
     assert (adaptive.final_ratio < 0.1).all()
-    long = pd.read_csv(quick_run / "tables/case1_error_norms.csv")
+    long = pd.read_csv(quick_reports / "tables/case1_error_norms.csv")
     assert list(long.columns) == ["variant", "method", "qd_scale", "w", "trial", "error_norm"]
-    eq = pd.read_csv(quick_run / "tables/case1_qd_w_equivalence.csv")
+    eq = pd.read_csv(quick_reports / "tables/case1_qd_w_equivalence.csv")
     assert (eq.max_rel_diff_below <= 1e-11).all()  # rounding noise, written as its bound
     for v in ("paper", "consistent"):
-        with np.load(quick_run / f"data/case1_{v}.npz") as z:
+        with np.load(quick_reports / f"data/case1_{v}.npz") as z:
             assert set(z.files) >= {"H", "r", "d", "w", "mu", "Qd", "P0", "n_trials", "t"}
             assert z["H"].shape == (z["r"].size, z["r"].size)
 
 
-def test_case1_npz_reruns_independently(quick_run):
+def test_case1_npz_reruns_independently(quick_reports):
     """Re-implement eqs. (48)-(54) from the npz alone and match the published norms."""
-    long = pd.read_csv(quick_run / "tables/case1_error_norms.csv")
+    long = pd.read_csv(quick_reports / "tables/case1_error_norms.csv")
     for v in ("paper", "consistent"):
-        with np.load(quick_run / f"data/case1_{v}.npz") as z:
+        with np.load(quick_reports / f"data/case1_{v}.npz") as z:
             H, r, d, w, mu, Qd, P = z["H"], z["r"], z["d"], float(z["w"]), float(z["mu"]), z["Qd"], z["P0"].copy()
             n = int(z["n_trials"])
         u = np.zeros(r.size)
@@ -92,51 +71,34 @@ def test_case1_npz_reruns_independently(quick_run):
         np.testing.assert_allclose(norms, ref.error_norm.to_numpy(), rtol=1e-8)
 
 
-def test_notebook_05_case2(quick_run):
-    dist = pd.read_csv(quick_run / "tables/case2_delta_distribution.csv")
+def test_notebook_05_case2(quick_reports):
+    dist = pd.read_csv(quick_reports / "tables/case2_delta_distribution.csv")
     assert (dist.delta_min > 0).all() and (dist.delta_max >= dist.delta_median).all()
-    conv = pd.read_csv(quick_run / "tables/case2_convergence.csv")
+    conv = pd.read_csv(quick_reports / "tables/case2_convergence.csv")
     worst = conv[conv.case.str.startswith("worst case")]
     assert len(worst) == 2 and (worst.final_ratio > 1).all()  # Delta = -1.2 I diverges
     small = conv[conv.delta_norm < 1]
     assert (small.monotone_fraction == 1).all()
 
 
-def test_notebook_07_claims(quick_run):
-    claims = pd.read_csv(quick_run / "tables/claims.csv")
+def test_notebook_07_claims(quick_reports):
+    claims = pd.read_csv(quick_reports / "tables/claims.csv")
     required = {"C1", "C2", "C3", "C3c", "C4", "C5", "C6", "C7", "C8", "C9", "C10", "C11", "P1c", "B0"}
     assert required <= set(claims.claim_id)
     verdicts = set(claims.verdict_paper) | set(claims.verdict_consistent)
     assert verdicts <= {"holds", "fails", "partly", "not testable", "not evaluated"}
     by = claims.set_index("claim_id")
     assert by.loc["C1", "verdict_paper"] == "holds" and by.loc["C1", "verdict_consistent"] == "fails"
-    errata = pd.read_csv(quick_run / "tables/paper_errata.csv").set_index("id")
+    errata = pd.read_csv(quick_reports / "tables/paper_errata.csv").set_index("id")
     assert "all equal" in errata.loc["P4", "effect_in_this_run"]
     assert not errata["effect_in_this_run"].str.startswith("not evaluated").any()
 
 
-def _digests(root: Path) -> dict:
-    out = {}
-    for p in sorted(root.rglob("*")):
-        if p.is_file() and p.suffix in (".csv", ".png", ".svg", ".md", ".npz") and p.name not in NONDETERMINISTIC:
-            out[str(p.relative_to(root))] = hashlib.sha256(p.read_bytes()).hexdigest()
-    return out
-
-
-def test_second_run_is_byte_identical(quick_run, tmp_path):
-    out2 = tmp_path / "reports"
-    assert _run(out2) == 0
-    a, b = _digests(quick_run), _digests(out2)
-    assert a.keys() == b.keys()
-    differ = sorted(k for k in a if a[k] != b[k])
-    assert not differ, f"differ between runs: {differ}"
-
-
-def test_design_sensitivity_has_a_row_per_map_point(quick_run):
+def test_design_sensitivity_has_a_row_per_map_point(quick_reports):
     from supercav.studies.section3 import DESIGN_COLUMNS
 
-    design = pd.read_csv(quick_run / "tables/design_sensitivity.csv")
-    dmap = pd.read_csv(quick_run / "tables/ilc_definiteness_map.csv")
+    design = pd.read_csv(quick_reports / "tables/design_sensitivity.csv")
+    dmap = pd.read_csv(quick_reports / "tables/ilc_definiteness_map.csv")
     assert tuple(design.columns) == DESIGN_COLUMNS
     points = lambda df, dt: sorted(zip(df.variant, df.q_pitch_rate.round(12), df[dt].round(12)))  # noqa: E731
     assert points(design, "dt") == points(dmap, "dt_s") and len(design) == len(dmap)
@@ -146,13 +108,13 @@ def test_design_sensitivity_has_a_row_per_map_point(quick_run):
     assert not (design.stalls & (design.n_positive == 0)).any()
 
 
-def test_prop1_search_tables(quick_run):
+def test_prop1_search_tables(quick_reports):
     from supercav.studies.uncertainty import COUNTEREXAMPLE_COLUMNS
 
-    t = pd.read_csv(quick_run / "tables/prop1_counterexamples.csv")
+    t = pd.read_csv(quick_reports / "tables/prop1_counterexamples.csv")
     assert tuple(t.columns) == COUNTEREXAMPLE_COLUMNS
     assert {"shift", "lti_toeplitz", "causal_random", "parameter", "worst_rank_one", "dense_gaussian"} <= set(t.family)
     assert not t[t.family.isin(["worst_rank_one", "dense_gaussian"])].causal.any()
     assert t[t.family.isin(["shift", "lti_toeplitz", "causal_random", "parameter"])].causal.all()
-    exact = pd.read_csv(quick_run / "tables/prop1_exact_expression.csv")
+    exact = pd.read_csv(quick_reports / "tables/prop1_exact_expression.csv")
     assert (exact.max_rel_error_of_expression < 1e-10).all()

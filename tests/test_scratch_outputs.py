@@ -11,8 +11,7 @@ from pathlib import Path
 import pytest
 
 from supercav.runner import bench
-from supercav.runner.nbparams import SCRATCH_DIR, get_spec, load_registry
-from supercav.runner.reproduce import NOTEBOOKS
+from supercav.runner.nbparams import NOTEBOOKS, SCRATCH_DIR
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -38,10 +37,9 @@ def _status():
 
 
 def test_every_notebook_defaults_to_the_scratch_folder():
-    load_registry()
+    assert len(NOTEBOOKS) == 9  # the registry is filled on import, whatever ran before
     for nb in NOTEBOOKS:
-        out_dir = next(s for s in get_spec(nb.spec_name) if s.name == "out_dir")
-        assert out_dir.default == SCRATCH_DIR, nb.name
+        assert nb.params.model_fields["out_dir"].default == SCRATCH_DIR, nb.name
 
 
 @needs_git
@@ -63,7 +61,7 @@ def test_notebook_run_by_hand_leaves_git_status_unchanged(name):
                    resources={"metadata": {"path": str(ROOT / "notebooks")}}).execute()
     assert _status() == before
     assert _reports_snapshot() == reports
-    expected = next(n for n in NOTEBOOKS if n.name == name).expected_outputs
+    expected = next(n for n in NOTEBOOKS if n.name == name).outputs
     assert all((ROOT / SCRATCH_DIR / rel).is_file() for rel in expected)
 
 

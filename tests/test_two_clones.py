@@ -1,84 +1,53 @@
-"""Two checkouts at different absolute paths produce byte-identical reports.
+"""A regeneration in another checkout records no path of the machine, and --quick stays in scratch/.
 
-``reproduce --quick --only 01,04`` runs in two copies of this checkout (each with its own
-``reports/``, ``python -m supercav`` started inside it, no ``PYTHONPATH``); every file written
-must be byte-identical between the two, except the timing tables (wall-clock measurements),
-and no file may contain an absolute path of the machine: either checkout's path, the
-temporary folder, the Python environment or the home directory.
+The session's quick regeneration (``quick_clone``, tests/conftest.py) ran
+``python -m supercav reproduce --quick`` inside a copy of this checkout at a temporary path, with
+no ``PYTHONPATH``: no file it wrote may contain that path, this checkout's, the temporary folder,
+the Python environment or the home directory. That two checkouts write byte-identical reports is
+what CI's ``reproduce --check`` (a checkout at another path) proves against reports/.
 """
 
-import os
-import shutil
-import subprocess
+import json
 import sys
 from pathlib import Path
 
 import pytest
 
-from supercav.runner import reproduce as rp
-from supercav.runner.nbparams import ROOT_ENV, load_registry
+from supercav.runner.executed import display_path
 
 ROOT = Path(__file__).resolve().parents[1]
-
-#: Files that may differ between the two runs: the wall-clock timings, as named in the registry
-#: (``NotebookSpec.timing_outputs``) and by the bench command (none from 01 and 04 today).
-load_registry()
-TIMING_FILES = {*rp.BENCH_OUTPUTS, *(rel for nb in rp.NOTEBOOKS for rel in nb.timing_outputs)}
+pytestmark = pytest.mark.notebook
 
 
-def _clone(target: Path) -> Path:
-    target.mkdir(parents=True)
-    for folder in ("supercav", "notebooks", "data"):
-        shutil.copytree(ROOT / folder, target / folder,
-                        ignore=shutil.ignore_patterns("__pycache__", ".ipynb_checkpoints"))
-    shutil.copy2(ROOT / "pyproject.toml", target)
-    return target
+def test_no_machine_path_in_any_output(quick_clone, quick_reports):
+    clone, _ = quick_clone
+    machine = {str(clone), str(clone.resolve()), str(clone.parent), sys.prefix, sys.base_prefix,
+               str(Path.home()), str(ROOT), "PosixPath("}
+    files = [p for p in quick_reports.rglob("*") if p.is_file()]
+    assert len(files) > 50 and any(p.suffix == ".ipynb" for p in files)
+    for path in files:
+        text = path.read_bytes().decode("utf-8", errors="replace")
+        found = sorted(m for m in machine if m in text)
+        assert not found, f"{path.relative_to(quick_reports)} contains {found}"
 
 
-def _files(root: Path) -> dict[str, bytes]:
-    return {p.relative_to(root).as_posix(): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()}
+def test_quick_writes_into_scratch_says_so_and_leaves_reports_alone(quick_clone, quick_reports):
+    clone, result = quick_clone
+    assert f"--quick: writing into {quick_reports}" in result.stdout
+    assert "not the reproduction" in result.stdout
+    assert not (clone / "reports" / "tables").exists()  # the clone's reports/ holds sweeps/ only
+    assert sorted(p.name for p in (clone / "reports").iterdir()) == ["sweeps"]
+    executed = json.loads((quick_reports / "notebooks" / "01_model.ipynb").read_text("utf-8"))
+    injected = [c for c in executed["cells"] if "injected-parameters" in c["metadata"].get("tags", [])]
+    assert 'out_dir = "scratch/quick"' in "".join(injected[0]["source"])  # repository-relative
 
 
-@pytest.mark.notebook
-def test_two_clones_at_different_paths_write_identical_reports(tmp_path):
-    clones = [_clone(tmp_path / "first" / "supercav-ilc"), _clone(tmp_path / "second" / "x" / "repo")]
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", ROOT_ENV)}
-    # both runs at once (wall time of one run on two cores)
-    runs = [subprocess.Popen([sys.executable, "-m", "supercav", "reproduce", "--quick", "--only", "01,04"],
-                             cwd=clone, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-            for clone in clones]
-    for run in runs:
-        try:
-            _, stderr = run.communicate(timeout=900)
-        except subprocess.TimeoutExpired:
-            for other in runs:
-                other.kill()
-            raise
-        assert run.returncode == 0, stderr[-3000:]
-    outputs = [_files(clone / "reports") for clone in clones]
-    first, second = outputs
-    assert "tables/scaling_cost.csv" in TIMING_FILES
-    assert sorted(first) == sorted(second)
-    assert any(rel.startswith("notebooks/") for rel in first) and "README.md" in first
-    differing = sorted(rel for rel in first if first[rel] != second[rel] and rel not in TIMING_FILES)
-    assert not differing
-    machine = {str(tmp_path), str(tmp_path.resolve()), sys.prefix, sys.base_prefix, str(Path.home()),
-               str(ROOT), "PosixPath("}
-    machine |= {str(c) for c in clones}
-    for rel, data in first.items():
-        text = data.decode("utf-8", errors="replace")
-        found = sorted(m for m in machine if m and m in text)
-        assert not found, f"{rel} contains {found}"
+def test_quick_summary_says_it_is_not_the_reproduction(quick_reports):
+    text = (quick_reports / "README.md").read_text(encoding="utf-8")
+    assert "--quick" in text and "not the reproduction" in text.lower()
 
 
-def test_display_path_and_machine_paths_in_an_executed_copy(tmp_path):
-    from supercav.runner.executed import _machine_path_replacements, _replace_strings, display_path
-
+def test_display_path(tmp_path):
     assert display_path(ROOT / "reports", ROOT) == "reports"
     assert display_path(ROOT, ROOT) == "."
-    assert display_path(tmp_path / "r", ROOT) == str((tmp_path / "r").resolve())
-    staging = ROOT / "reports" / ".reproduce-staging-abc"
-    cell = [f'out_dir = "{staging}"', f"{ROOT}/data/vehicles/v.toml", f"{ROOT / 'reports'}/figures"]
-    for old, new in _machine_path_replacements(staging, ROOT / "reports", ROOT, "reports"):
-        cell = _replace_strings(cell, old, new)
-    assert cell == ['out_dir = "reports"', "data/vehicles/v.toml", "reports/figures"]
+    assert display_path(tmp_path / "x", ROOT) == str((tmp_path / "x").resolve())
