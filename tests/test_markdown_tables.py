@@ -88,3 +88,8 @@ def test_design_sensitivity_is_written_with_8_significant_digits():
     mantissas = [r.split(",")[i].split("e")[0].lstrip("-") for r in rows for i in (6, 8)]
     digits = [len(m.replace(".", "").lstrip("0")) for m in mantissas if m not in ("0",)]
     assert digits and max(digits) <= 8
+
+
+def test_every_markdown_table_under_reports_renders():
+    """Every table of the committed reports/ (the summary README.md too) has its header's cell count."""
+    assert markdown_table_problems(ROOT / "reports") == []
