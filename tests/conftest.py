@@ -33,6 +33,11 @@ class Capture:
         return "\n".join(self.lines)
 
 
+def beside(out: Path) -> list[str]:
+    """What is in ``out``'s parent, except the run locks ``.NAME.lock`` (kept by design)."""
+    return sorted(p.name for p in out.parent.iterdir() if not p.name.endswith(".lock"))
+
+
 def clone_repository(target: Path) -> Path:
     """A copy of the parts of this checkout the notebooks need, at ``target``."""
     for part in CLONE_PARTS:

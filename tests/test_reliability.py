@@ -18,6 +18,7 @@ from pathlib import Path
 
 import pytest
 
+from conftest import beside
 from test_reproduce import tree
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -80,7 +81,7 @@ def test_sigkill_at_any_moment_leaves_the_old_or_the_new_tree(tmp_path):
     assert code == 0, stdout + stderr
     new = tree(out)
     assert new != old and new["mine.txt"] == old["mine.txt"] and new["link-to-mine"] == old["link-to-mine"]
-    assert sorted(p.name for p in out.parent.iterdir()) == ["OUT"]
+    assert beside(out) == ["OUT"]
     seen = []
     for marker, delay in MOMENTS:
         _old_tree(out)
@@ -125,4 +126,4 @@ def test_interrupt_exits_130_and_leaves_out_unchanged(tmp_path, how):
     assert code == 130, stdout + stderr
     assert f"error: interrupted; {out} unchanged" in stderr and "Traceback" not in stderr
     assert tree(out) == old
-    assert sorted(p.name for p in out.parent.iterdir()) == ["OUT"]  # the staging folder removed
+    assert beside(out) == ["OUT"]  # the staging folder removed

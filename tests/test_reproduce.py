@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import ROOT, Capture
+from conftest import ROOT, Capture, beside
 from supercav.runner import executed, reproduce as rp
 
 sys.path.insert(0, str(ROOT / "tests" / "fixtures"))
@@ -73,7 +73,7 @@ def test_success_writes_outputs_copies_summary_and_keeps_the_users_files(first_r
         assert (out / nb.executed_path).is_file()
     assert (out / "README.md").is_file()
     assert all((out / rel).read_text() == text for rel, text in USER_FILES.items())
-    assert sorted(p.name for p in out.parent.iterdir()) == ["OUT"]  # no staging folder left
+    assert beside(out) == ["OUT"]  # no staging folder left
     assert log.lines[0] == "[1/2] nb_ok_a ..." and log.lines[1].startswith("[1/2] nb_ok_a ... ok (")
     assert f"into {out}" in log.lines[-1]
 
@@ -102,7 +102,7 @@ def test_check_identical_then_different_never_changes_out(out):
     before = tree(out)
     code, log, err = _run(out, [NB_A], check=True)
     assert code == 1 and "tables/fx_a.csv" in err.text
-    assert tree(out) == before and sorted(p.name for p in out.parent.iterdir()) == ["OUT"]
+    assert tree(out) == before and beside(out) == ["OUT"]
 
 
 def test_only_keeps_the_other_notebooks_outputs_and_the_users_files(out):
@@ -124,7 +124,7 @@ def test_failing_notebook_names_the_cell_and_leaves_out_unchanged(out):
     failing = max(i for i, c in enumerate(cells) if "1 / (" in "".join(c["source"]))
     assert f"notebook nb_fail failed in cell {failing} of {ROOT / NB_FAIL.path}" in err.lines[0]
     assert "ZeroDivisionError" in err.lines[0] and "[2/2] nb_fail ... FAILED" in log.text
-    assert tree(out) == before and sorted(p.name for p in out.parent.iterdir()) == ["OUT"]
+    assert tree(out) == before and beside(out) == ["OUT"]
 
 
 def test_missing_and_stale_expected_outputs_fail_naming_them(out):
@@ -195,7 +195,7 @@ def test_interrupt_exits_130_and_leaves_out_unchanged(out, monkeypatch):
     before = tree(out)
     code, _, err = _run(out)
     assert code == 130 and err.lines == [f"error: interrupted; {out} unchanged"]
-    assert tree(out) == before and sorted(p.name for p in out.parent.iterdir()) == ["OUT"]
+    assert tree(out) == before and beside(out) == ["OUT"]
 
 
 def test_full_disk_is_one_line_exit_1_and_leaves_out_unchanged(out, monkeypatch):
@@ -214,7 +214,7 @@ def test_full_disk_is_one_line_exit_1_and_leaves_out_unchanged(out, monkeypatch)
     before = tree(out)
     code, _, err = _run(out, [NB_A])
     assert code == 1 and len(err.lines) == 1 and "No space left on device" in err.lines[0]
-    assert tree(out) == before and sorted(p.name for p in out.parent.iterdir()) == ["OUT"]
+    assert tree(out) == before and beside(out) == ["OUT"]
 
 
 @pytest.mark.notebook

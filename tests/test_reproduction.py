@@ -9,6 +9,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from conftest import beside
 from supercav.runner.nbparams import NOTEBOOKS
 
 pytestmark = pytest.mark.notebook
@@ -23,7 +24,7 @@ def test_every_expected_output_written(quick_reports):
             assert p.is_file() and p.stat().st_size > 0, f"{nb.name}: {rel}"
     summary = (quick_reports / "README.md").read_text()
     assert "Claims of the paper" in summary and "numpy" in summary
-    assert sorted(p.name for p in quick_reports.parent.iterdir()) == ["quick"]  # no staging left
+    assert beside(quick_reports) == ["quick"]  # no staging left
 
 
 def test_notebook_01_model(quick_reports):

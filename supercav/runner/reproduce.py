@@ -44,8 +44,6 @@ EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 MAX_TIMEOUT_S = 4 * 3600.0
 QUICK_OUT, LOCK = f"{nbparams.SCRATCH_DIR}/quick", "requirements-lock.txt"
 Log = Callable[[str], Any]
-#: Signals that interrupt a run (exit 130, OUT unchanged); blocked during the publication.
-INTERRUPTS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 #: Variables every notebook kernel gets, overriding the caller's (see :func:`kernel_environment`).
 KERNEL_ENVIRONMENT: dict[str, str] = {"MPLBACKEND": "Agg", "OPENBLAS_NUM_THREADS": "1",
@@ -291,6 +289,11 @@ def _replacements(tree: Path, out_dir: Path, repo: Path) -> dict[str, str]:
             f"{repo.resolve()}/": ""}
 
 
+def _identity(path: Path) -> tuple[int, int] | None:
+    """(device, inode) of ``path`` (None if missing): the exchange changes it."""
+    return (os.lstat(path).st_dev, os.lstat(path).st_ino) if os.path.lexists(path) else None
+
+
 def reproduce(out_dir: str | os.PathLike, *, quick: bool = False, only: Any = None,
               timeout: float | None = None, check: bool = False,
               repo: str | os.PathLike | None = None,
@@ -314,7 +317,7 @@ def reproduce(out_dir: str | os.PathLike, *, quick: bool = False, only: Any = No
     out_dir = Path(out_dir).expanduser().resolve()
     notebooks = list(nbparams.NOTEBOOKS if notebooks is None else notebooks)
     unchanged = f"{out_dir} unchanged"
-    stage_name = "staging copy"
+    stage_name, before = "staging copy", None
     try:
         if check and (quick or not out_dir.is_dir()):
             raise BadInput(f"--check compares a full run with the folder of its outputs: "
@@ -358,13 +361,8 @@ def reproduce(out_dir: str | os.PathLike, *, quick: bool = False, only: Any = No
                 note = diffs and (repo / LOCK).is_file() and outputs_check.lock_note(repo / LOCK)
                 (error_log if diffs else log)(report + (f"\n{note}" if note else ""))
                 return EXIT_FAILED if diffs else EXIT_OK
-            stage_name = "publication"
-            blocked = signal.pthread_sigmask(signal.SIG_BLOCK, INTERRUPTS)
-            try:  # an interrupt now is taken when the tree is published (and says so)
-                stage.publish()
-                stage_name = "published"
-            finally:
-                signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+            stage_name, before = "publication", _identity(out_dir)
+            stage.publish()  # defers signals itself: they are taken when OUT is the new tree
         log(f"published {len(runs)} notebook(s)' outputs into {out_dir}; summary: "
             f"{out_dir / summary.SUMMARY_NAME}" + (" (--quick: not the reproduction)" * quick))
         return EXIT_OK
@@ -372,8 +370,9 @@ def reproduce(out_dir: str | os.PathLike, *, quick: bool = False, only: Any = No
         error_log(f"error: {exc}")
         return exc.exit_code
     except KeyboardInterrupt:
-        error_log("error: interrupted; " + (unchanged if stage_name != "published" else
-                                            f"after {out_dir} was published"))
+        published = stage_name == "publication" and _identity(out_dir) != before
+        error_log("error: interrupted; " + (f"after {out_dir} was published" if published
+                                            else unchanged))
         return EXIT_INTERRUPTED
     except OSError as exc:  # a full disk, a vanished file: one line
         where = f" ({exc.filename})" if exc.filename else ""
@@ -411,7 +410,7 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
         print(f"--quick: writing into {out_dir} (reduced sizes, not the reproduction; "
               "--out OUT to choose)", flush=True)
     previous = {signum: signal.signal(signum, signal.default_int_handler)
-                for signum in INTERRUPTS[1:]}
+                for signum in (signal.SIGTERM, signal.SIGHUP)}
     try:
         return reproduce(out_dir, quick=args.quick, only=args.only, timeout=args.timeout,
                          check=args.check, repo=repo)
