@@ -1,9 +1,12 @@
 """``python -m supercav model``: output, and bad input (exit 2, one line, no traceback)."""
 
+import contextlib
+import io
 import json
 import re
 import subprocess
 import sys
+import types
 
 import pytest
 
@@ -11,8 +14,13 @@ from conftest import ROOT, VEHICLE_FILE
 
 
 def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "supercav", *args], cwd=ROOT,
-                          capture_output=True, text=True, timeout=120)
+    """``python -m supercav ARGS`` in this process (an uncaught exception fails the test)."""
+    from supercav.runner.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main(list(args))
+    return types.SimpleNamespace(returncode=code, stdout=out.getvalue(), stderr=err.getvalue())
 
 
 @pytest.mark.parametrize("variant,fin_nmp", [("paper", True), ("consistent", False)])
@@ -64,8 +72,9 @@ def test_model_bad_parameter_file(tmp_path, label, old, new, pattern):
     assert re.search(pattern, lines[0]) and str(path) in lines[0]
 
 
-def test_model_missing_file(tmp_path):
-    p = run_cli("model", "--params", str(tmp_path / "none.toml"), "--variant", "paper")
+def test_model_missing_file(tmp_path):  # the real command: one line, no traceback
+    p = subprocess.run([sys.executable, "-m", "supercav", "model", "--params", str(tmp_path / "none.toml"),
+                        "--variant", "paper"], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert p.returncode == 2 and "not found" in p.stderr and "Traceback" not in p.stderr
 
 
