@@ -1,899 +1,400 @@
-"""Notebook parameter schemas and strict validation.
+"""The notebooks of the reproduction and their parameters, declared once: a pydantic model per notebook.
 
-Every notebook of the reproduction starts with a code cell tagged
-``parameters`` that contains only parameter assignments (papermill injects an
-``injected-parameters`` cell right after it), followed by a cell that does::
-
-    from supercav.runner.nbparams import validate_parameters
-    params = validate_parameters(globals(), "04_case1")
-
-Call it before defining any other variable: every non-module, non-callable
-name in the namespace must be a parameter of the spec.
-
-Papermill only *warns* about parameters the notebook does not declare; here an
-unknown name (for example a misspelt ``n_trails``) is an error, and so is a
-value of the wrong type or outside its allowed range.
-
-Schemas are lists of :class:`ParamSpec` kept in :data:`NOTEBOOK_SPECS` and
-filled by :func:`register_spec` (normally from ``supercav.runner.registry``, which is
-imported on demand when a spec is looked up and not yet registered, so a
-notebook kernel finds the specs without importing anything itself).
-
-Every spec implicitly accepts ``out_dir`` (:data:`OUT_DIR_SPEC`): the output
-root under which a notebook writes ``tables/``, ``figures/`` and ``data/``.
-A relative ``out_dir`` is resolved against the repository root. Its default is
-the git-ignored :data:`SCRATCH_DIR`, so that a notebook run by hand never
-changes the committed ``reports/``; ``python -m supercav reproduce`` passes
-``reports`` (or its ``--out``) explicitly.
-"""
+A model holds types, defaults, bounds, help and ``--quick`` values; the parameters cell is generated from it. The
+runner (:func:`check_parameters`) and the notebook (:func:`validate_parameters`) refuse unknown names, wrong types,
+NaN, values out of bounds and bad scenario or vehicle files in one line. Bounds on trials, draws, horizons, list
+lengths and the samples N of a trial keep runs finite; papermill's timeout (:attr:`Notebook.timeout_s`) bounds them."""
 
 from __future__ import annotations
 
 import ast
 import builtins
 import functools
-import importlib
 import json
-import math
 import types
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Annotated, Any, Callable, Iterable, Mapping, Sequence
+from typing import Annotated, Any, Literal, Mapping
 
-from pydantic_core import PydanticCustomError
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from supercav.validation import (NON_FINITE, BeforeValidator, Bound, Number, OneLineError,
-                                 ValidationError, adapter, errors, is_finite, model)
+from supercav.paths import ROOT_ENV, RepositoryNotFoundError, repo_root  # noqa: F401 (re-exported)
+from supercav.validation import STRICT, OneLineError
+from supercav.vehicle.params import MAX_DRAWS, MAX_TRIALS, load_scenario, load_vehicle, override_scenario
 
-from supercav.paths import ROOT_ENV, RepositoryNotFoundError, is_repository_root, repo_root
+__all__ = ["MAX_NOTEBOOK_SAMPLES", "NOTEBOOKS", "SCRATCH_DIR", "Notebook", "NotebookParameterError", "NotebookParams",
+           "check_parameters", "notebook", "parameter_names_in_cell", "parameters_cell", "validate_parameters"]
 
-__all__ = [
-    "ALLOWED_TYPES",
-    "NOTEBOOK_SPECS",
-    "OUT_DIR_SPEC",
-    "REGISTRY_MODULE",
-    "NotebookParameterError",
-    "ParamSpec",
-    "ROOT_ENV",
-    "RepositoryNotFoundError",
-    "SCRATCH_DIR",
-    "check_overrides",
-    "get_spec",
-    "in_range",
-    "is_repository_root",
-    "load_registry",
-    "notebook_parameter_names",
-    "notebook_parameter_values",
-    "one_of",
-    "parameter_cell_names",
-    "path_exists",
-    "positive",
-    "register_spec",
-    "render_parameters_cell",
-    "repo_root",
-    "validate_parameters",
-]
-
-#: Parameter types a :class:`ParamSpec` may declare.
-ALLOWED_TYPES: tuple[type, ...] = (int, float, str, bool, list)
-
-#: Module imported on demand to register the real notebooks' specs.
-REGISTRY_MODULE = "supercav.runner.registry"
-
-#: Names an IPython kernel puts into a notebook's globals.
-_IPYTHON_NAMES = frozenset({"In", "Out", "get_ipython", "exit", "quit", "open"})
-
-Check = Callable[[Any], "str | None"]
-
-
-#: Item types a ``list`` parameter may declare.
-_ITEM_TYPES: tuple[type, ...] = (int, float, str, bool)
-#: The pydantic types of the parameter types (strict: no bool for an int, an int for a float).
-_TYPES = {bool: bool, int: int, float: Number, str: str}
-
-
-def _finite_list(value: Any) -> Any:
-    """A tuple is accepted for a list; a non-finite number anywhere in it is refused first."""
-    if isinstance(value, tuple):
-        value = list(value)
-    if isinstance(value, list) and not is_finite(value):
-        raise PydanticCustomError(NON_FINITE, "Input should be a finite number")
-    return value
-
-
-def _numbers(value: list) -> list:
-    return [v for v in value if isinstance(v, (int, float)) and not isinstance(v, bool)]
-
-
-def _stages(spec: "ParamSpec") -> list[tuple[str, Any]]:
-    """The pydantic checks of a parameter, in the order their problems are reported.
-
-    ``type`` (the type, finiteness and the items' type), ``length`` (a list's), ``bounds``
-    (``low``/``high`` of the value or of every number of a list).
-    """
-    bounds = Bound(ge=spec.low, le=spec.high)
-    if spec.type is not list:
-        stages = [("type", _TYPES[spec.type])]
-        if spec.type in (int, float) and (spec.low is not None or spec.high is not None):
-            stages.append(("bounds", Annotated[_TYPES[spec.type], bounds]))
-        return [(name, adapter(t)) for name, t in stages]
-    item = _TYPES.get(spec.items, Any)
-    stages = [("type", Annotated[list[item], BeforeValidator(_finite_list)])]
-    if spec.min_len is not None or spec.max_len is not None:
-        stages.append(("length", Annotated[list, BeforeValidator(list),
-                                           Bound(min_length=spec.min_len, max_length=spec.max_len)]))
-    if spec.low is not None or spec.high is not None:
-        stages.append(("bounds", Annotated[list[Annotated[Number, bounds]],
-                                           BeforeValidator(_numbers)]))
-    return [(name, adapter(t)) for name, t in stages]
-
-
-def _problem(spec: "ParamSpec", value: Any) -> tuple[str, str] | None:
-    """``(stage, what was expected)`` for a value that ``spec`` refuses (its check aside), or None."""
-    for stage, check in spec.stages:
-        try:
-            check.validate_python(value)
-            continue
-        except ValidationError as exc:
-            issue = min(errors(exc), key=lambda i: i.loc)
-        if stage == "bounds":
-            low, high = spec.low, spec.high
-            what = "list items" if spec.type is list else "a value"
-            if low is not None and high is not None:
-                return stage, f"expected {what} in [{low}, {high}]"
-            return stage, f"expected {what} >= {low}" if low is not None else f"expected {what} <= {high}"
-        if stage == "length":
-            if issue.type == "too_short":
-                return stage, f"expected at least {spec.min_len} item(s), got {len(value)}"
-            return stage, f"expected at most {spec.max_len} items, got {len(value)}"
-        if issue.type == NON_FINITE:
-            return stage, f"expected finite numbers (no nan or inf), got {value!r}"
-        if issue.loc:  # an item of a list
-            wanted = {float: "a finite float (or int)", int: "an int", bool: "a bool",
-                      str: "a str"}[spec.items]
-            return "items", (f"expected every item to be {wanted} (item {issue.loc[0]} is "
-                             f"{type(issue.input).__name__} {issue.input!r})")
-        wanted = "float (or int)" if spec.type is float else spec.type.__name__
-        return stage, f"expected {wanted}, got {type(value).__name__} {value!r}"
-    return None
+#: Default output root of a notebook run by hand (git-ignored), relative to the repository root.
+SCRATCH_DIR = "scratch"
+MAX_NOTEBOOK_SAMPLES = 5000  #: largest N of a trial: the lifted models are dense N x N matrices (200 MB at 5000)
 
 
 class NotebookParameterError(OneLineError):
-    """A notebook parameter is unknown, of the wrong type or out of range.
+    """A notebook parameter is unknown, of the wrong type, out of bounds or names a bad file."""
 
-    In a notebook, IPython shows it as its one message line instead of a traceback through
-    the validation code (:meth:`_render_traceback_`), so papermill's error ends in that line.
-    """
+
+def _path(value: str) -> Path:
+    path = Path(value).expanduser()
+    return path if path.is_absolute() else repo_root() / path
+
+
+@functools.lru_cache(maxsize=32)
+def _load(kind: str, path: Path, stamp: tuple) -> Any:
+    if kind == "vehicle":
+        return load_vehicle(path)
+    scenario = load_scenario(path)
+    load_vehicle(scenario.vehicle_path(repo_root()))  # its [meta].vehicle_file
+    return scenario
+
+
+def _loaded(kind: str, value: str) -> Any:
+    """A scenario (and its vehicle) or vehicle file loaded strictly (ParameterError names file and key); cached."""
+    stat = _path(value).stat() if _path(value).is_file() else None
+    return _load(kind, _path(value), stat and (stat.st_mtime_ns, stat.st_size))
+
+
+def _refuse(expected: str) -> Any:
+    raise ValueError(f"expected {expected}")
+
+
+ScenarioFile = Annotated[str, AfterValidator(lambda v: _loaded("scenario", v) and v)]
+VehicleFile = Annotated[str, AfterValidator(lambda v: _loaded("vehicle", v) and v)]
+ExistingPath = Annotated[str, AfterValidator(lambda v: v if _path(v).exists() else _refuse(f"an existing path, not {_path(v)}"))]
+Variant = Literal["paper", "consistent"]
+Variants = Annotated[list[Variant], AfterValidator(lambda v: v if len(set(v)) == len(v) else _refuse("distinct items"))]
+Positive = Annotated[float, Field(gt=0)]
+SampleTime = Annotated[float, Field(ge=1e-4)]  # s
+
+
+def param(default: Any, help: str, quick: Any = None, **bounds: Any) -> Any:
+    """A parameter: ``default``, one line of ``help``, the ``--quick`` value, ``Field`` bounds (lists: 1 to 10 items).
+
+    ``horizon="start"``/``"ignore"``: a trial length (s; 0: the scenario's) checked by ``override_scenario``; ``per``:
+    a trial length sampled at each step of that field; ``nyquist``: below the Nyquist frequency of the scenario's dt."""
+    extra = {k: bounds.pop(k) for k in ("horizon", "per", "nyquist") if k in bounds}
+    extra |= {} if quick is None else {"quick": quick}
+    bounds = {"min_length": 1, "max_length": 10, **bounds} if isinstance(default, list) else bounds
+    return Field(default, description=help, json_schema_extra=extra or None, **bounds)
+
+
+class NotebookParams(BaseModel):
+    """Base of the notebooks' parameters: strict, frozen, unknown names refused; trials of N <= 5000 samples."""
+    model_config = ConfigDict(**STRICT, frozen=True, validate_default=True)
+    out_dir: str = param(SCRATCH_DIR, "output root for tables/, figures/, data/ (relative to the repository root; "
+                                      "reproduce sets reports)")
+
+    @model_validator(mode="after")
+    def _against_the_scenario(self) -> NotebookParams:
+        if "scenario_file" not in type(self).model_fields:
+            return self
+        scenario = _loaded("scenario", self.scenario_file)
+        horizon, dt = scenario.sampling["horizon"], scenario.sampling["dt"]
+        sizes = {"the scenario's horizon / dt": horizon / dt}
+        for name, p in _schema(type(self)).items():
+            value = getattr(self, name)
+            if p.get("nyquist") and not value < 0.5 / dt:
+                raise ValueError(f"parameter {name!r}: expected a frequency in (0, {0.5 / dt:g}) Hz, below the Nyquist "
+                                 f"frequency 1/(2 dt) of dt = {dt:g} s of {self.scenario_file}, got {value!r}")
+            if "horizon" in p and value:
+                override_scenario(scenario, {"sampling.horizon": value}, f"{name} = {value!r}", command=p["horizon"])
+                sizes[f"{name} / dt"] = value / dt
+            if "per" in p:  # a trial length sampled at each time step of another field
+                steps = getattr(self, p["per"])
+                sizes |= {f"{name} / {p['per']} {step:g}": (value or horizon) / step
+                          for step in (steps if isinstance(steps, list) else [steps])}
+        if large := [f"{what} = {n:.0f}" for what, n in sizes.items() if n > MAX_NOTEBOOK_SAMPLES * (1 + 1e-9)]:
+            raise ValueError(f"expected trials of at most {MAX_NOTEBOOK_SAMPLES} samples (dense N x N lifted models), "
+                             f"got {', '.join(large)} (scenario {self.scenario_file})")
+        return self
+
+
+_SCENARIO, _VARIANTS, _SWEEPS = "data/scenarios/default.toml", ["paper", "consistent"], "reports/sweeps"
+_IMPLEMENTATION = "adaptive POILC: exact fast path (auto) or the literal dense GI step (literal)"
+
+
+class ModelParams(NotebookParams):
+    vehicle_file: VehicleFile = param("data/vehicles/dzielski_kurdila.toml", "vehicle TOML")
+    scenario_file: ScenarioFile = param(_SCENARIO, "scenario TOML (fin LQR)")
+    variant: Variant = param("paper", "variant highlighted in the text")
+    trim_alpha: float = param(0.0, "wanted trim angle of attack (rad)", ge=-0.2, le=0.2)
+    trim_q: float = param(0.0, "wanted trim pitch rate (rad/s)", ge=-1.0, le=1.0)
+    dt: float = param(0.01, "sample time for the discrete zeros (s)", ge=1e-4, le=0.5)
+    step_duration: float = param(3.0, "length of the LQR step response (s)", 1.0, ge=0.1, le=20.0, per="dt")
+
+
+class IlcChannelParams(NotebookParams):
+    scenario_file: ScenarioFile = param(_SCENARIO, "scenario TOML")
+    variants: Variants = param(_VARIANTS, "model variants to run")
+    n_trials: int = param(200, "ILC trials per method", 20, ge=1, le=MAX_TRIALS)
+    q_pitch_rate_grid: list[Positive] = param([0.001, 0.003, 0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0], "fin LQR weights "
+                                              "on q of the definiteness map (s^2/rad^2)", [0.01, 10.0], max_length=50)
+    dt_grid: list[SampleTime] = param([0.005, 0.01, 0.02], "sample times of the definiteness map (s)", [0.01, 0.02])
+    map_horizon: float = param(0.0, "trial length of the definiteness map in s (0: the scenario's)", 1.0, ge=0.0,
+                               le=20.0, horizon="ignore", per="dt_grid")  # the map uses H, not the command
+
+
+class GiSolverParams(NotebookParams):
+    scenario_file: ScenarioFile = param(_SCENARIO, "scenario TOML")
+    variant: Variant = param("paper", "model variant")
+    gi_horizon: float = param(1.0, "trial length of the H used by GI (s)", 0.5, ge=0.05, le=10.0, horizon="ignore")
+    mu_fractions: list[Positive] = param([0.25, 0.5, 0.9, 0.99, 1.05, 1.5], "GI step / eq. (56) bound", max_length=20)
+    max_iter: int = param(20000, "GI iteration limit per run", 3000, ge=1, le=200_000)
+    n_trials: int = param(200, "ILC trials for the P0 comparison", 20, ge=1, le=MAX_TRIALS)
+
+
+class Case1Params(NotebookParams):
+    implementation: Literal["auto", "literal"] = param("auto", _IMPLEMENTATION)
+    scenario_file: ScenarioFile = param(_SCENARIO, "scenario TOML")
+    variants: Variants = param(_VARIANTS, "model variants to run")
+    n_trials: int = param(200, "ILC trials", 20, ge=1, le=MAX_TRIALS)
+    horizon: float = param(0.0, "trial length in s (0: the scenario's)", 1.5, ge=0.0, le=20.0, horizon="start")
+    figure2_trials: list[Annotated[int, Field(ge=0, le=MAX_TRIALS)]] = param(
+        [0, 1, 2, 5, 20, 200], "trials drawn in Figure 2", [0, 1, 2, 20], max_length=20)
+    qd_equivalence_factors: list[Positive] = param([2.0, 3.0], "factors c in Q_d -> c Q_d")
+
+
+class Case2Params(NotebookParams):
+    implementation: Literal["auto", "literal"] = param("auto", _IMPLEMENTATION)
+    scenario_file: ScenarioFile = param(_SCENARIO, "scenario TOML")
+    variants: Variants = param(_VARIANTS, "model variants to run")
+    n_draws: int = param(0, "random parameter draws (0: the scenario's)", 6, ge=0, le=MAX_DRAWS)
+    n_trials_small: int = param(0, "trials for ||Delta|| up to 0.2 (0: the scenario's)", 15, ge=0, le=MAX_TRIALS)
+    n_trials_large: int = param(0, "trials for ||Delta|| of 1.2 (0: the scenario's)", 5, ge=0, le=MAX_TRIALS)
+    figure_draws: int = param(8, "draws of Figures 6 and 0.2-1, smallest ||Delta|| first (0: all)", ge=0, le=MAX_DRAWS)
+    n_reading_draws: int = param(10, "draws per reading of '10 % uncertainty' (||Delta|| readings)", ge=2, le=MAX_DRAWS)
+    sweeps_dir: ExistingPath = param(_SWEEPS, "committed sweeps of the Proposition 1 search, read and never run")
+
+
+class ScalingParams(NotebookParams):
+    scenario_file: ScenarioFile = param(_SCENARIO, "scenario TOML")
+    variant: Variant = param("paper", "model variant")
+    sizes: list[Annotated[int, Field(ge=10, le=4000)]] = param(  # the literal path is O(N^3) per trial
+        [100, 200, 400, 800], "N of the timing sweep (python -m supercav bench for larger N)", [50, 100, 200])
+    n_trials: int = param(10, "ILC trials per timed run", 5, ge=1, le=200)
+    repeats: int = param(3, "repeats of the timing sweep (median)", 1, ge=1, le=10)
+    dt_values: list[SampleTime] = param([0.02, 0.01, 0.005, 0.0025], "sample times of the dt study (s)", [0.02, 0.01])
+    dt_horizon: float = param(3.0, "horizon of the dt study (s)", ge=0.1, le=20.0, per="dt_values")
+    dt_n_trials: int = param(200, "ILC trials of the dt study", 30, ge=1, le=MAX_TRIALS)
+
+
+class NonlinearParams(NotebookParams):
+    scenario_file: ScenarioFile = param(_SCENARIO, "scenario TOML (its [nonlinear] domain, IC error and limits)")
+    variants: Variants = param(_VARIANTS, "model variants to run")
+    n_trials: int = param(60, "ILC trials of the nominal and limits runs (100 for a longer study)", 15, ge=1, le=1000)
+    n_trials_conditions: int = param(50, "ILC trials of the noise and IC runs", 10, ge=1, le=1000)
+    large_amplitude: float = param(0.075, "the larger command amplitude (rad/s)", ge=1e-6, le=1.0)
+    noise_sigmas: list[Annotated[float, Field(ge=0.0, le=1.0)]] = param(
+        [0.0001, 0.001, 0.01], "noise levels on the measured q (rad/s)", [0.001, 0.01])
+    q_cutoff_hz: float = param(5.0, "Q-filter cutoff (Hz), below the scenario's Nyquist frequency", ge=1e-3, le=1e4,
+                               nyquist=True)
+    seeds: list[Annotated[int, Field(ge=0)]] = param([1, 2], "seeds of the noise and IC draws", [1], max_length=20)
+    relinearize_every: int = param(5, "trials between LTV re-linearisations (model b)", ge=1, le=1000)
+    norm_optimal_r: float = param(0.0001, "norm-optimal input-change weight r", ge=1e-12, le=1e6)
+
+
+class ClaimsParams(NotebookParams):
+    sweeps_dir: ExistingPath = param(_SWEEPS, "committed sweep results read by the claims C3c and C8")
+
+
+class SweepsParams(NotebookParams):
+    sweeps_dir: ExistingPath = param(_SWEEPS, "committed sweep results (python -m supercav sweep), read and never run")
 
 
 @dataclass(frozen=True)
-class ParamSpec:
-    """Schema of one notebook parameter.
-
-    Parameters
-    ----------
-    name : str
-        Parameter name, a valid Python identifier.
-    type : type
-        One of ``int``, ``float``, ``str``, ``bool``, ``list``. ``float``
-        parameters also accept ints (converted to float); ``int`` parameters
-        do not accept bools.
-    default : object
-        Value used when the notebook namespace does not define the name.
-    check : callable, optional
-        ``check(value) -> str | None``; returns a description of what was
-        expected (for example ``"expected a positive number"``) when the value
-        is not acceptable, ``None`` when it is.
-    doc : str
-        One-line description (the help text papermill shows; no ``=`` or
-        ``#``, which papermill's parameter parser cannot read in a comment).
-    low, high : int or float, optional
-        Inclusive bounds of the value, or of every item of a ``list``
-        parameter. Checked before ``check``; shown in :meth:`help_text`.
-    items : type, optional
-        Type of every item of a ``list`` parameter (``int``, ``float``,
-        ``str`` or ``bool``); shown in the annotation (``list[int]``).
-    min_len, max_len : int, optional
-        Inclusive bounds of the length of a ``list`` parameter.
-
-    Notes
-    -----
-    The notebook's ``parameters`` cell repeats the default, the type and the
-    help as ``name: type = default  # help`` (:func:`render_parameters_cell`
-    writes it), so that ``papermill --help-notebook`` can show them;
-    ``tests/test_notebook_parameters.py`` checks that the two agree.
-    """
-
+class Notebook:
+    """One notebook: parameters, outputs (relative to the output root), wall-clock budget (s), path in the repo."""
     name: str
-    type: type
-    default: Any
-    check: Check | None = None
-    doc: str = ""
-    low: int | float | None = None
-    high: int | float | None = None
-    items: type | None = None
-    min_len: int | None = None
-    max_len: int | None = None
-
-    @property
-    def annotation(self) -> str:
-        """Type annotation of the parameters cell, e.g. ``int`` or ``list[float]``."""
-        if self.type is list and self.items is not None:
-            return f"list[{self.items.__name__}]"
-        return self.type.__name__
-
-    @property
-    def bounds_text(self) -> str:
-        """The bounds in words (``"in [1, 100000]"``, ``"each at least 0, non-empty"``), or ``""``.
-
-        Words, not ``>=``: papermill's parser skips a parameter line with a second ``=``.
-        """
-        parts = []
-        if self.low is not None and self.high is not None:
-            parts.append(f"in [{self.low}, {self.high}]")
-        elif self.low is not None:
-            parts.append(f"at least {self.low}")
-        elif self.high is not None:
-            parts.append(f"at most {self.high}")
-        if self.type is list and parts:
-            parts[0] = f"each {parts[0]}"
-        if self.min_len is not None and self.max_len is not None:
-            parts.append(f"{self.min_len} to {self.max_len} items")
-        elif self.min_len == 1:
-            parts.append("non-empty")
-        elif self.min_len is not None:
-            parts.append(f"at least {self.min_len} items")
-        elif self.max_len is not None:
-            parts.append(f"at most {self.max_len} items")
-        return ", ".join(parts)
-
-    def help_text(self) -> str:
-        """One line of help: ``doc``, the bounds and what ``check`` accepts (its ``help``)."""
-        check_help = getattr(self.check, "help", "")
-        return "; ".join(part for part in (self.doc, self.bounds_text, check_help) if part)
+    params: type[NotebookParams]
+    outputs: tuple[str, ...]
+    timing_outputs: tuple[str, ...] = ()
+    timeout_s: float = 600.0
+    description: str = ""
+    path: Path = None
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.name, str) and self.name.isidentifier()):
-            raise ValueError(f"ParamSpec name must be a Python identifier, got {self.name!r}")
-        if self.type not in ALLOWED_TYPES:
-            allowed = ", ".join(t.__name__ for t in ALLOWED_TYPES)
-            raise ValueError(
-                f"ParamSpec {self.name!r}: type must be one of {allowed}, got {self.type!r}"
-            )
-        if self.check is not None and not callable(self.check):
-            raise ValueError(f"ParamSpec {self.name!r}: check must be callable, got {self.check!r}")
-        if not isinstance(self.doc, str) or any(c in self.doc for c in "=#\n"):
-            raise ValueError(
-                f"ParamSpec {self.name!r}: doc must be one line without '=' or '#' (papermill "
-                f"reads it from a comment of the parameters cell), got {self.doc!r}"
-            )
-        if self.items is not None and (self.type is not list or self.items not in _ITEM_TYPES):
-            raise ValueError(
-                f"ParamSpec {self.name!r}: items must be one of int, float, str, bool and "
-                f"only for a list parameter, got items={self.items!r} for type {self.type.__name__}"
-            )
-        for bound in ("low", "high"):
-            value = getattr(self, bound)
-            if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))
-                                      or not math.isfinite(value)):
-                raise ValueError(f"ParamSpec {self.name!r}: {bound} must be a finite number, got {value!r}")
-        if self.low is not None and self.high is not None and self.low > self.high:
-            raise ValueError(f"ParamSpec {self.name!r}: low {self.low!r} exceeds high {self.high!r}")
-        for bound in ("min_len", "max_len"):
-            value = getattr(self, bound)
-            if value is not None and (self.type is not list or not isinstance(value, int)
-                                      or isinstance(value, bool) or value < 0):
-                raise ValueError(
-                    f"ParamSpec {self.name!r}: {bound} must be an integer >= 0, for a list parameter"
-                )
-        if self.min_len is not None and self.max_len is not None and self.min_len > self.max_len:
-            raise ValueError(f"ParamSpec {self.name!r}: min_len exceeds max_len")
-        problem = _problem(self, self.default)
-        if problem is not None:
-            raise ValueError(f"ParamSpec {self.name!r}: default {problem[1]}")
+        object.__setattr__(self, "path", Path(self.path or f"notebooks/{self.name}.ipynb"))
 
-    @functools.cached_property
-    def stages(self) -> list[tuple[str, Any]]:
-        """The pydantic checks of the value (:func:`_stages`)."""
-        return _stages(self)
+    @property
+    def executed_path(self) -> str:
+        """The executed copy, relative to the output root."""
+        return f"notebooks/{self.name}.ipynb"
+
+    @property
+    def quick(self) -> dict[str, Any]:
+        """The ``--quick`` values declared in the parameters' fields."""
+        return json.loads(json.dumps({name: p["quick"] for name, p in _schema(self.params).items() if "quick" in p}))
 
 
-#: Default output root of a notebook run by hand (git-ignored), relative to the repository root.
-#: Only ``python -m supercav reproduce`` (or an explicit ``out_dir``) writes ``reports/``.
-SCRATCH_DIR = "scratch"
+def _outputs(files: str) -> tuple[str, ...]:
+    """``"tables/ a.csv b.md figures/ c.png"`` -> ``("tables/a.csv", "tables/b.md", "figures/c.png")``."""
+    folder, out = "", []
+    for word in files.split():
+        folder, out = (word, out) if word.endswith("/") else (folder, [*out, folder + word])
+    return tuple(out)
 
-#: The implicit standard parameter of every spec.
-OUT_DIR_SPEC = ParamSpec(
-    "out_dir",
-    str,
-    SCRATCH_DIR,
-    doc="output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)",
+
+#: In run order; timeout_s: about 5 times the wall time of a full run on a loaded 2-core machine, at least 2 min.
+NOTEBOOKS: tuple[Notebook, ...] = (
+    Notebook("01_model", ModelParams, _outputs(
+        "tables/ model_poles_zeros.csv linearization_errata.csv model_lqr_step.csv figures/ 01_pole_zero_map.png "
+        "01_open_loop_steps.png 01_lqr_reference_steps.png"), timeout_s=120,
+        description="Section 2: model, trim, both linearisations, errata, poles and zeros"),
+    Notebook("02_ilc_channel", IlcChannelParams, _outputs(
+        "tables/ ilc_definiteness.csv ilc_definiteness.md ilc_definiteness_map.csv ilc_definiteness_map.md "
+        "ilc_definiteness_horizon.csv ilc_definiteness_horizon.md ilc_method_comparison.csv ilc_method_comparison.md "
+        "ilc_gradient_conditioning.csv ilc_gradient_conditioning.md design_sensitivity.csv figures/ "
+        "02_eigenvalues_HHt.png 02_definiteness_map.png 02_methods_paper.png 02_methods_consistent.png "
+        "02_rayleigh.png"), timeout_s=240,
+        description="Sections 3, 3.1: definiteness of H + H^T, design map, POILC vs peer ILC methods"),
+    Notebook("03_gi_solver", GiSolverParams, _outputs(
+        "tables/ gi_mu_sweep.csv gi_mu_sweep.md gi_exact_comparison.csv gi_exact_comparison.md gi_p0_effect.csv "
+        "gi_p0_effect.md figures/ 03_gi_residual_vs_mu.png 03_gi_p0_effect.png"), timeout_s=120,
+        description="Section 3.2: GI solver of A X + X^T B = F, step bound, exact/min-norm solutions, P0"),
+    Notebook("04_case1", Case1Params, _outputs(
+        "figures/ fig1_block_diagram.png fig2_tracking_paper.png fig2_tracking_consistent.png fig3_error_norm.png "
+        "fig4_qd_scaling.png fig5_lqr_vs_ilc_paper.png fig5_lqr_vs_ilc_consistent.png tables/ case1_convergence.csv "
+        "case1_error_norms.csv case1_qd_w_equivalence.csv case1_setup.csv case1_baselines.csv case1_p_structure.csv "
+        "case1_p_definiteness.csv figures/ fig5_baselines.png case1_p_structure.png data/ case1_paper.npz "
+        "case1_consistent.npz"), timeout_s=180,
+        description="Section 4.1: Figures 1-5, convergence tables, Q_d / w equivalence"),
+    Notebook("05_case2", Case2Params, _outputs(
+        "figures/ case2_delta_histogram.png fig6_uncertainty_small.png fig7_uncertainty_large.png "
+        "case2_uncertainty_mid.png tables/ case2_delta_distribution.csv case2_convergence.csv "
+        "case2_proposition1_trials.csv case2_proposition1_summary.csv prop1_exact_expression.csv "
+        "prop1_counterexamples.csv prop1_eq60_search.csv figures/ prop1_counterexamples.png tables/ "
+        "prop1_search_summary.csv case2_delta_readings.csv case2_delta_worst_corner.csv case2_delta_horizon.csv "
+        "figures/ case2_delta_vs_horizon.png tables/ prop1_radius.csv prop1_radius_summary.csv prop1_step_cost.csv "
+        "figures/ prop1_radius.png"), timeout_s=1000,
+        description="Sections 3.3 and 4.2: uncertainty, Figures 6-7, Proposition 1 check"),
+    Notebook("06_scaling", ScalingParams, _outputs(
+        "tables/ scaling_cost.csv scaling_dt_convergence.csv figures/ 06_cost_vs_N.png 06_convergence_vs_dt.png"),
+        timing_outputs=("tables/scaling_cost.csv", "figures/06_cost_vs_N.png", "notebooks/06_scaling.ipynb"),
+        timeout_s=1500, description="Cost against N of the literal and fast ILC paths; convergence against dt"),
+    Notebook("08_nonlinear", NonlinearParams, _outputs(
+        "tables/ nonlinear_trials.csv nonlinear_summary.csv nonlinear_validity.csv nonlinear_noise_floor.csv "
+        "nonlinear_initial_condition.csv nonlinear_input_limits.csv nonlinear_fin_lqr.csv data/ nonlinear_paper.npz "
+        "nonlinear_consistent.npz figures/ 08_nominal_consistent.png 08_noise_floor_consistent.png "
+        "08_initial_condition_consistent.png 08_input_limits_consistent.png 08_nominal_paper.png "
+        "08_noise_floor_paper.png 08_initial_condition_paper.png 08_input_limits_paper.png"),
+        description="Beyond the paper: the ILC on the nonlinear vehicle, noise, IC error, limits, yaw"),
+    Notebook("07_claims", ClaimsParams, _outputs(
+        "tables/ claims.csv claims.md paper_errata.csv summary_sections/ 07_claims.md"), timeout_s=120,
+        description="Claims table: each claim of the paper, verdict per variant, with numbers"),
+    Notebook("09_sweeps", SweepsParams, _outputs(
+        "tables/ sweeps_status.csv sweeps_design_map.csv sweeps_case2.csv sweeps_prop1.csv sweeps_prop1_verdict.csv "
+        "figures/ 09_design_map_classical.png 09_design_map_adaptive.png 09_case2_draws.png 09_prop1_shift.png "
+        "summary_sections/ 09_sweeps.md"), timeout_s=300,
+        description="Committed sweeps (read, not run): design map, Case 2 draws, Proposition 1 search"),
 )
 
-#: Registered schemas, keyed by spec name (usually the notebook name).
-NOTEBOOK_SPECS: dict[str, list[ParamSpec]] = {}
+
+def notebook(name: str) -> Notebook:
+    """The notebook of :data:`NOTEBOOKS` called ``name`` (for example ``"04_case1"``)."""
+    if found := [nb for nb in NOTEBOOKS if nb.name == name]:
+        return found[0]
+    raise NotebookParameterError(f"unknown notebook {name!r}; known: {', '.join(nb.name for nb in NOTEBOOKS)}")
 
 
-# --------------------------------------------------------------------------- helpers
+@functools.cache
+def _schema(params: type[NotebookParams]) -> dict[str, dict]:
+    """Each field's JSON schema: type, default, description, bounds, choices, quick value."""
+    return params.model_json_schema()["properties"]
 
 
-#: Environment variable naming the repository root (see :func:`repo_root`).
-def positive(value: Any) -> str | None:
-    """Check that a number is strictly positive.
-
-    Parameters
-    ----------
-    value : int or float
-        Value to check.
-
-    Returns
-    -------
-    str or None
-        ``"expected a positive number"`` if ``value <= 0``, else ``None``.
-    """
-    return None if value > 0 else "expected a positive number"
+_TYPES = {"integer": "int", "number": "float", "string": "str", "boolean": "bool"}
+_WORDS = {"minimum": ("at least", "["), "exclusiveMinimum": ("above", "("), "maximum": ("at most", "]"),
+          "exclusiveMaximum": ("below", ")")}
 
 
-def in_range(lo: float, hi: float) -> Check:
-    """Make a check accepting numbers in the closed interval ``[lo, hi]``.
-
-    Parameters
-    ----------
-    lo, hi : float
-        Inclusive bounds, ``lo <= hi``.
-
-    Returns
-    -------
-    callable
-        The check.
-    """
-    if lo > hi:
-        raise ValueError(f"in_range: lower bound {lo!r} exceeds upper bound {hi!r}")
-
-    def check(value: Any) -> str | None:
-        return None if lo <= value <= hi else f"expected a value in [{lo}, {hi}]"
-
-    check.help = f"in [{lo}, {hi}]"
-    return check
+def _help(p: Mapping[str, Any]) -> str:
+    """The description, then the bounds (in words: papermill's parser skips a second ``=``) and the choices."""
+    each, item = ("each ", p["items"]) if p["type"] == "array" else ("", p)
+    found = [(key, item[key]) for key in _WORDS if key in item]  # the lower bound first
+    bounds = f"in {_WORDS[found[0][0]][1]}{found[0][1]}, {found[1][1]}{_WORDS[found[1][0]][1]}" if len(found) == 2 \
+        else f"{_WORDS[found[0][0]][0]} {found[0][1]}" if found else ""
+    size = f"{p.get('minItems', 0)} to {p['maxItems']} items" if "maxItems" in p else "non-empty" * ("minItems" in p)
+    sizes = ", ".join(x for x in (bounds and each + bounds, size) if x)
+    choices = f"{each}one of {', '.join(map(repr, item['enum']))}" if "enum" in item else ""
+    return "; ".join(x for x in (p.get("description"), sizes, choices) if x)
 
 
-def one_of(*values: Any) -> Check:
-    """Make a check accepting only the given values.
-
-    Parameters
-    ----------
-    *values
-        The allowed values.
-
-    Returns
-    -------
-    callable
-        The check.
-    """
-    if not values:
-        raise ValueError("one_of: give at least one allowed value")
-    allowed = ", ".join(repr(v) for v in values)
-
-    def check(value: Any) -> str | None:
-        return None if value in values else f"expected one of {allowed}"
-
-    check.help = f"one of {allowed}"
-    return check
+def _message(name: str, params: type[NotebookParams], exc: ValidationError) -> str:
+    """One line naming the notebook, the parameter, what was expected and the value given."""
+    issues = exc.errors(include_url=False)
+    if unknown := [repr(i["loc"][0]) for i in issues if i["type"] == "extra_forbidden"]:
+        return (f"unknown parameter{'s' * (len(unknown) > 1)} {', '.join(unknown)} for notebook {name}; "
+                f"allowed: {', '.join(params.model_fields)}")
+    issue = issues[0]
+    text = issue["msg"].removeprefix("Value error, ").replace("Input should be", "expected").replace(
+        "List should have", "expected a list with").replace(" after validation, not", ", got")
+    loc = issue["loc"]  # empty for a model validator, whose message names the parameter
+    where = f"parameter {loc[0]!r}{''.join(f' item {i}' for i in loc[1:])}: " if loc else ""
+    got = "" if ", got" in text or issue["type"] == "value_error" and not text.startswith("expected") \
+        else f", got {issue['input']!r}"  # a file's message names the file and the key
+    if issue["type"] == "list_type" and isinstance(issue["input"], str):
+        got += f" (pass a list with papermill's -y, e.g. -y '{loc[0]}: [...]', not -p)"
+    return f"notebook {name}: {where}{text}{got}"
 
 
-def path_exists(value: str) -> str | None:
-    """Check that a path (relative paths: to the repository root) exists.
-
-    Parameters
-    ----------
-    value : str
-        Path to check.
-
-    Returns
-    -------
-    str or None
-        A description of the expectation if the path does not exist.
-    """
-    path = Path(value)
-    if not path.is_absolute():
-        path = repo_root() / path
-    if path.exists():
-        return None
-    return f"expected an existing path (relative to the repository root; {path} not found)"
-
-
-# --------------------------------------------------------------------------- registry
-
-
-def load_registry(module: str = REGISTRY_MODULE) -> bool:
-    """Import the module that registers the real notebooks, if it exists.
-
-    Parameters
-    ----------
-    module : str
-        Dotted module name.
-
-    Returns
-    -------
-    bool
-        ``True`` if the module was imported, ``False`` if it does not exist.
-        Errors raised while importing an existing module propagate.
-    """
+def check_parameters(nb: Notebook, values: Mapping[str, Any]) -> NotebookParams:
+    """Validate a run's parameters (quick values, the caller's, ``out_dir``) before it starts."""
     try:
-        importlib.import_module(module)
-    except ModuleNotFoundError as exc:
-        if exc.name != module:
-            raise
-        return False
-    return True
-
-
-def register_spec(name: str, specs: Iterable[ParamSpec]) -> list[ParamSpec]:
-    """Register the parameter schema of a notebook.
-
-    ``out_dir`` is added (as :data:`OUT_DIR_SPEC`) unless the schema declares
-    it itself, in which case it must be a ``str``. Registering a name again
-    replaces the earlier schema.
-
-    Parameters
-    ----------
-    name : str
-        Spec name used in ``validate_parameters(globals(), name)``.
-    specs : iterable of ParamSpec
-        The parameters.
-
-    Returns
-    -------
-    list of ParamSpec
-        The registered schema, including ``out_dir``.
-    """
-    specs = list(specs)
-    for spec in specs:
-        if not isinstance(spec, ParamSpec):
-            raise TypeError(f"register_spec({name!r}): expected ParamSpec items, got {spec!r}")
-    names = [spec.name for spec in specs]
-    duplicates = sorted({n for n in names if names.count(n) > 1})
-    if duplicates:
-        raise ValueError(f"register_spec({name!r}): duplicate parameter names {duplicates}")
-    declared = {spec.name: spec for spec in specs}
-    if "out_dir" in declared and declared["out_dir"].type is not str:
-        raise ValueError(f"register_spec({name!r}): parameter 'out_dir' must have type str")
-    if "out_dir" not in declared:
-        specs.append(OUT_DIR_SPEC)
-    NOTEBOOK_SPECS[name] = specs
-    return specs
-
-
-def get_spec(spec_name: str) -> list[ParamSpec]:
-    """Return a registered schema, importing ``supercav.runner.registry`` if needed.
-
-    Parameters
-    ----------
-    spec_name : str
-        The spec name.
-
-    Returns
-    -------
-    list of ParamSpec
-
-    Raises
-    ------
-    NotebookParameterError
-        If no schema of that name is registered.
-    """
-    if spec_name not in NOTEBOOK_SPECS:
-        load_registry()
-    if spec_name not in NOTEBOOK_SPECS:
-        known = ", ".join(sorted(NOTEBOOK_SPECS)) or "(none registered)"
-        raise NotebookParameterError(
-            f"no parameter spec registered for notebook {spec_name!r}; registered: {known}"
-        )
-    return NOTEBOOK_SPECS[spec_name]
-
-
-# --------------------------------------------------------------------------- validation
-
-
-def _coerce(expected: type, value: Any) -> Any:
-    """Convert an accepted value to the canonical form of its parameter type."""
-    if expected is float:
-        return float(value)
-    if expected is list:
-        return list(value)
-    return value
-
-
-def _value_problem(spec: ParamSpec, value: Any) -> str | None:
-    """Return the type or check problem of ``value`` for ``spec``, or None."""
-    problem = _problem(spec, value)
-    if problem is not None and problem[0] == "type" and spec.type is list and isinstance(value, str):
-        # papermill's -p passes a list as a string; lists go through -y as YAML
-        return f"{problem[1]}; pass a list with papermill's -y, e.g. -y '{spec.name}: [...]', not -p"
-    if problem is not None:
-        return problem[1] if problem[0] == "type" else f"{problem[1]}, got {value!r}"
-    if spec.check is not None:
-        try:
-            expectation = spec.check(_coerce(spec.type, value))
-        except Exception as exc:  # a check that cannot handle the value: still a bad value
-            expectation = f"a value its check accepts (the check raised {type(exc).__name__}: {exc})"
-        if expectation:
-            return f"{expectation}, got {value!r}"
-    return None
-
-
-def _is_parameter_like(name: str, value: Any) -> bool:
-    """Whether a namespace entry could be a notebook parameter (and must be known)."""
-    if name.startswith("_") or name in _IPYTHON_NAMES:
-        return False
-    if isinstance(value, types.ModuleType) or callable(value):
-        return False
-    if hasattr(builtins, name) and getattr(builtins, name) is value:
-        return False
-    return True
-
-
-def _finalise(values: dict[str, Any]) -> dict[str, Any]:
-    """Resolve a relative ``out_dir`` against the repository root."""
-    out_dir = Path(values["out_dir"])
-    if not out_dir.is_absolute():
-        values["out_dir"] = str(repo_root() / out_dir)
-    return values
-
-
-def _validate(spec_name: str, given: Mapping[str, Any]) -> dict[str, Any]:
-    """Validate ``given`` against a schema; return all values, defaults filled in."""
-    specs = get_spec(spec_name)
-    by_name = {spec.name: spec for spec in specs}
-    allowed = ", ".join(sorted(by_name))
-    try:  # the names (unknown ones refused); the values are _problem's
-        model(spec_name, {spec.name: (Any, spec.default) for spec in specs}).model_validate(given)
-        unknown = []
+        return nb.params.model_validate(dict(values))
     except ValidationError as exc:
-        unknown = sorted(issue.loc[0] for issue in errors(exc) if issue.extra)
-    if unknown:
-        noun = "parameter" if len(unknown) == 1 else "parameters"
-        names = ", ".join(repr(n) for n in unknown)
-        raise NotebookParameterError(
-            f"unknown {noun} {names} for notebook {spec_name}; allowed: {allowed}"
-        )
-    problems = []
-    values: dict[str, Any] = {}
-    for spec in specs:
-        value = given.get(spec.name, spec.default)
-        problem = _value_problem(spec, value)
-        if problem is not None:
-            problems.append(f"parameter {spec.name!r} for notebook {spec_name}: {problem}")
-        else:
-            values[spec.name] = _coerce(spec.type, value)
-    if problems:
-        raise NotebookParameterError("; ".join(problems))
-    return _finalise(values)
+        raise NotebookParameterError(_message(nb.name, nb.params, exc)) from None
 
 
-#: First line of the cell papermill injects after the ``parameters`` cell.
-PAPERMILL_INJECTED_HEADER = "# Parameters"
-
-
-def _assigned_names(source: str) -> list[str] | None:
-    """Names assigned by a cell made only of ``name = value`` statements, else None."""
+def _assigned(source: Any) -> list[str]:
+    """Names assigned by a cell of ``name = value`` lines only, else ``[]``."""
     try:
-        tree = ast.parse(source)
-    except SyntaxError:
-        return None
-    names: list[str] = []
-    for node in tree.body:
-        if isinstance(node, ast.Assign) and all(isinstance(t, ast.Name) for t in node.targets):
-            names.extend(t.id for t in node.targets)
-        elif isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
-            names.append(node.target.id)
-        else:
-            return None
-    return names or None
+        body = ast.parse(source).body
+    except (SyntaxError, TypeError, ValueError):
+        return []
+    names = [t.id for n in body for t in getattr(n, "targets", [getattr(n, "target", None)]) if isinstance(t, ast.Name)]
+    return names if all(isinstance(node, (ast.Assign, ast.AnnAssign)) for node in body) else []
 
 
-def _is_injected_cell(source: str) -> bool:
-    lines = [line.strip() for line in source.splitlines() if line.strip()]
-    return bool(lines) and lines[0] == PAPERMILL_INJECTED_HEADER
+def _defined(namespace: Mapping[str, Any], fields: Any) -> list[str]:
+    """The names to check: in a kernel, those the parameters and injected cells assign (IPython's history ``In``:
+    Run All twice works, later cells' names are not checked); elsewhere every parameter-like name."""
+    history = namespace.get("In")
+    if not (isinstance(history, list) and "get_ipython" in namespace):
+        ipython = ("In", "Out", "get_ipython", "exit", "quit", "open")
+        return [k for k, v in namespace.items() if not (k.startswith("_") or k in ipython or callable(v) or isinstance(
+            v, types.ModuleType) or getattr(builtins, k, None) is v)]
+    cells = [c for c in history[-3:-1] if isinstance(c, str)]
+    if cells and not cells[-1].lstrip().startswith("# Parameters"):  # no injected cell
+        cells = cells[-1:]
+    names = [n for c in cells for n in _assigned(c)]
+    return names if set(names) & set(fields) else list(fields)  # cells run out of order: the fields
 
 
-def parameter_cell_names(history: Sequence[str], spec_names: Iterable[str]) -> list[str] | None:
-    """Names defined by the parameters cell and papermill's injected cell, from a kernel's history.
+def validate_parameters(namespace: Mapping[str, Any], params: str | type[NotebookParams]) -> NotebookParams:
+    """Validate a notebook's ``globals()`` after its parameters cell and papermill's injected cell.
 
-    ``history`` is IPython's input history (``In``): its last entry is the
-    running (validation) cell. Walking back from the cell before it, an
-    injected cell (first line ``# Parameters``) is taken, then a cell made
-    only of assignments that assigns at least one name of the spec (the
-    ``parameters`` cell, possibly edited by hand).
-
-    Parameters
-    ----------
-    history : sequence of str
-        Cell sources in execution order, the running cell last.
-    spec_names : iterable of str
-        Names of the spec's parameters.
-
-    Returns
-    -------
-    list of str or None
-        The names, in order; ``None`` if neither cell is found just before
-        the running one (then only the spec's names are checked).
+    ``params`` is a notebook name of :data:`NOTEBOOKS` or the model itself. Every non-module,
+    non-callable, non-IPython, non-underscore name must be a field; returns the validated model.
     """
-    spec_names = set(spec_names)
-    names: list[str] = []
-    found = False
-    index = len(history) - 2
-    if index >= 0 and isinstance(history[index], str) and _is_injected_cell(history[index]):
-        names.extend(_assigned_names(history[index]) or [])
-        found = True
-        index -= 1
-    if index >= 0 and isinstance(history[index], str):
-        assigned = _assigned_names(history[index])
-        if assigned and spec_names.intersection(assigned):
-            names = assigned + names
-            found = True
-    return list(dict.fromkeys(names)) if found else None
+    nb = notebook(params) if isinstance(params, str) else \
+        next((nb for nb in NOTEBOOKS if nb.params is params), Notebook(params.__name__, params, ()))
+    names = _defined(namespace, nb.params.model_fields)
+    return check_parameters(nb, {k: namespace[k] for k in names if k in namespace})
 
 
-def validate_parameters(
-    namespace: Mapping[str, Any], spec_name: str, *, defined: Iterable[str] | None = None
-) -> types.SimpleNamespace:
-    """Validate a notebook's parameters as found in its namespace.
-
-    Only the names that the ``parameters`` cell and papermill's injected cell
-    define are checked, so that running the whole notebook again in the same
-    kernel (where later cells have defined ``params``, ``OUT``, ...) works.
-    Those names are, in order of preference:
-
-    1. ``defined``, if given;
-    2. in an IPython kernel (the namespace holds its input history ``In``),
-       the names assigned by the injected cell and the parameters cell just
-       before the running cell (:func:`parameter_cell_names`); if neither is
-       found there (cells run out of order), the spec's names;
-    3. otherwise (a plain dict, or the ``.py`` source run as a script, where
-       the validation cell runs right after the parameters cell) every
-       parameter-like name of the namespace: names starting with ``_``,
-       modules, callables (functions, classes), builtins and IPython's
-       ``In``/``Out``/``get_ipython``/``exit``/``quit``/``open`` are ignored.
-
-    A checked name that the spec does not declare is an error.
-
-    Parameters
-    ----------
-    namespace : mapping
-        Usually ``globals()`` of the notebook, right after the parameters
-        cells.
-    spec_name : str
-        Registered spec name.
-    defined : iterable of str, optional
-        The names to check (see above).
-
-    Returns
-    -------
-    types.SimpleNamespace
-        Every parameter of the spec: the namespace's value or the default,
-        ints converted to float for float parameters, tuples to lists, and
-        ``out_dir`` made absolute.
-
-    Raises
-    ------
-    NotebookParameterError
-        Naming the unknown parameters (and the allowed ones), or the
-        parameter, the expected type or range and the value received.
-
-    Examples
-    --------
-    >>> register_spec("doc_example", [ParamSpec("n_trials", int, 10, doc="trials", low=1)])
-    [...]
-    >>> ns = {"n_trials": 5, "OUT": {}, "In": ["n_trials: int = 5", "validate(...)"]}
-    >>> validate_parameters(ns, "doc_example").n_trials
-    5
-    """
-    spec_names = [spec.name for spec in get_spec(spec_name)]
-    if defined is None:
-        history = namespace.get("In")
-        if isinstance(history, list) and history and "get_ipython" in namespace:
-            defined = parameter_cell_names(history, spec_names)
-            if defined is None:
-                defined = spec_names
-        else:
-            defined = [k for k, v in namespace.items() if _is_parameter_like(k, v)]
-    given = {name: namespace[name] for name in defined if name in namespace}
-    values = _validate(spec_name, given)
-    _check_limits(spec_name, values)
-    return types.SimpleNamespace(**values)
-
-
-def _check_limits(spec_name: str, values: Mapping[str, Any]) -> None:
-    """Scenario overrides and cost bounds of :mod:`supercav.runner.limits` (the runner's checks)."""
-    from supercav.runner.limits import LimitError, check_limits
-
-    try:
-        check_limits(spec_name, values, repo_root())
-    except LimitError as exc:
-        raise NotebookParameterError(str(exc)) from exc
-
-
-def render_parameters_cell(spec_name: str) -> str:
-    """Source of the ``parameters`` cell for a registered spec.
-
-    One line per parameter, ``name: type = default  # help``: the form
-    papermill's ``--help-notebook`` reads (type, default and help).
-
-    Parameters
-    ----------
-    spec_name : str
-        Registered spec name.
-
-    Returns
-    -------
-    str
-        The cell source (no trailing newline).
-
-    Examples
-    --------
-    >>> register_spec("doc_cell", [ParamSpec("n_trials", int, 200, doc="trials per run", low=1)])
-    [...]
-    >>> print(render_parameters_cell("doc_cell"))
-    n_trials: int = 200  # trials per run; at least 1
-    out_dir: str = "scratch"  # output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)
-    """
+def parameters_cell(params: type[NotebookParams]) -> str:
+    """The parameters cell: ``name: type = default  # help; bounds in words`` lines, as papermill reads them."""
     lines = []
-    for spec in get_spec(spec_name):
-        lines.append(f"{spec.name}: {spec.annotation} = {_literal(spec.default)}  # {spec.help_text()}")
+    for name, p in sorted(_schema(params).items(), key=lambda item: item[0] == "out_dir"):
+        kind = f"list[{_TYPES[p['items']['type']]}]" if p["type"] == "array" else _TYPES[p["type"]]
+        lines.append(f"{name}: {kind} = {json.dumps(params.model_fields[name].default)}  # {_help(p)}")
     return "\n".join(lines)
 
 
-def _literal(value: Any) -> str:
-    """Python literal of a parameter value, strings in double quotes."""
-    if isinstance(value, str):
-        return json.dumps(value, ensure_ascii=False)
-    if isinstance(value, (list, tuple)):
-        return "[" + ", ".join(_literal(v) for v in value) + "]"
-    return repr(value)
-
-
-def check_overrides(spec_name: str, overrides: Mapping[str, Any]) -> dict[str, Any]:
-    """Check parameter overrides before a notebook is executed.
-
-    Parameters
-    ----------
-    spec_name : str
-        Registered spec name.
-    overrides : mapping
-        Parameters that will be injected into the notebook.
-
-    Returns
-    -------
-    dict
-        The overrides, converted like :func:`validate_parameters` does (only
-        the names given, not the defaults).
-
-    Raises
-    ------
-    NotebookParameterError
-        As :func:`validate_parameters`.
-    """
-    values = _validate(spec_name, dict(overrides))
-    return {name: values[name] for name in overrides}
-
-
-# --------------------------------------------------------------------------- notebook files
-
-
-def _read_notebook(path: Path) -> dict:
-    """Parse an ``.ipynb`` file; NotebookParameterError if it is not a readable notebook."""
+def parameter_names_in_cell(notebook_file: Path) -> list[str]:
+    """The names a notebook's parameters cell assigns, read by papermill's ``inspect_notebook``."""
+    from papermill import inspect_notebook
     try:
-        nb = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError) as exc:
-        raise NotebookParameterError(f"{path}: not a readable notebook ({exc})") from exc
-    if not isinstance(nb, dict) or not isinstance(nb.get("cells", []), list):
-        raise NotebookParameterError(f"{path}: not a notebook (no list of cells)")
-    return nb
-
-
-def _parameters_cell_source(nb: Mapping[str, Any], path: Path) -> str:
-    """Return the source of the first code cell tagged ``parameters``."""
-    for cell in nb.get("cells", []):
-        if not isinstance(cell, dict) or not isinstance(cell.get("metadata", {}), dict):
-            continue
-        if cell.get("cell_type") == "code" and "parameters" in (
-            cell.get("metadata", {}).get("tags") or []
-        ):
-            source = cell.get("source", "")
-            return "".join(source) if isinstance(source, list) else source
-    raise NotebookParameterError(f"{path}: no code cell tagged 'parameters'")
-
-
-def _inspect(path: Path) -> dict[str, dict]:
-    """The parameters cell of a notebook, read by :func:`papermill.inspect_notebook`.
-
-    The cell must hold only ``name = value`` assignments (comments and blank lines allowed),
-    one per line and without a second ``=`` (papermill's parser skips such lines, and anything
-    else, silently): that form is checked here.
-    """
-    nb = _read_notebook(path)
-    source = _parameters_cell_source(nb, path)
-    try:
-        tree = ast.parse(source)
-    except SyntaxError as exc:
-        raise NotebookParameterError(f"{path}: parameters cell is not valid Python: {exc}") from exc
-    lines: dict[str, int] = {}
-    for node in tree.body:
-        if not isinstance(node, (ast.Assign, ast.AnnAssign)):
-            raise NotebookParameterError(
-                f"{path}: parameters cell line {node.lineno}: expected only assignments"
-            )
-        targets = node.targets if isinstance(node, ast.Assign) else [node.target]
-        if not all(isinstance(t, ast.Name) for t in targets):
-            raise NotebookParameterError(
-                f"{path}: parameters cell line {node.lineno}: expected 'name = value'"
-            )
-        lines.update((t.id, node.lineno) for t in targets if t.id not in lines)
-    import nbformat
-    import papermill
-    from papermill.translators import PythonTranslator
-
-    try:
-        found = papermill.inspect_notebook(path)
-    except ValueError:  # no kernel name or language in the metadata: papermill's Python parser
-        cell = nbformat.from_dict({"cell_type": "code", "source": source, "metadata": {}})
-        found = {p.name: p._asdict() for p in PythonTranslator.inspect(cell)}
-    unread = [name for name in lines if name not in found]
-    if unread:
-        raise NotebookParameterError(
-            f"{path}: parameters cell line {lines[unread[0]]}: papermill cannot read the "
-            f"assignment of {unread[0]!r} (expected one 'name = value' per line, no other '=')"
-        )
-    return found
-
-
-def notebook_parameter_names(path: str | Path) -> list[str]:
-    """List the names assigned in a notebook's ``parameters`` cell.
-
-    Parameters
-    ----------
-    path : str or pathlib.Path
-        ``.ipynb`` file.
-
-    Returns
-    -------
-    list of str
-        Assigned names, in order of first assignment (as :func:`papermill.inspect_notebook`
-        reads them).
-
-    Raises
-    ------
-    NotebookParameterError
-        If the notebook has no ``parameters`` cell or the cell contains
-        anything other than assignments (comments and blank lines allowed).
-    """
-    return list(_inspect(Path(path)))
-
-
-def notebook_parameter_values(path: str | Path) -> dict[str, Any]:
-    """Values assigned in a notebook's ``parameters`` cell, where they are literals.
-
-    Parameters
-    ----------
-    path : str or pathlib.Path
-        ``.ipynb`` file.
-
-    Returns
-    -------
-    dict
-        ``name -> value`` for every assignment whose right-hand side (the default
-        :func:`papermill.inspect_notebook` reads) is a Python literal
-        (:func:`ast.literal_eval`); the last assignment wins. Other assignments are left out.
-
-    Raises
-    ------
-    NotebookParameterError
-        As :func:`notebook_parameter_names`.
-    """
-    values: dict[str, Any] = {}
-    for name, parameter in _inspect(Path(path)).items():
-        try:
-            values[name] = ast.literal_eval(parameter["default"])
-        except (ValueError, TypeError, SyntaxError, MemoryError, RecursionError):
-            continue
-    return values
+        return list(inspect_notebook(str(notebook_file)))
+    except (OSError, ValueError) as exc:  # no file, not JSON, no kernel language
+        raise NotebookParameterError(f"{notebook_file}: cannot read its parameters cell ({exc})") from None
