@@ -34,10 +34,10 @@
 
 # %% tags=["parameters"]
 scenario_file: str = "data/scenarios/default.toml"  # scenario TOML
-variants: list[str] = ["paper", "consistent"]  # model variants to run; non-empty
+variants: list[str] = ["paper", "consistent"]  # model variants to run; 1 to 2 items; each one of 'paper', 'consistent'
 n_trials: int = 200  # ILC trials per method; in [1, 5000]
-q_pitch_rate_grid: list[float] = [0.001, 0.003, 0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0]  # positive fin LQR weights on q for the definiteness map (s^2/rad^2); 1 to 50 items
-dt_grid: list[float] = [0.005, 0.01, 0.02]  # positive sample times for the definiteness map (s); each at least 0.0001, 1 to 10 items
+q_pitch_rate_grid: list[float] = [0.001, 0.003, 0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0]  # fin LQR weights on q of the definiteness map (s^2/rad^2); each above 0, 1 to 50 items
+dt_grid: list[float] = [0.005, 0.01, 0.02]  # sample times of the definiteness map (s); each at least 0.0001, 1 to 10 items
 map_horizon: float = 0.0  # trial length of the definiteness map in s (0: the scenario's); in [0.0, 20.0]
 out_dir: str = "scratch"  # output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)
 

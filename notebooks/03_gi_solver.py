@@ -35,7 +35,7 @@
 scenario_file: str = "data/scenarios/default.toml"  # scenario TOML
 variant: str = "paper"  # model variant; one of 'paper', 'consistent'
 gi_horizon: float = 1.0  # trial length of the H used by GI (s); in [0.05, 10.0]
-mu_fractions: list[float] = [0.25, 0.5, 0.9, 0.99, 1.05, 1.5]  # GI steps as positive multiples of the bound of eq. (56); 1 to 20 items
+mu_fractions: list[float] = [0.25, 0.5, 0.9, 0.99, 1.05, 1.5]  # GI step / eq. (56) bound; each above 0, 1 to 20 items
 max_iter: int = 20000  # GI iteration limit per run; in [1, 200000]
 n_trials: int = 200  # ILC trials for the P0 comparison; in [1, 5000]
 out_dir: str = "scratch"  # output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)

@@ -33,13 +33,13 @@
 # %% tags=["parameters"]
 implementation: str = "auto"  # adaptive POILC: exact fast path (auto) or the literal dense GI step (literal); one of 'auto', 'literal'
 scenario_file: str = "data/scenarios/default.toml"  # scenario TOML
-variants: list[str] = ["paper", "consistent"]  # model variants to run; non-empty
+variants: list[str] = ["paper", "consistent"]  # model variants to run; 1 to 2 items; each one of 'paper', 'consistent'
 n_draws: int = 0  # random parameter draws (0: the scenario's); in [0, 1000]
 n_trials_small: int = 0  # trials for ||Delta|| up to 0.2 (0: the scenario's); in [0, 5000]
 n_trials_large: int = 0  # trials for ||Delta|| of 1.2 (0: the scenario's); in [0, 5000]
-figure_draws: int = 8  # parameter draws run for Figure 6 and the 0.2-1 figure, per variant (the smallest ||Delta|| first; 0: all); in [0, 1000]
-n_reading_draws: int = 10  # draws per reading of '10 % uncertainty' (and per horizon) in the ||Delta|| readings table (more for a finer table); in [2, 1000]
-sweeps_dir: str = "reports/sweeps"  # committed sweep results of the Proposition 1 search (python -m supercav sweep), read and never run
+figure_draws: int = 8  # draws of Figures 6 and 0.2-1, smallest ||Delta|| first (0: all); in [0, 1000]
+n_reading_draws: int = 10  # draws per reading of '10 % uncertainty' (||Delta|| readings); in [2, 1000]
+sweeps_dir: str = "reports/sweeps"  # committed sweeps of the Proposition 1 search, read and never run
 out_dir: str = "scratch"  # output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)
 
 # %%

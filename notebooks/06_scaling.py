@@ -35,10 +35,10 @@
 # %% tags=["parameters"]
 scenario_file: str = "data/scenarios/default.toml"  # scenario TOML
 variant: str = "paper"  # model variant; one of 'paper', 'consistent'
-sizes: list[int] = [100, 200, 400, 800]  # N of the timing sweep; each in [10, 4000], 1 to 10 items
+sizes: list[int] = [100, 200, 400, 800]  # N of the timing sweep (python -m supercav bench for larger N); each in [10, 4000], 1 to 10 items
 n_trials: int = 10  # ILC trials per timed run; in [1, 200]
 repeats: int = 3  # repeats of the timing sweep (median); in [1, 10]
-dt_values: list[float] = [0.02, 0.01, 0.005, 0.0025]  # positive sample times of the dt study (s); each at least 0.0001, 1 to 10 items
+dt_values: list[float] = [0.02, 0.01, 0.005, 0.0025]  # sample times of the dt study (s); each at least 0.0001, 1 to 10 items
 dt_horizon: float = 3.0  # horizon of the dt study (s); in [0.1, 20.0]
 dt_n_trials: int = 200  # ILC trials of the dt study; in [1, 5000]
 out_dir: str = "scratch"  # output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)

@@ -26,7 +26,7 @@
 # committed sweeps (`sweeps_dir`, never run here) and say when their inputs changed.
 
 # %% tags=["parameters"]
-sweeps_dir: str = "reports/sweeps"  # committed sweep results read by the claims that report them (C3c, C8)
+sweeps_dir: str = "reports/sweeps"  # committed sweep results read by the claims C3c and C8
 out_dir: str = "scratch"  # output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)
 
 # %%

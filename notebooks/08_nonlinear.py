@@ -35,14 +35,14 @@
 # the nonlinear vehicle at all (trial 0 leaves the domain, see below).
 
 # %% tags=["parameters"]
-scenario_file: str = "data/scenarios/default.toml"  # scenario TOML (its [nonlinear] section: domain, IC error, cavitator limits)
-variants: list[str] = ["paper", "consistent"]  # model variants to run; non-empty
-n_trials: int = 60  # ILC trials of the nominal and limits runs (60 keeps the batch run within its time budget; 100 or more for a longer study); in [1, 1000]
-n_trials_conditions: int = 50  # ILC trials of the noise and IC runs (the floor is the mean of the last 10; more for a longer study); in [1, 1000]
+scenario_file: str = "data/scenarios/default.toml"  # scenario TOML (its [nonlinear] domain, IC error and limits)
+variants: list[str] = ["paper", "consistent"]  # model variants to run; 1 to 2 items; each one of 'paper', 'consistent'
+n_trials: int = 60  # ILC trials of the nominal and limits runs (100 for a longer study); in [1, 1000]
+n_trials_conditions: int = 50  # ILC trials of the noise and IC runs; in [1, 1000]
 large_amplitude: float = 0.075  # the larger command amplitude (rad/s); in [1e-06, 1.0]
 noise_sigmas: list[float] = [0.0001, 0.001, 0.01]  # noise levels on the measured q (rad/s); each in [0.0, 1.0], 1 to 10 items
-q_cutoff_hz: float = 5.0  # Q-filter cutoff (Hz), below the Nyquist frequency of the scenario's dt (checked against the scenario file); in [0.001, 10000.0]
-seeds: list[int] = [1, 2]  # seeds of the noise and IC draws (add seeds for a larger study); each at least 0, 1 to 20 items
+q_cutoff_hz: float = 5.0  # Q-filter cutoff (Hz), below the scenario's Nyquist frequency; in [0.001, 10000.0]
+seeds: list[int] = [1, 2]  # seeds of the noise and IC draws; each at least 0, 1 to 20 items
 relinearize_every: int = 5  # trials between LTV re-linearisations (model b); in [1, 1000]
 norm_optimal_r: float = 0.0001  # norm-optimal input-change weight r; in [1e-12, 1000000.0]
 out_dir: str = "scratch"  # output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)

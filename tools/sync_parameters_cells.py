@@ -1,15 +1,15 @@
-"""Rewrite each notebook's ``parameters`` cell from its spec in ``supercav/runner/registry.py``.
+"""Rewrite each notebook's ``parameters`` cell from its model in ``supercav/runner/nbparams.py``.
 
 Usage (from the repository root)::
 
     python tools/sync_parameters_cells.py [NAME ...]
 
-For every registered notebook (or only those named, e.g. ``04_case1``) the body of the cell
-``# %% tags=["parameters"]`` of the jupytext source ``notebooks/NN_name.py`` is replaced by
-:func:`supercav.runner.nbparams.render_parameters_cell` (``name: type = default  # help`` lines),
-then ``jupytext --sync`` updates the paired ``.ipynb``. Only that cell changes. Run it after
-changing a default, a type, a help text or a bound in the registry;
-``tests/test_notebook_parameters.py`` fails until the cells agree with the specs.
+For every notebook of :data:`supercav.runner.nbparams.NOTEBOOKS` (or only those named, e.g.
+``04_case1``) the body of the cell ``# %% tags=["parameters"]`` of the jupytext source
+``notebooks/NN_name.py`` is replaced by :func:`supercav.runner.nbparams.parameters_cell`
+(``name: type = default  # help`` lines), then ``jupytext --sync`` updates the paired ``.ipynb``.
+Only that cell changes. Run it after changing a default, a type, a help text or a bound;
+``tests/test_notebook_parameters.py`` fails until the cells agree with the models.
 """
 
 from __future__ import annotations
@@ -20,8 +20,7 @@ from pathlib import Path
 
 from jupytext.cli import jupytext as jupytext_cli
 
-from supercav.runner.nbparams import load_registry, render_parameters_cell
-from supercav.runner.reproduce import NOTEBOOKS
+from supercav.runner.nbparams import NOTEBOOKS, parameters_cell
 
 PARAMETERS_MARKER = re.compile(r'^# %% tags=\["parameters"\]\s*$', re.M)
 NEXT_CELL = re.compile(r"^# %%", re.M)
@@ -38,17 +37,16 @@ def replace_parameters_cell(text: str, cell: str, path: Path) -> str:
 
 
 def main(argv: list[str]) -> int:
-    load_registry()
+    """Rewrite the cells of the notebooks named in ``argv`` (all if empty); 2 for an unknown name."""
     root = Path.cwd()
-    selected = [nb for nb in NOTEBOOKS if not argv or nb.name in argv]
     unknown = sorted(set(argv) - {nb.name for nb in NOTEBOOKS})
     if unknown:
         print(f"unknown notebook(s) {unknown}; known: {[nb.name for nb in NOTEBOOKS]}", file=sys.stderr)
         return 2
-    for nb in selected:
-        source = nb.source_path(root).with_suffix(".py")
+    for nb in (nb for nb in NOTEBOOKS if not argv or nb.name in argv):
+        source = (root / nb.path).with_suffix(".py")
         text = source.read_text(encoding="utf-8")
-        new = replace_parameters_cell(text, render_parameters_cell(nb.spec_name), source)
+        new = replace_parameters_cell(text, parameters_cell(nb.params), source)
         if new != text:
             source.write_text(new, encoding="utf-8")
             print(f"rewrote the parameters cell of {source.relative_to(root)}")

@@ -60,7 +60,7 @@ def _refuse(expected: str) -> Any:
 
 ScenarioFile = Annotated[str, AfterValidator(lambda v: _loaded("scenario", v) and v)]
 VehicleFile = Annotated[str, AfterValidator(lambda v: _loaded("vehicle", v) and v)]
-ExistingPath = Annotated[str, AfterValidator(lambda v: v if _path(v).exists() else _refuse(f"an existing path, not {_path(v)}"))]
+ExistingPath = Annotated[str, AfterValidator(lambda v: v if _path(v).exists() else _refuse("an existing folder or file"))]
 Variant = Literal["paper", "consistent"]
 Variants = Annotated[list[Variant], AfterValidator(lambda v: v if len(set(v)) == len(v) else _refuse("distinct items"))]
 Positive = Annotated[float, Field(gt=0)]
@@ -125,7 +125,7 @@ class ModelParams(NotebookParams):
 
 class IlcChannelParams(NotebookParams):
     scenario_file: ScenarioFile = param(_SCENARIO, "scenario TOML")
-    variants: Variants = param(_VARIANTS, "model variants to run")
+    variants: Variants = param(_VARIANTS, "model variants to run", max_length=2)
     n_trials: int = param(200, "ILC trials per method", 20, ge=1, le=MAX_TRIALS)
     q_pitch_rate_grid: list[Positive] = param([0.001, 0.003, 0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0], "fin LQR weights "
                                               "on q of the definiteness map (s^2/rad^2)", [0.01, 10.0], max_length=50)
@@ -146,7 +146,7 @@ class GiSolverParams(NotebookParams):
 class Case1Params(NotebookParams):
     implementation: Literal["auto", "literal"] = param("auto", _IMPLEMENTATION)
     scenario_file: ScenarioFile = param(_SCENARIO, "scenario TOML")
-    variants: Variants = param(_VARIANTS, "model variants to run")
+    variants: Variants = param(_VARIANTS, "model variants to run", max_length=2)
     n_trials: int = param(200, "ILC trials", 20, ge=1, le=MAX_TRIALS)
     horizon: float = param(0.0, "trial length in s (0: the scenario's)", 1.5, ge=0.0, le=20.0, horizon="start")
     figure2_trials: list[Annotated[int, Field(ge=0, le=MAX_TRIALS)]] = param(
@@ -157,7 +157,7 @@ class Case1Params(NotebookParams):
 class Case2Params(NotebookParams):
     implementation: Literal["auto", "literal"] = param("auto", _IMPLEMENTATION)
     scenario_file: ScenarioFile = param(_SCENARIO, "scenario TOML")
-    variants: Variants = param(_VARIANTS, "model variants to run")
+    variants: Variants = param(_VARIANTS, "model variants to run", max_length=2)
     n_draws: int = param(0, "random parameter draws (0: the scenario's)", 6, ge=0, le=MAX_DRAWS)
     n_trials_small: int = param(0, "trials for ||Delta|| up to 0.2 (0: the scenario's)", 15, ge=0, le=MAX_TRIALS)
     n_trials_large: int = param(0, "trials for ||Delta|| of 1.2 (0: the scenario's)", 5, ge=0, le=MAX_TRIALS)
@@ -180,7 +180,7 @@ class ScalingParams(NotebookParams):
 
 class NonlinearParams(NotebookParams):
     scenario_file: ScenarioFile = param(_SCENARIO, "scenario TOML (its [nonlinear] domain, IC error and limits)")
-    variants: Variants = param(_VARIANTS, "model variants to run")
+    variants: Variants = param(_VARIANTS, "model variants to run", max_length=2)
     n_trials: int = param(60, "ILC trials of the nominal and limits runs (100 for a longer study)", 15, ge=1, le=1000)
     n_trials_conditions: int = param(50, "ILC trials of the noise and IC runs", 10, ge=1, le=1000)
     large_amplitude: float = param(0.075, "the larger command amplitude (rad/s)", ge=1e-6, le=1.0)
