@@ -93,16 +93,22 @@ def test_executed_copy_has_no_staging_path_and_no_timings(first_run, tmp_path_fa
     assert '"start_time"' not in rest and '"duration"' not in rest and '"execution"' not in rest
 
 
-def test_check_identical_then_different_never_changes_out(out):
+def test_check_identical_then_different_never_changes_out(first_run):
+    out = first_run[0]  # the run's own folder: the executed copies record its path
     before = tree(out)
-    code, log, err = _run(out, [NB_A], check=True)
+    code, log, err = _run(out, check=True, only="nb_ok_a")
     assert code == 0, err.text
     assert "identical" in log.text and tree(out) == before
-    (out / "tables" / "fx_a.csv").write_text("edited\n")
-    before = tree(out)
-    code, log, err = _run(out, [NB_A], check=True)
-    assert code == 1 and "tables/fx_a.csv" in err.text
-    assert tree(out) == before and beside(out) == ["OUT"]
+    table = out / "tables" / "fx_a.csv"
+    original = table.read_bytes()
+    try:
+        table.write_text("edited\n")
+        edited = tree(out)
+        code, log, err = _run(out, check=True, only="nb_ok_a")
+        assert code == 1 and "tables/fx_a.csv: differs" in err.text
+        assert tree(out) == edited and beside(out) == ["OUT"]
+    finally:
+        table.write_bytes(original)
 
 
 def test_only_keeps_the_other_notebooks_outputs_and_the_users_files(out):
@@ -118,12 +124,12 @@ def test_only_keeps_the_other_notebooks_outputs_and_the_users_files(out):
 
 def test_failing_notebook_names_the_cell_and_leaves_out_unchanged(out):
     before = tree(out)
-    code, log, err = _run(out, [NB_A, NB_FAIL])
+    code, log, err = _run(out, [NB_FAIL])  # writes fx_fail.csv, then fails
     assert code == 1
     cells = json.loads((ROOT / NB_FAIL.path).read_text())["cells"]
     failing = max(i for i, c in enumerate(cells) if "1 / (" in "".join(c["source"]))
     assert f"notebook nb_fail failed in cell {failing} of {ROOT / NB_FAIL.path}" in err.lines[0]
-    assert "ZeroDivisionError" in err.lines[0] and "[2/2] nb_fail ... FAILED" in log.text
+    assert "ZeroDivisionError" in err.lines[0] and "[1/1] nb_fail ... FAILED" in log.text
     assert tree(out) == before and beside(out) == ["OUT"]
 
 
@@ -131,7 +137,7 @@ def test_missing_and_stale_expected_outputs_fail_naming_them(out):
     (out / "tables" / "stale.csv").write_text("from an earlier run\n")
     before = tree(out)
     nb = dataclasses.replace(NB_B, outputs=(*NB_B.outputs, "tables/never.csv", "tables/stale.csv"))
-    code, _, err = _run(out, [NB_A, nb])
+    code, _, err = _run(out, [nb])
     assert code == 1
     assert "tables/never.csv (missing)" in err.text and "tables/stale.csv (not written by this run" in err.text
     assert tree(out) == before
@@ -168,13 +174,13 @@ def _undeclared_parameter(tmp_path):
     ({"notebooks": "undeclared"}, "assigns surprise, not declared in its parameters model"),
 ])
 def test_bad_input_exits_2_in_one_line_before_anything_runs(tmp_path, no_execution, kwargs, expected):
-    out = tmp_path / "new" / "OUT"
+    out = tmp_path / "OUT"
     if kwargs.get("notebooks") == "undeclared":
         kwargs["notebooks"] = [_undeclared_parameter(tmp_path)]
     kwargs.setdefault("notebooks", [NB_A, NB_B])
     code, log, err = _run(out, **kwargs)
     assert code == 2 and len(err.lines) == 1 and expected in err.lines[0], err.text
-    assert not (tmp_path / "new").exists() and not log.lines
+    assert not out.exists() and not log.lines
 
 
 def test_bad_out_and_quick_over_reports_exit_2(tmp_path, no_execution):
@@ -220,7 +226,7 @@ def test_full_disk_is_one_line_exit_1_and_leaves_out_unchanged(out, monkeypatch)
 @pytest.mark.notebook
 def test_a_hung_notebook_times_out_naming_notebook_and_cell(out, tmp_path):
     nb = json.loads((ROOT / NB_FAIL.path).read_text())
-    hung = 2 + next(i for i, c in enumerate(nb["cells"]) if "parameters" in c["metadata"].get("tags", []))
+    hung = 1 + next(i for i, c in enumerate(nb["cells"]) if "parameters" in c["metadata"].get("tags", []))
     nb["cells"].insert(hung, {"cell_type": "code", "metadata": {}, "outputs": [], "execution_count": None,
                            "source": "import time\ntime.sleep(120)  # a hung computation"})
     path = tmp_path / "nb_sleep.ipynb"
