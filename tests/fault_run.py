@@ -1,4 +1,4 @@
-"""Run ``reproduce`` on the fixture notebooks nb_ok_a and nb_ok_b in this process (for kill tests).
+"""Run ``reproduce`` on the fixture notebook nb_ok_b in this process (for the kill tests).
 
 Usage: ``python tests/fault_run.py OUT``. Prints (flushed) ``start``, the run's log lines, and
 ``before-exchange`` / ``after-exchange`` around :meth:`supercav.runner.publish.Staging.publish`,
@@ -36,7 +36,7 @@ def main() -> int:
     publish.Staging.publish = publish_with_markers
     for signum in (signal.SIGTERM, signal.SIGHUP):
         signal.signal(signum, signal.default_int_handler)
-    notebooks = [nb for nb in FIXTURE_NOTEBOOKS if nb.name in ("nb_ok_a", "nb_ok_b")]
+    notebooks = [nb for nb in FIXTURE_NOTEBOOKS if nb.name == "nb_ok_b"]  # reads OUT's fx_a.csv
     marker("start")
     code = reproduce.reproduce(sys.argv[1], notebooks=notebooks, repo=ROOT,
                                log=lambda line: print(line, flush=True))

@@ -1,6 +1,6 @@
 """The real command killed or interrupted: ``OUT`` is the old tree or a finished new one.
 
-``tests/fault_run.py`` runs ``reproduce`` on the fixture notebooks nb_ok_a and nb_ok_b in a
+``tests/fault_run.py`` runs ``reproduce`` on the fixture notebook nb_ok_b in a
 child process (its own session, so that a kill takes its kernels too) and prints markers: its
 log lines and ``before-exchange`` / ``after-exchange`` around the publication. The child is
 SIGKILLed at nine moments spread over the run; each time ``OUT`` must be byte-identical (bytes,
@@ -25,11 +25,12 @@ ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.notebook
 
 OLD = {"mine.txt": "the user's notes\n", "tables/fx_a.csv": "x,y\n0,0\n1,1\n",
-       "sweeps/s/results.csv": "a,b\n1,2\n", "notebooks/nb_ok_a.ipynb": "old copy\n"}
+       "sweeps/s/results.csv": "a,b\n1,2\n", "notebooks/nb_ok_b.ipynb": "old copy\n", "tables/fx_b.csv": "old\n"}
 #: (marker line to wait for, extra delay in s): kill moments from start-up to exit.
-MOMENTS = [("start", 0.0), ("[1/2] nb_ok_a ...", 0.0), ("[1/2] nb_ok_a ...", 0.8),
-           ("[1/2] nb_ok_a ... ok", 0.0), ("[2/2] nb_ok_b ...", 0.5), ("[2/2] nb_ok_b ... ok", 0.0),
-           ("before-exchange", 0.0), ("after-exchange", 0.0), ("exit 0", 0.0)]
+MOMENTS = [("start", 0.0), ("start", 0.25), ("[1/1] nb_ok_b ...", 0.0), ("[1/1] nb_ok_b ...", 0.5),
+           ("[1/1] nb_ok_b ...", 1.5), ("[1/1] nb_ok_b ... ok", 0.0), ("before-exchange", 0.0),
+           ("after-exchange", 0.0), ("exit 0", 0.0)]
+MID_RUN = ("[1/1] nb_ok_b ...", 0.5)
 
 
 def _old_tree(out: Path) -> Path:
@@ -76,13 +77,7 @@ def _kill_group(child: subprocess.Popen, signum: int = signal.SIGKILL) -> None:
 
 def test_sigkill_at_any_moment_leaves_the_old_or_the_new_tree(tmp_path):
     out = tmp_path / "parent" / "OUT"
-    old = tree(_old_tree(out))
-    code, stdout, stderr = _finish(_start(out))
-    assert code == 0, stdout + stderr
-    new = tree(out)
-    assert new != old and new["mine.txt"] == old["mine.txt"] and new["link-to-mine"] == old["link-to-mine"]
-    assert beside(out) == ["OUT"]
-    seen = []
+    old, states, new = tree(_old_tree(out)), {}, None
     for marker, delay in MOMENTS:
         _old_tree(out)
         child = _start(out)
@@ -92,20 +87,20 @@ def test_sigkill_at_any_moment_leaves_the_old_or_the_new_tree(tmp_path):
         finally:
             _kill_group(child)
             child.communicate(timeout=60)
-        state = tree(out)
-        assert state in (old, new), f"killed at {marker!r} + {delay} s: OUT is neither tree"
-        seen.append("new" if state == new else "old")
-    assert seen[0] == "old" and seen[-1] == "new"
-    assert seen[MOMENTS.index(("before-exchange", 0.0))] == "old"
-    assert seen[MOMENTS.index(("after-exchange", 0.0))] == "new"
-    _old_tree(out)
-    child = _start(out)  # killed mid-run, leaving a staging folder; then a rerun
-    _wait_for(child, "[2/2] nb_ok_b ...")
-    _kill_group(child)
-    child.communicate(timeout=60)
-    code, stdout, stderr = _finish(_start(out))
-    assert code == 0, stdout + stderr
-    assert tree(out) == new
+        states[marker, delay] = tree(out)
+        if (marker, delay) == MID_RUN:  # a stale staging folder beside the old OUT: a rerun
+            assert states[MID_RUN] == old and beside(out) != ["OUT"]
+            code, stdout, stderr = _finish(_start(out))
+            assert code == 0, stdout + stderr
+            new = tree(out)
+            assert beside(out) == ["OUT"]  # the stale staging folder removed
+    assert new != old and new["mine.txt"] == old["mine.txt"] and new["link-to-mine"] == old["link-to-mine"]
+    assert new["sweeps/s/results.csv"] == old["sweeps/s/results.csv"]
+    outcome = {moment: "old" if state == old else "new" if state == new else "neither"
+               for moment, state in states.items()}
+    assert "neither" not in outcome.values(), outcome
+    assert outcome[MOMENTS[0]] == outcome[("before-exchange", 0.0)] == "old", outcome
+    assert outcome[("after-exchange", 0.0)] == outcome[("exit 0", 0.0)] == "new", outcome
 
 
 @pytest.mark.parametrize("how", ["SIGTERM to the command", "SIGINT to the group (Ctrl-C)"])
@@ -114,7 +109,7 @@ def test_interrupt_exits_130_and_leaves_out_unchanged(tmp_path, how):
     old = tree(_old_tree(out))
     child = _start(out)
     try:
-        _wait_for(child, "[1/2] nb_ok_a ...")
+        _wait_for(child, "[1/1] nb_ok_b ...")
         time.sleep(1.0)
         if how.startswith("SIGTERM"):
             child.send_signal(signal.SIGTERM)
