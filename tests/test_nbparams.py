@@ -1,211 +1,219 @@
-"""Tests for supercav.runner.nbparams: schemas, strict validation, helpers."""
+"""supercav.runner.nbparams: the notebooks' parameter models and their strict validation.
+
+Unknown names, wrong types, bools for ints, NaN and infinity, bounds, list lengths and items, bad
+scenario and vehicle files, trials of too many samples: each a one-line NotebookParameterError
+naming the notebook, the parameter, what was expected and the value given.
+"""
 
 import math
-import os
+import subprocess
+import sys
+import textwrap
 from pathlib import Path
 
 import pytest
-from hypothesis import given
-from hypothesis import strategies as st
 
-from supercav.runner import nbparams
-from supercav.runner.nbparams import (
-    NotebookParameterError,
-    ParamSpec,
-    check_overrides,
-    in_range,
-    notebook_parameter_names,
-    one_of,
-    path_exists,
-    positive,
-    register_spec,
-    repo_root,
-    validate_parameters,
-)
+from supercav.paths import repo_root
+from supercav.runner.nbparams import (MAX_NOTEBOOK_SAMPLES, NOTEBOOKS, SCRATCH_DIR, Notebook, NotebookParameterError,
+                                      NotebookParams, check_parameters, notebook, validate_parameters)
+from supercav.vehicle.params import MAX_DRAWS, MAX_TRIALS, ParameterError
 
-FIXTURES = Path(__file__).parent / "fixtures"
-SPEC = "t_case"
+ROOT = Path(__file__).resolve().parents[1]
+SCENARIO = ROOT / "data" / "scenarios" / "default.toml"
+CASE1 = notebook("04_case1")
 
 
-@pytest.fixture(autouse=True)
-def case_spec():
-    register_spec(
-        SPEC,
-        [
-            ParamSpec("n_trials", int, 10, check=positive, doc="trials"),
-            ParamSpec("gain", float, 0.5, check=in_range(0.0, 1.0)),
-            ParamSpec("variant", str, "paper", check=one_of("paper", "consistent")),
-            ParamSpec("plot", bool, True),
-            ParamSpec("channels", list, [0, 1]),
-        ],
-    )
-    yield
-    nbparams.NOTEBOOK_SPECS.pop(SPEC, None)
-
-
-def test_defaults_pass_and_out_dir_is_implicit():
-    params = validate_parameters({}, SPEC)
-    assert params.n_trials == 10 and params.gain == 0.5 and params.variant == "paper"
-    assert params.plot is True and params.channels == [0, 1]
-    assert params.out_dir == str(repo_root() / nbparams.SCRATCH_DIR)
-
-
-def test_absolute_out_dir_is_kept(tmp_path):
-    assert validate_parameters({"out_dir": str(tmp_path)}, SPEC).out_dir == str(tmp_path)
-
-
-def test_unknown_name_is_listed_with_allowed_names():
+def _refused(values, nb=CASE1):
     with pytest.raises(NotebookParameterError) as info:
-        validate_parameters({"n_trails": 3}, SPEC)
+        check_parameters(nb, values)
     message = str(info.value)
-    assert message.startswith(f"unknown parameter 'n_trails' for notebook {SPEC}; allowed: ")
-    for name in ("channels", "gain", "n_trials", "out_dir", "plot", "variant"):
-        assert name in message
-    assert isinstance(info.value, ValueError)
+    assert "\n" not in message and nb.name in message, message
+    return message
 
 
-def test_several_unknown_names():
-    with pytest.raises(NotebookParameterError, match="unknown parameters 'a', 'b'"):
-        validate_parameters({"b": 1, "a": 2}, SPEC)
+def test_the_nine_notebooks_in_run_order():
+    assert [nb.name for nb in NOTEBOOKS] == ["01_model", "02_ilc_channel", "03_gi_solver", "04_case1", "05_case2",
+                                             "06_scaling", "08_nonlinear", "07_claims", "09_sweeps"]
+    assert {nb.name: nb.timeout_s for nb in NOTEBOOKS} == {
+        "01_model": 120, "02_ilc_channel": 240, "03_gi_solver": 120, "04_case1": 180, "05_case2": 1000,
+        "06_scaling": 1500, "08_nonlinear": 600.0, "07_claims": 120, "09_sweeps": 300}
+    for nb in NOTEBOOKS:
+        assert nb.path == Path(f"notebooks/{nb.name}.ipynb") and (ROOT / nb.path).is_file()
+        assert nb.executed_path == f"notebooks/{nb.name}.ipynb"
+        assert nb.outputs and len(set(nb.outputs)) == len(nb.outputs) and nb.description
+        assert all(o.split("/")[0] in ("tables", "figures", "data", "summary_sections") for o in nb.outputs)
+    assert notebook("06_scaling").timing_outputs == ("tables/scaling_cost.csv", "figures/06_cost_vs_N.png",
+                                                     "notebooks/06_scaling.ipynb")
+    assert len(notebook("05_case2").outputs) == 21 and "data/case1_paper.npz" in CASE1.outputs
 
 
-def test_wrong_type_names_parameter_expected_type_and_value():
-    with pytest.raises(NotebookParameterError) as info:
-        validate_parameters({"n_trials": "abc"}, SPEC)
-    assert str(info.value) == (
-        f"parameter 'n_trials' for notebook {SPEC}: expected int, got str 'abc'"
-    )
+def test_quick_values_are_todays_and_all_validate(tmp_path):
+    assert {nb.name: nb.quick for nb in NOTEBOOKS} == {
+        "01_model": {"step_duration": 1.0},
+        "02_ilc_channel": {"n_trials": 20, "q_pitch_rate_grid": [0.01, 10.0], "dt_grid": [0.01, 0.02],
+                           "map_horizon": 1.0},
+        "03_gi_solver": {"gi_horizon": 0.5, "max_iter": 3000, "n_trials": 20},
+        "04_case1": {"n_trials": 20, "horizon": 1.5, "figure2_trials": [0, 1, 2, 20]},
+        "05_case2": {"n_draws": 6, "n_trials_small": 15, "n_trials_large": 5},
+        "06_scaling": {"sizes": [50, 100, 200], "n_trials": 5, "repeats": 1, "dt_values": [0.02, 0.01],
+                       "dt_n_trials": 30},
+        "08_nonlinear": {"n_trials": 15, "n_trials_conditions": 10, "seeds": [1], "noise_sigmas": [0.001, 0.01]},
+        "07_claims": {}, "09_sweeps": {}}
+    for nb in NOTEBOOKS:
+        params = check_parameters(nb, {**nb.quick, "out_dir": str(tmp_path)})
+        assert isinstance(params, nb.params) and params.out_dir == str(tmp_path)
+        assert {k: getattr(params, k) for k in nb.quick} == nb.quick
+        assert validate_parameters({}, nb.name).out_dir == SCRATCH_DIR  # the defaults validate
+    CASE1.quick["figure2_trials"].append(99)  # a copy: the declaration is unchanged
+    assert CASE1.quick["figure2_trials"] == [0, 1, 2, 20]
 
 
-def test_out_of_range_names_range_and_value():
-    with pytest.raises(NotebookParameterError) as info:
-        validate_parameters({"gain": 1.5}, SPEC)
-    assert "parameter 'gain'" in str(info.value)
-    assert "expected a value in [0.0, 1.0], got 1.5" in str(info.value)
+def test_unknown_names_are_refused_with_the_allowed_ones():
+    message = _refused({"n_trails": 3})
+    assert message.startswith("unknown parameter 'n_trails' for notebook 04_case1; allowed: out_dir, ")
+    assert "n_trials" in message and "horizon" in message
+    assert _refused({"zzz": 1, "n_trails": 3}).startswith("unknown parameters 'zzz', 'n_trails'")
 
 
-def test_all_problems_are_reported_together():
-    with pytest.raises(NotebookParameterError) as info:
-        validate_parameters({"n_trials": -1, "variant": "other"}, SPEC)
-    message = str(info.value)
-    assert "'n_trials'" in message and "expected a positive number, got -1" in message
-    assert "'variant'" in message and "expected one of 'paper', 'consistent'" in message
+@pytest.mark.parametrize("values, expected", [
+    ({"n_trials": "20"}, "parameter 'n_trials': expected a valid integer, got '20'"),
+    ({"n_trials": 20.0}, "parameter 'n_trials': expected a valid integer, got 20.0"),
+    ({"n_trials": True}, "parameter 'n_trials': expected a valid integer, got True"),
+    ({"horizon": False}, "parameter 'horizon': expected a valid number, got False"),
+    ({"horizon": "1.5"}, "parameter 'horizon': expected a valid number, got '1.5'"),
+    ({"implementation": "fast"}, "parameter 'implementation': expected 'auto' or 'literal', got 'fast'"),
+    ({"scenario_file": 3}, "parameter 'scenario_file': expected a valid string, got 3"),
+    ({"figure2_trials": (0, 1)}, "parameter 'figure2_trials': expected a valid list, got (0, 1)"),
+])
+def test_strict_types(values, expected):
+    assert _refused(values) == f"notebook 04_case1: {expected}"
 
 
-def test_bool_is_not_an_int_and_int_is_not_a_bool():
-    with pytest.raises(NotebookParameterError, match="expected int, got bool True"):
-        validate_parameters({"n_trials": True}, SPEC)
-    with pytest.raises(NotebookParameterError, match="expected bool, got int 1"):
-        validate_parameters({"plot": 1}, SPEC)
-    with pytest.raises(NotebookParameterError, match=r"expected float \(or int\), got bool"):
-        validate_parameters({"gain": False}, SPEC)
+def test_an_int_is_a_float_and_the_model_is_frozen():
+    params = check_parameters(CASE1, {"horizon": 2, "qd_equivalence_factors": [2, 3.5]})
+    assert params.horizon == 2.0 and isinstance(params.horizon, float)
+    assert params.qd_equivalence_factors == [2.0, 3.5] and isinstance(params.qd_equivalence_factors[0], float)
+    with pytest.raises(ValueError, match="frozen"):
+        params.n_trials = 5
 
 
-def test_int_accepted_for_float_and_tuple_for_list():
-    params = validate_parameters({"gain": 1, "channels": (2, 3)}, SPEC)
-    assert params.gain == 1.0 and isinstance(params.gain, float)
-    assert params.channels == [2, 3]
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_non_finite_numbers_are_refused(bad):
+    assert _refused({"horizon": bad}).endswith(f"parameter 'horizon': expected a finite number, got {bad!r}")
+    assert f"parameter 'qd_equivalence_factors' item 1: expected a finite number, got {bad!r}" in \
+        _refused({"qd_equivalence_factors": [2.0, bad]})
 
 
-def test_namespace_noise_is_ignored():
-    namespace = {
-        "os": os,
-        "validate_parameters": validate_parameters,
-        "Path": Path,
-        "In": [""],
-        "Out": {},
-        "get_ipython": lambda: None,
-        "exit": None,
-        "quit": None,
-        "open": open,
-        "print": print,
-        "_": 1,
-        "_i1": "x = 1",
-        "__name__": "__main__",
-        "n_trials": 4,
-    }
-    assert validate_parameters(namespace, SPEC).n_trials == 4
+def test_bounds_name_the_bound_and_the_value():
+    assert _refused({"n_trials": 0}).endswith("'n_trials': expected greater than or equal to 1, got 0")
+    assert _refused({"n_trials": MAX_TRIALS + 1}).endswith(
+        f"'n_trials': expected less than or equal to {MAX_TRIALS}, got {MAX_TRIALS + 1}")
+    assert _refused({"horizon": -0.5}).endswith("'horizon': expected greater than or equal to 0, got -0.5")
+    assert _refused({"n_draws": MAX_DRAWS + 1}, notebook("05_case2")).endswith(f"got {MAX_DRAWS + 1}")
+    assert _refused({"sizes": [100, 4001]}, notebook("06_scaling")).endswith(
+        "'sizes' item 1: expected less than or equal to 4000, got 4001")
+    assert _refused({"qd_equivalence_factors": [0.0]}).endswith(
+        "'qd_equivalence_factors' item 0: expected greater than 0, got 0.0")
 
 
-def test_unknown_spec_name():
-    with pytest.raises(NotebookParameterError, match="no parameter spec registered for notebook 'nope'"):
+def test_list_lengths_and_items():
+    assert _refused({"figure2_trials": []}).endswith(
+        "'figure2_trials': expected a list with at least 1 item, got 0")
+    assert _refused({"figure2_trials": list(range(21))}).endswith(
+        "'figure2_trials': expected a list with at most 20 items, got 21")
+    assert _refused({"figure2_trials": [0, 1.5]}).endswith(
+        "'figure2_trials' item 1: expected a valid integer, got 1.5")
+    assert _refused({"figure2_trials": [0, "1"]}).endswith("item 1: expected a valid integer, got '1'")
+    assert _refused({"variants": ["paper", "paper"]}).endswith(
+        "'variants': expected distinct items, got ['paper', 'paper']")
+    assert _refused({"variants": ["exact"]}).endswith(
+        "'variants' item 0: expected 'paper' or 'consistent', got 'exact'")
+    assert _refused({"variants": "paper"}).endswith(
+        "got 'paper' (pass a list with papermill's -y, e.g. -y 'variants: [...]', not -p)")
+
+
+def test_a_bad_scenario_file_names_the_file_and_the_key(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(SCENARIO.read_text().replace("dt      = { value = 0.01,", 'dt      = { value = "fast",', 1))
+    message = _refused({"scenario_file": str(bad)})
+    assert message.startswith(f"notebook 04_case1: parameter 'scenario_file': {bad} [sampling].dt: expected "), message
+    assert "not found" in _refused({"scenario_file": "no/such.toml"})
+    # the scenario's [meta].vehicle_file is loaded too
+    text = SCENARIO.read_text()
+    assert 'vehicle_file = "data/' in text
+    (tmp_path / "orphan.toml").write_text(text.replace('vehicle_file = "data/', 'vehicle_file = "nowhere/', 1))
+    message = _refused({"scenario_file": str(tmp_path / "orphan.toml")})
+    assert "nowhere/" in message and "not found" in message
+    vehicle = ROOT / "data" / "vehicles" / "dzielski_kurdila.toml"
+    (tmp_path / "v.toml").write_text(vehicle.read_text().replace("value = 75.0", 'value = "fast"', 1))
+    message = _refused({"vehicle_file": str(tmp_path / "v.toml")}, notebook("01_model"))
+    assert f"parameter 'vehicle_file': {tmp_path / 'v.toml'} [vehicle].speed: expected" in message
+    assert "'sweeps_dir': expected an existing folder or file, got 'no/such'" in \
+        _refused({"sweeps_dir": "no/such"}, notebook("07_claims"))
+
+
+def test_relative_paths_are_from_the_repository_root(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert check_parameters(CASE1, {"scenario_file": "data/scenarios/default.toml"}).scenario_file
+    assert check_parameters(CASE1, {"scenario_file": str(SCENARIO)}).scenario_file == str(SCENARIO)
+
+
+def test_the_scenario_cross_checks():
+    # a horizon that ends before the command starts, or is no whole number of samples
+    assert "(with horizon = 0.1) [sampling].horizon: expected a horizon longer than" in _refused({"horizon": 0.1})
+    assert "expected a whole number of samples" in _refused({"horizon": 1.555})
+    # trials of more than MAX_NOTEBOOK_SAMPLES samples (the cost of a dense N x N model)
+    message = _refused({"step_duration": 20.0, "dt": 1e-4}, notebook("01_model"))
+    assert f"expected trials of at most {MAX_NOTEBOOK_SAMPLES} samples" in message
+    assert "step_duration / dt 0.0001 = 200000" in message
+    assert "map_horizon / dt_grid 0.0001 = 30000" in _refused({"dt_grid": [0.01, 1e-4]}, notebook("02_ilc_channel"))
+    assert "dt_horizon / dt_values" in _refused({"dt_values": [1e-4]}, notebook("06_scaling"))
+    check_parameters(notebook("02_ilc_channel"), {"map_horizon": 5.0, "dt_grid": [0.001]})  # N = 5000
+    # the Q-filter cutoff below the Nyquist frequency of the scenario's dt
+    assert "parameter 'q_cutoff_hz': expected a frequency in (0, 50) Hz" in \
+        _refused({"q_cutoff_hz": 50.0}, notebook("08_nonlinear"))
+
+
+def test_validate_parameters_on_a_namespace():
+    import os
+
+    namespace = {"os": os, "Path": Path, "validate_parameters": validate_parameters, "print": print, "_": 1,
+                 "__name__": "__main__", "n_trials": 4, "horizon": 1.5, "out_dir": "/tmp/x"}
+    params = validate_parameters(namespace, "04_case1")
+    assert (params.n_trials, params.horizon, params.out_dir, params.variants) == (4, 1.5, "/tmp/x",
+                                                                                  ["paper", "consistent"])
+    with pytest.raises(NotebookParameterError, match="^unknown parameter 'n_trails' for notebook 04_case1"):
+        validate_parameters({**namespace, "n_trails": 5}, "04_case1")
+    with pytest.raises(NotebookParameterError, match="^notebook 04_case1: parameter 'n_trials'"):
+        validate_parameters({"n_trials": -3}, "04_case1")
+    with pytest.raises(NotebookParameterError, match="unknown notebook 'nope'; known: 01_model, "):
         validate_parameters({}, "nope")
 
 
-def test_check_overrides_returns_only_given_names_converted():
-    assert check_overrides(SPEC, {"gain": 1}) == {"gain": 1.0}
-    with pytest.raises(NotebookParameterError, match="unknown parameter 'n_trails'"):
-        check_overrides(SPEC, {"n_trails": 3})
-    with pytest.raises(NotebookParameterError, match="'n_trials'.*got 0"):
-        check_overrides(SPEC, {"n_trials": 0})
+def test_a_model_of_ones_own():
+    class Tiny(NotebookParams):
+        n: int = 1
+
+    assert validate_parameters({"n": 3}, Tiny).n == 3
+    with pytest.raises(NotebookParameterError, match="^unknown parameter 'm' for notebook Tiny; allowed: out_dir, n"):
+        validate_parameters({"m": 3}, Tiny)
+    nb = Notebook("tiny", Tiny, ("tables/t.csv",), path="tests/t.ipynb")
+    assert nb.path == Path("tests/t.ipynb") and nb.quick == {} and nb.timeout_s == 600.0
+    assert check_parameters(nb, {}).out_dir == SCRATCH_DIR
 
 
-def test_register_spec_rejects_bad_schemas():
-    with pytest.raises(ValueError, match="duplicate parameter names"):
-        register_spec("bad", [ParamSpec("a", int, 1), ParamSpec("a", int, 2)])
-    with pytest.raises(ValueError, match="'out_dir' must have type str"):
-        register_spec("bad", [ParamSpec("out_dir", int, 1)])
-    with pytest.raises(ValueError, match="ParamSpec 'a': default expected int, got str"):
-        ParamSpec("a", int, "1")
-    with pytest.raises(ValueError, match="type must be one of"):
-        ParamSpec("a", dict, {})
-    assert "bad" not in nbparams.NOTEBOOK_SPECS
+def test_errors_show_as_one_line_in_a_notebook():
+    for cls in (NotebookParameterError, ParameterError):
+        assert cls("parameter 'x': expected int")._render_traceback_() == [f"{cls.__name__}: parameter 'x': expected int"]
 
 
-def test_path_exists_is_relative_to_repo_root():
-    assert path_exists("supercav/runner/nbparams.py") is None
-    assert "not found" in path_exists("no/such/file.toml")
-
-
-def test_in_range_rejects_inverted_bounds():
-    with pytest.raises(ValueError, match="exceeds upper bound"):
-        in_range(2, 1)
-
-
-def test_notebook_parameter_names_reads_the_parameters_cell(tmp_path):
-    assert notebook_parameter_names(FIXTURES / "nb_ok_a.ipynb") == [
-        "out_dir",
-        "n_points",
-        "scale",
-        "label",
-    ]
-    bad = tmp_path / "bad.ipynb"
-    bad.write_text(
-        '{"cells": [{"cell_type": "code", "metadata": {"tags": ["parameters"]},'
-        ' "source": "import os\\nx = 1"}]}'
-    )
-    with pytest.raises(NotebookParameterError, match="line 1: expected only assignments"):
-        notebook_parameter_names(bad)
-    bad.write_text('{"cells": []}')
-    with pytest.raises(NotebookParameterError, match="no code cell tagged 'parameters'"):
-        notebook_parameter_names(bad)
-
-
-@given(st.integers(min_value=1))
-def test_any_positive_int_passes(n):
-    assert validate_parameters({"n_trials": n}, SPEC).n_trials == n
-
-
-@given(st.floats(allow_nan=False, min_value=0.0, max_value=1.0))
-def test_any_float_in_range_passes(x):
-    assert math.isclose(validate_parameters({"gain": x}, SPEC).gain, x)
-
-
-@given(st.booleans())
-def test_bools_never_pass_as_int(b):
-    with pytest.raises(NotebookParameterError):
-        validate_parameters({"n_trials": b}, SPEC)
-
-
-def test_validation_errors_show_as_one_line_in_a_notebook():
-    # IPython calls _render_traceback_ instead of printing a traceback through the checks
-    from supercav.runner.limits import LimitError
-    from supercav.vehicle.params import ParameterError
-    for cls in (NotebookParameterError, LimitError, ParameterError):
-        assert cls("parameter 'x': expected int, got str 'a'")._render_traceback_() == [
-            f"{cls.__name__}: parameter 'x': expected int, got str 'a'"]
-
-
-def test_a_list_given_as_a_string_gets_the_papermill_hint():
-    with pytest.raises(NotebookParameterError, match=r"-y 'variants: \[\.\.\.\]', not -p"):
-        validate_parameters({"variants": "paper"}, "04_case1", defined=["variants"])
+def test_importing_nbparams_loads_no_papermill_nbclient_or_dask():
+    code = textwrap.dedent("""
+        import sys
+        import supercav.runner.nbparams as n
+        n.validate_parameters({"n_trials": 5}, "04_case1")
+        n.parameters_cell(n.notebook("05_case2").params)
+        print(sorted({m.split(".")[0] for m in sys.modules} & {"papermill", "nbclient", "dask", "distributed"}))
+    """)
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=repo_root(), timeout=120)
+    assert out.returncode == 0 and out.stdout.strip() == "[]", out.stderr
