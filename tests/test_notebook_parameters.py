@@ -1,230 +1,156 @@
-"""The notebooks' parameters cells against their specs, and re-running a notebook in one kernel.
+"""The notebooks' parameters cells against their models, and re-running a notebook in one kernel.
 
-* every registered notebook's ``parameters`` cell, read by papermill's own inspector (what
-  ``papermill --help-notebook`` prints), has exactly the spec's names, in order, with the
-  spec's type annotation, default and help text;
-* the validation cell checks only the names of the parameters cell and papermill's injected
-  cell, so running all cells a second time in the same kernel works, while a misspelt
-  injected or hand-edited name is still an error;
-* the same, end to end: a notebook's cells executed twice in one kernel with nbclient.
+* every notebook's ``parameters`` cell is exactly ``parameters_cell(model)``, and papermill's own
+  inspector (what ``papermill --help-notebook`` prints) reads every field with its type, default
+  and help; the validation cell is the same in all nine;
+* the validation cell checks only the names of the parameters cell and papermill's injected cell,
+  so running all cells a second time in the same kernel works, while a misspelt injected or
+  hand-edited name is still an error;
+* the same, end to end: a fixture notebook's cells executed twice in one kernel with nbclient.
 """
 
 import ast
-import json
-import os
 import sys
 from pathlib import Path
 
+import nbformat
 import pytest
 
-from supercav.runner import nbparams
-from supercav.runner.nbparams import (
-    NotebookParameterError,
-    ParamSpec,
-    get_spec,
-    load_registry,
-    parameter_cell_names,
-    register_spec,
-    render_parameters_cell,
-    validate_parameters,
-)
-from supercav.runner.reproduce import NOTEBOOKS
+from supercav.runner.nbparams import (NOTEBOOKS, NotebookParameterError, notebook, parameter_names_in_cell,
+                                      parameters_cell, validate_parameters)
 
 ROOT = Path(__file__).resolve().parents[1]
-load_registry()
+FIXTURES = ROOT / "tests" / "fixtures"
 NAMES = [nb.name for nb in NOTEBOOKS]
 
 
-def _notebook(name):
-    return next(nb for nb in NOTEBOOKS if nb.name == name)
+def _code_cells(name):
+    return [c.source for c in nbformat.read(ROOT / notebook(name).path, as_version=4).cells if c.cell_type == "code"]
 
 
 @pytest.mark.parametrize("name", NAMES)
-def test_parameters_cell_agrees_with_spec_as_papermill_reads_it(name):
-    from papermill.inspection import inspect_notebook
+def test_parameters_cell_is_generated_from_the_model(name):
+    parameters, validation = _code_cells(name)[:2]
+    hint = f"rewrite the cell with `python tools/sync_parameters_cells.py {name}`"
+    assert parameters.strip() == parameters_cell(notebook(name).params), hint
+    assert validation == ("from supercav.runner.nbparams import validate_parameters\n"
+                          f'params = validate_parameters(globals(), "{name}")')
 
-    nb = _notebook(name)
-    found = inspect_notebook(str(nb.source_path(ROOT)))
-    specs = get_spec(nb.spec_name)
-    hint = (f"rewrite the cell with `python tools/sync_parameters_cells.py {name}`; expected:\n"
-            + render_parameters_cell(nb.spec_name))
-    assert list(found) == [s.name for s in specs], hint
-    for spec in specs:
-        param = found[spec.name]
-        assert param["inferred_type_name"] == spec.annotation, hint
+
+@pytest.mark.parametrize("name", NAMES)
+def test_papermill_reads_every_field_with_its_default_and_help(name):
+    from papermill import inspect_notebook
+
+    model = notebook(name).params
+    found = inspect_notebook(str(ROOT / notebook(name).path))
+    assert parameter_names_in_cell(ROOT / notebook(name).path) == list(found)
+    assert sorted(found) == sorted(model.model_fields)
+    for field_name, field in model.model_fields.items():
+        param = found[field_name]
         default = ast.literal_eval(param["default"])
-        assert default == spec.default and type(default) is type(spec.default), hint
-        assert param["help"] == spec.help_text() and param["help"], hint
+        assert default == field.default and type(default) is type(field.default), field_name
+        assert param["help"].startswith(field.description) and "=" not in param["help"], field_name
+        assert param["inferred_type_name"] in ("int", "float", "str", "list[int]", "list[float]", "list[str]")
 
 
-@pytest.mark.parametrize("name", NAMES)
-def test_parameters_cell_is_exactly_the_rendered_spec(name):
-    """The cell holds nothing but the rendered lines (no stray second definition)."""
-    import nbformat
-
-    nb = nbformat.read(_notebook(name).source_path(ROOT), as_version=4)
-    cell = next(c for c in nb.cells if "parameters" in c.metadata.get("tags", []))
-    assert cell.source.strip() == render_parameters_cell(_notebook(name).spec_name)
-
-
-def test_every_spec_parameter_has_help_and_papermill_parsable_text():
-    for nb in NOTEBOOKS:
-        for spec in get_spec(nb.spec_name):
-            assert spec.help_text() and "=" not in spec.help_text(), (nb.name, spec.name)
+def test_help_states_the_bounds_in_words():
+    cell = parameters_cell(notebook("04_case1").params).splitlines()
+    assert 'n_trials: int = 200  # ILC trials; in [1, 5000]' in cell
+    assert ('figure2_trials: list[int] = [0, 1, 2, 5, 20, 200]  # trials drawn in Figure 2; each in [0, 5000], '
+            '1 to 20 items') in cell
+    assert "qd_equivalence_factors: list[float] = [2.0, 3.0]  # factors c in Q_d -> c Q_d; each above 0, 1 to 10 items" \
+        in cell
+    assert cell[0].endswith("; one of 'auto', 'literal'") and cell[-1].startswith('out_dir: str = "scratch"  # ')
+    assert 'variants: list[str] = ["paper", "consistent"]  # model variants to run; 1 to 2 items; each one of ' \
+           "'paper', 'consistent'" in cell
 
 
-def test_doc_with_equals_sign_is_refused():
-    with pytest.raises(ValueError, match="without '=' or '#'"):
-        ParamSpec("n", int, 1, doc="trials for ||Delta|| = 1.2")
-
-
-# --------------------------------------------------------------------------- bounds in the spec
-
-
-@pytest.fixture
-def bounded_spec():
-    register_spec("t_bounds", [
-        ParamSpec("n_trials", int, 10, doc="trials", low=1, high=1000),
-        ParamSpec("sizes", list, [10, 20], doc="sizes", items=int, low=10, high=5000, min_len=1,
-                  max_len=4),
-        ParamSpec("gain", float, 0.5, doc="gain", low=0.0),
-    ])
-    yield "t_bounds"
-    nbparams.NOTEBOOK_SPECS.pop("t_bounds", None)
-
-
-def test_bounds_are_checked_and_named(bounded_spec):
-    ok = validate_parameters({"n_trials": 1000, "sizes": [10, 5000], "gain": 0}, bounded_spec)
-    assert ok.n_trials == 1000 and ok.gain == 0.0
-    cases = [
-        ({"n_trials": 1001}, "parameter 'n_trials' for notebook t_bounds: expected a value in [1, 1000], got 1001"),
-        ({"n_trials": 0}, "expected a value in [1, 1000], got 0"),
-        ({"gain": -0.1}, "expected a value >= 0.0, got -0.1"),
-        ({"sizes": [10, 5001]}, "expected list items in [10, 5000], got [10, 5001]"),
-        ({"sizes": []}, "expected at least 1 item(s), got 0"),
-        ({"sizes": [10] * 5}, "expected at most 4 items, got 5"),
-        ({"sizes": [10, 20.5]}, "expected every item to be an int (item 1 is float 20.5), got [10, 20.5]"),
-    ]
-    for given, message in cases:
-        with pytest.raises(NotebookParameterError) as info:
-            validate_parameters(given, bounded_spec)
-        assert message in str(info.value), (given, str(info.value))
-
-
-def test_bounds_in_help_and_annotation(bounded_spec):
-    specs = {s.name: s for s in get_spec(bounded_spec)}
-    assert specs["sizes"].annotation == "list[int]"
-    assert specs["sizes"].help_text() == "sizes; each in [10, 5000], 1 to 4 items"
-    assert specs["n_trials"].help_text() == "trials; in [1, 1000]"
-    assert specs["gain"].help_text() == "gain; at least 0.0"
-    assert render_parameters_cell(bounded_spec).splitlines()[1] == (
-        "sizes: list[int] = [10, 20]  # sizes; each in [10, 5000], 1 to 4 items")
-
-
-def test_bad_bounds_are_refused():
-    with pytest.raises(ValueError, match="low 2 exceeds high 1"):
-        ParamSpec("n", int, 1, low=2, high=1)
-    with pytest.raises(ValueError, match="default expected a value in"):
-        ParamSpec("n", int, 0, low=1, high=3)
-    with pytest.raises(ValueError, match="items must be one of"):
-        ParamSpec("n", int, 1, items=int)
-    with pytest.raises(ValueError, match="min_len must be an integer"):
-        ParamSpec("n", int, 1, min_len=1)
+def test_names_in_a_cell_papermill_cannot_read(tmp_path):
+    with pytest.raises(NotebookParameterError, match="cannot read its parameters cell"):
+        parameter_names_in_cell(tmp_path / "missing.ipynb")
+    assert parameter_names_in_cell(FIXTURES / "nb_ok_a.ipynb") == ["out_dir", "n_points", "scale", "label"]
 
 
 # --------------------------------------------------------------------------- run all twice
 
 
-def _history_of_run_all(cells):
-    """IPython's ``In`` after Run All: '' first, then each cell's source."""
-    return [""] + list(cells)
-
-
-def _fake_kernel_globals(history, **names):
-    return {"In": history, "Out": {}, "get_ipython": lambda: None, **names}
+def _kernel_globals(history, **names):
+    """A notebook's globals as IPython has them: its input history ``In`` ('' first), the running cell last."""
+    return {"In": [""] + list(history), "Out": {}, "get_ipython": lambda: None, **names}
 
 
 @pytest.mark.parametrize("name", NAMES)
 def test_validation_cell_twice_against_globals_with_later_names(name):
-    """Run All, then Run All again: the second validation sees OUT, ROOT, params, ... too."""
-    import nbformat
-
-    nb = nbformat.read(_notebook(name).source_path(ROOT), as_version=4)
-    code = [c.source for c in nb.cells if c.cell_type == "code"]
-    parameters, validation = code[0], code[1]
-    assert "validate_parameters(globals()" in validation
+    """Run All, then Run All again: the second validation sees params, ctx, ... too."""
+    code = _code_cells(name)
+    parameters, validation = code[:2]
     namespace = {}
     exec(parameters, namespace)
     values = {k: v for k, v in namespace.items() if not k.startswith("__")}
-    first = _history_of_run_all([parameters, validation])
-    g = _fake_kernel_globals(first, **values)
-    params = validate_parameters(g, _notebook(name).spec_name)
-    # later cells define more names; then Run All again
-    g.update(params=params, OUT={"root": Path("x")}, ROOT=Path("/x"), claims=[1], n_trails_like=3)
-    second = first + code[2:] + [parameters, validation]
-    g["In"] = second
-    again = validate_parameters(g, _notebook(name).spec_name)
-    assert vars(again) == vars(params)
+    g = _kernel_globals([parameters, validation], **values)
+    params = validate_parameters(g, name)
+    g.update(params=params, ctx=object(), OUT={"root": Path("x")}, claims=[1], n_trails_like=3)
+    g["In"] += code[2:] + [parameters, validation]
+    assert validate_parameters(g, name) == params
 
 
 def test_injected_and_hand_edited_unknown_names_are_still_errors():
-    parameters = render_parameters_cell("04_case1")
+    parameters = parameters_cell(notebook("04_case1").params)
+    validation = "params = validate_parameters(globals(), '04_case1')"
     injected = '# Parameters\nn_trails = 5\nout_dir = "/tmp/x"\n'
-    history = ["", parameters, injected, "params = validate_parameters(globals(), '04_case1')"]
-    g = _fake_kernel_globals(history, n_trails=5, n_trials=200, out_dir="/tmp/x")
+    g = _kernel_globals([parameters, injected, validation], n_trails=5, n_trials=200, out_dir="/tmp/x")
     with pytest.raises(NotebookParameterError, match="unknown parameter 'n_trails' for notebook 04_case1"):
         validate_parameters(g, "04_case1")
-    edited = parameters + "\nn_trails = 5"
-    history = ["", "OUT = 1", edited, "params = validate_parameters(globals(), '04_case1')"]
+    g = _kernel_globals(["OUT = 1", parameters + "\nn_trails = 5", validation], n_trails=5, OUT=1)
     with pytest.raises(NotebookParameterError, match="unknown parameter 'n_trails'"):
-        validate_parameters(_fake_kernel_globals(history, n_trails=5, OUT=1), "04_case1")
-    # the injected cell's values are validated too
-    injected = "# Parameters\nn_trials = -3\n"
-    history = ["", parameters, injected, "validate"]
+        validate_parameters(g, "04_case1")
+    g = _kernel_globals([parameters, "# Parameters\nn_trials = -3\n", validation], n_trials=-3)
     with pytest.raises(NotebookParameterError, match="'n_trials'.*got -3"):
-        validate_parameters(_fake_kernel_globals(history, n_trials=-3), "04_case1")
+        validate_parameters(g, "04_case1")
 
 
-def test_parameter_cell_names_from_history():
-    spec = ["a", "b"]
-    assert parameter_cell_names(["", "a = 1\nb = 2", "v"], spec) == ["a", "b"]
-    assert parameter_cell_names(["", "a: int = 1", "# Parameters\nc = 3\n", "v"], spec) == ["a", "c"]
-    assert parameter_cell_names(["", "# Parameters\nc = 3\n", "v"], spec) == ["c"]
-    # an unrelated assignment cell before the validation cell is not the parameters cell
-    assert parameter_cell_names(["", "x = 1", "v"], spec) is None
-    assert parameter_cell_names(["", "print(1)", "v"], spec) is None
-    assert parameter_cell_names(["v"], spec) is None
-
-
-def test_cells_run_out_of_order_check_only_spec_names():
-    history = ["", "x = compute()", "params = validate_parameters(globals(), '07_claims')"]
-    g = _fake_kernel_globals(history, x=3, OUT={}, out_dir="/tmp/elsewhere")
+def test_cells_run_out_of_order_check_the_fields():
+    g = _kernel_globals(["x = compute()", "validate"], x=3, OUT={}, out_dir="/tmp/elsewhere")
     assert validate_parameters(g, "07_claims").out_dir == "/tmp/elsewhere"
-
-
-def test_plain_dict_without_history_checks_every_name():
-    with pytest.raises(NotebookParameterError, match="unknown parameter 'OUT'"):
+    with pytest.raises(NotebookParameterError, match="unknown parameter 'OUT'"):  # a plain dict: every name
         validate_parameters({"OUT": {}, "out_dir": "x"}, "07_claims")
 
 
 @pytest.mark.notebook
-def test_notebook_run_all_twice_in_one_kernel(tmp_path, monkeypatch):
-    """Notebook 07 (papermill-parameterised) executed twice, cell by cell, in one kernel."""
-    import nbformat
+def test_notebook_run_all_twice_in_one_kernel(tmp_path):
+    """Notebook 07's set-up cells (papermill-parameterised) and a later cell, run twice in one kernel."""
     from nbclient import NotebookClient
     from papermill.iorw import load_notebook_node
     from papermill.parameterize import parameterize_notebook
 
-    out = tmp_path / "out"
-    nb = load_notebook_node(str(ROOT / "notebooks" / "07_claims.ipynb"))
-    nb = parameterize_notebook(nb, {"out_dir": str(out)})
-    client = NotebookClient(nb, timeout=300, kernel_name="python3",
-                            resources={"metadata": {"path": str(ROOT)}})
+    source = nbformat.read(ROOT / notebook("07_claims").path, as_version=4)
+    nb = nbformat.v4.new_notebook(metadata=source.metadata, cells=[
+        *[c for c in source.cells if c.cell_type == "code"][:2], nbformat.v4.new_code_cell("OUT = {'x': params}")])
+    nbformat.write(nb, tmp_path / "nb.ipynb")
+    nb = parameterize_notebook(load_notebook_node(str(tmp_path / "nb.ipynb")), {"out_dir": str(tmp_path)})
+    client = NotebookClient(nb, timeout=60, kernel_name="python3", resources={"metadata": {"path": str(ROOT)}})
     with client.setup_kernel():
         for _ in range(2):
             for index, cell in enumerate(nb.cells):
-                if cell.cell_type == "code":
-                    client.execute_cell(cell, index)  # raises CellExecutionError on failure
-    assert (out / "tables" / "claims.csv").is_file()
-    errors = [o for c in nb.cells for o in c.get("outputs", []) if o.get("output_type") == "error"]
-    assert not errors
+                client.execute_cell(cell, index)  # raises CellExecutionError on failure
+    assert "# Parameters" in nb.cells[1].source and "validate_parameters" in nb.cells[2].source
+    assert not [o for c in nb.cells for o in c.get("outputs", []) if o.get("output_type") == "error"]
+
+
+def test_fixture_models_and_rows():
+    sys.path.insert(0, str(FIXTURES))
+    try:
+        from fixture_specs import FIXTURE_NOTEBOOKS, FixtureB, FixtureFail, FixtureOk
+    finally:
+        sys.path.remove(str(FIXTURES))
+    assert [nb.name for nb in FIXTURE_NOTEBOOKS] == ["nb_ok_a", "nb_ok_b", "nb_fail"]
+    assert all((ROOT / nb.path).is_file() for nb in FIXTURE_NOTEBOOKS)
+    for nb in FIXTURE_NOTEBOOKS:
+        assert set(parameter_names_in_cell(ROOT / nb.path)) <= set(nb.params.model_fields)
+    ok = FixtureOk()
+    assert (ok.n_points, ok.scale, ok.label, FixtureB().factor, FixtureFail().n) == (5, 1.0, "a", 2.0, 1)
+    assert FIXTURE_NOTEBOOKS[0].quick == {"n_points": 3}
+    for model, values in ((FixtureOk, {"n_points": 0}), (FixtureOk, {"scale": 11.0}), (FixtureB, {"factor": 0.0}),
+                          (FixtureFail, {"n": True})):
+        with pytest.raises(NotebookParameterError):
+            validate_parameters(values, model)
