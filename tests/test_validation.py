@@ -6,12 +6,14 @@ unknown and missing keys, broken inline tables, combinations of several). Every 
 refused with the repository's one-line message: it names the file and the key (or parameter),
 says what was expected and, for a bad value, what was got; the CLI exits 2.
 
-(The messages were compared with those of the hand-written validators they replace with
-tests/compare_validation_with_main.py: identical for every case.)
+The notebook parameters are pydantic models (supercav.runner.nbparams); their campaign is built
+here from each model's fields (defaults of other types, bounds crossed, NaN in lists, lists too
+long, lists given as strings, unknown names).
 """
 
 import json
 import math
+import random
 import re
 import tomllib
 
@@ -19,11 +21,9 @@ import pytest
 
 import corrupt_inputs as ci
 from supercav.runner import cli, sweep
-from supercav.runner.nbparams import (NotebookParameterError, ParamSpec, check_overrides,
-                               notebook_parameter_names, notebook_parameter_values,
-                               validate_parameters)
+from supercav.runner.nbparams import (NOTEBOOKS, NotebookParameterError, check_parameters, notebook,
+                                      parameter_names_in_cell, validate_parameters)
 from supercav.vehicle.params import ParameterError, load_scenario, load_vehicle, override_scenario
-from supercav.runner.registry import SPECS
 from supercav.runner.sweep import SweepSpecError, load_sweep
 from supercav.validation import STRICT
 
@@ -105,25 +105,50 @@ def test_corrupted_scenario_overrides():
     assert refused > 250
 
 
+def _notebook_cases(seed=0, n_combined=300):
+    """(notebook, given parameters): corruptions of every field of every notebook, and combinations."""
+    rng = random.Random(seed)
+    out = []
+    for nb in NOTEBOOKS:
+        out += [(nb, {"no_such_param": 1}), (nb, {"n_trails": 1, "zzz": 2})]
+        pools = {}
+        for name, field in nb.params.model_fields.items():
+            schema = nb.params.model_json_schema()["properties"][name]
+            bounds = schema.get("items", schema)
+            pool = [None, True, "1", 1.5, -1, [1], {"a": 1}, math.nan, math.inf, "", "[1, 2]"]
+            pool += [b + d for k in ("minimum", "maximum") if k in bounds for b in [bounds[k]] for d in (-1, 1)]
+            if isinstance(field.default, list):
+                pool += [field.default * 30, [], field.default[:1] + [math.nan], tuple(field.default), [[1, 2]],
+                         [bounds.get("maximum", 1e9) * 10]]
+            pools[name] = pool
+            out += [(nb, {name: v}) for v in pool]
+        for _ in range(n_combined // len(NOTEBOOKS)):
+            names = rng.sample(sorted(pools), min(3, len(pools)))
+            out.append((nb, {name: rng.choice(pools[name]) for name in names}))
+    return out
+
+
 def test_corrupted_notebook_parameters():
     refused = 0
-    for name, given in ci.notebook_cases(SPECS):
-        for run in (lambda: validate_parameters(given, name), lambda: check_overrides(name, given)):
+    for nb, given in _notebook_cases():
+        for run in (lambda: validate_parameters(given, nb.name), lambda: check_parameters(nb, given)):
             try:
                 run()
             except NotebookParameterError as exc:
                 refused += 1
                 message = str(exc)
-                assert "\n" not in message, message
+                assert "\n" not in message and nb.name in message, message
                 if message.startswith("unknown"):
                     assert all(repr(k) in message for k in given if k in ("zzz", "n_trails")), message
-                    assert "allowed:" in message and f"notebook {name}" in message
-                elif message.startswith("parameter "):  # else a limit of supercav.runner.limits
-                    for part in message.split("; parameter "):
-                        bad = re.match(r"(?:parameter )?'(\w+)' for notebook", part).group(1)
-                        assert bad in given and "expected" in part and f"notebook {name}" in part, message
-                        assert "got" in part or "item" in part or "pass a list" in part, message
-    assert refused > 2000
+                    assert "allowed:" in message and f"notebook {nb.name}" in message
+                    continue
+                bad = re.match(rf"notebook {nb.name}: parameter '(\w+)'", message)
+                if bad is None:  # a cross-check of the scenario: names the file, the key or the trial length
+                    assert "expected" in message and ("scenario" in message or ".toml" in message), message
+                    continue
+                assert bad.group(1) in given and "expected" in message, message
+                assert "got" in message or "not found" in message or "parameter file" in message, message
+    assert refused > 1500
 
 
 def test_corrupted_sweep_files(tmp_path):
@@ -145,9 +170,9 @@ def test_corrupted_sweep_files(tmp_path):
 
 def test_nan_and_inf_are_refused_everywhere(tmp_path):
     for bad in (math.nan, math.inf, -math.inf):
-        with pytest.raises(NotebookParameterError, match="expected finite numbers"):
+        with pytest.raises(NotebookParameterError, match="'dt': expected a finite number"):
             validate_parameters({"dt": bad}, "01_model")
-        with pytest.raises(NotebookParameterError, match="expected finite numbers"):
+        with pytest.raises(NotebookParameterError, match="'dt_grid' item 1: expected a finite number"):
             validate_parameters({"dt_grid": [0.01, bad]}, "02_ilc_channel")
         with pytest.raises(ParameterError, match=r"\[sampling\]\.dt: expected a finite number"):
             override_scenario(load_scenario(SCENARIO), {"sampling.dt": bad}, "x")
@@ -155,15 +180,6 @@ def test_nan_and_inf_are_refused_everywhere(tmp_path):
     (tmp_path / "v.toml").write_text(text)
     with pytest.raises(ParameterError, match=r"v\.toml \[vehicle\]\.speed: expected a finite number, got nan"):
         load_vehicle(tmp_path / "v.toml")
-
-
-def test_spec_defaults_are_checked_by_the_same_models():
-    with pytest.raises(ValueError, match=r"ParamSpec 'n': default expected int, got bool True"):
-        ParamSpec("n", int, True)
-    with pytest.raises(ValueError, match=r"default expected a value in \[1, 5\]$"):
-        ParamSpec("n", int, 9, low=1, high=5)
-    with pytest.raises(ValueError, match=r"default expected at most 1 items, got 2"):
-        ParamSpec("xs", list, [1, 2], items=int, max_len=1)
 
 
 def _one_error_line(err):
@@ -217,14 +233,10 @@ def _notebook(path, source, metadata):
 def test_parameters_cell_is_read_by_papermill(tmp_path):
     kernel = {"kernelspec": {"name": "python3", "language": "python"}}
     cell = 'n: int = 3  # trials\nxs = [1,\n      2]\nlabel = "a"\n'
-    for metadata in (kernel, {}):  # without a kernel name: papermill's Python parser itself
-        path = _notebook(tmp_path / "nb.ipynb", cell, metadata)
-        assert notebook_parameter_names(path) == ["n", "xs", "label"]
-        assert notebook_parameter_values(path) == {"n": 3, "xs": [1, 2], "label": "a"}
-    # papermill skips a line with a second '=': refused, not silently dropped
-    for source, line, name in (("n = 3\na = b = 1\n", 2, "a"), ('label = "x=y"\n', 1, "label")):
-        path = _notebook(tmp_path / "bad.ipynb", source, kernel)
-        with pytest.raises(NotebookParameterError,
-                           match=rf"bad\.ipynb: parameters cell line {line}: papermill cannot read "
-                                 rf"the assignment of '{name}'"):
-            notebook_parameter_names(path)
+    assert parameter_names_in_cell(_notebook(tmp_path / "nb.ipynb", cell, kernel)) == ["n", "xs", "label"]
+    with pytest.raises(NotebookParameterError, match=r"nb\.ipynb: cannot read its parameters cell"):
+        parameter_names_in_cell(_notebook(tmp_path / "nb.ipynb", cell, {}))  # no kernel language
+    (tmp_path / "junk.ipynb").write_text("{not json")
+    with pytest.raises(NotebookParameterError, match=r"junk\.ipynb: cannot read its parameters cell"):
+        parameter_names_in_cell(tmp_path / "junk.ipynb")
+    assert notebook("04_case1").params.model_fields["n_trials"].default == 200
