@@ -2,7 +2,7 @@
 
 The vehicle and scenario files (:mod:`supercav.vehicle.params`), the sweep files
 (:mod:`supercav.runner.sweep`) and the notebook parameters (:mod:`supercav.runner.nbparams`) are
-each validated by a pydantic model built from their declarations (``params.Field``, ``sweep.SweepParam``, ``nbparams.ParamSpec``)
+each validated by a pydantic model built from their declarations (``params.Field``, ``sweep.SweepParam``, the notebooks' models in ``nbparams``)
 with :data:`STRICT`: unknown keys forbidden, strict types (no ``"1"`` for 1, no ``True`` for 1,
 an int accepted for a float and converted), no NaN or infinity, ``Field`` bounds and ``Literal``
 choices. What pydantic does not know stays with the modules: units and sources, physical ranges

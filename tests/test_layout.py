@@ -82,7 +82,7 @@ def test_the_reader_sees_lazy_and_relative_imports(tmp_path, monkeypatch):
 
 def test_pre_run_checks_are_asked_of_the_studies_not_imported_by_name(graph):
     """No parameter machinery imports a study module; it asks :mod:`supercav.studies`."""
-    for machinery in ("limits", "nbparams", "registry", "reproduce", "staging", "summary"):
+    for machinery in ("nbparams", "reproduce", "summary"):
         studies = {t for t in graph[f"supercav.runner.{machinery}"] if t.startswith("supercav.studies.")}
         assert studies == set(), machinery
     from supercav import studies

@@ -11,7 +11,7 @@ from supercav.ilc.algorithms import (
 )
 from supercav.ilc.lifted import ILCProblem, LiftedPlant
 from supercav.vehicle.model import state_derivative
-from supercav.runner.nbparams import repo_root
+from supercav.paths import repo_root
 from supercav.vehicle.nonlinear import (
     InputLimits, LTVRelinearization, NonlinearLoopPlant, ltv_lifted_model, reference_solve_ivp,
     rhs_coefficients, rhs_held, simulate_loop, yaw_lifted_plant, yaw_state_derivative,

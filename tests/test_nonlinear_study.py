@@ -6,7 +6,7 @@ import pytest
 
 import supercav.runner.reproduce as rp
 from supercav.studies.claims_beyond import BEYOND_CLAIMS, evaluate_beyond_claims
-from supercav.runner.nbparams import repo_root
+from supercav.paths import repo_root
 from supercav.studies.nonlinear_vehicle import (LONG_COLUMNS, RunSpec, check_study_parameters, floor_summary,
                                       long_rows, nominal_npz_arrays, run_specs, setups_at)
 from supercav.vehicle.params import load_scenario, load_vehicle
@@ -136,9 +136,9 @@ def test_cutoff_is_checked_against_the_given_scenario_dt(tmp_path, no_execution)
     message = " ".join(map(str, err))
     assert code == 2 and "q_cutoff_hz" in message and "coarse.toml" in message and "(0, 10)" in message
     assert not out.exists()
-    from supercav.runner.limits import check_limits
+    from supercav.runner.nbparams import check_parameters, notebook
 
     values = {"scenario_file": str(coarse), "noise_sigmas": [1e-3], "q_cutoff_hz": 5.0,
               "relinearize_every": 5, "n_trials": 10, "n_trials_conditions": 10, "seeds": [1],
               "variants": ["consistent"], "large_amplitude": 0.075, "norm_optimal_r": 1e-4}
-    check_limits("08_nonlinear", values, ROOT)  # below Nyquist: no error
+    check_parameters(notebook("08_nonlinear"), values)  # below Nyquist: no error

@@ -95,13 +95,12 @@ def test_context_applies_the_deterministic_style(tmp_path):
 
 
 def test_every_notebooks_default_parameters_set_up(tmp_path):
-    from supercav.runner.nbparams import get_spec
-    from supercav.runner.registry import NOTEBOOKS
+    from supercav.runner.nbparams import NOTEBOOKS, check_parameters
 
     for nb in NOTEBOOKS:
-        values = {spec.name: spec.default for spec in get_spec(nb.spec_name)}
-        values["out_dir"] = str(tmp_path / nb.name)
-        ctx = notebook_context(types.SimpleNamespace(**values))
+        params = check_parameters(nb, {"out_dir": str(tmp_path / nb.name)})  # the defaults
+        values = params.model_dump()
+        ctx = notebook_context(params)
         assert (ctx.scenario is None) == ("scenario_file" not in values), nb.name
         assert (ctx.vehicle is None) == ("scenario_file" not in values and "vehicle_file" not in values), nb.name
         assert (ctx.sweeps is None) == ("sweeps_dir" not in values), nb.name

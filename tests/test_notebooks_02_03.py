@@ -1,7 +1,7 @@
 """Smoke tests of notebooks 02_ilc_channel and 03_gi_solver: papermill, quick parameters.
 
-The parameter specs "02_ilc_channel" and "03_gi_solver" are registered in
-``supercav.runner.registry``; the kernel runs from the repository root with the root first on
+The parameter models of "02_ilc_channel" and "03_gi_solver" are in
+``supercav.runner.nbparams``; the kernel runs from the repository root with the root first on
 PYTHONPATH, so it imports this checkout's ``supercav``.
 """
 
@@ -35,9 +35,10 @@ OUTPUTS_03 = [
 
 def _execute(name: str, params: dict, out: Path, monkeypatch) -> Path:
     papermill = pytest.importorskip("papermill")
-    from supercav.runner.nbparams import check_overrides
+    from supercav.runner.nbparams import check_parameters, notebook
 
-    check_overrides(name, params)  # the registered spec accepts the quick parameters
+    assert notebook(name).quick == params  # the quick values declared in the model
+    check_parameters(notebook(name), params)
     rest = [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p and p != str(ROOT)]
     monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(ROOT), *rest]))
     executed = out / f"{name}.ipynb"

@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 from supercav import paths
-from supercav.runner.nbparams import ROOT_ENV, RepositoryNotFoundError, repo_root
+from supercav.paths import ROOT_ENV, RepositoryNotFoundError, repo_root
 
 ROOT = Path(__file__).resolve().parents[1]
 REQUIREMENTS = ROOT / "environment-free-requirements.txt"

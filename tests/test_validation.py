@@ -146,8 +146,8 @@ def test_corrupted_notebook_parameters():
                 if bad is None:  # a cross-check of the scenario: names the file, the key or the trial length
                     assert "expected" in message and ("scenario" in message or ".toml" in message), message
                     continue
-                assert bad.group(1) in given and "expected" in message, message
-                assert "got" in message or "not found" in message or "parameter file" in message, message
+                assert bad.group(1) in given, message
+                assert "expected" in message and "got" in message or "parameter file not found" in message, message
     assert refused > 1500
 
 
