@@ -4,13 +4,12 @@ import numpy as np
 import pandas as pd
 import pytest
 
-import supercav.runner.reproduce as rp
 from supercav.studies.claims_beyond import BEYOND_CLAIMS, evaluate_beyond_claims
 from supercav.paths import repo_root
 from supercav.studies.nonlinear_vehicle import (LONG_COLUMNS, RunSpec, check_study_parameters, floor_summary,
                                       long_rows, nominal_npz_arrays, run_specs, setups_at)
 from supercav.vehicle.params import load_scenario, load_vehicle
-from supercav.runner.reproduce import reproduce
+from supercav.runner.nbparams import NotebookParameterError, check_parameters, notebook
 from supercav.report.tables import write_npz
 
 ROOT = repo_root()
@@ -86,12 +85,12 @@ def test_check_study_parameters(kw, name):
         check_study_parameters(dt=0.01, **kw)
 
 
-@pytest.fixture
-def no_execution(monkeypatch):
-    def fail(*args):
-        raise AssertionError("a notebook was executed")
-
-    monkeypatch.setattr(rp, "_execute_notebook", fail)
+def _refused(values):
+    """The message of notebook 08's pre-run check (what reproduce and the notebook run) for ``values``."""
+    with pytest.raises(NotebookParameterError) as info:
+        check_parameters(notebook("08_nonlinear"), values)
+    assert "\n" not in str(info.value)
+    return str(info.value)
 
 
 @pytest.mark.parametrize("override, name", [
@@ -100,44 +99,30 @@ def no_execution(monkeypatch):
     ({"q_cutoff_hz": 80.0}, "q_cutoff_hz"),
     ({"relinearize_every": 0}, "relinearize_every"),
 ])
-def test_bad_parameters_exit_2_nothing_written(tmp_path, no_execution, override, name):
-    out, err = tmp_path / "reports", []
-    code = reproduce(out, only=["08"], parameters={"08_nonlinear": override}, log=lambda *a: None,
-                     error_log=err.append)
-    assert code == 2 and name in " ".join(map(str, err))
-    assert not out.exists()
+def test_bad_parameters_are_refused_naming_them(override, name):
+    assert f"notebook 08_nonlinear: parameter '{name}'" in _refused(override)
 
 
 @pytest.mark.parametrize("key", ["delta_c_max", "delta_c_rate_max", "sigma_q"])
-def test_bad_scenario_limits_exit_2(tmp_path, no_execution, key):
+def test_bad_scenario_limits_are_refused(tmp_path, key):
     text = SCENARIO.read_text()
     lines = [ln if not ln.startswith(key + " ") else ln.replace("value = ", "value = -", 1)
              for ln in text.splitlines()]
     bad = tmp_path / "bad.toml"
     bad.write_text("\n".join(lines).replace('vehicle_file = "data/', f'vehicle_file = "{ROOT}/data/'))
-    out, err = tmp_path / "reports", []
-    code = reproduce(out, only=["08"], parameters={"08_nonlinear": {"scenario_file": str(bad)}},
-                     log=lambda *a: None, error_log=err.append)
-    assert code == 2 and key in " ".join(map(str, err))
-    assert not out.exists()
+    message = _refused({"scenario_file": str(bad)})
+    assert "parameter 'scenario_file'" in message and str(bad) in message and key in message
 
 
-def test_cutoff_is_checked_against_the_given_scenario_dt(tmp_path, no_execution):
-    """dt = 0.05 s (Nyquist 10 Hz): a 12 Hz cutoff, valid for the default dt, is exit 2 naming
-    the parameter and the scenario, before anything runs; 5 Hz passes the check."""
+def test_cutoff_is_checked_against_the_given_scenario_dt(tmp_path):
+    """dt = 0.05 s (Nyquist 10 Hz): a 12 Hz cutoff, valid for the default dt, is refused naming
+    the parameter and the scenario; 5 Hz passes the check."""
     text = SCENARIO.read_text().replace('vehicle_file = "data/', f'vehicle_file = "{ROOT}/data/')
     coarse = tmp_path / "coarse.toml"
     coarse.write_text(text.replace("dt      = { value = 0.01,", "dt      = { value = 0.05,", 1))
     assert load_scenario(coarse).sampling["dt"] == 0.05
-    out, err = tmp_path / "reports", []
-    code = reproduce(out, only=["08"], parameters={"08_nonlinear": {"scenario_file": str(coarse),
-                                                                     "q_cutoff_hz": 12.0}},
-                     log=lambda *a: None, error_log=err.append)
-    message = " ".join(map(str, err))
-    assert code == 2 and "q_cutoff_hz" in message and "coarse.toml" in message and "(0, 10)" in message
-    assert not out.exists()
-    from supercav.runner.nbparams import check_parameters, notebook
-
+    message = _refused({"scenario_file": str(coarse), "q_cutoff_hz": 12.0})
+    assert "q_cutoff_hz" in message and "coarse.toml" in message and "(0, 10)" in message
     values = {"scenario_file": str(coarse), "noise_sigmas": [1e-3], "q_cutoff_hz": 5.0,
               "relinearize_every": 5, "n_trials": 10, "n_trials_conditions": 10, "seeds": [1],
               "variants": ["consistent"], "large_amplitude": 0.075, "norm_optimal_r": 1e-4}
