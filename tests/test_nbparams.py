@@ -148,7 +148,7 @@ def test_a_bad_scenario_file_names_the_file_and_the_key(tmp_path):
     (tmp_path / "v.toml").write_text(vehicle.read_text().replace("value = 75.0", 'value = "fast"', 1))
     message = _refused({"vehicle_file": str(tmp_path / "v.toml")}, notebook("01_model"))
     assert f"parameter 'vehicle_file': {tmp_path / 'v.toml'} [vehicle].speed: expected" in message
-    assert "'sweeps_dir': expected an existing folder or file, got 'no/such'" in \
+    assert "'sweeps_dir': expected an existing path, got 'no/such'" in \
         _refused({"sweeps_dir": "no/such"}, notebook("07_claims"))
 
 

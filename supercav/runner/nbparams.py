@@ -60,7 +60,7 @@ def _refuse(expected: str) -> Any:
 
 ScenarioFile = Annotated[str, AfterValidator(lambda v: _loaded("scenario", v) and v)]
 VehicleFile = Annotated[str, AfterValidator(lambda v: _loaded("vehicle", v) and v)]
-ExistingPath = Annotated[str, AfterValidator(lambda v: v if _path(v).exists() else _refuse("an existing folder or file"))]
+ExistingPath = Annotated[str, AfterValidator(lambda v: v if _path(v).exists() else _refuse("an existing path"))]
 Variant = Literal["paper", "consistent"]
 Variants = Annotated[list[Variant], AfterValidator(lambda v: v if len(set(v)) == len(v) else _refuse("distinct items"))]
 Positive = Annotated[float, Field(gt=0)]
