@@ -8,7 +8,6 @@ Python as its release series (``"3.11"``: the patch release changes no output).
 
 from __future__ import annotations
 
-import copy
 import functools
 import os
 import tempfile
@@ -36,7 +35,7 @@ def _replace(node: Any, pairs: list[tuple[str, str]]) -> Any:
 def normalise(nb: nbformat.NotebookNode, replacements: Mapping[str, str]) -> nbformat.NotebookNode:
     """A copy of ``nb`` without run-to-run noise; each key of ``replacements`` (an absolute
     path) is replaced by its value in every string, the longest key first."""
-    nb, _ = _CLEAR.preprocess(copy.deepcopy(nb), {})
+    nb, _ = _CLEAR.preprocess(nbformat.from_dict(nb), {})  # from_dict copies every container
     nb, _ = CoalesceStreamsPreprocessor().preprocess(nbformat.from_dict(nb), {})
     nb = nbformat.from_dict(_replace(nb, sorted(replacements.items(), key=lambda p: -len(p[0]))))
     language = nb.metadata.get("language_info", {})
