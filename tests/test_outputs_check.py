@@ -104,3 +104,12 @@ def test_lock_note_names_the_packages_that_differ(tmp_path):
                     f"scipy {importlib.metadata.version('scipy')} (locked 0.0.1)")
     lock.write_text(f"numpy=={numpy}\n")
     assert oc.lock_note(lock) is None
+
+
+def test_an_unreadable_timing_output_is_one_line_not_a_traceback(tmp_path):
+    timing = {"notebooks/t.ipynb", "tables/t.csv"}
+    old = _tree(tmp_path / "old", {"notebooks/t.ipynb": _notebook("x", []), "tables/t.csv": "a\n1\n"})
+    new = _tree(tmp_path / "new", {"notebooks/t.ipynb": "[" * 100_000, "tables/t.csv": b"a\n\xff\n"})
+    lines = oc.compare_trees(new, old, timing, timing)
+    assert lines[0].startswith("notebooks/t.ipynb: cannot be read (RecursionError")
+    assert lines[1].startswith("tables/t.csv: cannot be read (UnicodeDecodeError")

@@ -110,6 +110,9 @@ def test_non_default_parameters_have_a_banner_and_defaults_none(tmp_path):
     _executed(out, "09_x", {"n": 5})
     assert "> **Non-default parameters:** `09_x`" in render_summary(out, [nb], tmp_path)
     _executed(out, "09_x", {})
+    (out / "notebooks" / "10_y.ipynb").write_text("[" * 100_000)  # an untrusted copy: no traceback
+    assert "### 10_y\n\nx. Executed copy: [notebooks/10_y.ipynb](notebooks/10_y.ipynb) (default parameters)." \
+        in render_summary(out, [row("10_y")], tmp_path)
     for quick in (False, True):
         text = render_summary(out, [nb], tmp_path, quick=quick)
         assert "Quick run" not in text and "Non-default" not in text and "(default parameters)." in text

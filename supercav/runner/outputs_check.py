@@ -56,8 +56,8 @@ def _structure(rel: str, data: bytes) -> object:
 def _structure_difference(rel: str, new: bytes, old: bytes) -> str | None:
     try:
         a, b = _structure(rel, new), _structure(rel, old)
-    except (UnicodeDecodeError, ValueError) as exc:
-        return f"cannot be read ({exc})"
+    except (ValueError, TypeError, AttributeError, RecursionError, csv.Error) as exc:  # untrusted files
+        return f"cannot be read ({type(exc).__name__}: {str(exc)[:80]})"
     key = next((k for k in a if a[k] != b[k]), None) if type(a) is type(b) is dict else None
     a, b = (a[key], b[key]) if key else (a, b)
     return None if a == b else f"timing output of another structure: {key or 'file'} {a!r:.80} regenerated, {b!r:.80} committed"

@@ -83,7 +83,7 @@ def _parameters(out_dir: Path, nb: Any) -> dict[str, Any] | None:
     executed = out_dir / nb.executed_path
     try:
         params = dict(json.loads(executed.read_text(encoding="utf-8"))["metadata"]["papermill"]["parameters"])
-    except (OSError, ValueError, KeyError, TypeError):
+    except (OSError, ValueError, KeyError, TypeError, RecursionError):  # an untrusted file
         return {} if executed.is_file() else None
     return {key: value for key, value in params.items() if key != "out_dir"}
 
