@@ -7,6 +7,7 @@ each stage and sleeps, and the test kills it on the marker. Permission cases run
 (``os.setuid`` in a subprocess) when the tests run as root, since root ignores permissions.
 """
 
+import contextlib
 import errno
 import fcntl
 import os
@@ -15,6 +16,7 @@ import signal
 import stat
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -102,12 +104,12 @@ out, target, wait = Path(sys.argv[1]), sys.argv[2], float(sys.argv[3])
 def mark(name):
     print(name, flush=True)
     time.sleep(wait if name == target else 0)
-real_copy, real_exchange, real_rmtree, copies = publish._copy_entry, publish.exchange, shutil.rmtree, []
-def copy(*args):
+real_copy, real_exchange, real_rmtree, copies = shutil.copy2, publish.exchange, shutil.rmtree, []
+def copy(*args, **kw):
     copies.append(1)
     if len(copies) == 5:
         mark("copy")
-    real_copy(*args)
+    return real_copy(*args, **kw)
 def exchange(*args):
     mark("before-exchange")
     real_exchange(*args)
@@ -118,7 +120,7 @@ def rmtree(path, dir_fd=None, **kw):
         mark("rmtree")
     real_rmtree(path, dir_fd=dir_fd, **kw)
 rmtree.avoids_symlink_attacks = real_rmtree.avoids_symlink_attacks
-publish._copy_entry, publish.exchange, shutil.rmtree = copy, exchange, rmtree
+shutil.copy2, publish.exchange, shutil.rmtree = copy, exchange, rmtree
 mark("start")
 with publish.Staging(out) as stage:
     mark("entered")
@@ -240,16 +242,17 @@ def test_forged_journal_and_staging_folder_are_the_users_files(tmp_path, outside
 def test_staging_folder_swapped_for_a_link_while_publishing_moves_nothing_outside(tmp_path, outside):
     out = tmp_path / "OUT"
     before_outside = state(outside)
-    stop = threading.Event()
+    stop, swaps = threading.Event(), []
 
     def swap_loop():
         while not stop.is_set():
             for name in stagings(tmp_path):
                 path = tmp_path / name
-                with __import__("contextlib").suppress(OSError):
+                with contextlib.suppress(OSError):
                     if not path.is_symlink():
                         path.rename(tmp_path / ("moved" + name))
                         path.symlink_to(outside)
+                        swaps.append(name)
                         time.sleep(0.0005)
                         path.unlink()
                         (tmp_path / ("moved" + name)).rename(path)
@@ -260,6 +263,8 @@ def test_staging_folder_swapped_for_a_link_while_publishing_moves_nothing_outsid
         old_tree(out)
         with Staging(out) as stage:
             write_outputs(stage.tree)
+            for i in range(30):  # another writer's files, which the re-sync copies into the tree
+                (out / "tables" / f"other{i}.csv").write_text("other\n")
             thread = threading.Thread(target=swap_loop)
             stop.clear()
             thread.start()
@@ -276,6 +281,7 @@ def test_staging_folder_swapped_for_a_link_while_publishing_moves_nothing_outsid
             if name.startswith("moved"):
                 shutil.rmtree(tmp_path / name)
     assert state(outside) == before_outside, results
+    assert len(swaps) >= 15  # the loop did swap while the runs published
 
 
 def test_stale_folders_not_ours_are_never_removed(tmp_path, outside):
@@ -324,6 +330,9 @@ def test_users_and_other_writers_files_survive_the_publish(tmp_path):
             (out / "sweeps" / "s1" / "shards").mkdir()
             (out / "sweeps" / "s1" / "shards" / "k.json").write_text("{}")
             (out / "sweeps" / "s1" / "shards").chmod(0o750)
+        shutil.rmtree(out / "deep" / "a")  # a folder deleted, another replaced by a file
+        shutil.rmtree(out / "figures")
+        (out / "figures").write_text("a file now\n")
         (out / "user_new.txt").write_text("written meanwhile\n")
         (out / ".hidden").unlink()
         (out / "tables" / "latest").unlink()
@@ -335,6 +344,8 @@ def test_users_and_other_writers_files_survive_the_publish(tmp_path):
     assert after["user_new.txt"][2] == b"written meanwhile\n" and ".hidden" not in after
     assert after["tables/latest"] == ("link", "t2.csv") and after["tables/t2.csv"][2] == b"new t2\n"
     assert after["tables/user_notes.txt"][2] == b"mine\n"
+    assert after["figures"][2] == b"a file now\n" and after["deep"][0] == "dir"
+    assert not [rel for rel in after if rel.startswith(("deep/a", "figures/"))]
 
 
 def test_out_write_lock_is_shared_with_writers_and_excludes_the_publish(tmp_path):
@@ -415,22 +426,36 @@ def unprivileged(code, *args):
     pytest.skip("uid 65534 cannot run a Python that imports publish.py: " + "; ".join(problems))
 
 
-def test_parent_not_writable_is_refused_before_anything_is_created(tmp_path):
-    parent = tmp_path / "ro"
-    (parent / "OUT").mkdir(parents=True)
-    for folder in [tmp_path, parent]:
-        folder.chmod(0o755)
+@pytest.fixture
+def workdir():
+    """A folder uid 65534 can reach (pytest's tmp_path is below a folder private to root)."""
+    path = Path(tempfile.mkdtemp(prefix="supercav-publish-"))
+    path.chmod(0o755)
+    yield path
+    subprocess.run(["chmod", "-R", "u+rwx", str(path)], check=False)
+    shutil.rmtree(path, ignore_errors=True)
+
+
+ENTER = ("import sys\nfrom pathlib import Path\nfrom supercav.runner.publish import *\n"
+         "try:\n    Staging(Path(sys.argv[1])).__enter__()\nexcept PublishError as e:\n    print(e.exit_code, e)")
+
+
+def test_parent_or_a_folder_not_writable_is_refused_before_anything_is_created(workdir):
+    """As uid 65534 (root ignores permissions): an unwritable parent, then an unwritable folder in OUT."""
+    parent = workdir / "ro"
+    old_tree(parent / "OUT")
+    if IS_ROOT:
+        subprocess.run(["chown", "-R", f"{NOBODY}:{NOBODY}", str(parent / "OUT")], check=True)
     parent.chmod(0o555)
-    try:
-        result = unprivileged(
-            "import sys\nfrom pathlib import Path\nfrom supercav.runner.publish import *\n"
-            "try:\n    Staging(Path(sys.argv[1])).__enter__()\nexcept PublishError as e:\n"
-            "    print(e.exit_code, e)", parent / "OUT")
-        assert result.stdout.strip() == f"2 --out {parent / 'OUT'}: its parent {parent} is not a writable folder", \
-            result.stderr
-        assert os.listdir(parent) == ["OUT"]
-    finally:
-        parent.chmod(0o755)
+    result = unprivileged(ENTER, parent / "OUT")
+    assert result.stdout.strip() == f"2 --out {parent / 'OUT'}: its parent {parent} is not a writable folder", \
+        result.stderr
+    assert os.listdir(parent) == ["OUT"]
+    parent.chmod(0o777)
+    (parent / "OUT" / "figures").chmod(0o555)
+    result = unprivileged(ENTER, parent / "OUT")
+    assert result.stdout.strip() == f"2 --out {parent / 'OUT'}: {parent / 'OUT' / 'figures'} is not writable"
+    assert os.listdir(parent) == ["OUT"]
 
 
 @pytest.mark.parametrize("case", ["fifo", "socket", "symlink", "file", "below a file", "no parent"])
@@ -489,15 +514,15 @@ def test_mount_points_are_refused(tmp_path):
 def test_disk_full_during_the_copy_is_one_line_exit_1_out_unchanged(tmp_path, monkeypatch):
     out = tmp_path / "OUT"
     old_tree(out)
-    before, real, calls = state(out), publish._copy_entry, []
+    before, real, calls = state(out), shutil.copy2, []
 
-    def full(src, dst, st):
+    def full(src, dst, **kw):
         calls.append(src)
-        if len(calls) == 6:
+        if len(calls) == 4:
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(dst))
-        real(src, dst, st)
+        return real(src, dst, **kw)
 
-    monkeypatch.setattr(publish, "_copy_entry", full)
+    monkeypatch.setattr(shutil, "copy2", full)
     with pytest.raises(PublishError) as error:
         run(out)
     message = str(error.value)
@@ -547,3 +572,35 @@ def test_exchange_falls_back_to_renames_without_an_exchange_call(tmp_path, monke
     old_tree(tmp_path / "OUT")
     run(tmp_path / "OUT")
     assert (tmp_path / "OUT" / "tables" / "t2.csv").read_text() == "new t2\n"
+
+
+def test_files_appearing_and_vanishing_while_out_is_read_are_no_error(tmp_path):
+    """A writer's temporary files come and go while OUT is checked and copied (not under the lock)."""
+    out = tmp_path / "OUT"
+    old_tree(out)
+    stop = threading.Event()
+
+    def churn():
+        while not stop.is_set():
+            for i in range(20):
+                (out / "sweeps" / "s1" / f".k{i}.tmp").write_text("x")
+            for i in range(20):
+                (out / "sweeps" / "s1" / f".k{i}.tmp").unlink()
+
+    thread = threading.Thread(target=churn)
+    thread.start()
+    try:
+        for _ in range(20):
+            assert out_problem(out) is None
+    finally:
+        stop.set()
+        thread.join()
+    run(out)
+    assert not [p for p in (out / "sweeps" / "s1").iterdir() if p.suffix == ".tmp"]
+
+
+def test_git_ignores_the_staging_folders_and_locks_beside_out():
+    names = ["reports/../.reports.staging-a1_b/tree/x.csv", ".reports.lock", ".reports.write.lock",
+             "scratch/../.scratch.staging-zz/tree"]
+    result = subprocess.run(["git", "check-ignore", "--no-index", *names], cwd=ROOT, capture_output=True, text=True)
+    assert result.stdout.split() == names

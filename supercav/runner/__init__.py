@@ -8,12 +8,12 @@ cli            ``python -m supercav model | reproduce | bench | sweep``.
 reproduce      The notebooks run with papermill into a staging copy of the output folder and
                published all or nothing (exit codes 0/1/2/130); ``reproduce --check``.
 nbparams       The nine notebooks and their parameters, declared once as pydantic models.
-publish        The staging copy of an output folder and its publication by one atomic
-               directory exchange.
+publish        A staging copy of an output folder, published by one atomic directory exchange.
 executed       Executed notebooks normalised (nbconvert preprocessors, no machine paths).
 outputs_check  A regenerated tree compared with the committed ``reports/``.
 summary        The summary page ``reports/README.md``.
-sweep          Parameter sweeps on one executor loop (a process pool or a Dask cluster).
+sweep          Parameter sweeps: the sweep files, shards and the command.
+sweep_exec     The sweeps' executors and their one loop (in-process, a pool, Dask).
 bench          Speed and memory benchmarks (ratios measured side by side in one run).
 
 Examples
