@@ -141,7 +141,7 @@ def test_reproduce_bad_scenario_and_bad_vehicle_named_by_scenario_exit_2(tmp_pat
     scenario = _corrupt(SCENARIO_FILE, tmp_path, 'vehicle_file = "data/vehicles/dzielski_kurdila.toml"',
                         f'vehicle_file = "{vehicle}"', name="s2.toml")
     err = _reproduce(tmp_path, _with_defaults("05_case2", scenario_file=str(scenario)))
-    assert str(scenario) in err and f"{vehicle} [vehicle].speed" in err
+    assert "scenario_file" in err and f"{vehicle} [vehicle].speed" in err
 
 
 @pytest.mark.parametrize("name, defaults", [

@@ -191,7 +191,8 @@ def _plan(notebooks: Sequence[nbparams.Notebook], only: Any, quick: bool, repo: 
                                f"{', '.join(undeclared)}, not declared in its parameters model")
             nbparams.check_parameters(nb, values)
         except (nbparams.NotebookParameterError, OSError, ValueError) as exc:
-            raise BadInput(f"notebook {nb.name}: {exc}") from exc
+            named = str(exc).startswith(f"notebook {nb.name}")
+            raise BadInput(str(exc) if named else f"notebook {nb.name}: {exc}") from exc
         runs.append((nb, source, values))
     return runs
 
