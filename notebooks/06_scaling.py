@@ -49,7 +49,7 @@ params = validate_parameters(globals(), "06_scaling")
 
 # %%
 import matplotlib.pyplot as plt
-from supercav.runner import bench
+from supercav.studies import benchmarks
 from supercav.report.figures import save_figure
 from supercav.report.tables import write_table
 from supercav.studies.notebook import notebook_context
@@ -65,11 +65,11 @@ ctx = notebook_context(params)  # style, root, output folders, scenario and its 
 # largest relative difference of any ‖e_j‖ from the literal (dense) run.
 
 # %%
-cost = bench.cost_sweep(params.sizes, params.n_trials, params.repeats, ilc=dict(ctx.scenario.ilc))
+cost = benchmarks.cost_sweep(params.sizes, params.n_trials, params.repeats, ilc=dict(ctx.scenario.ilc))
 # CSV only: a Markdown copy would put run-to-run timings into the reports summary
 write_table(cost, ctx.out["root"], "scaling_cost", markdown=False)
-exponents = (bench.fit_exponents(cost, y="per_trial_seconds")
-             .merge(bench.fit_exponents(cost, y="setup_seconds"), on=["method", "implementation"],
+exponents = (benchmarks.fit_exponents(cost, y="per_trial_seconds")
+             .merge(benchmarks.fit_exponents(cost, y="setup_seconds"), on=["method", "implementation"],
                     suffixes=("_per_trial", "_setup"))
              [["method", "implementation", "exponent_per_trial", "exponent_setup"]])
 exponents
@@ -111,8 +111,8 @@ save_figure(fig, ctx.out["figures"] / "06_cost_vs_N.png")
 # adaptive POILC on its fast path, classical POILC (FFT) for comparison.
 
 # %%
-conv = bench.dt_convergence(params.dt_values, params.dt_horizon, params.dt_n_trials,
-                            variant=params.variant, vehicle=ctx.vehicle, scenario=ctx.scenario)
+conv = benchmarks.dt_convergence(params.dt_values, params.dt_horizon, params.dt_n_trials,
+                                 variant=params.variant, vehicle=ctx.vehicle, scenario=ctx.scenario)
 write_table(conv, ctx.out["root"], "scaling_dt_convergence",
             title=f"Convergence against dt over {params.dt_horizon:g} s ({params.dt_n_trials} trials)")
 conv
