@@ -1,107 +1,150 @@
-"""Smoke tests of the benchmark suite (supercav.runner.bench); no timing is asserted."""
+"""The benchmark harness and cases (supercav.studies.benchmarks) and the ``bench`` command; no timing
+is asserted (the machines are shared): ratios and differences come from known fakes, the cases run at
+tiny sizes, and the ``--out`` refusals are shown to come before anything runs."""
+
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 
 from supercav.runner import bench
+from supercav.runner.cli import main as cli_main
+from supercav.studies import benchmarks as bm
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_harness_ratio_and_difference_from_a_known_pair():
+    """Jobs that report their own times: the ratio, speedup and relative difference are exact."""
+    impls = {"ref": lambda: bm.Run(2.0, 0.5, np.array([1.0, 2.0])),
+             "fast": lambda: bm.Run(0.5, 0.25, np.array([1.0, 2.2]))}
+    rows, acc = bm.compare("fake", 7, impls, "ref", repeats=3, diff=bm._rel_norms, trials=4)
+    ref, fast = rows
+    assert list(ref) == bm.COLUMNS and (ref["N"], ref["repeats"], ref["trials"]) == (7, 3, 4)
+    assert (ref["ratio_vs_reference"], ref["max_rel_diff"]) == (1.0, 0.0)
+    assert fast["ratio_vs_reference"] == 0.25 and fast["speedup"] == 4.0 and fast["setup_seconds"] == 0.25
+    assert fast["max_rel_diff"] == pytest.approx(0.1)  # |2.2 - 2| / 2
+    assert len(acc["fast"]["seconds"]) == 3 and np.isnan(fast["peak_memory_mib"])
+
+
+def test_harness_times_plain_jobs_compares_chosen_names_and_measures_memory():
+    calls = []
+    impls = {"a": lambda: calls.append("a") or np.array([1.0, 2.0, 4.0]),
+             "b": lambda: calls.append("b") or np.array([1.0, 2.0, 4.4]),
+             "c": lambda: calls.append("c") or np.zeros(3)}
+    rows, _ = bm.compare("fake", 3, impls, "a", repeats=3, compared=["b"],
+                         memory={"b": lambda: np.ones(2**18)})  # 2 MiB
+    by = {r["implementation"]: r for r in rows}
+    assert calls[:3] == ["a", "b", "c"] and calls[3:6] == ["b", "c", "a"]  # order rotates
+    assert by["b"]["max_rel_diff"] == pytest.approx(0.1)  # max|x - ref| / max|ref|
+    assert np.isnan(by["a"]["max_rel_diff"]) and np.isnan(by["c"]["max_rel_diff"])
+    assert by["b"]["peak_memory_mib"] >= 2.0 and np.isnan(by["a"]["peak_memory_mib"])
+    assert all(r["seconds_median"] > 0 and r["ratio_vs_reference"] * r["speedup"] == pytest.approx(1) for r in rows)
 
 
 @pytest.fixture(scope="module")
-def quick_table(tmp_path_factory):
+def table(tmp_path_factory):
+    """One tiny run of the command: every case of the table at N = 20, 3 trials."""
     out = tmp_path_factory.mktemp("bench")
-    assert bench.main(["--quick", "--out", str(out)]) == 0
+    assert cli_main(["bench", "--quick", "--sizes", "20", "--trials", "3", "--out", str(out)]) == 0
     return out, pd.read_csv(out / "tables" / "benchmarks.csv")
 
 
-def test_quick_writes_all_columns_and_finite_ratios(quick_table):
-    out, df = quick_table
-    assert (out / "tables" / "benchmarks.md").exists()
-    for col in ["case", "N", "implementation", "seconds_median", "ratio_vs_reference",
-                "max_rel_diff", "peak_memory_mib"]:
-        assert col in df.columns
-    assert list(df.columns) == bench.COLUMNS
+def test_every_case_runs_and_agrees_with_its_reference(table):
+    out, df = table
+    assert (out / "tables" / "benchmarks.md").is_file() and list(df.columns) == bm.COLUMNS
     assert set(df["case"]) == {"markov", "response", "classical_poilc", "adaptive_poilc",
-                               "adaptive_poilc_p0_identity", "literal_overhead",
-                               "nonlinear_trials", "nonlinear_batch", "sweep_design_map"}
-    sweep = df[df["case"] == "sweep_design_map"]  # --quick: the smoke sweep, 8 tasks
-    assert set(sweep["implementation"]) == {"serial", "process_pool_2"} and set(sweep["N"]) == {8}
-    assert (sweep["max_rel_diff"] == 0).all()  # the pool's results.csv is the serial one
-    df = df[df["case"] != "sweep_design_map"]
-    nonlinear = df["case"].str.startswith("nonlinear")
-    assert set(df.loc[~nonlinear, "N"]) == set(bench.QUICK_SIZES)
-    assert np.all(np.isfinite(df["ratio_vs_reference"])) and np.all(df["seconds_median"] > 0)
+                               "adaptive_poilc_p0_identity", "nonlinear_trials", "nonlinear_batch"}
+    linear = ~df["case"].str.startswith("nonlinear")
+    assert set(df.loc[linear, "N"]) == {20} and set(df.loc[~linear, "N"]) == {300}
     refs = df[df["implementation"] == df["reference"]]
     np.testing.assert_allclose(refs["ratio_vs_reference"], 1.0)
-    timed_runs = df[(df["case"] != "literal_overhead") & ~nonlinear]
-    assert np.all(np.isfinite(timed_runs["max_rel_diff"]))
-    assert np.all(timed_runs["peak_memory_mib"] > 0)
-
-
-def test_quick_nonlinear_rows(quick_table):
-    """The batched nonlinear loop gives the single run's trajectory; every ratio is measured."""
-    _, df = quick_table
+    assert np.all(np.isfinite(df["ratio_vs_reference"])) and np.all(df["seconds_median"] > 0)
+    assert df.loc[linear, "max_rel_diff"].max() <= 1e-9 and (df.loc[linear, "peak_memory_mib"] > 0).all()
+    assert set(df.loc[df["case"] == "adaptive_poilc", "implementation"]) == {"literal", "svd", "toeplitz"}
     batch = df[df["case"] == "nonlinear_batch"].set_index("implementation")
-    assert {"1 run, float loop", "1 run, numpy loop", "50 runs, numpy batch",
-            "50 runs, float loop one by one"} == set(batch.index)
-    assert batch.loc["50 runs, numpy batch", "max_rel_diff"] <= 1e-12
-    assert batch.loc["1 run, numpy loop", "max_rel_diff"] <= 1e-12
-    trials = df[df["case"] == "nonlinear_trials"].set_index("implementation")
-    assert "cpu_s=" in trials.loc["nonlinear loop", "note"]
+    assert batch.loc["50 runs, numpy batch", "max_rel_diff"] <= 1e-12  # the batch gives the single run
+    assert "cpu_s=" in df.loc[df["implementation"] == "nonlinear loop", "note"].iloc[0]
 
 
-def test_quick_fast_paths_agree(quick_table):
-    _, df = quick_table
-    ilc = df[df["case"].str.startswith(("adaptive", "classical"))]
-    assert ilc["max_rel_diff"].max() <= 1e-9
-    vec = df[df["case"].isin(["markov", "response"])]
-    assert vec["max_rel_diff"].max() <= 1e-9
-    impls = set(df.loc[df["case"] == "adaptive_poilc", "implementation"])
-    assert impls == {"literal", "svd", "toeplitz"}
+def test_probed_literal_runs_and_the_large_block():
+    setup = bm.vehicle_setup(24)
+    rows = bm.bench_ilc("adaptive_poilc", setup, n_trials=6, repeats=1, memory=False, literal_max_n=20,
+                        probe_trials=2)
+    lit = rows[0]
+    assert lit["implementation"] == "literal" and lit["trials"] == 2 and "scaled to 6" in lit["note"]
+    assert max(r["max_rel_diff"] for r in rows) <= 1e-9  # over the probed trials
+    large = bm.bench_large(n_trials=3, memory=False, N=24)
+    assert [r["implementation"] for r in large] == ["dense", "structured", "toeplitz", "toeplitz_no_residual"]
+    assert {r["case"] for r in large} == {"classical_poilc", "adaptive_poilc"}
 
 
-def test_cli_dispatches_to_bench(tmp_path):
-    from supercav.runner.cli import main
-
-    assert main(["bench", "--quick", "--sizes", "20", "--trials", "3", "--no-memory", "--no-sweep",
-                 "--out", str(tmp_path)]) == 0
-    df = pd.read_csv(tmp_path / "tables" / "benchmarks.csv")
-    linear = ~df["case"].str.startswith("nonlinear")
-    assert set(df.loc[linear, "N"]) == {20} and df["peak_memory_mib"].isna().all()
-    assert set(df.loc[~linear, "N"]) == {300}  # the nonlinear loop runs the scenario's N
-
-
-def test_bad_arguments_exit_2(tmp_path):
-    from supercav.runner.cli import main
-
-    assert main(["bench", "--sizes", "a,b", "--out", str(tmp_path)]) == 2
-    assert main(["bench", "--trials", "0", "--out", str(tmp_path)]) == 2
-
-
-def test_probe_scaling_and_large_path(tmp_path):
-    """Literal runs above literal_max_n are probed and scaled; the large-N block runs."""
-    setup = bench.vehicle_setup(40)
-    rows = bench.bench_adaptive(setup, n_trials=12, repeats=1, memory=False, literal_max_n=30,
-                                probe_trials=2)
-    lit = next(r for r in rows if r["case"] == "adaptive_poilc" and r["implementation"] == "literal")
-    assert lit["trials"] == 2 and "scaled" in lit["note"]
-    large = bench.bench_large(n_trials=5, memory=False, ilc=None, literal_fit=(-20.0, 3.0), N=64,
-                              log=lambda m: None)
-    names = {r["implementation"] for r in large}
-    assert {"toeplitz", "toeplitz_no_residual", "literal_extrapolated_fit"} <= names
-    assert all(np.isfinite(r["seconds_median"]) for r in large)
-
-
-def test_fit_exponents():
+def test_cost_sweep_and_fit_exponents():
+    cost = bm.cost_sweep([16, 24], n_trials=3, repeats=1)
+    assert list(cost.columns) == ["method", "implementation", "N", "seconds", "setup_seconds",
+                                  "per_trial_seconds", "max_rel_diff", "repeats", "trials"]
+    assert len(cost) == 10 and cost["max_rel_diff"].max() <= 1e-9 and (cost["per_trial_seconds"] > 0).all()
     N = np.array([100, 200, 400, 800])
-    df = pd.DataFrame({"method": "m", "implementation": "i", "N": N, "seconds": 3e-9 * N**2.5})
-    fit = bench.fit_exponents(df)
-    assert fit["exponent"].iloc[0] == pytest.approx(2.5)
+    synthetic = pd.DataFrame({"method": "m", "implementation": "i", "N": N, "seconds": 3e-9 * N**3.0})
+    fit = bm.fit_exponents(synthetic)
+    assert fit["exponent"].iloc[0] == pytest.approx(3.0) and fit["n_sizes"].iloc[0] == 4
+    assert fit["log_coefficient"].iloc[0] == pytest.approx(np.log(3e-9))
 
 
 def test_dt_convergence_is_deterministic():
-    a = bench.dt_convergence([0.05, 0.025], horizon=1.0, n_trials=15)
-    b = bench.dt_convergence([0.05, 0.025], horizon=1.0, n_trials=15)
-    pd.testing.assert_frame_equal(a, b)
-    assert list(a["N"]) == [20, 40]
-    assert np.all(a["adaptive_final_ratio"] < 1)
+    a = bm.dt_convergence([0.05, 0.025], horizon=1.0, n_trials=15)
+    pd.testing.assert_frame_equal(a, bm.dt_convergence([0.05, 0.025], horizon=1.0, n_trials=15))
+    assert list(a["N"]) == [20, 40] and np.all(a["adaptive_final_ratio"] < 1)
+
+
+def _refused(capsys, monkeypatch, out):
+    monkeypatch.setattr(bm, "run_benchmarks", lambda *a, **k: pytest.fail("ran despite a bad --out"))
+    assert cli_main(["bench", "--quick", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1
+    return err
+
+
+def test_out_that_is_a_file_or_below_one_exits_2_before_running(tmp_path, capsys, monkeypatch):
+    file = tmp_path / "f.txt"
+    file.write_text("mine\n")
+    assert str(file) in _refused(capsys, monkeypatch, file / "sub")
+    assert "not a directory" in _refused(capsys, monkeypatch, file)
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "tables").write_text("x")  # the tables folder is a file
+    assert "tables is not a directory" in _refused(capsys, monkeypatch, tmp_path / "out")
+    assert file.read_text() == "mine\n" and sorted(p.name for p in tmp_path.iterdir()) == ["f.txt", "out"]
+
+
+def test_bad_arguments_exit_2(tmp_path):
+    for args in (["--sizes", "a,b"], ["--sizes", "2"], ["--trials", "0"], ["--repeats", "1,2"]):
+        assert cli_main(["bench", *args, "--out", str(tmp_path)]) == 2
+    assert not any(tmp_path.iterdir())
+
+
+def test_unwritable_out_exits_2_before_running():
+    """As root permissions do not restrict: run the command as uid 65534 (setpriv)."""
+    work = Path(tempfile.mkdtemp(prefix="supercav-bench-"))
+    try:
+        work.chmod(0o755)
+        (work / "ro").mkdir(mode=0o555)
+        command = [sys.executable, "-m", "supercav", "bench", "--quick", "--out", str(work / "ro")]
+        if os.geteuid() == 0:
+            if shutil.which("setpriv") is None:
+                pytest.skip("running as root and setpriv is missing: chmod cannot restrict root")
+            command = ["setpriv", "--reuid=65534", "--regid=65534", "--clear-groups", *command]
+        env = {**os.environ, "PYTHONPATH": str(ROOT), "HOME": "/tmp", "PYTHONDONTWRITEBYTECODE": "1"}
+        r = subprocess.run(command, capture_output=True, text=True, timeout=60, env=env, cwd=str(ROOT))
+        if r.returncode != 2 and "No module named" in r.stderr:
+            pytest.skip(f"uid 65534 cannot run this interpreter: {r.stderr.strip().splitlines()[-1]}")
+        assert r.returncode == 2, r.stderr
+        assert r.stderr.strip() == f"error: --out {work / 'ro'}: {work / 'ro'} is not writable"
+        assert not any((work / "ro").iterdir())
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
