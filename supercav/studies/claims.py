@@ -66,6 +66,14 @@ def _finite(x, what: str) -> float:
     return x
 
 
+def _count(values, what: str):
+    """A table's count (or column of counts) as ``int``; :class:`_NotFinite` naming ``what`` if NaN or not a number."""
+    number = pd.to_numeric(values, errors="coerce")
+    if not np.all(np.isfinite(np.asarray(number, dtype=float))):
+        raise _NotFinite(f"{what} is not a count (NaN, missing or not a number)")
+    return number.astype(int) if isinstance(number, pd.Series) else int(number)
+
+
 def bound_text(value: float, bound: float) -> str:
     """``"<= bound"`` for a rounding-level quantity known to be below ``bound`` (a re-run cannot
     change the text), else the value itself.
@@ -126,7 +134,7 @@ def _hht_indefinite(tables, variant):
     ind = row["HHt_verdict"] == "indefinite"
     return ("holds" if ind else "fails"), (
         f"eig(H+H^T) in [{row['HHt_eig_min']:.3g}, {row['HHt_eig_max']:.3g}], "
-        f"{int(row['HHt_n_positive'])} positive of {int(row['N'])} (default design)")
+        f"{_count(row['HHt_n_positive'], 'HHt_n_positive')} positive of {_count(row['N'], 'N')} (default design)")
 
 
 def _h_eigs_mixed(tables, variant):
@@ -181,9 +189,9 @@ def _stall_point_text(row) -> str:
 def _classical_no_zero(tables, variant):
     d, row = _default_design_row(tables, variant)
     stall = str(row["stalls"]).lower() in ("true", "1", "yes")
-    indef = d[d["n_positive"].astype(int) > 0]
+    indef = d[_count(d["n_positive"], "n_positive") > 0]
     n_stall = int(indef["stalls"].astype(str).str.lower().isin(["true", "1", "yes"]).sum())
-    n_stall_def = int((d[d["n_positive"].astype(int) == 0]["stalls"].astype(str).str.lower()
+    n_stall_def = int((d[_count(d["n_positive"], "n_positive") == 0]["stalls"].astype(str).str.lower()
                        .isin(["true", "1", "yes"])).sum())
     ev = (f"default design: ||e_n||/||e_0|| = {_finite(row['classical_final_ratio'], 'classical final ratio'):.3g} "
           f"({'stalls' if stall else 'no stall'}{_stall_point_text(row) if stall else ''}); stalls at {n_stall} of "
@@ -214,7 +222,7 @@ def _sweep_note(tables, name) -> str:
 
 def _classical_only_if(tables, variant):
     d = _rows(_table(tables, "design_sensitivity"), variant=variant)
-    indef = d[d["n_positive"].astype(int) > 0]
+    indef = d[_count(d["n_positive"], "n_positive") > 0]
     sweep = _sweep_design_counts(tables, variant)
     if indef.empty:
         return NOT_TESTABLE, (f"no indefinite design among the {len(d)} of notebook 02's map: the 'only if' has "
@@ -269,7 +277,7 @@ def _definite_trials_text(tables, variant) -> str:
     n = len(ident)
     if bad.empty:
         return f"; P_0 = I: H P_j + P_j^T H^T sign-definite on all {n} trials checked"
-    odd = int((bad["trial"].astype(int) % 2 == 1).sum())
+    odd = int((_count(bad["trial"], "trial") % 2 == 1).sum())
     return (f"; P_0 = I: H P_j + P_j^T H^T indefinite on {len(bad)} of the {n} trials (every trial checked), "
             f"the last at trial {int(bad['trial'].max())} ({odd} of them odd)")
 
@@ -291,13 +299,13 @@ def _adaptive_zero(tables, variant):
             ev += (f"; why: with P_0 = 0, H P_j is symmetric (defect {defect}) and "
                    f"H P_j + P_j^T H^T in [{z['eig_min'].min():.3g}, {z['eig_max'].max():.3g}] < 0 from trial 1 "
                    f"(sign-definite), while eq. (52) stays unsolved (residual {float(last['lyapunov_residual']):.3g} "
-                   f"of ||Q_d||_F = {float(last['qd_norm']):.3g} at trial {int(last['trial'])})")
+                   f"of ||Q_d||_F = {float(last['qd_norm']):.3g} at trial {_count(last['trial'], 'trial')})")
         every = _definite_trials_text(tables, variant)
         if every:
             ev += every
         elif len(i):
             ev += (f"; P_0 = I: H P + P^T H^T indefinite up to trial {int(i[i['eig_max'] > 0]['trial'].max()) if (i['eig_max'] > 0).any() else 0}"
-                   f" of the trials {sorted(i['trial'].astype(int).tolist())} checked")
+                   f" of the trials {sorted(_count(i['trial'], 'trial').tolist())} checked")
         if len(i):
             ev += f", ||e_n||/||e_0|| = {float(i['final_ratio'].iloc[0]):.3g} with P_0 = I: the verdict rests on P_0 = 0"
     ev += _bound_note(tables, variant)
@@ -347,7 +355,7 @@ def _ilc_beats_lqr(tables, variant):
             never += pd.isna(j)
             label = str(r.baseline).split(" (")[0]  # the name without its parenthetical detail
             parts.append(f"{label} {float(r.error_norm):.3g}: "
-                         + (f"trial {int(j)}" if not pd.isna(j) else f"not in {int(r.n_trials)}"))
+                         + (f"trial {int(j)}" if not pd.isna(j) else f"not in {_count(r.n_trials, 'n_trials')}"))
         ev += ("; baselines (||e||: trial the ILC beats it): " + "; ".join(parts)
                + " (the least-squares preview uses the same perfect model as Case 1's ILC)")
         if verdict == "holds" and never:
@@ -383,7 +391,7 @@ def _conventional_methods(tables, variant):
     j_prop = ad.iloc[0]["trials_to_0.001"] if len(ad) else np.nan
     parts, faster, reached = [], [], 0
     for _, r in conventional.iterrows():
-        j, n = r["trials_to_0.001"], int(r["trials_run"])
+        j, n = r["trials_to_0.001"], _count(r["trials_run"], "trials_run")
         ok = not pd.isna(j)
         reached += ok
         if ok and (pd.isna(j_prop) or j < j_prop):
@@ -446,8 +454,8 @@ def _delta_small(tables, variant):
     where, worst = max(found, key=lambda x: x[1])
     f = float(row["fraction_below_0.2"])
     ev = (f"worst ||Delta||_2 found {worst:.3g} ({where}) {'<' if worst < bound else '>='} {bound:g}; "
-          f"context: {100 * f:.0f}% of {int(row['n_draws'])} draws below 0.2 (median {row['delta_median']:.3g}, "
-          f"max {row['delta_max']:.3g}, seed {int(row['seed'])})")
+          f"context: {100 * f:.0f}% of {_count(row['n_draws'], 'n_draws')} draws below 0.2 "
+          f"(median {row['delta_median']:.3g}, max {row['delta_max']:.3g}, seed {_count(row['seed'], 'seed')})")
     rd = tables.get("case2_delta_readings")
     if rd is not None and len(_rows(rd, variant=variant)):
         sub = _rows(rd, variant=variant)
@@ -481,10 +489,10 @@ def _conv_below_one(tables, variant):
     t = _search_below_one(tables, variant)
     causal = t[_truthy(t["causal"])]
     other = t[~_truthy(t["causal"])]
-    ce = causal[causal["n_rises"].astype(int) > 0]
+    ce = causal[_count(causal["n_rises"], "n_rises") > 0]
     M = len(causal)
     fams = ", ".join(sorted(causal["family"].unique()))
-    n_other = int((other["n_rises"].astype(int) > 0).sum())
+    n_other = int((_count(other["n_rises"], "n_rises") > 0).sum())
     tail = (f"; not causal (closed-form worst case, dense Gaussian): {n_other} of {len(other)} rise"
             if len(other) else "")
     final = _finite(causal["final_ratio"].astype(float).max(), "largest final ratio")
@@ -518,7 +526,7 @@ def _adversarial_text(tables, variant) -> str:
 def _eq60_bound(tables, variant):
     t = _search_below_one(tables, variant, "prop1_eq60_search")
     t = t[_truthy(t["causal"])]
-    bad = t[t["eq60_violations"].astype(int) > 0]
+    bad = t[_count(t["eq60_violations"], "eq60_violations") > 0]
     n_tr, n_viol = int(t["n_trials"].sum()), int(t["eq60_violations"].sum())
     ev = (f"eq. (60) violated in {len(bad)} of {len(t)} causal runs with ||Delta|| < 1 ({n_viol} of {n_tr} trials); "
           f"largest (LHS - RHS)/||e_j||^2 = {t['eq60_max_violation_rel'].max():.3g}; the derivation drops the "
@@ -547,20 +555,22 @@ def _prop1_corrected(tables, variant):
     if r.empty:
         raise _Missing(f"prop1_radius_summary ({variant})")
     r = r.iloc[0]
-    rises = int(r["verification_rises_certified"]) + int(r["sweep_rises_below_rcert"])
-    checked = int(r["verification_trials_certified"])
-    ev = (f"r_cert = 1/sqrt(kappa_t) from {_finite(r['r_cert_min'], 'r_cert'):.3g} (trial {int(r['r_cert_min_trial'])}) "
-          f"to {float(r['r_cert_last']):.3g} (trial {int(r['n_trials'])}); {rises} rises at certified trials "
-          f"({checked} trials of {int(r['verification_runs'])} search runs with ||Delta|| <= r_cert(t), closest "
-          f"||e_t||/||e_(t-1)|| = {float(r['closest_approach_ratio']):.4g}; {int(r['sweep_runs_below_rcert'])} "
-          f"sweep runs below min r_cert, {int(r['sweep_rises_below_rcert'])} rise)")
+    n = {k: _count(r[k], k) for k in ("verification_rises_certified", "sweep_rises_below_rcert", "n_trials",
+                                      "verification_trials_certified", "r_cert_min_trial", "verification_runs",
+                                      "sweep_runs_below_rcert", "r_unstructured_min_trial")}
+    rises, checked = n["verification_rises_certified"] + n["sweep_rises_below_rcert"], n["verification_trials_certified"]
+    ev = (f"r_cert = 1/sqrt(kappa_t) from {_finite(r['r_cert_min'], 'r_cert'):.3g} (trial {n['r_cert_min_trial']}) "
+          f"to {float(r['r_cert_last']):.3g} (trial {n['n_trials']}); {rises} rises at certified trials "
+          f"({checked} trials of {n['verification_runs']} search runs with ||Delta|| <= r_cert(t), closest "
+          f"||e_t||/||e_(t-1)|| = {float(r['closest_approach_ratio']):.4g}; {n['sweep_runs_below_rcert']} "
+          f"sweep runs below min r_cert, {n['sweep_rises_below_rcert']} rise)")
     top = r["causal_counterexample"]
     ev += (f"; causal bracket [{float(r['r_cert_min']):.3g}, "
            + (f"{float(top):.3g}] (smallest fixed causal counterexample: {r['causal_counterexample_method']})"
               if not pd.isna(top) else "not found]")
            + f", lower end {float(r['r_cert_refined']):.3g} with the exact trial-1 causal radius; "
            f"unstructured exact one-step radius min {float(r['r_unstructured_min']):.3g} (trial "
-           f"{int(r['r_unstructured_min_trial'])}); monotone for ||Delta|| <= {float(r['cost_delta']):g} by a smaller "
+           f"{n['r_unstructured_min_trial']}); monotone for ||Delta|| <= {float(r['cost_delta']):g} by a smaller "
            f"step: {r['cost_text']}")
     return (HOLDS if rises == 0 else FAILS), ev
 
