@@ -18,6 +18,8 @@ claims             The claims table of the paper's Sections 2-4 (07).
 claims_beyond      The claims beyond the paper: the nonlinear vehicle (07).
 sweep_tasks        The task kinds of the parameter sweeps, pure ``(spec, context) -> rows``.
 sweep_report       Reading the committed sweeps' tables (05, 07, 09).
+benchmarks         Implementations timed side by side: ``python -m supercav bench`` and the
+                   scaling studies (06).
 
 Imports: a study may import :mod:`supercav.vehicle`, :mod:`supercav.ilc`,
 :mod:`supercav.report`, :mod:`supercav.validation` and other studies; never
