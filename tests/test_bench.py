@@ -2,6 +2,7 @@
 is asserted (the machines are shared): ratios and differences come from known fakes, the cases run at
 tiny sizes, and the ``--out`` refusals are shown to come before anything runs."""
 
+import functools
 import os
 import shutil
 import subprocess
@@ -50,9 +51,11 @@ def test_harness_times_plain_jobs_compares_chosen_names_and_measures_memory():
 
 @pytest.fixture(scope="module")
 def table(tmp_path_factory):
-    """One tiny run of the command: every case of the table at N = 20, 3 trials."""
+    """One tiny run of the command: every case of the table at N = 20, 3 trials (4 nonlinear runs batched)."""
     out = tmp_path_factory.mktemp("bench")
-    assert cli_main(["bench", "--quick", "--sizes", "20", "--trials", "3", "--out", str(out)]) == 0
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(bm, "bench_nonlinear", functools.partial(bm.bench_nonlinear, batch=4))
+        assert cli_main(["bench", "--quick", "--sizes", "20", "--trials", "3", "--out", str(out)]) == 0
     return out, pd.read_csv(out / "tables" / "benchmarks.csv")
 
 
@@ -69,7 +72,7 @@ def test_every_case_runs_and_agrees_with_its_reference(table):
     assert df.loc[linear, "max_rel_diff"].max() <= 1e-9 and (df.loc[linear, "peak_memory_mib"] > 0).all()
     assert set(df.loc[df["case"] == "adaptive_poilc", "implementation"]) == {"literal", "svd", "toeplitz"}
     batch = df[df["case"] == "nonlinear_batch"].set_index("implementation")
-    assert batch.loc["50 runs, numpy batch", "max_rel_diff"] <= 1e-12  # the batch gives the single run
+    assert batch.loc["4 runs, numpy batch", "max_rel_diff"] <= 1e-12  # the batch gives the single run
     assert "cpu_s=" in df.loc[df["implementation"] == "nonlinear loop", "note"].iloc[0]
 
 
