@@ -51,11 +51,12 @@ def test_scratch_folder_is_ignored():
 @needs_git
 @pytest.mark.notebook
 @pytest.mark.parametrize("name", ["01_model", "07_claims"])
-def test_notebook_run_by_hand_leaves_git_status_unchanged(name):
+def test_notebook_run_by_hand_leaves_git_status_unchanged(name, monkeypatch):
     import nbformat
     from nbclient import NotebookClient
 
     before, reports = _status(), _reports_snapshot()
+    monkeypatch.setenv("PYTHONPATH", str(ROOT))  # this checkout's package, whatever is installed
     nb = nbformat.read(ROOT / "notebooks" / f"{name}.ipynb", as_version=4)
     NotebookClient(nb, timeout=600, kernel_name="python3",
                    resources={"metadata": {"path": str(ROOT / "notebooks")}}).execute()

@@ -40,8 +40,7 @@ __all__ = ["KERNEL_ENVIRONMENT", "build_parser", "cpu_pinning_environment", "ker
            "main", "reproduce", "select_notebooks"]
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
-#: Largest accepted ``--timeout`` (s): no run may be allowed to hang for hours.
-MAX_TIMEOUT_S = 4 * 3600.0
+MAX_TIMEOUT_S = 4 * 3600.0  # the largest --timeout (s): no run may hang for hours
 QUICK_OUT, LOCK = f"{nbparams.SCRATCH_DIR}/quick", "requirements-lock.txt"
 Log = Callable[[str], Any]
 
@@ -408,6 +407,7 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
     repo = repo_root()
     out_dir = args.out or repo / (QUICK_OUT if args.quick else "reports")
     if args.quick and args.out is None:
+        (repo / nbparams.SCRATCH_DIR).mkdir(exist_ok=True)  # the git-ignored scratch folder
         print(f"--quick: writing into {out_dir} (reduced sizes, not the reproduction; "
               "--out OUT to choose)", flush=True)
     previous = {signum: signal.signal(signum, signal.default_int_handler)
