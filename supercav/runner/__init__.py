@@ -12,8 +12,7 @@ publish        A staging copy of an output folder, published by one atomic direc
 executed       Executed notebooks normalised (nbconvert preprocessors, no machine paths).
 outputs_check  A regenerated tree compared with the committed ``reports/``.
 summary        The summary page ``reports/README.md``.
-sweep          Parameter sweeps: the sweep files, shards and the command.
-sweep_exec     The sweeps' executors and their one loop (in-process, a pool, Dask).
+sweep          Parameter sweeps, resumable shards, one executor loop (in-process, a pool, Dask).
 bench          Speed and memory benchmarks (ratios measured side by side in one run).
 
 Examples
