@@ -2,8 +2,8 @@
 
 Wings (imports run downwards only: runner -> studies -> vehicle -> ilc, and studies -> report)
 ------------------------------------------------------------------------------------------------
-runner    The machinery: ``python -m supercav`` (reproduce, sweep, bench, model), staging,
-          notebook parameters, limits.
+runner    The machinery: ``python -m supercav`` (reproduce, sweep, bench, model), publishing
+          by one directory exchange, the notebooks' parameters.
 studies   One module per paper section or study: the functions its notebook calls, the
           claims table, the sweep tasks.
 vehicle   Parameter files, the nonlinear model, linearisations, the fin loop and ILC channel,

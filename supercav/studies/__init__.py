@@ -21,45 +21,5 @@ sweep_report       Reading the committed sweeps' tables (05, 07, 09).
 
 Imports: a study may import :mod:`supercav.vehicle`, :mod:`supercav.ilc`,
 :mod:`supercav.report`, :mod:`supercav.validation` and other studies; never
-:mod:`supercav.runner`. This ``__init__`` imports no study, so that the runner can ask a
-study for its pre-run check (:func:`scenario_check`) without loading the others.
+:mod:`supercav.runner`. This ``__init__`` imports no study.
 """
-
-from __future__ import annotations
-
-import importlib
-from typing import Any, Callable, Mapping
-
-__all__ = ["SCENARIO_CHECKS", "scenario_check"]
-
-#: notebook spec -> "module:function" of the study's check(values, scenario) of the notebook
-#: parameters whose range depends on the scenario file given (raises ValueError naming the
-#: parameter). The runner calls it before a notebook runs (supercav.runner.limits).
-SCENARIO_CHECKS: dict[str, str] = {"08_nonlinear": "nonlinear_vehicle:check_notebook_parameters"}
-
-
-def scenario_check(notebook: str) -> Callable[[Mapping[str, Any], Any], None] | None:
-    """The pre-run check a study owns for one notebook, or ``None`` if it has none.
-
-    Parameters
-    ----------
-    notebook : str
-        Registered notebook spec name (for example ``"08_nonlinear"``).
-
-    Returns
-    -------
-    callable or None
-        ``check(values, scenario)``, raising ``ValueError`` naming the parameter.
-
-    Examples
-    --------
-    >>> scenario_check("01_model") is None
-    True
-    >>> scenario_check("08_nonlinear").__name__
-    'check_notebook_parameters'
-    """
-    target = SCENARIO_CHECKS.get(notebook)
-    if target is None:
-        return None
-    module, function = target.split(":")
-    return getattr(importlib.import_module(f"{__name__}.{module}"), function)

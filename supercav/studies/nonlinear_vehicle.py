@@ -65,30 +65,6 @@ def check_study_parameters(*, noise_sigmas, q_cutoff_hz, dt, relinearize_every, 
                 raise _bad(name, "a limit > 0", v)
 
 
-def check_notebook_parameters(values, scenario) -> None:
-    """Notebook 08's pre-run check: its parameters against the scenario's dt and limits.
-
-    The runner asks for it through :func:`supercav.studies.scenario_check`: the Q-filter
-    cutoff must lie below the Nyquist frequency of the scenario's dt, and the scenario's
-    ``[nonlinear]`` limits must be positive (:func:`check_study_parameters`).
-
-    Parameters
-    ----------
-    values : mapping
-        The notebook's parameters (defaults filled in).
-    scenario : Scenario
-        The scenario file as overridden by the notebook's parameters.
-
-    Raises
-    ------
-    ValueError
-        Naming the parameter and what was expected.
-    """
-    check_study_parameters(noise_sigmas=values["noise_sigmas"], q_cutoff_hz=values["q_cutoff_hz"],
-                           dt=scenario.sampling["dt"], relinearize_every=values["relinearize_every"],
-                           limits=scenario.nonlinear or None)
-
-
 def setups_at(vehicle, scenario, variants, amplitude: float) -> dict:
     """The linear scenario of each variant with the command amplitude replaced."""
     sc = dataclasses.replace(scenario, command={**scenario.command, "amplitude": float(amplitude)})
