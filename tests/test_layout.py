@@ -80,16 +80,12 @@ def test_the_reader_sees_lazy_and_relative_imports(tmp_path, monkeypatch):
     assert found["supercav.ilc.fast"] == set()  # annotations only
 
 
-def test_pre_run_checks_are_asked_of_the_studies_not_imported_by_name(graph):
-    """No parameter machinery imports a study module; it asks :mod:`supercav.studies`."""
-    for machinery in ("nbparams", "reproduce", "summary"):
+def test_the_notebooks_machinery_imports_no_study(graph):
+    """Parameters, running, publishing and the summary import no study module (a kernel validating
+    its parameters loads none, and no study can depend on them)."""
+    for machinery in ("nbparams", "reproduce", "publish", "executed", "outputs_check", "summary"):
         studies = {t for t in graph[f"supercav.runner.{machinery}"] if t.startswith("supercav.studies.")}
         assert studies == set(), machinery
-    from supercav import studies
-
-    for notebook, target in studies.SCENARIO_CHECKS.items():
-        check = studies.scenario_check(notebook)
-        assert callable(check) and check.__name__ == target.split(":")[1]
 
 
 BLOCKED = {  # wing -> wings it must import without

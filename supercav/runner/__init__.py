@@ -1,6 +1,7 @@
-"""The machinery: ``python -m supercav`` and what runs the notebooks. Above the studies; no
-study imports it, and this ``__init__`` imports nothing (a notebook kernel validating its
-parameters loads neither papermill nor Dask).
+"""The machinery: ``python -m supercav`` and what runs the notebooks.
+
+Imports: any wing; no study imports it. This ``__init__`` imports nothing (a notebook kernel
+validating its parameters loads neither papermill nor Dask).
 
 Modules
 -------
