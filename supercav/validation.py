@@ -2,7 +2,8 @@
 
 The vehicle and scenario files (:mod:`supercav.vehicle.params`), the sweep files
 (:mod:`supercav.runner.sweep`) and the notebook parameters (:mod:`supercav.runner.nbparams`) are
-each validated by a pydantic model built from their declarations (``params.Field``, ``sweep.SweepParam``, the notebooks' models in ``nbparams``)
+each validated by a pydantic model built from their declarations (``params.Field``,
+``sweep_tasks.SweepParam``, the notebooks' models in ``nbparams``)
 with :data:`STRICT`: unknown keys forbidden, strict types (no ``"1"`` for 1, no ``True`` for 1,
 an int accepted for a float and converted), no NaN or infinity, ``Field`` bounds and ``Literal``
 choices. What pydantic does not know stays with the modules: units and sources, physical ranges
@@ -17,7 +18,6 @@ each module picks the first in its reading order (a sort key) and words the line
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Annotated, Any, Callable
 
@@ -27,7 +27,7 @@ from pydantic import Field as Bound
 from pydantic_core import PydanticCustomError
 
 __all__ = ["STRICT", "Issue", "OneLineError", "Number", "checked", "errors", "model", "adapter",
-           "is_finite", "ValidationError", "Bound", "BeforeValidator", "NON_FINITE", "CHECK"]
+           "ValidationError", "Bound", "NON_FINITE", "CHECK"]
 
 class OneLineError(ValueError):
     """Bad input whose message names the file, key or parameter: shown as that one line.
@@ -117,14 +117,3 @@ def errors(exc: ValidationError) -> list[Issue]:
     """The problems of a validation error, in pydantic's order."""
     return [Issue(tuple(e["loc"]), e["type"], e.get("input"), dict(e.get("ctx") or {}))
             for e in exc.errors(include_url=False)]
-
-
-def is_finite(value: Any) -> bool:
-    """Whether a value holds no NaN or infinity (in lists, tuples and dict values too)."""
-    if isinstance(value, float):
-        return math.isfinite(value)
-    if isinstance(value, (list, tuple)):
-        return all(is_finite(item) for item in value)
-    if isinstance(value, dict):
-        return all(is_finite(item) for item in value.values())
-    return True
