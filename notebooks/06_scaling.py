@@ -35,10 +35,10 @@
 # %% tags=["parameters"]
 scenario_file: str = "data/scenarios/default.toml"  # scenario TOML
 variant: str = "paper"  # model variant; one of 'paper', 'consistent'
-sizes: list[int] = [100, 200, 400, 800]  # N of the timing sweep; each in [10, 4000], 1 to 10 items
+sizes: list[int] = [100, 200, 400, 800]  # N of the timing sweep (python -m supercav bench for larger N); each in [10, 4000], 1 to 10 items
 n_trials: int = 10  # ILC trials per timed run; in [1, 200]
 repeats: int = 3  # repeats of the timing sweep (median); in [1, 10]
-dt_values: list[float] = [0.02, 0.01, 0.005, 0.0025]  # positive sample times of the dt study (s); each at least 0.0001, 1 to 10 items
+dt_values: list[float] = [0.02, 0.01, 0.005, 0.0025]  # sample times of the dt study (s); each at least 0.0001, 1 to 10 items
 dt_horizon: float = 3.0  # horizon of the dt study (s); in [0.1, 20.0]
 dt_n_trials: int = 200  # ILC trials of the dt study; in [1, 5000]
 out_dir: str = "scratch"  # output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)
@@ -49,7 +49,7 @@ params = validate_parameters(globals(), "06_scaling")
 
 # %%
 import matplotlib.pyplot as plt
-from supercav.runner import bench
+from supercav.studies import benchmarks
 from supercav.report.figures import save_figure
 from supercav.report.tables import write_table
 from supercav.studies.notebook import notebook_context
@@ -65,11 +65,11 @@ ctx = notebook_context(params)  # style, root, output folders, scenario and its 
 # largest relative difference of any ‖e_j‖ from the literal (dense) run.
 
 # %%
-cost = bench.cost_sweep(params.sizes, params.n_trials, params.repeats, ilc=dict(ctx.scenario.ilc))
+cost = benchmarks.cost_sweep(params.sizes, params.n_trials, params.repeats, ilc=dict(ctx.scenario.ilc))
 # CSV only: a Markdown copy would put run-to-run timings into the reports summary
 write_table(cost, ctx.out["root"], "scaling_cost", markdown=False)
-exponents = (bench.fit_exponents(cost, y="per_trial_seconds")
-             .merge(bench.fit_exponents(cost, y="setup_seconds"), on=["method", "implementation"],
+exponents = (benchmarks.fit_exponents(cost, y="per_trial_seconds")
+             .merge(benchmarks.fit_exponents(cost, y="setup_seconds"), on=["method", "implementation"],
                     suffixes=("_per_trial", "_setup"))
              [["method", "implementation", "exponent_per_trial", "exponent_setup"]])
 exponents
@@ -111,8 +111,8 @@ save_figure(fig, ctx.out["figures"] / "06_cost_vs_N.png")
 # adaptive POILC on its fast path, classical POILC (FFT) for comparison.
 
 # %%
-conv = bench.dt_convergence(params.dt_values, params.dt_horizon, params.dt_n_trials,
-                            variant=params.variant, vehicle=ctx.vehicle, scenario=ctx.scenario)
+conv = benchmarks.dt_convergence(params.dt_values, params.dt_horizon, params.dt_n_trials,
+                                 variant=params.variant, vehicle=ctx.vehicle, scenario=ctx.scenario)
 write_table(conv, ctx.out["root"], "scaling_dt_convergence",
             title=f"Convergence against dt over {params.dt_horizon:g} s ({params.dt_n_trials} trials)")
 conv
