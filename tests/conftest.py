@@ -50,6 +50,14 @@ def clone_repository(target: Path) -> Path:
     return target
 
 
+def pytest_collection_modifyitems(items):
+    """The tests that read the session's quick regeneration run on one xdist worker, so that it
+    runs once (``--dist loadgroup`` in pyproject.toml's addopts)."""
+    for item in items:
+        if {"quick_clone", "quick_reports"} & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.xdist_group("quick_regeneration"))
+
+
 @pytest.fixture(scope="session")
 def root():
     return ROOT

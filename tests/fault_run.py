@@ -1,6 +1,9 @@
 """Run ``reproduce`` on the fixture notebook nb_ok_b in this process (for the kill tests).
 
-Usage: ``python tests/fault_run.py OUT``. Prints (flushed) ``start``, the run's log lines, and
+Usage: ``python tests/fault_run.py OUT [--stand-in]``. With ``--stand-in`` papermill is replaced
+by a stand-in that writes nb_ok_b's outputs and its executed copy without a kernel, pausing 0.5 s
+half-way (the rest of ``reproduce`` runs as it is: plan, staging copy, normalisation, summary,
+publication), so that a run costs a second instead of a kernel's start-up. Prints (flushed) ``start``, the run's log lines, and
 ``before-exchange`` / ``after-exchange`` around :meth:`supercav.runner.publish.Staging.publish`,
 pausing 0.3 s at each marker so that a test can kill the process at that moment. Exit code: that
 of :func:`supercav.runner.reproduce.main` (SIGTERM and SIGHUP handled as in the command).
@@ -24,6 +27,18 @@ def marker(text: str) -> None:
     time.sleep(0.3)
 
 
+def stand_in(nb, source, values, tree, repo, timeout_s, kernel_dir) -> None:
+    """nb_ok_b's work without a kernel: its table and figure from fixture A's table, its copy."""
+    import shutil
+
+    (tree / "tables" / "fx_b.csv").write_text((tree / "tables" / "fx_a.csv").read_text() + "stand-in\n")
+    time.sleep(0.5)
+    (tree / "figures").mkdir(exist_ok=True)
+    (tree / "figures" / "fx_b.png").write_bytes(b"\x89PNG stand-in")
+    (tree / nb.executed_path).parent.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(source, tree / nb.executed_path)
+
+
 def main() -> int:
     exchange = publish.Staging.publish
 
@@ -34,6 +49,8 @@ def main() -> int:
         return result
 
     publish.Staging.publish = publish_with_markers
+    if "--stand-in" in sys.argv:
+        reproduce._run_notebook = stand_in
     for signum in (signal.SIGTERM, signal.SIGHUP):
         signal.signal(signum, signal.default_int_handler)
     notebooks = [nb for nb in FIXTURE_NOTEBOOKS if nb.name == "nb_ok_b"]  # reads OUT's fx_a.csv

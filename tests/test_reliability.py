@@ -3,7 +3,7 @@
 ``tests/fault_run.py`` runs ``reproduce`` on the fixture notebook nb_ok_b in a
 child process (its own session, so that a kill takes its kernels too) and prints markers: its
 log lines and ``before-exchange`` / ``after-exchange`` around the publication. The child is
-SIGKILLed at nine moments spread over the run; each time ``OUT`` must be byte-identical (bytes,
+SIGKILLed at nine moments spread over the run (nine runs side by side); each time ``OUT`` must be byte-identical (bytes,
 modes, links) to the old tree or to the tree a finished run leaves, and a rerun must succeed.
 SIGTERM and Ctrl-C (SIGINT to the whole group, kernels included) exit 130 with ``OUT`` unchanged.
 """
@@ -44,9 +44,9 @@ def _old_tree(out: Path) -> Path:
     return out
 
 
-def _start(out: Path) -> subprocess.Popen:
+def _start(out: Path, *options: str) -> subprocess.Popen:
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    return subprocess.Popen([sys.executable, str(ROOT / "tests" / "fault_run.py"), str(out)],
+    return subprocess.Popen([sys.executable, str(ROOT / "tests" / "fault_run.py"), str(out), *options],
                             cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, start_new_session=True)
 
@@ -75,25 +75,41 @@ def _kill_group(child: subprocess.Popen, signum: int = signal.SIGKILL) -> None:
         pass
 
 
+def _masked(out: Path) -> dict:
+    """``tree(out)`` with ``out``'s own path written as ``OUT`` (runs into other folders compare)."""
+    return {rel: (content.replace(str(out).encode(), b"OUT") if isinstance(content, bytes) else content, mode)
+            for rel, (content, mode) in tree(out).items()}
+
+
+def _killed_at(out: Path, marker: str, delay: float, *options: str) -> dict:
+    """The old tree in ``out``, a run into it SIGKILLed ``delay`` s after ``marker``; what is left."""
+    _old_tree(out)
+    child = _start(out, *options)
+    try:
+        _wait_for(child, marker)
+        time.sleep(delay)
+    finally:
+        _kill_group(child)
+        child.communicate(timeout=60)
+    return _masked(out)
+
+
 def test_sigkill_at_any_moment_leaves_the_old_or_the_new_tree(tmp_path):
-    out = tmp_path / "parent" / "OUT"
-    old, states, new = tree(_old_tree(out)), {}, None
-    for marker, delay in MOMENTS:
-        _old_tree(out)
-        child = _start(out)
-        try:
-            _wait_for(child, marker)
-            time.sleep(delay)
-        finally:
-            _kill_group(child)
-            child.communicate(timeout=60)
-        states[marker, delay] = tree(out)
-        if (marker, delay) == MID_RUN:  # a stale staging folder beside the old OUT: a rerun
-            assert states[MID_RUN] == old and beside(out) != ["OUT"]
-            code, stdout, stderr = _finish(_start(out))
-            assert code == 0, stdout + stderr
-            new = tree(out)
-            assert beside(out) == ["OUT"]  # the stale staging folder removed
+    """Nine kill moments of the command with papermill's stand-in (tests/fault_run.py --stand-in),
+    each its own run into its own OUT, side by side (threads)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    outs = [tmp_path / f"m{i}" / "OUT" for i in range(len(MOMENTS))]
+    with ThreadPoolExecutor(len(MOMENTS)) as pool:
+        states = dict(zip(MOMENTS, pool.map(lambda job: _killed_at(job[0], *job[1], "--stand-in"),
+                                            zip(outs, MOMENTS))))
+    old = _masked(_old_tree(tmp_path / "old" / "OUT"))
+    mid = outs[MOMENTS.index(MID_RUN)]  # killed mid-run: the old tree and a stale staging folder beside it
+    assert states[MID_RUN] == old and beside(mid) != ["OUT"]
+    code, stdout, stderr = _finish(_start(mid, "--stand-in"))  # a rerun from there
+    assert code == 0, stdout + stderr
+    new = _masked(mid)
+    assert beside(mid) == ["OUT"]  # the stale staging folder removed
     assert new != old and new["mine.txt"] == old["mine.txt"] and new["link-to-mine"] == old["link-to-mine"]
     assert new["sweeps/s/results.csv"] == old["sweeps/s/results.csv"]
     outcome = {moment: "old" if state == old else "new" if state == new else "neither"
@@ -101,6 +117,18 @@ def test_sigkill_at_any_moment_leaves_the_old_or_the_new_tree(tmp_path):
     assert "neither" not in outcome.values(), outcome
     assert outcome[MOMENTS[0]] == outcome[("before-exchange", 0.0)] == "old", outcome
     assert outcome[("after-exchange", 0.0)] == outcome[("exit 0", 0.0)] == "new", outcome
+
+
+def test_sigkill_while_the_kernel_runs_then_a_rerun_publishes(tmp_path):
+    """The real kernel killed with the command (its session) mid-notebook: the old tree; a rerun
+    removes the stale staging folder and publishes the finished tree."""
+    out = tmp_path / "parent" / "OUT"
+    assert _killed_at(out, *MID_RUN) == _masked(_old_tree(tmp_path / "old" / "OUT"))
+    assert beside(out) != ["OUT"]
+    code, stdout, stderr = _finish(_start(out))
+    assert code == 0, stdout + stderr
+    assert beside(out) == ["OUT"] and (out / "tables" / "fx_b.csv").read_text().startswith("x,y")
+    assert b"stand-in" not in (out / "tables" / "fx_b.csv").read_bytes()
 
 
 @pytest.mark.parametrize("how", ["SIGTERM to the command", "SIGINT to the group (Ctrl-C)"])
