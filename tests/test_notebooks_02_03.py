@@ -1,4 +1,7 @@
-"""Smoke tests of notebooks 02_ilc_channel and 03_gi_solver: papermill, quick parameters.
+"""Notebooks 02_ilc_channel and 03_gi_solver under papermill with their quick parameters.
+
+Their outputs are those of the session's quick regeneration (``quick_reports`` in
+tests/conftest.py: every notebook run by ``reproduce --quick``), checked here for what they show.
 
 The parameter models of "02_ilc_channel" and "03_gi_solver" are in
 ``supercav.runner.nbparams``; the kernel runs from the repository root with the root first on
@@ -6,7 +9,6 @@ PYTHONPATH, so it imports this checkout's ``supercav``.
 """
 
 import json
-import os
 from pathlib import Path
 
 import pandas as pd
@@ -33,19 +35,17 @@ OUTPUTS_03 = [
 ]
 
 
-def _execute(name: str, params: dict, out: Path, monkeypatch) -> Path:
-    papermill = pytest.importorskip("papermill")
+def _quick_run(name: str, params: dict, quick_reports: Path) -> Path:
+    """The session's quick regeneration (tests/conftest.py) ran ``name`` with these parameters."""
     from supercav.runner.nbparams import check_parameters, notebook
 
     assert notebook(name).quick == params  # the quick values declared in the model
     check_parameters(notebook(name), params)
-    rest = [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p and p != str(ROOT)]
-    monkeypatch.setenv("PYTHONPATH", os.pathsep.join([str(ROOT), *rest]))
-    executed = out / f"{name}.ipynb"
-    papermill.execute_notebook(str(ROOT / "notebooks" / f"{name}.ipynb"), str(executed),
-                               parameters={**params, "out_dir": str(out)}, kernel_name="python3",
-                               cwd=str(ROOT), progress_bar=False)
-    return executed
+    executed = json.loads((quick_reports / "notebooks" / f"{name}.ipynb").read_text(encoding="utf-8"))
+    injected = next(c for c in executed["cells"] if "injected-parameters" in c["metadata"].get("tags", []))
+    for key, value in params.items():
+        assert f"{key} = {value!r}" in "".join(injected["source"]), (key, injected["source"])
+    return quick_reports
 
 
 def _missing(out: Path, outputs) -> list[str]:
@@ -61,9 +61,9 @@ def _no_stored_outputs(name: str):
 
 
 @pytest.mark.notebook
-def test_notebook_02_ilc_channel(tmp_path, monkeypatch):
+def test_notebook_02_ilc_channel(quick_reports):
     _no_stored_outputs("02_ilc_channel")
-    _execute("02_ilc_channel", QUICK_02, tmp_path, monkeypatch)
+    tmp_path = _quick_run("02_ilc_channel", QUICK_02, quick_reports)
     assert _missing(tmp_path, OUTPUTS_02) == []
     tables = tmp_path / "tables"
 
@@ -94,9 +94,9 @@ def test_notebook_02_ilc_channel(tmp_path, monkeypatch):
 
 
 @pytest.mark.notebook
-def test_notebook_03_gi_solver(tmp_path, monkeypatch):
+def test_notebook_03_gi_solver(quick_reports):
     _no_stored_outputs("03_gi_solver")
-    _execute("03_gi_solver", QUICK_03, tmp_path, monkeypatch)
+    tmp_path = _quick_run("03_gi_solver", QUICK_03, quick_reports)
     assert _missing(tmp_path, OUTPUTS_03) == []
     tables = tmp_path / "tables"
 

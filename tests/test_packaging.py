@@ -99,7 +99,8 @@ def test_non_editable_install_runs_from_other_directories(tmp_path):
     shutil.copytree(ROOT / "supercav", source / "supercav",
                     ignore=shutil.ignore_patterns("__pycache__"))
     python = _throwaway_venv(tmp_path)
-    install = subprocess.run([str(python), "-m", "pip", "install", "--quiet", "--no-deps", str(source)],
+    install = subprocess.run([str(python), "-m", "pip", "install", "--quiet", "--no-deps",
+                              "--no-build-isolation", str(source)],
                              capture_output=True, text=True, env=_clean_env())
     assert install.returncode == 0, install.stderr
     elsewhere = tmp_path / "elsewhere"
