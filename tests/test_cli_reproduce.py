@@ -100,12 +100,6 @@ def test_model_bad_variant_exits_2(fake_model, capsys):
     assert fake_model == []
 
 
-def test_model_module_missing_exits_2(monkeypatch, capsys):
-    monkeypatch.setitem(sys.modules, "supercav.vehicle.model", types.ModuleType("supercav.vehicle.model"))
-    assert cli.main(["model", "--params", "v.toml", "--variant", "paper"]) == 2
-    assert "describe_model is not available" in capsys.readouterr().err
-
-
 def test_bench_forwards_arguments(monkeypatch):
     received = []
     module = types.ModuleType("supercav.runner.bench")
@@ -113,9 +107,3 @@ def test_bench_forwards_arguments(monkeypatch):
     monkeypatch.setitem(sys.modules, "supercav.runner.bench", module)
     assert cli.main(["bench", "--trials", "3", "-h"]) == 0
     assert received == [["--trials", "3", "-h"]]
-
-
-def test_bench_missing_exits_2(monkeypatch, capsys):
-    monkeypatch.setitem(sys.modules, "supercav.runner.bench", None)
-    assert cli.main(["bench"]) == 2
-    assert "supercav.runner.bench is not available" in capsys.readouterr().err

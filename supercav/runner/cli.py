@@ -21,8 +21,7 @@ from supercav.paths import RepositoryNotFoundError, repo_root
 __all__ = ["build_parser", "format_description", "main"]
 
 PROG = "python -m supercav"
-FORWARDED = {"reproduce": "supercav.runner.reproduce", "bench": "supercav.runner.bench",
-             "sweep": "supercav.runner.sweep"}
+FORWARDED = ("reproduce", "bench", "sweep")  # modules of supercav.runner that parse their own options
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -109,14 +108,11 @@ def _find_params(given: str) -> tuple[Path, str]:
 
 
 def _run_model(args: argparse.Namespace) -> int:
-    try:
-        model = importlib.import_module("supercav.vehicle.model")
-        describe = model.describe_model
-    except (ModuleNotFoundError, AttributeError):
-        return _error("supercav.vehicle.model.describe_model is not available")
+    from supercav.vehicle.model import describe_model  # here: --help does not load the model's maths
+
     path, looked = _find_params(args.params)
     try:
-        description = describe(str(path), args.variant)
+        description = describe_model(str(path), args.variant)
     except (ValueError, FileNotFoundError) as exc:
         return _error(str(exc) if path.exists() else f"--params {args.params}: file not found"
                       f"{looked}")
@@ -132,10 +128,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         args, rest = parser.parse_known_args(list(sys.argv[1:] if argv is None else argv))
         if args.command in FORWARDED:
-            try:
-                module = importlib.import_module(FORWARDED[args.command])
-            except ModuleNotFoundError as exc:
-                return _error(f"{FORWARDED[args.command]} is not available ({exc})")
+            module = importlib.import_module(f"supercav.runner.{args.command}")
             extra = {"prog": f"{PROG} reproduce"} if args.command == "reproduce" else {}
             return int(module.main(rest, **extra) or 0)
         if rest:
