@@ -17,7 +17,6 @@ from typing import Any, Mapping
 import nbformat
 from nbconvert.preprocessors import ClearMetadataPreprocessor, CoalesceStreamsPreprocessor
 
-VOLATILE_PAPERMILL_KEYS = ("start_time", "end_time", "duration")
 INJECTED_TAG = "injected-parameters"
 #: Kept: cell tags, papermill status and the notebook's kernel, language, jupytext, papermill records.
 _CLEAR = ClearMetadataPreprocessor(preserve_cell_metadata_mask={"tags", "papermill"},
@@ -42,7 +41,7 @@ def normalise(nb: nbformat.NotebookNode, replacements: Mapping[str, str]) -> nbf
     if isinstance(language.get("version"), str):
         language["version"] = ".".join(language["version"].split(".")[:2])
     for meta in (nb.metadata, *(cell.metadata for cell in nb.cells)):
-        for key in VOLATILE_PAPERMILL_KEYS:
+        for key in ("start_time", "end_time", "duration"):  # papermill's timings
             meta.get("papermill", {}).pop(key, None)
     for cell in nb.cells:
         if INJECTED_TAG in cell.metadata.get("tags", []) and "id" in cell:
@@ -50,17 +49,22 @@ def normalise(nb: nbformat.NotebookNode, replacements: Mapping[str, str]) -> nbf
     return nb
 
 
-def normalise_executed_file(path: Path, replacements: Mapping[str, str]) -> None:
-    """Apply :func:`normalise` to the executed copy ``path`` in place (mkstemp, os.replace)."""
-    clean = normalise(nbformat.read(path, as_version=4), replacements)
+def write_text(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` (mode 0644) through ``tempfile.mkstemp`` in its folder and ``os.replace``."""
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     try:
         with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as handle:
-            nbformat.write(clean, handle)  # indent 1, sorted keys, UTF-8 unescaped, final newline
-        os.chmod(tmp, 0o644)
+            handle.write(text)
+        os.chmod(tmp, 0o644)  # mkstemp's 0600 is for the temporary file only
         os.replace(tmp, path)
     finally:
         Path(tmp).unlink(missing_ok=True)
+
+
+def normalise_executed_file(path: Path, replacements: Mapping[str, str]) -> None:
+    """Apply :func:`normalise` to the executed copy ``path`` in place (:func:`write_text`)."""
+    # nbformat's layout: indent 1, sorted keys, UTF-8 unescaped; and nbformat.write's final newline
+    write_text(path, nbformat.writes(normalise(nbformat.read(path, as_version=4), replacements)) + "\n")
 
 
 def display_path(path: str | os.PathLike, repo: Path) -> str:

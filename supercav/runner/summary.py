@@ -10,19 +10,18 @@ from __future__ import annotations
 import hashlib
 import importlib.metadata
 import json
-import os
 import platform
 import re
-import tempfile
 from pathlib import Path, PurePosixPath
 from typing import Any, Iterable, Mapping, Sequence
 from urllib.parse import quote
 
+from supercav.runner.executed import write_text
+
 SUMMARY_NAME = "README.md"
 SUMMARY_SECTIONS_DIR = "summary_sections"  # Markdown the notebooks contribute (claims inlined)
 KEY_PACKAGES = ("numpy", "scipy", "control", "matplotlib", "pandas", "papermill")
-FIGURE_SUFFIXES = (".png", ".svg", ".pdf", ".jpg", ".jpeg", ".gif")
-THUMBNAIL_SUFFIXES = (".png", ".jpg", ".jpeg", ".gif", ".svg")
+FIGURE_SUFFIXES = (".png", ".jpg", ".jpeg", ".gif", ".svg", ".pdf")  # the one shown inline: the first present
 #: Paper figures (``figures/fig<N>_*``) shown inline: 2-7 (Figure 1, the block diagram, is linked).
 PAPER_FIGURE = re.compile(r"^figures/fig(\d+)_[^/]*$")
 INLINE_PAPER_FIGURES = range(2, 8)
@@ -142,7 +141,7 @@ def _paper_figures(out_dir: Path) -> list[str]:
     # in figure order; the printed model ("paper") before the consistent one
     for stem in sorted(by_stem, key=lambda st: (_figure_number(st + ".x"), "consistent" in st, st)):
         files = by_stem[stem]
-        shown = next((f for s in THUMBNAIL_SUFFIXES for f in files if f.lower().endswith(s)), files[0])
+        shown = next((f for s in FIGURE_SUFFIXES for f in files if f.lower().endswith(s)), files[0])
         name = PurePosixPath(stem).name
         lines += [f"**Figure {_figure_number(shown)}** · `{name}`", "",
                   f'<a href="{_link(shown)}"><img src="{_link(shown)}" alt="{name}" '
@@ -289,12 +288,5 @@ def render_summary(out_dir: Path, notebooks: Sequence[Any], repo: Path, *, quick
 def write_summary(out_dir: Path, notebooks: Sequence[Any], repo: Path, *, quick: bool = False) -> Path:
     """Write ``out_dir/README.md`` (:func:`render_summary`) through mkstemp and os.replace."""
     target = Path(out_dir) / SUMMARY_NAME
-    fd, tmp = tempfile.mkstemp(prefix=".README-", suffix=".md", dir=out_dir)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as handle:
-            handle.write(render_summary(Path(out_dir), notebooks, Path(repo), quick=quick))
-        os.chmod(tmp, 0o644)  # mkstemp's 0600 is for the temporary file only
-        os.replace(tmp, target)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
+    write_text(target, render_summary(Path(out_dir), notebooks, Path(repo), quick=quick))
     return target
