@@ -15,11 +15,4 @@ outputs_check  A regenerated tree compared with the committed ``reports/``.
 summary        The summary page ``reports/README.md``.
 sweep          Parameter sweeps, resumable shards, one executor loop (in-process, a pool, Dask).
 bench          Speed and memory benchmarks (ratios measured side by side in one run).
-
-Examples
---------
-::
-
-    python -m supercav reproduce --quick --only 01
-    python -m supercav sweep data/sweeps/smoke.toml --workers 2
 """

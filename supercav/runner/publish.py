@@ -52,7 +52,7 @@ def _walk(root: Path) -> Iterator[tuple[str, os.stat_result]]:
                     stack += [rel] if stat.S_ISDIR(st.st_mode) else []
 
 
-def _snapshot(root: Path) -> dict[str, tuple]:
+def snapshot(root: Path) -> dict[str, tuple]:
     """``{relative path: (type, mode, size, mtime) of files, (type, mode) of folders, link target}``."""
     return {} if not os.path.isdir(root) else {rel: ("link", os.readlink(root / rel)) if stat.S_ISLNK(st.st_mode) else
             ("dir", stat.S_IMODE(st.st_mode)) if stat.S_ISDIR(st.st_mode) else
@@ -128,7 +128,7 @@ class Staging:
     """The new tree of ``out_dir`` in a private staging folder beside it: ``with Staging(out) as stage:``."""
 
     def __init__(self, out_dir: Path, *, wait: bool = False) -> None:
-        self.out, self.wait, self._fds, self._published = Path(os.path.abspath(out_dir)), wait, [], False
+        self.out, self.wait, self._fds, self.published = Path(os.path.abspath(out_dir)), wait, [], False
         self.folder = self.tree = self._out_at_start = None  # once entered: the staging folder (0700), its tree
 
     def __enter__(self) -> "Staging":
@@ -169,7 +169,7 @@ class Staging:
 
     def publish(self) -> None:
         """Under the exclusive write lock: re-sync, exchange ``tree`` and OUT; then remove the old tree."""
-        if self._published:
+        if self.published:
             return
         fcntl.flock(write_lock := os.open(self._write_lock, LOCK_FLAGS, 0o644), fcntl.LOCK_EX)
         signal.pthread_sigmask(signal.SIG_BLOCK, SIGNALS)  # delivered at the end, never between the steps
@@ -181,7 +181,7 @@ class Staging:
                 exchange("tree", self.out.name, self._fds[2], self._fds[0])
             else:
                 os.rename("tree", self.out.name, src_dir_fd=self._fds[2], dst_dir_fd=self._fds[0])
-            self._published = True
+            self.published = True
             with contextlib.suppress(OSError):  # the old tree (none if OUT was new)
                 shutil.rmtree("tree", dir_fd=self._fds[2])
         except OSError as exc:
@@ -192,11 +192,11 @@ class Staging:
 
     def _resync(self) -> dict[str, tuple]:
         """Copy into ``tree`` what others changed in OUT (all of it at first); returns OUT's snapshot."""
-        then, now, mine = self._out_at_start or {}, _snapshot(self.out), _snapshot(self._own)
+        then, now, mine = self._out_at_start or {}, snapshot(self.out), snapshot(self._own)
         theirs = sorted(p for p in then.keys() | now.keys() if then.get(p) != now.get(p))
         ours = {p for p in then.keys() | mine.keys() if then.get(p) != mine.get(p)}  # tree began as OUT
         below_ours = {str(parent) for p in ours for parent in Path(p).parents}
-        kind = lambda snapshot, rel: snapshot.get(rel, ("none",))[0]  # noqa: E731
+        kind = lambda snap, rel: snap.get(rel, ("none",))[0]  # noqa: E731
         if conflicts := [p for p in theirs if now.get(p) != mine.get(p) and (
                 (p in ours and not kind(now, p) == kind(mine, p) == "dir") or (p in below_ours and kind(now, p) != "dir"))]:
             raise PublishError(f"{self.out / conflicts[0]} was changed both by this run and by another writer "

@@ -36,8 +36,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 from supercav.paths import repo_root
 from supercav.runner import executed, nbparams, outputs_check, publish, summary
 
-__all__ = ["KERNEL_ENVIRONMENT", "build_parser", "cpu_pinning_environment", "kernel_environment",
-           "main", "reproduce", "select_notebooks"]
+__all__ = ["cpu_pinning_environment", "kernel_environment", "main", "reproduce"]
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 MAX_TIMEOUT_S = 4 * 3600.0  # the largest --timeout (s): no run may hang for hours
@@ -81,13 +80,6 @@ def cpu_pinning_environment(machine: str | None = None, cpu_flags: Iterable[str]
     differ in the last bits. On x86-64 with AVX2 and FMA (``machine``, ``cpu_flags``: default
     this machine's), OpenBLAS is pinned to its Haswell kernels (which it also picks on AMD Zen)
     and numpy's AVX-512 paths are disabled; elsewhere nothing is pinned.
-
-    Examples
-    --------
-    >>> cpu_pinning_environment("x86_64", {"avx2", "fma"})["OPENBLAS_CORETYPE"]
-    'Haswell'
-    >>> cpu_pinning_environment("aarch64", set())
-    {}
     """
     if (machine or platform.machine()).lower() not in ("x86_64", "amd64") or not {"avx2", "fma"} \
             <= (set(cpu_flags) if cpu_flags is not None else _cpu_flags()):
@@ -215,15 +207,9 @@ def _where(name: str, source: Path, cell_source: str, near: int = 0) -> str:
         f" (starts with: {first[:100]})" if first else "")
 
 
-def _snapshot(root: Path) -> dict[str, tuple[int, int, int]]:
-    """(inode, size, mtime) of every regular file below ``root``, links not followed."""
-    keys = {}
-    for folder, _, files in os.walk(root):
-        for name in files:
-            stat = os.lstat(os.path.join(folder, name))
-            keys[Path(folder, name).relative_to(root).as_posix()] = (
-                stat.st_ino, stat.st_size, stat.st_mtime_ns)
-    return keys
+def _snapshot(root: Path) -> dict[str, tuple]:
+    """(mode, size, mtime) of every regular file below ``root`` (:func:`~.publish.snapshot`: links not followed)."""
+    return {rel: key[1:] for rel, key in publish.snapshot(root).items() if key[0] == "file"}
 
 
 def _missing_outputs(tree: Path, nb: nbparams.Notebook, before: Mapping | None = None
@@ -289,11 +275,6 @@ def _replacements(tree: Path, out_dir: Path, repo: Path) -> dict[str, str]:
             f"{repo.resolve()}/": ""}
 
 
-def _identity(path: Path) -> tuple[int, int] | None:
-    """(device, inode) of ``path`` (None if missing): the exchange changes it."""
-    return (os.lstat(path).st_dev, os.lstat(path).st_ino) if os.path.lexists(path) else None
-
-
 def reproduce(out_dir: str | os.PathLike, *, quick: bool = False, only: Any = None,
               timeout: float | None = None, check: bool = False,
               repo: str | os.PathLike | None = None,
@@ -317,7 +298,7 @@ def reproduce(out_dir: str | os.PathLike, *, quick: bool = False, only: Any = No
     out_dir = Path(out_dir).expanduser().resolve()
     notebooks = list(nbparams.NOTEBOOKS if notebooks is None else notebooks)
     unchanged = f"{out_dir} unchanged"
-    stage_name, before = "staging copy", None
+    stage_name, stage = "staging copy", None
     try:
         if check and (quick or not out_dir.is_dir()):
             raise BadInput(f"--check compares a full run with the folder of its outputs: "
@@ -361,7 +342,7 @@ def reproduce(out_dir: str | os.PathLike, *, quick: bool = False, only: Any = No
                 note = diffs and (repo / LOCK).is_file() and outputs_check.lock_note(repo / LOCK)
                 (error_log if diffs else log)(report + (f"\n{note}" if note else ""))
                 return EXIT_FAILED if diffs else EXIT_OK
-            stage_name, before = "publication", _identity(out_dir)
+            stage_name = "publication"
             stage.publish()  # defers signals itself: they are taken when OUT is the new tree
         log(f"published {len(runs)} notebook(s)' outputs into {out_dir}; summary: "
             f"{out_dir / summary.SUMMARY_NAME}" + (" (--quick: not the reproduction)" * quick))
@@ -370,7 +351,7 @@ def reproduce(out_dir: str | os.PathLike, *, quick: bool = False, only: Any = No
         error_log(f"error: {exc}")
         return exc.exit_code
     except KeyboardInterrupt:
-        published = stage_name == "publication" and _identity(out_dir) != before
+        published = stage is not None and stage.published  # set once the exchange is done
         error_log("error: interrupted; " + (f"after {out_dir} was published" if published
                                             else unchanged))
         return EXIT_INTERRUPTED
