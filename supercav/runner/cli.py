@@ -2,8 +2,7 @@
 
 ``reproduce``, ``bench`` and ``sweep`` parse their own options (``-h`` after the command);
 see :mod:`supercav.runner.reproduce`, :mod:`supercav.runner.bench`, :mod:`supercav.runner.sweep`.
-Exit codes: 0 success; 1 a notebook or sweep task failed (``reproduce --check``: outputs
-differ); 2 bad input, one line ``error: ...`` on stderr without a traceback; 130 interrupted.
+Exit codes: :func:`build_parser`'s epilog; bad input (2) is one line ``error: ...`` on stderr, no traceback.
 """
 
 from __future__ import annotations

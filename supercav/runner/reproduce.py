@@ -13,14 +13,12 @@ leaves the old or the new tree. **Deterministic kernels**: ipykernel under ``sys
 the repository as working directory and first on ``PYTHONPATH``, :func:`kernel_environment`.
 ``--quick`` writes into ``scratch/quick`` unless ``--out`` says otherwise, never into
 ``reports/``; ``--check`` compares a never-published regeneration with ``OUT`` byte for byte
-(timing outputs by structure). Exit codes: 0 success (``--check``: identical), 1 a notebook or
-a write failed or (``--check``) outputs differ, 2 bad input, 130 interrupted.
+(timing outputs by structure). Exit codes: the epilog of :func:`build_parser` (``reproduce -h``).
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import platform
@@ -32,6 +30,8 @@ import time
 import uuid
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence
+
+import nbformat
 
 from supercav.paths import repo_root
 from supercav.runner import executed, nbparams, outputs_check, publish, summary
@@ -188,16 +188,10 @@ def _plan(notebooks: Sequence[nbparams.Notebook], only: Any, quick: bool, repo: 
     return runs
 
 
-def _cell_text(cell: Mapping) -> str:
-    text = cell.get("source", "")
-    return "".join(text) if isinstance(text, list) else str(text)
-
-
 def _where(name: str, source: Path, cell_source: str, near: int = 0) -> str:
     """'notebook NAME failed in cell I of FILE': I 0-based in the source (markdown counted)."""
     try:
-        cells = json.loads(source.read_text(encoding="utf-8")).get("cells", [])
-        found = [i for i, cell in enumerate(cells) if _cell_text(cell) == cell_source]
+        found = [i for i, cell in enumerate(nbformat.read(source, as_version=4).cells) if cell.source == cell_source]
     except (OSError, ValueError, AttributeError):
         found = []
     first = next((ln.strip() for ln in cell_source.splitlines() if ln.strip()), "")
@@ -235,7 +229,7 @@ def _run_notebook(nb: nbparams.Notebook, source: Path, values: dict, tree: Path,
     deadline, running = time.monotonic() + timeout_s, {"source": ""}
 
     def remaining(cell: Mapping) -> int:  # nbclient: the budget left for this cell
-        running["source"] = _cell_text(cell)
+        running["source"] = cell.source
         return max(1, math.ceil(deadline - time.monotonic()))
 
     try:
