@@ -18,7 +18,7 @@ from typing import Annotated, Any, Literal, Mapping
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from supercav.paths import ROOT_ENV, RepositoryNotFoundError, repo_root  # noqa: F401 (re-exported)
+from supercav.paths import repo_root
 from supercav.validation import STRICT, OneLineError
 from supercav.vehicle.params import MAX_DRAWS, MAX_TRIALS, load_scenario, load_vehicle, override_scenario
 

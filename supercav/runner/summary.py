@@ -24,9 +24,6 @@ KEY_PACKAGES = ("numpy", "scipy", "control", "matplotlib", "pandas", "papermill"
 FIGURE_SUFFIXES = (".png", ".jpg", ".jpeg", ".gif", ".svg", ".pdf")  # the one shown inline: the first present
 #: Paper figures (``figures/fig<N>_*``) shown inline: 2-7 (Figure 1, the block diagram, is linked).
 PAPER_FIGURE = re.compile(r"^figures/fig(\d+)_[^/]*$")
-INLINE_PAPER_FIGURES = range(2, 8)
-INLINE_FIGURE_WIDTH = 600
-ERRATA_MARK = "errata"  # tables/*errata*.md are inlined
 #: Columns of an errata table left to its full copy (the printed text; numbers the claims summarise).
 ERRATA_SUMMARY_DROP = ("printed", "effect_on_A_B", "poles_with_fix")
 #: Timing tables written by ``python -m supercav bench`` (no notebook owns them).
@@ -132,7 +129,7 @@ def _paper_figures(out_dir: Path) -> list[str]:
     """Figures 2-7 of the paper inline (one image per figure, PNG preferred), in figure order."""
     by_stem: dict[str, list[str]] = {}
     for rel in _present(out_dir, "figures"):
-        if _figure_number(rel) in INLINE_PAPER_FIGURES and rel.lower().endswith(FIGURE_SUFFIXES):
+        if _figure_number(rel) in range(2, 8) and rel.lower().endswith(FIGURE_SUFFIXES):
             by_stem.setdefault(_stem(rel), []).append(rel)
     if not by_stem:
         return []
@@ -145,7 +142,7 @@ def _paper_figures(out_dir: Path) -> list[str]:
         name = PurePosixPath(stem).name
         lines += [f"**Figure {_figure_number(shown)}** · `{name}`", "",
                   f'<a href="{_link(shown)}"><img src="{_link(shown)}" alt="{name}" '
-                  f'width="{INLINE_FIGURE_WIDTH}"></a>', ""]
+                  'width="600"></a>', ""]
     return lines
 
 
@@ -165,7 +162,7 @@ def _errata_markdown(out_dir: Path, rel: str) -> str:
 def _errata(out_dir: Path, stems: Sequence[str]) -> list[str]:
     """Every ``tables/*errata*.md`` inline, in the order of the notebooks that write them."""
     tables = [rel for rel in _present(out_dir, "tables")
-              if rel.endswith(".md") and ERRATA_MARK in PurePosixPath(rel).stem]
+              if rel.endswith(".md") and "errata" in PurePosixPath(rel).stem]
     order = {stem: i for i, stem in enumerate(stems)}
     lines = ["## Errata", ""] if tables else []
     for rel in sorted(tables, key=lambda rel: (order.get(_stem(rel), len(order)), rel)):
