@@ -262,13 +262,6 @@ def _run_notebook(nb: nbparams.Notebook, source: Path, values: dict, tree: Path,
                              f"{', '.join(problems)}")
 
 
-def _replacements(tree: Path, out_dir: Path, repo: Path) -> dict[str, str]:
-    """Absolute paths to rewrite in the executed copies (OUT outside the repository stays)."""
-    shown = executed.display_path(out_dir, repo)
-    return {str(tree): shown, str(tree.resolve()): shown, str(out_dir): shown, f"{repo}/": "",
-            f"{repo.resolve()}/": ""}
-
-
 def reproduce(out_dir: str | os.PathLike, *, quick: bool = False, only: Any = None,
               timeout: float | None = None, check: bool = False,
               repo: str | os.PathLike | None = None,
@@ -322,17 +315,18 @@ def reproduce(out_dir: str | os.PathLike, *, quick: bool = False, only: Any = No
                 error_log(f"error: expected outputs missing after all notebooks ran (removed "
                           f"by a later notebook?): {', '.join(missing)}; {unchanged}")
                 return EXIT_FAILED
-            replacements = _replacements(tree, out_dir, repo)
+            # the absolute paths in the executed copies (all resolved; OUT outside the repository stays)
+            shown = executed.display_path(out_dir, repo)
             for nb, _, _ in runs:
-                executed.normalise_executed_file(tree / nb.executed_path, replacements)
+                executed.normalise_executed_file(tree / nb.executed_path,
+                                                 {str(tree): shown, str(out_dir): shown, f"{repo}/": ""})
             summary.write_summary(tree, notebooks, repo, quick=quick)
             if check:
                 written = sorted(rel for rel, key in _snapshot(tree).items()
                                  if at_start.get(rel) != key)
                 timing = {rel for nb in notebooks for rel in nb.timing_outputs}
                 diffs = outputs_check.compare_trees(tree, out_dir, written, timing)
-                report = outputs_check.format_report(diffs, len(written),
-                                                     shown=executed.display_path(out_dir, repo))
+                report = outputs_check.format_report(diffs, len(written), shown=shown)
                 note = diffs and (repo / LOCK).is_file() and outputs_check.lock_note(repo / LOCK)
                 (error_log if diffs else log)(report + (f"\n{note}" if note else ""))
                 return EXIT_FAILED if diffs else EXIT_OK
