@@ -20,7 +20,7 @@ from typing import Iterable, Sequence
 _NUMBER = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?|[-+]?(nan|inf)", re.IGNORECASE)
 
 
-def _files(root: Path) -> set[str]:
+def regular_files(root: Path) -> set[str]:
     """Regular files below ``root`` (relative POSIX paths), no top-level dot entries, no links."""
     return {p.relative_to(root).as_posix() for p in root.rglob("*")
             if not p.relative_to(root).parts[0].startswith(".") and not p.is_symlink() and p.is_file()}
@@ -69,7 +69,7 @@ def compare_trees(regenerated: Path, committed: Path, compared: Iterable[str], t
     ``compared`` (relative POSIX paths) and every file of ``regenerated`` are compared (a
     committed file in neither is left alone); the paths in ``timing`` by structure only.
     """
-    new_files, old_files = _files(regenerated), _files(committed)
+    new_files, old_files = regular_files(regenerated), regular_files(committed)
     lines = []
     for rel in sorted(new_files | set(compared)):
         if rel not in new_files:

@@ -17,6 +17,7 @@ from typing import Any, Iterable, Mapping, Sequence
 from urllib.parse import quote
 
 from supercav.runner.executed import write_text
+from supercav.runner.outputs_check import regular_files
 
 SUMMARY_NAME = "README.md"
 SUMMARY_SECTIONS_DIR = "summary_sections"  # Markdown the notebooks contribute (claims inlined)
@@ -68,10 +69,8 @@ def _stem(rel: str) -> str:
 
 
 def _present(out_dir: Path, folder: str) -> list[str]:
-    """Regular files below ``out_dir/folder`` (no links, no top-level dot entries), sorted."""
-    base = out_dir / folder
-    found = (p.relative_to(base) for p in base.rglob("*") if not p.is_symlink() and p.is_file())
-    return sorted(f"{folder}/{rel.as_posix()}" for rel in found if not rel.parts[0].startswith("."))
+    """Regular files below ``out_dir/folder`` (:func:`~.outputs_check.regular_files`), sorted."""
+    return sorted(f"{folder}/{rel}" for rel in regular_files(out_dir / folder))
 
 
 def _parameters(out_dir: Path, nb: Any) -> dict[str, Any] | None:
