@@ -10,24 +10,21 @@ from __future__ import annotations
 import hashlib
 import importlib.metadata
 import json
-import os
 import platform
 import re
-import tempfile
 from pathlib import Path, PurePosixPath
 from typing import Any, Iterable, Mapping, Sequence
 from urllib.parse import quote
 
+from supercav.runner.executed import write_text
+from supercav.runner.outputs_check import regular_files
+
 SUMMARY_NAME = "README.md"
 SUMMARY_SECTIONS_DIR = "summary_sections"  # Markdown the notebooks contribute (claims inlined)
 KEY_PACKAGES = ("numpy", "scipy", "control", "matplotlib", "pandas", "papermill")
-FIGURE_SUFFIXES = (".png", ".svg", ".pdf", ".jpg", ".jpeg", ".gif")
-THUMBNAIL_SUFFIXES = (".png", ".jpg", ".jpeg", ".gif", ".svg")
+FIGURE_SUFFIXES = (".png", ".jpg", ".jpeg", ".gif", ".svg", ".pdf")  # the one shown inline: the first present
 #: Paper figures (``figures/fig<N>_*``) shown inline: 2-7 (Figure 1, the block diagram, is linked).
 PAPER_FIGURE = re.compile(r"^figures/fig(\d+)_[^/]*$")
-INLINE_PAPER_FIGURES = range(2, 8)
-INLINE_FIGURE_WIDTH = 600
-ERRATA_MARK = "errata"  # tables/*errata*.md are inlined
 #: Columns of an errata table left to its full copy (the printed text; numbers the claims summarise).
 ERRATA_SUMMARY_DROP = ("printed", "effect_on_A_B", "poles_with_fix")
 #: Timing tables written by ``python -m supercav bench`` (no notebook owns them).
@@ -72,10 +69,8 @@ def _stem(rel: str) -> str:
 
 
 def _present(out_dir: Path, folder: str) -> list[str]:
-    """Regular files below ``out_dir/folder`` (no links, no top-level dot entries), sorted."""
-    base = out_dir / folder
-    found = (p.relative_to(base) for p in base.rglob("*") if not p.is_symlink() and p.is_file())
-    return sorted(f"{folder}/{rel.as_posix()}" for rel in found if not rel.parts[0].startswith("."))
+    """Regular files below ``out_dir/folder`` (:func:`~.outputs_check.regular_files`), sorted."""
+    return sorted(f"{folder}/{rel}" for rel in regular_files(out_dir / folder))
 
 
 def _parameters(out_dir: Path, nb: Any) -> dict[str, Any] | None:
@@ -133,7 +128,7 @@ def _paper_figures(out_dir: Path) -> list[str]:
     """Figures 2-7 of the paper inline (one image per figure, PNG preferred), in figure order."""
     by_stem: dict[str, list[str]] = {}
     for rel in _present(out_dir, "figures"):
-        if _figure_number(rel) in INLINE_PAPER_FIGURES and rel.lower().endswith(FIGURE_SUFFIXES):
+        if _figure_number(rel) in range(2, 8) and rel.lower().endswith(FIGURE_SUFFIXES):
             by_stem.setdefault(_stem(rel), []).append(rel)
     if not by_stem:
         return []
@@ -142,11 +137,11 @@ def _paper_figures(out_dir: Path) -> list[str]:
     # in figure order; the printed model ("paper") before the consistent one
     for stem in sorted(by_stem, key=lambda st: (_figure_number(st + ".x"), "consistent" in st, st)):
         files = by_stem[stem]
-        shown = next((f for s in THUMBNAIL_SUFFIXES for f in files if f.lower().endswith(s)), files[0])
+        shown = next((f for s in FIGURE_SUFFIXES for f in files if f.lower().endswith(s)), files[0])
         name = PurePosixPath(stem).name
         lines += [f"**Figure {_figure_number(shown)}** · `{name}`", "",
                   f'<a href="{_link(shown)}"><img src="{_link(shown)}" alt="{name}" '
-                  f'width="{INLINE_FIGURE_WIDTH}"></a>', ""]
+                  'width="600"></a>', ""]
     return lines
 
 
@@ -166,7 +161,7 @@ def _errata_markdown(out_dir: Path, rel: str) -> str:
 def _errata(out_dir: Path, stems: Sequence[str]) -> list[str]:
     """Every ``tables/*errata*.md`` inline, in the order of the notebooks that write them."""
     tables = [rel for rel in _present(out_dir, "tables")
-              if rel.endswith(".md") and ERRATA_MARK in PurePosixPath(rel).stem]
+              if rel.endswith(".md") and "errata" in PurePosixPath(rel).stem]
     order = {stem: i for i, stem in enumerate(stems)}
     lines = ["## Errata", ""] if tables else []
     for rel in sorted(tables, key=lambda rel: (order.get(_stem(rel), len(order)), rel)):
@@ -289,12 +284,5 @@ def render_summary(out_dir: Path, notebooks: Sequence[Any], repo: Path, *, quick
 def write_summary(out_dir: Path, notebooks: Sequence[Any], repo: Path, *, quick: bool = False) -> Path:
     """Write ``out_dir/README.md`` (:func:`render_summary`) through mkstemp and os.replace."""
     target = Path(out_dir) / SUMMARY_NAME
-    fd, tmp = tempfile.mkstemp(prefix=".README-", suffix=".md", dir=out_dir)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as handle:
-            handle.write(render_summary(Path(out_dir), notebooks, Path(repo), quick=quick))
-        os.chmod(tmp, 0o644)  # mkstemp's 0600 is for the temporary file only
-        os.replace(tmp, target)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
+    write_text(target, render_summary(Path(out_dir), notebooks, Path(repo), quick=quick))
     return target
