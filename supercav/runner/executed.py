@@ -9,13 +9,13 @@ Python as its release series (``"3.11"``: the patch release changes no output).
 from __future__ import annotations
 
 import functools
-import os
-import tempfile
 from pathlib import Path
 from typing import Any, Mapping
 
 import nbformat
 from nbconvert.preprocessors import ClearMetadataPreprocessor, CoalesceStreamsPreprocessor
+
+from supercav.runner.publish import write_text
 
 INJECTED_TAG = "injected-parameters"
 #: Kept: cell tags, papermill status and the notebook's kernel, language, jupytext, papermill records.
@@ -49,25 +49,13 @@ def normalise(nb: nbformat.NotebookNode, replacements: Mapping[str, str]) -> nbf
     return nb
 
 
-def write_text(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` (mode 0644) through ``tempfile.mkstemp`` in its folder and ``os.replace``."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as handle:
-            handle.write(text)
-        os.chmod(tmp, 0o644)  # mkstemp's 0600 is for the temporary file only
-        os.replace(tmp, path)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
-
-
 def normalise_executed_file(path: Path, replacements: Mapping[str, str]) -> None:
-    """Apply :func:`normalise` to the executed copy ``path`` in place (:func:`write_text`)."""
+    """Apply :func:`normalise` to the executed copy ``path`` in place (``publish.write_text``)."""
     # nbformat's layout: indent 1, sorted keys, UTF-8 unescaped; and nbformat.write's final newline
     write_text(path, nbformat.writes(normalise(nbformat.read(path, as_version=4), replacements)) + "\n")
 
 
-def display_path(path: str | os.PathLike, repo: Path) -> str:
+def display_path(path: str | Path, repo: Path) -> str:
     """``path`` relative to ``repo`` (POSIX, ``"."`` for ``repo``) when inside it, else absolute."""
     absolute, root = Path(path).expanduser().resolve(), Path(repo).resolve()
     return (absolute.relative_to(root).as_posix() or ".") if absolute.is_relative_to(root) else str(absolute)

@@ -23,13 +23,28 @@ import tempfile
 from pathlib import Path
 from typing import Iterator
 
-__all__ = ["PublishError", "Staging", "exchange", "out_problem", "out_write_lock"]
+__all__ = ["PublishError", "Staging", "exchange", "out_problem", "out_write_lock", "write_text"]
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)  # the caller turns the last two into Ctrl-C
 SWAP_CALL = {"linux": "renameat2", "darwin": "renameatx_np"}  # renameat2: glibc >= 2.28
 AT_FDCWD = -2 if sys.platform == "darwin" else -100  # <fcntl.h>
 LOCK_FLAGS = os.O_RDWR | os.O_CREAT | os.O_NONBLOCK | os.O_NOFOLLOW | os.O_CLOEXEC  # never via a link
 FOLDER_FLAGS = os.O_RDONLY | os.O_DIRECTORY | os.O_NOFOLLOW | os.O_CLOEXEC
+
+
+def write_text(path: Path, text: str) -> None:
+    """Write ``path`` (mode 0644) through ``tempfile.mkstemp`` in its folder (O_EXCL, an unpredictable name),
+    fsync-ed, then ``os.replace``: a link at ``path`` is replaced, never written through."""
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as handle:
+            handle.write(text)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.chmod(tmp, 0o644)  # mkstemp's 0600 is for the temporary file only
+        os.replace(tmp, path)
+    finally:
+        Path(tmp).unlink(missing_ok=True)
 
 
 class PublishError(Exception):

@@ -16,7 +16,7 @@ from pathlib import Path, PurePosixPath
 from typing import Any, Iterable, Mapping, Sequence
 from urllib.parse import quote
 
-from supercav.runner.executed import write_text
+from supercav.runner.publish import write_text
 from supercav.runner.outputs_check import regular_files
 
 SUMMARY_NAME = "README.md"

@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import concurrent.futures as cf
 import contextlib
-import hashlib
 import itertools
 import json
 import math
@@ -22,31 +21,27 @@ import os
 import signal
 import stat
 import sys
-import tempfile
 import threading
 import time
-import tomllib
 import traceback
 from collections import Counter
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any, Literal, Sequence
 
 from pydantic import BaseModel, ConfigDict, StrictBool, StrictFloat, StrictInt, StrictStr
 
-from supercav.runner.publish import out_write_lock  # reproduce never exchanges reports/ mid-write
-from supercav.studies.sweep_tasks import TASKS, SweepParam, TaskKind
-from supercav.validation import Bound, Number, OneLineError, ValidationError, adapter, checked, errors, model
+from supercav.runner.publish import out_write_lock, write_text  # reproduce never exchanges reports/ mid-write
+from supercav.studies.sweep_tasks import (TASKS, Sweep, SweepContext, SweepSpecError, TaskSpec, estimate,
+                                          load_sweep)
+from supercav.validation import Bound, ValidationError, checked
 
 __all__ = ["SweepSpecError", "TaskSpec", "SweepContext", "Sweep", "SweepSummary", "load_sweep", "estimate",
            "collect", "default_out_dir", "run_sweep", "main", "connect_scheduler"]
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
-MAX_TASKS = 50_000  # a typo in a grid must not mean a week
-MAX_TASK_ESTIMATED_S, MAX_SWEEP_ESTIMATED_S = 1800.0, 24 * 3600.0  # one task (as a notebook), all
 MAX_SHARD_BYTES = 16 << 20  # a real shard is a few KB
 FLOAT_FORMAT = "%.12g"  # as supercav.report.tables: byte-identical re-runs
-SPEC_FIELDS = ("task", "variant", "method", "condition", "replicate", "seed")
 SCHEDULER_TIMEOUT_S, WORKER_WAIT_S = 5.0, 30.0  # each exchange with a scheduler; for its first worker
 INTERRUPT_GRACE_S = 10.0  # for the running tasks after a first signal
 MAX_WORKERS_PER_CPU = 2  # the tasks are CPU-bound: more only costs memory
@@ -54,180 +49,10 @@ WARM_UP_MODULES = {"selftest": ()}  # what workers import before a first task; d
 _MODEL_MODULES = ("supercav.studies.experiments", "supercav.ilc.algorithms", "supercav.vehicle.scenario",
                   "supercav.studies.section3", "supercav.studies.uncertainty")
 WARM_UPS = []  # one entry per warm-up of this process (the tests read it on Dask workers)
-#: task kind -> (ILC runs of n_trials trials, dense N x N decompositions); other kinds (2, 3).
-TASK_WORK = {"design_point": (2, 2), "case2_draw": (1, 3), "prop1_search": (1, 3)}
-
-
-class SweepSpecError(OneLineError):
-    """Bad input (exit 2): the sweep file, its estimate, ``--out`` or ``--scheduler``; one line naming it."""
 
 
 def say(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
-
-
-def _sha256(obj: Any) -> bytes:
-    """SHA-256 of bytes, or of an object's canonical JSON (the shard keys and seeds)."""
-    data = obj if isinstance(obj, bytes) else json.dumps(obj, sort_keys=True, separators=(",", ":"),
-                                                         allow_nan=False).encode()
-    return hashlib.sha256(data).digest()
-
-
-@dataclass(frozen=True)
-class TaskSpec:
-    """One task: its fields, the other parameters sorted by name, the inputs' fingerprint."""
-
-    task: str
-    variant: str
-    method: str
-    condition: str  # "-": none
-    replicate: int
-    seed: int
-    overrides: tuple[tuple[str, Any], ...]
-    context: str
-    version: int = 1
-
-    def param(self, name: str) -> Any:
-        """Value of a spec field or an override (KeyError if none)."""
-        return self.as_dict()[name]
-
-    def as_dict(self) -> dict:
-        return {**{k: getattr(self, k) for k in SPEC_FIELDS}, **dict(self.overrides)}
-
-    @property
-    def key(self) -> str:
-        """SHA-256 (hex) of the whole spec: the name of its shard."""
-        return _sha256(asdict(self)).hex()
-
-
-@dataclass(frozen=True)
-class SweepContext:
-    """The scenario and vehicle files as text (a remote worker needs only the package)."""
-
-    scenario_text: str
-    vehicle_text: str
-    scenario_file: str
-    vehicle_file: str
-
-    @property
-    def fingerprint(self) -> str:
-        return _sha256(_sha256(self.scenario_text.encode()) + _sha256(self.vehicle_text.encode())).hex()[:16]
-
-
-@dataclass(frozen=True)
-class Sweep:
-    """A validated sweep file, expanded into its tasks (in a fixed order)."""
-
-    name: str
-    description: str
-    task: str
-    path: str
-    seed: int
-    tasks: tuple[TaskSpec, ...]
-    context: SweepContext
-    axes: tuple[str, ...]
-    file_sha256: str
-
-
-def _text(what: str = "a non-empty string") -> Any:
-    return Annotated[str, checked(lambda v: None if v.strip() else what)]
-
-
-_HEAD = model("sweep_file", {"sweep": model("sweep", {
-    "name": Annotated[_text(), checked(lambda v: None if v.replace("_", "").replace("-", "").isalnum()
-                                       else "letters, digits, '_' or '-'")],
-    "description": _text(), "scenario_file": _text(),
-    "task": Annotated[str, checked(lambda v: None if v in TASKS else f"one of {', '.join(sorted(TASKS))}")],
-    "seed": Annotated[int, Bound(ge=0)], "replicates": (Annotated[int, Bound(ge=1)], 1)}),
-    "grid": (dict, None), "fixed": (dict, None)})
-
-
-def _item(p: SweepParam) -> Any:
-    kind = {"float": Number, "int": int, "str": str}[p.kind]
-    return Annotated[kind, checked(p.check)] if p.check else kind
-
-
-def _file_model(kind: TaskKind) -> type:
-    """``[grid]`` entries ``{values = [...], unit, reason}``, ``[fixed]`` ``{value = ..., unit, reason}``."""
-    def entry(p: SweepParam, listed: bool) -> type:
-        values = Annotated[list[_item(p)], Bound(min_length=1),
-                           checked(lambda v: None if len(set(v)) == len(v) else "distinct values")]
-        return model(f"{p.name}_entry", {"values" if listed else "value": values if listed else _item(p),
-                                         "reason": _text("a non-empty string saying why"),
-                                         **({"unit": Literal[p.unit]} if p.unit else {})})
-    tables = {sec: (model(sec, {p.name: (entry(p, sec == "grid"), None) for p in kind.params}), None)
-              for sec in ("grid", "fixed")}
-    return model("sweep_file", {"sweep": dict, **tables})
-
-
-def _validate(top: type, data: Any, where: str) -> Any:
-    """``top.model_validate(data)``, or SweepSpecError ``where: [sec].key: expected ..., got ...``."""
-    try:
-        return top.model_validate(data)
-    except ValidationError as exc:
-        issue, message = errors(exc)[0], exc.errors(include_url=False)[0]["msg"]
-    key = f"[{issue.loc[0]}]" + "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in issue.loc[1:])
-    if issue.extra or issue.missing:
-        for part in issue.loc[:-1]:  # down to the model the key is (or is not) in
-            top = top.model_fields[part].annotation
-        keys = ", ".join(top.model_fields)
-        text = f"{'missing' if issue.missing else 'unknown'} key; expected the keys: {keys}"
-    elif issue.type == "check":
-        text = f"expected {issue.ctx['expected']}, got {issue.ctx['value']!r}"
-    else:
-        want = issue.ctx.get("expected") or message.replace("Input should be ", "")
-        text = f"expected {want}, got {type(issue.input).__name__} {issue.input!r}"
-    raise SweepSpecError(f"{where}: {key}: {text}")
-
-
-def load_sweep(path: str | Path, root: str | Path | None = None) -> Sweep:
-    """Read, validate and expand a sweep file (``scenario_file`` relative to ``root``, default the
-    repository root); SweepSpecError, one line naming the file and the key, if it is invalid."""
-    from supercav.paths import repo_root
-    from supercav.vehicle.params import ParameterError, scenario_from_dict, vehicle_from_dict
-
-    where, root, doc = str(path), repo_root() if root is None else Path(root), None
-    try:
-        raw_bytes = Path(path).read_bytes()
-        raw = tomllib.loads(raw_bytes.decode("utf-8"))
-        head = _validate(_HEAD, raw, where).sweep
-        doc = _validate(_file_model(kind := TASKS[head.task]), raw, where)
-        files = [head.scenario_file, (root / head.scenario_file).read_text(encoding="utf-8")]
-        scenario = scenario_from_dict(tomllib.loads(files[1]), where=files[0])
-        files += [(vehicle := scenario.meta["vehicle_file"]), (root / vehicle).read_text(encoding="utf-8")]
-        vehicle_from_dict(tomllib.loads(files[3]), where=vehicle)
-    except SweepSpecError:
-        raise
-    except ParameterError as exc:  # the scenario or vehicle file, named in the message
-        raise SweepSpecError(f"{where}: [sweep].scenario_file: {exc}") from None
-    except (OSError, ValueError) as exc:  # unreadable, not UTF-8, not TOML (the sweep file or an input)
-        raise SweepSpecError(f"{where}: {'sweep file' if doc is None else '[sweep].scenario_file'}: expected "
-                             f"a readable UTF-8 TOML file ({type(exc).__name__}: "
-                             f"{str(exc).splitlines()[0] if str(exc) else ''})") from None
-    context = SweepContext(files[1], files[3], files[0], files[2])
-    grid, fixed = ({k: v for k, v in (table or ()) if v is not None} for table in (doc.grid, doc.fixed))
-    if set(grid) & set(fixed):
-        raise SweepSpecError(f"{where}: [fixed].{min(set(grid) & set(fixed))}: also in [grid]; "
-                             "expected each parameter once")
-    axes = [(p.name, grid[p.name].values if p.name in grid else [fixed[p.name].value] if p.name in fixed else
-             [adapter(_item(p)).validate_python(p.default(scenario) if callable(p.default) else p.default)])
-            for p in kind.params]  # the task kind's order, whatever the file's
-    if (n_tasks := math.prod(len(v) for _, v in axes) * head.replicates) > MAX_TASKS:
-        raise SweepSpecError(f"{where}: [grid]: expected at most {MAX_TASKS} tasks, got {n_tasks}")
-    tasks = []
-    for combo in itertools.product(*(v for _, v in axes)):
-        params = dict(zip((n for n, _ in axes), combo))
-        if problem := kind.check(params, scenario) if kind.check else None:
-            sec = "grid" if problem[0] in grid else "fixed" if problem[0] in fixed else "sweep"
-            raise SweepSpecError(f"{where}: [{sec}].{problem[0]}: {problem[1]} (at {params})")
-        ident = [params.pop(k, "-") for k in ("variant", "method", "condition")]
-        overrides = tuple(sorted(params.items()))
-        for rep in range(head.replicates):  # the seed: a hash of the sweep seed and the task's identity
-            seed = _sha256([int(head.seed), kind.name, *ident, rep, [list(kv) for kv in overrides]])
-            seed = int.from_bytes(seed[:8], "big") >> 1
-            tasks.append(TaskSpec(kind.name, *ident, rep, seed, overrides, context.fingerprint, kind.version))
-    return Sweep(head.name, head.description, kind.name, where, head.seed, tuple(tasks),
-                 context, tuple(raw.get("grid", {})), _sha256(raw_bytes).hex())
 
 
 def execute_task(spec: TaskSpec, context: SweepContext) -> dict:
@@ -244,38 +69,6 @@ def execute_task(spec: TaskSpec, context: SweepContext) -> dict:
         rows, status, error = [], "failed", f"{type(exc).__name__}: {exc}\n" + traceback.format_exc(limit=8)
     return {"key": spec.key, "spec": spec.as_dict(), "status": status, "rows": rows, "error": error,
             "seconds": time.perf_counter() - t0, "pid": os.getpid()}
-
-
-def task_seconds(spec: TaskSpec) -> float | None:
-    """Upper estimate of one task (s): a trial ~ N^2, a decomposition ~ N^3, fitted generously on a
-    loaded 2-core machine (N = 4000, 5000 trials: a design point is 6.8 h); None without a model."""
-    if spec.task == "selftest":
-        return float(spec.param("sleep_s"))
-    try:
-        n, trials = max(1, round(spec.param("horizon") / spec.param("dt"))), spec.param("n_trials")
-    except KeyError:
-        return None
-    runs, decompositions = TASK_WORK.get(spec.task, (2, 3))
-    return runs * trials * (5e-3 + 1.5e-7 * n ** 2) + decompositions * (1e-3 + 2e-9 * n ** 3)
-
-
-def estimate(sweep: Sweep, workers: int = 0) -> tuple[str, str | None]:
-    """The estimate on ``workers`` workers as one line, and why it needs ``--allow-long`` (or None)."""
-    def _duration(s: float) -> str:
-        return f"{s:.3g} s" if s < 120 else f"{s / 60:.3g} min" if s < 7200 else f"{s / 3600:.3g} h"
-    secs = [task_seconds(spec) for spec in sweep.tasks]
-    known = [s for s in secs if s is not None]
-    total, longest = sum(known), max(known, default=0.0)
-    text = (f"{len(sweep.tasks)} tasks, at most about {_duration(total)} of task time in all"
-            + (f", about {_duration(total / workers)} on {workers} workers" if workers > 1 else "")
-            + f"; longest task {_duration(longest)}"
-            + (f"; {len(secs) - len(known)} task(s) without a cost model not counted" if None in secs else "")
-            + " (upper estimate)")
-    for value, limit, what in ((longest, MAX_TASK_ESTIMATED_S, "one task is estimated at {}"),
-                               (total, MAX_SWEEP_ESTIMATED_S, "the tasks are estimated at {} in all")):
-        if value > limit:
-            return text, f"{what.format(_duration(value))}, above {_duration(limit)}"
-    return text, None
 
 
 _Scalar = StrictBool | StrictInt | StrictFloat | StrictStr | None
@@ -303,21 +96,6 @@ class Outcome(BaseModel):
         if len({tuple(r) for r in self.rows}) > 1 or set(self.rows[0] if ok else ()) & {"key", *self.spec}:
             return "its rows have different columns, or a column repeats a spec field"
         return None
-
-
-def _atomic_write(path: Path, text: str) -> None:
-    """Through ``tempfile.mkstemp`` in the folder, fsync-ed, then ``os.replace`` (never through a link)."""
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
 
 
 def _real_dir(path: Path, out: Path) -> Path:
@@ -485,7 +263,7 @@ def collect(sweep: Sweep, out: str | Path, summary: SweepSummary | None = None, 
         if finished:  # the rows in the sweep's order, spec columns first
             table = pd.DataFrame.from_records([{"key": s.key[:12], **s.as_dict(), **row}
                                                for s in finished for row in shards[s.key].rows])
-            _atomic_write(path, table.to_csv(index=False, float_format=FLOAT_FORMAT, lineterminator="\n"))
+            write_text(path, table.to_csv(index=False, float_format=FLOAT_FORMAT, lineterminator="\n"))
         summary.results = path if complete else None
         secs, sweep_file = [shards[s.key].seconds for s in finished], Path(sweep.path)
         manifest = {"sweep": sweep.name, "description": sweep.description,
@@ -504,7 +282,7 @@ def collect(sweep: Sweep, out: str | Path, summary: SweepSummary | None = None, 
                                  **({"moved_aside": summary.rejected} if summary.rejected else {})},
                     "task_seconds": {"sum": round(sum(secs), 3), "mean": round(sum(secs) / len(secs), 4),
                                      "max": round(max(secs), 4), "n": len(secs)} if secs else None}
-        _atomic_write(out / "manifest.json", json.dumps(manifest, indent=1) + "\n")
+        write_text(out / "manifest.json", json.dumps(manifest, indent=1) + "\n")
     return summary
 
 
@@ -713,7 +491,7 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, workers: int | None = None, cli
         ok, name = outcome["status"] == "ok", f"{outcome['key']}.json"
         try:
             with out_write_lock(out):
-                _atomic_write(out / ("shards" if ok else "failed") / name,
+                write_text(out / ("shards" if ok else "failed") / name,
                               json.dumps(outcome, indent=1) + "\n")
                 with contextlib.suppress(FileNotFoundError):
                     ok and (out / "failed" / name).unlink()

@@ -17,6 +17,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from supercav.studies.sweep_tasks import SweepContext
+
 __all__ = ["SWEEPS", "read_results", "read_manifest", "sweep_status", "age_text",
            "design_map_summary", "case2_summary", "prop1_summary", "prop1_verdict", "design_map_figure",
            "case2_figure", "prop1_shift_figure"]
@@ -42,14 +44,11 @@ def read_results(sweeps_dir: str | Path, name: str) -> pd.DataFrame | None:
 
 
 def _fingerprint(root: Path, scenario_file: str, vehicle_file: str) -> str | None:
-    """As :attr:`supercav.runner.sweep.SweepContext.fingerprint`, from the files as they are now."""
-    h = hashlib.sha256()
-    for rel in (scenario_file, vehicle_file):
-        p = root / rel
-        if not p.is_file():
-            return None
-        h.update(hashlib.sha256(p.read_text(encoding="utf-8").encode()).digest())
-    return h.hexdigest()[:16]
+    """:attr:`~supercav.studies.sweep_tasks.SweepContext.fingerprint` of the files as they are now."""
+    files = [root / rel for rel in (scenario_file, vehicle_file)]
+    if not all(p.is_file() for p in files):
+        return None
+    return SweepContext(*(p.read_text(encoding="utf-8") for p in files), scenario_file, vehicle_file).fingerprint
 
 
 def sweep_status(sweeps_dir: str | Path, root: str | Path, names=SWEEPS) -> pd.DataFrame:

@@ -1,8 +1,10 @@
-"""Task functions of the sweeps (:mod:`supercav.runner.sweep`): pure functions ``(spec, context) -> rows``.
+"""The sweeps' task kinds and files: pure task functions ``(spec, context) -> rows``, and
+:func:`load_sweep`, which validates a sweep file (``data/sweeps/*.toml``) against its task kind's
+parameters and expands it into :class:`TaskSpec` (run by :mod:`supercav.runner.sweep`).
 
-Each task kind reads its parameters from the :class:`~supercav.runner.sweep.TaskSpec`, the scenario
-and vehicle from the :class:`~supercav.runner.sweep.SweepContext` (text, parsed once per process),
-and returns a list of row dicts of plain scalars. Randomness comes only from ``spec.seed``.
+Each task kind reads its parameters from the :class:`TaskSpec`, the scenario and vehicle from the
+:class:`SweepContext` (text, parsed once per process), and returns a list of row dicts of plain
+scalars. Randomness comes only from ``spec.seed``, derived from the sweep seed and the task.
 
 Task kinds (thin wrappers over the pure functions of :mod:`supercav.studies.section3` and
 :mod:`supercav.studies.uncertainty`):
@@ -37,15 +39,22 @@ Task kinds (thin wrappers over the pure functions of :mod:`supercav.studies.sect
 from __future__ import annotations
 
 import functools
+import hashlib
+import itertools
+import json
+import math
 import time
 import tomllib
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Annotated, Any, Callable, Literal
 
 import numpy as np
 
-from dataclasses import dataclass
-from typing import Any, Callable
+from supercav.validation import Bound, Number, OneLineError, ValidationError, adapter, checked, errors, model
 
-__all__ = ["SweepParam", "TaskKind", "TASKS", "register_task", "design_point", "case2_draw", "prop1_search", "prop1_delta_spec", "prop1_adversarial", "selftest",
+__all__ = ["SweepParam", "TaskKind", "TASKS", "register_task", "SweepSpecError", "TaskSpec", "SweepContext",
+           "Sweep", "load_sweep", "task_seconds", "estimate", "design_point", "case2_draw", "prop1_search", "prop1_delta_spec", "prop1_adversarial", "selftest",
            "MAX_SWEEP_SAMPLES"]
 
 #: Most samples horizon / dt a sweep task may use (dense N x N eigenvalues, an SVD per task).
@@ -504,3 +513,213 @@ register_task(TaskKind(
                 "sleep per task"),
      SweepParam("fail_replicate", "int", None, -1, None, "replicate that raises (-1: none)")),
     version=1, doc="runner self-test (no model)"))
+
+
+# --------------------------------------------------------------------------------------
+# sweep files and their tasks
+# --------------------------------------------------------------------------------------
+MAX_TASKS = 50_000  # a typo in a grid must not mean a week
+MAX_TASK_ESTIMATED_S, MAX_SWEEP_ESTIMATED_S = 1800.0, 24 * 3600.0  # one task (as a notebook), all
+SPEC_FIELDS = ("task", "variant", "method", "condition", "replicate", "seed")
+#: task kind -> (ILC runs of n_trials trials, dense N x N decompositions); other kinds (2, 3).
+TASK_WORK = {"design_point": (2, 2), "case2_draw": (1, 3), "prop1_search": (1, 3)}
+
+
+class SweepSpecError(OneLineError):
+    """Bad input (exit 2): the sweep file, its estimate, ``--out`` or ``--scheduler``; one line naming it."""
+
+
+def _sha256(obj: Any) -> bytes:
+    """SHA-256 of bytes, or of an object's canonical JSON (the shard keys and seeds)."""
+    data = obj if isinstance(obj, bytes) else json.dumps(obj, sort_keys=True, separators=(",", ":"),
+                                                         allow_nan=False).encode()
+    return hashlib.sha256(data).digest()
+
+
+@dataclass(frozen=True)
+class TaskSpec:
+    """One task: its fields, the other parameters sorted by name, the inputs' fingerprint."""
+
+    task: str
+    variant: str
+    method: str
+    condition: str  # "-": none
+    replicate: int
+    seed: int
+    overrides: tuple[tuple[str, Any], ...]
+    context: str
+    version: int = 1
+
+    def param(self, name: str) -> Any:
+        """Value of a spec field or an override (KeyError if none)."""
+        return self.as_dict()[name]
+
+    def as_dict(self) -> dict:
+        return {**{k: getattr(self, k) for k in SPEC_FIELDS}, **dict(self.overrides)}
+
+    @property
+    def key(self) -> str:
+        """SHA-256 (hex) of the whole spec: the name of its shard."""
+        return _sha256(asdict(self)).hex()
+
+
+@dataclass(frozen=True)
+class SweepContext:
+    """The scenario and vehicle files as text (a remote worker needs only the package)."""
+
+    scenario_text: str
+    vehicle_text: str
+    scenario_file: str
+    vehicle_file: str
+
+    @property
+    def fingerprint(self) -> str:
+        return _sha256(_sha256(self.scenario_text.encode()) + _sha256(self.vehicle_text.encode())).hex()[:16]
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """A validated sweep file, expanded into its tasks (in a fixed order)."""
+
+    name: str
+    description: str
+    task: str
+    path: str
+    seed: int
+    tasks: tuple[TaskSpec, ...]
+    context: SweepContext
+    axes: tuple[str, ...]
+    file_sha256: str
+
+
+def _text(what: str = "a non-empty string") -> Any:
+    return Annotated[str, checked(lambda v: None if v.strip() else what)]
+
+
+_HEAD = model("sweep_file", {"sweep": model("sweep", {
+    "name": Annotated[_text(), checked(lambda v: None if v.replace("_", "").replace("-", "").isalnum()
+                                       else "letters, digits, '_' or '-'")],
+    "description": _text(), "scenario_file": _text(),
+    "task": Annotated[str, checked(lambda v: None if v in TASKS else f"one of {', '.join(sorted(TASKS))}")],
+    "seed": Annotated[int, Bound(ge=0)], "replicates": (Annotated[int, Bound(ge=1)], 1)}),
+    "grid": (dict, None), "fixed": (dict, None)})
+
+
+def _item(p: SweepParam) -> Any:
+    kind = {"float": Number, "int": int, "str": str}[p.kind]
+    return Annotated[kind, checked(p.check)] if p.check else kind
+
+
+def _file_model(kind: TaskKind) -> type:
+    """``[grid]`` entries ``{values = [...], unit, reason}``, ``[fixed]`` ``{value = ..., unit, reason}``."""
+    def entry(p: SweepParam, listed: bool) -> type:
+        values = Annotated[list[_item(p)], Bound(min_length=1),
+                           checked(lambda v: None if len(set(v)) == len(v) else "distinct values")]
+        return model(f"{p.name}_entry", {"values" if listed else "value": values if listed else _item(p),
+                                         "reason": _text("a non-empty string saying why"),
+                                         **({"unit": Literal[p.unit]} if p.unit else {})})
+    tables = {sec: (model(sec, {p.name: (entry(p, sec == "grid"), None) for p in kind.params}), None)
+              for sec in ("grid", "fixed")}
+    return model("sweep_file", {"sweep": dict, **tables})
+
+
+def _validate(top: type, data: Any, where: str) -> Any:
+    """``top.model_validate(data)``, or SweepSpecError ``where: [sec].key: expected ..., got ...``."""
+    try:
+        return top.model_validate(data)
+    except ValidationError as exc:
+        issue, message = errors(exc)[0], exc.errors(include_url=False)[0]["msg"]
+    key = f"[{issue.loc[0]}]" + "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in issue.loc[1:])
+    if issue.extra or issue.missing:
+        for part in issue.loc[:-1]:  # down to the model the key is (or is not) in
+            top = top.model_fields[part].annotation
+        keys = ", ".join(top.model_fields)
+        text = f"{'missing' if issue.missing else 'unknown'} key; expected the keys: {keys}"
+    elif issue.type == "check":
+        text = f"expected {issue.ctx['expected']}, got {issue.ctx['value']!r}"
+    else:
+        want = issue.ctx.get("expected") or message.replace("Input should be ", "")
+        text = f"expected {want}, got {type(issue.input).__name__} {issue.input!r}"
+    raise SweepSpecError(f"{where}: {key}: {text}")
+
+
+def load_sweep(path: str | Path, root: str | Path | None = None) -> Sweep:
+    """Read, validate and expand a sweep file (``scenario_file`` relative to ``root``, default the
+    repository root); SweepSpecError, one line naming the file and the key, if it is invalid."""
+    from supercav.paths import repo_root
+    from supercav.vehicle.params import ParameterError, scenario_from_dict, vehicle_from_dict
+
+    where, root, doc = str(path), repo_root() if root is None else Path(root), None
+    try:
+        raw_bytes = Path(path).read_bytes()
+        raw = tomllib.loads(raw_bytes.decode("utf-8"))
+        head = _validate(_HEAD, raw, where).sweep
+        doc = _validate(_file_model(kind := TASKS[head.task]), raw, where)
+        files = [head.scenario_file, (root / head.scenario_file).read_text(encoding="utf-8")]
+        scenario = scenario_from_dict(tomllib.loads(files[1]), where=files[0])
+        files += [(vehicle := scenario.meta["vehicle_file"]), (root / vehicle).read_text(encoding="utf-8")]
+        vehicle_from_dict(tomllib.loads(files[3]), where=vehicle)
+    except SweepSpecError:
+        raise
+    except ParameterError as exc:  # the scenario or vehicle file, named in the message
+        raise SweepSpecError(f"{where}: [sweep].scenario_file: {exc}") from None
+    except (OSError, ValueError) as exc:  # unreadable, not UTF-8, not TOML (the sweep file or an input)
+        raise SweepSpecError(f"{where}: {'sweep file' if doc is None else '[sweep].scenario_file'}: expected "
+                             f"a readable UTF-8 TOML file ({type(exc).__name__}: "
+                             f"{str(exc).splitlines()[0] if str(exc) else ''})") from None
+    context = SweepContext(files[1], files[3], files[0], files[2])
+    grid, fixed = ({k: v for k, v in (table or ()) if v is not None} for table in (doc.grid, doc.fixed))
+    if set(grid) & set(fixed):
+        raise SweepSpecError(f"{where}: [fixed].{min(set(grid) & set(fixed))}: also in [grid]; "
+                             "expected each parameter once")
+    axes = [(p.name, grid[p.name].values if p.name in grid else [fixed[p.name].value] if p.name in fixed else
+             [adapter(_item(p)).validate_python(p.default(scenario) if callable(p.default) else p.default)])
+            for p in kind.params]  # the task kind's order, whatever the file's
+    if (n_tasks := math.prod(len(v) for _, v in axes) * head.replicates) > MAX_TASKS:
+        raise SweepSpecError(f"{where}: [grid]: expected at most {MAX_TASKS} tasks, got {n_tasks}")
+    tasks = []
+    for combo in itertools.product(*(v for _, v in axes)):
+        params = dict(zip((n for n, _ in axes), combo))
+        if problem := kind.check(params, scenario) if kind.check else None:
+            sec = "grid" if problem[0] in grid else "fixed" if problem[0] in fixed else "sweep"
+            raise SweepSpecError(f"{where}: [{sec}].{problem[0]}: {problem[1]} (at {params})")
+        ident = [params.pop(k, "-") for k in ("variant", "method", "condition")]
+        overrides = tuple(sorted(params.items()))
+        for rep in range(head.replicates):  # the seed: a hash of the sweep seed and the task's identity
+            seed = _sha256([int(head.seed), kind.name, *ident, rep, [list(kv) for kv in overrides]])
+            seed = int.from_bytes(seed[:8], "big") >> 1
+            tasks.append(TaskSpec(kind.name, *ident, rep, seed, overrides, context.fingerprint, kind.version))
+    return Sweep(head.name, head.description, kind.name, where, head.seed, tuple(tasks),
+                 context, tuple(raw.get("grid", {})), _sha256(raw_bytes).hex())
+
+
+def task_seconds(spec: TaskSpec) -> float | None:
+    """Upper estimate of one task (s): a trial ~ N^2, a decomposition ~ N^3, fitted generously on a
+    loaded 2-core machine (N = 4000, 5000 trials: a design point is 6.8 h); None without a model."""
+    if spec.task == "selftest":
+        return float(spec.param("sleep_s"))
+    try:
+        n, trials = max(1, round(spec.param("horizon") / spec.param("dt"))), spec.param("n_trials")
+    except KeyError:
+        return None
+    runs, decompositions = TASK_WORK.get(spec.task, (2, 3))
+    return runs * trials * (5e-3 + 1.5e-7 * n ** 2) + decompositions * (1e-3 + 2e-9 * n ** 3)
+
+
+def estimate(sweep: Sweep, workers: int = 0) -> tuple[str, str | None]:
+    """The estimate on ``workers`` workers as one line, and why it needs ``--allow-long`` (or None)."""
+    def _duration(s: float) -> str:
+        return f"{s:.3g} s" if s < 120 else f"{s / 60:.3g} min" if s < 7200 else f"{s / 3600:.3g} h"
+    secs = [task_seconds(spec) for spec in sweep.tasks]
+    known = [s for s in secs if s is not None]
+    total, longest = sum(known), max(known, default=0.0)
+    text = (f"{len(sweep.tasks)} tasks, at most about {_duration(total)} of task time in all"
+            + (f", about {_duration(total / workers)} on {workers} workers" if workers > 1 else "")
+            + f"; longest task {_duration(longest)}"
+            + (f"; {len(secs) - len(known)} task(s) without a cost model not counted" if None in secs else "")
+            + " (upper estimate)")
+    for value, limit, what in ((longest, MAX_TASK_ESTIMATED_S, "one task is estimated at {}"),
+                               (total, MAX_SWEEP_ESTIMATED_S, "the tasks are estimated at {} in all")):
+        if value > limit:
+            return text, f"{what.format(_duration(value))}, above {_duration(limit)}"
+    return text, None
