@@ -111,6 +111,19 @@ def test_check_identical_then_different_never_changes_out(first_run):
         table.write_bytes(original)
 
 
+def test_check_names_a_committed_output_that_no_notebook_writes(first_run):
+    """A full --check: a table left in tables/ that no notebook writes any more is a difference."""
+    out = first_run[0]
+    stale = out / "tables" / "gone.csv"
+    stale.write_text("a\n1\n")
+    try:
+        code, log, err = _run(out, check=True)
+        assert code == 1 and "tables/gone.csv: stale (committed, but no notebook writes it)" in err.text
+        assert "mine.txt" not in err.text and "sweeps/" not in err.text  # the user's and the sweeps' files
+    finally:
+        stale.unlink()
+
+
 def test_only_keeps_the_other_notebooks_outputs_and_the_users_files(out):
     (out / "tables" / "fx_a.csv").write_text("x,y\n0.5,0.25\n1.0,1.0\n")  # what nb_ok_b reads
     before = tree(out)

@@ -1,19 +1,11 @@
 """``python -m supercav reproduce``: run the notebooks with papermill and publish their outputs.
 
-Guarantees (docs/reliability.md): **checked first** (exit 2, one line, nothing run or written):
-``--only`` names, notebook files, each parameters cell (only its model's names), parameters and
-parameter files (:func:`~supercav.runner.nbparams.check_parameters`), ``--out``
-(:func:`~supercav.runner.publish.out_problem`), ``--timeout``. **All or nothing**: the notebooks
-run into ``stage.tree``, a complete copy of ``OUT`` beside it
-(:class:`~supercav.runner.publish.Staging`); only when every notebook succeeded and wrote its
-outputs are the executed copies normalised, the summary written and the tree published by one
-atomic directory exchange. A failure (cell error, dead kernel, time budget, missing output), an
-interrupt (SIGINT, SIGTERM, SIGHUP: exit 130) or a full disk leaves ``OUT`` as it was; a SIGKILL
-leaves the old or the new tree. **Deterministic kernels**: ipykernel under ``sys.executable``,
-the repository as working directory and first on ``PYTHONPATH``, :func:`kernel_environment`.
-``--quick`` writes into ``scratch/quick`` unless ``--out`` says otherwise, never into
-``reports/``; ``--check`` compares a never-published regeneration with ``OUT`` byte for byte
-(timing outputs by structure). Exit codes: the epilog of :func:`build_parser` (``reproduce -h``).
+Everything is checked before a notebook runs (exit 2); the notebooks run into a staging copy of
+``OUT`` (:class:`~supercav.runner.publish.Staging`), which is published by one atomic exchange only
+when all of them succeeded (OUT is otherwise unchanged; a SIGKILL leaves the old or the new tree);
+the kernels compute deterministically (:func:`kernel_environment`). ``--quick`` never writes into
+``reports/``; ``--check`` compares a never-published regeneration with ``OUT``. The guarantees and
+their tests: docs/reliability.md; exit codes: ``reproduce -h``.
 """
 
 from __future__ import annotations
@@ -326,6 +318,9 @@ def reproduce(out_dir: str | os.PathLike, *, quick: bool = False, only: Any = No
                                  if at_start.get(rel) != key)
                 timing = {rel for nb in notebooks for rel in nb.timing_outputs}
                 diffs = outputs_check.compare_trees(tree, out_dir, written, timing)
+                diffs += [f"{rel}: stale (committed, but no notebook writes it)" for rel in sorted(at_start)
+                          if only is None and rel not in written and rel not in summary.BENCH_OUTPUTS
+                          and rel.startswith(("tables/", "figures/", "data/", "notebooks/", "summary_sections/"))]
                 report = outputs_check.format_report(diffs, len(written), shown=shown)
                 note = diffs and (repo / LOCK).is_file() and outputs_check.lock_note(repo / LOCK)
                 (error_log if diffs else log)(report + (f"\n{note}" if note else ""))
