@@ -101,7 +101,9 @@ def _kernel_manager_class(env: Mapping[str, str], cwd: Path, connection_dir: Pat
         @property
         def kernel_spec(self) -> KernelSpec:
             if self._kernel_spec is None:
-                self._kernel_spec = KernelSpec(resource_dir=RESOURCES, **get_kernel_dict())
+                spec = get_kernel_dict()  # its log (stderr) quiet: an interrupt at shutdown logs a traceback
+                self._kernel_spec = KernelSpec(resource_dir=RESOURCES, **{
+                    **spec, "argv": [*spec["argv"], "--IPKernelApp.log_level=CRITICAL"]})
             return self._kernel_spec
 
         async def start_kernel(self, **kw: Any) -> None:
