@@ -84,7 +84,7 @@ def test_committed_markdown_tables_render():
     (Fails on reports written before the table writer escaped every cell and header: rows
     C8, C9, C9b and C10 of the claims table and the header of gi_p0_effect.md.)
     """
-    from supercav.report.tables import markdown_table_problems
+    from markdown_check import markdown_table_problems
 
     problems = markdown_table_problems(REPORTS)
     assert not problems, "Markdown tables that do not render:\n" + "\n".join(problems)

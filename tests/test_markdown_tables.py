@@ -11,8 +11,9 @@ import pytest
 from hypothesis import given, strategies as st
 
 from supercav.studies.claims import claims_markdown, evaluate_claims
-from supercav.report.tables import (escape_cell, markdown_table, markdown_table_problems, markdown_tables,
-                             split_markdown_row, to_markdown, write_table)
+from supercav.report.tables import escape_cell, markdown_table, to_markdown, write_table
+
+from markdown_check import markdown_table_problems, markdown_tables, split_markdown_row
 
 from conftest import ROOT
 
