@@ -23,12 +23,22 @@ Examples
 (300, 1)
 """
 
-from supercav.vehicle.model import (VARIANTS, LinearModel, TrimPoint, linearize, state_derivative,
-                                    trim)
-from supercav.vehicle.params import (ParameterError, ScenarioParams, VehicleParams, load_scenario,
-                                     load_vehicle)
-from supercav.vehicle.scenario import (FinLoop, VehicleILC, build_vehicle_ilc, definiteness,
-                                       design_fin_lqr, trial_signals)
+import importlib
+
+# Loaded on first use (PEP 562): ``supercav.vehicle.params`` alone, as a notebook's parameters
+# cell and the command line need it, does not import python-control.
+_HOME = {**dict.fromkeys(("VARIANTS", "LinearModel", "TrimPoint", "linearize", "state_derivative", "trim"), "model"),
+         **dict.fromkeys(("ParameterError", "ScenarioParams", "VehicleParams", "load_scenario", "load_vehicle"),
+                         "params"),
+         **dict.fromkeys(("FinLoop", "VehicleILC", "build_vehicle_ilc", "definiteness", "design_fin_lqr",
+                          "trial_signals"), "scenario")}
+
+
+def __getattr__(name: str):
+    if name in _HOME:
+        return getattr(importlib.import_module(f"supercav.vehicle.{_HOME[name]}"), name)
+    raise AttributeError(f"module 'supercav.vehicle' has no attribute {name!r}")
+
 
 __all__ = [
     "VARIANTS", "LinearModel", "TrimPoint", "linearize", "state_derivative", "trim",
