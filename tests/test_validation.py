@@ -200,7 +200,7 @@ def test_cli_model_bad_vehicle_exits_2(tmp_path, capsys, old, new, key):
     file.write_text(VEHICLE.read_text().replace(old, new, 1))
     assert cli.main(["model", "--params", str(file), "--variant", "paper"]) == 2
     line = _one_error_line(capsys.readouterr().err)
-    assert str(file) in line and key in line and "expected" in line or "must" in line
+    assert str(file) in line and key in line and ("expected" in line or "must" in line)
 
 
 @pytest.mark.parametrize("old, new, key", [

@@ -320,9 +320,10 @@ def reproduce(out_dir: str | os.PathLike, *, quick: bool = False, only: Any = No
                                  if at_start.get(rel) != key)
                 timing = {rel for nb in notebooks for rel in nb.timing_outputs}
                 diffs = outputs_check.compare_trees(tree, out_dir, written, timing)
+                owned = ("tables/", "figures/", "data/", "notebooks/", f"{summary.SUMMARY_SECTIONS_DIR}/")
                 diffs += [f"{rel}: stale (committed, but no notebook writes it)" for rel in sorted(at_start)
                           if only is None and rel not in written and rel not in summary.BENCH_OUTPUTS
-                          and rel.startswith(("tables/", "figures/", "data/", "notebooks/", "summary_sections/"))]
+                          and rel.startswith(owned)]
                 report = outputs_check.format_report(diffs, len(written), shown=shown)
                 note = diffs and (repo / LOCK).is_file() and outputs_check.lock_note(repo / LOCK)
                 (error_log if diffs else log)(report + (f"\n{note}" if note else ""))
