@@ -48,8 +48,8 @@ params = validate_parameters(globals(), "04_case1")
 import numpy as np
 import pandas as pd
 from supercav.report import plots
-from supercav.studies.experiments import (adaptive_from_scenario, convergence_summary, long_error_table,
-                                  qd_w_equivalence, CHECKPOINTS)
+from supercav.studies.experiments import (adaptive_from_scenario, classical_strict_decrease, convergence_summary,
+                                          long_error_table, qd_w_equivalence, CHECKPOINTS)
 from supercav.report.figures import save_figure
 from supercav.ilc.algorithms import ClassicalPOILC, run_trials
 from supercav.report.tables import write_npz, write_table
@@ -104,6 +104,22 @@ for (v, m), res in runs.items():
                    "color": plots.VARIANT_COLORS[v], "ls": "-" if m.startswith("adaptive") else "--"})
 fig = plots.error_norms(series, "Figure 3: norm of the error, proposed vs classical POILC")
 save_figure(fig, ctx.out["figures"] / "fig3_error_norm.png")
+
+# %% [markdown]
+# ### Eq. (46) at full precision (claim C3b)
+# For classical POILC, ‖e_{j+1}‖² = ‖e_j‖² − X²(2w + ‖He_j‖²)/(w + ‖He_j‖²)² with X = ⟨e_j, He_j⟩
+# (eq. (47)): the decrease is strict on every trial with X ≠ 0. Where the run approaches C3's
+# fixed point the decrease becomes too small to show, first in the tables' 12 digits, then in
+# double precision; a count of "trials without a decrease" in the rounded norms measures the
+# arithmetic, not the method. The table judges the strict decrease from the closed form.
+
+# %%
+strict_table = pd.DataFrame([classical_strict_decrease(v, runs[(v, "classical POILC")], s.H, ilc["w"])
+                             for v, s in setups.items()])
+write_table(strict_table, ctx.out["root"], "case1_strict_decrease",
+            title="Classical POILC: eq. (46) judged from the closed form of eq. (47) (trials from which the decrease "
+                  "no longer shows)")
+strict_table
 
 # %% [markdown]
 # ## Figure 2 — pitch rate against the command

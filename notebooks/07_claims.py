@@ -16,6 +16,12 @@
 # %% [markdown]
 # # 07 · Claims of the paper, checked against this run
 #
+# Each verdict is taken at the reproduction point (the scenario's choices), and each row also says
+# which of the choices the paper leaves open it depends on (`choices`), the outcome that would make
+# it fail (`falsifier`) and where on the committed grids of those choices it holds (`where_paper`,
+# `where_consistent`: notebook 09's sweeps and the notebooks' own maps). A row that cannot fail is
+# "true by construction", with the reason.
+#
 # Each claim is evaluated from the tables that notebooks 01–05 (and 08 and 10, for the rows B1, B2, ...
 # and O1, O2, ... that go beyond the paper) wrote into `out_dir/tables`
 # (`supercav/studies/claims.py` holds the criteria). A missing table gives "not evaluated", never a
@@ -36,6 +42,7 @@ params = validate_parameters(globals(), "07_claims")
 # %%
 import pandas as pd
 from supercav.studies.claims import evaluate_claims, paper_errata_table, write_claims
+from supercav.studies.claim_space import add_choice_columns, load_region_tables
 from supercav.studies.claims_beyond import evaluate_beyond_claims
 from supercav.studies.other_plants import evaluate_plant_claims
 from supercav.report.tables import write_table
@@ -47,6 +54,9 @@ claims = evaluate_claims(ctx.out["tables"], sweeps_dir=ctx.sweeps, root=ctx.root
 # rows O1, O2, ... on other plants (notebook 10; supercav/studies/other_plants.py)
 claims = pd.concat([claims, evaluate_beyond_claims(ctx.out["tables"]), evaluate_plant_claims(ctx.out["tables"])],
                    ignore_index=True)
+# every row over the choices the paper leaves open (supercav/studies/claim_space.py): the choices it depends on,
+# how it could fail, and where on the committed grids it holds; a row that cannot fail is "true by construction"
+claims = add_choice_columns(claims, load_region_tables(ctx.out["tables"], ctx.sweeps, ctx.root))
 _ = write_claims(claims, ctx.out)  # tables/claims.csv and .md, summary_sections/07_claims.md
 pd.set_option("display.max_colwidth", 120)
 claims[["claim_id", "claim", "verdict_paper", "verdict_consistent"]]

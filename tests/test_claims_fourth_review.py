@@ -83,20 +83,19 @@ def test_notebook_03_sweeps_every_variants_h(quick_reports):
 # --------------------------------------------------------------------------------------
 # C3b: eq. (46) is strict
 # --------------------------------------------------------------------------------------
-def test_c3b_is_judged_by_the_strict_reading(committed, tables):
+def test_c3b_is_judged_from_the_closed_form_not_from_rounded_norms(committed, tables):
     ev = committed.loc["C3b", "evidence_paper"]
-    assert committed.loc["C3b", "verdict_paper"] == "fails"
-    assert ev.startswith("strict reading (eq. (46), ||e_(j+1)|| < ||e_j||): fails: 154 of 200 trials without a decrease")
-    assert "non-strict reading (<=): holds" in ev and "||e_200|| = 0.4368" in ev
+    assert committed.loc["C3b", "verdict_paper"] == "holds"
+    assert ev.startswith("strict reading (eq. (46), ||e_(j+1)|| < ||e_j||): holds: X_j = <e_j, H e_j> != 0 on 200 of "
+                         "200 trials")
+    assert "no longer shows in the tables' 12 digits from trial 46" in ev and "C3's fixed point" in ev
+    assert "non-strict reading (<=): holds" in ev
     assert committed.loc["C3b", "verdict_consistent"] == "holds"
-    # the count is of the table's trials: flat ones fail the strict reading, a rise fails both
-    norms = tables["case1_error_norms"]
-    classical = (norms.variant == "consistent") & (norms.method == "classical POILC")
-    flat = norms.copy()
-    flat.loc[classical & (norms.trial >= 190), "error_norm"] = float(norms.loc[classical & (norms.trial == 190), "error_norm"].iloc[0])
-    row = _claim("C3b", dict(tables, case1_error_norms=flat), ("consistent",))
-    assert row["verdict_consistent"] == "fails"
-    assert "10 of 200 trials without a decrease" in row["evidence_consistent"] and "from trial 191" in row["evidence_consistent"]
+    # a trial with X_j = 0 exactly (no decrease by eq. (47)) fails the strict reading, whatever the norms say
+    sd = tables["case1_strict_decrease"].copy()
+    sd.loc[sd.variant == "consistent", "n_x_zero"] = 3
+    row = _claim("C3b", dict(tables, case1_strict_decrease=sd), ("consistent",))
+    assert row["verdict_consistent"] == "fails" and "on 197 of 200 trials" in row["evidence_consistent"]
 
 
 # --------------------------------------------------------------------------------------

@@ -66,3 +66,43 @@ def test_undecided_without_enough_following_trials_and_bad_input():
         fixed_point_stall([1.0, 0.5], [0.1, 0.2])
     with pytest.raises(ValueError, match="finite"):
         fixed_point_stall([1.0, np.nan], [0.1])
+
+
+# --------------------------------------------------------------------------------------
+# eq. (46)'s strict decrease, from the closed form
+# --------------------------------------------------------------------------------------
+from supercav.ilc.stall import poilc_decrease, strict_decrease  # noqa: E402
+
+
+def test_closed_form_decrease_equals_the_update_in_exact_arithmetic():
+    # one classical trial: ||e||^2 - ||e - alpha g||^2 = X^2 (2w + ||g||^2) / (w + ||g||^2)^2, g = H e, checked
+    # in exact rational arithmetic on the same double-precision inputs
+    from fractions import Fraction as F
+
+    rng = np.random.default_rng(3)
+    H, e, w = np.tril(rng.normal(size=(5, 5))), rng.normal(size=5), 0.37
+    g = H @ e
+    E, G, W = [F(float(x)) for x in e], [F(float(x)) for x in g], F(w)
+    X = sum(a * b for a, b in zip(E, G))
+    alpha = X / (W + sum(b * b for b in G))
+    direct = sum(a * a for a in E) - sum((a - alpha * b) ** 2 for a, b in zip(E, G))
+    assert poilc_decrease(e, g, w) == pytest.approx(float(direct), rel=1e-13)
+    assert poilc_decrease(e, np.zeros(5), w) == 0.0
+
+
+def test_strict_decrease_counts_exact_fixed_points_and_the_trial_below_double_precision():
+    # an exact fixed point: X_j = 0 on every trial, eq. (46)'s strict reading fails on all of them
+    H = np.diag([1.0, -1.0])
+    res = run_trials(ClassicalPOILC(w=1e-12), _problem(H, [1.0, 1.0]), 12)
+    sd = strict_decrease(res, lambda j, e: H @ e, 1e-12)
+    assert (sd.n_x_zero, sd.strict, sd.below_eps_from) == (12, False, 0)
+    # a converging run: every decrease is visible, none below double precision
+    H = np.array([[2.0, 0.0], [0.5, 2.0]])
+    res = run_trials(ClassicalPOILC(w=1e-12), _problem(H, [1.0, -0.4]), 20)
+    sd = strict_decrease(res, lambda j, e: H @ e, 1e-12)
+    assert sd.strict and sd.below_eps_from is None and sd.rounding_changes == 0
+    # the same rule on a slow creep whose decrease falls below eps ||e||^2: it says from which trial
+    H = np.diag([1.0, -1.0 + 1e-9])
+    res = run_trials(ClassicalPOILC(w=1e-12), _problem(H, [1.0, 1.0]), 30)
+    sd = strict_decrease(res, lambda j, e: H @ e, 1e-12)
+    assert sd.strict and sd.below_eps_from == 0 and sd.total_below_eps < 30 * np.finfo(float).eps

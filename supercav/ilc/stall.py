@@ -29,8 +29,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["FIRST_ORDER_TOL", "CHANGE_RTOL", "FLOOR_RTOL", "MIN_FOLLOWING", "Stall", "first_order_decrease",
-           "first_order_from_run", "reachable_floor", "fixed_point_stall", "run_stall"]
+__all__ = ["FIRST_ORDER_TOL", "CHANGE_RTOL", "FLOOR_RTOL", "MIN_FOLLOWING", "Stall", "StrictDecrease",
+           "first_order_decrease", "poilc_decrease", "strict_decrease", "first_order_from_run", "reachable_floor", "fixed_point_stall", "run_stall"]
 
 #: c_j at or below this is "at rounding level": the decrease c_j^2 ||e_j||^2 is below double precision (sqrt(eps)).
 FIRST_ORDER_TOL = 1e-8
@@ -84,20 +84,26 @@ def first_order_decrease(e, g) -> float:
     return min(1.0, abs(float(e @ g)) / (ne * ng))
 
 
-def first_order_from_run(result, H=None) -> np.ndarray:
-    """c_j for every trial j = 0 .. n-1 of a run (NaN-free).
+def first_order_from_run(result, H=None, direction=None) -> np.ndarray:
+    """c_j for every trial j = 0 .. n-1 of a run (perfect model).
 
-    Uses the run's ``first_order`` column (written by the POILC updates, from g_j before the gain
-    scales it) when present; otherwise the direction ``g_j = H (u_{j+1} - u_j)`` of the update that
-    was applied (``H`` needed then: a dense array or an object with ``matvec``).
+    In order of preference: the run's ``first_order`` column (written by the POILC updates, from g_j
+    before the gain scales it); ``direction(j, e_j) -> g_j`` when given (e.g. ``H e_j`` for classical
+    POILC); otherwise the direction ``H (u_{j+1} - u_j)`` of the update that was applied (``H`` needed:
+    a dense array or an object with ``matvec``). The last is exact for methods whose step does not
+    vanish; near a POILC fixed point the step is so small that ``u_{j+1} - u_j`` loses the digits
+    that decide c_j, so POILC runs use the first two.
     """
     table = result.table
     if "first_order" in table and table["first_order"].iloc[1:].notna().all():
         return table["first_order"].to_numpy(float)[1:]
+    E = np.asarray(result.e, dtype=float)
+    if direction is not None:
+        return np.array([first_order_decrease(E[j], direction(j, E[j])) for j in range(len(E) - 1)])
     if H is None:
-        raise ValueError(f"{result.method}: the run has no first_order column; pass H to compute it")
+        raise ValueError(f"{result.method}: the run has no first_order column; pass H or direction to compute it")
     matvec = H.matvec if hasattr(H, "matvec") else (lambda x: np.asarray(H, dtype=float) @ x)
-    U, E = np.asarray(result.u, dtype=float), np.asarray(result.e, dtype=float)
+    U = np.asarray(result.u, dtype=float)
     return np.array([first_order_decrease(E[j], matvec(U[j + 1] - U[j])) for j in range(len(U) - 1)])
 
 
@@ -170,13 +176,97 @@ def fixed_point_stall(error_norms, first_order, floor: float = 0.0, *, first_ord
     return Stall(False, None, float(c[-1]) if n else float("nan"), float(en[-1]), float(floor))
 
 
-def run_stall(result, H=None, floor: float | None = None, **kwargs) -> Stall:
+def run_stall(result, H=None, floor: float | None = None, direction=None, **kwargs) -> Stall:
     """:func:`fixed_point_stall` of a :class:`~supercav.ilc.algorithms.TrialResult` (perfect model).
 
-    ``floor`` defaults to :func:`reachable_floor` of ``e_0`` (``H`` needed then).
+    ``floor`` defaults to :func:`reachable_floor` of ``e_0`` (``H`` needed then); ``direction`` as in
+    :func:`first_order_from_run`.
     """
     if floor is None:
         if H is None:
             raise ValueError("run_stall needs H or floor")
         floor = reachable_floor(H, result.e[0])
-    return fixed_point_stall(result.error_norms, first_order_from_run(result, H), floor, **kwargs)
+    return fixed_point_stall(result.error_norms, first_order_from_run(result, H, direction), floor, **kwargs)
+
+
+@dataclass(frozen=True)
+class StrictDecrease:
+    """The strict decrease of eq. (46) for a POILC run, judged from its closed form (:func:`strict_decrease`).
+
+    Attributes
+    ----------
+    n_trials : int
+        Updates judged (trials 0 .. n-1 of the run).
+    n_x_zero : int
+        Trials with ``X_j = <e_j, g_j>`` exactly 0 (no decrease: eq. (46)'s strict reading fails there).
+    below_eps_from : int or None
+        The first trial j from which the predicted decrease is below ``eps ||e_j||^2`` on every later
+        trial: from there the computed norms cannot show the decrease (equal, or moving by rounding).
+    total_below_eps : float
+        The predicted decrease of ``||e||^2`` summed from ``below_eps_from`` on, relative to
+        ``||e_below_eps_from||^2`` (0 when there is no such trial).
+    rounding_changes : int
+        Trials (from ``below_eps_from`` on) whose computed ``||e||`` changed at all, up or down: rounding.
+    """
+
+    n_trials: int
+    n_x_zero: int
+    below_eps_from: int | None
+    total_below_eps: float
+    rounding_changes: int
+
+    @property
+    def strict(self) -> bool:
+        """Eq. (46) holds strictly on every trial: the closed form's decrease is positive wherever X_j != 0."""
+        return self.n_x_zero == 0
+
+
+def poilc_decrease(e, g, w: float) -> float:
+    """The exact one-trial decrease of ``||e||^2`` under the parameter-optimal gain along ``g``.
+
+    ``||e||^2 - ||e - alpha g||^2 = X^2 (2 w + ||g||^2) / (w + ||g||^2)^2`` with ``X = <e, g>`` and
+    ``alpha = X / (w + ||g||^2)`` (eqs. (44) / (50) in (45) / (49)): positive whenever ``X != 0``.
+
+    Examples
+    --------
+    >>> poilc_decrease([1.0, 0.0], [1.0, 0.0], 1.0)
+    0.75
+    """
+    e, g = np.asarray(e, dtype=float), np.asarray(g, dtype=float)
+    x, gg = float(e @ g), float(g @ g)
+    return x * x * (2.0 * w + gg) / (w + gg) ** 2
+
+
+def strict_decrease(result, directions, w) -> StrictDecrease:
+    """Eq. (46)'s strict decrease of a POILC run, judged from the closed form at full precision.
+
+    Parameters
+    ----------
+    result : TrialResult
+        The run (its ``e`` at full precision).
+    directions : callable
+        ``directions(j, e_j) -> g_j``, the update direction of trial j (``H e_j`` for classical POILC).
+    w : float or array_like
+        The gain penalty of each trial (one value: constant).
+
+    Returns
+    -------
+    StrictDecrease
+    """
+    E = np.asarray(result.e, dtype=float)
+    n = len(E) - 1
+    wj = np.broadcast_to(np.asarray(w, dtype=float), (n,))
+    x_zero, dec = 0, np.empty(n)
+    for j in range(n):
+        g = np.asarray(directions(j, E[j]), dtype=float)
+        x_zero += float(E[j] @ g) == 0.0 and float(E[j] @ E[j]) > 0.0
+        dec[j] = poilc_decrease(E[j], g, wj[j])
+    ee = np.einsum("ij,ij->i", E[:-1], E[:-1])
+    small = dec < np.finfo(float).eps * ee
+    tail = np.flatnonzero(~small)
+    start = (int(tail[-1]) + 1 if tail.size else 0) if small[-1] else None
+    if start is None:
+        return StrictDecrease(n, x_zero, None, 0.0, 0)
+    norms = np.sqrt(np.einsum("ij,ij->i", E, E))
+    changes = int(np.count_nonzero(np.diff(norms[start:]) != 0.0))
+    return StrictDecrease(n, x_zero, start, float(dec[start:].sum() / ee[start]), changes)

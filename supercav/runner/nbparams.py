@@ -273,7 +273,7 @@ NOTEBOOKS: tuple[Notebook, ...] = (
         "figures/ fig1_block_diagram.png fig2_tracking_paper.png fig2_tracking_consistent.png fig3_error_norm.png "
         "fig4_qd_scaling.png fig5_lqr_vs_ilc_paper.png fig5_lqr_vs_ilc_consistent.png tables/ case1_convergence.csv "
         "case1_error_norms.csv case1_qd_w_equivalence.csv case1_setup.csv case1_baselines.csv case1_p_structure.csv "
-        "case1_p_definiteness.csv figures/ fig5_baselines.png case1_p_structure.png data/ case1_paper.npz "
+        "case1_p_definiteness.csv case1_strict_decrease.csv figures/ fig5_baselines.png case1_p_structure.png data/ case1_paper.npz "
         "case1_consistent.npz"), timeout_s=180,
         description="Section 4.1: Figures 1-5, convergence tables, Q_d / w equivalence"),
     Notebook("05_case2", Case2Params, _outputs(

@@ -29,8 +29,10 @@ __all__ = ["Claim", "CLAIMS", "evaluate_claims", "claims_markdown", "write_claim
 
 VARIANTS = ("paper", "consistent")
 HOLDS, FAILS, PARTLY, NOT_TESTABLE, NOT_EVALUATED = "holds", "fails", "partly", "not testable", "not evaluated"
+#: A row that cannot fail (supercav.studies.claim_space.ROW_SPACE gives the reason).
+TRUE_BY_CONSTRUCTION = "true by construction"
 #: Every verdict a row may have.
-VERDICTS = (HOLDS, FAILS, PARTLY, NOT_TESTABLE, NOT_EVALUATED)
+VERDICTS = (HOLDS, FAILS, PARTLY, NOT_TESTABLE, NOT_EVALUATED, TRUE_BY_CONSTRUCTION)
 #: A NaN in the evidence means a number the verdict was computed from is NaN (issue 19).
 _NAN = re.compile(r"\bnan\b", re.IGNORECASE)
 
@@ -254,22 +256,28 @@ def _classical_only_if(tables, variant):
     return (FAILS if len(conv) else HOLDS), ev
 
 
-#: eq. (46) is strict: a decrease ||e_j|| - ||e_(j+1)|| <= FLAT_DECREASE ||e_j|| (the tables' 12 digits) is none.
-FLAT_DECREASE = 1e-12
-
-
 def _classical_monotone(tables, variant):
-    """C3b: the verdict of the strict reading of eq. (46); the non-strict one is reported."""
+    """C3b: eq. (46)'s strict reading judged from the closed form of eq. (47) at full precision (notebook 04's
+    ``case1_strict_decrease``), never from the rounded norms; the non-strict reading is reported."""
     wr = _finite(_conv_row(tables, variant, "classical POILC")["worst_ratio"], "worst ratio")
-    en = _rows(_table(tables, "case1_error_norms"), variant=variant, method="classical POILC")
-    en = en.sort_values("trial")["error_norm"].to_numpy(float)
-    flat = np.flatnonzero(en[:-1] - en[1:] <= FLAT_DECREASE * en[:-1]) + 1  # trials j + 1 without a decrease
+    sd = _rows(_table(tables, "case1_strict_decrease"), variant=variant, method="classical POILC")
+    if sd.empty:
+        raise _Missing("case1_strict_decrease (classical POILC)")
+    r = sd.iloc[0]
+    n, n_zero = _count(r["n_trials"], "n_trials"), _count(r["n_x_zero"], "n_x_zero")
     loose = HOLDS if wr <= 1 + 1e-12 else FAILS
-    ev = (f"strict reading (eq. (46), ||e_(j+1)|| < ||e_j||): {FAILS if flat.size else loose}: {flat.size} of "
-          f"{len(en) - 1} trials without a decrease (<= {FLAT_DECREASE:.0e} ||e_j||, the tables' 12 digits)"
-          + (f" from trial {flat[0]} (||e_{flat[0] - 1}|| = {en[flat[0] - 1]:.4g}, ||e_{len(en) - 1}|| = {en[-1]:.4g})"
-             if flat.size else ""))
-    return (FAILS if flat.size else loose), ev + f"; non-strict reading (<=): {loose}, worst ||e_(j+1)||/||e_j|| = {wr:.6f}"
+    strict = HOLDS if n_zero == 0 and loose == HOLDS else FAILS
+    ev = (f"strict reading (eq. (46), ||e_(j+1)|| < ||e_j||): {strict}: X_j = <e_j, H e_j> != 0 on "
+          f"{n - n_zero} of {n} trials, and the closed form of eq. (47), X_j^2 (2w + ||H e_j||^2) / (w + ||H e_j||^2)^2, "
+          "is a strict decrease wherever X_j != 0")
+    if not pd.isna(r["below_table_digits_from"]):
+        ev += (f"; the decrease no longer shows in the tables' 12 digits from trial {int(r['below_table_digits_from'])}"
+               + (f" and is below double precision of ||e_j||^2 from trial {int(r['below_eps_from'])}"
+                  if not pd.isna(r["below_eps_from"]) else "")
+               + (f", where the run is at C3's fixed point (trial {int(r['stall_trial'])}, ||e|| = "
+                  f"{float(r['error_norm_at_stall']):.4g}): a count of equal rounded norms measures the arithmetic"
+                  if not pd.isna(r["stall_trial"]) else ""))
+    return strict, ev + f"; non-strict reading (<=): {loose}, worst ||e_(j+1)||/||e_j|| = {wr:.6f}"
 
 
 def _bound_note(tables, variant, name="case1_convergence") -> str:
@@ -634,8 +642,10 @@ CLAIMS = [
           "less than 1 % decrease over their last 20 %; the count over the design map is reported",
           "figures/02_definiteness_map.png", _classical_no_zero),
     Claim("C3b", "Classical POILC error norms decrease monotonically (eq. 46)", "Section 3, eq. (46)-(47)",
-          "eq. (46) is strict: ||e_(j+1)|| < ||e_j|| on every trial, a trial whose decrease is <= 1e-12 ||e_j|| (the "
-          "tables' 12 digits) fails it; the non-strict reading (worst ||e_(j+1)||/||e_j|| <= 1) is reported",
+          "eq. (46) is strict: ||e_(j+1)|| < ||e_j|| on every trial, judged from the closed form of eq. (47) at full "
+          "precision (strict wherever X_j = <e_j, H e_j> != 0; a trial with X_j = 0 fails it), never from rounded "
+          "norms; the trials from which the decrease no longer shows (12 digits, double precision) are stated; "
+          "the non-strict reading (worst ||e_(j+1)||/||e_j|| <= 1) is reported",
           "figures/fig3_error_norm.png", _classical_monotone),
     Claim("C3c", "Zero convergence of classical POILC is possible only if H + H^T is sign-definite",
           "Section 3 (after eq. (47))",
@@ -696,7 +706,7 @@ CLAIMS = [
           "the cost of a monotone step are reported", "figures/prop1_radius.png", _prop1_corrected),
 ]
 
-TABLES_USED = ("model_poles_zeros", "case1_setup", "case1_convergence", "case1_error_norms", "case1_qd_w_equivalence",
+TABLES_USED = ("model_poles_zeros", "case1_setup", "case1_convergence", "case1_strict_decrease", "case1_qd_w_equivalence",
                "gi_mu_sweep", "case2_delta_distribution", "case2_convergence", "prop1_counterexamples",
                "prop1_eq60_search", "case2_delta_readings", "case2_delta_worst_corner", "case2_delta_horizon",
                "design_sensitivity", "case1_baselines", "case1_p_structure", "ilc_method_comparison",
@@ -706,11 +716,11 @@ SWEEPS_USED = ("design_map", "case2_n300")
 
 
 def load_tables(tables_dir: str | Path, names=None, sweeps_dir: str | Path | None = None,
-                root: str | Path | None = None) -> dict:
+                root: str | Path | None = None, sweeps=SWEEPS_USED) -> dict:
     """Read the CSV tables the claims use (``names``, default :data:`TABLES_USED`); a missing
     table maps to None.
 
-    With ``sweeps_dir`` the committed sweeps of :data:`SWEEPS_USED` are read too, as
+    With ``sweeps_dir`` the committed sweeps ``sweeps`` (default :data:`SWEEPS_USED`) are read too, as
     ``"sweep:NAME"`` (their ``results.csv``, or the finished part), and ``"sweep_status"``
     says whether their inputs are still current (against the files under ``root``).
     """
@@ -722,10 +732,10 @@ def load_tables(tables_dir: str | Path, names=None, sweeps_dir: str | Path | Non
     if sweeps_dir is not None:
         from supercav.studies.sweep_report import read_results, sweep_status
 
-        for name in SWEEPS_USED:
+        for name in sweeps:
             out[f"sweep:{name}"] = read_results(sweeps_dir, name)
         if root is not None:
-            out["sweep_status"] = sweep_status(sweeps_dir, root, SWEEPS_USED)
+            out["sweep_status"] = sweep_status(sweeps_dir, root, sweeps)
     return out
 
 

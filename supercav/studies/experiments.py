@@ -25,9 +25,49 @@ __all__ = [
     "qd_w_equivalence", "multiplicative_uncertainty", "perturb_matrices",
     "uncertainty_draws", "random_delta", "delta_generator", "problem_with_true_plant", "proposition1_check",
     "UncertainDraw", "CASE2_CHECKPOINTS", "DeltaCase", "UncertaintyRuns", "run_uncertainty_cases",
+    "STRICT_DECREASE_COLUMNS", "TABLE_DIGITS_DECREASE", "classical_strict_decrease",
 ]
 
 CHECKPOINTS = (0, 1, 2, 5, 10, 20, 50, 100, 200)
+
+#: Columns of ``tables/case1_strict_decrease.csv`` (claim C3b).
+STRICT_DECREASE_COLUMNS = ("variant", "method", "n_trials", "n_x_zero", "strict", "below_table_digits_from",
+                           "below_eps_from", "stall_trial", "error_norm_at_stall")
+#: A decrease of ||e|| below this fraction of ||e_j|| does not show in the tables' 12 significant digits.
+TABLE_DIGITS_DECREASE = 1e-12
+
+
+def classical_strict_decrease(variant: str, result: TrialResult, H, w: float) -> dict:
+    """Eq. (46)'s strict decrease of a classical POILC run, judged at full precision (claim C3b).
+
+    From the closed form ``||e_j||^2 - ||e_(j+1)||^2 = X^2 (2w + ||He||^2) / (w + ||He||^2)^2``,
+    ``X = <e_j, H e_j>`` (:func:`supercav.ilc.stall.strict_decrease`), never from the rounded norms: the
+    decrease is strict on every trial with ``X != 0``. Also where the decrease stops showing: in the
+    tables' 12 digits (``below_table_digits_from``: the first trial from which ``||e||`` falls by less
+    than :data:`TABLE_DIGITS_DECREASE` ``||e_j||`` on every later trial) and in double precision
+    (``below_eps_from``), and the fixed point of :func:`supercav.ilc.stall.run_stall` (claim C3's stall).
+
+    Returns
+    -------
+    dict
+        The :data:`STRICT_DECREASE_COLUMNS`; trials that do not exist are None.
+    """
+    from supercav.ilc.stall import poilc_decrease, run_stall, strict_decrease
+
+    dense = H.dense() if hasattr(H, "dense") else np.asarray(H, dtype=float)
+    direction = lambda j, e: dense @ e  # noqa: E731  (g_j = H e_j, eq. (44))
+    sd = strict_decrease(result, direction, w)
+    E = np.asarray(result.e, dtype=float)
+    ee = np.einsum("ij,ij->i", E[:-1], E[:-1])
+    # ||e_j|| - ||e_(j+1)|| ~ decrease / (2 ||e_j||), relative to ||e_j||: decrease / (2 ||e_j||^2)
+    rel = np.array([poilc_decrease(E[j], direction(j, E[j]), w) for j in range(len(ee))]) / (2.0 * ee)
+    shows = np.flatnonzero(rel >= TABLE_DIGITS_DECREASE)
+    below_digits = (int(shows[-1]) + 2 if shows.size else 1) if rel[-1] < TABLE_DIGITS_DECREASE else None
+    stall = run_stall(result, dense, direction=direction)
+    return {"variant": variant, "method": "classical POILC", "n_trials": sd.n_trials, "n_x_zero": sd.n_x_zero,
+            "strict": sd.strict, "below_table_digits_from": below_digits,
+            "below_eps_from": None if sd.below_eps_from is None else sd.below_eps_from + 1,
+            "stall_trial": stall.trial, "error_norm_at_stall": stall.error_norm if stall.stalled else None}
 
 
 def adaptive_from_scenario(setup: VehicleILC, ilc: dict, qd_scale: float = 1.0, w: float | None = None,

@@ -1,0 +1,441 @@
+"""The choices the paper leaves open, declared once, and over which of them each claims row holds.
+
+Every verdict of the claims table is computed at one point of a space of choices that the paper
+leaves open (the gain penalty w of eq. (43), the GI step of eq. (54), P_0, the fin design, the
+horizon, ...). :data:`CHOICES` declares each choice once: what it is, the paper's value where the
+paper gives one, the value of the reproduction and the grid it is judged over. :data:`ROW_SPACE`
+says, for every row (C, P, B and O), which choices it depends on, the outcome that would make it
+fail (its falsifier) and, for a row that cannot fail, why it is true by construction.
+
+:func:`add_choice_columns` adds to the claims table the columns ``choices``, ``falsifier`` and
+``where_<variant>``: where on its grid the row holds and where it fails, from the committed sweeps
+and the notebooks' tables (never from a rounded number: the sweeps' verdict quantities are computed
+at full precision inside each task). :func:`region_text` is the one rule that turns a grid of
+outcomes into that sentence.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+import pandas as pd
+
+from supercav.studies.claims import NOT_EVALUATED, TRUE_BY_CONSTRUCTION, load_tables
+
+__all__ = ["Choice", "CHOICES", "RowSpace", "ROW_SPACE", "TRUE_BY_CONSTRUCTION", "region_text", "add_choice_columns",
+           "choices_text", "REGION_TABLES", "REGION_SWEEPS", "load_region_tables"]
+
+#: Notebook tables the regions read (``tables/NAME.csv``).
+REGION_TABLES = ("design_sensitivity", "ilc_definiteness_horizon", "gi_mu_sweep", "case2_delta_horizon",
+                 "other_plants_stalls")
+#: Committed sweeps the regions read (``reports/sweeps/NAME/results.csv``), as tables "sweep:NAME".
+REGION_SWEEPS = ("verdict_grid", "verdict_grid_peers", "verdict_grid_prop1")
+
+
+def load_region_tables(tables_dir, sweeps_dir=None, root=None) -> dict:
+    """The tables and committed sweeps that :func:`add_choice_columns` reads (missing: None)."""
+    return load_tables(tables_dir, REGION_TABLES, sweeps_dir=sweeps_dir, root=root, sweeps=REGION_SWEEPS)
+
+
+
+@dataclass(frozen=True)
+class Choice:
+    """A choice the paper leaves open (or fixes), once for every row that depends on it."""
+
+    key: str
+    what: str
+    paper: str
+    reproduction: str
+    grid: str
+
+
+CHOICES = {c.key: c for c in (
+    Choice("w", "gain penalty w of eq. (43)", "w > 0, no value", "2.5e-7 (data/scenarios/default.toml); "
+           "1e-8 on the other plants", "2.5e-12 to 2.5e-5, two points per decade (sweep verdict_grid; "
+           "tables/w_sensitivity.csv, also relative to ||H e_0||^2)"),
+    Choice("mu", "GI step mu of eq. (54), as a fraction of bound (56)", "below bound (56), no value", "0.9",
+           "0.25, 0.5, 0.9, 0.99 (sweep verdict_grid; notebook 03 also past the bound)"),
+    Choice("P0", "first compensation matrix P_0", "not given (errata P7)", "0",
+           "0 and I (sweep verdict_grid)"),
+    Choice("Qd", "scale of Q_d = q I in eq. (52)", "Q_d = -I (Section 4.1)", "-I",
+           "x0.5, x1, x2, x4 (Figure 4; sweep verdict_grid)"),
+    Choice("design", "fin LQR weights (q_alpha, q_pitch_rate, r_fin)", "not given", "(1, 0.01, 1)",
+           "notebook 02's map (9 q_pitch_rate x 3 dt) and the design_map sweep (11 q_pitch_rate x 10 r_fin x 3 dt)"),
+    Choice("horizon", "trial length T (N = T / dt samples)", "'a few hundred' samples, no value", "3 s (N = 300)",
+           "2, 3, 4 s (sweep verdict_grid); 0.5-6 s for definiteness and ||Delta|| (notebooks 02, 05)"),
+    Choice("dt", "sample time", "not given", "0.01 s", "0.005, 0.01, 0.02 s (design map)"),
+    Choice("reference", "pitch-rate command (shape, amplitude)", "not given (Goel's command is not available)",
+           "smooth pulse, 0.005 rad/s", "0.005 and 0.075 rad/s on the nonlinear vehicle (notebook 08); on the "
+           "linear model every ratio ||e_j|| / ||e_0|| is invariant under r -> c r with w -> c^2 w"),
+    Choice("tolerance", "what 'reaches' and 'converges' mean", "not given",
+           "reaches: ||e_j|| <= 1e-3 ||e_0||; near zero: < 1e-2 ||e_0||; a change below 1e-12 ||e_j|| is "
+           "rounding, neither a rise nor a decrease", "fixed"),
+    Choice("trials", "number of trials", "not given (the figures show a few tens)", "200 (100 for Case 2)",
+           "fixed; the slowest runs re-run longer (notebooks 05, 10)"),
+    Choice("uncertainty", "the uncertainty's size and structure", "10 % parameter spread (Section 4.2), "
+           "||Delta|| < 1 (Proposition 1), ||Delta|| = 1.2 (Figure 7)", "as the paper",
+           "causal families (shifts, LTI, causal random, worst causal one-step), non-causal rank one, "
+           "thousands of draws (sweeps case2_*, prop1_*)"),
+    Choice("peer gain", "the peers' gains (Arimoto gamma, norm-optimal r, gradient step)", "no peers in the paper",
+           "0.5 / h_l, r = 1, 1.9 / ||H||^2", "Arimoto 0.25, 0.5, 1 / h_l; norm-optimal r 1e-3, 1e-2, 1e-1 "
+           "||H||^2; gradient 1 and 1.9 / ||H||^2 (sweep verdict_grid_peers)"),
+    Choice("x_fin reading", "the sign of x_fin in eqs. (7), (8), (16)", "a distance (text)",
+           "both readings (errata, notebook 01)", "the two readings"),
+    Choice("plant", "the plant and its horizon (beyond the vehicle)", "the vehicle only",
+           "the plants of data/plants/ and the double mass", "notebook 10's plants x 4 horizons"),
+    Choice("nonlinear conditions", "noise level, initial-condition spread, cavitator limits",
+           "not given (the Conclusion names them)", "data/scenarios/default.toml [nonlinear]",
+           "notebook 08's levels and seeds"),
+)}
+
+
+@dataclass(frozen=True)
+class RowSpace:
+    """What a claims row depends on and how it could fail.
+
+    Attributes
+    ----------
+    choices : tuple of str
+        Keys of :data:`CHOICES` the verdict depends on.
+    falsifier : str
+        The outcome that would make the row fail.
+    by_construction : str
+        For a row that cannot fail: why (its verdict is :data:`TRUE_BY_CONSTRUCTION`); else "".
+    region : callable or None
+        ``region(tables, variant) -> str``: where on the grid of its choices the row holds; None: the
+        row is judged at the reproduction point only (``not_swept`` says why).
+    not_swept : str
+        Why the row has no grid, when ``region`` is None.
+    """
+
+    choices: tuple[str, ...]
+    falsifier: str
+    by_construction: str = ""
+    region: Callable | None = field(default=None, compare=False)
+    not_swept: str = ""
+
+
+# --------------------------------------------------------------------------------------
+# the one rule that turns a grid of outcomes into a sentence
+# --------------------------------------------------------------------------------------
+def _fmt(value) -> str:
+    if isinstance(value, (float, np.floating)):
+        return f"{float(value):.3g}"
+    return str(value)
+
+
+def _threshold(values: list, ok_by_value: dict) -> tuple[str, object] | None:
+    """("<=", t) when ok exactly for values <= t, (">=", t) for values >= t, else None (values sorted)."""
+    flags = [bool(ok_by_value[v]) for v in values]
+    if all(flags) or not any(flags):
+        return None
+    k = flags.index(False) if flags[0] else flags.index(True)
+    if flags[0] and not any(flags[k:]):
+        return "<=", values[k - 1]
+    if not flags[0] and all(flags[k:]):
+        return ">=", values[k]
+    return None
+
+
+def region_text(points: pd.DataFrame, ok, axes: list[str], units: dict | None = None) -> str:
+    """Where ``ok`` holds on a grid of ``points`` (one row a point; ``axes`` its coordinates), in words.
+
+    The rule: the whole grid, or nowhere; else a threshold in one axis, the same for every value of
+    the other axes ("holds for w <= 2.5e-8, fails above"); else a threshold in one axis that moves with
+    the others (its range and where it is tightest); else the count and the failing values per axis.
+
+    Examples
+    --------
+    >>> pts = pd.DataFrame({"w": [1e-9, 1e-8, 1e-7] * 2, "mu": [0.5] * 3 + [0.9] * 3})
+    >>> region_text(pts, [True, True, False] * 2, ["w", "mu"])
+    'holds for w <= 1e-08, fails above (M = 6 points: w 1e-09 to 1e-07, mu 0.5 to 0.9)'
+    >>> region_text(pts, [True] * 6, ["w", "mu"])
+    'holds on the whole grid (M = 6 points: w 1e-09 to 1e-07, mu 0.5 to 0.9)'
+    """
+    units = units or {}
+    ok = pd.Series(np.asarray(ok, dtype=bool), index=points.index)
+    M = len(points)
+    if M == 0:
+        return "no grid point"
+    span = ", ".join(f"{a} {_fmt(min(points[a]))} to {_fmt(max(points[a]))}{units.get(a, '')}"
+                     if points[a].nunique() > 1 else f"{a} {_fmt(points[a].iloc[0])}{units.get(a, '')}"
+                     for a in axes)
+    grid = f"M = {M} points: {span}"
+    if ok.all():
+        return f"holds on the whole grid ({grid})"
+    if not ok.any():
+        return f"fails on the whole grid ({grid})"
+    for a in axes:  # a threshold in one axis, the same for all others
+        values = sorted(points[a].unique())
+        by = ok.groupby(points[a])
+        if (by.all() == by.any()).all():
+            th = _threshold(values, by.all().to_dict())
+            if th is not None:
+                op, t = th
+                return (f"holds for {a} {op} {_fmt(t)}{units.get(a, '')}, fails {'above' if op == '<=' else 'below'} "
+                        f"({grid})")
+            good = [v for v in values if by.all()[v]]
+            return (f"holds for {a} in {{{', '.join(map(_fmt, good))}}}{units.get(a, '')}, fails at the others "
+                    f"({grid})")
+    for a in axes:  # a threshold in one axis that moves with the others
+        rest = [b for b in axes if b != a]
+        if not rest:
+            continue
+        found = []
+        for key, sub in points.groupby(rest):
+            values = sorted(sub[a].unique())
+            th = _threshold(values, ok[sub.index].groupby(sub[a]).all().to_dict())
+            if th is None or not (ok[sub.index].groupby(sub[a]).all() == ok[sub.index].groupby(sub[a]).any()).all():
+                if ok[sub.index].all() or not ok[sub.index].any():
+                    found.append((None, key, bool(ok[sub.index].all())))
+                    continue
+                break
+            found.append((th, key, None))
+        else:
+            ops = {th[0] for th, _, _ in found if th is not None}
+            if len(ops) == 1:
+                op = ops.pop()
+                ts = [th[1] for th, _, _ in found if th is not None]
+                def at(key):
+                    key = key if isinstance(key, tuple) else (key,)
+                    return ", ".join(f"{b} = {_fmt(k)}{units.get(b, '')}" for b, k in zip(rest, key))
+                tight = min((f for f in found if f[0] is not None),
+                            key=lambda f: f[0][1] if op == "<=" else -f[0][1])
+                where = at(tight[1])
+                every = [at(k) for th, k, allok in found if th is None and allok]
+                none = [at(k) for th, k, allok in found if th is None and allok is False]
+                extra = ((f"; for every {a} at {'; '.join(every)}" if every else "")
+                         + (f"; for no {a} at {'; '.join(none)}" if none else ""))
+                return (f"holds for {a} {op} t, fails {'above' if op == '<=' else 'below'}, with t from "
+                        f"{_fmt(min(ts))} to {_fmt(max(ts))}{units.get(a, '')} over the other choices "
+                        f"(tightest at {where}){extra} ({grid})")
+    fails = points[~ok]
+    parts = [f"{a} in {{{', '.join(map(_fmt, sorted(fails[a].unique())))}}}" for a in axes if fails[a].nunique()
+             < points[a].nunique()]
+    return (f"holds at {int(ok.sum())} of {M} points; fails at {len(fails)}"
+            + (f" (only where {'; '.join(parts)})" if parts else "") + f" ({grid})")
+
+
+def choices_text(keys) -> str:
+    """The row's choices, each with the paper's value and the reproduction's."""
+    return "; ".join(f"{CHOICES[k].key} (paper: {CHOICES[k].paper}; here: {CHOICES[k].reproduction})" for k in keys)
+
+
+def add_choice_columns(df: pd.DataFrame, tables: dict, variants=("paper", "consistent")) -> pd.DataFrame:
+    """The claims table with ``choices``, ``falsifier`` and ``where_<variant>`` for every row.
+
+    A row declared true by construction gets the verdict :data:`TRUE_BY_CONSTRUCTION` (its evidence
+    keeps the numbers and gains the reason); a row without a declaration raises KeyError, so that no
+    row escapes the declaration.
+    """
+    out = df.copy()
+    choices, falsifiers, wheres = [], [], {v: [] for v in variants}
+    for i, r in out.iterrows():
+        space = ROW_SPACE[r["claim_id"]]
+        choices.append(choices_text(space.choices))
+        falsifiers.append(space.falsifier)
+        for v in variants:
+            if space.by_construction and out.at[i, f"verdict_{v}"] != NOT_EVALUATED:
+                out.at[i, f"verdict_{v}"] = TRUE_BY_CONSTRUCTION
+                out.at[i, f"evidence_{v}"] = f"{space.by_construction}; {out.at[i, f'evidence_{v}']}"
+            if space.region is None:
+                wheres[v].append(f"at the reproduction point only: {space.not_swept}")
+                continue
+            try:
+                wheres[v].append(space.region(tables, v))
+            except KeyError as exc:
+                wheres[v].append(f"not evaluated: table {exc} missing")
+    out.insert(out.columns.get_loc("criterion") + 1, "choices", choices)
+    out.insert(out.columns.get_loc("choices") + 1, "falsifier", falsifiers)
+    for v in variants:
+        out.insert(out.columns.get_loc(f"evidence_{v}") + 1, f"where_{v}", wheres[v])
+    return out
+
+
+# --------------------------------------------------------------------------------------
+# regions of the rows
+# --------------------------------------------------------------------------------------
+def _need(tables: dict, name: str) -> pd.DataFrame:
+    t = tables.get(name)
+    if t is None:
+        raise KeyError(name)
+    return t
+
+
+def _static(reason: str) -> Callable:
+    return lambda tables, variant: f"independent of the open choices: {reason}"
+
+
+def _design_region(col_ok: Callable) -> Callable:
+    """Over notebook 02's design map (q_pitch_rate x dt at the default q_alpha, r_fin)."""
+    def region(tables, variant):
+        d = _need(tables, "design_sensitivity")
+        d = d[d["variant"] == variant].reset_index(drop=True)
+        return "design map: " + region_text(d, col_ok(d), ["q_pitch_rate", "dt"], {"dt": " s"})
+    return region
+
+
+def _hht_region(tables, variant) -> str:
+    d = _need(tables, "design_sensitivity")
+    d = d[d["variant"] == variant].reset_index(drop=True)
+    text = "design map: " + region_text(d, d["n_positive"].astype(int) > 0, ["q_pitch_rate", "dt"], {"dt": " s"})
+    h = tables.get("ilc_definiteness_horizon")
+    if h is not None and len(h[h["variant"] == variant]):
+        h = h[h["variant"] == variant].reset_index(drop=True)
+        text += "; horizon: " + region_text(h, h["verdict"] == "indefinite", ["horizon_s"], {"horizon_s": " s"})
+    return text
+
+
+def _grid(tables, variant, method) -> pd.DataFrame:
+    g = _need(tables, "sweep:verdict_grid")
+    return g[(g["variant"] == variant) & (g["method"] == method)].reset_index(drop=True)
+
+
+GRID_AXES = ["w", "mu_fraction", "horizon"]
+GRID_UNITS = {"horizon": " s"}
+
+
+def _grid_region(method: str, ok: Callable, axes=None) -> Callable:
+    def region(tables, variant):
+        g = _grid(tables, variant, method)
+        use = [a for a in (axes or GRID_AXES) if a in g.columns and g[a].nunique() > 1] or ["w"]
+        return region_text(g, ok(g), use, GRID_UNITS)
+    return region
+
+
+def _reaches_near_zero(g: pd.DataFrame) -> pd.Series:
+    return (g["rises"].astype(int) == 0) & (g["final_ratio"].astype(float) < 1e-2)
+
+
+ROW_SPACE: dict[str, RowSpace] = {
+    "C1": RowSpace(("x_fin reading",), "the fin-to-q transfer function of the variant has no zero in the right "
+                   "half-plane", region=_static("an open-loop zero of the vehicle's linearisation; no ILC, design or "
+                                                "horizon choice enters (its dependence on the x_fin reading: "
+                                                "tables/linearization_errata.csv)")),
+    "C2": RowSpace(("design", "dt", "horizon"), "H + H^T has eigenvalues of one sign only", region=_hht_region),
+    "C2b": RowSpace(("design", "dt", "horizon"), "H has eigenvalues of both signs (literal reading), or H + H^T "
+                    "is sign-definite (meant reading)", region=_hht_region),
+    "C3": RowSpace(("w", "design", "dt", "horizon", "tolerance"), "classical POILC reaches 1e-3 ||e_0|| (no "
+                   "fixed point above zero)",
+                   region=_grid_region("classical POILC", lambda g: g["final_ratio"].astype(float) >= 1e-3,
+                                       ["w", "horizon"])),
+    "C3b": RowSpace(("w", "horizon"), "a trial with X_j = <e_j, H e_j> = 0 at e_j != 0 (then eq. (47) gives no "
+                    "decrease), or a rise beyond rounding",
+                    region=_grid_region("classical POILC", lambda g: (g["n_x_zero"].astype(int) == 0)
+                                        & (g["rises"].astype(int) == 0), ["w", "horizon"])),
+    "C3c": RowSpace(("design", "dt", "w", "tolerance"), "an indefinite design at which classical POILC reaches "
+                    "1e-3 ||e_0|| (for 'possible only if')", region=None,
+                    not_swept="a counterexample search over the design map and the design_map sweep (evidence)"),
+    "C4": RowSpace(("w", "mu", "horizon", "tolerance", "trials"), "a rise beyond rounding, or ||e_n|| >= 1e-2 "
+                   "||e_0|| after the trials",
+                   region=_grid_region("adaptive POILC (P0 = 0)", _reaches_near_zero)),
+    "C4b": RowSpace(("w", "mu", "horizon", "tolerance", "trials"), "as C4, from P_0 = I",
+                    region=_grid_region("adaptive POILC (P0 = I)", _reaches_near_zero)),
+    "C5": RowSpace(("Qd", "w", "mu", "horizon"), "a larger Q_d scale ends with an error at least as large",
+                   region=_grid_region("adaptive POILC (P0 = 0)", lambda g: np.all(np.diff(g[
+                       [c for c in g.columns if c.startswith("final_ratio_qd_")]].astype(float).to_numpy(), axis=1)
+                       < 0, axis=1))),
+    "C6": RowSpace(("w", "mu", "horizon"), "||e_2|| >= ||e_0|| (the LQR alone)",
+                   region=_grid_region("adaptive POILC (P0 = 0)", lambda g: g["e2_ratio"].astype(float) < 1)),
+    "C7": RowSpace(("mu", "horizon"), "GI diverges or stalls for a mu below bound (56)",
+                   by_construction="true by construction: with A = H, B = H^T the GI residual evolves by the modes "
+                   "1 - mu (lambda_i + lambda_j) of H H^T (lambda_i its eigenvalues), and bound (56) is exactly "
+                   "where the largest of them reaches -1 (tests/test_gi.py checks the modes)",
+                   region=lambda tables, variant: "by construction on every H and every mu below the bound; the "
+                   "runs: " + region_text(*_gi_points(tables, variant), ["mu_fraction"])),
+    "C8": RowSpace(("uncertainty", "horizon"), "no ||Delta||_2 >= 0.2 among the draws, the corners and the sweep",
+                   region=lambda tables, variant: _delta_horizon_region(tables, variant)),
+    "C9": RowSpace(("uncertainty", "w", "horizon"), "no causal Delta with ||Delta|| < 1 makes ||e_j|| rise "
+                   "(the 'for all' claim fails on one counterexample)",
+                   region=lambda tables, variant: _prop1_region(tables, variant, "rises")),
+    "C9b": RowSpace(("uncertainty", "w", "horizon"), "eq. (60) holds on every trial of every causal run with "
+                    "||Delta|| < 1", region=lambda tables, variant: _prop1_region(tables, variant, "eq60_violated")),
+    "C10": RowSpace(("uncertainty",), "a guarantee for ||Delta|| = 1.2",
+                    by_construction="true by construction: Delta = -1.2 I is a causal plant with ||Delta|| = 1.2 "
+                    "that flips the plant's sign, (I + Delta) H = -0.2 H, so every update moves the error the wrong "
+                    "way and no guarantee can hold at that size (tests/test_claims_space.py runs it)",
+                    region=None, not_swept="the size is the paper's"),
+    "C11": RowSpace(("peer gain", "w", "horizon"), "no conventional method reaches 1e-3 ||e_0|| before the "
+                    "proposed method", region=lambda tables, variant: _peers_region(tables, variant)),
+    "P1c": RowSpace(("uncertainty", "w", "mu", "horizon", "P0", "Qd"), "a rise at a trial t of a plant fixed on "
+                    "trials t-1 and t with ||Delta||_2 <= r_cert(t) (the bracket's ordering, certified <= exact <= "
+                    "causal radius, is true by construction and not evidence)",
+                    region=lambda tables, variant: _prop1_region(tables, variant, "p1c_counterexample")),
+    "B0": RowSpace(("design",), "the fin LQR of the variant leaves a closed-loop pole of the true Jacobian "
+                   "outside the unit circle", region=None, not_swept="the default design (its map over the "
+                   "weights is linear: notebook 02)"),
+    **{b: RowSpace(("reference", "nonlinear conditions", "w", "trials"), falsifier, region=None,
+                   not_swept="notebook 08's levels and seeds (its tables), not a grid of the open choices")
+       for b, falsifier in (("B1", "a rise or a final ratio above 1e-2 at the default amplitude"),
+                            ("B2", "as B1 at 0.075 rad/s"),
+                            ("B3", "a true floor at or below the noise-free final error"),
+                            ("B4", "the Q-filter raises the true floor at every level"),
+                            ("B5", "a run that diverges or ends above ||e_0||"),
+                            ("B6", "an unconstrained method ends below the constrained norm-optimal ILC on the "
+                                   "saturating plant"))},
+    "O1": RowSpace(("plant", "horizon", "w"), "an indefinite (plant, horizon) where classical POILC reaches no "
+                   "fixed point above the reachable floor", region=lambda tables, variant: _stall_cases(tables, False)),
+    "O2": RowSpace(("plant", "horizon", "w"), "a definite (plant, horizon) with a classical fixed point above the "
+                   "floor", region=lambda tables, variant: _stall_cases(tables, True)),
+    "O3": RowSpace(("plant", "w", "P0", "tolerance"), "a (plant, P_0) run that does not reach 1e-3 ||e_0||",
+                   region=None, not_swept="notebook 10's w = 1e-8 on every plant; the error-scaled penalty: "
+                   "tables/penalty_error_scaled.csv"),
+    "O4": RowSpace(("plant", "P0"), "a rise beyond rounding on the perfect model",
+                   by_construction="true by construction: alpha = 0 is feasible in eq. (43), so the optimal gain "
+                   "gives ||e_(j+1)||^2 + w alpha^2 <= ||e_j||^2 on any plant with a perfect model (eq. (51))",
+                   region=None, not_swept="holds on any plant"),
+    "O5": RowSpace(("plant", "horizon"), "r_cert(1) >= 1e-3 on a plant with a discrete zero outside the unit "
+                   "circle", region=None, not_swept="notebook 10's horizons (r_cert(1) = sigma_min / sigma_max "
+                   "falls like |z|^-N with the horizon)"),
+    "O6": RowSpace(("plant", "horizon"), "the model inverse runs (cond(H) <= 1e12) on a plant with a discrete "
+                   "zero outside the unit circle", region=None, not_swept="notebook 10's horizons (cond(H) grows "
+                   "like |z|^N)"),
+    "O7": RowSpace(("plant", "w", "trials"), "a plant where classical POILC's fixed point lies below adaptive "
+                   "POILC's final error (not by construction: adaptive POILC from P_0 = 0 cannot stall above the "
+                   "floor, but it may still be slower than classical POILC was to reach its fixed point)",
+                   region=None, not_swept="notebook 10's plants at w = 1e-8"),
+}
+
+
+def _gi_points(tables, variant):
+    t = _need(tables, "gi_mu_sweep")
+    t = t[(t["variant"] == variant) & (t["mu_fraction"].astype(float) < 1)].reset_index(drop=True)
+    return t, t["converged"].astype(str).str.lower().isin(["true", "1"])
+
+
+def _delta_horizon_region(tables, variant) -> str:
+    h = _need(tables, "case2_delta_horizon")
+    h = h[h["variant"] == variant].reset_index(drop=True)
+    return "largest ||Delta|| of the draws per horizon: " + region_text(
+        h, h["delta_max"].astype(float) < 0.2, ["horizon_s"], {"horizon_s": " s"})
+
+
+def _prop1_region(tables, variant, column) -> str:
+    g = _need(tables, "sweep:verdict_grid_prop1")
+    g = g[g["variant"] == variant]
+    pts = g.groupby(["w", "horizon"], as_index=False)[column].sum()
+    return ("causal shifts c S^k, |c| < 1, per (w, horizon): "
+            + region_text(pts, pts[column].astype(int) == 0, ["w", "horizon"], GRID_UNITS))
+
+
+def _peers_region(tables, variant) -> str:
+    """C11 fails wherever a conventional method (any tuning of the peers' sweep) reaches 1e-3 ||e_0|| first."""
+    g = _need(tables, "sweep:verdict_grid_peers")
+    g = g[g["variant"] == variant]
+    grid = _grid(tables, variant, "adaptive POILC (P0 = 0)")
+    if not len(g) or not len(grid):
+        raise KeyError("sweep:verdict_grid_peers")
+    best = g.assign(t=pd.to_numeric(g["trials_to_1e-3"], errors="coerce")).groupby("horizon")["t"].min()
+    prop = pd.to_numeric(grid["trials_to_1e-3"], errors="coerce")
+    first = best.reindex(grid["horizon"]).to_numpy()
+    faster = np.isfinite(first) & (~np.isfinite(prop.to_numpy()) | (first < prop.to_numpy()))
+    return "no conventional method first: " + region_text(grid, ~faster, ["w", "mu_fraction", "horizon"], GRID_UNITS)
+
+
+def _stall_cases(tables, definite: bool) -> str:
+    t = _need(tables, "other_plants_stalls")
+    cases = t[t["H+H^T"] == ("definite" if definite else "indefinite")].reset_index(drop=True)
+    ok = cases["stalls"].astype(str).str.lower().isin(["true", "1"]) != definite
+    return "(plant, horizon) cases: " + region_text(cases, ok, ["plant", "horizon_s"], {"horizon_s": " s"})
