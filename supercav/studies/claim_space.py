@@ -331,7 +331,8 @@ ROW_SPACE: dict[str, RowSpace] = {
     "C4": RowSpace(("w", "mu", "horizon", "tolerance", "trials"), "a rise beyond rounding, or ||e_n|| >= 1e-2 "
                    "||e_0|| after the trials",
                    region=_grid_region("adaptive POILC (P0 = 0)", _reaches_near_zero)),
-    "C4b": RowSpace(("w", "mu", "horizon", "tolerance", "trials"), "as C4, from P_0 = I",
+    "C4b": RowSpace(("w", "mu", "horizon", "tolerance", "trials"), "from P_0 = I: a rise beyond rounding, or "
+                    "||e_n|| >= 1e-2 ||e_0|| after the trials",
                     region=_grid_region("adaptive POILC (P0 = I)", _reaches_near_zero)),
     "C5": RowSpace(("Qd", "w", "mu", "horizon"), "a larger Q_d scale ends with an error at least as large",
                    region=_grid_region("adaptive POILC (P0 = 0)", lambda g: np.all(np.diff(g[
@@ -369,7 +370,7 @@ ROW_SPACE: dict[str, RowSpace] = {
     **{b: RowSpace(("reference", "nonlinear conditions", "w", "trials"), falsifier, region=None,
                    not_swept="notebook 08's levels and seeds (its tables), not a grid of the open choices")
        for b, falsifier in (("B1", "a rise or a final ratio above 1e-2 at the default amplitude"),
-                            ("B2", "as B1 at 0.075 rad/s"),
+                            ("B2", "a rise or a final ratio above 1e-2 at 0.075 rad/s"),
                             ("B3", "a true floor at or below the noise-free final error"),
                             ("B4", "the Q-filter raises the true floor at every level"),
                             ("B5", "a run that diverges or ends above ||e_0||"),
