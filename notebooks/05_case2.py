@@ -471,9 +471,11 @@ for v, ch in channels.items():
     cost_tables.append(cost)
     c = cost[(cost["delta"] == unc["bound_small"]) & (cost["rule"] == "online")].iloc[0]
     fmt = lambda x: "not within the trials" if pd.isna(x) else f"trial {int(x)}"  # noqa: E731
-    cost_text = (f"the online rule reaches 1e-3 ||e_0|| at {fmt(c['trials_to_1e-3'])} instead of "
-                 f"{fmt(c['undamped_trials_to_1e-3'])}, worst ratio against the per-trial worst Delta "
-                 f"{c['worst_ratio_under_worst_delta']:.4g}")
+    same = c["trials_to_1e-3"] == c["undamped_trials_to_1e-3"] or (pd.isna(c["trials_to_1e-3"])
+                                                                   and pd.isna(c["undamped_trials_to_1e-3"]))
+    cost_text = (f"the online rule reaches 1e-3 ||e_0|| at {fmt(c['trials_to_1e-3'])}"
+                 + (", as the undamped rule does" if same else f" instead of {fmt(c['undamped_trials_to_1e-3'])}")
+                 + f", worst ratio against the per-trial worst Delta {c['worst_ratio_under_worst_delta']:.4g}")
     # a plant that changes between trials: gain steps at t0 (the review's 10 and 60)
     sw_rows = pd.DataFrame(p1.gain_step_rows(ch, R["r_cert"], [t for t in (10, 60) if t < n_small], n_small))
     assert ((sw_rows["lower_bound"] <= sw_rows["ratio_at_switch"]) & (sw_rows["ratio_at_switch"] <= sw_rows["upper_bound"])

@@ -153,7 +153,7 @@ def _h_eigs_mixed(tables, variant):
     row = _rows(_table(tables, "case1_setup"), variant=variant).iloc[0]
     h_l = _finite(row["h_l"], "h_l")
     meant = row["HHt_verdict"] == "indefinite"
-    ev = (f"literal reading fails: H is lower triangular, all its eigenvalues equal h_l = {h_l:.4g}; "
+    ev = (f"literal reading false by construction: H is lower triangular, so all its eigenvalues equal h_l = {h_l:.4g}; "
           f"meant reading (H + H^T of both signs) {'holds' if meant else 'fails'}: H + H^T {row['HHt_verdict']}")
     return (PARTLY if meant else FAILS), ev
 
@@ -696,8 +696,8 @@ CLAIMS = [
           "within the trials of notebook 02, partly otherwise; not testable where H + H^T is definite (the "
           "premise); the methods it rests on are named, the cause of a slow one is given", "figures/02_methods_paper.png",
           _conventional_methods),
-    Claim("P1c", "Beyond the paper: Proposition 1 corrected: with P_0 = 0 and Q_d = q I, on a plant (I + Delta) H "
-          "that is the same on trials t-1 and t, ||e_t|| <= ||e_(t-1)|| whenever ||Delta||_2 <= r_cert(t) = "
+    Claim("P1c", "Beyond the paper: Proposition 1 corrected: with P_0 = 0, Q_d = q I and mu below bound (56), on a "
+          "plant (I + Delta) H that is the same on trials t-1 and t, ||e_t|| <= ||e_(t-1)|| whenever ||Delta||_2 <= r_cert(t) = "
           "1/sqrt(kappa(H P_t)), for any Delta (causal or not); not for a plant that changes between trials",
           "not in the paper (Section 3.3's Proposition 1 is false: C9, C9b); proof in notebook 05",
           "holds if no search finds a rise at a trial t with ||Delta|| <= r_cert(t) (notebook 05's per-trial "
