@@ -25,8 +25,9 @@ KEY_PACKAGES = ("numpy", "scipy", "control", "matplotlib", "pandas", "papermill"
 FIGURE_SUFFIXES = (".png", ".jpg", ".jpeg", ".gif", ".svg", ".pdf")  # the one shown inline: the first present
 #: Paper figures (``figures/fig<N>_*``) shown inline: 2-7 (Figure 1, the block diagram, is linked).
 PAPER_FIGURE = re.compile(r"^figures/fig(\d+)_[^/]*$")
-#: Columns of an errata table left to its full copy (the printed text; numbers the claims summarise).
-ERRATA_SUMMARY_DROP = ("printed", "effect_on_A_B", "poles_with_fix")
+#: Columns of an errata table left to its full copy (the printed text, the numbers, the measured effect: the
+#: summary keeps what is wrong, where, and its status or correction).
+ERRATA_SUMMARY_DROP = ("printed", "effect_on_A_B", "poles_with_fix", "effect_in_this_run")
 #: Timing tables written by ``python -m supercav bench`` (no notebook owns them).
 BENCH_OUTPUTS = ("tables/benchmarks.csv", "tables/benchmarks.md")
 #: Folders of ``data/`` whose ``*.toml`` the notebooks read (``data/sweeps/`` is the sweeps').

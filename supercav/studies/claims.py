@@ -25,7 +25,8 @@ import pandas as pd
 from supercav.report.tables import markdown_table
 
 __all__ = ["Claim", "CLAIMS", "evaluate_claims", "claims_markdown", "write_claims", "evaluate_claim_rows", "PAPER_ERRATA",
-           "paper_errata_table", "VERDICTS", "NOT_TESTABLE", "NOT_EVALUATED", "headline", "bound_text"]
+           "paper_errata_table", "VERDICTS", "NOT_TESTABLE", "NOT_EVALUATED", "headline", "bound_text",
+           "compact_where", "TRUE_BY_CONSTRUCTION"]
 
 VARIANTS = ("paper", "consistent")
 HOLDS, FAILS, PARTLY, NOT_TESTABLE, NOT_EVALUATED = "holds", "fails", "partly", "not testable", "not evaluated"
@@ -796,6 +797,29 @@ def _verdict_cell(verdict: str) -> str:
     return f"*{verdict}*" if verdict in (NOT_TESTABLE, NOT_EVALUATED) else f"**{verdict}**"
 
 
+def compact_where(text: str) -> str:
+    """A "where it holds" text without its grids' spans: ``(M = 90 points: w ... )`` becomes ``(M = 90)``.
+
+    Examples
+    --------
+    >>> compact_where("holds for w <= 1e-08, fails above (M = 6 points: w 1e-09 to 1e-07, mu 0.5 to 0.9)")
+    'holds for w <= 1e-08, fails above (M = 6)'
+    """
+    out, i = [], 0
+    while (k := text.find(" (M = ", i)) >= 0:
+        depth, j = 0, k + 1
+        while j < len(text):
+            depth += {"(": 1, ")": -1}.get(text[j], 0)
+            if depth == 0:
+                break
+            j += 1
+        m = re.match(r" \(M = (\d+)", text[k:])
+        out.append(text[i:k] + f" (M = {m.group(1)})")
+        i = j + 1
+    text = "".join(out) + text[i:]
+    return "reproduction point only" if text.startswith("at the reproduction point only") else text
+
+
 def claims_markdown(df: pd.DataFrame, glossary: Path | None = None) -> str:
     """The claims section of ``reports/README.md``: id, claim and the two verdicts; then one
     evidence line per row (the first clause of each evidence) and the glossary
@@ -808,8 +832,9 @@ def claims_markdown(df: pd.DataFrame, glossary: Path | None = None) -> str:
     lines = ["## Claims of the paper, checked", "",
              "`paper`: the printed linearisation (eqs. 27-28); `consistent`: the Jacobian of the printed nonlinear "
              "model. B and P rows go beyond the paper, O rows beyond the vehicle (one verdict, in both columns). "
-             "*not testable*: the experiment could not exercise the claim (why: its evidence). Criteria, full "
-             "evidence, figures: [tables/claims.md](tables/claims.md). Symbols: [Glossary](#glossary).", ""]
+             "*not testable*: the experiment could not exercise the claim (why: its evidence); *true by construction*: "
+             "the row cannot fail (why: its evidence). Criteria, full evidence, figures: "
+             "[tables/claims.md](tables/claims.md). Symbols: [Glossary](#glossary).", ""]
     rows = [[r["claim_id"], r["claim"], _verdict_cell(str(r.get("verdict_paper", ""))),
              _verdict_cell(str(r.get("verdict_consistent", "")))] for _, r in df.iterrows()]
     lines.append(markdown_table(["id", "claim", "paper", "consistent"], rows).rstrip("\n"))
@@ -822,6 +847,17 @@ def claims_markdown(df: pd.DataFrame, glossary: Path | None = None) -> str:
         first.update({h: first.get(h, r["claim_id"]) for h in (p, c)})
         text = f"*both*: {said[p]}" if p == c else f"paper: {said[p]} · consistent: {said[c]}"
         lines.append(readable_norms(f"- **{r['claim_id']}** {text}").replace("|", "\\|"))
+    if "where_paper" in df.columns:  # supercav.studies.claim_space.add_choice_columns
+        lines += ["", "**Over the choices the paper leaves open** (the row's verdict is at the reproduction point; "
+                  "here: where on the committed grids of its choices it holds, M the grid's points; the choices, the "
+                  "grids and each row's falsifier are in `tables/claims.md`)", ""]
+        seen: dict[str, str] = {}  # text -> the first row that gave it
+        for _, r in df.iterrows():
+            p, c = (compact_where(str(r.get(f"where_{v}", ""))) for v in VARIANTS)
+            said = {h: f"*as {seen[h]}*" if seen.get(h, r["claim_id"]) != r["claim_id"] else h for h in (p, c)}
+            seen.update({h: seen.get(h, r["claim_id"]) for h in (p, c)})
+            text = f"*both*: {said[p]}" if p == c else f"paper: {said[p]} · consistent: {said[c]}"
+            lines.append(readable_norms(f"- **{r['claim_id']}** {text}").replace("|", "\\|"))
     glossary = repo_root() / "data" / "glossary.toml" if glossary is None else glossary
     lines += ["", "## Glossary", "", glossary_table(glossary).rstrip("\n")]
     return "\n".join(lines) + "\n"
