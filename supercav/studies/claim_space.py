@@ -29,7 +29,7 @@ __all__ = ["Choice", "CHOICES", "RowSpace", "ROW_SPACE", "TRUE_BY_CONSTRUCTION",
 
 #: Notebook tables the regions read (``tables/NAME.csv``).
 REGION_TABLES = ("design_sensitivity", "ilc_definiteness_horizon", "gi_mu_sweep", "case2_delta_horizon",
-                 "other_plants_stalls")
+                 "other_plants_stalls", "nonlinear_summary")
 #: Committed sweeps the regions read (``reports/sweeps/NAME/results.csv``), as tables "sweep:NAME".
 REGION_SWEEPS = ("verdict_grid", "verdict_grid_peers", "verdict_grid_prop1")
 
@@ -159,9 +159,14 @@ def region_text(points: pd.DataFrame, ok, axes: list[str], units: dict | None = 
     M = len(points)
     if M == 0:
         return "no grid point"
-    span = ", ".join(f"{a} {_fmt(min(points[a]))} to {_fmt(max(points[a]))}{units.get(a, '')}"
-                     if points[a].nunique() > 1 else f"{a} {_fmt(points[a].iloc[0])}{units.get(a, '')}"
-                     for a in axes)
+    def axis_span(a) -> str:
+        values = sorted(points[a].unique())
+        if len(values) == 1:
+            return f"{a} {_fmt(values[0])}{units.get(a, '')}"
+        if all(isinstance(v, (int, float, np.integer, np.floating)) for v in values):
+            return f"{a} {_fmt(values[0])} to {_fmt(values[-1])}{units.get(a, '')}"
+        return f"{len(values)} {a}s" if len(values) > 4 else f"{a} {{{', '.join(map(str, values))}}}"
+    span = ", ".join(axis_span(a) for a in axes)
     grid = f"M = {M} points: {span}"
     if ok.all():
         return f"holds on the whole grid ({grid})"
@@ -309,6 +314,38 @@ def _reaches_near_zero(g: pd.DataFrame) -> pd.Series:
     return (g["rises"].astype(int) == 0) & (g["final_ratio"].astype(float) < 1e-2)
 
 
+def _nonlinear_region(row: str) -> Callable:
+    """B1-B5 over notebook 08's runs: update models, noise levels, seeds (tables/nonlinear_summary.csv)."""
+    def region(tables, variant):
+        every = _need(tables, "nonlinear_summary")
+        every = every[every["variant"] == variant]
+        if len(every) and (every["diverged_at"].astype(int) == 0).all():
+            return "no run (every run of the variant left the model's domain at trial 0: row B0)"
+        df = every[every["method"] == "proposed"]
+        if row in ("B1", "B2"):
+            nominal = df[df["condition"] == "nominal"]
+            levels = sorted(nominal["level"].unique())
+            runs = nominal[nominal["level"] == (levels[0] if row == "B1" else levels[-1])].reset_index(drop=True)
+            ok, axes = (runs["monotone"].astype(bool) & (runs["e_final"] / runs["e_0"] <= 1e-2)), ["model"]
+        elif row == "B3":
+            ref = df[(df["condition"] == "nominal") & (df["model"] == "lti")]
+            runs = df[df["condition"] == "noise"].reset_index(drop=True)
+            ok, axes = runs["true_floor"].astype(float) > float(ref.loc[ref["level"].idxmin(), "e_final"]), ["level",
+                                                                                                          "seed"]
+        elif row == "B4":
+            key = ["level", "seed"]
+            runs = df[df["condition"] == "noise"][key + ["true_floor"]].merge(
+                df[df["condition"] == "noise_qfilter"][key + ["true_floor"]], on=key, suffixes=("", "_q"))
+            ok, axes = runs["true_floor_q"] < runs["true_floor"], key
+        else:
+            runs = every[every["condition"] == "initial_condition"].reset_index(drop=True)
+            ok, axes = (runs["diverged_at"] < 0) & (runs["e_final"] <= runs["e_0"]), ["method", "seed"]
+        if runs.empty:
+            raise KeyError(f"nonlinear_summary ({row} runs)")
+        return "notebook 08's runs: " + region_text(runs, ok, [a for a in axes if a in runs.columns])
+    return region
+
+
 ROW_SPACE: dict[str, RowSpace] = {
     "C1": RowSpace(("x_fin reading",), "the fin-to-q transfer function of the variant has no zero in the right "
                    "half-plane", region=_static("an open-loop zero of the vehicle's linearisation; no ILC, design or "
@@ -367,15 +404,16 @@ ROW_SPACE: dict[str, RowSpace] = {
     "B0": RowSpace(("design",), "the fin LQR of the variant leaves a closed-loop pole of the true Jacobian "
                    "outside the unit circle", region=None, not_swept="the default design (its map over the "
                    "weights is linear: notebook 02)"),
-    **{b: RowSpace(("reference", "nonlinear conditions", "w", "trials"), falsifier, region=None,
-                   not_swept="notebook 08's levels and seeds (its tables), not a grid of the open choices")
-       for b, falsifier in (("B1", "a rise or a final ratio above 1e-2 at the default amplitude"),
-                            ("B2", "a rise or a final ratio above 1e-2 at 0.075 rad/s"),
-                            ("B3", "a true floor at or below the noise-free final error"),
-                            ("B4", "the Q-filter raises the true floor at every level"),
-                            ("B5", "a run that diverges or ends above ||e_0||"),
-                            ("B6", "an unconstrained method ends below the constrained norm-optimal ILC on the "
-                                   "saturating plant"))},
+    **{b: RowSpace(("reference", "nonlinear conditions", "w", "trials"), falsifier, region=region,
+                   not_swept="" if region else "one run per method at notebook 08's cavitator limits")
+       for b, falsifier, region in (
+           ("B1", "a rise or a final ratio above 1e-2 at the default amplitude", _nonlinear_region("B1")),
+           ("B2", "a rise or a final ratio above 1e-2 at 0.075 rad/s", _nonlinear_region("B2")),
+           ("B3", "a true floor at or below the noise-free final error", _nonlinear_region("B3")),
+           ("B4", "the Q-filter raises the true floor at every level", _nonlinear_region("B4")),
+           ("B5", "a run that diverges or ends above ||e_0||", _nonlinear_region("B5")),
+           ("B6", "an unconstrained method ends below the constrained norm-optimal ILC on the saturating plant",
+            None))},
     "O1": RowSpace(("plant", "horizon", "w"), "an indefinite (plant, horizon) where classical POILC reaches no "
                    "fixed point above the reachable floor", region=lambda tables, variant: _stall_cases(tables, False)),
     "O2": RowSpace(("plant", "horizon", "w"), "a definite (plant, horizon) with a classical fixed point above the "
