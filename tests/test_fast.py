@@ -269,11 +269,14 @@ def test_toeplitz_without_residual_tracking():
 # dispatch and validation
 # ---------------------------------------------------------------------------
 @pytest.mark.filterwarnings("ignore:GI did not reach")
-def test_default_is_literal_and_auto_falls_back():
+def test_default_is_auto_literal_on_request_and_auto_falls_back():
     plant = toeplitz_plant(9, N=10)
-    alg = AdaptivePOILC(1.0)
+    alg = AdaptivePOILC(1.0)  # the default, as the notebooks use: the exact fast path for gi_step
     alg.reset(plant)
-    assert alg.implementation == "literal" and alg.fast_state is None and alg.P is not None
+    assert alg.implementation == "auto" and alg.fast_state.path == "spectral" and alg.P is None
+    alg = AdaptivePOILC(1.0, implementation="literal")
+    alg.reset(plant)
+    assert alg.fast_state is None and alg.P is not None
     for lyap in ("exact", "gi_solve"):
         alg = AdaptivePOILC(1.0, lyapunov=lyap, implementation="auto", gi_max_iter=20)
         alg.reset(plant)

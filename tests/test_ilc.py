@@ -105,7 +105,7 @@ def test_adaptive_cost_identity(seed, kind, lyapunov):
     H = plant.dense()
     w = 0.1
     N = plant.N
-    alg = AdaptivePOILC(w, Qd=-1.0, P0=rng.standard_normal((N, N)), lyapunov=lyapunov)
+    alg = AdaptivePOILC(w, Qd=-1.0, P0=rng.standard_normal((N, N)), lyapunov=lyapunov, implementation="literal")
     alg.reset(plant)
     e = rng.standard_normal(N)
     u = rng.standard_normal(N)
@@ -121,9 +121,10 @@ def test_adaptive_cost_identity(seed, kind, lyapunov):
     assert rel(info["lyapunov_residual"], np.linalg.norm(HP + HP.T - Qd)) <= 1e-12
 
 
-def test_runner_cost_actual_equals_predicted_on_exact_model():
+@pytest.mark.parametrize("implementation", ["literal", "auto"])
+def test_runner_cost_actual_equals_predicted_on_exact_model(implementation):
     plant = nmp_plant(30)
-    res = run_trials(AdaptivePOILC(1e-2), problem(plant), 20)
+    res = run_trials(AdaptivePOILC(1e-2, implementation=implementation), problem(plant), 20)
     t = res.table.iloc[1:]
     np.testing.assert_allclose(t["cost_actual"], t["cost_predicted"], rtol=1e-12)
     assert list(res.table.columns[: len(TABLE_COLUMNS)]) == list(TABLE_COLUMNS)
@@ -141,7 +142,8 @@ def test_error_norms_monotone_poilc_and_adaptive(seed, kind):
     rng = np.random.default_rng(100 + seed)
     plant = plants(seed)[kind]
     prob = problem(plant, rng)
-    for alg in (ClassicalPOILC(1e-2), AdaptivePOILC(1e-2), AdaptivePOILC(1e-2, P0="identity"),
+    for alg in (ClassicalPOILC(1e-2), AdaptivePOILC(1e-2, implementation="literal"), AdaptivePOILC(1e-2),
+                AdaptivePOILC(1e-2, P0="identity", implementation="literal"), AdaptivePOILC(1e-2, P0="identity"),
                 AdaptivePOILC(1e-2, Qd=2.0, lyapunov="exact")):
         norms = run_trials(alg, prob, 60).error_norms
         assert np.all(np.diff(norms) <= 1e-12 * norms[0]), alg.name
@@ -150,7 +152,8 @@ def test_error_norms_monotone_poilc_and_adaptive(seed, kind):
 # ---------------------------------------------------------------------------
 # stall of classical POILC vs. convergence of the adaptive method
 # ---------------------------------------------------------------------------
-def test_classical_stalls_where_adaptive_converges():
+@pytest.mark.parametrize("implementation", ["literal", "auto"])
+def test_classical_stalls_where_adaptive_converges(implementation):
     N, w, n_trials = 30, 1e-4, 400
     plant = nmp_plant(N, zero=1.1)
     assert is_indefinite(plant)
@@ -162,7 +165,7 @@ def test_classical_stalls_where_adaptive_converges():
     H = plant.dense()
     assert abs(e_end @ (H + H.T) @ e_end) / (e_end @ e_end) < 1e-3
     assert c[-1] > 0.9 * c[0]  # stalls well above zero
-    adaptive = run_trials(AdaptivePOILC(w, Qd=-1.0), prob, n_trials)  # one GI step per trial
+    adaptive = run_trials(AdaptivePOILC(w, Qd=-1.0, implementation=implementation), prob, n_trials)  # 1 GI step/trial
     a = adaptive.error_norms
     assert a[-1] < 1e-2 * a[0]
     assert adaptive.table["lyapunov_residual"].iloc[-1] < adaptive.table["lyapunov_residual"].iloc[1]
@@ -174,7 +177,7 @@ def test_gi_step_mode_follows_pure_gi_step_and_p0_zero_convention():
     rng = np.random.default_rng(7)
     plant = nmp_plant(12)
     H = plant.dense()
-    alg = AdaptivePOILC(0.1, Qd=-1.0)
+    alg = AdaptivePOILC(0.1, Qd=-1.0, implementation="literal")  # alg.P: the dense path
     alg.reset(plant)
     mu = alg.mu
     assert mu == pytest.approx(0.9 * gi_lyapunov_bound(H))
@@ -365,14 +368,15 @@ def test_other_bad_settings():
         ClassicalPOILC(1.0).update(np.zeros(2), np.zeros(2))
 
 
-def test_qd_scale_acts_like_dividing_w_by_c_squared():
+@pytest.mark.parametrize("implementation", ["literal", "auto"])
+def test_qd_scale_acts_like_dividing_w_by_c_squared(implementation):
     # P_j is linear in Qd (GI from P0 = 0), and alpha * P is invariant under
     # (w, c Qd) -> (w / c^2, Qd): identical trajectories (notes §4, Figure 4).
     plant = nmp_plant(20)
     prob = problem(plant)
     c, w = 3.0, 0.05
-    a = run_trials(AdaptivePOILC(w, Qd=-c), prob, 30)
-    b = run_trials(AdaptivePOILC(w / c**2, Qd=-1.0), prob, 30)
+    a = run_trials(AdaptivePOILC(w, Qd=-c, implementation=implementation), prob, 30)
+    b = run_trials(AdaptivePOILC(w / c**2, Qd=-1.0, implementation=implementation), prob, 30)
     np.testing.assert_allclose(a.u, b.u, rtol=1e-9, atol=1e-12)
 
 

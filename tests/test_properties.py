@@ -72,7 +72,7 @@ def test_poilc_identity(seed, N, log_w, adaptive, toeplitz):
         plant = LiftedPlant.from_dense(np.eye(N) + 0.5 * rng.standard_normal((N, N)))
     H = plant.dense()
     if adaptive:
-        alg = AdaptivePOILC(w, Qd=-1.0, P0=rng.standard_normal((N, N)))
+        alg = AdaptivePOILC(w, Qd=-1.0, P0=rng.standard_normal((N, N)), implementation="literal")  # alg.P
     else:
         alg = ClassicalPOILC(w)
     alg.reset(plant)

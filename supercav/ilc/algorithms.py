@@ -54,7 +54,12 @@ __all__ = [
     "run_trials",
     "run_trials_batch",
     "TABLE_COLUMNS",
+    "MAX_TRIALS",
 ]
+
+#: Largest ``n_trials`` of :func:`run_trials` and :func:`run_trials_batch`, the notebooks' and scenario
+#: files' bound (``supercav.vehicle.params.MAX_TRIALS``): a trial costs ~10 ms at N = 300.
+MAX_TRIALS = 5_000
 
 #: Fixed columns of :attr:`TrialResult.table` (extra scalar info keys follow).
 TABLE_COLUMNS = (
@@ -319,10 +324,17 @@ class AdaptivePOILC(ILCAlgorithm):
         Gain penalty ``w > 0``.
     Qd : float or array_like, shape (N, N), optional
         Desired sign-definite symmetric matrix; a scalar ``q`` means ``q I``.
-        Default ``-1.0`` (the paper's ``Q_d = -I``).
+        Default ``-1.0`` (the paper's ``Q_d = -I``).  ``qd`` is the same keyword in the
+        spelling of the plant and scenario files (``[ilc].qd``); give one of them.
     mu : float, optional
         GI step in ``(0, 1 / lambda_max(H H^T))`` (eq. 56); default
         ``0.9`` times that bound.  Unused for ``lyapunov="exact"``.
+    mu_fraction : float, optional
+        The GI step as a fraction of the bound (56), as in the plant and scenario files
+        (``[ilc].mu_fraction``): ``mu = mu_fraction / lambda_max(H H^T)``
+        (:func:`~supercav.ilc.gi.gi_lyapunov_bound`) for the model of :meth:`reset`, finite
+        and > 0 (``>= 1`` only with ``allow_unstable_mu``).  Give ``mu`` or ``mu_fraction``,
+        not both; without either, ``mu_fraction = 0.9``.
     P0 : {"zero", "identity"} or array_like, shape (N, N), optional
         Initial compensation matrix for the GI modes.
     lyapunov : {"gi_step", "gi_solve", "exact"}, optional
@@ -335,14 +347,16 @@ class AdaptivePOILC(ILCAlgorithm):
     symmetry_tol : float, optional
         Relative tolerance of the symmetry check of ``Qd``.
     name : str, optional
-    implementation : {"literal", "auto", "fast", "spectral", "svd", "toeplitz"}, optional
-        ``"literal"`` (default): the dense GI step above, the reference.  The others use
-        the exact fast paths of :mod:`supercav.ilc.fast` for ``lyapunov="gi_step"`` (same
-        iterates up to rounding): ``"spectral"`` (eigenbasis of H H^T, ``Qd = q I``,
+    implementation : {"auto", "literal", "fast", "spectral", "svd", "toeplitz"}, optional
+        ``"auto"`` (default, as the notebooks use): ``"fast"`` for ``gi_step``, else
+        literal.  ``"literal"``: the dense GI step above, the reference (needed by
+        :meth:`update_model`).  The others use the exact fast paths of
+        :mod:`supercav.ilc.fast` for ``lyapunov="gi_step"`` (same iterates up to rounding,
+        tests/test_fast.py): ``"spectral"`` (eigenbasis of H H^T, ``Qd = q I``,
         ``P0 = 0``), ``"svd"`` (``P = V X U^T`` in the SVD basis of H, any model / Qd /
         P0), ``"toeplitz"`` (FFT products, Toeplitz model, ``Qd = q I``, ``P0 = 0``),
         ``"fast"`` (the cheapest applicable one by a cost model of N and
-        ``planned_trials``), ``"auto"`` (``"fast"`` for ``gi_step``, else literal).  On a
+        ``planned_trials``).  On a
         fast path ``P`` is None (see
         ``fast_state.dense_P()``) and ``Qd`` stays the scalar ``q`` when given as a scalar;
         set ``track_residual = False`` to skip the residual on the Toeplitz path.
@@ -363,7 +377,7 @@ class AdaptivePOILC(ILCAlgorithm):
     def __init__(
         self,
         w: float,
-        Qd=-1.0,
+        Qd=None,
         mu: float | None = None,
         P0="zero",
         lyapunov: str = "gi_step",
@@ -373,10 +387,19 @@ class AdaptivePOILC(ILCAlgorithm):
         gi_max_iter: int = 10_000,
         symmetry_tol: float = 1e-10,
         name: str | None = None,
-        implementation: str = "literal",
+        implementation: str = "auto",
+        *,
+        qd=None,
+        mu_fraction: float | None = None,
     ):
         super().__init__()
         self.w = _positive(w, "w")
+        if Qd is not None and qd is not None:
+            raise ValueError("give Qd or its alias qd (the files' spelling), not both")
+        Qd = -1.0 if Qd is None and qd is None else (qd if Qd is None else Qd)  # default: the paper's Q_d = -I
+        if mu is not None and mu_fraction is not None:
+            raise ValueError(f"give mu or mu_fraction (mu = mu_fraction x the bound (56)), not both; "
+                             f"got mu = {mu!r} and mu_fraction = {mu_fraction!r}")
         self.implementation = _fast.check_implementation(implementation, _fast.ADAPTIVE_IMPLEMENTATIONS)
         self.track_residual = True
         self.fast_state = None
@@ -405,6 +428,9 @@ class AdaptivePOILC(ILCAlgorithm):
         if self.Qd_scale == 0:
             raise ValueError("Qd_scale must be non-zero, got 0")
         self.mu_input = None if mu is None else _positive(mu, "mu")
+        #: mu / bound (56) when mu is not given (None when it is)
+        self.mu_fraction = (None if mu is not None else DEFAULT_MU_FRACTION if mu_fraction is None
+                            else _positive(mu_fraction, "mu_fraction"))
         self.allow_unstable_mu = bool(allow_unstable_mu)
         self.gi_tol = _positive(gi_tol, "gi_tol")
         if (isinstance(gi_max_iter, (bool, np.bool_))
@@ -467,7 +493,7 @@ class AdaptivePOILC(ILCAlgorithm):
             self.P = exact_lyapunov_solution(H, self.Qd)
         else:
             self.mu_bound = gi_lyapunov_bound(H)  # eq. (56)
-            mu = DEFAULT_MU_FRACTION * self.mu_bound if self.mu_input is None else self.mu_input
+            mu = self.mu_fraction * self.mu_bound if self.mu_input is None else self.mu_input
             if not self.allow_unstable_mu and not mu < self.mu_bound:
                 raise ValueError(
                     f"mu must be in (0, 1/lambda_max(H H^T)) = (0, {self.mu_bound:.6g}) (eq. 56), "
@@ -1215,6 +1241,15 @@ def _plant_errors(plant, U: np.ndarray, members: list[int]) -> tuple[np.ndarray,
     return E, info
 
 
+def _trial_count(n_trials) -> int:
+    """``n_trials`` as an int in [1, MAX_TRIALS] (an integral float is accepted), else ValueError."""
+    whole = (isinstance(n_trials, (int, np.integer)) and not isinstance(n_trials, (bool, np.bool_))) or (
+        isinstance(n_trials, (float, np.floating)) and np.isfinite(n_trials) and float(n_trials).is_integer())
+    if not whole or not 1 <= n_trials <= MAX_TRIALS:
+        raise ValueError(f"n_trials must be an integer in [1, {MAX_TRIALS}], got {n_trials!r}")
+    return int(n_trials)
+
+
 def run_trials(
     algorithm: ILCAlgorithm,
     problem,
@@ -1238,7 +1273,8 @@ def run_trials(
         any object with ``N``, ``l`` and ``error(u)`` (e.g. the nonlinear sampled-data
         loop of :mod:`supercav.vehicle.nonlinear`).
     n_trials : int
-        Number of updates (the result has ``n_trials + 1`` rows).
+        Number of updates (the result has ``n_trials + 1`` rows), in ``[1, MAX_TRIALS]``
+        (5000, the notebooks' bound); anything else raises ValueError.
     model : LiftedPlant, optional
         Plant the algorithm uses; default ``problem.plant`` (perfect model) for an
         ILCProblem, else ``problem.nominal_model``.
@@ -1301,6 +1337,7 @@ def run_trials_batch(
     algorithms : sequence of ILCAlgorithm
     problem : TrialPlant
     n_trials : int
+        In ``[1, MAX_TRIALS]``, as in :func:`run_trials`.
     models : sequence of LiftedPlant, optional
         One per run (default: the plant's, as in :func:`run_trials`).
     u0 : sequence of array_like, optional
@@ -1331,9 +1368,7 @@ def run_trials_batch(
     if len({id(a) for a in algorithms}) != len(algorithms):
         raise ValueError("each run needs its own algorithm object (they keep state between trials)")
     _check_plant(problem)
-    if isinstance(n_trials, bool) or int(n_trials) != n_trials or n_trials < 0:
-        raise ValueError(f"n_trials must be an integer >= 0, got {n_trials!r}")
-    n_trials = int(n_trials)
+    n_trials = _trial_count(n_trials)
     divergence_factor = _positive(divergence_factor, "divergence_factor")
     n_runs = len(algorithms)
     if models is None:

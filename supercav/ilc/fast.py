@@ -484,7 +484,7 @@ def prepare_adaptive(alg, model: LiftedPlant, path: str, track_residual: bool = 
     """Build the fast state for an :class:`~supercav.ilc.algorithms.AdaptivePOILC` and set its attributes.
 
     Mirrors the literal ``_reset``: ``Qd`` (scalar ``q`` or the symmetrised matrix, times
-    ``Qd_scale``), ``mu_bound`` (eq. 56), ``mu`` (default ``DEFAULT_MU_FRACTION *
+    ``Qd_scale``), ``mu_bound`` (eq. 56), ``mu`` (default ``alg.mu_fraction *
     mu_bound``, checked against the bound unless ``allow_unstable_mu``), ``P0``.
     Sets ``alg.Qd`` (the scalar ``q`` when Qd is ``q I`` given as a scalar, else the matrix),
     ``alg.mu``, ``alg.mu_bound``; ``alg.P`` is None (use ``alg.fast_state.dense_P()``).
@@ -493,8 +493,6 @@ def prepare_adaptive(alg, model: LiftedPlant, path: str, track_residual: bool = 
     -------
     SpectralGIState, SVDGIState or ToeplitzGIState
     """
-    from supercav.ilc.gi import DEFAULT_MU_FRACTION
-
     N = model.N
     if np.ndim(alg.Qd_input) == 0:
         Qd = alg.Qd_scale * float(alg.Qd_input)
@@ -521,7 +519,7 @@ def prepare_adaptive(alg, model: LiftedPlant, path: str, track_residual: bool = 
         raise ValueError(f"unknown fast path {path!r}")
     if state.mu_bound is None:
         raise ValueError("H is zero: the GI step bound is undefined")
-    mu = DEFAULT_MU_FRACTION * state.mu_bound if alg.mu_input is None else alg.mu_input
+    mu = alg.mu_fraction * state.mu_bound if alg.mu_input is None else alg.mu_input
     if not alg.allow_unstable_mu and not mu < state.mu_bound:
         raise ValueError(
             f"mu must be in (0, 1/lambda_max(H H^T)) = (0, {state.mu_bound:.6g}) (eq. 56), "

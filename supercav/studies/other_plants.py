@@ -2,7 +2,7 @@
 
 For each plant of ``data/plants/*.toml`` (:mod:`supercav.ilc.plants`) and the minimum-phase reference
 (the double-mass benchmark of :mod:`supercav.ilc.problems`): classical POILC (eq. (44)), the paper's
-adaptive POILC (eqs. (48)-(54), one GI step per trial, ``AdaptivePOILC``'s default implementation)
+adaptive POILC (eqs. (48)-(54), one GI step per trial, the literal dense GI step)
 with P_0 = 0 and P_0 = I, and the peers of notebook 02 (Arimoto P-type, gradient, norm-optimal,
 model inverse) plus a zero-phase Q-filtered P-type law. A method that cannot be set up on a plant
 (an H too ill-conditioned to invert) is a row "not applicable" with the reason.
@@ -80,7 +80,8 @@ def plant_methods(setup) -> list:
     q_filtered = QFilteredILC(ArimotoPType(gamma), cutoff, setup.dt)
     q_filtered.name = f"Q-filtered P-type (cutoff {Q_CUTOFF_FRACTION:g} x Nyquist)"
     return [ClassicalPOILC(w=ilc["w"], name="classical POILC"),
-            *(AdaptivePOILC(w=ilc["w"], Qd=ilc["qd"], mu=mu, P0=p0, name=f"adaptive POILC (P0 = {label})")
+            *(AdaptivePOILC(w=ilc["w"], Qd=ilc["qd"], mu=mu, P0=p0, name=f"adaptive POILC (P0 = {label})",
+                            implementation="literal")  # the committed results' path
               for p0, label in (("zero", "0"), ("identity", "I"))),
             ArimotoPType(gamma, name=f"Arimoto P-type ({ARIMOTO_FRACTION:g}/h_l)"), *s3.gradient_methods(setup),
             NormOptimalILC(r_weight=NORM_OPTIMAL_R_REL * H.norm2() ** 2,
