@@ -31,7 +31,7 @@ __all__ = ["Choice", "CHOICES", "RowSpace", "ROW_SPACE", "TRUE_BY_CONSTRUCTION",
 REGION_TABLES = ("design_sensitivity", "ilc_definiteness_horizon", "gi_mu_sweep", "case2_delta_horizon",
                  "other_plants_stalls", "nonlinear_summary")
 #: Committed sweeps the regions read (``reports/sweeps/NAME/results.csv``), as tables "sweep:NAME".
-REGION_SWEEPS = ("verdict_grid", "verdict_grid_peers", "verdict_grid_prop1")
+REGION_SWEEPS = ("verdict_grid", "verdict_grid_peers", "verdict_grid_shift")
 
 
 def load_region_tables(tables_dir, sweeps_dir=None, root=None) -> dict:
@@ -211,8 +211,11 @@ def region_text(points: pd.DataFrame, ok, axes: list[str], units: dict | None = 
                 where = at(tight[1])
                 every = [at(k) for th, k, allok in found if th is None and allok]
                 none = [at(k) for th, k, allok in found if th is None and allok is False]
-                extra = ((f"; for every {a} at {'; '.join(every)}" if every else "")
-                         + (f"; for no {a} at {'; '.join(none)}" if none else ""))
+
+                def listed(keys):
+                    return "; ".join(keys) if len(keys) <= 2 else f"{len(keys)} of the {len(found)} ({', '.join(rest)})"
+                extra = ((f"; for every {a} at {listed(every)}" if every else "")
+                         + (f"; for no {a} at {listed(none)}" if none else ""))
                 return (f"holds for {a} {op} t, fails {'above' if op == '<=' else 'below'}, with t from "
                         f"{_fmt(min(ts))} to {_fmt(max(ts))}{units.get(a, '')} over the other choices "
                         f"(tightest at {where}){extra} ({grid})")
@@ -298,6 +301,14 @@ def _grid(tables, variant, method) -> pd.DataFrame:
     return g[(g["variant"] == variant) & (g["method"] == method)].reset_index(drop=True)
 
 
+def _value(g: pd.DataFrame, col: str) -> pd.Series:
+    """A sweep column with its rounding-level entries (written as ``<col>_below``) replaced by their bound."""
+    v = pd.to_numeric(g[col], errors="coerce")
+    if f"{col}_below" in g.columns:
+        v = v.fillna(pd.to_numeric(g[f"{col}_below"], errors="coerce"))
+    return v
+
+
 GRID_AXES = ["w", "mu_fraction", "horizon"]
 GRID_UNITS = {"horizon": " s"}
 
@@ -305,13 +316,36 @@ GRID_UNITS = {"horizon": " s"}
 def _grid_region(method: str, ok: Callable, axes=None) -> Callable:
     def region(tables, variant):
         g = _grid(tables, variant, method)
+        if g.empty:
+            raise KeyError(f"sweep:verdict_grid ({variant}, {method})")
         use = [a for a in (axes or GRID_AXES) if a in g.columns and g[a].nunique() > 1] or ["w"]
         return region_text(g, ok(g), use, GRID_UNITS)
     return region
 
 
-def _reaches_near_zero(g: pd.DataFrame) -> pd.Series:
-    return (g["rises"].astype(int) == 0) & (g["final_ratio"].astype(float) < 1e-2)
+def _near_zero_monotone(g: pd.DataFrame) -> pd.Series:
+    """C4, C4b: no rise beyond rounding and ||e_n|| < 1e-2 ||e_0|| (the rows' criterion)."""
+    return (g["rises"].astype(int) == 0) & (_value(g, "final_ratio") < 1e-2)
+
+
+def _converges_region(method: str) -> Callable:
+    """C4, C4b: where the row holds (monotone and near zero), and where its monotone half holds (partly)."""
+    def region(tables, variant):
+        g = _grid(tables, variant, method)
+        if g.empty:
+            raise KeyError(f"sweep:verdict_grid ({variant}, {method})")
+        axes = [a for a in GRID_AXES if g[a].nunique() > 1]
+        return (f"monotone and near zero: {region_text(g, _near_zero_monotone(g), axes, GRID_UNITS)}; monotone "
+                f"(partly): {region_text(g, g['rises'].astype(int) == 0, axes, GRID_UNITS)}")
+    return region
+
+
+def _qd_ordered(g: pd.DataFrame) -> pd.Series:
+    """C5: the final ratio falls strictly with the Q_d scale (columns final_ratio_qd_<scale>, scales ascending)."""
+    cols = sorted((c for c in g.columns if c.startswith("final_ratio_qd_") and not c.endswith("_below")),
+                  key=lambda c: float(c.rsplit("_", 1)[1]))
+    finals = np.column_stack([_value(g, c).to_numpy(float) for c in cols])
+    return pd.Series(np.all(np.diff(finals, axis=1) < 0, axis=1), index=g.index)
 
 
 def _nonlinear_region(row: str) -> Callable:
@@ -356,7 +390,7 @@ ROW_SPACE: dict[str, RowSpace] = {
                     "is sign-definite (meant reading)", region=_hht_region),
     "C3": RowSpace(("w", "design", "dt", "horizon", "tolerance"), "classical POILC reaches 1e-3 ||e_0|| (no "
                    "fixed point above zero)",
-                   region=_grid_region("classical POILC", lambda g: g["final_ratio"].astype(float) >= 1e-3,
+                   region=_grid_region("classical POILC", lambda g: g["stalls"].astype(str).str.lower() == "true",
                                        ["w", "horizon"])),
     "C3b": RowSpace(("w", "horizon"), "a trial with X_j = <e_j, H e_j> = 0 at e_j != 0 (then eq. (47) gives no "
                     "decrease), or a rise beyond rounding",
@@ -367,16 +401,14 @@ ROW_SPACE: dict[str, RowSpace] = {
                     not_swept="a counterexample search over the design map and the design_map sweep (evidence)"),
     "C4": RowSpace(("w", "mu", "horizon", "tolerance", "trials"), "a rise beyond rounding, or ||e_n|| >= 1e-2 "
                    "||e_0|| after the trials",
-                   region=_grid_region("adaptive POILC (P0 = 0)", _reaches_near_zero)),
+                   region=_converges_region("adaptive POILC (P0 = 0)")),
     "C4b": RowSpace(("w", "mu", "horizon", "tolerance", "trials"), "from P_0 = I: a rise beyond rounding, or "
                     "||e_n|| >= 1e-2 ||e_0|| after the trials",
-                    region=_grid_region("adaptive POILC (P0 = I)", _reaches_near_zero)),
+                    region=_converges_region("adaptive POILC (P0 = I)")),
     "C5": RowSpace(("Qd", "w", "mu", "horizon"), "a larger Q_d scale ends with an error at least as large",
-                   region=_grid_region("adaptive POILC (P0 = 0)", lambda g: np.all(np.diff(g[
-                       [c for c in g.columns if c.startswith("final_ratio_qd_")]].astype(float).to_numpy(), axis=1)
-                       < 0, axis=1))),
+                   region=_grid_region("adaptive POILC (P0 = 0)", _qd_ordered)),
     "C6": RowSpace(("w", "mu", "horizon"), "||e_2|| >= ||e_0|| (the LQR alone)",
-                   region=_grid_region("adaptive POILC (P0 = 0)", lambda g: g["e2_ratio"].astype(float) < 1)),
+                   region=_grid_region("adaptive POILC (P0 = 0)", lambda g: _value(g, "e2_ratio") < 1)),
     "C7": RowSpace(("mu", "horizon"), "GI diverges or stalls for a mu below bound (56)",
                    by_construction="true by construction: with A = H, B = H^T the GI residual evolves by the modes "
                    "1 - mu (lambda_i + lambda_j) of H H^T (lambda_i its eigenvalues), and bound (56) is exactly "
@@ -389,7 +421,7 @@ ROW_SPACE: dict[str, RowSpace] = {
                    "(the 'for all' claim fails on one counterexample)",
                    region=lambda tables, variant: _prop1_region(tables, variant, "rises")),
     "C9b": RowSpace(("uncertainty", "w", "horizon"), "eq. (60) holds on every trial of every causal run with "
-                    "||Delta|| < 1", region=lambda tables, variant: _prop1_region(tables, variant, "eq60_violated")),
+                    "||Delta|| < 1", region=lambda tables, variant: _prop1_region(tables, variant, "eq60_violations")),
     "C10": RowSpace(("uncertainty",), "a guarantee for ||Delta|| = 1.2",
                     by_construction="true by construction: Delta = -1.2 I is a causal plant with ||Delta|| = 1.2 "
                     "that flips the plant's sign, (I + Delta) H = -0.2 H, so every update moves the error the wrong "
@@ -400,7 +432,7 @@ ROW_SPACE: dict[str, RowSpace] = {
     "P1c": RowSpace(("uncertainty", "w", "mu", "horizon", "P0", "Qd"), "a rise at a trial t of a plant fixed on "
                     "trials t-1 and t with ||Delta||_2 <= r_cert(t) (the bracket's ordering, certified <= exact <= "
                     "causal radius, is true by construction and not evidence)",
-                    region=lambda tables, variant: _prop1_region(tables, variant, "p1c_counterexample")),
+                    region=lambda tables, variant: _prop1_region(tables, variant, "p1c_rises")),
     "B0": RowSpace(("design",), "the fin LQR of the variant leaves a closed-loop pole of the true Jacobian "
                    "outside the unit circle", region=None, not_swept="the default design (its map over the "
                    "weights is linear: notebook 02)"),
@@ -452,25 +484,35 @@ def _delta_horizon_region(tables, variant) -> str:
 
 
 def _prop1_region(tables, variant, column) -> str:
-    g = _need(tables, "sweep:verdict_grid_prop1")
-    g = g[g["variant"] == variant]
-    pts = g.groupby(["w", "horizon"], as_index=False)[column].sum()
-    return ("causal shifts c S^k, |c| < 1, per (w, horizon): "
-            + region_text(pts, pts[column].astype(int) == 0, ["w", "horizon"], GRID_UNITS))
+    """C9, C9b, P1c over (w, horizon): the causal shifts c S^k with |c| < 1 of the verdict_grid_shift sweep."""
+    g = _need(tables, "sweep:verdict_grid_shift")
+    g = g[(g["variant"] == variant) & (g["level"].astype(float) < 1)]
+    if g.empty:
+        raise KeyError(f"sweep:verdict_grid_shift ({variant})")
+    pts = g.groupby(["w", "horizon"], as_index=False).agg(n=(column, "size"), bad=(column, lambda c: int((c > 0).sum())))
+    return (f"{int(pts['n'].iloc[0])} causal shifts c S^k (|c| < 1) per (w, horizon): "
+            + region_text(pts, pts["bad"] == 0, ["w", "horizon"], GRID_UNITS))
 
 
 def _peers_region(tables, variant) -> str:
-    """C11 fails wherever a conventional method (any tuning of the peers' sweep) reaches 1e-3 ||e_0|| first."""
-    g = _need(tables, "sweep:verdict_grid_peers")
-    g = g[g["variant"] == variant]
+    """C11 over (w, mu, horizon) and the peers' tunings: it fails where a conventional method reaches 1e-3 ||e_0||
+    before adaptive POILC (P_0 = 0); where H + H^T is definite its premise does not arise."""
+    peers = _need(tables, "sweep:verdict_grid_peers")
+    peers = peers[peers["variant"] == variant]
     grid = _grid(tables, variant, "adaptive POILC (P0 = 0)")
-    if not len(g) or not len(grid):
-        raise KeyError("sweep:verdict_grid_peers")
-    best = g.assign(t=pd.to_numeric(g["trials_to_1e-3"], errors="coerce")).groupby("horizon")["t"].min()
-    prop = pd.to_numeric(grid["trials_to_1e-3"], errors="coerce")
-    first = best.reindex(grid["horizon"]).to_numpy()
-    faster = np.isfinite(first) & (~np.isfinite(prop.to_numpy()) | (first < prop.to_numpy()))
-    return "no conventional method first: " + region_text(grid, ~faster, ["w", "mu_fraction", "horizon"], GRID_UNITS)
+    if peers.empty or grid.empty:
+        raise KeyError(f"sweep:verdict_grid_peers ({variant})")
+    indefinite = peers.groupby("horizon")["indefinite"].first().astype(str).str.lower() == "true"
+    if not indefinite.any():
+        return "the premise (an indefinite H + H^T) arises at none of the grid's horizons"
+    grid = grid[grid["horizon"].isin(indefinite[indefinite].index)].reset_index(drop=True)
+    best = peers.assign(t=pd.to_numeric(peers["trials_to_1e-3"], errors="coerce")).groupby("horizon")["t"].min()
+    first = best.reindex(grid["horizon"]).to_numpy(float)
+    prop = pd.to_numeric(grid["trials_to_1e-3"], errors="coerce").to_numpy(float)
+    faster = np.isfinite(first) & (~np.isfinite(prop) | (first < prop))
+    text = region_text(grid, ~faster, ["w", "mu_fraction", "horizon"], GRID_UNITS)
+    n_tunings = peers.groupby("horizon").size().iloc[0]
+    return f"against the best of {n_tunings} peer tunings per horizon: {text}"
 
 
 def _stall_cases(tables, definite: bool) -> str:
