@@ -25,7 +25,7 @@ __all__ = ["SWEEPS", "read_results", "read_manifest", "sweep_status", "age_text"
 
 #: The committed sweeps, in the order the notebook shows them.
 SWEEPS = ("design_map", "case2_n300", "case2_n2000", "prop1_shift", "prop1_random", "prop1_lti",
-          "prop1_worst", "prop1_adversarial")
+          "prop1_worst", "prop1_adversarial", "verdict_grid", "verdict_grid_peers", "verdict_grid_shift")
 
 
 def read_manifest(sweeps_dir: str | Path, name: str) -> dict | None:

@@ -31,6 +31,11 @@ Task kinds (thin wrappers over the pure functions of :mod:`supercav.studies.sect
     ``causal_one_step`` (the exact one-step causal worst case from the nominal trajectory),
     ``causal_history`` (re-aimed along its own trajectory) or ``lti_fir`` (a causal FIR of
     bounded H-infinity norm, gradient ascent). A rise found is a genuine counterexample.
+``case1_point``, ``case1_peers``, ``case1_shift``
+    Every verdict over its space (issue 30, :mod:`supercav.studies.verdict_grid`): one POILC method at one
+    (variant, horizon, w) of Case 1 at full precision (final ratio, trials to 1e-3, rises, ||e_2||, the
+    fixed-point stall, the closed-form strict decrease, C5's Q_d scales), one row per GI fraction; the
+    conventional methods of claim C11 with their tunings; Delta = c S^k at one w (C9, C9b, P1c).
 ``selftest``
     No model: a seeded draw, an optional sleep, and a failure on purpose for one replicate.
     For checking a cluster set-up and the runner's failure path.
@@ -54,7 +59,7 @@ import numpy as np
 from supercav.validation import Bound, Number, OneLineError, ValidationError, adapter, checked, errors, model
 
 __all__ = ["SweepParam", "TaskKind", "TASKS", "register_task", "SweepSpecError", "TaskSpec", "SweepContext",
-           "Sweep", "load_sweep", "task_seconds", "estimate", "design_point", "case2_draw", "prop1_search", "prop1_delta_spec", "prop1_adversarial", "selftest",
+           "Sweep", "load_sweep", "task_seconds", "estimate", "design_point", "case2_draw", "prop1_search", "prop1_delta_spec", "prop1_adversarial", "case1_point", "case1_peers", "case1_shift", "selftest",
            "MAX_SWEEP_SAMPLES"]
 
 #: Most samples horizon / dt a sweep task may use (dense N x N eigenvalues, an SVD per task).
@@ -491,6 +496,104 @@ register_task(TaskKind(
 
 
 # --------------------------------------------------------------------------------------
+# case1_point, case1_peers, case1_shift: every verdict over its space (issue 30)
+# --------------------------------------------------------------------------------------
+def _number_list(lo: float, hi: float, hi_open: bool = False):
+    """Check of a comma-separated list of distinct numbers in (lo, hi] (``(lo, hi)`` with hi_open)."""
+    def check(v):
+        from supercav.studies.verdict_grid import parse_values
+
+        try:
+            values = parse_values(v, "list")
+        except ValueError:
+            values = ()
+        if values and all(lo < x and (x < hi if hi_open else x <= hi) for x in values):
+            return None
+        return f"comma-separated distinct numbers in ({lo:g}, {hi:g}{')' if hi_open else ']'}"
+    return check
+
+
+def _values(spec, name: str) -> tuple[float, ...]:
+    from supercav.studies.verdict_grid import parse_values
+
+    return parse_values(spec.param(name), name)
+
+
+def case1_point(spec, context) -> list[dict]:
+    """One POILC method at one (variant, horizon, w) of Case 1 (:func:`supercav.studies.verdict_grid.case1_rows`):
+    classical once, adaptive at every GI fraction of ``mu_fractions``, full precision."""
+    from supercav.studies.verdict_grid import case1_rows
+
+    _, scenario = _load(context)
+    return case1_rows(_setup(spec, context), dict(scenario.ilc), spec.method, spec.param("w"),
+                      _values(spec, "mu_fractions"), _values(spec, "qd_scales"), spec.param("n_trials"))
+
+
+def case1_peers(spec, context) -> list[dict]:
+    """One conventional method of claim C11 at each of its tunings (:func:`supercav.studies.verdict_grid.peer_rows`)."""
+    from supercav.studies.verdict_grid import peer_rows
+
+    return peer_rows(_setup(spec, context), spec.method, spec.param("n_trials"))
+
+
+def case1_shift(spec, context) -> list[dict]:
+    """Delta = +-level S^k at one w: rises, eq. (60), P1c (:func:`supercav.studies.verdict_grid.shift_uncertainty_rows`)."""
+    from supercav.studies.verdict_grid import shift_uncertainty_rows
+
+    _, scenario = _load(context)
+    return shift_uncertainty_rows(_setup(spec, context), dict(scenario.ilc), spec.param("w"), spec.param("shift"),
+                                  _values(spec, "levels"), spec.param("n_trials"))
+
+
+def _case1_methods():
+    from supercav.studies.verdict_grid import METHOD_LABELS
+
+    return tuple(METHOD_LABELS.values())
+
+
+def _peer_methods():
+    from supercav.studies.verdict_grid import PEER_TUNINGS
+
+    return tuple(PEER_TUNINGS)
+
+
+_W = SweepParam("w", "float", "-", lambda s: s.ilc["w"], _positive, "gain penalty of eq. (43)")
+
+register_task(TaskKind(
+    "case1_point", case1_point,
+    _design_params(lambda s: s.ilc["n_trials"]) + (
+        SweepParam("method", "str", None, "adaptive POILC (P0 = 0)", lambda v: _choice(*_case1_methods())(v),
+                   "POILC method (P_0 of the adaptive one in its label)"),
+        _W,
+        SweepParam("mu_fractions", "str", None, lambda s: f"{s.ilc['mu_fraction']:g}", _number_list(0.0, 1.0, hi_open=True),
+                   "GI step as fractions of bound (56), comma-separated (one row each; classical POILC: unused)"),
+        SweepParam("qd_scales", "str", None, lambda s: ", ".join(f"{q:g}" for q in s.ilc["qd_scales"]),
+                   _number_list(0.0, 1e3), "multiples of Q_d = qd I for claim C5 (P_0 = 0 rows), comma-separated")),
+    version=1, check=_sampling_check,
+    doc="Case 1 over w, mu, P_0: final ratio, trials to 1e-3, rises, e_2, fixed-point stall, strict decrease"))
+
+register_task(TaskKind(
+    "case1_peers", case1_peers,
+    _design_params(lambda s: s.ilc["n_trials"]) + (
+        SweepParam("method", "str", None, "model inverse", lambda v: _choice(*_peer_methods())(v),
+                   "conventional ILC method of claim C11 (its tunings: supercav.studies.verdict_grid.PEER_TUNINGS)"),),
+    version=1, check=_sampling_check,
+    doc="Claim C11's peers with their tunings: trials to 1e-3, final ratio, H + H^T indefinite"))
+
+register_task(TaskKind(
+    "case1_shift", case1_shift,
+    _design_params(lambda s: s.uncertainty["n_trials_small"]) + (
+        SweepParam("method", "str", None, "adaptive POILC (P0 = 0)", _choice("adaptive POILC (P0 = 0)"),
+                   "ILC method (the scenario's mu and Q_d)"),
+        _W,
+        SweepParam("shift", "int", None, 1, _int_range(1, MAX_SWEEP_SAMPLES), "delay k of Delta = c S^k (samples)"),
+        SweepParam("levels", "str", None, "0.3, 0.6, 0.9, 0.99", _number_list(0.0, 10.0),
+                   "|c| = ||Delta||_2, each with both signs, comma-separated")),
+    version=1, check=_sampling_check,
+    doc="C9, C9b, P1c over w: Delta = c S^k, a rise, eq. (60) violated, a rise with ||Delta|| <= r_cert(t)"))
+
+
+# --------------------------------------------------------------------------------------
 # selftest
 # --------------------------------------------------------------------------------------
 class SelfTestFailure(RuntimeError):
@@ -522,7 +625,10 @@ MAX_TASKS = 50_000  # a typo in a grid must not mean a week
 MAX_TASK_ESTIMATED_S, MAX_SWEEP_ESTIMATED_S = 1800.0, 24 * 3600.0  # one task (as a notebook), all
 SPEC_FIELDS = ("task", "variant", "method", "condition", "replicate", "seed")
 #: task kind -> (ILC runs of n_trials trials, dense N x N decompositions); other kinds (2, 3).
-TASK_WORK = {"design_point": (2, 2), "case2_draw": (1, 3), "prop1_search": (1, 3)}
+#: The verdict-grid kinds count equivalent runs: their exact fast paths (supercav.ilc.fast) make a run far
+#: cheaper than the literal one this model was fitted on (measured: case1_point at N = 400 takes 0.2-4 s).
+TASK_WORK = {"design_point": (2, 2), "case2_draw": (1, 3), "prop1_search": (1, 3),
+             "case1_point": (1, 3), "case1_peers": (1, 3), "case1_shift": (1, 1)}
 
 
 class SweepSpecError(OneLineError):
