@@ -35,10 +35,19 @@ def _facts_by_hand(en):
     return first, rises, en[2] / en[0], en[-1] / en[0]
 
 
+def _ratio(row, name, want):
+    """A ratio column equals ``want`` (rel 1e-9), or is empty with its bound when want is at rounding level."""
+    if want < 1e-12:
+        assert row[name] is None and row[f"{name}_below"] == 1e-12
+    else:
+        assert row[name] == pytest.approx(want, rel=1e-9) and row[f"{name}_below"] is None
+
+
 def _check_facts(row, en):
     first, rises, e2, final = _facts_by_hand(en)
     assert row["trials_to_1e-3"] == first and row["rises"] == rises
-    assert row["e2_ratio"] == pytest.approx(e2, rel=1e-9) and row["final_ratio"] == pytest.approx(final, rel=1e-9)
+    _ratio(row, "e2_ratio", e2)
+    _ratio(row, "final_ratio", final)
 
 
 @pytest.mark.parametrize("variant", ["paper", "consistent"])
@@ -69,7 +78,7 @@ def test_case1_rows_give_the_numbers_of_direct_literal_runs(small, variant, w):
                     continue
                 other = run_trials(AdaptivePOILC(w=w, Qd=ilc["qd"], Qd_scale=s, mu=mu, implementation="literal"),
                                    setup.problem, n).error_norms
-                assert row[f"final_ratio_qd_{s:g}"] == pytest.approx(other[-1] / other[0], rel=1e-9)
+                _ratio(row, f"final_ratio_qd_{s:g}", other[-1] / other[0])
 
 
 def test_w_over_He0_sq_scales_with_w(small):
@@ -99,7 +108,8 @@ def test_strict_decrease_facts_on_constructed_runs():
     prob = ILCProblem(LiftedPlant.from_dense(H), np.array([1.0, 1.0]), np.zeros(2), l=0)
     res = run_trials(ClassicalPOILC(w=1e-6), prob, 10)
     dec = vg.classical_decrease(H, res.e, 1e-6)
-    assert dec["n_x_zero"] == 10 and dec["decrease_below_eps_from"] == 0 and dec["decrease_total_from"] == 0.0
+    assert dec["n_x_zero"] == 10 and dec["decrease_below_eps_from"] == 0 and np.all(dec["decrease"] == 0)
+    assert dec["decrease_total_below"] == pytest.approx(10 * vg.EPS)  # ||e|| constant over 10 updates
     # H = 2 I: a large decrease on every trial of a short run, never below eps
     H = 2.0 * np.eye(3)
     prob = ILCProblem(LiftedPlant.from_dense(H), np.array([1.0, -2.0, 0.5]), np.zeros(3), l=0)
@@ -112,7 +122,8 @@ def test_strict_decrease_facts_on_constructed_runs():
     dec = vg.classical_decrease(np.eye(1), E, 1.0)
     assert list(dec["decrease"] < vg.EPS * dec["e_sq"]) == [False, False, True, True, False, True, True]
     assert dec["decrease_below_eps_from"] == 5
-    assert dec["decrease_total_from"] == pytest.approx(2 * 2e-20, rel=1e-6)
+    assert dec["decrease_total_below"] == pytest.approx(2 * vg.EPS)
+    assert np.sum(dec["decrease"][5:]) / dec["e_sq"][5] < dec["decrease_total_below"]
     assert vg.classical_decrease(np.eye(1), E[[0, 1, 2, 4, 0]], 1.0)["decrease_below_eps_from"] is None
 
 
@@ -168,7 +179,7 @@ def test_shift_rows_match_a_direct_run_on_the_shifted_plant(small):
             assert row["first_rise_trial"] == (int(np.argmax(rose)) + 1 if rose.any() else None)
             assert row["p1c_rises"] == int(np.sum(rose & (row["level"] <= r_cert)))
             assert row["r_cert_min"] == pytest.approx(r_cert.min(), rel=1e-6)
-            assert row["final_ratio"] == pytest.approx(ref[-1] / ref[0], rel=1e-8)
+            _ratio(row, "final_ratio", ref[-1] / ref[0])
 
 
 def test_w_grid_is_the_default_times_half_decades():

@@ -33,7 +33,7 @@ from supercav.studies.experiments import adaptive_from_scenario
 from supercav.studies.section3 import arimoto_gain
 from supercav.studies.uncertainty import RISE_RTOL, DeltaSpec, nominal_channel, run_under_delta, _summary
 
-__all__ = ["EPS", "TOLERANCE", "LEVEL_FLOOR", "METHOD_LABELS", "parse_values", "w_grid", "run_facts", "classical_decrease",
+__all__ = ["EPS", "TOLERANCE", "LEVEL_FLOOR", "ROUNDING_RATIO", "ratio_columns", "METHOD_LABELS", "parse_values", "w_grid", "run_facts", "classical_decrease",
            "case1_rows", "PEER_TUNINGS", "peer_tuning_label", "peer_rows",
            "shift_uncertainty_rows"]
 
@@ -43,6 +43,9 @@ EPS = float(np.finfo(float).eps)
 TOLERANCE = 1e-3
 #: Updates from an error at or below LEVEL_FLOOR ||e_0|| are rounding noise: no rise, no worst ratio (section3's floor).
 LEVEL_FLOOR = 1e-10
+#: A ratio to ||e_0|| below this is at rounding level (e_j = r - d - H u_j carries ~N eps ||e_0||): it is
+#: written as a bound, column ``<name>_below`` = ROUNDING_RATIO, with ``<name>`` empty.
+ROUNDING_RATIO = 1e-12
 #: Method labels of the POILC rows (as in the other tables).
 METHOD_LABELS = {"classical": "classical POILC", "zero": "adaptive POILC (P0 = 0)",
                  "identity": "adaptive POILC (P0 = I)"}
@@ -89,6 +92,18 @@ def _first(mask: np.ndarray) -> int | None:
     return int(hit[0]) if hit.size else None
 
 
+def ratio_columns(name: str, value) -> dict:
+    """``{name: value, name_below: None}``, or ``{name: None, name_below: ROUNDING_RATIO}`` at rounding level.
+
+    Examples
+    --------
+    >>> ratio_columns("final_ratio", 0.5), ratio_columns("final_ratio", 3e-16)
+    ({'final_ratio': 0.5, 'final_ratio_below': None}, {'final_ratio': None, 'final_ratio_below': 1e-12})
+    """
+    low = value is not None and value < ROUNDING_RATIO
+    return {name: None if low or value is None else float(value), f"{name}_below": ROUNDING_RATIO if low else None}
+
+
 def run_facts(error_norms, tolerance: float = TOLERANCE, floor: float = LEVEL_FLOOR) -> dict:
     """The level facts of one run from its ||e_0|| .. ||e_n|| at full precision.
 
@@ -97,22 +112,23 @@ def run_facts(error_norms, tolerance: float = TOLERANCE, floor: float = LEVEL_FL
     Over the updates from an error above ``floor`` ||e_0|| (below it ||e_j|| is rounding noise of e_0,
     :func:`supercav.studies.section3.worst_ratio_above_floor`): ``worst_ratio`` max ||e_(j+1)|| / ||e_j||
     (None if no update qualifies) and ``rises``, the updates with ||e_(j+1)|| > (1 + RISE_RTOL) ||e_j||
-    (a change at rounding level is neither a rise nor a decrease).
+    (a change at rounding level is neither a rise nor a decrease). A ratio below ROUNDING_RATIO is
+    written as a bound (:func:`ratio_columns`).
 
     Examples
     --------
     >>> f = run_facts([1.0, 0.5, 0.25, 0.25, 0.5, 0.5 * (1 + 1e-14), 1e-16, 3e-16], tolerance=0.3)
-    >>> f["trials_to_1e-3"], f["rises"], f["worst_ratio"], f["e2_ratio"]
-    (2, 1, 2.0, 0.25)
+    >>> f["trials_to_1e-3"], f["rises"], f["worst_ratio"], f["e2_ratio"], f["final_ratio"], f["final_ratio_below"]
+    (2, 1, 2.0, 0.25, None, 1e-12)
     """
     en = np.asarray(error_norms, dtype=float)
     keep = en[:-1] > floor * en[0]
     ratios = en[1:][keep] / en[:-1][keep]
-    return {"trials_run": int(en.size - 1), "final_ratio": float(en[-1] / en[0]),
+    return {"trials_run": int(en.size - 1), **ratio_columns("final_ratio", en[-1] / en[0]),
             "trials_to_1e-3": _first(en <= tolerance * en[0]),
-            "worst_ratio": float(np.max(ratios)) if ratios.size else None,
+            **ratio_columns("worst_ratio", float(np.max(ratios)) if ratios.size else None),
             "rises": int(np.sum(ratios > 1.0 + RISE_RTOL)),
-            "e2_ratio": float(en[2] / en[0]) if en.size > 2 else None}
+            **ratio_columns("e2_ratio", float(en[2] / en[0]) if en.size > 2 else None)}
 
 
 def classical_decrease(H, E, w: float) -> dict:
@@ -134,8 +150,8 @@ def classical_decrease(H, E, w: float) -> dict:
         ``decrease`` (n,) the predicted decrease of each update j (from e_j), ``e_sq`` (n,) ||e_j||^2,
         ``n_x_zero`` the updates with X_j exactly 0, ``decrease_below_eps_from`` the first j from which
         ``decrease_k < EPS ||e_k||^2`` for every k >= j (None if the last update is not below),
-        ``decrease_total_from`` the sum of the predicted decreases from that trial on, relative to
-        ||e_j||^2 (None with it).
+        ``decrease_total_below`` a bound on the sum of the predicted decreases from that trial on,
+        relative to its ||e_j||^2: EPS sum_k ||e_k||^2 / ||e_j||^2 (each term is below EPS ||e_k||^2; None with it).
     """
     E = np.asarray(E, dtype=float)[:-1]
     HE = E @ np.asarray(H, dtype=float).T
@@ -146,8 +162,9 @@ def classical_decrease(H, E, w: float) -> dict:
     below = dec < EPS * e_sq
     above = np.nonzero(~below)[0]
     start = (int(above[-1]) + 1 if above.size else 0) if below.size and below[-1] else None
+    total = None if start is None else float(EPS * np.sum(e_sq[start:]) / e_sq[start])
     return {"decrease": dec, "e_sq": e_sq, "n_x_zero": int(np.sum(X == 0.0)), "decrease_below_eps_from": start,
-            "decrease_total_from": None if start is None else float(np.sum(dec[start:]) / e_sq[start])}
+            "decrease_total_below": total}
 
 
 def _stall_columns(result, H, floor: float) -> dict:
@@ -168,8 +185,8 @@ def case1_rows(setup, ilc: dict, method: str, w: float, mu_fractions, qd_scales,
     list of dict
         All with the same keys (None where a column does not apply): ``mu_fraction``, ``path``, ``N``,
         ``w_over_He0_sq`` (w / ||H e_0||^2), the :func:`run_facts`, ``stalls``, ``stall_trial``
-        (:func:`supercav.ilc.stall.run_stall`), ``final_ratio_qd_<s>`` (P_0 = 0) and ``n_x_zero``,
-        ``decrease_below_eps_from``, ``decrease_total_from`` (classical, :func:`classical_decrease`).
+        (:func:`supercav.ilc.stall.run_stall`), ``final_ratio_qd_<s>`` and its ``_below`` (P_0 = 0) and ``n_x_zero``,
+        ``decrease_below_eps_from``, ``decrease_total_below`` (classical, :func:`classical_decrease`).
     """
     kinds = {label: kind for kind, label in METHOD_LABELS.items()}
     if method not in kinds:
@@ -178,8 +195,8 @@ def case1_rows(setup, ilc: dict, method: str, w: float, mu_fractions, qd_scales,
     e0 = setup.problem.r - setup.problem.d
     floor = reachable_floor(Hd, e0)  # the same for every run of the plant
     base = {"N": int(setup.H.N), "w_over_He0_sq": float(w / np.sum((Hd @ e0) ** 2))}
-    qd_cols = {f"final_ratio_qd_{s:g}": None for s in qd_scales}
-    classical_cols = {"n_x_zero": None, "decrease_below_eps_from": None, "decrease_total_from": None}
+    qd_cols = {k: None for s in qd_scales for k in ratio_columns(f"final_ratio_qd_{s:g}", None)}
+    classical_cols = {"n_x_zero": None, "decrease_below_eps_from": None, "decrease_total_below": None}
     if kinds[method] == "classical":
         cls = run_trials(ClassicalPOILC(w=w, implementation="auto", name=method), setup.problem, n_trials,
                          stop_on_divergence=False)
@@ -188,7 +205,7 @@ def case1_rows(setup, ilc: dict, method: str, w: float, mu_fractions, qd_scales,
         return [{"mu_fraction": None, "path": f"classical {path} H e", **base, **run_facts(cls.error_norms),
                  **_stall_columns(cls, Hd, floor), **qd_cols, "n_x_zero": dec["n_x_zero"],
                  "decrease_below_eps_from": dec["decrease_below_eps_from"],
-                 "decrease_total_from": dec["decrease_total_from"]}]
+                 "decrease_total_below": dec["decrease_total_below"]}]
     p0 = kinds[method]
     rows = []
     for mu_fraction in mu_fractions:
@@ -200,7 +217,7 @@ def case1_rows(setup, ilc: dict, method: str, w: float, mu_fractions, qd_scales,
             for s in qd_scales:
                 other = res if s == 1.0 else run_trials(adaptive_from_scenario(setup, conf, qd_scale=s),
                                                          setup.problem, n_trials, stop_on_divergence=False)
-                qd[f"final_ratio_qd_{s:g}"] = float(other.error_norms[-1] / other.error_norms[0])
+                qd.update(ratio_columns(f"final_ratio_qd_{s:g}", other.error_norms[-1] / other.error_norms[0]))
         rows.append({"mu_fraction": float(mu_fraction),
                      "path": "adaptive " + (alg.fast_state.path if alg.fast_state is not None else "literal"),
                      **base, **run_facts(res.error_norms), **_stall_columns(res, Hd, floor), **qd, **classical_cols})
@@ -292,5 +309,6 @@ def shift_uncertainty_rows(setup, ilc: dict, w: float, shift: int, levels, n_tri
                          "eq60_violations": int(summary["eq60_violations"]),
                          "r_cert_min": float(np.min(r_cert)), "p1c_rises": int(p1c.sum()),
                          "first_p1c_trial": None if (t := _first(p1c)) is None else t + 1,
-                         "worst_ratio": float(summary["worst_ratio"]), "final_ratio": float(summary["final_ratio"])})
+                         **ratio_columns("worst_ratio", summary["worst_ratio"]),
+                         **ratio_columns("final_ratio", summary["final_ratio"])})
     return rows
