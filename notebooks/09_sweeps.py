@@ -34,6 +34,8 @@
 # * `prop1_adversarial`: the causal bracket of the corrected Proposition 1 (claim P1c): the
 #   smallest fixed causal Δ found that makes ‖e_j‖ rise, aimed at one trial; read and verified by
 #   notebook 05 (only its status is shown here).
+# * `verdict_grid`, `verdict_grid_peers`, `verdict_grid_shift`: the claims' verdicts over the choices the
+#   paper leaves open (issue 30), below.
 
 # %% tags=["parameters"]
 sweeps_dir: str = "reports/sweeps"  # committed sweep results (python -m supercav sweep), read and never run
@@ -112,9 +114,40 @@ prop1_verdict = sr.prop1_verdict(prop1)
 write_table(prop1_verdict, ctx.out["root"], "sweeps_prop1_verdict", title="Proposition 1 (||e_j|| decreases for every causal Delta with ||Delta|| < 1), from the search")
 prop1_verdict
 
+# %% [markdown]
+# ## Every verdict over its space (issue 30)
+# The claims are judged at one point of choices the paper leaves open. `verdict_grid` runs Case 1
+# (perfect model, 200 trials) over the gain penalty w of eq. (43) (2.5e-12 to 2.5e-5, two points a
+# decade), the GI step's fraction of bound (56), P₀ ∈ {0, I}, three horizons and both variants, at full
+# precision in the task (`supercav.studies.verdict_grid`); `verdict_grid_peers` the conventional methods
+# of claim C11 at several tunings; `verdict_grid_shift` Δ = c Sᵏ over w (claims C9, C9b, P1c). Per
+# method, variant and horizon: the w where a run reaches 1e-3 of ‖e_0‖, ends below 1e-2, stalls (a
+# fixed point, `supercav.ilc.stall`), rises, has ‖e_2‖ < ‖e_0‖ (C6) and keeps C5's order over Q_d.
+
+# %%
+grid = sr.read_results(ctx.sweeps, "verdict_grid")
+grid_summary = sr.verdict_grid_summary(grid)
+write_table(grid_summary, ctx.out["root"], "sweeps_verdict_grid", title="Case 1 over w, mu/bound, P_0, horizon: where each fact holds over w")
+fig = sr.verdict_grid_figure(grid)
+save_figure(fig, ctx.out["figures"] / "09_verdict_grid_trials.png")
+grid_summary
+
+# %%
+peers = sr.verdict_grid_peers_summary(sr.read_results(ctx.sweeps, "verdict_grid_peers"))
+write_table(peers, ctx.out["root"], "sweeps_verdict_grid_peers", title="Claim C11's conventional methods: trials to 1e-3 of ||e_0|| per horizon (empty: never in 200 trials)")
+peers
+
+# %%
+shift = sr.verdict_grid_shift_summary(sr.read_results(ctx.sweeps, "verdict_grid_shift"))
+write_table(shift, ctx.out["root"], "sweeps_verdict_grid_shift", title="Delta = c S^k over w: rises (C9), eq. (60) violated (C9b), rises with ||Delta|| <= r_cert(t) (P1c)")
+shift
+
 # %%
 lines = ["Sweeps (`reports/sweeps/`, run with `python -m supercav sweep`; read, not run, here):", "",
          to_markdown(status, digits=4), "", "**Proposition 1 from the search**", "", to_markdown(prop1_verdict, digits=4), "",
          "**Proposition 1 search by family**", "", to_markdown(prop1_summary, digits=4), "",
-         "**Case 2 draws**", "", to_markdown(case2_summary, digits=4)]
+         "**Case 2 draws**", "", to_markdown(case2_summary, digits=4), "",
+         "**Case 1 over w, mu/bound, P_0, horizon (verdict_grid)**", "", to_markdown(grid_summary, digits=4), "",
+         "**Claim C11's peers (verdict_grid_peers)**", "", to_markdown(peers, digits=4), "",
+         "**Delta = c S^k over w (verdict_grid_shift)**", "", to_markdown(shift, digits=4)]
 (ctx.out["summary_sections"] / "09_sweeps.md").write_text("\n".join(lines), encoding="utf-8")

@@ -228,3 +228,65 @@ def test_case1_point_task_is_case1_rows(small):
     direct = vg.case1_rows(setup, dict(scenario.ilc), "adaptive POILC (P0 = I)", 2.5e-5, (0.25, 0.5, 0.9, 0.99),
                            (0.5, 1.0, 2.0, 4.0), 200)
     assert rows == direct
+
+
+# --------------------------------------------------------------------------------------
+# the committed sweeps (reports/sweeps/verdict_grid*): complete, and what theory promises holds in them
+# --------------------------------------------------------------------------------------
+SWEEPS = ROOT / "reports" / "sweeps"
+
+
+@pytest.fixture(scope="module")
+def grid():
+    import pandas as pd
+
+    return pd.read_csv(SWEEPS / "verdict_grid" / "results.csv")
+
+
+def test_committed_verdict_grid_has_one_classical_row_and_a_row_per_mu_for_adaptive(grid):
+    assert len(grid) == 2 * 3 * 15 * (1 + 4 + 4)
+    per_point = grid.groupby(["variant", "horizon", "w", "method"]).size()
+    assert set(per_point.xs("classical POILC", level="method")) == {1}
+    assert set(per_point.drop("classical POILC", level="method")) == {4}
+    cls = grid[grid["method"] == "classical POILC"]
+    assert cls["mu_fraction"].isna().all() and cls["n_x_zero"].notna().all()
+    assert set(grid.loc[grid["method"] == "adaptive POILC (P0 = I)", "path"]) == {"adaptive svd"}
+
+
+def test_no_poilc_run_on_the_perfect_model_rises(grid):
+    # alpha = 0 is feasible in eq. (43), so the optimal cost never exceeds ||e_j||^2: no trial rises
+    assert (grid["rises"] == 0).all() and (grid["worst_ratio"] <= 1 + 1e-12).all()
+
+
+def test_committed_default_point_is_notebook_04s_case1_table(grid):
+    import pandas as pd
+
+    ref = pd.read_csv(ROOT / "reports" / "tables" / "case1_convergence.csv")
+    at = grid[(grid["horizon"] == 3.0) & (grid["w"] == 2.5e-7)]
+    for variant in ("paper", "consistent"):
+        cls = at[(at["variant"] == variant) & (at["method"] == "classical POILC")].iloc[0]
+        r = ref[(ref["variant"] == variant) & (ref["method"] == "classical POILC")].iloc[0]
+        assert cls["final_ratio"] == pytest.approx(r["final_ratio"], rel=1e-9)
+        ada = at[(at["variant"] == variant) & (at["method"] == "adaptive POILC (P0 = 0)")
+                 & (at["mu_fraction"] == 0.9)].iloc[0]
+        for s in (0.5, 1, 2, 4):
+            r = ref[(ref["variant"] == variant) & (ref["method"] == "adaptive POILC") & (ref["qd_scale"] == s)].iloc[0]
+            assert ada[f"final_ratio_qd_{s:g}"] == pytest.approx(r["final_ratio"], rel=1e-9)
+        r = ref[(ref["variant"] == variant) & (ref["method"] == "adaptive POILC") & (ref["qd_scale"] == 1)].iloc[0]
+        assert ada["trials_to_1e-3"] == r["trials_to_0.001"]
+
+
+def test_verdict_grid_summaries_read_the_committed_tables(grid):
+    from supercav.studies import sweep_report as sr
+
+    s = sr.verdict_grid_summary(grid)
+    assert len(s) == 2 * 3 * (1 + 4 + 4)
+    # claim C6 (||e_2|| < ||e_0||) and no rise on the whole grid; C5's order only on the P_0 = 0 rows
+    assert set(s["e2_below_e0"]) == {"all w"} and set(s["rises"]) == {"none"}
+    assert set(s.loc[s["method"] != "adaptive POILC (P0 = 0)", "qd_order_c5"]) == {""}
+    peers = sr.verdict_grid_peers_summary(sr.read_results(SWEEPS, "verdict_grid_peers"))
+    assert len(peers) == 2 * 9 and set(peers["indefinite"]) <= {"all horizons", "none", "some"}
+    shift = sr.verdict_grid_shift_summary(sr.read_results(SWEEPS, "verdict_grid_shift"))
+    assert shift["runs"].sum() == 2 * 3 * 15 * 4 * 8
+    fig = sr.verdict_grid_figure(grid)
+    assert len(fig.axes) == 6

@@ -21,7 +21,8 @@ from supercav.studies.sweep_tasks import SweepContext
 
 __all__ = ["SWEEPS", "read_results", "read_manifest", "sweep_status", "age_text",
            "design_map_summary", "case2_summary", "prop1_summary", "prop1_verdict", "design_map_figure",
-           "case2_figure", "prop1_shift_figure"]
+           "case2_figure", "prop1_shift_figure", "w_range_text", "verdict_grid_summary", "verdict_grid_peers_summary",
+           "verdict_grid_shift_summary", "verdict_grid_figure"]
 
 #: The committed sweeps, in the order the notebook shows them.
 SWEEPS = ("design_map", "case2_n300", "case2_n2000", "prop1_shift", "prop1_random", "prop1_lti",
@@ -260,4 +261,130 @@ def prop1_shift_figure(df: pd.DataFrame):
     axes[0, 1].legend(fontsize=6, ncol=2, loc="upper left")
     fig.suptitle("Proposition 1 search, Δ = c S^k: above 1 = the error rose (a counterexample when ||Δ|| < 1)",
                  fontsize=10)
+    return fig
+
+
+# --------------------------------------------------------------------------------------
+# verdict grid (issue 30): every verdict over its space
+# --------------------------------------------------------------------------------------
+def w_range_text(w, holds) -> str:
+    """Where a fact holds on a sorted w grid: ``"all w"``, ``"none"`` or its runs of grid points.
+
+    Examples
+    --------
+    >>> w_range_text([1e-3, 1e-2, 1e-1, 1.0], [True, True, False, True])
+    '0.001 <= w <= 0.01; w = 1'
+    >>> w_range_text([1e-3, 1e-2], [True, True]), w_range_text([1e-3, 1e-2], [False, False])
+    ('all w', 'none')
+    """
+    w, holds = np.asarray(w, dtype=float), np.asarray(holds, dtype=bool)
+    if holds.all():
+        return "all w"
+    if not holds.any():
+        return "none"
+    parts, start = [], None
+    for i, h in enumerate(np.append(holds, False)):
+        if h and start is None:
+            start = i
+        elif not h and start is not None:
+            lo, hi = w[start], w[i - 1]
+            parts.append(f"w = {lo:.2g}" if start == i - 1 else f"{lo:.2g} <= w <= {hi:.2g}")
+            start = None
+    return "; ".join(parts)
+
+
+def _qd_ordered(g: pd.DataFrame) -> pd.Series:
+    """Claim C5 per row: the final ratio strictly decreases as the Q_d scale grows (P_0 = 0 rows)."""
+    cols = sorted((c for c in g.columns if c.startswith("final_ratio_qd_") and not c.endswith("_below")),
+                  key=lambda c: float(c.rsplit("_", 1)[1]))
+    vals = g[cols].to_numpy(float)
+    return pd.Series(np.all(np.diff(vals, axis=1) < 0, axis=1), index=g.index)
+
+
+def verdict_grid_summary(df: pd.DataFrame) -> pd.DataFrame:
+    """Per (variant, method, horizon, mu/bound): where over w the run reaches 1e-3 of ||e_0||, ends below
+    1e-2 of it, stalls (fixed point), rises, has ||e_2|| < ||e_0|| (C6) and, for P_0 = 0, keeps C5's order."""
+    rows = []
+    df = df.assign(mu_fraction=df["mu_fraction"].fillna(-1.0))
+    for (variant, method, horizon, mu), g in df.groupby(["variant", "method", "horizon", "mu_fraction"], sort=True):
+        g = g.sort_values("w")
+        final = g["final_ratio"].fillna(g["final_ratio_below"])
+        e2 = g["e2_ratio"].fillna(g["e2_ratio_below"])
+        rows.append({"variant": variant, "method": method, "horizon_s": float(horizon), "N": int(g["N"].iloc[0]),
+                     "mu_fraction": np.nan if mu < 0 else mu, "points": len(g),
+                     "reaches_1e-3": w_range_text(g["w"], g["trials_to_1e-3"].notna()),
+                     "final_below_1e-2": w_range_text(g["w"], final < 1e-2),
+                     "stalls": w_range_text(g["w"], g["stalls"].astype(bool)),
+                     "rises": w_range_text(g["w"], g["rises"] > 0),
+                     "e2_below_e0": w_range_text(g["w"], e2 < 1.0),
+                     "qd_order_c5": (w_range_text(g["w"], _qd_ordered(g)) if g["final_ratio_qd_1"].notna().any()
+                                     or g["final_ratio_qd_1_below"].notna().any() else "")})
+    return pd.DataFrame(rows)
+
+
+def verdict_grid_peers_summary(df: pd.DataFrame) -> pd.DataFrame:
+    """Per (variant, method, tuning): trials to 1e-3 of ||e_0|| at each horizon (empty: never in the run) and
+    whether H + H^T is indefinite there (claim C11's premise)."""
+    t = df.assign(col=df["horizon"].map(lambda h: f"trials_to_1e-3_at_{h:g}s"))
+    wide = t.pivot_table(index=["variant", "method", "tuning"], columns="col", values="trials_to_1e-3",
+                         aggfunc="first", sort=True)
+    ind = df.groupby(["variant", "method", "tuning"], sort=True)["indefinite"].agg(
+        lambda s: "all horizons" if s.all() else "none" if not s.any() else "some")
+    return wide.reindex(ind.index).assign(indefinite=ind).reset_index()
+
+
+def verdict_grid_shift_summary(df: pd.DataFrame) -> pd.DataFrame:
+    """Per (variant, horizon): runs of Delta = c S^k over w, those whose ||e|| rose (C9 fails on them), those
+    violating eq. (60) (C9b) and the P1c counterexamples (a rise with ||Delta|| <= r_cert(t))."""
+    rows = []
+    for (variant, horizon), g in df.groupby(["variant", "horizon"], sort=True):
+        rows.append({"variant": variant, "horizon_s": float(horizon), "N": int(g["N"].iloc[0]), "runs": len(g),
+                     "runs_with_a_rise": int((g["rises"] > 0).sum()),
+                     "rises_at": w_range_text(*_any_over_w(g, "rises")),
+                     "runs_violating_eq60": int((g["eq60_violations"] > 0).sum()),
+                     "p1c_counterexamples": int((g["p1c_rises"] > 0).sum()),
+                     "r_cert_min": float(g["r_cert_min"].min())})
+    return pd.DataFrame(rows)
+
+
+def _any_over_w(g: pd.DataFrame, column: str):
+    by_w = g.groupby("w", sort=True)[column].max()
+    return by_w.index.to_numpy(float), (by_w > 0).to_numpy()
+
+
+def verdict_grid_figure(df: pd.DataFrame, mu_fraction: float = 0.9):
+    """Trials to 1e-3 of ||e_0|| against w, one panel per (variant, method), a line per horizon (adaptive
+    POILC at ``mu_fraction`` of bound (56)); never reached in the run: an open marker on the top edge."""
+    import matplotlib.pyplot as plt
+
+    variants = sorted(df["variant"].unique(), reverse=True)
+    methods = [m for m in ("classical POILC", "adaptive POILC (P0 = 0)", "adaptive POILC (P0 = I)")
+               if m in set(df["method"])]
+    n_trials = int(df["n_trials"].max())
+    fig, axes = plt.subplots(len(variants), len(methods), figsize=(4.2 * len(methods), 3.3 * len(variants)),
+                             squeeze=False, constrained_layout=True, sharex=True, sharey=True)
+    horizons = sorted(df["horizon"].unique())
+    cmap = plt.get_cmap("viridis")
+    for i, v in enumerate(variants):
+        for j, m in enumerate(methods):
+            ax = axes[i, j]
+            g = df[(df["variant"] == v) & (df["method"] == m)]
+            if m != "classical POILC":
+                g = g[np.isclose(g["mu_fraction"].astype(float), mu_fraction)]
+            for n, h in enumerate(horizons):
+                s = g[g["horizon"] == h].sort_values("w")
+                color = cmap(n / max(1, len(horizons) - 1))
+                ax.semilogx(s["w"], s["trials_to_1e-3"], "-o", ms=3, lw=1, color=color, label=f"{h:g} s (N = {int(s['N'].iloc[0])})")
+                never = s[s["trials_to_1e-3"].isna()]
+                ax.semilogx(never["w"], np.full(len(never), n_trials), "o", ms=5, mfc="none", color=color)
+            ax.axvline(2.5e-7, color="grey", ls="--", lw=0.8)
+            ax.set_ylim(0, n_trials * 1.05)
+            ax.set_title(f"{v}: {m}" + ("" if m == "classical POILC" else f", mu = {mu_fraction:g} x bound"), fontsize=9)
+            if i == len(variants) - 1:
+                ax.set_xlabel("gain penalty w (eq. (43))")
+            if j == 0:
+                ax.set_ylabel("trials to 1e-3 ||e_0||")
+    axes[0, 0].legend(fontsize=7, loc="lower right")
+    fig.suptitle(f"Trials to 1e-3 of ||e_0|| against w (dashed: the default 2.5e-7; open circle at {n_trials}: "
+                 "not reached)", fontsize=10)
     return fig
