@@ -13,6 +13,9 @@ from supercav.ilc.stall import run_stall
 from supercav.studies import sweep_tasks as st
 from supercav.studies import verdict_grid as vg
 from supercav.studies.experiments import problem_with_true_plant
+from supercav.studies.prop1_radius import certified_radius, condition_numbers
+from supercav.studies.section3 import arimoto_gain
+from supercav.studies.uncertainty import nominal_channel
 from supercav.vehicle.params import load_scenario, load_vehicle
 from supercav.vehicle.scenario import build_vehicle_ilc
 
@@ -131,12 +134,12 @@ def test_peer_rows_give_the_numbers_of_direct_runs(small):
     setups, _ = small
     setup, n = setups["paper"], 40
     s2 = setup.H.norm2() ** 2
-    rows = vg.peer_rows(setup, "norm-optimal", n)
+    rows = vg.peer_rows(setup, "norm-optimal", n, arimoto_gain)
     assert [r["tuning"] for r in rows] == ["r = 0.001 ||H||^2", "r = 0.01 ||H||^2", "r = 0.1 ||H||^2"]
     for row, r in zip(rows, (1e-3, 1e-2, 1e-1)):
         _check_facts(row, run_trials(NormOptimalILC(r_weight=r * s2), setup.problem, n).error_norms)
     h_l = setup.H.dense()[0, 0]
-    rows = vg.peer_rows(setup, "Arimoto P-type", n)
+    rows = vg.peer_rows(setup, "Arimoto P-type", n, arimoto_gain)
     for row, f in zip(rows, (0.25, 0.5, 1.0)):
         ref = run_trials(ArimotoPType(f / h_l), setup.problem, n, stop_on_divergence=False)
         _check_facts(row, ref.error_norms)
@@ -144,7 +147,7 @@ def test_peer_rows_give_the_numbers_of_direct_runs(small):
     eig = np.linalg.eigvalsh(setup.H.dense() + setup.H.dense().T)
     assert rows[0]["indefinite"] == bool(eig.min() < 0 < eig.max())
     with pytest.raises(ValueError, match="method must be one of"):
-        vg.peer_rows(setup, "P-type", n)
+        vg.peer_rows(setup, "P-type", n, arimoto_gain)
 
 
 def _gi_kappa(H, q, mu, n):
@@ -167,7 +170,10 @@ def test_shift_rows_match_a_direct_run_on_the_shifted_plant(small):
     mu = ilc["mu_fraction"] * gi_lyapunov_bound(H)
     r_cert = 1.0 / np.sqrt(_gi_kappa(H, ilc["qd"], mu, n))
     for w in (2.5e-7, 2.5e-11):
-        rows = vg.shift_uncertainty_rows(setup, ilc, w, 2, (0.3, 0.99), n)
+        channel = nominal_channel(setup, {**ilc, "w": w, "p0": "zero"})
+        r_prop1 = certified_radius(condition_numbers(channel.gi.s, channel.mu, channel.q, n))
+        np.testing.assert_allclose(r_prop1, r_cert, rtol=1e-6)
+        rows = vg.shift_uncertainty_rows(channel, 2, (0.3, 0.99), n, r_prop1)
         assert [(r["sign"], r["level"]) for r in rows] == [(-1, 0.3), (-1, 0.99), (1, 0.3), (1, 0.99)]
         for row in rows:
             c = row["sign"] * row["level"]

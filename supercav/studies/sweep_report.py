@@ -376,15 +376,16 @@ def verdict_grid_figure(df: pd.DataFrame, mu_fraction: float = 0.9):
                 color = cmap(n / max(1, len(horizons) - 1))
                 ax.semilogx(s["w"], s["trials_to_1e-3"], "-o", ms=3, lw=1, color=color, label=f"{h:g} s (N = {int(s['N'].iloc[0])})")
                 never = s[s["trials_to_1e-3"].isna()]
-                ax.semilogx(never["w"], np.full(len(never), n_trials), "o", ms=5, mfc="none", color=color)
+                ax.semilogx(never["w"], np.full(len(never), n_trials * (1 + 0.02 * n)), "o", ms=5, mfc="none",
+                            color=color)  # stacked by horizon so that none hides another
             ax.axvline(2.5e-7, color="grey", ls="--", lw=0.8)
-            ax.set_ylim(0, n_trials * 1.05)
+            ax.set_ylim(0, n_trials * (1.03 + 0.02 * len(horizons)))
             ax.set_title(f"{v}: {m}" + ("" if m == "classical POILC" else f", mu = {mu_fraction:g} x bound"), fontsize=9)
             if i == len(variants) - 1:
                 ax.set_xlabel("gain penalty w (eq. (43))")
             if j == 0:
                 ax.set_ylabel("trials to 1e-3 ||e_0||")
     axes[0, 0].legend(fontsize=7, loc="lower right")
-    fig.suptitle(f"Trials to 1e-3 of ||e_0|| against w (dashed: the default 2.5e-7; open circle at {n_trials}: "
-                 "not reached)", fontsize=10)
+    fig.suptitle(f"Trials to 1e-3 of ||e_0|| against w (dashed: the default 2.5e-7; open circles at {n_trials} and "
+                 "above: not reached)", fontsize=10)
     return fig

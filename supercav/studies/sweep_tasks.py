@@ -531,18 +531,23 @@ def case1_point(spec, context) -> list[dict]:
 
 def case1_peers(spec, context) -> list[dict]:
     """One conventional method of claim C11 at each of its tunings (:func:`supercav.studies.verdict_grid.peer_rows`)."""
+    from supercav.studies.section3 import arimoto_gain
     from supercav.studies.verdict_grid import peer_rows
 
-    return peer_rows(_setup(spec, context), spec.method, spec.param("n_trials"))
+    return peer_rows(_setup(spec, context), spec.method, spec.param("n_trials"), arimoto_gain)
 
 
 def case1_shift(spec, context) -> list[dict]:
     """Delta = +-level S^k at one w: rises, eq. (60), P1c (:func:`supercav.studies.verdict_grid.shift_uncertainty_rows`)."""
+    from supercav.studies.prop1_radius import certified_radius, condition_numbers
+    from supercav.studies.uncertainty import nominal_channel
     from supercav.studies.verdict_grid import shift_uncertainty_rows
 
     _, scenario = _load(context)
-    return shift_uncertainty_rows(_setup(spec, context), dict(scenario.ilc), spec.param("w"), spec.param("shift"),
-                                  _values(spec, "levels"), spec.param("n_trials"))
+    n = spec.param("n_trials")
+    channel = nominal_channel(_setup(spec, context), {**scenario.ilc, "w": spec.param("w"), "p0": "zero"})
+    r_cert = certified_radius(condition_numbers(channel.gi.s, channel.mu, channel.q, n))  # r_cert(t), t = 1..n
+    return shift_uncertainty_rows(channel, spec.param("shift"), _values(spec, "levels"), n, r_cert)
 
 
 def _case1_methods():

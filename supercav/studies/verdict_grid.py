@@ -30,8 +30,7 @@ from supercav.ilc.algorithms import (ArimotoPType, ClassicalPOILC, GradientILC, 
                                      run_trials)
 from supercav.ilc.stall import reachable_floor, run_stall
 from supercav.studies.experiments import adaptive_from_scenario
-from supercav.studies.section3 import arimoto_gain
-from supercav.studies.uncertainty import RISE_RTOL, DeltaSpec, nominal_channel, run_under_delta, _summary
+from supercav.studies.uncertainty import RISE_RTOL, DeltaSpec, run_under_delta, _summary
 
 __all__ = ["EPS", "TOLERANCE", "LEVEL_FLOOR", "ROUNDING_RATIO", "ratio_columns", "METHOD_LABELS", "parse_values", "w_grid", "run_facts", "classical_decrease",
            "case1_rows", "PEER_TUNINGS", "peer_tuning_label", "peer_rows",
@@ -242,7 +241,7 @@ def peer_tuning_label(method: str, value: float) -> str:
             "Arimoto P-type": "gamma = {:g} / h_l", "gradient": "beta = {:g} / ||H||^2"}[method].format(value)
 
 
-def _peer(method: str, value: float, setup, s2: float):
+def _peer(method: str, value: float, setup, s2: float, arimoto_gain):
     if method == "model inverse":
         return ModelInverseILC(gamma=value)
     if method == "norm-optimal":
@@ -252,12 +251,13 @@ def _peer(method: str, value: float, setup, s2: float):
     return GradientILC(beta=value / s2)
 
 
-def peer_rows(setup, method: str, n_trials: int, tunings=None) -> list[dict]:
+def peer_rows(setup, method: str, n_trials: int, arimoto_gain, tunings=None) -> list[dict]:
     """One conventional method of claim C11 at each of its tunings on one (variant, horizon), perfect model.
 
     ``method`` a key of :data:`PEER_TUNINGS` (``tunings`` default its values): model inverse with gain
-    gamma, norm-optimal ILC with r = value ||H||^2, Arimoto P-type with gamma = value / h_l
-    (:func:`supercav.studies.section3.arimoto_gain`), gradient ILC with beta = value / ||H||^2. Each row:
+    gamma, norm-optimal ILC with r = value ||H||^2, Arimoto P-type with gamma = ``arimoto_gain(H, value)``
+    (pass :func:`supercav.studies.section3.arimoto_gain`, value / h_l: this module sits below section3 in
+    the import graph), gradient ILC with beta = value / ||H||^2. Each row:
     ``tuning``, ``N``, ``indefinite`` (H + H^T has eigenvalues of both signs), ``eig_min``, ``eig_max``
     (of H + H^T), ``diverged`` and the :func:`run_facts`.
     """
@@ -269,7 +269,7 @@ def peer_rows(setup, method: str, n_trials: int, tunings=None) -> list[dict]:
     d = definiteness(setup.H)
     rows = []
     for value in PEER_TUNINGS[method] if tunings is None else tunings:
-        res = run_trials(_peer(method, value, setup, s2), setup.problem, n_trials, stop_on_divergence=False)
+        res = run_trials(_peer(method, value, setup, s2, arimoto_gain), setup.problem, n_trials, stop_on_divergence=False)
         rows.append({"tuning": peer_tuning_label(method, value), "N": int(setup.H.N),
                      "indefinite": bool(d["verdict"] == "indefinite"), "eig_min": float(d["eig_min"]),
                      "eig_max": float(d["eig_max"]), "diverged": res.diverged_at is not None,
@@ -277,22 +277,39 @@ def peer_rows(setup, method: str, n_trials: int, tunings=None) -> list[dict]:
     return rows
 
 
-def shift_uncertainty_rows(setup, ilc: dict, w: float, shift: int, levels, n_trials: int) -> list[dict]:
-    """Adaptive POILC (P_0 = 0, the scenario's mu and Q_d) under Delta = c S^k for c = +-level, at one w.
+def shift_uncertainty_rows(channel, shift: int, levels, n_trials: int, r_cert) -> list[dict]:
+    """Adaptive POILC (P_0 = 0) of a nominal channel under Delta = c S^k for c = +-level.
 
     The true plant is (I + c S^k) H, i.e. (1 + c z^-k) G: causal, fixed over the trials,
-    ||Delta||_2 = |c| (k < N). Per c: ``sign``, ``level`` (= ||Delta||), ``rises`` (||e|| rose beyond
-    RISE_RTOL), ``first_rise_trial``, ``eq60_violations`` (updates violating eq. (60),
-    :func:`supercav.studies.uncertainty.run_under_delta`), ``r_cert_min`` (min over the run of
-    r_cert(t) = 1 / sqrt(kappa(H P_t)), :mod:`supercav.studies.prop1_radius`), ``p1c_rises`` (rises at a
-    trial t with ||Delta|| <= r_cert(t): counterexamples to P1c), ``first_p1c_trial``, ``worst_ratio``,
-    ``final_ratio``, ``trials_run``.
-    """
-    from supercav.studies.prop1_radius import certified_radius, condition_numbers
+    ||Delta||_2 = |c| (k < N).
 
-    channel = nominal_channel(setup, {**ilc, "w": w, "p0": "zero"})
-    kappa = condition_numbers(channel.gi.s, channel.mu, channel.q, n_trials)
-    r_cert = certified_radius(kappa)  # r_cert[t - 1] for the update of trial t
+    Parameters
+    ----------
+    channel : supercav.studies.uncertainty.NominalChannel
+        With P_0 = 0 (its w, mu and Q_d = q I are the run's).
+    shift : int
+        k.
+    levels : sequence of float
+        |c|, each run with both signs.
+    n_trials : int
+    r_cert : ndarray (n_trials,)
+        The corrected Proposition 1's certified radius of trial t = 1 .. n, r_cert(t) = 1 / sqrt(kappa(H P_t))
+        (:func:`supercav.studies.prop1_radius.certified_radius` of
+        :func:`~supercav.studies.prop1_radius.condition_numbers`; passed in, this module sits below
+        prop1_radius in the import graph).
+
+    Returns
+    -------
+    list of dict
+        Per c: ``sign``, ``level`` (= ||Delta||), ``N``, ``causal``, ``trials_run``, ``rises`` (||e|| rose
+        beyond RISE_RTOL), ``first_rise_trial``, ``eq60_violations`` (updates violating eq. (60),
+        :func:`supercav.studies.uncertainty.run_under_delta`), ``r_cert_min`` (min over the run), ``p1c_rises``
+        (rises at a trial t with ||Delta|| <= r_cert(t): counterexamples to P1c), ``first_p1c_trial``,
+        ``worst_ratio``, ``final_ratio`` (with their ``_below`` bounds).
+    """
+    r_cert = np.asarray(r_cert, dtype=float)
+    if r_cert.shape != (n_trials,):
+        raise ValueError(f"r_cert must have one value per trial ({n_trials}), got shape {r_cert.shape}")
     rows = []
     for sign in (-1, 1):
         for level in levels:
