@@ -854,7 +854,8 @@ def claims_markdown(df: pd.DataFrame, glossary: Path | None = None) -> str:
         seen: dict[str, str] = {}  # text -> the first row that gave it
         for _, r in df.iterrows():
             p, c = (compact_where(str(r.get(f"where_{v}", ""))) for v in VARIANTS)
-            said = {h: f"*as {seen[h]}*" if seen.get(h, r["claim_id"]) != r["claim_id"] else h for h in (p, c)}
+            said = {h: f"*as {seen[h]}*" if seen.get(h, r["claim_id"]) != r["claim_id"] and len(h) > 40 else h
+                    for h in (p, c)}
             seen.update({h: seen.get(h, r["claim_id"]) for h in (p, c)})
             text = f"*both*: {said[p]}" if p == c else f"paper: {said[p]} · consistent: {said[c]}"
             lines.append(readable_norms(f"- **{r['claim_id']}** {text}").replace("|", "\\|"))
