@@ -14,10 +14,19 @@ Pydantic reports every problem of a document; the repository reports one, the fi
 order the files are read, in one line naming the file, the key, what was expected and what was
 got. :func:`errors` turns a :class:`pydantic.ValidationError` into plain :class:`Issue` records;
 each module picks the first in its reading order (a sort key) and words the line.
+
+Every input file is read through :func:`read_regular_file` (a regular file, opened without
+blocking, at most a size bound: a FIFO, a device such as ``/dev/zero``, a folder or a socket is
+refused before a byte is read) and TOML or JSON through :func:`load_toml` and :func:`load_json`,
+whose nesting is bounded (:data:`MAX_NESTING`) before the parser recurses.
 """
 
 from __future__ import annotations
 
+import json
+import os
+import stat
+import tomllib
 from dataclasses import dataclass
 from typing import Annotated, Any, Callable
 
@@ -27,7 +36,8 @@ from pydantic import Field as Bound
 from pydantic_core import PydanticCustomError
 
 __all__ = ["STRICT", "Issue", "OneLineError", "Number", "checked", "errors", "model", "adapter",
-           "ValidationError", "Bound", "NON_FINITE", "CHECK"]
+           "ValidationError", "Bound", "NON_FINITE", "CHECK", "InputFileError", "MAX_INPUT_BYTES",
+           "MAX_NESTING", "read_regular_file", "load_toml", "load_json", "nesting_depth", "text_nesting"]
 
 class OneLineError(ValueError):
     """Bad input whose message names the file, key or parameter: shown as that one line.
@@ -117,3 +127,147 @@ def errors(exc: ValidationError) -> list[Issue]:
     """The problems of a validation error, in pydantic's order."""
     return [Issue(tuple(e["loc"]), e["type"], e.get("input"), dict(e.get("ctx") or {}))
             for e in exc.errors(include_url=False)]
+
+
+# --------------------------------------------------------------------------------------
+# reading an input file: a regular file, a size bound, bounded nesting
+# --------------------------------------------------------------------------------------
+#: Largest input file read (bytes): the repository's TOML files are a few KB.
+MAX_INPUT_BYTES = 1 << 20
+#: Deepest nesting of arrays and tables in a TOML or JSON input (the files use 3 or 4 levels).
+MAX_NESTING = 32
+
+
+class InputFileError(OneLineError):
+    """An input file that is not a regular file within its size bound, not UTF-8, or nested too deeply."""
+
+
+def _file_kind(mode: int) -> str:
+    return ("a FIFO" if stat.S_ISFIFO(mode) else "a character device" if stat.S_ISCHR(mode)
+            else "a block device" if stat.S_ISBLK(mode) else "a socket" if stat.S_ISSOCK(mode)
+            else "a folder" if stat.S_ISDIR(mode) else "a symbolic link" if stat.S_ISLNK(mode)
+            else "a special file")
+
+
+def read_regular_file(path: str | os.PathLike, *, max_bytes: int = MAX_INPUT_BYTES,
+                      follow_links: bool = True) -> bytes:
+    """The bytes of ``path``, a regular file of at most ``max_bytes`` bytes.
+
+    The file's type is checked before it is opened (``stat``) and again on the open file
+    descriptor (``fstat``; it is opened with ``O_NONBLOCK``, so a FIFO swapped in between does not
+    block), and at most ``max_bytes + 1`` bytes are read: a FIFO, a device (``/dev/zero``), a
+    folder, a socket or a file over the bound never hangs or fills the memory.
+
+    Parameters
+    ----------
+    path : path-like
+    max_bytes : int
+        Size bound in bytes.
+    follow_links : bool
+        False: a symbolic link at ``path`` is refused (``O_NOFOLLOW``).
+
+    Returns
+    -------
+    bytes
+
+    Raises
+    ------
+    InputFileError
+        Not a regular file, or larger than ``max_bytes``; the message names the path and what it is.
+    FileNotFoundError, PermissionError
+        As ``open`` raises them (the callers word "not found" themselves).
+    """
+    where = os.fspath(path)
+    expected = f"expected a regular file of at most {max_bytes:,} bytes"
+    st = os.stat(path, follow_symlinks=follow_links)
+    if not stat.S_ISREG(st.st_mode):
+        raise InputFileError(f"{where}: {expected}, got {_file_kind(st.st_mode)}")
+    flags = os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC | (0 if follow_links else os.O_NOFOLLOW)
+    fd = os.open(path, flags)
+    with os.fdopen(fd, "rb") as handle:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise InputFileError(f"{where}: {expected}, got {_file_kind(st.st_mode)}")
+        if st.st_size > max_bytes:
+            raise InputFileError(f"{where}: {expected}, got {st.st_size:,} bytes")
+        data = handle.read(max_bytes + 1)
+    if len(data) > max_bytes:  # it grew while read
+        raise InputFileError(f"{where}: {expected}, got more")
+    return data
+
+
+def text_nesting(text: str, syntax: str = "toml") -> int:
+    """Deepest nesting of ``[ ]`` and ``{ }`` in TOML or JSON ``text``, strings and comments skipped.
+
+    A linear scan (no recursion), run before the parser, whose recursion a deep document
+    would otherwise exhaust (``RecursionError``).
+    """
+    depth = deepest = i = 0
+    n, toml = len(text), syntax == "toml"
+    while i < n:
+        c = text[i]
+        if c in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+        elif c in "]}":
+            depth = max(0, depth - 1)
+        elif c == "#" and toml:
+            i = text.find("\n", i)
+            i = n if i < 0 else i
+        elif c == '"' or (c == "'" and toml):
+            quote = c * 3 if toml and text.startswith(c * 3, i) else c
+            i += len(quote)
+            while i < n and not text.startswith(quote, i):
+                i += 2 if c == '"' and text[i] == "\\" else 1  # a basic string's escape
+            i += len(quote) - 1
+        i += 1
+    return deepest
+
+
+def nesting_depth(value: Any) -> int:
+    """Depth of nested dicts and lists in a parsed document (iterative; a scalar is 0)."""
+    deepest, stack = 0, [(value, 1)]
+    while stack:
+        item, depth = stack.pop()
+        children = item.values() if isinstance(item, dict) else item if isinstance(item, list) else None
+        if children is not None:
+            deepest = max(deepest, depth)
+            stack.extend((child, depth + 1) for child in children)
+    return deepest
+
+
+def _decoded(data: bytes, where: str) -> str:
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise InputFileError(f"{where}: expected UTF-8 text, got byte {data[exc.start]:#04x} at offset "
+                             f"{exc.start}") from None
+
+
+def _check_nesting(where: str, deepest: int, max_nesting: int) -> None:
+    if deepest > max_nesting:
+        raise InputFileError(f"{where}: expected arrays and tables nested at most {max_nesting} deep, "
+                             f"got {deepest}")
+
+
+def load_toml(path: str | os.PathLike, *, max_bytes: int = MAX_INPUT_BYTES,
+              max_nesting: int = MAX_NESTING, text: str | None = None) -> dict:
+    """Parse the TOML file ``path`` (or ``text``, named ``path``) after :func:`read_regular_file`
+    and a nesting bound; ``tomllib.TOMLDecodeError`` for bad TOML, InputFileError otherwise."""
+    where = os.fspath(path)
+    if text is None:
+        text = _decoded(read_regular_file(path, max_bytes=max_bytes), where)
+    _check_nesting(where, text_nesting(text, "toml"), max_nesting)
+    document = tomllib.loads(text)
+    _check_nesting(where, nesting_depth(document), max_nesting)  # dotted keys nest without brackets
+    return document
+
+
+def load_json(path: str | os.PathLike, *, max_bytes: int = MAX_INPUT_BYTES,
+              max_nesting: int = MAX_NESTING, follow_links: bool = True) -> Any:
+    """Parse the JSON file ``path`` after :func:`read_regular_file` and a nesting bound
+    (``json.JSONDecodeError`` for bad JSON, InputFileError otherwise)."""
+    where = os.fspath(path)
+    text = _decoded(read_regular_file(path, max_bytes=max_bytes, follow_links=follow_links), where)
+    _check_nesting(where, text_nesting(text, "json"), max_nesting)
+    return json.loads(text)

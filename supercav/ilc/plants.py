@@ -5,18 +5,27 @@ its sampling zeros appear) or discrete, with every value as ``{ value, unit, sou
 vehicle files (:mod:`supercav.vehicle.params`)::
 
     [meta]      name, description, source, domain = "continuous" | "discrete"
-    [plant]     numerator, denominator (coefficients, highest power first)
+    [plant]     numerator, denominator (coefficients, highest power first); optional
+                allow_unstable = { value = true, reason = "..." } for a plant meant to be unstable
     [sampling]  dt (s), horizon (s)
     [reference] amplitude: r(t) = amplitude sin^2(pi t / horizon)
     [ilc]       w (eq. (43)), qd (Q_d = qd I, eq. (52)), mu_fraction (of the bound (56))
 
 :func:`load_plant` validates a file completely (pydantic, :mod:`supercav.validation`): a bad file
 raises :class:`PlantError`, one line naming the file, the key, what was expected and what was got.
+The file is read as a regular file of bounded size and nesting (:func:`supercav.validation.load_toml`),
+and the transfer function is checked numerically before anything is computed from it
+(:func:`_check_polynomials`): finite coefficients bounded against the denominator's leading one
+(:data:`MAX_COEFFICIENT_RATIO`), a leading coefficient that is not negligible, an order of at most
+:data:`MAX_PLANT_ORDER`, proper, and stable (no pole of the sampled plant outside the unit circle;
+poles on it, an integrator, are allowed) unless ``allow_unstable`` states why, and even then the
+growth of the Markov parameters over the horizon bounded (:data:`MAX_UNSTABLE_GROWTH`).
 :func:`plant_problem` builds the lifted problem e = r - H u (eq. (37)) from it.
 """
 
 from __future__ import annotations
 
+import math
 import re
 import tomllib
 from dataclasses import dataclass, field
@@ -25,12 +34,26 @@ from typing import Annotated, Literal
 
 import numpy as np
 
-from supercav.validation import Bound, Number, OneLineError, ValidationError, checked, errors, model
+from supercav.validation import (Bound, InputFileError, Number, OneLineError, ValidationError, checked, errors,
+                                 load_toml, model)
 
-__all__ = ["PlantError", "PlantSpec", "MAX_PLANT_SAMPLES", "load_plant", "plant_system", "plant_problem"]
+__all__ = ["PlantError", "PlantSpec", "MAX_PLANT_SAMPLES", "MAX_PLANT_ORDER", "MAX_COEFFICIENT_RATIO",
+           "MAX_UNSTABLE_GROWTH", "load_plant", "plant_poles", "plant_system", "plant_problem"]
 
 #: Largest N = horizon / dt of a plant file: the lifted models are dense N x N matrices.
 MAX_PLANT_SAMPLES = 1000
+#: Largest order (denominator degree): the roots of a high-degree polynomial, and its zero-order
+#: hold, are ill-conditioned in double precision (the literature's plants are of order 2 to 4).
+MAX_PLANT_ORDER = 10
+#: Largest |coefficient| / |leading denominator coefficient| (and its inverse for that lead
+#: against the largest denominator coefficient): beyond it the Markov parameters overflow or
+#: lose every digit.
+MAX_COEFFICIENT_RATIO = 1e12
+#: Largest growth max|z|^N of the Markov parameters of an unstable plant (``allow_unstable``):
+#: lifted entries beyond it leave nothing of H's small entries in double precision.
+MAX_UNSTABLE_GROWTH = 1e8
+#: Poles with |z| up to 1 + this are on the unit circle (an integrator is marginally stable).
+UNIT_CIRCLE_TOLERANCE = 1e-9
 
 
 class PlantError(OneLineError):
@@ -49,7 +72,9 @@ _DOCUMENT = model("plant_file", {
                            "description": Annotated[str, Bound(pattern=r"\S")],
                            "source": Annotated[str, Bound(pattern=r"\S")],
                            "domain": Literal["continuous", "discrete"]}),
-    "plant": model("plant", {"numerator": _entry("-", _Coefficients), "denominator": _entry("-", _Coefficients)}),
+    "plant": model("plant", {"numerator": _entry("-", _Coefficients), "denominator": _entry("-", _Coefficients),
+                             "allow_unstable": (model("allow_unstable", {
+                                 "value": Literal[True], "reason": Annotated[str, Bound(pattern=r"\S")]}), None)}),
     "sampling": model("sampling", {"dt": _entry("s", _Positive), "horizon": _entry("s", _Positive)}),
     "reference": model("reference", {"amplitude": _entry("-", Annotated[Number, checked(
         lambda v: None if v != 0 else "a non-zero value (a zero reference leaves nothing to learn)")])}),
@@ -75,6 +100,7 @@ class PlantSpec:
     w: float
     qd: float
     mu_fraction: float
+    allow_unstable: str = ""  # the file's reason for an unstable plant ("": it must be stable)
     sources: dict = field(default_factory=dict, compare=False, repr=False)
     path: str = field(default="", compare=False)
 
@@ -92,10 +118,31 @@ def _message(where: str, exc: ValidationError) -> str:
     return f"{key}: expected {expected}, got {issue.input!r}"
 
 
+def plant_poles(spec: PlantSpec) -> np.ndarray:
+    """|z| of the poles of the sampled plant: the roots of the denominator (discrete), or
+    exp(Re(s) dt) of its roots (continuous: the zero-order hold maps s to z = exp(s dt))."""
+    roots = np.roots(np.array(spec.denominator, dtype=float))
+    return np.abs(roots) if spec.domain == "discrete" else np.exp(roots.real * spec.dt)
+
+
 def _check_polynomials(spec: PlantSpec, where: str) -> None:
+    """The numerical checks of the module docstring, in the order listed there."""
     num, den = np.trim_zeros(np.array(spec.numerator), "f"), np.array(spec.denominator)
     if den[0] == 0:
         raise PlantError(f"{where} [plant].denominator: expected a non-zero leading coefficient, got {float(den[0])!r}")
+    if abs(den[0]) * MAX_COEFFICIENT_RATIO < np.max(np.abs(den)):  # the same bound, read from the lead
+        raise PlantError(f"{where} [plant].denominator: expected a leading coefficient that is not negligible "
+                         f"(at least 1/{MAX_COEFFICIENT_RATIO:g} of the largest, {float(np.max(np.abs(den)))!r}), "
+                         f"got {float(den[0])!r}")
+    for key, poly in (("numerator", num), ("denominator", den)):
+        ratio = float(np.max(np.abs(poly)) / abs(den[0])) if poly.size else 0.0
+        if not ratio <= MAX_COEFFICIENT_RATIO:  # also an overflow to inf
+            raise PlantError(f"{where} [plant].{key}: expected coefficients at most {MAX_COEFFICIENT_RATIO:g} "
+                             f"times the denominator's leading one ({float(den[0])!r}) in magnitude, got "
+                             f"{float(np.max(np.abs(poly)))!r}")
+    if den.size - 1 > MAX_PLANT_ORDER:
+        raise PlantError(f"{where} [plant].denominator: expected an order of at most {MAX_PLANT_ORDER} "
+                         f"(ill-conditioned roots and zero-order hold above), got order {den.size - 1}")
     if num.size == 0:
         raise PlantError(f"{where} [plant].numerator: expected a non-zero polynomial, got all zeros")
     if num.size > den.size:
@@ -105,6 +152,16 @@ def _check_polynomials(spec: PlantSpec, where: str) -> None:
     if abs(m - round(m)) > 1e-9 * m or not 5 <= round(m) <= MAX_PLANT_SAMPLES:
         raise PlantError(f"{where} [sampling].horizon: expected a whole number of samples dt in [5, "
                          f"{MAX_PLANT_SAMPLES}] (dense N x N lifted matrices), got horizon / dt = {m:.12g}")
+    largest = float(np.max(plant_poles(spec), initial=0.0))
+    if largest > 1 + UNIT_CIRCLE_TOLERANCE and not spec.allow_unstable:
+        raise PlantError(f"{where} [plant].denominator: expected a stable plant (no pole of the sampled plant "
+                         f"outside the unit circle), got a pole with |z| = {largest:.6g}; add allow_unstable = "
+                         "{ value = true, reason = \"...\" } to [plant] if it is meant to be unstable")
+    growth = round(m) * math.log10(largest) if largest > 1 else 0.0
+    if growth > math.log10(MAX_UNSTABLE_GROWTH):
+        raise PlantError(f"{where} [plant].denominator: expected Markov parameters that grow at most "
+                         f"{MAX_UNSTABLE_GROWTH:g}-fold over the horizon ({round(m)} samples), got |z|^N = "
+                         f"1e{growth:.3g} for the pole with |z| = {largest:.6g}")
 
 
 def load_plant(path: str | Path) -> PlantSpec:
@@ -116,11 +173,12 @@ def load_plant(path: str | Path) -> PlantSpec:
         For a missing file, bad TOML or any invalid entry; the message names file and key.
     """
     where = str(path)
-    try:
-        with Path(path).open("rb") as fh:
-            raw = tomllib.load(fh)
+    try:  # a regular file of bounded size and nesting: a FIFO or /dev/zero is refused, not read
+        raw = load_toml(path)
     except FileNotFoundError:
         raise PlantError(f"{where}: plant file not found") from None
+    except InputFileError as exc:
+        raise PlantError(str(exc)) from None
     except (tomllib.TOMLDecodeError, OSError, UnicodeDecodeError, RecursionError) as exc:
         raise PlantError(f"{where}: not a readable TOML file ({exc})") from None
     try:
@@ -130,6 +188,9 @@ def load_plant(path: str | Path) -> PlantSpec:
     values, sources = {}, {}
     for section in ("plant", "sampling", "reference", "ilc"):
         for key, entry in getattr(doc, section):
+            if key == "allow_unstable":
+                values[key] = entry.reason if entry is not None else ""
+                continue
             values[key] = tuple(entry.value) if isinstance(entry.value, list) else entry.value
             sources[f"{section}.{key}"] = entry.source
     spec = PlantSpec(**doc.meta.model_dump(), **values, sources=sources, path=where)

@@ -118,8 +118,12 @@ def glossary_table(path: str | Path) -> str:
     """
     import tomllib
 
-    try:
-        terms = list(tomllib.loads(Path(path).read_text(encoding="utf-8"))["term"])
+    from supercav.validation import InputFileError, load_toml
+
+    try:  # a regular file of bounded size and nesting (a FIFO, a device, deep nesting: one line)
+        terms = list(load_toml(path)["term"])
+    except InputFileError:
+        raise
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError, KeyError, TypeError) as exc:
         raise ValueError(f"{path}: expected a TOML file of [[term]] entries ({exc!r})") from None
     for i, term in enumerate(terms or [None], 1):  # no entry: entry 1 is missing

@@ -1,4 +1,5 @@
-"""The comparison of ``reproduce --check``: a regenerated tree against the committed ``reports/``.
+"""The comparison of ``reproduce --check``: a regenerated tree against the committed ``reports/``
+(git ``HEAD``'s files when OUT is the repository's ``reports/``, else OUT as it is).
 
 Byte for byte, except the timing outputs (wall-clock), compared by structure: a CSV's header,
 row count and non-numeric cells, a PNG's pixel size, a notebook's cell sources and output types.
@@ -63,15 +64,17 @@ def _structure_difference(rel: str, new: bytes, old: bytes) -> str | None:
     return None if a == b else f"timing output of another structure: {key or 'file'} {a!r:.80} regenerated, {b!r:.80} committed"
 
 
-def compare_trees(regenerated: Path, committed: Path, compared: Iterable[str], timing: set[str]) -> list[str]:
+def compare_trees(regenerated: Path, committed: Path, compared: Iterable[str], timing: set[str],
+                  only_compared: bool = False) -> list[str]:
     """One line per difference between ``regenerated`` and ``committed`` (empty: the same).
 
-    ``compared`` (relative POSIX paths) and every file of ``regenerated`` are compared (a
-    committed file in neither is left alone); the paths in ``timing`` by structure only.
+    ``compared`` (relative POSIX paths) and every file of ``regenerated`` are compared (only
+    ``compared`` with ``only_compared``; a committed file in neither is left alone); the paths in
+    ``timing`` by structure only.
     """
     new_files, old_files = regular_files(regenerated), regular_files(committed)
     lines = []
-    for rel in sorted(new_files | set(compared)):
+    for rel in sorted(set(compared) | (set() if only_compared else new_files)):
         if rel not in new_files:
             lines.append(f"{rel}: missing (committed, but the run did not write it)"
                          if rel in old_files else f"{rel}: missing (the run did not write it)")
@@ -86,11 +89,13 @@ def compare_trees(regenerated: Path, committed: Path, compared: Iterable[str], t
     return lines
 
 
-def format_report(differences: Sequence[str], n_compared: int, *, shown: str = "reports") -> str:
-    """What ``reproduce --check`` prints (one line per difference)."""
+def format_report(differences: Sequence[str], n_compared: int, *, shown: str = "reports",
+                  against: str | None = None) -> str:
+    """What ``reproduce --check`` prints (one line per difference); ``against``: what was
+    compared with, said in the first line (default ``shown``)."""
     if not differences:
-        return f"check: {n_compared} file(s) identical to {shown} (timing outputs by structure)"
-    return "\n".join([f"check: {len(differences)} of {n_compared} file(s) differ from {shown}:",
+        return f"check: {n_compared} file(s) identical to {against or shown} (timing outputs by structure)"
+    return "\n".join([f"check: {len(differences)} of {n_compared} file(s) differ from {against or shown}:",
                       *(f"  {line}" for line in differences),
                       f"  regenerate with `python -m supercav reproduce` and review `git diff {shown}`"])
 

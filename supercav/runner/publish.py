@@ -23,7 +23,7 @@ import tempfile
 from pathlib import Path
 from typing import Iterator
 
-__all__ = ["PublishError", "Staging", "exchange", "out_problem", "out_write_lock", "write_text"]
+__all__ = ["PublishError", "Staging", "exchange", "links_out_of", "out_problem", "out_write_lock", "write_text"]
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)  # the caller turns the last two into Ctrl-C
 SWAP_CALL = {"linux": "renameat2", "darwin": "renameatx_np"}  # renameat2: glibc >= 2.28
@@ -81,6 +81,10 @@ def out_problem(out_dir: Path) -> str | None:
         return f"--out {out}: {below} is a file, not a folder"
     if not os.path.isdir(out.parent) or not os.access(out.parent, os.W_OK | os.X_OK):
         return f"--out {out}: its parent {out.parent} is not a writable folder"
+    for lock in (out.parent / f".{out.name}.lock", out.parent / f".{out.name}.write.lock"):  # opened O_NOFOLLOW
+        if os.path.lexists(lock) and not stat.S_ISREG((mode := os.lstat(lock).st_mode)):
+            kind = "symbolic link" if stat.S_ISLNK(mode) else "folder" if stat.S_ISDIR(mode) else "special file"
+            return f"--out {out}: its lock {lock} is a {kind}, not a regular file (remove it; a run creates it)"
     if not os.path.lexists(out):
         return None
     if not stat.S_ISDIR((st := os.lstat(out)).st_mode):
@@ -99,6 +103,28 @@ def out_problem(out_dir: Path) -> str | None:
         if not stat.S_ISLNK(mode) and not os.access(path, need) and os.path.lexists(path):
             return f"--out {out}: {path} is not {'writable' if stat.S_ISDIR(mode) else 'readable'}"
     return None
+
+
+def links_out_of(out_dir: Path) -> list[tuple[Path, str]]:
+    """The symbolic links below ``out_dir`` that lead out of it, each ``(link, where it leads)``.
+
+    A link is followed to its end (``realpath``: through further links, a dangling one to the
+    path it would create); it leads out when that is not inside ``out_dir``'s own real path. An
+    absolute link into ``out_dir`` leads out too: from the staging copy it reaches the published
+    tree. A link that stays inside is copied as a link and harmless.
+    """
+    out = Path(os.path.abspath(out_dir))
+    if not os.path.isdir(out) or os.path.islink(out):
+        return []
+    real, found = os.path.realpath(out), []
+    for rel, st in _walk(out):
+        if stat.S_ISLNK(st.st_mode):
+            target = os.readlink(out / rel)
+            # as it resolves from the staging copy: a relative target from the copy's folder
+            ends = os.path.realpath(os.path.join(real, os.path.dirname(rel), target))
+            if os.path.isabs(target) or os.path.commonpath([real, ends]) != real:
+                found.append((out / rel, target))
+    return found
 
 
 def exchange(a: Path | str, b: Path | str, fd_a: int = AT_FDCWD, fd_b: int = AT_FDCWD) -> None:

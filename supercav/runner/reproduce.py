@@ -4,19 +4,25 @@ Everything is checked before a notebook runs (exit 2); the notebooks run into a 
 ``OUT`` (:class:`~supercav.runner.publish.Staging`), which is published by one atomic exchange only
 when all of them succeeded (OUT is otherwise unchanged; a SIGKILL leaves the old or the new tree);
 the kernels compute deterministically (:func:`kernel_environment`). ``--quick`` never writes into
-``reports/``; ``--check`` compares a never-published regeneration with ``OUT``. The guarantees and
-their tests: docs/reliability.md; exit codes: ``reproduce -h``.
+``reports/``; ``--check`` compares a never-published regeneration with the files of git ``HEAD`` when
+``OUT`` is the repository's ``reports/`` (:func:`committed_reports`), else with ``OUT``. ``OUT`` may
+not be a link, hold a link out of itself, or be, hold or lie inside the repository's sources
+(:func:`sources_problem`). The guarantees and their tests: docs/reliability.md; exit codes:
+``reproduce -h``.
 """
 
 from __future__ import annotations
 
 import argparse
+import io
 import math
 import os
 import platform
 import re
 import signal
+import subprocess
 import sys
+import tarfile
 import tempfile
 import time
 import uuid
@@ -33,6 +39,9 @@ __all__ = ["cpu_pinning_environment", "kernel_environment", "main", "reproduce"]
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 MAX_TIMEOUT_S = 4 * 3600.0  # the largest --timeout (s): no run may hang for hours
 QUICK_OUT, LOCK = f"{nbparams.SCRATCH_DIR}/quick", "requirements-lock.txt"
+#: What an OUT may not be, hold or lie inside (the root: it may hold OUT, reports/, but not be it).
+SOURCES = ("notebooks", "supercav", "data", ".git")
+GIT_TIMEOUT_S = 60.0  # git archive of reports/ at HEAD (--check)
 Log = Callable[[str], Any]
 
 #: Variables every notebook kernel gets, overriding the caller's (see :func:`kernel_environment`).
@@ -159,9 +168,14 @@ def _plan(notebooks: Sequence[nbparams.Notebook], only: Any, quick: bool, repo: 
     if quick and out_dir.is_relative_to((repo / "reports").resolve()):
         raise BadInput(f"--quick --out {out_dir}: a quick run never writes over the committed "
                        f"results; omit --out (default {QUICK_OUT}) or choose another folder")
-    problem = publish.out_problem(out_dir)
+    problem = publish.out_problem(out_dir) or sources_problem(out_dir, repo)
     if problem:
         raise BadInput(problem)
+    if links := publish.links_out_of(out_dir):  # a notebook would write through it (or a copy carry it)
+        link, target = links[0]
+        raise BadInput(f"--out {out_dir}: {link} is a symbolic link to {target}, out of OUT ({len(links)} such "
+                       "link(s)); a run never writes through a link out of OUT: remove it, or replace it by "
+                       "the file itself")
     runs = []
     for nb in selected:
         source = repo / nb.path
@@ -182,6 +196,48 @@ def _plan(notebooks: Sequence[nbparams.Notebook], only: Any, quick: bool, repo: 
     return runs
 
 
+def sources_problem(out_dir: Path, repo: Path) -> str | None:
+    """Why ``out_dir`` would replace the repository's sources (one line), or None.
+
+    OUT is replaced as a whole by the exchange: it may not be the repository root or one of
+    :data:`SOURCES`, lie above them, or lie inside one of :data:`SOURCES` (``reports/`` and
+    ``scratch/`` inside the root are fine). Compared as given and with links resolved.
+    """
+    root = Path(os.path.abspath(repo))
+    sources = [root, *(root / name for name in SOURCES)]
+    outs = {Path(os.path.abspath(out_dir)), Path(os.path.realpath(out_dir))}
+    for source in sources:
+        for real in {source, Path(os.path.realpath(source))}:
+            for out in outs:
+                if real.is_relative_to(out) or (source != root and out.is_relative_to(real)):
+                    what = ("is" if out == real else "holds" if real.is_relative_to(out) else "lies inside")
+                    return (f"--out {out_dir} {what} the repository's {'root' if source == root else source.name + '/'} "
+                            f"({real}); OUT is replaced as a whole, so it may not be, hold or lie inside the "
+                            "sources (the root, " + ", ".join(f"{n}/" for n in SOURCES) + "); use reports/ or "
+                            "a folder outside the repository")
+    return None
+
+
+def committed_reports(repo: Path, out_dir: Path, into: Path) -> tuple[Path | None, str]:
+    """``reports/`` as committed in git ``HEAD``, extracted below ``into``, when ``out_dir`` is the
+    repository's ``reports/``; else None. Also what is compared with, for the report."""
+    if os.path.realpath(out_dir) != os.path.realpath(repo / "reports"):
+        return None, f"{out_dir} as it is (OUT is not the repository's reports/, so not git HEAD)"
+    try:
+        run = lambda *a: subprocess.run(["git", "-C", str(repo), *a], capture_output=True,  # noqa: E731
+                                        timeout=GIT_TIMEOUT_S, check=True).stdout
+        commit = run("rev-parse", "--short=12", "HEAD").decode().strip()
+        archive = run("archive", "--format=tar", "HEAD", "--", "reports")
+        with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
+            tar.extractall(into, filter="data")  # no link, device or path out of ``into``
+    except (OSError, subprocess.SubprocessError, tarfile.TarError) as exc:
+        why = (exc.stderr or b"").decode(errors="replace").strip().splitlines()[-1:] if isinstance(
+            exc, subprocess.CalledProcessError) else [str(exc)]
+        return None, (f"reports/ of the working tree (not git HEAD: git could not give it: "
+                      f"{(why or ['no output'])[0][:120]})")
+    return into / "reports", f"reports/ as committed in git HEAD ({commit})"
+
+
 def _where(name: str, source: Path, cell_source: str, near: int = 0) -> str:
     """'notebook NAME failed in cell I of FILE': I 0-based in the source (markdown counted)."""
     try:
@@ -193,6 +249,19 @@ def _where(name: str, source: Path, cell_source: str, near: int = 0) -> str:
             else "a cell (the injected parameters?)")
     return f"notebook {name} failed in {cell} of {source}" + (
         f" (starts with: {first[:100]})" if first else "")
+
+
+def _drop_links_at_outputs(tree: Path, runs: Sequence[tuple[nbparams.Notebook, Path, dict]]) -> list[str]:
+    """Remove from the staging ``tree`` the links at the selected notebooks' outputs and executed
+    copies, or at a folder above one (a notebook writes a file there, never through a link)."""
+    dropped = []
+    for nb, _, _ in runs:
+        for rel in (*nb.outputs, nb.executed_path):
+            for part in [*reversed(Path(rel).parents[:-1]), Path(rel)]:
+                if (tree / part).is_symlink():
+                    (tree / part).unlink()
+                    dropped.append(part.as_posix())
+    return dropped
 
 
 def _snapshot(root: Path) -> dict[str, tuple]:
@@ -276,7 +345,8 @@ def reproduce(out_dir: str | os.PathLike, *, quick: bool = False, only: Any = No
     """
     error_log = error_log or (lambda line: print(line, file=sys.stderr, flush=True))
     repo = Path(repo).resolve() if repo is not None else repo_root()
-    out_dir = Path(out_dir).expanduser().resolve()
+    given = Path(os.path.abspath(Path(out_dir).expanduser()))  # a link at OUT itself is refused, not followed
+    out_dir = given.parent.resolve() / given.name if given.name else given
     notebooks = list(nbparams.NOTEBOOKS if notebooks is None else notebooks)
     unchanged = f"{out_dir} unchanged"
     stage_name, stage = "staging copy", None
@@ -288,6 +358,8 @@ def reproduce(out_dir: str | os.PathLike, *, quick: bool = False, only: Any = No
         with publish.Staging(out_dir) as stage, \
                 tempfile.TemporaryDirectory(prefix="supercav-kernels-") as kernel_dir:
             tree = Path(stage.tree)
+            for rel in _drop_links_at_outputs(tree, runs):  # links inside OUT: a file in their place
+                log(f"note: {out_dir / rel} is a symbolic link; the run writes its output in its place")
             at_start = _snapshot(tree)
             for number, (nb, source, values) in enumerate(runs, start=1):
                 label = f"[{number}/{len(runs)}] {nb.name}"
@@ -319,12 +391,16 @@ def reproduce(out_dir: str | os.PathLike, *, quick: bool = False, only: Any = No
                 written = sorted(rel for rel, key in _snapshot(tree).items()
                                  if at_start.get(rel) != key)
                 timing = {rel for nb in notebooks for rel in nb.timing_outputs}
-                diffs = outputs_check.compare_trees(tree, out_dir, written, timing)
+                head, against = committed_reports(repo, out_dir, Path(kernel_dir) / "head")
+                committed = head or out_dir
+                # against HEAD: the files the run wrote (the others are the working tree's, not the code's)
+                diffs = outputs_check.compare_trees(tree, committed, written, timing, only_compared=head is not None)
                 owned = ("tables/", "figures/", "data/", "notebooks/", f"{summary.SUMMARY_SECTIONS_DIR}/")
-                diffs += [f"{rel}: stale (committed, but no notebook writes it)" for rel in sorted(at_start)
+                listed = outputs_check.regular_files(head) if head is not None else at_start
+                diffs += [f"{rel}: stale (committed, but no notebook writes it)" for rel in sorted(listed)
                           if only is None and rel not in written and rel not in summary.BENCH_OUTPUTS
                           and rel.startswith(owned)]
-                report = outputs_check.format_report(diffs, len(written), shown=shown)
+                report = outputs_check.format_report(diffs, len(written), shown=shown, against=against)
                 note = diffs and (repo / LOCK).is_file() and outputs_check.lock_note(repo / LOCK)
                 (error_log if diffs else log)(report + (f"\n{note}" if note else ""))
                 return EXIT_FAILED if diffs else EXIT_OK

@@ -12,12 +12,14 @@ from __future__ import annotations
 import datetime as _dt
 import hashlib
 import json
+import os
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
 from supercav.studies.sweep_tasks import SweepContext
+from supercav.validation import load_json
 
 __all__ = ["SWEEPS", "read_results", "read_manifest", "sweep_status", "age_text",
            "design_map_summary", "case2_summary", "prop1_summary", "prop1_verdict", "design_map_figure",
@@ -31,7 +33,7 @@ SWEEPS = ("design_map", "case2_n300", "case2_n2000", "prop1_shift", "prop1_rando
 def read_manifest(sweeps_dir: str | Path, name: str) -> dict | None:
     """``manifest.json`` of a sweep, or None when it never ran."""
     path = Path(sweeps_dir) / name / "manifest.json"
-    return json.loads(path.read_text(encoding="utf-8")) if path.is_file() else None
+    return load_json(path) if os.path.lexists(path) else None  # a regular file, bounded (untrusted)
 
 
 def read_results(sweeps_dir: str | Path, name: str) -> pd.DataFrame | None:

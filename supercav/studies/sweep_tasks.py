@@ -51,7 +51,8 @@ from typing import Annotated, Any, Callable, Literal
 
 import numpy as np
 
-from supercav.validation import Bound, Number, OneLineError, ValidationError, adapter, checked, errors, model
+from supercav.validation import (Bound, InputFileError, Number, OneLineError, ValidationError, adapter, checked,
+                                 errors, load_toml, model, read_regular_file)
 
 __all__ = ["SweepParam", "TaskKind", "TASKS", "register_task", "SweepSpecError", "TaskSpec", "SweepContext",
            "Sweep", "load_sweep", "task_seconds", "estimate", "design_point", "case2_draw", "prop1_search", "prop1_delta_spec", "prop1_adversarial", "selftest",
@@ -650,17 +651,23 @@ def load_sweep(path: str | Path, root: str | Path | None = None) -> Sweep:
     from supercav.vehicle.params import ParameterError, scenario_from_dict, vehicle_from_dict
 
     where, root, doc = str(path), repo_root() if root is None else Path(root), None
+    def read(file: Path) -> str:  # a regular file, bounded in size (a FIFO or /dev/zero: refused)
+        return read_regular_file(file).decode("utf-8")
+
     try:
-        raw_bytes = Path(path).read_bytes()
-        raw = tomllib.loads(raw_bytes.decode("utf-8"))
+        raw_bytes = read_regular_file(path)
+        raw = load_toml(where, text=raw_bytes.decode("utf-8"))
         head = _validate(_HEAD, raw, where).sweep
         doc = _validate(_file_model(kind := TASKS[head.task]), raw, where)
-        files = [head.scenario_file, (root / head.scenario_file).read_text(encoding="utf-8")]
-        scenario = scenario_from_dict(tomllib.loads(files[1]), where=files[0])
-        files += [(vehicle := scenario.meta["vehicle_file"]), (root / vehicle).read_text(encoding="utf-8")]
-        vehicle_from_dict(tomllib.loads(files[3]), where=vehicle)
+        files = [head.scenario_file, read(root / head.scenario_file)]
+        scenario = scenario_from_dict(load_toml(files[0], text=files[1]), where=files[0])
+        files += [(vehicle := scenario.meta["vehicle_file"]), read(root / vehicle)]
+        vehicle_from_dict(load_toml(vehicle, text=files[3]), where=vehicle)
     except SweepSpecError:
         raise
+    except InputFileError as exc:  # names the file: the sweep file, its scenario or vehicle file
+        raise SweepSpecError(f"{where}: {'sweep file' if doc is None else '[sweep].scenario_file'}: {exc}"
+                             if not str(exc).startswith(where) else str(exc)) from None
     except ParameterError as exc:  # the scenario or vehicle file, named in the message
         raise SweepSpecError(f"{where}: [sweep].scenario_file: {exc}") from None
     except (OSError, ValueError) as exc:  # unreadable, not UTF-8, not TOML (the sweep file or an input)

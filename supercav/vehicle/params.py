@@ -24,13 +24,14 @@ from __future__ import annotations
 
 import functools
 import math
+import os
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any, Callable, Literal
 
-from supercav.validation import (CHECK, NON_FINITE, Bound, Issue, Number, OneLineError,
-                                 ValidationError, adapter, checked, errors, model)
+from supercav.validation import (CHECK, NON_FINITE, Bound, InputFileError, Issue, Number, OneLineError,
+                                 ValidationError, adapter, checked, errors, load_toml, model)
 
 __all__ = [
     "ParameterError",
@@ -149,15 +150,18 @@ _VALUE_TYPES = {"float": Number, "int": int, "str": str, "bool": bool,
 
 def _read_toml(path: Path) -> dict:
     path = Path(path)
-    if not path.is_file():
+    if not os.path.lexists(path):
         raise ParameterError(f"{path}: parameter file not found")
-    try:
-        with path.open("rb") as fh:
-            return tomllib.load(fh)
+    try:  # a regular file of bounded size and nesting (a FIFO or /dev/zero is refused)
+        return load_toml(path)
+    except InputFileError as exc:
+        raise ParameterError(str(exc)) from None
     except tomllib.TOMLDecodeError as exc:
         raise ParameterError(f"{path}: not valid TOML ({exc})") from None
     except RecursionError:
         raise ParameterError(f"{path}: not valid TOML (nested too deeply to parse)") from None
+    except FileNotFoundError:
+        raise ParameterError(f"{path}: parameter file not found") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ParameterError(f"{path}: cannot be read ({exc})") from None
 
