@@ -229,6 +229,7 @@ class Notebook:
     timeout_s: float = 600.0
     description: str = ""
     path: Path = None
+    data_files: tuple[str, ...] = ()  # fixed TOML inputs (repository-relative), checked before a run
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "path", Path(self.path or f"notebooks/{self.name}.ipynb"))
@@ -306,6 +307,7 @@ NOTEBOOKS: tuple[Notebook, ...] = (
         timeout_s=150, description="Beyond the vehicle: the method and its peers on non-minimum-phase plants"),
     Notebook("07_claims", ClaimsParams, _outputs(
         "tables/ claims.csv claims.md paper_errata.csv summary_sections/ 07_claims.md"), timeout_s=120,
+        data_files=("data/glossary.toml",),
         description="Claims table: each claim of the paper, verdict per variant, with numbers"),
     Notebook("09_sweeps", SweepsParams, _outputs(
         "tables/ sweeps_status.csv sweeps_design_map.csv sweeps_case2.csv sweeps_prop1.csv sweeps_prop1_verdict.csv "

@@ -25,6 +25,7 @@ import sys
 import tarfile
 import tempfile
 import time
+import tomllib
 import uuid
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence
@@ -33,6 +34,7 @@ import nbformat
 
 from supercav.paths import repo_root
 from supercav.runner import executed, nbparams, outputs_check, publish, summary
+from supercav.validation import load_toml
 
 __all__ = ["cpu_pinning_environment", "kernel_environment", "main", "reproduce"]
 
@@ -189,6 +191,11 @@ def _plan(notebooks: Sequence[nbparams.Notebook], only: Any, quick: bool, repo: 
                 raise BadInput(f"notebook {nb.name}: its parameters cell ({source}) assigns "
                                f"{', '.join(undeclared)}, not declared in its parameters model")
             nbparams.check_parameters(nb, values)
+            for rel in nb.data_files:  # a regular file of bounded size and nesting, valid TOML
+                try:
+                    load_toml(repo / rel)
+                except tomllib.TOMLDecodeError as exc:
+                    raise ValueError(f"{repo / rel}: not valid TOML ({exc})") from None
         except (nbparams.NotebookParameterError, OSError, ValueError) as exc:
             named = str(exc).startswith(f"notebook {nb.name}")
             raise BadInput(str(exc) if named else f"notebook {nb.name}: {exc}") from exc

@@ -11,6 +11,7 @@ Exit: 0 done, 1 tasks failed, the pool broke or a write failed, 2 bad input, 130
 from __future__ import annotations
 
 import argparse
+import asyncio
 import concurrent.futures as cf
 import contextlib
 import itertools
@@ -34,7 +35,7 @@ from pydantic import BaseModel, ConfigDict, StrictBool, StrictFloat, StrictInt, 
 from supercav.runner.publish import out_write_lock, write_text  # reproduce never exchanges reports/ mid-write
 from supercav.studies.sweep_tasks import (TASKS, Sweep, SweepContext, SweepSpecError, TaskSpec, estimate,
                                           load_sweep)
-from supercav.validation import Bound, ValidationError, checked
+from supercav.validation import Bound, InputFileError, ValidationError, checked, read_regular_file
 
 __all__ = ["SweepSpecError", "TaskSpec", "SweepContext", "Sweep", "SweepSummary", "load_sweep", "estimate",
            "collect", "default_out_dir", "run_sweep", "main", "connect_scheduler"]
@@ -43,6 +44,7 @@ EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 MAX_SHARD_BYTES = 16 << 20  # a real shard is a few KB
 FLOAT_FORMAT = "%.12g"  # as supercav.report.tables: byte-identical re-runs
 SCHEDULER_TIMEOUT_S, WORKER_WAIT_S = 5.0, 30.0  # each exchange with a scheduler; for its first worker
+HEARTBEAT_S = 2.0  # how often a Dask run asks the scheduler whether it is alive and has workers
 INTERRUPT_GRACE_S = 10.0  # for the running tasks after a first signal
 MAX_WORKERS_PER_CPU = 2  # the tasks are CPU-bound: more only costs memory
 WARM_UP_MODULES = {"selftest": ()}  # what workers import before a first task; default the model's
@@ -95,7 +97,22 @@ class Outcome(BaseModel):
             return "rows, error and seconds do not fit its status (no rows, an error with rows)"
         if len({tuple(r) for r in self.rows}) > 1 or set(self.rows[0] if ok else ()) & {"key", *self.spec}:
             return "its rows have different columns, or a column repeats a spec field"
-        return None
+        return rows_problem(self.rows, spec.task) if ok else None
+
+
+def rows_problem(rows: list[dict], task: str) -> str | None:
+    """Why ``rows`` are not a finished outcome of a ``task`` task: not its kind's row count, a
+    number that is not finite, or a missing value (NaN, null) outside the kind's ``missing`` columns."""
+    kind = TASKS[task]
+    if kind.n_rows is not None and len(rows) != kind.n_rows:
+        return f"expected {kind.n_rows} row(s), the {task} task's, got {len(rows)}"
+    for row in rows:
+        for column, value in row.items():
+            if value is None or (isinstance(value, float) and not math.isfinite(value)):
+                if column not in kind.missing or (value is not None and not math.isnan(value)):
+                    allowed = "a finite number or NaN" if column in kind.missing else "a value (finite if a number)"
+                    return f"rows.{column}: expected {allowed}, got {value!r}"
+    return None
 
 
 def _real_dir(path: Path, out: Path) -> Path:
@@ -136,21 +153,23 @@ def scan(sweep: Sweep, out: Path) -> tuple[dict[str, Outcome], dict[str, Outcome
             key, path = name[:-5], out / folder / name
             if not name.endswith(".json") or key not in tasks:
                 continue
-            if key in shards:  # a stale failure record
-                path.unlink()
+            if key in shards:  # a stale failure record: removed if a file or a link, else moved aside
+                if stat.S_ISREG(mode := os.lstat(path).st_mode) or stat.S_ISLNK(mode):
+                    path.unlink()
+                else:
+                    bad.append((path, "a stale failure record that is not a regular file"))
                 continue
             try:  # no link followed, size bounded; pydantic's JSON parser bounds the depth
-                with os.fdopen(os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK), "rb") as fh:
-                    st = os.fstat(fh.fileno())
-                    if not stat.S_ISREG(st.st_mode) or st.st_size > MAX_SHARD_BYTES:
-                        raise ValueError(f"not a regular file of at most {MAX_SHARD_BYTES} bytes")
-                    data = Outcome.model_validate_json(fh.read(MAX_SHARD_BYTES + 1))
+                data = Outcome.model_validate_json(read_regular_file(path, max_bytes=MAX_SHARD_BYTES,
+                                                                     follow_links=False))
                 problem = data.problem(tasks[key], status)
             except ValidationError as exc:
                 e = exc.errors(include_url=False)[0]
                 problem = f"{'.'.join(map(str, e['loc'])) or 'JSON'}: {e['msg']}"[:160]
+            except InputFileError as exc:
+                problem = str(exc).removeprefix(f"{path}: ")[:160]
             except (OSError, ValueError) as exc:
-                problem = f"cannot be read ({exc})"[:160]
+                problem = f"cannot be read ({exc.strerror if isinstance(exc, OSError) else exc})"[:160]
             bad += [(path, problem)] if problem else []
             into.update({} if problem else {key: data})
     kinds: dict[str, Counter] = {}
@@ -378,7 +397,6 @@ def parse_scheduler_address(address: str) -> tuple[str, str, int]:
 def connect_scheduler(address: str, timeout: float | None = None, worker_wait: float | None = None):
     """A ``distributed.Client`` on a scheduler with a worker, or SweepSpecError in bounded time: a TCP
     connection, then distributed's handshake and an ``identity`` request under one deadline each."""
-    import asyncio
     import socket
 
     import distributed
@@ -428,12 +446,61 @@ def connect_scheduler(address: str, timeout: float | None = None, worker_wait: f
     return client
 
 
+class ClusterWatch:
+    """The heartbeat of a Dask run: every ``every`` s a fresh connection to the scheduler and an
+    ``identity`` request under ``timeout`` s; :meth:`lost` says why the cluster is lost (no answer,
+    or no worker for ``worker_wait`` s), else None. The client's own calls would wait forever on
+    a stopped scheduler or for a worker that never comes back (a killed worker without a nanny)."""
+
+    def __init__(self, address: str, timeout: float = SCHEDULER_TIMEOUT_S, worker_wait: float = WORKER_WAIT_S,
+                 every: float = HEARTBEAT_S) -> None:
+        self.url, self.timeout, self.worker_wait, self.every = address, timeout, worker_wait, every
+        self._next, self._no_worker_since = time.monotonic() + every, None
+
+    def _identity(self) -> dict:
+        from distributed.comm import connect
+
+        async def ask():
+            comm = await connect(self.url, timeout=self.timeout)
+            try:
+                await comm.write({"op": "identity", "reply": True})
+                return await comm.read()
+            finally:
+                comm.abort()
+
+        return asyncio.run(asyncio.wait_for(ask(), self.timeout))
+
+    def lost(self) -> str | None:
+        now = time.monotonic()
+        if now < self._next:
+            return None
+        try:
+            info = self._identity()
+        except (Exception, asyncio.CancelledError) as exc:  # noqa: BLE001 - a timeout, a refused or reset connection
+            why = f"no answer within {self.timeout:g} s" if isinstance(exc, TimeoutError) else type(exc).__name__
+            return f"the cluster was lost: the scheduler {self.url} does not answer ({why}; stopped or gone)"
+        self._next = time.monotonic() + self.every
+        workers = info.get("workers") if isinstance(info, dict) else None
+        if workers:
+            self._no_worker_since = None
+        elif self._no_worker_since is None:
+            self._no_worker_since = now
+        elif now - self._no_worker_since >= self.worker_wait:
+            return (f"the cluster was lost: the scheduler {self.url} has had no worker for "
+                    f"{now - self._no_worker_since:.0f} s (--worker-wait {self.worker_wait:g})")
+        return None
+
+
 def _run_loop(executor, in_flight: int, todo, context, record, stop: _Stop, grace: float,
-              summary: SweepSummary) -> None:
+              summary: SweepSummary, watch: ClusterWatch | None = None) -> None:
     """``execute_task`` for each spec, ``in_flight`` at most, until a signal; KeyboardInterrupt to stop.
-    Nothing is cancelled, only no more submitted: a pool never meets a cancelled future."""
+    Nothing is cancelled, only no more submitted: a pool never meets a cancelled future. ``watch``: a
+    Dask run's heartbeat; a lost cluster stops the loop (``summary.broken``)."""
     pooled, queue, running, deadline = isinstance(executor, cf.ProcessPoolExecutor), iter(todo), {}, None
     while True:
+        if watch is not None and running and not stop.count and (lost := watch.lost()):
+            summary.broken = lost
+            raise KeyboardInterrupt
         while not stop.count and len(running) < in_flight and (spec := next(queue, None)) is not None:
             with _spawn_guard(pooled):  # a pool spawns its workers inside submit
                 stop.raise_at = 1 if isinstance(executor, _Serial) else None  # serially: stop at once
@@ -465,11 +532,12 @@ def _run_loop(executor, in_flight: int, todo, context, record, stop: _Stop, grac
 
 
 def run_sweep(sweep: Sweep, out_dir: str | Path, workers: int | None = None, client=None, quiet: bool = False,
-              interrupt_grace: float | None = None) -> SweepSummary:
+              interrupt_grace: float | None = None, worker_wait: float | None = None) -> SweepSummary:
     """Run the missing tasks of a sweep, then write the tables and the manifest.
 
     ``workers``: 0 serially in this process, N a process pool (default one per CPU, capped);
-    ``client``: a ``distributed.Client`` (:func:`connect_scheduler`) instead of a pool;
+    ``client``: a ``distributed.Client`` (:func:`connect_scheduler`) instead of a pool, watched by a
+    :class:`ClusterWatch` (``worker_wait``: s without a worker before the cluster counts as lost);
     ``interrupt_grace``: seconds the running tasks get after a first signal."""
     from tqdm import tqdm
 
@@ -483,11 +551,15 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, workers: int | None = None, cli
         shards, failed, rejected = found = scan(sweep, out)
     todo = [s for s in sweep.tasks if s.key not in shards]
     summary = SweepSummary(sweep.name, len(sweep.tasks), len(sweep.tasks) - len(todo), rejected=rejected)
-    executor, finished, tty = None, False, sys.stderr.isatty() and not quiet
+    executor, finished, tty, watch = None, False, sys.stderr.isatty() and not quiet, None
     bar = tqdm(total=len(todo), desc=f"sweep {sweep.name}", unit="task", file=sys.stderr, disable=not tty)
 
     def record(outcome: dict) -> None:
-        """Write a shard (its failure record removed) or a failure record; count it."""
+        """Write a shard (its failure record removed) or a failure record; count it. Rows that a
+        later run would reject (:func:`rows_problem`) make a failure: a written shard is always valid."""
+        if outcome["status"] == "ok" and (problem := rows_problem(outcome["rows"], sweep.task)):
+            outcome = {**outcome, "status": "failed", "rows": [],
+                       "error": f"ValueError: the task returned rows the sweep cannot keep: {problem}"}
         ok, name = outcome["status"] == "ok", f"{outcome['key']}.json"
         try:
             with out_write_lock(out):
@@ -519,6 +591,8 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, workers: int | None = None, cli
                     in_flight = max(1, sum(w["nthreads"] for w in info.values()))
                     executor, summary.executor = client.get_executor(pure=False), \
                         f"dask {client.scheduler.address}, {len(info)} worker{'s' * (len(info) != 1)}"
+                    watch = ClusterWatch(client.scheduler.address, worker_wait=WORKER_WAIT_S if worker_wait
+                                         is None else worker_wait)
                 elif workers == 0:
                     _warm_up(sweep.task)
                     executor, in_flight, summary.executor = _Serial(), 1, "serial"
@@ -529,7 +603,7 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, workers: int | None = None, cli
                                                       _worker_init, (sweep.task, os.getpid()))
                     summary.executor = f"process pool of {in_flight}"
                 stop.raise_at = None
-                _run_loop(executor, in_flight, todo, sweep.context, record, stop, grace, summary)
+                _run_loop(executor, in_flight, todo, sweep.context, record, stop, grace, summary, watch)
             finished = True
         except KeyboardInterrupt:
             pass
@@ -539,7 +613,9 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, workers: int | None = None, cli
                 for proc in list((executor._processes or {}).values()):  # stop now: the tasks are lost
                     with contextlib.suppress(Exception):
                         proc.kill()
-            if executor is not None:  # a pool waits for its killed workers, Dask cancels its tasks
+            if watch is not None and summary.broken:  # a lost cluster: cancelling would wait on it forever
+                executor._shutdown = True
+            elif executor is not None:  # a pool waits for its killed workers, Dask cancels its tasks
                 executor.shutdown(wait=finished or isinstance(executor, cf.ProcessPoolExecutor))
         summary.seconds, summary.interrupted = time.perf_counter() - t0, stop.count > 0
         stop.raise_at = 2 if stop.count else None  # one more signal stops the bookkeeping (atomic files)
@@ -565,7 +641,8 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m supercav swee
                        f"most {MAX_WORKERS_PER_CPU} per CPU, one per task); 0: serially in this process")
     where.add_argument("--scheduler", metavar="ADDRESS", help="a running Dask scheduler, tcp://HOST:PORT")
     p.add_argument("--worker-wait", type=float, default=WORKER_WAIT_S, metavar="SECONDS",
-                   help=f"with --scheduler: how long to wait for a first worker (default {WORKER_WAIT_S:g})")
+                   help=f"with --scheduler: how long to wait for a first worker, and for one to return when the "
+                   f"cluster has none left mid-run (default {WORKER_WAIT_S:g})")
     p.add_argument("--out", metavar="DIR", help="output folder (default reports/sweeps/NAME for the "
                    "committed sweeps, scratch/sweeps/NAME otherwise)")
     p.add_argument("--allow-long", action="store_true", help="run even if estimated above 24 h in all or "
@@ -595,7 +672,8 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m supercav swee
             n = len(client.scheduler_info()["workers"]) if client else \
                 0 if args.workers == 0 else pool_size(args.workers, len(sweep.tasks))[0]
             say(f"estimate: {estimate(sweep, n)[0]}" + (" (--allow-long)" if too_long else ""))
-        summary = run_sweep(sweep, out, workers=args.workers, client=client, quiet=args.quiet)
+        summary = run_sweep(sweep, out, workers=args.workers, client=client, quiet=args.quiet,
+                            worker_wait=args.worker_wait)
     except SweepSpecError as exc:
         say(f"error: {exc}")
         return EXIT_BAD_INPUT

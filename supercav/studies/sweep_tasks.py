@@ -103,6 +103,9 @@ class TaskKind:
     for a parameter combination the function cannot run (checked when the file is loaded).
     ``columns``, if given, are the columns of every row: a shard whose rows have others is
     moved aside (without it, the columns most of the sweep's shards have are expected).
+    ``n_rows``: the rows of every outcome (None: any number, at least one). ``missing``: the
+    columns whose value may be missing (NaN or null: "none found", "not defined"); every other
+    number must be finite and no other value null, in a shard read back as in a task's outcome.
     """
 
     name: str
@@ -112,6 +115,8 @@ class TaskKind:
     doc: str = ""
     check: Callable[[dict, Any], tuple[str, str] | None] | None = None
     columns: tuple[str, ...] | None = None
+    n_rows: int | None = 1
+    missing: tuple[str, ...] = ()
 
     def param(self, name: str) -> SweepParam | None:
         return next((p for p in self.params if p.name == name), None)
@@ -256,6 +261,10 @@ def _design(spec):
     return spec.variant, p("dt"), p("horizon"), p("q_alpha"), p("q_pitch_rate"), p("r_fin")
 
 
+#: Columns of an uncertainty run's row that are NaN when the run has no ratio (it diverged at once).
+_UNDEFINED_RATIOS = ("worst_ratio", "eq60_max_violation_rel", "cross_term_max_rel")
+
+
 def _search_columns(row: dict) -> dict:
     """A row of supercav.studies.uncertainty without the fields the spec already holds."""
     out = {k: v for k, v in row.items() if k not in ("variant", "family", "params", "n_trials")}
@@ -340,7 +349,7 @@ register_task(TaskKind(
                    "uncertainty family: 'parameters' = entries of A, B, C (eq. (57))"),
         SweepParam("spread", "float", "-", lambda s: s.uncertainty["relative_spread"], _open_unit,
                    "relative spread of the entries"),),
-    version=2, check=_sampling_check,
+    version=2, check=_sampling_check, missing=_UNDEFINED_RATIOS,
     doc="Case 2 draw: causal parameter uncertainty, ||Delta||, monotonicity, final ratio"))
 
 
@@ -427,7 +436,7 @@ register_task(TaskKind(
         SweepParam("sign", "int", None, 1, _choice(-1, 1), "sign of c in Delta = c S^k"),
         SweepParam("decay", "float", "-", 1.0, _unit_interval,
                    "decay of the first column of an lti_toeplitz Delta"),),
-    version=1, check=_prop1_check,
+    version=1, check=_prop1_check, missing=_UNDEFINED_RATIOS,
     doc="Proposition 1 counterexample search: one Delta (family, level, shift, sign)"))
 
 
@@ -487,7 +496,7 @@ register_task(TaskKind(
                    "re-aims along the Delta's own trajectory (causal_history)"),
         SweepParam("taps", "int", None, 150, _int_range(1, MAX_SWEEP_SAMPLES), "FIR length (lti_fir)"),
         SweepParam("level_max", "float", "-", 1.0, _level, "largest ||Delta|| tried (the top of the bisection)"),),
-    version=1, check=_adversarial_check,
+    version=1, check=_adversarial_check, missing=("level", "delta_norm", "worst_ratio"),
     doc="corrected Proposition 1: smallest fixed causal Delta found that makes ||e_j|| rise (aimed at one trial)"))
 
 
