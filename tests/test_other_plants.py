@@ -120,6 +120,23 @@ def test_plant_rows_certified_radius(setups):
 
 
 GOOD = (PLANT_FILES[0]).read_text()
+FREEMAN_DEN = "[1.0, 21.0, 164.25, 506.25, 0.0]"  # s (s + 9) (s^2 + 12 s + 56.25): an integrator, |z| = 1
+ALLOW = '\nallow_unstable = { value = true, reason = "a test" }\n\n[sampling]'
+
+
+def test_unstable_plant_loads_with_its_reason_and_the_shipped_plants_are_stable(tmp_path):
+    """|z| of the sampled poles: exp(Re(s) dt) of the continuous ones (independently of the ZOH)."""
+    from supercav.ilc.plants import plant_poles
+
+    path = tmp_path / "unstable.toml"
+    path.write_text(GOOD.replace(FREEMAN_DEN, "[1.0, 21.0, 164.25, 506.25, -10.0]").replace("\n[sampling]", ALLOW))
+    spec = load_plant(path)
+    poles = plant_poles(spec)
+    assert spec.allow_unstable == "a test" and 1 < poles.max() < 1.001
+    discrete = plant_system(spec).poles()
+    assert np.allclose(np.sort(np.abs(discrete)), np.sort(poles), rtol=1e-9)  # the ZOH maps s to exp(s dt)
+    for file in PLANT_FILES:  # stable, or on the unit circle (Freeman's integrator)
+        assert plant_poles(load_plant(file)).max() <= 1 + 1e-9 and not load_plant(file).allow_unstable, file
 
 
 @pytest.mark.parametrize("edit, where", [
@@ -137,6 +154,20 @@ GOOD = (PLANT_FILES[0]).read_text()
     (lambda t: t.replace('amplitude = { value = 1.0', 'amplitude = { value = nan'),
      "[reference].amplitude.value: expected a finite number, got nan"),
     (lambda t: t.split("[ilc]")[0], "[ilc]: missing section"),
+    # the numerical checks before a run (they failed late, in notebook 10, with a traceback)
+    (lambda t: t.replace("denominator = { value = [1.0, 21.0", "denominator = { value = [1e-300, 21.0"),
+     "[plant].denominator: expected a leading coefficient that is not negligible"),
+    (lambda t: t.replace("numerator = { value = [-1.202, 4.808]", "numerator = { value = [-1.202, 1e308]"),
+     "[plant].numerator: expected coefficients at most 1e+12 times the denominator's leading one"),
+    (lambda t: t.replace(FREEMAN_DEN, "[" + ", ".join(["1.0"] + ["-2.0"] * 19) + "]"),
+     "[plant].denominator: expected an order of at most 10"),
+    (lambda t: t.replace(FREEMAN_DEN, "[1.0, 21.0, 164.25, 506.25, -10.0]"),
+     "[plant].denominator: expected a stable plant (no pole of the sampled plant outside the unit circle), "
+     "got a pole with |z| = 1.0002"),
+    (lambda t: t.replace(FREEMAN_DEN, "[1.0, 1.0, -380.0, 0.0, 0.0]").replace("\n[sampling]", ALLOW),
+     "[plant].denominator: expected Markov parameters that grow at most 1e+08-fold over the horizon"),
+    (lambda t: t.replace("\n[sampling]", ALLOW.replace('reason = "a test"', 'reason = " "')),
+     "[plant].allow_unstable.reason"),
 ])
 def test_bad_plant_file_names_file_and_key(tmp_path, edit, where):
     bad = tmp_path / "bad.toml"
@@ -158,6 +189,9 @@ def test_bad_plant_file_is_a_notebook_parameter_error(tmp_path):
     assert "10_other_plants" in message and str(bad) in message and "[reference].amplitude" in message
     with pytest.raises(PlantError, match="plant file not found"):
         load_plant(tmp_path / "missing.toml")
+    bad.write_text(GOOD.replace("denominator = { value = [1.0, 21.0", "denominator = { value = [1e-300, 21.0"))
+    with pytest.raises(NotebookParameterError, match=r"\[plant\]\.denominator: expected a leading coefficient"):
+        check_parameters(notebook("10_other_plants"), {"plant_files": [str(bad)]})  # exit 2, before the run
 
 
 def _stalls_table(**changes):

@@ -9,9 +9,11 @@ kept from it. Runs that could hang run in a subprocess, stopped by the test in e
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import errno
 import http.server
 import json
+import math
 import os
 import random
 import signal
@@ -24,7 +26,7 @@ import pandas as pd
 import pytest
 
 from supercav.runner import sweep as sw
-from test_sweep import ROOT, SMOKE, selftest, start, stop, wait_for
+from test_sweep import ENV, ROOT, SMOKE, selftest, start, stop, wait_for
 
 SLEEPS = """
 [sweep]
@@ -124,7 +126,8 @@ def test_a_truncated_shard_is_moved_aside_without_overwriting_and_rerun(finished
 # ------------------------------------------------------------------------ shards with wrong types
 @pytest.mark.parametrize("forge", ["string_in_a_float_column", "empty_rows", "wrong_spec", "bool_as_seconds",
                                    "extra_field", "nested_100k_deep", "failure_record_nested_100k_deep",
-                                   "link_to_a_valid_shard_outside"])
+                                   "link_to_a_valid_shard_outside", "nan_value", "overflowing_value",
+                                   "null_value", "two_rows", "ten_thousand_rows"])
 def test_a_forged_shard_is_rejected_and_its_task_rerun(finished, forge, tmp_path):
     spec, out, table = finished
     path = shards(out)[1]
@@ -139,7 +142,13 @@ def test_a_forged_shard_is_rejected_and_its_task_rerun(finished, forge, tmp_path
         data["seconds"] = True
     elif forge == "extra_field":
         data["note"] = 1
+    elif forge.endswith("rows"):  # of valid shape: each row as the task's own (results.csv grew by them)
+        data["rows"] = data["rows"] * (2 if forge == "two_rows" else 10_000)
     text = json.dumps(data)
+    if forge in ("nan_value", "overflowing_value", "null_value"):  # selftest declares no missing column
+        text = text.replace(f'"draw": {json.dumps(data["rows"][0]["draw"])}', '"draw": ' + {
+            "nan_value": "NaN", "overflowing_value": "1e999", "null_value": "null"}[forge])
+        assert text != json.dumps(data)
     if forge.endswith("nested_100k_deep"):
         text = '{"key": ' + "[" * 100_000 + "]" * 100_000 + "}"
     if forge.startswith("failure_record"):
@@ -158,6 +167,46 @@ def test_a_forged_shard_is_rejected_and_its_task_rerun(finished, forge, tmp_path
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["complete"] and manifest["last_run"]["moved_aside"][0]["moved_to"].startswith("rejected/")
     assert not forge.startswith("link") or (tmp_path / "outside.json").read_text() == text
+
+
+def test_the_row_checks_name_the_column_and_the_count():
+    assert sw.rows_problem([{"draw": math.nan, "scale_draw": 1.0}], "selftest") == \
+        "rows.draw: expected a value (finite if a number), got nan"
+    assert sw.rows_problem([{"draw": None}], "selftest") == "rows.draw: expected a value (finite if a number), got None"
+    assert sw.rows_problem([{"a": 1.0}] * 3, "selftest") == "expected 1 row(s), the selftest task's, got 3"
+    assert sw.rows_problem([{"level": math.nan, "delta_norm": None}], "prop1_adversarial") is None  # declared
+    assert sw.rows_problem([{"level": math.inf}], "prop1_adversarial") == \
+        "rows.level: expected a finite number or NaN, got inf"
+
+
+def test_a_task_returning_a_non_finite_value_is_a_failure_not_a_shard(tmp_path, monkeypatch):
+    """What a later run would reject is never written as a shard (it would be rerun forever)."""
+    from supercav.studies import sweep_tasks
+
+    spec, out = selftest(tmp_path, replicates=2), tmp_path / "out"
+    kind = sweep_tasks.TASKS["selftest"]
+    monkeypatch.setitem(sweep_tasks.TASKS, "selftest", dataclasses.replace(
+        kind, function=lambda s, c: [{"draw": math.inf if s.replicate else 1.0, "scale_draw": 1.0}]))
+    summary = sw.run_sweep(sw.load_sweep(spec, root=ROOT), out, workers=0, quiet=True)
+    assert summary.exit_code == 1 and summary.n_failed == 2 and len(shards(out)) == 2, summary.text()  # 2 scales
+    assert "the task returned rows the sweep cannot keep: rows.draw: expected a value (finite if a number), " \
+           "got inf" in summary.text()
+
+
+def test_a_folder_at_a_stale_failure_record_is_moved_aside_not_a_failed_write(finished):
+    """A finished task with a folder planted at failed/KEY.json: exit 0, the folder in rejected/failed/."""
+    spec, out, table = finished
+    key = shards(out)[0].name
+    (out / "failed" / key).mkdir()
+    (out / "failed" / key / "inside.txt").write_text("the user's\n")
+    summary = sw.run_sweep(sw.load_sweep(spec, root=ROOT), out, workers=0, quiet=True)
+    assert summary.exit_code == 0 and summary.n_ran == 0, summary.text()
+    assert f"moved aside failed/{key} -> rejected/failed/{key} (a stale failure record that is not a regular " \
+           "file); its task runs again" in summary.text()
+    assert (out / "rejected" / "failed" / key / "inside.txt").read_text() == "the user's\n"
+    assert (out / "results.csv").read_bytes() == table and not (out / "failed" / key).exists()
+    code = sw.main([str(spec), "--workers", "0", "--out", str(out), "--quiet"])  # and the next run too
+    assert code == 0
 
 
 # ------------------------------------------------------------------------ scheduler addresses
@@ -247,6 +296,59 @@ def test_a_scheduler_without_workers_is_waited_for_then_refused(tmp_path, capsys
     assert lines[0] == f"waiting up to 1 s for a worker to join the scheduler at {address} (it has none)"
     assert lines[1].startswith(f"error: scheduler {address} has no workers")
     assert elapsed < 15 and not (tmp_path / "out").exists()
+
+
+# ------------------------------------------------------------------------ a lost Dask cluster
+@contextlib.contextmanager
+def cluster(tmp_path):
+    """A scheduler and one worker without a nanny on 127.0.0.1, each its own process: (address, scheduler,
+    worker); both killed at the end (a stopped one continued first)."""
+    import subprocess
+    import sys
+
+    file, procs = tmp_path / "scheduler.json", []
+    common = dict(cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        procs.append(subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
+                                       "--port", "0", "--no-dashboard", "--scheduler-file", str(file)], **common))
+        wait_for(lambda: file.is_file() and file.stat().st_size > 0, procs[0], seconds=60)
+        time.sleep(0.2)  # the file is written whole, then read
+        address = json.loads(file.read_text())["address"]
+        procs.append(subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", address, "--no-nanny",
+                                       "--nthreads", "1", "--no-dashboard"], **common))
+        yield address, *procs
+    finally:
+        for proc in procs:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(proc.pid, signal.SIGCONT)
+                os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=30)
+
+
+@pytest.mark.parametrize("loss", ["worker killed", "scheduler stopped"])
+def test_a_lost_cluster_is_noticed_in_bounded_time_exit_1_and_the_shards_kept(tmp_path, capsys, monkeypatch, loss):
+    """The only worker (no nanny) SIGKILLed, or the scheduler SIGSTOPped, after the first shard: the
+    heartbeat notices it (no answer within the handshake's deadline, or no worker for --worker-wait s)."""
+    monkeypatch.setattr(sw, "SCHEDULER_TIMEOUT_S", DEADLINE_S)
+    monkeypatch.setattr(sw, "HEARTBEAT_S", 0.5)
+    out = tmp_path / "out"
+    with cluster(tmp_path) as (address, scheduler, worker):
+        victim, signum = (worker, signal.SIGKILL) if loss == "worker killed" else (scheduler, signal.SIGSTOP)
+        threading.Thread(target=lambda: (wait_for(lambda: shards(out), seconds=60), os.kill(victim.pid, signum)),
+                         daemon=True).start()
+        t0 = time.monotonic()
+        code = sw.main([str(sleeps(tmp_path, 0.5)), "--scheduler", address, "--out", str(out), "--worker-wait", "2",
+                        "--quiet"])
+        elapsed = time.monotonic() - t0
+    err = capsys.readouterr().err
+    lost = [line.strip() for line in err.splitlines() if "the cluster was lost" in line]
+    assert code == 1 and len(lost) == 1 and "Traceback" not in err, err
+    assert lost[0].startswith(f"the cluster was lost: the scheduler {address} " + (
+        "has had no worker for" if loss == "worker killed" else f"does not answer (no answer within {DEADLINE_S:g} s"))
+    assert lost[0].endswith("rerun to resume") and elapsed < 40, (elapsed, err)
+    kept = shards(out)
+    assert 1 <= len(kept) < 4 and (out / "results_partial.csv").is_file() and not (out / "results.csv").exists()
+    assert json.loads((out / "manifest.json").read_text())["last_run"]["broken"] == lost[0].split("; ")[0]
 
 
 # ------------------------------------------------------------------------ signals and kills

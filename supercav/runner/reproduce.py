@@ -170,7 +170,7 @@ def _plan(notebooks: Sequence[nbparams.Notebook], only: Any, quick: bool, repo: 
     if quick and out_dir.is_relative_to((repo / "reports").resolve()):
         raise BadInput(f"--quick --out {out_dir}: a quick run never writes over the committed "
                        f"results; omit --out (default {QUICK_OUT}) or choose another folder")
-    problem = publish.out_problem(out_dir) or sources_problem(out_dir, repo)
+    problem = sources_problem(out_dir, repo) or publish.out_problem(out_dir)
     if problem:
         raise BadInput(problem)
     if links := publish.links_out_of(out_dir):  # a notebook would write through it (or a copy carry it)

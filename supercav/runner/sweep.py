@@ -452,10 +452,12 @@ class ClusterWatch:
     or no worker for ``worker_wait`` s), else None. The client's own calls would wait forever on
     a stopped scheduler or for a worker that never comes back (a killed worker without a nanny)."""
 
-    def __init__(self, address: str, timeout: float = SCHEDULER_TIMEOUT_S, worker_wait: float = WORKER_WAIT_S,
-                 every: float = HEARTBEAT_S) -> None:
-        self.url, self.timeout, self.worker_wait, self.every = address, timeout, worker_wait, every
-        self._next, self._no_worker_since = time.monotonic() + every, None
+    def __init__(self, address: str, timeout: float | None = None, worker_wait: float = WORKER_WAIT_S,
+                 every: float | None = None) -> None:
+        self.url, self.worker_wait = address, worker_wait
+        self.timeout = SCHEDULER_TIMEOUT_S if timeout is None else timeout
+        self.every = HEARTBEAT_S if every is None else every
+        self._next, self._no_worker_since = time.monotonic() + self.every, None
 
     def _identity(self) -> dict:
         from distributed.comm import connect
@@ -478,7 +480,7 @@ class ClusterWatch:
             info = self._identity()
         except (Exception, asyncio.CancelledError) as exc:  # noqa: BLE001 - a timeout, a refused or reset connection
             why = f"no answer within {self.timeout:g} s" if isinstance(exc, TimeoutError) else type(exc).__name__
-            return f"the cluster was lost: the scheduler {self.url} does not answer ({why}; stopped or gone)"
+            return f"the cluster was lost: the scheduler {self.url} does not answer ({why}: stopped or gone)"
         self._next = time.monotonic() + self.every
         workers = info.get("workers") if isinstance(info, dict) else None
         if workers:
