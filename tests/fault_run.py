@@ -6,7 +6,9 @@ half-way (the rest of ``reproduce`` runs as it is: plan, staging copy, normalisa
 publication), so that a run costs a second instead of a kernel's start-up. Prints (flushed) ``start``, the run's log lines, and
 ``before-exchange`` / ``after-exchange`` around :meth:`supercav.runner.publish.Staging.publish`,
 pausing 0.3 s at each marker so that a test can kill the process at that moment. Exit code: that
-of :func:`supercav.runner.reproduce.main` (SIGTERM and SIGHUP handled as in the command).
+of :func:`supercav.runner.reproduce.main` (SIGTERM and SIGHUP handled as in the command; SIGINT's
+default handler restored, as a terminal's shell leaves it, also when the tests are started from a
+background or ``nohup`` shell where it is inherited as ignored).
 """
 
 import signal
@@ -51,7 +53,8 @@ def main() -> int:
     publish.Staging.publish = publish_with_markers
     if "--stand-in" in sys.argv:
         reproduce._run_notebook = stand_in
-    for signum in (signal.SIGTERM, signal.SIGHUP):
+    # SIGINT too: from a background or nohup shell this process inherits it ignored (the tests send it)
+    for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         signal.signal(signum, signal.default_int_handler)
     notebooks = [nb for nb in FIXTURE_NOTEBOOKS if nb.name == "nb_ok_b"]  # reads OUT's fx_a.csv
     marker("start")

@@ -146,6 +146,58 @@ def test_bad_arguments_exit_2(tmp_path):
     assert not any(tmp_path.iterdir())
 
 
+@pytest.mark.parametrize("planted", ["tables/benchmarks.csv", "tables/benchmarks.md", "tables", "out"])
+def test_links_in_out_and_a_link_out_are_refused_and_nothing_outside_is_written(tmp_path, capsys, monkeypatch,
+                                                                                 planted):
+    """bench writes in place (no staging copy): a link at its outputs, at tables/ or at OUT is refused."""
+    (tmp_path / "outside").mkdir()
+    (tmp_path / "outside" / "v.csv").write_text("V\n")
+    out = tmp_path / "out"
+    (out / "tables").mkdir(parents=True)
+    link = out if planted == "out" else out / planted
+    if planted in ("tables", "out"):
+        __import__("shutil").rmtree(link)
+    link.symlink_to(tmp_path / "outside" / ("" if planted in ("tables", "out") else "v.csv"))
+    err = _refused(capsys, monkeypatch, out)
+    assert err == f"error: --out {out}: {link} is a symbolic link; bench writes its tables there and never through a link"
+    assert sorted(p.name for p in (tmp_path / "outside").iterdir()) == ["v.csv"]
+    assert (tmp_path / "outside" / "v.csv").read_text() == "V\n"
+
+
+@pytest.mark.parametrize("args, named", [
+    (["--sizes", "4"], "argument --sizes: expected comma-separated integers in [6, 4000], got '4'"),
+    (["--sizes", "50,20000"], "argument --sizes: expected comma-separated integers in [6, 4000], got '50,20000'"),
+    (["--trials", "1000000000"], "argument --trials: expected an integer in [1, 2000], got '1000000000'"),
+    (["--repeats", "1000"], "argument --repeats: expected an integer in [1, 20], got '1000'"),
+    (["--literal-max-n", "100000"], "argument --literal-max-n: expected an integer in [1, 4000], got '100000'"),
+    (["--budget", "nan"], "argument --budget: expected seconds in (0, 3600], got 'nan'"),
+    (["--budget", "inf"], "argument --budget: expected seconds in (0, 3600], got 'inf'"),
+    (["--budget", "-1"], "argument --budget: expected seconds in (0, 3600], got '-1'"),
+])
+def test_sizes_trials_and_budget_are_bounded_one_line_before_running(tmp_path, capsys, monkeypatch, args, named):
+    """--sizes 4 was a ParameterError traceback (dt = 0.75 s), 20000 a MemoryError (no bound below N = 30,000)."""
+    monkeypatch.setattr(bm, "run_benchmarks", lambda *a, **k: pytest.fail("ran despite a bad argument"))
+    assert cli_main(["bench", *args, "--out", str(tmp_path)]) == 2
+    assert capsys.readouterr().err == f"error: {named} (see python -m supercav bench -h)\n"
+    assert bench.MIN_SIZE == 6 and not any(tmp_path.iterdir())
+    bm.vehicle_setup(bench.MIN_SIZE)  # the smallest N allowed builds (dt = 0.5 s, the scenario's bound)
+
+
+def test_a_full_disk_is_one_line_exit_1(tmp_path, capsys, monkeypatch):
+    import errno
+
+    from supercav.report import tables
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device", str(tmp_path / "tables" / "benchmarks.csv"))
+
+    monkeypatch.setattr(bm, "run_benchmarks", lambda *a, **k: pd.DataFrame(columns=bm.COLUMNS))
+    monkeypatch.setattr(tables, "write_table", full)
+    assert cli_main(["bench", "--quick", "--out", str(tmp_path)]) == 1
+    assert capsys.readouterr().err == (f"error: cannot write {tmp_path / 'tables' / 'benchmarks.csv'} (No space left "
+                                       "on device); nothing else was written\n")
+
+
 def test_unwritable_out_exits_2_before_running():
     """As root permissions do not restrict: run the command as uid 65534 (setpriv)."""
     work = Path(tempfile.mkdtemp(prefix="supercav-bench-"))

@@ -3,7 +3,8 @@ way it can fail: SIGKILL at many moments of a run, forged and swapped staging fo
 folders that are not ours, other writers, two runs, unusable output folders, a full disk.
 
 The kill tests drive a child Python process through the stages of a run; it prints a marker at
-each stage and sleeps, and the test kills it on the marker. Permission cases run as uid 65534
+each stage and sleeps, and the test kills it on the marker. The child restores the default SIGINT
+handler: started from a background or ``nohup`` shell it inherits SIGINT ignored. Permission cases run as uid 65534
 (``os.setuid`` in a subprocess) when the tests run as root, since root ignores permissions.
 """
 
@@ -97,9 +98,11 @@ def outside(tmp_path):
 # --------------------------------------------------------------------------- SIGKILL at many moments
 
 CHILD = r"""
-import os, shutil, sys, time
+import os, shutil, signal, sys, time
 from pathlib import Path
 from supercav.runner import publish
+# Ctrl-C as in a terminal, also when the tests run from a background or nohup shell (SIGINT ignored)
+signal.signal(signal.SIGINT, signal.default_int_handler)
 out, target, wait = Path(sys.argv[1]), sys.argv[2], float(sys.argv[3])
 def mark(name):
     print(name, flush=True)

@@ -99,6 +99,8 @@ def test_check_identical_then_different_never_changes_out(first_run):
     code, log, err = _run(out, check=True, only="nb_ok_a")
     assert code == 0, err.text
     assert "identical" in log.text and tree(out) == before
+    # not the repository's reports/: compared with OUT as it is, and said so
+    assert f"identical to {out} as it is (OUT is not the repository's reports/, so not git HEAD)" in log.text
     table = out / "tables" / "fx_a.csv"
     original = table.read_bytes()
     try:

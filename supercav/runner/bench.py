@@ -88,9 +88,9 @@ def out_problem(out: Path) -> str | None:
     for path in (out, out / "tables", *(out / "tables" / name for name in OUTPUTS)):  # never through a link
         if os.path.lexists(path) and (stat.S_ISLNK(mode := os.lstat(path).st_mode) or not (
                 stat.S_ISDIR(mode) if path.suffix == "" else stat.S_ISREG(mode))):
-            kind = "a symbolic link" if stat.S_ISLNK(mode) else "not a folder" if path.suffix == "" else \
-                "not a regular file"
-            return f"--out {out}: {path} is {kind}; bench writes its tables there and never through a link"
+            if stat.S_ISLNK(mode):
+                return f"--out {out}: {path} is a symbolic link; bench writes its tables there and never through a link"
+            return f"--out {out}: {path} is {'not a directory' if path.suffix == '' else 'not a regular file'}"
     for folder in (out / "tables", *(out / "tables").parents):
         if folder.exists():  # the nearest existing folder must be a writable folder
             bad = "not writable" if folder.is_dir() and not os.access(folder, os.W_OK | os.X_OK) else None
