@@ -467,7 +467,7 @@ BAD_SCENARIOS = [
     ("file missing", None, "parameter file not found"),
     ("not TOML", lambda t: t + "= broken\n", "not valid TOML"),
     ("nested too deeply", lambda t: t + "deep = " + "[" * 5000 + "]" * 5000 + "\n",
-     r"not valid TOML \(nested too deeply"),
+     r": expected arrays and tables nested at most 32 deep, got 5000$"),  # bounded before the parser
     ("missing section", _sub(r"^\[fin_lqr\]$", "[fin_lq]"), r"unknown section \[fin_lq\]"),
     ("missing key", _sub(r"^r_fin .*$", ""), r"\[fin_lqr\]\.r_fin: missing key"),
     ("unknown key", _sub(r"^p0 ", "p_0 = 1\np0 "), r"\[ilc\]: unknown key 'p_0'"),
@@ -528,7 +528,8 @@ def test_bad_scenario_file_names_file_and_key(tmp_path, label, mutate, pattern):
 def test_deeply_nested_vehicle_file_is_a_parameter_error(tmp_path):
     path = tmp_path / "v.toml"
     path.write_text(VEHICLE_FILE.read_text() + "x = " + "{a=" * 3000 + "1" + "}" * 3000 + "\n")
-    with pytest.raises(ParameterError, match=re.escape(f"{path}: not valid TOML")):
+    with pytest.raises(ParameterError, match=re.escape(f"{path}: expected arrays and tables nested at most 32 deep, "
+                                                       "got 3000")):  # counted in the text, before tomllib
         load_vehicle(path)
 
 

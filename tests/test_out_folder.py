@@ -118,6 +118,16 @@ def test_out_at_the_repository_sources_is_refused(tmp_path, where, what, quick):
     assert tree(tmp_path) == before  # README.md and the source notebook untouched, nothing created
 
 
+def test_out_at_another_checkout_is_refused(tmp_path):
+    """``cd /tmp && reproduce --out <clone>`` with another checkout's package: the clone is not its repo."""
+    clone = _fake_repository(tmp_path / "clone")
+    before = tree(tmp_path)
+    code, log, err = _reproduce(clone, quick=True)
+    assert code == 2 and err.lines == [f"error: --out {clone} is a supercav-ilc checkout (pyproject.toml, data/, "
+                                       "notebooks/); OUT is replaced as a whole: use its reports/ or a folder outside it"]
+    assert tree(tmp_path) == before
+
+
 def test_a_link_out_is_refused_not_followed(tmp_path):
     (tmp_path / "real").mkdir()
     (tmp_path / "real" / "mine.txt").write_text("mine\n")

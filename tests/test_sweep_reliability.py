@@ -316,6 +316,8 @@ def cluster(tmp_path):
         address = json.loads(file.read_text())["address"]
         procs.append(subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", address, "--no-nanny",
                                        "--nthreads", "1", "--no-dashboard"], **common))
+        watch = sw.ClusterWatch(address)
+        wait_for(lambda: watch._identity().get("workers") or time.sleep(0.2), procs[1], seconds=60)  # joined
         yield address, *procs
     finally:
         for proc in procs:

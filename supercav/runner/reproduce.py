@@ -32,7 +32,7 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import nbformat
 
-from supercav.paths import repo_root
+from supercav.paths import is_repository_root, repo_root
 from supercav.runner import executed, nbparams, outputs_check, publish, summary
 from supercav.validation import load_toml
 
@@ -208,7 +208,8 @@ def sources_problem(out_dir: Path, repo: Path) -> str | None:
 
     OUT is replaced as a whole by the exchange: it may not be the repository root or one of
     :data:`SOURCES`, lie above them, or lie inside one of :data:`SOURCES` (``reports/`` and
-    ``scratch/`` inside the root are fine). Compared as given and with links resolved.
+    ``scratch/`` inside the root are fine), nor be another checkout. Compared as given and with
+    links resolved.
     """
     root = Path(os.path.abspath(repo))
     sources = [root, *(root / name for name in SOURCES)]
@@ -222,6 +223,9 @@ def sources_problem(out_dir: Path, repo: Path) -> str | None:
                             f"({real}); OUT is replaced as a whole, so it may not be, hold or lie inside the "
                             "sources (the root, " + ", ".join(f"{n}/" for n in SOURCES) + "); use reports/ or "
                             "a folder outside the repository")
+    if os.path.isdir(out_dir) and not os.path.islink(out_dir) and is_repository_root(out_dir):
+        return (f"--out {out_dir} is a supercav-ilc checkout (pyproject.toml, data/, notebooks/); OUT is replaced "
+                "as a whole: use its reports/ or a folder outside it")
     return None
 
 
@@ -230,11 +234,13 @@ def committed_reports(repo: Path, out_dir: Path, into: Path) -> tuple[Path | Non
     repository's ``reports/``; else None. Also what is compared with, for the report."""
     if os.path.realpath(out_dir) != os.path.realpath(repo / "reports"):
         return None, f"{out_dir} as it is (OUT is not the repository's reports/, so not git HEAD)"
+    def git(*args: str) -> bytes:
+        return subprocess.run(["git", "-C", str(repo), *args], capture_output=True, timeout=GIT_TIMEOUT_S,
+                              check=True).stdout
+
     try:
-        run = lambda *a: subprocess.run(["git", "-C", str(repo), *a], capture_output=True,  # noqa: E731
-                                        timeout=GIT_TIMEOUT_S, check=True).stdout
-        commit = run("rev-parse", "--short=12", "HEAD").decode().strip()
-        archive = run("archive", "--format=tar", "HEAD", "--", "reports")
+        commit = git("rev-parse", "--short=12", "HEAD").decode().strip()
+        archive = git("archive", "--format=tar", "HEAD", "--", "reports")
         with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
             tar.extractall(into, filter="data")  # no link, device or path out of ``into``
     except (OSError, subprocess.SubprocessError, tarfile.TarError) as exc:
