@@ -346,7 +346,8 @@ def test_a_lost_cluster_is_noticed_in_bounded_time_exit_1_and_the_shards_kept(tm
     lost = [line.strip() for line in err.splitlines() if "the cluster was lost" in line]
     assert code == 1 and len(lost) == 1 and "Traceback" not in err, err
     assert lost[0].startswith(f"the cluster was lost: the scheduler {address} " + (
-        "has had no worker for" if loss == "worker killed" else f"does not answer (no answer within {DEADLINE_S:g} s"))
+        "has had no worker for" if loss == "worker killed" else f"does not answer (no answer within {DEADLINE_S:g} s, "
+                                                                "2 times in a row: stopped or gone)"))
     assert lost[0].endswith("rerun to resume") and elapsed < 40, (elapsed, err)
     kept = shards(out)
     assert 1 <= len(kept) < 4 and (out / "results_partial.csv").is_file() and not (out / "results.csv").exists()

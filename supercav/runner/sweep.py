@@ -45,6 +45,7 @@ MAX_SHARD_BYTES = 16 << 20  # a real shard is a few KB
 FLOAT_FORMAT = "%.12g"  # as supercav.report.tables: byte-identical re-runs
 SCHEDULER_TIMEOUT_S, WORKER_WAIT_S = 5.0, 30.0  # each exchange with a scheduler; for its first worker
 HEARTBEAT_S = 2.0  # how often a Dask run asks the scheduler whether it is alive and has workers
+MISSED_HEARTBEATS = 2  # unanswered in a row: the scheduler is lost (one may be a loaded machine's)
 INTERRUPT_GRACE_S = 10.0  # for the running tasks after a first signal
 MAX_WORKERS_PER_CPU = 2  # the tasks are CPU-bound: more only costs memory
 WARM_UP_MODULES = {"selftest": ()}  # what workers import before a first task; default the model's
@@ -448,8 +449,8 @@ def connect_scheduler(address: str, timeout: float | None = None, worker_wait: f
 
 class ClusterWatch:
     """The heartbeat of a Dask run: every ``every`` s a fresh connection to the scheduler and an
-    ``identity`` request under ``timeout`` s; :meth:`lost` says why the cluster is lost (no answer,
-    or no worker for ``worker_wait`` s), else None. The client's own calls would wait forever on
+    ``identity`` request under ``timeout`` s; :meth:`lost` says why the cluster is lost (no answer
+    :data:`MISSED_HEARTBEATS` times in a row, or no worker for ``worker_wait`` s), else None. The client's own calls would wait forever on
     a stopped scheduler or for a worker that never comes back (a killed worker without a nanny)."""
 
     def __init__(self, address: str, timeout: float | None = None, worker_wait: float = WORKER_WAIT_S,
@@ -457,7 +458,7 @@ class ClusterWatch:
         self.url, self.worker_wait = address, worker_wait
         self.timeout = SCHEDULER_TIMEOUT_S if timeout is None else timeout
         self.every = HEARTBEAT_S if every is None else every
-        self._next, self._no_worker_since = time.monotonic() + self.every, None
+        self._next, self._no_worker_since, self._missed = time.monotonic() + self.every, None, 0
 
     def _identity(self) -> dict:
         from distributed.comm import connect
@@ -477,10 +478,14 @@ class ClusterWatch:
         if now < self._next:
             return None
         try:
-            info = self._identity()
+            info, self._missed = self._identity(), 0
         except (Exception, asyncio.CancelledError) as exc:  # noqa: BLE001 - a timeout, a refused or reset connection
+            self._missed += 1
             why = f"no answer within {self.timeout:g} s" if isinstance(exc, TimeoutError) else type(exc).__name__
-            return f"the cluster was lost: the scheduler {self.url} does not answer ({why}: stopped or gone)"
+            if self._missed >= MISSED_HEARTBEATS:
+                return (f"the cluster was lost: the scheduler {self.url} does not answer ({why}, "
+                        f"{self._missed} times in a row: stopped or gone)")
+            info = {"workers": True}  # not yet counted as lost
         self._next = time.monotonic() + self.every
         workers = info.get("workers") if isinstance(info, dict) else None
         if workers:
