@@ -56,7 +56,8 @@ from typing import Annotated, Any, Callable, Literal
 
 import numpy as np
 
-from supercav.validation import Bound, Number, OneLineError, ValidationError, adapter, checked, errors, model
+from supercav.validation import (Bound, InputFileError, Number, OneLineError, ValidationError, adapter, checked,
+                                 errors, load_toml, model, read_regular_file)
 
 __all__ = ["SweepParam", "TaskKind", "TASKS", "register_task", "SweepSpecError", "TaskSpec", "SweepContext",
            "Sweep", "load_sweep", "task_seconds", "estimate", "design_point", "case2_draw", "prop1_search", "prop1_delta_spec", "prop1_adversarial", "case1_point", "case1_peers", "case1_shift", "selftest",
@@ -107,6 +108,9 @@ class TaskKind:
     for a parameter combination the function cannot run (checked when the file is loaded).
     ``columns``, if given, are the columns of every row: a shard whose rows have others is
     moved aside (without it, the columns most of the sweep's shards have are expected).
+    ``n_rows``: the rows of every outcome (None: any number, at least one). ``missing``: the
+    columns whose value may be missing (NaN or null: "none found", "not defined"); every other
+    number must be finite and no other value null, in a shard read back as in a task's outcome.
     """
 
     name: str
@@ -116,6 +120,8 @@ class TaskKind:
     doc: str = ""
     check: Callable[[dict, Any], tuple[str, str] | None] | None = None
     columns: tuple[str, ...] | None = None
+    n_rows: int | None = 1
+    missing: tuple[str, ...] = ()
 
     def param(self, name: str) -> SweepParam | None:
         return next((p for p in self.params if p.name == name), None)
@@ -260,6 +266,10 @@ def _design(spec):
     return spec.variant, p("dt"), p("horizon"), p("q_alpha"), p("q_pitch_rate"), p("r_fin")
 
 
+#: Columns of an uncertainty run's row that are NaN when the run has no ratio (it diverged at once).
+_UNDEFINED_RATIOS = ("worst_ratio", "eq60_max_violation_rel", "cross_term_max_rel")
+
+
 def _search_columns(row: dict) -> dict:
     """A row of supercav.studies.uncertainty without the fields the spec already holds."""
     out = {k: v for k, v in row.items() if k not in ("variant", "family", "params", "n_trials")}
@@ -344,7 +354,7 @@ register_task(TaskKind(
                    "uncertainty family: 'parameters' = entries of A, B, C (eq. (57))"),
         SweepParam("spread", "float", "-", lambda s: s.uncertainty["relative_spread"], _open_unit,
                    "relative spread of the entries"),),
-    version=2, check=_sampling_check,
+    version=2, check=_sampling_check, missing=_UNDEFINED_RATIOS,
     doc="Case 2 draw: causal parameter uncertainty, ||Delta||, monotonicity, final ratio"))
 
 
@@ -431,7 +441,7 @@ register_task(TaskKind(
         SweepParam("sign", "int", None, 1, _choice(-1, 1), "sign of c in Delta = c S^k"),
         SweepParam("decay", "float", "-", 1.0, _unit_interval,
                    "decay of the first column of an lti_toeplitz Delta"),),
-    version=1, check=_prop1_check,
+    version=1, check=_prop1_check, missing=_UNDEFINED_RATIOS,
     doc="Proposition 1 counterexample search: one Delta (family, level, shift, sign)"))
 
 
@@ -491,7 +501,7 @@ register_task(TaskKind(
                    "re-aims along the Delta's own trajectory (causal_history)"),
         SweepParam("taps", "int", None, 150, _int_range(1, MAX_SWEEP_SAMPLES), "FIR length (lti_fir)"),
         SweepParam("level_max", "float", "-", 1.0, _level, "largest ||Delta|| tried (the top of the bisection)"),),
-    version=1, check=_adversarial_check,
+    version=1, check=_adversarial_check, missing=("level", "delta_norm", "worst_ratio"),
     doc="corrected Proposition 1: smallest fixed causal Delta found that makes ||e_j|| rise (aimed at one trial)"))
 
 
@@ -761,17 +771,23 @@ def load_sweep(path: str | Path, root: str | Path | None = None) -> Sweep:
     from supercav.vehicle.params import ParameterError, scenario_from_dict, vehicle_from_dict
 
     where, root, doc = str(path), repo_root() if root is None else Path(root), None
+    def read(file: Path) -> str:  # a regular file, bounded in size (a FIFO or /dev/zero: refused)
+        return read_regular_file(file).decode("utf-8")
+
     try:
-        raw_bytes = Path(path).read_bytes()
-        raw = tomllib.loads(raw_bytes.decode("utf-8"))
+        raw_bytes = read_regular_file(path)
+        raw = load_toml(where, text=raw_bytes.decode("utf-8"))
         head = _validate(_HEAD, raw, where).sweep
         doc = _validate(_file_model(kind := TASKS[head.task]), raw, where)
-        files = [head.scenario_file, (root / head.scenario_file).read_text(encoding="utf-8")]
-        scenario = scenario_from_dict(tomllib.loads(files[1]), where=files[0])
-        files += [(vehicle := scenario.meta["vehicle_file"]), (root / vehicle).read_text(encoding="utf-8")]
-        vehicle_from_dict(tomllib.loads(files[3]), where=vehicle)
+        files = [head.scenario_file, read(root / head.scenario_file)]
+        scenario = scenario_from_dict(load_toml(files[0], text=files[1]), where=files[0])
+        files += [(vehicle := scenario.meta["vehicle_file"]), read(root / vehicle)]
+        vehicle_from_dict(load_toml(vehicle, text=files[3]), where=vehicle)
     except SweepSpecError:
         raise
+    except InputFileError as exc:  # names the file: the sweep file, its scenario or vehicle file
+        raise SweepSpecError(f"{where}: {'sweep file' if doc is None else '[sweep].scenario_file'}: {exc}"
+                             if not str(exc).startswith(where) else str(exc)) from None
     except ParameterError as exc:  # the scenario or vehicle file, named in the message
         raise SweepSpecError(f"{where}: [sweep].scenario_file: {exc}") from None
     except (OSError, ValueError) as exc:  # unreadable, not UTF-8, not TOML (the sweep file or an input)
