@@ -234,6 +234,23 @@ def test_case1_point_task_is_case1_rows(small):
     direct = vg.case1_rows(setup, dict(scenario.ilc), "adaptive POILC (P0 = I)", 2.5e-5, (0.25, 0.5, 0.9, 0.99),
                            (0.5, 1.0, 2.0, 4.0), 200)
     assert rows == direct
+    from supercav.runner.sweep import rows_problem  # the runner keeps them: the kind's row count and missing columns
+    assert rows_problem(rows, "case1_point") is None
+
+
+def test_committed_verdict_grid_rows_pass_the_runners_shard_checks():
+    """Every committed row of the three sweeps, grouped by task, is an outcome the runner accepts as a shard."""
+    import pandas as pd
+
+    from supercav.runner.sweep import rows_problem
+
+    spec_columns = {"key", "task", "variant", "method", "condition", "replicate", "seed"}
+    for name in ("verdict_grid", "verdict_grid_peers", "verdict_grid_shift"):
+        table = pd.read_csv(SWEEPS / name / "results.csv")
+        params = set(st.load_sweep(ROOT / "data" / "sweeps" / f"{name}.toml", root=ROOT).tasks[0].as_dict())
+        for _, rows in table.groupby("key"):
+            out = rows.drop(columns=[c for c in rows.columns if c in spec_columns | params]).to_dict("records")
+            assert rows_problem(out, rows["task"].iloc[0]) is None, name
 
 
 # --------------------------------------------------------------------------------------

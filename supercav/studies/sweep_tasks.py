@@ -574,6 +574,21 @@ def _peer_methods():
 
 _W = SweepParam("w", "float", "-", lambda s: s.ilc["w"], _positive, "gain penalty of eq. (43)")
 
+
+def _pairs(*names) -> tuple[str, ...]:
+    """A ratio and its bound column (supercav.studies.verdict_grid.ratio_columns): one of the two is missing."""
+    return tuple(c for n in names for c in (n, f"{n}_below"))
+
+
+#: Columns of the verdict-grid rows that may be missing: "never" (trials to 1e-3, a stall, a first rise),
+#: not defined for the method (classical POILC has no mu; only it has the strict-decrease facts; only P_0 = 0
+#: rows have the Q_d scales: the scenario's 0.5, 1, 2, 4), or a ratio written as its bound.
+_CASE1_MISSING = ("mu_fraction", "trials_to_1e-3", "stall_trial", "n_x_zero", "decrease_below_eps_from",
+                  "decrease_total_below") + _pairs("final_ratio", "worst_ratio", "e2_ratio",
+                                                   *(f"final_ratio_qd_{q:g}" for q in (0.5, 1, 2, 4)))
+_PEERS_MISSING = ("trials_to_1e-3",) + _pairs("final_ratio", "worst_ratio", "e2_ratio")
+_SHIFT_MISSING = ("first_rise_trial", "first_p1c_trial") + _pairs("worst_ratio", "final_ratio")
+
 register_task(TaskKind(
     "case1_point", case1_point,
     _design_params(lambda s: s.ilc["n_trials"]) + (
@@ -584,7 +599,7 @@ register_task(TaskKind(
                    "GI step as fractions of bound (56), comma-separated (one row each; classical POILC: unused)"),
         SweepParam("qd_scales", "str", None, lambda s: ", ".join(f"{q:g}" for q in s.ilc["qd_scales"]),
                    _number_list(0.0, 1e3), "multiples of Q_d = qd I for claim C5 (P_0 = 0 rows), comma-separated")),
-    version=1, check=_sampling_check,
+    version=1, check=_sampling_check, n_rows=None, missing=_CASE1_MISSING,
     doc="Case 1 over w, mu, P_0: final ratio, trials to 1e-3, rises, e_2, fixed-point stall, strict decrease"))
 
 register_task(TaskKind(
@@ -592,7 +607,7 @@ register_task(TaskKind(
     _design_params(lambda s: s.ilc["n_trials"]) + (
         SweepParam("method", "str", None, "model inverse", lambda v: _choice(*_peer_methods())(v),
                    "conventional ILC method of claim C11 (its tunings: supercav.studies.verdict_grid.PEER_TUNINGS)"),),
-    version=1, check=_sampling_check,
+    version=1, check=_sampling_check, n_rows=None, missing=_PEERS_MISSING,
     doc="Claim C11's peers with their tunings: trials to 1e-3, final ratio, H + H^T indefinite"))
 
 register_task(TaskKind(
@@ -604,7 +619,7 @@ register_task(TaskKind(
         SweepParam("shift", "int", None, 1, _int_range(1, MAX_SWEEP_SAMPLES), "delay k of Delta = c S^k (samples)"),
         SweepParam("levels", "str", None, "0.3, 0.6, 0.9, 0.99", _number_list(0.0, 10.0),
                    "|c| = ||Delta||_2, each with both signs, comma-separated")),
-    version=1, check=_sampling_check,
+    version=1, check=_sampling_check, n_rows=None, missing=_SHIFT_MISSING,
     doc="C9, C9b, P1c over w: Delta = c S^k, a rise, eq. (60) violated, a rise with ||Delta|| <= r_cert(t)"))
 
 
