@@ -55,6 +55,7 @@ from supercav.ilc.algorithms import ClassicalPOILC, run_trials
 from supercav.report.tables import write_npz, write_table
 from supercav.vehicle.scenario import build_vehicle_ilc, definiteness, trial_peaks
 from supercav.studies import baselines as bl
+from supercav.studies import penalty
 from supercav.studies.notebook import notebook_context
 
 ctx = notebook_context(params)  # style, root, output folders, scenario and its vehicle
@@ -225,6 +226,41 @@ write_table(conv, ctx.out["root"], "case1_convergence", title="Case 1: convergen
 write_table(long_error_table(labelled), ctx.out["root"], "case1_error_norms", markdown=False)
 conv[["variant", "method", "qd_scale", "e_0", "e_2", "trials_to_0.01", "worst_ratio", "final_ratio", "alpha_max_rad",
       "delta_f_max_rad", "trials_outside_bound"]]
+
+# %% [markdown]
+# ## The gain penalty w: a choice the paper leaves open
+# Eq. (43) asks only w > 0; the scenario picks w = 2.5e−7. The gain α = ⟨e, g⟩ / (w + ||g||²)
+# (g = H e classical, g = H P e adaptive) is ρ = ||g||² / (w + ||g||²) of the w → 0 gain, so once
+# ||g||² is comparable with w a constant w, not the method, sets the late convergence. The table
+# runs the three POILC methods over seven decades of w (two points per decade, the scenario's
+# value among them; `w_rel` = w / ||H e_0||², which transfers between plants) and gives the trials
+# to 10⁻³ ||e_0|| (empty: not within the run), the final ratio and ρ of the last update
+# (`final_rho`). These runs always take the exact fast paths (15 values of w, three methods per variant).
+
+# %%
+w_table = penalty.w_sensitivity(setups, ilc, params.n_trials)
+write_table(w_table, ctx.out["root"], "w_sensitivity", csv_digits=8,
+            title=f"Trials to 1e-3 ||e_0|| against the gain penalty w ({params.n_trials} trials, Case 1)")
+fig = plots.w_sensitivity_figure(w_table, ilc["w"], params.n_trials,
+                                 "Case 1: trials to 1e-3 of ||e_0|| against the gain penalty w")
+save_figure(fig, ctx.out["figures"] / "04_w_sensitivity.png")
+w_table.pivot(index="w", columns=["variant", "method"], values="trials_to_1e-3")
+
+# %% [markdown]
+# ### A scale-free penalty: w_j = w_0 ||e_j||²
+# With `penalty="error_scaled"` the penalty of trial j is w_0 ||e_j||², so α is invariant under
+# e → c e and the step cannot shrink because the error got small. w_0 = f · w / ||e_0||² (f = 1:
+# the same penalty as the scenario's at trial 0). `removes_slowdown` says whether the constant-w
+# run slows down because of w (its last ρ < 0.5) and, if so, whether the error-scaled run removes
+# that (last ρ ≥ 0.5 or rounding level reached, 10⁻³ no later, final ratio no higher). Notebook 10
+# makes the same comparison on the other plants.
+
+# %%
+scaled = penalty.penalty_comparison({v: (s, ilc) for v, s in setups.items()}, params.n_trials)
+write_table(scaled, ctx.out["root"], "penalty_error_scaled", csv_digits=8,
+            title="Constant w (the scenario's) against the error-scaled penalty w_j = w_0 ||e_j||^2 (Case 1)")
+scaled[["variant", "method", "penalty", "w0_factor", "trials_to_1e-3", "final_ratio", "final_ratio_below",
+        "final_rho", "removes_slowdown"]]
 
 # %% [markdown]
 # ## What makes the proposed method converge (claim C4)

@@ -49,6 +49,7 @@ from supercav.report import plots
 from supercav.report.figures import save_figure
 from supercav.report.tables import to_markdown, write_table
 from supercav.studies import other_plants as op
+from supercav.studies import penalty
 from supercav.studies.notebook import notebook_context
 
 ctx = notebook_context(params)  # style, root, output folders
@@ -108,6 +109,22 @@ stalls = op.stall_search(op.horizon_cases(specs, params.horizon_scales), params.
 write_table(stalls, ctx.out["root"], "other_plants_stalls", csv_digits=8,
             title="Classical POILC over the plants and horizons: H + H^T and the stall criterion")
 stalls
+
+# %% [markdown]
+# ## The gain penalty: constant w against w_j = w_0 ||e_j||²
+# As notebook 04 for the vehicle: classical and adaptive POILC with each plant's constant w, and with
+# the error-scaled penalty w_0 = f · w / ||e_0||² (f = 1, 10⁻², 10⁻⁴), whose gain is invariant under
+# e → c e. `removes_slowdown`: does the constant-w run slow down because of w (its last
+# ρ = ||g||² / (w + ||g||²) < 0.5), and if so does the error-scaled penalty remove that (last ρ ≥ 0.5 or
+# rounding level reached, 10⁻³ no later, final ratio no higher)? Adaptive POILC takes the exact SVD path.
+
+# %%
+penalty_table = penalty.penalty_comparison({s.name: (s, s.ilc) for s in setups}, params.n_trials,
+                                           implementation="svd", kind="plant")
+write_table(penalty_table, ctx.out["root"], "other_plants_penalty", csv_digits=8,
+            title="Constant w against the error-scaled penalty w_j = w_0 ||e_j||^2 on the plants of notebook 10")
+penalty_table[["plant", "method", "penalty", "w0_factor", "trials_to_1e-3", "final_ratio", "final_ratio_below",
+               "final_rho", "removes_slowdown"]]
 
 # %% [markdown]
 # ## Claims rows

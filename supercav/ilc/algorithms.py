@@ -54,6 +54,8 @@ __all__ = [
     "run_trials",
     "run_trials_batch",
     "TABLE_COLUMNS",
+    "PENALTIES",
+    "penalty_weight",
 ]
 
 #: Fixed columns of :attr:`TrialResult.table` (extra scalar info keys follow).
@@ -83,6 +85,52 @@ def _nonnegative(value, name: str) -> float:
     if not np.isscalar(value) or isinstance(value, (bool, str)) or not np.isfinite(value) or value < 0:
         raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
     return float(value)
+
+
+#: Values of the ``penalty`` option of :class:`ClassicalPOILC` and :class:`AdaptivePOILC`:
+#: ``"constant"`` the paper's fixed w of eq. (43), ``"error_scaled"`` w_j = w_0 ||e_j||^2.
+PENALTIES = ("constant", "error_scaled")
+
+
+def _check_penalty(value) -> str:
+    """Return ``value`` if it is one of :data:`PENALTIES`, else raise ValueError naming ``penalty``."""
+    if not isinstance(value, str) or value not in PENALTIES:
+        raise ValueError(f"penalty must be one of {PENALTIES}, got {value!r}")
+    return value
+
+
+def penalty_weight(w: float, penalty: str, e: np.ndarray) -> float:
+    """The gain penalty w_j applied on the trial with error ``e`` (eq. 43).
+
+    Parameters
+    ----------
+    w : float
+        ``"constant"``: the penalty itself (units of ||e||^2); ``"error_scaled"``: the
+        dimensionless w_0.
+    penalty : {"constant", "error_scaled"}
+    e : ndarray
+        Error e_j of the trial.
+
+    Returns
+    -------
+    float
+        ``w`` (constant, the paper's) or ``w ||e_j||^2`` (error-scaled: the gain
+        ``<e, G e> / (w_0 ||e||^2 + ||G e||^2)`` is then invariant under e -> c e).
+
+    Examples
+    --------
+    >>> penalty_weight(0.5, "constant", np.array([3.0, 4.0])), penalty_weight(0.5, "error_scaled", np.array([3.0, 4.0]))
+    (0.5, 12.5)
+    """
+    if _check_penalty(penalty) == "constant":
+        return w
+    return w * float(e @ e)
+
+
+def _penalty_rho(Ge: np.ndarray, w_j: float) -> float:
+    """``rho = ||G e||^2 / (w_j + ||G e||^2)``: the step against the w -> 0 limit (1: the penalty does not act)."""
+    g2 = float(Ge @ Ge)
+    return g2 / (w_j + g2) if w_j + g2 > 0 else 0.0
 
 
 def _finite_scalar(value, name: str) -> float:
@@ -135,11 +183,17 @@ class ILCAlgorithm(abc.ABC):
     name : str
         Label used in result tables.
     w : float or None
-        Gain penalty of the parameter-optimal cost (eq. 43); None for other methods.
+        Gain penalty of the parameter-optimal cost (eq. 43); None for other methods. With
+        ``penalty == "error_scaled"`` the dimensionless w_0 of w_j = w_0 ||e_j||^2 (the
+        penalty applied on each trial is its info key ``penalty_w``).
+    penalty : str or None
+        ``"constant"`` or ``"error_scaled"`` (:data:`PENALTIES`) for the POILC laws, None
+        for other methods.
     """
 
     name: str = "ilc"
     w: float | None = None
+    penalty: str | None = None
     #: Extra plant experiments per update (model-free methods); counted by the runner.
     n_probes: int = 0
     #: Trials the runner will ask for, set by :func:`run_trials` before :meth:`reset` (None: unknown).
@@ -225,12 +279,13 @@ def _poilc_gain(e: np.ndarray, Ge: np.ndarray, w: float) -> tuple[float, float]:
     Ge : ndarray
         ``G e_j`` with ``G = H`` (eq. 44) or ``G = H P`` (eq. 50).
     w : float
-        Gain penalty.
+        Gain penalty applied on this trial (:func:`penalty_weight`).
 
     Returns
     -------
     alpha : float
-        ``<e, G e> / (w + ||G e||^2)``.
+        ``<e, G e> / (w + ||G e||^2)``; 0 when the denominator is 0 (only with the
+        error-scaled penalty at e = 0, where there is nothing to learn).
     cost_predicted : float
         ``||e||^2 - <e, G e>^2 / (w + ||G e||^2)`` (eqs. 47 / 51).
 
@@ -241,6 +296,8 @@ def _poilc_gain(e: np.ndarray, Ge: np.ndarray, w: float) -> tuple[float, float]:
     """
     eGe = float(e @ Ge)
     denom = w + float(Ge @ Ge)
+    if denom == 0.0:  # w_j = 0 and G e = 0: e = 0 under the error-scaled penalty
+        return 0.0, float(e @ e)
     alpha = eGe / denom  # eq. (44) / (50)
     cost = float(e @ e) - eGe * (eGe / denom)  # eq. (47) / (51); no ** (OverflowError)
     return alpha, cost
@@ -264,6 +321,10 @@ class ClassicalPOILC(ILCAlgorithm):
         (default) ``model.matvec`` (dense below ``STRUCTURED_THRESHOLD``, FFT above);
         ``"literal"`` the dense product; ``"fast"`` the FFT Toeplitz product for Toeplitz
         models (dense fallback for time-varying ones).
+    penalty : {"constant", "error_scaled"}, optional
+        ``"constant"`` (default, the paper's eq. (43)): the penalty is ``w``.
+        ``"error_scaled"``: ``w_j = w ||e_j||^2`` with ``w`` the dimensionless w_0, so that
+        alpha is invariant under e -> c e (:func:`penalty_weight`).
 
     Examples
     --------
@@ -275,9 +336,10 @@ class ClassicalPOILC(ILCAlgorithm):
     (array([0.66666667, 0.66666667]), 0.6666666666666666)
     """
 
-    def __init__(self, w: float, name: str = "POILC", implementation: str = "auto"):
+    def __init__(self, w: float, name: str = "POILC", implementation: str = "auto", penalty: str = "constant"):
         super().__init__()
         self.w = _positive(w, "w")
+        self.penalty = _check_penalty(penalty)
         self.name = name
         self.implementation = _fast.check_implementation(implementation, _fast.CLASSICAL_IMPLEMENTATIONS)
 
@@ -286,11 +348,14 @@ class ClassicalPOILC(ILCAlgorithm):
 
     def _update(self, u, e):
         He = self._He(e)
-        alpha, cost = _poilc_gain(e, He, self.w)
+        w_j = penalty_weight(self.w, self.penalty, e)  # eq. (43)'s w on this trial
+        alpha, cost = _poilc_gain(e, He, w_j)
         ee = float(e @ e)
         info = {
             "alpha": alpha,
             "cost_predicted": cost,
+            "penalty_w": w_j,
+            "penalty_rho": _penalty_rho(He, w_j),
             # e^T (H + H^T) e / ||e||^2; limit points of POILC make this 0
             "sym_rayleigh": 2.0 * float(e @ He) / ee if ee > 0 else np.nan,
         }
@@ -346,6 +411,10 @@ class AdaptivePOILC(ILCAlgorithm):
         fast path ``P`` is None (see
         ``fast_state.dense_P()``) and ``Qd`` stays the scalar ``q`` when given as a scalar;
         set ``track_residual = False`` to skip the residual on the Toeplitz path.
+    penalty : {"constant", "error_scaled"}, optional
+        ``"constant"`` (default, the paper's eq. (43)): the penalty is ``w``.
+        ``"error_scaled"``: ``w_j = w ||e_j||^2`` with ``w`` the dimensionless w_0, so that
+        alpha is invariant under e -> c e (:func:`penalty_weight`); every implementation.
 
     Examples
     --------
@@ -374,9 +443,11 @@ class AdaptivePOILC(ILCAlgorithm):
         symmetry_tol: float = 1e-10,
         name: str | None = None,
         implementation: str = "literal",
+        penalty: str = "constant",
     ):
         super().__init__()
         self.w = _positive(w, "w")
+        self.penalty = _check_penalty(penalty)
         self.implementation = _fast.check_implementation(implementation, _fast.ADAPTIVE_IMPLEMENTATIONS)
         self.track_residual = True
         self.fast_state = None
@@ -543,11 +614,14 @@ class AdaptivePOILC(ILCAlgorithm):
             Pe = self.P @ e
             HPe = self._HP @ e
             residual = self._residual
-        alpha, cost = _poilc_gain(e, HPe, self.w)  # eqs. (50), (51)
+        w_j = penalty_weight(self.w, self.penalty, e)  # eq. (43)'s w on this trial
+        alpha, cost = _poilc_gain(e, HPe, w_j)  # eqs. (50), (51)
         ee = float(e @ e)
         info = {
             "alpha": alpha,
             "cost_predicted": cost,
+            "penalty_w": w_j,
+            "penalty_rho": _penalty_rho(HPe, w_j),
             "lyapunov_residual": residual,
             "sym_rayleigh": 2.0 * float(e @ HPe) / ee if ee > 0 else np.nan,
         }
@@ -966,6 +1040,7 @@ class _WrapperILC(ILCAlgorithm):
             raise ValueError(f"inner must be an ILCAlgorithm, got {type(inner).__name__}")
         self.inner = inner
         self.w = inner.w
+        self.penalty = inner.penalty
         self.n_probes = inner.n_probes
 
     def attach_plant(self, plant):
@@ -1456,7 +1531,7 @@ class _Run:
     def step(self, j: int, u, e, pinfo: dict, stop: bool) -> None:
         nan = float("nan")
         info = self.pending_info
-        w = self.alg.w
+        w = info.get("penalty_w", self.alg.w)  # the penalty applied on this trial (eq. 43)
         alpha = float(info.get("alpha", nan))
         cost_actual = float(e @ e) + w * alpha * alpha if w is not None else nan
         row = _row(j, e, u, alpha, cost_actual, info, self.alg.name)

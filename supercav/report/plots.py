@@ -12,7 +12,8 @@ from matplotlib.colors import BoundaryNorm, ListedColormap
 from matplotlib.patches import Patch
 
 __all__ = ["pole_zero_map", "step_responses", "error_norms", "definiteness_map_plot", "tracking_plot", "block_diagram",
-           "lqr_vs_ilc_plot", "eigenvalue_figure", "rayleigh_figure", "gi_residual_figure", "p0_effect_figure"]
+           "lqr_vs_ilc_plot", "eigenvalue_figure", "rayleigh_figure", "gi_residual_figure", "p0_effect_figure",
+           "w_sensitivity_figure"]
 
 VARIANT_COLORS = {"paper": "tab:red", "consistent": "tab:blue"}
 CHANNEL_MARKERS = {"cavitator": "s", "fin": "o"}
@@ -343,5 +344,47 @@ def prop1_radius_figure(radius: dict, counterexamples, bracket_top: dict):
         ax.grid(alpha=0.3, which="both")
     axes[0, 0].set_ylabel("||Delta||_2")
     axes[0, -1].legend(fontsize=6, loc="lower right")
+    fig.tight_layout()
+    return fig
+
+
+#: Marker and line style of each POILC method in :func:`w_sensitivity_figure`.
+W_METHOD_STYLES = {"classical POILC": ("o", "--"), "adaptive POILC (P0 = 0)": ("s", "-"),
+                   "adaptive POILC (P0 = I)": ("^", ":")}
+
+
+def w_sensitivity_figure(table, w_default: float, n_trials: int, title: str):
+    """Trials to 1e-3 of ||e_0|| against the gain penalty w (log x), one line per variant and method.
+
+    ``table``: the ``w_sensitivity`` table (variant, method, w, trials_to_1e-3; NaN where the run
+    never got there). Such a point is drawn hollow in a grey band above ``n_trials`` (one row per
+    line that has one, so that lines never reaching 1e-3 do not hide each other); the scenario's
+    ``w_default`` is a vertical line.
+    """
+    fig, ax = plt.subplots(figsize=(7.5, 4.6))
+    groups = list(table.groupby(["variant", "method"], sort=False))
+    step = 0.05 * n_trials
+    n_never = sum(bool(g["trials_to_1e-3"].isna().any()) for _, g in groups)
+    rows = iter(n_trials + step * (1.5 + np.arange(n_never)))
+    for (variant, method), g in groups:
+        color = VARIANT_COLORS.get(variant, "k")
+        marker, ls = W_METHOD_STYLES.get(method, ("x", "-"))
+        w, trials = g["w"].to_numpy(float), g["trials_to_1e-3"].to_numpy(float)
+        never = ~np.isfinite(trials)
+        ax.plot(w, np.where(never, np.nan, trials), color=color, ls=ls, marker=marker, ms=5,
+                label=f"{variant}: {method}")
+        if never.any():
+            ax.plot(w[never], np.full(never.sum(), next(rows)), ls="none", marker=marker, ms=5, mfc="none", color=color)
+    top = n_trials + step * (1.0 + max(n_never, 1))
+    if n_never:
+        ax.axhspan(n_trials + 0.5 * step, top, color="0.93", zorder=0)
+        ax.text(0.01, (n_trials + 0.5 * step) / top, f"hollow, in the band: never reaches 1e-3 ||e_0|| in {n_trials} "
+                "trials", transform=ax.transAxes, fontsize=7, va="top", color="0.3")
+    ax.axvline(w_default, color="k", lw=0.9, ls="-.", label=f"scenario's w = {w_default:g}")
+    ax.set_xscale("log")
+    ax.set_ylim(0, top)
+    ax.set(xlabel="gain penalty w (eq. (43))", ylabel="trials to ||e_j|| <= 1e-3 ||e_0||", title=title)
+    ax.legend(fontsize=7, loc="center left")
+    ax.grid(alpha=0.3, which="both")
     fig.tight_layout()
     return fig

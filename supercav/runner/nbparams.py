@@ -273,9 +273,10 @@ NOTEBOOKS: tuple[Notebook, ...] = (
         "figures/ fig1_block_diagram.png fig2_tracking_paper.png fig2_tracking_consistent.png fig3_error_norm.png "
         "fig4_qd_scaling.png fig5_lqr_vs_ilc_paper.png fig5_lqr_vs_ilc_consistent.png tables/ case1_convergence.csv "
         "case1_error_norms.csv case1_qd_w_equivalence.csv case1_setup.csv case1_baselines.csv case1_p_structure.csv "
-        "case1_p_definiteness.csv figures/ fig5_baselines.png case1_p_structure.png data/ case1_paper.npz "
-        "case1_consistent.npz"), timeout_s=180,
-        description="Section 4.1: Figures 1-5, convergence tables, Q_d / w equivalence"),
+        "case1_p_definiteness.csv w_sensitivity.csv w_sensitivity.md penalty_error_scaled.csv "
+        "penalty_error_scaled.md figures/ fig5_baselines.png case1_p_structure.png 04_w_sensitivity.png data/ "
+        "case1_paper.npz case1_consistent.npz"), timeout_s=180,
+        description="Section 4.1: Figures 1-5, convergence tables, Q_d / w equivalence, the gain penalty w"),
     Notebook("05_case2", Case2Params, _outputs(
         "figures/ case2_delta_histogram.png fig6_uncertainty_small.png fig7_uncertainty_large.png "
         "case2_uncertainty_mid.png tables/ case2_delta_distribution.csv case2_convergence.csv "
@@ -299,7 +300,8 @@ NOTEBOOKS: tuple[Notebook, ...] = (
         description="Beyond the paper: the ILC on the nonlinear vehicle, noise, IC error, limits, yaw"),
     Notebook("10_other_plants", OtherPlantsParams, _outputs(
         "tables/ other_plants.csv other_plants.md other_plants_methods.csv other_plants_methods.md "
-        "other_plants_stalls.csv other_plants_stalls.md figures/ 10_methods_double_mass.png "
+        "other_plants_stalls.csv other_plants_stalls.md other_plants_penalty.csv other_plants_penalty.md "
+        "figures/ 10_methods_double_mass.png "
         "10_methods_freeman2005_nmp_facility.png 10_methods_longman2000_robot_joint.png "
         "10_methods_owens_chu2010_discrete_nmp.png 10_methods_moore2006_tutorial.png 10_singular_values.png "
         "summary_sections/ 10_other_plants.md"),

@@ -31,14 +31,18 @@ CHECKPOINTS = (0, 1, 2, 5, 10, 20, 50, 100, 200)
 
 
 def adaptive_from_scenario(setup: VehicleILC, ilc: dict, qd_scale: float = 1.0, w: float | None = None,
-                           **kwargs) -> AdaptivePOILC:
+                           mu_bound: float | None = None, **kwargs) -> AdaptivePOILC:
     """The adaptive-compensation POILC configured from a scenario's [ilc] section.
 
     mu = ``mu_fraction`` times the bound of eq. (56) for this plant; Q_d = qd * qd_scale * I.
+    ``mu_bound``: that bound, ``gi_lyapunov_bound(setup.H.dense())``, when the caller already
+    has it (one SVD fewer per algorithm in a grid of runs); None computes it.
     ``implementation`` (keyword) defaults to "auto": the exact fast path of
     :mod:`supercav.ilc.fast`, equal to the literal path to rounding (tests/test_fast.py).
+    Other keywords (``P0`` excepted: it is ``ilc["p0"]``; ``penalty``, ``name``, ...) go to
+    :class:`~supercav.ilc.algorithms.AdaptivePOILC`.
     """
-    mu = ilc["mu_fraction"] * gi_lyapunov_bound(setup.H.dense())
+    mu = ilc["mu_fraction"] * (gi_lyapunov_bound(setup.H.dense()) if mu_bound is None else mu_bound)
     kwargs.setdefault("implementation", "auto")  # exact fast path; "literal" forces the dense GI step
     return AdaptivePOILC(w=ilc["w"] if w is None else w, Qd=ilc["qd"], Qd_scale=qd_scale, mu=mu,
                          P0=ilc["p0"], name=kwargs.pop("name", f"adaptive POILC (Qd x {qd_scale:g})"),
