@@ -263,6 +263,19 @@ scaled[["variant", "method", "penalty", "w0_factor", "trials_to_1e-3", "final_ra
         "final_rho", "removes_slowdown"]]
 
 # %% [markdown]
+# **What the full run shows** (200 trials; the tables above are what this run computed). Adaptive
+# POILC from P_0 = 0 reaches 10⁻³ ||e_0|| at trial 94 (paper) and 39 (consistent) with the
+# scenario's w, at trial 50 and 7 with w / 100, and no earlier for any smaller w of the grid (down
+# to 2.5e−12); from w = 2.5e−6 on it does not get there in 200 trials. Its last ρ is below 0.007
+# at every w: however small w is, the constant penalty throttles the late step. With the
+# error-scaled penalty it reaches 10⁻³ at trial 50 and 7 for every w_0 tried and ends at rounding
+# level, so the late slowdown on the vehicle comes from w. Classical POILC on the consistent model
+# reaches 10⁻³ at trial 12 for every w up to 2.5e−6; on the paper model it stops at 0.658 ||e_0||
+# and adaptive POILC from P_0 = I at 0.705 and 0.528 at every w, with ρ = 1: the penalty is not
+# what holds them (a fixed point of the classical update; P_0 = I, notebook 03), and the
+# error-scaled penalty changes neither.
+
+# %% [markdown]
 # ## What makes the proposed method converge (claim C4)
 # With P_0 = 0 and Q_d = q I every GI iterate has the form P_j = Hᵀ s_j(H Hᵀ) for a
 # polynomial s_j (reproduction notes §6), so H P_j is symmetric and H P_j + P_jᵀ Hᵀ has the

@@ -169,6 +169,17 @@ claims[["claim_id", "claim", "verdict_paper", "evidence_paper"]]
 #   (O3 fails); norm-optimal ILC with r = 0.01 ||H||² ends lower on three plants (1.6e−3 on the
 #   double mass, 2.1e−5 on the robot joint), equal on the discrete plant and 6 % higher on the
 #   Freeman facility. P_0 = I ends higher than P_0 = 0 on three plants and the same on two.
+# * **The error-scaled penalty removes the late slowdown where w causes it, not the plateau of a
+#   non-minimum-phase plant** (`other_plants_penalty`). On the double-mass benchmark adaptive POILC
+#   (P_0 = 0) with the constant w = 1e−6 ends at 3.7e−3 ||e_0||, its last ρ at 0.006; with
+#   w_j = w_0 ||e_j||² it reaches 10⁻³ at trial 90 (f = 1) or 88 (f ≤ 10⁻²) and ends at 1.4e−6 to
+#   3.1e−6, so whether it reaches 10⁻³ (claim O3) depends on the penalty. On the robot joint the
+#   trials to 10⁻³ stay (3 and 14) and the final ratios halve or better; on the tutorial example every
+#   method ends at rounding level instead of about 1e−6. On the Freeman facility every run has
+#   ρ ≈ 1 (nothing to remove: 0.18 ||e_0|| is the plant's plateau), and on the discrete plant adaptive
+#   POILC ends at 4.69e−3 with every penalty and every w_0 (f = 1 to 10⁻⁴), its last ρ at 0.003
+#   each time (||H P e||² / ||e||² ≈ 0.003 w_0): the error left lies in the near-null singular
+#   directions, and a smaller penalty does not make the progress there faster.
 # * **The P-type law diverges** on every plant but the tutorial example: its gain 0.5/h_l is huge
 #   where h_l is small (a sampled relative-degree-3 plant), and the zero-phase Q-filter does not
 #   save it (the growth is at the low frequencies the filter passes).

@@ -53,6 +53,31 @@ def test_case1_error_norms_match_committed(committed_case1, variant):
         np.testing.assert_allclose(got, ref, rtol=RTOL, err_msg=f"adaptive POILC x{c}: reports/ is stale")
 
 
+def test_w_sensitivity_matches_committed():
+    """reports/tables/w_sensitivity.csv (notebook 04, issue 30): its shape, and its rows at the default w and
+    at w / 100 re-run from the committed code (trials to 1e-3 exactly, final ratios to 1e-6: 8 digits)."""
+    from supercav.studies import penalty
+    from test_reproduction import _check_w_sensitivity
+
+    path = REPORTS / "tables" / "w_sensitivity.csv"
+    assert path.is_file(), "reports/ has not been regenerated and committed (w_sensitivity.csv missing)"
+    table = pd.read_csv(path)
+    _check_w_sensitivity(table, 200)
+    scenario = load_scenario(SCENARIO)
+    vehicle = load_vehicle(scenario.vehicle_path(ROOT))
+    setups = {v: build_vehicle_ilc(vehicle, v, scenario) for v in ("paper", "consistent")}
+    ilc = dict(scenario.ilc)
+    fresh = penalty.w_sensitivity(setups, ilc, 200, w_values=[ilc["w"] / 100, ilc["w"]])
+    for _, row in fresh.iterrows():
+        at = table[(table.variant == row.variant) & (table.method == row.method)
+                   & np.isclose(table.w, row.w, rtol=1e-7, atol=0.0)]
+        assert len(at) == 1, f"w = {row.w:g} ({row.variant}, {row.method}) is not a row of the committed table"
+        committed = at.iloc[0]
+        assert (np.isnan(row["trials_to_1e-3"]) and np.isnan(committed["trials_to_1e-3"])) or (
+            row["trials_to_1e-3"] == committed["trials_to_1e-3"]), (row.variant, row.method, row.w)
+        np.testing.assert_allclose(row.final_ratio, committed.final_ratio, rtol=1e-6)
+
+
 def test_model_tables_match_committed():
     committed = pd.read_csv(REPORTS / "tables" / "model_poles_zeros.csv")
     vehicle = load_vehicle(ROOT / "data" / "vehicles" / "dzielski_kurdila.toml")

@@ -53,6 +53,57 @@ def test_notebook_04_case1(quick_reports):
             assert z["H"].shape == (z["r"].size, z["r"].size)
 
 
+def _check_w_sensitivity(table, n_trials):
+    """The w table's shape (issue 30): columns, labels, both variants, six decades with the default."""
+    from supercav.studies.penalty import METHODS
+
+    assert list(table.columns[:5]) == ["variant", "method", "w", "trials_to_1e-3", "final_ratio"]
+    assert set(table.variant) == {"paper", "consistent"} and tuple(dict.fromkeys(table.method)) == METHODS
+    for (v, m), g in table.groupby(["variant", "method"]):
+        logs = np.log10(np.sort(g.w.to_numpy()))
+        assert logs[-1] - logs[0] >= 6 and np.all(np.diff(logs) <= 0.5 + 1e-6), (v, m)  # CSV: 8 digits
+        assert g.default_w.sum() == 1 and g.loc[g.default_w, "w"].iloc[0] == pytest.approx(2.5e-7, rel=1e-12)
+    reached = table["trials_to_1e-3"].dropna()
+    assert ((reached >= 0) & (reached <= n_trials)).all() and (table.trials_run == n_trials).all()
+    # a run that reaches 1e-3 ends below 1e-3 only if it kept converging; one that never does ends above it
+    never = table[table["trials_to_1e-3"].isna()]
+    assert (never.final_ratio > 1e-3).all()
+
+
+def test_notebook_04_w_sensitivity(quick_reports):
+    """The quick copy's w table against a rerun of its default-w rows with the quick parameters."""
+    from supercav.runner.nbparams import notebook
+    from supercav.studies import penalty
+    from supercav.vehicle.params import load_scenario, load_vehicle
+    from supercav.vehicle.scenario import build_vehicle_ilc
+    from conftest import ROOT
+
+    quick = notebook("04_case1").quick
+    table = pd.read_csv(quick_reports / "tables/w_sensitivity.csv")
+    _check_w_sensitivity(table, quick["n_trials"])
+    assert (quick_reports / "figures/04_w_sensitivity.png").stat().st_size > 0
+    scenario = load_scenario(ROOT / "data" / "scenarios" / "default.toml")
+    vehicle = load_vehicle(scenario.vehicle_path(ROOT))
+    setups = {v: build_vehicle_ilc(vehicle, v, scenario, horizon=quick["horizon"]) for v in ("paper", "consistent")}
+    ilc = dict(scenario.ilc)
+    fresh = penalty.w_sensitivity(setups, ilc, quick["n_trials"], w_values=[ilc["w"]])
+    written = table[table.default_w].reset_index(drop=True)
+    pd.testing.assert_series_equal(fresh["trials_to_1e-3"], written["trials_to_1e-3"], check_dtype=False)
+    np.testing.assert_allclose(fresh.final_ratio, written.final_ratio, rtol=1e-6)
+    scaled = pd.read_csv(quick_reports / "tables/penalty_error_scaled.csv")
+    assert set(scaled.penalty) == {"constant", "error_scaled"}
+    assert set(scaled.removes_slowdown.dropna()) <= {"yes", "no", "no slowdown from w"}
+
+
+def test_notebook_10_penalty(quick_reports):
+    table = pd.read_csv(quick_reports / "tables/other_plants_penalty.csv")
+    plants = pd.read_csv(quick_reports / "tables/other_plants.csv")
+    assert set(table.plant) == set(plants.plant) and set(table.penalty) == {"constant", "error_scaled"}
+    scaled = table[table.penalty == "error_scaled"]
+    assert set(scaled.removes_slowdown) <= {"yes", "no", "no slowdown from w"}
+    assert (scaled.slowdown_from_w == ~scaled.removes_slowdown.eq("no slowdown from w")).all()
+
+
 def test_case1_npz_reruns_independently(quick_reports):
     """Re-implement eqs. (48)-(54) from the npz alone and match the published norms."""
     long = pd.read_csv(quick_reports / "tables/case1_error_norms.csv")

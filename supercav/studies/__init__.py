@@ -17,6 +17,8 @@ nonlinear_vehicle  The same questions on the nonlinear vehicle: noise, initial-c
 claims             The claims table of the paper's Sections 2-4 (07).
 claims_beyond      The claims beyond the paper: the nonlinear vehicle (07).
 other_plants       Beyond the vehicle: the methods on plants from the ILC literature, claims O1-O7 (10, 07).
+penalty            The gain penalty w of eq. (43) over seven decades, and the error-scaled penalty
+                   w_j = w_0 ||e_j||^2 against the constant one (04, 10).
 sweep_tasks        The task kinds of the parameter sweeps, pure ``(spec, context) -> rows``.
 sweep_report       Reading the committed sweeps' tables (05, 07, 09).
 benchmarks         Implementations timed side by side: ``python -m supercav bench`` and the

@@ -70,8 +70,8 @@ def w_grid(w_default: float, exponents=W_EXPONENTS, per_decade: int = W_PER_DECA
 
     Examples
     --------
-    >>> w_grid(2.5e-7, range(-2, 1))
-    array([2.5e-08, 7.9056942e-08, 2.5e-07])
+    >>> [float(f"{w:.4g}") for w in w_grid(2.5e-7, range(-2, 1))]
+    [2.5e-08, 7.906e-08, 2.5e-07]
     """
     if not (np.isfinite(w_default) and w_default > 0):
         raise ValueError(f"w_default must be a finite number > 0, got {w_default!r}")
@@ -84,7 +84,18 @@ def w_grid(w_default: float, exponents=W_EXPONENTS, per_decade: int = W_PER_DECA
 
 
 def he0_squared(setup) -> float:
-    """``||H e_0||^2`` with e_0 the error of u_0 = 0 (the scale of ||g||^2 that w competes with)."""
+    """``||H e_0||^2`` with e_0 the error of u_0 = 0 (the scale of ||g||^2 that w competes with).
+
+    Parameters
+    ----------
+    setup
+        A set-up with ``H`` (LiftedPlant) and ``problem`` (its ``error(u)``).
+
+    Returns
+    -------
+    float
+        In the squared units of the error (for the vehicle (rad/s)^2, times the gain of H squared).
+    """
     e0 = setup.problem.error(np.zeros(setup.problem.N))
     he0 = setup.H.matvec(e0)
     return float(he0 @ he0)
@@ -112,6 +123,11 @@ def poilc_methods(setup, ilc: dict, w: float, penalty: str = "constant", impleme
         path for any P_0). Classical POILC: ``"fast"`` (FFT product for a Toeplitz H).
     mu_bound : float, optional
         The bound of eq. (56) if already computed.
+
+    Returns
+    -------
+    list of ILCAlgorithm
+        Fresh algorithm objects in the order of :data:`METHODS`, named by their labels.
     """
     bound = gi_lyapunov_bound(setup.H.dense()) if mu_bound is None else mu_bound
     out = [ClassicalPOILC(w=w, name=METHODS[0], implementation="fast", penalty=penalty)]
@@ -123,13 +139,38 @@ def poilc_methods(setup, ilc: dict, w: float, penalty: str = "constant", impleme
 
 def run_methods(setup, ilc: dict, w: float, n_trials: int, penalty: str = "constant", implementation: str = "auto",
                 mu_bound: float | None = None) -> dict[str, TrialResult]:
-    """:func:`poilc_methods` run for ``n_trials`` from u_0 = 0 (perfect model): label -> TrialResult."""
+    """:func:`poilc_methods` run for ``n_trials`` from u_0 = 0 (perfect model).
+
+    Parameters
+    ----------
+    setup, ilc, w, penalty, implementation, mu_bound
+        As in :func:`poilc_methods`.
+    n_trials : int
+        Trials per run (a diverging run stops early and keeps its rows).
+
+    Returns
+    -------
+    dict
+        Method label -> :class:`~supercav.ilc.algorithms.TrialResult`.
+    """
     return {alg.name: run_trials(alg, setup.problem, n_trials, stop_on_divergence=False)
             for alg in poilc_methods(setup, ilc, w, penalty, implementation, mu_bound)}
 
 
 def run_row(result: TrialResult, dt: float) -> dict:
     """Trials to 1e-3 of ||e_0|| (NaN: never), final ratio (or its rounding bound), rho of the last update.
+
+    Parameters
+    ----------
+    result : TrialResult
+        A POILC run (its table has the ``penalty_rho`` column).
+    dt : float
+        Sample time in s (for :func:`~supercav.studies.experiments.convergence_summary`).
+
+    Returns
+    -------
+    dict
+        ``trials_to_1e-3``, ``final_ratio``, ``final_ratio_below``, ``final_rho``, ``trials_run``.
 
     Trials to the target come from :func:`supercav.studies.experiments.convergence_summary`.
     ``final_rho`` is ``||g||^2 / (w_j + ||g||^2)`` of the last update (the runner's
