@@ -173,9 +173,9 @@ claims[["claim_id", "claim", "verdict_paper", "evidence_paper"]]
 #   non-minimum-phase plant** (`other_plants_penalty`). On the double-mass benchmark adaptive POILC
 #   (P_0 = 0) with the constant w = 1e−6 ends at 3.7e−3 ||e_0||, its last ρ at 0.006; with
 #   w_j = w_0 ||e_j||² it reaches 10⁻³ at trial 90 (f = 1) or 88 (f ≤ 10⁻²) and ends at 1.4e−6 to
-#   3.1e−6, so whether it reaches 10⁻³ (claim O3) depends on the penalty. On the robot joint the
+#   3.1e−6, so whether this case of claim O3 reaches 10⁻³ depends on the penalty. On the robot joint the
 #   trials to 10⁻³ stay (3 and 14) and the final ratios halve or better; on the tutorial example every
-#   method ends at rounding level instead of about 1e−6. On the Freeman facility every run has
+#   POILC method ends at rounding level instead of about 1e−6. On the Freeman facility every run has
 #   ρ ≈ 1 (nothing to remove: 0.18 ||e_0|| is the plant's plateau), and on the discrete plant adaptive
 #   POILC ends at 4.69e−3 with every penalty and every w_0 (f = 1 to 10⁻⁴), its last ρ at 0.003
 #   each time (||H P e||² / ||e||² ≈ 0.003 w_0): the error left lies in the near-null singular
