@@ -49,6 +49,7 @@ from supercav.report import plots
 from supercav.report.figures import save_figure
 from supercav.report.tables import to_markdown, write_table
 from supercav.studies import other_plants as op
+from supercav.studies import penalty
 from supercav.studies.notebook import notebook_context
 
 ctx = notebook_context(params)  # style, root, output folders
@@ -110,6 +111,22 @@ write_table(stalls, ctx.out["root"], "other_plants_stalls", csv_digits=8,
 stalls
 
 # %% [markdown]
+# ## The gain penalty: constant w against w_j = w_0 ||e_j||²
+# As notebook 04 for the vehicle: classical and adaptive POILC with each plant's constant w, and with
+# the error-scaled penalty w_0 = f · w / ||e_0||² (f = 1, 10⁻², 10⁻⁴), whose gain is invariant under
+# e → c e. `removes_slowdown`: does the constant-w run slow down because of w (its last
+# ρ = ||g||² / (w + ||g||²) < 0.5), and if so does the error-scaled penalty remove that (last ρ ≥ 0.5 or
+# rounding level reached, 10⁻³ no later, final ratio no higher)? Adaptive POILC takes the exact SVD path.
+
+# %%
+penalty_table = penalty.penalty_comparison({s.name: (s, s.ilc) for s in setups}, params.n_trials,
+                                           implementation="svd", kind="plant")
+write_table(penalty_table, ctx.out["root"], "other_plants_penalty", csv_digits=8,
+            title="Constant w against the error-scaled penalty w_j = w_0 ||e_j||^2 on the plants of notebook 10")
+penalty_table[["plant", "method", "penalty", "w0_factor", "trials_to_1e-3", "final_ratio", "final_ratio_below",
+               "final_rho", "removes_slowdown"]]
+
+# %% [markdown]
 # ## Claims rows
 # Rows O1–O7 of the claims table (notebook 07 appends them), evaluated here from the tables just
 # written; the headline table goes to the reports summary.
@@ -152,6 +169,17 @@ claims[["claim_id", "claim", "verdict_paper", "evidence_paper"]]
 #   (O3 fails); norm-optimal ILC with r = 0.01 ||H||² ends lower on three plants (1.6e−3 on the
 #   double mass, 2.1e−5 on the robot joint), equal on the discrete plant and 6 % higher on the
 #   Freeman facility. P_0 = I ends higher than P_0 = 0 on three plants and the same on two.
+# * **The error-scaled penalty removes the late slowdown where w causes it, not the plateau of a
+#   non-minimum-phase plant** (`other_plants_penalty`). On the double-mass benchmark adaptive POILC
+#   (P_0 = 0) with the constant w = 1e−6 ends at 3.7e−3 ||e_0||, its last ρ at 0.006; with
+#   w_j = w_0 ||e_j||² it reaches 10⁻³ at trial 90 (f = 1) or 88 (f ≤ 10⁻²) and ends at 1.4e−6 to
+#   3.1e−6, so whether this case of claim O3 reaches 10⁻³ depends on the penalty. On the robot joint the
+#   trials to 10⁻³ stay (3 and 14) and the final ratios halve or better; on the tutorial example every
+#   POILC method ends at rounding level instead of about 1e−6. On the Freeman facility every run has
+#   ρ ≈ 1 (nothing to remove: 0.18 ||e_0|| is the plant's plateau), and on the discrete plant adaptive
+#   POILC ends at 4.69e−3 with every penalty and every w_0 (f = 1 to 10⁻⁴), its last ρ at 0.003
+#   each time (||H P e||² / ||e||² ≈ 0.003 w_0): the error left lies in the near-null singular
+#   directions, and a smaller penalty does not make the progress there faster.
 # * **The P-type law diverges** on every plant but the tutorial example: its gain 0.5/h_l is huge
 #   where h_l is small (a sampled relative-degree-3 plant), and the zero-phase Q-filter does not
 #   save it (the growth is at the low frequencies the filter passes).

@@ -21,6 +21,8 @@ claim_space        The choices the paper leaves open, declared once; per row its
 other_plants       Beyond the vehicle: the methods on plants from the ILC literature, claims O1-O7 (10, 07).
 verdict_grid       Every verdict over its space (issue 30): the Case 1 facts of one point of the
                    w x mu x P_0 x horizon grid at full precision, C11's peers, C9/C9b/P1c (sweeps, 09).
+penalty            The gain penalty w of eq. (43) over seven decades, and the error-scaled penalty
+                   w_j = w_0 ||e_j||^2 against the constant one (04, 10).
 sweep_tasks        The task kinds of the parameter sweeps, pure ``(spec, context) -> rows``.
 sweep_report       Reading the committed sweeps' tables (05, 07, 09).
 benchmarks         Implementations timed side by side: ``python -m supercav bench`` and the
