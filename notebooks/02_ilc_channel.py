@@ -94,9 +94,12 @@ dfn_table
 # Indefiniteness of H + H^T is necessary for classical POILC to stall, not sufficient
 # (whether the iterates reach a point with e^T (H + H^T) e = 0 at non-zero error depends on r
 # and d). So at every map point classical POILC is also run (`section3.design_point`), and
-# the second row of panels shows its final ratio. **Stall criterion**: ||e_n|| ≥ 10⁻² ||e_0||
-# (the threshold of claim C3) and ||e_n|| ≥ 0.99 ||e_m|| with m = n − 0.2 n (less than 1 %
-# decrease over the last fifth of the trials).
+# the second row of panels shows its final ratio. **A stall is a fixed point**
+# (`supercav.ilc.stall`, the one test of every table and claim that says "stall"): at some trial j
+# the normalised first-order decrease |⟨e_j, H e_j⟩| / (||e_j|| ||H e_j||) is at rounding level
+# (≤ 10⁻⁸), ||e|| stays unchanged (to 10⁻¹⁰ relative) over every later trial, and ||e_j|| is above
+# the floor ||e*|| that no input reaches (here at rounding level: H has full rank). The level of
+# ||e_n|| / ||e_0|| plays no part; `design_sensitivity.csv` gives the trial j as `stall_trial`.
 
 # %%
 map_h = params.map_horizon if params.map_horizon > 0 else ctx.scenario.sampling["horizon"]

@@ -35,6 +35,7 @@
 plant_files: list[str] = ["data/plants/freeman2005_nmp_facility.toml", "data/plants/longman2000_robot_joint.toml", "data/plants/owens_chu2010_discrete_nmp.toml", "data/plants/moore2006_tutorial.toml"]  # plant TOML files (the double-mass reference always runs); 1 to 10 items
 n_trials: int = 200  # ILC trials per method and plant; in [1, 1000]
 horizon_scales: list[float] = [0.25, 0.5, 1.0, 2.0]  # trial lengths of the stall search, as multiples of each plant's horizon; each in (0.0, 2.0], 1 to 10 items
+stall_trials: int = 1000  # classical POILC trials of the stall search (a fixed point needs trials after it); in [20, 5000]
 out_dir: str = "scratch"  # output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)
 
 # %%
@@ -99,14 +100,22 @@ methods.loc[~methods["applicable"], ["plant", "method", "not_applicable_reason"]
 # %% [markdown]
 # ## Where classical POILC stalls, over the plants and their horizons
 # For each plant at each multiple of its horizon: the positive eigenvalues of H + H^T and whether
-# classical POILC stalls (claim C3's criterion: ||e_n|| ≥ 10⁻² ||e_0|| and less than 1 % decrease
-# over the last fifth of the trials), with the final Rayleigh quotient e_n^T (H + H^T) e_n / ||e_n||²
-# (0 at a limit point of the classical update).
+# classical POILC stalls. A stall is a fixed point (`supercav.ilc.stall`, the same test as claim
+# C3's on the vehicle): at trial `stall_trial` the normalised first-order decrease
+# |⟨e_j, H e_j⟩| / (||e_j|| ||H e_j||) is at rounding level (≤ 10⁻⁸) and ||e|| stays unchanged
+# (to 10⁻¹⁰ relative) over every later trial, while ||e_j|| is above the floor ||e*|| that no
+# input reaches (`floor_ratio` = ||e*|| / ||e_0||, at the default rank tolerance N·eps·σ_max of H).
+# The level of ||e_n|| plays no part. On the plants with a discrete zero outside the unit circle
+# the floor is not at rounding level (the small singular values of H fall below the tolerance);
+# on the others it is, and the table writes the bound (`floor_ratio_below`). The search runs
+# `stall_trials` trials: a fixed point needs trials after it to be seen (the double-mass runs
+# reach theirs after about 300-450 trials). The final Rayleigh quotient e_n^T (H + H^T) e_n / ||e_n||²
+# is 0 at a fixed point of the classical update.
 
 # %%
-stalls = op.stall_search(op.horizon_cases(specs, params.horizon_scales), params.n_trials)
+stalls = op.stall_search(op.horizon_cases(specs, params.horizon_scales), params.stall_trials)
 write_table(stalls, ctx.out["root"], "other_plants_stalls", csv_digits=8,
-            title="Classical POILC over the plants and horizons: H + H^T and the stall criterion")
+            title="Classical POILC over the plants and horizons: H + H^T and the fixed-point stall test")
 stalls
 
 # %% [markdown]

@@ -33,6 +33,7 @@ from supercav.ilc.gi import (
 )
 from supercav.ilc import fast as _fast
 from supercav.ilc.lifted import LiftedPlant
+from supercav.ilc.stall import first_order_decrease
 
 __all__ = [
     "ILCAlgorithm",
@@ -293,6 +294,7 @@ class ClassicalPOILC(ILCAlgorithm):
             "cost_predicted": cost,
             # e^T (H + H^T) e / ||e||^2; limit points of POILC make this 0
             "sym_rayleigh": 2.0 * float(e @ He) / ee if ee > 0 else np.nan,
+            "first_order": first_order_decrease(e, He),  # c_j of g = H e (supercav.ilc.stall)
         }
         return u + alpha * e, info  # eq. (40)
 
@@ -550,6 +552,7 @@ class AdaptivePOILC(ILCAlgorithm):
             "cost_predicted": cost,
             "lyapunov_residual": residual,
             "sym_rayleigh": 2.0 * float(e @ HPe) / ee if ee > 0 else np.nan,
+            "first_order": first_order_decrease(e, HPe),  # c_j of g = H P_{j+1} e (supercav.ilc.stall)
         }
         return u + alpha * Pe, info  # eq. (48)
 
@@ -1019,6 +1022,7 @@ class ClippedILC(_WrapperILC):
 
     def _update(self, u, e):
         v, info = self.inner.update(u, e)
+        info = {k: x for k, x in info.items() if k != "first_order"}  # the clipped step has another direction
         return np.clip(v, self.lower - self.offset, self.upper - self.offset), info
 
 
@@ -1146,6 +1150,7 @@ class QFilteredILC(_WrapperILC):
         from scipy.signal import sosfiltfilt
 
         v, info = self.inner.update(u, e)
+        info = {k: x for k, x in info.items() if k != "first_order"}  # the filtered step has another direction
         return sosfiltfilt(self._sos, v), info
 
 
@@ -1167,7 +1172,9 @@ class TrialResult:
         (plus extra scalar info keys of the algorithm).  Row ``j`` holds
         ``e_j``, ``u_j`` and the gain ``alpha_j`` used to form ``u_j``;
         ``cost_actual = ||e_j||^2 + w alpha_j^2`` and ``cost_predicted`` is the
-        algorithm's prediction of it made at trial ``j - 1`` (NaN at trial 0).
+        algorithm's prediction of it made at trial ``j - 1`` (NaN at trial 0). The POILC
+        updates add ``first_order``: at row ``j`` the normalised first-order decrease
+        c_{j-1} of the direction g that formed ``u_j`` (:mod:`supercav.ilc.stall`).
     u : ndarray, shape (n + 1, N)
     e : ndarray, shape (n + 1, N)
     method : str

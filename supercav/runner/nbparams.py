@@ -209,6 +209,8 @@ class OtherPlantsParams(NotebookParams):
     n_trials: int = param(200, "ILC trials per method and plant", 20, ge=1, le=1000)
     horizon_scales: list[Annotated[float, Field(gt=0.0, le=2.0)]] = param(
         [0.25, 0.5, 1.0, 2.0], "trial lengths of the stall search, as multiples of each plant's horizon", [0.5, 1.0])
+    stall_trials: int = param(1000, "classical POILC trials of the stall search (a fixed point needs trials after it)",
+                              200, ge=20, le=5000)
 
 
 class ClaimsParams(NotebookParams):

@@ -184,16 +184,12 @@ def _default_design_row(tables, variant):
 
 #: A design "converges" (claim C3c) when classical POILC ends below this fraction of ||e_0||.
 ZERO_CONVERGENCE_RATIO = 1e-3
-#: |e^T (H + H^T) e| / ||e||^2 at the last trial below this is a stall point (written rounded to it).
-STALL_POINT_TOL = 1e-12
 
 
 def _stall_point_text(row) -> str:
-    if "final_sym_rayleigh" not in row.index or pd.isna(row["final_sym_rayleigh"]):
-        return ""
-    q = abs(float(row["final_sym_rayleigh"]))
-    return (f", at a stall point: |e_n^T (H + H^T) e_n| / ||e_n||^2 <= {STALL_POINT_TOL:.0e}" if q <= STALL_POINT_TOL
-            else f", e_n^T (H + H^T) e_n / ||e_n||^2 = {float(row['final_sym_rayleigh']):.3g}")
+    """Where a stalled run of ``design_sensitivity`` is a fixed point (supercav.ilc.stall)."""
+    trial = row["stall_trial"] if "stall_trial" in row.index else np.nan
+    return "" if pd.isna(trial) else f", a fixed point at trial {int(float(trial))}"
 
 
 def _classical_no_zero(tables, variant):
@@ -245,10 +241,10 @@ def _classical_only_if(tables, variant):
         ev += (f"; e.g. {float(best['classical_final_ratio']):.2g} at q_pitch_rate = {float(best['q_pitch_rate']):g}, "
                f"dt = {float(best['dt']):g} s")
     ev += ")"
-    if "final_sym_rayleigh" in stalled.columns and len(stalled):
-        at_point = int((stalled["final_sym_rayleigh"].astype(float).abs() <= STALL_POINT_TOL).sum())
-        ev += (f"; the {len(stalled)} that stall end at a stall point in {at_point} cases "
-               f"(|e_n^T (H + H^T) e_n| / ||e_n||^2 <= {STALL_POINT_TOL:.0e})")
+    if "stall_trial" in stalled.columns and len(stalled):
+        trials = stalled["stall_trial"].astype(float)
+        ev += (f"; the {len(stalled)} that stall are fixed points (supercav.ilc.stall), from trial "
+               f"{int(trials.min())} to {int(trials.max())}")
     ev += (f"; 'guaranteed only if' (for every e_0): {HOLDS}, trivially: with H + H^T indefinite some e_0 != 0 has "
            "e_0^T (H + H^T) e_0 = 0, so alpha_1 = 0 by eq. (44) and e_0 is a fixed point of eq. (45)" + sweep)
     return (FAILS if len(conv) else HOLDS), ev
@@ -630,8 +626,9 @@ CLAIMS = [
           "literal reading (eigenvalues of H of both signs) and meant reading (of H + H^T): partly if only the "
           "meant one holds, fails if neither does", "figures/02_eigenvalues_HHt.png", _h_eigs_mixed),
     Claim("C3", "Classical POILC does not reach zero error", "Sections 3, 4.1; Conclusion (Figure 3)",
-          "classical POILC stalls at the default design: ||e_n|| >= 1e-2 ||e_0|| after the Case 1 trials and "
-          "less than 1 % decrease over their last 20 %; the count over the design map is reported",
+          "classical POILC stalls at the default design: a fixed point (supercav.ilc.stall: the normalised "
+          "first-order decrease at rounding level and ||e|| unchanged over the later Case 1 trials, above the "
+          "reachable floor), whatever its level; the count over the design map is reported",
           "figures/02_definiteness_map.png", _classical_no_zero),
     Claim("C3b", "Classical POILC error norms decrease monotonically (eq. 46)", "Section 3, eq. (46)-(47)",
           "eq. (46) is strict: ||e_(j+1)|| < ||e_j|| on every trial, a trial whose decrease is <= 1e-12 ||e_j|| (the "
@@ -641,8 +638,8 @@ CLAIMS = [
           "Section 3 (after eq. (47))",
           "a counterexample is an indefinite design (notebook 02's map; the design_map sweep is reported) where "
           "classical POILC reaches ||e_n|| < 1e-3 ||e_0||; one fails the claim; not testable without an indefinite "
-          "design; the stall itself is checked as e_n^T (H + H^T) e_n / ||e_n||^2 = 0; the verdict is the paper's "
-          "words' ('possible only if'), the reading 'guaranteed only if' is given too",
+          "design; the stalls are fixed points (supercav.ilc.stall), with the trial at which each begins; the "
+          "verdict is the paper's words' ('possible only if'), the reading 'guaranteed only if' is given too",
           "figures/02_definiteness_map.png", _classical_only_if),
     Claim("C4", "The proposed method converges monotonically to zero, from P_0 = 0", "Sections 3.1, 4.1 (Figure 3)",
           "monotone (worst ||e_(j+1)||/||e_j|| <= 1) and ||e_n||/||e_0|| < 1e-2 with the scenario's P_0 = 0 (the "

@@ -28,6 +28,7 @@ from supercav.ilc.algorithms import (AdaptivePOILC, ArimotoPType, ClassicalPOILC
 from supercav.ilc.gi import gi_lyapunov_bound
 from supercav.ilc.lifted import ILCProblem
 from supercav.ilc.plants import PlantSpec, plant_problem, plant_system
+from supercav.ilc.stall import reachable_floor, run_stall
 from supercav.studies import section3 as s3
 from supercav.studies.claims import FAILS, HOLDS, NOT_TESTABLE, Claim, _table, evaluate_claim_rows, load_tables
 
@@ -96,7 +97,8 @@ def run_plant(setup, n_trials: int) -> tuple[pd.DataFrame, dict]:
     table : DataFrame
         :func:`supercav.studies.section3.comparison_table`'s columns, plus ``applicable``,
         ``not_applicable_reason`` (a method whose set-up raises ValueError, e.g. cond(H) beyond
-        ModelInverseILC's limit: its numbers are NaN) and ``stalls`` (:func:`section3.stalls`).
+        ModelInverseILC's limit: its numbers are NaN) and ``stalls`` (the fixed-point test
+        :func:`supercav.ilc.stall.run_stall`; false for a run that diverged).
     runs : dict
         method -> TrialResult (applicable methods only).
     """
@@ -110,7 +112,9 @@ def run_plant(setup, n_trials: int) -> tuple[pd.DataFrame, dict]:
     table.insert(0, "plant", setup.name)
     table["applicable"] = table["method"].isin(list(runs))
     table["not_applicable_reason"] = [reasons.get(m, "") for m in table["method"]]
-    table["stalls"] = [bool(s3.stalls(runs[m].error_norms)) if m in runs else np.nan for m in table["method"]]
+    floor = reachable_floor(setup.H, setup.problem.error(np.zeros(setup.problem.N)))  # ||e*||, every run's e_0
+    table["stalls"] = [(runs[m].diverged_at is None and run_stall(runs[m], setup.H, floor).stalled)
+                       if m in runs else np.nan for m in table["method"]]
     table["final_sym_rayleigh"] = np.round(table["final_sym_rayleigh"], s3.RAYLEIGH_DECIMALS) + 0.0  # as notebook 02
     return table, runs
 
@@ -156,21 +160,38 @@ def horizon_cases(specs, scales) -> list:
             for k in scales for spec, h in [(None, REFERENCE_HORIZON), *((p, p.horizon) for p in specs)]]
 
 
-def stall_search(setups_by_horizon, n_trials: int) -> pd.DataFrame:
-    """Classical POILC at each (plant, horizon): definiteness of H + H^T and the stall criterion.
+#: ||e*|| / ||e_0|| below this is rounding level: ``other_plants_stalls`` writes the bound (``floor_ratio_below``).
+FLOOR_RATIO_ROUNDING = 1e-12
 
-    ``setups_by_horizon``: iterable of (horizon_s, set-up). The criterion is
-    :func:`supercav.studies.section3.stalls` (claim C3's); ``final_sym_rayleigh`` is
-    e_n^T (H + H^T) e_n / ||e_n||^2, 0 at a limit point of the classical update.
+
+def stall_search(setups_by_horizon, n_trials: int) -> pd.DataFrame:
+    """Classical POILC at each (plant, horizon): definiteness of H + H^T and the fixed-point stall test.
+
+    ``setups_by_horizon``: iterable of (horizon_s, set-up). ``stalls`` / ``stall_trial`` are
+    :func:`supercav.ilc.stall.run_stall` (the one stall test of every table; claim C3's too): the
+    first trial j at which the normalised first-order decrease is at rounding level and ||e|| stays
+    unchanged over the following trials, while ||e_j|| is above the reachable floor ||e*||
+    (:func:`supercav.ilc.stall.reachable_floor`, default rank tolerance N eps sigma_max: on a
+    plant with a discrete zero outside the unit circle the small singular values of H fall below
+    it, and ||e*|| is not at rounding level). ``floor_ratio`` = ||e*|| / ||e_0||, written as the
+    bound ``floor_ratio_below`` = :data:`FLOOR_RATIO_ROUNDING` when below it;
+    ``final_sym_rayleigh`` is e_n^T (H + H^T) e_n / ||e_n||^2, 0 at a fixed point of the classical
+    update.
     """
     rows = []
     for horizon, s in setups_by_horizon:
         ev = scipy.linalg.eigvalsh(s.H.dense() + s.H.dense().T)
         res = run_trials(ClassicalPOILC(w=s.ilc["w"]), s.problem, n_trials)
         en = res.error_norms
+        floor_ratio = reachable_floor(s.H, res.e[0]) / en[0]
+        stall = run_stall(res, s.H, floor_ratio * en[0])
+        rounding = floor_ratio < FLOOR_RATIO_ROUNDING
         rows.append({"plant": s.name, "horizon_s": float(horizon), "N": s.problem.N, "n_positive": int(np.sum(ev > 0)),
                      "H+H^T": "indefinite" if ev[0] < 0 < ev[-1] else "definite",
-                     "classical_final_ratio": float(en[-1] / en[0]), "stalls": s3.stalls(en),
+                     "classical_final_ratio": float(en[-1] / en[0]), "stalls": stall.stalled,
+                     "stall_trial": np.nan if stall.trial is None else int(stall.trial),
+                     "floor_ratio": np.nan if rounding else float(floor_ratio),
+                     "floor_ratio_below": FLOOR_RATIO_ROUNDING if rounding else np.nan,
                      "final_sym_rayleigh": float(np.round(s3.sym_rayleigh(s.H, res.e[-1][None, :])[0],
                                                          s3.RAYLEIGH_DECIMALS)) + 0.0})
     return pd.DataFrame(rows)
@@ -184,18 +205,27 @@ def _same_for_both(evaluate):
     return lambda tables, variant: evaluate(tables)
 
 
+def _stall_text(r) -> str:
+    """One case of ``other_plants_stalls``: its final ratio and its fixed point (supercav.ilc.stall)."""
+    trial = getattr(r, "stall_trial", np.nan)
+    at = "no fixed point" if pd.isna(trial) else f"a fixed point at trial {int(trial)}"
+    return f"{r.plant} at {r.horizon_s:g} s (||e_n||/||e_0|| = {r.classical_final_ratio:.3g}, {at})"
+
+
 def _stalls_iff(definite: bool):
     def evaluate(tables):
         df = _table(tables, "other_plants_stalls")
         cases = df[df["H+H^T"] == ("definite" if definite else "indefinite")]
-        bad = cases[cases["stalls"].astype(bool) == definite]
-        listed = "; ".join(f"{r.plant} at {r.horizon_s:g} s (||e_n||/||e_0|| = {r.classical_final_ratio:.3g})"
-                           for r in bad.itertuples())
+        stalled = cases["stalls"].astype(bool)
+        bad = cases[stalled == definite]
+        listed = "; ".join(_stall_text(r) for r in bad.itertuples())
         what = "stalls" if definite else "does not stall"
         if cases.empty:
             return NOT_TESTABLE, f"no (plant, horizon) with a {'definite' if definite else 'indefinite'} H + H^T"
         if bad.empty:
-            return HOLDS, f"no counterexample among the M = {len(cases)} (plant, horizon) cases tried"
+            trials = cases.loc[stalled, "stall_trial"].dropna() if "stall_trial" in cases else pd.Series([], dtype=float)
+            where = (f"; fixed points from trial {int(trials.min())} to {int(trials.max())}" if len(trials) else "")
+            return HOLDS, f"no counterexample among the M = {len(cases)} (plant, horizon) cases tried{where}"
         return FAILS, f"{len(bad)} of {len(cases)} cases: classical POILC {what}: {listed}"
     return evaluate
 
@@ -275,8 +305,8 @@ def _claim(cid: str, claim: str, where: str, criterion: str, figure: str, evalua
 PLANT_CLAIMS = [
     _claim("O1", "classical POILC stalls on every plant and horizon where H + H^T is indefinite",
            "Section 3 ties the failure of classical POILC to an indefinite H + H^T",
-           "search over the plants of notebook 10 and its horizons (tables/other_plants_stalls.csv); stall "
-           "criterion of claim C3 (section3.stalls)", "10_methods_freeman2005_nmp_facility", _stalls_iff(False)),
+           "search over the plants of notebook 10 and its horizons (tables/other_plants_stalls.csv); a stall is "
+           "a fixed point above the reachable floor (supercav.ilc.stall, the test of claim C3)", "10_methods_freeman2005_nmp_facility", _stalls_iff(False)),
     _claim("O2", "classical POILC does not stall where H + H^T is definite",
            "Section 3 (definite H + H^T: zero convergence)", "as O1, the definite cases",
            "10_methods_moore2006_tutorial", _stalls_iff(True)),
@@ -296,7 +326,7 @@ PLANT_CLAIMS = [
            "the minimum-phase ones", "10_singular_values", _inverse_not_applicable),
     _claim("O7", "where classical POILC stalls, the paper's adaptive POILC ends with a smaller error",
            "Section 3.1 (the remedy)", "final ||e_n|| / ||e_0|| of adaptive POILC (P_0 = 0) below classical "
-           "POILC's on every plant of notebook 10 where classical POILC stalls (C3's criterion)",
+           "POILC's on every plant of notebook 10 where classical POILC stalls (a fixed point, supercav.ilc.stall)",
            "10_methods_double_mass", _adaptive_where_classical_stalls),
 ]
 

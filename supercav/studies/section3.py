@@ -40,6 +40,7 @@ from supercav.ilc.algorithms import (
     run_trials,
 )
 from supercav.ilc.lifted import ILCProblem, LiftedPlant
+from supercav.ilc.stall import run_stall
 
 __all__ = [
     "dense", "definiteness_rows", "definiteness_vs_horizon", "mark_chosen", "describe_map", "arimoto_gain",
@@ -158,39 +159,15 @@ def describe_map(df: pd.DataFrame) -> pd.DataFrame:
 
 
 # ======================================================================================
-# notebook 02: design sensitivity of the classical POILC stall (claim C3)
+# notebook 02: design sensitivity of the classical POILC stall (claim C3; a stall is a fixed point,
+# supercav.ilc.stall)
 # ======================================================================================
-#: Columns of ``tables/design_sensitivity.csv`` (issue 9, exactly these).
+#: Columns of ``tables/design_sensitivity.csv`` (issue 9; ``stall_trial`` added by issue 30).
 DESIGN_COLUMNS = ("variant", "q_alpha", "q_pitch_rate", "r_fin", "dt", "n_positive", "classical_final_ratio",
-                  "stalls", "final_sym_rayleigh")
+                  "stalls", "stall_trial", "final_sym_rayleigh")
 #: The Rayleigh quotient of a stalled run is rounding noise near 0: written rounded to this
-#: absolute precision, so that a re-run cannot change it (claim C3c checks |value| <= it).
+#: absolute precision, so that a re-run cannot change it.
 RAYLEIGH_DECIMALS = 12
-#: A run stalls when it ends above this fraction of ||e_0|| (the C3 threshold) ...
-STALL_RATIO = 1e-2
-#: ... and its last STALL_WINDOW fraction of trials reduced ||e|| by less than 1 - STALL_PROGRESS.
-STALL_PROGRESS = 0.99
-STALL_WINDOW = 0.2
-
-
-def stalls(error_norms, ratio: float = STALL_RATIO, progress: float = STALL_PROGRESS,
-           window: float = STALL_WINDOW) -> bool:
-    """The stall criterion: ||e_n|| >= ratio ||e_0|| and ||e_n|| >= progress ||e_m||, m = n - window n.
-
-    A run that is still far from zero and has (almost) stopped decreasing over the last
-    ``window`` fraction of its trials has stalled; a slow but steady decrease does not count.
-
-    Examples
-    --------
-    >>> stalls([1.0, 0.7, 0.66, 0.66, 0.66, 0.66])
-    True
-    >>> stalls([1.0, 0.5, 0.25, 0.125, 0.06, 0.03])
-    False
-    """
-    en = np.asarray(error_norms, dtype=float)
-    n = en.size - 1
-    m = max(0, n - max(1, int(round(window * n))))
-    return bool(en[-1] >= ratio * en[0] and en[-1] >= progress * en[m])
 
 
 def design_point(vehicle, scenario, variant: str, q_alpha: float, q_pitch_rate: float, r_fin: float,
@@ -217,9 +194,12 @@ def design_point(vehicle, scenario, variant: str, q_alpha: float, q_pitch_rate: 
     Returns
     -------
     dict
-        The :data:`DESIGN_COLUMNS` (stall criterion :func:`stalls`); ``final_sym_rayleigh`` is
-        e_n^T (H + H^T) e_n / ||e_n||^2 of the last error, rounded to :data:`RAYLEIGH_DECIMALS`
-        decimals (0 at a stall point, where the classical update has nothing left to learn).
+        The :data:`DESIGN_COLUMNS`. ``stalls`` and ``stall_trial`` are the fixed-point test of
+        :func:`supercav.ilc.stall.run_stall` (the first trial j whose normalised first-order
+        decrease is at rounding level with ||e|| unchanged after it, above the reachable floor;
+        NaN without a stall); ``final_sym_rayleigh`` is e_n^T (H + H^T) e_n / ||e_n||^2 of the
+        last error, rounded to :data:`RAYLEIGH_DECIMALS` decimals (0 at a fixed point of the
+        classical update).
     """
     from supercav.ilc.algorithms import ClassicalPOILC, run_trials
     from supercav.vehicle.scenario import build_vehicle_ilc, definiteness
@@ -229,11 +209,13 @@ def design_point(vehicle, scenario, variant: str, q_alpha: float, q_pitch_rate: 
     w = scenario.ilc["w"] if w is None else w
     res = run_trials(ClassicalPOILC(w=w, implementation="fast"), setup.problem, n_trials)
     en = res.error_norms
+    stall = run_stall(res, setup.H)
     quotient = float(sym_rayleigh(setup.H, res.e[-1][None, :])[0])
     return {"variant": variant, "q_alpha": float(q_alpha), "q_pitch_rate": float(q_pitch_rate), "r_fin": float(r_fin),
             "dt": float(dt),
             "n_positive": int(definiteness(setup.H)["n_positive"] if n_positive is None else n_positive),
-            "classical_final_ratio": float(en[-1] / en[0]), "stalls": stalls(en),
+            "classical_final_ratio": float(en[-1] / en[0]), "stalls": stall.stalled,
+            "stall_trial": np.nan if stall.trial is None else int(stall.trial),
             "final_sym_rayleigh": float(np.round(quotient, RAYLEIGH_DECIMALS)) + 0.0}
 
 

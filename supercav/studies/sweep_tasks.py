@@ -12,7 +12,7 @@ Task kinds (thin wrappers over the pure functions of :mod:`supercav.studies.sect
 ``design_point``
     One point of the design map (fin LQR weights q_alpha, q_pitch_rate, r_fin; dt; horizon):
     definiteness of H + H^T, classical POILC's final ratio and stall
-    (:func:`supercav.studies.section3.design_point`, criterion :func:`supercav.studies.section3.stalls`) and
+    (:func:`supercav.studies.section3.design_point`: a fixed point, :func:`supercav.ilc.stall.run_stall`) and
     adaptive POILC's final ratio and monotonicity, perfect model.
 ``case2_draw``
     One Case-2 uncertainty draw: the entries of the continuous A, B, C multiplied by
@@ -287,14 +287,15 @@ def design_point(spec, context) -> list[dict]:
     return [{"N": setup.H.N, "eig_min": d["eig_min"], "eig_max": d["eig_max"],
              "n_positive": cls["n_positive"], "indefinite": d["verdict"] == "indefinite",
              "classical_final_ratio": cls["classical_final_ratio"], "classical_stalls": cls["stalls"],
+             "classical_stall_trial": cls["stall_trial"],
              "adaptive_final_ratio": a["final_ratio"], "adaptive_monotone": a["monotone"],
              "adaptive_worst_ratio": a["worst_ratio"], "adaptive_diverged": ada.diverged_at is not None}]
 
 
 register_task(TaskKind(
     "design_point", design_point, _design_params(lambda s: s.ilc["n_trials"]),
-    version=2, check=_sampling_check,
-    doc="design map point: H + H^T definiteness, classical stall (section3.stalls), adaptive final ratio"))
+    version=3, check=_sampling_check,
+    doc="design map point: H + H^T definiteness, classical stall (a fixed point, ilc.stall), adaptive final ratio"))
 
 
 # --------------------------------------------------------------------------------------
