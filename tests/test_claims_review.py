@@ -85,14 +85,18 @@ def test_fin_preview_improves_on_the_lqr_and_matches_simulation(setups, scenario
         bl.fin_preview(s, 0.0)
 
 
-def test_stall_criterion_and_design_point(vehicle, scenario):
-    assert s3.stalls([1.0] + [0.6] * 10) and not s3.stalls([0.5 ** k for k in range(11)])
-    assert not s3.stalls([1.0, 0.5] + [0.005] * 9)  # flat, but below 1e-2: converged, not stalled
+def test_design_point_stall_is_the_fixed_point_of_supercav_ilc_stall(vehicle, scenario):
+    # the level test (||e_n|| >= 1e-2 ||e_0||, issue 9) is gone: the stall is supercav.ilc.stall's fixed point
+    assert not hasattr(s3, "stalls") and not hasattr(s3, "STALL_RATIO")
     lq = scenario.fin_lqr
     row = s3.design_point(vehicle, scenario, "paper", lq["q_alpha"], lq["q_pitch_rate"], lq["r_fin"], 0.01,
-                          horizon=3.0, n_trials=60)
+                          horizon=3.0, n_trials=100)
     assert tuple(row) == s3.DESIGN_COLUMNS
-    assert row["n_positive"] == 1 and row["stalls"]
+    assert row["n_positive"] == 1 and row["stalls"] and 0 < row["stall_trial"] < 90
+    # 60 trials are too few to see it: the fixed point needs MIN_FOLLOWING unchanged trials after it
+    short = s3.design_point(vehicle, scenario, "paper", lq["q_alpha"], lq["q_pitch_rate"], lq["r_fin"], 0.01,
+                            horizon=3.0, n_trials=row["stall_trial"] + 5)
+    assert not short["stalls"] and np.isnan(short["stall_trial"])
 
 
 def test_delta_size_matches_the_dense_path_and_grows_with_the_horizon(setups, vehicle, scenario):

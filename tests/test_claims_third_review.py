@@ -94,9 +94,11 @@ def test_stall_is_a_true_stall_point(vehicle, scenario):
     row = s3.design_point(vehicle, scenario, "paper", lq["q_alpha"], lq["q_pitch_rate"], lq["r_fin"], 0.01,
                           horizon=3.0, n_trials=200)
     assert row["stalls"] and row["final_sym_rayleigh"] == 0.0  # |e^T (H + H^T) e| / ||e||^2 < 5e-13
+    assert 0 < row["stall_trial"] < 190  # a fixed point (supercav.ilc.stall), with trials after it
     conv = s3.design_point(vehicle, scenario, "paper", lq["q_alpha"], 0.1, lq["r_fin"], 0.01, horizon=3.0,
                            n_trials=200)
-    assert not conv["stalls"] and conv["final_sym_rayleigh"] < -1  # converges: far from a stall point
+    assert not conv["stalls"] and conv["final_sym_rayleigh"] < -1  # converges: far from a fixed point
+    assert np.isnan(conv["stall_trial"])
 
 
 def test_c6_says_the_least_squares_preview_uses_the_same_model(committed):

@@ -85,9 +85,9 @@ def test_csv_digits_sets_the_significant_digits_of_one_table(tmp_path):
 
 
 def test_design_sensitivity_is_written_with_8_significant_digits():
-    rows = (ROOT / "reports/tables/design_sensitivity.csv").read_text().splitlines()[1:]
-    # classical_final_ratio and final_sym_rayleigh
-    mantissas = [r.split(",")[i].split("e")[0].lstrip("-") for r in rows for i in (6, 8)]
+    header, *rows = (ROOT / "reports/tables/design_sensitivity.csv").read_text().splitlines()
+    columns = [header.split(",").index(c) for c in ("classical_final_ratio", "final_sym_rayleigh")]
+    mantissas = [r.split(",")[i].split("e")[0].lstrip("-") for r in rows for i in columns]
     digits = [len(m.replace(".", "").lstrip("0")) for m in mantissas if m not in ("0",)]
     assert digits and max(digits) <= 8
 

@@ -9,8 +9,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from supercav.ilc.algorithms import ModelInverseILC
+from supercav.ilc.algorithms import ClassicalPOILC, ModelInverseILC, run_trials
 from supercav.ilc.plants import PlantError, load_plant, plant_problem, plant_system
+from supercav.ilc.stall import reachable_floor, run_stall
 from supercav.runner.nbparams import NotebookParameterError, check_parameters, notebook
 from supercav.studies import other_plants as op
 
@@ -162,7 +163,8 @@ def test_bad_plant_file_is_a_notebook_parameter_error(tmp_path):
 
 def _stalls_table(**changes):
     df = pd.DataFrame({"plant": ["a", "b", "c"], "horizon_s": [1.0, 1.0, 2.0], "H+H^T": ["indefinite", "indefinite",
-                       "definite"], "stalls": [True, True, False], "classical_final_ratio": [0.9, 0.5, 1e-6]})
+                       "definite"], "stalls": [True, True, False], "stall_trial": [4.0, 62.0, np.nan],
+                       "classical_final_ratio": [0.9, 0.5, 1e-6]})
     for k, v in changes.items():
         df[k] = v
     return df
@@ -170,13 +172,53 @@ def _stalls_table(**changes):
 
 def test_stall_claims_count_every_case():
     holds = op.PLANT_CLAIMS[0].evaluate({"other_plants_stalls": _stalls_table()}, "paper")
-    assert holds[0] == "holds" and "M = 2" in holds[1]
-    fails = op.PLANT_CLAIMS[0].evaluate({"other_plants_stalls": _stalls_table(stalls=[True, False, False])}, "paper")
-    assert fails[0] == "fails" and "b at 1 s" in fails[1]
-    o2 = op.PLANT_CLAIMS[1].evaluate({"other_plants_stalls": _stalls_table(stalls=[True, True, True])}, "consistent")
-    assert o2[0] == "fails" and "c at 2 s" in o2[1]
+    assert holds[0] == "holds" and "M = 2" in holds[1] and "fixed points from trial 4 to 62" in holds[1]
+    fails = op.PLANT_CLAIMS[0].evaluate({"other_plants_stalls": _stalls_table(stalls=[True, False, False],
+                                                                             stall_trial=[4.0, np.nan, np.nan])},
+                                        "paper")
+    assert fails[0] == "fails" and "b at 1 s (||e_n||/||e_0|| = 0.5, no fixed point)" in fails[1]
+    o2 = op.PLANT_CLAIMS[1].evaluate({"other_plants_stalls": _stalls_table(stalls=[True, True, True],
+                                                                          stall_trial=[4.0, 62.0, 7.0])}, "consistent")
+    assert o2[0] == "fails" and "c at 2 s (||e_n||/||e_0|| = 1e-06, a fixed point at trial 7)" in o2[1]
     # the vehicle variant does not enter: one verdict and one evidence, said once ("both") in the summary
     assert op.PLANT_CLAIMS[1].evaluate({"other_plants_stalls": _stalls_table(stalls=[True, True, True])}, "paper") == o2
+
+
+def test_stall_search_is_the_fixed_point_test_not_the_level():
+    """The robot joint at 2 s is a fixed point at 0.0056 of ||e_0|| (the level test called it converged);
+    the double mass at pi/4 s after 200 trials still decreases at 0.17 (the level test called it stalled)."""
+    joint = op.plant_setup(load_plant(ROOT / "data/plants/longman2000_robot_joint.toml"), 2.0)
+    mass = op.reference_setup(np.pi / 4)
+    df = op.stall_search([(2.0, joint), (np.pi / 4, mass)], 200).set_index("plant")
+    j, m = df.loc["longman2000_robot_joint"], df.loc[op.REFERENCE]
+    assert j.classical_final_ratio < 1e-2 and j.stalls and 0 < j.stall_trial < 190
+    assert m.classical_final_ratio > 1e-2 and not m.stalls and np.isnan(m.stall_trial)
+    # independently: ||e|| unchanged after the joint's stall trial, c_j = cos(e_j, H e_j) at rounding level there;
+    # the double mass's last cosine far above it
+    for setup, row in ((joint, j), (mass, m)):
+        res = run_trials(ClassicalPOILC(w=setup.ilc["w"]), setup.problem, 200)
+        H, en = setup.H.dense(), res.error_norms
+        c = np.array([abs(e @ H @ e) / (np.linalg.norm(e) * np.linalg.norm(H @ e)) for e in res.e[:-1]])
+        if row.stalls:
+            k = int(row.stall_trial)
+            assert c[k] <= 1e-8 < c[k - 1] * 1e3 and np.ptp(en[k:]) <= 1e-10 * en[k]
+        else:
+            assert c[-1] > 1e-6 and en[-11] - en[-1] > 1e-10 * en[-1]
+    # the floor: not at rounding level on the plant with a zero outside the unit circle, a bound on the other
+    assert 1e-7 < j.floor_ratio < 1e-3 and np.isnan(j.floor_ratio_below)
+    assert np.isnan(m.floor_ratio) and m.floor_ratio_below == op.FLOOR_RATIO_ROUNDING
+
+
+def test_run_plant_stall_column_is_the_fixed_point_test():
+    joint = op.plant_setup(load_plant(ROOT / "data/plants/longman2000_robot_joint.toml"), 2.0)
+    table, runs = op.run_plant(joint, 200)
+    t = table.set_index("method")
+    assert t.loc["classical POILC", "stalls"] and t.loc["classical POILC", "final_ratio"] < 1e-2
+    floor = reachable_floor(joint.H, runs["classical POILC"].e[0])
+    for method, res in runs.items():
+        expected = res.diverged_at is None and run_stall(res, joint.H, floor).stalled
+        assert bool(t.loc[method, "stalls"]) == expected, method
+    assert not t.loc["norm-optimal (r = 0.01 ||H||^2)", "stalls"]  # still learning
 
 
 @pytest.mark.notebook

@@ -25,7 +25,7 @@ slow but steady decrease at 0.7 is not.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -57,7 +57,7 @@ class Stall:
     error_norm : float
         ||e_j|| at that trial (at the last trial when there is no stall).
     floor : float
-        ||e*||, the error no input reaches.
+        ||e*||, the error no input reaches (NaN when :func:`run_stall` did not need it).
     """
 
     stalled: bool
@@ -173,10 +173,17 @@ def fixed_point_stall(error_norms, first_order, floor: float = 0.0, *, first_ord
 def run_stall(result, H=None, floor: float | None = None, **kwargs) -> Stall:
     """:func:`fixed_point_stall` of a :class:`~supercav.ilc.algorithms.TrialResult` (perfect model).
 
-    ``floor`` defaults to :func:`reachable_floor` of ``e_0`` (``H`` needed then).
+    ``floor`` defaults to :func:`reachable_floor` of ``e_0`` (``H`` needed then). That floor (an SVD
+    of H) is computed only when the run has a fixed point above zero: a floor only removes
+    candidates, so a run without one does not stall at any floor, and its ``Stall.floor`` is NaN
+    (not computed).
     """
+    if floor is None and H is None:
+        raise ValueError("run_stall needs H or floor")
+    en, c = result.error_norms, first_order_from_run(result, H)
     if floor is None:
-        if H is None:
-            raise ValueError("run_stall needs H or floor")
+        at_zero = fixed_point_stall(en, c, 0.0, **kwargs)
+        if not at_zero.stalled:
+            return replace(at_zero, floor=float("nan"))
         floor = reachable_floor(H, result.e[0])
-    return fixed_point_stall(result.error_norms, first_order_from_run(result, H), floor, **kwargs)
+    return fixed_point_stall(en, c, floor, **kwargs)
