@@ -235,9 +235,9 @@ pd.DataFrame(checks)
 #   and 0.03 at dt = 0.02 s in the full run) it converges although H + H^T has a positive
 #   eigenvalue. It never stalls at a definite point (`design_sensitivity.csv`, claim C3).
 # * With the printed model and the default design, H + H^T is indefinite (one positive
-#   eigenvalue); classical POILC then decreases ||e_j|| monotonically but stalls (about 66 % of
-#   ||e_0|| after 200 trials in the full run, not the 97 % of the notes' own set-up), with the
-#   Rayleigh quotient going to 0 (≈ 1e−15 by trial 200), as the theory says. Adaptive POILC
+#   eigenvalue); classical POILC then decreases ||e_j|| monotonically but stalls: a fixed point
+#   from trial 60 at about 66 % of ||e_0|| in the full run (not the 97 % of the notes' own
+#   set-up), with the Rayleigh quotient going to 0 (≈ 1e−15 by trial 200), as the theory says. Adaptive POILC
 #   keeps converging (≈ 3e−4 of ||e_0|| after 200 trials).
 # * With the consistent model H + H^T is negative definite and classical POILC converges
 #   (≈ 1e−5 of ||e_0||), its quotient staying ≤ λ_max(H + H^T) < 0.

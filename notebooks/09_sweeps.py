@@ -22,8 +22,8 @@
 # old they are and whether their inputs are still current, and plots them.
 #
 # * `design_map`: over the fin LQR weights q_pitch_rate × r_fin and three sample times, both
-#   variants — indefiniteness of H + Hᵀ (Section 3), classical POILC's stall
-#   (`supercav.studies.section3.stalls`), adaptive POILC's final ratio ‖e_n‖/‖e_0‖.
+#   variants — indefiniteness of H + Hᵀ (Section 3), classical POILC's stall (a fixed point,
+#   `supercav.ilc.stall`, and the trial it begins), adaptive POILC's final ratio ‖e_n‖/‖e_0‖.
 # * `case2_n300`, `case2_n2000`: Case 2 (Section 4.2) with 10 % perturbations of every entry of
 #   A, B, C (eq. (57)); a perturbed loop is a causal plant, so Δ = H_true H⁻¹ − I is lower
 #   triangular. Per draw ‖Δ‖₂, monotonicity of ‖e_j‖, the final ratio and eq. (60).

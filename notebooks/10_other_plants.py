@@ -133,8 +133,8 @@ claims[["claim_id", "claim", "verdict_paper", "evidence_paper"]]
 
 # %% [markdown]
 # ## What this shows
-# The numbers quoted here are from the full run (200 trials, horizons × 0.25, 0.5, 1, 2); the
-# tables above are what this run computed.
+# The numbers quoted here are from the full run (200 trials, horizons × 0.25, 0.5, 1, 2, 1000 trials
+# of the stall search); the tables above are what this run computed.
 #
 # * **A zero outside the unit circle makes H nearly singular, whatever the method.** σ_min(H)/σ_max(H)
 #   is at rounding level (≤ 4.4e−14, below N·eps) on the three non-minimum-phase plants at their
@@ -147,15 +147,20 @@ claims[["claim_id", "claim", "verdict_paper", "evidence_paper"]]
 #   and 0.25 ||e_0||. This is the two-phase behaviour Owens & Chu (2010) describe for norm-optimal ILC
 #   on non-minimum-phase plants (fast reduction, then very slow convergence), here for every method:
 #   the part of r along the near-null singular directions cannot be learnt in a few hundred trials.
-# * **Indefinite H + H^T is not the same as a stall** (claim O1 fails, as claim C3 found on the
-#   vehicle): H + H^T is indefinite at every horizon of every plant except the minimum-phase tutorial
-#   example (Moore 2006, positive definite at every N), and classical POILC stalls in 13 of these 16
-#   cases, but on the robot joint at 2 s and 4 s and on the discrete plant at 4 s it keeps
-#   converging (9.1e−4 and 1.8e−3 of ||e_0|| at 4 s). Where H + H^T is definite it never stalls
-#   (O2 holds, M = 4, one plant).
+# * **Where H + H^T is indefinite, classical POILC stalls** (claim O1 holds, 16 of 16 cases, with the
+#   fixed-point test): H + H^T is indefinite at every horizon of every plant except the minimum-phase
+#   tutorial example (Moore 2006, positive definite at every N), and every one of these runs ends at a
+#   fixed point above the reachable floor. The level matters not: the robot joint at 2 s and 4 s and
+#   the discrete plant at 4 s are fixed points at 5.6e−3, 9.1e−4 and 1.8e−3 of ||e_0|| (from trials
+#   62, 64 and 31), which the earlier level test (||e_n|| ≥ 10⁻² ||e_0||) called converging. The
+#   double-mass runs reach their fixed points late (trials 291 to 438 of `stall_trials`), after the
+#   200 trials of the method comparison above, where they are not yet stalls. Where H + H^T is
+#   definite classical POILC never stalls (O2 holds, M = 4, one plant).
 # * **The paper's remedy helps wherever classical POILC stalls, but is no faster than the peers**
-#   (O7 holds): adaptive POILC (P_0 = 0) ends at 3.7e−3 against 0.136 on the double-mass benchmark,
-#   0.185 against 0.962 on the Freeman facility, 4.7e−3 against 1.1e−2 on the discrete plant. It is
+#   (O7 holds, on the three plants whose classical run is a fixed point within the 200 trials):
+#   adaptive POILC (P_0 = 0) ends at 0.185 against 0.962 on the Freeman facility, 3.5e−5 against
+#   5.6e−3 on the robot joint and 4.7e−3 against 1.1e−2 on the discrete plant (on the double-mass
+#   benchmark, not yet a stall at trial 200, 3.7e−3 against 0.136). It is
 #   monotone on every plant (O4 holds, as the cost identity (51) promises on a perfect model), but
 #   reaches 1e−3 ||e_0|| in 200 trials only on the robot joint (3 trials) and the tutorial example
 #   (O3 fails); norm-optimal ILC with r = 0.01 ||H||² ends lower on three plants (1.6e−3 on the

@@ -97,6 +97,9 @@ def test_design_point_stall_is_the_fixed_point_of_supercav_ilc_stall(vehicle, sc
     short = s3.design_point(vehicle, scenario, "paper", lq["q_alpha"], lq["q_pitch_rate"], lq["r_fin"], 0.01,
                             horizon=3.0, n_trials=row["stall_trial"] + 5)
     assert not short["stalls"] and np.isnan(short["stall_trial"])
+    # a slow decrease far above 1e-2 (the level test's "stall": less than 1 % over the last fifth) is none
+    slow = s3.design_point(vehicle, scenario, "paper", lq["q_alpha"], 0.02, 2.0, 0.01, horizon=3.0, n_trials=200)
+    assert slow["n_positive"] > 0 and slow["classical_final_ratio"] > 0.5 and not slow["stalls"]
 
 
 def test_delta_size_matches_the_dense_path_and_grows_with_the_horizon(setups, vehicle, scenario):

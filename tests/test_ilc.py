@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from supercav.ilc.gi import gi_lyapunov_bound, gi_lyapunov_step
+from supercav.ilc.stall import run_stall
 from supercav.ilc.algorithms import (
     AdaptivePOILC,
     ArimotoPType,
@@ -161,7 +162,9 @@ def test_classical_stalls_where_adaptive_converges():
     e_end = classical.e[-1]
     H = plant.dense()
     assert abs(e_end @ (H + H.T) @ e_end) / (e_end @ e_end) < 1e-3
-    assert c[-1] > 0.9 * c[0]  # stalls well above zero
+    assert c[-1] > 0.9 * c[0]  # well above zero ...
+    stall = run_stall(classical, plant)  # ... at a fixed point (supercav.ilc.stall)
+    assert stall.stalled and stall.error_norm > 0.9 * c[0]
     adaptive = run_trials(AdaptivePOILC(w, Qd=-1.0), prob, n_trials)  # one GI step per trial
     a = adaptive.error_norms
     assert a[-1] < 1e-2 * a[0]

@@ -88,7 +88,8 @@ def test_notebook_02_ilc_channel(quick_reports):
         assert comp.loc[(v, "classical POILC"), "monotone"]
         assert comp.loc[(v, "adaptive POILC"), "monotone"]
         assert comp.loc[(v, "model inverse"), "e_1"] < 1e-10 * comp.loc[(v, "model inverse"), "e_0"]
-    # classical POILC stalls on the printed model, adaptive keeps going
+    # classical POILC ends high on the printed model (its fixed point, from trial 60, is past the quick
+    # run's trials), adaptive keeps going
     assert comp.loc[("paper", "classical POILC"), "final_ratio"] > 0.5
     assert comp.loc[("paper", "adaptive POILC"), "final_ratio"] < comp.loc[("paper", "classical POILC"), "final_ratio"]
 

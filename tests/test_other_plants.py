@@ -181,7 +181,8 @@ def test_stall_claims_count_every_case():
                                                                           stall_trial=[4.0, 62.0, 7.0])}, "consistent")
     assert o2[0] == "fails" and "c at 2 s (||e_n||/||e_0|| = 1e-06, a fixed point at trial 7)" in o2[1]
     # the vehicle variant does not enter: one verdict and one evidence, said once ("both") in the summary
-    assert op.PLANT_CLAIMS[1].evaluate({"other_plants_stalls": _stalls_table(stalls=[True, True, True])}, "paper") == o2
+    assert op.PLANT_CLAIMS[1].evaluate({"other_plants_stalls": _stalls_table(stalls=[True, True, True],
+                                                                          stall_trial=[4.0, 62.0, 7.0])}, "paper") == o2
 
 
 def test_stall_search_is_the_fixed_point_test_not_the_level():

@@ -11,6 +11,7 @@ import pandas as pd  # noqa: E402
 import pytest  # noqa: E402
 
 from supercav.report import plots  # noqa: E402
+from supercav.ilc.stall import run_stall  # noqa: E402
 from supercav.studies import section3 as s3  # noqa: E402
 from supercav.ilc.gi import exact_lyapunov_solution, gi_lyapunov_bound, solve_ax_xtb_kron  # noqa: E402
 from supercav.ilc.algorithms import ClassicalPOILC, GradientILC, ModelInverseILC, run_trials  # noqa: E402
@@ -152,7 +153,8 @@ def test_classical_poilc_stalls_where_rayleigh_vanishes():
     setup = small_setup()
     res = run_trials(ClassicalPOILC(w=1e-4), setup.problem, 400)
     _, col = s3.rayleigh_by_error_trial(res)
-    assert res.error_norms[-1] > 0.5 * res.error_norms[0]  # stalled (H + H^T indefinite)
+    assert res.error_norms[-1] > 0.5 * res.error_norms[0]  # ends high (H + H^T indefinite) ...
+    assert run_stall(res, setup.H).stalled  # ... at a fixed point (supercav.ilc.stall)
     assert abs(col[-1]) < 1e-9 * np.abs(col).max()
 
 

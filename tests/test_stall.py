@@ -66,3 +66,26 @@ def test_undecided_without_enough_following_trials_and_bad_input():
         fixed_point_stall([1.0, 0.5], [0.1, 0.2])
     with pytest.raises(ValueError, match="finite"):
         fixed_point_stall([1.0, np.nan], [0.1])
+
+
+def test_run_stall_computes_the_floor_only_for_a_fixed_point():
+    # the floor only removes candidates: without a fixed point above zero it is not needed (NaN)
+    H = np.diag([1.0, 1e-2])
+    slow = run_trials(GradientILC(beta=0.5), _problem(H, [1.0, 1.0]), 50)
+    assert np.isnan(run_stall(slow, H).floor) and not run_stall(slow, H, floor=0.0).stalled
+    Hs = np.diag([1.0, -1.0])
+    fixed = run_trials(ClassicalPOILC(w=1e-12), _problem(Hs, [0.3, 0.3]), 20)
+    lazy, explicit = run_stall(fixed, Hs), run_stall(fixed, Hs, floor=reachable_floor(Hs, fixed.e[0]))
+    assert lazy == explicit and lazy.stalled and lazy.floor == pytest.approx(0.0, abs=1e-15)
+
+
+def test_no_second_stall_definition_in_the_package():
+    """In addition to the behavioural tests: the level test's names are gone from supercav/ and notebooks/."""
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    files = [*(root / "supercav").rglob("*.py"), *(root / "notebooks").glob("*.py")]
+    hits = [f"{f.relative_to(root)}" for f in files
+            if any(name in f.read_text(encoding="utf-8") for name in ("STALL_RATIO", "STALL_PROGRESS", "s3.stalls(",
+                                                                       "section3.stalls", "def stalls("))]
+    assert hits == []

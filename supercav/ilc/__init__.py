@@ -11,6 +11,8 @@ algorithms  ILC algorithms behind one interface (``update(e, u) -> u_next``) and
 fast        Exact fast paths of the POILC updates (Toeplitz, SVD): same mathematics, less
             arithmetic.
 gi          The GI solver of ``A X + X^T B = F`` (Section 3.2, eq. (54)).
+stall       The one stall test: a fixed point (first-order decrease at rounding level, ||e||
+            unchanged after it) above the reachable floor, whatever its level.
 problems    Standard ILC benchmark problems posed as other ILC packages pose them.
 plants      Plants from the ILC literature as TOML files (``data/plants/``), validated, lifted.
 

@@ -210,8 +210,14 @@ def _sweep_design_counts(tables, variant) -> str:
     g = sw[sw["variant"] == variant]
     ind = g[g["indefinite"].astype(bool)]
     conv = ind[ind["classical_final_ratio"].astype(float) < ZERO_CONVERGENCE_RATIO]
+    stall_text = ""
+    if "classical_stalls" in ind:
+        stalled = _truthy(ind["classical_stalls"])
+        neither = ~stalled & ~(ind["classical_final_ratio"].astype(float) < ZERO_CONVERGENCE_RATIO)
+        stall_text = (f", {int(stalled.sum())} stall (fixed points, supercav.ilc.stall), {int(neither.sum())} do "
+                      "neither within the trials")
     return (f"; design_map sweep ({len(g)} designs, 3 sample times): {len(conv)} of {len(ind)} indefinite designs "
-            f"converge" + _sweep_note(tables, "design_map"))
+            f"converge" + stall_text + _sweep_note(tables, "design_map"))
 
 
 def _sweep_note(tables, name) -> str:
