@@ -106,8 +106,9 @@ methods.loc[~methods["applicable"], ["plant", "method", "not_applicable_reason"]
 # (to 10⁻¹⁰ relative) over every later trial, while ||e_j|| is above the floor ||e*|| that no
 # input reaches (`floor_ratio` = ||e*|| / ||e_0||, at the default rank tolerance N·eps·σ_max of H).
 # The level of ||e_n|| plays no part. On the plants with a discrete zero outside the unit circle
-# the floor is not at rounding level (the small singular values of H fall below the tolerance);
-# on the others it is, and the table writes the bound (`floor_ratio_below`). The search runs
+# the floor is not at rounding level once the horizon is long enough (the smallest singular values
+# of H fall below the tolerance: Freeman facility and robot joint at every horizon, the discrete
+# plant from 2 s); elsewhere it is, and the table writes the bound (`floor_ratio_below`). The search runs
 # `stall_trials` trials: a fixed point needs trials after it to be seen (the double-mass runs
 # reach theirs after about 300-450 trials). The final Rayleigh quotient e_n^T (H + H^T) e_n / ||e_n||²
 # is 0 at a fixed point of the classical update.

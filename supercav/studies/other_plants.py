@@ -172,9 +172,10 @@ def stall_search(setups_by_horizon, n_trials: int) -> pd.DataFrame:
     first trial j at which the normalised first-order decrease is at rounding level and ||e|| stays
     unchanged over the following trials, while ||e_j|| is above the reachable floor ||e*||
     (:func:`supercav.ilc.stall.reachable_floor`, default rank tolerance N eps sigma_max: on a
-    plant with a discrete zero outside the unit circle the small singular values of H fall below
-    it, and ||e*|| is not at rounding level). ``floor_ratio`` = ||e*|| / ||e_0||, written as the
-    bound ``floor_ratio_below`` = :data:`FLOOR_RATIO_ROUNDING` when below it;
+    plant with a discrete zero outside the unit circle the smallest singular values of H fall
+    below it once the horizon is long enough, and ||e*|| is then not at rounding level).
+    ``floor_ratio`` = ||e*|| / ||e_0||, written as the bound ``floor_ratio_below`` =
+    :data:`FLOOR_RATIO_ROUNDING` when below it;
     ``final_sym_rayleigh`` is e_n^T (H + H^T) e_n / ||e_n||^2, 0 at a fixed point of the classical
     update.
     """
@@ -183,8 +184,8 @@ def stall_search(setups_by_horizon, n_trials: int) -> pd.DataFrame:
         ev = scipy.linalg.eigvalsh(s.H.dense() + s.H.dense().T)
         res = run_trials(ClassicalPOILC(w=s.ilc["w"]), s.problem, n_trials)
         en = res.error_norms
-        floor_ratio = reachable_floor(s.H, res.e[0]) / en[0]
-        stall = run_stall(res, s.H, floor_ratio * en[0])
+        floor = reachable_floor(s.H, res.e[0])
+        stall, floor_ratio = run_stall(res, s.H, floor), floor / en[0]
         rounding = floor_ratio < FLOOR_RATIO_ROUNDING
         rows.append({"plant": s.name, "horizon_s": float(horizon), "N": s.problem.N, "n_positive": int(np.sum(ev > 0)),
                      "H+H^T": "indefinite" if ev[0] < 0 < ev[-1] else "definite",
@@ -223,8 +224,8 @@ def _stalls_iff(definite: bool):
         if cases.empty:
             return NOT_TESTABLE, f"no (plant, horizon) with a {'definite' if definite else 'indefinite'} H + H^T"
         if bad.empty:
-            trials = cases.loc[stalled, "stall_trial"].dropna() if "stall_trial" in cases else pd.Series([], dtype=float)
-            where = (f"; fixed points from trial {int(trials.min())} to {int(trials.max())}" if len(trials) else "")
+            trials = cases.loc[stalled, "stall_trial"].dropna() if "stall_trial" in cases else []
+            where = f"; fixed points from trial {int(min(trials))} to {int(max(trials))}" if len(trials) else ""
             return HOLDS, f"no counterexample among the M = {len(cases)} (plant, horizon) cases tried{where}"
         return FAILS, f"{len(bad)} of {len(cases)} cases: classical POILC {what}: {listed}"
     return evaluate
@@ -306,7 +307,8 @@ PLANT_CLAIMS = [
     _claim("O1", "classical POILC stalls on every plant and horizon where H + H^T is indefinite",
            "Section 3 ties the failure of classical POILC to an indefinite H + H^T",
            "search over the plants of notebook 10 and its horizons (tables/other_plants_stalls.csv); a stall is "
-           "a fixed point above the reachable floor (supercav.ilc.stall, the test of claim C3)", "10_methods_freeman2005_nmp_facility", _stalls_iff(False)),
+           "a fixed point above the reachable floor (supercav.ilc.stall, the test of claim C3)",
+           "10_methods_freeman2005_nmp_facility", _stalls_iff(False)),
     _claim("O2", "classical POILC does not stall where H + H^T is definite",
            "Section 3 (definite H + H^T: zero convergence)", "as O1, the definite cases",
            "10_methods_moore2006_tutorial", _stalls_iff(True)),
@@ -326,7 +328,8 @@ PLANT_CLAIMS = [
            "the minimum-phase ones", "10_singular_values", _inverse_not_applicable),
     _claim("O7", "where classical POILC stalls, the paper's adaptive POILC ends with a smaller error",
            "Section 3.1 (the remedy)", "final ||e_n|| / ||e_0|| of adaptive POILC (P_0 = 0) below classical "
-           "POILC's on every plant of notebook 10 where classical POILC stalls (a fixed point, supercav.ilc.stall)",
+           "POILC's on every plant of notebook 10 where classical POILC stalls (a fixed point, "
+           "supercav.ilc.stall)",
            "10_methods_double_mass", _adaptive_where_classical_stalls),
 ]
 
