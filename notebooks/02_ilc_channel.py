@@ -94,9 +94,12 @@ dfn_table
 # Indefiniteness of H + H^T is necessary for classical POILC to stall, not sufficient
 # (whether the iterates reach a point with e^T (H + H^T) e = 0 at non-zero error depends on r
 # and d). So at every map point classical POILC is also run (`section3.design_point`), and
-# the second row of panels shows its final ratio. **Stall criterion**: ||e_n|| ≥ 10⁻² ||e_0||
-# (the threshold of claim C3) and ||e_n|| ≥ 0.99 ||e_m|| with m = n − 0.2 n (less than 1 %
-# decrease over the last fifth of the trials).
+# the second row of panels shows its final ratio. **A stall is a fixed point**
+# (`supercav.ilc.stall`, the one test of every table and claim that says "stall"): at some trial j
+# the normalised first-order decrease |⟨e_j, H e_j⟩| / (||e_j|| ||H e_j||) is at rounding level
+# (≤ 10⁻⁸), ||e|| stays unchanged (to 10⁻¹⁰ relative) over every later trial, and ||e_j|| is above
+# the floor ||e*|| that no input reaches (here at rounding level: H has full rank). The level of
+# ||e_n|| / ||e_0|| plays no part; `design_sensitivity.csv` gives the trial j as `stall_trial`.
 
 # %%
 map_h = params.map_horizon if params.map_horizon > 0 else ctx.scenario.sampling["horizon"]
@@ -232,9 +235,9 @@ pd.DataFrame(checks)
 #   and 0.03 at dt = 0.02 s in the full run) it converges although H + H^T has a positive
 #   eigenvalue. It never stalls at a definite point (`design_sensitivity.csv`, claim C3).
 # * With the printed model and the default design, H + H^T is indefinite (one positive
-#   eigenvalue); classical POILC then decreases ||e_j|| monotonically but stalls (about 66 % of
-#   ||e_0|| after 200 trials in the full run, not the 97 % of the notes' own set-up), with the
-#   Rayleigh quotient going to 0 (≈ 1e−15 by trial 200), as the theory says. Adaptive POILC
+#   eigenvalue); classical POILC then decreases ||e_j|| monotonically but stalls: a fixed point
+#   from trial 60 at about 66 % of ||e_0|| in the full run (not the 97 % of the notes' own
+#   set-up), with the Rayleigh quotient going to 0 (≈ 1e−15 by trial 200), as the theory says. Adaptive POILC
 #   keeps converging (≈ 3e−4 of ||e_0|| after 200 trials).
 # * With the consistent model H + H^T is negative definite and classical POILC converges
 #   (≈ 1e−5 of ||e_0||), its quotient staying ≤ λ_max(H + H^T) < 0.
