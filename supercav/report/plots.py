@@ -345,3 +345,64 @@ def prop1_radius_figure(radius: dict, counterexamples, bracket_top: dict):
     axes[0, -1].legend(fontsize=6, loc="lower right")
     fig.tight_layout()
     return fig
+
+
+# ======================================================================================
+# notebook 11: the fair comparison (appended)
+# ======================================================================================
+def speed_robustness_front(df, title: str, speed: str = "trials_to_0.001", robust: str = "radius_min"):
+    """Trials to 1e-3 of the learnable part against the one-step radius, one point per (method, tuning).
+
+    ``df`` has ``method``, ``tuning``, ``speed``, ``robust`` and a boolean ``pareto`` column; the
+    Pareto-optimal points are ringed and joined. Runs that never reach the target are drawn at the
+    right edge (open markers).
+    """
+    fig, ax = plt.subplots(figsize=(7.2, 4.6))
+    reached = df[speed].notna()
+    xmax = float(np.nanmax(df[speed])) if reached.any() else 1.0
+    edge = 2.0 * max(xmax, 1.0)
+    for i, (method, g) in enumerate(df.groupby("method", sort=False)):
+        x = np.where(g[speed].notna(), g[speed], edge)
+        y = np.clip(g[robust].to_numpy(float), 1e-6, None)
+        ax.scatter(x, y, s=22, marker="os^vDP*Xph"[i % 10], facecolors=np.where(g[speed].notna(), f"C{i}", "none"),
+                   edgecolors=f"C{i}", label=method, zorder=3)
+    front = df[df["pareto"].astype(bool)].sort_values(speed)
+    if not front.empty:
+        ax.plot(front[speed], np.clip(front[robust], 1e-6, None), color="k", lw=1, zorder=2)
+        ax.scatter(front[speed], np.clip(front[robust], 1e-6, None), s=110, facecolors="none", edgecolors="k",
+                   lw=1.2, zorder=4, label="Pareto-optimal")
+    ax.axvline(edge, color="0.6", lw=0.8, ls=":")
+    ax.text(edge, ax.get_ylim()[0], " not reached", rotation=90, va="bottom", ha="right", fontsize=7, color="0.4")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("trials to 1e-3 of the learnable part")
+    ax.set_ylabel(f"{robust} (||Delta||_2 that makes a trial rise; clipped at 1e-6)")
+    ax.set_title(title, fontsize=9)
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=6, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
+    fig.tight_layout()
+    return fig
+
+
+def family_figure(df, value: str, ylabel: str, title: str, logy: bool = True):
+    """``value`` against the zero's radius, one panel per family kind, one line per (method, N)."""
+    kinds = list(dict.fromkeys(df["kind"]))
+    fig, axes = plt.subplots(1, len(kinds), figsize=(4.4 * len(kinds), 3.8), squeeze=False, sharey=True)
+    for ax, kind in zip(axes[0], kinds):
+        d = df[df["kind"] == kind]
+        for i, (method, g) in enumerate(d.groupby("method", sort=False)):
+            for j, (N, h) in enumerate(g.groupby("N")):
+                h = h.sort_values("zero_radius")
+                ax.plot(h["zero_radius"], h[value], color=f"C{i}", ls=("-", "--", ":")[j % 3], marker="o", ms=3,
+                        label=f"{method}, N = {N}" if ax is axes[0, -1] else None)
+        ax.set_xscale("log")
+        if logy:
+            ax.set_yscale("log")
+        ax.set_xlabel("|zero| outside the unit circle (discrete)")
+        ax.set_title(kind, fontsize=9)
+        ax.grid(alpha=0.3, which="both")
+    axes[0, 0].set_ylabel(ylabel)
+    axes[0, -1].legend(fontsize=5, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return fig

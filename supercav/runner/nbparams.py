@@ -211,6 +211,15 @@ class OtherPlantsParams(NotebookParams):
         [0.25, 0.5, 1.0, 2.0], "trial lengths of the stall search, as multiples of each plant's horizon", [0.5, 1.0])
 
 
+class FairComparisonParams(NotebookParams):
+    scenario_file: ScenarioFile = param(_SCENARIO, "scenario TOML (the vehicle's ILC channel, both variants)")
+    plant_files: list[PlantFile] = param(_PLANTS, "plant TOML files (the double-mass reference always runs)")
+    n_trials: int = param(200, "ILC trials of the tuned peers and of the speed-robustness runs", 20, ge=1, le=1000)
+    family_horizons: list[Annotated[int, Field(ge=10, le=600)]] = param(
+        [40, 80, 120], "learnable samples N of each member of the non-minimum-phase family", [40], max_length=6)
+    family_trials: int = param(100, "ILC trials per method on each family member", 20, ge=1, le=1000)
+
+
 class ClaimsParams(NotebookParams):
     sweeps_dir: ExistingPath = param(_SWEEPS, "committed sweep results read by the claims C3c and C8")
 
@@ -304,6 +313,17 @@ NOTEBOOKS: tuple[Notebook, ...] = (
         "10_methods_owens_chu2010_discrete_nmp.png 10_methods_moore2006_tutorial.png 10_singular_values.png "
         "summary_sections/ 10_other_plants.md"),
         timeout_s=150, description="Beyond the vehicle: the method and its peers on non-minimum-phase plants"),
+    Notebook("11_fair_comparison", FairComparisonParams, _outputs(
+        "tables/ learnable_part.csv learnable_part.md tuned_peers.csv tuned_peers.md nmp_family.csv nmp_family.md "
+        "nmp_family_summary.csv nmp_family_summary.md speed_robustness.csv speed_robustness.md "
+        "speed_robustness_front.csv speed_robustness_front.md figures/ 11_family_sigma.png 11_family_learnable.png "
+        "11_family_trials.png 11_front_double_mass.png 11_front_freeman2005_nmp_facility.png "
+        "11_front_longman2000_robot_joint.png 11_front_owens_chu2010_discrete_nmp.png 11_front_moore2006_tutorial.png "
+        "11_front_vehicle_paper.png 11_front_vehicle_consistent.png data/ plants/double_mass.npz "
+        "plants/freeman2005_nmp_facility.npz plants/longman2000_robot_joint.npz plants/owens_chu2010_discrete_nmp.npz "
+        "plants/moore2006_tutorial.npz plants/vehicle_paper.npz plants/vehicle_consistent.npz "
+        "summary_sections/ 11_fair_comparison.md"),
+        timeout_s=900, description="Other plants judged fairly: learnable part, tuned peers, NMP family, speed vs robustness"),
     Notebook("07_claims", ClaimsParams, _outputs(
         "tables/ claims.csv claims.md paper_errata.csv summary_sections/ 07_claims.md"), timeout_s=120,
         description="Claims table: each claim of the paper, verdict per variant, with numbers"),

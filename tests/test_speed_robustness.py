@@ -1,0 +1,43 @@
+"""The one-step radius of a multiplicative model error (supercav.studies.speed_robustness)."""
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from supercav.ilc.algorithms import GradientILC, NormOptimalILC, run_trials
+from supercav.studies import nmp_family as nf
+from supercav.studies.speed_robustness import one_step_radii, pareto_front, rank_one_delta
+
+
+@pytest.mark.parametrize("alg", [GradientILC(), NormOptimalILC(r_weight=1e-2)], ids=["gradient", "norm-optimal"])
+def test_rank_one_radius_at_one_plus_minus_1e_6(alg):
+    s = nf.member_setup("discrete", 1.5, 40)
+    H = s.H.dense()
+    res = run_trials(alg, s.problem, 3)
+    radii = one_step_radii(H, res.u, res.e)
+    for j in range(3):
+        e, g = res.e[j], H @ (res.u[j + 1] - res.u[j])
+        assert radii[j] > 0
+        for factor, rises in ((1 + 1e-6, True), (1 - 1e-6, False)):
+            D = rank_one_delta(e, g, factor * radii[j])
+            assert np.linalg.norm(D, 2) == pytest.approx(factor * radii[j], rel=1e-12)
+            e_next = e - (np.eye(H.shape[0]) + D) @ g  # the plant (I + Delta) H
+            assert (np.linalg.norm(e_next) > np.linalg.norm(e)) == rises
+
+
+def test_a_random_delta_of_the_radius_never_makes_the_trial_rise():
+    s = nf.member_setup("discrete", 1.5, 40)
+    H = s.H.dense()
+    res = run_trials(GradientILC(), s.problem, 1)
+    e, g = res.e[0], H @ (res.u[1] - res.u[0])
+    r = one_step_radii(H, res.u, res.e)[0]
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        D = rng.standard_normal(H.shape)
+        D *= r / np.linalg.norm(D, 2)
+        assert np.linalg.norm(e - (np.eye(H.shape[0]) + D) @ g) <= np.linalg.norm(e) * (1 + 1e-12)
+
+
+def test_pareto_front():
+    df = pd.DataFrame({"trials_to_0.001": [5, 10, 3, np.nan, 5], "radius_min": [0.5, 0.9, 0.1, 2.0, 0.4]})
+    assert pareto_front(df).tolist() == [True, True, True, False, False]
