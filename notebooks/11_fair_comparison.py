@@ -24,14 +24,14 @@
 # precision (mpmath, block inverse iteration on H^{-T} H^{-1}). Then: peers tuned by a stated rule
 # (`supercav/studies/tuning.py`), a family of non-minimum-phase plants each built by a formula
 # (`supercav/studies/nmp_family.py`), and every method's speed against its robustness to a
-# multiplicative model error I + Δ (`supercav/studies/speed_robustness.py`).
+# multiplicative model error I + Δ (`supercav/studies/speed_robustness.py`). The family and the
+# speed-robustness grid are committed sweeps (`data/sweeps/nmp_family.toml`,
+# `data/sweeps/speed_robustness.toml`, run with `python -m supercav sweep FILE --workers 2`), read here.
 
 # %% tags=["parameters"]
 scenario_file: str = "data/scenarios/default.toml"  # scenario TOML (the vehicle's ILC channel, both variants)
 plant_files: list[str] = ["data/plants/freeman2005_nmp_facility.toml", "data/plants/longman2000_robot_joint.toml", "data/plants/owens_chu2010_discrete_nmp.toml", "data/plants/moore2006_tutorial.toml"]  # plant TOML files (the double-mass reference always runs); 1 to 10 items
-n_trials: int = 200  # ILC trials of the tuned peers and of the speed-robustness runs; in [1, 1000]
-family_horizons: list[int] = [40, 80, 120]  # learnable samples N of each member of the non-minimum-phase family; each in [10, 600], 1 to 6 items
-family_trials: int = 100  # ILC trials per method on each family member; in [1, 1000]
+sweeps_dir: str = "reports/sweeps"  # committed sweeps nmp_family and speed_robustness (read, never run)
 out_dir: str = "scratch"  # output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)
 
 # %%
@@ -44,11 +44,11 @@ from supercav.report import plots
 from supercav.report.figures import save_figure
 from supercav.report.tables import to_markdown, write_table
 from supercav.studies import fair_comparison as fc
-from supercav.studies import nmp_family as nf
 from supercav.studies import other_plants as op
 from supercav.studies.notebook import notebook_context
+from supercav.studies.sweep_report import read_results
 
-ctx = notebook_context(params)  # style, root, output folders, scenario, vehicle
+ctx = notebook_context(params)  # style, root, output folders, scenario, vehicle, sweeps
 setups = ([op.reference_setup()] + [op.plant_setup(load_plant(ctx.root / f)) for f in params.plant_files]
           + [fc.vehicle_setup(ctx.vehicle, v, ctx.scenario) for v in ("paper", "consistent")])
 [s.key for s in setups]
@@ -69,6 +69,27 @@ for s in setups:
 learnable
 
 # %% [markdown]
+# ## Speed against robustness, every method over its tuning family
+# From the committed sweep `speed_robustness`: trials to 1e−3 of the learnable part; the one-step
+# radius (||e_j|| − ||v_j||)/||g_j|| of a multiplicative error I + Δ at the first update
+# (`radius_trial_1`) and its minimum before the run reaches the target (`radius_min`).
+# Pareto-optimal: no other (method, tuning) of the plant is both faster and more robust.
+
+# %%
+front = fc.front_table(read_results(ctx.sweeps, "speed_robustness"))
+write_table(front, ctx.out["root"], "speed_robustness", csv_digits=8,
+            title="Speed against robustness: every method over its tuning family (200 trials, perfect model)")
+for plant in dict.fromkeys(front["plant"]):
+    fig = plots.speed_robustness_front(front[(front["plant"] == plant) & front["applicable"]],
+                                       f"{plant}: trials to 1e-3 of the learnable part against radius_min",
+                                       speed="trials_to_1e-3")
+    save_figure(fig, ctx.out["figures"] / f"11_front_{plant}.png")
+headline = front[front["pareto"]][["plant", "method", "tuning", "trials_to_1e-3", "radius_trial_1", "radius_min"]]
+write_table(headline, ctx.out["root"], "speed_robustness_front", csv_digits=8,
+            title="The Pareto-optimal (method, tuning) per plant")
+headline
+
+# %% [markdown]
 # ## Peers tuned by a stated rule
 # P-type and Q-filtered P-type: γ = k/G(1) and the Q cutoff by the band rule
 # |Q(e^{jω})(1 − γ G(e^{jω}) e^{jωl})| ≤ 0.98 (and the finite trial's iteration spectral radius
@@ -76,50 +97,33 @@ learnable
 # "Diverges" only when no member of the stated family converges.
 
 # %%
-tuned = fc.tuned_rows(setups, params.n_trials)
+tuned = fc.tuned_table(front)
 write_table(tuned, ctx.out["root"], "tuned_peers", csv_digits=8,
-            title=f"Peers tuned by a stated rule ({params.n_trials} trials, perfect model; trials to 1e-3 of the learnable part)")
+            title="Peers tuned by a stated rule (the rule's member of each family; trials to 1e-3 of the learnable part)")
 tuned
 
 # %% [markdown]
 # ## A family of non-minimum-phase plants
 # Continuous (1 − s/z)/(s/ω_b + 1)^{n+1}, n = 1 and 3, z/ω_b from 0.1 to 10, ZOH at 0.01 s; discrete
-# (z − ρ)/(z − 0.8)² with ρ from 1.01 to 4; each at the horizons N of the parameters.
+# (z − ρ)/(z − 0.8)² with ρ from 1.01 to 4; N = 40, 80, 160 (the committed sweep `nmp_family`).
 
 # %%
-family = nf.family_table(params.family_trials, horizons=params.family_horizons)
+family = read_results(ctx.sweeps, "nmp_family")
+family = family.drop(columns=[c for c in ("key", "task", "variant", "condition", "replicate", "seed")
+                              if c in family.columns])
 write_table(family, ctx.out["root"], "nmp_family", csv_digits=8,
-            title=f"The non-minimum-phase family: sigma ratio, learnable fraction, trials to 1e-3 of the learnable part ({params.family_trials} trials)")
+            title="The non-minimum-phase family: sigma ratio, learnable fraction, trials to 1e-3 of the learnable part")
 summary = fc.family_summary(family)
 write_table(summary, ctx.out["root"], "nmp_family_summary", title="The family's statements, counted over its members")
 own = family[family["reference"] == "sin^2"]
 for name, value, label, logy in (("sigma", "log10_sigma_ratio", "log10 sigma_min / sigma_max (true value)", False),
                                  ("learnable", "unlearnable_norm", "||e*|| (sin^2 reference)", True),
                                  ("trials", "trials_to_0.001_learnable", "trials to 1e-3 of the learnable part", True)):
-    fig = plots.family_figure(own if name != "sigma" else own[own["method"] == own["method"].iloc[0]], value, label,
-                              f"Non-minimum-phase family: {label} against the zero's radius", logy=logy)
+    data = own[own["method"] == own["method"].iloc[0]] if name != "trials" else own
+    fig = plots.family_figure(data, value, label, f"Non-minimum-phase family: {label} against the zero's radius",
+                              logy=logy)
     save_figure(fig, ctx.out["figures"] / f"11_family_{name}.png")
 summary
-
-# %% [markdown]
-# ## Speed against robustness
-# Every method over its tuning family; the one-step radius (||e_j|| − ||v_j||)/||g_j|| of a
-# multiplicative error I + Δ at the first update (`radius_trial_1`) and its minimum before the run
-# reaches 1e−3 of the learnable part (`radius_min`). Pareto-optimal: no other point is both faster
-# and more robust.
-
-# %%
-front = fc.front_rows(setups, params.n_trials)
-write_table(front, ctx.out["root"], "speed_robustness", csv_digits=8,
-            title=f"Speed against robustness: every method over its tuning family ({params.n_trials} trials)")
-for s in setups:
-    fig = plots.speed_robustness_front(front[(front["plant"] == s.key) & front["applicable"]],
-                                       f"{s.key}: trials to 1e-3 of the learnable part against radius_min")
-    save_figure(fig, ctx.out["figures"] / f"11_front_{s.key}.png")
-headline = front[front["pareto"]][["plant", "method", "tuning", "trials_to_0.001", "radius_trial_1", "radius_min"]]
-write_table(headline, ctx.out["root"], "speed_robustness_front", csv_digits=8,
-            title="The Pareto-optimal (method, tuning) per plant")
-headline
 
 # %%
 section = ctx.out["summary_sections"] / "11_fair_comparison.md"

@@ -33,10 +33,12 @@ def _refused(values, nb=CASE1):
 
 def test_the_ten_notebooks_in_run_order():
     assert [nb.name for nb in NOTEBOOKS] == ["01_model", "02_ilc_channel", "03_gi_solver", "04_case1", "05_case2",
-                                             "06_scaling", "08_nonlinear", "10_other_plants", "07_claims", "09_sweeps"]
+                                             "06_scaling", "08_nonlinear", "10_other_plants", "11_fair_comparison", "07_claims",
+                                             "09_sweeps"]
     assert {nb.name: nb.timeout_s for nb in NOTEBOOKS} == {
         "01_model": 120, "02_ilc_channel": 240, "03_gi_solver": 120, "04_case1": 180, "05_case2": 1000,
-        "06_scaling": 1500, "08_nonlinear": 600.0, "10_other_plants": 150, "07_claims": 120, "09_sweeps": 300}
+        "06_scaling": 1500, "08_nonlinear": 600.0, "10_other_plants": 150, "11_fair_comparison": 120,
+        "07_claims": 120, "09_sweeps": 300}
     for nb in NOTEBOOKS:
         assert nb.path == Path(f"notebooks/{nb.name}.ipynb") and (ROOT / nb.path).is_file()
         assert nb.executed_path == f"notebooks/{nb.name}.ipynb"
@@ -58,7 +60,8 @@ def test_quick_values_are_todays_and_all_validate(tmp_path):
         "06_scaling": {"sizes": [50, 100, 200], "n_trials": 5, "repeats": 1, "dt_values": [0.02, 0.01],
                        "dt_n_trials": 30},
         "08_nonlinear": {"n_trials": 15, "n_trials_conditions": 10, "seeds": [1], "noise_sigmas": [0.001, 0.01]},
-        "10_other_plants": {"n_trials": 20, "horizon_scales": [0.5, 1.0]}, "07_claims": {}, "09_sweeps": {}}
+        "10_other_plants": {"n_trials": 20, "horizon_scales": [0.5, 1.0]}, "11_fair_comparison": {},
+        "07_claims": {}, "09_sweeps": {}}
     for nb in NOTEBOOKS:
         params = check_parameters(nb, {**nb.quick, "out_dir": str(tmp_path)})
         assert isinstance(params, nb.params) and params.out_dir == str(tmp_path)

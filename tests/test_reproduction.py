@@ -16,7 +16,7 @@ pytestmark = pytest.mark.notebook
 
 
 def test_every_expected_output_written(quick_reports):
-    assert len(NOTEBOOKS) == 10
+    assert len(NOTEBOOKS) == 11
     for nb in NOTEBOOKS:
         assert (quick_reports / "notebooks" / f"{nb.name}.ipynb").is_file(), nb.name
         for rel in nb.outputs:

@@ -37,7 +37,7 @@ def _status():
 
 
 def test_every_notebook_defaults_to_the_scratch_folder():
-    assert len(NOTEBOOKS) == 10  # the registry is filled on import, whatever ran before
+    assert len(NOTEBOOKS) == 11  # the registry is filled on import, whatever ran before
     for nb in NOTEBOOKS:
         assert nb.params.model_fields["out_dir"].default == SCRATCH_DIR, nb.name
 

@@ -6,6 +6,7 @@ import pytest
 
 from supercav.ilc.algorithms import GradientILC, NormOptimalILC, run_trials
 from supercav.studies import nmp_family as nf
+from supercav.studies.prop1_radius import unstructured_radius
 from supercav.studies.speed_robustness import one_step_radii, pareto_front, rank_one_delta
 
 
@@ -18,6 +19,7 @@ def test_rank_one_radius_at_one_plus_minus_1e_6(alg):
     for j in range(3):
         e, g = res.e[j], H @ (res.u[j + 1] - res.u[j])
         assert radii[j] > 0
+        assert radii[j] == pytest.approx(unstructured_radius(e, g, 1.0), rel=1e-12)  # P1c's, with alpha = 1
         for factor, rises in ((1 + 1e-6, True), (1 - 1e-6, False)):
             D = rank_one_delta(e, g, factor * radii[j])
             assert np.linalg.norm(D, 2) == pytest.approx(factor * radii[j], rel=1e-12)
@@ -41,3 +43,18 @@ def test_a_random_delta_of_the_radius_never_makes_the_trial_rise():
 def test_pareto_front():
     df = pd.DataFrame({"trials_to_0.001": [5, 10, 3, np.nan, 5], "radius_min": [0.5, 0.9, 0.1, 2.0, 0.4]})
     assert pareto_front(df).tolist() == [True, True, True, False, False]
+
+
+@pytest.mark.parametrize("plant", ["double_mass", "owens_chu2010_discrete_nmp"])
+def test_named_setups_are_notebook_10s(plant):
+    from supercav.ilc.plants import load_plant
+    from supercav.paths import repo_root
+    from supercav.studies import other_plants as op
+    from supercav.studies.fair_comparison import named_setup
+
+    ours = named_setup(plant)
+    theirs = op.reference_setup() if plant == "double_mass" else op.plant_setup(
+        load_plant(repo_root() / "data" / "plants" / f"{plant}.toml"))
+    np.testing.assert_array_equal(ours.H.dense(), theirs.H.dense())
+    np.testing.assert_array_equal(ours.problem.r - ours.problem.d, theirs.problem.r - theirs.problem.d)
+    assert ours.key == theirs.key and ours.dt == theirs.dt and ours.ilc == theirs.ilc

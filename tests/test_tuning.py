@@ -48,3 +48,4 @@ def test_unfiltered_rule_rejects_and_the_family_verdict():
     assert not rule.accepted
     assert tuning.family_verdict([False, False]) == "diverges (every member)"
     assert tuning.family_verdict([False, True]) == "converges"
+    assert tuning.family_verdict([False, False], [True, False]) == "no member converges in the trials run"

@@ -13,6 +13,8 @@ fast        Exact fast paths of the POILC updates (Toeplitz, SVD): same mathemat
 gi          The GI solver of ``A X + X^T B = F`` (Section 3.2, eq. (54)).
 problems    Standard ILC benchmark problems posed as other ILC packages pose them.
 plants      Plants from the ILC literature as TOML files (``data/plants/``), validated, lifted.
+stall       Stalls as fixed points of a run, the reachable floor, eq. (46)'s strict decrease.
+learnable   The learnable part of a reference and the floor e*; sigma_min in extended precision.
 
 Imports: numpy, scipy and the base modules only; nothing of the vehicle, the studies, the
 figures or the runner. Any plant given as a lifted matrix works.

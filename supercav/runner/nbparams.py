@@ -214,10 +214,7 @@ class OtherPlantsParams(NotebookParams):
 class FairComparisonParams(NotebookParams):
     scenario_file: ScenarioFile = param(_SCENARIO, "scenario TOML (the vehicle's ILC channel, both variants)")
     plant_files: list[PlantFile] = param(_PLANTS, "plant TOML files (the double-mass reference always runs)")
-    n_trials: int = param(200, "ILC trials of the tuned peers and of the speed-robustness runs", 20, ge=1, le=1000)
-    family_horizons: list[Annotated[int, Field(ge=10, le=600)]] = param(
-        [40, 80, 120], "learnable samples N of each member of the non-minimum-phase family", [40], max_length=6)
-    family_trials: int = param(100, "ILC trials per method on each family member", 20, ge=1, le=1000)
+    sweeps_dir: ExistingPath = param(_SWEEPS, "committed sweeps nmp_family and speed_robustness (read, never run)")
 
 
 class ClaimsParams(NotebookParams):
@@ -323,7 +320,7 @@ NOTEBOOKS: tuple[Notebook, ...] = (
         "plants/freeman2005_nmp_facility.npz plants/longman2000_robot_joint.npz plants/owens_chu2010_discrete_nmp.npz "
         "plants/moore2006_tutorial.npz plants/vehicle_paper.npz plants/vehicle_consistent.npz "
         "summary_sections/ 11_fair_comparison.md"),
-        timeout_s=900, description="Other plants judged fairly: learnable part, tuned peers, NMP family, speed vs robustness"),
+        timeout_s=120, description="Other plants judged fairly: learnable part, tuned peers, NMP family, speed vs robustness"),
     Notebook("07_claims", ClaimsParams, _outputs(
         "tables/ claims.csv claims.md paper_errata.csv summary_sections/ 07_claims.md"), timeout_s=120,
         description="Claims table: each claim of the paper, verdict per variant, with numbers"),

@@ -16,7 +16,12 @@ nonlinear_vehicle  The same questions on the nonlinear vehicle: noise, initial-c
                    input limits (08).
 claims             The claims table of the paper's Sections 2-4 (07).
 claims_beyond      The claims beyond the paper: the nonlinear vehicle (07).
+claim_space        Where each claim holds over the open choices (07).
 other_plants       Beyond the vehicle: the methods on plants from the ILC literature, claims O1-O7 (10, 07).
+tuning             Peers tuned by a stated rule: the P-type band rule, the methods' families (11).
+speed_robustness   Trials to 1e-3 of the learnable part against the rank-one radius of I + Delta (11).
+nmp_family         A family of non-minimum-phase plants, each by a formula (11).
+fair_comparison    Notebook 11's tables: the learnable part, tuned peers, the front, the family (11).
 sweep_tasks        The task kinds of the parameter sweeps, pure ``(spec, context) -> rows``.
 sweep_report       Reading the committed sweeps' tables (05, 07, 09).
 benchmarks         Implementations timed side by side: ``python -m supercav bench`` and the

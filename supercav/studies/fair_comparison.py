@@ -14,15 +14,14 @@ from types import SimpleNamespace
 import numpy as np
 import pandas as pd
 
-from supercav.ilc.algorithms import run_trials
-from supercav.ilc.learnable import DEFAULT_TARGET, learnable_split, relative_to_learnable, trials_to_target
+from supercav.ilc.learnable import DEFAULT_TARGET, learnable_split
 from supercav.report.tables import write_npz
 from supercav.studies import nmp_family as nf
 from supercav.studies import speed_robustness as sr
 from supercav.studies import tuning
 from supercav.vehicle.scenario import build_vehicle_ilc
 
-__all__ = ["vehicle_setup", "learnable_rows", "export_plant", "tuned_rows", "front_rows", "family_summary",
+__all__ = ["vehicle_setup", "named_setup", "learnable_rows", "export_plant", "front_table", "tuned_table", "family_summary",
            "RTOL_WIDE"]
 
 #: A second, wider rank tolerance: directions with sigma < 1e-3 sigma_max (learnt, if ever, very slowly).
@@ -36,6 +35,32 @@ def vehicle_setup(vehicle, variant: str, scenario) -> SimpleNamespace:
     return SimpleNamespace(name=f"vehicle_{variant}", key=f"vehicle_{variant}", problem=v.problem, H=v.H, dt=v.dt,
                            system=v.closed_loop[0, 1], ilc={"w": ilc["w"], "qd": ilc["qd"],
                                                              "mu_fraction": ilc["mu_fraction"]})
+
+
+def named_setup(plant: str, vehicle=None, scenario=None) -> SimpleNamespace:
+    """The set-up of one plant by its table name: ``double_mass``, a ``data/plants`` stem, ``vehicle_<variant>``.
+
+    The same set-ups as :func:`supercav.studies.other_plants.reference_setup` and
+    :func:`~supercav.studies.other_plants.plant_setup` (tests/test_speed_robustness.py compares them),
+    built here because the sweep tasks import this module and ``other_plants`` imports the claims,
+    which import the sweeps' tasks (a cycle).
+    """
+    from supercav.ilc.lifted import ILCProblem
+    from supercav.ilc.plants import load_plant, plant_problem, plant_system
+    from supercav.ilc.problems import double_mass_problem
+    from supercav.paths import repo_root
+
+    if plant == "double_mass":
+        G_r, G_u, r, _ = double_mass_problem(T=np.pi)  # other_plants.REFERENCE_HORIZON
+        problem = ILCProblem.from_systems(G_r, G_u, r)
+        return SimpleNamespace(name=plant, key=plant, system=G_u, problem=problem, H=problem.plant, dt=problem.dt,
+                               ilc={"w": 1e-6, "qd": -1.0, "mu_fraction": 0.9})
+    if plant.startswith("vehicle_"):
+        return vehicle_setup(vehicle, plant.removeprefix("vehicle_"), scenario)
+    spec = load_plant(repo_root() / "data" / "plants" / f"{plant}.toml")
+    problem = plant_problem(spec)
+    return SimpleNamespace(name=spec.name, key=spec.name, system=plant_system(spec), problem=problem, H=problem.plant,
+                           dt=spec.dt, ilc={"w": spec.w, "qd": spec.qd, "mu_fraction": spec.mu_fraction})
 
 
 def learnable_rows(setups) -> pd.DataFrame:
@@ -64,65 +89,51 @@ def export_plant(setup, folder) -> object:
                      r_reachable=reach.r)
 
 
-def _run(alg, problem, n_trials):
-    try:
-        return run_trials(alg, problem, n_trials, stop_on_divergence=False)
-    except ValueError:
-        return None
+def front_table(results: pd.DataFrame) -> pd.DataFrame:
+    """The committed ``speed_robustness`` sweep as the table ``speed_robustness``, with the Pareto column.
+
+    Columns start with ``plant, method, tuning, trials_to_1e-3, radius_trial_1, radius_min``; ``pareto``
+    (:func:`supercav.studies.speed_robustness.pareto_front`) is computed per plant over every method's
+    family; ``rule_member`` marks the member the stated rule picks.
+    """
+    df = results.rename(columns={f"trials_to_{DEFAULT_TARGET:g}": "trials_to_1e-3"}).copy()
+    order = {p: i for i, p in enumerate(dict.fromkeys(df["plant"]))}
+    df = df.sort_values(["plant", "method", "tuning"], key=lambda c: c.map(order) if c.name == "plant" else c,
+                        kind="stable").reset_index(drop=True)
+    df["applicable"] = df["applicable"].astype(bool)
+    df["pareto"] = False
+    for plant, g in df[df["applicable"]].groupby("plant", sort=False):
+        df.loc[g.index, "pareto"] = sr.pareto_front(g, speed="trials_to_1e-3").to_numpy()
+    cols = ["plant", "method", "tuning", "trials_to_1e-3", "radius_trial_1", "radius_min", "tuning_parameter",
+            "rule_member", "pareto", "applicable", "final_ratio", "final_learnable_ratio", "monotone", "converges",
+            "diverged_at", "note"]
+    return df[[c for c in cols if c in df.columns]]
 
 
-def _converges(res) -> bool:
-    """Converged: no divergence, and the last update at most 1e-3 of the first (a fixed point is being reached)."""
-    if res is None or res.diverged_at is not None:
-        return False
-    du = np.linalg.norm(np.diff(res.u, axis=0), axis=1)
-    return bool(du[0] == 0 or du[-1] <= 1e-3 * du[0]) and bool(res.error_norms[-1] <= res.error_norms[0])
+def tuned_table(front: pd.DataFrame) -> pd.DataFrame:
+    """Each method's rule member (``rule_member``) per plant, with the verdict over its stated family.
 
-
-def tuned_rows(setups, n_trials: int, target: float = DEFAULT_TARGET) -> pd.DataFrame:
-    """Each method by its rule (tuning.rule_methods) on each set-up, with the verdict over its stated family.
-
-    ``family_verdict``: for the P-type laws, whether any member of the family (gamma = k/G(1), k in
-    tuning.GAMMA_FACTORS; Q-filtered at the rule's cutoff) converges; for the others the rule's member.
+    ``family_verdict`` (:func:`supercav.studies.tuning.family_verdict`): "converges" if a member of the
+    method's family converges (:func:`supercav.studies.speed_robustness.converges`), "diverges (every
+    member)" if every member diverges (stopped at 1e6 ||e_0||, or ||e_n|| > ||e_0||), else "no member
+    converges in the trials run" (bounded, still moving).
     """
     rows = []
-    for s in setups:
-        e0 = s.problem.r - s.problem.d
-        e_star = learnable_split(s.H, e0).e_star
-        grid = tuning.method_grid(s, e0)
-        for label, rule, alg in tuning.rule_methods(s, e0):
-            res = _run(alg, s.problem, n_trials)
-            if res is None:
-                rows.append({"plant": s.key, "method": label, "rule": rule, "applicable": False})
-                continue
-            rel = relative_to_learnable(res.e, e_star)
-            en = res.error_norms
-            verdict = "converges" if _converges(res) else "does not converge"
-            if "P-type" in label:
-                prefix = "Arimoto" if label.startswith("Arimoto") else "Q-filtered"
-                members = [a for m, _, _, a in grid if m.startswith(prefix)]
-                verdict = tuning.family_verdict(_converges(_run(a, s.problem, n_trials)) for a in members)
-                verdict += f" (family gamma = k/G(1), k in {list(tuning.GAMMA_FACTORS)})"
-            rows.append({"plant": s.key, "method": label, "rule": rule, "applicable": True,
-                         f"trials_to_{target:g}": trials_to_target(rel, target),
-                         f"trials_to_{target:g}_of_e0": trials_to_target(en / en[0], target),
-                         "final_ratio": float(en[-1] / en[0]), "final_learnable_ratio": float(rel[-1]),
-                         "diverged_at": np.nan if res.diverged_at is None else int(res.diverged_at),
-                         "verdict": verdict})
+    for (plant, method), g in front.groupby(["plant", "method"], sort=False):
+        rule = g[g["rule_member"].astype(bool)]
+        if rule.empty:
+            continue
+        r = rule.iloc[0]
+        fam = g[g["applicable"]]
+        diverged = fam["diverged_at"].notna() | (fam["final_ratio"] > 1.0)
+        verdict = (tuning.family_verdict(fam["converges"].astype(bool), diverged) if len(fam) else "not applicable")
+        rows.append({"plant": plant, "method": method, "rule": f"{r['tuning_parameter']} = {r['tuning']:g}",
+                     "trials_to_1e-3": r["trials_to_1e-3"], "final_ratio": r.get("final_ratio", np.nan),
+                     "final_learnable_ratio": r.get("final_learnable_ratio", np.nan),
+                     "rule_member_converges": bool(r.get("converges", False)) if r["applicable"] else False,
+                     "family": f"{r['tuning_parameter']} in {sorted(g['tuning'].astype(float).tolist())}",
+                     "family_verdict": verdict})
     return pd.DataFrame(rows)
-
-
-def front_rows(setups, n_trials: int) -> pd.DataFrame:
-    """Speed against robustness over every method's family (tuning.method_grid), with the Pareto column."""
-    frames = []
-    for s in setups:
-        e0 = s.problem.r - s.problem.d
-        df = sr.speed_robustness_rows(s, s.key, tuning.method_grid(s, e0), learnable_split(s.H, e0).e_star, n_trials)
-        df["pareto"] = sr.pareto_front(df)
-        frames.append(df)
-    out = pd.concat(frames, ignore_index=True)
-    out["tuning"] = out["tuning"].astype(float)
-    return out
 
 
 def family_summary(family: pd.DataFrame, target: float = DEFAULT_TARGET) -> pd.DataFrame:

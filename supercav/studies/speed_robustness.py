@@ -8,8 +8,9 @@ Speed is the trials to 1e-3 of the learnable part, ``||e_j - e*|| <= 1e-3 ||e_0 
 
     radius_j = (||e_j|| - ||v_j||) / ||g_j||
 
-(rank one, ``Delta = -delta v g^T / (||v|| ||g||)``; :func:`supercav.studies.prop1_radius.unstructured_radius`
-with alpha = 1, P1c's unstructured radius). ``radius_trial_1`` is that of the first update (e_0 ->
+(rank one, ``Delta = -delta v g^T / (||v|| ||g||)``: P1c's unstructured radius,
+:func:`supercav.studies.prop1_radius.unstructured_radius` with alpha = 1, written out here so that the
+sweep tasks' imports stay shallow; tests/test_speed_robustness.py checks that the two agree). ``radius_trial_1`` is that of the first update (e_0 ->
 e_1, "trial 1" as in notebook 05), ``radius_min`` its minimum over the updates before the run reaches
 1e-3 of the learnable part (over all updates when it never does). A nominal rise gives radius 0.
 """
@@ -21,9 +22,8 @@ import pandas as pd
 
 from supercav.ilc.algorithms import run_trials
 from supercav.ilc.learnable import DEFAULT_TARGET, relative_to_learnable, trials_to_target
-from supercav.studies.prop1_radius import unstructured_radius
 
-__all__ = ["COLUMNS", "one_step_radii", "rank_one_delta", "run_row", "speed_robustness_rows", "pareto_front"]
+__all__ = ["COLUMNS", "one_step_radii", "rank_one_delta", "run_row", "converges", "speed_robustness_rows", "pareto_front"]
 
 COLUMNS = ("plant", "method", "tuning", "trials_to_1e-3", "radius_trial_1", "radius_min")
 
@@ -38,7 +38,8 @@ def one_step_radii(H, U, E) -> np.ndarray:
     out = np.empty(len(U) - 1)
     for j in range(len(U) - 1):
         g = matvec(U[j + 1] - U[j])
-        out[j] = unstructured_radius(E[j], g, 1.0)
+        ng = float(np.linalg.norm(g))
+        out[j] = (np.linalg.norm(E[j]) - np.linalg.norm(E[j] - g)) / ng if ng > 0 else np.nan
     return np.where(np.isnan(out), np.nan, np.maximum(out, 0.0))
 
 
@@ -69,7 +70,15 @@ def run_row(setup, method: str, tuning_text: str, tuning: float, alg, e_star, n_
             "tuning_parameter": tuning_text, "applicable": True,
             "final_ratio": float(en[-1] / en[0]), "final_learnable_ratio": float(rel[-1]),
             "diverged_at": np.nan if res.diverged_at is None else int(res.diverged_at),
-            "monotone": bool(np.all(np.diff(en) <= 1e-9 * en[:-1])), "note": ""}
+            "monotone": bool(np.all(np.diff(en) <= 1e-9 * en[:-1])), "converges": converges(res), "note": ""}
+
+
+def converges(res) -> bool:
+    """Converged: no divergence, ||e_n|| <= ||e_0||, and the last input update at most 1e-3 of the first."""
+    if res is None or res.diverged_at is not None:
+        return False
+    du = np.linalg.norm(np.diff(res.u, axis=0), axis=1)
+    return bool(du[0] == 0 or du[-1] <= 1e-3 * du[0]) and bool(res.error_norms[-1] <= res.error_norms[0])
 
 
 def speed_robustness_rows(setup, plant: str, methods, e_star, n_trials: int) -> pd.DataFrame:

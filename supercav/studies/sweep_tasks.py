@@ -31,6 +31,14 @@ Task kinds (thin wrappers over the pure functions of :mod:`supercav.studies.sect
     ``causal_one_step`` (the exact one-step causal worst case from the nominal trajectory),
     ``causal_history`` (re-aimed along its own trajectory) or ``lti_fir`` (a causal FIR of
     bounded H-infinity norm, gradient ascent). A rise found is a genuine counterexample.
+``nmp_member``
+    One member of notebook 11's non-minimum-phase family (:func:`supercav.studies.nmp_family.member_rows`):
+    sigma_min / sigma_max (extended precision below the double floor), the learnable fraction and each
+    tuned method's trials to 1e-3 of the learnable part and plateau.
+``speed_robustness``
+    One method's tuning family on one plant or vehicle variant (notebook 11,
+    :func:`supercav.studies.speed_robustness.run_row`): trials to 1e-3 of the learnable part and the
+    rank-one radius of I + Delta (the plant files are read from ``data/plants`` of the checkout).
 ``selftest``
     No model: a seeded draw, an optional sleep, and a failure on purpose for one replicate.
     For checking a cluster set-up and the runner's failure path.
@@ -54,7 +62,7 @@ import numpy as np
 from supercav.validation import Bound, Number, OneLineError, ValidationError, adapter, checked, errors, model
 
 __all__ = ["SweepParam", "TaskKind", "TASKS", "register_task", "SweepSpecError", "TaskSpec", "SweepContext",
-           "Sweep", "load_sweep", "task_seconds", "estimate", "design_point", "case2_draw", "prop1_search", "prop1_delta_spec", "prop1_adversarial", "selftest",
+           "Sweep", "load_sweep", "task_seconds", "estimate", "design_point", "case2_draw", "prop1_search", "prop1_delta_spec", "prop1_adversarial", "nmp_member", "speed_robustness", "selftest",
            "MAX_SWEEP_SAMPLES"]
 
 #: Most samples horizon / dt a sweep task may use (dense N x N eigenvalues, an SVD per task).
@@ -488,6 +496,88 @@ register_task(TaskKind(
         SweepParam("level_max", "float", "-", 1.0, _level, "largest ||Delta|| tried (the top of the bisection)"),),
     version=1, check=_adversarial_check,
     doc="corrected Proposition 1: smallest fixed causal Delta found that makes ||e_j|| rise (aimed at one trial)"))
+
+
+# --------------------------------------------------------------------------------------
+# nmp_member, speed_robustness (notebook 11)
+# --------------------------------------------------------------------------------------
+NMP_KINDS = ("continuous_rd1", "continuous_rd3", "discrete")
+
+
+def nmp_member(spec, context) -> list[dict]:
+    """One member of the non-minimum-phase family (:func:`supercav.studies.nmp_family.member_rows`).
+
+    ``family`` and ``position_index`` (into CONTINUOUS_RATIOS or DISCRETE_RADII) name the formula and
+    the zero's position, ``samples`` the learnable samples N.
+    """
+    from supercav.studies import nmp_family as nf
+
+    kind = spec.param("family")
+    values = nf.DISCRETE_RADII if kind == "discrete" else nf.CONTINUOUS_RATIOS
+    setup = nf.member_setup(kind, float(values[spec.param("position_index")]), spec.param("samples"))
+    return nf.member_rows(setup, spec.param("n_trials"))
+
+
+register_task(TaskKind(
+    "nmp_member", nmp_member,
+    (SweepParam("family", "str", None, "discrete", _choice(*NMP_KINDS), "formula of supercav.studies.nmp_family"),
+     SweepParam("position_index", "int", None, 0, _int_range(0, 4), "index of the zero's position in the formula's list"),
+     SweepParam("samples", "int", None, 80, _int_range(10, 600), "learnable samples N"),
+     SweepParam("n_trials", "int", None, 100, _int_range(1, 5000), "ILC trials per method")),
+    version=1, doc="non-minimum-phase family: sigma ratio (extended precision), learnable fraction, each method's "
+                   "trials to 1e-3 of the learnable part and plateau"))
+
+FRONT_GROUPS = ("classical POILC", "adaptive POILC (P0 = 0)", "adaptive POILC (P0 = I)", "Arimoto P-type",
+                "Q-filtered P-type", "gradient", "norm-optimal", "model inverse")
+FRONT_PLANTS = ("double_mass", "freeman2005_nmp_facility", "longman2000_robot_joint", "owens_chu2010_discrete_nmp",
+                "moore2006_tutorial", "vehicle_paper", "vehicle_consistent")
+
+
+@functools.lru_cache(maxsize=2)
+def _front_setup(context, plant: str):
+    from supercav.studies.fair_comparison import named_setup
+
+    vehicle, scenario = _load(context) if plant.startswith("vehicle_") else (None, None)
+    return named_setup(plant, vehicle, scenario)
+
+
+def speed_robustness(spec, context) -> list[dict]:
+    """One method's tuning family on one plant (:func:`supercav.studies.speed_robustness.run_row`).
+
+    ``rule_member`` marks the family member the stated rule picks (:func:`supercav.studies.tuning.rule_methods`).
+    """
+    from supercav.ilc.learnable import learnable_split
+    from supercav.studies import speed_robustness as sr
+    from supercav.studies import tuning
+
+    setup = _front_setup(context, spec.param("plant"))
+    e0 = setup.problem.r - setup.problem.d
+    e_star = learnable_split(setup.H, e0).e_star
+    group = spec.param("group")
+    h = setup.H.dense()[:, 0]
+    rule_k = {"Arimoto P-type": None, "Q-filtered P-type": None}
+    if group in rule_k:
+        rule_k[group] = tuning.ptype_rule(h, setup.dt, filtered=group.startswith("Q"), H=setup.H).k
+    rows = []
+    for method, text, k, alg in tuning.method_grid(setup, e0):
+        if not method.startswith(group):
+            continue
+        row = sr.run_row(setup, method, text, k, alg, e_star, spec.param("n_trials"))
+        rule = (rule_k.get(group) if group in rule_k else tuning.RULE.get(
+            "POILC" if "POILC" in group else group))
+        row["rule_member"] = bool(rule is not None and np.isclose(k, rule))
+        row["plant"] = spec.param("plant")
+        rows.append({k2: (v if not isinstance(v, np.generic) else v.item()) for k2, v in row.items()})
+    return rows
+
+
+register_task(TaskKind(
+    "speed_robustness", speed_robustness,
+    (SweepParam("plant", "str", None, "double_mass", _choice(*FRONT_PLANTS), "plant (data/plants stem, the "
+                "double-mass reference or the vehicle's variant)"),
+     SweepParam("group", "str", None, "gradient", _choice(*FRONT_GROUPS), "method whose tuning family runs"),
+     SweepParam("n_trials", "int", None, 200, _int_range(1, 5000), "ILC trials per run")),
+    version=1, doc="speed against robustness: one method's tuning family on one plant"))
 
 
 # --------------------------------------------------------------------------------------

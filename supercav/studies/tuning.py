@@ -228,9 +228,16 @@ def rule_methods(setup, e0) -> list[tuple[str, str, object]]:
             ("model inverse", "gamma = 1", ModelInverseILC())]
 
 
-def family_verdict(converged) -> str:
-    """``"converges"`` if any member of the family converges, else ``"diverges (every member)"``."""
+def family_verdict(converged, diverged=None) -> str:
+    """The verdict over a family's members: ``"converges"`` if any member converges, ``"diverges (every
+    member)"`` if every member diverges, else ``"no member converges in the trials run"``.
+
+    ``diverged`` (one flag per member) defaults to "not converged" (every non-converging member diverged).
+    """
     flags = [bool(c) for c in converged]
+    div = [not c for c in flags] if diverged is None else [bool(d) for d in diverged]
     if not flags:
         return "not applicable"
-    return "converges" if any(flags) else "diverges (every member)"
+    if any(flags):
+        return "converges"
+    return "diverges (every member)" if all(div) else "no member converges in the trials run"
