@@ -84,7 +84,8 @@ for plant in dict.fromkeys(front["plant"]):
                                        f"{plant}: trials to 1e-3 of the learnable part against radius_min",
                                        speed="trials_to_1e-3")
     save_figure(fig, ctx.out["figures"] / f"11_front_{plant}.png")
-headline = front[front["pareto"]][["plant", "method", "tuning", "trials_to_1e-3", "radius_trial_1", "radius_min"]]
+headline = front[front["pareto"] | front["pareto_without_inverse"]][
+    ["plant", "method", "tuning", "trials_to_1e-3", "radius_trial_1", "radius_min", "pareto", "pareto_without_inverse"]]
 write_table(headline, ctx.out["root"], "speed_robustness_front", csv_digits=8,
             title="The Pareto-optimal (method, tuning) per plant")
 headline
@@ -109,11 +110,11 @@ tuned
 
 # %%
 family = read_results(ctx.sweeps, "nmp_family")
-family = family.drop(columns=[c for c in ("key", "task", "variant", "condition", "replicate", "seed")
-                              if c in family.columns])
+family = fc.rounding_bounds(family.drop(columns=[c for c in ("key", "task", "variant", "condition", "replicate",
+                                                              "seed") if c in family.columns]))
 write_table(family, ctx.out["root"], "nmp_family", csv_digits=8,
             title="The non-minimum-phase family: sigma ratio, learnable fraction, trials to 1e-3 of the learnable part")
-summary = fc.family_summary(family)
+summary = fc.family_summary(family, tuned, front)
 write_table(summary, ctx.out["root"], "nmp_family_summary", title="The family's statements, counted over its members")
 own = family[family["reference"] == "sin^2"]
 for name, value, label, logy in (("sigma", "log10_sigma_ratio", "log10 sigma_min / sigma_max (true value)", False),

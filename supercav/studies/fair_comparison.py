@@ -77,7 +77,31 @@ def learnable_rows(setups) -> pd.DataFrame:
                          "unlearnable_norm": sp.unlearnable_norm, "learnable_fraction": sp.learnable_fraction,
                          "rank_rtol_1e-3": wide.rank, "unlearnable_norm_rtol_1e-3": wide.unlearnable_norm,
                          "learnable_fraction_rtol_1e-3": wide.learnable_fraction})
-    return pd.DataFrame(rows)
+    return rounding_bounds(pd.DataFrame(rows))
+
+
+#: Below this fraction of ||e_0||, ||e*|| is rounding (the split's own error is ~ N eps ||e_0||).
+ROUNDING_RTOL = 1e-12
+
+
+def rounding_bounds(df: pd.DataFrame) -> pd.DataFrame:
+    """Values at rounding level as bounds: ``sigma_ratio_double`` below the floor N eps (extended precision
+    has the true value) and ``||e*||`` below ``ROUNDING_RTOL ||e_0||`` become NaN, with ``*_below`` columns."""
+    out = df.copy()
+    if "sigma_ratio_double" in out:
+        ext = out["extended_precision"].astype(bool)
+        out.insert(out.columns.get_loc("sigma_ratio_double") + 1, "sigma_ratio_double_below",
+                   np.where(ext, out["N"] * np.finfo(float).eps, np.nan))
+        out.loc[ext, "sigma_ratio_double"] = np.nan
+    for col in ("unlearnable_norm", "unlearnable_norm_rtol_1e-3"):
+        if col in out:
+            low = out[col] < ROUNDING_RTOL * out["e0_norm"]
+            out.insert(out.columns.get_loc(col) + 1, f"{col}_below",
+                       np.where(low, ROUNDING_RTOL * out["e0_norm"], np.nan))
+            out.loc[low, col] = np.nan
+            if col == "unlearnable_norm" and "plateau_vs_unlearnable" in out:
+                out.loc[low, "plateau_vs_unlearnable"] = np.nan  # relative to rounding: no number
+    return out
 
 
 def export_plant(setup, folder) -> object:
@@ -102,10 +126,13 @@ def front_table(results: pd.DataFrame) -> pd.DataFrame:
                         kind="stable").reset_index(drop=True)
     df["applicable"] = df["applicable"].astype(bool)
     df["pareto"] = False
+    df["pareto_without_inverse"] = False
     for plant, g in df[df["applicable"]].groupby("plant", sort=False):
         df.loc[g.index, "pareto"] = sr.pareto_front(g, speed="trials_to_1e-3").to_numpy()
+        g = g[g["method"] != "model inverse"]  # the inverse needs H^-1 exactly: the front of the others
+        df.loc[g.index, "pareto_without_inverse"] = sr.pareto_front(g, speed="trials_to_1e-3").to_numpy()
     cols = ["plant", "method", "tuning", "trials_to_1e-3", "radius_trial_1", "radius_min", "tuning_parameter",
-            "rule_member", "pareto", "applicable", "final_ratio", "final_learnable_ratio", "monotone", "converges",
+            "rule_member", "pareto", "pareto_without_inverse", "applicable", "final_ratio", "final_learnable_ratio", "monotone", "converges",
             "diverged_at", "note"]
     return df[[c for c in cols if c in df.columns]]
 
@@ -136,12 +163,17 @@ def tuned_table(front: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def family_summary(family: pd.DataFrame, target: float = DEFAULT_TARGET) -> pd.DataFrame:
-    """The family's two statements, counted over its members (both references).
+def family_summary(family: pd.DataFrame, tuned: pd.DataFrame | None = None, front: pd.DataFrame | None = None,
+                   target: float = DEFAULT_TARGET) -> pd.DataFrame:
+    """The statements that can fail, counted over the family's members (both references) and the plants.
 
-    * adaptive POILC (P0 = 0 and P0 = I) reaches 1e-3 of the learnable part wherever norm-optimal ILC does;
-    * the plateau equals the unlearnable part: ``| ||e_n|| - ||e*|| | / ||e*||`` for the runs that reach
-      the target where ``||e*|| > 1e-6 ||e_0||`` (a floor above rounding level).
+    * adaptive POILC (P0 = 0 and P0 = I) reaches 1e-3 of the learnable part wherever norm-optimal ILC
+      does (family: the rule members of nmp_family; plants: :func:`tuned_table`'s rule members);
+    * the plateau equals the unlearnable part: ``| ||e_n|| - ||e*|| | / ||e*|| <= 1e-2``, counted over the
+      runs that reach the target with ``||e*|| >= 1e-3 ||e_0||``, over all that reach it (||e*|| above
+      rounding: a run that just reaches it still carries a residual up to ``1e-3 ||e_0 - e*||``), and over
+      the runs that do not reach it (their plateau is then set by slow learnable directions, not e*);
+    * the paper's adaptive POILC (P0 = 0) is on the front of the vehicle (``front``, both variants).
     """
     col = f"trials_to_{target:g}_learnable"
     key = ["kind", "position", "N", "reference"]
@@ -150,15 +182,42 @@ def family_summary(family: pd.DataFrame, target: float = DEFAULT_TARGET) -> pd.D
     for m in ("adaptive POILC (P0 = 0)", "adaptive POILC (P0 = I)"):
         ad = family[family["method"] == m].set_index(key)[col]
         where = no.notna()
-        both = (ad[where.index[where]].notna()).sum()
-        missed = [f"{k[0]} {k[1]:g} N={k[2]} {k[3]}" for k, v in ad[where.index[where]].items() if not np.isfinite(v)]
-        rows.append({"statement": f"{m} reaches {target:g} of the learnable part wherever norm-optimal ILC does",
-                     "cases": int(where.sum()), "holds_in": int(both), "verdict": "holds" if both == where.sum()
-                     else "fails", "counterexamples": "; ".join(missed[:8]) + (" ..." if len(missed) > 8 else "")})
-    reach = family[family[col].notna() & (family["unlearnable_norm"] > 1e-6 * family["e0_norm"])]
-    worst = reach["plateau_vs_unlearnable"].max() if len(reach) else np.nan
-    rows.append({"statement": "the plateau equals the unlearnable part (runs that reach the target, ||e*|| > 1e-6 "
-                              "||e_0||): worst | ||e_n|| - ||e*|| | / ||e*||", "cases": int(len(reach)),
-                 "holds_in": int((reach["plateau_vs_unlearnable"] <= 1e-2).sum()),
-                 "verdict": f"worst relative difference {worst:.3g}", "counterexamples": ""})
+        sel = ad.reindex(where.index[where])
+        missed = [f"{k[0]} {k[1]:g} N={k[2]} {k[3]}" for k, v in sel.items() if not np.isfinite(v)]
+        text = f"{m} reaches {target:g} of the learnable part wherever norm-optimal ILC does"
+        rows.append({"statement": text + " (family)", "cases": int(where.sum()), "holds_in": int(sel.notna().sum()),
+                     "verdict": "holds" if not missed else "fails",
+                     "counterexamples": "; ".join(missed[:6]) + (f" and {len(missed) - 6} more" if len(missed) > 6 else "")})
+        if tuned is not None:
+            t = tuned.set_index(["plant", "method"])["trials_to_1e-3"]
+            plants = [p for p in dict.fromkeys(tuned["plant"])
+                      if np.isfinite(t.get((p, "norm-optimal (r = k ||H||^2)"), np.nan))]
+            miss = [p for p in plants if not np.isfinite(t.get((p, m), np.nan))]
+            rows.append({"statement": text + " (plants, rule members)", "cases": len(plants),
+                         "holds_in": len(plants) - len(miss), "verdict": "holds" if not miss else "fails",
+                         "counterexamples": "; ".join(miss)})
+    unl = family["unlearnable_norm"]  # NaN at rounding level (rounding_bounds)
+    for text, sel in (("runs that reach the target, ||e*|| >= 1e-3 ||e_0||",
+                       family[col].notna() & (unl >= 1e-3 * family["e0_norm"])),
+                      ("runs that reach the target, ||e*|| above rounding", family[col].notna() & unl.notna()),
+                      ("runs that do not reach the target, ||e*|| above rounding", family[col].isna() & unl.notna())):
+        d = family[sel]
+        n_ok = int((d["plateau_vs_unlearnable"] <= 1e-2).sum())
+        rows.append({"statement": f"the plateau ||e_n|| equals ||e*|| within 1 % ({text})", "cases": int(len(d)),
+                     "holds_in": n_ok, "verdict": (("holds" if n_ok == len(d) else "fails")
+                                                   + f"; worst relative difference {d['plateau_vs_unlearnable'].max():.3g}"
+                                                   + f", smallest {d['plateau_vs_unlearnable'].min():.3g}")
+                     if len(d) else "no such run", "counterexamples": ""})
+    if front is not None:
+        for plant in ("vehicle_paper", "vehicle_consistent"):
+            f = front[(front["plant"] == plant) & (front["method"] == "adaptive POILC (P0 = 0)")]
+            on = f[f["pareto"].astype(bool)]
+            on2 = f[f["pareto_without_inverse"].astype(bool)]
+            rows.append({"statement": f"the paper's adaptive POILC (P0 = 0) is on the front of {plant}",
+                         "cases": int(len(f)), "holds_in": int(len(on)),
+                         "verdict": ("holds" if len(on) else "fails") + f" (without the model inverse: "
+                                    f"{'on it' if len(on2) else 'not on it'})",
+                         "counterexamples": "; ".join(f"w / ||H e_0||^2 = {k:g}: trials {t:g}, radius_min {r:.3g}"
+                                                      for k, t, r in f[["tuning", "trials_to_1e-3",
+                                                                        "radius_min"]].to_numpy(float))})
     return pd.DataFrame(rows)
