@@ -120,9 +120,8 @@ own = family[family["reference"] == "sin^2"]
 for name, value, label, logy in (("sigma", "log10_sigma_ratio", "log10 sigma_min / sigma_max (true value)", False),
                                  ("learnable", "unlearnable_norm", "||e*|| (sin^2 reference)", True),
                                  ("trials", "trials_to_0.001_learnable", "trials to 1e-3 of the learnable part", True)):
-    data = own[own["method"] == own["method"].iloc[0]] if name != "trials" else own
-    fig = plots.family_figure(data, value, label, f"Non-minimum-phase family: {label} against the zero's radius",
-                              logy=logy)
+    fig = plots.family_figure(own, value, label, f"Non-minimum-phase family: {label} against the zero's position",
+                              logy=logy, by_method=name == "trials")
     save_figure(fig, ctx.out["figures"] / f"11_family_{name}.png")
 summary
 

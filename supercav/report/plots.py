@@ -384,25 +384,32 @@ def speed_robustness_front(df, title: str, speed: str = "trials_to_0.001", robus
     return fig
 
 
-def family_figure(df, value: str, ylabel: str, title: str, logy: bool = True):
-    """``value`` against the zero's radius, one panel per family kind, one line per (method, N)."""
+def family_figure(df, value: str, ylabel: str, title: str, logy: bool = True, by_method: bool = True):
+    """``value`` against the zero's position (z / omega_b or rho), one panel per family kind, one line per
+    (method, N) (``by_method`` False: one line per N, the first method's rows)."""
+    from matplotlib.ticker import FuncFormatter
+
     kinds = list(dict.fromkeys(df["kind"]))
     fig, axes = plt.subplots(1, len(kinds), figsize=(4.4 * len(kinds), 3.8), squeeze=False, sharey=True)
     for ax, kind in zip(axes[0], kinds):
         d = df[df["kind"] == kind]
-        for i, (method, g) in enumerate(d.groupby("method", sort=False)):
+        groups = d.groupby("method", sort=False) if by_method else [("", d[d["method"] == d["method"].iloc[0]])]
+        for i, (method, g) in enumerate(groups):
             for j, (N, h) in enumerate(g.groupby("N")):
-                h = h.sort_values("zero_radius")
-                ax.plot(h["zero_radius"], h[value], color=f"C{i}", ls=("-", "--", ":")[j % 3], marker="o", ms=3,
-                        label=f"{method}, N = {N}" if ax is axes[0, -1] else None)
+                h = h.sort_values("position")
+                label = (f"{method}, N = {N}" if by_method else f"N = {N}") if ax is axes[0, -1] else None
+                ax.plot(h["position"], h[value], color=f"C{i if by_method else j}", ls=("-", "--", ":")[j % 3],
+                        marker="o", ms=3, label=label)
         ax.set_xscale("log")
+        ax.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x:g}"))
+        ax.xaxis.set_minor_formatter(FuncFormatter(lambda x, _: ""))
         if logy:
             ax.set_yscale("log")
-        ax.set_xlabel("|zero| outside the unit circle (discrete)")
+        ax.set_xlabel("rho (zero of G(z))" if kind == "discrete" else "z / omega_b (right-half-plane zero)")
         ax.set_title(kind, fontsize=9)
         ax.grid(alpha=0.3, which="both")
     axes[0, 0].set_ylabel(ylabel)
-    axes[0, -1].legend(fontsize=5, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
+    axes[0, -1].legend(fontsize=5 if by_method else 7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
     fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     return fig
