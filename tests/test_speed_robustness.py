@@ -58,3 +58,29 @@ def test_named_setups_are_notebook_10s(plant):
     np.testing.assert_array_equal(ours.H.dense(), theirs.H.dense())
     np.testing.assert_array_equal(ours.problem.r - ours.problem.d, theirs.problem.r - theirs.problem.d)
     assert ours.key == theirs.key and ours.dt == theirs.dt and ours.ilc == theirs.ilc
+
+
+def test_committed_sweep_row_against_a_direct_run():
+    """A row of reports/sweeps/speed_robustness is what a direct run gives (moore2006, gradient, k = 1)."""
+    from supercav.ilc.learnable import learnable_split
+    from supercav.paths import repo_root
+    from supercav.studies import tuning
+    from supercav.studies.fair_comparison import front_table, named_setup, tuned_table
+    from supercav.studies.speed_robustness import run_row
+    from supercav.studies.sweep_report import read_results
+
+    results = read_results(repo_root() / "reports" / "sweeps", "speed_robustness")
+    front = front_table(results)
+    row = front[(front["plant"] == "moore2006_tutorial") & (front["method"] == "gradient (beta = k/||H||^2)")
+                & (front["tuning"] == 1.0)].iloc[0]
+    s = named_setup("moore2006_tutorial")
+    e0 = s.problem.r - s.problem.d
+    (alg,) = [a for m, _, k, a in tuning.method_grid(s, e0) if m.startswith("gradient") and k == 1.0]
+    fresh = run_row(s, row["method"], "beta ||H||^2", 1.0, alg, learnable_split(s.H, e0).e_star, 200)
+    assert fresh["trials_to_0.001"] == row["trials_to_1e-3"]
+    assert fresh["radius_trial_1"] == pytest.approx(row["radius_trial_1"], rel=1e-9)
+    assert fresh["radius_min"] == pytest.approx(row["radius_min"], rel=1e-9)
+    # every plant has exactly one rule member per method, and the Pareto points reach the target
+    assert (front.groupby(["plant", "method"])["rule_member"].sum() == 1).all()
+    assert front.loc[front["pareto"], "trials_to_1e-3"].notna().all()
+    assert set(tuned_table(front)["plant"]) == set(front["plant"])
