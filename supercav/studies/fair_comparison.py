@@ -132,7 +132,7 @@ def front_table(results: pd.DataFrame) -> pd.DataFrame:
         g = g[g["method"] != "model inverse"]  # the inverse needs H^-1 exactly: the front of the others
         df.loc[g.index, "pareto_without_inverse"] = sr.pareto_front(g, speed="trials_to_1e-3").to_numpy()
     cols = ["plant", "method", "tuning", "trials_to_1e-3", "radius_trial_1", "radius_min", "tuning_parameter",
-            "rule_member", "pareto", "pareto_without_inverse", "applicable", "final_ratio", "final_learnable_ratio", "monotone", "converges",
+            "rule_member", "band_rule_accepted", "band_rule_margin", "pareto", "pareto_without_inverse", "applicable", "final_ratio", "final_learnable_ratio", "monotone", "converges",
             "diverged_at", "note"]
     return df[[c for c in cols if c in df.columns]]
 
@@ -142,8 +142,8 @@ def tuned_table(front: pd.DataFrame) -> pd.DataFrame:
 
     ``family_verdict`` (:func:`supercav.studies.tuning.family_verdict`): "converges" if a member of the
     method's family converges (:func:`supercav.studies.speed_robustness.converges`), "diverges (every
-    member)" if every member diverges (stopped at 1e6 ||e_0||, or ||e_n|| > ||e_0||), else "no member
-    converges in the trials run" (bounded, still moving).
+    member)" if every member diverges (the runner stopped it at 1e6 ||e_0||), else "no member converges
+    in the trials run" (with how many members end above ||e_0||).
     """
     rows = []
     for (plant, method), g in front.groupby(["plant", "method"], sort=False):
@@ -152,12 +152,16 @@ def tuned_table(front: pd.DataFrame) -> pd.DataFrame:
             continue
         r = rule.iloc[0]
         fam = g[g["applicable"]]
-        diverged = fam["diverged_at"].notna() | (fam["final_ratio"] > 1.0)
+        diverged = fam["diverged_at"].notna()  # the runner's divergence: ||e_j|| > 1e6 ||e_0|| or not finite
         verdict = (tuning.family_verdict(fam["converges"].astype(bool), diverged) if len(fam) else "not applicable")
+        if verdict.startswith("no member"):
+            verdict += f" ({int((fam['final_ratio'] > 1.0).sum())} of {len(fam)} end above ||e_0||)"
         rows.append({"plant": plant, "method": method, "rule": f"{r['tuning_parameter']} = {r['tuning']:g}",
                      "trials_to_1e-3": r["trials_to_1e-3"], "final_ratio": r.get("final_ratio", np.nan),
                      "final_learnable_ratio": r.get("final_learnable_ratio", np.nan),
                      "rule_member_converges": bool(r.get("converges", False)) if r["applicable"] else False,
+                     "band_rule_accepted": r.get("band_rule_accepted", np.nan),
+                     "band_rule_margin": r.get("band_rule_margin", np.nan),
                      "family": f"{r['tuning_parameter']} in {sorted(g['tuning'].astype(float).tolist())}",
                      "family_verdict": verdict})
     return pd.DataFrame(rows)

@@ -556,8 +556,11 @@ def speed_robustness(spec, context) -> list[dict]:
     group = spec.param("group")
     h = setup.H.dense()[:, 0]
     rule_k = {"Arimoto P-type": None, "Q-filtered P-type": None}
+    band = {}
     if group in rule_k:
-        rule_k[group] = tuning.ptype_rule(h, setup.dt, filtered=group.startswith("Q"), H=setup.H).k
+        chosen = tuning.ptype_rule(h, setup.dt, filtered=group.startswith("Q"), H=setup.H)
+        rule_k[group] = chosen.k
+        band = {"band_rule_accepted": bool(chosen.accepted), "band_rule_margin": float(chosen.margin)}
     rows = []
     for method, text, k, alg in tuning.method_grid(setup, e0):
         if not method.startswith(group):
@@ -566,6 +569,8 @@ def speed_robustness(spec, context) -> list[dict]:
         rule = (rule_k.get(group) if group in rule_k else tuning.RULE.get(
             "POILC" if "POILC" in group else group))
         row["rule_member"] = bool(rule is not None and np.isclose(k, rule))
+        if band:  # the band rule's verdict and margin of its member (the same on every row of the family)
+            row.update(band)
         row["plant"] = spec.param("plant")
         rows.append({k2: (v if not isinstance(v, np.generic) else v.item()) for k2, v in row.items()})
     return rows
@@ -577,7 +582,7 @@ register_task(TaskKind(
                 "double-mass reference or the vehicle's variant)"),
      SweepParam("group", "str", None, "gradient", _choice(*FRONT_GROUPS), "method whose tuning family runs"),
      SweepParam("n_trials", "int", None, 200, _int_range(1, 5000), "ILC trials per run")),
-    version=1, doc="speed against robustness: one method's tuning family on one plant"))
+    version=2, doc="speed against robustness: one method's tuning family on one plant"))
 
 
 # --------------------------------------------------------------------------------------
