@@ -72,11 +72,12 @@ learnable
 # ## Speed against robustness, every method over its tuning family
 # From the committed sweep `speed_robustness`: trials to 1e−3 of the learnable part; the one-step
 # radius (||e_j|| − ||v_j||)/||g_j|| of a multiplicative error I + Δ at the first update
-# (`radius_trial_1`) and its minimum before the run reaches the target (`radius_min`).
+# (`radius_trial_1`) and its minimum before the run reaches the target (`radius_min`); the certified
+# radius of the corrected Proposition 1 at trial 1 where a method has one (adaptive POILC, P_0 = 0).
 # Pareto-optimal: no other (method, tuning) of the plant is both faster and more robust.
 
 # %%
-front = fc.front_table(read_results(ctx.sweeps, "speed_robustness"))
+front = fc.front_table(read_results(ctx.sweeps, "speed_robustness"), learnable)
 write_table(front, ctx.out["root"], "speed_robustness", csv_digits=8,
             title="Speed against robustness: every method over its tuning family (200 trials, perfect model)")
 for plant in dict.fromkeys(front["plant"]):

@@ -71,3 +71,17 @@ def test_two_directions_and_bad_input():
         toeplitz_markov(np.ones((3, 3)))
     with pytest.raises(ValueError, match="digits"):
         smallest_singular(H, digits=5)
+
+
+def test_rounding_level_values_become_bounds():
+    import pandas as pd
+
+    from supercav.studies.fair_comparison import ROUNDING_RTOL, rounding_bounds
+
+    df = pd.DataFrame({"N": [100, 100], "extended_precision": [True, False], "sigma_ratio_double": [3e-18, 1e-3],
+                       "e0_norm": [2.0, 2.0], "unlearnable_norm": [1e-15, 0.5], "plateau_vs_unlearnable": [1e9, 0.1]})
+    out = rounding_bounds(df)
+    assert np.isnan(out.loc[0, "sigma_ratio_double"]) and out.loc[0, "sigma_ratio_double_below"] == 100 * np.finfo(float).eps
+    assert out.loc[1, "sigma_ratio_double"] == 1e-3 and np.isnan(out.loc[1, "sigma_ratio_double_below"])
+    assert np.isnan(out.loc[0, "unlearnable_norm"]) and out.loc[0, "unlearnable_norm_below"] == ROUNDING_RTOL * 2.0
+    assert np.isnan(out.loc[0, "plateau_vs_unlearnable"]) and out.loc[1, "plateau_vs_unlearnable"] == 0.1

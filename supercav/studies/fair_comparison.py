@@ -113,12 +113,15 @@ def export_plant(setup, folder) -> object:
                      r_reachable=reach.r)
 
 
-def front_table(results: pd.DataFrame) -> pd.DataFrame:
+def front_table(results: pd.DataFrame, learnable: pd.DataFrame | None = None) -> pd.DataFrame:
     """The committed ``speed_robustness`` sweep as the table ``speed_robustness``, with the Pareto column.
 
     Columns start with ``plant, method, tuning, trials_to_1e-3, radius_trial_1, radius_min``; ``pareto``
     (:func:`supercav.studies.speed_robustness.pareto_front`) is computed per plant over every method's
-    family; ``rule_member`` marks the member the stated rule picks.
+    family; ``rule_member`` marks the member the stated rule picks. With ``learnable``
+    (:func:`learnable_rows`), ``certified_radius_trial_1`` is the corrected Proposition 1's certified
+    radius at trial 1 where a method has one: adaptive POILC with P0 = 0, r_cert(1) = sigma_min / sigma_max
+    (true value; notebook 05, :mod:`supercav.studies.other_plants`).
     """
     df = results.rename(columns={f"trials_to_{DEFAULT_TARGET:g}": "trials_to_1e-3"}).copy()
     order = {p: i for i, p in enumerate(dict.fromkeys(df["plant"]))}
@@ -131,7 +134,13 @@ def front_table(results: pd.DataFrame) -> pd.DataFrame:
         df.loc[g.index, "pareto"] = sr.pareto_front(g, speed="trials_to_1e-3").to_numpy()
         g = g[g["method"] != "model inverse"]  # the inverse needs H^-1 exactly: the front of the others
         df.loc[g.index, "pareto_without_inverse"] = sr.pareto_front(g, speed="trials_to_1e-3").to_numpy()
-    cols = ["plant", "method", "tuning", "trials_to_1e-3", "radius_trial_1", "radius_min", "tuning_parameter",
+    df["certified_radius_trial_1"] = np.nan
+    if learnable is not None:
+        ratio = learnable[learnable["reference"] == "own"].set_index("plant")["log10_sigma_ratio"]
+        at = df["method"] == "adaptive POILC (P0 = 0)"
+        df.loc[at, "certified_radius_trial_1"] = np.power(10.0, df.loc[at, "plant"].map(ratio).to_numpy(float))
+    cols = ["plant", "method", "tuning", "trials_to_1e-3", "radius_trial_1", "radius_min", "certified_radius_trial_1",
+            "tuning_parameter",
             "rule_member", "band_rule_accepted", "band_rule_margin", "pareto", "pareto_without_inverse", "applicable", "final_ratio", "final_learnable_ratio", "monotone", "converges",
             "diverged_at", "note"]
     return df[[c for c in cols if c in df.columns]]
