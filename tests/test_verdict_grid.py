@@ -239,13 +239,13 @@ def test_case1_point_task_is_case1_rows(small):
 
 
 def test_committed_verdict_grid_rows_pass_the_runners_shard_checks():
-    """Every committed row of the three sweeps, grouped by task, is an outcome the runner accepts as a shard."""
+    """Every committed row of these sweeps, grouped by task, is an outcome the runner accepts as a shard."""
     import pandas as pd
 
     from supercav.runner.sweep import rows_problem
 
     spec_columns = {"key", "task", "variant", "method", "condition", "replicate", "seed"}
-    for name in ("verdict_grid", "verdict_grid_peers", "verdict_grid_shift"):
+    for name in ("verdict_grid", "verdict_grid_peers", "verdict_grid_shift", "nmp_family", "speed_robustness"):
         table = pd.read_csv(SWEEPS / name / "results.csv")
         params = set(st.load_sweep(ROOT / "data" / "sweeps" / f"{name}.toml", root=ROOT).tasks[0].as_dict())
         for _, rows in table.groupby("key"):

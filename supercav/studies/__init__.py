@@ -23,6 +23,10 @@ verdict_grid       Every verdict over its space (issue 30): the Case 1 facts of 
                    w x mu x P_0 x horizon grid at full precision, C11's peers, C9/C9b/P1c (sweeps, 09).
 penalty            The gain penalty w of eq. (43) over seven decades, and the error-scaled penalty
                    w_j = w_0 ||e_j||^2 against the constant one (04, 10).
+tuning             Peers tuned by a stated rule: the P-type band rule, the methods' families (11).
+speed_robustness   Trials to 1e-3 of the learnable part against the rank-one radius of I + Delta (11).
+nmp_family         A family of non-minimum-phase plants, each by a formula (11).
+fair_comparison    Notebook 11's tables: the learnable part, tuned peers, the front, the family (11).
 sweep_tasks        The task kinds of the parameter sweeps, pure ``(spec, context) -> rows``.
 sweep_report       Reading the committed sweeps' tables (05, 07, 09).
 benchmarks         Implementations timed side by side: ``python -m supercav bench`` and the

@@ -36,6 +36,14 @@ Task kinds (thin wrappers over the pure functions of :mod:`supercav.studies.sect
     (variant, horizon, w) of Case 1 at full precision (final ratio, trials to 1e-3, rises, ||e_2||, the
     fixed-point stall, the closed-form strict decrease, C5's Q_d scales), one row per GI fraction; the
     conventional methods of claim C11 with their tunings; Delta = c S^k at one w (C9, C9b, P1c).
+``nmp_member``
+    One member of notebook 11's non-minimum-phase family (:func:`supercav.studies.nmp_family.member_rows`):
+    sigma_min / sigma_max (extended precision below the double floor), the learnable fraction and each
+    tuned method's trials to 1e-3 of the learnable part and plateau.
+``speed_robustness``
+    One method's tuning family on one plant or vehicle variant (notebook 11,
+    :func:`supercav.studies.speed_robustness.run_row`): trials to 1e-3 of the learnable part and the
+    rank-one radius of I + Delta (the plant files are read from ``data/plants`` of the checkout).
 ``selftest``
     No model: a seeded draw, an optional sleep, and a failure on purpose for one replicate.
     For checking a cluster set-up and the runner's failure path.
@@ -60,7 +68,7 @@ from supercav.validation import (Bound, InputFileError, Number, OneLineError, Va
                                  errors, load_toml, model, read_regular_file)
 
 __all__ = ["SweepParam", "TaskKind", "TASKS", "register_task", "SweepSpecError", "TaskSpec", "SweepContext",
-           "Sweep", "load_sweep", "task_seconds", "estimate", "design_point", "case2_draw", "prop1_search", "prop1_delta_spec", "prop1_adversarial", "case1_point", "case1_peers", "case1_shift", "selftest",
+           "Sweep", "load_sweep", "task_seconds", "estimate", "design_point", "case2_draw", "prop1_search", "prop1_delta_spec", "prop1_adversarial", "case1_point", "case1_peers", "case1_shift", "nmp_member", "speed_robustness", "selftest",
            "MAX_SWEEP_SAMPLES"]
 
 #: Most samples horizon / dt a sweep task may use (dense N x N eigenvalues, an SVD per task).
@@ -622,6 +630,97 @@ register_task(TaskKind(
                    "|c| = ||Delta||_2, each with both signs, comma-separated")),
     version=1, check=_sampling_check, n_rows=None, missing=_SHIFT_MISSING,
     doc="C9, C9b, P1c over w: Delta = c S^k, a rise, eq. (60) violated, a rise with ||Delta|| <= r_cert(t)"))
+
+
+# --------------------------------------------------------------------------------------
+# nmp_member, speed_robustness (notebook 11)
+# --------------------------------------------------------------------------------------
+NMP_KINDS = ("continuous_rd1", "continuous_rd3", "discrete")
+
+
+def nmp_member(spec, context) -> list[dict]:
+    """One member of the non-minimum-phase family (:func:`supercav.studies.nmp_family.member_rows`).
+
+    ``family`` and ``position_index`` (into CONTINUOUS_RATIOS or DISCRETE_RADII) name the formula and
+    the zero's position, ``samples`` the learnable samples N.
+    """
+    from supercav.studies import nmp_family as nf
+
+    kind = spec.param("family")
+    values = nf.DISCRETE_RADII if kind == "discrete" else nf.CONTINUOUS_RATIOS
+    setup = nf.member_setup(kind, float(values[spec.param("position_index")]), spec.param("samples"))
+    return nf.member_rows(setup, spec.param("n_trials"))
+
+
+register_task(TaskKind(
+    "nmp_member", nmp_member,
+    (SweepParam("family", "str", None, "discrete", _choice(*NMP_KINDS), "formula of supercav.studies.nmp_family"),
+     SweepParam("position_index", "int", None, 0, _int_range(0, 4), "index of the zero's position in the formula's list"),
+     SweepParam("samples", "int", None, 80, _int_range(10, 600), "learnable samples N"),
+     SweepParam("n_trials", "int", None, 100, _int_range(1, 5000), "ILC trials per method")),
+    version=1, n_rows=None, missing=("trials_to_0.001_learnable", "trials_to_0.001_e0", "diverged_at"),
+    doc="non-minimum-phase family: sigma ratio (extended precision), learnable fraction, each method's "
+                   "trials to 1e-3 of the learnable part and plateau"))
+
+FRONT_GROUPS = ("classical POILC", "adaptive POILC (P0 = 0)", "adaptive POILC (P0 = I)", "Arimoto P-type",
+                "Q-filtered P-type", "gradient", "norm-optimal", "model inverse")
+FRONT_PLANTS = ("double_mass", "freeman2005_nmp_facility", "longman2000_robot_joint", "owens_chu2010_discrete_nmp",
+                "moore2006_tutorial", "vehicle_paper", "vehicle_consistent")
+
+
+@functools.lru_cache(maxsize=2)
+def _front_setup(context, plant: str):
+    from supercav.studies.fair_comparison import named_setup
+
+    vehicle, scenario = _load(context) if plant.startswith("vehicle_") else (None, None)
+    return named_setup(plant, vehicle, scenario)
+
+
+def speed_robustness(spec, context) -> list[dict]:
+    """One method's tuning family on one plant (:func:`supercav.studies.speed_robustness.run_row`).
+
+    ``rule_member`` marks the family member the stated rule picks (:func:`supercav.studies.tuning.rule_methods`).
+    """
+    from supercav.ilc.learnable import learnable_split
+    from supercav.studies import speed_robustness as sr
+    from supercav.studies import tuning
+
+    setup = _front_setup(context, spec.param("plant"))
+    e0 = setup.problem.r - setup.problem.d
+    e_star = learnable_split(setup.H, e0).e_star
+    group = spec.param("group")
+    h = setup.H.dense()[:, 0]
+    rule_k = {"Arimoto P-type": None, "Q-filtered P-type": None}
+    band = {}
+    if group in rule_k:
+        chosen = tuning.ptype_rule(h, setup.dt, filtered=group.startswith("Q"), H=setup.H)
+        rule_k[group] = chosen.k
+        band = {"band_rule_accepted": bool(chosen.accepted), "band_rule_margin": float(chosen.margin)}
+    rows = []
+    for method, text, k, alg in tuning.method_grid(setup, e0):
+        if not method.startswith(group):
+            continue
+        row = sr.run_row(setup, method, text, k, alg, e_star, spec.param("n_trials"))
+        rule = (rule_k.get(group) if group in rule_k else tuning.RULE.get(
+            "POILC" if "POILC" in group else group))
+        row["rule_member"] = bool(rule is not None and np.isclose(k, rule))
+        if band:  # the band rule's verdict and margin of its member (the same on every row of the family)
+            row.update(band)
+        row["plant"] = spec.param("plant")
+        rows.append({k2: (v if not isinstance(v, np.generic) else v.item()) for k2, v in row.items()})
+    return rows
+
+
+register_task(TaskKind(
+    "speed_robustness", speed_robustness,
+    (SweepParam("plant", "str", None, "double_mass", _choice(*FRONT_PLANTS), "plant (data/plants stem, the "
+                "double-mass reference or the vehicle's variant)"),
+     SweepParam("group", "str", None, "gradient", _choice(*FRONT_GROUPS), "method whose tuning family runs"),
+     SweepParam("n_trials", "int", None, 200, _int_range(1, 5000), "ILC trials per run")),
+    version=2, n_rows=None,
+    missing=("trials_to_0.001", "radius_trial_1", "radius_min", "final_ratio", "final_learnable_ratio", "diverged_at",
+             "monotone", "converges", "note", "band_rule_accepted", "band_rule_margin"),
+    doc="speed against robustness: one method's tuning family on one plant"))
 
 
 # --------------------------------------------------------------------------------------
