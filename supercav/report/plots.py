@@ -386,6 +386,8 @@ def w_sensitivity_figure(table, w_default: float, n_trials: int, title: str):
     ax.set(xlabel="gain penalty w (eq. (43))", ylabel="trials to ||e_j|| <= 1e-3 ||e_0||", title=title)
     ax.legend(fontsize=7, loc="center left")
     ax.grid(alpha=0.3, which="both")
+    fig.tight_layout()
+    return fig
 
 
 # ======================================================================================
