@@ -77,7 +77,7 @@ def test_notebook_03_sweeps_every_variants_h(quick_reports):
     cons = sweep[sweep.variant == "consistent"].set_index("mu_fraction")
     assert cons.loc[cons.index < 1, "converged"].all() and cons.loc[1.05, "diverged"]
     claims = pd.read_csv(quick_reports / "tables/claims.csv").set_index("claim_id")
-    assert "; on the consistent H (N = " in claims.loc["C7", "evidence_consistent"]  # after the construction's reason
+    assert claims.loc["C7", "evidence_consistent"].startswith("on the consistent H")  # then why it cannot fail
 
 
 # --------------------------------------------------------------------------------------

@@ -34,7 +34,7 @@ def test_an_undeclared_row_is_an_error_and_a_by_construction_row_gets_its_verdic
     df = pd.DataFrame([{"claim_id": "C10", "claim": "x", "where": "", "criterion": "", "verdict_paper": "holds",
                         "evidence_paper": "e", "verdict_consistent": "holds", "evidence_consistent": "e", "figure": ""}])
     out = add_choice_columns(df, {})
-    assert out.loc[0, "verdict_paper"] == TRUE_BY_CONSTRUCTION and "flips the plant's sign" in out.loc[0, "evidence_paper"]
+    assert out.loc[0, "verdict_paper"] == TRUE_BY_CONSTRUCTION and out.loc[0, "evidence_paper"].startswith("e; why true by construction: Delta = -1.2 I")
     assert out.loc[0, "where_paper"].startswith("at the reproduction point only")
     with pytest.raises(KeyError):
         add_choice_columns(df.assign(claim_id="C99"), {})

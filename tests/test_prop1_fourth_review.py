@@ -163,7 +163,7 @@ def _p1c(tmp_path, **change):
 
 def test_p1c_states_its_scope_and_fails_on_a_rise_after_a_switch_or_a_broken_bracket(tmp_path):
     claim = next(c for c in CLAIMS if c.claim_id == "P1c")
-    assert "same on trials t-1 and t" in claim.claim and "not for a plant that changes between trials" in claim.claim
+    assert "the same on trials t-1 and t" in claim.claim and "not for a plant that changes between trials" in claim.claim
     verdict, ev = _p1c(tmp_path)
     assert verdict == "holds"
     assert "in 100 of 100 trials" in ev and "fixed-plant causal bracket [0.0354, 0.242]" in ev

@@ -94,7 +94,7 @@ def test_a_new_notebook_and_its_tables_appear_and_a_quick_run_says_so(tmp_path):
     assert "[10_prop1](summary_sections/10_prop1.md)" in text
     section = text[text.index("### 10_prop1"):]
     assert "Tables: [prop1_counterexamples](tables/prop1_counterexamples.md)" in section
-    assert "Figures: 1, in the executed copy" in section
+    assert "Figures: 1 (executed copy)" in section
     assert "parameters: `n_cases=3` (`--quick`)" in section
     assert "07_claims\n\nx. Not run into this folder." in text
     assert text.index("[design_sensitivity](tables/design_sensitivity.md)") > text.index("### Other outputs")

@@ -133,15 +133,14 @@ def _paper_figures(out_dir: Path) -> list[str]:
     if not by_stem:
         return []
     lines = ["## Figures of the paper", "",
-             "As reproduced here (both model variants where they differ); each image links to its file.", ""]
+             "As reproduced (both variants where they differ).", ""]
     # in figure order; the printed model ("paper") before the consistent one
     for stem in sorted(by_stem, key=lambda st: (_figure_number(st + ".x"), "consistent" in st, st)):
         files = by_stem[stem]
         shown = next((f for s in FIGURE_SUFFIXES for f in files if f.lower().endswith(s)), files[0])
         name = PurePosixPath(stem).name
         lines += [f"**Figure {_figure_number(shown)}** · `{name}`", "",
-                  f'<a href="{_link(shown)}"><img src="{_link(shown)}" alt="{name}" '
-                  'width="600"></a>', ""]
+                  f'<img src="{_link(shown)}" alt="{name}" width="600">', ""]
     return lines
 
 
@@ -194,7 +193,7 @@ def _index_lines(stems: Sequence[str], groups: Mapping[str, list[str]], list_fig
         lines += ["Tables: " + " · ".join(_entry(st, groups[st]) for st in tables), ""]
     if figures or n_timing:  # a notebook's are counted (its executed copy shows each, timing ones too)
         lines += ["Figures: " + " · ".join(_entry(st, groups[st]) for st in figures) if list_figures else
-                  f"Figures: {len(figures) + n_timing}, in the executed copy.", ""]
+                  f"Figures: {len(figures) + n_timing} (executed copy).", ""]
     if sections:
         lines += ["Summary: " + " · ".join(_entry(st, groups[st]) for st in sections), ""]
     return lines
@@ -205,8 +204,7 @@ def _index(out_dir: Path, notebooks: Sequence[Any], timing: set[str], inlined: s
     present = [rel for rel in _present(out_dir, "tables") + _present(out_dir, "figures") if _stem(rel) not in timing]
     groups = _group(present + [rel for rel in _present(out_dir, SUMMARY_SECTIONS_DIR) if rel not in inlined])
     lines = ["## Notebooks, tables and figures", "",
-             "Every table in full, by the notebook that writes it: each link opens the Markdown copy "
-             "(the CSV of the same name sits beside it; tables of hundreds of rows are CSV only).", ""]
+             "Every table, by the notebook that writes it: Markdown (the CSV beside it; long tables CSV only).", ""]
     claimed: set[str] = set()
     figures = {_stem(rel) for rel in _present(out_dir, "figures")}
     for nb in notebooks:
@@ -246,8 +244,7 @@ def _timing(out_dir: Path, notebooks: Sequence[Any], timing: set[str]) -> list[s
     owners = {"tables/benchmarks": "`python -m supercav bench --large`", **{_stem(rel): nb.name for nb in notebooks for rel in nb.timing_outputs}}
     order = {nb.name: i for i, nb in enumerate(notebooks)}
     lines = ["## Timing tables", "",
-             "Wall-clock measurements: not deterministic, they change on every run (speed ratios "
-             "are measured side by side in one run).", ""]
+             "Wall-clock measurements: they change on every run (speed ratios are measured side by side).", ""]
     for stem in sorted(groups, key=lambda st: (order.get(owners.get(st, ""), -1), st)):
         lines.append(f"{_entry(stem, groups[stem])} — from {owners.get(stem, 'unknown')}")
     return [*lines, ""]

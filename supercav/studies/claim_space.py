@@ -247,7 +247,7 @@ def add_choice_columns(df: pd.DataFrame, tables: dict, variants=("paper", "consi
         for v in variants:
             if space.by_construction and out.at[i, f"verdict_{v}"] != NOT_EVALUATED:
                 out.at[i, f"verdict_{v}"] = TRUE_BY_CONSTRUCTION
-                out.at[i, f"evidence_{v}"] = f"{space.by_construction}; {out.at[i, f'evidence_{v}']}"
+                out.at[i, f"evidence_{v}"] = f"{out.at[i, f'evidence_{v}']}; why {space.by_construction}"
             if space.region is None:
                 wheres[v].append(f"at the reproduction point only: {space.not_swept}")
                 continue

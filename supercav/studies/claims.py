@@ -271,7 +271,7 @@ def _classical_monotone(tables, variant):
     loose = HOLDS if wr <= 1 + 1e-12 else FAILS
     strict = HOLDS if n_zero == 0 and loose == HOLDS else FAILS
     ev = (f"strict reading (eq. (46), ||e_(j+1)|| < ||e_j||): {strict}: X_j = <e_j, H e_j> != 0 on "
-          f"{n - n_zero} of {n} trials, and the closed form of eq. (47), X_j^2 (2w + ||H e_j||^2) / (w + ||H e_j||^2)^2, "
+          f"{n - n_zero} of {n} trials; the closed form of eq. (47), X_j^2 (2w + ||H e_j||^2) / (w + ||H e_j||^2)^2, "
           "is a strict decrease wherever X_j != 0")
     if not pd.isna(r["below_table_digits_from"]):
         ev += (f"; the decrease no longer shows in the tables' 12 digits from trial {int(r['below_table_digits_from'])}"
@@ -470,7 +470,7 @@ def _delta_small(tables, variant):
         m = sub[sub["reading"].astype(str).str.contains("matrix")]
         if len(m):
             corner = _finite(m["delta_max"].max(), "worst corner ||Delta||")
-            found.append(("the worst corner of the box (vertex search)", corner))
+            found.append(("the box's worst corner, vertex search", corner))
     sw = tables.get("sweep:case2_n300")
     if sw is not None and len(sw[sw["variant"] == variant]):
         g = sw[sw["variant"] == variant]
@@ -700,9 +700,9 @@ CLAIMS = [
           "within the trials of notebook 02, partly otherwise; not testable where H + H^T is definite (the "
           "premise); the methods it rests on are named, the cause of a slow one is given", "figures/02_methods_paper.png",
           _conventional_methods),
-    Claim("P1c", "Beyond the paper: Proposition 1 corrected: with P_0 = 0, Q_d = q I and mu below bound (56), on a "
-          "plant (I + Delta) H that is the same on trials t-1 and t, ||e_t|| <= ||e_(t-1)|| whenever ||Delta||_2 <= r_cert(t) = "
-          "1/sqrt(kappa(H P_t)), for any Delta (causal or not); not for a plant that changes between trials",
+    Claim("P1c", "Beyond the paper: Proposition 1 corrected: with P_0 = 0, Q_d = q I, mu below bound (56) and a plant "
+          "(I + Delta) H the same on trials t-1 and t, ||e_t|| <= ||e_(t-1)|| if ||Delta||_2 <= r_cert(t) = "
+          "1/sqrt(kappa(H P_t)), any Delta; not for a plant that changes between trials",
           "not in the paper (Section 3.3's Proposition 1 is false: C9, C9b); proof in notebook 05",
           "holds if no search finds a rise at a trial t with ||Delta|| <= r_cert(t) (notebook 05's per-trial "
           "search, the committed sweeps, the fixed plant after each gain step of prop1_trial_varying) and r_cert <= "
@@ -823,6 +823,71 @@ def compact_where(text: str) -> str:
     return "reproduction point only" if text.startswith("at the reproduction point only") else text
 
 
+def _top_level_parts(text: str) -> list[str]:
+    """``text`` split at its top-level ``"; "`` (not inside brackets)."""
+    parts, depth, start = [], 0, 0
+    for i, ch in enumerate(text):
+        depth += {"(": 1, "[": 1, "{": 1, ")": -1, "]": -1, "}": -1}.get(ch, 0)
+        if ch == ";" and depth == 0 and text[i + 1:i + 2] == " ":
+            parts.append(text[start:i])
+            start = i + 2
+    return parts + [text[start:]]
+
+
+#: Short names of the sub-grids a where-text may name (supercav.studies.claim_space).
+_PART_NAMES = {"design map": "design", "horizon": "horizon", "monotone and near zero": "", "monotone (partly)":
+               "monotone", "notebook 08's runs": "", "(plant, horizon) cases": "", "the runs": "",
+               "largest ||Delta|| of the draws per horizon": "horizons",
+               "32 causal shifts c S^k (|c| < 1) per (w, horizon)": "", "no conventional method first": ""}
+
+
+def where_label(text: str) -> str:
+    """A few words for a where-text of :func:`supercav.studies.claim_space.region_text`: where the row holds.
+
+    Examples
+    --------
+    >>> where_label("holds on the whole grid (M = 180 points: w 2.5e-12 to 2.5e-05)")
+    'all 180'
+    >>> where_label("design map: holds for q_pitch_rate <= t, fails above, with t from 0.1 to 0.3 over the other "
+    ...             "choices (tightest at dt = 0.02 s) (M = 27 points: ...); horizon: holds for horizon_s >= 1.5 s, "
+    ...             "fails below (M = 7 points: ...)")
+    'design: q_pitch_rate <= 0.1-0.3 (27); horizon: horizon_s >= 1.5 s (7)'
+    """
+    labels, at = [], 0
+    for part in _top_level_parts(text):
+        at = text.index(part, at)
+        name, _, body = part.partition(": ") if ": " in part.split(" (M = ")[0] else ("", "", part)
+        if name and not body.startswith(("holds", "fails", "the premise")):
+            name, body = "", part  # a colon inside the sentence, not a sub-grid's name
+        if name.startswith("against the best of"):
+            name = ""
+        m = re.search(r"\(M = (\d+)", text[at:])  # this part's grid, or the sentence's when it continues
+        n = m.group(1) if m else ""
+        if body.startswith("holds on the whole grid"):
+            lab = f"all {n}"
+        elif body.startswith("fails on the whole grid"):
+            lab = f"none of {n}"
+        elif mm := re.match(r"holds for (\S+) (<=|>=) t, fails \w+, with t from (\S+) to ([^ ]+(?: s)?) over", body):
+            lab = f"{mm.group(1)} {mm.group(2)} {mm.group(3)}-{mm.group(4)} ({n})"
+        elif mm := re.match(r"holds for (\S+) (<=|>=) ([^,]+), fails", body):
+            lab = f"{mm.group(1)} {mm.group(2)} {mm.group(3)} ({n})"
+        elif mm := re.match(r"holds for (\S+) in (\{[^}]*\}[^,]*), fails", body):
+            lab = f"{mm.group(1)} in {mm.group(2)} ({n})"
+        elif mm := re.match(r"holds at (\d+) of (\d+) points", body):
+            lab = f"{mm.group(1)} of {mm.group(2)}"
+        elif body.startswith("independent of the open choices"):
+            lab = "no open choice"
+        elif "premise" in body and "none" in body:
+            lab = "premise absent"
+        else:
+            continue
+        short = _PART_NAMES.get(name, re.sub(r"^\d+ ", "", name))
+        if short == "monotone" and labels and labels[0].startswith("all "):
+            continue  # holds everywhere, so its monotone half does too
+        labels.append(f"{short}: {lab}" if short else lab)
+    return "; ".join(labels)
+
+
 def claims_markdown(df: pd.DataFrame, glossary: Path | None = None) -> str:
     """The claims section of ``reports/README.md``: id, claim and the two verdicts; then one
     evidence line per row (the first clause of each evidence) and the glossary
@@ -834,15 +899,21 @@ def claims_markdown(df: pd.DataFrame, glossary: Path | None = None) -> str:
 
     lines = ["## Claims of the paper, checked", "",
              "`paper`: the printed linearisation (eqs. 27-28); `consistent`: the Jacobian of the printed nonlinear "
-             "model. B and P rows go beyond the paper, O rows beyond the vehicle (one verdict, in both columns). "
-             "*not testable*: the experiment could not exercise the claim (why: its evidence); *true by construction*: "
-             "the row cannot fail (why: its evidence). Criteria, full evidence, figures: "
+             "model. B, P rows: beyond the paper; O rows: beyond the vehicle (one verdict, both columns). "
+             "*not testable*: the experiment could not exercise the claim; *true by construction*: the row cannot fail "
+             "(why: its evidence). Verdicts at the reproduction point; in brackets: where the row holds on the grid "
+             "of the choices the paper leaves open (M points). Choices, falsifiers, full evidence: "
              "[tables/claims.md](tables/claims.md). Symbols: [Glossary](#glossary).", ""]
-    rows = [[r["claim_id"], r["claim"], _verdict_cell(str(r.get("verdict_paper", ""))),
-             _verdict_cell(str(r.get("verdict_consistent", "")))] for _, r in df.iterrows()]
+    said: dict[str, str] = {}  # a long label -> the first row that gave it
+
+    def cell(r, v):
+        label = where_label(str(r.get(f"where_{v}", ""))) if f"where_{v}" in r.index else ""
+        if len(label) > 30:
+            label = f"as {said[label]}" if said.setdefault(label, r["claim_id"]) != r["claim_id"] else label
+        return _verdict_cell(str(r.get(f"verdict_{v}", ""))) + (f" ({label})" if label else "")
+    rows = [[r["claim_id"], r["claim"], cell(r, "paper"), cell(r, "consistent")] for _, r in df.iterrows()]
     lines.append(markdown_table(["id", "claim", "paper", "consistent"], rows).rstrip("\n"))
-    lines += ["", "**Evidence** (first clause; *both*: the same for both variants; *as X*: as row X; the rest in "
-              "`tables/claims.md`)", ""]
+    lines += ["", "**Evidence** (first clause; *both*: both variants; *as X*: as row X)", ""]
     first: dict[str, str] = {}  # headline -> the first row that gave it
     for _, r in df.iterrows():
         p, c = headline(str(r.get("evidence_paper", ""))), headline(str(r.get("evidence_consistent", "")))
@@ -850,18 +921,6 @@ def claims_markdown(df: pd.DataFrame, glossary: Path | None = None) -> str:
         first.update({h: first.get(h, r["claim_id"]) for h in (p, c)})
         text = f"*both*: {said[p]}" if p == c else f"paper: {said[p]} · consistent: {said[c]}"
         lines.append(readable_norms(f"- **{r['claim_id']}** {text}").replace("|", "\\|"))
-    if "where_paper" in df.columns:  # supercav.studies.claim_space.add_choice_columns
-        lines += ["", "**Over the choices the paper leaves open** (the row's verdict is at the reproduction point; "
-                  "here: where on the committed grids of its choices it holds, M the grid's points; the choices, the "
-                  "grids and each row's falsifier are in `tables/claims.md`)", ""]
-        seen: dict[str, str] = {}  # text -> the first row that gave it
-        for _, r in df.iterrows():
-            p, c = (compact_where(str(r.get(f"where_{v}", ""))) for v in VARIANTS)
-            said = {h: f"*as {seen[h]}*" if seen.get(h, r["claim_id"]) != r["claim_id"] and len(h) > 40 else h
-                    for h in (p, c)}
-            seen.update({h: seen.get(h, r["claim_id"]) for h in (p, c)})
-            text = f"*both*: {said[p]}" if p == c else f"paper: {said[p]} · consistent: {said[c]}"
-            lines.append(readable_norms(f"- **{r['claim_id']}** {text}").replace("|", "\\|"))
     glossary = repo_root() / "data" / "glossary.toml" if glossary is None else glossary
     lines += ["", "## Glossary", "", glossary_table(glossary).rstrip("\n")]
     return "\n".join(lines) + "\n"

@@ -47,8 +47,8 @@ def _diverged(runs: pd.DataFrame) -> str | None:
     if bad.empty:
         return None
     if len(bad) == len(runs) and int(bad["diverged_at"].max()) == 0:
-        raise _Untestable("every run left the model's domain at trial 0, before any ILC update (row B0: this "
-                          f"variant's fin LQR does not stabilise the vehicle); runs: {len(runs)}")
+        raise _Untestable("every run left the model's domain at trial 0, before any update (row B0: the fin LQR "
+                          f"does not stabilise it); runs: {len(runs)}")
     return (f"{len(bad)} of {len(runs)} runs left the model's domain (first at trial "
             f"{int(bad['diverged_at'].min())})")
 
