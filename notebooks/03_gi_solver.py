@@ -51,7 +51,7 @@ from supercav.report import plots
 from supercav.studies import section3 as s3
 from supercav.report.figures import save_figure
 from supercav.ilc.gi import gi_lyapunov_bound
-from supercav.report.tables import write_table
+from supercav.report.tables import bound_rounding, write_table
 from supercav.studies.notebook import notebook_context
 from supercav.vehicle.model import VARIANTS
 from supercav.vehicle.scenario import build_vehicle_ilc, definiteness
@@ -125,7 +125,9 @@ rows += s3.small_case_checks(SMALL_N, rng)
 for n, m in GENERAL_SIZES:
     rows += s3.general_form_checks(n, m, rng)
 rows += s3.bound_identity(H)
-exact = pd.DataFrame(rows)
+# residuals of exact solutions and identities are rounding noise (<= 2e-15 here): written as the
+# bound 1e-14 (column value_below), not as one CPU's digits
+exact = bound_rounding(pd.DataFrame(rows), ["value"], bound=1e-14)
 exact.insert(0, "seed", SEED)  # the draws above all come from default_rng(SEED)
 write_table(exact, ctx.out["root"], "gi_exact_comparison", title="GI against exact, minimum-norm and Kronecker solutions")
 pd.set_option("display.max_colwidth", 70)
@@ -155,6 +157,7 @@ channel = build_vehicle_ilc(ctx.vehicle, params.variant, ctx.scenario)
 ilc_rows, ilc_runs = s3.first_update_diagnostics(channel, ilc, params.n_trials)
 p0_table = pd.DataFrame([{"P0": k, "variant": params.variant, "gi_N": N, "ilc_N": channel.H.N,
                           **gi_rows.get(k, {}), **ilc_rows[k]} for k in ("zero", "identity", "classical")])
+p0_table = bound_rounding(p0_table, ["gi_limit_min_norm_certificate"])  # from P_0 = 0 it is rounding noise
 write_table(p0_table, ctx.out["root"], "gi_p0_effect", title="Effect of P0 on GI and on adaptive POILC")
 fig = plots.p0_effect_figure(gi_hist, np.linalg.norm(Qd), ilc_runs,
                           f"Effect of P0 ({params.variant} model; GI N = {N}, ILC N = {channel.H.N})")

@@ -210,14 +210,10 @@ for v, s in setups.items():
     res = runs[(v, "adaptive POILC")]
     series.append({"trial": res.table["trial"], "value": res.error_norms, "label": f"{v}: adaptive POILC",
                    "color": plots.VARIANT_COLORS[v], "ls": "-"})
-fig = plots.error_norms(series, "Adaptive POILC against the baselines (horizontal lines)")
-ax = fig.axes[0]
-for (v, b, val), ls in zip(baselines_table[["variant", "baseline", "error_norm"]].itertuples(index=False, name=None),
-                           ["--", ":", "-.", (0, (1, 3)), (0, (5, 2))] * 4):
-    if "N_r = 0" in b:
-        continue  # identical to the zero output
-    ax.axhline(val, color=plots.VARIANT_COLORS[v], ls=ls, lw=0.9, label=f"{v}: {b}")
-ax.legend(fontsize=6)
+lines = [(val, f"{v}: {b}", plots.VARIANT_COLORS[v], ls) for (v, b, val), ls in zip(
+    baselines_table[["variant", "baseline", "error_norm"]].itertuples(index=False, name=None),
+    ["--", ":", "-.", (0, (1, 3)), (0, (5, 2))] * 4) if "N_r = 0" not in b]  # N_r = 0: identical to y = 0
+fig = plots.baselines_figure(series, lines, "Adaptive POILC against the baselines (horizontal lines)")
 save_figure(fig, ctx.out["figures"] / "fig5_baselines.png")
 baselines_table
 

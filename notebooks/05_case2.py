@@ -261,7 +261,12 @@ for v, s in setups.items():
         exact_rows.append({"variant": v, "case": label, "trials": len(res.e) - 1,
                            "max_rel_error_of_expression": worst, "max_cross_term_over_e_j_sq": cross_max})
         assert worst < 1e-10, (v, label, worst)
+# the expression is exact, so its error is rounding noise: checked against a bound, and the bound
+# is what the table says
+EXPRESSION_BOUND = 1e-12
 exact = pd.DataFrame(exact_rows)
+assert (exact["max_rel_error_of_expression"] <= EXPRESSION_BOUND).all(), exact["max_rel_error_of_expression"].max()
+exact = exact.drop(columns="max_rel_error_of_expression").assign(max_rel_error_of_expression_below=EXPRESSION_BOUND)
 write_table(exact, ctx.out["root"], "prop1_exact_expression",
             title="Exact ||e_(j+1)||^2 = ||e_j - alpha g||^2 - 2 alpha <e_j - alpha g, Delta g> + alpha^2 ||Delta g||^2 against the simulation")
 exact

@@ -47,7 +47,7 @@ import pandas as pd
 from supercav.ilc.plants import load_plant
 from supercav.report import plots
 from supercav.report.figures import save_figure
-from supercav.report.tables import to_markdown, write_table
+from supercav.report.tables import ROUNDING_BOUND, to_markdown, write_table
 from supercav.studies import other_plants as op
 from supercav.studies.notebook import notebook_context
 
@@ -79,11 +79,13 @@ tables = []
 for s in setups:
     table, runs = op.run_plant(s, params.n_trials)
     tables.append(table)
-    # ||e_j|| / ||e_0||, clipped to [1e-17, 1e2] so that a diverging run does not hide the others
-    series = [{"trial": r.table["trial"], "value": np.clip(r.error_norms / r.error_norms[0], 1e-17, 1e2),
+    # ||e_j|| / ||e_0|| clipped to [ROUNDING_BOUND, 1e2]: a diverging run does not hide the others, and
+    # rounding noise (below the bound) is drawn as the bound, not as one CPU's digits
+    series = [{"trial": r.table["trial"], "value": np.clip(r.error_norms / r.error_norms[0], ROUNDING_BOUND, 1e2),
                "label": name + ("" if r.diverged_at is None else f" (diverged at trial {r.diverged_at})"),
-               "ls": "-" if "POILC" in name else "--"} for name, r in runs.items()]
-    fig = plots.error_norms(series, f"{s.name}: the ILC methods", ylabel="||e_j|| / ||e_0|| (clipped at 100)")
+               "name": name, "ls": "-" if "POILC" in name else "--"} for name, r in runs.items()]
+    fig = plots.methods_figure(series, f"{s.name}: the ILC methods",
+                               ylabel=f"||e_j|| / ||e_0|| (clipped to [{ROUNDING_BOUND:g}, 100])")
     save_figure(fig, ctx.out["figures"] / f"10_methods_{s.key}.png")
 methods = pd.concat(tables, ignore_index=True)
 # 8 significant digits, as design_sensitivity: the values end long iterations (docs/reproducibility.md)

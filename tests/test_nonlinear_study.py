@@ -36,7 +36,9 @@ def test_long_table_form_and_no_nan(small_study):
     _, setups, runs = small_study
     t = long_rows(runs)
     assert tuple(t.columns) == LONG_COLUMNS
-    assert not t[["error_norm", "u_peak_rad", "saturated_fraction"]].isna().any().any()
+    assert not t[["u_peak_rad", "saturated_fraction"]].isna().any().any()
+    # an error norm is a value or, at rounding level, its bound (error_norm_below), never missing
+    assert (t["error_norm"].isna() == t["error_norm_below"].notna()).all()
     paper = t[t.variant == "paper"]
     assert paper["diverged"].all() and (paper["trial"] == 0).all()  # the paper loop diverges at once
     cons = t[(t.variant == "consistent") & (t.condition == "nominal")]

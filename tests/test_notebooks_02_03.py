@@ -14,6 +14,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from supercav.report.tables import value_or_bound
+
 ROOT = Path(__file__).resolve().parents[1]
 
 QUICK_02 = {"n_trials": 20, "q_pitch_rate_grid": [0.01, 10.0], "dt_grid": [0.01, 0.02], "map_horizon": 1.0}
@@ -87,7 +89,9 @@ def test_notebook_02_ilc_channel(quick_reports):
     for v in ("paper", "consistent"):
         assert comp.loc[(v, "classical POILC"), "monotone"]
         assert comp.loc[(v, "adaptive POILC"), "monotone"]
-        assert comp.loc[(v, "model inverse"), "e_1"] < 1e-10 * comp.loc[(v, "model inverse"), "e_0"]
+        # the model inverse's e_1 is rounding noise: written as its bound 1e-13 ||e_0|| (e_1_below)
+        assert pd.isna(comp.loc[(v, "model inverse"), "e_1"])
+        assert value_or_bound(comp, "e_1").loc[(v, "model inverse")] < 1e-10 * comp.loc[(v, "model inverse"), "e_0"]
     # classical POILC stalls on the printed model, adaptive keeps going
     assert comp.loc[("paper", "classical POILC"), "final_ratio"] > 0.5
     assert comp.loc[("paper", "adaptive POILC"), "final_ratio"] < comp.loc[("paper", "classical POILC"), "final_ratio"]
@@ -108,7 +112,8 @@ def test_notebook_03_gi_solver(quick_reports):
     assert inside["converged"].astype(bool).all() and inside["residual_monotone"].astype(bool).all()
 
     exact = pd.read_csv(tables / "gi_exact_comparison.csv")
-    val = dict(zip(exact["check"] + " @ " + exact["case"], exact["value"]))
+    # rounding-level values are written as their bound (value_below): the value or that bound
+    val = dict(zip(exact["check"] + " @ " + exact["case"], value_or_bound(exact, "value")))
     def get(prefix):
         hits = [v for k, v in val.items() if k.startswith(prefix)]
         assert hits, prefix
@@ -117,7 +122,8 @@ def test_notebook_03_gi_solver(quick_reports):
     assert max(get("relative residual of P_exact + H^-1 S")) < 1e-12
     assert max(get("||P_gi - P_min||_F")) < 1e-8
     assert max(get("||X_gi - X_kron||_F")) < 1e-8
-    assert max(get("|(55) - (56)| / (56)")) < 1e-14
+    assert max(get("|(55) - (56)| / (56)")) <= 1e-14
+    assert exact["value_below"].dropna().eq(1e-14).all() and exact["value"].dropna().abs().gt(1e-14).all()
 
     p0 = pd.read_csv(tables / "gi_p0_effect.csv").set_index("P0")
     assert abs(p0.loc["zero", "cos(u_1, gradient u_1)"]) == pytest.approx(1.0, abs=1e-9)

@@ -12,6 +12,7 @@ import pytest
 from supercav.ilc.algorithms import ModelInverseILC
 from supercav.ilc.plants import PlantError, load_plant, plant_problem, plant_system
 from supercav.runner.nbparams import NotebookParameterError, check_parameters, notebook
+from supercav.report.tables import value_or_bound
 from supercav.studies import other_plants as op
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -95,7 +96,9 @@ def test_not_applicable_cases(tables):
         assert not inverse.loc[name, "applicable"] and "condition number" in inverse.loc[name, "not_applicable_reason"]
         assert np.isnan(inverse.loc[name, "final_ratio"])
     for name in ("moore2006_tutorial", op.REFERENCE):  # minimum phase: one trial to rounding level
-        assert inverse.loc[name, "applicable"] and inverse.loc[name, "final_ratio"] < 1e-12
+        # rounding level: written as the bound 1e-13 (final_ratio_below), the value left empty
+        assert inverse.loc[name, "applicable"] and np.isnan(inverse.loc[name, "final_ratio"])
+        assert inverse.loc[name, "final_ratio_below"] == 1e-13
     assert tables[tables["method"] != "model inverse"]["applicable"].all()
     # the zero at 1.25: cond(H) ~ 1.25^N is below 1e12 at N = 99 (half the horizon) and above it at N = 199
     oc = load_plant(ROOT / "data" / "plants" / "owens_chu2010_discrete_nmp.toml")
@@ -115,7 +118,17 @@ def test_plant_rows_certified_radius(setups):
     r1 = certified_radius(condition_numbers(sigma, 0.9 / sigma[0] ** 2, -1.0, 1))[0]
     assert abs(r1 - moore["r_cert_trial1"]) <= 1e-12
     for name in NMP:
-        assert rows.loc[name, "zeros_outside_unit_circle"] >= 1 and rows.loc[name, "r_cert_trial1"] < 1e-8
+        assert rows.loc[name, "zeros_outside_unit_circle"] >= 1
+        # sigma_min at rounding level: r_cert(1) is written as its bound N eps, not as a value
+        r = rows.loc[name]
+        if r["sigma_min_at_rounding_level"]:
+            n_samples = next(x.problem.N for x in setups if x.name == name)
+            assert np.isnan(r["r_cert_trial1"]) and np.isnan(r["sigma_min"])
+            assert r["r_cert_trial1_below"] == pytest.approx(n_samples * np.finfo(float).eps)
+        else:
+            assert np.isnan(r["r_cert_trial1_below"]) and r["r_cert_trial1"] < 1e-8
+        assert value_or_bound(rows, "r_cert_trial1").loc[name] < 1e-8
+    assert rows["sigma_min_at_rounding_level"].any()  # the bound columns are exercised
     assert rows.loc[op.REFERENCE, "zeros_outside_unit_circle"] == 0
 
 

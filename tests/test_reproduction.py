@@ -118,4 +118,5 @@ def test_prop1_search_tables(quick_reports):
     assert not t[t.family.isin(["worst_rank_one", "dense_gaussian"])].causal.any()
     assert t[t.family.isin(["shift", "lti_toeplitz", "causal_random", "parameter"])].causal.all()
     exact = pd.read_csv(quick_reports / "tables/prop1_exact_expression.csv")
-    assert (exact.max_rel_error_of_expression < 1e-10).all()
+    # rounding noise: notebook 05 checks it against a bound and writes the bound (<= 1e-12 < 1e-10)
+    assert "max_rel_error_of_expression" not in exact and (exact.max_rel_error_of_expression_below < 1e-10).all()

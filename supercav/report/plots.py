@@ -12,7 +12,8 @@ from matplotlib.colors import BoundaryNorm, ListedColormap
 from matplotlib.patches import Patch
 
 __all__ = ["pole_zero_map", "step_responses", "error_norms", "definiteness_map_plot", "tracking_plot", "block_diagram",
-           "lqr_vs_ilc_plot", "eigenvalue_figure", "rayleigh_figure", "gi_residual_figure", "p0_effect_figure"]
+           "lqr_vs_ilc_plot", "eigenvalue_figure", "rayleigh_figure", "gi_residual_figure", "p0_effect_figure",
+           "legend_off_data", "coinciding", "mark_coinciding", "methods_figure", "baselines_figure"]
 
 VARIANT_COLORS = {"paper": "tab:red", "consistent": "tab:blue"}
 CHANNEL_MARKERS = {"cavitator": "s", "fin": "o"}
@@ -66,26 +67,99 @@ def singular_values_figure(singular_values: dict, title: str):
 
 
 def error_norms(series: list[dict], title: str, ylabel: str = "||e_j|| (rad/s)", logy: bool = True,
-                xlabel: str = "trial j", unlabelled_lw: float | None = None):
-    """||e_j|| against trial; series: dicts with trial, value, label, optional color/ls/marker.
+                xlabel: str = "trial j", unlabelled_lw: float | None = None, legend_outside: bool = False):
+    """||e_j|| against trial; series: dicts with trial, value, label, optional color/ls/marker
+    (and ``markevery``).
 
     ``unlabelled_lw``: line width of the series whose label is None (for example many
     parameter draws drawn thin under the labelled cases); None keeps the default width.
+    ``legend_outside``: the legend to the right of the axes, off the data.
     """
-    fig, ax = plt.subplots(figsize=(7, 4.2))
+    fig, ax = plt.subplots(figsize=(10.5, 4.4) if legend_outside else (7, 4.2))
     for s in series:
         ax.plot(s["trial"], s["value"], label=s["label"], color=s.get("color"), ls=s.get("ls", "-"),
-                marker=s.get("marker"), ms=4)
+                marker=s.get("marker"), ms=4, markevery=s.get("markevery"))
     if logy:
         ax.set_yscale("log")
     ax.set(xlabel=xlabel, ylabel=ylabel, title=title)
-    ax.legend(fontsize=8)
+    legend_off_data(ax, fontsize=8) if legend_outside else ax.legend(fontsize=8)
     ax.grid(alpha=0.3, which="both")
     fig.tight_layout()
     if unlabelled_lw is not None:
         for line in ax.lines:
             if line.get_label().startswith("_"):
                 line.set_linewidth(unlabelled_lw)
+    return fig
+
+
+def legend_off_data(ax, fontsize: float = 8) -> None:
+    """The axes' legend to its right, outside the data (the figure must leave room: tight_layout)."""
+    ax.legend(fontsize=fontsize, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+
+
+#: Two curves coincide on a log axis when they are within this many decades at nearly every trial.
+COINCIDE_DECADES = 0.02
+_MARKERS = ("o", "s", "^", "v", "D", "P", "X", "<", ">", "*", "h", "d")
+
+
+def coinciding(a, b, decades: float = COINCIDE_DECADES, share: float = 0.9) -> bool:
+    """Whether the positive curves ``a`` and ``b`` (same trials) lie within ``decades`` of each
+    other on a log axis at ``share`` or more of the trials where both are finite.
+
+    Examples
+    --------
+    >>> coinciding([1.0, 0.5, 0.25], [1.0, 0.51, 0.25]), coinciding([1.0, 0.5], [1.0, 0.1])
+    (True, False)
+    """
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if a.shape != b.shape:
+        n = min(a.size, b.size)
+        a, b = a[:n], b[:n]
+    both = np.isfinite(a) & np.isfinite(b) & (a > 0) & (b > 0)
+    if not both.any():
+        return False
+    close = np.abs(np.log10(a[both]) - np.log10(b[both])) <= decades
+    return bool(close.mean() >= share)
+
+
+def mark_coinciding(series: list[dict], n_marks: int = 8) -> list[dict]:
+    """The series with markers staggered along each line (so lines drawn on top of each other
+    still show) and, for a line that coincides with an earlier one (:func:`coinciding`), the label
+    ending "= same as <name>" (``name``: the earlier series' ``name`` key, else its label)."""
+    out = []
+    for i, s in enumerate(series):
+        n = len(np.asarray(s["value"]))
+        step = max(1, n // n_marks)
+        s = {**s, "marker": s.get("marker", _MARKERS[i % len(_MARKERS)]),
+             "markevery": (min(max(n - 1, 0), (i * step) // max(1, len(series))), step)}
+        same = [t.get("name", t["label"]) for t in out if coinciding(t["value"], s["value"])]
+        if same:
+            s["label"] = f"{s['label']} = same as {same[0]}"
+        out.append(s)
+    return out
+
+
+def methods_figure(series: list[dict], title: str, ylabel: str):
+    """:func:`error_norms` of several methods on one plant: markers staggered along the lines, a
+    note on lines that coincide, the legend outside the data."""
+    fig = error_norms([{k: v for k, v in s.items() if k != "name"} for s in mark_coinciding(series)],
+                      title, ylabel=ylabel, legend_outside=True)
+    legend_off_data(fig.axes[0], fontsize=7)
+    fig.set_size_inches(12, 4.6)
+    fig.tight_layout()
+    return fig
+
+
+def baselines_figure(series: list[dict], baselines: list[tuple], title: str):
+    """:func:`error_norms` with each baseline's error as a horizontal line (``baselines``: tuples
+    (value, label, color, line style)); the legend outside the data."""
+    fig = error_norms(series, title, legend_outside=True)
+    ax = fig.axes[0]
+    for value, label, color, ls in baselines:
+        ax.axhline(value, color=color, ls=ls, lw=0.9, label=label)
+    legend_off_data(ax, fontsize=7)
+    fig.set_size_inches(11.5, 4.6)
+    fig.tight_layout()
     return fig
 
 

@@ -7,7 +7,8 @@ import textwrap
 import matplotlib.pyplot as plt
 import numpy as np
 
-__all__ = ["nominal_figure", "noise_floor_figure", "initial_condition_figure", "limits_figure"]
+__all__ = ["nominal_figure", "noise_floor_figure", "initial_condition_figure", "limits_figure",
+           "no_data_note", "EXITED_AT_TRIAL_0"]
 
 _STYLE = {("proposed", "lti"): ("C0", "-"), ("proposed", "ltv"): ("C0", "--"),
           ("norm-optimal", "lti"): ("C1", "-"), ("norm-optimal", "ltv"): ("C1", "--"),
@@ -28,7 +29,7 @@ def _exit_panel(ax, runs, dt: float, alpha_bound: float, title: str, label=None)
         ax.plot(dt * np.arange(k), np.abs(alpha[:k]), color=f"C{i % 10}",
                 label=label(spec) if label else "trial 0 (u_0 = 0)")
         ax.axvline(k * dt, color=f"C{i % 10}", ls=":", lw=1)
-    ax.axhline(alpha_bound, color="k", ls="--", lw=1, label=f"domain |alpha| <= {alpha_bound:g} rad")
+    ax.axhline(alpha_bound, color="k", ls="--", lw=1, label=f"domain |alpha| <= {alpha_bound:g} rad", gid="reference")
     k0, k1 = min(exits), max(exits)
     ax.set(xlabel="t (s) of trial 0; dotted: the sample where it leaves the domain", ylabel="|alpha| (rad)")
     ks, ts = (f"{k0}", f"{k0 * dt:.3g}") if k0 == k1 else (f"{k0}-{k1}", f"{k0 * dt:.3g}-{k1 * dt:.3g}")
@@ -68,29 +69,58 @@ def nominal_figure(runs, amplitudes, variant: str, dt: float, alpha_bound: float
     return fig
 
 
-def noise_floor_figure(summary, variant: str, N: int):
-    """Error floor against sigma, with and without the Q-filter, next to sigma sqrt(N).
+def no_data_note(ax, text: str) -> None:
+    """Write why the axes ``ax`` holds no data, inside it (an empty axes never goes unexplained).
 
-    Solid and dashed: the measured floor; dots: the true floor of the proposed method (its
-    learnt inputs replayed on the noise-free loop, column ``true_floor``).
+    Reference lines (limits, sigma sqrt(N)) are not data: they carry ``gid="reference"``.
     """
-    fig, ax = plt.subplots(figsize=(7, 4.2))
+    ax.text(0.5, 0.5, textwrap.fill(text, 48), transform=ax.transAxes, ha="center", va="center",
+            fontsize=8, color="tab:red", gid="no-data-note",
+            bbox={"facecolor": "white", "edgecolor": "tab:red", "alpha": 0.9, "boxstyle": "round"})
+
+
+#: Why an axes of a paper-variant figure is empty: trial 0 already left the domain (row B0).
+EXITED_AT_TRIAL_0 = ("No data: every run left the model's domain on trial 0, which applies no ILC input "
+                     "(u_0 = 0): the fin LQR loop alone diverges, so no ILC update ran (row B0).")
+
+#: Colour of each condition and line style of each floor in :func:`noise_floor_figure`.
+_CONDITION_COLORS = {"noise": "C0", "noise_qfilter": "C1"}
+
+
+def noise_floor_figure(summary, variant: str, N: int):
+    """Error floor against sigma, with and without the Q-filter, next to sigma sqrt(N): one panel
+    per method (small multiples: at most five series each).
+
+    Colour: without (C0) or with (C1) the Q-filter; solid: the measured floor; dotted with squares:
+    the true floor (the learnt inputs replayed on the noise-free loop, column ``true_floor``). A panel
+    without a finite floor says why in the axes.
+    """
     s = summary[(summary["variant"] == variant) & summary["condition"].isin(["noise", "noise_qfilter"])]
-    for (method, cond), g in s.groupby(["method", "condition"], sort=True):
-        q = " + Q-filter" if cond == "noise_qfilter" else ""
-        gm = g.groupby("level")["floor"].mean()
-        ax.plot(gm.index, gm.to_numpy(), marker="o", ls="-" if cond == "noise" else "--", label=f"{method}{q} (measured)")
-        if "true_floor" in g and g["true_floor"].notna().any():
-            gt = g.groupby("level")["true_floor"].mean()
-            ax.plot(gt.index, gt.to_numpy(), marker="s", ls=":", label=f"{method}{q} (true error)")
+    methods = sorted(s["method"].unique()) or ["(no runs)"]
+    fig, axes = plt.subplots(1, len(methods), figsize=(3.9 * len(methods) + 0.6, 4.4), squeeze=False,
+                             sharey=True)
     sig = np.array(sorted(s["level"].unique()))
-    if sig.size:
-        ax.plot(sig, sig * np.sqrt(N), "k:", label="sigma sqrt(N) (noise alone)")
-    ax.set(xscale="log", yscale="log", xlabel="noise sigma on q (rad/s)",
-           ylabel="floor of ||e_j|| (rad/s), mean over seeds",
-           title=f"{variant}: error floor against measurement noise")
-    ax.grid(alpha=0.3, which="both")
-    ax.legend(fontsize=7)
+    for ax, method in zip(axes[0], methods):
+        drawn = False
+        for cond, g in s[s["method"] == method].groupby("condition", sort=True):
+            color, q = _CONDITION_COLORS.get(cond, "k"), " + Q-filter" if cond == "noise_qfilter" else ""
+            gm = g.groupby("level")["floor"].mean()
+            if np.isfinite(gm.to_numpy()).any():
+                ax.plot(gm.index, gm.to_numpy(), color=color, marker="o", ls="-", label=f"measured{q}")
+                drawn = True
+            if "true_floor" in g and g["true_floor"].notna().any():
+                gt = g.groupby("level")["true_floor"].mean()
+                ax.plot(gt.index, gt.to_numpy(), color=color, marker="s", ls=":", label=f"true error{q}")
+        if sig.size:
+            ax.plot(sig, sig * np.sqrt(N), "k--", lw=1, label="sigma sqrt(N) (noise alone)", gid="reference")
+        if not drawn:
+            exited = (s[s["method"] == method]["diverged_at"] == 0).all() and len(s)
+            no_data_note(ax, EXITED_AT_TRIAL_0 if exited else "No data: no finite error floor in these runs.")
+        ax.set(xscale="log", yscale="log", xlabel="noise sigma on q (rad/s)", title=method)
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=7, loc="upper left")
+    axes[0][0].set_ylabel("floor of ||e_j|| (rad/s), mean over seeds")
+    fig.suptitle(f"{variant}: error floor against measurement noise", fontsize=11)
     fig.tight_layout()
     return fig
 
@@ -119,24 +149,34 @@ def initial_condition_figure(runs, variant: str, dt: float, alpha_bound: float):
 
 
 def limits_figure(runs, setup, limits, variant: str):
-    """Applied cavitator deflection of the last trial against its limits, and ||e_j||."""
-    fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(11, 4.2))
+    """Applied cavitator deflection of the last trial against its limits, and ||e_j||.
+
+    A method and its clipped run share a colour; the clipped one is dashed. Where every run left the
+    model's domain on trial 0 (no ILC trial ran), each axes says so instead of showing trial 0.
+    """
+    fig, (ax0, ax1) = plt.subplots(1, 2, figsize=(12, 4.4))
     t = setup.t_full[:-1]
-    for spec, res, extra in runs:
-        if spec.variant != variant or spec.condition != "input_limits" or res.plant_info is None:
-            continue
-        color, _ = _STYLE.get((spec.method, spec.model), ("k", ":"))
+    mine = [run for run in runs if run[0].variant == variant and run[0].condition == "input_limits"
+            and run[1].plant_info is not None]
+    exited = bool(mine) and all(res.diverged_at == 0 for _, res, _ in mine)
+    for spec, res, extra in ([] if exited else mine):
+        color, ls = _STYLE.get((spec.method, spec.model), ("k", "-"))
+        ls = "--" if spec.method.endswith("(clipped)") else "-"
         if "trajectory" in res.plant_info:
-            ax0.plot(t, res.plant_info["trajectory"]["delta_c"], color=color, label=spec.method)
-        ax1.plot(res.experiments + extra, res.error_norms, color=color, label=spec.method)
+            ax0.plot(t, res.plant_info["trajectory"]["delta_c"], color=color, ls=ls, label=spec.method)
+        ax1.plot(res.experiments + extra, res.error_norms, color=color, ls=ls, label=spec.method)
     for sgn in (1, -1):
-        ax0.axhline(sgn * limits.delta_c_max, color="k", ls=":", lw=1)
+        ax0.axhline(sgn * limits.delta_c_max, color="k", ls=":", lw=1, gid="reference")
     ax0.set(xlabel="t (s)", ylabel="applied delta_c (rad)",
-            title=f"{variant}: last trial's cavitator deflection, limit +-{limits.delta_c_max:g} rad")
-    ax1.set(yscale="log", xlabel="plant experiments", ylabel="||e_j|| (rad/s)",
-            title="error with the plant saturating")
+            title=f"{variant}: last trial's cavitator deflection,\nlimit +-{limits.delta_c_max:g} rad (dotted)")
+    ax1.set(xlabel="plant experiments", ylabel="||e_j|| (rad/s)", title="error with the plant saturating")
     for ax in (ax0, ax1):
         ax.grid(alpha=0.3, which="both")
-        ax.legend(fontsize=7)
+        if exited or not mine:
+            no_data_note(ax, EXITED_AT_TRIAL_0 if exited else "No data: no input-limit runs of this variant.")
+    if ax1.lines:
+        ax1.set_yscale("log")
+    if ax1.lines:  # one legend for both panels (same colours and styles), outside the data
+        ax1.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
     fig.tight_layout()
     return fig

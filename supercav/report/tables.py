@@ -14,9 +14,15 @@ import pandas as pd
 
 __all__ = ["output_dirs", "write_table", "to_markdown", "markdown_table", "markdown_row", "escape_cell",
            "readable_norms", "glossary_table", "write_npz", "FLOAT_FORMAT",
-           "WrittenFiles"]
+           "WrittenFiles", "bound_rounding", "value_or_bound", "ROUNDING_BOUND", "BOUND_SUFFIX"]
 
 FLOAT_FORMAT = "%.12g"
+
+#: Relative size at or below which a residual, defect or error of an exact computation is rounding
+#: noise (its digits depend on the CPU's vector kernels): written as this bound, not as a value.
+ROUNDING_BOUND = 1e-13
+#: Suffix of a bound column: ``x_below`` holds the bound where the value of ``x`` is rounding noise.
+BOUND_SUFFIX = "_below"
 
 
 class WrittenFiles(list):
@@ -127,6 +133,58 @@ def glossary_table(path: str | Path) -> str:
                 and all(isinstance(v, str) and v.strip() for v in term.values())):
             raise ValueError(f"{path} [[term]] {i}: expected the non-empty strings symbol and meaning, got {term!r}")
     return markdown_table(["symbol", "meaning"], ([t["symbol"], t["meaning"]] for t in terms))
+
+
+def bound_rounding(frame: pd.DataFrame, columns, bound: float = ROUNDING_BOUND,
+                   scale: str | None = None, trim_digits: bool = True) -> pd.DataFrame:
+    """``frame`` with the rounding-level entries of ``columns`` written as bounds.
+
+    An entry ``v`` of column ``c`` with ``|v| <= bound`` (times the row's value in the column
+    ``scale``, e.g. ``"e_0"`` for error norms; ``None``: a relative quantity) is emptied, and the
+    column ``c_below`` (placed after ``c``) holds the bound on that row, empty on the others. A
+    column without such an entry keeps its values (no ``c_below``). ``trim_digits``: the other
+    entries keep only the significant digits above the bound (``floor(log10(|v| / limit))``, at
+    least 1), the digits that rounding noise of size ``limit`` leaves alone. A re-run on another
+    CPU changes the digits of rounding noise, not the bound.
+
+    Examples
+    --------
+    >>> t = bound_rounding(pd.DataFrame({"ratio": [0.5, 3.4567e-11, 3e-17]}), ["ratio"])
+    >>> t.columns.tolist(), t["ratio"].tolist()[:2], t["ratio_below"].tolist()[2]
+    (['ratio', 'ratio_below'], [0.5, 3.5e-11], 1e-13)
+    """
+    out = frame.copy()
+    for c in columns:
+        if c not in out:
+            continue
+        v = pd.to_numeric(out[c], errors="coerce").astype(float)
+        limit = bound * (pd.to_numeric(out[scale], errors="coerce").abs().astype(float)
+                         if scale is not None else pd.Series(1.0, index=out.index))
+        at = (v.abs() <= limit) & (v != 0)
+        if trim_digits:
+            v = pd.Series([_trimmed(x, lim) for x, lim in zip(v, limit)], index=v.index, dtype=float)
+        out[c] = v.where(~at)
+        if at.any():
+            out.insert(out.columns.get_loc(c) + 1, c + BOUND_SUFFIX,
+                       pd.Series(np.where(at, limit, np.nan), index=out.index))
+    return out
+
+
+def _trimmed(value: float, limit: float) -> float:
+    """``value`` to the significant digits above ``limit`` (12 at most: :data:`FLOAT_FORMAT`)."""
+    if not (np.isfinite(value) and np.isfinite(limit) and limit > 0) or value == 0 or abs(value) <= limit:
+        return value
+    digits = int(min(12, max(1, np.floor(np.log10(abs(value) / limit)))))
+    return float(f"{value:.{digits}g}")
+
+
+def value_or_bound(frame: pd.DataFrame, column: str) -> pd.Series:
+    """Column ``column`` of a table written by :func:`bound_rounding`: the value, or where it was
+    rounding noise its bound (an upper bound on ``|value|``), as floats."""
+    v = pd.to_numeric(frame[column], errors="coerce").astype(float)
+    if column + BOUND_SUFFIX in frame:
+        v = v.fillna(pd.to_numeric(frame[column + BOUND_SUFFIX], errors="coerce").astype(float))
+    return v
 
 
 def _fmt_cell(x, digits: int) -> str:

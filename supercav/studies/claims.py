@@ -938,6 +938,8 @@ def _bound_effect(td):
     if rows.empty:
         return "not evaluated (no bound row)"
     r = rows.iloc[0]
+    if "value_below" in rows and not pd.isna(r["value_below"]):  # notebook 03 writes the bound
+        return f"{r['check']}: <= {float(r['value_below']):.0e} (rounding)".replace("e-0", "e-")
     return f"{r['check']}: {bound_text(abs(float(r['value'])), BOUND_IDENTITY_TOL)} (rounding)"
 
 

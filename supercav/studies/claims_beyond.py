@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from supercav.report.tables import value_or_bound
 from supercav.studies.claims import FAILS, HOLDS, NOT_TESTABLE, PARTLY, Claim, _finite, _table, evaluate_claim_rows, load_tables
 
 __all__ = ["BEYOND_CLAIMS", "evaluate_beyond_claims"]
@@ -231,4 +232,18 @@ def evaluate_beyond_claims(tables_dir: str | Path, variants=("paper", "consisten
     DataFrame
         The columns of :func:`supercav.studies.claims.evaluate_claims`.
     """
-    return evaluate_claim_rows(BEYOND_CLAIMS, load_tables(tables_dir, (SUMMARY[:-4], FIN_LQR)), variants)
+    tables = load_tables(tables_dir, (SUMMARY[:-4], FIN_LQR))
+    if tables.get(SUMMARY[:-4]) is not None:
+        tables[SUMMARY[:-4]] = with_bounds_filled(tables[SUMMARY[:-4]])
+    return evaluate_claim_rows(BEYOND_CLAIMS, tables, variants)
+
+
+def with_bounds_filled(summary: pd.DataFrame, columns=("e_final", "floor")) -> pd.DataFrame:
+    """``nonlinear_summary`` with a rounding-level ``e_final`` / ``floor`` (written as a bound, the
+    ``*_below`` column: :func:`supercav.studies.nonlinear_vehicle.floor_summary`) replaced by that
+    upper bound, so that "at most x" checks read it."""
+    out = summary.copy()
+    for c in columns:
+        if c in out:
+            out[c] = value_or_bound(out, c)
+    return out

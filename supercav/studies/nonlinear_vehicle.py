@@ -16,6 +16,7 @@ import math
 import numpy as np
 import pandas as pd
 
+from supercav.report.tables import ROUNDING_BOUND, bound_rounding
 from supercav.studies.experiments import adaptive_from_scenario
 from supercav.ilc.algorithms import (
     ClippedILC, ConstrainedNormOptimalILC, ModelFreeGradientILC, NormOptimalILC, QFilteredILC,
@@ -32,7 +33,7 @@ __all__ = [
 
 #: Columns of reports/tables/nonlinear_trials.csv, in order (issue 12).
 LONG_COLUMNS = ("variant", "method", "model", "condition", "level", "seed", "trial",
-                "error_norm", "u_peak_rad", "saturated_fraction", "diverged")
+                "error_norm", "error_norm_below", "u_peak_rad", "saturated_fraction", "diverged")
 METHODS = ("proposed", "norm-optimal", "model-free gradient", "constrained norm-optimal",
            "proposed (clipped)", "norm-optimal (clipped)", "constrained norm-optimal (box + rate, QP)")
 MODELS = ("lti", "ltv", "none")
@@ -158,7 +159,12 @@ def run_specs(specs: list[RunSpec], setups: dict, ilc: dict, n_trials: int, *, w
 
 
 def long_rows(runs) -> pd.DataFrame:
-    """The long table of issue 12 from :func:`run_specs` output (no NaN: diverged is a flag)."""
+    """The long table of issue 12 from :func:`run_specs` output (no NaN: diverged is a flag).
+
+    An ``||e_j||`` at rounding level (at or below :data:`~supercav.report.tables.ROUNDING_BOUND`
+    ``||e_0||``: a run that converged to machine precision) is written as that bound in
+    ``error_norm_below``, its ``error_norm`` empty; ``error_norm_below`` is empty elsewhere.
+    """
     frames = []
     for spec, res, _ in runs:
         t = res.table
@@ -166,15 +172,19 @@ def long_rows(runs) -> pd.DataFrame:
         diverged = np.zeros(n, dtype=bool)
         if res.diverged_at is not None:
             diverged[-1] = True
+        en = t["error_norm"].to_numpy(dtype=float)
+        noise = (en <= ROUNDING_BOUND * en[0]) & (en != 0)
         frames.append(pd.DataFrame({
             "variant": spec.variant, "method": spec.method, "model": spec.model,
             "condition": spec.condition, "level": float(spec.level), "seed": int(spec.seed),
-            "trial": t["trial"].to_numpy(), "error_norm": t["error_norm"].to_numpy(),
+            "trial": t["trial"].to_numpy(), "error_norm": np.where(noise, np.nan, en),
+            "error_norm_below": np.where(noise, ROUNDING_BOUND * en[0], np.nan),
             "u_peak_rad": t["u_peak_rad"].to_numpy(),
             "saturated_fraction": t["saturated_fraction"].to_numpy(), "diverged": diverged,
         }))
     df = pd.concat(frames, ignore_index=True)[list(LONG_COLUMNS)]
-    if df[["error_norm", "u_peak_rad", "saturated_fraction"]].isna().any().any():
+    if (df[["u_peak_rad", "saturated_fraction"]].isna().any().any()
+            or (df["error_norm"].isna() & df["error_norm_below"].isna()).any()):
         raise ValueError("NaN in the nonlinear trial table (a diverged trial must be flagged, "
                          "not written as NaN)")
     return df
@@ -189,13 +199,21 @@ def floor_summary(runs, N: int, tail: int = 10, within: float = 1.1, true: dict 
     (trials, probes, the model-free gain estimate); ``monotone`` says whether ||e_j|| never
     rose by more than 1e-9 relative (or 1e-12 absolute) from one trial to the next.
     ``true_floor`` comes from ``true`` (:func:`true_floors`, by run index; NaN if absent).
+
+    A run that converges to rounding level (||e_j|| <= :data:`~supercav.report.tables.ROUNDING_BOUND`
+    ||e_0||) ends in noise: its ``e_final`` and ``floor`` are written as that bound (``*_below``
+    columns), the trial reaching the floor is the first at that level, and ``max_rise_ratio`` is
+    taken over the trials above it (a ratio of two noise values is noise).
     """
     rows = []
     for i, (spec, res, extra) in enumerate(runs):
         en = res.error_norms
+        level = ROUNDING_BOUND * en[0]
         floor = float(np.mean(en[-tail:])) if res.diverged_at is None else np.nan
-        hit = np.nonzero(en <= within * floor)[0] if np.isfinite(floor) else np.array([])
+        target = level if floor <= level else within * floor
+        hit = np.nonzero(en <= target)[0] if np.isfinite(floor) else np.array([])
         rise = np.diff(en) - (1e-9 * en[:-1] + 1e-12)
+        above = en[:-1] > level
         rows.append({
             "variant": spec.variant, "method": spec.method, "model": spec.model,
             "condition": spec.condition, "level": float(spec.level), "seed": int(spec.seed),
@@ -205,12 +223,13 @@ def floor_summary(runs, N: int, tail: int = 10, within: float = 1.1, true: dict 
             "true_floor": float((true or {}).get(i, np.nan)),
             "trial_reaching_floor": int(hit[0]) if hit.size else -1,
             "monotone": bool(np.all(rise <= 0)) if res.diverged_at is None else False,
-            "max_rise_ratio": float(np.max(en[1:] / np.maximum(en[:-1], 1e-300))) if len(en) > 1 else np.nan,
+            "max_rise_ratio": (float(np.max(en[1:][above] / np.maximum(en[:-1][above], 1e-300)))
+                               if above.any() else np.nan),
             "u_peak_rad": float(res.table["u_peak_rad"].iloc[-1]),
             "saturated_fraction": float(res.table["saturated_fraction"].iloc[-1]),
             "experiments": int(res.experiments[-1] + extra),
         })
-    return pd.DataFrame(rows)
+    return bound_rounding(pd.DataFrame(rows), ["e_final", "floor"], scale="e_0", trim_digits=False)
 
 
 def nominal_npz_arrays(setup, res: TrialResult, vehicle_file: str) -> dict:

@@ -28,6 +28,7 @@ from supercav.ilc.algorithms import (AdaptivePOILC, ArimotoPType, ClassicalPOILC
 from supercav.ilc.gi import gi_lyapunov_bound
 from supercav.ilc.lifted import ILCProblem
 from supercav.ilc.plants import PlantSpec, plant_problem, plant_system
+from supercav.report.tables import value_or_bound
 from supercav.studies import section3 as s3
 from supercav.studies.claims import FAILS, HOLDS, NOT_TESTABLE, Claim, _table, evaluate_claim_rows, load_tables
 
@@ -129,8 +130,9 @@ def singular_values(setup) -> np.ndarray:
 def plant_rows(setups) -> pd.DataFrame:
     """One row per plant: source, N, l, discrete zeros, H + H^T, sigma_min / sigma_max = r_cert(1).
 
-    A sigma_min below N eps sigma_max is rounding noise: it is written as that bound (so r_cert(1) is
-    then an upper bound) with ``sigma_min_at_rounding_level`` true.
+    A sigma_min below N eps sigma_max is rounding noise: it is written as that bound (columns
+    ``sigma_min_below`` and ``r_cert_trial1_below``, the values left empty) with
+    ``sigma_min_at_rounding_level`` true.
     """
     rows = []
     for s in setups:
@@ -148,7 +150,12 @@ def plant_rows(setups) -> pd.DataFrame:
                      "sigma_max": float(sv[0]), "sigma_min": float(max(sv[-1], floor)),
                      "sigma_min_at_rounding_level": bool(sv[-1] <= floor),
                      "r_cert_trial1": float(max(sv[-1], floor) / sv[0]), "source": s.source})
-    return pd.DataFrame(rows)
+    table = pd.DataFrame(rows)
+    noise = table["sigma_min_at_rounding_level"].astype(bool)
+    for c in ("sigma_min", "r_cert_trial1"):  # the bound, not one CPU's digits of sigma_min
+        table.insert(table.columns.get_loc(c) + 1, c + "_below", table[c].where(noise))
+        table[c] = table[c].where(~noise)
+    return table
 
 
 def horizon_cases(specs, scales) -> list:
@@ -229,9 +236,9 @@ def _adaptive_monotone(tables):
 def _certificate_informative(tables):
     df = _table(tables, "other_plants")
     nmp = df[df["zeros_outside_unit_circle"] > 0]
-    low = nmp[nmp["r_cert_trial1"] < TARGET]
+    low = nmp[value_or_bound(nmp, "r_cert_trial1") < TARGET]
     def value(r):
-        return f"{r.plant}: " + (f"<= {r.r_cert_trial1:.3g} (sigma_min at rounding level)"
+        return f"{r.plant}: " + (f"<= {r.r_cert_trial1_below:.3g} (sigma_min at rounding level)"
                                  if r.sigma_min_at_rounding_level else f"{r.r_cert_trial1:.3g}")
     text = ", ".join(value(r) for r in nmp.itertuples())
     ref = df[df["zeros_outside_unit_circle"] == 0]

@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
+from supercav.report.tables import ROUNDING_BOUND, bound_rounding
 from supercav.studies.experiments import adaptive_from_scenario, convergence_summary
 from supercav.ilc.gi import (
     exact_lyapunov_solution,
@@ -353,19 +354,31 @@ def comparison_table(runs: dict[str, TrialResult], dt: float, label: dict | None
     Columns from :func:`supercav.studies.experiments.convergence_summary` plus ``trials_run``,
     ``diverged_at``, ``worst_ratio_above_floor`` (see :func:`worst_ratio_above_floor`),
     ``monotone`` (that ratio <= 1 + 1e-9) and ``final_sym_rayleigh`` (POILC methods: the last
-    recorded Rayleigh quotient).
+    recorded Rayleigh quotient, rounded to :data:`RAYLEIGH_DECIMALS`).
+
+    A run that reaches rounding level (an exact method, or a fast one on a well-conditioned
+    plant) ends in noise: an ``||e_j||`` at or below :data:`~supercav.report.tables.ROUNDING_BOUND`
+    ``||e_0||`` and a ratio at or below that bound are written as the bound (``*_below`` columns,
+    :func:`supercav.report.tables.bound_rounding`), and ``worst_ratio`` is taken over the trials
+    whose ``||e_j||`` is above it (a ratio of two noise values is noise too). The other norms
+    and ratios keep the digits above that bound (rounding noise of that size leaves them alone).
     """
     rows = []
     for res in runs.values():
         row = convergence_summary(res, dt, label)
+        row["worst_ratio"] = worst_ratio_above_floor(res.error_norms, ROUNDING_BOUND)
         row["trials_run"] = int(res.table["trial"].iloc[-1])
         row["diverged_at"] = np.nan if res.diverged_at is None else int(res.diverged_at)
         row["worst_ratio_above_floor"] = worst_ratio_above_floor(res.error_norms, floor)
         row["monotone"] = bool(row["worst_ratio_above_floor"] <= 1.0 + 1e-9)
         col = res.table.get("sym_rayleigh")
-        row["final_sym_rayleigh"] = float(col.iloc[-1]) if col is not None else np.nan
+        row["final_sym_rayleigh"] = (float(np.round(col.iloc[-1], RAYLEIGH_DECIMALS)) + 0.0
+                                     if col is not None else np.nan)
         rows.append(row)
-    return pd.DataFrame(rows)
+    table = pd.DataFrame(rows)
+    norms = [c for c in table.columns if c.startswith("e_") and c != "e_0"]
+    table = bound_rounding(table, norms, scale="e_0")
+    return bound_rounding(table, ["worst_ratio", "final_ratio", "worst_ratio_above_floor"])
 
 
 def peak_columns(setup, runs: dict[str, TrialResult], small_angle_bound: float) -> dict[str, list]:
