@@ -176,7 +176,9 @@ def test_comparison_methods_and_table():
     for name in ("classical POILC", "adaptive POILC", "gradient (1/||H||^2)", "gradient (1.9/||H||^2)",
                  "gradient (exact line search)", "norm-optimal (r=1)", "model inverse"):
         assert by.loc[name, "monotone"], name
-    assert by.loc["model inverse", "e_1"] < 1e-10 * by.loc["model inverse", "e_0"]
+    # rounding level: the model inverse's e_1 is written as the bound 1e-13 ||e_0|| (e_1_below)
+    assert np.isnan(by.loc["model inverse", "e_1"])
+    assert by.loc["model inverse", "e_1_below"] == pytest.approx(1e-13 * by.loc["model inverse", "e_0"])
     assert np.isfinite(by.loc["classical POILC", "final_sym_rayleigh"])
     assert np.isnan(by.loc["model inverse", "final_sym_rayleigh"])
 

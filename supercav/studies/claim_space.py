@@ -22,7 +22,7 @@ from typing import Callable
 import numpy as np
 import pandas as pd
 
-from supercav.studies.claims_beyond import with_bounds_filled
+from supercav.report.tables import value_or_bound
 from supercav.studies.claims import NOT_EVALUATED, TRUE_BY_CONSTRUCTION, load_tables
 
 __all__ = ["Choice", "CHOICES", "RowSpace", "ROW_SPACE", "TRUE_BY_CONSTRUCTION", "region_text", "add_choice_columns",
@@ -318,7 +318,10 @@ def _reaches_near_zero(g: pd.DataFrame) -> pd.Series:
 def _nonlinear_region(row: str) -> Callable:
     """B1-B5 over notebook 08's runs: update models, noise levels, seeds (tables/nonlinear_summary.csv)."""
     def region(tables, variant):
-        every = with_bounds_filled(_need(tables, "nonlinear_summary"))
+        every = _need(tables, "nonlinear_summary").copy()
+        for c in ("e_final", "floor"):  # a rounding-level value is written as its bound (an upper bound)
+            if c in every:
+                every[c] = value_or_bound(every, c)
         every = every[every["variant"] == variant]
         if len(every) and (every["diverged_at"].astype(int) == 0).all():
             return "no run (every run of the variant left the model's domain at trial 0: row B0)"

@@ -66,7 +66,11 @@ COUNTEREXAMPLE_COLUMNS = ("variant", "family", "params", "delta_norm", "causal",
                           "worst_ratio", "final_ratio")
 #: Columns of the eq. (60) check over the same runs (``tables/prop1_eq60_search.csv``).
 EQ60_COLUMNS = ("variant", "family", "params", "delta_norm", "causal", "n_trials", "eq60_violations",
-                "eq60_max_violation_rel", "cross_term_max_rel")
+                "eq60_max_violation_rel", "eq60_max_violation_rel_below", "cross_term_max_rel",
+                "cross_term_max_rel_below")
+#: A relative violation or cross term at or below this is rounding noise (eq. (60) holding exactly,
+#: e.g. for Delta = c I): written as this bound in the ``*_below`` column, the value left empty.
+EQ60_ROUNDING = 1e-13
 
 FAMILIES = ("shift", "lti_toeplitz", "causal_random", "worst_tril_fixed", "worst_rank_one",
             "worst_rank_one_fixed", "dense_gaussian")
@@ -323,8 +327,15 @@ def _summary(variant: str, family: str, params: str, delta_norm: float, causal: 
             "worst_ratio": float(np.max(ratios)) if ratios.size else np.nan,
             "final_ratio": float(en[-1] / en[0]),
             "eq60_violations": int(np.sum(run["lhs"] > run["rhs"] + RISE_RTOL * run["e_sq"])),
-            "eq60_max_violation_rel": float(np.max(viol)) if viol.size else np.nan,
-            "cross_term_max_rel": float(np.max(run["cross"] / run["e_sq"])) if viol.size else np.nan}
+            **_value_or_bound("eq60_max_violation_rel", float(np.max(viol)) if viol.size else np.nan),
+            **_value_or_bound("cross_term_max_rel", float(np.max(run["cross"] / run["e_sq"])) if viol.size else np.nan)}
+
+
+def _value_or_bound(name: str, value: float) -> dict:
+    """``{name: value, name_below: NaN}``, or ``{name: NaN, name_below: EQ60_ROUNDING}`` when the
+    value is rounding noise (0 < |value| <= :data:`EQ60_ROUNDING`)."""
+    noise = bool(np.isfinite(value) and 0 < abs(value) <= EQ60_ROUNDING)
+    return {name: np.nan if noise else value, f"{name}_below": EQ60_ROUNDING if noise else np.nan}
 
 
 def search_row(channel: NominalChannel, spec: DeltaSpec, n_trials: int) -> dict:
@@ -417,6 +428,9 @@ def search_rows_from_sweeps(frames: dict):
     if not parts:
         return pd.DataFrame(columns=list(dict.fromkeys(COUNTEREXAMPLE_COLUMNS + EQ60_COLUMNS)) + ["sweep", "N"])
     df = pd.concat(parts, ignore_index=True)
+    for c in EQ60_COLUMNS:  # sweeps run before the *_below columns existed have none at rounding level
+        if c.endswith("_below") and c not in df:
+            df[c] = np.nan
     df["family"] = df["condition"].replace({"parameters": "parameter"})
     df["params"] = ("sweep=" + df["sweep"] + "; N=" + df["N"].astype(int).astype(str) + "; "
                     + df["delta_params"].fillna("").astype(str))
