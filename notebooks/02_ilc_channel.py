@@ -51,7 +51,7 @@ import pandas as pd
 from supercav.report import plots
 from supercav.studies import section3 as s3
 from supercav.report.figures import save_figure
-from supercav.report.tables import write_table
+from supercav.report.tables import ROUNDING_BOUND, write_table
 from supercav.studies.notebook import notebook_context
 from supercav.vehicle.scenario import build_vehicle_ilc, definiteness, definiteness_map
 
@@ -182,9 +182,11 @@ for v in params.variants:
     for col, vals in s3.peak_columns(s, runs[v], ctx.scenario.validity["small_angle_bound"]).items():
         table_v[col] = vals  # peak |alpha|, |q|, |delta_f|, |delta_c| over each run's trials
     conv_rows.append(table_v)
-    series = [{"trial": r.table["trial"], "value": np.maximum(r.error_norms, 1e-17), "label": name,
+    # below ROUNDING_BOUND ||e_0|| an error norm is rounding noise: drawn at that bound, not as one CPU's digits
+    series = [{"trial": r.table["trial"], "value": np.maximum(r.error_norms, ROUNDING_BOUND * r.error_norms[0]), "label": name,
                "ls": "-" if "POILC" in name else "--"} for name, r in runs[v].items()]
-    fig = plots.error_norms(series, f"{v} model, default design: ||e_j|| of the ILC methods")
+    fig = plots.methods_figure(series, f"{v} model, default design: ||e_j|| of the ILC methods",
+                               ylabel=f"||e_j|| (rad/s), at least {ROUNDING_BOUND:g} ||e_0|| (rounding)")
     save_figure(fig, ctx.out["figures"] / f"02_methods_{v}.png")
 comparison = pd.concat(conv_rows, ignore_index=True)
 grad = pd.DataFrame([row for v in params.variants

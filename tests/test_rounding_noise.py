@@ -23,7 +23,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 
-#: |v| <= RELATIVE * scale and v != 0 is rounding level.
+#: |v| < RELATIVE * scale and v != 0 is rounding level (issue 32's rule).
 RELATIVE = 1e-13
 
 #: (table stem, column pattern) -> why the column holds bounds or rounding-level numbers by design.
@@ -63,7 +63,7 @@ def rounding_level_values(csv: Path) -> list[str]:
         v = pd.to_numeric(frame[column], errors="coerce")
         if v.notna().sum() == 0 or frame[column].dtype == bool:
             continue
-        at = (v.abs() <= RELATIVE * column_scale(v)) & (v != 0)
+        at = (v.abs() < RELATIVE * column_scale(v)) & (v != 0)
         found += [f"{csv.name if stem == csv.stem else stem + '/results.csv'} {column}: {v[i]:.3g} (row {i})"
                   for i in np.flatnonzero(at.to_numpy())[:3]]
     return found

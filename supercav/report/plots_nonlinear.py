@@ -170,6 +170,8 @@ def limits_figure(runs, setup, limits, variant: str):
     ax0.set(xlabel="t (s)", ylabel="applied delta_c (rad)",
             title=f"{variant}: last trial's cavitator deflection,\nlimit +-{limits.delta_c_max:g} rad (dotted)")
     ax1.set(xlabel="plant experiments", ylabel="||e_j|| (rad/s)", title="error with the plant saturating")
+    if len(t):
+        ax0.set_xlim(t[0], t[-1])
     for ax in (ax0, ax1):
         ax.grid(alpha=0.3, which="both")
         if exited or not mine:

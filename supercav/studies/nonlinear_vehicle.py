@@ -16,7 +16,7 @@ import math
 import numpy as np
 import pandas as pd
 
-from supercav.report.tables import ROUNDING_BOUND, bound_rounding
+from supercav.report.tables import bound_rounding
 from supercav.studies.experiments import adaptive_from_scenario
 from supercav.ilc.algorithms import (
     ClippedILC, ConstrainedNormOptimalILC, ModelFreeGradientILC, NormOptimalILC, QFilteredILC,
@@ -37,6 +37,10 @@ LONG_COLUMNS = ("variant", "method", "model", "condition", "level", "seed", "tri
 METHODS = ("proposed", "norm-optimal", "model-free gradient", "constrained norm-optimal",
            "proposed (clipped)", "norm-optimal (clipped)", "constrained norm-optimal (box + rate, QP)")
 MODELS = ("lti", "ltv", "none")
+#: Relative size (of ||e_0||) at or below which an error norm of a nonlinear run is rounding noise:
+#: ten times :data:`supercav.report.tables.ROUNDING_BOUND`: a norm-optimal run on the nonlinear loop
+#: converges to noise up to about 2e-13 ||e_0|| (measured: 2.1e-14 at ||e_0|| = 0.134 rad/s).
+NONLINEAR_ROUNDING = 1e-12
 
 
 def _bad(name: str, expected: str, value) -> ValueError:
@@ -161,7 +165,7 @@ def run_specs(specs: list[RunSpec], setups: dict, ilc: dict, n_trials: int, *, w
 def long_rows(runs) -> pd.DataFrame:
     """The long table of issue 12 from :func:`run_specs` output (no NaN: diverged is a flag).
 
-    An ``||e_j||`` at rounding level (at or below :data:`~supercav.report.tables.ROUNDING_BOUND`
+    An ``||e_j||`` at rounding level (at or below :data:`NONLINEAR_ROUNDING`
     ``||e_0||``: a run that converged to machine precision) is written as that bound in
     ``error_norm_below``, its ``error_norm`` empty; ``error_norm_below`` is empty elsewhere.
     """
@@ -173,12 +177,12 @@ def long_rows(runs) -> pd.DataFrame:
         if res.diverged_at is not None:
             diverged[-1] = True
         en = t["error_norm"].to_numpy(dtype=float)
-        noise = (en <= ROUNDING_BOUND * en[0]) & (en != 0)
+        noise = (en <= NONLINEAR_ROUNDING * en[0]) & (en != 0)
         frames.append(pd.DataFrame({
             "variant": spec.variant, "method": spec.method, "model": spec.model,
             "condition": spec.condition, "level": float(spec.level), "seed": int(spec.seed),
             "trial": t["trial"].to_numpy(), "error_norm": np.where(noise, np.nan, en),
-            "error_norm_below": np.where(noise, ROUNDING_BOUND * en[0], np.nan),
+            "error_norm_below": np.where(noise, NONLINEAR_ROUNDING * en[0], np.nan),
             "u_peak_rad": t["u_peak_rad"].to_numpy(),
             "saturated_fraction": t["saturated_fraction"].to_numpy(), "diverged": diverged,
         }))
@@ -200,7 +204,7 @@ def floor_summary(runs, N: int, tail: int = 10, within: float = 1.1, true: dict 
     rose by more than 1e-9 relative (or 1e-12 absolute) from one trial to the next.
     ``true_floor`` comes from ``true`` (:func:`true_floors`, by run index; NaN if absent).
 
-    A run that converges to rounding level (||e_j|| <= :data:`~supercav.report.tables.ROUNDING_BOUND`
+    A run that converges to rounding level (||e_j|| <= :data:`NONLINEAR_ROUNDING`
     ||e_0||) ends in noise: its ``e_final`` and ``floor`` are written as that bound (``*_below``
     columns), the trial reaching the floor is the first at that level, and ``max_rise_ratio`` is
     taken over the trials above it (a ratio of two noise values is noise).
@@ -208,7 +212,7 @@ def floor_summary(runs, N: int, tail: int = 10, within: float = 1.1, true: dict 
     rows = []
     for i, (spec, res, extra) in enumerate(runs):
         en = res.error_norms
-        level = ROUNDING_BOUND * en[0]
+        level = NONLINEAR_ROUNDING * en[0]
         floor = float(np.mean(en[-tail:])) if res.diverged_at is None else np.nan
         target = level if floor <= level else within * floor
         hit = np.nonzero(en <= target)[0] if np.isfinite(floor) else np.array([])
@@ -229,7 +233,8 @@ def floor_summary(runs, N: int, tail: int = 10, within: float = 1.1, true: dict 
             "saturated_fraction": float(res.table["saturated_fraction"].iloc[-1]),
             "experiments": int(res.experiments[-1] + extra),
         })
-    return bound_rounding(pd.DataFrame(rows), ["e_final", "floor"], scale="e_0", trim_digits=False)
+    return bound_rounding(pd.DataFrame(rows), ["e_final", "floor"], bound=NONLINEAR_ROUNDING, scale="e_0",
+                          trim_digits=False)
 
 
 def nominal_npz_arrays(setup, res: TrialResult, vehicle_file: str) -> dict:
