@@ -125,7 +125,9 @@ def test_c9_verdict_follows_from_the_search(tmp_path):
             dict(base, family="lti_toeplitz", delta_norm=0.9, n_rises=0, worst_ratio=0.95),
             dict(base, family="worst_rank_one", delta_norm=0.5, n_rises=3, worst_ratio=1.2, causal=False)]
     _write(tmp_path, "prop1_counterexamples", pd.DataFrame(rows)[list(COUNTEREXAMPLE_COLUMNS)])
-    eq = pd.DataFrame([dict(r, eq60_violations=0, eq60_max_violation_rel=-0.1, cross_term_max_rel=-0.01) for r in rows])
+    eq = pd.DataFrame([dict(r, eq60_violations=0, eq60_max_violation_rel=-0.1, cross_term_max_rel=-0.01,
+                            eq60_max_violation_rel_below=np.nan, cross_term_max_rel_below=np.nan)  # none at rounding level
+                       for r in rows])
     _write(tmp_path, "prop1_eq60_search", eq[list(EQ60_COLUMNS)])
     c = evaluate_claims(tmp_path, variants=("paper",)).set_index("claim_id")
     assert c.loc["C9", "verdict_paper"] == "holds"
