@@ -62,10 +62,6 @@ def test_an_unknown_family_is_refused():
 
 
 @pytest.mark.skipif(not X86, reason="numpy's x86 targets")
-@pytest.mark.xfail(strict=True, reason="supercav.runner.reproduce._NUMPY_AVX512_FEATURES names numpy < 2.4's "
-                   "features (AVX512F, AVX512_SKX, ...); numpy 2.4 (the lock file's) groups AVX-512 as X86_V4, "
-                   "which the pinning does not disable, so an AVX-512 machine runs other numpy kernels than an "
-                   "AVX2 one (issue 32). Fix: add X86_V4 to that list, then remove this marker.")
 def test_the_runners_pinning_disables_every_avx512_target_of_this_numpy():
     from supercav.runner import reproduce as rp
     pinned = set(rp.cpu_pinning_environment("x86_64", {"avx", "avx2", "fma"})["NPY_DISABLE_CPU_FEATURES"].split())

@@ -282,7 +282,8 @@ def test_kernel_environment_does_not_depend_on_the_caller(tmp_path, caller):
 def test_cpu_pinning_only_where_the_pinned_kernels_run():
     pinned = rp.cpu_pinning_environment("x86_64", {"avx", "avx2", "fma", "sse2"})
     assert pinned["OPENBLAS_CORETYPE"] == "Haswell"
-    assert "AVX512F" in pinned["NPY_DISABLE_CPU_FEATURES"].split()
+    disabled = set(pinned["NPY_DISABLE_CPU_FEATURES"].split())
+    assert disabled and disabled <= set(rp._NUMPY_AVX512_FEATURES)  # only AVX-512 names this numpy dispatches
     assert rp.cpu_pinning_environment("x86_64", {"avx", "sse2"}) == {}  # no AVX2: Haswell would crash
     assert rp.cpu_pinning_environment("aarch64", {"asimd"}) == {}
 

@@ -70,9 +70,20 @@ def kernel_environment(repo: Path, base: Mapping[str, str] | None = None) -> dic
 
 
 #: numpy's dispatched AVX-512 code paths (its exp, log, sin, sorting ... differ in the last
-#: bits from the AVX2 ones); disabled on x86-64 so that every AVX2 machine computes alike.
-_NUMPY_AVX512_FEATURES = ("AVX512F AVX512CD AVX512_KNL AVX512_KNM AVX512_SKX AVX512_CLX "
-                          "AVX512_CNL AVX512_ICL AVX512_SPR")
+#: bits from the AVX2 ones); disabled on x86-64 so that every AVX2 machine computes alike. numpy < 2.4
+#: names them AVX512F ... AVX512_SPR, numpy >= 2.4 groups them as X86_V4 (plus AVX512_ICL, AVX512_SPR);
+#: only the names this numpy dispatches are passed (:func:`_numpy_avx512_targets`), so it does not warn.
+_NUMPY_AVX512_FEATURES = ("X86_V4", "AVX512F", "AVX512CD", "AVX512_KNL", "AVX512_KNM", "AVX512_SKX", "AVX512_CLX",
+                          "AVX512_CNL", "AVX512_ICL", "AVX512_SPR")
+
+
+def _numpy_avx512_targets() -> str:
+    """The names of :data:`_NUMPY_AVX512_FEATURES` that this numpy dispatches, space-separated."""
+    try:
+        from numpy._core._multiarray_umath import __cpu_dispatch__ as dispatched  # numpy >= 2
+    except ImportError:  # pragma: no cover - numpy 1.x
+        from numpy.core._multiarray_umath import __cpu_dispatch__ as dispatched
+    return " ".join(f for f in _NUMPY_AVX512_FEATURES if f in set(dispatched))
 
 
 def cpu_pinning_environment(machine: str | None = None, cpu_flags: Iterable[str] | None = None
@@ -87,7 +98,7 @@ def cpu_pinning_environment(machine: str | None = None, cpu_flags: Iterable[str]
     if (machine or platform.machine()).lower() not in ("x86_64", "amd64") or not {"avx2", "fma"} \
             <= (set(cpu_flags) if cpu_flags is not None else _cpu_flags()):
         return {}
-    return {"OPENBLAS_CORETYPE": "Haswell", "NPY_DISABLE_CPU_FEATURES": _NUMPY_AVX512_FEATURES}
+    return {"OPENBLAS_CORETYPE": "Haswell", "NPY_DISABLE_CPU_FEATURES": _numpy_avx512_targets()}
 
 
 def _cpu_flags() -> set[str]:
