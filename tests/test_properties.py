@@ -131,7 +131,7 @@ OUTCOMES: collections.Counter = collections.Counter()
 #: (kind, pattern) applied to the message after the file name; first match wins.
 KIND_PATTERNS = [
     ("not valid TOML", r"not valid TOML"),
-    ("cannot be read", r"cannot be read"),
+    ("cannot be read", r"cannot be read|expected UTF-8 text, got byte"),
     ("unknown section", r"unknown section"),
     ("missing section", r"missing section"),
     ("not a table", r"expected a table of parameters"),

@@ -138,7 +138,7 @@ def test_notebook_07_claims(quick_reports):
     required = {"C1", "C2", "C3", "C3c", "C4", "C5", "C6", "C7", "C8", "C9", "C10", "C11", "P1c", "B0"}
     assert required <= set(claims.claim_id)
     verdicts = set(claims.verdict_paper) | set(claims.verdict_consistent)
-    assert verdicts <= {"holds", "fails", "partly", "not testable", "not evaluated"}
+    assert verdicts <= {"holds", "fails", "partly", "not testable", "not evaluated", "true by construction"}
     by = claims.set_index("claim_id")
     assert by.loc["C1", "verdict_paper"] == "holds" and by.loc["C1", "verdict_consistent"] == "fails"
     errata = pd.read_csv(quick_reports / "tables/paper_errata.csv").set_index("id")

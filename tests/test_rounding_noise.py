@@ -34,6 +34,12 @@ BOUND_COLUMNS: dict[tuple[str, str], str] = {
                                      "benchmark's agreement of two implementations, on the machine it ran",
     ("scaling_cost", r"max_rel_diff"): "a timing output of notebook 06 (checked by structure only): the "
                                        "agreement of the timed paths, measured on the machine that timed them",
+    ("*", r"w|w_rel|w_over_He0_sq"): "a chosen gain penalty (eq. (43)) and its ratio to ||H e_0||^2: a parameter of "
+                                     "the grid, small by choice, not a computed value",
+    ("*", r"rtol"): "the rank tolerance of the learnable split (N eps), a stated parameter",
+    ("speed_robustness", r"certified_radius_trial_1"): "sigma_min / sigma_max from extended precision (mpmath, "
+                                                       "notebook 11's learnable_part): the true value, far below "
+                                                       "double precision by the plant (|z|^-N), not rounding noise",
 }
 
 

@@ -245,7 +245,8 @@ def test_committed_verdict_grid_rows_pass_the_runners_shard_checks():
     from supercav.runner.sweep import rows_problem
 
     spec_columns = {"key", "task", "variant", "method", "condition", "replicate", "seed"}
-    for name in ("verdict_grid", "verdict_grid_peers", "verdict_grid_shift", "nmp_family", "speed_robustness"):
+    for name in ("verdict_grid", "verdict_grid_peers", "verdict_grid_shift", "nmp_family", "speed_robustness",
+                 "design_map"):
         table = pd.read_csv(SWEEPS / name / "results.csv")
         params = set(st.load_sweep(ROOT / "data" / "sweeps" / f"{name}.toml", root=ROOT).tasks[0].as_dict())
         for _, rows in table.groupby("key"):

@@ -182,6 +182,20 @@ def _trimmed(value: float, limit: float) -> float:
     return float(f"{value:.{digits}g}")
 
 
+def bounded_pair(name: str, value, scale: float = 1.0, bound: float = ROUNDING_BOUND) -> dict:
+    """``{name: value, name_below: None}``, or ``{name: None, name_below: bound * scale}`` when
+    ``0 < |value| <= bound * scale``: one row of a table whose every row has both columns (a sweep's).
+
+    Examples
+    --------
+    >>> bounded_pair("final_ratio", 0.25), bounded_pair("plateau", 2e-14, scale=10.0)
+    ({'final_ratio': 0.25, 'final_ratio_below': None}, {'plateau': None, 'plateau_below': 1e-12})
+    """
+    v = None if value is None else float(value)
+    low = v is not None and np.isfinite(v) and v != 0.0 and abs(v) <= bound * scale
+    return {name: None if low else v, f"{name}{BOUND_SUFFIX}": float(f"{bound * scale:.3g}") if low else None}
+
+
 def value_or_bound(frame: pd.DataFrame, column: str) -> pd.Series:
     """Column ``column`` of a table written by :func:`bound_rounding`: the value, or where it was
     rounding noise its bound (an upper bound on ``|value|``), as floats."""

@@ -244,7 +244,7 @@ def _timing(out_dir: Path, notebooks: Sequence[Any], timing: set[str]) -> list[s
     owners = {"tables/benchmarks": "`python -m supercav bench --large`", **{_stem(rel): nb.name for nb in notebooks for rel in nb.timing_outputs}}
     order = {nb.name: i for i, nb in enumerate(notebooks)}
     lines = ["## Timing tables", "",
-             "Wall-clock measurements: they change on every run (speed ratios are measured side by side).", ""]
+             "Wall-clock measurements: they change on every run.", ""]
     for stem in sorted(groups, key=lambda st: (order.get(owners.get(st, ""), -1), st)):
         lines.append(f"{_entry(stem, groups[stem])} — from {owners.get(stem, 'unknown')}")
     return [*lines, ""]

@@ -30,7 +30,7 @@ __all__ = ["Choice", "CHOICES", "RowSpace", "ROW_SPACE", "TRUE_BY_CONSTRUCTION",
 
 #: Notebook tables the regions read (``tables/NAME.csv``).
 REGION_TABLES = ("design_sensitivity", "ilc_definiteness_horizon", "gi_mu_sweep", "case2_delta_horizon",
-                 "other_plants_stalls", "nonlinear_summary")
+                 "other_plants_stalls", "nonlinear_summary", "other_plants_penalty")
 #: Committed sweeps the regions read (``reports/sweeps/NAME/results.csv``), as tables "sweep:NAME".
 REGION_SWEEPS = ("verdict_grid", "verdict_grid_peers", "verdict_grid_shift")
 
@@ -173,11 +173,14 @@ def region_text(points: pd.DataFrame, ok, axes: list[str], units: dict | None = 
         return f"holds on the whole grid ({grid})"
     if not ok.any():
         return f"fails on the whole grid ({grid})"
+    def numeric(a) -> bool:
+        return all(isinstance(v, (int, float, np.integer, np.floating)) for v in points[a].unique())
+
     for a in axes:  # a threshold in one axis, the same for all others
         values = sorted(points[a].unique())
         by = ok.groupby(points[a])
         if (by.all() == by.any()).all():
-            th = _threshold(values, by.all().to_dict())
+            th = _threshold(values, by.all().to_dict()) if numeric(a) else None
             if th is not None:
                 op, t = th
                 return (f"holds for {a} {op} {_fmt(t)}{units.get(a, '')}, fails {'above' if op == '<=' else 'below'} "
@@ -185,9 +188,9 @@ def region_text(points: pd.DataFrame, ok, axes: list[str], units: dict | None = 
             good = [v for v in values if by.all()[v]]
             return (f"holds for {a} in {{{', '.join(map(_fmt, good))}}}{units.get(a, '')}, fails at the others "
                     f"({grid})")
-    for a in axes:  # a threshold in one axis that moves with the others
+    for a in axes:  # a threshold in one (numeric) axis that moves with the others
         rest = [b for b in axes if b != a]
-        if not rest:
+        if not rest or not numeric(a):
             continue
         found = []
         for key, sub in points.groupby(rest):
@@ -455,8 +458,7 @@ ROW_SPACE: dict[str, RowSpace] = {
     "O2": RowSpace(("plant", "horizon", "w"), "a definite (plant, horizon) with a classical fixed point above the "
                    "floor", region=lambda tables, variant: _stall_cases(tables, True)),
     "O3": RowSpace(("plant", "w", "P0", "tolerance"), "a (plant, P_0) run that does not reach 1e-3 ||e_0||",
-                   region=None, not_swept="notebook 10's w = 1e-8 on every plant; the error-scaled penalty: "
-                   "tables/penalty_error_scaled.csv"),
+                   region=lambda tables, variant: _penalty_region(tables)),
     "O4": RowSpace(("plant", "P0"), "a rise beyond rounding on the perfect model",
                    by_construction="true by construction: alpha = 0 is feasible in eq. (43), so the optimal gain "
                    "gives ||e_(j+1)||^2 + w alpha^2 <= ||e_j||^2 on any plant with a perfect model (eq. (51))",
@@ -517,6 +519,16 @@ def _peers_region(tables, variant) -> str:
     text = region_text(grid, ~faster, ["w", "mu_fraction", "horizon"], GRID_UNITS)
     n_tunings = peers.groupby("horizon").size().iloc[0]
     return f"against the best of {n_tunings} peer tunings per horizon: {text}"
+
+
+def _penalty_region(tables) -> str:
+    """O3 over the gain penalty on notebook 10's plants: the constant w and the error-scaled w_0 (its factors)."""
+    t = _need(tables, "other_plants_penalty")
+    t = t[t["method"].astype(str).str.startswith("adaptive POILC")].reset_index(drop=True)
+    penalty = [p if p == "constant" else f"error-scaled x{f:g}" for p, f in zip(t["penalty"], t["w0_factor"])]
+    pts = t.assign(penalty=penalty, P0=t["method"].str.extract(r"\(P0 = (\w+)\)")[0])
+    ok = pd.to_numeric(pts["trials_to_1e-3"], errors="coerce").notna()
+    return "(plant, P_0, penalty): " + region_text(pts, ok, ["plant", "P0", "penalty"])
 
 
 def _stall_cases(tables, definite: bool) -> str:

@@ -898,12 +898,11 @@ def claims_markdown(df: pd.DataFrame, glossary: Path | None = None) -> str:
     from supercav.report.tables import glossary_table, readable_norms
 
     lines = ["## Claims of the paper, checked", "",
-             "`paper`: the printed linearisation (eqs. 27-28); `consistent`: the Jacobian of the printed nonlinear "
-             "model. B, P rows: beyond the paper; O rows: beyond the vehicle (one verdict, both columns). "
-             "*not testable*: the experiment could not exercise the claim; *true by construction*: the row cannot fail "
-             "(why: its evidence). Verdicts at the reproduction point; in brackets: where the row holds on the grid "
-             "of the choices the paper leaves open (M points). Choices, falsifiers, full evidence: "
-             "[tables/claims.md](tables/claims.md). Symbols: [Glossary](#glossary).", ""]
+             "`paper`: eqs. 27-28 as printed; `consistent`: the Jacobian of the printed nonlinear model. B, P rows: "
+             "beyond the paper; O rows: beyond the vehicle (one verdict). *not testable*: the experiment could not "
+             "exercise the claim; *true by construction*: the row cannot fail (why: its evidence). Verdicts at the "
+             "reproduction point; in brackets: where the row holds on the grid of the choices the paper leaves open "
+             "(M points). Choices, falsifiers, full evidence: [tables/claims.md](tables/claims.md). Symbols: [Glossary](#glossary).", ""]
     said: dict[str, str] = {}  # a long label -> the first row that gave it
 
     def cell(r, v):

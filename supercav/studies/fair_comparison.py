@@ -88,17 +88,26 @@ def rounding_bounds(df: pd.DataFrame) -> pd.DataFrame:
     """Values at rounding level as bounds: ``sigma_ratio_double`` below the floor N eps (extended precision
     has the true value) and ``||e*||`` below ``ROUNDING_RTOL ||e_0||`` become NaN, with ``*_below`` columns."""
     out = df.copy()
+
+    def set_bound(col, where, bound):
+        """Empty ``col`` where ``where`` and put ``bound`` in ``col_below`` (kept where the rows had one)."""
+        below = pd.to_numeric(out[f"{col}_below"], errors="coerce") if f"{col}_below" in out else \
+            pd.Series(np.nan, index=out.index)
+        below = below.where(~where, bound)
+        if f"{col}_below" not in out:
+            out.insert(out.columns.get_loc(col) + 1, f"{col}_below", below)
+        else:
+            out[f"{col}_below"] = below
+        out.loc[where, col] = np.nan
+
     if "sigma_ratio_double" in out:
         ext = out["extended_precision"].astype(bool)
-        out.insert(out.columns.get_loc("sigma_ratio_double") + 1, "sigma_ratio_double_below",
-                   np.where(ext, out["N"] * np.finfo(float).eps, np.nan))
-        out.loc[ext, "sigma_ratio_double"] = np.nan
+        set_bound("sigma_ratio_double", ext, out["N"] * np.finfo(float).eps)
     for col in ("unlearnable_norm", "unlearnable_norm_rtol_1e-3"):
         if col in out:
-            low = out[col] < ROUNDING_RTOL * out["e0_norm"]
-            out.insert(out.columns.get_loc(col) + 1, f"{col}_below",
-                       np.where(low, ROUNDING_RTOL * out["e0_norm"], np.nan))
-            out.loc[low, col] = np.nan
+            low = (out[col] < ROUNDING_RTOL * out["e0_norm"]) | (out[col].isna() & out.get(
+                f"{col}_below", pd.Series(np.nan, index=out.index)).notna())
+            set_bound(col, low, ROUNDING_RTOL * out["e0_norm"])
             if col == "unlearnable_norm" and "plateau_vs_unlearnable" in out:
                 out.loc[low, "plateau_vs_unlearnable"] = np.nan  # relative to rounding: no number
     return out
@@ -141,8 +150,9 @@ def front_table(results: pd.DataFrame, learnable: pd.DataFrame | None = None) ->
         df.loc[at, "certified_radius_trial_1"] = np.power(10.0, df.loc[at, "plant"].map(ratio).to_numpy(float))
     cols = ["plant", "method", "tuning", "trials_to_1e-3", "radius_trial_1", "radius_min", "certified_radius_trial_1",
             "tuning_parameter",
-            "rule_member", "band_rule_accepted", "band_rule_margin", "pareto", "pareto_without_inverse", "applicable", "final_ratio", "final_learnable_ratio", "monotone", "converges",
-            "diverged_at", "note"]
+            "rule_member", "band_rule_accepted", "band_rule_margin", "pareto", "pareto_without_inverse", "applicable",
+            "final_ratio", "final_ratio_below", "final_learnable_ratio", "final_learnable_ratio_below", "monotone",
+            "converges", "diverged_at", "note"]
     return df[[c for c in cols if c in df.columns]]
 
 
@@ -164,10 +174,12 @@ def tuned_table(front: pd.DataFrame) -> pd.DataFrame:
         diverged = fam["diverged_at"].notna()  # the runner's divergence: ||e_j|| > 1e6 ||e_0|| or not finite
         verdict = (tuning.family_verdict(fam["converges"].astype(bool), diverged) if len(fam) else "not applicable")
         if verdict.startswith("no member"):
-            verdict += f" ({int((fam['final_ratio'] > 1.0).sum())} of {len(fam)} end above ||e_0||)"
+            verdict += f" ({int((fam['final_ratio'] > 1.0).sum())} of {len(fam)} end above ||e_0||)"  # NaN: a bound
         rows.append({"plant": plant, "method": method, "rule": f"{r['tuning_parameter']} = {r['tuning']:g}",
                      "trials_to_1e-3": r["trials_to_1e-3"], "final_ratio": r.get("final_ratio", np.nan),
+                     "final_ratio_below": r.get("final_ratio_below", np.nan),
                      "final_learnable_ratio": r.get("final_learnable_ratio", np.nan),
+                     "final_learnable_ratio_below": r.get("final_learnable_ratio_below", np.nan),
                      "rule_member_converges": bool(r.get("converges", False)) if r["applicable"] else False,
                      "band_rule_accepted": r.get("band_rule_accepted", np.nan),
                      "band_rule_margin": r.get("band_rule_margin", np.nan),

@@ -22,6 +22,7 @@ import numpy as np
 import pandas as pd
 
 from supercav.ilc.algorithms import run_trials
+from supercav.report.tables import ROUNDING_BOUND, bounded_pair
 from supercav.ilc.learnable import (DEFAULT_TARGET, default_rtol, learnable_split, needed_digits,
                                     relative_to_learnable, smallest_singular, trials_to_target, unlearnable_count)
 from supercav.ilc.lifted import ILCProblem
@@ -106,11 +107,11 @@ def true_sigma_ratio(setup, rtol: float | None = None) -> dict:
     zeros = np.asarray(setup.system.zeros())
     k = unlearnable_count(zeros, N, floor)
     if s[-1] > 1e3 * floor * s[0] or k == 0:
-        return {"sigma_ratio_double": float(s[-1] / s[0]), "log10_sigma_ratio": float(np.log10(s[-1] / s[0])),
+        return {**bounded_pair("sigma_ratio_double", s[-1] / s[0]), "log10_sigma_ratio": float(np.log10(s[-1] / s[0])),
                 "extended_precision": False, "digits": 16, "n_below_floor": int(k)}
     digits = needed_digits(zeros, N, 1)  # the smallest one alone needs no separation from the others
     mp = smallest_singular(H, k=1, digits=digits)
-    return {"sigma_ratio_double": float(s[-1] / s[0]), "log10_sigma_ratio": float(mp.sigma_ratio_log10[0]),
+    return {**bounded_pair("sigma_ratio_double", s[-1] / s[0]), "log10_sigma_ratio": float(mp.sigma_ratio_log10[0]),
             "extended_precision": True, "digits": digits, "n_below_floor": int(k)}
 
 
@@ -136,14 +137,18 @@ def member_rows(setup, n_trials: int, methods=FAMILY_METHODS, target: float = DE
             res = run_trials(alg, problem, n_trials, stop_on_divergence=False)
             rel = relative_to_learnable(res.e, e_star)
             en = res.error_norms
+            e0n = lr["e0_norm"]
+            star = lr["unlearnable_norm"]
+            vs = (abs(en[-1] - star) / star if star > ROUNDING_BOUND * e0n else np.nan)  # relative to noise: none
             rows.append({"kind": setup.kind, "position": setup.position, "zero_radius": setup.zero_radius,
-                         "N": problem.N, "reference": ref, **sig, **lr, "method": label, "rule": rule,
+                         "N": problem.N, "reference": ref, **sig, **{k: v for k, v in lr.items() if k != "unlearnable_norm"},
+                         **bounded_pair("unlearnable_norm", star, e0n), "method": label, "rule": rule,
                          f"trials_to_{target:g}_learnable": trials_to_target(rel, target),
                          f"trials_to_{target:g}_e0": trials_to_target(en / en[0], target),
-                         "final_ratio": float(en[-1] / en[0]), "final_learnable_ratio": float(rel[-1]),
-                         "plateau": float(en[-1]),
-                         "plateau_vs_unlearnable": float(abs(en[-1] - lr["unlearnable_norm"]) / lr["unlearnable_norm"])
-                         if lr["unlearnable_norm"] > 0 else np.nan,
+                         # rounding-level values as bounds (issue 32): their digits are one CPU's
+                         **bounded_pair("final_ratio", en[-1] / en[0]),
+                         **bounded_pair("final_learnable_ratio", rel[-1]),
+                         **bounded_pair("plateau", en[-1], e0n), **bounded_pair("plateau_vs_unlearnable", vs),
                          "diverged_at": np.nan if res.diverged_at is None else int(res.diverged_at)})
     return rows
 

@@ -21,6 +21,7 @@ import numpy as np
 import pandas as pd
 
 from supercav.ilc.algorithms import run_trials
+from supercav.report.tables import ROUNDING_BOUND, bounded_pair
 from supercav.ilc.learnable import DEFAULT_TARGET, relative_to_learnable, trials_to_target
 
 __all__ = ["COLUMNS", "one_step_radii", "rank_one_delta", "run_row", "converges", "speed_robustness_rows", "pareto_front"]
@@ -68,7 +69,7 @@ def run_row(setup, method: str, tuning_text: str, tuning: float, alg, e_star, n_
             "radius_trial_1": float(radii[0]) if radii.size else np.nan,
             "radius_min": float(np.nanmin(window)) if np.any(np.isfinite(window)) else np.nan,
             "tuning_parameter": tuning_text, "applicable": True,
-            "final_ratio": float(en[-1] / en[0]), "final_learnable_ratio": float(rel[-1]),
+            **bounded_pair("final_ratio", en[-1] / en[0]), **bounded_pair("final_learnable_ratio", rel[-1]),
             "diverged_at": np.nan if res.diverged_at is None else int(res.diverged_at),
             "monotone": bool(np.all(np.diff(en) <= 1e-9 * en[:-1])), "converges": converges(res), "note": ""}
 

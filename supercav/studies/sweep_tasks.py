@@ -317,7 +317,7 @@ def design_point(spec, context) -> list[dict]:
 
 register_task(TaskKind(
     "design_point", design_point, _design_params(lambda s: s.ilc["n_trials"]),
-    version=3, check=_sampling_check,
+    version=3, check=_sampling_check, missing=("classical_stall_trial",),  # no fixed point: no trial
     doc="design map point: H + H^T definiteness, classical stall (a fixed point, ilc.stall), adaptive final ratio"))
 
 
@@ -658,7 +658,9 @@ register_task(TaskKind(
      SweepParam("position_index", "int", None, 0, _int_range(0, 4), "index of the zero's position in the formula's list"),
      SweepParam("samples", "int", None, 80, _int_range(10, 600), "learnable samples N"),
      SweepParam("n_trials", "int", None, 100, _int_range(1, 5000), "ILC trials per method")),
-    version=1, n_rows=None, missing=("trials_to_0.001_learnable", "trials_to_0.001_e0", "diverged_at"),
+    version=2, n_rows=None, missing=("trials_to_0.001_learnable", "trials_to_0.001_e0", "diverged_at")
+    + _pairs("sigma_ratio_double", "unlearnable_norm", "final_ratio", "final_learnable_ratio", "plateau",
+             "plateau_vs_unlearnable"),
     doc="non-minimum-phase family: sigma ratio (extended precision), learnable fraction, each method's "
                    "trials to 1e-3 of the learnable part and plateau"))
 
@@ -717,9 +719,9 @@ register_task(TaskKind(
                 "double-mass reference or the vehicle's variant)"),
      SweepParam("group", "str", None, "gradient", _choice(*FRONT_GROUPS), "method whose tuning family runs"),
      SweepParam("n_trials", "int", None, 200, _int_range(1, 5000), "ILC trials per run")),
-    version=2, n_rows=None,
-    missing=("trials_to_0.001", "radius_trial_1", "radius_min", "final_ratio", "final_learnable_ratio", "diverged_at",
-             "monotone", "converges", "note", "band_rule_accepted", "band_rule_margin"),
+    version=3, n_rows=None,
+    missing=("trials_to_0.001", "radius_trial_1", "radius_min", "diverged_at", "monotone", "converges", "note",
+             "band_rule_accepted", "band_rule_margin") + _pairs("final_ratio", "final_learnable_ratio"),
     doc="speed against robustness: one method's tuning family on one plant"))
 
 

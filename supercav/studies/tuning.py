@@ -36,13 +36,15 @@ GAMMA_FACTORS = (0.1, 0.25, 0.5, 1.0)
 CUTOFF_FRACTIONS = tuple(float(x) for x in np.round(np.geomspace(1e-3, 0.9, 13), 6))
 GRADIENT_FACTORS = (0.25, 0.5, 1.0, 1.9)  # beta ||H||^2 (monotone below 2)
 NORM_OPTIMAL_FACTORS = (1e-3, 1e-2, 1e-1, 1.0)  # r / ||H||^2
-POILC_FACTORS = (1e-6, 1e-4, 1e-2, 1.0)  # w / ||H e_0||^2
+#: w / ||H e_0||^2: the scenario's vehicle w is 4.8e-9 of it, and adaptive POILC reaches 1e-3 on the vehicle only
+#: below about 1.5e-8 (tables/w_sensitivity.csv), so the family spans ten decades from below that
+POILC_FACTORS = (1e-12, 1e-10, 1e-8, 1e-6, 1e-4, 1e-2)
 INVERSE_GAINS = (0.5, 1.0)
 Q_ORDER = 2  # Butterworth order of QFilteredILC (its default)
 N_FREQUENCIES = 4096  # frequencies on [0, pi] of the band check
 #: The rule accepts a band margin up to 1 - BAND_MARGIN.
 BAND_MARGIN = 0.02
-RULE = {"gradient": 1.0, "norm-optimal": 1e-2, "POILC": 1e-6, "model inverse": 1.0}  # the rule's member
+RULE = {"gradient": 1.0, "norm-optimal": 1e-2, "POILC": 1e-10, "model inverse": 1.0}  # the rule's member
 
 
 def markov_response(h, n: int = N_FREQUENCIES) -> tuple[np.ndarray, np.ndarray]:
@@ -202,7 +204,7 @@ def rule_methods(setup, e0) -> list[tuple[str, str, object]]:
     """One member per method, by the stated rule: ``(method label, rule text, algorithm)``.
 
     P-type and Q-filtered P-type: :func:`ptype_rule`; gradient beta = 1/||H||^2; norm-optimal
-    r = 1e-2 ||H||^2; POILC w = 1e-6 ||H e_0||^2; model inverse gamma = 1.
+    r = 1e-2 ||H||^2; POILC w = 1e-10 ||H e_0||^2; model inverse gamma = 1.
     """
     H = setup.H
     s2 = H.norm2() ** 2
