@@ -195,4 +195,5 @@ def test_readme_findings_match_the_tables(tables):
             f"ILC in {int(comp['norm-optimal (r=1)'])} and Arimoto P-type ILC in {int(comp['Arimoto P-type (0.5/h_l)'])}, "
             f"where the adaptive method needs {int(comp['adaptive POILC'])}") in found
     assert comp[comp.index.str.startswith("gradient")].isna().all() and "Gradient ILC never gets there in 200 trials" in found
-    assert "flat to 12 digits on 154 of the 200 trials" in found and "17 of the 27 designs of the map" in found
+    sd = tables["case1_strict_decrease"].set_index("variant").loc["paper"]  # eq. (46) from the closed form
+    assert f"12 digits from trial {int(sd['below_table_digits_from'])}" in found and "17 of the 27 designs of the map" in found

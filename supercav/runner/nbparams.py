@@ -332,9 +332,10 @@ NOTEBOOKS: tuple[Notebook, ...] = (
         description="Claims table: each claim of the paper, verdict per variant, with numbers"),
     Notebook("09_sweeps", SweepsParams, _outputs(
         "tables/ sweeps_status.csv sweeps_design_map.csv sweeps_case2.csv sweeps_prop1.csv sweeps_prop1_verdict.csv "
+        "sweeps_verdict_grid.csv sweeps_verdict_grid_peers.csv sweeps_verdict_grid_shift.csv "
         "figures/ 09_design_map_classical.png 09_design_map_adaptive.png 09_case2_draws.png 09_prop1_shift.png "
-        "summary_sections/ 09_sweeps.md"), timeout_s=300,
-        description="Committed sweeps (read, not run): design map, Case 2 draws, Proposition 1 search"),
+        "09_verdict_grid_trials.png summary_sections/ 09_sweeps.md"), timeout_s=300,
+        description="Committed sweeps (read, not run): design map, Case 2, Proposition 1, the verdict grids"),
 )
 
 

@@ -705,7 +705,7 @@ def speed_robustness(spec, context) -> list[dict]:
         row = sr.run_row(setup, method, text, k, alg, e_star, spec.param("n_trials"))
         rule = (rule_k.get(group) if group in rule_k else tuning.RULE.get(
             "POILC" if "POILC" in group else group))
-        row["rule_member"] = bool(rule is not None and np.isclose(k, rule))
+        row["rule_member"] = bool(rule is not None and np.isclose(k, rule, rtol=1e-9, atol=0.0))  # relative: the tunings span decades
         if band:  # the band rule's verdict and margin of its member (the same on every row of the family)
             row.update(band)
         row["plant"] = spec.param("plant")
@@ -719,7 +719,7 @@ register_task(TaskKind(
                 "double-mass reference or the vehicle's variant)"),
      SweepParam("group", "str", None, "gradient", _choice(*FRONT_GROUPS), "method whose tuning family runs"),
      SweepParam("n_trials", "int", None, 200, _int_range(1, 5000), "ILC trials per run")),
-    version=3, n_rows=None,
+    version=4, n_rows=None,
     missing=("trials_to_0.001", "radius_trial_1", "radius_min", "diverged_at", "monotone", "converges", "note",
              "band_rule_accepted", "band_rule_margin") + _pairs("final_ratio", "final_learnable_ratio"),
     doc="speed against robustness: one method's tuning family on one plant"))
