@@ -185,7 +185,7 @@ claims[["claim_id", "claim", "verdict_paper", "evidence_paper"]]
 #   reaches 1e−3 ||e_0|| in 200 trials only on the robot joint (3 trials) and the tutorial example
 #   (O3 fails); norm-optimal ILC with r = 0.01 ||H||² ends lower on three plants (1.6e−3 on the
 #   double mass, 2.1e−5 on the robot joint), equal on the discrete plant and 6 % higher on the
-#   Freeman facility. P_0 = I ends higher than P_0 = 0 on three plants and the same on two.
+#   Freeman facility. P_0 = I ends higher than P_0 = 0 on four plants and 0.14 % lower on the Freeman facility.
 # * **The error-scaled penalty removes the late slowdown where w causes it, not the plateau of a
 #   non-minimum-phase plant** (`other_plants_penalty`). On the double-mass benchmark adaptive POILC
 #   (P_0 = 0) with the constant w = 1e−6 ends at 3.7e−3 ||e_0||, its last ρ at 0.006; with

@@ -98,3 +98,21 @@ def test_numbers_from_the_claims_evidence(claim, text):
     assert text in _claims().loc[claim, "evidence_paper"]
     shown = {"0.242": "0.24", "0.0354": "0.035", "trial 94": "needs 94", "6 of 17": "6 of the 17"}.get(text, text)
     assert shown in FINDINGS
+
+
+NUMBER_WORDS = {2: "two", 3: "three", 4: "four", 5: "five"}
+
+
+def test_notebook_10_prose_on_p0_matches_its_table():
+    """Notebook 10's sentence on P_0 = I against P_0 = 0 is the committed table's count and difference."""
+    t = _csv("other_plants_methods")
+    final = t[t.method.str.startswith("adaptive POILC")].pivot_table(index="plant", columns="method",
+                                                                      values="final_ratio", aggfunc="first")
+    zero, ident = final["adaptive POILC (P0 = 0)"], final["adaptive POILC (P0 = I)"]
+    higher = int((ident > zero).sum())
+    lower = final.index[ident < zero]
+    assert list(lower) == ["freeman2005_nmp_facility"]
+    pct = 100 * float((zero - ident).loc[lower[0]] / zero.loc[lower[0]])
+    prose = (ROOT / "notebooks" / "10_other_plants.py").read_text(encoding="utf-8").replace("\n#   ", " ")
+    assert (f"P_0 = I ends higher than P_0 = 0 on {NUMBER_WORDS[higher]} plants and {pct:.2f} % lower on the "
+            "Freeman facility") in prose

@@ -37,7 +37,7 @@ __all__ = ["REFERENCE", "reference_setup", "plant_setup", "plant_methods", "run_
            "horizon_cases", "stall_search", "PLANT_CLAIMS", "evaluate_plant_claims", "TABLES"]
 
 REFERENCE = "double_mass (reference, minimum phase)"
-#: Horizon of the double-mass reference (s): pi instead of the tutorial's 3 pi keeps N = 158.
+#: Horizon of the double-mass reference (s): pi instead of the tutorial's 3 pi keeps N = 157.
 REFERENCE_HORIZON = np.pi
 #: Norm-optimal weight r relative to ||H||_2^2 (chosen: the plants' gains differ by orders of magnitude).
 NORM_OPTIMAL_R_REL = 1e-2
