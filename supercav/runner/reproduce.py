@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import io
+import logging
 import math
 import os
 import platform
@@ -142,6 +143,23 @@ def _kernel_manager_class(env: Mapping[str, str], cwd: Path, connection_dir: Pat
                 await super()._async_interrupt_kernel()
 
     return CurrentInterpreterKernelManager
+
+
+class _DropDeadKernelTasks(logging.Filter):
+    """Drops asyncio's "Task exception was never retrieved" for nbclient's DeadKernelError."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        from nbclient.exceptions import DeadKernelError
+        return not (record.exc_info and isinstance(record.exc_info[1], DeadKernelError))
+
+
+def _quiet_abandoned_cell_tasks() -> None:
+    """After an interrupt the kernel dies with the run (Ctrl-C reaches the whole group), and the
+    cell's polling task, abandoned by the interrupted event loop, ends in DeadKernelError;
+    asyncio would log its traceback when the task is collected, after our one-line message."""
+    log = logging.getLogger("asyncio")
+    if not any(isinstance(f, _DropDeadKernelTasks) for f in log.filters):
+        log.addFilter(_DropDeadKernelTasks())
 
 
 class BadInput(Exception):
@@ -338,6 +356,9 @@ def _run_notebook(nb: nbparams.Notebook, source: Path, values: dict, tree: Path,
             f"{exc.evalue}" + "".join(f"\n    {line}" for line in tail)) from exc
     except DeadKernelError as exc:
         raise NotebookFailed(f"notebook {nb.name}: the kernel died ({exc})") from exc
+    except KeyboardInterrupt:
+        _quiet_abandoned_cell_tasks()
+        raise
     except OSError:  # a full disk: reported as such
         raise
     except Exception as exc:  # papermill, nbclient or zmq errors: report, do not crash
@@ -437,6 +458,7 @@ def reproduce(out_dir: str | os.PathLike, *, quick: bool = False, only: Any = No
         error_log(f"error: {exc}")
         return exc.exit_code
     except KeyboardInterrupt:
+        _quiet_abandoned_cell_tasks()
         published = stage is not None and stage.published  # set once the exchange is done
         error_log("error: interrupted; " + (f"after {out_dir} was published" if published
                                             else unchanged))
