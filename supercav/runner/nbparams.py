@@ -238,6 +238,7 @@ class Notebook:
     description: str = ""
     path: Path = None
     data_files: tuple[str, ...] = ()  # fixed TOML inputs (repository-relative), checked before a run
+    reads: tuple[str, ...] = ()  # notebooks whose outputs it reads: run after them (when they run too)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "path", Path(self.path or f"notebooks/{self.name}.ipynb"))
@@ -328,7 +329,9 @@ NOTEBOOKS: tuple[Notebook, ...] = (
         timeout_s=120, description="Other plants judged fairly: learnable part, tuned peers, NMP family, speed vs robustness"),
     Notebook("07_claims", ClaimsParams, _outputs(
         "tables/ claims.csv claims.md paper_errata.csv summary_sections/ 07_claims.md"), timeout_s=120,
-        data_files=("data/glossary.toml",),
+        data_files=("data/glossary.toml",), reads=("01_model", "02_ilc_channel", "03_gi_solver", "04_case1",
+                                                   "05_case2", "06_scaling", "08_nonlinear", "10_other_plants",
+                                                   "11_fair_comparison"),
         description="Claims table: each claim of the paper, verdict per variant, with numbers"),
     Notebook("09_sweeps", SweepsParams, _outputs(
         "tables/ sweeps_status.csv sweeps_design_map.csv sweeps_case2.csv sweeps_prop1.csv sweeps_prop1_verdict.csv "

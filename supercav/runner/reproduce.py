@@ -25,9 +25,11 @@ import subprocess
 import sys
 import tarfile
 import tempfile
+import threading
 import time
 import tomllib
 import uuid
+from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
@@ -134,6 +136,8 @@ def _kernel_manager_class(env: Mapping[str, str], cwd: Path, connection_dir: Pat
             kw.update(env=dict(env), cwd=str(cwd))
             if zmq.has("curve"):  # encrypt the kernel's TCP sockets when pyzmq can
                 kw.setdefault("transport_encryption", "auto")
+            with _LIVE_LOCK:
+                _LIVE_KERNELS.setdefault(str(connection_dir), set()).add(self)
             await super().start_kernel(**kw)
 
         async def _async_interrupt_kernel(self) -> None:
@@ -160,6 +164,29 @@ def _quiet_abandoned_cell_tasks() -> None:
     log = logging.getLogger("asyncio")
     if not any(isinstance(f, _DropDeadKernelTasks) for f in log.filters):
         log.addFilter(_DropDeadKernelTasks())
+
+
+#: Kernel managers started by a run, by the run's connection folder: what to stop when the run
+#: ends early (a notebook failed beside it, or an interrupt reached the runner only).
+_LIVE_KERNELS: dict[str, set] = {}
+_LIVE_LOCK = threading.Lock()
+#: Notebooks run at the same time (``--jobs``): each kernel has one BLAS thread, so two fill a
+#: 2-core machine; the outputs do not depend on it (each kernel is its own process).
+DEFAULT_JOBS, MAX_JOBS = min(2, os.cpu_count() or 1), 8
+
+
+def _stop_kernels(kernel_dir: Path) -> None:
+    """Kill the kernels of the run whose connection folder is ``kernel_dir`` (their threads then
+    end with nbclient's DeadKernelError within its 1-s liveness poll)."""
+    with _LIVE_LOCK:
+        managers = list(_LIVE_KERNELS.pop(str(kernel_dir), ()))
+    for km in managers:
+        process = getattr(getattr(km, "provisioner", None), "process", None)
+        if process is not None and process.poll() is None:
+            try:
+                process.kill()
+            except OSError:
+                pass
 
 
 class BadInput(Exception):
@@ -370,11 +397,57 @@ def _run_notebook(nb: nbparams.Notebook, source: Path, values: dict, tree: Path,
                              f"{', '.join(problems)}")
 
 
+def _run_all(runs: list, tree: Path, repo: Path, timeout: float | None, kernel_dir: Path,
+             jobs: int, log: Log) -> tuple | None:
+    """Execute ``runs`` into ``tree``, at most ``jobs`` at a time, in order, each once the
+    notebooks it reads (:attr:`Notebook.reads`, among ``runs``) have finished.
+
+    Returns None, or ``(notebook, NotebookFailed, n_completed)`` for the first failure; the
+    kernels still running are then stopped, as on an interrupt (KeyboardInterrupt re-raised
+    once every kernel of the run is dead and every thread has ended)."""
+    pending = list(enumerate(runs, start=1))
+    names = {nb.name for nb, _, _ in runs}
+    done: set[str] = set()
+    running: dict = {}
+    with ThreadPoolExecutor(max_workers=max(1, jobs), thread_name_prefix="notebook") as pool:
+        try:
+            while pending or running:
+                for item in list(pending):
+                    number, (nb, source, values) = item
+                    if len(running) >= jobs:
+                        break
+                    if any(name in names and name not in done for name in nb.reads):
+                        continue  # its inputs are still being computed
+                    pending.remove(item)
+                    log(f"[{number}/{len(runs)}] {nb.name} ...")
+                    future = pool.submit(_run_notebook, nb, source, values, tree, repo,
+                                         timeout if timeout is not None else nb.timeout_s, kernel_dir)
+                    running[future] = (number, nb, time.perf_counter())
+                if not running:  # cannot happen for the declared order (reads point backwards)
+                    raise RuntimeError(f"notebooks waiting on each other: {[nb.name for _, (nb, _, _) in pending]}")
+                finished, _ = wait(running, return_when=FIRST_COMPLETED)
+                for future in sorted(finished, key=lambda f: running[f][0]):
+                    number, nb, started = running.pop(future)
+                    label, exc = f"[{number}/{len(runs)}] {nb.name}", future.exception()
+                    seconds = time.perf_counter() - started
+                    if exc is None:
+                        log(f"{label} ... ok ({seconds:.1f} s)")
+                        done.add(nb.name)
+                    elif isinstance(exc, NotebookFailed):
+                        log(f"{label} ... FAILED ({seconds:.1f} s)")
+                        return nb, exc, len(done)
+                    else:  # KeyboardInterrupt (the kernel's), OSError: as from a serial run
+                        raise exc
+        finally:  # a failure or an interrupt: the other kernels stop; the pool joins the threads
+            _stop_kernels(kernel_dir)
+    return None
+
+
 def reproduce(out_dir: str | os.PathLike, *, quick: bool = False, only: Any = None,
               timeout: float | None = None, check: bool = False,
               repo: str | os.PathLike | None = None,
               notebooks: Sequence[nbparams.Notebook] | None = None,
-              log: Log = print, error_log: Log | None = None) -> int:
+              log: Log | None = None, error_log: Log | None = None, jobs: int | None = None) -> int:
     """Regenerate the selected notebooks' outputs into ``out_dir``; return the exit code.
 
     Parameters
@@ -387,7 +460,10 @@ def reproduce(out_dir: str | os.PathLike, *, quick: bool = False, only: Any = No
         Compare the regenerated tree with ``out_dir`` instead of publishing it.
     repo, notebooks : optional
         Repository root (the kernels' cwd) and notebooks in run order; default this package's.
+    jobs : int, optional
+        Notebooks executed at the same time (1 to ``MAX_JOBS``; default ``DEFAULT_JOBS``).
     """
+    log = log or (lambda line: print(line, flush=True))  # flushed: progress shows in a pipe or a log file
     error_log = error_log or (lambda line: print(line, file=sys.stderr, flush=True))
     repo = Path(repo).resolve() if repo is not None else repo_root()
     given = Path(os.path.abspath(Path(out_dir).expanduser()))  # a link at OUT itself is refused, not followed
@@ -399,6 +475,10 @@ def reproduce(out_dir: str | os.PathLike, *, quick: bool = False, only: Any = No
         if check and (quick or not out_dir.is_dir()):
             raise BadInput(f"--check compares a full run with the folder of its outputs: "
                            f"{'not with --quick' if quick else f'{out_dir} is not a folder'}")
+        jobs = DEFAULT_JOBS if jobs is None else jobs
+        if isinstance(jobs, bool) or not isinstance(jobs, int) or not 1 <= jobs <= MAX_JOBS:
+            raise BadInput(f"--jobs: expected an integer from 1 to {MAX_JOBS} (notebooks run at the "
+                           f"same time), got {jobs!r}")
         runs = _plan(notebooks, only, quick, repo, out_dir, timeout)
         with publish.Staging(out_dir) as stage, \
                 tempfile.TemporaryDirectory(prefix="supercav-kernels-") as kernel_dir:
@@ -406,21 +486,13 @@ def reproduce(out_dir: str | os.PathLike, *, quick: bool = False, only: Any = No
             for rel in _drop_links_at_outputs(tree, runs):  # links inside OUT: a file in their place
                 log(f"note: {out_dir / rel} is a symbolic link; the run writes its output in its place")
             at_start = _snapshot(tree)
-            for number, (nb, source, values) in enumerate(runs, start=1):
-                label = f"[{number}/{len(runs)}] {nb.name}"
-                log(f"{label} ...")
-                started = time.perf_counter()
-                try:
-                    _run_notebook(nb, source, values, tree, repo,
-                                  timeout if timeout is not None else nb.timeout_s,
-                                  Path(kernel_dir))
-                except NotebookFailed as exc:
-                    log(f"{label} ... FAILED ({time.perf_counter() - started:.1f} s)")
-                    error_log(f"error: {exc}")
-                    error_log(f"error: stopped at {nb.name}; {unchanged} (the outputs of the "
-                              f"{number - 1} notebook(s) that completed are discarded too)")
-                    return EXIT_FAILED
-                log(f"{label} ... ok ({time.perf_counter() - started:.1f} s)")
+            failed = _run_all(runs, tree, repo, timeout, Path(kernel_dir), jobs, log)
+            if failed is not None:
+                nb, exc, n_done = failed
+                error_log(f"error: {exc}")
+                error_log(f"error: stopped at {nb.name}; {unchanged} (the outputs of the "
+                          f"{n_done} notebook(s) that completed are discarded too)")
+                return EXIT_FAILED
             missing = [f"{nb.name}: {p}" for nb, _, _ in runs for p in _missing_outputs(tree, nb)]
             if missing:
                 error_log(f"error: expected outputs missing after all notebooks ran (removed "
@@ -485,6 +557,9 @@ def build_parser(prog: str | None = None) -> argparse.ArgumentParser:
     parser.add_argument("--only", action="append", metavar="NAME",
                         help="run only these notebooks (name or prefix such as 04; repeatable or "
                              "comma-separated); the others' outputs are kept")
+    parser.add_argument("--jobs", type=int, metavar="N",
+                        help=f"notebooks executed at the same time, 1 to {MAX_JOBS} (default "
+                             f"{DEFAULT_JOBS} here: min(2, CPUs)); the outputs do not depend on it")
     parser.add_argument("--timeout", type=float, metavar="SECONDS",
                         help=f"each notebook's wall-clock budget (at most {MAX_TIMEOUT_S:g})")
     return parser
@@ -503,7 +578,7 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
                 for signum in (signal.SIGTERM, signal.SIGHUP)}
     try:
         return reproduce(out_dir, quick=args.quick, only=args.only, timeout=args.timeout,
-                         check=args.check, repo=repo)
+                         check=args.check, repo=repo, jobs=args.jobs)
     finally:
         for signum, handler in previous.items():
             signal.signal(signum, handler)
