@@ -22,8 +22,8 @@
 # `where_consistent`: notebook 09's sweeps and the notebooks' own maps). A row that cannot fail is
 # "true by construction", with the reason.
 #
-# Each claim is evaluated from the tables that notebooks 01–05 (and 08 and 10, for the rows B1, B2, ...
-# and O1, O2, ... that go beyond the paper) wrote into `out_dir/tables`
+# Each claim is evaluated from the tables that notebooks 01–05 (and 08, 10 and 11, for the rows B1, B2, ...,
+# O1, O2, ... and F1, F2, F3 that go beyond the paper) wrote into `out_dir/tables`
 # (`supercav/studies/claims.py` holds the criteria). A missing table gives "not evaluated", never a
 # silent pass; a verdict that would rest on a NaN is "not evaluated" with the reason; a row
 # whose experiment could not exercise the claim is "not testable" (reason in its evidence).
@@ -44,6 +44,7 @@ import pandas as pd
 from supercav.studies.claims import evaluate_claims, paper_errata_table, write_claims
 from supercav.studies.claim_space import add_choice_columns, load_region_tables
 from supercav.studies.claims_beyond import evaluate_beyond_claims
+from supercav.studies.claims_fair import evaluate_fair_claims
 from supercav.studies.other_plants import evaluate_plant_claims
 from supercav.report.tables import write_table
 from supercav.studies.notebook import notebook_context
@@ -52,8 +53,9 @@ ctx = notebook_context(params)  # root, output folders, the sweeps' folder (no s
 claims = evaluate_claims(ctx.out["tables"], sweeps_dir=ctx.sweeps, root=ctx.root)
 # rows B1, B2, ... beyond the paper (the nonlinear vehicle, notebook 08; supercav/studies/claims_beyond.py)
 # rows O1, O2, ... on other plants (notebook 10; supercav/studies/other_plants.py)
-claims = pd.concat([claims, evaluate_beyond_claims(ctx.out["tables"]), evaluate_plant_claims(ctx.out["tables"])],
-                   ignore_index=True)
+# rows F1, F2, F3: other plants judged fairly (notebook 11; supercav/studies/claims_fair.py)
+claims = pd.concat([claims, evaluate_beyond_claims(ctx.out["tables"]), evaluate_plant_claims(ctx.out["tables"]),
+                    evaluate_fair_claims(ctx.out["tables"])], ignore_index=True)
 # every row over the choices the paper leaves open (supercav/studies/claim_space.py): the choices it depends on,
 # how it could fail, and where on the committed grids it holds; a row that cannot fail is "true by construction"
 claims = add_choice_columns(claims, load_region_tables(ctx.out["tables"], ctx.sweeps, ctx.root))

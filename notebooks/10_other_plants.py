@@ -20,7 +20,15 @@
 # notebook 02 on other plants, each a TOML file of `data/plants/` (equation, parameters and the
 # source of each value; `supercav/ilc/plants.py` validates them and builds the lifted problem
 # e = r − H u of eq. (37)), and on the minimum-phase double-mass benchmark of
-# `supercav/ilc/problems.py` as the reference:
+# `supercav/ilc/problems.py` as the reference. Each plant's `provenance` (in the plants table) says how
+# far its numbers were checked: Moore's example is Moore, Chen & Ahn, "Iterative learning control: a
+# tutorial and big picture view", 45th IEEE CDC (2006), *secondary* (as cited by public codes; the
+# tutorial was not read); the Freeman, Lewin & Rogers (2005) facility runs in both readings, the zero
+# at s = 4 as recalled and at s = 1 as in the one public copy found (`freeman2005_nmp_facility_s1`),
+# both *unverified*; Longman's (2000) robot joint is *unverified* (recalled); the discrete plant
+# (`owens_chu2010_discrete_nmp`) is our constructed example. The family of notebook 11, each member
+# built by a stated formula, carries the conclusions.
+#
 #
 # * classical POILC (eq. (44)); the paper's adaptive POILC with one GI step per trial
 #   (eqs. (48)–(54), Q_d = qd I, μ = 0.9 × bound (56)) from P_0 = 0 and from P_0 = I;
@@ -29,13 +37,16 @@
 #
 # Perfect model, u_0 = 0, reference r(t) = amplitude · sin²(π t / horizon). A method that cannot be
 # set up on a plant is listed as "not applicable" with the reason. The certified radius of the
-# corrected Proposition 1 (notebook 05) at trial 1 is r_cert(1) = σ_min(H)/σ_max(H).
+# corrected Proposition 1 (notebook 05) at trial 1 is r_cert(1) = σ_min(H)/σ_max(H). A value at or
+# below the double-precision floor N·eps is written as that bound (`*_below` columns), with its true
+# value from extended precision (mpmath) beside it (`r_cert_trial1_true`).
 
 # %% tags=["parameters"]
-plant_files: list[str] = ["data/plants/freeman2005_nmp_facility.toml", "data/plants/longman2000_robot_joint.toml", "data/plants/owens_chu2010_discrete_nmp.toml", "data/plants/moore2006_tutorial.toml"]  # plant TOML files (the double-mass reference always runs); 1 to 10 items
+plant_files: list[str] = ["data/plants/freeman2005_nmp_facility.toml", "data/plants/freeman2005_nmp_facility_s1.toml", "data/plants/longman2000_robot_joint.toml", "data/plants/owens_chu2010_discrete_nmp.toml", "data/plants/moore2006_tutorial.toml"]  # plant TOML files (the double-mass reference always runs); 1 to 10 items
 n_trials: int = 200  # ILC trials per method and plant; in [1, 1000]
 horizon_scales: list[float] = [0.25, 0.5, 1.0, 2.0]  # trial lengths of the stall search, as multiples of each plant's horizon; each in (0.0, 2.0], 1 to 10 items
 stall_trials: int = 1000  # classical POILC trials of the stall search (a fixed point needs trials after it); in [20, 5000]
+certificate_scales: list[float] = [0.125, 0.25, 0.5, 1.0]  # trial lengths of claims O5 and O6 (r_cert(1), the model inverse), as multiples of each plant's horizon; each in (0.0, 2.0], 1 to 10 items
 out_dir: str = "scratch"  # output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)
 
 # %%
@@ -62,14 +73,17 @@ for s in specs:
 # %% [markdown]
 # ## The plants
 # Discrete zeros (after the zero-order hold for a continuous plant), the relative degree l, the
-# definiteness of H + H^T, and σ_min/σ_max of H, which is r_cert(1).
+# definiteness of H + H^T, σ_min/σ_max of H, which is r_cert(1) (the double-precision bound and the true
+# value), and each plant's provenance. In the figure the singular values at or below the floor are not
+# drawn (rounding noise); the legend gives the true σ_min/σ_max.
 
 # %%
 plants = op.plant_rows(setups)
 write_table(plants.drop(columns="source"), ctx.out["root"], "other_plants",
-            title="The plants of notebook 10: zeros, H + H^T, sigma_min / sigma_max = r_cert(1)")
+            title="The plants of notebook 10: zeros, H + H^T, sigma_min / sigma_max = r_cert(1), provenance")
 fig = plots.singular_values_figure({s.name: op.singular_values(s) for s in setups},
-                                   "Singular values of H: a zero outside the unit circle leaves a tail near 0")
+                                   "Singular values of H: a zero outside the unit circle leaves one near 0",
+                                   true_min=dict(zip(plants["plant"], plants["r_cert_trial1_true"])))
 save_figure(fig, ctx.out["figures"] / "10_singular_values.png")
 plants.drop(columns="source")
 
@@ -121,6 +135,20 @@ stalls = op.stall_search(op.horizon_cases(specs, params.horizon_scales), params.
 write_table(stalls, ctx.out["root"], "other_plants_stalls", csv_digits=8,
             title="Classical POILC over the plants and horizons: H + H^T and the fixed-point stall test")
 stalls
+
+# %% [markdown]
+# ## The certificate and the model inverse, per horizon
+# Claims O5 and O6 depend on the horizon: r_cert(1) = σ_min/σ_max falls like |z|^−N for a zero z
+# outside the unit circle, and cond(H) = 1/r_cert(1) grows like |z|^N. Per plant at each multiple
+# `certificate_scales` of its horizon: r_cert(1) in double precision, or at or below the floor N·eps
+# its bound (`r_cert_trial1_below`) with the true value from extended precision; whether it certifies
+# 10⁻³; and whether model-inverse ILC sets up (cond(H) ≤ 10¹²).
+
+# %%
+horizons = op.horizon_rows(op.horizon_cases(specs, params.certificate_scales))
+write_table(horizons, ctx.out["root"], "other_plants_horizons", csv_digits=8,
+            title="r_cert(1) (bound and true value) and the model inverse per (plant, horizon): claims O5, O6")
+horizons.drop(columns="model_inverse_reason")
 
 # %% [markdown]
 # ## The gain penalty: constant w against w_j = w_0 ||e_j||²

@@ -4,7 +4,7 @@ A plant file gives a SISO transfer function, continuous (sampled here with a zer
 its sampling zeros appear) or discrete, with every value as ``{ value, unit, source }`` like the
 vehicle files (:mod:`supercav.vehicle.params`)::
 
-    [meta]      name, description, source, domain = "continuous" | "discrete"
+    [meta]      name, description, source, provenance, domain = "continuous" | "discrete"
     [plant]     numerator, denominator (coefficients, highest power first); optional
                 allow_unstable = { value = true, reason = "..." } for a plant meant to be unstable
     [sampling]  dt (s), horizon (s)
@@ -13,7 +13,10 @@ vehicle files (:mod:`supercav.vehicle.params`)::
 
 :func:`load_plant` validates a file completely (pydantic, :mod:`supercav.validation`): a bad file
 raises :class:`PlantError`, one line naming the file, the key, what was expected and what was got.
-The file is read as a regular file of bounded size and nesting (:func:`supercav.validation.load_toml`),
+``provenance`` says how far the model was checked, one of :data:`PROVENANCE_KINDS` followed by
+a colon and the short citation: ``primary`` (the source itself was read), ``secondary`` (read only
+as cited elsewhere), ``unverified`` (recalled or from an uncited copy) or ``constructed`` (numbers
+chosen here). The file is read as a regular file of bounded size and nesting (:func:`supercav.validation.load_toml`),
 and the transfer function is checked numerically before anything is computed from it
 (:func:`_check_polynomials`): finite coefficients bounded against the denominator's leading one
 (:data:`MAX_COEFFICIENT_RATIO`), a leading coefficient that is not negligible, an order of at most
@@ -37,9 +40,11 @@ import numpy as np
 from supercav.validation import (Bound, InputFileError, Number, OneLineError, ValidationError, checked, errors,
                                  load_toml, model)
 
-__all__ = ["PlantError", "PlantSpec", "MAX_PLANT_SAMPLES", "MAX_PLANT_ORDER", "MAX_COEFFICIENT_RATIO",
+__all__ = ["PlantError", "PlantSpec", "PROVENANCE_KINDS", "MAX_PLANT_SAMPLES", "MAX_PLANT_ORDER", "MAX_COEFFICIENT_RATIO",
            "MAX_UNSTABLE_GROWTH", "load_plant", "plant_poles", "plant_system", "plant_problem"]
 
+#: The first word of ``[meta].provenance``: how far the model's numbers were checked (module docstring).
+PROVENANCE_KINDS = ("primary", "secondary", "unverified", "constructed")
 #: Largest N = horizon / dt of a plant file: the lifted models are dense N x N matrices.
 MAX_PLANT_SAMPLES = 1000
 #: Largest order (denominator degree): the roots of a high-degree polynomial, and its zero-order
@@ -71,6 +76,7 @@ _DOCUMENT = model("plant_file", {
     "meta": model("meta", {"name": Annotated[str, Bound(pattern=r"^[a-z0-9_]+$")],
                            "description": Annotated[str, Bound(pattern=r"\S")],
                            "source": Annotated[str, Bound(pattern=r"\S")],
+                           "provenance": Annotated[str, Bound(pattern=rf"^({'|'.join(PROVENANCE_KINDS)}): \S")],
                            "domain": Literal["continuous", "discrete"]}),
     "plant": model("plant", {"numerator": _entry("-", _Coefficients), "denominator": _entry("-", _Coefficients),
                              "allow_unstable": (model("allow_unstable", {
@@ -91,6 +97,7 @@ class PlantSpec:
     name: str
     description: str
     source: str
+    provenance: str
     domain: str
     numerator: tuple[float, ...]
     denominator: tuple[float, ...]

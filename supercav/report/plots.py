@@ -55,15 +55,41 @@ def step_responses(curves: list[dict], title: str):
     return fig
 
 
-def singular_values_figure(singular_values: dict, title: str):
-    """sigma_i / sigma_max against i / N (log axis); ``singular_values``: label -> descending sigma_i."""
-    fig, ax = plt.subplots(figsize=(7, 4.2))
+def singular_values_figure(singular_values: dict, title: str, true_min: dict | None = None):
+    """sigma_i / sigma_max against i / N (log axis); ``singular_values``: label -> descending sigma_i.
+
+    Values at or below the double-precision floor ``N eps sigma_max`` are rounding noise and are not
+    drawn: the band below the floor is shaded and each curve stops at it. ``true_min``: label ->
+    the true sigma_min / sigma_max (extended precision) of a curve that reaches the floor, given in
+    its legend entry (it lies far below the axes).
+    """
+    true_min = true_min or {}
+    fig, ax = plt.subplots(figsize=(10.5, 4.4))
+    floors = []
     for label, sv in singular_values.items():
         sv = np.asarray(sv, dtype=float)
-        ax.semilogy(np.arange(1, sv.size + 1) / sv.size, sv / sv[0], label=label)
+        floor = sv.size * np.finfo(float).eps  # relative to sigma_max
+        floors.append(floor)
+        ratio = sv / sv[0]
+        shown = np.where(ratio > floor, ratio, np.nan)
+        n_below = int(np.sum(ratio <= floor))
+        extra = ""
+        if n_below:
+            extra = f" ({n_below} below the floor"
+            if label in true_min and np.isfinite(true_min[label]):
+                extra += f"; true sigma_min/sigma_max = {true_min[label]:.2g}"
+            extra += ")"
+        ax.semilogy(np.arange(1, sv.size + 1) / sv.size, shown, label=label + extra)
+    top = max(floors) if floors else np.finfo(float).eps
+    ax.axhspan(top * 1e-3, top, color="0.85", zorder=0)
+    ax.axhline(top, color="0.4", lw=0.8, ls=":")
+    ax.text(0.01, top * 1.6, f"double-precision floor N eps (N <= {round(top / np.finfo(float).eps)}): "
+            "below it, rounding noise, not drawn", fontsize=7, color="0.3", transform=ax.get_yaxis_transform())
+    ax.set_ylim(bottom=top * 1e-3)
     ax.set(xlabel="i / N", ylabel="sigma_i(H) / sigma_max(H)", title=title)
-    ax.legend(fontsize=8)
+    legend_off_data(ax, fontsize=7)
     ax.grid(alpha=0.3, which="both")
+    fig.tight_layout()
     return fig
 
 

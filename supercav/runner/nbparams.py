@@ -202,15 +202,20 @@ def _plant(value: str) -> str:
 PlantFile = Annotated[str, AfterValidator(_plant)]
 _PLANTS = ["data/plants/freeman2005_nmp_facility.toml", "data/plants/longman2000_robot_joint.toml",
            "data/plants/owens_chu2010_discrete_nmp.toml", "data/plants/moore2006_tutorial.toml"]
+#: Notebook 10's plants: also the Freeman facility in its second reading (zero at s = 1, the public copy).
+_PLANTS_10 = [*_PLANTS[:1], "data/plants/freeman2005_nmp_facility_s1.toml", *_PLANTS[1:]]
 
 
 class OtherPlantsParams(NotebookParams):
-    plant_files: list[PlantFile] = param(_PLANTS, "plant TOML files (the double-mass reference always runs)")
+    plant_files: list[PlantFile] = param(_PLANTS_10, "plant TOML files (the double-mass reference always runs)")
     n_trials: int = param(200, "ILC trials per method and plant", 20, ge=1, le=1000)
     horizon_scales: list[Annotated[float, Field(gt=0.0, le=2.0)]] = param(
         [0.25, 0.5, 1.0, 2.0], "trial lengths of the stall search, as multiples of each plant's horizon", [0.5, 1.0])
     stall_trials: int = param(1000, "classical POILC trials of the stall search (a fixed point needs trials after it)",
                               200, ge=20, le=5000)
+    certificate_scales: list[Annotated[float, Field(gt=0.0, le=2.0)]] = param(
+        [0.125, 0.25, 0.5, 1.0], "trial lengths of claims O5 and O6 (r_cert(1), the model inverse), as multiples "
+        "of each plant's horizon", [0.125, 1.0])
 
 
 class FairComparisonParams(NotebookParams):
@@ -310,8 +315,9 @@ NOTEBOOKS: tuple[Notebook, ...] = (
     Notebook("10_other_plants", OtherPlantsParams, _outputs(
         "tables/ other_plants.csv other_plants.md other_plants_methods.csv other_plants_methods.md "
         "other_plants_stalls.csv other_plants_stalls.md other_plants_penalty.csv other_plants_penalty.md "
-        "figures/ 10_methods_double_mass.png "
-        "10_methods_freeman2005_nmp_facility.png 10_methods_longman2000_robot_joint.png "
+        "other_plants_horizons.csv other_plants_horizons.md figures/ 10_methods_double_mass.png "
+        "10_methods_freeman2005_nmp_facility.png 10_methods_freeman2005_nmp_facility_s1.png "
+        "10_methods_longman2000_robot_joint.png "
         "10_methods_owens_chu2010_discrete_nmp.png 10_methods_moore2006_tutorial.png 10_singular_values.png "
         "summary_sections/ 10_other_plants.md"),
         timeout_s=150, description="Beyond the vehicle: the method and its peers on non-minimum-phase plants"),

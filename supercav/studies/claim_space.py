@@ -30,7 +30,8 @@ __all__ = ["Choice", "CHOICES", "RowSpace", "ROW_SPACE", "TRUE_BY_CONSTRUCTION",
 
 #: Notebook tables the regions read (``tables/NAME.csv``).
 REGION_TABLES = ("design_sensitivity", "ilc_definiteness_horizon", "gi_mu_sweep", "case2_delta_horizon",
-                 "other_plants_stalls", "nonlinear_summary", "other_plants_penalty")
+                 "other_plants_stalls", "nonlinear_summary", "other_plants_penalty", "other_plants_horizons",
+                 "nmp_family", "speed_robustness")
 #: Committed sweeps the regions read (``reports/sweeps/NAME/results.csv``), as tables "sweep:NAME".
 REGION_SWEEPS = ("verdict_grid", "verdict_grid_peers", "verdict_grid_shift")
 
@@ -464,15 +465,25 @@ ROW_SPACE: dict[str, RowSpace] = {
                    "gives ||e_(j+1)||^2 + w alpha^2 <= ||e_j||^2 on any plant with a perfect model (eq. (51))",
                    region=None, not_swept="holds on any plant"),
     "O5": RowSpace(("plant", "horizon"), "r_cert(1) >= 1e-3 on a plant with a discrete zero outside the unit "
-                   "circle", region=None, not_swept="notebook 10's horizons (r_cert(1) = sigma_min / sigma_max "
-                   "falls like |z|^-N with the horizon)"),
+                   "circle", region=lambda tables, variant: _horizon_region(
+                       tables, lambda h: h["certifies_0.001"].astype(str).str.lower().isin(["true", "1"]))),
     "O6": RowSpace(("plant", "horizon"), "the model inverse runs (cond(H) <= 1e12) on a plant with a discrete "
-                   "zero outside the unit circle", region=None, not_swept="notebook 10's horizons (cond(H) grows "
-                   "like |z|^N)"),
+                   "zero outside the unit circle", region=lambda tables, variant: _horizon_region(
+                       tables, lambda h: ~h["model_inverse_applicable"].astype(str).str.lower().isin(["true", "1"]))),
     "O7": RowSpace(("plant", "w", "trials"), "a plant where classical POILC's fixed point lies below adaptive "
                    "POILC's final error (not by construction: adaptive POILC from P_0 = 0 cannot stall above the "
                    "floor, but it may still be slower than classical POILC was to reach its fixed point)",
                    region=None, not_swept="notebook 10's plants at w = 1e-8"),
+    "F1": RowSpace(("plant", "horizon", "w", "peer gain", "tolerance", "trials"), "a family member (or a plant, "
+                   "rule members) where norm-optimal ILC reaches 1e-3 of the learnable part and adaptive POILC does "
+                   "not", region=lambda tables, variant: _family_reach_region(tables)),
+    "F2": RowSpace(("plant", "horizon", "tolerance", "trials"), "a run that reaches 1e-3 of the learnable part, "
+                   "with ||e*|| >= 1e-3 ||e_0||, whose final ||e_n|| differs from ||e*|| by more than 1 %",
+                   region=lambda tables, variant: _family_plateau_region(tables)),
+    "F3": RowSpace(("w", "peer gain", "uncertainty", "tolerance", "trials"), "another (method, tuning) of the "
+                   "vehicle that is both faster to 1e-3 of the learnable part and more robust (larger radius_min) "
+                   "than every tuning of adaptive POILC (P_0 = 0)",
+                   region=lambda tables, variant: _front_region(tables, variant)),
 }
 
 
@@ -529,6 +540,49 @@ def _penalty_region(tables) -> str:
     pts = t.assign(penalty=penalty, P0=t["method"].str.extract(r"\(P0 = (\w+)\)")[0])
     ok = pd.to_numeric(pts["trials_to_1e-3"], errors="coerce").notna()
     return "(plant, P_0, penalty): " + region_text(pts, ok, ["plant", "P0", "penalty"])
+
+
+def _horizon_region(tables, ok) -> str:
+    """O5, O6 over (plant, horizon) of notebook 10's certificate horizons (tables/other_plants_horizons.csv):
+    where ``ok`` holds among the cases with a discrete zero outside the unit circle."""
+    t = _need(tables, "other_plants_horizons")
+    cases = t[t["zeros_outside_unit_circle"].astype(int) > 0].reset_index(drop=True)
+    return "(plant, horizon) cases: " + region_text(cases, ok(cases), ["plant", "horizon_s"], {"horizon_s": " s"})
+
+
+def _family_reach_region(tables) -> str:
+    """F1 over the family (kind, zero position, N, reference) where norm-optimal ILC reaches the target."""
+    fam = _need(tables, "nmp_family")
+    col = "trials_to_0.001_learnable"
+    key = ["kind", "position", "N", "reference"]
+    no = fam[fam["method"].astype(str).str.startswith("norm-optimal")].set_index(key)[col]
+    no = no[pd.to_numeric(no, errors="coerce").notna()]
+    parts = []
+    for m in ("adaptive POILC (P0 = 0)", "adaptive POILC (P0 = I)"):
+        ad = pd.to_numeric(fam[fam["method"] == m].set_index(key)[col], errors="coerce").reindex(no.index)
+        pts = no.index.to_frame(index=False)
+        parts.append(f"{m}: " + region_text(pts, ad.notna().to_numpy(), ["kind", "position", "N"]))
+    return "family members where norm-optimal ILC reaches the target: " + "; ".join(parts)
+
+
+def _family_plateau_region(tables) -> str:
+    """F2 over the family runs that reach the target with ||e*|| >= 1e-3 ||e_0||."""
+    fam = _need(tables, "nmp_family")
+    unl = pd.to_numeric(fam["unlearnable_norm"], errors="coerce")
+    reach = pd.to_numeric(fam["trials_to_0.001_learnable"], errors="coerce").notna()
+    runs = fam[reach & (unl >= 1e-3 * fam["e0_norm"])].reset_index(drop=True)
+    ok = pd.to_numeric(runs["plateau_vs_unlearnable"], errors="coerce") <= 1e-2
+    return "family runs: " + region_text(runs, ok.to_numpy(), ["kind", "position", "N", "method"])
+
+
+def _front_region(tables, variant) -> str:
+    """F3 over adaptive POILC's tuning family on the variant's vehicle (tables/speed_robustness.csv)."""
+    f = _need(tables, "speed_robustness")
+    f = f[(f["plant"] == f"vehicle_{variant}") & (f["method"] == "adaptive POILC (P0 = 0)")].reset_index(drop=True)
+    if f.empty:
+        raise KeyError(f"speed_robustness (vehicle_{variant})")
+    ok = f["pareto"].astype(str).str.lower().isin(["true", "1"])
+    return "adaptive POILC (P0 = 0) over w / ||H e_0||^2: " + region_text(f, ok.to_numpy(), ["tuning"])
 
 
 def _stall_cases(tables, definite: bool) -> str:

@@ -9,7 +9,11 @@ model inverse) plus a zero-phase Q-filtered P-type law. A method that cannot be 
 
 :func:`plant_rows` describes each plant (zeros, definiteness of H + H^T, sigma_min / sigma_max of H,
 which is the certified radius r_cert(1) = 1 / sqrt(kappa_1) of the corrected Proposition 1 at trial 1:
-with P_0 = 0 the mode gains of H P_1 are q mu sigma_i^2, so kappa_1 = (sigma_max / sigma_min)^2).
+with P_0 = 0 the mode gains of H P_1 are q mu sigma_i^2, so kappa_1 = (sigma_max / sigma_min)^2; below
+the double-precision floor N eps it is written as that bound, with its true value from extended
+precision, :func:`true_r_cert`) and its provenance (``[meta].provenance`` of the plant file).
+:func:`horizon_rows` gives r_cert(1) and the model inverse's applicability per (plant, horizon), the
+cases over which claims O5 and O6 are judged.
 :func:`stall_search` runs classical POILC over the plants and several horizons. :data:`PLANT_CLAIMS`
 are the claims rows (O1, ...), evaluated from the notebook's tables.
 """
@@ -33,10 +37,13 @@ from supercav.report.tables import value_or_bound
 from supercav.studies import section3 as s3
 from supercav.studies.claims import FAILS, HOLDS, NOT_TESTABLE, Claim, _table, evaluate_claim_rows, load_tables
 
-__all__ = ["REFERENCE", "reference_setup", "plant_setup", "plant_methods", "run_plant", "plant_rows",
-           "horizon_cases", "stall_search", "PLANT_CLAIMS", "evaluate_plant_claims", "TABLES"]
+__all__ = ["REFERENCE", "REFERENCE_PROVENANCE", "reference_setup", "plant_setup", "plant_methods", "run_plant",
+           "plant_rows", "true_r_cert", "horizon_rows", "horizon_cases", "stall_search", "PLANT_CLAIMS", "evaluate_plant_claims", "TABLES"]
 
 REFERENCE = "double_mass (reference, minimum phase)"
+#: The double mass's ``provenance`` (the plant files state theirs in ``[meta].provenance``).
+REFERENCE_PROVENANCE = ("secondary: the double-mass benchmark of the ControlSystems.jl ILC tutorial, as re-coded "
+                        "in supercav/ilc/problems.py")
 #: Horizon of the double-mass reference (s): pi instead of the tutorial's 3 pi keeps N = 157.
 REFERENCE_HORIZON = np.pi
 #: Norm-optimal weight r relative to ||H||_2^2 (chosen: the plants' gains differ by orders of magnitude).
@@ -44,9 +51,11 @@ NORM_OPTIMAL_R_REL = 1e-2
 #: Q-filter cutoff as a fraction of the Nyquist frequency (chosen).
 Q_CUTOFF_FRACTION = 0.2
 ARIMOTO_FRACTION = 0.5
+#: The input unit of every plant of notebook 10: the plant files and the double mass give u without a unit.
+INPUT_UNIT = "-"
 #: The fraction of ||e_0|| that counts as converged (the issue's 1e-3).
 TARGET = 1e-3
-TABLES = ("other_plants", "other_plants_methods", "other_plants_stalls")
+TABLES = ("other_plants", "other_plants_methods", "other_plants_stalls", "other_plants_horizons")
 
 
 def reference_setup(horizon: float = REFERENCE_HORIZON, w: float = 1e-6, qd: float = -1.0,
@@ -60,7 +69,8 @@ def reference_setup(horizon: float = REFERENCE_HORIZON, w: float = 1e-6, qd: flo
     G_r, G_u, r, _ = double_mass_problem(T=horizon)
     problem = ILCProblem.from_systems(G_r, G_u, r)
     return SimpleNamespace(name=REFERENCE, key="double_mass", domain="discrete (closed loop, ZOH)",
-                           source="ControlSystems.jl ILC tutorial (supercav/ilc/problems.py)", system=G_u,
+                           source="ControlSystems.jl ILC tutorial (supercav/ilc/problems.py)",
+                           provenance=REFERENCE_PROVENANCE, system=G_u,
                            problem=problem, H=problem.plant,
                            dt=problem.dt, ilc={"w": w, "qd": qd, "mu_fraction": mu_fraction})
 
@@ -68,7 +78,8 @@ def reference_setup(horizon: float = REFERENCE_HORIZON, w: float = 1e-6, qd: flo
 def plant_setup(spec: PlantSpec, horizon: float | None = None) -> SimpleNamespace:
     """A plant file as the set-up the methods take (``H``, ``problem``, ``dt``, ``ilc``)."""
     problem = plant_problem(spec, horizon)
-    return SimpleNamespace(name=spec.name, key=spec.name, source=spec.source, domain=spec.domain,
+    return SimpleNamespace(name=spec.name, key=spec.name, source=spec.source, provenance=spec.provenance,
+                           domain=spec.domain,
                            system=plant_system(spec), problem=problem, H=problem.plant, dt=spec.dt,
                            ilc={"w": spec.w, "qd": spec.qd, "mu_fraction": spec.mu_fraction})
 
@@ -97,7 +108,9 @@ def run_plant(setup, n_trials: int) -> tuple[pd.DataFrame, dict]:
     Returns
     -------
     table : DataFrame
-        :func:`supercav.studies.section3.comparison_table`'s columns, plus ``applicable``,
+        :func:`supercav.studies.section3.comparison_table`'s columns (its ``u_peak_rad`` and
+        ``u_energy_rad2_s``, the vehicle's names, as ``u_peak`` = max |u| and ``u_energy`` = sum u^2 dt
+        with ``u_unit`` the plant's input unit, :data:`INPUT_UNIT`: u_energy is in u_unit^2 s), plus ``applicable``,
         ``not_applicable_reason`` (a method whose set-up raises ValueError, e.g. cond(H) beyond
         ModelInverseILC's limit: its numbers are NaN) and ``stalls`` (the fixed-point test
         :func:`supercav.ilc.stall.run_stall`; false for a run that diverged).
@@ -111,6 +124,9 @@ def run_plant(setup, n_trials: int) -> tuple[pd.DataFrame, dict]:
         except ValueError as exc:
             reasons[alg.name] = str(exc)
     table = s3.comparison_table(runs, setup.dt).set_index("method").reindex([m.name for m in methods]).reset_index()
+    # the plants' inputs are not the vehicle's cavitator angle in rad: unit-neutral names, the unit beside them
+    table = table.rename(columns={"u_peak_rad": "u_peak", "u_energy_rad2_s": "u_energy"})
+    table.insert(table.columns.get_loc("u_energy") + 1, "u_unit", getattr(setup, "input_unit", INPUT_UNIT))
     table.insert(0, "plant", setup.name)
     table["applicable"] = table["method"].isin(list(runs))
     table["not_applicable_reason"] = [reasons.get(m, "") for m in table["method"]]
@@ -131,12 +147,47 @@ def singular_values(setup) -> np.ndarray:
     return scipy.linalg.svdvals(setup.H.dense())
 
 
+#: r_cert(1) within this factor of the double-precision floor N eps (or below it) is computed in extended precision.
+EXTENDED_PRECISION_MARGIN = 1e3
+
+
+def true_r_cert(setup) -> dict:
+    """r_cert(1) = sigma_min / sigma_max of the set-up's H, its true value.
+
+    Double precision where it resolves it (above :data:`EXTENDED_PRECISION_MARGIN` times the floor
+    ``N eps``); else in extended precision (mpmath block inverse iteration on H^-T H^-1,
+    :func:`supercav.ilc.learnable.smallest_singular`, at :func:`~supercav.ilc.learnable.needed_digits`
+    digits). The test is on the double-precision value itself, not on the zeros alone: with a small
+    first Markov parameter h_l (a sampled relative-degree-3 plant) sigma_min falls below the floor
+    before ``|z|^-N`` does.
+
+    Returns
+    -------
+    dict
+        ``r_cert_trial1_true`` (float; 0.0 only below the double range, ~1e-308: then read the log10),
+        ``log10_r_cert_trial1_true``, ``r_cert_trial1_true_from`` ("double" or "mpmath, D digits").
+    """
+    from supercav.ilc.learnable import needed_digits, smallest_singular
+
+    sv = singular_values(setup)
+    ratio = float(sv[-1] / sv[0])
+    if ratio > EXTENDED_PRECISION_MARGIN * sv.size * np.finfo(float).eps:
+        return {"r_cert_trial1_true": ratio, "log10_r_cert_trial1_true": float(np.log10(ratio)),
+                "r_cert_trial1_true_from": "double"}
+    digits = needed_digits(np.asarray(setup.system.zeros()), sv.size, 1)
+    log10 = float(smallest_singular(setup.H, k=1, digits=digits).sigma_ratio_log10[0])
+    return {"r_cert_trial1_true": float(10.0 ** log10), "log10_r_cert_trial1_true": log10,
+            "r_cert_trial1_true_from": f"mpmath, {digits} digits"}
+
+
 def plant_rows(setups) -> pd.DataFrame:
-    """One row per plant: source, N, l, discrete zeros, H + H^T, sigma_min / sigma_max = r_cert(1).
+    """One row per plant: provenance, N, l, discrete zeros, H + H^T, sigma_min / sigma_max = r_cert(1).
 
     A sigma_min below N eps sigma_max is rounding noise: it is written as that bound (columns
     ``sigma_min_below`` and ``r_cert_trial1_below``, the values left empty) with
-    ``sigma_min_at_rounding_level`` true.
+    ``sigma_min_at_rounding_level`` true; ``r_cert_trial1_true`` is its true value
+    (:func:`true_r_cert`: extended precision there). ``provenance``: how far the model was checked
+    (:data:`supercav.ilc.plants.PROVENANCE_KINDS`, then the short citation).
     """
     rows = []
     for s in setups:
@@ -153,13 +204,53 @@ def plant_rows(setups) -> pd.DataFrame:
                      "H+H^T": "indefinite" if ev[0] < 0 < ev[-1] else "definite",
                      "sigma_max": float(sv[0]), "sigma_min": float(max(sv[-1], floor)),
                      "sigma_min_at_rounding_level": bool(sv[-1] <= floor),
-                     "r_cert_trial1": float(max(sv[-1], floor) / sv[0]), "source": s.source})
+                     "r_cert_trial1": float(max(sv[-1], floor) / sv[0]), **true_r_cert(s),
+                     "provenance": s.provenance, "source": s.source})
     table = pd.DataFrame(rows)
     noise = table["sigma_min_at_rounding_level"].astype(bool)
     for c in ("sigma_min", "r_cert_trial1"):  # the bound, not one CPU's digits of sigma_min
         table.insert(table.columns.get_loc(c) + 1, c + "_below", table[c].where(noise))
         table[c] = table[c].where(~noise)
     return table
+
+
+def horizon_rows(setups_by_horizon) -> pd.DataFrame:
+    """Claims O5 and O6 per (plant, horizon): r_cert(1) (bound and true value) and the model inverse.
+
+    ``setups_by_horizon``: iterable of (horizon_s, set-up) (:func:`horizon_cases`). Per case:
+    ``r_cert_trial1`` = sigma_min / sigma_max in double precision, or below the floor ``N eps`` the
+    bound ``r_cert_trial1_below`` with the true value ``r_cert_trial1_true`` (:func:`true_r_cert`);
+    ``cond_H_true`` = 1 / r_cert_trial1_true (the 2-norm condition number); ``certifies_1e-3``:
+    r_cert(1) >= :data:`TARGET` (true value); ``model_inverse_applicable``: whether
+    :class:`~supercav.ilc.algorithms.ModelInverseILC` sets up on H (it refuses cond(H) > 1e12, computed
+    in double precision), with its reason when not (the true cond(H): the double-precision one is
+    rounding noise there).
+    """
+    rows = []
+    for horizon, s in setups_by_horizon:
+        sv = singular_values(s)
+        N = sv.size
+        zeros = np.asarray(s.system.zeros())
+        floor = N * np.finfo(float).eps
+        ratio = float(sv[-1] / sv[0])
+        true = true_r_cert(s)
+        inverse = ModelInverseILC()
+        try:
+            inverse.reset(s.H)
+            applicable, reason = True, ""
+        except ValueError:  # its message quotes cond(H) in double precision, rounding noise here: the true value
+            applicable = False
+            reason = (f"cond(H) = {10.0 ** -true['log10_r_cert_trial1_true']:.3g} (true value) exceeds "
+                      f"max_condition = {inverse.max_condition:g}")
+        rows.append({"plant": s.name, "horizon_s": float(horizon), "N": N,
+                     "zeros_outside_unit_circle": int(np.sum(np.abs(zeros) > 1.0)),
+                     "largest_zero_modulus": float(np.max(np.abs(zeros), initial=0.0)),
+                     "r_cert_trial1": np.nan if ratio <= floor else ratio,
+                     "r_cert_trial1_below": float(f"{floor:.3g}") if ratio <= floor else np.nan, **true,
+                     "cond_H_true": float(10.0 ** -true["log10_r_cert_trial1_true"]),
+                     f"certifies_{TARGET:g}": bool(true["log10_r_cert_trial1_true"] >= np.log10(TARGET)),
+                     "model_inverse_applicable": applicable, "model_inverse_reason": reason})
+    return pd.DataFrame(rows)
 
 
 def horizon_cases(specs, scales) -> list:
@@ -264,20 +355,46 @@ def _adaptive_monotone(tables):
                                               for r in bad.itertuples())
 
 
+def _r_cert_text(r) -> str:
+    """One plant's r_cert(1): the value, or the double-precision bound and the true value beside it."""
+    below = getattr(r, "r_cert_trial1_below", np.nan)
+    true = getattr(r, "r_cert_trial1_true", np.nan)
+    if pd.notna(below):
+        return f"<= {below:.3g} (double-precision floor; true {true:.2g}, extended precision)"
+    return f"{r.r_cert_trial1:.3g}"
+
+
+def _per_horizon(tables, nmp_ok, mp_ok=None) -> str:
+    """Over ``other_plants_horizons``: how many (plant, horizon) cases satisfy the row, and which do not."""
+    h = tables.get("other_plants_horizons")
+    if h is None:
+        return "per horizon: not evaluated (table other_plants_horizons missing)"
+    nmp, mp = h[h["zeros_outside_unit_circle"] > 0], h[h["zeros_outside_unit_circle"] == 0]
+    ok = nmp_ok(nmp).astype(bool)
+    text = (f"per horizon: it holds at {int(ok.sum())} of the M = {len(nmp)} (plant, horizon) cases with a zero "
+            "outside the unit circle")
+    if 0 < ok.sum() < len(nmp):  # name the smaller side
+        few, word = (nmp[ok], "holds") if ok.sum() <= (~ok).sum() else (nmp[~ok], "fails")
+        text += f" ({word} at " + ", ".join(f"{r.plant} {r.horizon_s:g} s" for r in few.itertuples()) + ")"
+    if mp_ok is not None:
+        text += f"; the minimum-phase cases as the row requires: {int(mp_ok(mp).astype(bool).sum())} of {len(mp)}"
+    return text
+
+
 def _certificate_informative(tables):
     df = _table(tables, "other_plants")
     nmp = df[df["zeros_outside_unit_circle"] > 0]
-    low = nmp[value_or_bound(nmp, "r_cert_trial1") < TARGET]
-    def value(r):
-        return f"{r.plant}: " + (f"<= {r.r_cert_trial1_below:.3g} (sigma_min at rounding level)"
-                                 if r.sigma_min_at_rounding_level else f"{r.r_cert_trial1:.3g}")
-    text = ", ".join(value(r) for r in nmp.itertuples())
+    true = pd.to_numeric(nmp["r_cert_trial1_true"], errors="coerce") if "r_cert_trial1_true" in nmp else \
+        value_or_bound(nmp, "r_cert_trial1")
+    low = nmp[true < TARGET]
+    text = ", ".join(f"{r.plant}: {_r_cert_text(r)}" for r in nmp.itertuples())
     ref = df[df["zeros_outside_unit_circle"] == 0]
-    ref_text = "; ".join(value(r) for r in ref.itertuples())
+    ref_text = "; ".join(f"{r.plant}: {_r_cert_text(r)}" for r in ref.itertuples())
     verdict = HOLDS if len(low) == 0 else FAILS
+    per = _per_horizon(tables, lambda h: h[f"certifies_{TARGET:g}"].astype(bool))
     return verdict, (f"r_cert(1) = sigma_min/sigma_max < {TARGET:g} on {len(low)} of the M = {len(nmp)} plants with "
-                     f"a discrete zero outside the unit circle; {text}" + (f" (minimum-phase: {ref_text})"
-                                                                           if ref_text else ""))
+                     f"a discrete zero outside the unit circle at notebook 10's horizons; {per}; {text}"
+                     + (f" (minimum-phase: {ref_text})" if ref_text else ""))
 
 
 def _inverse_not_applicable(tables):
@@ -286,11 +403,13 @@ def _inverse_not_applicable(tables):
     inv = df[df["method"] == "model inverse"]
     nmp, mp = inv[inv["zeros_outside_unit_circle"] > 0], inv[inv["zeros_outside_unit_circle"] == 0]
     bad = pd.concat([nmp[nmp["applicable"].astype(bool)], mp[~mp["applicable"].astype(bool)]])
+    per = _per_horizon(tables, lambda h: ~h["model_inverse_applicable"].astype(bool),
+                       lambda h: h["model_inverse_applicable"].astype(bool))
     if bad.empty:
         return HOLDS, (f"not applicable on all {len(nmp)} plants with a zero z outside the unit circle at notebook "
                        f"10's horizons (cond(H) > 1e12; it grows like |z|^N), applicable on the {len(mp)} "
-                       "minimum-phase one(s)")
-    return FAILS, "counterexamples: " + ", ".join(bad["plant"])
+                       f"minimum-phase one(s); {per}")
+    return FAILS, "counterexamples: " + ", ".join(bad["plant"]) + f"; {per}"
 
 
 def _adaptive_where_classical_stalls(tables):
@@ -329,11 +448,12 @@ PLANT_CLAIMS = [
            "plant, P_0 = 0 and I", "10_methods_owens_chu2010_discrete_nmp", _adaptive_monotone),
     _claim("O5", f"the corrected Proposition 1 certifies a radius of at least {TARGET:g} at trial 1 on the "
            "non-minimum-phase plants", "Proposition 1, corrected (notebook 05)",
-           "r_cert(1) = sigma_min(H) / sigma_max(H) >= 1e-3 on every plant with a discrete zero outside the unit "
-           "circle (tables/other_plants.csv)", "10_singular_values", _certificate_informative),
+           "r_cert(1) = sigma_min(H) / sigma_max(H) >= 1e-3 (its true value: extended precision below the "
+           "double-precision floor) on every plant with a discrete zero outside the unit circle "
+           "(tables/other_plants.csv); per horizon: tables/other_plants_horizons.csv", "10_singular_values", _certificate_informative),
     _claim("O6", "model-inverse ILC is not applicable on the plants with a discrete zero outside the unit circle",
            "peer method of notebook 02", "ModelInverseILC refuses cond(H) > 1e12 on every such plant and runs on "
-           "the minimum-phase ones", "10_singular_values", _inverse_not_applicable),
+           "the minimum-phase ones (per horizon: tables/other_plants_horizons.csv)", "10_singular_values", _inverse_not_applicable),
     _claim("O7", "where classical POILC stalls, the paper's adaptive POILC ends with a smaller error",
            "Section 3.1 (the remedy)", "final ||e_n|| / ||e_0|| of adaptive POILC (P_0 = 0) below classical "
            "POILC's on every plant of notebook 10 where classical POILC stalls (a fixed point, "
