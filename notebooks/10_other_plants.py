@@ -185,17 +185,22 @@ claims[["claim_id", "claim", "verdict_paper", "evidence_paper"]]
 # of the stall search); the tables above are what this run computed.
 #
 # * **A zero outside the unit circle makes H nearly singular, whatever the method.** σ_min(H)/σ_max(H)
-#   is at rounding level (≤ 4.4e−14, below N·eps) on the three non-minimum-phase plants at their
-#   file horizons: the lifted inverse grows like |z₀|^N (3.5^200 for the sampling zero of the
-#   Freeman facility, 1.25^199 for the discrete plant). So the certified radius of the corrected
-#   Proposition 1 at trial 1 is vacuous there (claim O5 fails), model-inverse ILC is not applicable
-#   (cond(H) > 1e12; at half the horizon the discrete plant's 1.25^99 is still invertible), and every
-#   method that converges levels off at the same plateau: on the discrete plant adaptive POILC,
-#   gradient and norm-optimal ILC all end at 4.69e−3 ||e_0||, on the Freeman facility between 0.18
-#   and 0.25 ||e_0||. This is the two-phase behaviour Owens & Chu (2010) describe for norm-optimal ILC
+#   is below the double-precision floor (written as ≤ 4.4e−14, N·eps) on the four non-minimum-phase
+#   plants at their file horizons; its true value (extended precision) is 3.6e−114 on the Freeman
+#   facility (2.7e−114 in the s = 1 reading), 2.7e−107 on the robot joint and 4.0e−20 on the discrete
+#   plant: the lifted inverse grows like |z₀|^N (3.5^200 for the sampling zero of the Freeman facility,
+#   1.25^199 for the discrete plant). So the certified radius of the corrected Proposition 1 at trial 1
+#   is vacuous there (claim O5 fails), and model-inverse ILC is not applicable (cond(H) > 1e12, O6
+#   holds). Both depend on the horizon (`other_plants_horizons`): on the discrete plant at 0.25 s
+#   r_cert(1) = 3.8e−3 (cond(H) = 262), so O5 holds there, the one of its 16 (plant, horizon) cases;
+#   its model inverse runs at 0.25, 0.5 and 1 s (cond(H) = 262, 7.2e4, 5.1e9), where O6 fails (13 of
+#   16). Every method that converges levels off at the same plateau: on the discrete plant adaptive
+#   POILC, gradient and norm-optimal ILC all end at 4.69e−3 ||e_0||, on the Freeman facility between
+#   0.18 and 0.25 ||e_0||; in its s = 1 reading the plateau is lower (adaptive POILC 9.6e−4,
+#   norm-optimal 2.0e−3, gradient 0.019 to 0.032). This is the two-phase behaviour Owens & Chu (2010) describe for norm-optimal ILC
 #   on non-minimum-phase plants (fast reduction, then very slow convergence), here for every method:
 #   the part of r along the near-null singular directions cannot be learnt in a few hundred trials.
-# * **Where H + H^T is indefinite, classical POILC stalls** (claim O1 holds, 16 of 16 cases, with the
+# * **Where H + H^T is indefinite, classical POILC stalls** (claim O1 holds, 20 of 20 cases, with the
 #   fixed-point test): H + H^T is indefinite at every horizon of every plant except the minimum-phase
 #   tutorial example (Moore 2006, positive definite at every N), and every one of these runs ends at a
 #   fixed point above the reachable floor. The level matters not: the robot joint at 2 s and 4 s and
@@ -205,15 +210,18 @@ claims[["claim_id", "claim", "verdict_paper", "evidence_paper"]]
 #   200 trials of the method comparison above, where they are not yet stalls. Where H + H^T is
 #   definite classical POILC never stalls (O2 holds, M = 4, one plant).
 # * **The paper's remedy helps wherever classical POILC stalls, but is no faster than the peers**
-#   (O7 holds, on the three plants whose classical run is a fixed point within the 200 trials):
-#   adaptive POILC (P_0 = 0) ends at 0.185 against 0.962 on the Freeman facility, 3.5e−5 against
+#   (O7 holds, on the four plants whose classical run is a fixed point within the 200 trials):
+#   adaptive POILC (P_0 = 0) ends at 0.185 against 0.962 on the Freeman facility (9.6e−4 against 0.23
+#   in its s = 1 reading), 3.5e−5 against
 #   5.6e−3 on the robot joint and 4.7e−3 against 1.1e−2 on the discrete plant (on the double-mass
 #   benchmark, not yet a stall at trial 200, 3.7e−3 against 0.136). It is
 #   monotone on every plant (O4 holds, as the cost identity (51) promises on a perfect model), but
-#   reaches 1e−3 ||e_0|| in 200 trials only on the robot joint (3 trials) and the tutorial example
-#   (O3 fails); norm-optimal ILC with r = 0.01 ||H||² ends lower on three plants (1.6e−3 on the
-#   double mass, 2.1e−5 on the robot joint), equal on the discrete plant and 6 % higher on the
-#   Freeman facility. P_0 = I ends higher than P_0 = 0 on four plants and 0.14 % lower on the Freeman facility.
+#   reaches 1e−3 ||e_0|| in 200 trials only on the robot joint (3 trials), the tutorial example and
+#   the Freeman facility's s = 1 reading (193 trials) (O3 fails); norm-optimal ILC with
+#   r = 0.01 ||H||² ends lower on three plants (1.6e−3 on the double mass, 2.1e−5 on the robot joint),
+#   equal on the discrete plant and higher on the Freeman facility (6 % at s = 4, 2.1 times at s = 1).
+#   P_0 = I ends higher than P_0 = 0 on four plants and lower on both readings of the Freeman facility
+#   (0.14 % at s = 4, 0.25 % at s = 1).
 # * **The error-scaled penalty removes the late slowdown where w causes it, not the plateau of a
 #   non-minimum-phase plant** (`other_plants_penalty`). On the double-mass benchmark adaptive POILC
 #   (P_0 = 0) with the constant w = 1e−6 ends at 3.7e−3 ||e_0||, its last ρ at 0.006; with
@@ -221,7 +229,9 @@ claims[["claim_id", "claim", "verdict_paper", "evidence_paper"]]
 #   3.1e−6, so whether this case of claim O3 reaches 10⁻³ depends on the penalty. On the robot joint the
 #   trials to 10⁻³ stay (3 and 14) and the final ratios halve or better; on the tutorial example every
 #   POILC method ends at rounding level instead of about 1e−6. On the Freeman facility every run has
-#   ρ ≈ 1 (nothing to remove: 0.18 ||e_0|| is the plant's plateau), and on the discrete plant adaptive
+#   ρ ≈ 1 (nothing to remove: 0.18 ||e_0|| is the plant's plateau; in the s = 1 reading the constant
+#   w leaves ρ = 0.75 at trial 200 and the error-scaled penalty reaches 10⁻³ at trial 191 or 192
+#   instead of 193), and on the discrete plant adaptive
 #   POILC ends at 4.69e−3 with every penalty and every w_0 (f = 1 to 10⁻⁴), its last ρ at 0.003
 #   each time (||H P e||² / ||e||² ≈ 0.003 w_0): the error left lies in the near-null singular
 #   directions, and a smaller penalty does not make the progress there faster.

@@ -11,6 +11,7 @@ from supercav.ilc.lifted import ILCProblem, LiftedPlant
 from supercav.studies.claim_space import CHOICES, ROW_SPACE, TRUE_BY_CONSTRUCTION, add_choice_columns, region_text
 from supercav.studies.claims import CLAIMS, VERDICTS
 from supercav.studies.claims_beyond import BEYOND_CLAIMS
+from supercav.studies.claims_fair import FAIR_CLAIMS
 from supercav.studies.other_plants import PLANT_CLAIMS
 
 
@@ -21,7 +22,7 @@ def _causal(N, seed):
 
 
 def test_every_row_is_declared_with_known_choices_and_a_falsifier():
-    ids = [c.claim_id for c in (*CLAIMS, *BEYOND_CLAIMS, *PLANT_CLAIMS)]
+    ids = [c.claim_id for c in (*CLAIMS, *BEYOND_CLAIMS, *PLANT_CLAIMS, *FAIR_CLAIMS)]
     assert sorted(ids) == sorted(ROW_SPACE)
     for cid, space in ROW_SPACE.items():
         assert space.choices and set(space.choices) <= set(CHOICES), cid

@@ -60,7 +60,8 @@ def test_quick_values_are_todays_and_all_validate(tmp_path):
         "06_scaling": {"sizes": [50, 100, 200], "n_trials": 5, "repeats": 1, "dt_values": [0.02, 0.01],
                        "dt_n_trials": 30},
         "08_nonlinear": {"n_trials": 15, "n_trials_conditions": 10, "seeds": [1], "noise_sigmas": [0.001, 0.01]},
-        "10_other_plants": {"n_trials": 20, "horizon_scales": [0.5, 1.0], "stall_trials": 200},
+        "10_other_plants": {"n_trials": 20, "horizon_scales": [0.5, 1.0], "stall_trials": 200,
+                            "certificate_scales": [0.125, 1.0]},
         "11_fair_comparison": {},
         "07_claims": {}, "09_sweeps": {}}
     for nb in NOTEBOOKS:

@@ -73,8 +73,8 @@ def test_the_strict_decrease_and_stall_numbers():
             and f"double precision from trial {int(sd['below_eps_from'])}" in FINDINGS)
     stalls = _csv("other_plants_stalls")
     ind = stalls[stalls["H+H^T"] == "indefinite"]
-    assert len(ind) == 16 and ind["stalls"].all() and not stalls[stalls["H+H^T"] == "definite"]["stalls"].any()
-    assert "in all 16 indefinite (plant, horizon) cases" in FINDINGS and "none of the 4 definite ones" in FINDINGS
+    assert len(ind) == 20 and ind["stalls"].all() and not stalls[stalls["H+H^T"] == "definite"]["stalls"].any()
+    assert "in all 20 indefinite (plant, horizon) cases" in FINDINGS and "none of the 4 definite ones" in FINDINGS
     lowest = float(ind["classical_final_ratio"].min())
     assert 8.5e-4 < lowest < 9.5e-4 and "down to 9 × 10⁻⁴ of ‖e₀‖" in FINDINGS
 
@@ -111,8 +111,8 @@ def test_notebook_10_prose_on_p0_matches_its_table():
     zero, ident = final["adaptive POILC (P0 = 0)"], final["adaptive POILC (P0 = I)"]
     higher = int((ident > zero).sum())
     lower = final.index[ident < zero]
-    assert list(lower) == ["freeman2005_nmp_facility"]
-    pct = 100 * float((zero - ident).loc[lower[0]] / zero.loc[lower[0]])
+    assert list(lower) == ["freeman2005_nmp_facility", "freeman2005_nmp_facility_s1"]  # both readings of its zero
+    pct = 100 * (zero - ident).loc[lower] / zero.loc[lower]
     prose = (ROOT / "notebooks" / "10_other_plants.py").read_text(encoding="utf-8").replace("\n#   ", " ")
-    assert (f"P_0 = I ends higher than P_0 = 0 on {NUMBER_WORDS[higher]} plants and {pct:.2f} % lower on the "
-            "Freeman facility") in prose
+    assert (f"P_0 = I ends higher than P_0 = 0 on {NUMBER_WORDS[higher]} plants and lower on both readings of the "
+            f"Freeman facility ({pct.iloc[0]:.2f} % at s = 4, {pct.iloc[1]:.2f} % at s = 1)") in prose

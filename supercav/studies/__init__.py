@@ -16,9 +16,11 @@ nonlinear_vehicle  The same questions on the nonlinear vehicle: noise, initial-c
                    input limits (08).
 claims             The claims table of the paper's Sections 2-4 (07).
 claims_beyond      The claims beyond the paper: the nonlinear vehicle (07).
+claims_fair        Claims F1-F3: other plants judged fairly, from notebook 11's tables (07).
 claim_space        The choices the paper leaves open, declared once; per row its choices, falsifier
                    and where on the committed grids it holds (07).
-other_plants       Beyond the vehicle: the methods on plants from the ILC literature, claims O1-O7 (10, 07).
+other_plants       Beyond the vehicle: the methods on plants from the ILC literature, their provenance,
+                   claims O1-O7 (O5, O6 per horizon) (10, 07).
 verdict_grid       Every verdict over its space (issue 30): the Case 1 facts of one point of the
                    w x mu x P_0 x horizon grid at full precision, C11's peers, C9/C9b/P1c (sweeps, 09).
 penalty            The gain penalty w of eq. (43) over seven decades, and the error-scaled penalty
