@@ -46,8 +46,8 @@ def test_every_plant_states_its_provenance_and_the_table_shows_it():
         assert np.allclose(np.roots(spec.numerator), [zero]) and f"s = {zero:g}" in spec.provenance
     s4, s1 = _spec("freeman2005_nmp_facility"), _spec("freeman2005_nmp_facility_s1")
     assert s4.denominator == s1.denominator and s4.numerator[0] == s1.numerator[0]  # gain and poles the same
-    setups = [op.reference_setup(op.REFERENCE_HORIZON / 4)] + [op.plant_setup(load_plant(p), 0.25 * load_plant(p).horizon)
-                                                               for p in PLANT_FILES]
+    specs = [load_plant(p) for p in PLANT_FILES]
+    setups = [op.reference_setup(op.REFERENCE_HORIZON / 4)] + [op.plant_setup(s, 0.25 * s.horizon) for s in specs]
     rows = op.plant_rows(setups)
     assert rows["provenance"].str.match(rf"^({'|'.join(PROVENANCE_KINDS)}): \S").all()
     assert len(rows) == len(PLANT_FILES) + 1
@@ -58,7 +58,7 @@ def test_notebook_10_runs_both_freeman_readings():
 
     nb = notebook("10_other_plants")
     files = nb.params.model_fields["plant_files"].default
-    assert "data/plants/freeman2005_nmp_facility.toml" in files and "data/plants/freeman2005_nmp_facility_s1.toml" in files
+    assert {"data/plants/freeman2005_nmp_facility.toml", "data/plants/freeman2005_nmp_facility_s1.toml"} <= set(files)
     assert "figures/10_methods_freeman2005_nmp_facility_s1.png" in nb.outputs
     assert "tables/other_plants_horizons.csv" in nb.outputs
 

@@ -40,8 +40,8 @@ import numpy as np
 from supercav.validation import (Bound, InputFileError, Number, OneLineError, ValidationError, checked, errors,
                                  load_toml, model)
 
-__all__ = ["PlantError", "PlantSpec", "PROVENANCE_KINDS", "MAX_PLANT_SAMPLES", "MAX_PLANT_ORDER", "MAX_COEFFICIENT_RATIO",
-           "MAX_UNSTABLE_GROWTH", "load_plant", "plant_poles", "plant_system", "plant_problem"]
+__all__ = ["PlantError", "PlantSpec", "PROVENANCE_KINDS", "MAX_PLANT_SAMPLES", "MAX_PLANT_ORDER",
+           "MAX_COEFFICIENT_RATIO", "MAX_UNSTABLE_GROWTH", "load_plant", "plant_poles", "plant_system", "plant_problem"]
 
 #: The first word of ``[meta].provenance``: how far the model's numbers were checked (module docstring).
 PROVENANCE_KINDS = ("primary", "secondary", "unverified", "constructed")

@@ -38,7 +38,8 @@ from supercav.studies import section3 as s3
 from supercav.studies.claims import FAILS, HOLDS, NOT_TESTABLE, Claim, _table, evaluate_claim_rows, load_tables
 
 __all__ = ["REFERENCE", "REFERENCE_PROVENANCE", "reference_setup", "plant_setup", "plant_methods", "run_plant",
-           "plant_rows", "true_r_cert", "horizon_rows", "horizon_cases", "stall_search", "PLANT_CLAIMS", "evaluate_plant_claims", "TABLES"]
+           "plant_rows", "true_r_cert", "horizon_rows", "horizon_cases", "stall_search", "PLANT_CLAIMS",
+           "evaluate_plant_claims", "TABLES"]
 
 REFERENCE = "double_mass (reference, minimum phase)"
 #: The double mass's ``provenance`` (the plant files state theirs in ``[meta].provenance``).
@@ -149,6 +150,8 @@ def singular_values(setup) -> np.ndarray:
 
 #: r_cert(1) within this factor of the double-precision floor N eps (or below it) is computed in extended precision.
 EXTENDED_PRECISION_MARGIN = 1e3
+#: :func:`true_r_cert`'s extended-precision results by the SHA-256 of H's bytes (notebook 10 asks twice per plant).
+_TRUE_R_CERT: dict = {}
 
 
 def true_r_cert(setup) -> dict:
@@ -157,9 +160,9 @@ def true_r_cert(setup) -> dict:
     Double precision where it resolves it (above :data:`EXTENDED_PRECISION_MARGIN` times the floor
     ``N eps``); else in extended precision (mpmath block inverse iteration on H^-T H^-1,
     :func:`supercav.ilc.learnable.smallest_singular`, at :func:`~supercav.ilc.learnable.needed_digits`
-    digits). The test is on the double-precision value itself, not on the zeros alone: with a small
-    first Markov parameter h_l (a sampled relative-degree-3 plant) sigma_min falls below the floor
-    before ``|z|^-N`` does.
+    digits; computed once per H). The test is on the double-precision value itself, not on the zeros
+    alone: with a small first Markov parameter h_l (a sampled relative-degree-3 plant) sigma_min falls
+    below the floor before ``|z|^-N`` does.
 
     Returns
     -------
@@ -167,17 +170,24 @@ def true_r_cert(setup) -> dict:
         ``r_cert_trial1_true`` (float; 0.0 only below the double range, ~1e-308: then read the log10),
         ``log10_r_cert_trial1_true``, ``r_cert_trial1_true_from`` ("double" or "mpmath, D digits").
     """
+    import hashlib
+
     from supercav.ilc.learnable import needed_digits, smallest_singular
 
+    H = setup.H.dense()
+    key = hashlib.sha256(np.ascontiguousarray(H).tobytes()).hexdigest()  # the same H: the same answer
+    if key in _TRUE_R_CERT:
+        return dict(_TRUE_R_CERT[key])
     sv = singular_values(setup)
     ratio = float(sv[-1] / sv[0])
     if ratio > EXTENDED_PRECISION_MARGIN * sv.size * np.finfo(float).eps:
         return {"r_cert_trial1_true": ratio, "log10_r_cert_trial1_true": float(np.log10(ratio)),
                 "r_cert_trial1_true_from": "double"}
     digits = needed_digits(np.asarray(setup.system.zeros()), sv.size, 1)
-    log10 = float(smallest_singular(setup.H, k=1, digits=digits).sigma_ratio_log10[0])
-    return {"r_cert_trial1_true": float(10.0 ** log10), "log10_r_cert_trial1_true": log10,
-            "r_cert_trial1_true_from": f"mpmath, {digits} digits"}
+    log10 = float(smallest_singular(H, k=1, digits=digits).sigma_ratio_log10[0])
+    _TRUE_R_CERT[key] = {"r_cert_trial1_true": float(10.0 ** log10), "log10_r_cert_trial1_true": log10,
+                         "r_cert_trial1_true_from": f"mpmath, {digits} digits"}
+    return dict(_TRUE_R_CERT[key])
 
 
 def plant_rows(setups) -> pd.DataFrame:
@@ -450,10 +460,12 @@ PLANT_CLAIMS = [
            "non-minimum-phase plants", "Proposition 1, corrected (notebook 05)",
            "r_cert(1) = sigma_min(H) / sigma_max(H) >= 1e-3 (its true value: extended precision below the "
            "double-precision floor) on every plant with a discrete zero outside the unit circle "
-           "(tables/other_plants.csv); per horizon: tables/other_plants_horizons.csv", "10_singular_values", _certificate_informative),
+           "(tables/other_plants.csv); per horizon: tables/other_plants_horizons.csv", "10_singular_values",
+           _certificate_informative),
     _claim("O6", "model-inverse ILC is not applicable on the plants with a discrete zero outside the unit circle",
            "peer method of notebook 02", "ModelInverseILC refuses cond(H) > 1e12 on every such plant and runs on "
-           "the minimum-phase ones (per horizon: tables/other_plants_horizons.csv)", "10_singular_values", _inverse_not_applicable),
+           "the minimum-phase ones (per horizon: tables/other_plants_horizons.csv)", "10_singular_values",
+           _inverse_not_applicable),
     _claim("O7", "where classical POILC stalls, the paper's adaptive POILC ends with a smaller error",
            "Section 3.1 (the remedy)", "final ||e_n|| / ||e_0|| of adaptive POILC (P_0 = 0) below classical "
            "POILC's on every plant of notebook 10 where classical POILC stalls (a fixed point, "
