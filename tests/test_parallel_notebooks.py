@@ -112,12 +112,12 @@ def test_reads_name_earlier_notebooks():
 def test_the_claims_notebook_reads_every_notebook_whose_tables_it_reads():
     """Notebook 07 reads tables/NAME.csv of the claims and of their regions: each is an output of
     a notebook in its ``reads`` (else with two jobs it could read a table being rewritten)."""
-    from supercav.studies import claim_space, claims, claims_beyond, other_plants
+    from supercav.studies import claim_space, claims, claims_beyond, claims_fair, other_plants
 
     claims_nb = nbparams.notebook("07_claims")
     written = {rel for nb in nbparams.NOTEBOOKS if nb.name in claims_nb.reads for rel in nb.outputs}
     names = set(claims.TABLES_USED) | set(claim_space.REGION_TABLES) | set(other_plants.TABLES)
-    names |= {claims_beyond.SUMMARY[:-4], claims_beyond.FIN_LQR}
+    names |= {claims_beyond.SUMMARY[:-4], claims_beyond.FIN_LQR, *claims_fair.FAIR_TABLES}
     assert len(names) > 25
     assert {f"tables/{name}.csv" for name in names} <= written, sorted(
         name for name in names if f"tables/{name}.csv" not in written)
