@@ -23,9 +23,9 @@
 # "true by construction", with the reason.
 #
 # Each claim is evaluated from the tables that notebooks 01–05 (and 08 and 10, for the rows B1, B2, ...
-# and O1, O2, ... that go beyond the paper) wrote into `out_dir/tables`
-# (`supercav/studies/claims.py` holds the criteria). A missing table gives "not evaluated", never a
-# silent pass; a verdict that would rest on a NaN is "not evaluated" with the reason; a row
+# and O1, O2, ... that go beyond the paper) wrote into `out_dir/tables`. One registry holds every row
+# (`supercav/studies/claims/registry.py`): the tables it reads, its choices, its falsifier; each row
+# is evaluated once. A missing table gives "not evaluated", never a silent pass; a verdict that would rest on a NaN is "not evaluated" with the reason; a row
 # whose experiment could not exercise the claim is "not testable" (reason in its evidence).
 # Verdicts are given for both model variants: `paper` (eqs. (27)–(28) as printed) and
 # `consistent` (Jacobian of the printed nonlinear model). Rows C3c and C8 also read the
@@ -41,22 +41,14 @@ params = validate_parameters(globals(), "07_claims")
 
 # %%
 import pandas as pd
-from supercav.studies.claims import evaluate_claims, paper_errata_table, write_claims
-from supercav.studies.claim_space import add_choice_columns, load_region_tables
-from supercav.studies.claims_beyond import evaluate_beyond_claims
-from supercav.studies.other_plants import evaluate_plant_claims
+from supercav.studies.claims import evaluate_rows, paper_errata_table, write_claims
 from supercav.report.tables import write_table
 from supercav.studies.notebook import notebook_context
 
 ctx = notebook_context(params)  # root, output folders, the sweeps' folder (no scenario: the claims read the tables)
-claims = evaluate_claims(ctx.out["tables"], sweeps_dir=ctx.sweeps, root=ctx.root)
-# rows B1, B2, ... beyond the paper (the nonlinear vehicle, notebook 08; supercav/studies/claims_beyond.py)
-# rows O1, O2, ... on other plants (notebook 10; supercav/studies/other_plants.py)
-claims = pd.concat([claims, evaluate_beyond_claims(ctx.out["tables"]), evaluate_plant_claims(ctx.out["tables"])],
-                   ignore_index=True)
-# every row over the choices the paper leaves open (supercav/studies/claim_space.py): the choices it depends on,
-# how it could fail, and where on the committed grids it holds; a row that cannot fail is "true by construction"
-claims = add_choice_columns(claims, load_region_tables(ctx.out["tables"], ctx.sweeps, ctx.root))
+# every row of the registry (supercav/studies/claims/registry.py), C, P, B and O, evaluated once: its verdict, the
+# choices it depends on, how it could fail, and where on the committed grids it holds
+claims = evaluate_rows(ctx.out["tables"], sweeps_dir=ctx.sweeps, root=ctx.root)
 _ = write_claims(claims, ctx.out)  # tables/claims.csv and .md, summary_sections/07_claims.md
 pd.set_option("display.max_colwidth", 120)
 claims[["claim_id", "claim", "verdict_paper", "verdict_consistent"]]

@@ -50,6 +50,7 @@ from supercav.report import plots
 from supercav.report.figures import save_figure
 from supercav.report.tables import ROUNDING_BOUND, to_markdown, write_table
 from supercav.studies import other_plants as op
+from supercav.studies.claims import evaluate_rows
 from supercav.studies import penalty
 from supercav.studies.notebook import notebook_context
 
@@ -140,11 +141,11 @@ penalty_table[["plant", "method", "penalty", "w0_factor", "trials_to_1e-3", "fin
 
 # %% [markdown]
 # ## Claims rows
-# Rows O1–O7 of the claims table (notebook 07 appends them), evaluated here from the tables just
-# written; the headline table goes to the reports summary.
+# Rows O1–O7 of the claims table, from the tables just written, by the call that builds the claims
+# table in notebook 07 (the same verdicts); the headline table goes to the reports summary.
 
 # %%
-claims = op.evaluate_plant_claims(ctx.out["tables"])
+claims = evaluate_rows(ctx.out["tables"], groups=("other_plants",))
 section = ctx.out["summary_sections"] / "10_other_plants.md"
 section.write_text("**Beyond the vehicle: ILC methods on other plants (notebook 10)**\n\n" + to_markdown(headline)
                    + "\n\n" + to_markdown(claims[["claim_id", "claim", "verdict_paper", "evidence_paper"]]),

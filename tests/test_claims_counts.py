@@ -5,15 +5,15 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from supercav.studies import claims
-from supercav.studies.claims import CLAIMS, NOT_EVALUATED, evaluate_claim_rows, load_tables
+from supercav.studies.claims import CLAIMS, NOT_EVALUATED, TABLES_USED, evaluate_claim_rows, load_tables
+from supercav.studies.claims import base as claims
 
 from conftest import ROOT
 
 
 @pytest.fixture(scope="module")
 def tables():
-    return load_tables(ROOT / "reports" / "tables")
+    return load_tables(ROOT / "reports" / "tables", TABLES_USED)
 
 
 @pytest.mark.parametrize("bad", [np.nan, None, "n/a"])

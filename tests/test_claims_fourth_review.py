@@ -14,7 +14,7 @@ import pytest
 
 from supercav.studies import section3 as s3
 from supercav.studies.claims import CLAIMS, NOT_EVALUATED, NOT_TESTABLE, evaluate_claim_rows, evaluate_claims, headline, \
-    load_tables
+    load_tables, TABLES_USED
 from supercav.vehicle.params import load_scenario
 from supercav.vehicle.scenario import build_vehicle_ilc
 
@@ -31,7 +31,7 @@ def committed():
 
 @pytest.fixture(scope="module")
 def tables():
-    return load_tables(TABLES)
+    return load_tables(TABLES, TABLES_USED)
 
 
 @pytest.fixture(scope="module")

@@ -1,4 +1,4 @@
-"""The choice space of the claims (supercav.studies.claim_space): every row declared, the region rule, and
+"""The choice space of the claims (supercav.studies.claims.space): every row declared, the region rule, and
 each "true by construction" reason checked by a test that fails if the construction were broken."""
 
 import numpy as np
@@ -8,10 +8,8 @@ import pytest
 from supercav.ilc.algorithms import AdaptivePOILC, ClassicalPOILC, run_trials
 from supercav.ilc.gi import gi_lyapunov_bound, gi_lyapunov_step
 from supercav.ilc.lifted import ILCProblem, LiftedPlant
-from supercav.studies.claim_space import CHOICES, ROW_SPACE, TRUE_BY_CONSTRUCTION, add_choice_columns, region_text
-from supercav.studies.claims import CLAIMS, VERDICTS
-from supercav.studies.claims_beyond import BEYOND_CLAIMS
-from supercav.studies.other_plants import PLANT_CLAIMS
+from supercav.studies.claims import (BEYOND_CLAIMS, CHOICES, CLAIMS, PLANT_CLAIMS, ROW_SPACE, TRUE_BY_CONSTRUCTION,
+                                     VERDICTS, add_choice_columns, region_text)
 
 
 def _causal(N, seed):

@@ -12,7 +12,7 @@ import pytest
 
 from supercav.studies import prop1_radius as p1
 from supercav.studies.claims import (CLAIMS, NOT_EVALUATED, NOT_TESTABLE, PAPER_ERRATA, claims_markdown, evaluate_claim_rows,
-                             evaluate_claims, load_tables, paper_errata_table)
+                             evaluate_claims, load_tables, paper_errata_table, TABLES_USED)
 from supercav.vehicle.params import load_scenario
 from supercav.vehicle.scenario import build_vehicle_ilc
 from supercav.studies.uncertainty import DeltaSpec, nominal_channel, run_under_delta, search_rows_from_sweeps
@@ -59,7 +59,7 @@ def test_c11_gives_the_cause_of_the_slow_gradient(channels, vehicle, scenario):
     assert rows["prediction_holds"].all()  # the slowest mode contracts by prod |1 - beta_j sigma_min^2|
     assert rows["sigma_ratio"].iloc[0] == pytest.approx(0.0354, abs=5e-4)
     assert (rows["final_ratio"] > 0.1).all()  # a larger step or a line search does not fix it
-    tables = load_tables(TABLES)
+    tables = load_tables(TABLES, TABLES_USED)
     tables["ilc_gradient_conditioning"] = rows
     comp = tables["ilc_method_comparison"]
     tables["ilc_method_comparison"] = comp[comp.variant == "paper"].assign(**{"H+H^T": definiteness(s.H)["verdict"]})
@@ -127,7 +127,7 @@ def _nonlinear_summary(paper_diverged_at=0):
 
 
 def test_rows_whose_trial_0_left_the_domain_are_not_testable(tmp_path):
-    from supercav.studies.claims_beyond import evaluate_beyond_claims
+    from supercav.studies.claims import evaluate_beyond_claims
 
     _nonlinear_summary().to_csv(tmp_path / "nonlinear_summary.csv", index=False)
     c = evaluate_beyond_claims(tmp_path).set_index("claim_id")
@@ -144,7 +144,7 @@ def test_rows_whose_trial_0_left_the_domain_are_not_testable(tmp_path):
 
 def test_not_testable_renders_distinctly(tmp_path):
     _nonlinear_summary().to_csv(tmp_path / "nonlinear_summary.csv", index=False)
-    from supercav.studies.claims_beyond import evaluate_beyond_claims
+    from supercav.studies.claims import evaluate_beyond_claims
 
     text = claims_markdown(evaluate_beyond_claims(tmp_path))
     assert "| *not testable* |" in text and "| **holds** |" in text
@@ -155,7 +155,7 @@ def test_not_testable_renders_distinctly(tmp_path):
 
 
 def test_b0_the_printed_models_lqr_destabilises_the_nonlinear_vehicle(vehicle, scenario, tmp_path):
-    from supercav.studies.claims_beyond import evaluate_beyond_claims
+    from supercav.studies.claims import evaluate_beyond_claims
     from supercav.studies.nonlinear_vehicle import fin_lqr_rows, setups_at
 
     rows = fin_lqr_rows(setups_at(vehicle, scenario, ("paper", "consistent"), 0.005),
@@ -190,7 +190,7 @@ def test_a_nan_gives_not_evaluated_not_fails(tmp_path):
 # 3. B3, B4 on the true error; B6 with clipped baselines and the rate limit in a QP
 # --------------------------------------------------------------------------------------
 def test_b3_b4_use_the_true_error(tmp_path):
-    from supercav.studies.claims_beyond import evaluate_beyond_claims
+    from supercav.studies.claims import evaluate_beyond_claims
 
     df = _nonlinear_summary()
     # measured floor far above sigma sqrt(N), but the learnt input tracks like the noise-free run:
@@ -238,7 +238,7 @@ def test_rate_constrained_update_respects_both_limits_and_is_norm_optimal_when_i
 
 
 def test_b6_compares_with_clipped_baselines_and_the_qp(tmp_path):
-    from supercav.studies.claims_beyond import evaluate_beyond_claims
+    from supercav.studies.claims import evaluate_beyond_claims
 
     df = _nonlinear_summary()
     extra = df[(df.condition == "input_limits") & (df.method == "proposed")].assign(method="proposed (clipped)",

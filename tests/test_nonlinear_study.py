@@ -4,7 +4,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from supercav.studies.claims_beyond import BEYOND_CLAIMS, evaluate_beyond_claims
+from supercav.studies.claims import BEYOND_CLAIMS, evaluate_beyond_claims
 from supercav.paths import repo_root
 from supercav.studies.nonlinear_vehicle import (LONG_COLUMNS, RunSpec, check_study_parameters, floor_summary,
                                       long_rows, nominal_npz_arrays, run_specs, setups_at)

@@ -15,6 +15,7 @@ from supercav.ilc.stall import reachable_floor, run_stall
 from supercav.runner.nbparams import NotebookParameterError, check_parameters, notebook
 from supercav.report.tables import value_or_bound
 from supercav.studies import other_plants as op
+from supercav.studies.claims import PLANT_CLAIMS
 
 ROOT = Path(__file__).resolve().parents[1]
 PLANT_FILES = sorted((ROOT / "data" / "plants").glob("*.toml"))
@@ -218,17 +219,17 @@ def _stalls_table(**changes):
 
 
 def test_stall_claims_count_every_case():
-    holds = op.PLANT_CLAIMS[0].evaluate({"other_plants_stalls": _stalls_table()}, "paper")
+    holds = PLANT_CLAIMS[0].evaluate({"other_plants_stalls": _stalls_table()}, "paper")
     assert holds[0] == "holds" and "M = 2" in holds[1] and "fixed points from trial 4 to 62" in holds[1]
-    fails = op.PLANT_CLAIMS[0].evaluate({"other_plants_stalls": _stalls_table(stalls=[True, False, False],
+    fails = PLANT_CLAIMS[0].evaluate({"other_plants_stalls": _stalls_table(stalls=[True, False, False],
                                                                              stall_trial=[4.0, np.nan, np.nan])},
                                         "paper")
     assert fails[0] == "fails" and "b at 1 s (||e_n||/||e_0|| = 0.5, no fixed point)" in fails[1]
-    o2 = op.PLANT_CLAIMS[1].evaluate({"other_plants_stalls": _stalls_table(stalls=[True, True, True],
+    o2 = PLANT_CLAIMS[1].evaluate({"other_plants_stalls": _stalls_table(stalls=[True, True, True],
                                                                           stall_trial=[4.0, 62.0, 7.0])}, "consistent")
     assert o2[0] == "fails" and "c at 2 s (||e_n||/||e_0|| = 1e-06, a fixed point at trial 7)" in o2[1]
     # the vehicle variant does not enter: one verdict and one evidence, said once ("both") in the summary
-    assert op.PLANT_CLAIMS[1].evaluate({"other_plants_stalls": _stalls_table(stalls=[True, True, True],
+    assert PLANT_CLAIMS[1].evaluate({"other_plants_stalls": _stalls_table(stalls=[True, True, True],
                                                                           stall_trial=[4.0, 62.0, 7.0])}, "paper") == o2
 
 
@@ -272,7 +273,7 @@ def test_run_plant_stall_column_is_the_fixed_point_test():
 @pytest.mark.notebook
 def test_notebook_10_rows_in_the_claims_and_the_summary(quick_reports):
     claims = pd.read_csv(quick_reports / "tables/claims.csv").set_index("claim_id")
-    ids = [c.claim_id for c in op.PLANT_CLAIMS]
+    ids = [c.claim_id for c in PLANT_CLAIMS]
     assert set(ids) <= set(claims.index)
     assert (claims.loc[ids, "verdict_paper"] != "not evaluated").all(), claims.loc[ids, "evidence_paper"]
     assert (claims.loc[ids, "verdict_paper"] == claims.loc[ids, "verdict_consistent"]).all()

@@ -14,11 +14,10 @@ delta_size         What "10 % uncertainty" means for ||Delta|| (eq. (63), notebo
 prop1_radius       The certified radius of a corrected Proposition 1 (05, 07).
 nonlinear_vehicle  The same questions on the nonlinear vehicle: noise, initial-condition error,
                    input limits (08).
-claims             The claims table of the paper's Sections 2-4 (07).
-claims_beyond      The claims beyond the paper: the nonlinear vehicle (07).
-claim_space        The choices the paper leaves open, declared once; per row its choices, falsifier
-                   and where on the committed grids it holds (07).
-other_plants       Beyond the vehicle: the methods on plants from the ILC literature, claims O1-O7 (10, 07).
+claims             The claims table, one package: the registry of rows C, P, B and O (each with the
+                   tables it reads, its choices, its falsifier), the rows, the choice space (07, 10).
+other_plants       Beyond the vehicle: the methods on plants from the ILC literature, the tables of
+                   claims O1-O7 (10).
 verdict_grid       Every verdict over its space (issue 30): the Case 1 facts of one point of the
                    w x mu x P_0 x horizon grid at full precision, C11's peers, C9/C9b/P1c (sweeps, 09).
 penalty            The gain penalty w of eq. (43) over seven decades, and the error-scaled penalty

@@ -5,7 +5,7 @@ plant) with a model for the update: ``lti`` (model (a), the lifted model at trim
 variant), ``ltv`` (model (b), re-linearised along the previous trial every k trials) or
 ``none`` (model (c), the model-free gradient ILC with one probe experiment per trial).
 Results go into one long table (:data:`LONG_COLUMNS`), from which the floors and the
-beyond-the-paper claims (:mod:`supercav.studies.claims_beyond`) are computed.
+beyond-the-paper claims (:mod:`supercav.studies.claims.nonlinear`) are computed.
 """
 
 from __future__ import annotations

@@ -10,13 +10,12 @@ model inverse) plus a zero-phase Q-filtered P-type law. A method that cannot be 
 :func:`plant_rows` describes each plant (zeros, definiteness of H + H^T, sigma_min / sigma_max of H,
 which is the certified radius r_cert(1) = 1 / sqrt(kappa_1) of the corrected Proposition 1 at trial 1:
 with P_0 = 0 the mode gains of H P_1 are q mu sigma_i^2, so kappa_1 = (sigma_max / sigma_min)^2).
-:func:`stall_search` runs classical POILC over the plants and several horizons. :data:`PLANT_CLAIMS`
-are the claims rows (O1, ...), evaluated from the notebook's tables.
+:func:`stall_search` runs classical POILC over the plants and several horizons. The claims rows O1, ...
+read these tables: :mod:`supercav.studies.claims.other_plants`.
 """
 
 from __future__ import annotations
 
-from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -29,12 +28,10 @@ from supercav.ilc.gi import gi_lyapunov_bound
 from supercav.ilc.lifted import ILCProblem
 from supercav.ilc.plants import PlantSpec, plant_problem, plant_system
 from supercav.ilc.stall import reachable_floor, run_stall
-from supercav.report.tables import value_or_bound
 from supercav.studies import section3 as s3
-from supercav.studies.claims import FAILS, HOLDS, NOT_TESTABLE, Claim, _table, evaluate_claim_rows, load_tables
 
 __all__ = ["REFERENCE", "reference_setup", "plant_setup", "plant_methods", "run_plant", "plant_rows",
-           "horizon_cases", "stall_search", "PLANT_CLAIMS", "evaluate_plant_claims", "TABLES"]
+           "horizon_cases", "stall_search", "TABLES"]
 
 REFERENCE = "double_mass (reference, minimum phase)"
 #: Horizon of the double-mass reference (s): pi instead of the tutorial's 3 pi keeps N = 157.
@@ -204,144 +201,3 @@ def stall_search(setups_by_horizon, n_trials: int) -> pd.DataFrame:
                      "final_sym_rayleigh": float(np.round(s3.sym_rayleigh(s.H, res.e[-1][None, :])[0],
                                                          s3.RAYLEIGH_DECIMALS)) + 0.0})
     return pd.DataFrame(rows)
-
-
-# ======================================================================================
-# claims rows O1, O2, ... (notebook 07 appends them; the vehicle variant does not enter)
-# ======================================================================================
-def _same_for_both(evaluate):
-    """The vehicle variant does not enter: one verdict, shown in both columns (the summary says "both")."""
-    return lambda tables, variant: evaluate(tables)
-
-
-def _stall_text(r) -> str:
-    """One case of ``other_plants_stalls``: its final ratio and its fixed point (supercav.ilc.stall)."""
-    trial = getattr(r, "stall_trial", np.nan)
-    at = "no fixed point" if pd.isna(trial) else f"a fixed point at trial {int(trial)}"
-    return f"{r.plant} at {r.horizon_s:g} s (||e_n||/||e_0|| = {r.classical_final_ratio:.3g}, {at})"
-
-
-def _stalls_iff(definite: bool):
-    def evaluate(tables):
-        df = _table(tables, "other_plants_stalls")
-        cases = df[df["H+H^T"] == ("definite" if definite else "indefinite")]
-        stalled = cases["stalls"].astype(bool)
-        bad = cases[stalled == definite]
-        listed = "; ".join(_stall_text(r) for r in bad.itertuples())
-        what = "stalls" if definite else "does not stall"
-        if cases.empty:
-            return NOT_TESTABLE, f"no (plant, horizon) with a {'definite' if definite else 'indefinite'} H + H^T"
-        if bad.empty:
-            trials = cases.loc[stalled, "stall_trial"].dropna() if "stall_trial" in cases else []
-            where = f"; fixed points from trial {int(min(trials))} to {int(max(trials))}" if len(trials) else ""
-            return HOLDS, f"no counterexample among the M = {len(cases)} (plant, horizon) cases tried{where}"
-        return FAILS, f"{len(bad)} of {len(cases)} cases: classical POILC {what}: {listed}"
-    return evaluate
-
-
-def _adaptive_rows(tables) -> pd.DataFrame:
-    df = _table(tables, "other_plants_methods")
-    return df[df["method"].str.startswith("adaptive POILC") & df["applicable"].astype(bool)]
-
-
-def _adaptive_reaches(tables):
-    rows = _adaptive_rows(tables)
-    miss = rows[rows[f"trials_to_{TARGET:g}"].isna()]
-    if miss.empty:
-        return HOLDS, f"every one of the M = {len(rows)} (plant, P0) runs reaches {TARGET:g} ||e_0||"
-    return FAILS, (f"{len(miss)} of {len(rows)} (plant, P0) runs do not reach {TARGET:g} ||e_0|| in "
-                   f"{int(rows['trials_run'].max())} trials: " + "; ".join(
-                       f"{r.plant}, {r.method}: ||e_n||/||e_0|| = {r.final_ratio:.3g}" for r in miss.itertuples()))
-
-
-def _adaptive_monotone(tables):
-    rows = _adaptive_rows(tables)
-    bad = rows[~rows["monotone"].astype(bool)]
-    if bad.empty:
-        return HOLDS, (f"no counterexample among the M = {len(rows)} (plant, P0) runs; worst ||e_j+1||/||e_j|| "
-                       f"= {rows['worst_ratio_above_floor'].max():.9g}")
-    return FAILS, "not monotone: " + "; ".join(f"{r.plant}, {r.method} ({r.worst_ratio_above_floor:.4g})"
-                                              for r in bad.itertuples())
-
-
-def _certificate_informative(tables):
-    df = _table(tables, "other_plants")
-    nmp = df[df["zeros_outside_unit_circle"] > 0]
-    low = nmp[value_or_bound(nmp, "r_cert_trial1") < TARGET]
-    def value(r):
-        return f"{r.plant}: " + (f"<= {r.r_cert_trial1_below:.3g} (sigma_min at rounding level)"
-                                 if r.sigma_min_at_rounding_level else f"{r.r_cert_trial1:.3g}")
-    text = ", ".join(value(r) for r in nmp.itertuples())
-    ref = df[df["zeros_outside_unit_circle"] == 0]
-    ref_text = "; ".join(value(r) for r in ref.itertuples())
-    verdict = HOLDS if len(low) == 0 else FAILS
-    return verdict, (f"r_cert(1) = sigma_min/sigma_max < {TARGET:g} on {len(low)} of the M = {len(nmp)} plants with "
-                     f"a discrete zero outside the unit circle; {text}" + (f" (minimum-phase: {ref_text})"
-                                                                           if ref_text else ""))
-
-
-def _inverse_not_applicable(tables):
-    df = _table(tables, "other_plants_methods").merge(
-        _table(tables, "other_plants")[["plant", "zeros_outside_unit_circle"]], on="plant")
-    inv = df[df["method"] == "model inverse"]
-    nmp, mp = inv[inv["zeros_outside_unit_circle"] > 0], inv[inv["zeros_outside_unit_circle"] == 0]
-    bad = pd.concat([nmp[nmp["applicable"].astype(bool)], mp[~mp["applicable"].astype(bool)]])
-    if bad.empty:
-        return HOLDS, (f"not applicable on all {len(nmp)} plants with a zero z outside the unit circle at notebook "
-                       f"10's horizons (cond(H) > 1e12; it grows like |z|^N), applicable on the {len(mp)} "
-                       "minimum-phase one(s)")
-    return FAILS, "counterexamples: " + ", ".join(bad["plant"])
-
-
-def _adaptive_where_classical_stalls(tables):
-    df = _table(tables, "other_plants_methods")
-    final = df.pivot_table(index="plant", columns="method", values="final_ratio", aggfunc="first")
-    stalled = df[(df["method"] == "classical POILC") & df["stalls"].astype(bool)]["plant"]
-    if stalled.empty:
-        return NOT_TESTABLE, "classical POILC stalls on none of the plants"
-    parts = [f"{p}: {final.loc[p, 'adaptive POILC (P0 = 0)']:.3g} vs {final.loc[p, 'classical POILC']:.3g}"
-             for p in stalled]
-    bad = [p for p in stalled if not final.loc[p, "adaptive POILC (P0 = 0)"] < final.loc[p, "classical POILC"]]
-    return (HOLDS if not bad else FAILS), (f"M = {len(stalled)} plants where classical POILC stalls, "
-                                           "||e_n||/||e_0|| adaptive (P0 = 0) vs classical: " + "; ".join(parts))
-
-
-def _claim(cid: str, claim: str, where: str, criterion: str, figure: str, evaluate) -> Claim:
-    return Claim(cid, f"Beyond the vehicle: {claim}", where, criterion, f"figures/{figure}.png",
-                 _same_for_both(evaluate))
-
-
-PLANT_CLAIMS = [
-    _claim("O1", "classical POILC stalls on every plant and horizon where H + H^T is indefinite",
-           "Section 3 ties the failure of classical POILC to an indefinite H + H^T",
-           "search over the plants of notebook 10 and its horizons (tables/other_plants_stalls.csv); a stall is "
-           "a fixed point above the reachable floor (supercav.ilc.stall, the test of claim C3)",
-           "10_methods_freeman2005_nmp_facility", _stalls_iff(False)),
-    _claim("O2", "classical POILC does not stall where H + H^T is definite",
-           "Section 3 (definite H + H^T: zero convergence)", "as O1, the definite cases",
-           "10_methods_moore2006_tutorial", _stalls_iff(True)),
-    _claim("O3", f"the paper's adaptive POILC reaches {TARGET:g} of ||e_0|| on every plant (P_0 = 0 and P_0 = I)",
-           "Section 3.1 proposes it as the remedy for indefinite H + H^T",
-           "tables/other_plants_methods.csv, trials_to_0.001 within notebook 10's trials",
-           "10_methods_owens_chu2010_discrete_nmp", _adaptive_reaches),
-    _claim("O4", "adaptive POILC decreases ||e_j|| monotonically on every plant (perfect model)",
-           "eq. (51): the predicted cost", "||e_j+1|| <= ||e_j|| (1 + 1e-9) above the 1e-10 ||e_0|| floor, every "
-           "plant, P_0 = 0 and I", "10_methods_owens_chu2010_discrete_nmp", _adaptive_monotone),
-    _claim("O5", f"the corrected Proposition 1 certifies a radius of at least {TARGET:g} at trial 1 on the "
-           "non-minimum-phase plants", "Proposition 1, corrected (notebook 05)",
-           "r_cert(1) = sigma_min(H) / sigma_max(H) >= 1e-3 on every plant with a discrete zero outside the unit "
-           "circle (tables/other_plants.csv)", "10_singular_values", _certificate_informative),
-    _claim("O6", "model-inverse ILC is not applicable on the plants with a discrete zero outside the unit circle",
-           "peer method of notebook 02", "ModelInverseILC refuses cond(H) > 1e12 on every such plant and runs on "
-           "the minimum-phase ones", "10_singular_values", _inverse_not_applicable),
-    _claim("O7", "where classical POILC stalls, the paper's adaptive POILC ends with a smaller error",
-           "Section 3.1 (the remedy)", "final ||e_n|| / ||e_0|| of adaptive POILC (P_0 = 0) below classical "
-           "POILC's on every plant of notebook 10 where classical POILC stalls (a fixed point, "
-           "supercav.ilc.stall)",
-           "10_methods_double_mass", _adaptive_where_classical_stalls),
-]
-
-
-def evaluate_plant_claims(tables_dir: str | Path) -> pd.DataFrame:
-    """Evaluate :data:`PLANT_CLAIMS` from notebook 10's tables (missing tables: "not evaluated")."""
-    return evaluate_claim_rows(PLANT_CLAIMS, load_tables(tables_dir, TABLES))

@@ -1,125 +1,28 @@
-"""The claims table: each claim of the paper, its verdict under each model variant, with numbers.
+"""Rows C and P of the claims table: each claim of the paper, its verdict under each model variant, with numbers.
 
-Verdicts are computed from the tables that notebooks 01-05 write into ``<out_dir>/tables``;
-nothing here is typed in by hand except the claim's wording, where it is made, and the
-criterion used. A table that is missing gives the verdict "not evaluated" (naming the
-table), so a partial run cannot pass for a complete one.
+Verdicts are computed from the tables that notebooks 01-05 write into ``<out_dir>/tables``
+(and the committed sweeps a row names); nothing here is typed in by hand except the claim's
+wording, where it is made, and the criterion used. A table that is missing gives the verdict
+"not evaluated" (naming the table), so a partial run cannot pass for a complete one. The
+verdicts are those of :mod:`supercav.studies.claims.base`. Each row declares the tables it reads
+(:attr:`~supercav.studies.claims.base.Claim.reads`); the registry (:mod:`supercav.studies.claims.registry`)
+joins it with its choices and falsifier (:mod:`supercav.studies.claims.space`).
 
-Verdicts: ``holds``, ``fails``, ``partly`` (holds only in part, or only literally),
-``not testable`` (the experiment ran but could not exercise the claim, e.g. its premise does
-not arise or trial 0 already left the model's domain; the evidence gives the reason) and
-``not evaluated`` (a table or a value the verdict needs is missing, or NaN). A claim that is a
-bound is judged by the worst case found, not by a share of samples.
+Also the errata of Sections 1, 3 and 4 (:data:`PAPER_ERRATA`), with their effect measured in the run.
 """
 
 from __future__ import annotations
 
-import re
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 import pandas as pd
 
-from supercav.report.tables import markdown_table
+from supercav.studies.claims.base import (FAILS, HOLDS, NOT_TESTABLE, PARTLY, Claim, _count,
+                                          _finite, _Missing, _rows, _table, _truthy, bound_text, tables_read)
 
-__all__ = ["Claim", "CLAIMS", "evaluate_claims", "claims_markdown", "write_claims", "evaluate_claim_rows", "PAPER_ERRATA",
-           "paper_errata_table", "VERDICTS", "NOT_TESTABLE", "NOT_EVALUATED", "headline", "bound_text",
-           "compact_where", "TRUE_BY_CONSTRUCTION"]
-
-VARIANTS = ("paper", "consistent")
-HOLDS, FAILS, PARTLY, NOT_TESTABLE, NOT_EVALUATED = "holds", "fails", "partly", "not testable", "not evaluated"
-#: A row that cannot fail (supercav.studies.claim_space.ROW_SPACE gives the reason).
-TRUE_BY_CONSTRUCTION = "true by construction"
-#: Every verdict a row may have.
-VERDICTS = (HOLDS, FAILS, PARTLY, NOT_TESTABLE, NOT_EVALUATED, TRUE_BY_CONSTRUCTION)
-#: A NaN in the evidence means a number the verdict was computed from is NaN (issue 19).
-_NAN = re.compile(r"\bnan\b", re.IGNORECASE)
-
-
-@dataclass(frozen=True)
-class Claim:
-    """One claim: id, wording, where it is made, criterion, figure, and its evaluator.
-
-    ``evaluate(tables, variant)`` returns (verdict, evidence text).
-    """
-
-    claim_id: str
-    claim: str
-    where: str
-    criterion: str
-    figure: str
-    evaluate: Callable[[dict, str], tuple[str, str]]
-
-
-class _Missing(Exception):
-    pass
-
-
-class _NotFinite(Exception):
-    """A value a verdict needs is NaN or infinite."""
-
-
-def _finite(x, what: str) -> float:
-    """``float(x)``, or :class:`_NotFinite` naming ``what`` when it is NaN or infinite."""
-    x = float(x)
-    if not np.isfinite(x):
-        raise _NotFinite(f"{what} is {x}")
-    return x
-
-
-def _count(values, what: str):
-    """A table's count (or column of counts) as ``int``; :class:`_NotFinite` naming ``what`` if NaN or not a number."""
-    number = pd.to_numeric(values, errors="coerce")
-    if not np.all(np.isfinite(np.asarray(number, dtype=float))):
-        raise _NotFinite(f"{what} is not a count (NaN, missing or not a number)")
-    return number.astype(int) if isinstance(number, pd.Series) else int(number)
-
-
-def bound_text(value: float, bound: float) -> str:
-    """``"<= bound"`` for a rounding-level quantity known to be below ``bound`` (a re-run cannot
-    change the text), else the value itself.
-
-    Examples
-    --------
-    >>> bound_text(3.6e-15, 1e-13), bound_text(2e-9, 1e-13)
-    ('<= 1e-13', '2e-9')
-    """
-    return f"<= {bound:.0e}".replace("e-0", "e-") if value <= bound else f"{value:.1g}".replace("e-0", "e-")
-
-
-def headline(evidence: str) -> str:
-    """The evidence up to its first top-level ``"; "`` (not inside brackets): the summary's line.
-
-    Examples
-    --------
-    >>> headline("a (b; c); d")
-    'a (b; c)'
-    """
-    depth = 0
-    for i, ch in enumerate(evidence):
-        if ch in "([":
-            depth += 1
-        elif ch in ")]":
-            depth = max(0, depth - 1)
-        elif ch == ";" and depth == 0 and evidence[i + 1:i + 2] == " ":
-            return evidence[:i]
-    return evidence
-
-
-def _table(tables: dict, name: str) -> pd.DataFrame:
-    if tables.get(name) is None:
-        raise _Missing(name)
-    return tables[name]
-
-
-def _rows(df: pd.DataFrame, **eq) -> pd.DataFrame:
-    mask = np.ones(len(df), dtype=bool)
-    for k, v in eq.items():
-        col = df[k]
-        mask &= (col.isna().to_numpy() if (isinstance(v, float) and np.isnan(v)) else (col == v).to_numpy())
-    return df[mask]
+__all__ = ["CLAIMS", "TABLES_USED", "SWEEPS_USED", "PAPER_ERRATA", "paper_errata_table",
+           "ZERO_CONVERGENCE_RATIO"]
 
 
 # --------------------------------------------------------------------------------------
@@ -497,10 +400,6 @@ def _delta_small(tables, variant):
     return (HOLDS if worst < bound else FAILS), ev
 
 
-def _truthy(col: pd.Series) -> pd.Series:
-    return col.astype(str).str.lower().isin(["true", "1", "yes"])
-
-
 def _search_below_one(tables, variant, name="prop1_counterexamples") -> pd.DataFrame:
     t = _rows(_table(tables, name), variant=variant)
     t = t[t["delta_norm"].astype(float) < 1.0]
@@ -633,73 +532,89 @@ def _prop1_corrected(tables, variant):
 
 CLAIMS = [
     Claim("C1", "The fin-to-pitch-rate channel is non-minimum phase", "Abstract; Sections 1, 2",
-          "a zero of delta_f -> q in the right half-plane", "figures/01_pole_zero_map.png", _nmp_fin),
+          "a zero of delta_f -> q in the right half-plane", "figures/01_pole_zero_map.png", _nmp_fin,
+          reads=("model_poles_zeros",)),
     Claim("C2", "H + H^T is indefinite for the vehicle's ILC channel", "Section 4.1",
           "eigenvalues of H + H^T of both signs (default design, chosen to make them so: the map's count is given)",
-          "figures/02_eigenvalues_HHt.png", _hht_indefinite),
+          "figures/02_eigenvalues_HHt.png", _hht_indefinite,
+          reads=("case1_setup", "design_sensitivity")),
     Claim("C2b", "Some eigenvalues of H are positive and some negative", "Section 4.1",
           "literal reading (eigenvalues of H of both signs) and meant reading (of H + H^T): partly if only the "
-          "meant one holds, fails if neither does", "figures/02_eigenvalues_HHt.png", _h_eigs_mixed),
+          "meant one holds, fails if neither does", "figures/02_eigenvalues_HHt.png", _h_eigs_mixed,
+          reads=("case1_setup",)),
     Claim("C3", "Classical POILC does not reach zero error", "Sections 3, 4.1; Conclusion (Figure 3)",
           "classical POILC stalls at the default design: a fixed point (supercav.ilc.stall: the normalised "
           "first-order decrease at rounding level and ||e|| unchanged over the later Case 1 trials, above the "
           "reachable floor), whatever its level; the count over the design map is reported",
-          "figures/02_definiteness_map.png", _classical_no_zero),
+          "figures/02_definiteness_map.png", _classical_no_zero,
+          reads=("case1_setup", "design_sensitivity")),
     Claim("C3b", "Classical POILC error norms decrease monotonically (eq. 46)", "Section 3, eq. (46)-(47)",
           "eq. (46) is strict: ||e_(j+1)|| < ||e_j|| on every trial, judged from the closed form of eq. (47) at full "
           "precision (strict wherever X_j = <e_j, H e_j> != 0; a trial with X_j = 0 fails it), never from rounded "
           "norms; the trials from which the decrease no longer shows (12 digits, double precision) are stated; "
           "the non-strict reading (worst ||e_(j+1)||/||e_j|| <= 1) is reported",
-          "figures/fig3_error_norm.png", _classical_monotone),
+          "figures/fig3_error_norm.png", _classical_monotone,
+          reads=("case1_convergence", "case1_strict_decrease")),
     Claim("C3c", "Zero convergence of classical POILC is possible only if H + H^T is sign-definite",
           "Section 3 (after eq. (47))",
           "a counterexample is an indefinite design (notebook 02's map; the design_map sweep is reported) where "
           "classical POILC reaches ||e_n|| < 1e-3 ||e_0||; one fails the claim; not testable without an indefinite "
           "design; the stalls are fixed points (supercav.ilc.stall), with the trial at which each begins; the "
           "verdict is the paper's words' ('possible only if'), the reading 'guaranteed only if' is given too",
-          "figures/02_definiteness_map.png", _classical_only_if),
+          "figures/02_definiteness_map.png", _classical_only_if,
+          reads=("design_sensitivity", "sweep:design_map", "sweep_status")),
     Claim("C4", "The proposed method converges monotonically to zero, from P_0 = 0", "Sections 3.1, 4.1 (Figure 3)",
           "monotone (worst ||e_(j+1)||/||e_j|| <= 1) and ||e_n||/||e_0|| < 1e-2 with the scenario's P_0 = 0 (the "
           "paper gives no P_0); the evidence also says why (sign of H P_j + P_j^T H^T, checked on every trial, and "
           "the residual of eq. (52)) and what P_0 = I does", "figures/case1_p_structure.png",
-          _adaptive_zero),
+          _adaptive_zero,
+          reads=("case1_convergence", "case1_p_structure")),
     Claim("C4b", "The proposed method converges monotonically to zero, from P_0 = I", "Sections 3.1, 4.1 (Figure 3)",
           "as C4, from P_0 = I: the paper gives no P_0 (errata P7), so neither row is the paper's choice",
-          "figures/case1_p_structure.png", _adaptive_zero_identity),
+          "figures/case1_p_structure.png", _adaptive_zero_identity,
+          reads=("case1_p_structure", "case1_p_definiteness")),
     Claim("C5", "A larger Q_d converges faster", "Section 4.1 (Figure 4); Conclusion",
-          "||e_n|| strictly decreasing in the Q_d scale", "figures/fig4_qd_scaling.png", _qd_faster),
+          "||e_n|| strictly decreasing in the Q_d scale", "figures/fig4_qd_scaling.png", _qd_faster,
+          reads=("case1_convergence", "case1_qd_w_equivalence")),
     Claim("C6", "The ILC beats the LQR within two trials", "Section 4.1 (Figure 5)",
           "||e_2|| < ||e_0|| (trial 0 = LQR alone); partly if a fair baseline (zero output, LQR with N_r = 0, fin "
           "preview feed-forward) is not beaten within the Case 1 trials", "figures/fig5_baselines.png",
-          _ilc_beats_lqr),
+          _ilc_beats_lqr,
+          reads=("case1_convergence", "case1_baselines")),
     Claim("C7", "GI converges for mu below bound (56)", "Section 3.2, eqs. (55)-(56)",
           "every mu/bound < 1 converges, on the variant's own H (not testable without a sweep on it)",
-          "figures/03_gi_residual_vs_mu.png", _gi_below_bound),
+          "figures/03_gi_residual_vs_mu.png", _gi_below_bound,
+          reads=("gi_mu_sweep",)),
     Claim("C8", "10% parameter uncertainty keeps ||Delta|| < 0.2", "Section 4.2, eq. (63)",
           "all seeded draws of the reading 'every entry of A, B, C within +-10 %, uniform, 3 s horizon' give "
           "||Delta||_2 < 0.2: eq. (63) is a bound, so the worst case found decides (the draws, the seeded vertex "
           "search of the box and the case2_n300 sweep); the share of draws below 0.2, the other readings and the "
           "horizon are context",
-          "figures/case2_delta_histogram.png", _delta_small),
+          "figures/case2_delta_histogram.png", _delta_small,
+          reads=("case2_delta_distribution", "case2_delta_worst_corner", "sweep:case2_n300", "case2_delta_readings", "case2_delta_horizon")),
     Claim("C9", "Monotone convergence (||e_(j+1)|| <= ||e_j|| on every trial) holds for ||Delta|| < 1",
           "Section 3.3 (Proposition 1); Section 4.2 (Figure 6)",
           "no causal Delta with ||Delta||_2 < 1 makes ||e_j|| rise on any trial (the committed sweeps: shifts c S^k "
           "over k and sign, LTI Toeplitz, causal random, causal worst case, parameter draws, at N = 300 and 2000; "
           "one rise is a counterexample); whether the runs still converge is reported",
-          "figures/prop1_counterexamples.png", _conv_below_one),
+          "figures/prop1_counterexamples.png", _conv_below_one,
+          reads=("prop1_counterexamples", "prop1_radius_summary")),
     Claim("C9b", "The bound of eq. (60) holds on every trial when ||Delta|| < 1", "Section 3.3, eq. (60)",
           "||e_(j+1)||^2 + w alpha^2 <= RHS of eq. (60) on every trial of every causal run with ||Delta|| < 1 "
-          "(one violation fails)", "figures/prop1_counterexamples.png", _eq60_bound),
+          "(one violation fails)", "figures/prop1_counterexamples.png", _eq60_bound,
+          reads=("prop1_eq60_search",)),
     Claim("C10", "There is no guarantee for ||Delta|| = 1.2", "Section 4.2 (Figure 7)",
           "a run of Figure 7 (||Delta|| = 1.2) rises on some trial (where is given); it also follows from the radius "
           "bound f(c, rho) <= f(1, rho) = 1, so only the runs can fail it", "figures/fig7_uncertainty_large.png",
-          _no_guarantee_large),
+          _no_guarantee_large,
+          reads=("case2_convergence", "prop1_radius_summary")),
     Claim("C11", "With an indefinite H, norm convergence with conventional methods is challenging",
           "Section 4.1", "conventional ILC (Arimoto P-type, gradient with three steps, norm-optimal, model inverse) "
           "on the same H: fails if one reaches 1e-3 ||e_0|| before the proposed method, holds if none reaches it "
           "within the trials of notebook 02, partly otherwise; not testable where H + H^T is definite (the "
           "premise); the methods it rests on are named, the cause of a slow one is given", "figures/02_methods_paper.png",
-          _conventional_methods),
+          _conventional_methods,
+          reads=("ilc_method_comparison", "ilc_gradient_conditioning")),
     Claim("P1c", "Beyond the paper: Proposition 1 corrected: with P_0 = 0, Q_d = q I, mu below bound (56) and a plant "
           "(I + Delta) H the same on trials t-1 and t, ||e_t|| <= ||e_(t-1)|| if ||Delta||_2 <= r_cert(t) = "
           "1/sqrt(kappa(H P_t)), any Delta; not for a plant that changes between trials",
@@ -707,251 +622,14 @@ CLAIMS = [
           "holds if no search finds a rise at a trial t with ||Delta|| <= r_cert(t) (notebook 05's per-trial "
           "search, the committed sweeps, the fixed plant after each gain step of prop1_trial_varying) and r_cert <= "
           "the exact radius on every trial; the per-trial and fixed-plant brackets, the rise at a plant change and "
-          "the cost of a monotone step are reported", "figures/prop1_radius.png", _prop1_corrected),
+          "the cost of a monotone step are reported", "figures/prop1_radius.png", _prop1_corrected,
+          reads=("prop1_radius_summary",)),
 ]
 
-TABLES_USED = ("model_poles_zeros", "case1_setup", "case1_convergence", "case1_strict_decrease", "case1_qd_w_equivalence",
-               "gi_mu_sweep", "case2_delta_distribution", "case2_convergence", "prop1_counterexamples",
-               "prop1_eq60_search", "case2_delta_readings", "case2_delta_worst_corner", "case2_delta_horizon",
-               "design_sensitivity", "case1_baselines", "case1_p_structure", "ilc_method_comparison",
-               "case1_p_definiteness", "ilc_gradient_conditioning", "prop1_radius_summary")
-#: Committed sweeps the claims read (``reports/sweeps/NAME/results.csv``), as tables "sweep:NAME".
-SWEEPS_USED = ("design_map", "case2_n300")
+#: The notebook tables and committed sweeps the C and P rows read (their :attr:`Claim.reads`).
+TABLES_USED, SWEEPS_USED = tables_read(CLAIMS)
 
 
-def load_tables(tables_dir: str | Path, names=None, sweeps_dir: str | Path | None = None,
-                root: str | Path | None = None, sweeps=SWEEPS_USED) -> dict:
-    """Read the CSV tables the claims use (``names``, default :data:`TABLES_USED`); a missing
-    table maps to None.
-
-    With ``sweeps_dir`` the committed sweeps ``sweeps`` (default :data:`SWEEPS_USED`) are read too, as
-    ``"sweep:NAME"`` (their ``results.csv``, or the finished part), and ``"sweep_status"``
-    says whether their inputs are still current (against the files under ``root``).
-    """
-    tables_dir = Path(tables_dir)
-    out = {}
-    for name in (TABLES_USED if names is None else names):
-        p = tables_dir / f"{name}.csv"
-        out[name] = pd.read_csv(p) if p.is_file() else None
-    if sweeps_dir is not None:
-        from supercav.studies.sweep_report import read_results, sweep_status
-
-        for name in sweeps:
-            out[f"sweep:{name}"] = read_results(sweeps_dir, name)
-        if root is not None:
-            out["sweep_status"] = sweep_status(sweeps_dir, root, sweeps)
-    return out
-
-
-def _verdict_of(claim: Claim, tables: dict, variant: str) -> tuple[str, str]:
-    """(verdict, evidence) of one claim and variant, with every failure mode made explicit."""
-    try:
-        verdict, evidence = claim.evaluate(tables, variant)
-    except _Missing as exc:
-        return NOT_EVALUATED, f"table {exc} missing"
-    except _NotFinite as exc:
-        return NOT_EVALUATED, f"a value the verdict needs is not finite: {exc}"
-    except (KeyError, IndexError) as exc:
-        return NOT_EVALUATED, f"needed data absent ({exc!r})"
-    if verdict not in VERDICTS:
-        raise ValueError(f"claim {claim.claim_id}: verdict {verdict!r} is not one of {VERDICTS}")
-    if verdict != NOT_EVALUATED and _NAN.search(evidence):
-        return NOT_EVALUATED, f"a number the verdict is computed from is NaN: {evidence}"
-    return verdict, evidence
-
-
-def evaluate_claim_rows(claims, tables: dict, variants=VARIANTS) -> pd.DataFrame:
-    """The claims table for ``claims``: each evaluated per variant on the loaded ``tables``.
-
-    A claim whose table is absent, whose table lacks the rows it needs, or whose verdict would
-    rest on a NaN, is "not evaluated" with the reason. Shared by :func:`evaluate_claims` and
-    :func:`supercav.studies.claims_beyond.evaluate_beyond_claims`.
-
-    Returns
-    -------
-    DataFrame
-        claim_id, claim, where, criterion, verdict_<variant>, evidence_<variant>, figure.
-    """
-    rows = []
-    for c in claims:
-        row = {"claim_id": c.claim_id, "claim": c.claim, "where": c.where, "criterion": c.criterion}
-        for v in variants:
-            row[f"verdict_{v}"], row[f"evidence_{v}"] = _verdict_of(c, tables, v)
-        row["figure"] = c.figure
-        rows.append(row)
-    return pd.DataFrame(rows)
-
-
-def evaluate_claims(tables_dir: str | Path, variants=VARIANTS, sweeps_dir: str | Path | None = None,
-                    root: str | Path | None = None) -> pd.DataFrame:
-    """Evaluate every claim in :data:`CLAIMS` from the tables in ``tables_dir`` (and the
-    committed sweeps in ``sweeps_dir``, where a claim reports them).
-
-    Returns
-    -------
-    DataFrame
-        claim_id, claim, where, criterion, verdict_<variant>, evidence_<variant>, figure.
-    """
-    return evaluate_claim_rows(CLAIMS, load_tables(tables_dir, sweeps_dir=sweeps_dir, root=root), variants)
-
-
-def _verdict_cell(verdict: str) -> str:
-    """Bold for holds / fails / partly; italic for the verdicts that are not a result."""
-    return f"*{verdict}*" if verdict in (NOT_TESTABLE, NOT_EVALUATED) else f"**{verdict}**"
-
-
-def compact_where(text: str) -> str:
-    """A "where it holds" text without its grids' spans: ``(M = 90 points: w ... )`` becomes ``(M = 90)``.
-
-    Examples
-    --------
-    >>> compact_where("holds for w <= 1e-08, fails above (M = 6 points: w 1e-09 to 1e-07, mu 0.5 to 0.9)")
-    'holds for w <= 1e-08, fails above (M = 6)'
-    """
-    out, i = [], 0
-    while (k := text.find(" (M = ", i)) >= 0:
-        depth, j = 0, k + 1
-        while j < len(text):
-            depth += {"(": 1, ")": -1}.get(text[j], 0)
-            if depth == 0:
-                break
-            j += 1
-        m = re.match(r" \(M = (\d+)", text[k:])
-        out.append(text[i:k] + f" (M = {m.group(1)})")
-        i = j + 1
-    text = "".join(out) + text[i:]
-    return "reproduction point only" if text.startswith("at the reproduction point only") else text
-
-
-def _top_level_parts(text: str) -> list[str]:
-    """``text`` split at its top-level ``"; "`` (not inside brackets)."""
-    parts, depth, start = [], 0, 0
-    for i, ch in enumerate(text):
-        depth += {"(": 1, "[": 1, "{": 1, ")": -1, "]": -1, "}": -1}.get(ch, 0)
-        if ch == ";" and depth == 0 and text[i + 1:i + 2] == " ":
-            parts.append(text[start:i])
-            start = i + 2
-    return parts + [text[start:]]
-
-
-#: Short names of the sub-grids a where-text may name (supercav.studies.claim_space).
-_PART_NAMES = {"design map": "design", "horizon": "horizon", "monotone and near zero": "", "monotone (partly)":
-               "monotone", "notebook 08's runs": "", "(plant, horizon) cases": "", "the runs": "",
-               "largest ||Delta|| of the draws per horizon": "horizons",
-               "32 causal shifts c S^k (|c| < 1) per (w, horizon)": "", "no conventional method first": ""}
-
-
-def where_label(text: str) -> str:
-    """A few words for a where-text of :func:`supercav.studies.claim_space.region_text`: where the row holds.
-
-    Examples
-    --------
-    >>> where_label("holds on the whole grid (M = 180 points: w 2.5e-12 to 2.5e-05)")
-    'all 180'
-    >>> where_label("design map: holds for q_pitch_rate <= t, fails above, with t from 0.1 to 0.3 over the other "
-    ...             "choices (tightest at dt = 0.02 s) (M = 27 points: ...); horizon: holds for horizon_s >= 1.5 s, "
-    ...             "fails below (M = 7 points: ...)")
-    'design: q_pitch_rate <= 0.1-0.3 (27); horizon: horizon_s >= 1.5 s (7)'
-    """
-    labels, at = [], 0
-    for part in _top_level_parts(text):
-        at = text.index(part, at)
-        name, _, body = part.partition(": ") if ": " in part.split(" (M = ")[0] else ("", "", part)
-        if name and not body.startswith(("holds", "fails", "the premise")):
-            name, body = "", part  # a colon inside the sentence, not a sub-grid's name
-        if name.startswith("against the best of"):
-            name = ""
-        m = re.search(r"\(M = (\d+)", text[at:])  # this part's grid, or the sentence's when it continues
-        n = m.group(1) if m else ""
-        if body.startswith("holds on the whole grid"):
-            lab = f"all {n}"
-        elif body.startswith("fails on the whole grid"):
-            lab = f"none of {n}"
-        elif mm := re.match(r"holds for (\S+) (<=|>=) t, fails \w+, with t from (\S+) to ([^ ]+(?: s)?) over", body):
-            lab = f"{mm.group(1)} {mm.group(2)} {mm.group(3)}-{mm.group(4)} ({n})"
-        elif mm := re.match(r"holds for (\S+) (<=|>=) ([^,]+), fails", body):
-            lab = f"{mm.group(1)} {mm.group(2)} {mm.group(3)} ({n})"
-        elif mm := re.match(r"holds for (\S+) in (\{[^}]*\}[^,]*), fails", body):
-            lab = f"{mm.group(1)} in {mm.group(2)} ({n})"
-        elif mm := re.match(r"holds at (\d+) of (\d+) points", body):
-            lab = f"{mm.group(1)} of {mm.group(2)}"
-        elif body.startswith("independent of the open choices"):
-            lab = "no open choice"
-        elif "premise" in body and "none" in body:
-            lab = "premise absent"
-        else:
-            continue
-        short = _PART_NAMES.get(name, re.sub(r"^\d+ ", "", name))
-        if short == "monotone" and labels and labels[0].startswith("all "):
-            continue  # holds everywhere, so its monotone half does too
-        labels.append(f"{short}: {lab}" if short else lab)
-    return "; ".join(labels)
-
-
-def claims_markdown(df: pd.DataFrame, glossary: Path | None = None) -> str:
-    """The claims section of ``reports/README.md``: id, claim and the two verdicts; then one
-    evidence line per row (the first clause of each evidence) and the glossary
-    (``data/glossary.toml``, or the file ``glossary``). The criteria, where each claim is made,
-    the full evidence and the figures are in ``tables/claims.md``. Norms are written ‖x‖.
-    """
-    from supercav.paths import repo_root
-    from supercav.report.tables import glossary_table, readable_norms
-
-    lines = ["## Claims of the paper, checked", "",
-             "`paper`: eqs. 27-28 as printed; `consistent`: the Jacobian of the printed nonlinear model. B, P rows: "
-             "beyond the paper; O rows: beyond the vehicle (one verdict). *not testable*: the experiment could not "
-             "exercise the claim; *true by construction*: the row cannot fail (why: its evidence). Verdicts at the "
-             "reproduction point; in brackets: where the row holds on the grid of the choices the paper leaves open "
-             "(M points). Choices, falsifiers, full evidence: [tables/claims.md](tables/claims.md). Symbols: [Glossary](#glossary).", ""]
-    said: dict[str, str] = {}  # a long label -> the first row that gave it
-
-    def cell(r, v):
-        label = where_label(str(r.get(f"where_{v}", ""))) if f"where_{v}" in r.index else ""
-        if len(label) > 30:
-            label = f"as {said[label]}" if said.setdefault(label, r["claim_id"]) != r["claim_id"] else label
-        return _verdict_cell(str(r.get(f"verdict_{v}", ""))) + (f" ({label})" if label else "")
-    rows = [[r["claim_id"], r["claim"], cell(r, "paper"), cell(r, "consistent")] for _, r in df.iterrows()]
-    lines.append(markdown_table(["id", "claim", "paper", "consistent"], rows).rstrip("\n"))
-    lines += ["", "**Evidence** (first clause; *both*: both variants; *as X*: as row X)", ""]
-    first: dict[str, str] = {}  # headline -> the first row that gave it
-    for _, r in df.iterrows():
-        p, c = headline(str(r.get("evidence_paper", ""))), headline(str(r.get("evidence_consistent", "")))
-        said = {h: f"*as {first[h]}*" if first.get(h, r["claim_id"]) != r["claim_id"] else h for h in (p, c)}
-        first.update({h: first.get(h, r["claim_id"]) for h in (p, c)})
-        text = f"*both*: {said[p]}" if p == c else f"paper: {said[p]} · consistent: {said[c]}"
-        lines.append(readable_norms(f"- **{r['claim_id']}** {text}").replace("|", "\\|"))
-    glossary = repo_root() / "data" / "glossary.toml" if glossary is None else glossary
-    lines += ["", "## Glossary", "", glossary_table(glossary).rstrip("\n")]
-    return "\n".join(lines) + "\n"
-
-
-def write_claims(df: pd.DataFrame, out: dict) -> list[Path]:
-    """Write the claims: ``tables/claims.csv``, ``tables/claims.md`` (every column, figures
-    linked) and the summary section ``summary_sections/07_claims.md``.
-
-    Parameters
-    ----------
-    df : pandas.DataFrame
-        From :func:`evaluate_claims` (and any rows appended to it).
-    out : dict
-        The folders of :func:`supercav.report.tables.output_dirs`.
-
-    Returns
-    -------
-    list of pathlib.Path
-        The files written.
-    """
-    from supercav.report.tables import to_markdown, write_table
-
-    written = list(write_table(df, out["root"], "claims", markdown=False))
-    full = df.copy()
-    full["figure"] = [f"[{Path(f).name}](../{f})" for f in full["figure"]]
-    md = out["tables"] / "claims.md"
-    md.write_text("**Claims of the paper, checked (every column)**\n\nSymbols: [Glossary](../README.md#glossary)\n\n"
-                  + to_markdown(full), encoding="utf-8")
-    section = out["summary_sections"] / "07_claims.md"
-    section.write_text(claims_markdown(df), encoding="utf-8")
-    return [*written, md, section]
 
 
 # --------------------------------------------------------------------------------------

@@ -23,22 +23,16 @@ import numpy as np
 import pandas as pd
 
 from supercav.report.tables import value_or_bound
-from supercav.studies.claims import NOT_EVALUATED, TRUE_BY_CONSTRUCTION, load_tables
+from supercav.studies.claims.base import NOT_EVALUATED, TRUE_BY_CONSTRUCTION
 
 __all__ = ["Choice", "CHOICES", "RowSpace", "ROW_SPACE", "TRUE_BY_CONSTRUCTION", "region_text", "add_choice_columns",
-           "choices_text", "REGION_TABLES", "REGION_SWEEPS", "load_region_tables"]
+           "choices_text", "REGION_TABLES", "REGION_SWEEPS"]
 
 #: Notebook tables the regions read (``tables/NAME.csv``).
 REGION_TABLES = ("design_sensitivity", "ilc_definiteness_horizon", "gi_mu_sweep", "case2_delta_horizon",
                  "other_plants_stalls", "nonlinear_summary", "other_plants_penalty")
 #: Committed sweeps the regions read (``reports/sweeps/NAME/results.csv``), as tables "sweep:NAME".
 REGION_SWEEPS = ("verdict_grid", "verdict_grid_peers", "verdict_grid_shift")
-
-
-def load_region_tables(tables_dir, sweeps_dir=None, root=None) -> dict:
-    """The tables and committed sweeps that :func:`add_choice_columns` reads (missing: None)."""
-    return load_tables(tables_dir, REGION_TABLES, sweeps_dir=sweeps_dir, root=root, sweeps=REGION_SWEEPS)
-
 
 
 @dataclass(frozen=True)

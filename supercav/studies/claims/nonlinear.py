@@ -20,7 +20,7 @@ import numpy as np
 import pandas as pd
 
 from supercav.report.tables import value_or_bound
-from supercav.studies.claims import FAILS, HOLDS, NOT_TESTABLE, PARTLY, Claim, _finite, _table, evaluate_claim_rows, load_tables
+from supercav.studies.claims.base import FAILS, HOLDS, NOT_TESTABLE, PARTLY, Claim, _finite, _table, evaluate_claim_rows, read_tables
 
 __all__ = ["BEYOND_CLAIMS", "evaluate_beyond_claims"]
 
@@ -187,39 +187,46 @@ BEYOND_CLAIMS = [
           "stabilises the nonlinear vehicle", "not in the paper (its 'conventional LQR', Figure 5, runs on the "
           "linear model only)", "the largest closed-loop pole modulus of that gain on the true Jacobian (the "
           "nonlinear model at trim, ZOH) is below 1 and trial 0 of notebook 08's nonlinear run stays in the domain",
-          "figures/08_nominal_paper.png", _fin_lqr_stabilises),
+          "figures/08_nominal_paper.png", _fin_lqr_stabilises,
+          reads=("nonlinear_fin_lqr",)),
     Claim("B1", "Beyond the paper: the proposed method converges monotonically on the nonlinear "
           "vehicle (default command amplitude)", "not in the paper (Section 4 calls the vehicle "
           "nonlinear; every trial of Sections 4.1-4.2 runs on the linear model)",
           "nonlinear sampled-data loop as the true plant; ||e_j+1|| <= ||e_j|| (1 + 1e-9) + 1e-12 "
           "for every trial and ||e_n|| / ||e_0|| <= 1e-2, with the update's model (a) lifted LTI at "
-          "trim and (b) LTV re-linearised", "figures/08_nominal_consistent.png", _on_summary(_monotone(min))),
+          "trim and (b) LTV re-linearised", "figures/08_nominal_consistent.png", _on_summary(_monotone(min)),
+          reads=("nonlinear_summary",)),
     Claim("B2", "Beyond the paper: the same at a larger amplitude where the nonlinearity matters "
           "(inside the small-angle bound)", "not in the paper", "as B1 at notebook 08's "
           "large_amplitude (nonlinear_validity.csv gives its peaks and gap to the lifted model)",
-          "figures/08_nominal_consistent.png", _on_summary(_monotone(max))),
+          "figures/08_nominal_consistent.png", _on_summary(_monotone(max)),
+          reads=("nonlinear_summary",)),
     Claim("B3", "Beyond the paper: random measurement noise leaves a floor on the true tracking error",
           "Conclusion: 'zero convergence ... may be weakened by measurement noise'",
           "proposed method, model (a), noise on q at each sigma and seed: the true floor (each trial's learnt "
           "input replayed on the noise-free loop, mean ||r - q|| over the last 10 trials) is above the "
           "noise-free run's ||e_n|| in every run; true floor / (sigma sqrt N) is reported, the measured floor "
           "(at least about sigma sqrt N by construction) is context", "figures/08_noise_floor_consistent.png",
-          _on_summary(_noise_floor_unfiltered)),
+          _on_summary(_noise_floor_unfiltered),
+          reads=("nonlinear_summary",)),
     Claim("B4", "Beyond the paper: a zero-phase Q-filter lowers the noise floor", "Conclusion: 'may "
           "be coped with using some filters'", "same runs with a Butterworth Q-filter applied "
           "forward and backward to the update: filtered true floor < unfiltered true floor for every "
-          "(sigma, seed)", "figures/08_noise_floor_consistent.png", _on_summary(_noise_floor_filtered)),
+          "(sigma, seed)", "figures/08_noise_floor_consistent.png", _on_summary(_noise_floor_filtered),
+          reads=("nonlinear_summary",)),
     Claim("B5", "Beyond the paper: under initial-condition error the error stays bounded at a floor",
           "Conclusion: 'misuse of initial condition may cause a problem to achieve zero convergence'",
           "x_0 drawn about trim every trial (scenario sigma_alpha, sigma_q), every method and seed: "
           "no divergence and ||e_n|| <= ||e_0||; the floor / ||e_0|| is reported",
-          "figures/08_initial_condition_consistent.png", _on_summary(_initial_condition)),
+          "figures/08_initial_condition_consistent.png", _on_summary(_initial_condition),
+          reads=("nonlinear_summary",)),
     Claim("B6", "Beyond the paper: within cavitator deflection limits, the constrained norm-optimal "
           "ILC tracks at least as well as the unconstrained methods on the saturating plant",
           "not in the paper", "limits of the scenario's [nonlinear] section as plant saturation (magnitude and "
           "rate), at the larger amplitude: ||e_n|| of the constrained norm-optimal update (a QP with the box and "
           "the rate limit, OSQP) <= the best of the unconstrained methods, raw and with the input clipped to "
-          "the box each trial", "figures/08_input_limits_consistent.png", _on_summary(_limits)),
+          "the box each trial", "figures/08_input_limits_consistent.png", _on_summary(_limits),
+          reads=("nonlinear_summary",)),
 ]
 
 
@@ -232,7 +239,7 @@ def evaluate_beyond_claims(tables_dir: str | Path, variants=("paper", "consisten
     DataFrame
         The columns of :func:`supercav.studies.claims.evaluate_claims`.
     """
-    tables = load_tables(tables_dir, (SUMMARY[:-4], FIN_LQR))
+    tables = read_tables(tables_dir, (SUMMARY[:-4], FIN_LQR))
     if tables.get(SUMMARY[:-4]) is not None:
         tables[SUMMARY[:-4]] = with_bounds_filled(tables[SUMMARY[:-4]])
     return evaluate_claim_rows(BEYOND_CLAIMS, tables, variants)
