@@ -34,7 +34,7 @@
 implementation: str = "auto"  # adaptive POILC: exact fast path (auto) or the literal dense GI step (literal); one of 'auto', 'literal'
 scenario_file: str = "data/scenarios/default.toml"  # scenario TOML
 variants: list[str] = ["paper", "consistent"]  # model variants to run; 1 to 2 items; each one of 'paper', 'consistent'
-n_trials: int = 200  # ILC trials; in [1, 5000]
+n_trials: int = 0  # ILC trials (0: the scenario's [ilc] n_trials); in [0, 5000]
 horizon: float = 0.0  # trial length in s (0: the scenario's); in [0.0, 20.0]
 figure2_trials: list[int] = [0, 1, 2, 5, 20, 200]  # trials drawn in Figure 2 (one beyond n_trials is named, not drawn); each in [0, 5000], 1 to 20 items
 qd_equivalence_factors: list[float] = [2.0, 3.0]  # factors c in Q_d -> c Q_d; each above 0, 1 to 10 items

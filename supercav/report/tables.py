@@ -13,10 +13,12 @@ import numpy as np
 import pandas as pd
 
 __all__ = ["output_dirs", "write_table", "to_markdown", "markdown_table", "markdown_row", "escape_cell",
-           "readable_norms", "glossary_table", "write_npz", "FLOAT_FORMAT",
+           "readable_norms", "glossary_table", "write_npz", "FLOAT_FORMAT", "CSV_DIGITS",
            "WrittenFiles", "bound_rounding", "value_or_bound", "ROUNDING_BOUND", "BOUND_SUFFIX"]
 
-FLOAT_FORMAT = "%.12g"
+#: Significant digits of a float in the CSV tables (and the sweeps' results): byte-identical re-runs.
+CSV_DIGITS = 12
+FLOAT_FORMAT = f"%.{CSV_DIGITS}g"
 
 #: Relative size at or below which a residual, defect or error of an exact computation is rounding
 #: noise (its digits depend on the CPU's vector kernels): written as this bound, not as a value.

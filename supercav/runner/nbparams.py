@@ -147,12 +147,19 @@ class Case1Params(NotebookParams):
     implementation: Literal["auto", "literal"] = param("auto", _IMPLEMENTATION)
     scenario_file: ScenarioFile = param(_SCENARIO, "scenario TOML")
     variants: Variants = param(_VARIANTS, "model variants to run", max_length=2)
-    n_trials: int = param(200, "ILC trials", 20, ge=1, le=MAX_TRIALS)
+    n_trials: int = param(0, "ILC trials (0: the scenario's [ilc] n_trials)", 20, ge=0, le=MAX_TRIALS)
     horizon: float = param(0.0, "trial length in s (0: the scenario's)", 1.5, ge=0.0, le=20.0, horizon="start")
     figure2_trials: list[Annotated[int, Field(ge=0, le=MAX_TRIALS)]] = param(
         [0, 1, 2, 5, 20, 200], "trials drawn in Figure 2 (one beyond n_trials is named, not drawn)",
         [0, 1, 2, 20, 200], max_length=20)
     qd_equivalence_factors: list[Positive] = param([2.0, 3.0], "factors c in Q_d -> c Q_d")
+
+    @model_validator(mode="after")
+    def _trials_of_the_scenario(self) -> Case1Params:
+        """``n_trials = 0`` is the scenario's ``[ilc] n_trials``: the trial count is declared once, in the scenario."""
+        if self.n_trials == 0:
+            object.__setattr__(self, "n_trials", int(_loaded("scenario", self.scenario_file).ilc["n_trials"]))
+        return self
 
 
 class Case2Params(NotebookParams):

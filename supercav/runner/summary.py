@@ -103,9 +103,8 @@ def _banner(out_dir: Path, notebooks: Sequence[Any], quick: bool) -> list[str]:
 
 
 def _reproducibility_note(timing: Iterable[str]) -> list[str]:
-    from supercav.report.tables import FLOAT_FORMAT
-    digits = FLOAT_FORMAT.strip("%g").lstrip(".")
-    return [f"Floats in the CSV tables have {digits} significant digits (`design_sensitivity` 8: its "
+    from supercav.report.tables import CSV_DIGITS
+    return [f"Floats in the CSV tables have {CSV_DIGITS} significant digits (`design_sensitivity` 8: its "
             "values end a long iteration whose rounding differs between CPUs), in the Markdown copies 4. "
             "In the environment of `requirements-lock.txt` a rerun reproduces every file byte for "
             "byte (`python -m supercav reproduce --check` shows it) except the wall-clock timings: "

@@ -32,6 +32,7 @@ from typing import Annotated, Any, Literal, Sequence
 
 from pydantic import BaseModel, ConfigDict, StrictBool, StrictFloat, StrictInt, StrictStr
 
+from supercav.report.tables import FLOAT_FORMAT  # the tables' digits: byte-identical re-runs
 from supercav.runner.publish import out_write_lock, write_text  # reproduce never exchanges reports/ mid-write
 from supercav.studies.sweep_tasks import (TASKS, Sweep, SweepContext, SweepSpecError, TaskSpec, estimate,
                                           load_sweep)
@@ -42,7 +43,6 @@ __all__ = ["SweepSpecError", "TaskSpec", "SweepContext", "Sweep", "SweepSummary"
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 MAX_SHARD_BYTES = 16 << 20  # a real shard is a few KB
-FLOAT_FORMAT = "%.12g"  # as supercav.report.tables: byte-identical re-runs
 SCHEDULER_TIMEOUT_S, WORKER_WAIT_S = 5.0, 30.0  # each exchange with a scheduler; for its first worker
 HEARTBEAT_S = 2.0  # how often a Dask run asks the scheduler whether it is alive and has workers
 MISSED_HEARTBEATS = 2  # unanswered in a row: the scheduler is lost (one may be a loaded machine's)

@@ -17,6 +17,7 @@ import scipy.linalg
 from supercav.ilc.gi import gi_lyapunov_bound
 from supercav.ilc.algorithms import AdaptivePOILC, TrialResult, run_trials
 from supercav.ilc.lifted import ILCProblem, LiftedPlant
+from supercav.report.tables import CSV_DIGITS
 from supercav.vehicle.model import linearize, trim
 from supercav.vehicle.scenario import VehicleILC, build_vehicle_ilc, trial_peaks
 
@@ -33,8 +34,9 @@ CHECKPOINTS = (0, 1, 2, 5, 10, 20, 50, 100, 200)
 #: Columns of ``tables/case1_strict_decrease.csv`` (claim C3b).
 STRICT_DECREASE_COLUMNS = ("variant", "method", "n_trials", "n_x_zero", "strict", "below_table_digits_from",
                            "below_eps_from", "stall_trial", "error_norm_at_stall")
-#: A decrease of ||e|| below this fraction of ||e_j|| does not show in the tables' 12 significant digits.
-TABLE_DIGITS_DECREASE = 1e-12
+#: A decrease of ||e|| below this fraction of ||e_j|| does not show in the tables' CSV_DIGITS (12) significant
+#: digits (supercav.report.tables.FLOAT_FORMAT, the writer's format).
+TABLE_DIGITS_DECREASE = 10.0 ** -CSV_DIGITS
 
 
 def classical_strict_decrease(variant: str, result: TrialResult, H, w: float) -> dict:
@@ -43,8 +45,8 @@ def classical_strict_decrease(variant: str, result: TrialResult, H, w: float) ->
     From the closed form ``||e_j||^2 - ||e_(j+1)||^2 = X^2 (2w + ||He||^2) / (w + ||He||^2)^2``,
     ``X = <e_j, H e_j>`` (:func:`supercav.ilc.stall.strict_decrease`), never from the rounded norms: the
     decrease is strict on every trial with ``X != 0``. Also where the decrease stops showing: in the
-    tables' 12 digits (``below_table_digits_from``: the first trial from which ``||e||`` falls by less
-    than :data:`TABLE_DIGITS_DECREASE` ``||e_j||`` on every later trial) and in double precision
+    tables' :data:`~supercav.report.tables.CSV_DIGITS` significant digits (``below_table_digits_from``:
+    the first trial from which ``||e||`` falls by less than :data:`TABLE_DIGITS_DECREASE` ``||e_j||`` on every later trial) and in double precision
     (``below_eps_from``), and the fixed point of :func:`supercav.ilc.stall.run_stall` (claim C3's stall).
 
     Returns

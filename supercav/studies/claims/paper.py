@@ -18,11 +18,12 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from supercav.report.tables import CSV_DIGITS
 from supercav.studies.claims.base import (FAILS, HOLDS, NOT_TESTABLE, PARTLY, Claim, _count,
                                           _finite, _Missing, _rows, _table, _truthy, bound_text, tables_read)
 
 __all__ = ["CLAIMS", "TABLES_USED", "SWEEPS_USED", "PAPER_ERRATA", "paper_errata_table",
-           "ZERO_CONVERGENCE_RATIO"]
+           "ZERO_CONVERGENCE_RATIO", "ROUNDED_RATIO_SLACK"]
 
 
 # --------------------------------------------------------------------------------------
@@ -162,6 +163,13 @@ def _classical_only_if(tables, variant):
     return (FAILS if len(conv) else HOLDS), ev
 
 
+#: The worst ratio ||e_(j+1)|| / ||e_j|| of C3b's non-strict reading, C4 and C4b is read from the CSV
+#: (``case1_convergence``, ``case1_p_structure``), rounded to CSV_DIGITS significant digits by its writer
+#: (supercav.report.tables.FLOAT_FORMAT): a ratio within this of 1 is 1 there, neither a rise nor a decrease.
+#: (The strict reading of C3b is judged at full precision in notebook 04: ``case1_strict_decrease``.)
+ROUNDED_RATIO_SLACK = 10.0 ** -CSV_DIGITS
+
+
 def _classical_monotone(tables, variant):
     """C3b: eq. (46)'s strict reading judged from the closed form of eq. (47) at full precision (notebook 04's
     ``case1_strict_decrease``), never from the rounded norms; the non-strict reading is reported."""
@@ -171,13 +179,14 @@ def _classical_monotone(tables, variant):
         raise _Missing("case1_strict_decrease (classical POILC)")
     r = sd.iloc[0]
     n, n_zero = _count(r["n_trials"], "n_trials"), _count(r["n_x_zero"], "n_x_zero")
-    loose = HOLDS if wr <= 1 + 1e-12 else FAILS
+    loose = HOLDS if wr <= 1 + ROUNDED_RATIO_SLACK else FAILS
     strict = HOLDS if n_zero == 0 and loose == HOLDS else FAILS
     ev = (f"strict reading (eq. (46), ||e_(j+1)|| < ||e_j||): {strict}: X_j = <e_j, H e_j> != 0 on "
           f"{n - n_zero} of {n} trials; the closed form of eq. (47), X_j^2 (2w + ||H e_j||^2) / (w + ||H e_j||^2)^2, "
           "is a strict decrease wherever X_j != 0")
     if not pd.isna(r["below_table_digits_from"]):
-        ev += (f"; the decrease no longer shows in the tables' 12 digits from trial {int(r['below_table_digits_from'])}"
+        ev += (f"; the decrease no longer shows in the tables' {CSV_DIGITS} digits from trial "
+               f"{int(r['below_table_digits_from'])}"
                + (f" and is below double precision of ||e_j||^2 from trial {int(r['below_eps_from'])}"
                   if not pd.isna(r["below_eps_from"]) else "")
                + (f", where the run is at C3's fixed point (trial {int(r['stall_trial'])}, ||e|| = "
@@ -230,7 +239,7 @@ def _adaptive_zero(tables, variant):
                f"(sign-definite), while eq. (52) is solved only gradually (relative residual {res})")
     if len(i):
         ev += f"; the verdict rests on P_0 = 0 (P_0 = I, row C4b: ||e_n||/||e_0|| = {float(i['final_ratio'].iloc[0]):.3g})"
-    return _monotone_to_zero(wr <= 1 + 1e-12, fr, ev + _bound_note(tables, variant))
+    return _monotone_to_zero(wr <= 1 + ROUNDED_RATIO_SLACK, fr, ev + _bound_note(tables, variant))
 
 
 def _monotone_to_zero(mono: bool, final_ratio: float, ev: str):
@@ -248,7 +257,7 @@ def _adaptive_zero_identity(tables, variant):
     ev = (f"worst ratio {wr:.6f}, ||e_{n}||/||e_0|| = {fr:.3g} from P_0 = I (the paper gives no P_0; C4 is the "
           f"scenario's P_0 = 0){_definite_trials_text(tables, variant)}; eq. (52) residual "
           f"{float(last['lyapunov_residual']):.3g} of ||Q_d||_F = {float(last['qd_norm']):.3g} at trial {n}")
-    return _monotone_to_zero(wr <= 1 + 1e-12, fr, ev)
+    return _monotone_to_zero(wr <= 1 + ROUNDED_RATIO_SLACK, fr, ev)
 
 
 def _qd_faster(tables, variant):
@@ -551,7 +560,7 @@ CLAIMS = [
     Claim("C3b", "Classical POILC error norms decrease monotonically (eq. 46)", "Section 3, eq. (46)-(47)",
           "eq. (46) is strict: ||e_(j+1)|| < ||e_j|| on every trial, judged from the closed form of eq. (47) at full "
           "precision (strict wherever X_j = <e_j, H e_j> != 0; a trial with X_j = 0 fails it), never from rounded "
-          "norms; the trials from which the decrease no longer shows (12 digits, double precision) are stated; "
+          f"norms; the trials from which the decrease no longer shows ({CSV_DIGITS} digits, double precision) are stated; "
           "the non-strict reading (worst ||e_(j+1)||/||e_j|| <= 1) is reported",
           "figures/fig3_error_norm.png", _classical_monotone,
           reads=("case1_convergence", "case1_strict_decrease")),
