@@ -1,21 +1,20 @@
-"""Issue 17 (claims, third review) and the claims items of issues 16 and 19.
+"""The verdict rules of the C and B rows: what makes a row hold, fail, "not testable" or "not evaluated".
 
-Each test here fails on the base commit 2562a35 (its table or its code): the verdicts a
-referee would overturn (C2b, C8, C11), the new rows (C3c, B0, P1c), "not testable" and "not
-evaluated" for a NaN, evidence as bounds where it is rounding noise, and the mathematics of
-the corrected Proposition 1.
+The verdicts a referee would overturn (C2b, C8, C11), the rows C3c, B0, "not testable" and "not
+evaluated" for a NaN, B3/B4 on the true error, B6 against clipped baselines, and evidence written as
+bounds where it is rounding noise (first asked for in issues 16, 17 and 19; each test failed on the
+base commit 2562a35). The corrected Proposition 1 and row P1c: tests/test_claims_prop1.py.
 """
 
 import numpy as np
 import pandas as pd
 import pytest
 
-from supercav.studies import prop1_radius as p1
 from supercav.studies.claims import (CLAIMS, NOT_EVALUATED, NOT_TESTABLE, PAPER_ERRATA, claims_markdown, evaluate_claim_rows,
                              evaluate_claims, load_tables, paper_errata_table, TABLES_USED)
 from supercav.vehicle.params import load_scenario
 from supercav.vehicle.scenario import build_vehicle_ilc
-from supercav.studies.uncertainty import DeltaSpec, nominal_channel, run_under_delta, search_rows_from_sweeps
+from supercav.studies.uncertainty import nominal_channel, search_rows_from_sweeps
 
 from conftest import ROOT
 
@@ -298,130 +297,3 @@ def test_rounding_noise_is_written_as_a_bound(committed):
 def test_eq60_middle_line_misprint_is_in_the_errata():
     (p13,) = [e for e in PAPER_ERRATA if e[0] == "P13"]
     assert "eq. (60)" in p13[1] and "n^2" in p13[3]
-
-
-# --------------------------------------------------------------------------------------
-# 5. the corrected Proposition 1
-# --------------------------------------------------------------------------------------
-def test_mode_gains_are_the_gi_iterate(channels):
-    import copy
-
-    ch = channels["paper"]
-    gi = copy.copy(ch.gi)
-    gi.start(ch.mu)
-    lam = p1.mode_gains(ch.gi.s, ch.mu, ch.q, [1, 2, 7, 30])
-    got = []
-    for t in range(1, 31):
-        gi.advance()
-        if t in (1, 2, 7, 30):
-            got.append(gi.s * gi.x)
-    np.testing.assert_allclose(np.array(got), lam, rtol=1e-12, atol=1e-15)
-    assert np.all(lam < 0)  # sign of q on every mode: H P_t is negative definite
-
-
-def test_certified_radius_is_the_kantorovich_limit_and_f_is_monotone():
-    kappa = np.array([1.0, 2.0, 41.4, 797.3])
-    np.testing.assert_allclose(p1.one_step_radius(p1.kantorovich_cosine(kappa), 1.0), 1 / np.sqrt(kappa), rtol=1e-12)
-    c, rho = np.meshgrid(np.linspace(0.05, 1, 40), np.linspace(0.01, 0.99, 40))
-    f = p1.one_step_radius(c, rho)
-    assert np.all(np.diff(f, axis=1) > 0)  # up in c
-    assert np.all(np.diff(f[:, :-1], axis=0) < 0) and np.allclose(f[:, -1], 1.0)  # down in rho (flat at c = 1)
-    # the bound is attained: unstructured exact radius = f(cosine, rho) on a random SPD step
-    rng = np.random.default_rng(1)
-    Q, _ = np.linalg.qr(rng.standard_normal((20, 20)))
-    M = Q @ np.diag(rng.uniform(0.1, 2.0, 20)) @ Q.T
-    e = rng.standard_normal(20)
-    g = M @ e
-    a = e @ g / (1e-3 + g @ g)
-    cos = e @ g / (np.linalg.norm(e) * np.linalg.norm(g))
-    assert p1.unstructured_radius(e, g, a) == pytest.approx(float(p1.one_step_radius(cos, g @ g / (1e-3 + g @ g))),
-                                                            rel=1e-10)
-
-
-def test_causal_worst_case_is_attained_and_not_beaten():
-    from scipy.optimize import minimize
-
-    rng = np.random.default_rng(4)
-    n, d = 5, 0.4
-    idx = np.tril_indices(n)
-    for _ in range(3):
-        e, g, a = rng.standard_normal(n), rng.standard_normal(n), 0.4 * rng.standard_normal()
-        wc = p1.causal_worst_case(e, g, a, d)
-        D = p1.causal_delta_matrix(g, wc["y"], d * (1 + 1e-12))
-        assert not np.any(np.triu(D, 1)) and np.linalg.norm(D, 2) <= d * (1 + 1e-9)
-        assert np.linalg.norm(e - a * (g + D @ g)) ** 2 == pytest.approx(wc["e_next_sq"], rel=1e-12)
-
-        def neg(p):
-            M = np.zeros((n, n))
-            M[idx] = p
-            return -np.linalg.norm(e - a * (g + d * M / np.linalg.norm(M, 2) @ g)) ** 2
-
-        best = max(-minimize(neg, rng.standard_normal(idx[0].size), method="Nelder-Mead",
-                             options={"maxiter": 3000}).fun for _ in range(6))
-        assert best <= wc["e_next_sq"] * (1 + 1e-9)
-        r = p1.causal_radius(e, g, a)
-        if np.isfinite(r) and r > 0:
-            assert p1.causal_worst_case(e, g, a, r)["e_next_sq"] == pytest.approx(float(e @ e), rel=1e-10)
-
-
-@pytest.mark.parametrize("variant", ["paper", "consistent"])
-def test_search_at_099_rcert_finds_no_rise_and_above_the_unstructured_radius_one_does(channels, variant):
-    """The certificate is not beaten by any family at 0.99 min r_cert; the rank-one worst case
-    just above the exact unstructured radius of trial 1 makes that trial rise."""
-    ch = channels[variant]
-    R = p1.radius_table(ch, 60)
-    assert np.all(R["r_cert"] <= R["r_unstructured_exact"] * (1 + 1e-9))
-    ver = p1.verification_search(ch, R["r_cert"], [0.99 * R["r_cert"].min()], 60, seed=3, n_random=1,
-                                 shifts=(0, 1, 3, 20))
-    assert ver["rises_certified"] == 0 and ver["trials_certified"] == ver["runs"] * 60
-    assert ver["closest_ratio"] < 1
-    above = run_under_delta(ch, DeltaSpec("worst_rank_one", 1.01 * R["r_unstructured_exact"][0],
-                                          (("per_trial", True),)), 1)["error_norms"]
-    assert above[1] > above[0]
-
-
-def test_smallest_causal_counterexample_is_a_fixed_causal_plant(channels):
-    ch = channels["consistent"]
-    res = p1.targeted_counterexample(ch, 1, 40, rel_tol=1e-3)
-    assert res["is_causal"] and res["first_rise_trial"] == 1
-    assert res["delta_norm"] == pytest.approx(res["one_step_causal_radius"], rel=2e-3)
-    assert res["delta_norm"] >= p1.certified_radius(p1.condition_numbers(ch.gi.s, ch.mu, ch.q, 1))[0]
-
-
-def test_damped_step_is_monotone_against_the_worst_delta(channels):
-    ch = channels["paper"]
-    for rule in ("online", "a_priori"):
-        run = p1.run_damped(ch, 0.5, 60, rule=rule, adversary="worst_rank_one")
-        en = run["error_norms"]
-        assert np.all(en[1:] <= en[:-1] * (1 + 1e-12)), rule
-    undamped = p1.run_damped(ch, 0.5, 60, rule="online")["beta"]
-    assert (undamped < 1).any()  # the rule did have to reduce the step
-
-
-def test_p1c_row_follows_from_its_summary(tmp_path):
-    row = {"variant": "paper", "n_trials": 100, "r_cert_min": 0.0354, "r_cert_min_trial": 1, "r_cert_last": 0.45,
-           "r_cert_refined": 0.067, "r_unstructured_min": 0.136, "r_unstructured_min_trial": 8,
-           "causal_counterexample": 0.242, "causal_counterexample_method": "causal_history",
-           "verification_runs": 10, "verification_trials_certified": 500, "verification_rises_certified": 0,
-           "closest_approach_ratio": 0.999, "sweep_runs_below_rcert": 4, "sweep_rises_below_rcert": 0,
-           "cost_delta": 0.2, "cost_text": "x"}
-    from test_prop1_fourth_review import SUMMARY  # issue 25: the columns P1c reads now
-
-    row = dict(SUMMARY, **row)
-    pd.DataFrame([row]).to_csv(tmp_path / "prop1_radius_summary.csv", index=False)
-    c = evaluate_claims(tmp_path, variants=("paper",)).set_index("claim_id")
-    assert c.loc["P1c", "verdict_paper"] == "holds" and "causal bracket [0.0354, 0.242]" in c.loc["P1c", "evidence_paper"]
-    pd.DataFrame([dict(row, verification_rises_certified=1)]).to_csv(tmp_path / "prop1_radius_summary.csv", index=False)
-    assert evaluate_claims(tmp_path, variants=("paper",)).set_index("claim_id").loc["P1c", "verdict_paper"] == "fails"
-
-
-def test_adversarial_sweep_is_committed_and_current():
-    from supercav.studies import sweep_report as sr
-
-    st = sr.sweep_status(SWEEPS, ROOT, ("prop1_adversarial",)).iloc[0]
-    assert st["complete"] and st["current"]
-    adv = sr.read_results(SWEEPS, "prop1_adversarial")
-    found = adv[adv.found.astype(bool)]
-    best = found.groupby("variant")["delta_norm"].min()
-    assert best["paper"] < 0.3 < 0.7 and best["consistent"] < 0.5  # below the prop1 sweeps' 0.7
-    assert (found["delta_norm"] >= found["r_cert_target"]).all()

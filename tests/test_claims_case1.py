@@ -1,7 +1,7 @@
-"""Issue 25 (claims, fourth review), "Evidence each verdict rests on" (C9 and C10 are in tests/test_prop1_*.py).
+"""The Case 1 and Section 3 rows (C2-C7, C11): the evidence each verdict rests on (C9, C10, P1c:
+tests/test_claims_prop1.py).
 
-Each test fails on the base commit 5eda634 (its claims code, its README or notebook 03's table):
-C7 judged on each variant's own H, C3b under the strict eq. (46), C4 / C4b split by P_0, C2 / C3
+First asked for in issue 25; each test failed on the base commit 5eda634: C7 judged on each variant's own H, C3b under the strict eq. (46), C4 / C4b split by P_0, C2 / C3
 naming the design choice, C3c under both readings, C11 resting on the methods that reach 1e-3 first,
 and the README's findings against the tables.
 """

@@ -1,5 +1,5 @@
-"""The review machinery of issue 9: signals per trial, baselines, P_j structure, design
-sensitivity, ||Delta|| readings, and claims whose verdicts follow from searches."""
+"""The studies that make the claims' inputs (first asked for in issue 9): signals per trial, baselines,
+P_j structure, design sensitivity, ||Delta|| readings, and claims whose verdicts follow from searches."""
 
 import numpy as np
 import pandas as pd
