@@ -111,3 +111,29 @@ def test_case1_trials_come_from_the_scenario():
     scenario = load_scenario(ROOT / "data" / "scenarios" / "default.toml")
     assert Case1Params().n_trials == scenario.ilc["n_trials"] == 200
     assert Case1Params(n_trials=7).n_trials == 7
+
+
+def test_the_tables_c3b_and_o1_read_have_their_declared_columns():
+    """The columns declared beside the writers are the committed tables' columns."""
+    from supercav.studies.other_plants import STALL_COLUMNS
+
+    sd = pd.read_csv(TABLES / "case1_strict_decrease.csv")
+    assert tuple(sd.columns) == experiments.STRICT_DECREASE_COLUMNS == tuple(experiments.STRICT_DECREASE)
+    conv = pd.read_csv(TABLES / "case1_convergence.csv")
+    assert set(experiments.CONVERGENCE) | {experiments.error_column(c) for c in experiments.CHECKPOINTS} <= set(conv)
+    assert tuple(pd.read_csv(TABLES / "other_plants_stalls.csv").columns) == tuple(STALL_COLUMNS)
+    assert STALL_COLUMNS.hht == "H+H^T" and experiments.STRICT_DECREASE.n_x_zero == "n_x_zero"
+
+
+def test_the_writers_write_their_declared_columns():
+    from supercav.ilc.algorithms import ClassicalPOILC, run_trials
+    from supercav.studies import other_plants as op
+
+    setup = op.reference_setup(horizon=1.0)
+    stalls = op.stall_search([(1.0, setup)], 30)
+    assert tuple(stalls.columns) == tuple(op.STALL_COLUMNS) and len(stalls) == 1
+    res = run_trials(ClassicalPOILC(w=setup.ilc["w"]), setup.problem, 30)
+    row = experiments.classical_strict_decrease("paper", res, setup.H, setup.ilc["w"])
+    assert tuple(row) == experiments.STRICT_DECREASE_COLUMNS and row["method"] == experiments.CLASSICAL_POILC
+    summary = experiments.convergence_summary(res, setup.dt, checkpoints=(0, 2, 30))
+    assert set(experiments.CONVERGENCE) | {"e_0", "e_2", "e_30"} <= set(summary)

@@ -8,6 +8,7 @@ parameter perturbations of A, B, C, and a trial-by-trial check of Proposition 1 
 
 from __future__ import annotations
 
+from collections import namedtuple
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,14 +27,30 @@ __all__ = [
     "qd_w_equivalence", "multiplicative_uncertainty", "perturb_matrices",
     "uncertainty_draws", "random_delta", "delta_generator", "problem_with_true_plant", "proposition1_check",
     "UncertainDraw", "CASE2_CHECKPOINTS", "DeltaCase", "UncertaintyRuns", "run_uncertainty_cases",
-    "STRICT_DECREASE_COLUMNS", "TABLE_DIGITS_DECREASE", "classical_strict_decrease",
+    "STRICT_DECREASE_COLUMNS", "STRICT_DECREASE", "TABLE_DIGITS_DECREASE", "classical_strict_decrease",
+    "CLASSICAL_POILC", "CONVERGENCE", "error_column",
 ]
 
 CHECKPOINTS = (0, 1, 2, 5, 10, 20, 50, 100, 200)
 
-#: Columns of ``tables/case1_strict_decrease.csv`` (claim C3b).
+#: The method label of classical POILC in the Case 1 tables (``case1_convergence``, ``case1_strict_decrease``).
+CLASSICAL_POILC = "classical POILC"
+
+#: Columns of ``tables/case1_strict_decrease.csv`` (claim C3b), written by :func:`classical_strict_decrease`.
 STRICT_DECREASE_COLUMNS = ("variant", "method", "n_trials", "n_x_zero", "strict", "below_table_digits_from",
                            "below_eps_from", "stall_trial", "error_norm_at_stall")
+#: The same columns by name, for the readers: ``STRICT_DECREASE.n_x_zero == "n_x_zero"``.
+STRICT_DECREASE = namedtuple("StrictDecreaseColumns", STRICT_DECREASE_COLUMNS)(*STRICT_DECREASE_COLUMNS)
+#: The computed columns of a :func:`convergence_summary` row (``tables/case1_convergence.csv``), by name; the
+#: error norms at the checkpoints are :func:`error_column`, the labels (variant, method, ...) the caller's.
+CONVERGENCE = namedtuple("ConvergenceColumns", ("method", "worst_ratio", "final_ratio", "u_peak_rad",
+                                                "u_energy_rad2_s"))("method", "worst_ratio", "final_ratio",
+                                                                    "u_peak_rad", "u_energy_rad2_s")
+
+
+def error_column(trial: int) -> str:
+    """The column of ||e_trial|| in a :func:`convergence_summary` row: ``e_<trial>``."""
+    return f"e_{trial}"
 #: A decrease of ||e|| below this fraction of ||e_j|| does not show in the tables' CSV_DIGITS (12) significant
 #: digits (supercav.report.tables.FLOAT_FORMAT, the writer's format).
 TABLE_DIGITS_DECREASE = 10.0 ** -CSV_DIGITS
@@ -66,10 +83,9 @@ def classical_strict_decrease(variant: str, result: TrialResult, H, w: float) ->
     shows = np.flatnonzero(rel >= TABLE_DIGITS_DECREASE)
     below_digits = (int(shows[-1]) + 2 if shows.size else 1) if rel[-1] < TABLE_DIGITS_DECREASE else None
     stall = run_stall(result, dense, direction=direction)
-    return {"variant": variant, "method": "classical POILC", "n_trials": sd.n_trials, "n_x_zero": sd.n_x_zero,
-            "strict": sd.strict, "below_table_digits_from": below_digits,
-            "below_eps_from": None if sd.below_eps_from is None else sd.below_eps_from + 1,
-            "stall_trial": stall.trial, "error_norm_at_stall": stall.error_norm if stall.stalled else None}
+    return STRICT_DECREASE._make((variant, CLASSICAL_POILC, sd.n_trials, sd.n_x_zero, sd.strict, below_digits,
+                                  None if sd.below_eps_from is None else sd.below_eps_from + 1, stall.trial,
+                                  stall.error_norm if stall.stalled else None))._asdict()
 
 
 def adaptive_from_scenario(setup: VehicleILC, ilc: dict, qd_scale: float = 1.0, w: float | None = None,
@@ -101,18 +117,18 @@ def convergence_summary(result: TrialResult, dt: float, label: dict | None = Non
     """
     en = result.error_norms
     row = dict(label or {})
-    row.setdefault("method", result.method)
+    row.setdefault(CONVERGENCE.method, result.method)
     for c in checkpoints:
-        row[f"e_{c}"] = float(en[c]) if c < en.size else np.nan
+        row[error_column(c)] = float(en[c]) if c < en.size else np.nan
     for frac in (1e-1, 1e-2, 1e-3):
         hit = np.nonzero(en <= frac * en[0])[0]
         row[f"trials_to_{frac:g}"] = int(hit[0]) if hit.size else np.nan
     ratios = en[1:] / en[:-1] if en.size > 1 else np.array([np.nan])
-    row["worst_ratio"] = float(np.max(ratios))
-    row["final_ratio"] = float(en[-1] / en[0])
+    row[CONVERGENCE.worst_ratio] = float(np.max(ratios))
+    row[CONVERGENCE.final_ratio] = float(en[-1] / en[0])
     u = result.u[-1]
-    row["u_peak_rad"] = float(np.max(np.abs(u)))
-    row["u_energy_rad2_s"] = float(np.sum(u ** 2) * dt)
+    row[CONVERGENCE.u_peak_rad] = float(np.max(np.abs(u)))
+    row[CONVERGENCE.u_energy_rad2_s] = float(np.sum(u ** 2) * dt)
     return row
 
 

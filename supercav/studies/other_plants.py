@@ -16,6 +16,7 @@ read these tables: :mod:`supercav.studies.claims.other_plants`.
 
 from __future__ import annotations
 
+from collections import namedtuple
 from types import SimpleNamespace
 
 import numpy as np
@@ -31,7 +32,7 @@ from supercav.ilc.stall import reachable_floor, run_stall
 from supercav.studies import section3 as s3
 
 __all__ = ["REFERENCE", "reference_setup", "plant_setup", "plant_methods", "run_plant", "plant_rows",
-           "horizon_cases", "stall_search", "TABLES"]
+           "horizon_cases", "stall_search", "STALL_COLUMNS", "TABLES"]
 
 REFERENCE = "double_mass (reference, minimum phase)"
 #: Horizon of the double-mass reference (s): pi instead of the tutorial's 3 pi keeps N = 157.
@@ -167,6 +168,12 @@ def horizon_cases(specs, scales) -> list:
 
 #: ||e*|| / ||e_0|| below this is rounding level: ``other_plants_stalls`` writes the bound (``floor_ratio_below``).
 FLOOR_RATIO_ROUNDING = 1e-12
+#: Columns of ``tables/other_plants_stalls.csv`` (:func:`stall_search`; claims O1, O2 read them), by name:
+#: ``STALL_COLUMNS.hht == "H+H^T"``.
+STALL_COLUMNS = namedtuple("StallColumns", "plant horizon_s N n_positive hht classical_final_ratio stalls stall_trial "
+                           "floor_ratio floor_ratio_below final_sym_rayleigh")(
+    "plant", "horizon_s", "N", "n_positive", "H+H^T", "classical_final_ratio", "stalls", "stall_trial", "floor_ratio",
+    "floor_ratio_below", "final_sym_rayleigh")
 
 
 def stall_search(setups_by_horizon, n_trials: int) -> pd.DataFrame:
@@ -200,4 +207,4 @@ def stall_search(setups_by_horizon, n_trials: int) -> pd.DataFrame:
                      "floor_ratio_below": FLOOR_RATIO_ROUNDING if rounding else np.nan,
                      "final_sym_rayleigh": float(np.round(s3.sym_rayleigh(s.H, res.e[-1][None, :])[0],
                                                          s3.RAYLEIGH_DECIMALS)) + 0.0})
-    return pd.DataFrame(rows)
+    return pd.DataFrame(rows, columns=list(STALL_COLUMNS))

@@ -13,7 +13,7 @@ import pandas as pd
 
 from supercav.report.tables import value_or_bound
 from supercav.studies.claims.base import FAILS, HOLDS, NOT_TESTABLE, Claim, _table, evaluate_claim_rows, read_tables
-from supercav.studies.other_plants import TABLES, TARGET
+from supercav.studies.other_plants import STALL_COLUMNS, TABLES, TARGET
 
 __all__ = ["PLANT_CLAIMS", "evaluate_plant_claims"]
 
@@ -34,17 +34,19 @@ def _stall_text(r) -> str:
 
 
 def _stalls_iff(definite: bool):
+    S = STALL_COLUMNS
+
     def evaluate(tables):
         df = _table(tables, "other_plants_stalls")
-        cases = df[df["H+H^T"] == ("definite" if definite else "indefinite")]
-        stalled = cases["stalls"].astype(bool)
+        cases = df[df[S.hht] == ("definite" if definite else "indefinite")]
+        stalled = cases[S.stalls].astype(bool)
         bad = cases[stalled == definite]
         listed = "; ".join(_stall_text(r) for r in bad.itertuples())
         what = "stalls" if definite else "does not stall"
         if cases.empty:
             return NOT_TESTABLE, f"no (plant, horizon) with a {'definite' if definite else 'indefinite'} H + H^T"
         if bad.empty:
-            trials = cases.loc[stalled, "stall_trial"].dropna() if "stall_trial" in cases else []
+            trials = cases.loc[stalled, S.stall_trial].dropna() if S.stall_trial in cases else []
             where = f"; fixed points from trial {int(min(trials))} to {int(max(trials))}" if len(trials) else ""
             return HOLDS, f"no counterexample among the M = {len(cases)} (plant, horizon) cases tried{where}"
         return FAILS, f"{len(bad)} of {len(cases)} cases: classical POILC {what}: {listed}"

@@ -19,6 +19,7 @@ import numpy as np
 import pandas as pd
 
 from supercav.report.tables import CSV_DIGITS
+from supercav.studies.experiments import CLASSICAL_POILC, CONVERGENCE, STRICT_DECREASE, error_column
 from supercav.studies.claims.base import (FAILS, HOLDS, NOT_TESTABLE, PARTLY, Claim, _count,
                                           _finite, _Missing, _rows, _table, _truthy, bound_text, tables_read)
 
@@ -73,8 +74,10 @@ def _conv_row(tables, variant, method, qd_scale=None):
 
 
 def _n_trials(row) -> int:
-    cols = [c for c in row.index if c.startswith("e_") and not pd.isna(row[c])]
-    return max(int(c[2:]) for c in cols)
+    """The last checkpoint trial with an error norm in a ``case1_convergence`` row (its ``e_<trial>`` columns)."""
+    prefix = error_column("")
+    trials = [int(c[len(prefix):]) for c in row.index if c.startswith(prefix) and not pd.isna(row[c])]
+    return max(trials)
 
 
 def _default_design_row(tables, variant):
@@ -173,25 +176,26 @@ ROUNDED_RATIO_SLACK = 10.0 ** -CSV_DIGITS
 def _classical_monotone(tables, variant):
     """C3b: eq. (46)'s strict reading judged from the closed form of eq. (47) at full precision (notebook 04's
     ``case1_strict_decrease``), never from the rounded norms; the non-strict reading is reported."""
-    wr = _finite(_conv_row(tables, variant, "classical POILC")["worst_ratio"], "worst ratio")
-    sd = _rows(_table(tables, "case1_strict_decrease"), variant=variant, method="classical POILC")
+    SD = STRICT_DECREASE
+    wr = _finite(_conv_row(tables, variant, CLASSICAL_POILC)[CONVERGENCE.worst_ratio], "worst ratio")
+    sd = _rows(_table(tables, "case1_strict_decrease"), **{SD.variant: variant, SD.method: CLASSICAL_POILC})
     if sd.empty:
-        raise _Missing("case1_strict_decrease (classical POILC)")
+        raise _Missing(f"case1_strict_decrease ({CLASSICAL_POILC})")
     r = sd.iloc[0]
-    n, n_zero = _count(r["n_trials"], "n_trials"), _count(r["n_x_zero"], "n_x_zero")
+    n, n_zero = _count(r[SD.n_trials], SD.n_trials), _count(r[SD.n_x_zero], SD.n_x_zero)
     loose = HOLDS if wr <= 1 + ROUNDED_RATIO_SLACK else FAILS
     strict = HOLDS if n_zero == 0 and loose == HOLDS else FAILS
     ev = (f"strict reading (eq. (46), ||e_(j+1)|| < ||e_j||): {strict}: X_j = <e_j, H e_j> != 0 on "
           f"{n - n_zero} of {n} trials; the closed form of eq. (47), X_j^2 (2w + ||H e_j||^2) / (w + ||H e_j||^2)^2, "
           "is a strict decrease wherever X_j != 0")
-    if not pd.isna(r["below_table_digits_from"]):
+    if not pd.isna(r[SD.below_table_digits_from]):
         ev += (f"; the decrease no longer shows in the tables' {CSV_DIGITS} digits from trial "
-               f"{int(r['below_table_digits_from'])}"
-               + (f" and is below double precision of ||e_j||^2 from trial {int(r['below_eps_from'])}"
-                  if not pd.isna(r["below_eps_from"]) else "")
-               + (f", where the run is at C3's fixed point (trial {int(r['stall_trial'])}, ||e|| = "
-                  f"{float(r['error_norm_at_stall']):.4g}): a count of equal rounded norms measures the arithmetic"
-                  if not pd.isna(r["stall_trial"]) else ""))
+               f"{int(r[SD.below_table_digits_from])}"
+               + (f" and is below double precision of ||e_j||^2 from trial {int(r[SD.below_eps_from])}"
+                  if not pd.isna(r[SD.below_eps_from]) else "")
+               + (f", where the run is at C3's fixed point (trial {int(r[SD.stall_trial])}, ||e|| = "
+                  f"{float(r[SD.error_norm_at_stall]):.4g}): a count of equal rounded norms measures the arithmetic"
+                  if not pd.isna(r[SD.stall_trial]) else ""))
     return strict, ev + f"; non-strict reading (<=): {loose}, worst ||e_(j+1)||/||e_j|| = {wr:.6f}"
 
 
@@ -225,8 +229,8 @@ def _definite_trials_text(tables, variant) -> str:
 
 def _adaptive_zero(tables, variant):
     row = _conv_row(tables, variant, "adaptive POILC", 1.0)
-    wr = _finite(row["worst_ratio"], "worst ratio")
-    fr, n = _finite(row["final_ratio"], "final ratio"), _n_trials(row)
+    wr = _finite(row[CONVERGENCE.worst_ratio], "worst ratio")
+    fr, n = _finite(row[CONVERGENCE.final_ratio], "final ratio"), _n_trials(row)
     ev = f"worst ratio {wr:.6f}, ||e_{n}||/||e_0|| = {fr:.3g} (P_0 = 0, the scenario's: the paper gives no P_0)"
     ps = tables.get("case1_p_structure")
     sub = _rows(ps, variant=variant) if ps is not None else pd.DataFrame(columns=["p0"])
@@ -266,7 +270,7 @@ def _qd_faster(tables, variant):
     if len(t) < 2:
         raise _Missing("case1_convergence (several qd_scale)")
     n = _n_trials(t.iloc[0])
-    finals = t[f"e_{n}"].to_numpy(float)
+    finals = t[error_column(n)].to_numpy(float)
     scales = t["qd_scale"].to_numpy(float)
     dec = np.diff(finals) < 0
     ev = f"||e_{n}||: " + ", ".join(f"x{s:g} {f:.3g}" for s, f in zip(scales, finals))
@@ -282,7 +286,7 @@ def _qd_faster(tables, variant):
 
 def _ilc_beats_lqr(tables, variant):
     row = _conv_row(tables, variant, "adaptive POILC", 1.0)
-    e0, e2 = float(row["e_0"]), float(row["e_2"])
+    e0, e2 = float(row[error_column(0)]), float(row[error_column(2)])
     ev = f"||e|| LQR alone {e0:.3g} -> ILC trial 2 {e2:.3g} ({e2 / e0:.2f}x)"
     verdict = "holds" if e2 < e0 else "fails"
     b = tables.get("case1_baselines")
