@@ -109,7 +109,7 @@ def test_non_finite_numbers_are_refused(bad):
 
 
 def test_bounds_name_the_bound_and_the_value():
-    assert _refused({"n_trials": 0}).endswith("'n_trials': expected greater than or equal to 1, got 0")
+    assert _refused({"n_trials": -1}).endswith("'n_trials': expected greater than or equal to 0, got -1")
     assert _refused({"n_trials": MAX_TRIALS + 1}).endswith(
         f"'n_trials': expected less than or equal to {MAX_TRIALS}, got {MAX_TRIALS + 1}")
     assert _refused({"horizon": -0.5}).endswith("'horizon': expected greater than or equal to 0, got -0.5")

@@ -55,7 +55,7 @@ def test_papermill_reads_every_field_with_its_default_and_help(name):
 
 def test_help_states_the_bounds_in_words():
     cell = parameters_cell(notebook("04_case1").params).splitlines()
-    assert 'n_trials: int = 200  # ILC trials; in [1, 5000]' in cell
+    assert "n_trials: int = 0  # ILC trials (0: the scenario's [ilc] n_trials); in [0, 5000]" in cell
     assert ('figure2_trials: list[int] = [0, 1, 2, 5, 20, 200]  # trials drawn in Figure 2 (one beyond n_trials is named, not drawn); each in [0, 5000], '
             '1 to 20 items') in cell
     assert "qd_equivalence_factors: list[float] = [2.0, 3.0]  # factors c in Q_d -> c Q_d; each above 0, 1 to 10 items" \

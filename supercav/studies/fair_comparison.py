@@ -42,8 +42,9 @@ def named_setup(plant: str, vehicle=None, scenario=None) -> SimpleNamespace:
 
     The same set-ups as :func:`supercav.studies.other_plants.reference_setup` and
     :func:`~supercav.studies.other_plants.plant_setup` (tests/test_speed_robustness.py compares them),
-    built here because the sweep tasks import this module and ``other_plants`` imports the claims,
-    which import the sweeps' tasks (a cycle).
+    built here because the sweep tasks import this module and ``other_plants`` imported the claims,
+    which import the sweeps' tasks (a cycle; since the claims moved to :mod:`supercav.studies.claims`,
+    ``other_plants`` no longer imports them).
     """
     from supercav.ilc.lifted import ILCProblem
     from supercav.ilc.plants import load_plant, plant_problem, plant_system
