@@ -153,15 +153,16 @@ def test_the_plants_table_keeps_the_bound_and_adds_the_true_value():
 
 
 def test_o5_o6_evaluated_per_horizon(horizon_table):
-    from supercav.studies.claim_space import ROW_SPACE
+    from supercav.studies.claims.other_plants import PLANT_CLAIMS
+    from supercav.studies.claims.space import ROW_SPACE
 
     t, setups = horizon_table
     plants = op.plant_rows([setups[("owens_chu2010_discrete_nmp", 2.0)], setups[("moore2006_tutorial", 50.0)]])
     inverse = pd.DataFrame({"plant": plants["plant"], "method": "model inverse",
                             "applicable": [False, True]})
     tables = {"other_plants": plants, "other_plants_methods": inverse, "other_plants_horizons": t}
-    o5 = next(c for c in op.PLANT_CLAIMS if c.claim_id == "O5")
-    o6 = next(c for c in op.PLANT_CLAIMS if c.claim_id == "O6")
+    o5 = next(c for c in PLANT_CLAIMS if c.claim_id == "O5")
+    o6 = next(c for c in PLANT_CLAIMS if c.claim_id == "O6")
     v5, e5 = o5.evaluate(tables, "paper")
     assert v5 == "fails" and "true 4e-20" in e5 and "<= 4.42e-14 (double-precision floor" in e5
     assert "per horizon: it holds at 1 of the M = 4 (plant, horizon) cases" in e5
@@ -218,7 +219,7 @@ def _fair_tables():
 
 def test_fair_claims_agree_with_notebook_11s_summary():
     from supercav.studies.claims import evaluate_claim_rows
-    from supercav.studies.claims_fair import FAIR_CLAIMS
+    from supercav.studies.claims.fair import FAIR_CLAIMS
 
     tables = _fair_tables()
     summary = pd.read_csv(ROOT / "reports" / "tables" / "nmp_family_summary.csv").set_index("statement")
@@ -246,8 +247,8 @@ def test_fair_claims_agree_with_notebook_11s_summary():
 
 def test_fair_claims_can_fail_and_hold_and_need_their_tables():
     from supercav.studies.claims import evaluate_claim_rows
-    from supercav.studies.claim_space import ROW_SPACE, add_choice_columns
-    from supercav.studies.claims_fair import FAIR_CLAIMS
+    from supercav.studies.claims.space import ROW_SPACE, add_choice_columns
+    from supercav.studies.claims.fair import FAIR_CLAIMS
 
     tables = _fair_tables()
     front = tables["speed_robustness"]

@@ -1,6 +1,6 @@
 """Claims rows F1-F3: other plants judged fairly (notebook 11's tables).
 
-Rows in the form of :func:`supercav.studies.claims.evaluate_claims`, evaluated from the tables notebook 11
+Rows of the registry (:mod:`supercav.studies.claims.registry`, group ``fair``), evaluated from the tables notebook 11
 writes: ``nmp_family`` (the family of non-minimum-phase plants, both references), ``tuned_peers`` (each
 method's rule member per plant) and ``speed_robustness`` (every method over its tuning family). The
 statements are those of notebook 11's ``nmp_family_summary``, counted by the same function
@@ -22,7 +22,8 @@ from pathlib import Path
 import pandas as pd
 
 from supercav.ilc.learnable import DEFAULT_TARGET
-from supercav.studies.claims import FAILS, HOLDS, NOT_TESTABLE, PARTLY, Claim, _table, evaluate_claim_rows, load_tables
+from supercav.studies.claims.base import (FAILS, HOLDS, NOT_TESTABLE, PARTLY, Claim, _table, evaluate_claim_rows,
+                                          read_tables)
 
 __all__ = ["FAIR_TABLES", "FAIR_CLAIMS", "fair_summary", "evaluate_fair_claims"]
 
@@ -102,7 +103,7 @@ def _on_the_front(tables, variant):
 
 
 def _claim(cid: str, claim: str, where: str, criterion: str, figure: str, evaluate) -> Claim:
-    return Claim(cid, f"Judged fairly: {claim}", where, criterion, f"figures/{figure}.png", evaluate)
+    return Claim(cid, f"Judged fairly: {claim}", where, criterion, f"figures/{figure}.png", evaluate, FAIR_TABLES)
 
 
 FAIR_CLAIMS = [
@@ -126,4 +127,4 @@ FAIR_CLAIMS = [
 
 def evaluate_fair_claims(tables_dir: str | Path, variants=("paper", "consistent")) -> pd.DataFrame:
     """Evaluate :data:`FAIR_CLAIMS` from notebook 11's tables in ``tables_dir`` (missing: "not evaluated")."""
-    return evaluate_claim_rows(FAIR_CLAIMS, load_tables(tables_dir, FAIR_TABLES), variants)
+    return evaluate_claim_rows(FAIR_CLAIMS, read_tables(tables_dir, FAIR_TABLES), variants)
