@@ -51,7 +51,8 @@ from supercav.report import plots
 from supercav.studies.experiments import (adaptive_from_scenario, classical_strict_decrease, convergence_summary,
                                           long_error_table, qd_w_equivalence, CHECKPOINTS)
 from supercav.report.figures import save_figure
-from supercav.ilc.algorithms import ClassicalPOILC, run_trials
+from supercav.ilc.poilc import ClassicalPOILC
+from supercav.ilc.trials import run_trials
 from supercav.report.tables import write_npz, write_table
 from supercav.vehicle.scenario import build_vehicle_ilc, definiteness, trial_peaks
 from supercav.studies import baselines as bl

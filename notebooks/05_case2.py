@@ -53,7 +53,7 @@ from supercav.report import plots
 from supercav.studies.experiments import (DeltaCase, adaptive_from_scenario, problem_with_true_plant,
                                           run_uncertainty_cases, uncertainty_draws)
 from supercav.report.figures import save_figure
-from supercav.ilc.algorithms import run_trials
+from supercav.ilc.trials import run_trials
 from supercav.report.tables import write_table
 from supercav.studies.notebook import notebook_context
 from supercav.vehicle.scenario import build_vehicle_ilc

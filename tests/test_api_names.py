@@ -7,8 +7,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from supercav.ilc import algorithms
-from supercav.ilc.algorithms import AdaptivePOILC, ArimotoPType, ClassicalPOILC, run_trials, run_trials_batch
+from supercav.ilc import trials as ilc_trials
+from supercav.ilc.peers import ArimotoPType
+from supercav.ilc.poilc import AdaptivePOILC, ClassicalPOILC
+from supercav.ilc.trials import run_trials, run_trials_batch
 from supercav.ilc.gi import gi_lyapunov_bound
 from supercav.ilc.lifted import ILCProblem, LiftedPlant
 from supercav.ilc.plants import load_plant
@@ -119,19 +121,19 @@ def test_n_trials_accepted_values():
     assert len(run_trials(ArimotoPType(0.5), prob, 1).error_norms) == 2
     assert len(run_trials(ArimotoPType(0.5), prob, np.int64(3)).error_norms) == 4
     assert len(run_trials(ArimotoPType(0.5), prob, 3.0).error_norms) == 4  # an integral float, as before
-    res = run_trials(ArimotoPType(0.5), prob, algorithms.MAX_TRIALS, stop_on_divergence=False)
-    assert res.diverged_at is None and len(res.error_norms) == algorithms.MAX_TRIALS + 1
+    res = run_trials(ArimotoPType(0.5), prob, ilc_trials.MAX_TRIALS, stop_on_divergence=False)
+    assert res.diverged_at is None and len(res.error_norms) == ilc_trials.MAX_TRIALS + 1
 
 
 def test_n_trials_bound_is_the_notebooks_and_scenario_files():
     from supercav.runner.nbparams import NOTEBOOKS
     from supercav.vehicle.params import MAX_TRIALS
 
-    assert algorithms.MAX_TRIALS == MAX_TRIALS == 5000
+    assert ilc_trials.MAX_TRIALS == MAX_TRIALS == 5000
     bounds = []
     for nb in NOTEBOOKS:
         for name, field in nb.params.model_fields.items():
             if name.startswith("n_trials") or name.endswith("n_trials"):
                 meta = {type(m).__name__: m for m in field.metadata}
                 bounds.append(meta["Le"].le)
-    assert bounds and max(bounds) == algorithms.MAX_TRIALS  # no notebook may ask the runner for more
+    assert bounds and max(bounds) == ilc_trials.MAX_TRIALS  # no notebook may ask the runner for more

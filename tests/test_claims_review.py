@@ -10,7 +10,7 @@ from supercav.studies import delta_size as ds
 from supercav.studies import section3 as s3
 from supercav.studies.claims import CLAIMS, evaluate_claims
 from supercav.studies.experiments import adaptive_from_scenario, multiplicative_uncertainty
-from supercav.ilc.algorithms import run_trials
+from supercav.ilc.trials import run_trials
 from supercav.vehicle.params import load_scenario
 from supercav.vehicle.scenario import build_vehicle_ilc, trial_peaks, trial_signals
 from supercav.studies.uncertainty import COUNTEREXAMPLE_COLUMNS, EQ60_COLUMNS

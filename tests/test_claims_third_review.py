@@ -215,7 +215,8 @@ def test_true_floor_replays_the_learnt_input_without_noise(vehicle, scenario):
 
 
 def test_rate_constrained_update_respects_both_limits_and_is_norm_optimal_when_inactive():
-    from supercav.ilc.algorithms import ClippedILC, NormOptimalILC, RateConstrainedNormOptimalILC
+    from supercav.ilc.constrained import ClippedILC, RateConstrainedNormOptimalILC
+    from supercav.ilc.peers import NormOptimalILC
     from supercav.ilc.lifted import LiftedPlant
 
     rng = np.random.default_rng(0)

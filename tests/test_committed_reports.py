@@ -16,7 +16,8 @@ import pandas as pd
 import pytest
 
 from supercav.studies.experiments import adaptive_from_scenario
-from supercav.ilc.algorithms import ClassicalPOILC, run_trials
+from supercav.ilc.poilc import ClassicalPOILC
+from supercav.ilc.trials import run_trials
 from supercav.vehicle.model import poles_zeros_table
 from supercav.vehicle.params import load_scenario, load_vehicle
 from supercav.vehicle.scenario import build_vehicle_ilc

@@ -1,11 +1,12 @@
-"""Exact fast paths (supercav.ilc.fast) against the literal implementations of supercav.ilc.algorithms."""
+"""Exact fast paths (supercav.ilc.fast) against the literal implementations of supercav.ilc.poilc."""
 
 import numpy as np
 import pytest
 import scipy.linalg
 
 from supercav.ilc import fast
-from supercav.ilc.algorithms import AdaptivePOILC, ClassicalPOILC, run_trials
+from supercav.ilc.poilc import AdaptivePOILC, ClassicalPOILC
+from supercav.ilc.trials import run_trials
 from supercav.ilc.lifted import ILCProblem, LiftedPlant, lifted_matrix_ltv
 
 N_TRIALS = 200

@@ -27,22 +27,11 @@ from supercav.ilc.gi import (
     gi_step,
     lyapunov_residual,
 )
-from supercav.ilc.algorithms import (
-    AdaptivePOILC,
-    ArimotoPType,
-    ClassicalPOILC,
-    ModelInverseILC,
-    TrialDivergenceError,
-    run_trials,
-)
-from supercav.ilc.lifted import (
-    ILCProblem,
-    LiftedPlant,
-    free_response,
-    lifted_matrix,
-    lifted_matrix_ltv,
-    markov_parameters,
-)
+from supercav.ilc.peers import ArimotoPType, ModelInverseILC
+from supercav.ilc.poilc import AdaptivePOILC, ClassicalPOILC
+from supercav.ilc.trials import TrialDivergenceError, run_trials
+from supercav.ilc.lifted import ILCProblem, LiftedPlant, free_response, lifted_matrix, lifted_matrix_ltv
+from supercav.ilc.markov import markov_parameters
 from supercav.runner.nbparams import NOTEBOOKS
 from supercav.vehicle.params import ParameterError, load_scenario, load_vehicle
 

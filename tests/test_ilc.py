@@ -1,4 +1,4 @@
-"""Tests of supercav.ilc.algorithms: the mathematics of the ILC update laws and the runner."""
+"""Tests of the ILC update laws (supercav.ilc.poilc, .peers, .constrained) and the runner (.trials)."""
 
 import control
 import numpy as np
@@ -6,17 +6,9 @@ import pytest
 
 from supercav.ilc.gi import gi_lyapunov_bound, gi_lyapunov_step
 from supercav.ilc.stall import run_stall
-from supercav.ilc.algorithms import (
-    AdaptivePOILC,
-    ArimotoPType,
-    ClassicalPOILC,
-    GradientILC,
-    ModelInverseILC,
-    NormOptimalILC,
-    TABLE_COLUMNS,
-    TrialDivergenceError,
-    run_trials,
-)
+from supercav.ilc.peers import ArimotoPType, GradientILC, ModelInverseILC, NormOptimalILC
+from supercav.ilc.poilc import AdaptivePOILC, ClassicalPOILC
+from supercav.ilc.trials import TABLE_COLUMNS, TrialDivergenceError, run_trials
 from supercav.ilc.lifted import ILCProblem, LiftedPlant
 
 

@@ -22,8 +22,13 @@ _spec.loader.exec_module(graph_tool)
 
 WINGS = graph_tool.WINGS
 #: The measured depth of the import graph (lazy imports included); issue 18 asked for 6, which
-#: this layout does not reach (docs/layout.md). A guard against the graph growing deeper.
-MAX_LEVELS = 10
+#: this layout does not reach (docs/layout.md). A guard against the graph growing deeper. Issue 34's
+#: split of ilc/algorithms.py and ilc/lifted.py by concern added one level (markov -> lifted -> base ->
+#: the update laws, where lifted -> fast -> algorithms were three): 10 before it.
+MAX_LEVELS = 11
+#: Levels inside the ilc wing: markov, lifted, base, the laws (poilc, peers, constrained, trials), and
+#: the back-compatibility re-export algorithms on top.
+MAX_ILC_LEVELS = 5
 
 
 @pytest.fixture(scope="module")
@@ -49,6 +54,20 @@ def test_no_import_cycle(graph):
 def test_import_graph_depth_does_not_grow(graph):
     levels = graph_tool.levels(graph)
     assert max(levels.values()) <= MAX_LEVELS
+    assert graph_tool.wing_levels(graph, "ilc") <= MAX_ILC_LEVELS
+
+
+def test_the_former_algorithms_module_is_only_a_re_export(graph):
+    """No module of the package imports supercav.ilc.algorithms (it re-exports the names of the
+    family modules for code written against it), and its names are those modules' objects."""
+    from supercav.ilc import algorithms
+
+    assert [m for m, targets in graph.items() if "supercav.ilc.algorithms" in targets] == []
+    for name in algorithms.__all__:
+        obj = getattr(algorithms, name)
+        home = importlib.import_module(getattr(obj, "__module__", "") or "supercav.ilc.algorithms")
+        if inspect.isclass(obj) or inspect.isfunction(obj):
+            assert home.__name__ != "supercav.ilc.algorithms" and getattr(home, name) is obj, name
 
 
 def test_the_checker_finds_a_planted_upward_import_and_cycle(graph):

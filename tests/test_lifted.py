@@ -10,19 +10,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from supercav.ilc.lifted import (
-    ILCProblem,
-    LiftedPlant,
-    free_response,
-    free_response_ltv,
-    lifted_matrix,
-    lifted_matrix_ltv,
-    markov_parameters,
-    markov_parameters_from_system,
-    markov_parameters_matrix_power,
-    markov_parameters_vectorised,
-    relative_degree,
-)
+from supercav.ilc.lifted import (ILCProblem, LiftedPlant, free_response, free_response_ltv, lifted_matrix,
+                                 lifted_matrix_ltv)
+from supercav.ilc.markov import (markov_parameters, markov_parameters_from_system,
+                                 markov_parameters_matrix_power, markov_parameters_vectorised,
+                                 relative_degree)
 
 ORDERS = [1, 2, 4, 6]
 

@@ -5,10 +5,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from supercav.ilc.algorithms import (
-    ConstrainedNormOptimalILC, GradientILC, ModelFreeGradientILC, NormOptimalILC, QFilteredILC,
-    TrialDivergenceError, TrialPlant, run_trials, run_trials_batch, ArimotoPType,
-)
+from supercav.ilc.constrained import ConstrainedNormOptimalILC
+from supercav.ilc.peers import GradientILC, ModelFreeGradientILC, NormOptimalILC, QFilteredILC, ArimotoPType
+from supercav.ilc.trials import TrialDivergenceError, TrialPlant, run_trials, run_trials_batch
 from supercav.ilc.lifted import ILCProblem, LiftedPlant
 from supercav.vehicle.model import state_derivative
 from supercav.paths import repo_root

@@ -13,7 +13,7 @@ import pandas as pd
 import pytest
 
 from conftest import ROOT
-from supercav.ilc.algorithms import run_trials
+from supercav.ilc.trials import run_trials
 from supercav.paths import repo_root
 from supercav.report import plots
 from supercav.report.figures import DETERMINISTIC_RC

@@ -9,7 +9,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from supercav.ilc.algorithms import ClassicalPOILC, ModelInverseILC, run_trials
+from supercav.ilc.peers import ModelInverseILC
+from supercav.ilc.poilc import ClassicalPOILC
+from supercav.ilc.trials import run_trials
 from supercav.ilc.plants import PlantError, load_plant, plant_problem, plant_system
 from supercav.ilc.stall import reachable_floor, run_stall
 from supercav.runner.nbparams import NotebookParameterError, check_parameters, notebook

@@ -11,8 +11,9 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from supercav.ilc.algorithms import (PENALTIES, AdaptivePOILC, ClassicalPOILC, ClippedILC, penalty_weight,
-                                     run_trials, run_trials_batch)
+from supercav.ilc.constrained import ClippedILC
+from supercav.ilc.poilc import PENALTIES, AdaptivePOILC, ClassicalPOILC, penalty_weight
+from supercav.ilc.trials import run_trials, run_trials_batch
 from supercav.ilc.fast import ADAPTIVE_IMPLEMENTATIONS, CLASSICAL_IMPLEMENTATIONS
 from supercav.ilc.gi import gi_lyapunov_bound
 from supercav.ilc.lifted import ILCProblem, LiftedPlant

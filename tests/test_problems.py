@@ -4,7 +4,9 @@ import control
 import numpy as np
 import pytest
 
-from supercav.ilc.algorithms import AdaptivePOILC, ClassicalPOILC, NormOptimalILC, run_trials
+from supercav.ilc.peers import NormOptimalILC
+from supercav.ilc.poilc import AdaptivePOILC, ClassicalPOILC
+from supercav.ilc.trials import run_trials
 from supercav.ilc.lifted import ILCProblem
 from supercav.ilc.problems import double_mass_problem
 

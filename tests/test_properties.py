@@ -23,8 +23,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from supercav.ilc.gi import gi_lyapunov_bound, gi_lyapunov_solve
-from supercav.ilc.algorithms import AdaptivePOILC, ClassicalPOILC
-from supercav.ilc.lifted import LiftedPlant, free_response, lifted_matrix, markov_parameters, relative_degree
+from supercav.ilc.poilc import AdaptivePOILC, ClassicalPOILC
+from supercav.ilc.lifted import LiftedPlant, free_response, lifted_matrix
+from supercav.ilc.markov import markov_parameters, relative_degree
 from supercav.vehicle.params import ParameterError, load_scenario, load_vehicle
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -14,7 +14,9 @@ from supercav.report import plots  # noqa: E402
 from supercav.ilc.stall import run_stall  # noqa: E402
 from supercav.studies import section3 as s3  # noqa: E402
 from supercav.ilc.gi import exact_lyapunov_solution, gi_lyapunov_bound, solve_ax_xtb_kron  # noqa: E402
-from supercav.ilc.algorithms import ClassicalPOILC, GradientILC, ModelInverseILC, run_trials  # noqa: E402
+from supercav.ilc.peers import GradientILC, ModelInverseILC  # noqa: E402
+from supercav.ilc.poilc import ClassicalPOILC  # noqa: E402
+from supercav.ilc.trials import run_trials  # noqa: E402
 from supercav.ilc.lifted import ILCProblem, LiftedPlant  # noqa: E402
 from supercav.vehicle.scenario import definiteness  # noqa: E402
 
@@ -110,7 +112,7 @@ def test_arimoto_gain_spectrum():
 
 def test_arimoto_gain_converges_on_problem():
     setup = small_setup()
-    from supercav.ilc.algorithms import ArimotoPType
+    from supercav.ilc.peers import ArimotoPType
     res = run_trials(ArimotoPType(s3.arimoto_gain(setup.H, 0.5)), setup.problem, 200,
                      stop_on_divergence=False)
     assert res.error_norms[-1] < 1e-8 * res.error_norms[0]

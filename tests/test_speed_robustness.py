@@ -4,7 +4,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from supercav.ilc.algorithms import GradientILC, NormOptimalILC, run_trials
+from supercav.ilc.peers import GradientILC, NormOptimalILC
+from supercav.ilc.trials import run_trials
 from supercav.studies import nmp_family as nf
 from supercav.studies.prop1_radius import unstructured_radius
 from supercav.studies.speed_robustness import one_step_radii, pareto_front, rank_one_delta

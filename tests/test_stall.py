@@ -3,7 +3,9 @@
 import numpy as np
 import pytest
 
-from supercav.ilc.algorithms import ClassicalPOILC, GradientILC, run_trials
+from supercav.ilc.peers import GradientILC
+from supercav.ilc.poilc import ClassicalPOILC
+from supercav.ilc.trials import run_trials
 from supercav.ilc.lifted import ILCProblem, LiftedPlant
 from supercav.ilc.stall import (FIRST_ORDER_TOL, first_order_decrease, first_order_from_run, fixed_point_stall,
                                 reachable_floor, run_stall)

@@ -9,8 +9,10 @@ FFT, spectral, SVD, Toeplitz; run_trials and run_trials_batch) must give the sam
 import numpy as np
 import pytest
 
-from supercav.ilc.algorithms import (AdaptivePOILC, ArimotoPType, ClassicalPOILC, ClippedILC, QFilteredILC,
-                                     run_trials, run_trials_batch)
+from supercav.ilc.constrained import ClippedILC
+from supercav.ilc.peers import ArimotoPType, QFilteredILC
+from supercav.ilc.poilc import AdaptivePOILC, ClassicalPOILC
+from supercav.ilc.trials import run_trials, run_trials_batch
 from supercav.ilc.gi import DEFAULT_MU_FRACTION, gi_lyapunov_bound
 from supercav.ilc.lifted import ILCProblem, LiftedPlant
 from supercav.ilc.stall import first_order_decrease, first_order_from_run

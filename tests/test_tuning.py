@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from supercav.ilc.algorithms import ArimotoPType, QFilteredILC, run_trials
+from supercav.ilc.peers import ArimotoPType, QFilteredILC
+from supercav.ilc.trials import run_trials
 from supercav.ilc.plants import load_plant
 from supercav.paths import repo_root
 from supercav.studies import other_plants as op

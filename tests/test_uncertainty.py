@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from supercav.studies.experiments import adaptive_from_scenario, problem_with_true_plant
-from supercav.ilc.algorithms import run_trials
+from supercav.ilc.trials import run_trials
 from supercav.vehicle.params import load_scenario
 from supercav.vehicle.scenario import build_vehicle_ilc
 from supercav.studies.uncertainty import (CAUSAL_FAMILIES, COUNTEREXAMPLE_COLUMNS, DeltaSpec, default_search_specs,

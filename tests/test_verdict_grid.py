@@ -6,7 +6,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from supercav.ilc.algorithms import (AdaptivePOILC, ArimotoPType, ClassicalPOILC, NormOptimalILC, run_trials)
+from supercav.ilc.peers import ArimotoPType, NormOptimalILC
+from supercav.ilc.poilc import AdaptivePOILC, ClassicalPOILC
+from supercav.ilc.trials import run_trials
 from supercav.ilc.gi import gi_lyapunov_bound
 from supercav.ilc.lifted import ILCProblem, LiftedPlant
 from supercav.ilc.stall import run_stall

@@ -3,11 +3,15 @@ runner, the exact fast paths and the gradient-iterative (GI) Lyapunov solver.
 
 Modules
 -------
-lifted      Markov parameters, lifted (supervector) operators and free responses
-            (eqs. (33)-(37)).
-algorithms  ILC algorithms behind one interface (``update(e, u) -> u_next``) and
-            :func:`run_trials`: classical and adaptive POILC (eqs. (44)-(56)) and the peers
-            (Arimoto, gradient, norm-optimal, model inverse, Q-filtered, constrained).
+markov      Markov parameters and the relative degree (eqs. (33)-(36)), three implementations.
+lifted      Lifted (supervector) operators and free responses (eq. (37)).
+base        The interface of the update laws (``update(u, e) -> (u_next, info)``).
+poilc       Classical and adaptive parameter-optimal ILC (eqs. (40)-(56)), the gain penalty.
+peers       Arimoto P-type, gradient (model-based and model-free), norm-optimal, model inverse,
+            the zero-phase Q-filter around any law.
+constrained Norm-optimal ILC with the deflection box (and rate limit), a law clipped to the box.
+trials      :func:`run_trials` and :func:`run_trials_batch`, the trial loop.
+algorithms  The names of the former single module, re-exported for back-compatibility.
 fast        Exact fast paths of the POILC updates (Toeplitz, SVD): same mathematics, less
             arithmetic.
 gi          The GI solver of ``A X + X^T B = F`` (Section 3.2, eq. (54)).
@@ -31,11 +35,13 @@ Examples
 True
 """
 
-from supercav.ilc.algorithms import (AdaptivePOILC, ArimotoPType, ClassicalPOILC, GradientILC,
-                                     ILCAlgorithm, ModelInverseILC, NormOptimalILC, QFilteredILC,
-                                     TrialResult, run_trials, run_trials_batch)
+from supercav.ilc.base import ILCAlgorithm
+from supercav.ilc.peers import ArimotoPType, GradientILC, ModelInverseILC, NormOptimalILC, QFilteredILC
+from supercav.ilc.poilc import AdaptivePOILC, ClassicalPOILC
+from supercav.ilc.trials import TrialResult, run_trials, run_trials_batch
 from supercav.ilc.gi import gi_lyapunov_solve, gi_solve
-from supercav.ilc.lifted import ILCProblem, LiftedPlant, lifted_matrix, markov_parameters
+from supercav.ilc.lifted import ILCProblem, LiftedPlant, lifted_matrix
+from supercav.ilc.markov import markov_parameters
 
 __all__ = [
     "ILCAlgorithm", "ClassicalPOILC", "AdaptivePOILC", "ArimotoPType", "GradientILC",

@@ -1,9 +1,9 @@
 """Exact fast paths for the parameter-optimal ILC updates (same mathematics, less arithmetic).
 
-The literal implementations in :mod:`supercav.ilc.algorithms` are the reference; every path here
+The literal implementations in :mod:`supercav.ilc.poilc` are the reference; every path here
 computes the same iterates up to rounding (tests require every ``||e_j||`` within 1e-9
-relative over 200 trials).  :class:`~supercav.ilc.algorithms.ClassicalPOILC` and
-:class:`~supercav.ilc.algorithms.AdaptivePOILC` reach them through their ``implementation`` option.
+relative over 200 trials).  :class:`~supercav.ilc.poilc.ClassicalPOILC` and
+:class:`~supercav.ilc.poilc.AdaptivePOILC` reach them through their ``implementation`` option.
 
 Paths
 -----
@@ -42,7 +42,7 @@ Paths
     with ``track_residual=False`` that is skipped, ``lam_max`` comes from Lanczos
     (``eigsh``) and the residual is NaN.
 
-Choosing (``implementation`` of :class:`~supercav.ilc.algorithms.AdaptivePOILC`)
+Choosing (``implementation`` of :class:`~supercav.ilc.poilc.AdaptivePOILC`)
 ----------------------------------------------------------------------
 ``"literal"`` the reference; ``"spectral"`` / ``"svd"`` / ``"toeplitz"`` force a path;
 ``"auto"`` and ``"fast"`` take, for ``Qd = q I`` and ``P0 = 0``, the cheaper of ``spectral``
@@ -481,7 +481,7 @@ class ToeplitzGIState(_ImplicitP):
 
 
 def prepare_adaptive(alg, model: LiftedPlant, path: str, track_residual: bool = True):
-    """Build the fast state for an :class:`~supercav.ilc.algorithms.AdaptivePOILC` and set its attributes.
+    """Build the fast state for an :class:`~supercav.ilc.poilc.AdaptivePOILC` and set its attributes.
 
     Mirrors the literal ``_reset``: ``Qd`` (scalar ``q`` or the symmetrised matrix, times
     ``Qd_scale``), ``mu_bound`` (eq. 56), ``mu`` (default ``alg.mu_fraction *

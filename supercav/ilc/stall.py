@@ -177,7 +177,7 @@ def fixed_point_stall(error_norms, first_order, floor: float = 0.0, *, first_ord
 
 
 def run_stall(result, H=None, floor: float | None = None, direction=None, **kwargs) -> Stall:
-    """:func:`fixed_point_stall` of a :class:`~supercav.ilc.algorithms.TrialResult` (perfect model).
+    """:func:`fixed_point_stall` of a :class:`~supercav.ilc.trials.TrialResult` (perfect model).
 
     ``floor`` defaults to :func:`reachable_floor` of ``e_0`` (``H`` needed then). That floor (an SVD
     of H) is computed only when the run has a fixed point above zero: a floor only removes

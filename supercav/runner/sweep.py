@@ -49,7 +49,7 @@ MISSED_HEARTBEATS = 2  # unanswered in a row: the scheduler is lost (one may be 
 INTERRUPT_GRACE_S = 10.0  # for the running tasks after a first signal
 MAX_WORKERS_PER_CPU = 2  # the tasks are CPU-bound: more only costs memory
 WARM_UP_MODULES = {"selftest": ()}  # what workers import before a first task; default the model's
-_MODEL_MODULES = ("supercav.studies.experiments", "supercav.ilc.algorithms", "supercav.vehicle.scenario",
+_MODEL_MODULES = ("supercav.studies.experiments", "supercav.ilc.trials", "supercav.vehicle.scenario",
                   "supercav.studies.section3", "supercav.studies.uncertainty")
 WARM_UPS = []  # one entry per warm-up of this process (the tests read it on Dask workers)
 

@@ -24,7 +24,8 @@ import numpy as np
 import scipy.linalg
 
 from supercav.ilc.fast import SVDGIState
-from supercav.ilc.lifted import LiftedPlant, markov_parameters
+from supercav.ilc.lifted import LiftedPlant
+from supercav.ilc.markov import markov_parameters
 
 __all__ = ["fin_feedforward_plant", "fin_preview", "preview_weights", "baseline_rows", "first_trial_below",
            "p_structure_rows", "p_structure_by_trial", "p_definiteness_by_trial", "LEAST_SQUARES_RHO"]

@@ -174,7 +174,8 @@ def bench_vectors(setup, repeats: int = 3, memory: bool = True, seed: int = 0) -
     import control
     import scipy.linalg
     import scipy.signal
-    from supercav.ilc.lifted import markov_parameters, markov_parameters_matrix_power, markov_parameters_vectorised
+    from supercav.ilc.markov import (markov_parameters, markov_parameters_matrix_power,
+                                     markov_parameters_vectorised)
 
     cl, plant, l = setup.closed_loop, setup.problem.plant, setup.problem.l
     A, B, C, N = np.asarray(cl.A), np.asarray(cl.B)[:, 1], np.asarray(cl.C)[0], plant.N
@@ -198,7 +199,7 @@ def bench_vectors(setup, repeats: int = 3, memory: bool = True, seed: int = 0) -
 
 
 def _algorithm(ilc: dict | None, kind: str, implementation: str, P0: str | None):
-    from supercav.ilc.algorithms import AdaptivePOILC, ClassicalPOILC
+    from supercav.ilc.poilc import AdaptivePOILC, ClassicalPOILC
 
     w, qd = (float(ilc["w"]), float(ilc["qd"])) if ilc else (1e-4, -1.0)
     if kind == "classical":
@@ -248,7 +249,7 @@ def bench_ilc(case: str, setup, n_trials: int = 200, repeats: int = 3, memory=Tr
     """The ILC runs of ``ILC_CASES[case]`` side by side; ``memory``: True, False or the names to measure;
     ``deadline``: name -> seconds after which that run stops (:func:`_ilc_run`), or a function of the
     seconds of the runs done so far (name -> s)."""
-    from supercav.ilc.algorithms import run_trials
+    from supercav.ilc.trials import run_trials
 
     specs, problem, probe = ILC_CASES[case], setup.problem, setup.problem.N > literal_max_n
     timed = {n: probe_trials if probe and n == "literal" else n_trials for n in specs}
@@ -276,7 +277,7 @@ def bench_ilc(case: str, setup, n_trials: int = 200, repeats: int = 3, memory=Tr
 def bench_nonlinear(n_trials: int = 200, repeats: int = 3, batch: int = 50) -> list[dict]:
     """``nonlinear_trials``: the nonlinear loop as true plant against the lifted plant (consistent
     variant); ``nonlinear_batch``: one experiment for 1 run against ``batch`` runs batched."""
-    from supercav.ilc.algorithms import run_trials
+    from supercav.ilc.trials import run_trials
     from supercav.studies.experiments import adaptive_from_scenario
     from supercav.vehicle.nonlinear import NonlinearLoopPlant, simulate_loop
     from supercav.vehicle.scenario import build_vehicle_ilc
@@ -379,7 +380,8 @@ def dt_convergence(dt_values: Sequence[float], horizon: float, n_trials: int, va
                    implementation: str = "fast", vehicle=None, scenario=None) -> pd.DataFrame:
     """Adaptive (fast path) and classical POILC against ``dt``, same horizon: per ``dt`` N, ``||e_0||``, the
     final ``||e_n|| / ||e_0||``, the first trial with ``||e_j|| <= 1e-2 ||e_0||`` (NaN: never); 6 digits."""
-    from supercav.ilc.algorithms import ClassicalPOILC, run_trials
+    from supercav.ilc.poilc import ClassicalPOILC
+    from supercav.ilc.trials import run_trials
     from supercav.studies.experiments import adaptive_from_scenario
     from supercav.vehicle.scenario import build_vehicle_ilc
 

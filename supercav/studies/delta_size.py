@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg
 
-from supercav.ilc.lifted import markov_parameters
+from supercav.ilc.markov import markov_parameters
 from supercav.vehicle.model import linearize, trim
 from supercav.vehicle.params import VehicleParams
 

@@ -15,7 +15,8 @@ import pandas as pd
 import scipy.linalg
 
 from supercav.ilc.gi import gi_lyapunov_bound
-from supercav.ilc.algorithms import AdaptivePOILC, TrialResult, run_trials
+from supercav.ilc.poilc import AdaptivePOILC
+from supercav.ilc.trials import TrialResult, run_trials
 from supercav.ilc.lifted import ILCProblem, LiftedPlant
 from supercav.vehicle.model import linearize, trim
 from supercav.vehicle.scenario import VehicleILC, build_vehicle_ilc, trial_peaks
@@ -80,7 +81,7 @@ def adaptive_from_scenario(setup: VehicleILC, ilc: dict, qd_scale: float = 1.0, 
     ``implementation`` (keyword) defaults to "auto": the exact fast path of
     :mod:`supercav.ilc.fast`, equal to the literal path to rounding (tests/test_fast.py).
     Other keywords (``P0`` excepted: it is ``ilc["p0"]``; ``penalty``, ``name``, ...) go to
-    :class:`~supercav.ilc.algorithms.AdaptivePOILC`.
+    :class:`~supercav.ilc.poilc.AdaptivePOILC`.
     """
     mu = ilc["mu_fraction"] * (gi_lyapunov_bound(setup.H.dense()) if mu_bound is None else mu_bound)
     kwargs.setdefault("implementation", "auto")  # exact fast path; "literal" forces the dense GI step
@@ -324,7 +325,7 @@ class UncertaintyRuns:
     Attributes
     ----------
     runs : dict
-        (variant, case) -> :class:`~supercav.ilc.algorithms.TrialResult`.
+        (variant, case) -> :class:`~supercav.ilc.trials.TrialResult`.
     checks : list of DataFrame
         Per run, :func:`proposition1_check` with the columns variant, case, delta_norm added.
     rows : list of dict

@@ -21,7 +21,7 @@ from types import SimpleNamespace
 import numpy as np
 import pandas as pd
 
-from supercav.ilc.algorithms import run_trials
+from supercav.ilc.trials import run_trials
 from supercav.report.tables import ROUNDING_BOUND, bounded_pair
 from supercav.ilc.learnable import (DEFAULT_TARGET, default_rtol, learnable_split, needed_digits,
                                     relative_to_learnable, smallest_singular, trials_to_target, unlearnable_count)

@@ -18,10 +18,9 @@ import pandas as pd
 
 from supercav.report.tables import bound_rounding
 from supercav.studies.experiments import adaptive_from_scenario
-from supercav.ilc.algorithms import (
-    ClippedILC, ConstrainedNormOptimalILC, ModelFreeGradientILC, NormOptimalILC, QFilteredILC,
-    RateConstrainedNormOptimalILC, TrialResult, estimate_plant_gain, run_trials_batch,
-)
+from supercav.ilc.constrained import ClippedILC, ConstrainedNormOptimalILC, RateConstrainedNormOptimalILC
+from supercav.ilc.peers import ModelFreeGradientILC, NormOptimalILC, QFilteredILC, estimate_plant_gain
+from supercav.ilc.trials import TrialResult, run_trials_batch
 from supercav.vehicle.nonlinear import InputLimits, LTVRelinearization, NonlinearLoopPlant, simulate_loop
 from supercav.vehicle.scenario import build_vehicle_ilc
 

@@ -23,8 +23,9 @@ import numpy as np
 import pandas as pd
 import scipy.linalg
 
-from supercav.ilc.algorithms import (AdaptivePOILC, ArimotoPType, ClassicalPOILC, ModelInverseILC, NormOptimalILC,
-                                     QFilteredILC, run_trials)
+from supercav.ilc.peers import ArimotoPType, ModelInverseILC, NormOptimalILC, QFilteredILC
+from supercav.ilc.poilc import AdaptivePOILC, ClassicalPOILC
+from supercav.ilc.trials import run_trials
 from supercav.ilc.gi import gi_lyapunov_bound
 from supercav.ilc.lifted import ILCProblem
 from supercav.ilc.plants import PlantSpec, plant_problem, plant_system

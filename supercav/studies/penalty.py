@@ -8,8 +8,8 @@ convergence. This module
 * runs the three POILC methods of Case 1 over a grid of w (:func:`w_grid`, :func:`w_sensitivity`),
   with w also relative to ``||H e_0||^2`` (:func:`he0_squared`) so that it transfers between plants;
 * compares the paper's constant w with the error-scaled penalty ``w_j = w_0 ||e_j||^2``
-  (``penalty="error_scaled"`` of :class:`~supercav.ilc.algorithms.ClassicalPOILC` and
-  :class:`~supercav.ilc.algorithms.AdaptivePOILC`; the gain is then invariant under e -> c e), on
+  (``penalty="error_scaled"`` of :class:`~supercav.ilc.poilc.ClassicalPOILC` and
+  :class:`~supercav.ilc.poilc.AdaptivePOILC`; the gain is then invariant under e -> c e), on
   the vehicle and on the plants of notebook 10 (:func:`penalty_comparison`).
 
 Every function is pure: set-ups and the ``[ilc]`` dict in, tables out; the figure is
@@ -21,7 +21,8 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from supercav.ilc.algorithms import ClassicalPOILC, TrialResult, run_trials
+from supercav.ilc.poilc import ClassicalPOILC
+from supercav.ilc.trials import TrialResult, run_trials
 from supercav.ilc.gi import gi_lyapunov_bound
 from supercav.studies.experiments import adaptive_from_scenario, convergence_summary
 
@@ -119,7 +120,7 @@ def poilc_methods(setup, ilc: dict, w: float, penalty: str = "constant", impleme
     penalty : {"constant", "error_scaled"}
     implementation : str
         Adaptive POILC from P_0 = 0: ``"auto"`` (the exact fast path) or any path of
-        :class:`~supercav.ilc.algorithms.AdaptivePOILC`; from P_0 = I always ``"svd"`` (the exact
+        :class:`~supercav.ilc.poilc.AdaptivePOILC`; from P_0 = I always ``"svd"`` (the exact
         path for any P_0). Classical POILC: ``"fast"`` (FFT product for a Toeplitz H).
     mu_bound : float, optional
         The bound of eq. (56) if already computed.
@@ -151,7 +152,7 @@ def run_methods(setup, ilc: dict, w: float, n_trials: int, penalty: str = "const
     Returns
     -------
     dict
-        Method label -> :class:`~supercav.ilc.algorithms.TrialResult`.
+        Method label -> :class:`~supercav.ilc.trials.TrialResult`.
     """
     return {alg.name: run_trials(alg, setup.problem, n_trials, stop_on_divergence=False)
             for alg in poilc_methods(setup, ilc, w, penalty, implementation, mu_bound)}

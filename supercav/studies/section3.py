@@ -30,16 +30,10 @@ from supercav.ilc.gi import (
     solve_ax_xtb_kron,
     ax_xtb_kron_matrix,
 )
-from supercav.ilc.algorithms import (
-    ArimotoPType,
-    ClassicalPOILC,
-    GradientILC,
-    ILCAlgorithm,
-    ModelInverseILC,
-    NormOptimalILC,
-    TrialResult,
-    run_trials,
-)
+from supercav.ilc.base import ILCAlgorithm
+from supercav.ilc.peers import ArimotoPType, GradientILC, ModelInverseILC, NormOptimalILC
+from supercav.ilc.poilc import ClassicalPOILC
+from supercav.ilc.trials import TrialResult, run_trials
 from supercav.ilc.lifted import ILCProblem, LiftedPlant
 from supercav.ilc.stall import run_stall
 
@@ -202,7 +196,8 @@ def design_point(vehicle, scenario, variant: str, q_alpha: float, q_pitch_rate: 
         last error, rounded to :data:`RAYLEIGH_DECIMALS` decimals (0 at a fixed point of the
         classical update).
     """
-    from supercav.ilc.algorithms import ClassicalPOILC, run_trials
+    from supercav.ilc.poilc import ClassicalPOILC
+    from supercav.ilc.trials import run_trials
     from supercav.vehicle.scenario import build_vehicle_ilc, definiteness
 
     setup = build_vehicle_ilc(vehicle, variant, scenario, dt=dt, horizon=horizon, q_alpha=q_alpha,

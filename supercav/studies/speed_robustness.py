@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from supercav.ilc.algorithms import run_trials
+from supercav.ilc.trials import run_trials
 from supercav.report.tables import ROUNDING_BOUND, bounded_pair
 from supercav.ilc.learnable import DEFAULT_TARGET, relative_to_learnable, trials_to_target
 

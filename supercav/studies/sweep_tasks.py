@@ -293,7 +293,7 @@ def design_point(spec, context) -> list[dict]:
     """Definiteness, classical stall (:func:`supercav.studies.section3.design_point`) and adaptive
     POILC's final ratio at one design point, perfect model."""
     from supercav.studies.experiments import adaptive_from_scenario
-    from supercav.ilc.algorithms import run_trials
+    from supercav.ilc.trials import run_trials
     from supercav.vehicle.scenario import definiteness
     from supercav.studies.section3 import design_point as classical_design_point
 

@@ -3,7 +3,7 @@
 The rules (reproduction notes §7):
 
 * **P-type and Q-filtered P-type**: ``u_{j+1} = Q(u_j + gamma e_j)`` with Q the zero-phase
-  (forward-backward) Butterworth low-pass of :class:`~supercav.ilc.algorithms.QFilteredILC`, so
+  (forward-backward) Butterworth low-pass of :class:`~supercav.ilc.peers.QFilteredILC`, so
   ``Q(e^{jw}) = |B(e^{jw})|^2``. Zero-phase Q-filtered ILC converges monotonically in the frequency
   domain when ``|Q(e^{jw})| |1 - gamma G(e^{jw}) e^{jwl}| < 1`` on the band (l the relative degree):
   :func:`band_margin`. ``G(e^{jw}) e^{jwl} = sum_k h_(l+k) e^{-jwk}`` from the lifted H's first column
@@ -22,8 +22,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.signal
 
-from supercav.ilc.algorithms import (AdaptivePOILC, ArimotoPType, ClassicalPOILC, GradientILC, ModelInverseILC,
-                                     NormOptimalILC, QFilteredILC)
+from supercav.ilc.peers import ArimotoPType, GradientILC, ModelInverseILC, NormOptimalILC, QFilteredILC
+from supercav.ilc.poilc import AdaptivePOILC, ClassicalPOILC
 from supercav.ilc.gi import gi_lyapunov_bound
 
 __all__ = ["GAMMA_FACTORS", "CUTOFF_FRACTIONS", "GRADIENT_FACTORS", "NORM_OPTIMAL_FACTORS", "POILC_FACTORS",

@@ -26,8 +26,9 @@ from __future__ import annotations
 import numpy as np
 
 from supercav.ilc.lifted import STRUCTURED_THRESHOLD
-from supercav.ilc.algorithms import (ArimotoPType, ClassicalPOILC, GradientILC, ModelInverseILC, NormOptimalILC,
-                                     run_trials)
+from supercav.ilc.peers import ArimotoPType, GradientILC, ModelInverseILC, NormOptimalILC
+from supercav.ilc.poilc import ClassicalPOILC
+from supercav.ilc.trials import run_trials
 from supercav.ilc.stall import reachable_floor, run_stall
 from supercav.studies.experiments import adaptive_from_scenario
 from supercav.studies.uncertainty import RISE_RTOL, DeltaSpec, run_under_delta, _summary

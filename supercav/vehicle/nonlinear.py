@@ -18,8 +18,8 @@ K, N_r and the command are those of the linear scenario of the variant
 is the Jacobian of this loop at trim; the ``paper`` variant's eqs. (27)-(28) are not the
 Jacobian of this plant, so ILC runs of that variant here are a model-mismatch study.
 
-:class:`NonlinearLoopPlant` implements :class:`supercav.ilc.algorithms.TrialPlant`, so
-:func:`supercav.ilc.algorithms.run_trials` runs the ILC algorithms on it unchanged.
+:class:`NonlinearLoopPlant` implements :class:`supercav.ilc.trials.TrialPlant`, so
+:func:`supercav.ilc.trials.run_trials` runs the ILC algorithms on it unchanged.
 """
 
 from __future__ import annotations
@@ -337,12 +337,12 @@ def reference_solve_ivp(setup: VehicleILC, u, x0=None, rtol: float = 1e-10, atol
 # the true plant for run_trials
 # --------------------------------------------------------------------------------------
 class NonlinearLoopPlant:
-    """The nonlinear sampled-data loop as a :class:`supercav.ilc.algorithms.TrialPlant`.
+    """The nonlinear sampled-data loop as a :class:`supercav.ilc.trials.TrialPlant`.
 
     ``error(u)`` runs one experiment: the loop from x_0 (trim, plus a fresh draw of the
     initial-condition error), input u, and returns ``e = r - q_measured`` on the learnable
     samples l..l+N-1, with q_measured the sampled q plus fresh Gaussian noise. Batch member
-    ``m`` (one independent run of :func:`supercav.ilc.algorithms.run_trials_batch`) draws from its own
+    ``m`` (one independent run of :func:`supercav.ilc.trials.run_trials_batch`) draws from its own
     generator ``numpy.random.default_rng([seed, m])``; each member may have its own noise
     level. The fin loop uses the true state (the noise is on the ILC's measurement).
 
@@ -531,7 +531,7 @@ def ltv_lifted_model(setup: VehicleILC, trajectory: dict, variant: str | None = 
 
 
 class LTVRelinearization:
-    """``model_update`` for :func:`supercav.ilc.algorithms.run_trials`: re-linearise every k trials.
+    """``model_update`` for :func:`supercav.ilc.trials.run_trials`: re-linearise every k trials.
 
     After trial j with ``j % every == 0`` the model becomes :func:`ltv_lifted_model` along
     that trial's recorded trajectory (the nominal, noise-free state; the plant must have

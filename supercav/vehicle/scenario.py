@@ -25,7 +25,8 @@ import control
 import numpy as np
 import pandas as pd
 
-from supercav.ilc.lifted import ILCProblem, LiftedPlant, free_response, markov_parameters, relative_degree
+from supercav.ilc.lifted import ILCProblem, LiftedPlant, free_response
+from supercav.ilc.markov import markov_parameters, relative_degree
 from supercav.vehicle.model import discretize, linearize, trim
 from supercav.vehicle.params import ScenarioParams, VehicleParams, override_scenario
 
