@@ -195,8 +195,11 @@ def trim(v: VehicleParams, *, delta_c=None, delta_f=None, alpha=None, q=None,
 
     Examples
     --------
-    >>> from supercav.vehicle.params import load_vehicle  # doctest: +SKIP
-    >>> tp = trim(load_vehicle("data/vehicles/dzielski_kurdila.toml"), alpha=0.01, q=0.0)  # doctest: +SKIP
+    >>> from supercav.paths import repo_root
+    >>> from supercav.vehicle.params import load_vehicle
+    >>> tp = trim(load_vehicle(repo_root() / "data/vehicles/dzielski_kurdila.toml"), alpha=0.01, q=0.0)
+    >>> round(tp.delta_c, 6), round(tp.delta_f, 6), tp.residual < 1e-9
+    (0.002119, -0.01, True)
     """
     given = {"alpha": alpha, "q": q, "delta_c": delta_c, "delta_f": delta_f}
     fixed = {k: float(val) for k, val in given.items() if val is not None}

@@ -544,9 +544,9 @@ def load_vehicle(path: str | Path) -> VehicleParams:
 
     Examples
     --------
-    >>> from supercav.vehicle.params import load_vehicle
-    >>> v = load_vehicle("data/vehicles/dzielski_kurdila.toml")  # doctest: +SKIP
-    >>> round(v.mass, 2)  # doctest: +SKIP
+    >>> from supercav.paths import repo_root
+    >>> v = load_vehicle(repo_root() / "data" / "vehicles" / "dzielski_kurdila.toml")
+    >>> round(v.mass, 2)
     22.7
     """
     path = Path(path)
@@ -779,10 +779,11 @@ def override_scenario(scenario: ScenarioParams, changes: dict[str, Any], origin:
 
     Examples
     --------
-    >>> sc = load_scenario("data/scenarios/default.toml")  # doctest: +SKIP
-    >>> override_scenario(sc, {"sampling.horizon": 0.04}, "horizon = 0.04")  # doctest: +SKIP
+    >>> from supercav.paths import repo_root
+    >>> sc = load_scenario(repo_root() / "data" / "scenarios" / "default.toml")
+    >>> override_scenario(sc, {"sampling.horizon": 0.04}, "horizon = 0.04")  # doctest: +ELLIPSIS
     Traceback (most recent call last):
-    ParameterError: data/scenarios/default.toml (with horizon = 0.04) [sampling].horizon: ...
+    supercav.vehicle.params.ParameterError: .../data/scenarios/default.toml (with horizon = 0.04) [sampling].horizon: expected at least 5 samples ...
     """
     where = f"{scenario.path or '<scenario>'} (with {origin})"
     sections = {name: dict(getattr(scenario, name)) for name in SCENARIO_SECTIONS}
