@@ -5,7 +5,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from supercav.ilc.algorithms import AdaptivePOILC, ClassicalPOILC, run_trials
+from supercav.ilc.poilc import AdaptivePOILC, ClassicalPOILC
+from supercav.ilc.trials import run_trials
 from supercav.ilc.gi import gi_lyapunov_bound, gi_lyapunov_step
 from supercav.ilc.lifted import ILCProblem, LiftedPlant
 from supercav.studies.claims import (BEYOND_CLAIMS, CHOICES, CLAIMS, FAIR_CLAIMS, PLANT_CLAIMS, ROW_SPACE,
