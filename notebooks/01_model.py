@@ -48,7 +48,6 @@ params = validate_parameters(globals(), "01_model")
 # %%
 import numpy as np
 import pandas as pd
-import matplotlib.pyplot as plt
 from supercav.vehicle import model as M
 from supercav.report import plots
 from supercav.report.figures import save_figure

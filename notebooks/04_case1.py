@@ -48,13 +48,11 @@ params = validate_parameters(globals(), "04_case1")
 import numpy as np
 import pandas as pd
 from supercav.report import plots
-from supercav.studies.experiments import (adaptive_from_scenario, classical_strict_decrease, convergence_summary,
-                                          long_error_table, qd_w_equivalence, CHECKPOINTS)
+from supercav.studies.experiments import classical_strict_decrease, qd_w_equivalence
 from supercav.report.figures import save_figure
-from supercav.ilc.algorithms import ClassicalPOILC, run_trials
-from supercav.report.tables import write_npz, write_table
-from supercav.vehicle.scenario import build_vehicle_ilc, definiteness, trial_peaks
-from supercav.studies import baselines as bl
+from supercav.report.tables import write_table
+from supercav.vehicle.scenario import build_vehicle_ilc
+from supercav.studies import case1
 from supercav.studies import penalty
 from supercav.studies.notebook import notebook_context
 
@@ -63,14 +61,7 @@ ilc = dict(ctx.scenario.ilc)
 BOUND = ctx.scenario.validity["small_angle_bound"]  # rad, [validity] of the scenario file
 horizon_s = params.horizon if params.horizon > 0 else ctx.scenario.sampling["horizon"]
 setups = {v: build_vehicle_ilc(ctx.vehicle, v, ctx.scenario, horizon=horizon_s) for v in params.variants}
-setup_rows = []
-for v, s in setups.items():
-    dfn = definiteness(s.H)
-    setup_rows.append({"variant": v, **s.settings, "K_alpha": s.fin.K[0, 0], "K_q": s.fin.K[0, 1],
-                       "N_r": s.fin.N_r, "h_l": s.H.h_column[0], "HHt_eig_min": dfn["eig_min"],
-                       "HHt_eig_max": dfn["eig_max"], "HHt_n_positive": dfn["n_positive"],
-                       "HHt_verdict": dfn["verdict"]})
-setup_table = pd.DataFrame(setup_rows)
+setup_table = case1.setup_table(setups)
 write_table(setup_table, ctx.out["root"], "case1_setup", title="Case 1 set-up: fin LQR and definiteness of H + H^T")
 setup_table
 
@@ -91,19 +82,9 @@ save_figure(fig, ctx.out["figures"] / "fig1_block_diagram.png")
 # (same iterates, different arithmetic; `"literal"` forces the dense GI step of eq. (54)).
 
 # %%
-qd_scales = sorted(set(ilc["qd_scales"]) | {1.0})
-runs, qd_runs = {}, {}
-for v, s in setups.items():
-    runs[(v, "classical POILC")] = run_trials(ClassicalPOILC(w=ilc["w"]), s.problem, params.n_trials)
-    for c in qd_scales:  # the Q_d = qd I run (c = 1) is the "proposed" run of Figure 3
-        qd_runs[(v, c)] = run_trials(adaptive_from_scenario(s, ilc, qd_scale=c, implementation=params.implementation),
-                                     s.problem, params.n_trials)
-    runs[(v, "adaptive POILC")] = qd_runs[(v, 1.0)]
-series = []
-for (v, m), res in runs.items():
-    series.append({"trial": res.table["trial"], "value": res.error_norms, "label": f"{v}: {m}",
-                   "color": plots.VARIANT_COLORS[v], "ls": "-" if m.startswith("adaptive") else "--"})
-fig = plots.error_norms(series, "Figure 3: norm of the error, proposed vs classical POILC")
+qd_scales = sorted(set(ilc["qd_scales"]) | {1.0})  # the Q_d = qd I run (c = 1) is the "proposed" run of Figure 3
+runs, qd_runs = case1.method_runs(setups, ilc, qd_scales, params.n_trials, params.implementation)
+fig = plots.error_norms(case1.error_norm_series(runs), "Figure 3: norm of the error, proposed vs classical POILC")
 save_figure(fig, ctx.out["figures"] / "fig3_error_norm.png")
 
 # %% [markdown]
@@ -131,30 +112,20 @@ strict_table
 
 # %%
 for v, s in setups.items():
-    res = runs[(v, "adaptive POILC")]
-    outs, worst = [], 0.0
-    not_run = [j for j in params.figure2_trials if j >= len(res.u)]
-    note = (f"figure2_trials {not_run} not drawn: the run has trials 0-{len(res.u) - 1} "
-            f"(n_trials = {params.n_trials})" if not_run else None)
-    if note:
-        print(f"{v}: {note}")
-    for j in (j for j in params.figure2_trials if j not in not_run):
-        sim = s.simulate(res.u[j])
-        worst = max(worst, np.max(np.abs(sim["q"][s.problem.l:] - (s.problem.r - res.e[j]))))
-        outs.append({"q": sim["q"], "label": f"trial {j}" + (" (LQR only)" if j == 0 else "")})
-    print(f"{v}: max |q_sim - q_lifted| = {worst:.2e} rad/s")
-    assert worst < 1e-9 * max(1.0, np.abs(s.r_full).max())
-    fig = plots.tracking_plot(s.t_full, s.r_full, outs, f"Figure 2 ({v}): pitch-rate command tracking", note=note)
+    tr = case1.tracking_outputs(s, runs[(v, "adaptive POILC")], params.figure2_trials, params.n_trials)
+    if tr["note"]:
+        print(f"{v}: {tr['note']}")
+    print(f"{v}: max |q_sim - q_lifted| = {tr['max_lifted_difference']:.2e} rad/s")
+    assert tr["max_lifted_difference"] < 1e-9 * max(1.0, np.abs(s.r_full).max())
+    fig = plots.tracking_plot(s.t_full, s.r_full, tr["outputs"], f"Figure 2 ({v}): pitch-rate command tracking",
+                              note=tr["note"])
     save_figure(fig, ctx.out["figures"] / f"fig2_tracking_{v}.png")
 
 # %% [markdown]
 # ## Figure 4 — several Q_d
 
 # %%
-series = [{"trial": r.table["trial"], "value": r.error_norms, "label": f"{v}: Q_d = {c:g} x ({ilc['qd']:g} I)",
-           "color": plots.VARIANT_COLORS[v], "ls": ["-", "--", "-.", ":"][i % 4]}
-          for i, ((v, c), r) in enumerate(qd_runs.items())]
-fig = plots.error_norms(series, "Figure 4: norm of the error for different desired Lyapunov matrices")
+fig = plots.error_norms(case1.qd_series(qd_runs, ilc["qd"]), "Figure 4: norm of the error for different desired Lyapunov matrices")
 save_figure(fig, ctx.out["figures"] / "fig4_qd_scaling.png")
 
 # %% [markdown]
@@ -176,44 +147,23 @@ eq_table
 # %% [markdown]
 # ## Figure 5 — two ILC trials against the LQR alone
 
-# %%
+# %% [markdown]
 # Baselines (claim C6): the ILC starts from the LQR trial, so "better than the LQR after two
 # trials" holds for any monotone ILC. Fairer references: zero output (||r||), the LQR with
 # N_r = 0 (the loop stays at rest, so the same), and a finite-horizon preview feed-forward on
-# the fin, delta_f = -K x + v with v chosen over the whole horizon (`supercav/studies/baselines.py`):
+# the fin, δ_f = −K x + v with v chosen over the whole horizon (`supercav/studies/baselines.py`):
 # once with the LQR's own weight ratio and once (almost) pure least squares, the best the fin
 # alone can do. H depends only on K, so none of these changes H.
-baseline_tables = []
+
+# %%
+baselines_table, fig5_curves = case1.baseline_study(setups, runs, ctx.scenario.fin_lqr, BOUND)
 for v, s in setups.items():
-    res = runs[(v, "adaptive POILC")]
-    weights = bl.preview_weights(s, ctx.scenario.fin_lqr)
-    rows_b = bl.baseline_rows(s, res.error_norms, weights, BOUND)
-    baseline_tables.append(pd.DataFrame(rows_b).assign(variant=v, n_trials=len(res.error_norms) - 1))
-    lqr = s.simulate(np.zeros(s.H.N))
-    ilc2 = s.simulate(res.u[min(2, len(res.u) - 1)])
-    ls_label = list(weights)[-1]
-    preview = bl.fin_preview(s, weights[ls_label])
-    fig = plots.lqr_vs_ilc_plot(s.t_full, s.r_full, [
-        {**lqr, "label": f"LQR only (||e|| = {res.error_norms[0]:.3g})", "ls": "--"},
-        {**ilc2, "label": f"LQR + ILC, trial 2 (||e|| = {res.error_norms[min(2, len(res.u) - 1)]:.3g})"},
-        {**preview, "label": f"fin least-squares preview, no ILC (||e|| = {preview['error_norm']:.3g})", "ls": ":"},
-        {"q": np.zeros_like(s.t_full), "delta_f": np.zeros_like(s.t_full), "delta_c": np.zeros_like(s.t_full),
-         "label": f"zero output = LQR with N_r = 0 (||e|| = ||r|| = {np.linalg.norm(s.problem.r):.3g})", "ls": "-."}],
-        f"Figure 5 ({v}): proposed ILC after two trials vs conventional LQR and baselines")
+    fig = plots.lqr_vs_ilc_plot(s.t_full, s.r_full, fig5_curves[v],
+                                f"Figure 5 ({v}): proposed ILC after two trials vs conventional LQR and baselines")
     save_figure(fig, ctx.out["figures"] / f"fig5_lqr_vs_ilc_{v}.png")
-baselines_table = pd.concat(baseline_tables, ignore_index=True)
-baselines_table = baselines_table[["variant", "baseline", "error_norm", "ilc_beats_at_trial", "n_trials", "alpha_max_rad",
-                                   "delta_f_max_rad", "inside_bound", "rho"]]
 write_table(baselines_table, ctx.out["root"], "case1_baselines",
             title="Baselines against adaptive POILC (ilc_beats_at_trial: first trial with a smaller ||e||; empty: never)")
-series = []
-for v, s in setups.items():
-    res = runs[(v, "adaptive POILC")]
-    series.append({"trial": res.table["trial"], "value": res.error_norms, "label": f"{v}: adaptive POILC",
-                   "color": plots.VARIANT_COLORS[v], "ls": "-"})
-lines = [(val, f"{v}: {b}", plots.VARIANT_COLORS[v], ls) for (v, b, val), ls in zip(
-    baselines_table[["variant", "baseline", "error_norm"]].itertuples(index=False, name=None),
-    ["--", ":", "-.", (0, (1, 3)), (0, (5, 2))] * 4) if "N_r = 0" not in b]  # N_r = 0: identical to y = 0
+series, lines = case1.baseline_lines(setups, runs, baselines_table)  # N_r = 0 left out: identical to y = 0
 fig = plots.baselines_figure(series, lines, "Adaptive POILC against the baselines (horizontal lines)")
 save_figure(fig, ctx.out["figures"] / "fig5_baselines.png")
 baselines_table
@@ -222,20 +172,9 @@ baselines_table
 # ## Convergence tables
 
 # %%
-labelled = [({"variant": v, "method": "classical POILC", "qd_scale": np.nan, "w": ilc["w"]}, runs[(v, "classical POILC")])
-            for v in setups]
-labelled += [({"variant": v, "method": "adaptive POILC", "qd_scale": c, "w": ilc["w"]}, r)
-             for (v, c), r in qd_runs.items()]
-def peak_label(lab, r):
-    pk = trial_peaks(setups[lab["variant"]], r.u, BOUND)
-    return {**{k: lab[k] for k in ("variant", "method", "qd_scale")},
-            "alpha_max_rad": pk["alpha_max_rad"].max(), "q_max_rad_s": pk["q_max_rad_s"].max(),
-            "delta_f_max_rad": pk["delta_f_max_rad"].max(), "delta_c_max_rad": pk["delta_c_max_rad"].max(),
-            "trial0_alpha_max_rad": pk["alpha_max_rad"].iloc[0], "trials_outside_bound": int((~pk["inside_bound"]).sum()),
-            "small_angle_bound_rad": BOUND}
-conv = pd.DataFrame([convergence_summary(r, setups[lab["variant"]].dt, peak_label(lab, r)) for lab, r in labelled])
+conv, error_norms_long = case1.convergence_tables(setups, runs, qd_runs, ilc["w"], BOUND)
 write_table(conv, ctx.out["root"], "case1_convergence", title="Case 1: convergence (||e_j|| in rad/s)")
-write_table(long_error_table(labelled), ctx.out["root"], "case1_error_norms", markdown=False)
+write_table(error_norms_long, ctx.out["root"], "case1_error_norms", markdown=False)
 conv[["variant", "method", "qd_scale", "e_0", "e_2", "trials_to_0.01", "worst_ratio", "final_ratio", "alpha_max_rad",
       "delta_f_max_rad", "trials_outside_bound"]]
 
@@ -302,43 +241,13 @@ scaled[["variant", "method", "penalty", "w0_factor", "trials_to_1e-3", "final_ra
 # final and worst ratios).
 
 # %%
-checkpoints = sorted({t for t in (1, 2, 10, 50) if t <= params.n_trials} | {params.n_trials})
-p_rows = []
-for v, s in setups.items():
-    for p0 in ("zero", "identity"):
-        p_rows += bl.p_structure_rows(s, ilc, checkpoints, p0=p0)
-p_structure = pd.DataFrame(p_rows)
-# the symmetry defect is rounding noise: checked against a bound, and the bound is what the table says
-SYMMETRY_DEFECT_BOUND = 1e-13
-zero_rows = p_structure.p0 == "zero"
-assert (p_structure.loc[zero_rows, "symmetry_defect"] <= SYMMETRY_DEFECT_BOUND).all()
-p_structure.loc[zero_rows, "symmetry_defect_below"] = SYMMETRY_DEFECT_BOUND
-p_structure = p_structure.drop(columns="symmetry_defect")
-p_definite = pd.DataFrame([row for v, s in setups.items() for p0 in ("zero", "identity")
-                           for row in bl.p_definiteness_by_trial(s, ilc, params.n_trials, p0=p0)])
+ps = case1.p_structure_study(setups, ilc, runs, params.n_trials)  # final, worst ratios of each run: claims C4, C4b
+p_structure, p_definite = ps["structure"], ps["definite"]
 write_table(p_definite, ctx.out["root"], "case1_p_definiteness", markdown=False)
 display(p_definite[~p_definite.definite].groupby(["variant", "p0"]).trial.agg(["size", "max"]))
-for p0 in ("zero", "identity"):  # final and worst ||e_(j+1)||/||e_j|| of each run (claims C4, C4b)
-    final, worst = {}, {}
-    for v, s in setups.items():
-        en = (runs[(v, "adaptive POILC")] if p0 == "zero" else run_trials(
-            adaptive_from_scenario(s, {**ilc, "p0": "identity"}, implementation="svd"), s.problem, params.n_trials)).error_norms
-        final[v], worst[v] = float(en[-1] / en[0]), float(np.max(en[1:] / en[:-1]))
-    at = p_structure.p0 == p0
-    p_structure.loc[at, "final_ratio"] = p_structure.loc[at, "variant"].map(final)
-    p_structure.loc[at, "worst_ratio"] = p_structure.loc[at, "variant"].map(worst)
 write_table(p_structure, ctx.out["root"], "case1_p_structure",
             title="Adaptive POILC: H P_j + P_j^T H^T (extreme eigenvalues), symmetry of H P_j, residual of eq. (52)")
-series = []
-for v, s in setups.items():
-    st = bl.p_structure_by_trial(s, ilc, params.n_trials)
-    series.append({"trial": st["trial"], "value": -st["eig_max"], "label": f"{v}: -lambda_max(H P_j + P_j^T H^T)",
-                   "color": plots.VARIANT_COLORS[v], "ls": "-"})
-    series.append({"trial": st["trial"], "value": -st["eig_min"], "label": f"{v}: -lambda_min",
-                   "color": plots.VARIANT_COLORS[v], "ls": "--"})
-    series.append({"trial": st["trial"], "value": st["lyapunov_residual"], "label": f"{v}: ||Q_d - H P_j - P_j^T H^T||_F",
-                   "color": plots.VARIANT_COLORS[v], "ls": ":"})
-fig = plots.error_norms(series, "P_0 = 0: H P_j + P_j^T H^T is negative definite from trial 1", ylabel="value")
+fig = plots.error_norms(ps["series"], "P_0 = 0: H P_j + P_j^T H^T is negative definite from trial 1", ylabel="value")
 save_figure(fig, ctx.out["figures"] / "case1_p_structure.png")
 p_structure
 
@@ -348,11 +257,4 @@ p_structure
 # re-implement eqs. (48)–(54) from scratch and compare with `case1_error_norms.csv`.
 
 # %%
-for v, s in setups.items():
-    alg = adaptive_from_scenario(s, ilc, implementation="literal")  # dense Q_d, P_0 for the file
-    alg.reset(s.H)
-    N = s.H.N
-    write_npz(ctx.out["data"] / f"case1_{v}.npz", H=s.H.dense(), r=s.problem.r, d=s.problem.d,
-              w=ilc["w"], mu=alg.mu, Qd=alg.Qd, P0=np.zeros((N, N)) if ilc["p0"] == "zero" else np.eye(N),
-              n_trials=params.n_trials, t=s.problem.t)
-sorted(p.name for p in ctx.out["data"].glob("case1_*.npz"))
+case1.write_loop_data(setups, ilc, params.n_trials, ctx.out["data"])

@@ -47,14 +47,12 @@ from supercav.runner.nbparams import validate_parameters
 params = validate_parameters(globals(), "05_case2")
 
 # %%
-import numpy as np
 import pandas as pd
 from supercav.report import plots
-from supercav.studies.experiments import (DeltaCase, adaptive_from_scenario, problem_with_true_plant,
-                                          run_uncertainty_cases, uncertainty_draws)
+from supercav.studies.experiments import DeltaCase, run_uncertainty_cases, uncertainty_draws
 from supercav.report.figures import save_figure
-from supercav.ilc.algorithms import run_trials
 from supercav.report.tables import write_table
+from supercav.studies import case2
 from supercav.studies.notebook import notebook_context
 from supercav.vehicle.scenario import build_vehicle_ilc
 
@@ -74,26 +72,13 @@ print(f"seed = {seed}, draws = {n_draws}, spread = {unc['relative_spread']:g}")
 # %%
 draws = {v: uncertainty_draws(ctx.vehicle, v, ctx.scenario, s, unc["relative_spread"], n_draws, seed)
          for v, s in setups.items()}
-dist_rows = []
-for v, ds in draws.items():
-    dn = np.array([d.delta_norm for d in ds])
-    dist_rows.append({"variant": v, "seed": seed, "n_draws": dn.size, "spread": unc["relative_spread"],
-                      "delta_min": dn.min(), "delta_median": np.median(dn), "delta_p90": np.quantile(dn, 0.9),
-                      "delta_max": dn.max(), "fraction_below_0.2": float(np.mean(dn < unc["bound_small"])),
-                      "fraction_below_1": float(np.mean(dn < 1.0))})
-dist = pd.DataFrame(dist_rows)
+dist = case2.delta_distribution(draws, unc, seed)
 write_table(dist, ctx.out["root"], "case2_delta_distribution", title="||Delta||_2 under 10 % perturbations of A, B, C")
 dist
 
 # %%
-import matplotlib.pyplot as plt
-fig, ax = plt.subplots(figsize=(7, 4))
-for v, ds in draws.items():
-    ax.hist([d.delta_norm for d in ds], bins=20, alpha=0.6, label=v, color=plots.VARIANT_COLORS[v])
-ax.axvline(unc["bound_small"], color="k", ls="--", label="0.2 (eq. 63)")
-ax.axvline(1.0, color="k", ls=":", label="1 (eq. 59)")
-ax.set_xlabel("||Delta||_2"); ax.set_ylabel("draws"); ax.legend(); ax.set_title("Uncertainty size of 10 % parameter perturbations")
-fig.tight_layout()
+fig = plots.delta_histogram({v: [d.delta_norm for d in ds] for v, ds in draws.items()}, unc["bound_small"],
+                            "Uncertainty size of 10 % parameter perturbations")
 save_figure(fig, ctx.out["figures"] / "case2_delta_histogram.png")
 
 # %% [markdown]
@@ -106,41 +91,15 @@ save_figure(fig, ctx.out["figures"] / "case2_delta_histogram.png")
 # box found by a seeded vertex search. The fin LQR is always the nominal design.
 
 # %%
-from supercav.studies.delta_size import MATRIX_SETS, horizon_rows, nominal_loop, reading_row, vertex_search
-
-HORIZONS_DELTA = [1.0, 1.5, 3.0, 6.0]   # s: how ||Delta|| grows with the trial length
-n_reading = params.n_reading_draws
-spread = unc["relative_spread"]
-reading_rows, corner_rows, horizon_table = [], [], []
-for vi, (v, s) in enumerate(setups.items()):
-    loop = nominal_loop(s)
-    readings = [(f"entries of {name}, {dist}", "matrix", which, dist)
-                for name, which in MATRIX_SETS.items() for dist in ("uniform", "normal")]
-    readings += [(f"physical parameters, {dist}", "physical", (), dist) for dist in ("uniform", "normal")]
-    for ri, (name, kind, which, dist) in enumerate(readings):
-        reading_rows.append(reading_row(loop, name, kind, which, dist, spread, n_reading, (seed, 8, vi, ri),
-                                        bound=unc["bound_small"]))
-    for ki, kind in enumerate(("matrix", "physical")):
-        corner_rows.append(vertex_search(loop, kind, spread, (seed, 9, vi, ki)))
-    loop_long = nominal_loop(s, n_max=int(round(max(HORIZONS_DELTA) / s.dt)) - s.problem.l + 1)
-    horizon_table += horizon_rows(loop_long, HORIZONS_DELTA, spread, n_reading, (seed, 10, vi), bound=unc["bound_small"])
-readings_table = pd.DataFrame(reading_rows)
+dz = case2.delta_readings(setups, unc["relative_spread"], params.n_reading_draws, seed, unc["bound_small"])
+readings_table, corners, horizon_delta = dz["readings"], dz["corners"], dz["horizon"]
 write_table(readings_table, ctx.out["root"], "case2_delta_readings",
             title="||Delta||_2 under each reading of '10 % parameter uncertainty' (fraction below 0.2)")
-corners = pd.DataFrame(corner_rows)
 write_table(corners, ctx.out["root"], "case2_delta_worst_corner", title="Worst corner of the +-10 % box (seeded vertex search)")
-horizon_delta = pd.DataFrame(horizon_table)
 write_table(horizon_delta, ctx.out["root"], "case2_delta_horizon",
             title="||Delta||_2 against the trial length (entries of A, B, C, uniform; the same draws at every horizon)")
-fig, ax = plt.subplots(figsize=(7, 4))
-for v, sub in horizon_delta.groupby("variant", sort=False):
-    ax.plot(sub["horizon_s"], sub["delta_median"], "o-", color=plots.VARIANT_COLORS[v], label=f"{v}: median")
-    ax.plot(sub["horizon_s"], sub["delta_max"], "s--", color=plots.VARIANT_COLORS[v], label=f"{v}: max")
-ax.axhline(unc["bound_small"], color="k", ls="--", lw=0.8, label="0.2 (eq. 63)")
-ax.axhline(1.0, color="k", ls=":", lw=0.8, label="1 (eq. 59)")
-ax.set_yscale("log"); ax.set_xlabel("horizon (s)"); ax.set_ylabel("||Delta||_2"); ax.legend(fontsize=8)
-ax.set_title("||Delta|| under 10 % entry perturbations against the trial length")
-fig.tight_layout()
+fig = plots.delta_horizon_figure(horizon_delta, unc["bound_small"],
+                                 "||Delta|| under 10 % entry perturbations against the trial length")
 save_figure(fig, ctx.out["figures"] / "case2_delta_vs_horizon.png")
 display(readings_table[["variant", "reading", "delta_median", "fraction_below_bound", "delta_max"]])
 display(corners[["variant", "reading", "delta_max", "evaluations"]])
@@ -234,39 +193,9 @@ prop_summary
 # dense Gaussian draws are a labelled extra. Every run uses the exact SVD fast path.
 
 # %%
-from supercav.studies.uncertainty import (COUNTEREXAMPLE_COLUMNS, EQ60_COLUMNS, DeltaSpec, nominal_channel,
-                                  one_trial_terms, run_under_delta, search_rows_from_sweeps, spectral_norm)
+from supercav.studies.uncertainty import COUNTEREXAMPLE_COLUMNS, EQ60_COLUMNS, nominal_channel, search_rows_from_sweeps
 
-exact_rows = []
-for v, s in setups.items():
-    N = s.H.N
-    for label, delta in ((f"shift -0.9 S^2", -0.9 * np.eye(N, k=-2)), ("parameter draw 0", None)):
-        if delta is None:
-            prob = draws[v][0].problem
-            Ht = prob.plant.dense()
-        else:
-            prob = problem_with_true_plant(s.problem, delta)
-            Ht = prob.plant.dense()
-        res = run_trials(adaptive_from_scenario(s, ilc, name="adaptive POILC", implementation=params.implementation),
-                         prob, min(n_small, 30), model=s.H)
-        H = s.H.dense()
-        worst, cross_max = 0.0, 0.0
-        for j in range(len(res.e) - 1):
-            a = float(res.table["alpha"].iloc[j + 1])
-            g = H @ (res.u[j + 1] - res.u[j]) / a
-            t = one_trial_terms(res.e[j], g, a, Ht @ ((res.u[j + 1] - res.u[j]) / a) - g, ilc["w"])
-            actual = float(res.e[j + 1] @ res.e[j + 1])
-            worst = max(worst, abs(t["e_next_sq"] - actual) / actual)
-            cross_max = max(cross_max, t["cross"] / float(res.e[j] @ res.e[j]))
-        exact_rows.append({"variant": v, "case": label, "trials": len(res.e) - 1,
-                           "max_rel_error_of_expression": worst, "max_cross_term_over_e_j_sq": cross_max})
-        assert worst < 1e-10, (v, label, worst)
-# the expression is exact, so its error is rounding noise: checked against a bound, and the bound
-# is what the table says
-EXPRESSION_BOUND = 1e-12
-exact = pd.DataFrame(exact_rows)
-assert (exact["max_rel_error_of_expression"] <= EXPRESSION_BOUND).all(), exact["max_rel_error_of_expression"].max()
-exact = exact.drop(columns="max_rel_error_of_expression").assign(max_rel_error_of_expression_below=EXPRESSION_BOUND)
+exact = case2.exact_expression(setups, draws, ilc, min(n_small, 30), params.implementation)
 write_table(exact, ctx.out["root"], "prop1_exact_expression",
             title="Exact ||e_(j+1)||^2 = ||e_j - alpha g||^2 - 2 alpha <e_j - alpha g, Delta g> + alpha^2 ||Delta g||^2 against the simulation")
 exact
@@ -310,22 +239,7 @@ summary
 from supercav.studies.sweep_tasks import prop1_delta_spec
 
 channels = {v: nominal_channel(s, ilc) for v, s in setups.items()}
-series = []
-for v, ch in channels.items():
-    causal = search[(search.variant == v) & search.causal & (search.delta_norm < 1) & (search.N == ch.N)
-                    & (search.family != "parameter")]
-    if causal.empty:
-        continue
-    worst = causal.loc[causal["worst_ratio"].idxmax()]
-    spec = prop1_delta_spec(worst)
-    run = run_under_delta(ch, spec, int(worst["n_trials"]))
-    assert np.isclose(np.max(run["error_norms"][1:] / run["error_norms"][:-1]), worst["worst_ratio"], rtol=1e-9)
-    nominal = run_under_delta(ch, DeltaSpec("shift", 0.0, (("k", 0), ("sign", 1))), n_small)
-    series.append({"trial": np.arange(run["error_norms"].size), "value": run["error_norms"] / run["error_norms"][0],
-                   "label": f"{v}: {worst['family']} ({worst['delta_params']}), ||Delta|| = {worst['delta_norm']:g}",
-                   "color": plots.VARIANT_COLORS[v], "ls": "-"})
-    series.append({"trial": np.arange(nominal["error_norms"].size), "value": nominal["error_norms"] / nominal["error_norms"][0],
-                   "label": f"{v}: nominal (Delta = 0)", "color": plots.VARIANT_COLORS[v], "ls": ":"})
+series = case2.worst_causal_series(channels, search, n_small, prop1_delta_spec)
 fig = plots.error_norms(series, "Proposition 1: worst causal Delta found with ||Delta|| < 1", ylabel="||e_j|| / ||e_0||")
 save_figure(fig, ctx.out["figures"] / "prop1_counterexamples.png")
 
@@ -391,7 +305,8 @@ save_figure(fig, ctx.out["figures"] / "prop1_counterexamples.png")
 #   is proved, not only measured; without the condition it can fail (x = {0.5, 0.99}: κ_1 = 1.98,
 #   κ_2 = 25).
 #
-# **Checked below**: (i) no search finds a rise at a trial t with ‖Δ‖ ≤ r_cert(t) (this
+# **Checked below** (`supercav.studies.case2.corrected_proposition1` computes the tables;
+# `tests/test_case2_study.py` asserts what they rest on): (i) no search finds a rise at a trial t with ‖Δ‖ ≤ r_cert(t) (this
 # notebook's per-trial search and the committed sweeps; the closest approach is reported);
 # (ii) the per-trial bracket on the nominal trajectory: r_cert(t) ≤ the exact one-step radius
 # over all Δ (rank one, ‖v‖ + |α| δ ‖g‖) ≤ the exact one-step radius over causal Δ
@@ -418,139 +333,20 @@ save_figure(fig, ctx.out["figures"] / "prop1_counterexamples.png")
 # `tables/prop1_trial_varying` checks both on gain steps Δ_t = ±0.5 r_cert(t0) I from trial t0 on.
 
 # %%
-from supercav.studies import prop1_radius as p1
-from supercav.studies.uncertainty import RISE_RTOL
-
-radius = {v: p1.radius_table(ch, n_small) for v, ch in channels.items()}
 adv = sr.read_results(ctx.sweeps, "prop1_adversarial")
 adv = adv[adv.variant.isin(params.variants) & adv.found.astype(bool)] if adv is not None else pd.DataFrame()
-radius_rows, summary_rows, cost_tables, switch_tables = [], [], [], []
-TOL = 1 + 1e-9  # the bracket's ends are computed by different formulas: rounding only
-for v, ch in channels.items():
-    R = radius[v]
-    ordered = (R["r_cert"] <= R["r_unstructured_exact"] * TOL) & (R["r_unstructured_exact"] <= R["r_causal_one_step"] * TOL)
-    assert ordered.all(), (v, np.nonzero(~ordered)[0] + 1)                     # (ii)
-    assert abs(R["r_cert"][0] - ch.gi.s[-1] / ch.gi.s[0]) <= 1e-12 * R["r_cert"][0]
-    min_case = p1.rcert_minimum_case(ch.gi.s, ch.mu)
-    assert not min_case or int(np.argmin(R["r_cert"])) == 0, (v, min_case)  # "": measured only
-    rc_min = float(R["r_cert"].min())
-    # (i) per-trial search at levels just inside the certificate, and the committed sweeps
-    levels = sorted({0.99 * rc_min, *(0.99 * float(R["r_cert"][t - 1]) for t in (10, n_small) if t <= n_small)})
-    ver = p1.verification_search(ch, R["r_cert"], levels, n_small, seed, n_random=1, shifts=(0, 1, 2, 5, 20))
-    sw = p1.sweep_below_certificate(search[search.variant == v], rc_min)
-    # the rank-one worst case just above the unstructured radius of trial 1 rises there, just below it does not
-    for factor, rises in ((1.001, True), (0.999, False)):
-        run = run_under_delta(ch, DeltaSpec("worst_rank_one", factor * float(R["r_unstructured_exact"][0]),
-                                            (("per_trial", True),)), 1)
-        assert (run["error_norms"][1] > run["error_norms"][0]) == rises, (v, factor)
-    # (iii) the smallest fixed causal counterexample, rebuilt and re-run
-    a = adv[adv.variant == v]
-    top, method = np.nan, ""
-    if len(a):
-        best = a.loc[a["delta_norm"].idxmin()]
-        t_target = int(best["target_trial"])
-        hist = 0 if best["condition"] == "causal_one_step" else int(best["history_iterations"])
-        if best["condition"] != "lti_fir":
-            D = p1.targeted_delta(ch, t_target, float(best["level"]), hist)
-            norms = p1.run_fixed_delta(ch, lambda x: D @ x, int(best["n_trials"]))
-            assert not np.any(np.triu(D, 1)) and abs(spectral_norm(D) - best["delta_norm"]) <= 1e-9
-            assert p1._first_rise(norms) == int(best["first_rise_trial"])
-        top = float(best["delta_norm"])
-        method = (f"{best['condition']}, aimed at trial {t_target}, first rise at trial {int(best['first_rise_trial'])}, "
-                  f"sweep prop1_adversarial")
-    for i, t in enumerate(R["trial"]):
-        at = a[a["first_rise_trial"] == t]
-        row = {"variant": v, "trial": int(t), "kappa": float(R["kappa"][i]), "r_cert": float(R["r_cert"][i]),
-               "r_unstructured_exact": float(R["r_unstructured_exact"][i]),
-               "r_causal_exact": float(R["r_causal_one_step"][i]), "r_fixed_causal_counterexample": np.nan,
-               "method": "exact one-step radii from the nominal e_(t-1); no fixed causal counterexample first rises here"}
-        if len(at):
-            b = at.loc[at["delta_norm"].idxmin()]
-            row["r_fixed_causal_counterexample"] = float(b["delta_norm"])
-            row["method"] = (f"exact one-step radii from the nominal e_(t-1); fixed causal counterexample (from trial 1, "
-                             f"its own trajectory): {b['condition']} aimed at trial {int(b['target_trial'])} "
-                             "(prop1_adversarial sweep)")
-        radius_rows.append(row)
-    # (iv) the cost of a monotone step
-    cost = pd.DataFrame(p1.cost_rows(ch, [0.1, float(unc["bound_small"]), 0.5, 0.9], ilc["n_trials"]))
-    cost_tables.append(cost)
-    c = cost[(cost["delta"] == unc["bound_small"]) & (cost["rule"] == "online")].iloc[0]
-    fmt = lambda x: "not within the trials" if pd.isna(x) else f"trial {int(x)}"  # noqa: E731
-    same = c["trials_to_1e-3"] == c["undamped_trials_to_1e-3"] or (pd.isna(c["trials_to_1e-3"])
-                                                                   and pd.isna(c["undamped_trials_to_1e-3"]))
-    cost_text = (f"the online rule reaches 1e-3 ||e_0|| at {fmt(c['trials_to_1e-3'])}"
-                 + (", as the undamped rule does" if same else f" instead of {fmt(c['undamped_trials_to_1e-3'])}")
-                 + f", worst ratio against the per-trial worst Delta {c['worst_ratio_under_worst_delta']:.4g}")
-    # a plant that changes between trials: gain steps at t0 (the review's 10 and 60)
-    sw_rows = pd.DataFrame(p1.gain_step_rows(ch, R["r_cert"], [t for t in (10, 60) if t < n_small], n_small))
-    assert ((sw_rows["lower_bound"] <= sw_rows["ratio_at_switch"]) & (sw_rows["ratio_at_switch"] <= sw_rows["upper_bound"])
-            & (sw_rows["incremental_ratio_at_switch"] <= 1)).all(), v
-    switch_tables.append(sw_rows)
-    up = sw_rows[sw_rows["gain_step"] > 0]
-    switch_text = ", ".join(f"t0 = {int(r.switch_trial)}: {r.ratio_at_switch:.4g}x (input term {r.input_over_error:.3g} "
-                            "||e_(t0-1)||)" for r in up.itertuples())
-    # C9: the slowest causal run below ||Delta|| = 1, run long enough to see it converge
-    slow_set = search[(search.variant == v) & search.causal & (search.delta_norm < 1) & (search.N == ch.N)
-                      & (search.family != "parameter")]
-    slow = slow_set.loc[slow_set["final_ratio"].idxmax()] if len(slow_set) else None
-    n_sw = int(slow["n_trials"]) if slow is not None else 0
-    long_norms = run_under_delta(ch, prop1_delta_spec(slow), 4 * n_sw)["error_norms"] if n_sw else np.full(1, np.nan)
-    assert slow is None or np.isclose(long_norms[n_sw] / long_norms[0], slow["final_ratio"], rtol=1e-9)
-    # C10: the runs of Figure 7 (||Delta|| = 1.2), where they first rise
-    large_parts, large_rising = [], 0
-    for (lv, case), res in large.runs.items():
-        if lv != v:
-            continue
-        ratio = res.error_norms[1:] / res.error_norms[:-1]
-        rise = np.nonzero(ratio > 1 + RISE_RTOL)[0]
-        large_rising += bool(rise.size)
-        large_parts.append(f"{case}: first rise at trial {rise[0] + 1} (||e_j||/||e_(j-1)|| = {ratio[rise[0]]:.4g}), "
-                           f"worst at trial {int(np.argmax(ratio)) + 1}" if rise.size else
-                           f"{case}: no rise in {ratio.size} trials")
-    sweep_top = search[(search.variant == v) & search.causal & (search.delta_norm < 1) & (search.n_rises > 0)]
-    sweep_best = sweep_top.loc[sweep_top["delta_norm"].idxmin()] if len(sweep_top) else None
-    # the lower end with the exact trial-1 causal radius (trial 1 starts from e_0 whatever the plant)
-    refined = min(float(R["r_causal_one_step"][0]), float(R["r_cert"][1:].min())) if n_small > 1 else rc_min
-    summary_rows.append({
-        "variant": v, "n_trials": n_small, "r_cert_min": rc_min, "r_cert_min_trial": int(np.argmin(R["r_cert"]) + 1),
-        "r_cert_min_proof": min_case, "kappa_monotone": bool(np.all(np.diff(R["kappa"]) <= 0)),
-        "r_cert_last": float(R["r_cert"][-1]), "r_cert_refined": refined,
-        "r_cert_rho_gain_max_if_monotone": float(np.max(R["r_cert_rho"] / R["r_cert"] - 1)),
-        "r_unstructured_min": float(R["r_unstructured_exact"].min()),
-        "r_unstructured_min_trial": int(np.argmin(R["r_unstructured_exact"]) + 1),
-        "r_unstructured_max": float(R["r_unstructured_exact"].max()),
-        "r_unstructured_max_trial": int(np.argmax(R["r_unstructured_exact"]) + 1),
-        "r_causal_one_step_min": float(R["r_causal_one_step"].min()),
-        "bracket_rows": int(ordered.size), "bracket_rows_ordered": int(ordered.sum()),
-        "causal_counterexample": top, "causal_counterexample_method": method,
-        "sweep_counterexample": float(sweep_best["delta_norm"]) if sweep_best is not None else np.nan,
-        "sweep_counterexample_source": (f"{sweep_best['family']} {sweep_best['params']}" if sweep_best is not None else ""),
-        "verification_runs": ver["runs"], "verification_trials_certified": ver["trials_certified"],
-        "verification_rises_certified": ver["rises_certified"], "closest_approach_ratio": ver["closest_ratio"],
-        "min_delta_over_rcert_at_rise": ver["min_delta_over_rcert_at_rise"],
-        "sweep_runs_below_rcert": sw["runs"], "sweep_rises_below_rcert": sw["rises"],
-        "sweep_closest_ratio": sw["closest_ratio"], "cost_delta": float(unc["bound_small"]), "cost_text": cost_text,
-        "switch_runs": len(sw_rows), "switch_rises": int((sw_rows["ratio_at_switch"] > 1 + RISE_RTOL).sum()),
-        "switch_rise_max": float(sw_rows["ratio_at_switch"].max()) if len(sw_rows) else np.nan,
-        "switch_text": switch_text or "no switch within the trials",
-        "after_switch_trials_certified": int(sw_rows["trials_after_certified"].sum()),
-        "after_switch_rises_certified": int(sw_rows["rises_after_certified"].sum()),
-        "slowest_causal_run": f"{slow['family']} {slow['params']}, ||Delta|| = {float(slow['delta_norm']):g}" if n_sw else "",
-        "slowest_sweep_trials": n_sw, "slowest_sweep_final_ratio": float(slow["final_ratio"]) if n_sw else np.nan,
-        "slowest_long_trials": long_norms.size - 1, "slowest_long_final_ratio": float(long_norms[-1] / long_norms[0]),
-        "large_cases": len(large_parts), "large_cases_rising": large_rising, "large_rise_text": "; ".join(large_parts)})
-prop1_radius = pd.DataFrame(radius_rows)[list(p1.RADIUS_COLUMNS)]
-write_table(prop1_radius, ctx.out["root"], "prop1_radius", markdown=False)
-radius_summary = pd.DataFrame(summary_rows)
+p1c = case2.corrected_proposition1(channels, search, adv, large.runs, n_trials=n_small, seed=seed,
+                                   bound_small=float(unc["bound_small"]), cost_trials=ilc["n_trials"],
+                                   delta_spec=prop1_delta_spec)
+radius_summary, trial_varying, step_cost = p1c["summary"], p1c["trial_varying"], p1c["step_cost"]
+write_table(p1c["radius_rows"], ctx.out["root"], "prop1_radius", markdown=False)
 write_table(radius_summary, ctx.out["root"], "prop1_radius_summary",
             title="Corrected Proposition 1: certified radius, its verification, the brackets, the cost, its scope")
-trial_varying = pd.concat(switch_tables, ignore_index=True)
 write_table(trial_varying, ctx.out["root"], "prop1_trial_varying",
             title="A plant that changes between trials: gain step of +-0.5 r_cert(t0) from trial t0 on (outside P1c's scope)")
-step_cost = pd.concat(cost_tables, ignore_index=True)
 write_table(step_cost, ctx.out["root"], "prop1_step_cost",
             title="A monotone step for ||Delta|| <= delta: alpha scaled by beta_t (online: measured cosine; a_priori: Kantorovich)")
-fig = plots.prop1_radius_figure(radius, adv, {r["variant"]: r["causal_counterexample"] for r in summary_rows})
+fig = plots.prop1_radius_figure(p1c["radius"], adv, p1c["bracket_top"])
 save_figure(fig, ctx.out["figures"] / "prop1_radius.png")
 display(radius_summary.T)
 display(trial_varying)

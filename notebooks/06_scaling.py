@@ -49,7 +49,7 @@ from supercav.runner.nbparams import validate_parameters
 params = validate_parameters(globals(), "06_scaling")
 
 # %%
-import matplotlib.pyplot as plt
+from supercav.report import plots
 from supercav.studies import benchmarks
 from supercav.report.figures import save_figure
 from supercav.report.tables import write_table
@@ -76,25 +76,7 @@ exponents = (benchmarks.fit_exponents(cost, y="per_trial_seconds")
 exponents
 
 # %%
-fig, axes = plt.subplots(1, 2, figsize=(10, 4.2), sharex=True)
-for (method, impl), g in cost.groupby(["method", "implementation"], sort=False):
-    p = exponents.query("method == @method and implementation == @impl").iloc[0]
-    ls = "-" if method.startswith("adaptive") else "--"
-    axes[0].loglog(g["N"], g["per_trial_seconds"], ls, marker="o",
-                   label=f"{method}: {impl} (~N^{p['exponent_per_trial']:.2f})")
-    if method.startswith("adaptive"):
-        axes[1].loglog(g["N"], g["setup_seconds"], ls, marker="o",
-                       label=f"{impl} (~N^{p['exponent_setup']:.2f})")
-axes[0].set_ylabel(f"seconds per trial (mean of {params.n_trials})")
-axes[1].set_ylabel("seconds of set-up (reset)")
-axes[0].set_title("Per trial")
-axes[1].set_title("Set-up, adaptive POILC")
-for ax in axes:
-    ax.set_xlabel("N (learnable samples)")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7)
-fig.suptitle("Cost against N, fitted exponents")
-fig.tight_layout()
+fig = plots.cost_figure(cost, exponents, params.n_trials)
 save_figure(fig, ctx.out["figures"] / "06_cost_vs_N.png")
 
 # %% [markdown]
@@ -122,19 +104,7 @@ write_table(conv, ctx.out["root"], "scaling_dt_convergence",
 conv
 
 # %%
-fig, axes = plt.subplots(1, 2, figsize=(9, 3.8))
-for col, label, ls in (("adaptive", "adaptive POILC", "-"), ("classical", "classical POILC", "--")):
-    axes[0].semilogy(conv["dt_s"], conv[f"{col}_final_ratio"], ls, marker="o", label=label)
-    axes[1].plot(conv["dt_s"], conv[f"{col}_trials_to_1e-2"], ls, marker="o", label=label)
-for ax in axes:
-    ax.set_xscale("log")
-    ax.set_xlabel("dt (s)")
-    ax.grid(True, which="both", alpha=0.3)
-axes[0].set_ylabel(f"||e_n|| / ||e_0||, n = {params.dt_n_trials}")
-axes[1].set_ylabel("trials to ||e|| <= 1e-2 ||e_0||")
-axes[0].legend(fontsize=8)
-fig.suptitle(f"Same {params.dt_horizon:g} s manoeuvre, finer sampling")
-fig.tight_layout()
+fig = plots.dt_convergence_figure(conv, params.dt_horizon, params.dt_n_trials)
 save_figure(fig, ctx.out["figures"] / "06_convergence_vs_dt.png")
 
 # %% [markdown]

@@ -14,7 +14,7 @@ from matplotlib.patches import Patch
 __all__ = ["pole_zero_map", "step_responses", "error_norms", "definiteness_map_plot", "tracking_plot", "block_diagram",
            "lqr_vs_ilc_plot", "eigenvalue_figure", "rayleigh_figure", "gi_residual_figure", "p0_effect_figure",
            "w_sensitivity_figure", "legend_off_data", "coinciding", "mark_coinciding", "methods_figure",
-           "baselines_figure"]
+           "baselines_figure", "delta_histogram", "delta_horizon_figure", "cost_figure", "dt_convergence_figure"]
 
 VARIANT_COLORS = {"paper": "tab:red", "consistent": "tab:blue"}
 CHANNEL_MARKERS = {"cavitator": "s", "fin": "o"}
@@ -528,5 +528,91 @@ def family_figure(df, value: str, ylabel: str, title: str, logy: bool = True, by
     axes[0, 0].set_ylabel(ylabel)
     axes[0, -1].legend(fontsize=5 if by_method else 7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
     fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+# ======================================================================================
+# notebook 05: the size of Delta under "10 % parameter uncertainty"
+# ======================================================================================
+def delta_histogram(delta_norms: dict, bound_small: float, title: str):
+    """Histogram of ||Delta||_2 per variant (``{variant: sequence of norms}``, 20 bins), with the
+    0.2 of eq. (63) (``bound_small``) and the 1 of eq. (59) as vertical lines."""
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for v, norms in delta_norms.items():
+        ax.hist(list(norms), bins=20, alpha=0.6, label=v, color=VARIANT_COLORS[v])
+    ax.axvline(bound_small, color="k", ls="--", label="0.2 (eq. 63)")
+    ax.axvline(1.0, color="k", ls=":", label="1 (eq. 59)")
+    ax.set_xlabel("||Delta||_2"); ax.set_ylabel("draws"); ax.legend(); ax.set_title(title)  # noqa: E702
+    fig.tight_layout()
+    return fig
+
+
+def delta_horizon_figure(table, bound_small: float, title: str):
+    """Median and largest ||Delta||_2 against the trial length (log y), one pair of lines per variant.
+
+    ``table``: the ``case2_delta_horizon`` table (variant, horizon_s, delta_median, delta_max); the
+    0.2 of eq. (63) (``bound_small``) and the 1 of eq. (59) are horizontal lines.
+    """
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for v, sub in table.groupby("variant", sort=False):
+        ax.plot(sub["horizon_s"], sub["delta_median"], "o-", color=VARIANT_COLORS[v], label=f"{v}: median")
+        ax.plot(sub["horizon_s"], sub["delta_max"], "s--", color=VARIANT_COLORS[v], label=f"{v}: max")
+    ax.axhline(bound_small, color="k", ls="--", lw=0.8, label="0.2 (eq. 63)")
+    ax.axhline(1.0, color="k", ls=":", lw=0.8, label="1 (eq. 59)")
+    ax.set_yscale("log"); ax.set_xlabel("horizon (s)"); ax.set_ylabel("||Delta||_2"); ax.legend(fontsize=8)  # noqa: E702
+    ax.set_title(title)
+    fig.tight_layout()
+    return fig
+
+
+# ======================================================================================
+# notebook 06: cost and convergence against the problem size
+# ======================================================================================
+def cost_figure(cost, exponents, n_trials: int):
+    """Seconds per trial (left) and of the set-up (right, adaptive POILC) against N, log-log.
+
+    ``cost``: the ``scaling_cost`` table (method, implementation, N, per_trial_seconds,
+    setup_seconds); ``exponents``: the fitted exponents per (method, implementation)
+    (exponent_per_trial, exponent_setup), shown in the legend; ``n_trials``: trials per timed run.
+    """
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.2), sharex=True)
+    for (method, impl), g in cost.groupby(["method", "implementation"], sort=False):
+        p = exponents[(exponents["method"] == method) & (exponents["implementation"] == impl)].iloc[0]
+        ls = "-" if method.startswith("adaptive") else "--"
+        axes[0].loglog(g["N"], g["per_trial_seconds"], ls, marker="o",
+                       label=f"{method}: {impl} (~N^{p['exponent_per_trial']:.2f})")
+        if method.startswith("adaptive"):
+            axes[1].loglog(g["N"], g["setup_seconds"], ls, marker="o",
+                           label=f"{impl} (~N^{p['exponent_setup']:.2f})")
+    axes[0].set_ylabel(f"seconds per trial (mean of {n_trials})")
+    axes[1].set_ylabel("seconds of set-up (reset)")
+    axes[0].set_title("Per trial")
+    axes[1].set_title("Set-up, adaptive POILC")
+    for ax in axes:
+        ax.set_xlabel("N (learnable samples)")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.suptitle("Cost against N, fitted exponents")
+    fig.tight_layout()
+    return fig
+
+
+def dt_convergence_figure(table, horizon_s: float, n_trials: int):
+    """Final ||e_n|| / ||e_0|| (left) and trials to 1e-2 (right) against dt (s, log x), adaptive and
+    classical POILC, from the ``scaling_dt_convergence`` table (``{method}_final_ratio``,
+    ``{method}_trials_to_1e-2``) of one ``horizon_s`` manoeuvre run for ``n_trials`` trials."""
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.8))
+    for col, label, ls in (("adaptive", "adaptive POILC", "-"), ("classical", "classical POILC", "--")):
+        axes[0].semilogy(table["dt_s"], table[f"{col}_final_ratio"], ls, marker="o", label=label)
+        axes[1].plot(table["dt_s"], table[f"{col}_trials_to_1e-2"], ls, marker="o", label=label)
+    for ax in axes:
+        ax.set_xscale("log")
+        ax.set_xlabel("dt (s)")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].set_ylabel(f"||e_n|| / ||e_0||, n = {n_trials}")
+    axes[1].set_ylabel("trials to ||e|| <= 1e-2 ||e_0||")
+    axes[0].legend(fontsize=8)
+    fig.suptitle(f"Same {horizon_s:g} s manoeuvre, finer sampling")
     fig.tight_layout()
     return fig

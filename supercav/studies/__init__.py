@@ -8,6 +8,9 @@ experiments        Shared experiment set-ups: adaptive POILC from the scenario, 
                    the uncertainty cases (:func:`run_uncertainty_cases`), convergence summaries
                    (notebooks 04, 05, 08).
 section3           The ILC channel's definiteness map and the GI solver of Section 3 (02, 03).
+case1              Case 1 (Section 4.1): the runs, tables and figures' data of notebook 04.
+case2              Case 2 (Section 4.2): the size of Delta, the exact one-trial error and the
+                   corrected Proposition 1's tables (05).
 baselines          Case 1 (Section 4.1): P_j structure and the non-ILC baselines (04).
 uncertainty        Case 2 (Section 4.2): causal Delta families, eq. (60), Proposition 1 (05).
 delta_size         What "10 % uncertainty" means for ||Delta|| (eq. (63), notebook 05).

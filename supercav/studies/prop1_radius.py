@@ -60,7 +60,7 @@ __all__ = [
     "one_step_radius", "nominal_steps", "unstructured_radius", "causal_worst_case", "causal_radius",
     "causal_delta_matrix", "radius_table", "damping_factor", "run_damped", "run_fixed_delta",
     "targeted_delta", "targeted_counterexample", "fir_adversary", "rcert_minimum_case", "run_trial_varying",
-    "gain_step_rows",
+    "gain_step_rows", "first_rise",
 ]
 
 #: Columns of ``tables/prop1_radius.csv``: the bracket r_cert <= r_unstructured_exact <= r_causal_exact (one step
@@ -473,7 +473,7 @@ def gain_step_rows(channel: NominalChannel, r_cert: np.ndarray, switch_trials, n
     return rows
 
 
-def _first_rise(norms: np.ndarray) -> int:
+def first_rise(norms: np.ndarray) -> int:
     """First trial j with ||e_j|| > ||e_(j-1)|| (1 + RISE_RTOL), or -1."""
     hit = np.nonzero(norms[1:] > norms[:-1] * (1 + RISE_RTOL))[0]
     return int(hit[0]) + 1 if hit.size else -1
@@ -550,7 +550,7 @@ def targeted_counterexample(channel: NominalChannel, target_trial: int, n_trials
     def rises(level):
         count[0] += 1
         D = targeted_delta(channel, target_trial, level, history_iterations)
-        return _first_rise(run_fixed_delta(channel, lambda x: D @ x, n_trials)) > 0
+        return first_rise(run_fixed_delta(channel, lambda x: D @ x, n_trials)) > 0
 
     found = _bisect(rises, 0.999 * lo, hi, rel_tol)
     out = {"delta": found, "one_step_causal_radius": one_step, "evaluations": count[0]}
@@ -558,7 +558,7 @@ def targeted_counterexample(channel: NominalChannel, target_trial: int, n_trials
         return {**out, "delta_norm": np.nan, "first_rise_trial": -1, "worst_ratio": np.nan, "is_causal": True}
     D = targeted_delta(channel, target_trial, found, history_iterations)
     norms = run_fixed_delta(channel, lambda x: D @ x, n_trials)
-    return {**out, "delta_norm": spectral_norm(D), "first_rise_trial": _first_rise(norms),
+    return {**out, "delta_norm": spectral_norm(D), "first_rise_trial": first_rise(norms),
             "worst_ratio": float(np.max(norms[1:] / norms[:-1])), "is_causal": bool(not np.any(np.triu(D, 1)))}
 
 
@@ -644,7 +644,7 @@ def fir_adversary(channel: NominalChannel, target_trial: int, n_trials: int, tap
         count[0] += 1
         h = best_shape(level)
         shapes[level] = h
-        return _first_rise(run_fixed_delta(channel, _fir_apply(h, N), n_trials)) > 0
+        return first_rise(run_fixed_delta(channel, _fir_apply(h, N), n_trials)) > 0
 
     lo = min(causal_radius(e, g, a), hi)
     found = _bisect(rises, 0.999 * lo, hi, rel_tol)
@@ -653,7 +653,7 @@ def fir_adversary(channel: NominalChannel, target_trial: int, n_trials: int, tap
         return {**out, "delta_norm": np.nan, "first_rise_trial": -1, "worst_ratio": np.nan, "taps": []}
     h = shapes[found]
     norms = run_fixed_delta(channel, _fir_apply(h, N), n_trials)
-    return {**out, "delta_norm": toeplitz_norm(np.r_[h, np.zeros(N - L)]), "first_rise_trial": _first_rise(norms),
+    return {**out, "delta_norm": toeplitz_norm(np.r_[h, np.zeros(N - L)]), "first_rise_trial": first_rise(norms),
             "worst_ratio": float(np.max(norms[1:] / norms[:-1])), "taps": [float(x) for x in h]}
 
 
