@@ -173,7 +173,7 @@ p0_table.T
 #   for μ = 1.05 and 1.5 × bound, on each variant's H: the bound is sharp for this special case.
 #   The fastest of the tested steps is 0.9 × bound (≈ 380 iterations to 1e−8 on either H),
 #   0.99 × bound needs about twice as many.
-# * P_exact solves eq. (52) to rounding (~1e−16), the GI limit to its tolerance, and they agree
+# * P_exact solves eq. (52) to rounding (below 1e−14), the GI limit to its tolerance, and they agree
 #   to ~1e−12: for Q_d = −I both are the minimum-norm solution. Adding H^{-1} S (S skew) gives
 #   other exact solutions. In the random case with a general Q_d, GI from zero matches the
 #   Kronecker minimum-norm solution to ~1e−12 while P_exact is a different (larger) solution.
