@@ -24,7 +24,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 TABLES = ROOT / "reports" / "tables"
-NOTEBOOKS = ("01", "02", "03", "04", "05", "06", "07", "08", "09", "10", "11")
+NOTEBOOKS = ("01", "02", "03", "04", "05", "06", "07", "08", "09", "10", "11", "README")
 
 #: A number as the prose writes it: 94, 0.658, 2.5e−7, 10⁻³, 4.4e−14, 1,218.
 NUMBER = re.compile(r"(?<![\w.^_])[-−]?\d+(?:[.,]\d+)*(?:\s?(?:[eE]|×\s?10\^?)[-−⁻]?[\d⁰¹²³⁴⁵⁶⁷⁸⁹]+)?"
@@ -42,7 +42,11 @@ MATHEMATICS = re.compile(r"^[-−]?[012]$")
 
 
 def markdown(nb: str) -> str:
-    """The markdown cells of notebook ``nb`` (its py:percent source), whitespace collapsed."""
+    """The markdown cells of notebook ``nb`` (its py:percent source), whitespace collapsed; for
+    ``nb = "README"`` the README's findings (the section ``## What we found``)."""
+    if nb == "README":
+        readme = (ROOT / "README.md").read_text(encoding="utf-8")
+        return re.sub(r"\s+", " ", readme.split("## What we found")[1].split("\n## ")[0])
     path = next((ROOT / "notebooks").glob(f"{nb}_*.py"))
     cells, cur = [], None
     for line in path.read_text(encoding="utf-8").split("\n"):
@@ -78,6 +82,15 @@ def sci(x: float, digits: int = 2) -> str:
     """``x`` in the prose's e-notation: 5.6e−3, 1e−6 (``digits`` significant digits)."""
     mantissa, exponent = f"{x:.{digits - 1}e}".split("e")
     return f"{mantissa}e{int(exponent)}".replace("-", "−")
+
+
+SUPERSCRIPT = str.maketrans("-0123456789", "⁻⁰¹²³⁴⁵⁶⁷⁸⁹")
+
+
+def times10(x: float, digits: int = 2) -> str:
+    """``x`` as the README writes it: 4.9 × 10⁻⁵, 9 × 10⁻⁴."""
+    mantissa, exponent = f"{x:.{digits - 1}e}".split("e")
+    return f"{mantissa} × 10{str(int(exponent)).translate(SUPERSCRIPT)}"
 
 
 def one(frame: pd.DataFrame, **where) -> pd.Series:
@@ -321,7 +334,47 @@ def results_10() -> list[str]:
             f"the discrete plant from {dn_floor[~dn_floor.at_floor]['horizon_s'].min():g} s"]
 
 
-RESULTS = {"01": results_01, "02": results_02, "03": results_03, "04": results_04, "05": results_05, "10": results_10}
+def results_readme() -> list[str]:
+    """The README's findings beyond what ``tests/test_readme_findings.py`` checks."""
+    summary = table("prop1_radius_summary").set_index("variant")
+    assert (summary["sweep_counterexample"] == summary["sweep_counterexample"].min()).all()
+    tv = table("prop1_trial_varying")
+    up = tv[tv.gain_step > 0].set_index(["variant", "switch_trial"])["ratio_at_switch"]
+    design = table("design_sensitivity")
+    dp = design[design.variant == "paper"]
+    stall = one(design, variant="paper", q_pitch_rate=0.01, dt=0.01)
+    mc = table("ilc_method_comparison")
+    t3 = lambda name: int(one(mc, variant="paper", method=name)["trials_to_0.001"])  # noqa: E731
+    ps = table("case1_p_structure")
+    lyap = lambda v, t: float(one(ps, variant=v, p0="zero", trial=t)["lyapunov_residual"]  # noqa: E731
+                              / one(ps, variant=v, p0="zero", trial=t)["qd_norm"])
+    w = table("w_sensitivity")
+    ident = w[(w.method == AI) & w["default_w"]].set_index("variant")["final_ratio"]
+    corner = table("case2_delta_worst_corner")
+    op = table("other_plants_methods")
+    reach = op[op.method == A0]
+    nl = table("nonlinear_fin_lqr").set_index("variant")
+    return [f"the smallest of the search families at ‖Δ‖ = {sig(summary['sweep_counterexample'].min(), 2)}",
+            f"{sig(summary.loc['paper', 'r_cert_min'], 2)} at trial 1 (proved to be its minimum) to "
+            f"{sig(summary.loc['paper', 'r_cert_last'], 2)} at trial {int(summary.loc['paper', 'n_trials'])}",
+            f"{sig(up[('paper', 10)], 4)}× at trial 10 and {up[('paper', 60)]:.0f}× at trial 60; consistent model: "
+            f"{up[('consistent', 10)]:.0f}× and {up[('consistent', 60)]:.0f}×",
+            f"at {int((dp.n_positive > 0).sum())} of the {len(dp)} designs",
+            f"stalls at {sig(stall['classical_final_ratio'], 2)} of the initial error: a fixed point from trial "
+            f"{int(stall['stall_trial'])}",
+            f"The model inverse reaches 10⁻³ of the initial error in {t3('model inverse')} trial, norm-optimal ILC in "
+            f"{t3('norm-optimal (r=1)')} and Arimoto P-type ILC in {t3('Arimoto P-type (0.5/h_l)')}",
+            f"({sig(one(mc, variant='paper', method='gradient (1.9/||H||^2)')['final_ratio'], 2)} of the initial error at "
+            "the step 1.9/‖H‖²)",
+            f"is {lyap('paper', 1):.2f} (printed model) and {lyap('consistent', 1):.2f} (consistent) at trial 1, and "
+            f"{100 * lyap('paper', 200):.1f} % and {times10(lyap('consistent', 200))} at trial 200",
+            f"the error is still {ident['paper']:.2f} (printed) and {ident['consistent']:.2f} (consistent)",
+            f"(worst corner {sig(one(corner, variant='paper', reading='worst corner (matrix)')['delta_max'])})",
+            f"on only {int(reach['trials_to_0.001'].notna().sum())} of the {reach.plant.nunique()} plants",
+            f"modulus {sig(nl.loc['paper', 'closed_loop_max_modulus'], 4)} on the true Jacobian"]
+
+
+RESULTS = {"README": results_readme, "01": results_01, "02": results_02, "03": results_03, "04": results_04, "05": results_05, "10": results_10}
 
 # ======================================================================================
 # what is not a result: paper constants, inputs of the run, formulas (quoted phrases)
@@ -350,6 +403,9 @@ INPUTS = {
     "11": ["and at 1e−3.", "trials to 1e−3 of the learnable", "≤ 0.98 (and", "norm-optimal r = 0.01 ||H||², POILC w = 1e−6",
            "n = 1 and 3, z/ω_b from 0.1 to 10, ZOH at 0.01 s; discrete (z − ρ)/(z − 0.8)² with ρ from 1.01 to 4; "
            "N = 40, 80, 160"],
+    # the paper's 10 % and 0.2, the stall test's threshold, notebook 10's w, the targets 10⁻³ and 10⁻²
+    "README": ["10 % parameter uncertainty", "below 0.2 (worst", "is below 10⁻⁸", "fixed w = 10⁻⁸ adaptive POILC reaches 10⁻³",
+               "reaches 10⁻³ wherever", "reaches 10⁻³ of ‖e₀‖ at trial", "never gets there in 200 trials"],
     # the methods' definitions and thresholds (supercav/ilc/stall.py), the run's parameters (notebook 10's cell)
     "10": ["μ = 0.9 × bound (56)", "Arimoto P-type (0.5/h_l)", "(r = 0.01 ||H||²)", "(≤ 10⁻⁸)", "(to 10⁻¹⁰ relative)",
            "(f = 1, 10⁻², 10⁻⁴)", "< 0.5), and if so", "(last ρ ≥ 0.5 or rounding level reached, 10⁻³ no later",
@@ -369,8 +425,24 @@ INPUTS = {
 }
 
 
+#: The README's findings that ``tests/test_readme_findings.py`` checks against the tables (quoted as they appear).
+CHECKED_IN_TEST_README_FINDINGS = [
+    "(97 of 3190 tried", "(at most 0.879 of it after 100 trials)", "(Δ = −0.99 S³), run for 400 trials, reaches 0.0135",
+    "at 0.24)", "every one of the 45 (w, horizon)", "(45, with 32 causal shifts", "on all 200 trials",
+    "tables' 12 digits from trial 46 and in double precision from trial 59",
+    "at every w at 2.5 and 3 s, but not within 200 trials at 4 s", "at 6 of the 17 indefinite",
+    "where the adaptive method needs 94 at the scenario's w (50 with w a hundred", "at all 180 (w, μ, horizon",
+    "through the conditioning of H (σ_min/σ_max = 0.035)",
+    "at trial 94 (printed) and 39 (consistent) with the scenario's w = 2.5 × 10⁻⁷, at 50 and 7 with w/100, "
+    "and not within 200 trials from w = 2.5 × 10⁻⁶", "at trial 200: 0.0067 printed, 0.0026 consistent",
+    "(trials 50 and 7 for every", "after 200 trials, and above 10⁻² of it", "in all 16 indefinite",
+    "(down to 9 × 10⁻⁴ of ‖e₀‖)", "none of the 4 definite", "‖e*‖ = 0.0406", "(62 of 62 members", "5 of 5 plants",
+    "from P₀ = I in 42 of 62"]
+
+
 def _phrases(nb: str) -> tuple[list[str], list[str]]:
-    return (RESULTS[nb]() if nb in RESULTS else []), INPUTS.get(nb, [])
+    results = (RESULTS[nb]() if nb in RESULTS else []) + (CHECKED_IN_TEST_README_FINDINGS if nb == "README" else [])
+    return results, INPUTS.get(nb, [])
 
 
 def classify(nb: str) -> dict:
@@ -416,7 +488,7 @@ def test_the_results_the_prose_quotes_are_the_tables(nb):
 @pytest.mark.parametrize("nb", sorted(INPUTS))
 def test_the_declared_inputs_are_quoted(nb):
     text = markdown(nb)
-    stale = [p for p in INPUTS[nb] if p not in text]
+    stale = [p for p in INPUTS[nb] + (CHECKED_IN_TEST_README_FINDINGS if nb == "README" else []) if p not in text]
     assert not stale, f"notebook {nb}: declared phrases no longer in the markdown: {stale}"
 
 
