@@ -14,7 +14,8 @@ import pandas as pd
 
 __all__ = ["output_dirs", "write_table", "to_markdown", "markdown_table", "markdown_row", "escape_cell",
            "readable_norms", "glossary_table", "write_npz", "FLOAT_FORMAT",
-           "WrittenFiles", "bound_rounding", "value_or_bound", "ROUNDING_BOUND", "BOUND_SUFFIX"]
+           "WrittenFiles", "bound_rounding", "value_or_bound", "ROUNDING_BOUND", "BOUND_SUFFIX",
+           "significant", "round_significant", "digits_fixed", "quantized", "NPZ_DIGITS_KEY"]
 
 FLOAT_FORMAT = "%.12g"
 
@@ -205,6 +206,90 @@ def value_or_bound(frame: pd.DataFrame, column: str) -> pd.Series:
     return v
 
 
+def digits_fixed(kernel_difference: float, margin: float = 100.0) -> int:
+    """Significant digits that a computation fixes when two CPUs' vector kernels give results
+    differing by ``kernel_difference`` (relative), keeping a safety ``margin`` (a factor).
+
+    ``floor(-log10(kernel_difference * margin))``, between 1 and 12 (:data:`FLOAT_FORMAT`). A value
+    rounded to these digits changes from one kernel family to another only when it lies within
+    ``kernel_difference`` of a rounding boundary, about once in ``margin`` values.
+
+    Examples
+    --------
+    >>> digits_fixed(4.4e-9), digits_fixed(1e-11), digits_fixed(1e-16)
+    (6, 9, 12)
+    """
+    if not (np.isfinite(kernel_difference) and kernel_difference > 0 and margin >= 1):
+        raise ValueError(f"digits_fixed: expected kernel_difference > 0 and margin >= 1, "
+                         f"got {kernel_difference!r}, {margin!r}")
+    return int(min(12, max(1, np.floor(-np.log10(kernel_difference * margin)))))
+
+
+def significant(values, digits: int):
+    """``values`` (a float or an array) rounded to ``digits`` significant digits, elementwise;
+    zeros, NaN and infinities unchanged, integer arrays returned as they are.
+
+    Examples
+    --------
+    >>> significant(9.91158567233e-08, 6), significant(np.array([123456.0, 0.0, np.nan]), 3).tolist()
+    (9.91159e-08, [123000.0, 0.0, nan])
+    """
+    if not (isinstance(digits, (int, np.integer)) and 1 <= digits <= 17):
+        raise ValueError(f"significant: expected digits an integer in [1, 17], got {digits!r}")
+    a = np.asarray(values)
+    if a.dtype.kind not in "fc":
+        return values
+    if a.dtype.kind == "c":
+        return significant(a.real, digits) + 1j * significant(a.imag, digits)
+    # through the decimal string, so that the result is the float nearest the rounded decimal
+    out = np.array([float(f"{x:.{digits}g}") if np.isfinite(x) and x != 0 else x for x in a.ravel()],
+                   dtype=a.dtype).reshape(a.shape)
+    return float(out) if np.ndim(values) == 0 else out
+
+
+def quantized(values, digits: int):
+    """``values`` (an array) on the grid of ``digits`` significant digits of its largest magnitude:
+    every entry rounded to a multiple of ``10**(e - digits + 1)``, ``e`` the decimal exponent of
+    ``max |values|`` (the same absolute step for all entries; NaN and infinities unchanged, integer
+    arrays returned as they are).
+
+    For an array whose entries' kernel-to-kernel differences are small against its largest entry
+    (a matrix of Markov parameters, a trajectory), unlike :func:`significant`, which keeps
+    ``digits`` of each entry, including the digits of entries at rounding level.
+
+    Examples
+    --------
+    >>> quantized(np.array([2.5, 1.23456e-3, 4e-17]), 4).tolist()
+    [2.5, 0.001, 0.0]
+    """
+    if not (isinstance(digits, (int, np.integer)) and 1 <= digits <= 17):
+        raise ValueError(f"quantized: expected digits an integer in [1, 17], got {digits!r}")
+    a = np.asarray(values)
+    if a.dtype.kind not in "f" or a.size == 0:
+        return values
+    finite = np.isfinite(a)
+    top = float(np.max(np.abs(a[finite]))) if finite.any() else 0.0
+    if top == 0.0:
+        return a.copy()
+    exponent = int(np.floor(np.log10(top))) - digits + 1
+    # IEEE-exact operations only (a division, rint, a multiplication): the same on every vector unit
+    out = np.where(finite, np.rint(a / 10.0 ** exponent) * 10.0 ** exponent if exponent >= 0
+                   else np.rint(a * 10.0 ** -exponent) / 10.0 ** -exponent, a)
+    out[out == 0] = 0.0  # no -0.0
+    return out.astype(a.dtype)
+
+
+def round_significant(frame: pd.DataFrame, columns, digits: int) -> pd.DataFrame:
+    """``frame`` with the numeric ``columns`` (those present) rounded to ``digits`` significant
+    digits: for values whose later digits depend on the CPU's vector kernels (see :func:`digits_fixed`)."""
+    out = frame.copy()
+    for c in columns:
+        if c in out:
+            v = pd.to_numeric(out[c], errors="coerce").astype(float)
+            out[c] = significant(v.to_numpy(), digits)
+    return out
+
+
 def _fmt_cell(x, digits: int) -> str:
     if isinstance(x, (bool, np.bool_)):
         return "yes" if x else "no"
@@ -262,7 +347,12 @@ def write_table(df: pd.DataFrame, out_dir: str | Path, name: str, markdown: bool
     return out
 
 
-def write_npz(path: str | Path, **arrays) -> Path:
+#: Key of a :func:`write_npz` file's stated precision: the significant digits of its largest
+#: magnitude that each float array was rounded to (:func:`quantized`; absent: full precision).
+NPZ_DIGITS_KEY = "significant_digits"
+
+
+def write_npz(path: str | Path, significant_digits: int | None = None, **arrays) -> Path:
     """Write an uncompressed ``.npz`` whose bytes depend only on the arrays.
 
     ``numpy.savez`` writes through :mod:`zipfile` with ``force_zip64=True``, and
@@ -277,6 +367,10 @@ def write_npz(path: str | Path, **arrays) -> Path:
     ----------
     path : str or pathlib.Path
         The file to write (its folder is created).
+    significant_digits : int, optional
+        Round every float array to these significant digits of its largest magnitude
+        (:func:`quantized`) and store the number as the array :data:`NPZ_DIGITS_KEY`: for data
+        whose later digits depend on the CPU's vector kernels, so that the file does not.
     **arrays : array_like
         The arrays, by name (each stored as ``name.npy``, as ``numpy.savez`` does).
 
@@ -294,6 +388,9 @@ def write_npz(path: str | Path, **arrays) -> Path:
     import io
     import zipfile
 
+    if significant_digits is not None:
+        arrays = {k: quantized(np.asarray(v), significant_digits) for k, v in arrays.items()}
+        arrays[NPZ_DIGITS_KEY] = np.int64(significant_digits)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_STORED) as zf:

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from supercav.report.tables import ROUNDING_BOUND, bound_rounding
+from supercav.report.tables import ROUNDING_BOUND, bound_rounding, digits_fixed, significant
 from supercav.studies.experiments import adaptive_from_scenario, convergence_summary
 from supercav.ilc.gi import (
     exact_lyapunov_solution,
@@ -445,6 +445,14 @@ def min_norm_certificate(H, P) -> float:
     return 0.0 if ny == 0 else float(np.linalg.norm(Y - Y.T) / ny)
 
 
+#: Significant digits of a GI run's final residual in a table. The residual ||Q_d - H P - P^T H^T||
+#: at the stopping tolerance (1e-8 relative) is a difference of terms of size ||Q_d||, so its rounding
+#: error is about eps / 1e-8 = 1e-8 of it: OpenBLAS's Sandybridge kernels changed it by up to
+#: 4.4e-9 relative against the pinned Haswell ones (gi_mu_sweep, gi_p0_effect); with a margin of
+#: 100 that leaves 6 digits (:func:`supercav.report.tables.digits_fixed`).
+GI_RESIDUAL_DIGITS = digits_fixed(4.4e-9)
+
+
 def mu_sweep(H, Qd, fractions, max_iter: int, tol: float = 1e-8, P0=None):
     """GI on ``H P + P^T H^T = Q_d`` for ``mu = fraction x`` the bound of eq. (56).
 
@@ -456,7 +464,8 @@ def mu_sweep(H, Qd, fractions, max_iter: int, tol: float = 1e-8, P0=None):
     table : DataFrame
         mu_fraction, mu, mu_bound, converged, iterations (to ``tol`` relative residual; NaN
         if not reached), iterations_run, initial_residual, final_residual,
-        final_relative_residual, diverged, residual_monotone (never increased).
+        final_relative_residual (both to :data:`GI_RESIDUAL_DIGITS` significant digits), diverged,
+        residual_monotone (never increased).
     histories : dict
         ``{fraction: residual history (Frobenius norm, index 0 = P0)}``.
     """
@@ -473,7 +482,9 @@ def mu_sweep(H, Qd, fractions, max_iter: int, tol: float = 1e-8, P0=None):
             "mu_fraction": float(f), "mu": res.mu, "mu_bound": bound, "converged": res.converged,
             "iterations": int(res.n_iter) if res.converged else np.nan,
             "iterations_run": int(res.n_iter), "initial_residual": float(h[0]),
-            "final_residual": float(h[-1]), "final_relative_residual": float(h[-1] / nq),
+            # to the digits the computation fixes (GI_RESIDUAL_DIGITS); the history keeps them all
+            "final_residual": significant(float(h[-1]), GI_RESIDUAL_DIGITS),
+            "final_relative_residual": significant(float(h[-1] / nq), GI_RESIDUAL_DIGITS),
             "diverged": bool(res.diverged or h[-1] > h[0]),
             "residual_monotone": bool(np.all(np.diff(h) <= 1e-12 * h[0])),
         })
@@ -620,7 +631,7 @@ def p0_gi_comparison(H, Qd, mu_fraction: float = 0.9, tol: float = 1e-8, max_ite
         rows[p0] = {
             "gi_initial_residual": float(r.residual_history[0]),
             "gi_iterations_to_tol": int(r.n_iter) if r.converged else np.nan,
-            "gi_final_relative_residual": relative_lyapunov_residual(r.X, H, Qd),
+            "gi_final_relative_residual": significant(relative_lyapunov_residual(r.X, H, Qd), GI_RESIDUAL_DIGITS),
             "gi_limit_dist_from_min_norm": float(np.linalg.norm(r.X - P_min) / np.linalg.norm(P_min)),
             "gi_limit_min_norm_certificate": min_norm_certificate(H, r.X),
         }
