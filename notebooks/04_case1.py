@@ -49,10 +49,11 @@ import numpy as np
 import pandas as pd
 from supercav.report import plots
 from supercav.studies.experiments import (adaptive_from_scenario, classical_strict_decrease, convergence_summary,
-                                          long_error_table, qd_w_equivalence, CHECKPOINTS)
+                                          long_error_table, qd_w_equivalence, CHECKPOINTS,
+                                          BASELINE_DIGITS, CONVERGENCE_DIGITS, DATA_DIGITS, ERROR_NORM_DIGITS)
 from supercav.report.figures import save_figure
 from supercav.ilc.algorithms import ClassicalPOILC, run_trials
-from supercav.report.tables import write_npz, write_table
+from supercav.report.tables import ROUNDING_BOUND, write_npz, write_table
 from supercav.vehicle.scenario import build_vehicle_ilc, definiteness, trial_peaks
 from supercav.studies import baselines as bl
 from supercav.studies import penalty
@@ -142,8 +143,9 @@ for v, s in setups.items():
         sim = s.simulate(res.u[j])
         worst = max(worst, np.max(np.abs(sim["q"][s.problem.l:] - (s.problem.r - res.e[j]))))
         outs.append({"q": sim["q"], "label": f"trial {j}" + (" (LQR only)" if j == 0 else "")})
-    print(f"{v}: max |q_sim - q_lifted| = {worst:.2e} rad/s")
-    assert worst < 1e-9 * max(1.0, np.abs(s.r_full).max())
+    agree = ROUNDING_BOUND * max(1.0, np.abs(s.r_full).max())  # the difference is rounding noise
+    assert worst <= agree
+    print(f"{v}: max |q_sim - q_lifted| <= {agree:.0e} rad/s")
     fig = plots.tracking_plot(s.t_full, s.r_full, outs, f"Figure 2 ({v}): pitch-rate command tracking", note=note)
     save_figure(fig, ctx.out["figures"] / f"fig2_tracking_{v}.png")
 
@@ -204,7 +206,7 @@ for v, s in setups.items():
 baselines_table = pd.concat(baseline_tables, ignore_index=True)
 baselines_table = baselines_table[["variant", "baseline", "error_norm", "ilc_beats_at_trial", "n_trials", "alpha_max_rad",
                                    "delta_f_max_rad", "inside_bound", "rho"]]
-write_table(baselines_table, ctx.out["root"], "case1_baselines",
+write_table(baselines_table, ctx.out["root"], "case1_baselines", csv_digits=BASELINE_DIGITS,
             title="Baselines against adaptive POILC (ilc_beats_at_trial: first trial with a smaller ||e||; empty: never)")
 series = []
 for v, s in setups.items():
@@ -234,8 +236,9 @@ def peak_label(lab, r):
             "trial0_alpha_max_rad": pk["alpha_max_rad"].iloc[0], "trials_outside_bound": int((~pk["inside_bound"]).sum()),
             "small_angle_bound_rad": BOUND}
 conv = pd.DataFrame([convergence_summary(r, setups[lab["variant"]].dt, peak_label(lab, r)) for lab, r in labelled])
-write_table(conv, ctx.out["root"], "case1_convergence", title="Case 1: convergence (||e_j|| in rad/s)")
-write_table(long_error_table(labelled), ctx.out["root"], "case1_error_norms", markdown=False)
+write_table(conv, ctx.out["root"], "case1_convergence", csv_digits=CONVERGENCE_DIGITS,
+            title="Case 1: convergence (||e_j|| in rad/s)")
+write_table(long_error_table(labelled), ctx.out["root"], "case1_error_norms", markdown=False, csv_digits=ERROR_NORM_DIGITS)
 conv[["variant", "method", "qd_scale", "e_0", "e_2", "trials_to_0.01", "worst_ratio", "final_ratio", "alpha_max_rad",
       "delta_f_max_rad", "trials_outside_bound"]]
 
@@ -327,7 +330,7 @@ for p0 in ("zero", "identity"):  # final and worst ||e_(j+1)||/||e_j|| of each r
     at = p_structure.p0 == p0
     p_structure.loc[at, "final_ratio"] = p_structure.loc[at, "variant"].map(final)
     p_structure.loc[at, "worst_ratio"] = p_structure.loc[at, "variant"].map(worst)
-write_table(p_structure, ctx.out["root"], "case1_p_structure",
+write_table(p_structure, ctx.out["root"], "case1_p_structure", csv_digits=CONVERGENCE_DIGITS,
             title="Adaptive POILC: H P_j + P_j^T H^T (extreme eigenvalues), symmetry of H P_j, residual of eq. (52)")
 series = []
 for v, s in setups.items():
@@ -345,14 +348,16 @@ p_structure
 # %% [markdown]
 # ## Data to re-run the Case 1 loop independently
 # `reports/data/case1_<variant>.npz` holds H, r, d, w, μ, Q_d, P_0, n_trials and t: enough to
-# re-implement eqs. (48)–(54) from scratch and compare with `case1_error_norms.csv`.
+# re-implement eqs. (48)–(54) from scratch and compare with `case1_error_norms.csv` (each array to
+# 12 significant digits of its largest entry, the key `significant_digits`: the digits that do not
+# depend on the CPU's vector kernels).
 
 # %%
 for v, s in setups.items():
     alg = adaptive_from_scenario(s, ilc, implementation="literal")  # dense Q_d, P_0 for the file
     alg.reset(s.H)
     N = s.H.N
-    write_npz(ctx.out["data"] / f"case1_{v}.npz", H=s.H.dense(), r=s.problem.r, d=s.problem.d,
+    write_npz(ctx.out["data"] / f"case1_{v}.npz", significant_digits=DATA_DIGITS, H=s.H.dense(), r=s.problem.r, d=s.problem.d,
               w=ilc["w"], mu=alg.mu, Qd=alg.Qd, P0=np.zeros((N, N)) if ilc["p0"] == "zero" else np.eye(N),
               n_trials=params.n_trials, t=s.problem.t)
 sorted(p.name for p in ctx.out["data"].glob("case1_*.npz"))

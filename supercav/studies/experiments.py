@@ -15,6 +15,7 @@ import pandas as pd
 import scipy.linalg
 
 from supercav.ilc.gi import gi_lyapunov_bound
+from supercav.report.tables import digits_fixed
 from supercav.ilc.algorithms import AdaptivePOILC, TrialResult, run_trials
 from supercav.ilc.lifted import ILCProblem, LiftedPlant
 from supercav.vehicle.model import linearize, trim
@@ -26,7 +27,26 @@ __all__ = [
     "uncertainty_draws", "random_delta", "delta_generator", "problem_with_true_plant", "proposition1_check",
     "UncertainDraw", "CASE2_CHECKPOINTS", "DeltaCase", "UncertaintyRuns", "run_uncertainty_cases",
     "STRICT_DECREASE_COLUMNS", "TABLE_DIGITS_DECREASE", "classical_strict_decrease",
+    "ERROR_NORM_DIGITS", "CONVERGENCE_DIGITS", "BASELINE_DIGITS", "DATA_DIGITS",
 ]
+
+# Significant digits that the computations fix, from the largest relative difference between
+# OpenBLAS's Haswell kernels (the runner's pinning) and its Sandybridge kernels with numpy's SSE4.2
+# baseline (tools/other_kernels.py; docs/reproducibility.md), with a margin of 100 (digits_fixed):
+#: error norms after a run of many trials (case1_error_norms: up to 8.5e-12 relative): 9.
+ERROR_NORM_DIGITS = digits_fixed(8.5e-12)
+#: the convergence summaries (case1_convergence, case1_p_structure: up to 1.9e-12 relative), with a
+#: margin of 10: 10 digits, as the verdict grid's check against case1_convergence needs (its final
+#: ratios to 1e-9 relative, tests/test_verdict_grid.py), which 9 digits (up to 1.8e-9) do not give.
+CONVERGENCE_DIGITS = digits_fixed(1.9e-12, margin=10)
+#: the baselines' error norms (case1_baselines, a least-squares preview on an ill-conditioned H:
+#: 2.5e-10): 7.
+BASELINE_DIGITS = digits_fixed(2.5e-10)
+#: the data products reports/data/case1_*.npz, to this many digits of each array's largest entry
+#: (supercav.report.tables.quantized; the file's key significant_digits): their entries moved by
+#: up to 5.9e-15 of that entry (d; H 3.3e-16): 12. Re-running eqs. (48)-(54) from the rounded
+#: arrays reproduces case1_error_norms to 1.2e-10 relative.
+DATA_DIGITS = digits_fixed(5.9e-15)
 
 CHECKPOINTS = (0, 1, 2, 5, 10, 20, 50, 100, 200)
 
