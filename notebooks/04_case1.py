@@ -48,9 +48,10 @@ params = validate_parameters(globals(), "04_case1")
 import numpy as np
 import pandas as pd
 from supercav.report import plots
-from supercav.studies.experiments import classical_strict_decrease, qd_w_equivalence
+from supercav.studies.experiments import (BASELINE_DIGITS, CONVERGENCE_DIGITS, ERROR_NORM_DIGITS,
+                                          classical_strict_decrease, qd_w_equivalence)
 from supercav.report.figures import save_figure
-from supercav.report.tables import write_table
+from supercav.report.tables import ROUNDING_BOUND, write_table
 from supercav.vehicle.scenario import build_vehicle_ilc
 from supercav.studies import case1
 from supercav.studies import penalty
@@ -115,8 +116,9 @@ for v, s in setups.items():
     tr = case1.tracking_outputs(s, runs[(v, "adaptive POILC")], params.figure2_trials, params.n_trials)
     if tr["note"]:
         print(f"{v}: {tr['note']}")
-    print(f"{v}: max |q_sim - q_lifted| = {tr['max_lifted_difference']:.2e} rad/s")
-    assert tr["max_lifted_difference"] < 1e-9 * max(1.0, np.abs(s.r_full).max())
+    agree = ROUNDING_BOUND * max(1.0, np.abs(s.r_full).max())  # the difference is rounding noise: its bound
+    assert tr["max_lifted_difference"] <= agree
+    print(f"{v}: max |q_sim - q_lifted| <= {agree:.0e} rad/s")
     fig = plots.tracking_plot(s.t_full, s.r_full, tr["outputs"], f"Figure 2 ({v}): pitch-rate command tracking",
                               note=tr["note"])
     save_figure(fig, ctx.out["figures"] / f"fig2_tracking_{v}.png")
@@ -161,7 +163,7 @@ for v, s in setups.items():
     fig = plots.lqr_vs_ilc_plot(s.t_full, s.r_full, fig5_curves[v],
                                 f"Figure 5 ({v}): proposed ILC after two trials vs conventional LQR and baselines")
     save_figure(fig, ctx.out["figures"] / f"fig5_lqr_vs_ilc_{v}.png")
-write_table(baselines_table, ctx.out["root"], "case1_baselines",
+write_table(baselines_table, ctx.out["root"], "case1_baselines", csv_digits=BASELINE_DIGITS,
             title="Baselines against adaptive POILC (ilc_beats_at_trial: first trial with a smaller ||e||; empty: never)")
 series, lines = case1.baseline_lines(setups, runs, baselines_table)  # N_r = 0 left out: identical to y = 0
 fig = plots.baselines_figure(series, lines, "Adaptive POILC against the baselines (horizontal lines)")
@@ -173,8 +175,9 @@ baselines_table
 
 # %%
 conv, error_norms_long = case1.convergence_tables(setups, runs, qd_runs, ilc["w"], BOUND)
-write_table(conv, ctx.out["root"], "case1_convergence", title="Case 1: convergence (||e_j|| in rad/s)")
-write_table(error_norms_long, ctx.out["root"], "case1_error_norms", markdown=False)
+write_table(conv, ctx.out["root"], "case1_convergence", csv_digits=CONVERGENCE_DIGITS,
+            title="Case 1: convergence (||e_j|| in rad/s)")
+write_table(error_norms_long, ctx.out["root"], "case1_error_norms", markdown=False, csv_digits=ERROR_NORM_DIGITS)
 conv[["variant", "method", "qd_scale", "e_0", "e_2", "trials_to_0.01", "worst_ratio", "final_ratio", "alpha_max_rad",
       "delta_f_max_rad", "trials_outside_bound"]]
 
@@ -245,7 +248,7 @@ ps = case1.p_structure_study(setups, ilc, runs, params.n_trials)  # final, worst
 p_structure, p_definite = ps["structure"], ps["definite"]
 write_table(p_definite, ctx.out["root"], "case1_p_definiteness", markdown=False)
 display(p_definite[~p_definite.definite].groupby(["variant", "p0"]).trial.agg(["size", "max"]))
-write_table(p_structure, ctx.out["root"], "case1_p_structure",
+write_table(p_structure, ctx.out["root"], "case1_p_structure", csv_digits=CONVERGENCE_DIGITS,
             title="Adaptive POILC: H P_j + P_j^T H^T (extreme eigenvalues), symmetry of H P_j, residual of eq. (52)")
 fig = plots.error_norms(ps["series"], "P_0 = 0: H P_j + P_j^T H^T is negative definite from trial 1", ylabel="value")
 save_figure(fig, ctx.out["figures"] / "case1_p_structure.png")
@@ -254,7 +257,9 @@ p_structure
 # %% [markdown]
 # ## Data to re-run the Case 1 loop independently
 # `reports/data/case1_<variant>.npz` holds H, r, d, w, μ, Q_d, P_0, n_trials and t: enough to
-# re-implement eqs. (48)–(54) from scratch and compare with `case1_error_norms.csv`.
+# re-implement eqs. (48)–(54) from scratch and compare with `case1_error_norms.csv` (each array to
+# 12 significant digits of its largest entry, the key `significant_digits`: the digits that do not
+# depend on the CPU's vector kernels).
 
 # %%
 case1.write_loop_data(setups, ilc, params.n_trials, ctx.out["data"])

@@ -14,7 +14,7 @@ from supercav.ilc.trials import run_trials
 from supercav.report import plots
 from supercav.report.tables import write_npz
 from supercav.studies import baselines as bl
-from supercav.studies.experiments import adaptive_from_scenario, convergence_summary, long_error_table
+from supercav.studies.experiments import DATA_DIGITS, adaptive_from_scenario, convergence_summary, long_error_table
 from supercav.vehicle.scenario import definiteness, trial_peaks
 
 __all__ = ["setup_table", "method_runs", "error_norm_series", "qd_series", "tracking_outputs", "baseline_study",
@@ -329,7 +329,8 @@ def write_loop_data(setups: dict, ilc: dict, n_trials: int, data_dir) -> list[st
         alg = adaptive_from_scenario(s, ilc, implementation="literal")  # dense Q_d, P_0 for the file
         alg.reset(s.H)
         N = s.H.N
-        write_npz(data_dir / f"case1_{v}.npz", H=s.H.dense(), r=s.problem.r, d=s.problem.d,
+        write_npz(data_dir / f"case1_{v}.npz", significant_digits=DATA_DIGITS, H=s.H.dense(), r=s.problem.r,
+                  d=s.problem.d,
                   w=ilc["w"], mu=alg.mu, Qd=alg.Qd, P0=np.zeros((N, N)) if ilc["p0"] == "zero" else np.eye(N),
                   n_trials=n_trials, t=s.problem.t)
     return sorted(p.name for p in data_dir.glob("case1_*.npz"))
