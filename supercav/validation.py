@@ -37,7 +37,7 @@ from pydantic_core import PydanticCustomError
 
 __all__ = ["STRICT", "Issue", "OneLineError", "Number", "checked", "errors", "model", "adapter",
            "ValidationError", "Bound", "NON_FINITE", "CHECK", "InputFileError", "MAX_INPUT_BYTES",
-           "MAX_NESTING", "read_regular_file", "load_toml", "load_json", "nesting_depth", "text_nesting"]
+           "MAX_NESTING", "file_kind", "read_regular_file", "load_toml", "load_json", "nesting_depth", "text_nesting"]
 
 class OneLineError(ValueError):
     """Bad input whose message names the file, key or parameter: shown as that one line.
@@ -142,7 +142,8 @@ class InputFileError(OneLineError):
     """An input file that is not a regular file within its size bound, not UTF-8, or nested too deeply."""
 
 
-def _file_kind(mode: int) -> str:
+def file_kind(mode: int) -> str:
+    """What a file of ``mode`` (``st_mode``) is, for a message: "a FIFO", "a folder", ..."""
     return ("a FIFO" if stat.S_ISFIFO(mode) else "a character device" if stat.S_ISCHR(mode)
             else "a block device" if stat.S_ISBLK(mode) else "a socket" if stat.S_ISSOCK(mode)
             else "a folder" if stat.S_ISDIR(mode) else "a symbolic link" if stat.S_ISLNK(mode)
@@ -181,13 +182,13 @@ def read_regular_file(path: str | os.PathLike, *, max_bytes: int = MAX_INPUT_BYT
     expected = f"expected a regular file of at most {max_bytes:,} bytes"
     st = os.stat(path, follow_symlinks=follow_links)
     if not stat.S_ISREG(st.st_mode):
-        raise InputFileError(f"{where}: {expected}, got {_file_kind(st.st_mode)}")
+        raise InputFileError(f"{where}: {expected}, got {file_kind(st.st_mode)}")
     flags = os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC | (0 if follow_links else os.O_NOFOLLOW)
     fd = os.open(path, flags)
     with os.fdopen(fd, "rb") as handle:
         st = os.fstat(fd)
         if not stat.S_ISREG(st.st_mode):
-            raise InputFileError(f"{where}: {expected}, got {_file_kind(st.st_mode)}")
+            raise InputFileError(f"{where}: {expected}, got {file_kind(st.st_mode)}")
         if st.st_size > max_bytes:
             raise InputFileError(f"{where}: {expected}, got {st.st_size:,} bytes")
         data = handle.read(max_bytes + 1)

@@ -18,6 +18,7 @@ import os
 import random
 import signal
 import socket
+import stat
 import threading
 import time
 from pathlib import Path
@@ -97,38 +98,84 @@ def test_links_at_the_old_temporary_names_do_not_make_it_write_outside(tmp_path)
     assert len(shards(out)) == 2 and json.loads((out / "manifest.json").read_text())["complete"]
 
 
-def test_a_rejected_shards_link_outside_never_receives_a_corrupt_shard(finished, capsys, tmp_path):
+def tree(root: Path) -> dict[str, tuple]:
+    """Every entry under ``root`` (links not followed): its kind and its bytes or link target."""
+    found = {}
+    for folder, dirs, files in os.walk(root):
+        for name in dirs + files:
+            path = Path(folder, name)
+            mode = os.lstat(path).st_mode
+            found[path.relative_to(root).as_posix()] = (
+                ("link", os.readlink(path)) if stat.S_ISLNK(mode) else ("dir",) if stat.S_ISDIR(mode)
+                else ("file", path.read_bytes()) if stat.S_ISREG(mode) else ("other", stat.S_IFMT(mode)))
+    return found
+
+
+def refused(spec: Path, out: Path, capsys, *extra: str) -> str:
+    """Run the sweep command on ``out``: it must exit 2 with one line on stderr, nothing on stdout,
+    and leave the tree of ``out`` byte-identical; that line (without "error: ")."""
+    before = tree(out)
+    assert sw.main([str(spec), "--workers", "0", "--out", str(out), *extra]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and captured.err.count("\n") == 1 and captured.err.startswith("error: "), captured
+    assert tree(out) == before
+    return captured.err.removeprefix("error: ").rstrip("\n")
+
+
+def test_a_truncated_shard_is_refused_and_nothing_goes_to_a_rejected_link(finished, capsys, tmp_path):
+    """A link at the old rejected/shards folder receives nothing: a bad shard is refused, not moved."""
     spec, out, _ = finished
     outside = tmp_path / "outside"
     outside.mkdir()
-    shards(out)[0].write_text('{"key": "trunc')
+    bad = shards(out)[0]
+    bad.write_text(bad.read_text()[:40])
     (out / "rejected").mkdir()
     (out / "rejected" / "shards").symlink_to(outside)
-    assert sw.main([str(spec), "--workers", "0", "--out", str(out)]) == 2
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and str(out / "rejected" / "shards") in err and "not a folder" in err, err
+    line = refused(spec, out, capsys)
+    assert line.startswith(f"{bad}: Invalid JSON: EOF while parsing") and "expected a shard in JSON" in line, line
+    assert line.endswith("; remove or restore this file, then rerun (a removed shard's task runs again); nothing "
+                         "was run, written or moved"), line
     assert list(outside.iterdir()) == []
+    assert refused(spec, out, capsys, "--collect") == line  # --collect refuses it as well
 
 
-def test_a_truncated_shard_is_moved_aside_without_overwriting_and_rerun(finished, capsys):
-    spec, out, table = finished
-    bad = shards(out)[0]
-    (out / "rejected" / "shards").mkdir(parents=True)
-    (out / "rejected" / "shards" / bad.name).write_text("an earlier reject\n")
-    bad.write_text(bad.read_text()[:40])
-    assert sw.main([str(spec), "--workers", "0", "--out", str(out)]) == 0
-    assert "moved aside shards/" in capsys.readouterr().out
-    assert (out / "rejected" / "shards" / bad.name).read_text() == "an earlier reject\n"
-    assert (out / "rejected" / "shards" / f"{bad.name}.1").read_text().startswith('{\n "key"')
-    assert (out / "results.csv").read_bytes() == table
+def test_two_bad_shards_name_the_first_and_count_the_other(finished, capsys):
+    spec, out, _ = finished
+    first, second = shards(out)[:2]
+    first.write_text("{")
+    second.write_text("[]")
+    line = refused(spec, out, capsys)
+    assert line.startswith(f"{first}: ") and line.endswith(f"; 1 more bad file(s) in {out}; nothing was run, "
+                                                          "written or moved") and str(second) not in line, line
 
 
-# ------------------------------------------------------------------------ shards with wrong types
-@pytest.mark.parametrize("forge", ["string_in_a_float_column", "empty_rows", "wrong_spec", "bool_as_seconds",
-                                   "extra_field", "nested_100k_deep", "failure_record_nested_100k_deep",
-                                   "link_to_a_valid_shard_outside", "nan_value", "overflowing_value",
-                                   "null_value", "two_rows", "ten_thousand_rows"])
-def test_a_forged_shard_is_rejected_and_its_task_rerun(finished, forge, tmp_path):
+FORGED = {  # forge: what the one line says after the shard's path
+    "string_in_a_float_column": "row 1 column draw is a string ('evil'); expected a number, as in most of the 6 "
+                                "shards of this sweep",
+    "empty_rows": "rows, error and seconds do not fit its status; expected rows, no error and finite seconds in "
+                  "a shard",
+    "wrong_spec": "its key or spec is not that of task ",
+    "bool_as_seconds": "seconds: Input should be a valid number",
+    "extra_field": "note: Extra inputs are not permitted",
+    "nested_100k_deep": "Invalid JSON: recursion limit exceeded",
+    "failure_record_nested_100k_deep": "Invalid JSON: recursion limit exceeded",
+    "link_to_a_valid_shard_outside": "expected a regular file of at most 16,777,216 bytes, got a symbolic link",
+    # of valid shape (issue 33, case 10): selftest declares no column that may be missing
+    "nan_value": "row 1 column draw is NaN; expected a value, finite if a number (the task kind selftest "
+                 "declares it never missing)",
+    "overflowing_value": "row 1 column draw is inf; expected a value, finite if a number (the task kind "
+                         "selftest declares it never missing)",
+    "null_value": "row 1 column draw is null; expected a value, finite if a number (the task kind selftest "
+                  "declares it never missing)",
+    "two_rows": "2 rows; expected 1 (the task kind selftest declares 1 row(s) a task)",
+    "ten_thousand_rows": "10000 rows; expected 1 (the task kind selftest declares 1 row(s) a task)",
+}
+
+
+@pytest.mark.parametrize("forge", list(FORGED))
+def test_a_forged_shard_is_refused_naming_it_and_nothing_runs_or_moves(finished, forge, tmp_path, capsys):
+    """Exit 2, one line naming the file and what was expected, the folder byte-identical (before
+    issue 33 the file was moved into rejected/ and its task rerun, exit 0)."""
     spec, out, table = finished
     path = shards(out)[1]
     data = json.loads(path.read_text())
@@ -153,34 +200,45 @@ def test_a_forged_shard_is_rejected_and_its_task_rerun(finished, forge, tmp_path
         text = '{"key": ' + "[" * 100_000 + "]" * 100_000 + "}"
     if forge.startswith("failure_record"):
         path = out / "failed" / path.name
-        path.unlink(missing_ok=True)
         (out / "shards" / path.name).unlink()
-    if forge.startswith("link"):  # read without following it; the link itself is moved aside
+    if forge.startswith("link"):  # read without following it
         (tmp_path / "outside.json").write_text(text)
         path.unlink()
         path.symlink_to(tmp_path / "outside.json")
     else:
         path.write_text(text)
-    summary = sw.run_sweep(sw.load_sweep(spec, root=ROOT), out, workers=0, quiet=True)
-    assert summary.exit_code == 0 and summary.n_ran == 1 and len(summary.rejected) == 1, summary.text()
-    assert (out / "results.csv").read_bytes() == table and b"evil" not in table
-    manifest = json.loads((out / "manifest.json").read_text())
-    assert manifest["complete"] and manifest["last_run"]["moved_aside"][0]["moved_to"].startswith("rejected/")
+    line = refused(spec, out, capsys)
+    assert line.startswith(f"{path}: {FORGED[forge]}"), line
+    assert line.endswith("; remove or restore this file, then rerun (a removed shard's task runs again); nothing "
+                         "was run, written or moved"), line
+    assert (out / "results.csv").read_bytes() == table and not (out / "rejected").exists()
     assert not forge.startswith("link") or (tmp_path / "outside.json").read_text() == text
+    with pytest.raises(sw.SweepSpecError, match="nothing was run"):  # the function refuses as the command
+        sw.run_sweep(sw.load_sweep(spec, root=ROOT), out, workers=0, quiet=True)
+    path.unlink()  # the remedy the line names: the task runs again and the table is as before
+    summary = sw.run_sweep(sw.load_sweep(spec, root=ROOT), out, workers=0, quiet=True)
+    assert summary.exit_code == 0 and summary.n_ran == 1 and (out / "results.csv").read_bytes() == table
 
 
-def test_the_row_checks_name_the_column_and_the_count():
+def test_the_row_checks_name_the_row_the_column_and_the_count():
     assert sw.rows_problem([{"draw": math.nan, "scale_draw": 1.0}], "selftest") == \
-        "rows.draw: expected a value (finite if a number), got nan"
-    assert sw.rows_problem([{"draw": None}], "selftest") == "rows.draw: expected a value (finite if a number), got None"
-    assert sw.rows_problem([{"a": 1.0}] * 3, "selftest") == "expected 1 row(s), the selftest task's, got 3"
+        "row 1 column draw is NaN; expected a value, finite if a number (the task kind selftest declares it " \
+        "never missing)"
+    assert sw.rows_problem([{"draw": None}], "selftest").startswith("row 1 column draw is null; expected a value")
+    assert sw.rows_problem([{"a": 1.0}] * 3, "selftest") == \
+        "3 rows; expected 1 (the task kind selftest declares 1 row(s) a task)"
     assert sw.rows_problem([{"level": math.nan, "delta_norm": None}], "prop1_adversarial") is None  # declared
+    assert sw.rows_problem([{"level": 1.0}, {"level": -math.inf}], "prop1_adversarial") in (
+        "row 2 column level is -inf; expected a finite number, or NaN or null for a missing value (the task "
+        "kind prop1_adversarial declares it may be missing)",
+        "2 rows; expected 1 (the task kind prop1_adversarial declares 1 row(s) a task)")
     assert sw.rows_problem([{"level": math.inf}], "prop1_adversarial") == \
-        "rows.level: expected a finite number or NaN, got inf"
+        "row 1 column level is inf; expected a finite number, or NaN or null for a missing value (the task " \
+        "kind prop1_adversarial declares it may be missing)"
 
 
 def test_a_task_returning_a_non_finite_value_is_a_failure_not_a_shard(tmp_path, monkeypatch):
-    """What a later run would reject is never written as a shard (it would be rerun forever)."""
+    """What a later run would refuse is never written as a shard (the sweep could never resume)."""
     from supercav.studies import sweep_tasks
 
     spec, out = selftest(tmp_path, replicates=2), tmp_path / "out"
@@ -189,24 +247,53 @@ def test_a_task_returning_a_non_finite_value_is_a_failure_not_a_shard(tmp_path, 
         kind, function=lambda s, c: [{"draw": math.inf if s.replicate else 1.0, "scale_draw": 1.0}]))
     summary = sw.run_sweep(sw.load_sweep(spec, root=ROOT), out, workers=0, quiet=True)
     assert summary.exit_code == 1 and summary.n_failed == 2 and len(shards(out)) == 2, summary.text()  # 2 scales
-    assert "the task returned rows the sweep cannot keep: rows.draw: expected a value (finite if a number), " \
-           "got inf" in summary.text()
+    assert "the task returned rows the sweep cannot keep: row 1 column draw is inf; expected a value, finite " \
+           "if a number" in summary.text()
 
 
-def test_a_folder_at_a_stale_failure_record_is_moved_aside_not_a_failed_write(finished):
-    """A finished task with a folder planted at failed/KEY.json: exit 0, the folder in rejected/failed/."""
+@pytest.mark.parametrize("planted", ["folder", "link", "fifo"])
+def test_a_non_file_at_a_failure_record_is_refused_not_moved(finished, capsys, tmp_path, planted):
+    """Issue 33, case 11: a folder (or a link, a FIFO) at failed/KEY.json of a finished task made
+    every run exit 1 ("rerun to resume"), then was moved into rejected/failed/: now exit 2 naming
+    it, the folder and what it holds untouched."""
     spec, out, table = finished
     key = shards(out)[0].name
-    (out / "failed" / key).mkdir()
-    (out / "failed" / key / "inside.txt").write_text("the user's\n")
-    summary = sw.run_sweep(sw.load_sweep(spec, root=ROOT), out, workers=0, quiet=True)
-    assert summary.exit_code == 0 and summary.n_ran == 0, summary.text()
-    assert f"moved aside failed/{key} -> rejected/failed/{key} (a stale failure record that is not a regular " \
-           "file); its task runs again" in summary.text()
-    assert (out / "rejected" / "failed" / key / "inside.txt").read_text() == "the user's\n"
-    assert (out / "results.csv").read_bytes() == table and not (out / "failed" / key).exists()
-    code = sw.main([str(spec), "--workers", "0", "--out", str(out), "--quiet"])  # and the next run too
-    assert code == 0
+    path = out / "failed" / key
+    if planted == "folder":
+        path.mkdir()
+        (path / "inside.txt").write_text("the user's\n")
+    elif planted == "link":
+        (tmp_path / "the_users.json").write_text("the user's\n")
+        path.symlink_to(tmp_path / "the_users.json")
+    else:
+        os.mkfifo(path)
+    kind = {"folder": "a folder", "link": "a symbolic link", "fifo": "a FIFO"}[planted]
+    assert refused(spec, out, capsys) == (
+        f"{path}: a failure record of a finished task that is {kind}; expected a regular file (the sweep writes "
+        "no other); remove or restore this file, then rerun (a removed shard's task runs again); nothing was run, "
+        "written or moved")
+    assert (out / "results.csv").read_bytes() == table and not (out / "rejected").exists()
+
+
+def test_a_folder_at_the_failure_record_of_an_unfinished_task_is_refused(finished, capsys):
+    spec, out, _ = finished
+    shard = shards(out)[0]
+    shard.unlink()
+    (out / "failed" / shard.name).mkdir()
+    assert refused(spec, out, capsys).startswith(f"{out / 'failed' / shard.name}: expected a regular file of at "
+                                                 "most 16,777,216 bytes, got a folder; remove or restore")
+
+
+def test_a_stale_failure_record_file_is_removed_as_a_rerun_would(finished, capsys):
+    """The one legitimately recoverable case: a failure record (a regular file) of a task that has
+    a valid shard (a run killed between writing the shard and removing the record): removed, exit 0."""
+    spec, out, table = finished
+    shard = shards(out)[0]
+    record = json.loads(shard.read_text()) | {"status": "failed", "rows": [], "error": "RuntimeError: earlier"}
+    (out / "failed" / shard.name).write_text(json.dumps(record))
+    assert sw.main([str(spec), "--workers", "0", "--out", str(out), "--quiet"]) == 0
+    assert not (out / "failed" / shard.name).exists() and (out / "results.csv").read_bytes() == table
+    assert json.loads((out / "manifest.json").read_text())["failed"] == []
 
 
 # ------------------------------------------------------------------------ scheduler addresses

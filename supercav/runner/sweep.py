@@ -4,8 +4,9 @@ A sweep file expands into :class:`TaskSpec` (shard key: SHA-256 of the spec and 
 run by a pure function of :mod:`supercav.studies.sweep_tasks` in one loop over a
 ``concurrent.futures`` executor: in-process, a ``ProcessPoolExecutor`` of spawned workers, or a Dask
 ``Client.get_executor()`` after a bounded handshake. Writes go through ``tempfile.mkstemp`` and
-``os.replace`` under ``publish.out_write_lock``; shards read back are untrusted and a bad one is
-moved into ``OUT/rejected/`` and rerun. The guarantees and their tests: ``docs/reliability.md``.
+``os.replace`` under ``publish.out_write_lock``; shards read back are untrusted: a bad one is
+refused (exit 2, one line naming it) before anything runs, written or moved. The guarantees and
+their tests: ``docs/reliability.md``.
 Exit: 0 done, 1 tasks failed, the pool broke or a write failed, 2 bad input, 130 interrupted.
 """
 from __future__ import annotations
@@ -14,7 +15,6 @@ import argparse
 import asyncio
 import concurrent.futures as cf
 import contextlib
-import itertools
 import json
 import math
 import multiprocessing
@@ -35,7 +35,7 @@ from pydantic import BaseModel, ConfigDict, StrictBool, StrictFloat, StrictInt, 
 from supercav.runner.publish import out_write_lock, write_text  # reproduce never exchanges reports/ mid-write
 from supercav.studies.sweep_tasks import (TASKS, Sweep, SweepContext, SweepSpecError, TaskSpec, estimate,
                                           load_sweep)
-from supercav.validation import Bound, InputFileError, ValidationError, checked, read_regular_file
+from supercav.validation import Bound, InputFileError, ValidationError, checked, file_kind, read_regular_file
 
 __all__ = ["SweepSpecError", "TaskSpec", "SweepContext", "Sweep", "SweepSummary", "load_sweep", "estimate",
            "collect", "default_out_dir", "run_sweep", "main", "connect_scheduler"]
@@ -91,29 +91,118 @@ class Outcome(BaseModel):
 
     def problem(self, spec: TaskSpec, status: str) -> str | None:
         """Why this is not a record of ``spec`` with ``status`` (None if it is)."""
-        ok = self.status == "ok"
-        if self.spec != spec.as_dict() or self.key != spec.key or self.status != status:
-            return "its spec, key or status is not the task's"
+        ok, short = self.status == "ok", spec.key[:12]
+        if self.key != spec.key or self.spec != spec.as_dict():
+            return f"its key or spec is not that of task {short}; expected the record of the task its name keys"
+        if self.status != status:
+            return f"status {self.status!r}; expected {status!r} in {'shards' if status == 'ok' else 'failed'}/"
         if ok != (self.error is None) or ok != bool(self.rows) or (ok and not math.isfinite(self.seconds)):
-            return "rows, error and seconds do not fit its status (no rows, an error with rows)"
+            return ("rows, error and seconds do not fit its status; expected rows, no error and finite seconds "
+                    "in a shard, an error and no rows in a failure record")
         if len({tuple(r) for r in self.rows}) > 1 or set(self.rows[0] if ok else ()) & {"key", *self.spec}:
-            return "its rows have different columns, or a column repeats a spec field"
+            return ("its rows have different columns, or a column repeats a spec field; expected the same "
+                    "columns in every row, none named as a spec field")
         return rows_problem(self.rows, spec.task) if ok else None
 
 
+def _missing_word(value: Any) -> str:
+    return "null" if value is None else "NaN" if math.isnan(value) else repr(value)
+
+
 def rows_problem(rows: list[dict], task: str) -> str | None:
-    """Why ``rows`` are not a finished outcome of a ``task`` task: not its kind's row count, a
-    number that is not finite, or a missing value (NaN, null) outside the kind's ``missing`` columns."""
+    """Why ``rows`` are not a finished outcome of a ``task`` task (None if they are): not its kind's
+    row count, a number that is not finite, or a missing value (NaN, null) outside the kind's
+    ``missing`` columns. The text names the row (from 1), the column and what was expected."""
     kind = TASKS[task]
     if kind.n_rows is not None and len(rows) != kind.n_rows:
-        return f"expected {kind.n_rows} row(s), the {task} task's, got {len(rows)}"
-    for row in rows:
+        return f"{len(rows)} rows; expected {kind.n_rows} (the task kind {task} declares {kind.n_rows} row(s) a task)"
+    for i, row in enumerate(rows, 1):
         for column, value in row.items():
             if value is None or (isinstance(value, float) and not math.isfinite(value)):
-                if column not in kind.missing or (value is not None and not math.isnan(value)):
-                    allowed = "a finite number or NaN" if column in kind.missing else "a value (finite if a number)"
-                    return f"rows.{column}: expected {allowed}, got {value!r}"
+                if column not in kind.missing:
+                    return (f"row {i} column {column} is {_missing_word(value)}; expected a value, finite if a "
+                            f"number (the task kind {task} declares it never missing)")
+                if value is not None and not math.isnan(value):
+                    return (f"row {i} column {column} is {value!r}; expected a finite number, or NaN or null "
+                            f"for a missing value (the task kind {task} declares it may be missing)")
     return None
+
+
+REMEDY = "remove or restore this file, then rerun (a removed shard's task runs again)"
+
+
+def _refusal(out: Path, bad: list[tuple[Path, str]]) -> SweepSpecError:
+    """One line naming the first bad file of ``bad`` (and how many others there are)."""
+    path, problem = bad[0]
+    more = f"; {len(bad) - 1} more bad file(s) in {out}" if len(bad) > 1 else ""
+    return SweepSpecError(f"{path}: {problem}; {REMEDY}{more}; nothing was run, written or moved")
+
+
+def scan(sweep: Sweep, out: Path, remove_stale: bool = True) -> tuple[dict[str, Outcome], dict[str, Outcome]]:
+    """The valid shards and failure records (key -> Outcome) of ``sweep``'s tasks in ``out``.
+
+    Every file ``shards/KEY.json`` and ``failed/KEY.json`` of a task of the sweep is read as
+    untrusted; any that is not a valid record of its task (not a regular file, bad JSON, another
+    spec, a non-finite or missing value the task kind does not allow, not its row count, a column
+    or value kind unlike the other shards') raises :class:`SweepSpecError` naming it, before
+    anything is written, removed or moved. The one file removed: a failure record (a regular file)
+    of a task that has a valid shard, which a run killed between writing a shard and removing the
+    record leaves; it is removed only when nothing else is wrong (and ``remove_stale``)."""
+    def _kind(v: Any) -> str:
+        return "bool" if isinstance(v, bool) else "number" if isinstance(v, (int, float)) else "string"
+    tasks, shards, failed, bad, stale = {s.key: s for s in sweep.tasks}, {}, {}, [], []
+    for folder, status, into in (("shards", "ok", shards), ("failed", "failed", failed)):
+        for name in sorted(os.listdir(out / folder)) if (out / folder).is_dir() else ():
+            key, path = name[:-5], out / folder / name
+            if not name.endswith(".json") or key not in tasks:
+                continue
+            mode = os.lstat(path).st_mode
+            if key in shards and stat.S_ISREG(mode):  # a stale failure record: superseded by its shard
+                stale.append(path)
+                continue
+            if key in shards:
+                bad.append((path, f"a failure record of a finished task that is {file_kind(mode)}; expected "
+                                  "a regular file (the sweep writes no other)"))
+                continue
+            try:  # no link followed, size bounded; pydantic's JSON parser bounds the depth
+                data = Outcome.model_validate_json(read_regular_file(path, max_bytes=MAX_SHARD_BYTES,
+                                                                     follow_links=False))
+                problem = data.problem(tasks[key], status)
+            except ValidationError as exc:
+                problem = pydantic_problem(exc, "a shard" if status == "ok" else "a failure record")
+            except InputFileError as exc:
+                problem = str(exc).removeprefix(f"{path}: ")[:200]
+            except (OSError, ValueError) as exc:
+                problem = f"cannot be read ({exc.strerror if isinstance(exc, OSError) else exc})"[:200]
+            bad += [(path, problem)] if problem else []
+            into.update({} if problem else {key: data})
+    kinds: dict[str, Counter] = {}
+    for row in (r for d in shards.values() for r in d.rows):
+        for k, v in row.items():
+            kinds.setdefault(k, Counter())[_kind(v)] += v is not None
+    want = {k: c.most_common(1)[0][0] for k, c in kinds.items()}
+    columns = Counter(tuple(sorted(d.rows[0])) for d in shards.values()).most_common(1)
+    for key, d in list(shards.items()):
+        wrong = [f"row {i} column {k} is a {_kind(v)} ({v!r:.40}); expected a {want[k]}, as in most of the "
+                 f"{len(shards)} shards of this sweep" for i, r in enumerate(d.rows, 1) for k, v in r.items()
+                 if v is not None and _kind(v) != want[k]]
+        if wrong or tuple(sorted(d.rows[0])) != columns[0][0]:
+            bad.append((out / "shards" / f"{key}.json", (wrong or [
+                f"columns {', '.join(sorted(d.rows[0]))}; expected {', '.join(columns[0][0])}, as in most of "
+                f"the {len(shards)} shards of this sweep"])[0]))
+    if bad:
+        raise _refusal(out, sorted(bad))
+    for path in stale if remove_stale else ():
+        with contextlib.suppress(FileNotFoundError):
+            path.unlink()
+    return shards, failed
+
+
+def pydantic_problem(exc: ValidationError, what: str) -> str:
+    """The first problem of ``exc`` as "LOCATION: MESSAGE" (bounded), for a ``what`` read back."""
+    e = exc.errors(include_url=False)[0]
+    where = ".".join(map(str, e["loc"]))
+    return (f"{where}: {e['msg']}" if where else f"{e['msg']}; expected {what} in JSON")[:200]
 
 
 def _real_dir(path: Path, out: Path) -> Path:
@@ -125,69 +214,6 @@ def _real_dir(path: Path, out: Path) -> Path:
     return path
 
 
-def _move_aside(out: Path, path: Path, reason: str) -> dict:
-    """Move a bad file into ``OUT/rejected/<its folder>/`` (real folders) under a free name."""
-    folder = _real_dir(_real_dir(out / "rejected", out) / path.parent.name, out)
-    for n in itertools.count():
-        target = folder / (path.name + (f".{n}" if n else ""))
-        try:
-            os.link(path, target, follow_symlinks=False)  # never onto a taken name
-            os.unlink(path)
-        except FileExistsError:
-            continue
-        except OSError:  # a folder cannot be hard-linked
-            if os.path.lexists(target):
-                continue
-            os.rename(path, target)
-        return {"path": path.relative_to(out).as_posix(), "reason": reason,
-                "moved_to": target.relative_to(out).as_posix()}
-
-
-def scan(sweep: Sweep, out: Path) -> tuple[dict[str, Outcome], dict[str, Outcome], list[dict]]:
-    """The valid shards and failure records (key -> Outcome) of ``sweep``'s tasks, and the bad files
-    moved aside (also a shard whose columns or value kinds are not those of most shards)."""
-    def _kind(v: Any) -> str:
-        return "bool" if isinstance(v, bool) else "number" if isinstance(v, (int, float)) else "str"
-    tasks, shards, failed, bad = {s.key: s for s in sweep.tasks}, {}, {}, []
-    for folder, status, into in (("shards", "ok", shards), ("failed", "failed", failed)):
-        for name in sorted(os.listdir(out / folder)) if (out / folder).is_dir() else ():
-            key, path = name[:-5], out / folder / name
-            if not name.endswith(".json") or key not in tasks:
-                continue
-            if key in shards:  # a stale failure record: removed if a file or a link, else moved aside
-                if stat.S_ISREG(mode := os.lstat(path).st_mode) or stat.S_ISLNK(mode):
-                    path.unlink()
-                else:
-                    bad.append((path, "a stale failure record that is not a regular file"))
-                continue
-            try:  # no link followed, size bounded; pydantic's JSON parser bounds the depth
-                data = Outcome.model_validate_json(read_regular_file(path, max_bytes=MAX_SHARD_BYTES,
-                                                                     follow_links=False))
-                problem = data.problem(tasks[key], status)
-            except ValidationError as exc:
-                e = exc.errors(include_url=False)[0]
-                problem = f"{'.'.join(map(str, e['loc'])) or 'JSON'}: {e['msg']}"[:160]
-            except InputFileError as exc:
-                problem = str(exc).removeprefix(f"{path}: ")[:160]
-            except (OSError, ValueError) as exc:
-                problem = f"cannot be read ({exc.strerror if isinstance(exc, OSError) else exc})"[:160]
-            bad += [(path, problem)] if problem else []
-            into.update({} if problem else {key: data})
-    kinds: dict[str, Counter] = {}
-    for row in (r for d in shards.values() for r in d.rows):
-        for k, v in row.items():
-            kinds.setdefault(k, Counter())[_kind(v)] += v is not None
-    want = {k: c.most_common(1)[0][0] for k, c in kinds.items()}
-    columns = Counter(tuple(sorted(d.rows[0])) for d in shards.values()).most_common(1)
-    for key, d in list(shards.items()):
-        wrong = [f"{k}: expected a {want[k]}, got {v!r}"[:120] for r in d.rows for k, v in r.items()
-                 if v is not None and _kind(v) != want[k]]
-        if wrong or tuple(sorted(d.rows[0])) != columns[0][0]:
-            bad.append((out / "shards" / f"{key}.json", (wrong or ["its columns differ from the others"])[0]))
-            del shards[key]
-    return shards, failed, [_move_aside(out, path, why) for path, why in bad]
-
-
 def out_dir_problem(out: Path) -> str | None:
     """Why ``out`` cannot hold a sweep (not a writable folder, a subfolder not real), or None."""
     folder = Path(out)
@@ -195,7 +221,7 @@ def out_dir_problem(out: Path) -> str | None:
         folder = folder.parent
     if not folder.is_dir() or not os.access(folder, os.W_OK | os.X_OK):
         return f"--out {out}: {folder} is not a writable folder"
-    for sub in ("shards", "failed", "rejected", "rejected/shards", "rejected/failed"):
+    for sub in ("shards", "failed"):
         if os.path.lexists(Path(out, sub)) and not stat.S_ISDIR(os.lstat(Path(out, sub)).st_mode):
             return f"--out {out}: {Path(out, sub)} is a link or a file, not a folder"
     return None
@@ -226,7 +252,6 @@ class SweepSummary:
     seconds: float = 0.0
     failed: list[dict] = field(default_factory=list)
     task_seconds: list[float] = field(default_factory=list)
-    rejected: list[dict] = field(default_factory=list)
     interrupted: bool = False
     broken: str | None = None  # the pool or cluster failed: once, not per task
     write_error: str | None = None
@@ -246,8 +271,6 @@ class SweepSummary:
                  f"ran ({self.executor}), {self.n_failed} failed, {self.seconds:.1f} s"]
         lines += [f"  task wall time: mean {sum(ts) / len(ts):.3g} s, median {ts[len(ts) // 2]:.3g} s, "
                   f"max {ts[-1]:.3g} s"] * math.isfinite(ts[0])
-        lines += [f"  moved aside {r['path']} -> {r['moved_to']} ({r['reason']}); its task runs again"
-                  for r in self.rejected]
         lines += [f"  FAILED {f['key'][:12]} {f['spec']}: {f['error'].splitlines()[0]}" for f in self.failed]
         lines += [f"  {self.broken}; the unfinished tasks are not recorded as failures; rerun to resume"
                   ] * bool(self.broken)
@@ -272,10 +295,10 @@ def collect(sweep: Sweep, out: str | Path, summary: SweepSummary | None = None, 
 
     out = Path(out)
     with out_write_lock(out):
-        shards, failed, rejected = found or scan(sweep, out)
+        shards, failed = found or scan(sweep, out)
         finished = [s for s in sweep.tasks if s.key in shards]
         summary = summary or SweepSummary(sweep.name, len(sweep.tasks), executor="--collect: none run",
-                                          rejected=rejected, n_failed=len(failed), n_reused=len(finished))
+                                          n_failed=len(failed), n_reused=len(finished))
         summary.n_done, complete = len(finished), len(finished) == len(sweep.tasks)
         path, stale = (out / "results.csv", out / "results_partial.csv")[::1 if complete else -1]
         with contextlib.suppress(FileNotFoundError):
@@ -298,8 +321,7 @@ def collect(sweep: Sweep, out: str | Path, summary: SweepSummary | None = None, 
                                  "executor": summary.executor, "ran": summary.n_ran,
                                  "reused": summary.n_reused, "wall_seconds": round(summary.seconds, 3),
                                  "interrupted": summary.interrupted,
-                                 **({"broken": summary.broken} if summary.broken else {}),
-                                 **({"moved_aside": summary.rejected} if summary.rejected else {})},
+                                 **({"broken": summary.broken} if summary.broken else {})},
                     "task_seconds": {"sum": round(sum(secs), 3), "mean": round(sum(secs) / len(secs), 4),
                                      "max": round(max(secs), 4), "n": len(secs)} if secs else None}
         write_text(out / "manifest.json", json.dumps(manifest, indent=1) + "\n")
@@ -553,11 +575,11 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, workers: int | None = None, cli
     with out_write_lock(out):
         if out_dir_problem(out):
             raise SweepSpecError(out_dir_problem(out))
+        shards, failed = found = scan(sweep, out)  # a bad file refused before anything is written
         out.mkdir(parents=True, exist_ok=True)
         _real_dir(out / "shards", out), _real_dir(out / "failed", out)
-        shards, failed, rejected = found = scan(sweep, out)
     todo = [s for s in sweep.tasks if s.key not in shards]
-    summary = SweepSummary(sweep.name, len(sweep.tasks), len(sweep.tasks) - len(todo), rejected=rejected)
+    summary = SweepSummary(sweep.name, len(sweep.tasks), len(sweep.tasks) - len(todo))
     executor, finished, tty, watch = None, False, sys.stderr.isatty() and not quiet, None
     bar = tqdm(total=len(todo), desc=f"sweep {sweep.name}", unit="task", file=sys.stderr, disable=not tty)
 
@@ -630,7 +652,7 @@ def run_sweep(sweep: Sweep, out_dir: str | Path, workers: int | None = None, cli
             collect(sweep, out, summary, started, found)
         except KeyboardInterrupt:
             pass
-        except (OSError, SweepSpecError) as exc:  # a full disk; a link planted in rejected/ meanwhile
+        except (OSError, SweepSpecError) as exc:  # a full disk; a link planted at shards/ meanwhile
             why = f"{exc.filename or out} ({exc.strerror or exc})" if isinstance(exc, OSError) else exc
             summary.write_error = summary.write_error or f"cannot write {why}"
         summary.interrupted = stop.count > 0
@@ -667,6 +689,8 @@ def main(argv: Sequence[str] | None = None, prog: str = "python -m supercav swee
         out = default_out_dir(sweep) if args.out is None else Path(args.out).expanduser()
         if out_dir_problem(out) or (args.collect and not (out / "shards").is_dir()):
             raise SweepSpecError(out_dir_problem(out) or f"--out {out}: no shards to collect")
+        if (out / "shards").is_dir() or (out / "failed").is_dir():
+            scan(sweep, out, remove_stale=False)  # a bad shard: one line before the estimate or a connection
         if args.collect:
             print(collect(sweep, out).text())
             return EXIT_OK

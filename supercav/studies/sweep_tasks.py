@@ -115,7 +115,7 @@ class TaskKind:
     old shards are not reused. ``check(params, scenario)`` returns ``(name, what is wrong)``
     for a parameter combination the function cannot run (checked when the file is loaded).
     ``columns``, if given, are the columns of every row: a shard whose rows have others is
-    moved aside (without it, the columns most of the sweep's shards have are expected).
+    refused (without it, the columns most of the sweep's shards have are expected).
     ``n_rows``: the rows of every outcome (None: any number, at least one). ``missing``: the
     columns whose value may be missing (NaN or null: "none found", "not defined"); every other
     number must be finite and no other value null, in a shard read back as in a task's outcome.
