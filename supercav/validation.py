@@ -35,7 +35,9 @@ from pydantic import (AfterValidator, BeforeValidator, ConfigDict, TypeAdapter, 
 from pydantic import Field as Bound
 from pydantic_core import PydanticCustomError
 
-__all__ = ["STRICT", "Issue", "OneLineError", "Number", "checked", "errors", "model", "adapter",
+__all__ = ["STRICT", "Issue", "OneLineError", "Number", "checked", "errors", "model", "adapter", "Check",
+           "interval", "greater_than", "at_least", "less_than", "non_zero", "one_of", "non_empty", "distinct",
+           "each", "expected", "got", "one_line", "plausible", "integer_in", "positive", "non_negative", "PositiveNumber", "NonNegativeNumber", "Fraction", "Text",
            "ValidationError", "Bound", "NON_FINITE", "CHECK", "InputFileError", "MAX_INPUT_BYTES",
            "MAX_NESTING", "file_kind", "read_regular_file", "load_toml", "load_json", "nesting_depth", "text_nesting"]
 
@@ -93,6 +95,119 @@ def checked(check: Callable[[Any], str | None], catch: bool = False) -> AfterVal
     return AfterValidator(run)
 
 
+class Check:
+    """A condition on a value and, in words, what it expects: ``check(value)`` is None when the
+    value meets it, else that text (the "expected ..." of the one-line message).
+
+    ``first``: a check run before (its text wins, e.g. the sign before a plausible range);
+    ``detail(value)``: appended to the text (a list check naming the bad item). A check is
+    what :func:`checked` runs, what a ``params.Field`` or ``sweep_tasks.SweepParam`` declares, and
+    :meth:`type` makes it a pydantic ``Annotated`` type whose description is its reason.
+    """
+
+    def __init__(self, ok: Callable[[Any], bool], expected: str, first: "Check | None" = None,
+                 detail: Callable[[Any], str] | None = None) -> None:
+        self.ok, self.expected, self.first, self.detail = ok, expected, first, detail
+
+    def __call__(self, value: Any) -> str | None:
+        if self.first is not None and (problem := self.first(value)):
+            return problem
+        if self.ok(value):
+            return None
+        return self.expected + (self.detail(value) if self.detail else "")
+
+    @property
+    def description(self) -> str:
+        """What a value must be (the reason), for a field's description and the docs."""
+        return (f"{self.first.description}; " if self.first is not None else "") + self.expected
+
+    def type(self, base: Any = None) -> Any:
+        """``Annotated[base, checked(self), Field(description=...)]`` (``base`` default :data:`Number`)."""
+        return Annotated[Number if base is None else base, checked(self), Bound(description=self.description)]
+
+
+def _reason(why: str) -> str:
+    return f" ({why})" if why else ""
+
+
+def _num(x: float) -> str:
+    return str(x) if isinstance(x, int) else f"{x:g}"
+
+
+def interval(lo: float, hi: float, brackets: str = "[]", *, what: str = "a value", unit: str | None = None,
+             why: str = "", magnitude: bool = False, first: Check | None = None) -> Check:
+    """``lo <= value <= hi``, each end open with ``(`` or ``)`` in ``brackets`` (of ``|value|``
+    with ``magnitude``): "a value in (0, 1]", "a plausible value in [950, 1100] kg/m^3 (water)"."""
+    left, right = brackets
+    unit_text = "" if unit in (None, "-") else f" {unit}"
+
+    def ok(v: Any) -> bool:
+        x = abs(v) if magnitude else v
+        return (lo < x if left == "(" else lo <= x) and (x < hi if right == ")" else x <= hi)
+
+    return Check(ok, f"{what} in {left}{_num(lo)}, {_num(hi)}{right}{unit_text}{_reason(why)}", first)
+
+
+def greater_than(lo: float, why: str = "") -> Check:
+    return Check(lambda v: v > lo, f"a value > {lo:g}{_reason(why)}")
+
+
+def at_least(lo: float, why: str = "", what: str = "a value") -> Check:
+    return Check(lambda v: v >= lo, f"{what} >= {_num(lo)}{_reason(why)}")
+
+
+def less_than(hi: float, why: str = "") -> Check:
+    return Check(lambda v: v < hi, f"a value < {hi:g}{_reason(why)}")
+
+
+def non_zero(why: str = "", what: str = "value") -> Check:
+    return Check(lambda v: v != 0, f"a non-zero {what}{_reason(why)}")
+
+
+def one_of(*allowed: Any) -> Check:
+    return Check(lambda v: v in allowed, "one of " + ", ".join(repr(a) for a in allowed))
+
+
+def non_empty(what: str = "a non-empty string") -> Check:
+    return Check(lambda v: bool(v.strip()), what)
+
+
+def distinct(what: str = "distinct values") -> Check:
+    return Check(lambda v: len(set(v)) == len(v), what)
+
+
+def each(check: Check, expected: str | None = None, *, name_bad: bool = False, first: Check | None = None) -> Check:
+    """Every item of a list meets ``check``; ``expected`` (default ``check``'s text) says so, and
+    with ``name_bad`` the line adds the first item that does not ("; 5000.0 is not")."""
+    detail = (lambda vs: f"; {next(x for x in vs if check(x))!r} is not") if name_bad else None
+    return Check(lambda vs: not any(check(x) for x in vs), expected or check.expected, first, detail)
+
+
+def plausible(lo: float, hi: float, unit: str | None, why: str, first: Check | None = None,
+              magnitude: bool = False) -> Check:
+    """A physically plausible range with its reason, after ``first`` (a sign, say): "a plausible
+    value in [0.3, 15] m (a torpedo-sized body ...)" (``|value|`` with ``magnitude``)."""
+    return interval(lo, hi, what="a plausible |value|" if magnitude else "a plausible value", unit=unit,
+                    why=why, magnitude=magnitude, first=first)
+
+
+def integer_in(lo: int, hi: int | None = None, why: str = "") -> Check:
+    """An integer >= ``lo`` (and <= ``hi``, with its reason): "an integer in [1, 5000] (...)"."""
+    low = at_least(lo, what="an integer")
+    return low if hi is None else interval(lo, hi, what="an integer", why=why, first=low)
+
+
+#: A value > 0 (sample times, horizons, weights, masses).
+positive = greater_than(0)
+#: A value >= 0 (LQR weights, noise levels).
+non_negative = at_least(0)
+#: The reusable annotated types: a finite number with its condition, the reason in the description.
+PositiveNumber = positive.type()
+NonNegativeNumber = non_negative.type()
+Fraction = interval(0, 1, "()").type()  # a value in (0, 1): a share, a step-size fraction
+Text = non_empty().type(str)
+
+
 def model(name: str, fields: dict[str, Any]) -> type:
     """A strict model: ``fields`` maps each key to ``type`` (required) or ``(type, default)``."""
     spec = {key: (value if isinstance(value, tuple) else (value, ...)) for key, value in fields.items()}
@@ -106,12 +221,13 @@ def adapter(annotation: Any) -> TypeAdapter:
 
 @dataclass(frozen=True)
 class Issue:
-    """One problem pydantic found: where (``loc``), its error ``type``, the input, the context."""
+    """One problem pydantic found: where (``loc``), its error ``type``, the input, the context, its message."""
 
     loc: tuple
     type: str
     input: Any
     ctx: dict
+    msg: str = ""
 
     @property
     def extra(self) -> bool:
@@ -122,11 +238,60 @@ class Issue:
     def missing(self) -> bool:
         return self.type == "missing"
 
+    @property
+    def wrong_type(self) -> bool:
+        """The value is of the wrong type (the message then names the type got)."""
+        return self.type.endswith(("_type", "_parsing")) or self.type in ("is_instance_of", "dict_attributes_type")
+
 
 def errors(exc: ValidationError) -> list[Issue]:
     """The problems of a validation error, in pydantic's order."""
-    return [Issue(tuple(e["loc"]), e["type"], e.get("input"), dict(e.get("ctx") or {}))
+    return [Issue(tuple(e["loc"]), e["type"], e.get("input"), dict(e.get("ctx") or {}), e["msg"])
             for e in exc.errors(include_url=False)]
+
+
+_PYDANTIC_WORDS = (("Value error, ", ""), ("Input should be ", ""), ("String should match ", "a string matching "),
+                   ("String should have ", "a string with "), ("List should have ", "a list with "),
+                   ("Dictionary should have ", "a table with "))
+
+
+def expected(issue: Issue) -> str:
+    """What the value should have been, in the repository's words: a check's text, a bound's
+    context, or pydantic's message reworded ("Input should be a valid integer" -> "a valid integer")."""
+    if issue.type == CHECK:
+        return issue.ctx["expected"]
+    if "expected" in issue.ctx and issue.type != "literal_error":
+        return str(issue.ctx["expected"])
+    text = issue.msg
+    for prefix, word in _PYDANTIC_WORDS:
+        if text.startswith(prefix):
+            text = word + text[len(prefix):]
+    text = text.removeprefix("expected ")  # a validator's ValueError("expected ...")
+    return text.split(" after validation, not ")[0]
+
+
+def got(issue: Issue) -> str:
+    """The value got: its type and value for a wrong type, the length for a wrong length, else the value."""
+    if issue.type == CHECK:
+        return repr(issue.ctx["value"])
+    if "actual_length" in issue.ctx:
+        return str(issue.ctx["actual_length"])
+    return f"{type(issue.input).__name__} {issue.input!r}" if issue.wrong_type else repr(issue.input)
+
+
+def one_line(issue: Issue, key: str, keys: Any = None, what: str = "key") -> str:
+    """The one message of every input: ``KEY: expected X, got Y``; an unknown or missing ``what``
+    (key, section, parameter) as ``KEY: unknown key; expected the keys: A, B`` (``keys`` given).
+
+    ``key`` names the file and the key (or the notebook and the parameter); a file's own message
+    (a validator that loaded a file, type ``value_error`` without "expected") is kept as it is.
+    """
+    listed = f"; expected the keys: {', '.join(keys)}" if keys is not None else ""
+    if issue.extra or issue.missing:
+        return f"{key}: {'unknown' if issue.extra else 'missing'} {what}{listed}"
+    if issue.type == "value_error" and not issue.msg.startswith("Value error, expected"):
+        return f"{key}: {issue.msg.removeprefix('Value error, ')}"
+    return f"{key}: expected {expected(issue)}, got {got(issue)}"
 
 
 # --------------------------------------------------------------------------------------

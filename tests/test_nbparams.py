@@ -80,14 +80,14 @@ def test_unknown_names_are_refused_with_the_allowed_ones():
 
 
 @pytest.mark.parametrize("values, expected", [
-    ({"n_trials": "20"}, "parameter 'n_trials': expected a valid integer, got '20'"),
-    ({"n_trials": 20.0}, "parameter 'n_trials': expected a valid integer, got 20.0"),
-    ({"n_trials": True}, "parameter 'n_trials': expected a valid integer, got True"),
-    ({"horizon": False}, "parameter 'horizon': expected a valid number, got False"),
-    ({"horizon": "1.5"}, "parameter 'horizon': expected a valid number, got '1.5'"),
+    ({"n_trials": "20"}, "parameter 'n_trials': expected a valid integer, got str '20'"),
+    ({"n_trials": 20.0}, "parameter 'n_trials': expected a valid integer, got float 20.0"),
+    ({"n_trials": True}, "parameter 'n_trials': expected a valid integer, got bool True"),
+    ({"horizon": False}, "parameter 'horizon': expected a valid number, got bool False"),
+    ({"horizon": "1.5"}, "parameter 'horizon': expected a valid number, got str '1.5'"),
     ({"implementation": "fast"}, "parameter 'implementation': expected 'auto' or 'literal', got 'fast'"),
-    ({"scenario_file": 3}, "parameter 'scenario_file': expected a valid string, got 3"),
-    ({"figure2_trials": (0, 1)}, "parameter 'figure2_trials': expected a valid list, got (0, 1)"),
+    ({"scenario_file": 3}, "parameter 'scenario_file': expected a valid string, got int 3"),
+    ({"figure2_trials": (0, 1)}, "parameter 'figure2_trials': expected a valid list, got tuple (0, 1)"),
 ])
 def test_strict_types(values, expected):
     assert _refused(values) == f"notebook 04_case1: {expected}"
@@ -126,14 +126,14 @@ def test_list_lengths_and_items():
     assert _refused({"figure2_trials": list(range(21))}).endswith(
         "'figure2_trials': expected a list with at most 20 items, got 21")
     assert _refused({"figure2_trials": [0, 1.5]}).endswith(
-        "'figure2_trials' item 1: expected a valid integer, got 1.5")
-    assert _refused({"figure2_trials": [0, "1"]}).endswith("item 1: expected a valid integer, got '1'")
+        "'figure2_trials' item 1: expected a valid integer, got float 1.5")
+    assert _refused({"figure2_trials": [0, "1"]}).endswith("item 1: expected a valid integer, got str '1'")
     assert _refused({"variants": ["paper", "paper"]}).endswith(
         "'variants': expected distinct items, got ['paper', 'paper']")
     assert _refused({"variants": ["exact"]}).endswith(
         "'variants' item 0: expected 'paper' or 'consistent', got 'exact'")
     assert _refused({"variants": "paper"}).endswith(
-        "got 'paper' (pass a list with papermill's -y, e.g. -y 'variants: [...]', not -p)")
+        "got str 'paper' (pass a list with papermill's -y, e.g. -y 'variants: [...]', not -p)")
 
 
 def test_a_bad_scenario_file_names_the_file_and_the_key(tmp_path):

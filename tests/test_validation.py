@@ -240,3 +240,55 @@ def test_parameters_cell_is_read_by_papermill(tmp_path):
     with pytest.raises(NotebookParameterError, match=r"junk\.ipynb: cannot read its parameters cell"):
         parameter_names_in_cell(tmp_path / "junk.ipynb")
     assert notebook("04_case1").params.model_fields["n_trials"].default == 200
+
+
+# ------------------------------------------------------------------------ the one vocabulary of checks
+def test_the_checks_say_what_they_expect_and_pass_what_they_allow():
+    from supercav.validation import (at_least, each, greater_than, integer_in, interval, less_than, non_empty,
+                                     non_zero, one_of, plausible, positive)
+
+    assert positive(1e-300) is None and positive(0) == "a value > 0" and greater_than(2)(2) == "a value > 2"
+    assert at_least(0)(0) is None and at_least(0)(-1e-300) == "a value >= 0"
+    assert less_than(0, "aft of the CG")(0) == "a value < 0 (aft of the CG)" and less_than(0)(-1) is None
+    assert [interval(0, 1, b)(x) is None for b in ("()", "(]", "[]") for x in (0, 1)] == \
+        [False, False, False, True, True, True]
+    assert interval(0, 10, "(]")(11) == "a value in (0, 10]"
+    assert interval(1, 5000, what="an integer")(0) == "an integer in [1, 5000]"
+    assert integer_in(1, 5000, "a trial costs time")(0) == "an integer >= 1"  # the lower bound first
+    assert integer_in(1, 5000, "a trial costs time")(5001) == "an integer in [1, 5000] (a trial costs time)"
+    assert integer_in(1, 5000)(5000) is None
+    rho = plausible(950.0, 1100.0, "kg/m^3", "liquid water", positive)
+    assert rho(-1.0) == "a value > 0" and rho(1000.0) is None
+    assert rho(1200.0) == "a plausible value in [950, 1100] kg/m^3 (liquid water)"
+    assert plausible(1e-3, 1e3, "-", "why", non_zero(), magnitude=True)(-5e3) == \
+        "a plausible |value| in [0.001, 1000] (why)"
+    assert non_zero("sign-definite", "number")(0.0) == "a non-zero number (sign-definite)"
+    assert one_of("zero", "identity")("one") == "one of 'zero', 'identity'" and non_empty()(" ") == "a non-empty string"
+    scales = each(interval(1e-3, 1e3, what="values"), name_bad=True, first=each(positive, "values all > 0"))
+    assert scales([1.0, -2.0]) == "values all > 0" and scales([1.0, 5e3]) == "values in [0.001, 1000]; 5000.0 is not"
+    assert scales([1.0, 2.0]) is None
+
+
+def test_the_annotated_types_carry_their_reason_and_refuse_with_it():
+    from supercav.validation import (CHECK, Fraction, PositiveNumber, Text, adapter, errors, model, one_line,
+                                     ValidationError)
+
+    doc = model("doc", {"dt": PositiveNumber, "mu": Fraction, "name": Text})
+    schema = doc.model_json_schema()["properties"]
+    assert (schema["dt"]["description"], schema["mu"]["description"], schema["name"]["description"]) == \
+        ("a value > 0", "a value in (0, 1)", "a non-empty string")
+    assert adapter(PositiveNumber).validate_python(2) == 2.0 and isinstance(adapter(PositiveNumber).validate_python(2), float)
+    for bad, line in [({"dt": -1.0, "mu": 0.5, "name": "x"}, "f [dt]: expected a value > 0, got -1.0"),
+                      ({"dt": 1.0, "mu": 1.0, "name": "x"}, "f [mu]: expected a value in (0, 1), got 1.0"),
+                      ({"dt": "1", "mu": 0.5, "name": "x"}, "f [dt]: expected a valid number, got str '1'"),
+                      ({"dt": 1.0, "mu": math.nan, "name": "x"}, "f [mu]: expected a finite number, got nan"),
+                      ({"dt": 1.0, "mu": 0.5, "name": " "}, "f [name]: expected a non-empty string, got ' '"),
+                      ({"dt": 1.0, "mu": 0.5}, "f [name]: missing key; expected the keys: dt, mu, name"),
+                      ({"dt": 1.0, "mu": 0.5, "name": "x", "zz": 1}, "f [zz]: unknown key; expected the keys: "
+                                                                     "dt, mu, name")]:
+        with pytest.raises(ValidationError) as exc:
+            doc.model_validate(bad)
+        issue = errors(exc.value)[0]
+        keys = list(doc.model_fields) if issue.extra or issue.missing else None
+        assert one_line(issue, f"f [{issue.loc[0]}]", keys=keys) == line
+        assert issue.type == CHECK or "expected a value" not in line

@@ -26,7 +26,6 @@ growth of the Markov parameters over the horizon bounded (:data:`MAX_UNSTABLE_GR
 from __future__ import annotations
 
 import math
-import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,8 +33,8 @@ from typing import Annotated, Literal
 
 import numpy as np
 
-from supercav.validation import (Bound, InputFileError, Number, OneLineError, ValidationError, checked, errors,
-                                 load_toml, model)
+from supercav.validation import (Bound, Fraction, InputFileError, Number, OneLineError, PositiveNumber,
+                                 ValidationError, errors, load_toml, model, non_zero, one_line)
 
 __all__ = ["PlantError", "PlantSpec", "MAX_PLANT_SAMPLES", "MAX_PLANT_ORDER", "MAX_COEFFICIENT_RATIO",
            "MAX_UNSTABLE_GROWTH", "load_plant", "plant_poles", "plant_system", "plant_problem"]
@@ -66,7 +65,6 @@ def _entry(unit: str, value_type) -> type:
 
 
 _Coefficients = Annotated[list[Number], Bound(min_length=1, max_length=20)]
-_Positive = Annotated[Number, checked(lambda v: None if v > 0 else "a value > 0")]
 _DOCUMENT = model("plant_file", {
     "meta": model("meta", {"name": Annotated[str, Bound(pattern=r"^[a-z0-9_]+$")],
                            "description": Annotated[str, Bound(pattern=r"\S")],
@@ -75,12 +73,10 @@ _DOCUMENT = model("plant_file", {
     "plant": model("plant", {"numerator": _entry("-", _Coefficients), "denominator": _entry("-", _Coefficients),
                              "allow_unstable": (model("allow_unstable", {
                                  "value": Literal[True], "reason": Annotated[str, Bound(pattern=r"\S")]}), None)}),
-    "sampling": model("sampling", {"dt": _entry("s", _Positive), "horizon": _entry("s", _Positive)}),
-    "reference": model("reference", {"amplitude": _entry("-", Annotated[Number, checked(
-        lambda v: None if v != 0 else "a non-zero value (a zero reference leaves nothing to learn)")])}),
-    "ilc": model("ilc", {"w": _entry("-", _Positive), "qd": _entry("-", Annotated[Number, checked(
-        lambda v: None if v != 0 else "a non-zero number (Q_d = qd I must be sign-definite)")]),
-        "mu_fraction": _entry("-", Annotated[Number, checked(lambda v: None if 0 < v < 1 else "a value in (0, 1)")])}),
+    "sampling": model("sampling", {"dt": _entry("s", PositiveNumber), "horizon": _entry("s", PositiveNumber)}),
+    "reference": model("reference", {"amplitude": _entry("-", non_zero("a zero reference leaves nothing to learn").type())}),
+    "ilc": model("ilc", {"w": _entry("-", PositiveNumber), "qd": _entry("-", non_zero("Q_d = qd I must be sign-definite", "number").type()),
+        "mu_fraction": _entry("-", Fraction)}),
 })
 
 
@@ -105,17 +101,9 @@ class PlantSpec:
     path: str = field(default="", compare=False)
 
 
-def _message(where: str, exc: ValidationError) -> str:
-    issue, raw = errors(exc)[0], exc.errors(include_url=False)[0]  # pydantic's order is the file's order
-    loc = ".".join(str(p) for p in issue.loc[1:])
-    key = f"{where} [{issue.loc[0]}]" + (f".{loc}" if loc else "") if issue.loc else where
-    what = "section" if len(issue.loc) == 1 else "key"
-    if issue.extra or issue.missing:
-        return f"{key}: {'unknown' if issue.extra else 'missing'} {what}"
-    expected = issue.ctx.get("expected") or re.sub(r"^(Input|String|List) should (be|have|match) ", lambda m: (
-        "a string matching " if m.group(1) == "String" else "a list with " if m.group(1) == "List" else ""),
-        raw["msg"]).replace(" after validation, not", ", not")
-    return f"{key}: expected {expected}, got {issue.input!r}"
+def _key(where: str, loc: tuple) -> str:
+    """``FILE [section].key.value`` of a pydantic location (pydantic's order is the file's order)."""
+    return f"{where} [{loc[0]}]" + "".join(f".{p}" for p in loc[1:]) if loc else where
 
 
 def plant_poles(spec: PlantSpec) -> np.ndarray:
@@ -184,7 +172,9 @@ def load_plant(path: str | Path) -> PlantSpec:
     try:
         doc = _DOCUMENT.model_validate(raw)
     except ValidationError as exc:
-        raise PlantError(_message(where, exc)) from None
+        issue = errors(exc)[0]
+        raise PlantError(one_line(issue, _key(where, issue.loc), what="section" if len(issue.loc) == 1 else "key")) \
+            from None
     values, sources = {}, {}
     for section in ("plant", "sampling", "reference", "ilc"):
         for key, entry in getattr(doc, section):

@@ -19,7 +19,7 @@ from typing import Annotated, Any, Literal, Mapping
 from pydantic import AfterValidator, BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from supercav.paths import repo_root
-from supercav.validation import STRICT, OneLineError
+from supercav.validation import STRICT, Check, OneLineError, checked, distinct, errors, one_line
 from supercav.vehicle.params import MAX_DRAWS, MAX_TRIALS, load_scenario, load_vehicle, override_scenario
 
 __all__ = ["MAX_NOTEBOOK_SAMPLES", "NOTEBOOKS", "SCRATCH_DIR", "Notebook", "NotebookParameterError", "NotebookParams",
@@ -54,16 +54,12 @@ def _loaded(kind: str, value: str) -> Any:
     return _load(kind, _path(value), stat and (stat.st_mtime_ns, stat.st_size))
 
 
-def _refuse(expected: str) -> Any:
-    raise ValueError(f"expected {expected}")
-
-
 ScenarioFile = Annotated[str, AfterValidator(lambda v: _loaded("scenario", v) and v)]
 VehicleFile = Annotated[str, AfterValidator(lambda v: _loaded("vehicle", v) and v)]
-ExistingPath = Annotated[str, AfterValidator(lambda v: v if _path(v).exists() else _refuse("an existing path"))]
+ExistingPath = Annotated[str, checked(Check(lambda v: _path(v).exists(), "an existing path"))]
 Variant = Literal["paper", "consistent"]
-Variants = Annotated[list[Variant], AfterValidator(lambda v: v if len(set(v)) == len(v) else _refuse("distinct items"))]
-Positive = Annotated[float, Field(gt=0)]
+Variants = Annotated[list[Variant], checked(distinct("distinct items"))]
+Positive = Annotated[float, Field(gt=0)]  # a bound pydantic knows: the parameters' help prints it
 SampleTime = Annotated[float, Field(ge=1e-4)]  # s
 
 
@@ -375,16 +371,13 @@ def _message(name: str, params: type[NotebookParams], exc: ValidationError) -> s
     if unknown := [repr(i["loc"][0]) for i in issues if i["type"] == "extra_forbidden"]:
         return (f"unknown parameter{'s' * (len(unknown) > 1)} {', '.join(unknown)} for notebook {name}; "
                 f"allowed: {', '.join(params.model_fields)}")
-    issue = issues[0]
-    text = issue["msg"].removeprefix("Value error, ").replace("Input should be", "expected").replace(
-        "List should have", "expected a list with").replace(" after validation, not", ", got")
-    loc = issue["loc"]  # empty for a model validator, whose message names the parameter
-    where = f"parameter {loc[0]!r}{''.join(f' item {i}' for i in loc[1:])}: " if loc else ""
-    got = "" if ", got" in text or issue["type"] == "value_error" and not text.startswith("expected") \
-        else f", got {issue['input']!r}"  # a file's message names the file and the key
-    if issue["type"] == "list_type" and isinstance(issue["input"], str):
-        got += f" (pass a list with papermill's -y, e.g. -y '{loc[0]}: [...]', not -p)"
-    return f"notebook {name}: {where}{text}{got}"
+    issue = errors(exc)[0]
+    if not issue.loc:  # a model validator, whose message names the parameter
+        return f"notebook {name}: {issue.msg.removeprefix('Value error, ')}"
+    hint = (f" (pass a list with papermill's -y, e.g. -y '{issue.loc[0]}: [...]', not -p)"
+            if issue.type == "list_type" and isinstance(issue.input, str) else "")
+    where = f"notebook {name}: parameter {issue.loc[0]!r}{''.join(f' item {i}' for i in issue.loc[1:])}"
+    return one_line(issue, where) + hint
 
 
 def check_parameters(nb: Notebook, values: Mapping[str, Any]) -> NotebookParams:

@@ -64,8 +64,9 @@ from typing import Annotated, Any, Callable, Literal
 
 import numpy as np
 
-from supercav.validation import (Bound, InputFileError, Number, OneLineError, ValidationError, adapter, checked,
-                                 errors, load_toml, model, read_regular_file)
+from supercav.validation import (Bound, Check, InputFileError, Number, OneLineError, Text, ValidationError, adapter,
+                                 checked, distinct, errors, interval, load_toml, model, non_empty, non_negative,
+                                 one_line, one_of, positive, read_regular_file)
 
 __all__ = ["SweepParam", "TaskKind", "TASKS", "register_task", "SweepSpecError", "TaskSpec", "SweepContext",
            "Sweep", "load_sweep", "task_seconds", "estimate", "design_point", "case2_draw", "prop1_search", "prop1_delta_spec", "prop1_adversarial", "case1_point", "case1_peers", "case1_shift", "nmp_member", "speed_robustness", "selftest",
@@ -181,38 +182,6 @@ def _setup(spec, context):
 # --------------------------------------------------------------------------------------
 # parameter checks
 # --------------------------------------------------------------------------------------
-def _choice(*allowed):
-    def check(v):
-        return None if v in allowed else "one of " + ", ".join(repr(a) for a in allowed)
-    return check
-
-
-def _positive(v):
-    return None if v > 0 else "a value > 0"
-
-
-def _non_negative(v):
-    return None if v >= 0 else "a value >= 0"
-
-
-def _int_range(lo, hi):
-    def check(v):
-        return None if lo <= v <= hi else f"an integer in [{lo}, {hi}]"
-    return check
-
-
-def _unit_interval(v):
-    return None if 0 < v <= 1 else "a value in (0, 1]"
-
-
-def _open_unit(v):
-    return None if 0 < v < 1 else "a value in (0, 1)"
-
-
-def _level(v):
-    return None if 0 < v <= 10 else "a value in (0, 10]"
-
-
 def _sampling_check(params: dict, scenario):
     """Whole number of samples, at most MAX_SWEEP_SAMPLES, command inside the horizon."""
     dt, horizon = params["dt"], params["horizon"]
@@ -232,16 +201,16 @@ def _sampling_check(params: dict, scenario):
 
 def _design_params(n_trials_default) -> tuple[SweepParam, ...]:
     return (
-        SweepParam("variant", "str", None, "paper", _choice(*VARIANTS), "model variant"),
-        SweepParam("q_alpha", "float", "1/rad^2", lambda s: s.fin_lqr["q_alpha"], _non_negative,
+        SweepParam("variant", "str", None, "paper", one_of(*VARIANTS), "model variant"),
+        SweepParam("q_alpha", "float", "1/rad^2", lambda s: s.fin_lqr["q_alpha"], non_negative,
                    "fin LQR weight on alpha"),
         SweepParam("q_pitch_rate", "float", "s^2/rad^2", lambda s: s.fin_lqr["q_pitch_rate"],
-                   _non_negative, "fin LQR weight on q"),
-        SweepParam("r_fin", "float", "1/rad^2", lambda s: s.fin_lqr["r_fin"], _positive,
+                   non_negative, "fin LQR weight on q"),
+        SweepParam("r_fin", "float", "1/rad^2", lambda s: s.fin_lqr["r_fin"], positive,
                    "fin LQR weight on the fin"),
-        SweepParam("dt", "float", "s", lambda s: s.sampling["dt"], _positive, "sample time"),
-        SweepParam("horizon", "float", "s", lambda s: s.sampling["horizon"], _positive, "trial length"),
-        SweepParam("n_trials", "int", None, n_trials_default, _int_range(1, 5000), "ILC trials per run"),
+        SweepParam("dt", "float", "s", lambda s: s.sampling["dt"], positive, "sample time"),
+        SweepParam("horizon", "float", "s", lambda s: s.sampling["horizon"], positive, "trial length"),
+        SweepParam("n_trials", "int", None, n_trials_default, interval(1, 5000, what="an integer"), "ILC trials per run"),
     )
 
 
@@ -358,10 +327,10 @@ def case2_draw(spec, context) -> list[dict]:
 register_task(TaskKind(
     "case2_draw", case2_draw,
     _design_params(lambda s: s.uncertainty["n_trials_small"]) + (
-        SweepParam("method", "str", None, "adaptive", _choice("adaptive"), "ILC method"),
-        SweepParam("condition", "str", None, "parameters", _choice("parameters"),
+        SweepParam("method", "str", None, "adaptive", one_of("adaptive"), "ILC method"),
+        SweepParam("condition", "str", None, "parameters", one_of("parameters"),
                    "uncertainty family: 'parameters' = entries of A, B, C (eq. (57))"),
-        SweepParam("spread", "float", "-", lambda s: s.uncertainty["relative_spread"], _open_unit,
+        SweepParam("spread", "float", "-", lambda s: s.uncertainty["relative_spread"], interval(0, 1, "()"),
                    "relative spread of the entries"),),
     version=2, check=_sampling_check, missing=_UNDEFINED_RATIOS,
     doc="Case 2 draw: causal parameter uncertainty, ||Delta||, monotonicity, final ratio"))
@@ -436,19 +405,19 @@ def _prop1_check(params: dict, scenario):
 def _family(v):
     from supercav.studies.uncertainty import FAMILIES
 
-    return _choice(*FAMILIES)(v)
+    return one_of(*FAMILIES)(v)
 
 
 register_task(TaskKind(
     "prop1_search", prop1_search,
     _design_params(lambda s: s.uncertainty["n_trials_small"]) + (
-        SweepParam("method", "str", None, "adaptive", _choice("adaptive"), "ILC method"),
+        SweepParam("method", "str", None, "adaptive", one_of("adaptive"), "ILC method"),
         SweepParam("condition", "str", None, "shift", _family, "uncertainty family of supercav.studies.uncertainty"),
-        SweepParam("level", "float", "-", 0.5, _level, "||Delta||_2"),
-        SweepParam("shift", "int", None, 1, _int_range(0, MAX_SWEEP_SAMPLES),
+        SweepParam("level", "float", "-", 0.5, interval(0, 10, "(]"), "||Delta||_2"),
+        SweepParam("shift", "int", None, 1, interval(0, MAX_SWEEP_SAMPLES, what="an integer"),
                    "delay k of Delta = c S^k (samples; 0: Delta = c I)"),
-        SweepParam("sign", "int", None, 1, _choice(-1, 1), "sign of c in Delta = c S^k"),
-        SweepParam("decay", "float", "-", 1.0, _unit_interval,
+        SweepParam("sign", "int", None, 1, one_of(-1, 1), "sign of c in Delta = c S^k"),
+        SweepParam("decay", "float", "-", 1.0, interval(0, 1, "(]"),
                    "decay of the first column of an lti_toeplitz Delta"),),
     version=1, check=_prop1_check, missing=_UNDEFINED_RATIOS,
     doc="Proposition 1 counterexample search: one Delta (family, level, shift, sign)"))
@@ -502,14 +471,14 @@ def _adversarial_check(params: dict, scenario):
 register_task(TaskKind(
     "prop1_adversarial", prop1_adversarial,
     _design_params(lambda s: s.uncertainty["n_trials_small"]) + (
-        SweepParam("method", "str", None, "adaptive", _choice("adaptive"), "ILC method"),
-        SweepParam("condition", "str", None, "causal_one_step", _choice(*ADVERSARIAL_FAMILIES),
+        SweepParam("method", "str", None, "adaptive", one_of("adaptive"), "ILC method"),
+        SweepParam("condition", "str", None, "causal_one_step", one_of(*ADVERSARIAL_FAMILIES),
                    "how the fixed causal Delta is aimed"),
-        SweepParam("target_trial", "int", None, 1, _int_range(1, 5000), "trial whose rise the Delta aims at"),
-        SweepParam("history_iterations", "int", None, 20, _int_range(0, 200),
+        SweepParam("target_trial", "int", None, 1, interval(1, 5000, what="an integer"), "trial whose rise the Delta aims at"),
+        SweepParam("history_iterations", "int", None, 20, interval(0, 200, what="an integer"),
                    "re-aims along the Delta's own trajectory (causal_history)"),
-        SweepParam("taps", "int", None, 150, _int_range(1, MAX_SWEEP_SAMPLES), "FIR length (lti_fir)"),
-        SweepParam("level_max", "float", "-", 1.0, _level, "largest ||Delta|| tried (the top of the bisection)"),),
+        SweepParam("taps", "int", None, 150, interval(1, MAX_SWEEP_SAMPLES, what="an integer"), "FIR length (lti_fir)"),
+        SweepParam("level_max", "float", "-", 1.0, interval(0, 10, "(]"), "largest ||Delta|| tried (the top of the bisection)"),),
     version=1, check=_adversarial_check, missing=("level", "delta_norm", "worst_ratio"),
     doc="corrected Proposition 1: smallest fixed causal Delta found that makes ||e_j|| rise (aimed at one trial)"))
 
@@ -581,7 +550,7 @@ def _peer_methods():
     return tuple(PEER_TUNINGS)
 
 
-_W = SweepParam("w", "float", "-", lambda s: s.ilc["w"], _positive, "gain penalty of eq. (43)")
+_W = SweepParam("w", "float", "-", lambda s: s.ilc["w"], positive, "gain penalty of eq. (43)")
 
 
 def _pairs(*names) -> tuple[str, ...]:
@@ -601,7 +570,7 @@ _SHIFT_MISSING = ("first_rise_trial", "first_p1c_trial") + _pairs("worst_ratio",
 register_task(TaskKind(
     "case1_point", case1_point,
     _design_params(lambda s: s.ilc["n_trials"]) + (
-        SweepParam("method", "str", None, "adaptive POILC (P0 = 0)", lambda v: _choice(*_case1_methods())(v),
+        SweepParam("method", "str", None, "adaptive POILC (P0 = 0)", lambda v: one_of(*_case1_methods())(v),
                    "POILC method (P_0 of the adaptive one in its label)"),
         _W,
         SweepParam("mu_fractions", "str", None, lambda s: f"{s.ilc['mu_fraction']:g}", _number_list(0.0, 1.0, hi_open=True),
@@ -614,7 +583,7 @@ register_task(TaskKind(
 register_task(TaskKind(
     "case1_peers", case1_peers,
     _design_params(lambda s: s.ilc["n_trials"]) + (
-        SweepParam("method", "str", None, "model inverse", lambda v: _choice(*_peer_methods())(v),
+        SweepParam("method", "str", None, "model inverse", lambda v: one_of(*_peer_methods())(v),
                    "conventional ILC method of claim C11 (its tunings: supercav.studies.verdict_grid.PEER_TUNINGS)"),),
     version=1, check=_sampling_check, n_rows=None, missing=_PEERS_MISSING,
     doc="Claim C11's peers with their tunings: trials to 1e-3, final ratio, H + H^T indefinite"))
@@ -622,10 +591,10 @@ register_task(TaskKind(
 register_task(TaskKind(
     "case1_shift", case1_shift,
     _design_params(lambda s: s.uncertainty["n_trials_small"]) + (
-        SweepParam("method", "str", None, "adaptive POILC (P0 = 0)", _choice("adaptive POILC (P0 = 0)"),
+        SweepParam("method", "str", None, "adaptive POILC (P0 = 0)", one_of("adaptive POILC (P0 = 0)"),
                    "ILC method (the scenario's mu and Q_d)"),
         _W,
-        SweepParam("shift", "int", None, 1, _int_range(1, MAX_SWEEP_SAMPLES), "delay k of Delta = c S^k (samples)"),
+        SweepParam("shift", "int", None, 1, interval(1, MAX_SWEEP_SAMPLES, what="an integer"), "delay k of Delta = c S^k (samples)"),
         SweepParam("levels", "str", None, "0.3, 0.6, 0.9, 0.99", _number_list(0.0, 10.0),
                    "|c| = ||Delta||_2, each with both signs, comma-separated")),
     version=1, check=_sampling_check, n_rows=None, missing=_SHIFT_MISSING,
@@ -654,10 +623,10 @@ def nmp_member(spec, context) -> list[dict]:
 
 register_task(TaskKind(
     "nmp_member", nmp_member,
-    (SweepParam("family", "str", None, "discrete", _choice(*NMP_KINDS), "formula of supercav.studies.nmp_family"),
-     SweepParam("position_index", "int", None, 0, _int_range(0, 4), "index of the zero's position in the formula's list"),
-     SweepParam("samples", "int", None, 80, _int_range(10, 600), "learnable samples N"),
-     SweepParam("n_trials", "int", None, 100, _int_range(1, 5000), "ILC trials per method")),
+    (SweepParam("family", "str", None, "discrete", one_of(*NMP_KINDS), "formula of supercav.studies.nmp_family"),
+     SweepParam("position_index", "int", None, 0, interval(0, 4, what="an integer"), "index of the zero's position in the formula's list"),
+     SweepParam("samples", "int", None, 80, interval(10, 600, what="an integer"), "learnable samples N"),
+     SweepParam("n_trials", "int", None, 100, interval(1, 5000, what="an integer"), "ILC trials per method")),
     version=2, n_rows=None, missing=("trials_to_0.001_learnable", "trials_to_0.001_e0", "diverged_at")
     + _pairs("sigma_ratio_double", "unlearnable_norm", "final_ratio", "final_learnable_ratio", "plateau",
              "plateau_vs_unlearnable"),
@@ -715,10 +684,10 @@ def speed_robustness(spec, context) -> list[dict]:
 
 register_task(TaskKind(
     "speed_robustness", speed_robustness,
-    (SweepParam("plant", "str", None, "double_mass", _choice(*FRONT_PLANTS), "plant (data/plants stem, the "
+    (SweepParam("plant", "str", None, "double_mass", one_of(*FRONT_PLANTS), "plant (data/plants stem, the "
                 "double-mass reference or the vehicle's variant)"),
-     SweepParam("group", "str", None, "gradient", _choice(*FRONT_GROUPS), "method whose tuning family runs"),
-     SweepParam("n_trials", "int", None, 200, _int_range(1, 5000), "ILC trials per run")),
+     SweepParam("group", "str", None, "gradient", one_of(*FRONT_GROUPS), "method whose tuning family runs"),
+     SweepParam("n_trials", "int", None, 200, interval(1, 5000, what="an integer"), "ILC trials per run")),
     version=4, n_rows=None,
     missing=("trials_to_0.001", "radius_trial_1", "radius_min", "diverged_at", "monotone", "converges", "note",
              "band_rule_accepted", "band_rule_margin") + _pairs("final_ratio", "final_learnable_ratio"),
@@ -830,14 +799,12 @@ class Sweep:
     file_sha256: str
 
 
-def _text(what: str = "a non-empty string") -> Any:
-    return Annotated[str, checked(lambda v: None if v.strip() else what)]
 
 
 _HEAD = model("sweep_file", {"sweep": model("sweep", {
-    "name": Annotated[_text(), checked(lambda v: None if v.replace("_", "").replace("-", "").isalnum()
-                                       else "letters, digits, '_' or '-'")],
-    "description": _text(), "scenario_file": _text(),
+    "name": Annotated[Text, checked(Check(lambda v: v.replace("_", "").replace("-", "").isalnum(),
+                                                   "letters, digits, '_' or '-'"))],
+    "description": Text, "scenario_file": Text,
     "task": Annotated[str, checked(lambda v: None if v in TASKS else f"one of {', '.join(sorted(TASKS))}")],
     "seed": Annotated[int, Bound(ge=0)], "replicates": (Annotated[int, Bound(ge=1)], 1)}),
     "grid": (dict, None), "fixed": (dict, None)})
@@ -852,9 +819,9 @@ def _file_model(kind: TaskKind) -> type:
     """``[grid]`` entries ``{values = [...], unit, reason}``, ``[fixed]`` ``{value = ..., unit, reason}``."""
     def entry(p: SweepParam, listed: bool) -> type:
         values = Annotated[list[_item(p)], Bound(min_length=1),
-                           checked(lambda v: None if len(set(v)) == len(v) else "distinct values")]
+                           checked(distinct())]
         return model(f"{p.name}_entry", {"values" if listed else "value": values if listed else _item(p),
-                                         "reason": _text("a non-empty string saying why"),
+                                         "reason": non_empty("a non-empty string saying why").type(str),
                                          **({"unit": Literal[p.unit]} if p.unit else {})})
     tables = {sec: (model(sec, {p.name: (entry(p, sec == "grid"), None) for p in kind.params}), None)
               for sec in ("grid", "fixed")}
@@ -866,19 +833,12 @@ def _validate(top: type, data: Any, where: str) -> Any:
     try:
         return top.model_validate(data)
     except ValidationError as exc:
-        issue, message = errors(exc)[0], exc.errors(include_url=False)[0]["msg"]
+        issue = errors(exc)[0]
     key = f"[{issue.loc[0]}]" + "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in issue.loc[1:])
-    if issue.extra or issue.missing:
-        for part in issue.loc[:-1]:  # down to the model the key is (or is not) in
-            top = top.model_fields[part].annotation
-        keys = ", ".join(top.model_fields)
-        text = f"{'missing' if issue.missing else 'unknown'} key; expected the keys: {keys}"
-    elif issue.type == "check":
-        text = f"expected {issue.ctx['expected']}, got {issue.ctx['value']!r}"
-    else:
-        want = issue.ctx.get("expected") or message.replace("Input should be ", "")
-        text = f"expected {want}, got {type(issue.input).__name__} {issue.input!r}"
-    raise SweepSpecError(f"{where}: {key}: {text}")
+    for part in issue.loc[:-1] if issue.extra or issue.missing else ():  # down to the model the key is (not) in
+        top = top.model_fields[part].annotation
+    raise SweepSpecError(one_line(issue, f"{where}: {key}", keys=list(top.model_fields)
+                                  if issue.extra or issue.missing else None))
 
 
 def load_sweep(path: str | Path, root: str | Path | None = None) -> Sweep:

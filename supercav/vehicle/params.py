@@ -30,8 +30,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any, Callable, Literal
 
-from supercav.validation import (CHECK, NON_FINITE, Bound, InputFileError, Issue, Number, OneLineError,
-                                 ValidationError, adapter, checked, errors, load_toml, model)
+from supercav.validation import (CHECK, NON_FINITE, Bound, Check, InputFileError, Issue, Number, OneLineError,
+                                 ValidationError, adapter, checked, each, errors, integer_in, interval, less_than,
+                                 load_toml, model, non_empty, one_line, non_negative, non_zero, one_of, plausible, positive)
 
 __all__ = [
     "ParameterError",
@@ -79,67 +80,6 @@ class Field:
     kind: str = "float"
     check: Callable[[Any], str | None] | None = None
     doc: str = ""
-
-
-def _positive(v):
-    return None if v > 0 else "a value > 0"
-
-
-def _non_negative(v):
-    return None if v >= 0 else "a value >= 0"
-
-
-def _negative(v):
-    return None if v < 0 else "a value < 0 (signed body coordinate, negative aft of the CG)"
-
-
-def _open_unit_interval(v):
-    return None if 0 < v < 1 else "a value in (0, 1)"
-
-
-def _non_zero(v):
-    return None if v != 0 else "a non-zero value"
-
-
-def _non_empty(v):
-    return None if v.strip() else "a non-empty string"
-
-
-def _all_positive(vs):
-    return None if all(x > 0 for x in vs) else "a list of values that are all > 0"
-
-
-def _plausible(lo, hi, unit, why, sign=None, magnitude=False):
-    """Check: ``lo <= value <= hi`` (of ``|value|`` with ``magnitude``), with the reason.
-
-    ``sign`` (``"positive"``, ``"non-negative"``, ``"negative"``, ``"non-zero"``) is checked
-    first, with the plain messages of :func:`_positive` and friends.
-    """
-    first = {"positive": _positive, "non-negative": _non_negative, "negative": _negative,
-             "non-zero": _non_zero, None: None}[sign]
-    unit_text = "" if unit in (None, "-") else f" {unit}"
-    what = "|value|" if magnitude else "value"
-
-    def check(v):
-        if first is not None and first(v):
-            return first(v)
-        x = abs(v) if magnitude else v
-        if lo <= x <= hi:
-            return None
-        return f"a plausible {what} in [{lo:g}, {hi:g}]{unit_text} ({why})"
-
-    check.range = (lo, hi)
-    check.why = why
-    return check
-
-
-def _all_plausible(lo, hi, why):
-    def check(vs):
-        bad = [x for x in vs if not lo <= x <= hi]
-        return None if not bad else f"values in [{lo:g}, {hi:g}] ({why}); {bad[0]!r} is not"
-    check.range = (lo, hi)
-    check.why = why
-    return check
 
 
 _KIND_TEXT = {"float": "a number", "int": "an integer", "str": "a string",
@@ -249,12 +189,10 @@ def _check_value(f: Field, value: Any, key: str) -> Any:
 
 
 def _value_message(f: Field, issue: Issue, value: Any, key: str) -> str:
-    if issue.type == CHECK:
-        return f"{key}: expected {issue.ctx['expected']}, got {issue.ctx['value']!r}"
-    if issue.type == NON_FINITE and f.kind == "float":
-        return f"{key}: expected a finite number, got {float(value)!r}"
-    if issue.type == NON_FINITE:
+    if issue.type == NON_FINITE and f.kind != "float":  # the whole list, not the item
         return f"{key}: expected finite numbers, got {[float(x) for x in value]!r}"
+    if issue.type in (CHECK, NON_FINITE):
+        return one_line(issue, key)
     return f"{key}: expected {_KIND_TEXT[f.kind]}, got {type(value).__name__} {value!r}"
 
 
@@ -336,56 +274,56 @@ META_FIELDS = (
 # overflow or fail with a LinAlgError deep inside a notebook).
 VEHICLE_FIELDS = (
     Field("water_density", "kg/m^3",
-          check=_plausible(950.0, 1100.0, "kg/m^3", "liquid water, fresh to sea water",
-                           "positive"),
+          check=plausible(950.0, 1100.0, "kg/m^3", "liquid water, fresh to sea water",
+                           positive),
           doc="rho, liquid density"),
     Field("speed", "m/s",
-          check=_plausible(20.0, 300.0, "m/s", "supercavitation: below ~20 m/s no cavity "
+          check=plausible(20.0, 300.0, "m/s", "supercavitation: below ~20 m/s no cavity "
                            "envelops the body even with ventilation; the incompressible force "
                            "model of eqs. (18)-(22) is not meant for more than a fraction of "
-                           "the speed of sound in water (~1480 m/s)", "positive"),
+                           "the speed of sound in water (~1480 m/s)", positive),
           doc="u, forward speed (constant, u_dot = 0)"),
     Field("vehicle_length", "m",
-          check=_plausible(0.3, 15.0, "m", "a torpedo-sized body: tunnel models ~0.3 m, "
-                           "Shkval ~8 m", "positive"),
+          check=plausible(0.3, 15.0, "m", "a torpedo-sized body: tunnel models ~0.3 m, "
+                           "Shkval ~8 m", positive),
           doc="L, body length"),
     Field("vehicle_radius", "m",
-          check=_plausible(0.005, 1.0, "m", "a torpedo-sized body; see also the slenderness "
-                           "check", "positive"),
+          check=plausible(0.005, 1.0, "m", "a torpedo-sized body; see also the slenderness "
+                           "check", positive),
           doc="R, radius of the cylindrical body"),
     Field("cavitator_radius", "m",
-          check=_plausible(0.001, 0.5, "m", "a disk cavitator of a torpedo-sized body; see "
-                           "also the check against vehicle_radius", "positive"),
+          check=plausible(0.001, 0.5, "m", "a disk cavitator of a torpedo-sized body; see "
+                           "also the check against vehicle_radius", positive),
           doc="R_n, disk cavitator radius (d_c = 2 R_n)"),
-    Field("mass", "kg", check=_positive,
+    Field("mass", "kg", check=positive,
           doc="m, vehicle mass; its mean density over the cone-cylinder volume is checked"),
-    Field("pitch_inertia", "kg m^2", check=_positive,
+    Field("pitch_inertia", "kg m^2", check=positive,
           doc="I_yy about the centre of gravity; checked against m L^2 and, if derived, "
               "against the geometry"),
-    Field("cavitator_arm", "m", check=_positive,
+    Field("cavitator_arm", "m", check=positive,
           doc="l_c (the paper's I_c), distance CG -> cavitator, cavitator ahead of the CG"),
-    Field("fin_position", "m", check=_negative,
+    Field("fin_position", "m", check=less_than(0, "signed body coordinate, negative aft of the CG"),
           doc="x_fin, signed body x coordinate of the fins (negative: aft of the CG)"),
     Field("cavity_number", "-",
-          check=_plausible(0.01, 0.2, "-", "a supercavity forms for sigma below ~0.1 (natural) "
+          check=plausible(0.01, 0.2, "-", "a supercavity forms for sigma below ~0.1 (natural) "
                            "to ~0.2 (ventilated); the cavitator fit of eq. (21) is for small "
-                           "sigma", "positive"),
+                           "sigma", positive),
           doc="sigma, eq. (1)"),
     Field("k1", "-",
-          check=_plausible(0.5, 1.2, "-", "drag coefficient of a disk cavitator, "
-                           "C_x0 (1 + sigma) with C_x0 ~ 0.82", "positive"),
+          check=plausible(0.5, 1.2, "-", "drag coefficient of a disk cavitator, "
+                           "C_x0 (1 + sigma) with C_x0 ~ 0.82", positive),
           doc="C_D = k1 - k2 alpha_c^2, eq. (21)"),
     Field("k2", "1/rad^2",
-          check=_plausible(0.0, 5.0, "1/rad^2", "drag loss with the cavitator angle; the "
-                           "paper's 0.66 halves the drag only at 50 deg", "non-negative"),
+          check=plausible(0.0, 5.0, "1/rad^2", "drag loss with the cavitator angle; the "
+                           "paper's 0.66 halves the drag only at 50 deg", non_negative),
           doc="eq. (21)"),
     Field("k3", "1/rad",
-          check=_plausible(0.1, 2.0, "1/rad", "lift slope of a disk cavitator, of the order "
-                           "of its drag coefficient (paper: 0.72)", "positive"),
+          check=plausible(0.1, 2.0, "1/rad", "lift slope of a disk cavitator, of the order "
+                           "of its drag coefficient (paper: 0.72)", positive),
           doc="C_L = -k3 alpha_c, eq. (21)"),
     Field("fin_effectiveness", "-",
-          check=_plausible(0.05, 5.0, "-", "fin normal-force slope relative to the "
-                           "cavitator's; Dzielski-Kurdila use n = 0.5", "positive"),
+          check=plausible(0.05, 5.0, "-", "fin normal-force slope relative to the "
+                           "cavitator's; Dzielski-Kurdila use n = 0.5", positive),
           doc="n: fin normal-force slope as a multiple of the cavitator's (k1 qbar A_c)"),
 )
 
@@ -556,24 +494,6 @@ def load_vehicle(path: str | Path) -> VehicleParams:
 # --------------------------------------------------------------------------------------
 # scenario (design choices the paper leaves open)
 # --------------------------------------------------------------------------------------
-def _choice(*allowed):
-    def check(v):
-        return None if v in allowed else "one of " + ", ".join(repr(a) for a in allowed)
-    return check
-
-
-def _int_at_least(n, at_most=None, why=""):
-    def check(v):
-        if v < n:
-            return f"an integer >= {n}"
-        if at_most is not None and v > at_most:
-            return f"an integer in [{n}, {at_most}] ({why})"
-        return None
-    check.range = (n, at_most)
-    check.why = why
-    return check
-
-
 #: Largest number of samples horizon / dt a scenario may ask for (dense N x N lifted matrices).
 MAX_SAMPLES = 20_000
 #: Upper bounds of the size-like scenario entries: each keeps a notebook within minutes at the
@@ -583,107 +503,106 @@ MAX_TRIALS = 5_000
 MAX_DRAWS = 1_000
 _TRIALS_WHY = "a trial costs ~10 ms at N = 300 and Case 1 runs ~20 sequences of them"
 
-_QD_RANGE = _plausible(1e-3, 1e3, "-", "Q_d = qd I scales the compensation of eq. (52); the "
-                       "paper uses |qd| = 1, and far from it the GI iterates over- or underflow",
-                       magnitude=True)
+_QD_WHY = ("Q_d = qd I scales the compensation of eq. (52); the paper uses |qd| = 1, and far from it the GI "
+           "iterates over- or underflow")
 _LQR_WHY = "LQR weights beyond 1e6 of each other make control.dlqr ill-conditioned"
 
 SCENARIO_SECTIONS: dict[str, tuple[Field, ...]] = {
-    "meta": META_FIELDS + (Field("vehicle_file", None, "str", check=_non_empty,
+    "meta": META_FIELDS + (Field("vehicle_file", None, "str", check=non_empty(),
                                  doc="vehicle parameter file, relative to the repository root"),),
     "sampling": (
-        Field("dt", "s", check=_plausible(1e-4, 0.5, "s", "the ~1.7 Hz pitch mode needs more "
+        Field("dt", "s", check=plausible(1e-4, 0.5, "s", "the ~1.7 Hz pitch mode needs more "
                                            "than one sample per period; below 0.1 ms N explodes",
-                                           "positive"),
+                                           positive),
               doc="sample time of the ZOH discretisation"),
-        Field("horizon", "s", check=_plausible(0.0, 60.0, "s", "a manoeuvre of at most a minute; "
+        Field("horizon", "s", check=plausible(0.0, 60.0, "s", "a manoeuvre of at most a minute; "
                                                 "longer trials make the N x N lifted model huge",
-                                                "positive"),
+                                                positive),
               doc="trial length T, eq. (29)"),
     ),
     "command": (
-        Field("shape", None, "str", check=_choice("smooth_pulse", "smooth_step"),
+        Field("shape", None, "str", check=one_of("smooth_pulse", "smooth_step"),
               doc="pitch-rate command profile"),
         Field("amplitude", "rad/s",
-              check=_plausible(0.0, 1.0, "rad/s", "the model is linearised about a zero trim: a "
+              check=plausible(0.0, 1.0, "rad/s", "the model is linearised about a zero trim: a "
                                "pitch rate beyond ~1 rad/s (57 deg/s) leaves its small-angle range",
-                               "non-zero", magnitude=True),
+                               non_zero(), magnitude=True),
               doc="peak commanded pitch rate (non-zero: a zero command leaves nothing to learn)"),
-        Field("rise_time", "s", check=_plausible(0.0, 60.0, "s", "within the longest horizon",
-                                                  "positive"),
+        Field("rise_time", "s", check=plausible(0.0, 60.0, "s", "within the longest horizon",
+                                                  positive),
               doc="duration of each smooth transition"),
-        Field("hold_time", "s", check=_plausible(0.0, 60.0, "s", "within the longest horizon",
-                                                  "non-negative"),
+        Field("hold_time", "s", check=plausible(0.0, 60.0, "s", "within the longest horizon",
+                                                  non_negative),
               doc="time held at the peak"),
-        Field("start_time", "s", check=_plausible(0.0, 60.0, "s", "within the longest horizon",
-                                                   "non-negative"),
+        Field("start_time", "s", check=plausible(0.0, 60.0, "s", "within the longest horizon",
+                                                   non_negative),
               doc="delay before the manoeuvre"),
     ),
     "fin_lqr": (
-        Field("q_alpha", "1/rad^2", check=_plausible(0.0, 1e6, "1/rad^2", _LQR_WHY, "non-negative"),
+        Field("q_alpha", "1/rad^2", check=plausible(0.0, 1e6, "1/rad^2", _LQR_WHY, non_negative),
               doc="LQR state weight on alpha"),
         Field("q_pitch_rate", "s^2/rad^2",
-              check=_plausible(0.0, 1e6, "s^2/rad^2", _LQR_WHY, "non-negative"),
+              check=plausible(0.0, 1e6, "s^2/rad^2", _LQR_WHY, non_negative),
               doc="LQR state weight on q"),
-        Field("r_fin", "1/rad^2", check=_plausible(1e-6, 1e6, "1/rad^2", _LQR_WHY, "positive"),
+        Field("r_fin", "1/rad^2", check=plausible(1e-6, 1e6, "1/rad^2", _LQR_WHY, positive),
               doc="LQR weight on the fin deflection"),
     ),
     "ilc": (
-        Field("w", "-", check=_plausible(1e-12, 1e6, "-", "the gain penalty of eq. (43) against "
+        Field("w", "-", check=plausible(1e-12, 1e6, "-", "the gain penalty of eq. (43) against "
                                           "||H e||^2 ~ 1e-2; outside, the gain is 0 or 1/w "
-                                          "round-off", "positive"),
+                                          "round-off", positive),
               doc="gain penalty w in eq. (43)"),
-        Field("qd", "-", check=lambda v: (
-            "a non-zero number (Q_d = qd I must be sign-definite)" if v == 0 else _QD_RANGE(v)),
+        Field("qd", "-", check=plausible(1e-3, 1e3, "-", _QD_WHY, non_zero("Q_d = qd I must be sign-definite",
+                                                                        "number"), magnitude=True),
               doc="Q_d = qd * I in eq. (52); its sign fixes the sign convention"),
         Field("qd_scales", "-", "float_list",
-              check=lambda vs: _all_positive(vs) or _all_plausible(
-                  1e-3, 1e3, "multiples of Q_d, within the range of qd")(vs),
+              check=each(interval(1e-3, 1e3, what="values", why="multiples of Q_d, within the range of qd"),
+                         name_bad=True, first=each(positive, "a list of values that are all > 0")),
               doc="multiples of Q_d compared in Figure 4"),
-        Field("mu_fraction", "-", check=_open_unit_interval,
+        Field("mu_fraction", "-", check=interval(0, 1, "()"),
               doc="GI step size as a fraction of the bound (56)"),
-        Field("p0", None, "str", check=_choice("zero", "identity"),
+        Field("p0", None, "str", check=one_of("zero", "identity"),
               doc="initial compensation matrix P_0"),
-        Field("n_trials", None, "int", check=_int_at_least(1, MAX_TRIALS, _TRIALS_WHY),
+        Field("n_trials", None, "int", check=integer_in(1, MAX_TRIALS, _TRIALS_WHY),
               doc="trials in Case 1"),
     ),
     "uncertainty": (
-        Field("relative_spread", "-", check=_open_unit_interval,
+        Field("relative_spread", "-", check=interval(0, 1, "()"),
               doc="entries of A, B, C perturbed uniformly within +- this fraction (< 1: no "
                   "entry may change sign or vanish)"),
         Field("n_draws", None, "int",
-              check=_int_at_least(1, MAX_DRAWS, "each draw builds and runs a perturbed plant"),
+              check=integer_in(1, MAX_DRAWS, "each draw builds and runs a perturbed plant"),
               doc="random draws"),
         Field("seed", None, "int",
-              check=lambda v: _non_negative(v) or (None if v < 2 ** 63 else "a seed < 2**63"),
+              check=Check(lambda v: v < 2 ** 63, "a seed < 2**63", first=non_negative),
               doc="seed of numpy's default_rng"),
-        Field("bound_small", "-", check=_plausible(0.0, 10.0, "-", "a norm of the relative "
-                                                    "uncertainty Delta", "positive"),
+        Field("bound_small", "-", check=plausible(0.0, 10.0, "-", "a norm of the relative "
+                                                    "uncertainty Delta", positive),
               doc="||Delta|| bound of Figure 6 (0.2)"),
-        Field("bound_large", "-", check=_plausible(0.0, 10.0, "-", "a norm of the relative "
-                                                    "uncertainty Delta", "positive"),
+        Field("bound_large", "-", check=plausible(0.0, 10.0, "-", "a norm of the relative "
+                                                    "uncertainty Delta", positive),
               doc="||Delta|| of Figure 7 (1.2)"),
-        Field("n_trials_small", None, "int", check=_int_at_least(1, MAX_TRIALS, _TRIALS_WHY),
+        Field("n_trials_small", None, "int", check=integer_in(1, MAX_TRIALS, _TRIALS_WHY),
               doc="trials in Figure 6"),
-        Field("n_trials_large", None, "int", check=_int_at_least(1, MAX_TRIALS, _TRIALS_WHY),
+        Field("n_trials_large", None, "int", check=integer_in(1, MAX_TRIALS, _TRIALS_WHY),
               doc="trials in Figure 7"),
     ),
     "validity": (
-        Field("small_angle_bound", "rad", check=_positive,
+        Field("small_angle_bound", "rad", check=positive,
               doc="largest |alpha|, |delta_f|, |delta_c| for which a trial counts as inside the "
                   "linearisation about the zero trim; trials beyond it are flagged"),
     ),
     # --- nonlinear-vehicle study (notebook 08, supercav.vehicle.nonlinear) ---------------------
     "nonlinear": (
-        Field("alpha_bound", "rad", check=_positive,
+        Field("alpha_bound", "rad", check=positive,
               doc="domain of the nonlinear model: a trial with |alpha| beyond it has diverged"),
-        Field("sigma_alpha", "rad", check=_non_negative,
+        Field("sigma_alpha", "rad", check=non_negative,
               doc="standard deviation of the initial angle-of-attack error, drawn per trial"),
-        Field("sigma_q", "rad/s", check=_non_negative,
+        Field("sigma_q", "rad/s", check=non_negative,
               doc="standard deviation of the initial pitch-rate error, drawn per trial"),
-        Field("delta_c_max", "rad", check=_positive,
+        Field("delta_c_max", "rad", check=positive,
               doc="cavitator deflection limit |delta_c| <= delta_c_max (plant saturation)"),
-        Field("delta_c_rate_max", "rad/s", check=_positive,
+        Field("delta_c_rate_max", "rad/s", check=positive,
               doc="cavitator rate limit |d delta_c / dt| <= delta_c_rate_max (plant saturation)"),
     ),
 }
