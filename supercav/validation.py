@@ -6,14 +6,19 @@ each validated by a pydantic model built from their declarations (``params.Field
 ``sweep_tasks.SweepParam``, the notebooks' models in ``nbparams``)
 with :data:`STRICT`: unknown keys forbidden, strict types (no ``"1"`` for 1, no ``True`` for 1,
 an int accepted for a float and converted), no NaN or infinity, ``Field`` bounds and ``Literal``
-choices. What pydantic does not know stays with the modules: units and sources, physical ranges
-with their reasons (the ``check`` callables, run by :func:`checked` as after-validators),
-cross-field checks and derived-value consistency.
+choices. The conditions pydantic does not know (physical ranges with their reasons, a sign, a
+non-empty string) are :class:`Check` objects of one vocabulary here (:func:`interval`,
+:func:`integer_in`, :func:`plausible`, :func:`one_of`, :data:`positive`, ...), run by
+:func:`checked` as after-validators; ``Check.type()`` makes one an ``Annotated`` type whose
+description is its reason (:data:`PositiveNumber`, :data:`Fraction`, :data:`Text`). Units and
+sources, cross-field checks and derived-value consistency stay with the modules.
 
 Pydantic reports every problem of a document; the repository reports one, the first in the
 order the files are read, in one line naming the file, the key, what was expected and what was
 got. :func:`errors` turns a :class:`pydantic.ValidationError` into plain :class:`Issue` records;
-each module picks the first in its reading order (a sort key) and words the line.
+each module picks the first in its reading order and names its place (file and key, notebook
+and parameter); :func:`one_line` words the line for all of them (``KEY: expected X, got Y``,
+the type named for a wrong type; ``KEY: unknown key; expected the keys: ...``).
 
 Every input file is read through :func:`read_regular_file` (a regular file, opened without
 blocking, at most a size bound: a FIFO, a device such as ``/dev/zero``, a folder or a socket is
@@ -37,7 +42,8 @@ from pydantic_core import PydanticCustomError
 
 __all__ = ["STRICT", "Issue", "OneLineError", "Number", "checked", "errors", "model", "adapter", "Check",
            "interval", "greater_than", "at_least", "less_than", "non_zero", "one_of", "non_empty", "distinct",
-           "each", "expected", "got", "one_line", "plausible", "integer_in", "positive", "non_negative", "PositiveNumber", "NonNegativeNumber", "Fraction", "Text",
+           "each", "expected", "got", "one_line", "plausible", "integer_in", "positive", "non_negative",
+           "PositiveNumber", "NonNegativeNumber", "Fraction", "Text",
            "ValidationError", "Bound", "NON_FINITE", "CHECK", "InputFileError", "MAX_INPUT_BYTES",
            "MAX_NESTING", "file_kind", "read_regular_file", "load_toml", "load_json", "nesting_depth", "text_nesting"]
 

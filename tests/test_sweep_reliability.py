@@ -155,8 +155,8 @@ FORGED = {  # forge: what the one line says after the shard's path
     "empty_rows": "rows, error and seconds do not fit its status; expected rows, no error and finite seconds in "
                   "a shard",
     "wrong_spec": "its key or spec is not that of task ",
-    "bool_as_seconds": "seconds: Input should be a valid number",
-    "extra_field": "note: Extra inputs are not permitted",
+    "bool_as_seconds": "seconds: expected a valid number, got bool True",
+    "extra_field": "note: unknown key; expected the keys: key, spec, status, rows, error, seconds, pid",
     "nested_100k_deep": "Invalid JSON: recursion limit exceeded",
     "failure_record_nested_100k_deep": "Invalid JSON: recursion limit exceeded",
     "link_to_a_valid_shard_outside": "expected a regular file of at most 16,777,216 bytes, got a symbolic link",

@@ -277,7 +277,8 @@ def test_the_annotated_types_carry_their_reason_and_refuse_with_it():
     schema = doc.model_json_schema()["properties"]
     assert (schema["dt"]["description"], schema["mu"]["description"], schema["name"]["description"]) == \
         ("a value > 0", "a value in (0, 1)", "a non-empty string")
-    assert adapter(PositiveNumber).validate_python(2) == 2.0 and isinstance(adapter(PositiveNumber).validate_python(2), float)
+    two = adapter(PositiveNumber).validate_python(2)
+    assert two == 2.0 and isinstance(two, float)
     for bad, line in [({"dt": -1.0, "mu": 0.5, "name": "x"}, "f [dt]: expected a value > 0, got -1.0"),
                       ({"dt": 1.0, "mu": 1.0, "name": "x"}, "f [mu]: expected a value in (0, 1), got 1.0"),
                       ({"dt": "1", "mu": 0.5, "name": "x"}, "f [dt]: expected a valid number, got str '1'"),

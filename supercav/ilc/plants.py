@@ -74,8 +74,10 @@ _DOCUMENT = model("plant_file", {
                              "allow_unstable": (model("allow_unstable", {
                                  "value": Literal[True], "reason": Annotated[str, Bound(pattern=r"\S")]}), None)}),
     "sampling": model("sampling", {"dt": _entry("s", PositiveNumber), "horizon": _entry("s", PositiveNumber)}),
-    "reference": model("reference", {"amplitude": _entry("-", non_zero("a zero reference leaves nothing to learn").type())}),
-    "ilc": model("ilc", {"w": _entry("-", PositiveNumber), "qd": _entry("-", non_zero("Q_d = qd I must be sign-definite", "number").type()),
+    "reference": model("reference", {
+        "amplitude": _entry("-", non_zero("a zero reference leaves nothing to learn").type())}),
+    "ilc": model("ilc", {
+        "w": _entry("-", PositiveNumber), "qd": _entry("-", non_zero("Q_d = qd I must be sign-definite", "number").type()),
         "mu_fraction": _entry("-", Fraction)}),
 })
 

@@ -35,7 +35,8 @@ from pydantic import BaseModel, ConfigDict, StrictBool, StrictFloat, StrictInt, 
 from supercav.runner.publish import out_write_lock, write_text  # reproduce never exchanges reports/ mid-write
 from supercav.studies.sweep_tasks import (TASKS, Sweep, SweepContext, SweepSpecError, TaskSpec, estimate,
                                           load_sweep)
-from supercav.validation import Bound, InputFileError, ValidationError, checked, file_kind, read_regular_file
+from supercav.validation import (Bound, InputFileError, ValidationError, checked, errors, file_kind, one_line,
+                                 read_regular_file)
 
 __all__ = ["SweepSpecError", "TaskSpec", "SweepContext", "Sweep", "SweepSummary", "load_sweep", "estimate",
            "collect", "default_out_dir", "run_sweep", "main", "connect_scheduler"]
@@ -199,10 +200,13 @@ def scan(sweep: Sweep, out: Path, remove_stale: bool = True) -> tuple[dict[str, 
 
 
 def pydantic_problem(exc: ValidationError, what: str) -> str:
-    """The first problem of ``exc`` as "LOCATION: MESSAGE" (bounded), for a ``what`` read back."""
-    e = exc.errors(include_url=False)[0]
-    where = ".".join(map(str, e["loc"]))
-    return (f"{where}: {e['msg']}" if where else f"{e['msg']}; expected {what} in JSON")[:200]
+    """The first problem of ``exc`` in the one wording (:func:`supercav.validation.one_line`), for
+    ``what`` read back ("a shard"), bounded; bad JSON, which has no location, as pydantic says it."""
+    issue = errors(exc)[0]
+    if not issue.loc:
+        return f"{issue.msg}; expected {what} in JSON"[:200]
+    top = (issue.extra or issue.missing) and len(issue.loc) == 1
+    return one_line(issue, ".".join(map(str, issue.loc)), keys=list(Outcome.model_fields) if top else None)[:200]
 
 
 def _real_dir(path: Path, out: Path) -> Path:

@@ -210,7 +210,8 @@ def _design_params(n_trials_default) -> tuple[SweepParam, ...]:
                    "fin LQR weight on the fin"),
         SweepParam("dt", "float", "s", lambda s: s.sampling["dt"], positive, "sample time"),
         SweepParam("horizon", "float", "s", lambda s: s.sampling["horizon"], positive, "trial length"),
-        SweepParam("n_trials", "int", None, n_trials_default, interval(1, 5000, what="an integer"), "ILC trials per run"),
+        SweepParam("n_trials", "int", None, n_trials_default, interval(1, 5000, what="an integer"),
+                   "ILC trials per run"),
     )
 
 
@@ -474,11 +475,13 @@ register_task(TaskKind(
         SweepParam("method", "str", None, "adaptive", one_of("adaptive"), "ILC method"),
         SweepParam("condition", "str", None, "causal_one_step", one_of(*ADVERSARIAL_FAMILIES),
                    "how the fixed causal Delta is aimed"),
-        SweepParam("target_trial", "int", None, 1, interval(1, 5000, what="an integer"), "trial whose rise the Delta aims at"),
+        SweepParam("target_trial", "int", None, 1, interval(1, 5000, what="an integer"),
+                   "trial whose rise the Delta aims at"),
         SweepParam("history_iterations", "int", None, 20, interval(0, 200, what="an integer"),
                    "re-aims along the Delta's own trajectory (causal_history)"),
         SweepParam("taps", "int", None, 150, interval(1, MAX_SWEEP_SAMPLES, what="an integer"), "FIR length (lti_fir)"),
-        SweepParam("level_max", "float", "-", 1.0, interval(0, 10, "(]"), "largest ||Delta|| tried (the top of the bisection)"),),
+        SweepParam("level_max", "float", "-", 1.0, interval(0, 10, "(]"),
+                   "largest ||Delta|| tried (the top of the bisection)"),),
     version=1, check=_adversarial_check, missing=("level", "delta_norm", "worst_ratio"),
     doc="corrected Proposition 1: smallest fixed causal Delta found that makes ||e_j|| rise (aimed at one trial)"))
 
@@ -594,7 +597,8 @@ register_task(TaskKind(
         SweepParam("method", "str", None, "adaptive POILC (P0 = 0)", one_of("adaptive POILC (P0 = 0)"),
                    "ILC method (the scenario's mu and Q_d)"),
         _W,
-        SweepParam("shift", "int", None, 1, interval(1, MAX_SWEEP_SAMPLES, what="an integer"), "delay k of Delta = c S^k (samples)"),
+        SweepParam("shift", "int", None, 1, interval(1, MAX_SWEEP_SAMPLES, what="an integer"),
+                   "delay k of Delta = c S^k (samples)"),
         SweepParam("levels", "str", None, "0.3, 0.6, 0.9, 0.99", _number_list(0.0, 10.0),
                    "|c| = ||Delta||_2, each with both signs, comma-separated")),
     version=1, check=_sampling_check, n_rows=None, missing=_SHIFT_MISSING,
@@ -624,7 +628,8 @@ def nmp_member(spec, context) -> list[dict]:
 register_task(TaskKind(
     "nmp_member", nmp_member,
     (SweepParam("family", "str", None, "discrete", one_of(*NMP_KINDS), "formula of supercav.studies.nmp_family"),
-     SweepParam("position_index", "int", None, 0, interval(0, 4, what="an integer"), "index of the zero's position in the formula's list"),
+     SweepParam("position_index", "int", None, 0, interval(0, 4, what="an integer"),
+                "index of the zero's position in the formula's list"),
      SweepParam("samples", "int", None, 80, interval(10, 600, what="an integer"), "learnable samples N"),
      SweepParam("n_trials", "int", None, 100, interval(1, 5000, what="an integer"), "ILC trials per method")),
     version=2, n_rows=None, missing=("trials_to_0.001_learnable", "trials_to_0.001_e0", "diverged_at")

@@ -32,7 +32,8 @@ from typing import Annotated, Any, Callable, Literal
 
 from supercav.validation import (CHECK, NON_FINITE, Bound, Check, InputFileError, Issue, Number, OneLineError,
                                  ValidationError, adapter, checked, each, errors, integer_in, interval, less_than,
-                                 load_toml, model, non_empty, one_line, non_negative, non_zero, one_of, plausible, positive)
+                                 load_toml, model, non_empty, non_negative, non_zero, one_line, one_of, plausible,
+                                 positive)
 
 __all__ = [
     "ParameterError",
