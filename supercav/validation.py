@@ -43,7 +43,7 @@ from pydantic_core import PydanticCustomError
 __all__ = ["STRICT", "Issue", "OneLineError", "Number", "checked", "errors", "model", "adapter", "Check",
            "interval", "greater_than", "at_least", "less_than", "non_zero", "one_of", "non_empty", "distinct",
            "each", "expected", "got", "one_line", "plausible", "integer_in", "positive", "non_negative",
-           "PositiveNumber", "NonNegativeNumber", "Fraction", "Text",
+           "PositiveNumber", "Fraction", "Text",
            "ValidationError", "Bound", "NON_FINITE", "CHECK", "InputFileError", "MAX_INPUT_BYTES",
            "MAX_NESTING", "file_kind", "read_regular_file", "load_toml", "load_json", "nesting_depth", "text_nesting"]
 
@@ -209,7 +209,6 @@ positive = greater_than(0)
 non_negative = at_least(0)
 #: The reusable annotated types: a finite number with its condition, the reason in the description.
 PositiveNumber = positive.type()
-NonNegativeNumber = non_negative.type()
 Fraction = interval(0, 1, "()").type()  # a value in (0, 1): a share, a step-size fraction
 Text = non_empty().type(str)
 
