@@ -194,8 +194,8 @@ claims[["claim_id", "claim", "verdict_paper", "evidence_paper"]]
 #   is vacuous there (claim O5 fails), and model-inverse ILC is not applicable (cond(H) > 1e12, O6
 #   holds). Both depend on the horizon (`other_plants_horizons`): on the discrete plant at 0.25 s
 #   r_cert(1) = 3.8e−3 (cond(H) = 262), so O5 holds there, the one of its 16 (plant, horizon) cases;
-#   its model inverse runs at 0.25, 0.5 and 1 s (cond(H) = 262, 7.2e4, 5.1e9), where O6 fails (13 of
-#   16). Every method that converges levels off at the same plateau: on the discrete plant adaptive
+#   its model inverse runs at 0.25, 0.5 and 1 s (cond(H) = 262, 7.2e4, 5.1e9), where O6 fails (it holds
+#   at 13 of 16). Every method that converges levels off at the same plateau: on the discrete plant adaptive
 #   POILC, gradient and norm-optimal ILC all end at 4.69e−3 ||e_0||, on the Freeman facility between
 #   0.18 and 0.25 ||e_0||; in its s = 1 reading the plateau is lower (adaptive POILC 9.6e−4,
 #   norm-optimal 2.0e−3, gradient 0.019 to 0.032). This is the two-phase behaviour Owens & Chu (2010) describe for norm-optimal ILC
@@ -231,8 +231,8 @@ claims[["claim_id", "claim", "verdict_paper", "evidence_paper"]]
 #   trials to 10⁻³ stay (3 and 14) and the final ratios halve or better; on the tutorial example every
 #   POILC method ends at rounding level instead of about 1e−6. On the Freeman facility every run has
 #   ρ ≈ 1 (nothing to remove: 0.18 ||e_0|| is the plant's plateau; in the s = 1 reading the constant
-#   w leaves ρ = 0.75 at trial 200 and the error-scaled penalty reaches 10⁻³ at trial 191 or 192
-#   instead of 193), and on the discrete plant adaptive
+#   w leaves ρ = 0.76 at trial 200 and the error-scaled penalty reaches 10⁻³ at trial 192 (all f; 191 from
+#   P_0 = I) instead of 193), and on the discrete plant adaptive
 #   POILC ends at 4.69e−3 with every penalty and every w_0 (f = 1 to 10⁻⁴), its last ρ at 0.003
 #   each time (||H P e||² / ||e||² ≈ 0.003 w_0): the error left lies in the near-null singular
 #   directions, and a smaller penalty does not make the progress there faster.

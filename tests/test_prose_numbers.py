@@ -109,6 +109,8 @@ A0, AI, CL = "adaptive POILC (P0 = 0)", "adaptive POILC (P0 = I)", "classical PO
 
 
 def results_04() -> list[str]:
+    from supercav.studies.experiments import DATA_DIGITS
+
     w = table("w_sensitivity")
     w_default = float(w[w["default_w"]]["w"].iloc[0])
     at = lambda v, m, x: w[(w.variant == v) & (w.method == m) & ((w.w - x).abs() < 1e-3 * x)].iloc[0]  # noqa: E731
@@ -130,7 +132,8 @@ def results_04() -> list[str]:
     assert all(len(s) == 1 for s in finals.values()), finals  # "at every w"
     assert all((f["final_rho"] > 0.9999).all() for f in stuck.values())  # "with ρ = 1"
     (p_cl,), (p_ai,), (c_ai,) = finals.values()
-    return [f"at trial {trials('paper', w_default)} (paper) and {trials('consistent', w_default)} (consistent) with the "
+    return [f"(each array to {DATA_DIGITS} significant digits of its largest entry",
+f"at trial {trials('paper', w_default)} (paper) and {trials('consistent', w_default)} (consistent) with the "
             f"scenario's w, at trial {trials('paper', w_default / 100)} and {trials('consistent', w_default / 100)} "
             "with w / 100",
             f"no earlier for any smaller w of the grid (down to {sig(w.w.min(), 2)})"
@@ -251,6 +254,7 @@ def results_03() -> list[str]:
             f"≈ {sci(p0.loc['zero', 'e_final/e_0'], 1)} from P_0 = 0)"]
 
 
+FR1 = "freeman2005_nmp_facility_s1"
 DM, FR, RJ, DN, TU = ("double_mass (reference, minimum phase)", "freeman2005_nmp_facility", "longman2000_robot_joint",
                       "owens_chu2010_discrete_nmp", "moore2006_tutorial")
 NUMBER_WORDS = {2: "two", 3: "three", 4: "four", 5: "five"}
@@ -258,6 +262,10 @@ NUMBER_WORDS = {2: "two", 3: "three", 4: "four", 5: "five"}
 
 def results_10() -> list[str]:
     plants = table("other_plants").set_index("plant")
+    hz = table("other_plants_horizons")
+    hz_nmp = hz[hz["zeros_outside_unit_circle"] > 0]
+    dn_h = hz[hz.plant == DN].set_index("horizon_s")
+    dn_inv = dn_h[dn_h["model_inverse_applicable"].astype(bool)]
     nmp = plants[plants["zeros_outside_unit_circle"] > 0]
     methods = table("other_plants_methods")
     final = methods.pivot_table(index="plant", columns="method", values="final_ratio", aggfunc="first")
@@ -271,6 +279,7 @@ def results_10() -> list[str]:
     zero = lambda p: float(plants.loc[p, "discrete_zeros"].split(",")[0])  # noqa: E731
     converging = [m for m in final.columns if m.startswith(("adaptive", "gradient", "norm-optimal"))]
     fr = final.loc[FR, converging]
+    grad1 = final.loc[FR1, [m for m in final.columns if m.startswith("gradient")]]
     plateau = {sci(final.loc[DN, m], 3) for m in converging if m != AI}
     norm_opt = "norm-optimal (r = 0.01 ||H||^2)"
     no, a0 = final[norm_opt], final[A0]
@@ -281,6 +290,7 @@ def results_10() -> list[str]:
     higher, lower_i = int((ident > a0).sum()), final.index[ident < a0]
     pen = table("other_plants_penalty")
     pa = lambda p, pe: pen[(pen.plant == p) & (pen.method == A0) & (pen.penalty == pe)]  # noqa: E731
+    pen_ai = lambda p: pen[(pen.plant == p) & (pen.method == AI) & (pen.penalty == "error_scaled")]  # noqa: E731
     dm_es = pa(DM, "error_scaled")
     dn_all = pen[(pen.plant == DN) & (pen.method == A0)]
     assert set(sci(x, 3) for x in dn_all["final_ratio"]) == {sci(a0[DN], 3)}
@@ -294,13 +304,25 @@ def results_10() -> list[str]:
     assert (pen[pen.plant == FR]["final_rho"] > 0.999).all()  # rho = 1 (nothing to remove)
     floor = stalls.assign(at_floor=stalls["floor_ratio"].isna())
     dn_floor = floor[floor.plant == DN]
-    return [f"(≤ {sci(float(nmp['r_cert_trial1_below'].max()))}, below N·eps) on the {NUMBER_WORDS[len(nmp)]} "
+    true = plants["r_cert_trial1_true"]
+    return [f"(written as ≤ {sci(float(nmp['r_cert_trial1_below'].max()))}, N·eps) on the {NUMBER_WORDS[len(nmp)]} "
             "non-minimum-phase plants",
+            f"is {sci(true[FR])} on the Freeman facility ({sci(true[FR1])} in the s = 1 reading), {sci(true[RJ])} on the "
+            f"robot joint and {sci(true[DN])} on the discrete plant",
+            f"on the discrete plant at {dn_h.index.min():g} s r_cert(1) = {sci(dn_h['r_cert_trial1'].iloc[0])} (cond(H) = "
+            f"{dn_h['cond_H_true'].iloc[0]:.0f}), so O5 holds there, the one of its {len(hz_nmp)} (plant, horizon) cases"
+            if int(hz_nmp["certifies_0.001"].astype(bool).sum()) == 1 else "O5 per horizon: FALSE",
+            f"its model inverse runs at {', '.join(f'{h:g}' for h in dn_inv.index[:-1])} and {dn_inv.index[-1]:g} s "
+            f"(cond(H) = {dn_inv['cond_H_true'].iloc[0]:.0f}, "
+            f"{', '.join(sci(c) for c in dn_inv['cond_H_true'].iloc[1:])}), "
+            f"where O6 fails (it holds at {int((~hz_nmp['model_inverse_applicable'].astype(bool)).sum())} of "
+            f"{len(hz_nmp)})",
             f"({abs(zero(FR)):.1f}^{int(plants.loc[FR, 'N'])} for the sampling zero of the Freeman facility, "
             f"{zero(DN):g}^{int(plants.loc[DN, 'N'])} for the discrete plant)",
-            f"the discrete plant's {zero(DN):g}^{int(plants.loc[DN, 'N']) // 2} is still invertible",
             f"all end at {plateau.pop()} ||e_0||" if len(plateau) == 1 else "plateau: FALSE",
             f"between {sig(fr.min(), 2)} and {sig(fr.max(), 2)} ||e_0||",
+            f"in its s = 1 reading the plateau is lower (adaptive POILC {sci(final.loc[FR1, A0])}, norm-optimal "
+            f"{sci(final.loc[FR1, norm_opt])}, gradient {sig(grad1.min(), 2)} to {sig(grad1.max(), 2)})",
             f"{int(ind['stalls'].sum())} of {len(ind)} cases",
             f"fixed points at {sci(st(RJ, 2.0)['classical_final_ratio'])}, {sci(st(RJ, 4.0)['classical_final_ratio'])} "
             f"and {sci(st(DN, 4.0)['classical_final_ratio'])} of ||e_0|| (from trials {int(st(RJ, 2.0)['stall_trial'])}, "
@@ -308,16 +330,21 @@ def results_10() -> list[str]:
             f"(trials {int(dm_trials.min())} to {int(dm_trials.max())} of `stall_trials`)",
             f"after about {round(dm_trials.min(), -2):.0f}-{math.ceil(dm_trials.max() / 50) * 50} trials",
             f"(O2 holds, M = {len(dfn)}, one plant)" if dfn.plant.nunique() == 1 else "O2: FALSE",
-            f"ends at {sig(a0[FR])} against {sig(final.loc[FR, CL])} on the Freeman facility, {sci(a0[RJ])} against "
+            f"ends at {sig(a0[FR])} against {sig(final.loc[FR, CL])} on the Freeman facility ({sci(a0[FR1])} against "
+            f"{sig(final.loc[FR1, CL], 2)} in its s = 1 reading), {sci(a0[RJ])} against "
             f"{sci(final.loc[RJ, CL])} on the robot joint and {sci(a0[DN])} against {sci(final.loc[DN, CL])} on the "
             f"discrete plant", f"{sci(a0[DM])} against {sig(final.loc[DM, CL])})",
-            f"reaches 1e−3 ||e_0|| in 200 trials only on the robot joint ({int(reach[RJ])} trials) and the tutorial example"
-            if sorted(reach.index) == [RJ, TU] else "reach: FALSE",
+            f"reaches 1e−3 ||e_0|| in 200 trials only on the robot joint ({int(reach[RJ])} trials), the tutorial example "
+            f"and the Freeman facility's s = 1 reading ({int(reach[FR1])} trials)"
+            if sorted(reach.index) == sorted([FR1, RJ, TU]) else "reach: FALSE",
             f"ends lower on {NUMBER_WORDS[len(lower)]} plants ({sci(no[DM])} on the double mass, {sci(no[RJ])} on the "
-            f"robot joint), equal on the discrete plant and {100 * (no[FR] / a0[FR] - 1):.0f} % higher on the Freeman "
-            "facility" if sci(no[DN], 4) == sci(a0[DN], 4) else "equal: FALSE",
-            f"P_0 = I ends higher than P_0 = 0 on {NUMBER_WORDS[higher]} plants and "
-            f"{100 * float((a0 - ident).loc[lower_i[0]] / a0.loc[lower_i[0]]):.2f} % lower on the Freeman facility",
+            f"robot joint), equal on the discrete plant and higher on the Freeman facility "
+            f"({100 * (no[FR] / a0[FR] - 1):.0f} % at s = 4, {sig(no[FR1] / a0[FR1], 2)} times at s = 1)"
+            if sci(no[DN], 4) == sci(a0[DN], 4) else "equal: FALSE",
+            f"P_0 = I ends higher than P_0 = 0 on {NUMBER_WORDS[higher]} plants and lower on both readings of the Freeman "
+            f"facility ({100 * float((a0 - ident)[FR] / a0[FR]):.2f} % at s = 4, "
+            f"{100 * float((a0 - ident)[FR1] / a0[FR1]):.2f} % at s = 1)" if sorted(lower_i) == sorted([FR, FR1])
+            else "P0 = I lower: FALSE",
             f"ends at {sci(float(pa(DM, 'constant')['final_ratio'].iloc[0]))} ||e_0||, its last ρ at "
             f"{sig(float(pa(DM, 'constant')['final_rho'].iloc[0]), 1)}",
             f"it reaches 10⁻³ at trial {int(one(dm_es, w0_factor=1.0)['trials_to_1e-3'])} (f = 1) or "
@@ -327,7 +354,13 @@ def results_10() -> list[str]:
             f"{int(one(rj_const, method=AI)['trials_to_1e-3'])})",
             f"instead of about {sci(tu[tu.penalty == 'constant']['final_ratio'].median(), 1).replace('1.e', '1e')}"
             .replace(".e", "e"),
-            f"(nothing to remove: {sig(a0[FR], 2)} ||e_0|| is the plant's plateau)",
+            f"(nothing to remove: {sig(a0[FR], 2)} ||e_0|| is the plant's plateau; in the s = 1 reading the constant w "
+            f"leaves ρ = {sig(float(pa(FR1, 'constant')['final_rho'].iloc[0]), 2)} at trial 200 and the error-scaled "
+            f"penalty reaches 10⁻³ at trial {int(pa(FR1, 'error_scaled')['trials_to_1e-3'].max())} (all f; "
+            f"{int(pen_ai(FR1)['trials_to_1e-3'].max())} from P_0 = I) instead of "
+            f"{int(pa(FR1, 'constant')['trials_to_1e-3'].iloc[0])})"
+            if pa(FR1, 'error_scaled')['trials_to_1e-3'].nunique() == 1 == pen_ai(FR1)['trials_to_1e-3'].nunique()
+            else "FR1 error-scaled: FALSE",
             f"adaptive POILC ends at {sci(a0[DN], 3)} with every penalty",
             "its last ρ at {0} each time (||H P e||² / ||e||² ≈ {0} w_0)".format(set(sig(x, 1) for x in dn_all['final_rho']).pop())
             if len(set(sig(x, 1) for x in dn_all["final_rho"])) == 1 else "rho: FALSE",
@@ -393,7 +426,7 @@ INPUTS = {
     "06": ["N up to 800 by default", "`-y 'sizes: [200, 400, 800, 1600]'`", "the full benchmark, N up to 4000",
            "the same 3 s manoeuvre", "covers N up to 4000 (10⁴ and 2000 trials at N = 4000 with `--large`)",
            "trials to reach 1e-2", "\"Trials to 1e-2\""],
-    "07": ["(and 08 and 10,"],
+    "07": ["(and 08, 10 and 11,"],
     # the integrator's tolerance, the cavitator slope's formula (scenario file), the floor's window, a roll angle
     "08": ["rtol 1e-10", "3 k₂ α_c²", "over the last 10 trials", "each of the last 10 trials'", "a roll of 90°"],
     # the sweeps' grids (data/sweeps/*.toml) and the verdict thresholds (supercav/studies/verdict_grid.py)
@@ -405,11 +438,13 @@ INPUTS = {
            "N = 40, 80, 160"],
     # the paper's 10 % and 0.2, the stall test's threshold, notebook 10's w, the targets 10⁻³ and 10⁻²
     "README": ["10 % parameter uncertainty", "below 0.2 (worst", "is below 10⁻⁸", "fixed w = 10⁻⁸ adaptive POILC reaches 10⁻³",
-               "reaches 10⁻³ wherever", "reaches 10⁻³ of ‖e₀‖ at trial", "never gets there in 200 trials"],
+               "reaches 10⁻³ wherever", "both readings of its zero, s = 4 and s = 1", "Chen and Ahn (CDC 2006)", "reaches 10⁻³ of ‖e₀‖ at trial", "never gets there in 200 trials"],
     # the methods' definitions and thresholds (supercav/ilc/stall.py), the run's parameters (notebook 10's cell)
     "10": ["μ = 0.9 × bound (56)", "Arimoto P-type (0.5/h_l)", "(r = 0.01 ||H||²)", "(≤ 10⁻⁸)", "(to 10⁻¹⁰ relative)",
            "(f = 1, 10⁻², 10⁻⁴)", "< 0.5), and if so", "(last ρ ≥ 0.5 or rounding level reached, 10⁻³ no later",
-           "(200 trials, horizons × 0.25, 0.5, 1, 2, 1000 trials of the stall search)", "(cond(H) > 1e12;",
+           "(200 trials, horizons × 0.25, 0.5, 1, 2, 1000 trials of the stall search)", "(cond(H) > 1e12, O6", "(cond(H) ≤ 10¹²)", "whether it certifies 10⁻³",
+           'Moore, Chen & Ahn, "Iterative learning control: a tutorial and big picture view", 45th IEEE CDC (2006)',
+           "the zero at s = 4 as recalled and at s = 1", "Longman's (2000) robot joint",
            "the robot joint at 2 s and 4 s and the discrete plant at 4 s", "(||e_n|| ≥ 10⁻² ||e_0||)",
            "after the 200 trials", "within the 200 trials", "not yet a stall at trial 200", "with r = 0.01 ||H||² ends",
            "with the constant w = 1e−6", "reaches 10⁻³ depends", "(f = 1 to 10⁻⁴)", "its gain 0.5/h_l",
@@ -435,7 +470,7 @@ CHECKED_IN_TEST_README_FINDINGS = [
     "through the conditioning of H (σ_min/σ_max = 0.035)",
     "at trial 94 (printed) and 39 (consistent) with the scenario's w = 2.5 × 10⁻⁷, at 50 and 7 with w/100, "
     "and not within 200 trials from w = 2.5 × 10⁻⁶", "at trial 200: 0.0067 printed, 0.0026 consistent",
-    "(trials 50 and 7 for every", "after 200 trials, and above 10⁻² of it", "in all 16 indefinite",
+    "(trials 50 and 7 for every", "after 200 trials, and above 10⁻² of it", "in all 20 indefinite",
     "(down to 9 × 10⁻⁴ of ‖e₀‖)", "none of the 4 definite", "‖e*‖ = 0.0406", "(62 of 62 members", "5 of 5 plants",
     "from P₀ = I in 42 of 62"]
 

@@ -37,6 +37,13 @@ BOUND_COLUMNS: dict[tuple[str, str], str] = {
     ("*", r"w|w_rel|w_over_He0_sq"): "a chosen gain penalty (eq. (43)) and its ratio to ||H e_0||^2: a parameter of "
                                      "the grid, small by choice, not a computed value",
     ("*", r"rtol"): "the rank tolerance of the learnable split (N eps), a stated parameter",
+    ("other_plants", r"r_cert_trial1_true"): "sigma_min / sigma_max in extended precision where double precision is at "
+                                            "its floor (mpmath; column r_cert_trial1_true_from says which): the true "
+                                            "value, far below double precision by the plant (|z|^-N)",
+    ("other_plants_horizons", r"r_cert_trial1_true"): "as in other_plants, per (plant, horizon)",
+    ("other_plants_horizons", r"cond_H_true"): "cond(H) = 1 / r_cert(1), its true value (extended precision below "
+                                               "the floor): it spans 2 to 1e114 over the cases, so a small value "
+                                               "beside the median is a well-conditioned case, not rounding noise",
     ("speed_robustness", r"certified_radius_trial_1"): "sigma_min / sigma_max from extended precision (mpmath, "
                                                        "notebook 11's learnable_part): the true value, far below "
                                                        "double precision by the plant (|z|^-N), not rounding noise",
