@@ -204,7 +204,7 @@ def test_summary_figure_counts_match_the_executed_copies():
         cells = json.loads(executed.read_text(encoding="utf-8"))["cells"]
         shown = {m for c in cells for o in c.get("outputs", []) for m in
                  re.findall(r"\]\(\.\./figures/([^)]+)\)", "".join(o.get("data", {}).get("text/markdown", "")))}
-        count = re.search(r"^Figures: (\d+) \(executed copy\)", sections.get(nb.name, ""), re.M)
+        count = re.search(r"^Figures: (\d+)\.$", sections.get(nb.name, ""), re.M)
         assert (int(count.group(1)) if count else 0) == len(shown), nb.name
 
 

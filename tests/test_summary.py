@@ -94,7 +94,7 @@ def test_a_new_notebook_and_its_tables_appear_and_a_quick_run_says_so(tmp_path):
     assert "[10_prop1](summary_sections/10_prop1.md)" in text
     section = text[text.index("### 10_prop1"):]
     assert "Tables: [prop1_counterexamples](tables/prop1_counterexamples.md)" in section
-    assert "Figures: 1 (executed copy)" in section
+    assert "Figures: 1.\n" in section
     assert "parameters: `n_cases=3` (`--quick`)" in section
     assert "07_claims\n\nx. Not run into this folder." in text
     assert text.index("[design_sensitivity](tables/design_sensitivity.md)") > text.index("### Other outputs")
@@ -111,11 +111,11 @@ def test_non_default_parameters_have_a_banner_and_defaults_none(tmp_path):
     assert "> **Non-default parameters:** `09_x`" in render_summary(out, [nb], tmp_path)
     _executed(out, "09_x", {})
     (out / "notebooks" / "10_y.ipynb").write_text("[" * 100_000)  # an untrusted copy: no traceback
-    assert "### 10_y\n\nx. [Executed copy](notebooks/10_y.ipynb) (default parameters)." \
-        in render_summary(out, [row("10_y")], tmp_path)
+    assert "### 10_y\n\nx. [Executed copy](notebooks/10_y.ipynb).\n" \
+        in render_summary(out, [row("10_y")], tmp_path)  # default parameters: nothing more to say
     for quick in (False, True):
         text = render_summary(out, [nb], tmp_path, quick=quick)
-        assert "Quick run" not in text and "Non-default" not in text and "(default parameters)." in text
+        assert "Quick run" not in text and "Non-default" not in text and "[Executed copy](notebooks/09_x.ipynb).\n" in text
 
 
 def test_write_summary_replaces_the_page_and_leaves_no_temporary_file(tmp_path):

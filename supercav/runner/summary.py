@@ -27,7 +27,7 @@ FIGURE_SUFFIXES = (".png", ".jpg", ".jpeg", ".gif", ".svg", ".pdf")  # the one s
 PAPER_FIGURE = re.compile(r"^figures/fig(\d+)_[^/]*$")
 #: Columns of an errata table left to its full copy (the printed text, the numbers, the measured effect: the
 #: summary keeps what is wrong, where, and its status or correction).
-ERRATA_SUMMARY_DROP = ("printed", "effect_on_A_B", "poles_with_fix", "effect_in_this_run")
+ERRATA_SUMMARY_DROP = ("printed", "effect_on_A_B", "poles_with_fix", "fin_to_q_zero_with_fix", "effect_in_this_run")
 #: Timing tables written by ``python -m supercav bench`` (no notebook owns them).
 BENCH_OUTPUTS = ("tables/benchmarks.csv", "tables/benchmarks.md")
 #: Folders of ``data/`` whose ``*.toml`` the notebooks read (``data/sweeps/`` is the sweeps').
@@ -104,10 +104,10 @@ def _banner(out_dir: Path, notebooks: Sequence[Any], quick: bool) -> list[str]:
 
 def _reproducibility_note(timing: Iterable[str]) -> list[str]:
     from supercav.report.tables import CSV_DIGITS
-    return [f"Floats in the CSV tables have {CSV_DIGITS} significant digits (`design_sensitivity` 8: its "
-            "values end a long iteration whose rounding differs between CPUs), in the Markdown copies 4. "
-            "In the environment of `requirements-lock.txt` a rerun reproduces every file byte for "
-            "byte (`python -m supercav reproduce --check` shows it) except the wall-clock timings: "
+    return [f"CSV floats: at most {CSV_DIGITS} significant digits, fewer where the CPU's vector kernels would "
+            "change the last ones (docs/reproducibility.md); Markdown copies: 4. With `requirements-lock.txt` a "
+            "rerun reproduces every file byte for byte (`python -m supercav reproduce --check`) except the "
+            "wall-clock timings: "
             + ", ".join(f"`{rel}`" for rel in sorted(set(timing))) + ".", ""]
 
 
@@ -139,7 +139,7 @@ def _paper_figures(out_dir: Path) -> list[str]:
         shown = next((f for s in FIGURE_SUFFIXES for f in files if f.lower().endswith(s)), files[0])
         name = PurePosixPath(stem).name
         lines += [f"**Figure {_figure_number(shown)}** · `{name}`", "",
-                  f'<img src="{_link(shown)}" alt="{name}" width="600">', ""]
+                  f'<img src="{_link(shown)}" alt="Figure {_figure_number(shown)}" width="600">', ""]
     return lines
 
 
@@ -192,7 +192,7 @@ def _index_lines(stems: Sequence[str], groups: Mapping[str, list[str]], list_fig
         lines += ["Tables: " + " · ".join(_entry(st, groups[st]) for st in tables), ""]
     if figures or n_timing:  # a notebook's are counted (its executed copy shows each, timing ones too)
         lines += ["Figures: " + " · ".join(_entry(st, groups[st]) for st in figures) if list_figures else
-                  f"Figures: {len(figures) + n_timing} (executed copy).", ""]
+                  f"Figures: {len(figures) + n_timing}.", ""]
     if sections:
         lines += ["Summary: " + " · ".join(_entry(st, groups[st]) for st in sections), ""]
     return lines
@@ -203,7 +203,8 @@ def _index(out_dir: Path, notebooks: Sequence[Any], timing: set[str], inlined: s
     present = [rel for rel in _present(out_dir, "tables") + _present(out_dir, "figures") if _stem(rel) not in timing]
     groups = _group(present + [rel for rel in _present(out_dir, SUMMARY_SECTIONS_DIR) if rel not in inlined])
     lines = ["## Notebooks, tables and figures", "",
-             "Every table, by the notebook that writes it: Markdown (the CSV beside it; long tables CSV only).", ""]
+             "Every table, by the notebook that writes it: Markdown (the CSV beside it; long tables CSV only); "
+             "its figures are counted, each shown in its executed copy.", ""]
     claimed: set[str] = set()
     figures = {_stem(rel) for rel in _present(out_dir, "figures")}
     for nb in notebooks:
@@ -218,7 +219,7 @@ def _index(out_dir: Path, notebooks: Sequence[Any], timing: set[str], inlined: s
             shown = ", ".join(f"`{k}={v!r}`" for k, v in sorted(params.items()))
             label = " (`--quick`)" if quick else ""
             lines += [f"{description}. [Executed copy]({_link(nb.executed_path)})"
-                      + (f"; parameters: {shown}{label}." if shown else " (default parameters)."), ""]
+                      + (f"; parameters: {shown}{label}." if shown else "."), ""]  # defaults: the banner says otherwise
         lines += _index_lines(stems, groups, n_timing=len({_stem(rel) for rel in nb.timing_outputs
                                                            if rel.startswith("figures/")} & figures))
     others = [st for st in groups if st not in claimed]

@@ -70,6 +70,9 @@ def where_label(text: str) -> str:
     ...             "choices (tightest at dt = 0.02 s) (M = 27 points: ...); horizon: holds for horizon_s >= 1.5 s, "
     ...             "fails below (M = 7 points: ...)")
     'design: q_pitch_rate <= 0.1-0.3 (27); horizon: horizon_s >= 1.5 s (7)'
+    >>> where_label("(plant, horizon) cases: holds for horizon_s <= t, fails above, with t = 0.25 s over the other "
+    ...             "choices (at plant = p4); for no horizon_s at 3 of the 4 (plant) (M = 16 points: ...)")
+    'horizon_s <= 0.25 s (16), never at 3 of the 4 (plant)'
     """
     labels, at = [], 0
     for part in _top_level_parts(text):
@@ -87,6 +90,11 @@ def where_label(text: str) -> str:
             lab = f"none of {n}"
         elif mm := re.match(r"holds for (\S+) (<=|>=) t, fails \w+, with t from (\S+) to ([^ ]+(?: s)?) over", body):
             lab = f"{mm.group(1)} {mm.group(2)} {mm.group(3)}-{mm.group(4)} ({n})"
+        elif mm := re.match(r"holds for (\S+) (<=|>=) t, fails \w+, with t = ([^ ]+(?: s)?) over", body):
+            lab = f"{mm.group(1)} {mm.group(2)} {mm.group(3)} ({n})"
+        elif (mm := re.match(r"for (no|every) \S+ at (\d+ of the \d+ \([^)]*\))", body)) and labels:
+            labels[-1] += f", {'never' if mm.group(1) == 'no' else 'always'} at {mm.group(2)}"
+            continue
         elif mm := re.match(r"holds for (\S+) (<=|>=) ([^,]+), fails", body):
             lab = f"{mm.group(1)} {mm.group(2)} {mm.group(3)} ({n})"
         elif mm := re.match(r"holds for (\S+) in (\{[^}]*\}[^,]*), fails", body):
@@ -116,11 +124,11 @@ def claims_markdown(df: pd.DataFrame, glossary: Path | None = None) -> str:
     from supercav.report.tables import glossary_table, readable_norms
 
     lines = ["## Claims of the paper, checked", "",
-             "`paper`: eqs. 27-28 as printed; `consistent`: the Jacobian of the printed nonlinear model. B, P rows: "
-             "beyond the paper; O rows: beyond the vehicle (one verdict). *not testable*: the experiment could not "
+             "`paper`: eqs. 27-28 as printed; `consistent`: the Jacobian of the printed nonlinear model; *same*: as "
+             "`paper`. B, P rows: beyond the paper; O rows: beyond the vehicle, F rows: other plants judged fairly "
+             "(one verdict). *not testable*: the experiment could not "
              "exercise the claim; *true by construction*: the row cannot fail (why: its evidence). Verdicts at the "
-             "reproduction point; in brackets: where the row holds on the grid of the choices the paper leaves open "
-             "(M points). Choices, falsifiers, full evidence: [tables/claims.md](tables/claims.md). Symbols: [Glossary](#glossary).", ""]
+             "reproduction point; in brackets: where the row holds on the grid of the open choices (M points). Choices, falsifiers, full evidence: [tables/claims.md](tables/claims.md). Symbols: [Glossary](#glossary).", ""]
     said: dict[str, str] = {}  # a long label -> the first row that gave it
 
     def cell(r, v):
@@ -128,7 +136,12 @@ def claims_markdown(df: pd.DataFrame, glossary: Path | None = None) -> str:
         if len(label) > 30:
             label = f"as {said[label]}" if said.setdefault(label, r["claim_id"]) != r["claim_id"] else label
         return _verdict_cell(str(r.get(f"verdict_{v}", ""))) + (f" ({label})" if label else "")
-    rows = [[r["claim_id"], r["claim"], cell(r, "paper"), cell(r, "consistent")] for _, r in df.iterrows()]
+    def row(r):
+        paper, consistent = cell(r, "paper"), cell(r, "consistent")
+        claim = re.sub(r"^(Beyond the paper|Beyond the vehicle|Judged fairly): ", "", str(r["claim"]))  # the group says it
+        claim = claim[:1].upper() + claim[1:]
+        return [r["claim_id"], claim, paper, "*same*" if consistent == paper else consistent]
+    rows = [row(r) for _, r in df.iterrows()]
     lines.append(markdown_table(["id", "claim", "paper", "consistent"], rows).rstrip("\n"))
     lines += ["", "**Evidence** (first clause; *both*: both variants; *as X*: as row X)", ""]
     first: dict[str, str] = {}  # headline -> the first row that gave it

@@ -215,9 +215,11 @@ def region_text(points: pd.DataFrame, ok, axes: list[str], units: dict | None = 
                     return "; ".join(keys) if len(keys) <= 2 else f"{len(keys)} of the {len(found)} ({', '.join(rest)})"
                 extra = ((f"; for every {a} at {listed(every)}" if every else "")
                          + (f"; for no {a} at {listed(none)}" if none else ""))
-                return (f"holds for {a} {op} t, fails {'above' if op == '<=' else 'below'}, with t from "
-                        f"{_fmt(min(ts))} to {_fmt(max(ts))}{units.get(a, '')} over the other choices "
-                        f"(tightest at {where}){extra} ({grid})")
+                span = (f"t = {_fmt(min(ts))}{units.get(a, '')} over the other choices (at {where})"
+                        if _fmt(min(ts)) == _fmt(max(ts)) else
+                        f"t from {_fmt(min(ts))} to {_fmt(max(ts))}{units.get(a, '')} over the other choices "
+                        f"(tightest at {where})")
+                return f"holds for {a} {op} t, fails {'above' if op == '<=' else 'below'}, with {span}{extra} ({grid})"
     fails = points[~ok]
     parts = [f"{a} in {{{', '.join(map(_fmt, sorted(fails[a].unique())))}}}" for a in axes if fails[a].nunique()
              < points[a].nunique()]
