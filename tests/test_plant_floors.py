@@ -174,7 +174,7 @@ def test_o5_o6_evaluated_per_horizon(horizon_table):
     where6 = ROW_SPACE["O6"].region(tables, "paper")
     # over these four cases the certificate holds only at the shortest horizon, the inverse refusal above 0.5 s
     assert where5.startswith("(plant, horizon) cases: holds for horizon_s <= 0.25 s, fails above (M = 4"), where5
-    assert ("holds for horizon_s >= t, fails below, with t from 2 to 2 s" in where6
+    assert ("holds for horizon_s >= t, fails below, with t = 2 s over the other choices" in where6
             and "for every horizon_s at plant = freeman2005_nmp_facility" in where6), where6
 
 

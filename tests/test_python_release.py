@@ -74,9 +74,13 @@ def test_npz_refuses_object_arrays_instead_of_pickling_them(tmp_path):
 def test_committed_npz_files_are_in_the_release_independent_form(path, tmp_path):
     """Rewriting a committed data file from its own arrays gives the same bytes (a file written
     by ``numpy.savez``'s ZIP64 path, as before this change, differs)."""
+    from supercav.report.tables import NPZ_DIGITS_KEY
+
     with np.load(path, allow_pickle=False) as stored:
         arrays = {name: stored[name] for name in stored.files}
-    assert write_npz(tmp_path / path.name, **arrays).read_bytes() == path.read_bytes()
+    digits = arrays.pop(NPZ_DIGITS_KEY, None)  # a quantized file: quantizing its arrays again changes nothing
+    rewritten = write_npz(tmp_path / path.name, significant_digits=None if digits is None else int(digits), **arrays)
+    assert rewritten.read_bytes() == path.read_bytes()
 
 
 @pytest.mark.parametrize("version", ["3.11.2", "3.11.7", "3.11.11"])

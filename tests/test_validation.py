@@ -239,7 +239,7 @@ def test_parameters_cell_is_read_by_papermill(tmp_path):
     (tmp_path / "junk.ipynb").write_text("{not json")
     with pytest.raises(NotebookParameterError, match=r"junk\.ipynb: cannot read its parameters cell"):
         parameter_names_in_cell(tmp_path / "junk.ipynb")
-    assert notebook("04_case1").params.model_fields["n_trials"].default == 200
+    assert notebook("04_case1").params.model_fields["n_trials"].default == 0  # 0: the scenario's [ilc] n_trials
 
 
 # ------------------------------------------------------------------------ the one vocabulary of checks
