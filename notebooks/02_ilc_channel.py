@@ -185,11 +185,12 @@ for v in params.variants:
     for col, vals in s3.peak_columns(s, runs[v], ctx.scenario.validity["small_angle_bound"]).items():
         table_v[col] = vals  # peak |alpha|, |q|, |delta_f|, |delta_c| over each run's trials
     conv_rows.append(table_v)
-    # below ROUNDING_BOUND ||e_0|| an error norm is rounding noise: drawn at that bound, not as one CPU's digits
-    series = [{"trial": r.table["trial"], "value": np.maximum(r.error_norms, ROUNDING_BOUND * r.error_norms[0]), "label": name,
+    # below FIGURE_FLOOR ||e_0|| an error norm is not resolved (noise of ROUNDING_BOUND ||e_0||): drawn at the floor band
+    e_floor = s3.FIGURE_FLOOR * runs[v]["classical POILC"].error_norms[0]  # every run starts from u_0 = 0
+    series = [{"trial": r.table["trial"], "value": s3.at_floor(r.error_norms, e_floor), "label": name,
                "ls": "-" if "POILC" in name else "--"} for name, r in runs[v].items()]
-    fig = plots.methods_figure(series, f"{v} model, default design: ||e_j|| of the ILC methods",
-                               ylabel=f"||e_j|| (rad/s), at least {ROUNDING_BOUND:g} ||e_0|| (rounding)")
+    fig = plots.methods_figure(series, f"{v} model, default design: ||e_j|| of the ILC methods", ylabel="||e_j|| (rad/s)",
+                               floor=(e_floor, f"below {s3.FIGURE_FLOOR:g} ||e_0||: not resolved (rounding {ROUNDING_BOUND:g} ||e_0||)"))
     save_figure(fig, ctx.out["figures"] / f"02_methods_{v}.png")
 comparison = pd.concat(conv_rows, ignore_index=True)
 grad = pd.DataFrame([row for v in params.variants
@@ -207,7 +208,8 @@ comparison[["variant", "H+H^T", "method", "e_0", "e_1", "e_10", "final_ratio", "
 # POILC's cost identity (notes §4) makes ||e_j|| monotone for any H; its limit points satisfy
 # e^T (H + H^T) e = 0. The runner records this quotient in the `sym_rayleigh` column (row j
 # holds the quotient of e_{j−1}, the error used to form u_j); it is checked here against a
-# direct computation from the stored errors. For adaptive POILC the same column holds
+# direct computation from the stored errors (to the bound printed: their difference is rounding
+# noise; the last quotient to 12 decimals, as `final_sym_rayleigh`). For adaptive POILC the same column holds
 # e^T (H P + P^T H^T) e / ||e||², which tends to the value of Q_d = −I (−1) as P converges.
 
 # %%
@@ -217,16 +219,20 @@ for v in params.variants:
     cl = runs[v]["classical POILC"]
     trials, col = s3.rayleigh_by_error_trial(cl)
     direct = s3.sym_rayleigh(s.H, cl.e[:-1])
-    diff = float(np.nanmax(np.abs(col - direct)))
-    checks.append({"variant": v, "max |column - direct|": diff, "first": float(direct[0]),
-                   "last": float(direct[-1]), "final ||e||/||e_0||": float(cl.error_norms[-1] / cl.error_norms[0])})
-    assert diff <= 1e-9 * max(1.0, np.nanmax(np.abs(direct)))
+    tol = 1e-9 * max(1.0, np.nanmax(np.abs(direct)))  # rounding noise below it: printed as the bound checked
+    assert float(np.nanmax(np.abs(col - direct))) <= tol
+    checks.append({"variant": v, "max |column - direct| below": tol, "first": float(direct[0]),
+                   "last": float(np.round(direct[-1], s3.RAYLEIGH_DECIMALS)) + 0.0,  # as final_sym_rayleigh
+                   "final ||e||/||e_0||": float(cl.error_norms[-1] / cl.error_norms[0])})
     ray_series.append({"trial": trials, "value": col, "label": f"{v}: classical, M = H + H^T",
                        "color": plots.VARIANT_COLORS[v], "ls": "-"})
     t_ad, col_ad = s3.rayleigh_by_error_trial(runs[v]["adaptive POILC"])
     ray_series.append({"trial": t_ad, "value": col_ad, "label": f"{v}: adaptive, M = H P + P^T H^T",
                        "color": plots.VARIANT_COLORS[v], "ls": "--"})
-fig = plots.rayleigh_figure(ray_series, "Rayleigh quotient of the POILC updates (magnitude)")
+lam = max(float(np.max(np.abs(definiteness(setups[(v, f"default (q weight {Q_DEFAULT:g})")].H)["eigenvalues"])))
+          for v in params.variants)
+fig = plots.rayleigh_figure(ray_series, "Rayleigh quotient of the POILC updates (magnitude)",
+                            floor=(s3.FIGURE_FLOOR * lam, f"below {s3.FIGURE_FLOOR:g} max|eig(H + H^T)|: not resolved"))
 save_figure(fig, ctx.out["figures"] / "02_rayleigh.png")
 pd.DataFrame(checks)
 

@@ -166,11 +166,21 @@ def mark_coinciding(series: list[dict], n_marks: int = 8) -> list[dict]:
     return out
 
 
-def methods_figure(series: list[dict], title: str, ylabel: str):
+def floor_band(ax, floor: float, label: str) -> None:
+    """A grey band from the bottom of the log axes ``ax`` up to ``floor``: the level below which the
+    drawn values are not resolved (they are drawn at ``floor``), labelled ``label`` in the legend."""
+    ax.axhspan(floor / 10.0, floor, color="0.85", zorder=0, label=label)
+    ax.set_ylim(bottom=floor / 10.0)
+
+
+def methods_figure(series: list[dict], title: str, ylabel: str, floor: tuple[float, str] | None = None):
     """:func:`error_norms` of several methods on one plant: markers staggered along the lines, a
-    note on lines that coincide, the legend outside the data."""
+    note on lines that coincide, the legend outside the data. ``floor``: (level, label) of a
+    :func:`floor_band` under the lines (values below it drawn at it by the caller)."""
     fig = error_norms([{k: v for k, v in s.items() if k != "name"} for s in mark_coinciding(series)],
                       title, ylabel=ylabel, legend_outside=True)
+    if floor is not None:
+        floor_band(fig.axes[0], *floor)
     legend_off_data(fig.axes[0], fontsize=7)
     fig.set_size_inches(12, 4.6)
     fig.tight_layout()
@@ -314,12 +324,17 @@ def eigenvalue_figure(eigs: dict, title: str, n_top: int = 12):
     return fig
 
 
-def rayleigh_figure(series: list[dict], title: str):
-    """|e^T M e| / ||e||^2 against trial, by magnitude (log axis); series: trial, value, label, color, ls."""
+def rayleigh_figure(series: list[dict], title: str, floor: tuple[float, str] | None = None):
+    """|e^T M e| / ||e||^2 against trial, by magnitude (log axis); series: trial, value, label, color, ls.
+    ``floor``: (level, label): magnitudes below the level are drawn at it, over a :func:`floor_band`."""
     fig, ax = plt.subplots(figsize=(7, 4.2))
     for s in series:
-        v = np.asarray(s["value"], dtype=float)
-        ax.plot(s["trial"], np.abs(v), label=s["label"], color=s.get("color"), ls=s.get("ls", "-"))
+        v = np.abs(np.asarray(s["value"], dtype=float))
+        if floor is not None:
+            v = np.where(np.isnan(v), v, np.maximum(v, floor[0]))
+        ax.plot(s["trial"], v, label=s["label"], color=s.get("color"), ls=s.get("ls", "-"))
+    if floor is not None:
+        floor_band(ax, *floor)
     ax.set(yscale="log", xlabel="trial j (error e_j)", ylabel="|e_j^T M e_j| / ||e_j||^2", title=title)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3, which="both")

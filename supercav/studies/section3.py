@@ -39,7 +39,7 @@ from supercav.ilc.stall import run_stall
 
 __all__ = [
     "dense", "definiteness_rows", "definiteness_vs_horizon", "mark_chosen", "describe_map", "arimoto_gain",
-    "comparison_methods", "gradient_methods", "gradient_conditioning", "run_comparison", "worst_ratio_above_floor", "comparison_table", "sym_rayleigh",
+    "comparison_methods", "gradient_methods", "gradient_conditioning", "run_comparison", "worst_ratio_above_floor", "ratio_digits", "resolved_worst_ratio", "at_floor", "comparison_table", "sym_rayleigh",
     "rayleigh_by_error_trial", "random_skew", "random_well_conditioned", "min_norm_certificate",
     "mu_sweep", "lyapunov_exact_checks", "small_case_checks", "general_form_checks",
     "bound_identity", "p0_gi_comparison", "first_update_diagnostics", "cosine",
@@ -163,6 +163,21 @@ DESIGN_COLUMNS = ("variant", "q_alpha", "q_pitch_rate", "r_fin", "dt", "n_positi
 #: The Rayleigh quotient of a stalled run is rounding noise near 0: written rounded to this
 #: absolute precision, so that a re-run cannot change it.
 RAYLEIGH_DECIMALS = 12
+#: Floor of the trial-to-trial ratios (relative to ||e_0||): a ratio ||e_(j+1)|| / ||e_j|| counts only
+#: when both norms are above it, where rounding noise of ROUNDING_BOUND ||e_0|| in each norm moves
+#: the ratio by at most 2e-3 relative; below it the ratios of a run at the noise floor are noise.
+RATIO_FLOOR = 1e-10
+#: Floor of the error-norm and Rayleigh-quotient figures (relative to ||e_0||, resp. to
+#: max |lambda(H + H^T)|): values below it are drawn at it, over a grey band, not as one CPU's
+#: rounding noise (a value just above ROUNDING_BOUND carries noise of its own size, which moves
+#: the drawn line by a fraction of a pixel from one CPU's kernels to another's).
+FIGURE_FLOOR = 1e-10
+#: Significant digits of ``ilc_gradient_conditioning``'s slowest mode, measured and predicted
+#: (Haswell against Sandybridge kernels: 4.1e-8 and, from the line search's steps, 1.0e-11
+#: relative; digits_fixed with a margin of 100) and of its final ratios (2.2e-10 relative),
+#: docs/reproducibility.md.
+SLOWEST_MODE_DIGITS = digits_fixed(4.1e-8)
+GRADIENT_FINAL_RATIO_DIGITS = digits_fixed(2.2e-10)
 
 
 def design_point(vehicle, scenario, variant: str, q_alpha: float, q_pitch_rate: float, r_fin: float,
@@ -277,7 +292,9 @@ def gradient_conditioning(setup, runs: dict) -> list[dict]:
     e along the left singular vector of sigma_min contracts by |1 - beta_j sigma_min^2| per
     trial, whatever the sign of H + H^T. For each gradient run: the predicted contraction of
     that component over the run, prod_j |1 - beta_j sigma_min^2|, and the measured one,
-    |u_min^T e_n| / |u_min^T e_0|.
+    |u_min^T e_n| / |u_min^T e_0| (both to :data:`SLOWEST_MODE_DIGITS` significant digits, the final
+    ratio to :data:`GRADIENT_FINAL_RATIO_DIGITS`: the digits the CPU's vector kernels fix;
+    ``prediction_holds`` is judged at full precision).
     """
     import scipy.linalg
 
@@ -293,8 +310,9 @@ def gradient_conditioning(setup, runs: dict) -> list[dict]:
         measured = float(abs(u_min @ res.e[-1]) / abs(u_min @ res.e[0]))
         rows.append({"variant": setup.variant, "sigma_min": float(s_min), "sigma_max": float(sv[0]),
                      "sigma_ratio": float(s_min / sv[0]), "method": name, "trials": int(betas.size),
-                     "final_ratio": float(res.error_norms[-1] / res.error_norms[0]),
-                     "slowest_mode_predicted": predicted, "slowest_mode_measured": measured,
+                     "final_ratio": significant(float(res.error_norms[-1] / res.error_norms[0]), GRADIENT_FINAL_RATIO_DIGITS),
+                     "slowest_mode_predicted": significant(predicted, SLOWEST_MODE_DIGITS),
+                     "slowest_mode_measured": significant(measured, SLOWEST_MODE_DIGITS),
                      "prediction_holds": bool(abs(measured - predicted) <= 1e-6 * max(predicted, 1e-300) + 1e-12)})
     return rows
 
@@ -308,7 +326,8 @@ def worst_ratio_above_floor(error_norms, floor: float = 1e-10) -> float:
     """Largest ``||e_{j+1}|| / ||e_j||`` over the trials with ``||e_j|| > floor ||e_0||``.
 
     Once a method has reached rounding level (~1e-15 ||e_0||) the ratios are noise; this
-    ignores them. NaN if no trial qualifies.
+    ignores them. NaN if no trial qualifies. Full precision: see :func:`resolved_worst_ratio`
+    for the published value.
 
     Examples
     --------
@@ -324,6 +343,56 @@ def worst_ratio_above_floor(error_norms, floor: float = 1e-10) -> float:
     return float(np.max(en[1:][keep] / en[:-1][keep]))
 
 
+def ratio_digits(noise: float) -> int:
+    """Significant digits of a ratio whose relative uncertainty is ``noise``:
+    ``floor(-log10(noise))``, between 1 and 12.
+
+    Examples
+    --------
+    >>> ratio_digits(2e-3), ratio_digits(1e-20)
+    (2, 12)
+    """
+    return int(min(12, max(1, np.floor(-np.log10(max(noise, 1e-300))))))
+
+
+def resolved_worst_ratio(error_norms, floor: float = RATIO_FLOOR, bound: float = ROUNDING_BOUND) -> float:
+    """The worst ratio ``||e_{j+1}|| / ||e_j||`` over the pairs whose **both** norms are above
+    ``floor ||e_0||``, to the significant digits that rounding noise leaves it.
+
+    Each norm is taken to carry noise up to ``bound ||e_0||`` (the rounding bound of the error
+    norms' columns), so the ratio of pair j is known to ``u_j = bound ||e_0|| (1/||e_j|| +
+    1/||e_{j+1}||)`` relative (at most ``2 bound / floor``). The maximum is kept to
+    :func:`ratio_digits` of the largest ``u_j`` among the pairs that could be the maximum (those
+    within their own and the maximum's uncertainty of it). NaN if no pair qualifies. A pair with
+    one norm at the noise floor is left out: its ratio is noise, on every CPU a different one.
+
+    Examples
+    --------
+    >>> resolved_worst_ratio([1.0, 0.61234567891234, 1e-14, 3e-14])
+    0.612345678912
+    >>> resolved_worst_ratio([1.0, 1e-9, 0.7e-9])
+    0.7
+    """
+    en = np.asarray(error_norms, dtype=float)
+    if en.size < 2:
+        return float("nan")
+    keep = (en[:-1] > floor * en[0]) & (en[1:] > floor * en[0])
+    if not keep.any():
+        return float("nan")
+    a, b = en[:-1][keep], en[1:][keep]
+    ratios = b / a
+    u = bound * en[0] * (1.0 / a + 1.0 / b)
+    top = int(np.argmax(ratios))
+    rivals = ratios * (1.0 + u) >= ratios[top] * (1.0 - u[top])
+    return significant(float(ratios[top]), ratio_digits(float(np.max(u[rivals]))))
+
+
+def at_floor(values, floor: float):
+    """``values`` with the entries below ``floor`` (an absolute level) raised to it: what a figure
+    draws over its floor band (:data:`FIGURE_FLOOR`), not the rounding noise below it."""
+    return np.maximum(np.asarray(values, dtype=float), floor)
+
+
 def comparison_table(runs: dict[str, TrialResult], dt: float, label: dict | None = None,
                      floor: float = 1e-10) -> pd.DataFrame:
     """Convergence table of a comparison, with monotonicity and divergence columns.
@@ -337,17 +406,20 @@ def comparison_table(runs: dict[str, TrialResult], dt: float, label: dict | None
     plant) ends in noise: an ``||e_j||`` at or below :data:`~supercav.report.tables.ROUNDING_BOUND`
     ``||e_0||`` and a ratio at or below that bound are written as the bound (``*_below`` columns,
     :func:`supercav.report.tables.bound_rounding`), and ``worst_ratio`` is taken over the trials
-    whose ``||e_j||`` is above it (a ratio of two noise values is noise too). The other norms
-    and ratios keep the digits above that bound (rounding noise of that size leaves them alone).
+    whose ``||e_j||`` and ``||e_{j+1}||`` are both above :data:`RATIO_FLOOR` ``||e_0||``
+    (:func:`resolved_worst_ratio`: a ratio with a norm at the noise floor is noise too), as is
+    ``worst_ratio_above_floor`` (above ``floor``; ``monotone`` is judged on it at full precision).
+    The other norms and ratios keep the digits above that bound (rounding noise of that size
+    leaves them alone).
     """
     rows = []
     for res in runs.values():
         row = convergence_summary(res, dt, label)
-        row["worst_ratio"] = worst_ratio_above_floor(res.error_norms, ROUNDING_BOUND)
+        row["worst_ratio"] = resolved_worst_ratio(res.error_norms, RATIO_FLOOR)
         row["trials_run"] = int(res.table["trial"].iloc[-1])
         row["diverged_at"] = np.nan if res.diverged_at is None else int(res.diverged_at)
-        row["worst_ratio_above_floor"] = worst_ratio_above_floor(res.error_norms, floor)
-        row["monotone"] = bool(row["worst_ratio_above_floor"] <= 1.0 + 1e-9)
+        row["worst_ratio_above_floor"] = resolved_worst_ratio(res.error_norms, floor)
+        row["monotone"] = bool(worst_ratio_above_floor(res.error_norms, floor) <= 1.0 + 1e-9)
         col = res.table.get("sym_rayleigh")
         row["final_sym_rayleigh"] = (float(np.round(col.iloc[-1], RAYLEIGH_DECIMALS)) + 0.0
                                      if col is not None else np.nan)
