@@ -157,9 +157,9 @@ save_figure(fig, ctx.out["figures"] / "fig7_uncertainty_large.png")
 # ## Tables: convergence per case and Proposition 1 (eq. (60)) trial by trial
 
 # %%
-conv = pd.DataFrame(small.rows + mid.rows + large.rows)
+conv = case2.convergence_table(small.rows + mid.rows + large.rows)
 write_table(conv, ctx.out["root"], "case2_convergence", title="Case 2: convergence under uncertainty")
-prop = pd.concat(small.checks + mid.checks + large.checks, ignore_index=True)
+prop = case2.proposition1_trials(small.checks + mid.checks + large.checks)
 write_table(prop, ctx.out["root"], "case2_proposition1_trials", markdown=False)
 prop_summary = (prop.groupby(["variant", "case"], sort=False)
                 .agg(delta_norm=("delta_norm", "first"), trials=("trial", "size"),

@@ -576,6 +576,17 @@ def family_figure(df, value: str, ylabel: str, title: str, logy: bool = True, by
 # ======================================================================================
 # notebook 05: the size of Delta under "10 % parameter uncertainty"
 # ======================================================================================
+def snap_axes(fig, step: float = 1e-3) -> None:
+    """Every axes of ``fig`` moved to the grid of ``step`` (figure fraction, about a pixel): the
+    layout that ``tight_layout`` computes from tick labels placed by the data limits moves by
+    rounding-level amounts from one CPU's kernels to another's, and would move a spine across a
+    pixel's edge now and then; on the grid it does not."""
+    for ax in fig.axes:
+        p = ax.get_position()
+        x0, y0, x1, y1 = (round(c / step) * step for c in (p.x0, p.y0, p.x1, p.y1))
+        ax.set_position([x0, y0, x1 - x0, y1 - y0])
+
+
 def delta_histogram(delta_norms: dict, bound_small: float, title: str):
     """Histogram of ||Delta||_2 per variant (``{variant: sequence of norms}``, 20 bins), with the
     0.2 of eq. (63) (``bound_small``) and the 1 of eq. (59) as vertical lines."""
@@ -586,6 +597,7 @@ def delta_histogram(delta_norms: dict, bound_small: float, title: str):
     ax.axvline(1.0, color="k", ls=":", label="1 (eq. 59)")
     ax.set_xlabel("||Delta||_2"); ax.set_ylabel("draws"); ax.legend(); ax.set_title(title)  # noqa: E702
     fig.tight_layout()
+    snap_axes(fig)
     return fig
 
 
@@ -604,6 +616,7 @@ def delta_horizon_figure(table, bound_small: float, title: str):
     ax.set_yscale("log"); ax.set_xlabel("horizon (s)"); ax.set_ylabel("||Delta||_2"); ax.legend(fontsize=8)  # noqa: E702
     ax.set_title(title)
     fig.tight_layout()
+    snap_axes(fig)
     return fig
 
 

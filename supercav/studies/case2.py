@@ -15,6 +15,7 @@ import pandas as pd
 
 from supercav.ilc.trials import run_trials
 from supercav.report import plots
+from supercav.report.tables import digits_fixed, round_significant, significant
 from supercav.studies import prop1_radius as p1
 from supercav.studies.delta_size import MATRIX_SETS, horizon_rows, nominal_loop, reading_row, vertex_search
 from supercav.studies.experiments import adaptive_from_scenario, problem_with_true_plant
@@ -22,7 +23,8 @@ from supercav.studies.uncertainty import RISE_RTOL, DeltaSpec, one_trial_terms, 
 
 __all__ = ["HORIZONS_DELTA", "EXPRESSION_BOUND", "BRACKET_TOL", "COST_DELTAS", "SWITCH_TRIALS", "delta_distribution",
            "delta_readings", "exact_expression", "worst_causal_series", "causal_below_one", "fixed_causal_counterexample",
-           "slowest_causal_run", "large_rises", "prop1_verification_levels", "bracket_ordered", "corrected_proposition1"]
+           "slowest_causal_run", "large_rises", "prop1_verification_levels", "bracket_ordered", "corrected_proposition1",
+           "convergence_table", "proposition1_trials", "first_near_max"]
 
 #: Trial lengths (s) of table ``case2_delta_horizon``: how ||Delta|| grows with the trial length.
 HORIZONS_DELTA = (1.0, 1.5, 3.0, 6.0)
@@ -34,6 +36,52 @@ BRACKET_TOL = 1 + 1e-9
 COST_DELTAS = (0.1, 0.5, 0.9)
 #: Trials t0 of the gain steps of table ``prop1_trial_varying`` (the review's 10 and 60).
 SWITCH_TRIALS = (10, 60)
+# Significant digits that the computations fix, from the largest relative difference between the
+# runner's pinned kernels and OpenBLAS Sandybridge with numpy's SSE4.2 baseline
+# (tools/other_kernels.py; docs/reproducibility.md), with a margin of 100 (digits_fixed):
+#: ``case2_convergence``'s error norms and ratios (200 trials under Delta; 2.3e-12): 9.
+CONVERGENCE_DIGITS = digits_fixed(2.3e-12)
+#: ``case2_proposition1_trials``' two sides of eq. (60) (9.8e-12): 9; ``bound_holds`` and
+#: ``monotone`` are judged at full precision.
+EQ60_DIGITS = digits_fixed(9.8e-12)
+#: ``prop1_radius``'s exact unstructured radius and its minimum and maximum in
+#: ``prop1_radius_summary`` (1.0e-12): 10.
+RADIUS_DIGITS = digits_fixed(1.0e-12)
+#: ``prop1_step_cost``'s final and worst ratios (8.8e-12): 9.
+STEP_COST_DIGITS = digits_fixed(8.8e-12)
+#: Radii within this relative distance of their maximum are ties: ``r_unstructured_max_trial`` is the
+#: first trial among them (the radius saturates at 1, where an argmax picks one CPU's rounding).
+MAX_TIE_RTOL = 1e-8
+#: Columns of ``case2_convergence`` rounded to :data:`CONVERGENCE_DIGITS`.
+CONVERGENCE_ROUNDED = ("e_1", "e_2", "e_5", "e_10", "e_20", "e_50", "e_100", "worst_ratio", "final_ratio",
+                       "u_peak_rad", "u_energy_rad2_s")
+#: Columns of ``prop1_step_cost`` rounded to :data:`STEP_COST_DIGITS`.
+STEP_COST_ROUNDED = ("final_ratio", "undamped_final_ratio", "worst_ratio_under_worst_delta")
+
+
+def convergence_table(rows) -> pd.DataFrame:
+    """Table ``case2_convergence`` from the rows of :func:`~supercav.studies.experiments.run_uncertainty_cases`:
+    the error norms after trial 0 and the ratios to :data:`CONVERGENCE_DIGITS` significant digits."""
+    return round_significant(pd.DataFrame(rows), CONVERGENCE_ROUNDED, CONVERGENCE_DIGITS)
+
+
+def proposition1_trials(checks) -> pd.DataFrame:
+    """Table ``case2_proposition1_trials`` from the eq. (60) checks of the runs: ``lhs`` and ``rhs``
+    to :data:`EQ60_DIGITS` significant digits (their comparison, ``bound_holds``, was made at full precision)."""
+    return round_significant(pd.concat(checks, ignore_index=True), ("lhs", "rhs"), EQ60_DIGITS)
+
+
+def first_near_max(values, rtol: float = MAX_TIE_RTOL) -> int:
+    """Index of the first entry within ``rtol`` (relative) of the maximum of ``values``: a stable
+    argmax over near-ties.
+
+    Examples
+    --------
+    >>> first_near_max([0.5, 1.0 - 1e-12, 1.0, 1.0 - 1e-13]), first_near_max([0.5, 0.9, 0.7])
+    (1, 1)
+    """
+    v = np.asarray(values, dtype=float)
+    return int(np.flatnonzero(v >= np.nanmax(v) * (1.0 - rtol))[0])
 
 
 def delta_distribution(draws: dict, unc: dict, seed: int) -> pd.DataFrame:
@@ -278,7 +326,7 @@ def _radius_rows(variant: str, R: dict, adversarial: pd.DataFrame) -> list[dict]
     for i, t in enumerate(R["trial"]):
         at = adversarial[adversarial["first_rise_trial"] == t]
         row = {"variant": variant, "trial": int(t), "kappa": float(R["kappa"][i]), "r_cert": float(R["r_cert"][i]),
-               "r_unstructured_exact": float(R["r_unstructured_exact"][i]),
+               "r_unstructured_exact": significant(float(R["r_unstructured_exact"][i]), RADIUS_DIGITS),
                "r_causal_exact": float(R["r_causal_one_step"][i]), "r_fixed_causal_counterexample": np.nan,
                "method": "exact one-step radii from the nominal e_(t-1); no fixed causal counterexample first rises here"}
         if len(at):
@@ -355,7 +403,8 @@ def corrected_proposition1(channels: dict, search: pd.DataFrame, adversarial: pd
         a = adversarial[adversarial.variant == v]
         fixed = fixed_causal_counterexample(ch, a)                            # (iii)
         radius_rows += _radius_rows(v, R, a)
-        cost = pd.DataFrame(p1.cost_rows(ch, [COST_DELTAS[0], float(bound_small), *COST_DELTAS[1:]], cost_trials))
+        cost = round_significant(pd.DataFrame(p1.cost_rows(ch, [COST_DELTAS[0], float(bound_small), *COST_DELTAS[1:]],
+                                                           cost_trials)), STEP_COST_ROUNDED, STEP_COST_DIGITS)
         cost_tables.append(cost)                                              # (iv)
         sw_rows = pd.DataFrame(p1.gain_step_rows(ch, R["r_cert"], [t for t in SWITCH_TRIALS if t < n_trials], n_trials))
         switch_tables.append(sw_rows)
@@ -374,10 +423,10 @@ def corrected_proposition1(channels: dict, search: pd.DataFrame, adversarial: pd
             "r_cert_min_proof": min_case, "kappa_monotone": bool(np.all(np.diff(R["kappa"]) <= 0)),
             "r_cert_last": float(R["r_cert"][-1]), "r_cert_refined": refined,
             "r_cert_rho_gain_max_if_monotone": float(np.max(R["r_cert_rho"] / R["r_cert"] - 1)),
-            "r_unstructured_min": float(R["r_unstructured_exact"].min()),
+            "r_unstructured_min": significant(float(R["r_unstructured_exact"].min()), RADIUS_DIGITS),
             "r_unstructured_min_trial": int(np.argmin(R["r_unstructured_exact"]) + 1),
-            "r_unstructured_max": float(R["r_unstructured_exact"].max()),
-            "r_unstructured_max_trial": int(np.argmax(R["r_unstructured_exact"]) + 1),
+            "r_unstructured_max": significant(float(R["r_unstructured_exact"].max()), RADIUS_DIGITS),
+            "r_unstructured_max_trial": first_near_max(R["r_unstructured_exact"]) + 1,  # ties: MAX_TIE_RTOL
             "r_causal_one_step_min": float(R["r_causal_one_step"].min()),
             "bracket_rows": int(ordered.size), "bracket_rows_ordered": int(ordered.sum()),
             "causal_counterexample": fixed["top"], "causal_counterexample_method": fixed["method"],
