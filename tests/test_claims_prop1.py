@@ -197,7 +197,7 @@ def test_c10_rests_on_the_runs_and_says_the_radius_bound_decides_it(tmp_path):
     c = evaluate_claims(tmp_path, variants=("paper",)).set_index("claim_id")
     ev = c.loc["C10", "evidence_paper"]
     assert c.loc["C10", "verdict_paper"] == "holds" and "first rise at trial 1" in ev
-    assert "follows from the radius bound" in ev and "f(1, rho) = 1 < 1.2 (largest 0.98, trial 43 of 100)" in ev
+    assert "follows from the radius bound" in ev and "f(1, rho) = 1 < 1.2 (largest 0.98, first within 1e-8 of it at trial 43 of 100)" in ev
     pd.DataFrame([dict(base, worst_ratio=0.99, final_ratio=0.5)]).to_csv(tmp_path / "case2_convergence.csv", index=False)
     assert evaluate_claims(tmp_path, variants=("paper",)).set_index("claim_id").loc["C10", "verdict_paper"] == "fails"
     assert p1.one_step_radius(1.0, np.linspace(0.01, 0.99, 9)) == pytest.approx(1.0, rel=1e-12)

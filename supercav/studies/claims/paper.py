@@ -501,8 +501,8 @@ def _no_guarantee_large(tables, variant):
     if r is not None:  # where they rise, and the bound that makes the verdict a theorem
         ev += (f"; where: {r['large_rise_text']}; the verdict also follows from the radius bound: on every trial the exact "
                f"one-step radius over all Delta is f(c, rho) <= f(1, rho) = 1 < 1.2 (largest "
-               f"{_finite(r['r_unstructured_max'], 'r_unstructured_max'):.3g}, trial {int(r['r_unstructured_max_trial'])}"
-               f" of {int(r['n_trials'])})")
+               f"{_finite(r['r_unstructured_max'], 'r_unstructured_max'):.3g}, first within 1e-8 of it at trial "
+               f"{int(r['r_unstructured_max_trial'])} of {int(r['n_trials'])})")
     return ("holds" if rising else "fails"), ev
 
 
