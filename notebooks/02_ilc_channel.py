@@ -209,7 +209,7 @@ comparison[["variant", "H+H^T", "method", "e_0", "e_1", "e_10", "final_ratio", "
 # e^T (H + H^T) e = 0. The runner records this quotient in the `sym_rayleigh` column (row j
 # holds the quotient of e_{j−1}, the error used to form u_j); it is checked here against a
 # direct computation from the stored errors (to the bound printed: their difference is rounding
-# noise; the last quotient to 12 decimals, as `final_sym_rayleigh`). For adaptive POILC the same column holds
+# noise; the last quotient rounded as `final_sym_rayleigh` is). For adaptive POILC the same column holds
 # e^T (H P + P^T H^T) e / ||e||², which tends to the value of Q_d = −I (−1) as P converges.
 
 # %%
