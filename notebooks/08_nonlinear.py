@@ -55,9 +55,10 @@ params = validate_parameters(globals(), "08_nonlinear")
 import numpy as np
 import pandas as pd
 from supercav.report.figures import save_figure
-from supercav.vehicle.nonlinear import InputLimits, yaw_lifted_plant
-from supercav.studies.nonlinear_vehicle import (RunSpec, check_study_parameters, fin_lqr_rows, floor_summary, long_rows,
-                                      nominal_npz_arrays, run_specs, setups_at, true_floors, validity_row)
+from supercav.vehicle.nonlinear import InputLimits
+from supercav.studies.nonlinear_vehicle import (NONLINEAR_ROUNDING, NPZ_DIGITS, RunSpec, check_study_parameters,
+                                               fin_lqr_rows, floor_summary, long_rows, nominal_npz_arrays,
+                                               run_specs, setups_at, true_floors, validity_row, yaw_check_text)
 from supercav.report import plots_nonlinear as plots
 from supercav.report.tables import write_npz, write_table
 from supercav.studies.notebook import notebook_context
@@ -96,7 +97,7 @@ validity = pd.DataFrame([validity_row(setups[s.level][s.variant], r, ctx.scenari
 write_table(validity, ctx.out["root"], "nonlinear_validity",
             title="Nonlinear vehicle: how far the learnt manoeuvre goes into the nonlinearity")
 for v in params.variants:
-    save_figure(plots.nominal_figure(runs_nominal, amplitudes, v, DT, NL["alpha_bound"]),
+    save_figure(plots.nominal_figure(runs_nominal, amplitudes, v, DT, NL["alpha_bound"], rounding=NONLINEAR_ROUNDING),
                 ctx.out["figures"] / f"08_nominal_{v}.png")
 validity
 
@@ -209,17 +210,16 @@ summary_lim
 
 # %%
 if "consistent" in params.variants:
-    s0 = setups[A0]["consistent"]
-    H_yaw, K_yaw = yaw_lifted_plant(s0)
-    print("max |H_yaw - H_pitch| =", float(np.max(np.abs(H_yaw.dense() - s0.H.dense()))),
-          "of max |H| =", float(np.max(np.abs(s0.H.dense()))), "; K_yaw =", K_yaw, "K_pitch =", s0.fin.K)
+    print(yaw_check_text(setups[A0]["consistent"]))  # the difference as the bound it is checked against
 
 # %% [markdown]
 # ## Tables and data
 # `nonlinear_trials.csv`: one row per (variant, method, model, condition, level, seed, trial).
 # `data/nonlinear_<variant>.npz`: the last trial of the nominal run of the proposed method
-# (model `lti`, default amplitude); ||r − q|| over the learnable samples equals that trial's
-# `error_norm` (checked here and in the tests).
+# (model `lti`, default amplitude), each array to 12 significant digits of its largest entry (key
+# `significant_digits`); ||r − q|| over the learnable samples equals that trial's `error_norm`
+# to the digits the table keeps (those above the rounding level 10⁻¹² ||e_0||; checked here and in
+# the tests).
 
 # %%
 all_runs = runs_nominal + runs_cond + runs_lim
@@ -232,11 +232,12 @@ for s, r, _ in runs_nominal:
     if s.method == "proposed" and s.model == "lti" and s.level == A0:
         setup = setups[A0][s.variant]
         arrays = nominal_npz_arrays(setup, r, ctx.scenario.meta["vehicle_file"])
-        write_npz(ctx.out["data"] / f"nonlinear_{s.variant}.npz", **arrays)
+        write_npz(ctx.out["data"] / f"nonlinear_{s.variant}.npz", significant_digits=NPZ_DIGITS, **arrays)
         l = int(arrays["l"])
         e = arrays["r_full"][l:l + N] - arrays["q"][l:l + N]
         row = trials[(trials.variant == s.variant) & (trials.method == "proposed") & (trials.model == "lti")
                      & (trials.condition == "nominal") & (trials.level == A0)].iloc[-1]
-        assert np.isclose(np.linalg.norm(e[np.isfinite(e)]), row["error_norm"], rtol=1e-12), s.variant
+        # the table keeps the digits above the rounding level: within 5 x that level of the npz's norm
+        assert abs(np.linalg.norm(e[np.isfinite(e)]) - row["error_norm"]) <= 5 * NONLINEAR_ROUNDING * r.error_norms[0]
 # no wall-clock print: the executed copy must be the same on every run (reproduce reports the time)
 print(f"notebook 08: {len(all_runs)} runs, {len(trials)} table rows")

@@ -6,11 +6,11 @@ import pytest
 
 from supercav.studies.claims import BEYOND_CLAIMS, evaluate_beyond_claims
 from supercav.paths import repo_root
-from supercav.studies.nonlinear_vehicle import (LONG_COLUMNS, RunSpec, check_study_parameters, floor_summary,
+from supercav.studies.nonlinear_vehicle import (LONG_COLUMNS, NONLINEAR_ROUNDING, RunSpec, check_study_parameters, floor_summary,
                                       long_rows, nominal_npz_arrays, run_specs, setups_at)
 from supercav.vehicle.params import load_scenario, load_vehicle
 from supercav.runner.nbparams import NotebookParameterError, check_parameters, notebook
-from supercav.report.tables import write_npz
+from supercav.report.tables import trimmed_above, write_npz
 
 ROOT = repo_root()
 SCENARIO = ROOT / "data/scenarios/default.toml"
@@ -61,7 +61,10 @@ def test_npz_matches_table_error_norm(small_study, tmp_path):
         l, N = int(z["l"]), setups[spec.variant].problem.N
         e = z["r_full"][l:l + N] - z["q"][l:l + N]
         row = t[(t.variant == spec.variant) & (t.method == "proposed") & (t.condition == "nominal")].iloc[-1]
-        assert np.isclose(np.linalg.norm(e[np.isfinite(e)]), row["error_norm"], rtol=1e-12, atol=0)
+        # the table keeps the digits above the rounding level (NONLINEAR_ROUNDING ||e_0||): the same digits
+        limit = NONLINEAR_ROUNDING * res.error_norms[0]
+        assert np.isclose(trimmed_above(np.linalg.norm(e[np.isfinite(e)]), limit), row["error_norm"],
+                          rtol=1e-12, atol=0)
         assert z["delta_c"].shape == (z["t"].size - 1,) and z["x0"].shape == (2,)
 
 

@@ -46,9 +46,14 @@ def _exit_note(fig) -> float:
     return (0.3 + 0.15 * text.count("\n")) / fig.get_figheight()
 
 
-def nominal_figure(runs, amplitudes, variant: str, dt: float, alpha_bound: float):
+def nominal_figure(runs, amplitudes, variant: str, dt: float, alpha_bound: float, rounding: float = 1e-12):
     """||e_j|| against plant experiments (probes counted) per method and model, one panel per amplitude;
-    trial 0's |alpha| where every run of a panel left the domain there (dt in s, alpha_bound in rad)."""
+    trial 0's |alpha| where every run of a panel left the domain there (dt in s, alpha_bound in rad).
+
+    A norm at or below the rounding level ``rounding`` ||e_0|| (relative; the studies' NONLINEAR_ROUNDING)
+    is rounding noise: it is drawn at that level, and the band below it is shaded, so that no CPU's
+    digits of the noise are drawn as data.
+    """
     fig, axes = plt.subplots(1, len(amplitudes), figsize=(11, 4.2), squeeze=False)
     exited = False
     for ax, amp in zip(axes[0], amplitudes):
@@ -57,10 +62,14 @@ def nominal_figure(runs, amplitudes, variant: str, dt: float, alpha_bound: float
             exited = True
             _exit_panel(ax, panel, dt, alpha_bound, f"{variant}, {amp:g} rad/s")
             continue
+        level = max((rounding * float(res.error_norms[0]) for _, res, _ in panel), default=0.0)
         for spec, res, extra in panel:
             color, ls = _STYLE.get((spec.method, spec.model), ("k", ":"))
-            ax.plot(res.experiments + extra, res.error_norms, color=color, ls=ls,
+            ax.plot(res.experiments + extra, np.maximum(res.error_norms, level), color=color, ls=ls,
                     label=f"{spec.method} ({spec.model})" + (" diverged" if res.diverged_at is not None else ""))
+        if level > 0:
+            ax.axhspan(level / 10, level, color="0.85", zorder=0, gid="reference",
+                       label=f"rounding level ({rounding:g} ||e_0||): noise drawn at it")
         ax.set(yscale="log", xlabel="plant experiments (trials + probes)", ylabel="||e_j|| (rad/s)",
                title=f"{variant}: command amplitude {amp:g} rad/s")
         ax.grid(alpha=0.3, which="both")

@@ -185,6 +185,41 @@ def _trimmed(value: float, limit: float) -> float:
     return float(f"{value:.{digits}g}")
 
 
+def trimmed_above(values, limit):
+    """``values`` (an array) each to the significant digits above the noise ``limit`` (a scalar or
+    an array like ``values``): ``floor(log10(|v| / limit))`` digits, at least 1 and at most 12, as
+    :func:`bound_rounding` keeps; entries at or below the limit, zeros and NaN unchanged.
+
+    Examples
+    --------
+    >>> trimmed_above(np.array([0.123456789, 1.14243360134e-09, 1e-14]), 1e-13).tolist()
+    [0.123456789, 1.142e-09, 1e-14]
+    """
+    v = np.asarray(values, dtype=float)
+    lim = np.broadcast_to(np.asarray(limit, dtype=float), v.shape)
+    return np.array([_trimmed(float(x), float(m)) for x, m in zip(v.ravel(), lim.ravel())],
+                    dtype=float).reshape(v.shape)
+
+
+def ratios_above(norms, level: float) -> np.ndarray:
+    """The ratios ``norms[j+1] / norms[j]`` of the consecutive pairs whose both entries are above
+    ``level`` (the rounding level of the run, absolute), each to the significant digits above the
+    noise: ``floor(log10(min(norms[j], norms[j+1]) / level))``, at least 1 and at most 12, as
+    :func:`trimmed_above` keeps for a norm (a ratio with a noise value is noise).
+
+    Examples
+    --------
+    >>> ratios_above(np.array([1.0, 0.123456, 1.4e-9, 1e-13]), 1e-12).tolist()
+    [0.123456, 1.13e-08]
+    """
+    en = np.asarray(norms, dtype=float)
+    both = (en[:-1] > level) & (en[1:] > level)
+    low = np.minimum(en[:-1], en[1:])[both]
+    ratio = en[1:][both] / en[:-1][both]
+    digits = [int(min(12, max(1, np.floor(np.log10(m / level))))) if np.isfinite(m) else 12 for m in low]
+    return np.array([significant(float(q), d) for q, d in zip(ratio, digits)], dtype=float)
+
+
 def bounded_pair(name: str, value, scale: float = 1.0, bound: float = ROUNDING_BOUND) -> dict:
     """``{name: value, name_below: None}``, or ``{name: None, name_below: bound * scale}`` when
     ``0 < |value| <= bound * scale``: one row of a table whose every row has both columns (a sweep's).

@@ -16,18 +16,19 @@ import math
 import numpy as np
 import pandas as pd
 
-from supercav.report.tables import bound_rounding
+from supercav.report.tables import bound_rounding, digits_fixed, ratios_above, significant, trimmed_above
 from supercav.studies.experiments import adaptive_from_scenario
 from supercav.ilc.constrained import ClippedILC, ConstrainedNormOptimalILC, RateConstrainedNormOptimalILC
 from supercav.ilc.peers import ModelFreeGradientILC, NormOptimalILC, QFilteredILC, estimate_plant_gain
 from supercav.ilc.trials import TrialResult, run_trials_batch
-from supercav.vehicle.nonlinear import InputLimits, LTVRelinearization, NonlinearLoopPlant, simulate_loop
+from supercav.vehicle.nonlinear import (InputLimits, LTVRelinearization, NonlinearLoopPlant, simulate_loop,
+                                       yaw_lifted_plant)
 from supercav.vehicle.scenario import build_vehicle_ilc
 
 __all__ = [
     "LONG_COLUMNS", "METHODS", "MODELS", "check_study_parameters", "setups_at", "RunSpec",
-    "run_specs", "long_rows", "floor_summary", "nominal_npz_arrays", "peak_state", "true_floors",
-    "fin_lqr_rows",
+    "run_specs", "long_rows", "floor_summary", "NONLINEAR_ROUNDING", "NPZ_DIGITS",
+    "VALIDITY_GAP_DIGITS", "U_PEAK_DIGITS", "yaw_check_text", "nominal_npz_arrays", "peak_state", "true_floors", "fin_lqr_rows",
 ]
 
 #: Columns of reports/tables/nonlinear_trials.csv, in order (issue 12).
@@ -40,6 +41,14 @@ MODELS = ("lti", "ltv", "none")
 #: ten times :data:`supercav.report.tables.ROUNDING_BOUND`: a norm-optimal run on the nonlinear loop
 #: converges to noise up to about 2e-13 ||e_0|| (measured: 2.1e-14 at ||e_0|| = 0.134 rad/s).
 NONLINEAR_ROUNDING = 1e-12
+#: Significant digits of ``relative_gap_to_lifted`` (``nonlinear_validity``): the gap is the norm of a
+#: difference of two near-equal error vectors, and OpenBLAS's Haswell and Sandybridge kernels gave
+#: values differing by 2.4e-11 relative (docs/reproducibility.md).
+VALIDITY_GAP_DIGITS = digits_fixed(2.4e-11)
+#: Significant digits of the input peaks ``u_peak_rad`` (``nonlinear_trials``, ``nonlinear_summary``):
+#: the kernels move the inputs by up to 5e-15 of their peak (measured, Haswell against Sandybridge),
+#: and the trial table holds about 4e3 peaks, so the margin is 1e5 rather than 100.
+U_PEAK_DIGITS = digits_fixed(5e-15, margin=1e5)
 
 
 def _bad(name: str, expected: str, value) -> ValueError:
@@ -166,7 +175,11 @@ def long_rows(runs) -> pd.DataFrame:
 
     An ``||e_j||`` at rounding level (at or below :data:`NONLINEAR_ROUNDING`
     ``||e_0||``: a run that converged to machine precision) is written as that bound in
-    ``error_norm_below``, its ``error_norm`` empty; ``error_norm_below`` is empty elsewhere.
+    ``error_norm_below``, its ``error_norm`` empty; ``error_norm_below`` is empty elsewhere. The
+    other norms keep only the significant digits above that bound
+    (:func:`supercav.report.tables.trimmed_above`): the kernels' rounding moves ||e_j|| by about
+    5e-16 ||e_0|| absolute (measured between OpenBLAS's Haswell and Sandybridge kernels), so the
+    digits of a norm near the bound are noise even where its leading ones are not.
     """
     frames = []
     for spec, res, _ in runs:
@@ -180,9 +193,10 @@ def long_rows(runs) -> pd.DataFrame:
         frames.append(pd.DataFrame({
             "variant": spec.variant, "method": spec.method, "model": spec.model,
             "condition": spec.condition, "level": float(spec.level), "seed": int(spec.seed),
-            "trial": t["trial"].to_numpy(), "error_norm": np.where(noise, np.nan, en),
+            "trial": t["trial"].to_numpy(),
+            "error_norm": np.where(noise, np.nan, trimmed_above(en, NONLINEAR_ROUNDING * en[0])),
             "error_norm_below": np.where(noise, NONLINEAR_ROUNDING * en[0], np.nan),
-            "u_peak_rad": t["u_peak_rad"].to_numpy(),
+            "u_peak_rad": significant(t["u_peak_rad"].to_numpy(dtype=float), U_PEAK_DIGITS),
             "saturated_fraction": t["saturated_fraction"].to_numpy(), "diverged": diverged,
         }))
     df = pd.concat(frames, ignore_index=True)[list(LONG_COLUMNS)]
@@ -205,8 +219,10 @@ def floor_summary(runs, N: int, tail: int = 10, within: float = 1.1, true: dict 
 
     A run that converges to rounding level (||e_j|| <= :data:`NONLINEAR_ROUNDING`
     ||e_0||) ends in noise: its ``e_final`` and ``floor`` are written as that bound (``*_below``
-    columns), the trial reaching the floor is the first at that level, and ``max_rise_ratio`` is
-    taken over the trials above it (a ratio of two noise values is noise).
+    columns; the other values keep the digits above it), the trial reaching the floor is the first at
+    that level, and ``max_rise_ratio`` is
+    taken over the pairs of trials both above it (a ratio with a noise value is noise), each ratio
+    to the digits its smaller norm keeps above the level (:func:`supercav.report.tables.ratios_above`).
     """
     rows = []
     for i, (spec, res, extra) in enumerate(runs):
@@ -216,7 +232,7 @@ def floor_summary(runs, N: int, tail: int = 10, within: float = 1.1, true: dict 
         target = level if floor <= level else within * floor
         hit = np.nonzero(en <= target)[0] if np.isfinite(floor) else np.array([])
         rise = np.diff(en) - (1e-9 * en[:-1] + 1e-12)
-        above = en[:-1] > level
+        ratios = ratios_above(en, level)
         rows.append({
             "variant": spec.variant, "method": spec.method, "model": spec.model,
             "condition": spec.condition, "level": float(spec.level), "seed": int(spec.seed),
@@ -226,14 +242,19 @@ def floor_summary(runs, N: int, tail: int = 10, within: float = 1.1, true: dict 
             "true_floor": float((true or {}).get(i, np.nan)),
             "trial_reaching_floor": int(hit[0]) if hit.size else -1,
             "monotone": bool(np.all(rise <= 0)) if res.diverged_at is None else False,
-            "max_rise_ratio": (float(np.max(en[1:][above] / np.maximum(en[:-1][above], 1e-300)))
-                               if above.any() else np.nan),
-            "u_peak_rad": float(res.table["u_peak_rad"].iloc[-1]),
+            "max_rise_ratio": float(np.max(ratios)) if ratios.size else np.nan,
+            "u_peak_rad": significant(float(res.table["u_peak_rad"].iloc[-1]), U_PEAK_DIGITS),
             "saturated_fraction": float(res.table["saturated_fraction"].iloc[-1]),
             "experiments": int(res.experiments[-1] + extra),
         })
-    return bound_rounding(pd.DataFrame(rows), ["e_final", "floor"], bound=NONLINEAR_ROUNDING, scale="e_0",
-                          trim_digits=False)
+    return bound_rounding(pd.DataFrame(rows), ["e_final", "floor"], bound=NONLINEAR_ROUNDING, scale="e_0")
+
+
+#: Significant digits (of each array's largest entry, :func:`supercav.report.tables.quantized`) of
+#: ``reports/data/nonlinear_<variant>.npz``: the trajectories differ between OpenBLAS's Haswell and
+#: Sandybridge kernels by up to 2.7e-15 of each array's largest entry; none of their 3010 entries flips at
+#: 12 digits (measured).
+NPZ_DIGITS = 12
 
 
 def nominal_npz_arrays(setup, res: TrialResult, vehicle_file: str) -> dict:
@@ -267,7 +288,7 @@ def validity_row(setup, res: TrialResult, small_angle_bound: float) -> dict:
     Peaks of |alpha|, |alpha_c|, |q| against the scenario's small-angle bound; the change of
     the cavitator normal-force slope, 3 k2 alpha_c^2 / |k3 - k1| (eq. (10) at delta_c = 0);
     and the relative gap between the nonlinear error and the lifted prediction for the same
-    input, ||e_nl - e_lifted|| / ||r||.
+    input, ||e_nl - e_lifted|| / ||r|| (to :data:`VALIDITY_GAP_DIGITS` significant digits).
     """
     v = setup.vehicle
     p = peak_state(setup, res)
@@ -278,7 +299,26 @@ def validity_row(setup, res: TrialResult, small_angle_bound: float) -> dict:
             "inside_bound": bool(p["alpha_peak_rad"] <= small_angle_bound
                                  and p["alpha_c_peak_rad"] <= small_angle_bound),
             "cavitator_slope_change": float(3 * v.k2 * p["alpha_c_peak_rad"] ** 2 / abs(v.k3 - v.k1)),
-            "relative_gap_to_lifted": float(gap)}
+            # the norm of a difference of near-equal vectors: to the digits the kernels fix
+            "relative_gap_to_lifted": significant(float(gap), VALIDITY_GAP_DIGITS)}
+
+
+def yaw_check_text(setup, bound: float = 1e-13, digits: int = 6) -> str:
+    """The yaw channel against the pitch one (the sign map), as notebook 08 prints it.
+
+    The yaw lifted H (built independently, :func:`supercav.vehicle.nonlinear.yaw_lifted_plant`) equals
+    the pitch one up to rounding: ``max |H_yaw - H_pitch|`` is written as the bound ``bound max |H|``
+    it is checked against (ValueError if it exceeds it), not as one CPU's digits of the noise; the
+    gains K_yaw and K_pitch (= -K_yaw S, S = diag(1, -1)) to ``digits`` significant digits.
+    """
+    H_yaw, K_yaw = yaw_lifted_plant(setup)
+    Hp = setup.H.dense()
+    scale = float(np.max(np.abs(Hp)))
+    if not float(np.max(np.abs(H_yaw.dense() - Hp))) <= bound * scale:
+        raise ValueError(f"yaw lifted H differs from the pitch one by more than {bound:g} max |H|")
+    gains = lambda K: "[" + ", ".join(f"{k:.{digits}g}" for k in np.ravel(K)) + "]"  # noqa: E731
+    return (f"max |H_yaw - H_pitch| <= {bound:g} max |H| (max |H| = {scale:.{digits}g}); "
+            f"K_yaw = {gains(K_yaw)}, K_pitch = {gains(setup.fin.K)}")
 
 
 def true_floors(runs, setups: dict, tail: int = 10, conditions=("noise", "noise_qfilter")) -> dict:
