@@ -62,7 +62,6 @@ from supercav.report.figures import save_figure
 from supercav.report.tables import ROUNDING_BOUND, to_markdown, write_table
 from supercav.studies import other_plants as op
 from supercav.studies.claims import evaluate_rows
-from supercav.studies import penalty
 from supercav.studies.notebook import notebook_context
 
 ctx = notebook_context(params)  # style, root, output folders
@@ -96,9 +95,8 @@ tables = []
 for s in setups:
     table, runs = op.run_plant(s, params.n_trials)
     tables.append(table)
-    # ||e_j|| / ||e_0|| clipped to [ROUNDING_BOUND, 1e2]: a diverging run does not hide the others, and
-    # rounding noise (below the bound) is drawn as the bound, not as one CPU's digits
-    series = [{"trial": r.table["trial"], "value": np.clip(r.error_norms / r.error_norms[0], ROUNDING_BOUND, 1e2),
+    # ||e_j|| / ||e_0|| clipped to [ROUNDING_BOUND, 1e2], to the digits the kernels fix (op.figure_ratios)
+    series = [{"trial": r.table["trial"], "value": op.figure_ratios(r.error_norms),
                "label": name + ("" if r.diverged_at is None else f" (diverged at trial {r.diverged_at})"),
                "name": name, "ls": "-" if "POILC" in name else "--"} for name, r in runs.items()]
     fig = plots.methods_figure(series, f"{s.name}: the ILC methods",
@@ -160,8 +158,7 @@ horizons.drop(columns="model_inverse_reason")
 # rounding level reached, 10⁻³ no later, final ratio no higher)? Adaptive POILC takes the exact SVD path.
 
 # %%
-penalty_table = penalty.penalty_comparison({s.name: (s, s.ilc) for s in setups}, params.n_trials,
-                                           implementation="svd", kind="plant")
+penalty_table = op.penalty_rows(setups, params.n_trials)  # exact SVD path, to the digits the kernels fix
 write_table(penalty_table, ctx.out["root"], "other_plants_penalty", csv_digits=8,
             title="Constant w against the error-scaled penalty w_j = w_0 ||e_j||^2 on the plants of notebook 10")
 penalty_table[["plant", "method", "penalty", "w0_factor", "trials_to_1e-3", "final_ratio", "final_ratio_below",

@@ -15,7 +15,7 @@ from supercav.ilc.trials import run_trials
 from supercav.ilc.plants import PlantError, load_plant, plant_problem, plant_system
 from supercav.ilc.stall import reachable_floor, run_stall
 from supercav.runner.nbparams import NotebookParameterError, check_parameters, notebook
-from supercav.report.tables import value_or_bound
+from supercav.report.tables import significant, value_or_bound
 from supercav.studies import other_plants as op
 from supercav.studies.claims import PLANT_CLAIMS
 
@@ -120,7 +120,9 @@ def test_plant_rows_certified_radius(setups):
     s = next(s for s in setups if s.name == "moore2006_tutorial")
     sigma = np.linalg.svd(s.H.dense(), compute_uv=False)
     r1 = certified_radius(condition_numbers(sigma, 0.9 / sigma[0] ** 2, -1.0, 1))[0]
-    assert abs(r1 - moore["r_cert_trial1"]) <= 1e-12
+    # the table keeps the digits the kernel families agree on (op.DOUBLE_RATIO_DIGITS): r1 to those digits
+    assert significant(r1, op.DOUBLE_RATIO_DIGITS) == moore["r_cert_trial1"]
+    assert abs(r1 - moore["r_cert_trial1"]) <= 0.5 * 10.0 ** (np.floor(np.log10(r1)) - op.DOUBLE_RATIO_DIGITS + 1)
     for name in NMP:
         assert rows.loc[name, "zeros_outside_unit_circle"] >= 1
         # sigma_min at rounding level: r_cert(1) is written as its bound N eps, not as a value

@@ -34,10 +34,13 @@ from supercav.ilc.gi import gi_lyapunov_bound
 from supercav.ilc.lifted import ILCProblem
 from supercav.ilc.plants import PlantSpec, plant_problem, plant_system
 from supercav.ilc.stall import reachable_floor, run_stall
+from supercav.report.tables import (BOUND_SUFFIX, ROUNDING_BOUND, digits_fixed, ratios_above, round_significant,
+                                    significant, trimmed_above)
 from supercav.studies import section3 as s3
 
 __all__ = ["REFERENCE", "REFERENCE_PROVENANCE", "reference_setup", "plant_setup", "plant_methods", "run_plant",
-           "plant_rows", "true_r_cert", "horizon_rows", "horizon_cases", "stall_search", "STALL_COLUMNS", "TABLES"]
+           "plant_rows", "true_r_cert", "horizon_rows", "merged_zeros", "model_inverse_refusal",
+           "worst_ratio_above", "fixed_digits", "penalty_rows", "figure_ratios", "horizon_cases", "stall_search", "STALL_COLUMNS", "TABLES"]
 
 REFERENCE = "double_mass (reference, minimum phase)"
 #: The double mass's ``provenance`` (the plant files state theirs in ``[meta].provenance``).
@@ -120,8 +123,9 @@ def run_plant(setup, n_trials: int) -> tuple[pd.DataFrame, dict]:
     for alg in methods:
         try:
             runs[alg.name] = run_trials(alg, setup.problem, n_trials, stop_on_divergence=False)
-        except ValueError as exc:
-            reasons[alg.name] = str(exc)
+        except ValueError as exc:  # the model inverse's message: with the true cond(H), not rounding noise
+            reasons[alg.name] = (model_inverse_refusal(setup, METHODS_INVERSE_REASON)
+                                 if isinstance(alg, ModelInverseILC) else str(exc))
     table = s3.comparison_table(runs, setup.dt).set_index("method").reindex([m.name for m in methods]).reset_index()
     # the plants' inputs are not the vehicle's cavitator angle in rad: unit-neutral names, the unit beside them
     table = table.rename(columns={"u_peak_rad": "u_peak", "u_energy_rad2_s": "u_energy"})
@@ -133,18 +137,102 @@ def run_plant(setup, n_trials: int) -> tuple[pd.DataFrame, dict]:
     table["stalls"] = [(runs[m].diverged_at is None and run_stall(runs[m], setup.H, floor).stalled)
                        if m in runs else np.nan for m in table["method"]]
     table["final_sym_rayleigh"] = np.round(table["final_sym_rayleigh"], s3.RAYLEIGH_DECIMALS) + 0.0  # as notebook 02
-    return table, runs
+    for name, level in (("worst_ratio", ROUNDING_BOUND), ("worst_ratio_above_floor", MONOTONE_FLOOR)):
+        # over the pairs of trials both above the level, to the digits above it (not into the noise)
+        table[name] = [worst_ratio_above(runs[m].error_norms, level) if m in runs else np.nan
+                       for m in table["method"]]
+    return fixed_digits(table, METHODS_DIGITS), runs
+
+
+def worst_ratio_above(en, level: float) -> float:
+    """max ||e_j+1|| / ||e_j|| over the consecutive pairs of trials whose both norms are above ``level``
+    ||e_0|| (a ratio with a noise value is noise: the Moore tutorial's Arimoto run ended at 2e-16 ||e_0||,
+    and the ratio into that noise differed by 1.5e-4 between the kernel families), each ratio to the digits
+    its smaller norm keeps above the level (:func:`supercav.report.tables.ratios_above`); NaN if none."""
+    r = ratios_above(np.asarray(en, dtype=float), level * float(en[0]))
+    return float(np.max(r)) if r.size else np.nan
+
+
+def fixed_digits(table: pd.DataFrame, digits: int, bound_digits: int = 3) -> pd.DataFrame:
+    """``table`` with its float columns to ``digits`` significant digits and its bounds (``*_below``) to
+    ``bound_digits`` (:data:`BOUND_DIGITS`): the digits that OpenBLAS's kernel families agree on (docs/reproducibility.md)."""
+    floats = [c for c in table.columns if table[c].dtype.kind == "f"]
+    out = round_significant(table, [c for c in floats if not c.endswith(BOUND_SUFFIX)], digits)
+    return round_significant(out, [c for c in floats if c.endswith(BOUND_SUFFIX)], bound_digits)
+
+
+#: Computed zeros closer than this (relative to max(1, |z|)) are one multiple zero: the zeros of a
+#: double root are only about sqrt(eps) accurate (the Moore tutorial's double discrete zero 0.9802
+#: came out as 0.9802 +- 1.1e-6 under OpenBLAS's Haswell kernels and 0.9802 +- 8e-7j under its
+#: Sandybridge ones), while their mean is accurate to rounding.
+ZERO_MERGE_TOLERANCE = 1e-5
+
+
+def merged_zeros(zeros, tol: float = ZERO_MERGE_TOLERANCE) -> np.ndarray:
+    """``zeros`` with each cluster of computed zeros within ``tol`` max(1, |z|) of one another replaced
+    by its mean, repeated by the cluster's size (the multiplicity), and imaginary parts below
+    ``tol`` max(1, |z|) dropped; sorted by descending modulus, then real part.
+
+    Examples
+    --------
+    >>> merged_zeros([0.9802 + 8e-7j, 0.9802 - 8e-7j, -0.7]).tolist()
+    [(0.9802+0j), (0.9802+0j), (-0.7+0j)]
+    """
+    z = np.asarray(zeros, dtype=complex).ravel()
+    left, out = list(range(z.size)), []
+    while left:
+        i = left.pop(0)
+        near = [j for j in left if abs(z[j] - z[i]) <= tol * max(1.0, abs(z[i]))]
+        left = [j for j in left if j not in near]
+        mean = complex(np.mean(z[[i, *near]]))
+        if abs(mean.imag) <= tol * max(1.0, abs(mean)):
+            mean = complex(mean.real, 0.0)
+        out += [mean] * (1 + len(near))
+    return np.array(sorted(out, key=lambda w: (-abs(w), w.real, -w.imag)), dtype=complex)
 
 
 def _zeros_text(zeros) -> str:
-    return ", ".join(f"{z.real:.4g}" if abs(z.imag) < 1e-12 else f"{z.real:.4g}{z.imag:+.4g}j"
-                     for z in sorted(zeros, key=lambda z: (-abs(z), z.real)))
+    return ", ".join(f"{z.real:.4g}" if z.imag == 0 else f"{z.real:.4g}{z.imag:+.4g}j"
+                     for z in merged_zeros(zeros))
 
 
 def singular_values(setup) -> np.ndarray:
     """The singular values of the set-up's lifted H, descending."""
     return scipy.linalg.svdvals(setup.H.dense())
 
+
+#: Significant digits of the plants' spectra (``other_plants``: eigenvalues of H + H^T, singular values,
+#: r_cert(1) and its true value; ``other_plants_horizons``): OpenBLAS's Haswell and Sandybridge kernels
+#: gave values differing by up to 9.3e-10 relative (sigma_max, r_cert(1) of the Moore tutorial; H itself
+#: comes from a matrix exponential, docs/reproducibility.md).
+SPECTRUM_DIGITS = digits_fixed(9.3e-10)
+#: Decimals of ``log10_r_cert_trial1_true`` from extended precision (the kernels move H, and with it the
+#: true value, by up to 1.4e-11 relative).
+LOG10_DECIMALS = digits_fixed(4e-10)
+#: Significant digits (and decimals of its log10) of a sigma_min / sigma_max that double precision resolves
+#: but only just (within a few decades of the floor N eps: 1.96e-10 on the discrete plant at 1 s moved by
+#: 5.1e-8 relative, its log10 by 2.2e-8 between the two kernel families).
+DOUBLE_RATIO_DIGITS = digits_fixed(5.14e-8)
+#: Significant digits of ``other_plants_methods``' norms, ratios and input sizes: the double-mass reference's
+#: lifted problem itself differs between the kernel families by 1.9e-9 relative (its e_0), and its
+#: diverging Arimoto run's input energy by 1.2e-8 (the largest difference measured).
+METHODS_DIGITS = digits_fixed(1.23e-8)
+#: Significant digits of ``other_plants_stalls``' ``classical_final_ratio`` (2.1e-9 measured) and
+#: ``floor_ratio`` (the reachable floor ||e*|| / ||e_0|| through a rank-truncated pseudo-inverse:
+#: 1.8e-7 measured on the Freeman facility at 4 s).
+STALL_RATIO_DIGITS, FLOOR_RATIO_DIGITS = digits_fixed(2.11e-9), digits_fixed(1.8e-7)
+#: Significant digits of ``other_plants_penalty``'s w, w_rel and final_ratio (3.9e-8 measured), and of its
+#: ``final_rho`` one fewer: the discrete plant's error-scaled adaptive run ends at rho = 0.00267225 within
+#: 1e-10 of a 5-digit rounding boundary (0.0026722499 under one kernel family, 0.0026722500 under the other).
+PENALTY_DIGITS = digits_fixed(3.87e-8)
+PENALTY_RHO_DIGITS = PENALTY_DIGITS - 1
+#: ``worst_ratio_above_floor``'s relative floor (:func:`supercav.studies.section3.comparison_table`'s).
+MONOTONE_FLOOR = 1e-10
+#: Significant digits of a rounding bound (``*_below``: 1e-13 ||e_0||, whose e_0 carries the kernels' digits).
+BOUND_DIGITS = 3
+#: The columns of ``other_plants`` rounded to :data:`SPECTRUM_DIGITS`.
+SPECTRUM_COLUMNS = ("eig_min", "eig_max", "sigma_max", "sigma_min", "sigma_min_below", "r_cert_trial1",
+                    "r_cert_trial1_below", "r_cert_trial1_true")
 
 #: r_cert(1) within this factor of the double-precision floor N eps (or below it) is computed in extended precision.
 EXTENDED_PRECISION_MARGIN = 1e3
@@ -161,6 +249,10 @@ def true_r_cert(setup) -> dict:
     digits; computed once per H). The test is on the double-precision value itself, not on the zeros
     alone: with a small first Markov parameter h_l (a sampled relative-degree-3 plant) sigma_min falls
     below the floor before ``|z|^-N`` does.
+
+    The value is rounded to the digits the kernels fix: from extended precision
+    :data:`SPECTRUM_DIGITS` significant digits and :data:`LOG10_DECIMALS` decimals of its log10, in
+    double precision :data:`DOUBLE_RATIO_DIGITS` of both.
 
     Returns
     -------
@@ -179,11 +271,13 @@ def true_r_cert(setup) -> dict:
     sv = singular_values(setup)
     ratio = float(sv[-1] / sv[0])
     if ratio > EXTENDED_PRECISION_MARGIN * sv.size * np.finfo(float).eps:
-        return {"r_cert_trial1_true": ratio, "log10_r_cert_trial1_true": float(np.log10(ratio)),
+        return {"r_cert_trial1_true": significant(ratio, DOUBLE_RATIO_DIGITS),
+                "log10_r_cert_trial1_true": round(float(np.log10(ratio)), DOUBLE_RATIO_DIGITS),
                 "r_cert_trial1_true_from": "double"}
     digits = needed_digits(np.asarray(setup.system.zeros()), sv.size, 1)
     log10 = float(smallest_singular(H, k=1, digits=digits).sigma_ratio_log10[0])
-    _TRUE_R_CERT[key] = {"r_cert_trial1_true": float(10.0 ** log10), "log10_r_cert_trial1_true": log10,
+    _TRUE_R_CERT[key] = {"r_cert_trial1_true": significant(float(10.0 ** log10), SPECTRUM_DIGITS),
+                         "log10_r_cert_trial1_true": round(log10, LOG10_DECIMALS),
                          "r_cert_trial1_true_from": f"mpmath, {digits} digits"}
     return dict(_TRUE_R_CERT[key])
 
@@ -219,7 +313,31 @@ def plant_rows(setups) -> pd.DataFrame:
     for c in ("sigma_min", "r_cert_trial1"):  # the bound, not one CPU's digits of sigma_min
         table.insert(table.columns.get_loc(c) + 1, c + "_below", table[c].where(noise))
         table[c] = table[c].where(~noise)
-    return table
+    table = round_significant(table, SPECTRUM_COLUMNS, SPECTRUM_DIGITS)  # the digits the kernels fix
+    return round_significant(table, ["r_cert_trial1"], DOUBLE_RATIO_DIGITS)  # as its true value's
+
+
+def model_inverse_refusal(setup, template: str = "cond(H) = {cond:.3g} (true value) exceeds "
+                                                "max_condition = {max_condition:g}") -> str:
+    """Why :class:`~supercav.ilc.peers.ModelInverseILC` does not set up on the set-up's H, or "" if it does.
+
+    The model inverse refuses cond(H) above its ``max_condition``; its own message quotes cond(H) in
+    double precision, which beyond 1/eps is rounding noise (7.6e21 under OpenBLAS's Haswell kernels,
+    8.1e20 under its Sandybridge ones for the same H), so the reason (``template``, with ``cond`` and
+    ``max_condition``) quotes the true value 1 / r_cert(1) (:func:`true_r_cert`).
+    """
+    inverse = ModelInverseILC()
+    try:
+        inverse.reset(setup.H)
+        return ""
+    except ValueError:
+        cond = 10.0 ** -true_r_cert(setup)["log10_r_cert_trial1_true"]
+        return template.format(cond=cond, max_condition=inverse.max_condition)
+
+
+#: ``not_applicable_reason`` of the model inverse in ``other_plants_methods`` (its own message, with the true cond(H)).
+METHODS_INVERSE_REASON = ("H is ill-conditioned: condition number {cond:.3g} (true value, extended precision) "
+                          "exceeds max_condition = {max_condition:.3g}")
 
 
 def horizon_rows(setups_by_horizon) -> pd.DataFrame:
@@ -242,23 +360,39 @@ def horizon_rows(setups_by_horizon) -> pd.DataFrame:
         floor = N * np.finfo(float).eps
         ratio = float(sv[-1] / sv[0])
         true = true_r_cert(s)
-        inverse = ModelInverseILC()
-        try:
-            inverse.reset(s.H)
-            applicable, reason = True, ""
-        except ValueError:  # its message quotes cond(H) in double precision, rounding noise here: the true value
-            applicable = False
-            reason = (f"cond(H) = {10.0 ** -true['log10_r_cert_trial1_true']:.3g} (true value) exceeds "
-                      f"max_condition = {inverse.max_condition:g}")
+        reason = model_inverse_refusal(s)
+        applicable = not reason
         rows.append({"plant": s.name, "horizon_s": float(horizon), "N": N,
                      "zeros_outside_unit_circle": int(np.sum(np.abs(zeros) > 1.0)),
-                     "largest_zero_modulus": float(np.max(np.abs(zeros), initial=0.0)),
-                     "r_cert_trial1": np.nan if ratio <= floor else ratio,
+                     "largest_zero_modulus": significant(float(np.max(np.abs(merged_zeros(zeros)), initial=0.0)),
+                                                         SPECTRUM_DIGITS),
+                     "r_cert_trial1": np.nan if ratio <= floor else significant(ratio, DOUBLE_RATIO_DIGITS),
                      "r_cert_trial1_below": float(f"{floor:.3g}") if ratio <= floor else np.nan, **true,
-                     "cond_H_true": float(10.0 ** -true["log10_r_cert_trial1_true"]),
+                     "cond_H_true": significant(float(10.0 ** -true["log10_r_cert_trial1_true"]),
+                                                DOUBLE_RATIO_DIGITS),
                      f"certifies_{TARGET:g}": bool(true["log10_r_cert_trial1_true"] >= np.log10(TARGET)),
                      "model_inverse_applicable": applicable, "model_inverse_reason": reason})
     return pd.DataFrame(rows)
+
+
+def penalty_rows(setups, n_trials: int) -> pd.DataFrame:
+    """``other_plants_penalty``: :func:`supercav.studies.penalty.penalty_comparison` on the set-ups (the
+    exact SVD path), its floats to :data:`PENALTY_DIGITS` (bounds to :data:`BOUND_DIGITS`)."""
+    from supercav.studies import penalty
+
+    table = penalty.penalty_comparison({s.name: (s, s.ilc) for s in setups}, n_trials, implementation="svd",
+                                       kind="plant")
+    return round_significant(fixed_digits(table, PENALTY_DIGITS), ["final_rho"], PENALTY_RHO_DIGITS)
+
+
+def figure_ratios(error_norms, top: float = 1e2) -> np.ndarray:
+    """||e_j|| / ||e_j0|| as the methods figures draw it: to :data:`METHODS_DIGITS` significant digits and
+    the digits above the rounding bound (:data:`~supercav.report.tables.ROUNDING_BOUND`), clipped to
+    [ROUNDING_BOUND, ``top``]: a diverging run does not hide the others, and rounding noise is drawn as
+    the bound, not as one CPU's digits."""
+    en = np.asarray(error_norms, dtype=float)
+    ratio = trimmed_above(significant(en / en[0], METHODS_DIGITS), ROUNDING_BOUND)
+    return np.clip(ratio, ROUNDING_BOUND, top)
 
 
 def horizon_cases(specs, scales) -> list:
@@ -302,9 +436,10 @@ def stall_search(setups_by_horizon, n_trials: int) -> pd.DataFrame:
         rounding = floor_ratio < FLOOR_RATIO_ROUNDING
         rows.append({"plant": s.name, "horizon_s": float(horizon), "N": s.problem.N, "n_positive": int(np.sum(ev > 0)),
                      "H+H^T": "indefinite" if ev[0] < 0 < ev[-1] else "definite",
-                     "classical_final_ratio": float(en[-1] / en[0]), "stalls": stall.stalled,
+                     "classical_final_ratio": significant(float(en[-1] / en[0]), STALL_RATIO_DIGITS),
+                     "stalls": stall.stalled,
                      "stall_trial": np.nan if stall.trial is None else int(stall.trial),
-                     "floor_ratio": np.nan if rounding else float(floor_ratio),
+                     "floor_ratio": np.nan if rounding else significant(float(floor_ratio), FLOOR_RATIO_DIGITS),
                      "floor_ratio_below": FLOOR_RATIO_ROUNDING if rounding else np.nan,
                      "final_sym_rayleigh": float(np.round(s3.sym_rayleigh(s.H, res.e[-1][None, :])[0],
                                                          s3.RAYLEIGH_DECIMALS)) + 0.0})
