@@ -11,6 +11,7 @@ import pandas as pd
 import pytest
 
 from supercav.ilc.plants import PROVENANCE_KINDS, PlantError, load_plant
+from supercav.report.tables import significant
 from supercav.studies import other_plants as op
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -115,9 +116,13 @@ def test_per_horizon_certificate_and_inverse_against_a_direct_computation(horizo
         H = setups[(oc, T)].H.dense()
         sv = np.linalg.svd(H, compute_uv=False)
         r = t.loc[(oc, T)]
-        assert r["r_cert_trial1"] == pytest.approx(sv[-1] / sv[0], rel=1e-12) and np.isnan(r["r_cert_trial1_below"])
+        # the SVD's value to the digits the kernel families agree on (op.DOUBLE_RATIO_DIGITS)
+        digits = op.DOUBLE_RATIO_DIGITS
+        assert r["r_cert_trial1"] == significant(sv[-1] / sv[0], digits) and np.isnan(r["r_cert_trial1_below"])
         assert r["r_cert_trial1_true_from"] == "double" and r["r_cert_trial1_true"] == r["r_cert_trial1"]
-        assert r["cond_H_true"] == pytest.approx(np.linalg.cond(H), rel=1e-9)
+        # cond(H) = 10^-log10(r_cert(1)), its log10 to `digits` decimals and the value to `digits` digits
+        assert r["cond_H_true"] == significant(10.0 ** -round(float(np.log10(sv[-1] / sv[0])), digits), digits)
+        assert r["cond_H_true"] == pytest.approx(np.linalg.cond(H), rel=10.0 ** -digits * 5)
         assert bool(r["model_inverse_applicable"]) == (np.linalg.cond(H) <= 1e12)
         assert bool(r["certifies_0.001"]) == (sv[-1] / sv[0] >= 1e-3)
     # the numbers: cond(H) = 262 at 0.25 s (O5 holds there), 7.2e4 at 0.5 s (the inverse runs: O6 fails)
