@@ -216,10 +216,10 @@ if "consistent" in params.variants:
 # ## Tables and data
 # `nonlinear_trials.csv`: one row per (variant, method, model, condition, level, seed, trial).
 # `data/nonlinear_<variant>.npz`: the last trial of the nominal run of the proposed method
-# (model `lti`, default amplitude), each array to 12 significant digits of its largest entry (key
-# `significant_digits`); ||r − q|| over the learnable samples equals that trial's `error_norm`
-# to the digits the table keeps (those above the rounding level 10⁻¹² ||e_0||; checked here and in
-# the tests).
+# (model `lti`, default amplitude), each array to the significant digits of its largest entry that
+# its key `significant_digits` states; ||r − q|| over the learnable samples equals that trial's
+# `error_norm` to the digits the table keeps (those above the rounding level `NONLINEAR_ROUNDING`
+# ||e_0||; checked here and in the tests).
 
 # %%
 all_runs = runs_nominal + runs_cond + runs_lim

@@ -222,10 +222,12 @@ METHODS_DIGITS = digits_fixed(1.23e-8)
 #: 1.8e-7 measured on the Freeman facility at 4 s).
 STALL_RATIO_DIGITS, FLOOR_RATIO_DIGITS = digits_fixed(2.11e-9), digits_fixed(1.8e-7)
 #: Significant digits of ``other_plants_penalty``'s w, w_rel and final_ratio (3.9e-8 measured), and of its
-#: ``final_rho`` one fewer: the discrete plant's error-scaled adaptive run ends at rho = 0.00267225 within
-#: 1e-10 of a 5-digit rounding boundary (0.0026722499 under one kernel family, 0.0026722500 under the other).
+#: ``final_rho`` one more: the discrete plant's error-scaled adaptive run ends at rho = 0.00267225 within
+#: 1e-10 of a 5-digit rounding boundary (0.0026722499 under one kernel family, 0.0026722500 under the
+#: other), and 4 digits would write the Freeman facility's rho = 0.99902 as 0.9990; at 6 digits none of
+#: the 72 rows flips (measured; the margin is only 26 there).
 PENALTY_DIGITS = digits_fixed(3.87e-8)
-PENALTY_RHO_DIGITS = PENALTY_DIGITS - 1
+PENALTY_RHO_DIGITS = PENALTY_DIGITS + 1
 #: ``worst_ratio_above_floor``'s relative floor (:func:`supercav.studies.section3.comparison_table`'s).
 MONOTONE_FLOOR = 1e-10
 #: Significant digits of a rounding bound (``*_below``: 1e-13 ||e_0||, whose e_0 carries the kernels' digits).
