@@ -384,7 +384,8 @@ def penalty_rows(setups, n_trials: int) -> pd.DataFrame:
 
     table = penalty.penalty_comparison({s.name: (s, s.ilc) for s in setups}, n_trials, implementation="svd",
                                        kind="plant")
-    return round_significant(fixed_digits(table, PENALTY_DIGITS), ["final_rho"], PENALTY_RHO_DIGITS)
+    rho = round_significant(table, ["final_rho"], PENALTY_RHO_DIGITS)["final_rho"]
+    return fixed_digits(table, PENALTY_DIGITS).assign(final_rho=rho)
 
 
 def figure_ratios(error_norms, top: float = 1e2) -> np.ndarray:
