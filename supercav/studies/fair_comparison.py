@@ -15,7 +15,7 @@ import numpy as np
 import pandas as pd
 
 from supercav.ilc.learnable import DEFAULT_TARGET, learnable_split
-from supercav.report.tables import write_npz
+from supercav.report.tables import digits_fixed, significant, write_npz
 from supercav.studies import nmp_family as nf
 from supercav.studies import speed_robustness as sr
 from supercav.studies import tuning
@@ -64,11 +64,43 @@ def named_setup(plant: str, vehicle=None, scenario=None) -> SimpleNamespace:
                            dt=spec.dt, ilc={"w": spec.w, "qd": spec.qd, "mu_fraction": spec.mu_fraction})
 
 
+#: Significant digits of each array's largest entry in ``data/plants/<plant>.npz``: the double-mass
+#: reference's lifted problem differs by 1.28e-9 of its largest entry between OpenBLAS's Haswell and
+#: Sandybridge kernels (its d; H by 2.3e-10), so the file keeps the digits the kernels fix.
+PLANT_EXPORT_DIGITS = digits_fixed(1.28e-9)
+#: Significant digits (and decimals of the log10) of a sigma_min / sigma_max that double precision
+#: resolves: the double mass's differs by 1.39e-8 between the two kernel families. The values from
+#: extended precision were identical at the table's 8 digits (measured) and keep them.
+SIGMA_RATIO_DIGITS = digits_fixed(1.39e-8)
+
+
+def kernel_fixed_sigma(sig: dict) -> dict:
+    """:func:`supercav.studies.nmp_family.true_sigma_ratio`'s values to the digits the CPU's kernels fix, as
+    notebook 10's r_cert(1) (:func:`supercav.studies.other_plants.true_r_cert`): in double precision
+    :data:`SIGMA_RATIO_DIGITS` significant digits and decimals of the log10; values from extended
+    precision as they are.
+
+    Examples
+    --------
+    >>> kernel_fixed_sigma({"sigma_ratio_double": 0.00717871234, "log10_sigma_ratio": -2.14395401234,
+    ...                     "extended_precision": False})["sigma_ratio_double"]
+    0.0071787
+    """
+    out = dict(sig)
+    if bool(out.get("extended_precision")):
+        return out
+    if np.isfinite(out.get("sigma_ratio_double", np.nan)):
+        out["sigma_ratio_double"] = significant(out["sigma_ratio_double"], SIGMA_RATIO_DIGITS)
+    if np.isfinite(out.get("log10_sigma_ratio", np.nan)):
+        out["log10_sigma_ratio"] = round(float(out["log10_sigma_ratio"]), SIGMA_RATIO_DIGITS)
+    return out
+
+
 def learnable_rows(setups) -> pd.DataFrame:
     """Per set-up and reference (its own, and the reachable r = d + H u*): sigma ratio and the split."""
     rows = []
     for s in setups:
-        sig = nf.true_sigma_ratio(s)
+        sig = kernel_fixed_sigma(nf.true_sigma_ratio(s))
         for ref, problem in (("own", s.problem), ("reachable", nf.reachable_problem(s.problem))):
             e0 = problem.r - problem.d
             sp = learnable_split(s.H, e0)
@@ -115,12 +147,14 @@ def rounding_bounds(df: pd.DataFrame) -> pd.DataFrame:
 
 
 def export_plant(setup, folder) -> object:
-    """``folder/<plant>.npz`` with H, r, d (its own reference) and r_reachable, so the split can be rechecked."""
+    """``folder/<plant>.npz`` with H, r, d (its own reference) and r_reachable, so the split can be rechecked;
+    each array to :data:`PLANT_EXPORT_DIGITS` significant digits of its largest entry (the key
+    ``significant_digits`` says so)."""
     from pathlib import Path
 
     reach = nf.reachable_problem(setup.problem)
-    return write_npz(Path(folder) / f"{setup.key}.npz", H=setup.H.dense(), r=setup.problem.r, d=setup.problem.d,
-                     r_reachable=reach.r)
+    return write_npz(Path(folder) / f"{setup.key}.npz", significant_digits=PLANT_EXPORT_DIGITS, H=setup.H.dense(),
+                     r=setup.problem.r, d=setup.problem.d, r_reachable=reach.r)
 
 
 def front_table(results: pd.DataFrame, learnable: pd.DataFrame | None = None) -> pd.DataFrame:
