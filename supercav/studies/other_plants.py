@@ -220,7 +220,7 @@ METHODS_DIGITS = digits_fixed(1.23e-8)
 #: Significant digits of ``other_plants_stalls``' ``classical_final_ratio`` (2.1e-9 measured) and
 #: ``floor_ratio`` (the reachable floor ||e*|| / ||e_0|| through a rank-truncated pseudo-inverse:
 #: 1.8e-7 measured on the Freeman facility at 4 s).
-STALL_RATIO_DIGITS, FLOOR_RATIO_DIGITS = digits_fixed(2.11e-9), digits_fixed(1.8e-7)
+CLASSICAL_FINAL_DIGITS, FLOOR_RATIO_DIGITS = digits_fixed(2.11e-9), digits_fixed(1.8e-7)
 #: Significant digits of ``other_plants_penalty``'s w, w_rel and final_ratio (3.9e-8 measured), and of its
 #: ``final_rho`` one more: the discrete plant's error-scaled adaptive run ends at rho = 0.00267225 within
 #: 1e-10 of a 5-digit rounding boundary (0.0026722499 under one kernel family, 0.0026722500 under the
@@ -439,7 +439,7 @@ def stall_search(setups_by_horizon, n_trials: int) -> pd.DataFrame:
         rounding = floor_ratio < FLOOR_RATIO_ROUNDING
         rows.append({"plant": s.name, "horizon_s": float(horizon), "N": s.problem.N, "n_positive": int(np.sum(ev > 0)),
                      "H+H^T": "indefinite" if ev[0] < 0 < ev[-1] else "definite",
-                     "classical_final_ratio": significant(float(en[-1] / en[0]), STALL_RATIO_DIGITS),
+                     "classical_final_ratio": significant(float(en[-1] / en[0]), CLASSICAL_FINAL_DIGITS),
                      "stalls": stall.stalled,
                      "stall_trial": np.nan if stall.trial is None else int(stall.trial),
                      "floor_ratio": np.nan if rounding else significant(float(floor_ratio), FLOOR_RATIO_DIGITS),
