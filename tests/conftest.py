@@ -94,3 +94,17 @@ try:
     settings.load_profile("deterministic")
 except ImportError:  # pragma: no cover - hypothesis is in the requirements
     pass
+
+
+@pytest.fixture
+def deterministic_style():
+    """The figures' deterministic style for one test (tests/test_figures.py, test_figure_content.py), figures closed after."""
+    import matplotlib
+    import matplotlib.pyplot as plt
+
+    from supercav.report.figures import apply_deterministic_style
+
+    with matplotlib.rc_context():
+        apply_deterministic_style()
+        yield
+    plt.close("all")

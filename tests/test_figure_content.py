@@ -18,17 +18,11 @@ import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.colors import to_hex  # noqa: E402
 
 from supercav.report import plots, plots_nonlinear as pn  # noqa: E402
-from supercav.report.figures import apply_deterministic_style  # noqa: E402
 
 N = 300
 
 
-@pytest.fixture(autouse=True)
-def style():
-    with matplotlib.rc_context():
-        apply_deterministic_style()
-        yield
-    plt.close("all")
+pytestmark = pytest.mark.usefixtures("deterministic_style")  # tests/conftest.py
 
 
 def _has_data(ax) -> bool:

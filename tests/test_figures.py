@@ -4,7 +4,7 @@ import matplotlib
 import numpy as np
 import pytest
 
-from supercav.report.figures import apply_deterministic_style, save_figure
+from supercav.report.figures import save_figure
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -19,12 +19,7 @@ def _figure():
     return fig
 
 
-@pytest.fixture(autouse=True)
-def style():
-    with matplotlib.rc_context():
-        apply_deterministic_style()
-        yield
-    plt.close("all")
+pytestmark = pytest.mark.usefixtures("deterministic_style")  # tests/conftest.py
 
 
 def test_style_sets_fixed_svg_salt():

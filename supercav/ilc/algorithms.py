@@ -21,6 +21,7 @@ Examples
 True
 """
 
+from supercav.ilc import base, constrained, peers, poilc, trials
 from supercav.ilc.base import ILCAlgorithm
 from supercav.ilc.constrained import ClippedILC, ConstrainedNormOptimalILC, RateConstrainedNormOptimalILC
 from supercav.ilc.peers import (ArimotoPType, GradientILC, ModelFreeGradientILC, ModelInverseILC, NormOptimalILC,
@@ -29,27 +30,5 @@ from supercav.ilc.poilc import PENALTIES, AdaptivePOILC, ClassicalPOILC, penalty
 from supercav.ilc.trials import (MAX_TRIALS, TABLE_COLUMNS, TrialDivergenceError, TrialPlant, TrialResult, run_trials,
                                  run_trials_batch)
 
-__all__ = [
-    "ILCAlgorithm",
-    "ClassicalPOILC",
-    "AdaptivePOILC",
-    "ArimotoPType",
-    "GradientILC",
-    "NormOptimalILC",
-    "ModelInverseILC",
-    "ModelFreeGradientILC",
-    "ClippedILC",
-    "RateConstrainedNormOptimalILC",
-    "ConstrainedNormOptimalILC",
-    "QFilteredILC",
-    "estimate_plant_gain",
-    "TrialDivergenceError",
-    "TrialResult",
-    "TrialPlant",
-    "run_trials",
-    "run_trials_batch",
-    "TABLE_COLUMNS",
-    "MAX_TRIALS",
-    "PENALTIES",
-    "penalty_weight",
-]
+#: The family modules' public names, in one list (each module declares its own).
+__all__ = [*base.__all__, *poilc.__all__, *peers.__all__, *constrained.__all__, *trials.__all__]
