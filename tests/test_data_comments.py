@@ -15,13 +15,6 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 NAME = re.compile(r"supercav(?:\.[A-Za-z_][A-Za-z0-9_]*)+|[A-Za-z0-9_/]+\.py\b")
-#: Files whose stale comments are known and not yet fixed: every committed sweep's
-#: ``inputs_fingerprint`` hashes the scenario and vehicle files as text (comments included), so
-#: changing a comment there marks all of reports/sweeps as not current (tests/test_sweep.py) until
-#: the sweeps are run again. The fixes: supercav.vehicle.params.load_scenario,
-#: supercav.vehicle.model._cavitator_slope, supercav/vehicle/nonlinear.py,
-#: supercav.vehicle.geometry(.cone_cylinder_mass_properties), supercav/vehicle/model.py.
-STALE_UNTIL_THE_SWEEPS_RERUN = {"scenarios/default.toml", "vehicles/dzielski_kurdila.toml"}
 FILES = sorted(p.relative_to(ROOT / "data").as_posix() for p in (ROOT / "data").rglob("*.toml"))
 
 
@@ -49,9 +42,7 @@ def test_the_resolver_can_fail():
     assert not resolves("supercav.ilc.trials.no_such_function")
 
 
-@pytest.mark.parametrize("name", [
-    pytest.param(f, marks=pytest.mark.xfail(strict=True, reason="stale comments kept: see STALE_UNTIL_THE_SWEEPS_RERUN"))
-    if f in STALE_UNTIL_THE_SWEEPS_RERUN else f for f in FILES])
+@pytest.mark.parametrize("name", FILES)
 def test_every_module_path_in_a_data_comment_exists(name):
     text = (ROOT / "data" / name).read_text()
     missing = [m for m in NAME.findall(text) if not resolves(m.rstrip("."))]

@@ -210,3 +210,16 @@ def test_a_sweep_that_is_not_committed_writes_into_scratch(tmp_path):
     copy = tmp_path / "design_map.toml"
     copy.write_text((ROOT / "data" / "sweeps" / "design_map.toml").read_text())
     assert sw.default_out_dir(sw.load_sweep(copy, root=ROOT), ROOT) == ROOT / "scratch" / "sweeps" / "design_map"
+
+
+def test_the_inputs_fingerprint_reads_values_not_comments():
+    """A comment or layout change keeps every shard key; a changed value (or its source text) re-keys."""
+    scen = (ROOT / "data" / "scenarios" / "default.toml").read_text()
+    veh = (ROOT / "data" / "vehicles" / "dzielski_kurdila.toml").read_text()
+    base = sw.SweepContext(scen, veh, "s.toml", "v.toml").fingerprint
+    commented = "# a new comment\n" + scen.replace("\n", "   # trailing\n", 1).replace(" = ", "=", 3)
+    assert sw.SweepContext(commented, veh, "s.toml", "v.toml").fingerprint == base
+    assert sw.SweepContext(scen, veh + "\n\n# more\n", "elsewhere.toml", "v2.toml").fingerprint == base
+    changed = scen.replace("value = 0.1,", "value = 0.11,", 1)
+    assert changed != scen and sw.SweepContext(changed, veh, "s.toml", "v.toml").fingerprint != base
+    assert sw.SweepContext(veh, scen, "s.toml", "v.toml").fingerprint != base  # which file is which counts

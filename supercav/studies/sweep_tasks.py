@@ -786,7 +786,15 @@ class SweepContext:
 
     @property
     def fingerprint(self) -> str:
-        return _sha256(_sha256(self.scenario_text.encode()) + _sha256(self.vehicle_text.encode())).hex()[:16]
+        """16 hex digits of the SHA-256 of the two files' parsed contents (canonical JSON of their
+        TOML values): a comment or a layout change leaves it, and every shard key, as it was;
+        any value a task could read changes it."""
+        return _sha256(_sha256(_toml_values(self.scenario_text)) + _sha256(_toml_values(self.vehicle_text))).hex()[:16]
+
+
+def _toml_values(text: str) -> bytes:
+    """Canonical JSON of a TOML document's values: its comments and layout left out."""
+    return json.dumps(tomllib.loads(text), sort_keys=True, separators=(",", ":"), default=str).encode()
 
 
 @dataclass(frozen=True)
