@@ -91,6 +91,12 @@ def test_c3b_is_judged_from_the_closed_form_not_from_rounded_norms(committed, ta
     assert "no longer shows in the tables' 12 digits from trial 46" in ev and "C3's fixed point" in ev
     assert "non-strict reading (<=): holds" in ev
     assert committed.loc["C3b", "verdict_consistent"] == "holds"
+    # a rise beyond rounding fails both readings of C3b and C4, even where the rounded worst ratio is 1
+    conv = tables["case1_convergence"].copy()
+    conv.loc[conv.variant == "paper", "rises_beyond_rounding"] = 1
+    row = _claim("C3b", dict(tables, case1_convergence=conv), ("paper",))
+    assert row["verdict_paper"] == "fails" and "non-strict reading (<=): fails: 1 trial raise" in row["evidence_paper"]
+    assert _claim("C4", dict(tables, case1_convergence=conv), ("paper",))["verdict_paper"] == "fails"
     # a trial with X_j = 0 exactly (no decrease by eq. (47)) fails the strict reading, whatever the norms say
     sd = tables["case1_strict_decrease"].copy()
     sd.loc[sd.variant == "consistent", "n_x_zero"] = 3
@@ -106,24 +112,27 @@ def test_c4_is_split_by_p0_and_names_the_papers_choice(committed, tables, quick_
     assert "the paper gives no P_0" in committed.loc["C4", "evidence_paper"]
     assert "the verdict rests on P_0 = 0 (P_0 = I, row C4b: ||e_n||/||e_0|| = 0.705)" in committed.loc["C4", "evidence_paper"]
     assert "P7" in committed.loc["C4b", "criterion"] and "neither row is the paper's choice" in committed.loc["C4b", "criterion"]
-    # C4b's verdict from P_0 = I (the committed run's 0.705 after 200 trials; worst ratio as notebook 04 writes it)
+    # C4b's verdict from P_0 = I: monotone is "no rise beyond rounding", counted at full precision by
+    # notebook 04 (rises_beyond_rounding), never read off the rounded worst ratio
     ps = tables["case1_p_structure"]
-    if "worst_ratio" not in ps.columns:  # the base commit's table: C4b says what is missing
-        assert committed.loc["C4b", "verdict_paper"] == NOT_EVALUATED
-        ps = ps.assign(worst_ratio=np.where(ps.p0 == "identity", 0.999934, 0.993261))
-    for worst, final, verdict in ((None, None, "partly"), (None, 1e-3, "holds"), (1.02, None, "fails")):
+    for rises, worst, final, verdict in ((0, None, None, "partly"), (0, None, 1e-3, "holds"), (1, 1.02, None, "fails"),
+                                         (1, 1.0, None, "fails"), (0, 1.0, None, "partly")):
         t = ps.copy()
         ident = t.p0 == "identity"
-        if worst is not None:
+        t.loc[ident, "rises_beyond_rounding"] = rises
+        if worst is not None:  # a rise of 1e-13 shows as 1.0 in the table's 12 digits: the count decides
             t.loc[ident, "worst_ratio"] = worst
         if final is not None:
             t.loc[ident, "final_ratio"] = final
         row = _claim("C4b", dict(tables, case1_p_structure=t), ("paper",))
-        assert row["verdict_paper"] == verdict, (worst, final, row["evidence_paper"])
+        assert row["verdict_paper"] == verdict, (rises, worst, final, row["evidence_paper"])
+    row = _claim("C4b", dict(tables, case1_p_structure=ps.drop(columns="rises_beyond_rounding")), ("paper",))
+    assert row["verdict_paper"] == NOT_EVALUATED and "rises_beyond_rounding" in row["evidence_paper"]
     assert "||e_200||/||e_0|| = 0.705 from P_0 = I" in _claim("C4b", dict(tables, case1_p_structure=ps))["evidence_paper"]
-    # notebook 04 writes the worst ratio, and notebook 07 evaluates C4b from it
+    # notebook 04 writes the worst ratio and the rises, and notebook 07 evaluates C4b from them
     quick = pd.read_csv(quick_reports / "tables/case1_p_structure.csv")
     assert (quick.worst_ratio <= 1).all() and quick.worst_ratio.notna().all()
+    assert (quick.rises_beyond_rounding == 0).all() and quick.rises_beyond_rounding.dtype.kind == "i"
     claims = pd.read_csv(quick_reports / "tables/claims.csv").set_index("claim_id")
     assert claims.loc["C4b", "verdict_paper"] not in (NOT_EVALUATED, NOT_TESTABLE)
     assert "from P_0 = I" in claims.loc["C4b", "evidence_paper"]

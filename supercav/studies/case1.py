@@ -14,7 +14,9 @@ from supercav.ilc.trials import run_trials
 from supercav.report import plots
 from supercav.report.tables import write_npz
 from supercav.studies import baselines as bl
-from supercav.studies.experiments import DATA_DIGITS, adaptive_from_scenario, convergence_summary, long_error_table
+from supercav.studies.experiments import (CONVERGENCE, DATA_DIGITS, adaptive_from_scenario, convergence_summary,
+                                          long_error_table)
+from supercav.studies.uncertainty import rises_beyond_rounding
 from supercav.vehicle.scenario import definiteness, trial_peaks
 
 __all__ = ["setup_table", "method_runs", "error_norm_series", "qd_series", "tracking_outputs", "baseline_study",
@@ -250,10 +252,11 @@ def convergence_tables(setups: dict, runs: dict, qd_runs: dict, w: float, bound:
     return conv, long_error_table(labelled)
 
 
-def _ratios(error_norms) -> tuple[float, float]:
-    """Final ||e_n|| / ||e_0|| and worst ||e_(j+1)|| / ||e_j|| of a run."""
+def _ratios(error_norms) -> tuple[float, float, int]:
+    """Final ||e_n|| / ||e_0||, worst ||e_(j+1)|| / ||e_j|| and the rises beyond rounding of a run
+    (:func:`~supercav.studies.uncertainty.rises_beyond_rounding`, at full precision)."""
     en = np.asarray(error_norms)
-    return float(en[-1] / en[0]), float(np.max(en[1:] / en[:-1]))
+    return float(en[-1] / en[0]), float(np.max(en[1:] / en[:-1])), rises_beyond_rounding(en)
 
 
 def p_structure_study(setups: dict, ilc: dict, runs: dict, n_trials: int) -> dict:
@@ -295,14 +298,16 @@ def p_structure_study(setups: dict, ilc: dict, runs: dict, n_trials: int) -> dic
     definite = pd.DataFrame([row for v, s in setups.items() for p0 in P0_CHOICES
                              for row in bl.p_definiteness_by_trial(s, ilc, n_trials, p0=p0)])
     for p0 in P0_CHOICES:
-        final, worst = {}, {}
+        final, worst, rises = {}, {}, {}
         for v, s in setups.items():
             res = runs[(v, "adaptive POILC")] if p0 == "zero" else run_trials(
                 adaptive_from_scenario(s, {**ilc, "p0": "identity"}, implementation="svd"), s.problem, n_trials)
-            final[v], worst[v] = _ratios(res.error_norms)
+            final[v], worst[v], rises[v] = _ratios(res.error_norms)
         at = structure.p0 == p0
         structure.loc[at, "final_ratio"] = structure.loc[at, "variant"].map(final)
-        structure.loc[at, "worst_ratio"] = structure.loc[at, "variant"].map(worst)
+        structure.loc[at, CONVERGENCE.worst_ratio] = structure.loc[at, "variant"].map(worst)
+        structure.loc[at, CONVERGENCE.rises_beyond_rounding] = structure.loc[at, "variant"].map(rises)
+    structure[CONVERGENCE.rises_beyond_rounding] = structure[CONVERGENCE.rises_beyond_rounding].astype(int)
     series = []
     for v, s in setups.items():
         st = bl.p_structure_by_trial(s, ilc, n_trials)

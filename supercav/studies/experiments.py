@@ -18,6 +18,7 @@ import scipy.linalg
 from supercav.ilc.gi import gi_lyapunov_bound
 from supercav.ilc.poilc import AdaptivePOILC
 from supercav.ilc.trials import TrialResult, run_trials
+from supercav.studies.uncertainty import rises_beyond_rounding
 from supercav.report.tables import digits_fixed
 from supercav.ilc.lifted import ILCProblem, LiftedPlant
 from supercav.report.tables import CSV_DIGITS
@@ -64,9 +65,8 @@ STRICT_DECREASE_COLUMNS = ("variant", "method", "n_trials", "n_x_zero", "strict"
 STRICT_DECREASE = namedtuple("StrictDecreaseColumns", STRICT_DECREASE_COLUMNS)(*STRICT_DECREASE_COLUMNS)
 #: The computed columns of a :func:`convergence_summary` row (``tables/case1_convergence.csv``), by name; the
 #: error norms at the checkpoints are :func:`error_column`, the labels (variant, method, ...) the caller's.
-CONVERGENCE = namedtuple("ConvergenceColumns", ("method", "worst_ratio", "final_ratio", "u_peak_rad",
-                                                "u_energy_rad2_s"))("method", "worst_ratio", "final_ratio",
-                                                                    "u_peak_rad", "u_energy_rad2_s")
+CONVERGENCE_COLUMNS = ("method", "worst_ratio", "rises_beyond_rounding", "final_ratio", "u_peak_rad", "u_energy_rad2_s")
+CONVERGENCE = namedtuple("ConvergenceColumns", CONVERGENCE_COLUMNS)(*CONVERGENCE_COLUMNS)
 
 
 def error_column(trial: int) -> str:
@@ -133,7 +133,9 @@ def convergence_summary(result: TrialResult, dt: float, label: dict | None = Non
     """One row of the convergence table for a run.
 
     Holds ||e_j|| at the checkpoints (NaN past the run's end), the first trial reaching
-    1e-1, 1e-2 and 1e-3 of ||e_0|| (NaN if never), the worst ratio ||e_{j+1}|| / ||e_j||,
+    1e-1, 1e-2 and 1e-3 of ||e_0|| (NaN if never), the worst ratio ||e_{j+1}|| / ||e_j||, the
+    trials that raise ||e|| beyond rounding
+    (:func:`~supercav.studies.uncertainty.rises_beyond_rounding`, at full precision),
     and the peak |u| (rad) and energy sum(u^2) dt (rad^2 s) of the final input.
     """
     en = result.error_norms
@@ -146,6 +148,7 @@ def convergence_summary(result: TrialResult, dt: float, label: dict | None = Non
         row[f"trials_to_{frac:g}"] = int(hit[0]) if hit.size else np.nan
     ratios = en[1:] / en[:-1] if en.size > 1 else np.array([np.nan])
     row[CONVERGENCE.worst_ratio] = float(np.max(ratios))
+    row[CONVERGENCE.rises_beyond_rounding] = rises_beyond_rounding(en)
     row[CONVERGENCE.final_ratio] = float(en[-1] / en[0])
     u = result.u[-1]
     row[CONVERGENCE.u_peak_rad] = float(np.max(np.abs(u)))

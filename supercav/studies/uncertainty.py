@@ -56,7 +56,7 @@ from supercav.ilc.fast import SVDGIState, ToeplitzOperator
 
 __all__ = [
     "NominalChannel", "nominal_channel", "DeltaSpec", "FAMILIES", "CAUSAL_FAMILIES",
-    "COUNTEREXAMPLE_COLUMNS", "EQ60_COLUMNS", "spectral_norm", "shift_apply", "make_delta", "is_causal",
+    "COUNTEREXAMPLE_COLUMNS", "EQ60_COLUMNS", "RISE_RTOL", "RISE_FLOOR", "rises_beyond_rounding", "spectral_norm", "shift_apply", "make_delta", "is_causal",
     "one_trial_terms", "worst_rank_one_delta", "run_under_delta", "search_row",
     "true_plant_row", "default_search_specs", "counterexample_search", "search_rows_from_sweeps",
 ]
@@ -79,6 +79,30 @@ CAUSAL_FAMILIES = ("shift", "lti_toeplitz", "causal_random", "worst_tril_fixed")
 
 #: Relative tolerance of "the error rose" (rounding of ||e|| at the 1e-16 level).
 RISE_RTOL = 1e-12
+#: An update from an error at or below this fraction of ||e_0|| is from rounding noise (e_j = r - d - H u_j
+#: carries ~N eps ||e_0||): it is neither a rise nor a decrease.
+RISE_FLOOR = 1e-10
+
+
+def rises_beyond_rounding(error_norms, floor: float = RISE_FLOOR) -> int:
+    """How many updates raise the error beyond rounding: the ``j`` with ``||e_(j+1)|| > (1 + RISE_RTOL)
+    ||e_j||``, over the updates from ``||e_j|| > floor ||e_0||``.
+
+    The one definition of "a rise" of the monotonicity claims (C3b's non-strict reading, C4, C4b, and the
+    verdict grid's rows), judged on a run's full-precision norms, never on a rounded table.
+
+    Examples
+    --------
+    >>> rises_beyond_rounding([1.0, 0.5, 0.5 * (1 + 1e-14), 0.6, 0.3])
+    1
+    >>> rises_beyond_rounding([1.0, 1e-16, 3e-16])  # from rounding noise: no rise
+    0
+    """
+    en = np.asarray(error_norms, dtype=float)
+    if en.size < 2:
+        return 0
+    keep = en[:-1] > floor * en[0]
+    return int(np.count_nonzero(en[1:][keep] / en[:-1][keep] > 1.0 + RISE_RTOL))
 
 
 @dataclass(frozen=True)

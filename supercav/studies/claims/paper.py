@@ -19,12 +19,13 @@ import numpy as np
 import pandas as pd
 
 from supercav.report.tables import CSV_DIGITS
+from supercav.studies.uncertainty import RISE_RTOL
 from supercav.studies.experiments import CLASSICAL_POILC, CONVERGENCE, STRICT_DECREASE, error_column
 from supercav.studies.claims.base import (FAILS, HOLDS, NOT_TESTABLE, PARTLY, Claim, _count,
                                           _finite, _Missing, _rows, _table, _truthy, bound_text, tables_read)
 
 __all__ = ["CLAIMS", "TABLES_USED", "SWEEPS_USED", "PAPER_ERRATA", "paper_errata_table",
-           "ZERO_CONVERGENCE_RATIO", "ROUNDED_RATIO_SLACK"]
+           "ZERO_CONVERGENCE_RATIO"]
 
 
 # --------------------------------------------------------------------------------------
@@ -166,11 +167,19 @@ def _classical_only_if(tables, variant):
     return (FAILS if len(conv) else HOLDS), ev
 
 
-#: The worst ratio ||e_(j+1)|| / ||e_j|| of C3b's non-strict reading, C4 and C4b is read from the CSV
-#: (``case1_convergence``, ``case1_p_structure``), rounded to CSV_DIGITS significant digits by its writer
-#: (supercav.report.tables.FLOAT_FORMAT): a ratio within this of 1 is 1 there, neither a rise nor a decrease.
-#: (The strict reading of C3b is judged at full precision in notebook 04: ``case1_strict_decrease``.)
-ROUNDED_RATIO_SLACK = 10.0 ** -CSV_DIGITS
+def _rises(row, name: str) -> int:
+    """The trials of a run that raise ||e|| beyond rounding (C3b's non-strict reading, C4, C4b), counted at
+    full precision by the notebook that ran it (:func:`supercav.studies.uncertainty.rises_beyond_rounding`),
+    never read off the rounded ratio."""
+    if CONVERGENCE.rises_beyond_rounding not in row.index:
+        raise _Missing(f"{name} ({CONVERGENCE.rises_beyond_rounding})")
+    return _count(row[CONVERGENCE.rises_beyond_rounding], CONVERGENCE.rises_beyond_rounding)
+
+
+def _rises_text(n: int) -> str:
+    return ("no trial raises ||e|| beyond rounding" if n == 0 else
+            f"{n} trial{'s' if n > 1 else ''} raise ||e|| beyond rounding") + \
+        f" (by more than {RISE_RTOL:g} ||e_j||, at full precision)"
 
 
 def _classical_monotone(tables, variant):
@@ -183,7 +192,8 @@ def _classical_monotone(tables, variant):
         raise _Missing(f"case1_strict_decrease ({CLASSICAL_POILC})")
     r = sd.iloc[0]
     n, n_zero = _count(r[SD.n_trials], SD.n_trials), _count(r[SD.n_x_zero], SD.n_x_zero)
-    loose = HOLDS if wr <= 1 + ROUNDED_RATIO_SLACK else FAILS
+    rises = _rises(_conv_row(tables, variant, CLASSICAL_POILC), "case1_convergence")
+    loose = HOLDS if rises == 0 else FAILS
     strict = HOLDS if n_zero == 0 and loose == HOLDS else FAILS
     ev = (f"strict reading (eq. (46), ||e_(j+1)|| < ||e_j||): {strict}: X_j = <e_j, H e_j> != 0 on "
           f"{n - n_zero} of {n} trials; the closed form of eq. (47), X_j^2 (2w + ||H e_j||^2) / (w + ||H e_j||^2)^2, "
@@ -196,7 +206,7 @@ def _classical_monotone(tables, variant):
                + (f", where the run is at C3's fixed point (trial {int(r[SD.stall_trial])}, ||e|| = "
                   f"{float(r[SD.error_norm_at_stall]):.4g}): a count of equal rounded norms measures the arithmetic"
                   if not pd.isna(r[SD.stall_trial]) else ""))
-    return strict, ev + f"; non-strict reading (<=): {loose}, worst ||e_(j+1)||/||e_j|| = {wr:.6f}"
+    return strict, ev + f"; non-strict reading (<=): {loose}: {_rises_text(rises)}, worst ||e_(j+1)||/||e_j|| = {wr:.6f}"
 
 
 def _bound_note(tables, variant, name="case1_convergence") -> str:
@@ -243,7 +253,8 @@ def _adaptive_zero(tables, variant):
                f"(sign-definite), while eq. (52) is solved only gradually (relative residual {res})")
     if len(i):
         ev += f"; the verdict rests on P_0 = 0 (P_0 = I, row C4b: ||e_n||/||e_0|| = {float(i['final_ratio'].iloc[0]):.3g})"
-    return _monotone_to_zero(wr <= 1 + ROUNDED_RATIO_SLACK, fr, ev + _bound_note(tables, variant))
+    rises = _rises(row, "case1_convergence")
+    return _monotone_to_zero(rises == 0, fr, f"{_rises_text(rises)}, " + ev + _bound_note(tables, variant))
 
 
 def _monotone_to_zero(mono: bool, final_ratio: float, ev: str):
@@ -254,14 +265,16 @@ def _monotone_to_zero(mono: bool, final_ratio: float, ev: str):
 def _adaptive_zero_identity(tables, variant):
     """C4b: the proposed method from P_0 = I (the paper gives no P_0; C4 is the scenario's P_0 = 0)."""
     i = _rows(_table(tables, "case1_p_structure"), variant=variant, p0="identity")
-    if i.empty or "worst_ratio" not in i.columns:
+    if i.empty or CONVERGENCE.worst_ratio not in i.columns:
         raise _Missing("case1_p_structure (P_0 = I with worst_ratio: notebook 04)")
     last = i.loc[_count(i["trial"], "trial").idxmax()]
-    wr, fr, n = _finite(last["worst_ratio"], "worst ratio"), _finite(last["final_ratio"], "final ratio"), int(last["trial"])
+    wr, fr, n = (_finite(last[CONVERGENCE.worst_ratio], "worst ratio"), _finite(last[CONVERGENCE.final_ratio], "final ratio"),
+                 int(last["trial"]))
+    rises = _rises(last, "case1_p_structure")
     ev = (f"worst ratio {wr:.6f}, ||e_{n}||/||e_0|| = {fr:.3g} from P_0 = I (the paper gives no P_0; C4 is the "
           f"scenario's P_0 = 0){_definite_trials_text(tables, variant)}; eq. (52) residual "
           f"{float(last['lyapunov_residual']):.3g} of ||Q_d||_F = {float(last['qd_norm']):.3g} at trial {n}")
-    return _monotone_to_zero(wr <= 1 + ROUNDED_RATIO_SLACK, fr, ev)
+    return _monotone_to_zero(rises == 0, fr, f"{_rises_text(rises)}, " + ev)
 
 
 def _qd_faster(tables, variant):
