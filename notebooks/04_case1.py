@@ -172,14 +172,17 @@ baselines_table
 
 # %% [markdown]
 # ## Convergence tables
+# `worst_ratio` is max ‖e_{j+1}‖/‖e_j‖ as the table writes it (12 digits); whether a run is monotone
+# (claims C3b, C4) is `rises_beyond_rounding`, the trials whose error rose by more than 1e−12 ‖e_j‖,
+# counted here on the run's full-precision norms (a rise the 12 digits would hide still counts).
 
 # %%
 conv, error_norms_long = case1.convergence_tables(setups, runs, qd_runs, ilc["w"], BOUND)
 write_table(conv, ctx.out["root"], "case1_convergence", csv_digits=CONVERGENCE_DIGITS,
             title="Case 1: convergence (||e_j|| in rad/s)")
 write_table(error_norms_long, ctx.out["root"], "case1_error_norms", markdown=False, csv_digits=ERROR_NORM_DIGITS)
-conv[["variant", "method", "qd_scale", "e_0", "e_2", "trials_to_0.01", "worst_ratio", "final_ratio", "alpha_max_rad",
-      "delta_f_max_rad", "trials_outside_bound"]]
+conv[["variant", "method", "qd_scale", "e_0", "e_2", "trials_to_0.01", "worst_ratio", "rises_beyond_rounding",
+      "final_ratio", "alpha_max_rad", "delta_f_max_rad", "trials_outside_bound"]]
 
 # %% [markdown]
 # ## The gain penalty w: a choice the paper leaves open
@@ -241,10 +244,10 @@ scaled[["variant", "method", "penalty", "w0_factor", "trials_to_1e-3", "final_ra
 # `case1_p_definiteness` checks the sign-definiteness on **every** trial for both P_0 (a
 # Cholesky factorisation of S X + Xᵀ S in the SVD basis). The paper does not give P_0, so
 # claim C4 is judged from the scenario's P_0 = 0 and claim C4b from P_0 = I (the table's
-# final and worst ratios).
+# final ratio and rises beyond rounding).
 
 # %%
-ps = case1.p_structure_study(setups, ilc, runs, params.n_trials)  # final, worst ratios of each run: claims C4, C4b
+ps = case1.p_structure_study(setups, ilc, runs, params.n_trials)  # final, worst ratios, rises of each run: C4, C4b
 p_structure, p_definite = ps["structure"], ps["definite"]
 write_table(p_definite, ctx.out["root"], "case1_p_definiteness", markdown=False)
 display(p_definite[~p_definite.definite].groupby(["variant", "p0"]).trial.agg(["size", "max"]))

@@ -132,7 +132,14 @@ def results_04() -> list[str]:
     assert all(len(s) == 1 for s in finals.values()), finals  # "at every w"
     assert all((f["final_rho"] > 0.9999).all() for f in stuck.values())  # "with ρ = 1"
     (p_cl,), (p_ai,), (c_ai,) = finals.values()
+    from supercav.report.tables import CSV_DIGITS
+    from supercav.studies.uncertainty import RISE_RTOL
+
+    conv = table("case1_convergence")
+    assert conv["rises_beyond_rounding"].dtype.kind == "i"  # the count the prose describes is in the table
     return [f"(each array to {DATA_DIGITS} significant digits of its largest entry",
+            f"as the table writes it ({CSV_DIGITS} digits)", f"by more than {RISE_RTOL:.0e}".replace("-", "−"),
+            f"(a rise the {CSV_DIGITS} digits would hide still counts)",
 f"at trial {trials('paper', w_default)} (paper) and {trials('consistent', w_default)} (consistent) with the "
             f"scenario's w, at trial {trials('paper', w_default / 100)} and {trials('consistent', w_default / 100)} "
             "with w / 100",

@@ -504,7 +504,7 @@ def _no_guarantee_large(tables, variant):
         raise _Missing("case2_convergence (||Delta|| > 1)")
     parts, rising = [], 0
     for _, r in t.iterrows():
-        rising += _finite(r["worst_ratio"], "worst_ratio") > 1
+        rising += _rises(r, "case2_convergence") > 0  # counted at full precision, not read off the rounded ratio
         parts.append(f"{r['case']}: worst ||e_(j+1)||/||e_j|| = {float(r['worst_ratio']):.4g}, "
                      f"||e_end||/||e_0|| = {float(r['final_ratio']):.3g}")
     n_out = int(pd.to_numeric(t.get("trials_outside_bound", pd.Series(dtype=float)), errors="coerce").fillna(0).sum())
@@ -578,7 +578,8 @@ CLAIMS = [
           "eq. (46) is strict: ||e_(j+1)|| < ||e_j|| on every trial, judged from the closed form of eq. (47) at full "
           "precision (strict wherever X_j = <e_j, H e_j> != 0; a trial with X_j = 0 fails it), never from rounded "
           f"norms; the trials from which the decrease no longer shows ({CSV_DIGITS} digits, double precision) are stated; "
-          "the non-strict reading (worst ||e_(j+1)||/||e_j|| <= 1) is reported",
+          f"the non-strict reading (no trial raises ||e|| by more than {RISE_RTOL:g} ||e_j||, counted at full precision) is "
+          "reported",
           "figures/fig3_error_norm.png", _classical_monotone,
           reads=("case1_convergence", "case1_strict_decrease")),
     Claim("C3c", "Zero convergence of classical POILC is possible only if H + H^T is sign-definite",
@@ -590,7 +591,8 @@ CLAIMS = [
           "figures/02_definiteness_map.png", _classical_only_if,
           reads=("design_sensitivity", "sweep:design_map", "sweep_status")),
     Claim("C4", "The proposed method converges monotonically to zero, from P_0 = 0", "Sections 3.1, 4.1 (Figure 3)",
-          "monotone (worst ||e_(j+1)||/||e_j|| <= 1) and ||e_n||/||e_0|| < 1e-2 with the scenario's P_0 = 0 (the "
+          f"monotone (no trial raises ||e|| by more than {RISE_RTOL:g} ||e_j||, counted at full precision) and "
+          "||e_n||/||e_0|| < 1e-2 with the scenario's P_0 = 0 (the "
           "paper gives no P_0); the evidence also says why (sign of H P_j + P_j^T H^T, checked on every trial, and "
           "the residual of eq. (52)) and what P_0 = I does", "figures/case1_p_structure.png",
           _adaptive_zero,
