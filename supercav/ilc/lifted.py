@@ -110,6 +110,13 @@ def lifted_matrix(h, N: int, l: int | None = None) -> np.ndarray:
            [0.5 , 1.  , 0.  ],
            [0.25, 0.5 , 1.  ]])
     """
+    col, _ = _markov_column(h, N, l)
+    return scipy.linalg.toeplitz(col, np.zeros(col.size))  # eq. (37)
+
+
+def _markov_column(h, N: int, l: int | None) -> tuple[np.ndarray, int]:
+    """The first column ``h[l:l+N]`` of eq. (37)'s H and the relative degree ``l`` (computed if None),
+    both checked: ``N`` positive, ``l`` at most the relative degree, ``h`` long enough and finite."""
     h = _as_vector(h, "h")
     N = _check_positive_int(N, "N")
     if l is None:
@@ -119,8 +126,7 @@ def lifted_matrix(h, N: int, l: int | None = None) -> np.ndarray:
         raise ValueError(f"h must have at least l + N = {l + N} Markov parameters, got {h.size}")
     _finite(h[: l + N], "h")
     _check_l_not_above_relative_degree(h, l)
-    col = h[l : l + N]
-    return scipy.linalg.toeplitz(col, np.zeros(N))  # eq. (37)
+    return h[l : l + N], l
 
 
 def _sequence(seq, name: str, length: int, shape: tuple[int, ...]) -> np.ndarray:
@@ -484,16 +490,8 @@ class LiftedPlant:
         array([[2., 0.],
                [1., 2.]])
         """
-        h = _as_vector(h, "h")
-        N = _check_positive_int(N, "N")
-        if l is None:
-            l = relative_degree(h)
-        l = _check_positive_int(l, "l", minimum=0)
-        if h.size < l + N:
-            raise ValueError(f"h must have at least l + N = {l + N} Markov parameters, got {h.size}")
-        _finite(h[: l + N], "h")
-        _check_l_not_above_relative_degree(h, l)
-        return cls(h_column=h[l : l + N], l=l)
+        col, l = _markov_column(h, N, l)
+        return cls(h_column=col, l=l)
 
     @classmethod
     def from_dense(cls, H, l: int | None = None) -> "LiftedPlant":
