@@ -61,7 +61,6 @@ from supercav.report import plots
 from supercav.report.figures import save_figure
 from supercav.report.tables import ROUNDING_BOUND, to_markdown, write_table
 from supercav.studies import other_plants as op
-from supercav.studies.claims import evaluate_rows
 from supercav.studies.notebook import notebook_context
 
 ctx = notebook_context(params)  # style, root, output folders
@@ -166,16 +165,16 @@ penalty_table[["plant", "method", "penalty", "w0_factor", "trials_to_1e-3", "fin
 
 # %% [markdown]
 # ## Claims rows
-# Rows O1–O7 of the claims table, from the tables just written, by the call that builds the claims
-# table in notebook 07 (the same verdicts); the headline table goes to the reports summary.
+# Rows O1–O7 are judged once, in notebook 07's claims table (`tables/claims.csv`, and the reports
+# summary), from the tables this notebook has just written; each row's computation is one function
+# of `supercav/studies/claims/other_plants.py`, listed in `supercav.studies.claims.ROWS`. The
+# headline table goes to this notebook's summary section.
 
 # %%
-claims = evaluate_rows(ctx.out["tables"], groups=("other_plants",))
 section = ctx.out["summary_sections"] / "10_other_plants.md"
 section.write_text("**Beyond the vehicle: ILC methods on other plants (notebook 10)**\n\n" + to_markdown(headline)
-                   + "\n\n" + to_markdown(claims[["claim_id", "claim", "verdict_paper", "evidence_paper"]]),
+                   + "\n\nRows O1–O7 of the claims table (notebook 07) are judged from these tables.\n",
                    encoding="utf-8")
-claims[["claim_id", "claim", "verdict_paper", "evidence_paper"]]
 
 # %% [markdown]
 # ## What this shows

@@ -1,7 +1,7 @@
 """The registry of the claims rows (supercav.studies.claims.registry): every row once, the tables it
-declares are the tables it reads, each row evaluated once (notebooks 07 and 10 show the same verdicts),
-and the digits the verdicts rely on come from the writer's declaration."""
+declares are the tables it reads, each row evaluated once (by notebook 07), and the digits the verdicts rely on come from the writer's declaration."""
 
+import re
 from pathlib import Path
 
 import pandas as pd
@@ -76,8 +76,15 @@ def test_a_row_without_its_declared_table_is_not_evaluated(every_table):
         assert verdict == "not evaluated", (r.claim_id, verdict, evidence)
 
 
-def test_notebook_10_shows_the_claims_tables_verdicts():
-    """The O rows of notebook 10 (evaluate_rows on its tables) are the O rows of the committed claims table."""
+def test_each_row_is_evaluated_once_by_notebook_07():
+    """Only notebook 07 evaluates claims rows (issue 34: the O rows were evaluated in notebooks 10 and 07)."""
+    callers = sorted(p.name for p in (ROOT / "notebooks").glob("*.py")
+                     if re.search(r"\bevaluate_(rows|claims)\b", p.read_text(encoding="utf-8")))
+    assert callers == ["07_claims.py"]
+
+
+def test_a_group_of_rows_gives_the_claims_tables_verdicts():
+    """The O rows evaluated alone (evaluate_rows on the committed tables) are the O rows of the claims table."""
     committed = pd.read_csv(TABLES / "claims.csv", keep_default_na=False).set_index("claim_id")
     o_rows = evaluate_rows(TABLES, groups=("other_plants",)).set_index("claim_id")
     assert list(o_rows.index) == [c.claim_id for c in GROUPS["other_plants"]]
