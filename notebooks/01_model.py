@@ -42,7 +42,7 @@ step_duration: float = 3.0  # length of the LQR step response (s); in [0.1, 20.0
 out_dir: str = "scratch"  # output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)
 
 # %%
-from supercav.runner.nbparams import validate_parameters
+from supercav.studies.notebook_params import validate_parameters
 params = validate_parameters(globals(), "01_model")
 
 # %%

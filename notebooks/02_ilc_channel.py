@@ -42,7 +42,7 @@ map_horizon: float = 0.0  # trial length of the definiteness map in s (0: the sc
 out_dir: str = "scratch"  # output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)
 
 # %%
-from supercav.runner.nbparams import validate_parameters
+from supercav.studies.notebook_params import validate_parameters
 params = validate_parameters(globals(), "02_ilc_channel")
 
 # %%

@@ -41,7 +41,7 @@ qd_equivalence_factors: list[float] = [2.0, 3.0]  # factors c in Q_d -> c Q_d; e
 out_dir: str = "scratch"  # output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)
 
 # %%
-from supercav.runner.nbparams import validate_parameters
+from supercav.studies.notebook_params import validate_parameters
 params = validate_parameters(globals(), "04_case1")
 
 # %%

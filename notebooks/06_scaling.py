@@ -45,7 +45,7 @@ dt_n_trials: int = 200  # ILC trials of the dt study; in [1, 5000]
 out_dir: str = "scratch"  # output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)
 
 # %%
-from supercav.runner.nbparams import validate_parameters
+from supercav.studies.notebook_params import validate_parameters
 params = validate_parameters(globals(), "06_scaling")
 
 # %%

@@ -48,7 +48,7 @@ norm_optimal_r: float = 0.0001  # norm-optimal input-change weight r; in [1e-12,
 out_dir: str = "scratch"  # output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)
 
 # %%
-from supercav.runner.nbparams import validate_parameters
+from supercav.studies.notebook_params import validate_parameters
 params = validate_parameters(globals(), "08_nonlinear")
 
 # %%

@@ -42,7 +42,7 @@ sweeps_dir: str = "reports/sweeps"  # committed sweep results (python -m superca
 out_dir: str = "scratch"  # output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)
 
 # %%
-from supercav.runner.nbparams import validate_parameters
+from supercav.studies.notebook_params import validate_parameters
 params = validate_parameters(globals(), "09_sweeps")
 
 # %%

@@ -50,7 +50,7 @@ certificate_scales: list[float] = [0.125, 0.25, 0.5, 1.0]  # trial lengths of cl
 out_dir: str = "scratch"  # output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)
 
 # %%
-from supercav.runner.nbparams import validate_parameters
+from supercav.studies.notebook_params import validate_parameters
 params = validate_parameters(globals(), "10_other_plants")
 
 # %%

@@ -35,7 +35,7 @@ sweeps_dir: str = "reports/sweeps"  # committed sweeps nmp_family and speed_robu
 out_dir: str = "scratch"  # output root for tables/, figures/, data/ (relative to the repository root; reproduce sets reports)
 
 # %%
-from supercav.runner.nbparams import validate_parameters
+from supercav.studies.notebook_params import validate_parameters
 params = validate_parameters(globals(), "11_fair_comparison")
 
 # %%

@@ -1,9 +1,9 @@
 """The one validation layer: pydantic v2 models for the repository's input files and parameters.
 
 The vehicle and scenario files (:mod:`supercav.vehicle.params`), the sweep files
-(:mod:`supercav.runner.sweep`) and the notebook parameters (:mod:`supercav.runner.nbparams`) are
+(:mod:`supercav.runner.sweep`) and the notebook parameters (:mod:`supercav.studies.notebook_params`) are
 each validated by a pydantic model built from their declarations (``params.Field``,
-``sweep_tasks.SweepParam``, the notebooks' models in ``nbparams``)
+``sweep_tasks.SweepParam``, the notebooks' models in ``studies.notebook_params``)
 with :data:`STRICT`: unknown keys forbidden, strict types (no ``"1"`` for 1, no ``True`` for 1,
 an int accepted for a float and converted), no NaN or infinity, ``Field`` bounds and ``Literal``
 choices. The conditions pydantic does not know (physical ranges with their reasons, a sign, a

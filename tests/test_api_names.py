@@ -126,7 +126,7 @@ def test_n_trials_accepted_values():
 
 
 def test_n_trials_bound_is_the_notebooks_and_scenario_files():
-    from supercav.runner.nbparams import NOTEBOOKS
+    from supercav.studies.notebook_params import NOTEBOOKS
     from supercav.vehicle.params import MAX_TRIALS
 
     assert ilc_trials.MAX_TRIALS == MAX_TRIALS == 5000

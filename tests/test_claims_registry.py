@@ -112,7 +112,7 @@ def test_a_decrease_below_the_threshold_does_not_show_in_the_csv_digits():
 
 
 def test_case1_trials_come_from_the_scenario():
-    from supercav.runner.nbparams import Case1Params
+    from supercav.studies.notebook_params import Case1Params
     from supercav.vehicle.params import load_scenario
 
     scenario = load_scenario(ROOT / "data" / "scenarios" / "default.toml")

@@ -32,7 +32,7 @@ from supercav.ilc.poilc import AdaptivePOILC, ClassicalPOILC
 from supercav.ilc.trials import TrialDivergenceError, run_trials
 from supercav.ilc.lifted import ILCProblem, LiftedPlant, free_response, lifted_matrix, lifted_matrix_ltv
 from supercav.ilc.markov import markov_parameters
-from supercav.runner.nbparams import NOTEBOOKS
+from supercav.studies.notebook_params import NOTEBOOKS
 from supercav.vehicle.params import ParameterError, load_scenario, load_vehicle
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -131,7 +131,7 @@ def test_a_fifo_plant_file_of_notebook_10_and_a_fifo_glossary_exit_2_before_a_ru
     assert lines[0].endswith(f"{fifo}: expected a regular file of at most 1,048,576 bytes, got a FIFO"), lines
     import dataclasses
 
-    from supercav.runner.nbparams import NOTEBOOKS
+    from supercav.studies.notebook_params import NOTEBOOKS
 
     claims = next(n for n in NOTEBOOKS if n.name == "07_claims")
     assert claims.data_files == ("data/glossary.toml",)  # the glossary it reads (absolute: as given)
@@ -147,7 +147,7 @@ def _with_plant(plant: str):
     """Notebook 10 whose --quick values name ``plant`` as its only plant file."""
     import dataclasses
 
-    from supercav.runner.nbparams import NOTEBOOKS
+    from supercav.studies.notebook_params import NOTEBOOKS
 
     nb = next(n for n in NOTEBOOKS if n.name == "10_other_plants")
 

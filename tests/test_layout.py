@@ -99,12 +99,14 @@ def test_the_reader_sees_lazy_and_relative_imports(tmp_path, monkeypatch):
     assert found["supercav.ilc.fast"] == set()  # annotations only
 
 
-def test_the_notebooks_machinery_imports_no_study(graph):
-    """Parameters, running, publishing and the summary import no study module (a kernel validating
-    its parameters loads none, and no study can depend on them)."""
-    for machinery in ("nbparams", "reproduce", "publish", "executed", "outputs_check", "summary"):
+def test_the_notebooks_machinery_imports_no_study_but_the_parameters(graph):
+    """Running, publishing and the summary import no study module but the notebooks' parameter models
+    (supercav.studies.notebook_params, which a notebook calls without calling back into the runner), and
+    those import no other study: a kernel validating its parameters loads no study's computation."""
+    for machinery in ("reproduce", "publish", "executed", "outputs_check", "summary"):
         studies = {t for t in graph[f"supercav.runner.{machinery}"] if t.startswith("supercav.studies.")}
-        assert studies == set(), machinery
+        assert studies <= {"supercav.studies.notebook_params"}, machinery
+    assert {t for t in graph["supercav.studies.notebook_params"] if t.startswith(("supercav.studies.", "supercav.runner"))} == set()
 
 
 BLOCKED = {  # wing -> wings it must import without

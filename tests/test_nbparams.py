@@ -1,4 +1,4 @@
-"""supercav.runner.nbparams: the notebooks' parameter models and their strict validation.
+"""supercav.studies.notebook_params: the notebooks' parameter models and their strict validation.
 
 Unknown names, wrong types, bools for ints, NaN and infinity, bounds, list lengths and items, bad
 scenario and vehicle files, trials of too many samples: each a one-line NotebookParameterError
@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 
 from supercav.paths import repo_root
-from supercav.runner.nbparams import (MAX_NOTEBOOK_SAMPLES, NOTEBOOKS, SCRATCH_DIR, Notebook, NotebookParameterError,
+from supercav.studies.notebook_params import (MAX_NOTEBOOK_SAMPLES, NOTEBOOKS, SCRATCH_DIR, Notebook, NotebookParameterError,
                                       NotebookParams, check_parameters, notebook, validate_parameters)
 from supercav.vehicle.params import MAX_DRAWS, MAX_TRIALS, ParameterError
 
@@ -215,7 +215,7 @@ def test_errors_show_as_one_line_in_a_notebook():
 def test_importing_nbparams_loads_no_papermill_nbclient_or_dask():
     code = textwrap.dedent("""
         import sys
-        import supercav.runner.nbparams as n
+        import supercav.studies.notebook_params as n
         n.validate_parameters({"n_trials": 5}, "04_case1")
         n.parameters_cell(n.notebook("05_case2").params)
         print(sorted({m.split(".")[0] for m in sys.modules} & {"papermill", "nbclient", "dask", "distributed"}))

@@ -9,7 +9,7 @@ from supercav.paths import repo_root
 from supercav.studies.nonlinear_vehicle import (LONG_COLUMNS, NONLINEAR_ROUNDING, RunSpec, check_study_parameters, floor_summary,
                                       long_rows, nominal_npz_arrays, run_specs, setups_at)
 from supercav.vehicle.params import load_scenario, load_vehicle
-from supercav.runner.nbparams import NotebookParameterError, check_parameters, notebook
+from supercav.studies.notebook_params import NotebookParameterError, check_parameters, notebook
 from supercav.report.tables import trimmed_above, write_npz
 
 ROOT = repo_root()

@@ -95,7 +95,7 @@ def test_context_applies_the_deterministic_style(tmp_path):
 
 
 def test_every_notebooks_default_parameters_set_up(tmp_path):
-    from supercav.runner.nbparams import NOTEBOOKS, check_parameters
+    from supercav.studies.notebook_params import NOTEBOOKS, check_parameters
 
     for nb in NOTEBOOKS:
         params = check_parameters(nb, {"out_dir": str(tmp_path / nb.name)})  # the defaults

@@ -16,7 +16,7 @@ from pathlib import Path
 import nbformat
 import pytest
 
-from supercav.runner.nbparams import (NOTEBOOKS, NotebookParameterError, notebook, parameter_names_in_cell,
+from supercav.studies.notebook_params import (NOTEBOOKS, NotebookParameterError, notebook, parameter_names_in_cell,
                                       parameters_cell, validate_parameters)
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -33,7 +33,7 @@ def test_parameters_cell_is_generated_from_the_model(name):
     parameters, validation = _code_cells(name)[:2]
     hint = f"rewrite the cell with `python tools/sync_parameters_cells.py {name}`"
     assert parameters.strip() == parameters_cell(notebook(name).params), hint
-    assert validation == ("from supercav.runner.nbparams import validate_parameters\n"
+    assert validation == ("from supercav.studies.notebook_params import validate_parameters\n"
                           f'params = validate_parameters(globals(), "{name}")')
 
 

@@ -4,7 +4,7 @@ Their outputs are those of the session's quick regeneration (``quick_reports`` i
 tests/conftest.py: every notebook run by ``reproduce --quick``), checked here for what they show.
 
 The parameter models of "02_ilc_channel" and "03_gi_solver" are in
-``supercav.runner.nbparams``; the kernel runs from the repository root with the root first on
+``supercav.studies.notebook_params``; the kernel runs from the repository root with the root first on
 PYTHONPATH, so it imports this checkout's ``supercav``.
 """
 
@@ -39,7 +39,7 @@ OUTPUTS_03 = [
 
 def _quick_run(name: str, params: dict, quick_reports: Path) -> Path:
     """The session's quick regeneration (tests/conftest.py) ran ``name`` with these parameters."""
-    from supercav.runner.nbparams import check_parameters, notebook
+    from supercav.studies.notebook_params import check_parameters, notebook
 
     assert notebook(name).quick == params  # the quick values declared in the model
     check_parameters(notebook(name), params)

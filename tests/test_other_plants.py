@@ -14,7 +14,7 @@ from supercav.ilc.poilc import ClassicalPOILC
 from supercav.ilc.trials import run_trials
 from supercav.ilc.plants import PlantError, load_plant, plant_problem, plant_system
 from supercav.ilc.stall import reachable_floor, run_stall
-from supercav.runner.nbparams import NotebookParameterError, check_parameters, notebook
+from supercav.studies.notebook_params import NotebookParameterError, check_parameters, notebook
 from supercav.report.tables import significant, value_or_bound
 from supercav.studies import other_plants as op
 from supercav.studies.claims import PLANT_CLAIMS

@@ -18,7 +18,7 @@ import pytest
 
 from conftest import ROOT, Capture, beside
 from supercav.runner import publish, reproduce as rp
-from supercav.runner.nbparams import NOTEBOOKS
+from supercav.studies.notebook_params import NOTEBOOKS
 from test_reproduce import NB_A, tree
 
 MODEL = next(nb for nb in NOTEBOOKS if nb.name == "01_model")

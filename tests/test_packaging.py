@@ -110,7 +110,7 @@ def test_non_editable_install_runs_from_other_directories(tmp_path):
         return subprocess.run([str(python), *args], cwd=cwd, capture_output=True, text=True,
                               env=_clean_env(**env), timeout=300)
 
-    where = run("-c", "import supercav, supercav.runner.nbparams as n; print(supercav.__file__)")
+    where = run("-c", "import supercav, supercav.studies.notebook_params as n; print(supercav.__file__)")
     assert where.returncode == 0, where.stderr
     assert Path(where.stdout.strip()).is_relative_to(tmp_path / "venv"), where.stdout
     # outside any checkout, without SUPERCAV_ROOT: exit 2 and a message saying what to do
@@ -119,7 +119,7 @@ def test_non_editable_install_runs_from_other_directories(tmp_path):
     assert "cannot find the supercav-ilc repository" in lost.stderr and ROOT_ENV in lost.stderr
     assert not (tmp_path / "r").exists()
     # with SUPERCAV_ROOT, or from a folder inside the checkout
-    root = "import supercav.runner.nbparams as n; print(n.repo_root())"
+    root = "import supercav.studies.notebook_params as n; print(n.repo_root())"
     assert run("-c", root, SUPERCAV_ROOT=str(ROOT)).stdout.strip() == str(ROOT)
     assert run("-c", root, cwd=ROOT / "notebooks").stdout.strip() == str(ROOT)
     described = run("-m", "supercav", "model", "--params",

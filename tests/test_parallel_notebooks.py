@@ -10,14 +10,14 @@ from pathlib import Path
 
 import pytest
 
-from supercav.runner import nbparams
+from supercav.studies import notebook_params
 from supercav.runner import reproduce as rp
 from test_reproduce import NB_FAIL, _run, first_run, out, tree  # noqa: F401 - fixtures
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _notebook(tmp_path: Path, name: str, source: str) -> nbparams.Notebook:
+def _notebook(tmp_path: Path, name: str, source: str) -> notebook_params.Notebook:
     """nb_fail's parameters and set-up with its failing last cell replaced by ``source``; no outputs."""
     nb = json.loads((ROOT / NB_FAIL.path).read_text())
     nb["cells"][-1]["source"] = source
@@ -104,8 +104,8 @@ def test_the_command_refuses_jobs_zero(tmp_path, capsys):
 
 def test_reads_name_earlier_notebooks():
     """The declared order is a serial order too: what a notebook reads runs before it."""
-    order = [nb.name for nb in nbparams.NOTEBOOKS]
-    for i, nb in enumerate(nbparams.NOTEBOOKS):
+    order = [nb.name for nb in notebook_params.NOTEBOOKS]
+    for i, nb in enumerate(notebook_params.NOTEBOOKS):
         assert set(nb.reads) <= set(order[:i]), (nb.name, nb.reads)
 
 
@@ -116,11 +116,11 @@ def test_the_claims_notebook_reads_every_notebook_whose_tables_it_reads():
     from supercav.studies.claims.base import tables_read
     from supercav.studies.claims.space import REGION_TABLES
 
-    claims_nb = nbparams.notebook("07_claims")
-    written = {rel for nb in nbparams.NOTEBOOKS if nb.name in claims_nb.reads for rel in nb.outputs}
+    claims_nb = notebook_params.notebook("07_claims")
+    written = {rel for nb in notebook_params.NOTEBOOKS if nb.name in claims_nb.reads for rel in nb.outputs}
     names = set(tables_read(r.claim for r in ROWS)[0]) | set(REGION_TABLES)
     assert len(names) > 25
     assert {f"tables/{name}.csv" for name in names} <= written, sorted(
         name for name in names if f"tables/{name}.csv" not in written)
-    others = {nb.name for nb in nbparams.NOTEBOOKS} - {claims_nb.name, "09_sweeps"}
+    others = {nb.name for nb in notebook_params.NOTEBOOKS} - {claims_nb.name, "09_sweeps"}
     assert set(claims_nb.reads) == others

@@ -55,7 +55,7 @@ def test_every_plant_states_its_provenance_and_the_table_shows_it():
 
 
 def test_notebook_10_runs_both_freeman_readings():
-    from supercav.runner.nbparams import notebook
+    from supercav.studies.notebook_params import notebook
 
     nb = notebook("10_other_plants")
     files = nb.params.model_fields["plant_files"].default

@@ -145,7 +145,7 @@ def test_tracking_plot_says_which_trials_it_does_not_draw():
 @pytest.mark.notebook
 def test_notebook_04_says_which_figure2_trials_it_drops(quick_reports):
     # the quick parameters ask for trial 200 of a 20-trial run: its executed copy must say so
-    from supercav.runner.nbparams import notebook
+    from supercav.studies.notebook_params import notebook
 
     quick = notebook("04_case1").quick
     assert 200 in quick["figure2_trials"] and quick["n_trials"] < 200
@@ -192,7 +192,7 @@ def test_initial_condition_figure_shows_each_run_leaving_the_domain():
 
 # --- the summary's figure counts -----------------------------------------------------------
 def test_summary_figure_counts_match_the_executed_copies():
-    from supercav.runner.nbparams import NOTEBOOKS
+    from supercav.studies.notebook_params import NOTEBOOKS
     from supercav.runner.summary import render_summary
 
     text = render_summary(ROOT / "reports", NOTEBOOKS, ROOT)

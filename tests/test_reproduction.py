@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 
 from conftest import beside
-from supercav.runner.nbparams import NOTEBOOKS
+from supercav.studies.notebook_params import NOTEBOOKS
 
 pytestmark = pytest.mark.notebook
 
@@ -72,7 +72,7 @@ def _check_w_sensitivity(table, n_trials):
 
 def test_notebook_04_w_sensitivity(quick_reports):
     """The quick copy's w table against a rerun of its default-w rows with the quick parameters."""
-    from supercav.runner.nbparams import notebook
+    from supercav.studies.notebook_params import notebook
     from supercav.studies import penalty
     from supercav.vehicle.params import load_scenario, load_vehicle
     from supercav.vehicle.scenario import build_vehicle_ilc

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from supercav.runner import bench
-from supercav.runner.nbparams import NOTEBOOKS, SCRATCH_DIR
+from supercav.studies.notebook_params import NOTEBOOKS, SCRATCH_DIR
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -88,7 +88,7 @@ def test_mark_chosen_and_describe_map():
 def test_definiteness_vs_horizon_interlacing(vehicle):
     """Shorter trials give leading principal submatrices: eig_max is non-decreasing in N."""
     from supercav.vehicle.params import load_scenario
-    from supercav.runner.nbparams import repo_root
+    from supercav.studies.notebook_params import repo_root
     from supercav.vehicle.scenario import build_vehicle_ilc
 
     scenario = load_scenario(repo_root() / "data/scenarios/default.toml")

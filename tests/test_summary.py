@@ -18,7 +18,7 @@ COMMITTED = (REPORTS / SUMMARY_NAME).read_text(encoding="utf-8")
 ORDER = ["## Claims of the paper", "## Figures of the paper", "## Errata",
          "## Notebooks, tables and figures", "## Environment", "## Timing tables"]
 
-#: The fields of ``nbparams.Notebook`` the summary reads.
+#: The fields of ``notebook_params.Notebook`` the summary reads.
 Row = namedtuple("Row", "name outputs timing_outputs description executed_path")
 
 
@@ -27,11 +27,11 @@ def row(name, outputs=(), timing_outputs=(), description="x"):
 
 
 def test_the_committed_summary_is_what_the_code_renders_from_the_committed_reports():
-    from supercav.runner import nbparams
+    from supercav.studies import notebook_params
 
-    if not hasattr(nbparams, "NOTEBOOKS") or not hasattr(nbparams.NOTEBOOKS[0], "outputs"):
-        pytest.skip("nbparams.NOTEBOOKS (the Notebook rows of branch i24-params) is not merged yet")
-    assert render_summary(REPORTS, nbparams.NOTEBOOKS, ROOT) == COMMITTED
+    if not hasattr(notebook_params, "NOTEBOOKS") or not hasattr(notebook_params.NOTEBOOKS[0], "outputs"):
+        pytest.skip("notebook_params.NOTEBOOKS (the Notebook rows of branch i24-params) is not merged yet")
+    assert render_summary(REPORTS, notebook_params.NOTEBOOKS, ROOT) == COMMITTED
 
 
 def test_committed_summary_is_small_and_in_order():

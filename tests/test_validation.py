@@ -6,7 +6,7 @@ unknown and missing keys, broken inline tables, combinations of several). Every 
 refused with the repository's one-line message: it names the file and the key (or parameter),
 says what was expected and, for a bad value, what was got; the CLI exits 2.
 
-The notebook parameters are pydantic models (supercav.runner.nbparams); their campaign is built
+The notebook parameters are pydantic models (supercav.studies.notebook_params); their campaign is built
 here from each model's fields (defaults of other types, bounds crossed, NaN in lists, lists too
 long, lists given as strings, unknown names).
 """
@@ -21,7 +21,7 @@ import pytest
 
 import corrupt_inputs as ci
 from supercav.runner import cli, sweep
-from supercav.runner.nbparams import (NOTEBOOKS, NotebookParameterError, check_parameters, notebook,
+from supercav.studies.notebook_params import (NOTEBOOKS, NotebookParameterError, check_parameters, notebook,
                                       parameter_names_in_cell, validate_parameters)
 from supercav.vehicle.params import ParameterError, load_scenario, load_vehicle, override_scenario
 from supercav.runner.sweep import SweepSpecError, load_sweep

@@ -1,12 +1,12 @@
-"""Rewrite each notebook's ``parameters`` cell from its model in ``supercav/runner/nbparams.py``.
+"""Rewrite each notebook's ``parameters`` cell from its model in ``supercav/studies/notebook_params.py``.
 
 Usage (from the repository root)::
 
     python tools/sync_parameters_cells.py [NAME ...]
 
-For every notebook of :data:`supercav.runner.nbparams.NOTEBOOKS` (or only those named, e.g.
+For every notebook of :data:`supercav.studies.notebook_params.NOTEBOOKS` (or only those named, e.g.
 ``04_case1``) the body of the cell ``# %% tags=["parameters"]`` of the jupytext source
-``notebooks/NN_name.py`` is replaced by :func:`supercav.runner.nbparams.parameters_cell`
+``notebooks/NN_name.py`` is replaced by :func:`supercav.studies.notebook_params.parameters_cell`
 (``name: type = default  # help`` lines), then ``jupytext --sync`` updates the paired ``.ipynb``.
 Only that cell changes. Run it after changing a default, a type, a help text or a bound;
 ``tests/test_notebook_parameters.py`` fails until the cells agree with the models.
@@ -20,7 +20,7 @@ from pathlib import Path
 
 from jupytext.cli import jupytext as jupytext_cli
 
-from supercav.runner.nbparams import NOTEBOOKS, parameters_cell
+from supercav.studies.notebook_params import NOTEBOOKS, parameters_cell
 
 PARAMETERS_MARKER = re.compile(r'^# %% tags=\["parameters"\]\s*$', re.M)
 NEXT_CELL = re.compile(r"^# %%", re.M)

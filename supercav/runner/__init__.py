@@ -1,14 +1,14 @@
 """The machinery: ``python -m supercav`` and what runs the notebooks.
 
-Imports: any wing; no study imports it. This ``__init__`` imports nothing (a notebook kernel
-validating its parameters loads neither papermill nor Dask).
+Imports: any wing; no study imports it. This ``__init__`` imports nothing. The notebooks and their
+parameters are declared in :mod:`supercav.studies.notebook_params`, which a notebook calls (never the
+runner).
 
 Modules
 -------
 cli            ``python -m supercav model | reproduce | bench | sweep``.
 reproduce      The notebooks run with papermill into a staging copy of the output folder and
                published all or nothing (exit codes 0/1/2/130); ``reproduce --check``.
-nbparams       The nine notebooks and their parameters, declared once as pydantic models.
 publish        A staging copy of an output folder, published by one atomic directory exchange.
 executed       Executed notebooks normalised (nbconvert preprocessors, no machine paths).
 outputs_check  A regenerated tree compared with the committed ``reports/``.

@@ -36,14 +36,15 @@ from typing import Any, Callable, Iterable, Mapping, Sequence
 import nbformat
 
 from supercav.paths import is_repository_root, repo_root
-from supercav.runner import executed, nbparams, outputs_check, publish, summary
+from supercav.runner import executed, outputs_check, publish, summary
+from supercav.studies import notebook_params
 from supercav.validation import load_toml
 
 __all__ = ["cpu_pinning_environment", "kernel_environment", "main", "reproduce"]
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 MAX_TIMEOUT_S = 4 * 3600.0  # the largest --timeout (s): no run may hang for hours
-QUICK_OUT, LOCK = f"{nbparams.SCRATCH_DIR}/quick", "requirements-lock.txt"
+QUICK_OUT, LOCK = f"{notebook_params.SCRATCH_DIR}/quick", "requirements-lock.txt"
 #: What an OUT may not be, hold or lie inside (the root: it may hold OUT, reports/, but not be it).
 SOURCES = ("notebooks", "supercav", "data", ".git")
 GIT_TIMEOUT_S = 60.0  # git archive of reports/ at HEAD (--check)
@@ -198,8 +199,8 @@ class NotebookFailed(Exception):
     """A notebook failed (exit 1); the message names it (and the cell)."""
 
 
-def select_notebooks(notebooks: Sequence[nbparams.Notebook], only: Iterable[str] | str | None
-                     ) -> list[nbparams.Notebook]:
+def select_notebooks(notebooks: Sequence[notebook_params.Notebook], only: Iterable[str] | str | None
+                     ) -> list[notebook_params.Notebook]:
     """The notebooks named by ``--only`` (names or prefixes, comma-separated), in run order;
     :class:`BadInput` for an empty name or names matching nothing (the known ones listed)."""
     if only is None:
@@ -216,8 +217,8 @@ def select_notebooks(notebooks: Sequence[nbparams.Notebook], only: Iterable[str]
     return [nb for nb in notebooks if any(nb.name.startswith(t) for t in tokens)]
 
 
-def _plan(notebooks: Sequence[nbparams.Notebook], only: Any, quick: bool, repo: Path,
-          out_dir: Path, timeout: float | None) -> list[tuple[nbparams.Notebook, Path, dict]]:
+def _plan(notebooks: Sequence[notebook_params.Notebook], only: Any, quick: bool, repo: Path,
+          out_dir: Path, timeout: float | None) -> list[tuple[notebook_params.Notebook, Path, dict]]:
     """Check the whole request; return (notebook, source file, parameters) per run."""
     selected = select_notebooks(notebooks, only)
     if timeout is not None and not (isinstance(timeout, (int, float))
@@ -241,18 +242,18 @@ def _plan(notebooks: Sequence[nbparams.Notebook], only: Any, quick: bool, repo: 
             raise BadInput(f"notebook {nb.name}: file not found: {source}")
         values = dict(nb.quick) if quick else {}
         try:
-            names = nbparams.parameter_names_in_cell(source)
+            names = notebook_params.parameter_names_in_cell(source)
             undeclared = [n for n in names if n != "out_dir" and n not in nb.params.model_fields]
             if undeclared:
                 raise BadInput(f"notebook {nb.name}: its parameters cell ({source}) assigns "
                                f"{', '.join(undeclared)}, not declared in its parameters model")
-            nbparams.check_parameters(nb, values)
+            notebook_params.check_parameters(nb, values)
             for rel in nb.data_files:  # a regular file of bounded size and nesting, valid TOML
                 try:
                     load_toml(repo / rel)
                 except tomllib.TOMLDecodeError as exc:
                     raise ValueError(f"{repo / rel}: not valid TOML ({exc})") from None
-        except (nbparams.NotebookParameterError, OSError, ValueError) as exc:
+        except (notebook_params.NotebookParameterError, OSError, ValueError) as exc:
             named = str(exc).startswith(f"notebook {nb.name}")
             raise BadInput(str(exc) if named else f"notebook {nb.name}: {exc}") from exc
         runs.append((nb, source, values))
@@ -320,7 +321,7 @@ def _where(name: str, source: Path, cell_source: str, near: int = 0) -> str:
         f" (starts with: {first[:100]})" if first else "")
 
 
-def _drop_links_at_outputs(tree: Path, runs: Sequence[tuple[nbparams.Notebook, Path, dict]]) -> list[str]:
+def _drop_links_at_outputs(tree: Path, runs: Sequence[tuple[notebook_params.Notebook, Path, dict]]) -> list[str]:
     """Remove from the staging ``tree`` the links at the selected notebooks' outputs and executed
     copies, or at a folder above one (a notebook writes a file there, never through a link)."""
     dropped = []
@@ -338,7 +339,7 @@ def _snapshot(root: Path) -> dict[str, tuple]:
     return {rel: key[1:] for rel, key in publish.snapshot(root).items() if key[0] == "file"}
 
 
-def _missing_outputs(tree: Path, nb: nbparams.Notebook, before: Mapping | None = None
+def _missing_outputs(tree: Path, nb: notebook_params.Notebook, before: Mapping | None = None
                      ) -> list[str]:
     """Expected outputs missing, empty or (given ``before``) not rewritten by this run."""
     now = _snapshot(tree)
@@ -348,7 +349,7 @@ def _missing_outputs(tree: Path, nb: nbparams.Notebook, before: Mapping | None =
             if rel not in now or now[rel][1] == 0 or (before or {}).get(rel) == now[rel]]
 
 
-def _run_notebook(nb: nbparams.Notebook, source: Path, values: dict, tree: Path, repo: Path,
+def _run_notebook(nb: notebook_params.Notebook, source: Path, values: dict, tree: Path, repo: Path,
                   timeout_s: float, kernel_dir: Path) -> None:
     """Execute one notebook into ``tree`` with papermill; raise NotebookFailed on any failure."""
     import papermill
@@ -446,7 +447,7 @@ def _run_all(runs: list, tree: Path, repo: Path, timeout: float | None, kernel_d
 def reproduce(out_dir: str | os.PathLike, *, quick: bool = False, only: Any = None,
               timeout: float | None = None, check: bool = False,
               repo: str | os.PathLike | None = None,
-              notebooks: Sequence[nbparams.Notebook] | None = None,
+              notebooks: Sequence[notebook_params.Notebook] | None = None,
               log: Log | None = None, error_log: Log | None = None, jobs: int | None = None) -> int:
     """Regenerate the selected notebooks' outputs into ``out_dir``; return the exit code.
 
@@ -468,7 +469,7 @@ def reproduce(out_dir: str | os.PathLike, *, quick: bool = False, only: Any = No
     repo = Path(repo).resolve() if repo is not None else repo_root()
     given = Path(os.path.abspath(Path(out_dir).expanduser()))  # a link at OUT itself is refused, not followed
     out_dir = given.parent.resolve() / given.name if given.name else given
-    notebooks = list(nbparams.NOTEBOOKS if notebooks is None else notebooks)
+    notebooks = list(notebook_params.NOTEBOOKS if notebooks is None else notebooks)
     unchanged = f"{out_dir} unchanged"
     stage_name, stage = "staging copy", None
     try:
@@ -571,7 +572,7 @@ def main(argv: Sequence[str] | None = None, prog: str | None = None) -> int:
     repo = repo_root()
     out_dir = args.out or repo / (QUICK_OUT if args.quick else "reports")
     if args.quick and args.out is None:
-        (repo / nbparams.SCRATCH_DIR).mkdir(exist_ok=True)  # the git-ignored scratch folder
+        (repo / notebook_params.SCRATCH_DIR).mkdir(exist_ok=True)  # the git-ignored scratch folder
         print(f"--quick: writing into {out_dir} (reduced sizes, not the reproduction; "
               "--out OUT to choose)", flush=True)
     previous = {signum: signal.signal(signum, signal.default_int_handler)

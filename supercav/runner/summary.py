@@ -255,7 +255,7 @@ def render_summary(out_dir: Path, notebooks: Sequence[Any], repo: Path, *, quick
 
     Parameters
     ----------
-    notebooks : sequence of nbparams.Notebook
+    notebooks : sequence of supercav.studies.notebook_params.Notebook
         All the notebooks, run now or earlier (``name``, ``outputs``, ``timing_outputs``,
         ``description``, ``executed_path``); ``repo`` is the root holding ``data/``.
     quick : bool

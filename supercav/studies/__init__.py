@@ -29,6 +29,8 @@ tuning             Peers tuned by a stated rule: the P-type band rule, the metho
 speed_robustness   Trials to 1e-3 of the learnable part against the rank-one radius of I + Delta (11).
 nmp_family         A family of non-minimum-phase plants, each by a formula (11).
 fair_comparison    Notebook 11's tables: the learnable part, tuned peers, the front, the family (11).
+notebook_params    The notebooks and their parameters, declared once as pydantic models; the runner
+                   checks them before a run, the notebook's first cell validates them (all).
 sweep_tasks        The task kinds of the parameter sweeps, pure ``(spec, context) -> rows``.
 sweep_report       Reading the committed sweeps' tables (05, 07, 09).
 benchmarks         Implementations timed side by side: ``python -m supercav bench`` and the

@@ -499,7 +499,7 @@ def load_vehicle(path: str | Path) -> VehicleParams:
 MAX_SAMPLES = 20_000
 #: Upper bounds of the size-like scenario entries: each keeps a notebook within minutes at the
 #: default horizon (a trial costs ~10 ms at N = 300; notebook 04 runs ~20 trial sequences).
-#: papermill's per-notebook wall-clock budget (supercav.runner.nbparams) bounds the rest.
+#: papermill's per-notebook wall-clock budget (supercav.studies.notebook_params) bounds the rest.
 MAX_TRIALS = 5_000
 MAX_DRAWS = 1_000
 _TRIALS_WHY = "a trial costs ~10 ms at N = 300 and Case 1 runs ~20 sequences of them"
