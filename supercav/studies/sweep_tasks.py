@@ -245,7 +245,9 @@ def _design(spec):
 
 
 #: Columns of an uncertainty run's row that are NaN when the run has no ratio (it diverged at once).
-_UNDEFINED_RATIOS = ("worst_ratio", "eq60_max_violation_rel", "cross_term_max_rel")
+_UNDEFINED_RATIOS = ("worst_ratio", "eq60_max_violation_rel", "cross_term_max_rel",
+                     # value-or-bound pairs (supercav.studies.uncertainty._value_or_bound): one of the two is empty
+                     "eq60_max_violation_rel_below", "cross_term_max_rel_below")
 
 
 def _search_columns(row: dict) -> dict:
