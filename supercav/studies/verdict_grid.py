@@ -31,7 +31,7 @@ from supercav.ilc.poilc import ClassicalPOILC
 from supercav.ilc.trials import run_trials
 from supercav.ilc.stall import reachable_floor, run_stall
 from supercav.studies.experiments import adaptive_from_scenario
-from supercav.studies.uncertainty import RISE_RTOL, DeltaSpec, run_under_delta, _summary
+from supercav.studies.uncertainty import RISE_FLOOR, RISE_RTOL, DeltaSpec, rises_beyond_rounding, run_under_delta, _summary
 
 __all__ = ["EPS", "TOLERANCE", "LEVEL_FLOOR", "ROUNDING_RATIO", "ratio_columns", "METHOD_LABELS", "parse_values", "w_grid", "run_facts", "classical_decrease",
            "case1_rows", "PEER_TUNINGS", "peer_tuning_label", "peer_rows",
@@ -42,7 +42,7 @@ EPS = float(np.finfo(float).eps)
 #: "Reaches": ||e_j|| <= TOLERANCE ||e_0||.
 TOLERANCE = 1e-3
 #: Updates from an error at or below LEVEL_FLOOR ||e_0|| are rounding noise: no rise, no worst ratio (section3's floor).
-LEVEL_FLOOR = 1e-10
+LEVEL_FLOOR = RISE_FLOOR
 #: A ratio to ||e_0|| below this is at rounding level (e_j = r - d - H u_j carries ~N eps ||e_0||): it is
 #: written as a bound, column ``<name>_below`` = ROUNDING_RATIO, with ``<name>`` empty.
 ROUNDING_RATIO = 1e-12
@@ -127,7 +127,7 @@ def run_facts(error_norms, tolerance: float = TOLERANCE, floor: float = LEVEL_FL
     return {"trials_run": int(en.size - 1), **ratio_columns("final_ratio", en[-1] / en[0]),
             "trials_to_1e-3": _first(en <= tolerance * en[0]),
             **ratio_columns("worst_ratio", float(np.max(ratios)) if ratios.size else None),
-            "rises": int(np.sum(ratios > 1.0 + RISE_RTOL)),
+            "rises": rises_beyond_rounding(en, floor),
             **ratio_columns("e2_ratio", float(en[2] / en[0]) if en.size > 2 else None)}
 
 
