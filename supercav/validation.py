@@ -29,11 +29,12 @@ whose nesting is bounded (:data:`MAX_NESTING`) before the parser recurses.
 from __future__ import annotations
 
 import json
+import math
 import os
 import stat
 import tomllib
 from dataclasses import dataclass
-from typing import Annotated, Any, Callable
+from typing import Annotated, Any, Callable, Literal, get_args, get_origin
 
 from pydantic import (AfterValidator, BeforeValidator, ConfigDict, TypeAdapter, ValidationError,
                       create_model)
@@ -43,7 +44,8 @@ from pydantic_core import PydanticCustomError
 __all__ = ["STRICT", "Issue", "OneLineError", "Number", "checked", "errors", "model", "adapter", "Check",
            "interval", "greater_than", "at_least", "less_than", "non_zero", "one_of", "non_empty", "distinct",
            "each", "expected", "got", "one_line", "plausible", "integer_in", "positive", "non_negative",
-           "PositiveNumber", "Fraction", "Text",
+           "PositiveNumber", "Fraction", "Text", "SOURCE", "table", "entry", "file_order", "keys_at", "place",
+           "problem",
            "ValidationError", "Bound", "NON_FINITE", "CHECK", "InputFileError", "MAX_INPUT_BYTES",
            "MAX_NESTING", "file_kind", "read_regular_file", "load_toml", "load_json", "nesting_depth", "text_nesting"]
 
@@ -79,11 +81,13 @@ def _plain_number(value: Any) -> Any:
 Number = Annotated[float, BeforeValidator(_plain_number)]
 
 
-def checked(check: Callable[[Any], str | None], catch: bool = False) -> AfterValidator:
+def checked(check: Callable[[Any], str | None], catch: bool = False,
+            before: bool = False) -> AfterValidator | BeforeValidator:
     """After-validator running ``check(value) -> str | None`` (what was expected, or None).
 
     The error (type :data:`CHECK`) carries ``expected`` and the validated ``value``. With
-    ``catch``, a check that raises is a bad value too (``raised`` holds the exception).
+    ``catch``, a check that raises is a bad value too (``raised`` holds the exception); with
+    ``before``, a before-validator that sees the raw value (a table's shape, say).
     """
 
     def run(value: Any) -> Any:
@@ -98,7 +102,7 @@ def checked(check: Callable[[Any], str | None], catch: bool = False) -> AfterVal
             raise PydanticCustomError(CHECK, "{expected}", {"expected": expected, "value": value})
         return value
 
-    return AfterValidator(run)
+    return BeforeValidator(run) if before else AfterValidator(run)
 
 
 class Check:
@@ -211,6 +215,25 @@ non_negative = at_least(0)
 PositiveNumber = positive.type()
 Fraction = interval(0, 1, "()").type()  # a value in (0, 1): a share, a step-size fraction
 Text = non_empty().type(str)
+#: What an entry's ``source`` must be (vehicle, scenario and plant files).
+SOURCE = non_empty("a non-empty string (a citation, 'derived: how' or 'chosen: why')")
+
+
+def table(model_type: Any, what: str = "a table") -> Any:
+    """``model_type`` refusing a value that is not a table with "expected ``what``" (a section,
+    an inline entry, the whole document) instead of pydantic's "a valid dictionary"."""
+    def shape(value: Any) -> Any:
+        if not isinstance(value, dict):
+            raise PydanticCustomError("table_type", "{expected}", {"expected": what})  # got: the type, the value
+        return value
+
+    return Annotated[model_type, BeforeValidator(shape)]
+
+
+def entry(unit: str, value: Any, name: str = "entry") -> Any:
+    """The inline table ``{ value, unit, source, note }`` of a value in ``unit`` ("-": dimensionless)."""
+    return table(model(name, {"value": value, "unit": Literal[unit], "source": SOURCE.type(str), "note": (str, "")}),
+                 f'an inline table {{ value = ..., unit = "{unit}", source = "..." }}')
 
 
 def model(name: str, fields: dict[str, Any]) -> type:
@@ -275,13 +298,19 @@ def expected(issue: Issue) -> str:
     return text.split(" after validation, not ")[0]
 
 
+#: Longest value quoted as the "got" of a message (characters; longer ones end in "...").
+MAX_GOT = 100
+
+
 def got(issue: Issue) -> str:
     """The value got: its type and value for a wrong type, the length for a wrong length, else the value."""
     if issue.type == CHECK:
         return repr(issue.ctx["value"])
     if "actual_length" in issue.ctx:
         return str(issue.ctx["actual_length"])
-    return f"{type(issue.input).__name__} {issue.input!r}" if issue.wrong_type else repr(issue.input)
+    text = repr(issue.input)
+    text = text if len(text) <= MAX_GOT else text[:MAX_GOT - 3] + "..."  # a whole table got for a number, say
+    return f"{type(issue.input).__name__} {text}" if issue.wrong_type else text
 
 
 def one_line(issue: Issue, key: str, keys: Any = None, what: str = "key") -> str:
@@ -291,12 +320,64 @@ def one_line(issue: Issue, key: str, keys: Any = None, what: str = "key") -> str
     ``key`` names the file and the key (or the notebook and the parameter); a file's own message
     (a validator that loaded a file, type ``value_error`` without "expected") is kept as it is.
     """
-    listed = f"; expected the keys: {', '.join(keys)}" if keys is not None else ""
+    listed = f"; expected the {what}s: {', '.join(keys)}" if keys is not None else ""
     if issue.extra or issue.missing:
         return f"{key}: {'unknown' if issue.extra else 'missing'} {what}{listed}"
     if issue.type == "value_error" and not issue.msg.startswith("Value error, expected"):
         return f"{key}: {issue.msg.removeprefix('Value error, ')}"
     return f"{key}: expected {expected(issue)}, got {got(issue)}"
+
+
+def file_order(raw: Any) -> Callable[[Issue], list]:
+    """Sort key of an issue: where the file ``raw`` (a parsed document) has it, section by section and
+    key by key (list items by index); a missing key after the keys its table has."""
+    def position(issue: Issue) -> list:
+        pos, node = [], raw
+        for part in issue.loc:
+            keys = list(node) if isinstance(node, dict) else range(len(node)) if isinstance(node, list) else ()
+            if part not in keys:
+                return pos + [math.inf]
+            pos.append(keys.index(part))
+            node = node[part]
+        return pos
+
+    return position
+
+
+def keys_at(top: Any, loc: tuple) -> list[str] | None:
+    """The keys of the model (in ``top``, a model or an annotated one) whose key ``loc[-1]`` is."""
+    node = top
+    try:
+        for part in loc[:-1]:
+            node = get_args(node)[0] if get_origin(node) is Annotated else node
+            node = node.model_fields[part].annotation
+        node = get_args(node)[0] if get_origin(node) is Annotated else node
+        return list(node.model_fields)
+    except (AttributeError, KeyError, TypeError, IndexError):
+        return None
+
+
+def place(where: str, issue: Issue, prefix: tuple = ()) -> str:
+    """``FILE [section].key`` of an issue at ``prefix + issue.loc``: keys dotted, list items ``[i]``;
+    an entry's ``value`` is named by its key (``[vehicle].speed``, ``[vehicle].speed.unit``), unless
+    that key itself is missing or unknown (``[vehicle].speed.value: missing key``)."""
+    loc = prefix + issue.loc
+    if len(loc) > 2 and loc[2] == "value" and not (len(loc) == 3 and (issue.missing or issue.extra)):
+        loc = loc[:2] + loc[3:]
+    if not loc:
+        return where
+    return f"{where} [{loc[0]}]" + "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in loc[1:])
+
+
+def problem(exc: ValidationError, where: str, top: Any = None, raw: Any = None, prefix: tuple = ()) -> str:
+    """The one line of the first problem of ``exc`` reading the file ``where`` (parsed: ``raw``) in file
+    order: :func:`one_line` at :func:`place`, an unknown or missing key listing the keys of ``top``'s table
+    there (sections at the top)."""
+    issues = errors(exc)
+    issue = min(issues, key=file_order(raw)) if raw is not None else issues[0]
+    loc = prefix + issue.loc
+    keys = keys_at(top, loc) if top is not None and (issue.extra or issue.missing) else None
+    return one_line(issue, place(where, issue, prefix), keys, "section" if len(loc) == 1 else "key")
 
 
 # --------------------------------------------------------------------------------------

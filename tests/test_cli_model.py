@@ -50,9 +50,9 @@ def _mutated(tmp_path, old, new):
 
 
 BAD = [
-    ("missing key", r"^speed .*$", "", r"speed: missing key"),
-    ("unknown key", r"^\[vehicle\]$", '[vehicle]\nwingspan = { value = 1.0, unit = "m", source = "x" }', r"unknown key 'wingspan'"),
-    ("wrong type", r"^mass .*$", 'mass = { value = "22", unit = "kg", source = "x" }', r"mass: expected a number"),
+    ("missing key", r"^speed .*$", "", r"\[vehicle\]\.speed: missing key; expected the keys: water_density, speed, "),
+    ("unknown key", r"^\[vehicle\]$", '[vehicle]\nwingspan = { value = 1.0, unit = "m", source = "x" }', r"\[vehicle\]\.wingspan: unknown key; expected the keys: water_density, speed, "),
+    ("wrong type", r"^mass .*$", 'mass = { value = "22", unit = "kg", source = "x" }', r"\[vehicle\]\.mass: expected a valid number, got str '22'$"),
     ("non-finite", r"^mass .*$", 'mass = { value = nan, unit = "kg", source = "x" }', r"mass: expected a finite number"),
     ("non-positive mass", r"^mass .*$", 'mass = { value = -1.0, unit = "kg", source = "x" }', r"mass: expected a value > 0"),
     ("non-positive length", r"^vehicle_length .*$", 'vehicle_length = { value = 0.0, unit = "m", source = "x" }', r"vehicle_length: expected a value > 0"),

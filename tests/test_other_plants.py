@@ -166,12 +166,12 @@ def test_unstable_plant_loads_with_its_reason_and_the_shipped_plants_are_stable(
     (lambda t: t.replace('[reference]\n', '[reference]\nshape = "step"\n'), "[reference].shape: unknown key"),
     (lambda t: t.replace('numerator = { value = [-1.202, 4.808]', 'numerator = { value = [1.0, 2, 3, 4, 5, 6]'),
      "[plant].numerator: expected a proper transfer function"),
-    (lambda t: t.replace('mu_fraction = { value = 0.9', 'mu_fraction = { value = 1.5'), "[ilc].mu_fraction.value"),
+    (lambda t: t.replace('mu_fraction = { value = 0.9', 'mu_fraction = { value = 1.5'), "[ilc].mu_fraction: expected a value in (0, 1), got 1.5"),
     (lambda t: t.replace('w = { value = 1e-8, unit = "-", source = "chosen: small', 'w = { value = 1e-8, unit = "-", '
                          'source = "  ", note = "chosen: small'), "[ilc].w.source"),
     (lambda t: t.replace('w = { value = 1e-8', 'x = { value = 1e-8'), "[ilc]."),
     (lambda t: t.replace('amplitude = { value = 1.0', 'amplitude = { value = nan'),
-     "[reference].amplitude.value: expected a finite number, got nan"),
+     "[reference].amplitude: expected a finite number, got nan"),
     (lambda t: t.split("[ilc]")[0], "[ilc]: missing section"),
     # the numerical checks before a run (they failed late, in notebook 10, with a traceback)
     (lambda t: t.replace("denominator = { value = [1.0, 21.0", "denominator = { value = [1e-300, 21.0"),

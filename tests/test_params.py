@@ -58,17 +58,18 @@ def _drop_line(text, key):
 
 
 BAD_VEHICLE_CASES = [
-    ("missing key", lambda t: _drop_line(t, "speed"), r"\[vehicle\]\.speed: missing key"),
+    ("missing key", lambda t: _drop_line(t, "speed"),
+     r"\[vehicle\]\.speed: missing key; expected the keys: water_density, speed, vehicle_length, "),
     ("unknown key", lambda t: t + 'colour = { value = 1.0, unit = "-", source = "x" }\n',
-     r"unknown key 'colour'"),
+     r"\[vehicle\]\.colour: unknown key; expected the keys: water_density, speed, .*, fin_effectiveness$"),
     ("wrong type", lambda t: _replace_line(t, "mass", 'mass = { value = "heavy", unit = "kg", source = "x" }'),
-     r"\.mass: expected a number, got str"),
+     r"\[vehicle\]\.mass: expected a valid number, got str 'heavy'$"),
     ("bool is not a number", lambda t: _replace_line(t, "mass", 'mass = { value = true, unit = "kg", source = "x" }'),
-     r"\.mass: expected a number, got bool"),
+     r"\[vehicle\]\.mass: expected a valid number, got bool True$"),
     ("non-finite", lambda t: _replace_line(t, "pitch_inertia", 'pitch_inertia = { value = nan, unit = "kg m^2", source = "x" }'),
-     r"\.pitch_inertia: expected a finite number"),
+     r"\[vehicle\]\.pitch_inertia: expected a finite number, got nan$"),
     ("infinite", lambda t: _replace_line(t, "speed", 'speed = { value = inf, unit = "m/s", source = "x" }'),
-     r"\.speed: expected a finite number"),
+     r"\[vehicle\]\.speed: expected a finite number, got inf$"),
     ("non-positive mass", lambda t: _replace_line(t, "mass", 'mass = { value = 0.0, unit = "kg", source = "x" }'),
      r"\.mass: expected a value > 0, got 0.0"),
     ("negative length", lambda t: _replace_line(t, "vehicle_length", 'vehicle_length = { value = -1.8, unit = "m", source = "x" }'),
@@ -80,13 +81,25 @@ BAD_VEHICLE_CASES = [
     ("fin ahead of CG", lambda t: _replace_line(t, "fin_position", 'fin_position = { value = 0.7, unit = "m", source = "x" }'),
      r"\.fin_position: expected a value < 0"),
     ("wrong unit", lambda t: _replace_line(t, "speed", 'speed = { value = 75.0, unit = "km/h", source = "x" }'),
-     r'\.speed: unit must be "m/s", got "km/h"'),
+     r"\[vehicle\]\.speed\.unit: expected 'm/s', got 'km/h'$"),
     ("no source", lambda t: _replace_line(t, "speed", 'speed = { value = 75.0, unit = "m/s" }'),
-     r"\.speed: missing 'source'"),
+     r"\[vehicle\]\.speed\.source: missing key; expected the keys: value, unit, source, note$"),
+    ("blank source", lambda t: _replace_line(t, "speed", 'speed = { value = 75.0, unit = "m/s", source = " " }'),
+     r"\[vehicle\]\.speed\.source: expected a non-empty string \(a citation, 'derived: how' or 'chosen: why'\), "
+     r"got ' '$"),
+    ("no value", lambda t: _replace_line(t, "speed", 'speed = { unit = "m/s", source = "x" }'),
+     r"\[vehicle\]\.speed\.value: missing key; expected the keys: value, unit, source, note$"),
+    ("unknown field in an entry", lambda t: _replace_line(t, "speed", 'speed = { value = 75.0, unit = "m/s", source = "x", '
+                                                                       'colour = 1 }'),
+     r"\[vehicle\]\.speed\.colour: unknown key; expected the keys: value, unit, source, note$"),
     ("bare number", lambda t: _replace_line(t, "speed", "speed = 75.0"),
-     r"\.speed: expected an inline table"),
+     r'\[vehicle\]\.speed: expected an inline table \{ value = \.\.\., unit = "m/s", source = "\.\.\." \}, '
+     r"got float 75\.0$"),
     ("not TOML", lambda t: t + "this is = = not toml\n", r"not valid TOML"),
-    ("missing section", lambda t: t.replace("[meta]", "[metadata]"), r"unknown section \[metadata\]"),
+    ("missing section", lambda t: t.replace("[meta]", "[metadata]"),
+     r"\[metadata\]: unknown section; expected the sections: meta, vehicle$"),
+    ("section not a table", lambda t: t.replace("[meta]", "[[meta]]"),
+     r"\[meta\]: expected a table of parameters, got list \[\{'name': .*\.\.\.$"),  # the value cut short
 ]
 
 
@@ -101,3 +114,45 @@ def test_bad_vehicle_file_names_file_and_key(tmp_path, label, mutate, pattern):
 def test_missing_file(tmp_path):
     with pytest.raises(ParameterError, match="parameter file not found"):
         load_vehicle(tmp_path / "nope.toml")
+
+
+def test_the_first_problem_in_the_file_is_the_one_reported(tmp_path):
+    """File order, not the fields' declared order nor pydantic's (which puts unknown keys last)."""
+    text = _replace_line(_vehicle_text(), "speed", 'speed = { value = -75.0, unit = "m/s", source = "x" }')
+    text = _replace_line(text, "mass", 'mass = { value = "heavy", unit = "kg", source = "x" }')
+    lines = text.splitlines()
+    speed = next(i for i, ln in enumerate(lines) if ln.startswith("speed"))
+    mass = next(i for i, ln in enumerate(lines) if ln.startswith("mass"))
+    assert speed < mass
+    with pytest.raises(ParameterError, match=r"\[vehicle\]\.speed: expected a value > 0, got -75\.0$"):
+        load_vehicle(_write(tmp_path, text))
+    lines.insert(speed, lines.pop(mass))  # mass now before speed in the file (declared after it)
+    with pytest.raises(ParameterError, match=r"\[vehicle\]\.mass: expected a valid number, got str 'heavy'$"):
+        load_vehicle(_write(tmp_path, "\n".join(lines) + "\n"))
+    vehicle_line = lines.index("[vehicle]")  # an unknown key before them comes first, one after them last
+    with pytest.raises(ParameterError, match=r"\[vehicle\]\.colour: unknown key; expected the keys: "):
+        load_vehicle(_write(tmp_path, "\n".join(lines[:vehicle_line + 1] + ["colour = 1"] + lines[vehicle_line + 1:])))
+    with pytest.raises(ParameterError, match=r"\[vehicle\]\.mass: expected a valid number"):
+        load_vehicle(_write(tmp_path, "\n".join(lines + ["colour = 1"])))
+    with pytest.raises(ParameterError, match=r"\[vehicle\]\.mass: expected a valid number"):  # missing: after
+        load_vehicle(_write(tmp_path, _drop_line("\n".join(lines), "k1")))
+
+
+def test_an_override_names_the_entry_and_the_list_item():
+    from supercav.vehicle.params import override_scenario
+    scenario = load_scenario(ROOT / "data" / "scenarios" / "default.toml")
+    where = re.escape(f"{scenario.path} (with a test) [ilc].qd_scales[1]")
+    with pytest.raises(ParameterError, match=f"^{where}: expected a valid number, got str 'x'$"):
+        override_scenario(scenario, {"ilc.qd_scales": [1.0, "x"]}, "a test")
+    with pytest.raises(ParameterError, match=f"^{where}: expected a finite number, got nan$"):
+        override_scenario(scenario, {"ilc.qd_scales": [1.0, math.nan]}, "a test")
+    with pytest.raises(ParameterError, match=r"\(with a test\) \[ilc\]\.n_trials: expected a valid integer, got float 2\.0$"):
+        override_scenario(scenario, {"ilc.n_trials": 2.0}, "a test")
+
+
+def test_a_document_that_is_not_a_table_is_one_line():
+    from supercav.vehicle.params import vehicle_from_dict
+    with pytest.raises(ParameterError, match=r"^doc: expected a TOML document, got list \[1\]$"):
+        vehicle_from_dict([1], "doc")
+    with pytest.raises(ParameterError, match=r"^doc \[meta\]: expected a table of parameters, got int 3$"):
+        vehicle_from_dict({"meta": 3, "vehicle": {}}, "doc")

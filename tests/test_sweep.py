@@ -161,7 +161,7 @@ def test_a_changed_scenario_is_not_served_from_old_shards(tmp_path):
     ('reason = "an axis"', 'reason = " "', "[grid].scale.reason"),
     ("values = [1.0, 2.0]", "values = [1.0, 1.0]", "[grid].scale.values"),
     ("values = [1.0, 2.0]", 'values = [1.0, "x"]', "[grid].scale.values[1]"),
-    ("value = 0.0,", "value = 99.0,", "[fixed].sleep_s.value"),
+    ("value = 0.0,", "value = 99.0,", "[fixed].sleep_s: expected"),
     ("[fixed]", "[fixed]\nbogus = { value = 1, reason = \"r\" }", "[fixed].bogus"),
     ("replicates = 3", "replicates = 30000", "[grid]"),
     ('task = "selftest"', 'task = "nope"', "[sweep].task"),

@@ -293,3 +293,53 @@ def test_the_annotated_types_carry_their_reason_and_refuse_with_it():
         keys = list(doc.model_fields) if issue.extra or issue.missing else None
         assert one_line(issue, f"f [{issue.loc[0]}]", keys=keys) == line
         assert issue.type == CHECK or "expected a value" not in line
+
+
+def test_place_names_the_file_the_section_and_the_key():
+    """``FILE [section].key``: an entry's value by its key, its other fields and list items after it."""
+    from supercav.validation import Issue, place
+
+    def at(*loc, kind="check"):
+        return place("f.toml", Issue(tuple(loc), kind, None, {}))
+
+    assert at() == "f.toml" and at("meta") == "f.toml [meta]" and at("meta", "name") == "f.toml [meta].name"
+    assert at("vehicle", "speed", "value") == "f.toml [vehicle].speed"  # the value is the key's
+    assert at("vehicle", "speed", "unit") == "f.toml [vehicle].speed.unit"
+    assert at("ilc", "qd_scales", "value", 2) == "f.toml [ilc].qd_scales[2]"
+    assert at("vehicle", "speed", "value", kind="missing") == "f.toml [vehicle].speed.value"  # which key is missing
+    assert at("grid", "dt", "values", 1) == "f.toml [grid].dt.values[1]"
+    assert place("f.toml", Issue((1,), "check", None, {}), prefix=("ilc", "qd_scales")) == "f.toml [ilc].qd_scales[1]"
+
+
+def test_problem_reports_the_first_issue_in_file_order_with_the_keys_of_its_table():
+    from supercav.validation import (PositiveNumber, ValidationError, entry, file_order, errors, keys_at, model,
+                                     problem, table)
+
+    inner = model("inner", {"dt": entry("s", PositiveNumber), "n": int})
+    doc = model("doc", {"a": table(inner, "a table of parameters"), "b": int})
+    assert keys_at(doc, ("zz",)) == ["a", "b"] and keys_at(doc, ("a", "zz")) == ["dt", "n"]
+    assert keys_at(doc, ("a", "dt", "zz")) == ["value", "unit", "source", "note"] and keys_at(doc, ("b", "c")) is None
+    cases = [  # (document, the one line): the issue met first reading the document from the top
+        ({"b": "x", "a": {"n": 1, "dt": {"value": -1.0, "unit": "s", "source": "x"}}}, "f [b]: expected a valid integer, got str 'x'"),
+        ({"a": {"n": 1.5, "dt": {"value": -1.0, "unit": "s", "source": "x"}}, "b": 1}, "f [a].n: expected a valid integer, got float 1.5"),
+        ({"a": {"dt": {"value": -1.0, "unit": "ms", "source": ""}, "n": 1}, "b": 1}, "f [a].dt: expected a value > 0, got -1.0"),
+        ({"a": {"dt": {"unit": "ms", "value": 1.0, "source": "x"}, "n": 1}, "b": 1}, "f [a].dt.unit: expected 's', got 'ms'"),
+        ({"a": {"dt": {"value": 1.0, "unit": "s", "source": " "}, "n": 1}, "b": 1},
+         "f [a].dt.source: expected a non-empty string (a citation, 'derived: how' or 'chosen: why'), got ' '"),
+        ({"a": {"zz": 1, "dt": 2.0}, "b": 1},
+         "f [a].zz: unknown key; expected the keys: dt, n"),  # before the bad entry after it, and the missing n
+        ({"a": {"dt": 2.0}, "b": 1},
+         'f [a].dt: expected an inline table { value = ..., unit = "s", source = "..." }, got float 2.0'),
+        ({"a": {"n": 1}, "b": 1}, "f [a].dt: missing key; expected the keys: dt, n"),
+        ({"a": [1]}, "f [a]: expected a table of parameters, got list [1]"),
+        ({"zz": 1, "b": 1}, "f [zz]: unknown section; expected the sections: a, b"),  # before the missing [a]
+        ({"b": 1}, "f [a]: missing section; expected the sections: a, b"),
+    ]
+    for raw, line in cases:
+        with pytest.raises(ValidationError) as exc:
+            doc.model_validate(raw)
+        assert problem(exc.value, "f", doc, raw) == line, raw
+        assert min(errors(exc.value), key=file_order(raw)).loc[0] == line.split("[")[1].split("]")[0]
+    with pytest.raises(ValidationError) as exc:  # without the document: pydantic's order (declared fields first)
+        doc.model_validate({"b": "x", "a": {"n": 1.5, "dt": 1.0}})
+    assert problem(exc.value, "f").startswith("f [a].dt: expected an inline table")

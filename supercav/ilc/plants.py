@@ -29,15 +29,16 @@ growth of the Markov parameters over the horizon bounded (:data:`MAX_UNSTABLE_GR
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
 
-from supercav.validation import (Bound, Fraction, InputFileError, Number, OneLineError, PositiveNumber,
-                                 ValidationError, errors, load_toml, model, non_zero, one_line)
+from supercav.validation import (SOURCE, Bound, Check, Fraction, InputFileError, Number, OneLineError, PositiveNumber,
+                                 Text, ValidationError, entry, load_toml, model, non_zero, problem, table)
 
 __all__ = ["PlantError", "PlantSpec", "PROVENANCE_KINDS", "MAX_PLANT_SAMPLES", "MAX_PLANT_ORDER",
            "MAX_COEFFICIENT_RATIO", "MAX_UNSTABLE_GROWTH", "load_plant", "plant_poles", "plant_system", "plant_problem"]
@@ -64,27 +65,29 @@ class PlantError(OneLineError):
     """A plant file is missing, unreadable or invalid; the message names the file and the key."""
 
 
-def _entry(unit: str, value_type) -> type:
-    return model(f"entry_{unit}", {"value": value_type, "unit": Literal[unit],
-                                   "source": Annotated[str, Bound(pattern=r"\S")], "note": (str, "")})
-
-
 _Coefficients = Annotated[list[Number], Bound(min_length=1, max_length=20)]
+_NAME = Check(lambda v: re.fullmatch(r"[a-z0-9_]+", v) is not None, "lowercase letters, digits and underscores")
+_PROVENANCE = Check(lambda v: re.match(rf"({'|'.join(PROVENANCE_KINDS)}): \S", v) is not None,
+                    f"one of {', '.join(PROVENANCE_KINDS)}, a colon and the short citation")
+
+
+def _section(name: str, fields: dict) -> Any:
+    return table(model(name, fields), "a table of parameters")
+
+
+_ALLOW_UNSTABLE = table(model("allow_unstable", {"value": Literal[True], "reason": Text}),
+                        'a table { value = true, reason = "..." }')
 _DOCUMENT = model("plant_file", {
-    "meta": model("meta", {"name": Annotated[str, Bound(pattern=r"^[a-z0-9_]+$")],
-                           "description": Annotated[str, Bound(pattern=r"\S")],
-                           "source": Annotated[str, Bound(pattern=r"\S")],
-                           "provenance": Annotated[str, Bound(pattern=rf"^({'|'.join(PROVENANCE_KINDS)}): \S")],
-                           "domain": Literal["continuous", "discrete"]}),
-    "plant": model("plant", {"numerator": _entry("-", _Coefficients), "denominator": _entry("-", _Coefficients),
-                             "allow_unstable": (model("allow_unstable", {
-                                 "value": Literal[True], "reason": Annotated[str, Bound(pattern=r"\S")]}), None)}),
-    "sampling": model("sampling", {"dt": _entry("s", PositiveNumber), "horizon": _entry("s", PositiveNumber)}),
-    "reference": model("reference", {
-        "amplitude": _entry("-", non_zero("a zero reference leaves nothing to learn").type())}),
-    "ilc": model("ilc", {
-        "w": _entry("-", PositiveNumber), "qd": _entry("-", non_zero("Q_d = qd I must be sign-definite", "number").type()),
-        "mu_fraction": _entry("-", Fraction)}),
+    "meta": _section("meta", {"name": _NAME.type(str), "description": Text, "source": SOURCE.type(str),
+                              "provenance": _PROVENANCE.type(str), "domain": Literal["continuous", "discrete"]}),
+    "plant": _section("plant", {"numerator": entry("-", _Coefficients), "denominator": entry("-", _Coefficients),
+                                "allow_unstable": (_ALLOW_UNSTABLE, None)}),
+    "sampling": _section("sampling", {"dt": entry("s", PositiveNumber), "horizon": entry("s", PositiveNumber)}),
+    "reference": _section("reference", {
+        "amplitude": entry("-", non_zero("a zero reference leaves nothing to learn").type())}),
+    "ilc": _section("ilc", {"w": entry("-", PositiveNumber),
+                            "qd": entry("-", non_zero("Q_d = qd I must be sign-definite", "number").type()),
+                            "mu_fraction": entry("-", Fraction)}),
 })
 
 
@@ -108,11 +111,6 @@ class PlantSpec:
     allow_unstable: str = ""  # the file's reason for an unstable plant ("": it must be stable)
     sources: dict = field(default_factory=dict, compare=False, repr=False)
     path: str = field(default="", compare=False)
-
-
-def _key(where: str, loc: tuple) -> str:
-    """``FILE [section].key.value`` of a pydantic location (pydantic's order is the file's order)."""
-    return f"{where} [{loc[0]}]" + "".join(f".{p}" for p in loc[1:]) if loc else where
 
 
 def plant_poles(spec: PlantSpec) -> np.ndarray:
@@ -181,9 +179,7 @@ def load_plant(path: str | Path) -> PlantSpec:
     try:
         doc = _DOCUMENT.model_validate(raw)
     except ValidationError as exc:
-        issue = errors(exc)[0]
-        raise PlantError(one_line(issue, _key(where, issue.loc), what="section" if len(issue.loc) == 1 else "key")) \
-            from None
+        raise PlantError(problem(exc, where, _DOCUMENT, raw)) from None
     values, sources = {}, {}
     for section in ("plant", "sampling", "reference", "ilc"):
         for key, entry in getattr(doc, section):

@@ -36,8 +36,8 @@ from supercav.report.tables import FLOAT_FORMAT  # the tables' digits: byte-iden
 from supercav.runner.publish import out_write_lock, write_text  # reproduce never exchanges reports/ mid-write
 from supercav.studies.sweep_tasks import (TASKS, Sweep, SweepContext, SweepSpecError, TaskSpec, estimate,
                                           load_sweep)
-from supercav.validation import (Bound, InputFileError, ValidationError, checked, errors, file_kind, one_line,
-                                 read_regular_file)
+from supercav.validation import (Bound, InputFileError, ValidationError, checked, errors, file_kind, keys_at,
+                                 one_line, read_regular_file)
 
 __all__ = ["SweepSpecError", "TaskSpec", "SweepContext", "Sweep", "SweepSummary", "load_sweep", "estimate",
            "collect", "default_out_dir", "run_sweep", "main", "connect_scheduler"]
@@ -205,8 +205,8 @@ def pydantic_problem(exc: ValidationError, what: str) -> str:
     issue = errors(exc)[0]
     if not issue.loc:
         return f"{issue.msg}; expected {what} in JSON"[:200]
-    top = (issue.extra or issue.missing) and len(issue.loc) == 1
-    return one_line(issue, ".".join(map(str, issue.loc)), keys=list(Outcome.model_fields) if top else None)[:200]
+    keys = keys_at(Outcome, issue.loc) if issue.extra or issue.missing else None
+    return one_line(issue, ".".join(map(str, issue.loc)), keys)[:200]
 
 
 def _real_dir(path: Path, out: Path) -> Path:

@@ -65,8 +65,8 @@ from typing import Annotated, Any, Callable, Literal
 import numpy as np
 
 from supercav.validation import (Bound, Check, InputFileError, Number, OneLineError, Text, ValidationError, adapter,
-                                 checked, distinct, errors, interval, load_toml, model, non_empty, non_negative,
-                                 one_line, one_of, positive, read_regular_file)
+                                 checked, distinct, interval, load_toml, model, non_empty, non_negative, one_of,
+                                 positive, problem, read_regular_file)
 
 __all__ = ["SweepParam", "TaskKind", "TASKS", "register_task", "SweepSpecError", "TaskSpec", "SweepContext",
            "Sweep", "load_sweep", "task_seconds", "estimate", "design_point", "case2_draw", "prop1_search", "prop1_delta_spec", "prop1_adversarial", "case1_point", "case1_peers", "case1_shift", "nmp_member", "speed_robustness", "selftest",
@@ -846,12 +846,7 @@ def _validate(top: type, data: Any, where: str) -> Any:
     try:
         return top.model_validate(data)
     except ValidationError as exc:
-        issue = errors(exc)[0]
-    key = f"[{issue.loc[0]}]" + "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in issue.loc[1:])
-    for part in issue.loc[:-1] if issue.extra or issue.missing else ():  # down to the model the key is (not) in
-        top = top.model_fields[part].annotation
-    raise SweepSpecError(one_line(issue, f"{where}: {key}", keys=list(top.model_fields)
-                                  if issue.extra or issue.missing else None))
+        raise SweepSpecError(problem(exc, f"{where}:", top, data)) from None
 
 
 def load_sweep(path: str | Path, root: str | Path | None = None) -> Sweep:

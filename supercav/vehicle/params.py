@@ -28,12 +28,13 @@ import os
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Any, Callable, Literal
+from typing import Annotated, Any, Callable
 
-from supercav.validation import (CHECK, NON_FINITE, Bound, Check, InputFileError, Issue, Number, OneLineError,
-                                 ValidationError, adapter, checked, each, errors, integer_in, interval, less_than,
-                                 load_toml, model, non_empty, non_negative, non_zero, one_line, one_of, plausible,
-                                 positive)
+from pydantic import TypeAdapter
+
+from supercav.validation import (Bound, Check, InputFileError, Number, OneLineError, ValidationError, adapter,
+                                 checked, each, entry, integer_in, interval, less_than, load_toml, model, non_empty,
+                                 non_negative, non_zero, one_of, plausible, positive, problem, table)
 
 __all__ = [
     "ParameterError",
@@ -83,8 +84,6 @@ class Field:
     doc: str = ""
 
 
-_KIND_TEXT = {"float": "a number", "int": "an integer", "str": "a string",
-              "bool": "true or false", "float_list": "a non-empty list of numbers"}
 _VALUE_TYPES = {"float": Number, "int": int, "str": str, "bool": bool,
                 "float_list": Annotated[list[Number], Bound(min_length=1)]}
 
@@ -121,144 +120,36 @@ def _value_adapter(f: Field):
     return adapter(_value_type(f))
 
 
-def _field_type(f: Field) -> Any:
-    """A plain value, or the inline table ``{ value, unit, source, note }`` of a unit field."""
-    if f.unit is None:
-        return _value_type(f)
-    return model(f"{f.name}_entry", {"value": _value_type(f), "unit": Literal[f.unit],
-                                     "source": Annotated[str, Bound(pattern=r"\S")],
-                                     "note": (str, "")})
+@functools.cache
+def _document_model(sections: tuple[tuple[str, tuple[Field, ...]], ...]) -> type:
+    """The file: its sections (tables of parameters), each key a plain value or an :func:`entry`."""
+    return model("document", {section: table(model(section, {
+        f.name: _value_type(f) if f.unit is None else entry(f.unit, _value_type(f), f"{f.name}_entry")
+        for f in fields}), "a table of parameters") for section, fields in sections})
 
 
 @functools.cache
-def _document_model(sections: tuple[tuple[str, tuple[Field, ...]], ...]) -> type:
-    return model("document", {section: model(section, {f.name: _field_type(f) for f in fields})
-                              for section, fields in sections})
-
-
-#: Reading order inside an entry: unknown fields, missing value/unit/source, then the checks.
-_ENTRY_ORDER = ("unit", "source", "note", "value")
-_MISSING_ORDER = ("value", "unit", "source")
-
-
-def _value_rank(issue: Issue) -> int:
-    """Type before finiteness before the check (the whole list is reported, whichever item)."""
-    return {NON_FINITE: 1, CHECK: 2}.get(issue.type, 0)
-
-
-def _reading_order(sections: dict[str, tuple[Field, ...]]):
-    """Sort key of an issue: the order in which the hand-written loaders met the problems."""
-    order = {name: (i, {f.name: j for j, f in enumerate(fields)}) for i, (name, fields)
-             in enumerate(sections.items())}
-
-    def key(issue: Issue) -> tuple:
-        loc = issue.loc
-        if not loc:
-            return (-2,)
-        if len(loc) == 1 and issue.extra:
-            return (-1, loc[0])
-        index, fields = order[loc[0]]
-        if len(loc) == 1:
-            return (index, -2)
-        if len(loc) == 2 and issue.extra:
-            return (index, -1, loc[1])
-        rest = loc[2:]
-        if not rest or isinstance(rest[0], int):  # the value of a plain field
-            return (index, fields[loc[1]], 3, _value_rank(issue) if rest or not issue.missing else -1)
-        if len(rest) == 1 and issue.extra:
-            return (index, fields[loc[1]], 0)
-        if len(rest) == 1 and issue.missing:
-            return (index, fields[loc[1]], 1, _MISSING_ORDER.index(rest[0]))
-        return (index, fields[loc[1]], 2, _ENTRY_ORDER.index(rest[0]), _value_rank(issue))
-
-    return key
-
-
-def _at(raw: Any, loc: tuple) -> Any:
-    for part in loc:
-        raw = raw[part]
-    return raw
-
-
-def _check_value(f: Field, value: Any, key: str) -> Any:
-    """Type, finiteness and range of one value; return it converted (float, list of float)."""
-    try:
-        return _value_adapter(f).validate_python(value)
-    except ValidationError as exc:
-        issue = min(errors(exc), key=_value_rank)
-        raise ParameterError(_value_message(f, issue, value, key)) from None
-
-
-def _value_message(f: Field, issue: Issue, value: Any, key: str) -> str:
-    if issue.type == NON_FINITE and f.kind != "float":  # the whole list, not the item
-        return f"{key}: expected finite numbers, got {[float(x) for x in value]!r}"
-    if issue.type in (CHECK, NON_FINITE):
-        return one_line(issue, key)
-    return f"{key}: expected {_KIND_TEXT[f.kind]}, got {type(value).__name__} {value!r}"
-
-
-def _message(issue: Issue, raw: Any, sections: dict[str, tuple[Field, ...]], where: str,
-             extras: int) -> str:
-    """The one-line message of an issue (``extras``: unknown keys of its table)."""
-    loc = issue.loc
-    if not loc:
-        return f"{where}: expected a TOML document"
-    if len(loc) == 1 and issue.extra:
-        return (f"{where}: unknown section [{loc[0]}]; expected sections: "
-                + ", ".join(f"[{s}]" for s in sections))
-    fields = {f.name: f for f in sections[loc[0]]}
-    table = f"{where} [{loc[0]}]"
-    if len(loc) == 1:
-        if issue.missing:
-            return f"{where}: missing section [{loc[0]}]"
-        return f"{table}: expected a table of parameters, got {type(issue.input).__name__}"
-    if len(loc) == 2 and issue.extra:
-        return (f"{table}: unknown key '{loc[1]}'"
-                + (f" (and {extras - 1} more)" if extras > 1 else "")
-                + f"; expected one of: {', '.join(sorted(fields))}")
-    f, key, rest = fields[loc[1]], f"{table}.{loc[1]}", loc[2:]
-    if len(loc) == 2 and issue.missing:
-        return (f"{key}: missing key (expected {_KIND_TEXT[f.kind]}"
-                + (f" in {f.unit}" if f.unit else "") + ")")
-    if f.unit is None:
-        return _value_message(f, issue, _at(raw, loc[:2]), key)
-    if not rest:
-        return (f"{key}: expected an inline table {{ value = ..., unit = \"{f.unit}\", "
-                f"source = \"...\" }}, got {type(issue.input).__name__}")
-    if len(rest) == 1 and issue.extra:
-        return f"{key}: unknown field '{rest[0]}' (allowed: value, unit, source, note)"
-    if len(rest) == 1 and issue.missing:
-        return f"{key}: missing '{rest[0]}'"
-    if rest[0] == "value":
-        return _value_message(f, issue, _at(raw, loc[:3]), key)
-    entry = _at(raw, loc[:2])
-    if rest[0] == "unit":
-        return f"{key}: unit must be \"{f.unit}\", got \"{entry['unit']}\""
-    if rest[0] == "source":
-        return (f"{key}: 'source' must be a non-empty string "
-                "(a citation, or 'derived: how', or 'chosen: why')")
-    return f"{key}: 'note' must be a string, got {type(entry['note']).__name__} {entry['note']!r}"
+def _document_adapter(document: type):
+    return TypeAdapter(table(document, "a TOML document"))  # the model's own config (STRICT)
 
 
 def _validate_sections(raw: Any, sections: dict[str, tuple[Field, ...]], where: str) -> dict[str, dict]:
     """Validate a whole document: exactly the given sections, each against its fields.
 
-    Returns {section: {name: value}}, values converted (ints of float fields to float).
+    Returns {section: {name: value}}, values converted (ints of float fields to float); the first
+    problem in file order is a :class:`ParameterError` (:func:`supercav.validation.problem`).
     """
+    document = _document_model(tuple(sections.items()))
     try:
-        doc = _document_model(tuple(sections.items())).model_validate(raw)
+        doc = _document_adapter(document).validate_python(raw)
     except ValidationError as exc:
-        issues = errors(exc)
-        issue = min(issues, key=_reading_order(sections))
-        extras = sum(1 for i in issues if i.extra and i.loc[:-1] == issue.loc[:-1])
-        raise ParameterError(_message(issue, raw, sections, where, extras)) from None
+        raise ParameterError(problem(exc, where, document, raw)) from None
     out = {}
     for name, fields in sections.items():
         section = getattr(doc, name)
         out[name] = {f.name: getattr(section, f.name) if f.unit is None
                      else getattr(section, f.name).value for f in fields}
     return out
-
 
 
 # --------------------------------------------------------------------------------------
@@ -712,7 +603,10 @@ def override_scenario(scenario: ScenarioParams, changes: dict[str, Any], origin:
         fields = {f.name: f for f in SCENARIO_SECTIONS.get(section, ())}
         if name not in fields:
             raise ParameterError(f"{where}: no scenario entry {dotted!r} to override")
-        sections[section][name] = _check_value(fields[name], value, f"{where} [{section}].{name}")
+        try:
+            sections[section][name] = _value_adapter(fields[name]).validate_python(value)
+        except ValidationError as exc:
+            raise ParameterError(problem(exc, where, prefix=(section, name))) from None
     if command not in ("start", "fit", "ignore"):
         raise ValueError(f"command must be 'start', 'fit' or 'ignore', got {command!r}")
     _check_scenario_consistency(sections, where, command=command)
