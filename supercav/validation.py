@@ -14,11 +14,14 @@ description is its reason (:data:`PositiveNumber`, :data:`Fraction`, :data:`Text
 sources, cross-field checks and derived-value consistency stay with the modules.
 
 Pydantic reports every problem of a document; the repository reports one, the first in the
-order the files are read, in one line naming the file, the key, what was expected and what was
+file (:func:`file_order`), in one line naming the file, the key, what was expected and what was
 got. :func:`errors` turns a :class:`pydantic.ValidationError` into plain :class:`Issue` records;
-each module picks the first in its reading order and names its place (file and key, notebook
-and parameter); :func:`one_line` words the line for all of them (``KEY: expected X, got Y``,
-the type named for a wrong type; ``KEY: unknown key; expected the keys: ...``).
+:func:`one_line` words the line for every input (``KEY: expected X, got Y``, the type named for a
+wrong type; ``KEY: unknown key; expected the keys: ...``), and :func:`problem` does all of it for
+a file: the first issue, its place ``FILE [section].key`` (:func:`place`) and the keys of its table
+(:func:`keys_at`). The inline entry ``{ value, unit, source, note }`` of the vehicle, scenario and
+plant files is :func:`entry`, a section :func:`table`; what each key expects is its annotated type's
+text (a :class:`Check`, a ``Literal`` unit, :data:`SOURCE`), so the files' modules format nothing.
 
 Every input file is read through :func:`read_regular_file` (a regular file, opened without
 blocking, at most a size bound: a FIFO, a device such as ``/dev/zero``, a folder or a socket is

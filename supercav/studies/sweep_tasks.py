@@ -489,19 +489,20 @@ register_task(TaskKind(
 # --------------------------------------------------------------------------------------
 # case1_point, case1_peers, case1_shift: every verdict over its space (issue 30)
 # --------------------------------------------------------------------------------------
-def _number_list(lo: float, hi: float, hi_open: bool = False):
+def _number_list(lo: float, hi: float, hi_open: bool = False) -> Check:
     """Check of a comma-separated list of distinct numbers in (lo, hi] (``(lo, hi)`` with hi_open)."""
-    def check(v):
+    inside = interval(lo, hi, "()" if hi_open else "(]", what="comma-separated distinct numbers")
+
+    def ok(v: str) -> bool:
         from supercav.studies.verdict_grid import parse_values
 
         try:
             values = parse_values(v, "list")
         except ValueError:
-            values = ()
-        if values and all(lo < x and (x < hi if hi_open else x <= hi) for x in values):
-            return None
-        return f"comma-separated distinct numbers in ({lo:g}, {hi:g}{')' if hi_open else ']'}"
-    return check
+            return False
+        return bool(values) and not any(inside(x) for x in values)
+
+    return Check(ok, inside.expected)
 
 
 def _values(spec, name: str) -> tuple[float, ...]:

@@ -8,10 +8,10 @@ unit and its source::
 The loaders here check every file completely: a missing key, an unknown key, a wrong type, a
 wrong unit, a non-finite value or a non-physical value (a non-positive mass, length, speed or
 inertia, say) raise :class:`ParameterError`, whose message names the file, the key and what
-was expected. Nothing downstream ever sees a half-valid parameter set. Keys, types, units and
-finiteness are checked by pydantic models built from the :class:`Field` declarations
-(:mod:`supercav.validation`); the plausible ranges with their reasons, the cross-checks and
-the derived values are checked here.
+was expected. Nothing downstream ever sees a half-valid parameter set. Keys, types, units,
+finiteness and the plausible ranges with their reasons are checked by pydantic models built from
+the :class:`Field` declarations and worded by :func:`supercav.validation.problem` (the first problem
+in the file); the cross-checks and the derived values are checked here.
 
 Two kinds of file exist:
 
