@@ -84,13 +84,11 @@ def _plain_number(value: Any) -> Any:
 Number = Annotated[float, BeforeValidator(_plain_number)]
 
 
-def checked(check: Callable[[Any], str | None], catch: bool = False,
-            before: bool = False) -> AfterValidator | BeforeValidator:
+def checked(check: Callable[[Any], str | None], catch: bool = False) -> AfterValidator:
     """After-validator running ``check(value) -> str | None`` (what was expected, or None).
 
     The error (type :data:`CHECK`) carries ``expected`` and the validated ``value``. With
-    ``catch``, a check that raises is a bad value too (``raised`` holds the exception); with
-    ``before``, a before-validator that sees the raw value (a table's shape, say).
+    ``catch``, a check that raises is a bad value too (``raised`` holds the exception).
     """
 
     def run(value: Any) -> Any:
@@ -105,7 +103,7 @@ def checked(check: Callable[[Any], str | None], catch: bool = False,
             raise PydanticCustomError(CHECK, "{expected}", {"expected": expected, "value": value})
         return value
 
-    return BeforeValidator(run) if before else AfterValidator(run)
+    return AfterValidator(run)
 
 
 class Check:
@@ -307,11 +305,9 @@ MAX_GOT = 100
 
 def got(issue: Issue) -> str:
     """The value got: its type and value for a wrong type, the length for a wrong length, else the value."""
-    if issue.type == CHECK:
-        return repr(issue.ctx["value"])
     if "actual_length" in issue.ctx:
         return str(issue.ctx["actual_length"])
-    text = repr(issue.input)
+    text = repr(issue.ctx["value"] if issue.type == CHECK else issue.input)
     text = text if len(text) <= MAX_GOT else text[:MAX_GOT - 3] + "..."  # a whole table got for a number, say
     return f"{type(issue.input).__name__} {text}" if issue.wrong_type else text
 
