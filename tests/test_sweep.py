@@ -148,7 +148,12 @@ def test_a_changed_scenario_is_not_served_from_old_shards(tmp_path):
         (tmp_path / rel).write_text((ROOT / rel).read_text())
     spec = selftest(tmp_path, replicates=1)
     assert sw.run_sweep(sw.load_sweep(spec, root=tmp_path), tmp_path / "o", workers=0, quiet=True).n_ran == 2
-    (tmp_path / "data/scenarios/default.toml").write_text((ROOT / "data/scenarios/default.toml").read_text() + "\n# changed\n")
+    scenario = (ROOT / "data/scenarios/default.toml").read_text()
+    (tmp_path / "data/scenarios/default.toml").write_text(scenario + "\n# a comment: the values are the same\n")
+    assert sw.run_sweep(sw.load_sweep(spec, root=tmp_path), tmp_path / "o", workers=0, quiet=True).n_ran == 0
+    changed = scenario.replace("n_trials    = 200", "n_trials    = 201", 1)
+    assert changed != scenario
+    (tmp_path / "data/scenarios/default.toml").write_text(changed)
     assert sw.run_sweep(sw.load_sweep(spec, root=tmp_path), tmp_path / "o", workers=0, quiet=True).n_ran == 2
 
 
