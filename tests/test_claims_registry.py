@@ -122,7 +122,7 @@ def test_the_tables_c3b_and_o1_read_have_their_declared_columns():
     conv = pd.read_csv(TABLES / "case1_convergence.csv")
     assert set(experiments.CONVERGENCE) | {experiments.error_column(c) for c in experiments.CHECKPOINTS} <= set(conv)
     assert tuple(pd.read_csv(TABLES / "other_plants_stalls.csv").columns) == tuple(STALL_COLUMNS)
-    assert STALL_COLUMNS.hht == "H+H^T" and experiments.STRICT_DECREASE.n_x_zero == "n_x_zero"
+    assert STALL_COLUMNS.H_H_T == "H+H^T" and experiments.STRICT_DECREASE.n_x_zero == "n_x_zero"
 
 
 def test_the_writers_write_their_declared_columns():

@@ -7,6 +7,7 @@ last bits does not show) plus, optionally, a Markdown copy that the reports summ
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +16,8 @@ import pandas as pd
 __all__ = ["output_dirs", "write_table", "to_markdown", "markdown_table", "markdown_row", "escape_cell",
            "readable_norms", "glossary_table", "write_npz", "FLOAT_FORMAT", "CSV_DIGITS",
            "WrittenFiles", "bound_rounding", "value_or_bound", "ROUNDING_BOUND", "BOUND_SUFFIX",
-           "significant", "round_significant", "digits_fixed", "quantized", "NPZ_DIGITS_KEY"]
+           "significant", "round_significant", "digits_fixed", "quantized", "NPZ_DIGITS_KEY", "Columns",
+           "column_attribute"]
 
 #: Significant digits of a float in the CSV tables (and the sweeps' results): byte-identical re-runs.
 CSV_DIGITS = 12
@@ -26,6 +28,99 @@ FLOAT_FORMAT = f"%.{CSV_DIGITS}g"
 ROUNDING_BOUND = 1e-13
 #: Suffix of a bound column: ``x_below`` holds the bound where the value of ``x`` is rounding noise.
 BOUND_SUFFIX = "_below"
+
+
+def column_attribute(name: str) -> str:
+    """The attribute name of the column ``name`` in :class:`Columns`: every character that is not a letter,
+    digit or underscore becomes ``_`` (and a leading digit gets a ``_`` in front).
+
+    Examples
+    --------
+    >>> column_attribute("trials_to_0.001"), column_attribute("trials_to_1e-3"), column_attribute("H+H^T")
+    ('trials_to_0_001', 'trials_to_1e_3', 'H_H_T')
+    """
+    attribute = re.sub(r"\W", "_", str(name), flags=re.ASCII)
+    return f"_{attribute}" if attribute[:1].isdigit() else attribute
+
+
+class Columns:
+    """A table's columns, declared once beside the function that writes it; one attribute per column.
+
+    ``X.worst_ratio == "worst_ratio"``: the readers (the claims) use the attribute, not the string, so a
+    renamed column fails at import or in a test, not as a silently missing value. A name that is not an
+    identifier gets the attribute :func:`column_attribute` gives (``trials_to_0.001`` ->
+    ``trials_to_0_001``). Iterating, :attr:`names` and ``len`` give the columns in the table's order, so
+    a writer can build its frame with ``pd.DataFrame(rows, columns=X.names)`` and cannot drift.
+
+    Parameters
+    ----------
+    names : iterable of str
+        The columns in the table's order (each once).
+    table : str, optional
+        The table's name (``tables/NAME.csv``, or ``sweep:NAME`` for a committed sweep), for messages.
+
+    Examples
+    --------
+    >>> X = Columns(("variant", "worst_ratio", "trials_to_0.001"), table="example")
+    >>> X.worst_ratio, X.trials_to_0_001
+    ('worst_ratio', 'trials_to_0.001')
+    >>> X.names, list(X) == list(X.names), "variant" in X, len(X)
+    (('variant', 'worst_ratio', 'trials_to_0.001'), True, True, 3)
+    >>> X.row(("paper", 0.5, 3))
+    {'variant': 'paper', 'worst_ratio': 0.5, 'trials_to_0.001': 3}
+    >>> X.rises
+    Traceback (most recent call last):
+    ...
+    AttributeError: table example has no column 'rises' (columns: variant, worst_ratio, trials_to_0.001)
+    """
+
+    __slots__ = ("names", "table", "_by_attribute")
+
+    def __init__(self, names, table: str = ""):
+        names = tuple(str(n) for n in names)
+        by_attribute: dict[str, str] = {}
+        for n in names:
+            a = column_attribute(n)
+            if a in by_attribute or a in Columns.__slots__ or hasattr(Columns, a):
+                raise ValueError(f"table {table or '?'}: column {n!r} gives the attribute {a!r}, which is taken "
+                                 f"(by {by_attribute.get(a, 'Columns itself')!r}); rename the column")
+            by_attribute[a] = n
+        object.__setattr__(self, "names", names)
+        object.__setattr__(self, "table", table)
+        object.__setattr__(self, "_by_attribute", by_attribute)
+
+    def __getattr__(self, attribute: str) -> str:
+        try:
+            return object.__getattribute__(self, "_by_attribute")[attribute]
+        except KeyError:
+            raise AttributeError(f"table {self.table or '?'} has no column {attribute!r} (columns: "
+                                 f"{', '.join(self.names)})") from None
+
+    def __setattr__(self, attribute, value):
+        raise AttributeError(f"Columns of {self.table or '?'} are read-only")
+
+    def __iter__(self):
+        return iter(self.names)
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def __contains__(self, name) -> bool:
+        return name in self.names
+
+    def __repr__(self) -> str:
+        return f"Columns({self.names!r}, table={self.table!r})"
+
+    def __dir__(self):
+        return [*self._by_attribute, "names", "table", "row"]
+
+    def row(self, values) -> dict:
+        """A row of the table as a dict: ``values`` in the columns' order (as many as there are columns)."""
+        values = tuple(values)
+        if len(values) != len(self.names):
+            raise ValueError(f"table {self.table or '?'}: expected {len(self.names)} values "
+                             f"({', '.join(self.names)}), got {len(values)}")
+        return dict(zip(self.names, values))
 
 
 class WrittenFiles(list):

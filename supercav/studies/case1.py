@@ -12,14 +12,14 @@ import pandas as pd
 from supercav.ilc.poilc import ClassicalPOILC
 from supercav.ilc.trials import run_trials
 from supercav.report import plots
-from supercav.report.tables import write_npz
+from supercav.report.tables import Columns, write_npz
 from supercav.studies import baselines as bl
 from supercav.studies.experiments import (CONVERGENCE, DATA_DIGITS, adaptive_from_scenario, convergence_summary,
                                           long_error_table)
 from supercav.studies.uncertainty import rises_beyond_rounding
 from supercav.vehicle.scenario import definiteness, trial_peaks
 
-__all__ = ["setup_table", "method_runs", "error_norm_series", "qd_series", "tracking_outputs", "baseline_study",
+__all__ = ["CASE1_SETUP", "CASE1_BASELINES", "CASE1_CONVERGENCE", "P_STRUCTURE", "P_DEFINITENESS", "setup_table", "method_runs", "error_norm_series", "qd_series", "tracking_outputs", "baseline_study",
            "baseline_lines", "peak_label", "convergence_tables", "p_structure_study", "write_loop_data",
            "P0_CHOICES", "SYMMETRY_DEFECT_BOUND"]
 
@@ -32,6 +32,12 @@ SYMMETRY_DEFECT_BOUND = 1e-13
 QD_STYLES = ("-", "--", "-.", ":")
 #: Line styles of the baselines' horizontal lines in the baselines figure, in turn.
 BASELINE_STYLES = ("--", ":", "-.", (0, (1, 3)), (0, (5, 2)))
+
+
+#: Columns of ``tables/case1_setup.csv`` (:func:`setup_table`; claims C2, C2b, C3 read them).
+CASE1_SETUP = Columns((
+    "variant", "dt", "horizon", "q_alpha", "q_pitch_rate", "r_fin", "M", "N", "l", "K_alpha", "K_q", "N_r", "h_l",
+    "HHt_eig_min", "HHt_eig_max", "HHt_n_positive", "HHt_verdict"), table="case1_setup")
 
 
 def setup_table(setups: dict) -> pd.DataFrame:
@@ -140,6 +146,12 @@ def tracking_outputs(setup, result, trials, n_trials: int) -> dict:
     return {"outputs": outputs, "max_lifted_difference": worst, "note": note}
 
 
+#: Columns of ``tables/case1_baselines.csv`` (:func:`baseline_study`; claim C6).
+CASE1_BASELINES = Columns((
+    "variant", "baseline", "error_norm", "ilc_beats_at_trial", "n_trials", "alpha_max_rad", "delta_f_max_rad",
+    "inside_bound", "rho"), table="case1_baselines")
+
+
 def baseline_study(setups: dict, runs: dict, fin_lqr: dict, bound: float) -> tuple[pd.DataFrame, dict]:
     """The baselines of claim C6 and Figure 5's curves (``supercav/studies/baselines.py``).
 
@@ -237,6 +249,15 @@ def peak_label(setup, label: dict, result, bound: float) -> dict:
             "small_angle_bound_rad": bound}
 
 
+#: Columns of ``tables/case1_convergence.csv`` (:func:`convergence_tables`; claims C3b, C4, C5, C6); the error norms
+#: ``e_<trial>`` at :data:`~supercav.studies.experiments.CHECKPOINTS`.
+CASE1_CONVERGENCE = Columns((
+    "variant", "method", "qd_scale", "alpha_max_rad", "q_max_rad_s", "delta_f_max_rad", "delta_c_max_rad",
+    "trial0_alpha_max_rad", "trials_outside_bound", "small_angle_bound_rad", "e_0", "e_1", "e_2", "e_5", "e_10",
+    "e_20", "e_50", "e_100", "e_200", "trials_to_0.1", "trials_to_0.01", "trials_to_0.001", "worst_ratio",
+    "rises_beyond_rounding", "final_ratio", "u_peak_rad", "u_energy_rad2_s"), table="case1_convergence")
+
+
 def convergence_tables(setups: dict, runs: dict, qd_runs: dict, w: float, bound: float) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Tables ``case1_convergence`` (one row per run) and ``case1_error_norms`` (||e_j|| per trial, long).
 
@@ -257,6 +278,17 @@ def _ratios(error_norms) -> tuple[float, float, int]:
     (:func:`~supercav.studies.uncertainty.rises_beyond_rounding`, at full precision)."""
     en = np.asarray(error_norms)
     return float(en[-1] / en[0]), float(np.max(en[1:] / en[:-1])), rises_beyond_rounding(en)
+
+
+#: Columns of ``tables/case1_p_structure.csv`` (:func:`p_structure_study`'s ``structure``; claims C4, C4b).
+P_STRUCTURE = Columns((
+    "variant", "p0", "trial", "eig_min", "eig_max", "lyapunov_residual", "qd_norm", "symmetry_defect_below",
+    "final_ratio", "worst_ratio", "rises_beyond_rounding"), table="case1_p_structure")
+
+
+#: Columns of ``tables/case1_p_definiteness.csv`` (:func:`p_structure_study`'s ``definite``; claim C4b).
+P_DEFINITENESS = Columns((
+    "variant", "p0", "trial", "definite"), table="case1_p_definiteness")
 
 
 def p_structure_study(setups: dict, ilc: dict, runs: dict, n_trials: int) -> dict:

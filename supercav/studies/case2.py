@@ -15,13 +15,13 @@ import pandas as pd
 
 from supercav.ilc.trials import run_trials
 from supercav.report import plots
-from supercav.report.tables import digits_fixed, round_significant, significant
+from supercav.report.tables import Columns, digits_fixed, round_significant, significant
 from supercav.studies import prop1_radius as p1
 from supercav.studies.delta_size import MATRIX_SETS, horizon_rows, nominal_loop, reading_row, vertex_search
 from supercav.studies.experiments import adaptive_from_scenario, problem_with_true_plant
 from supercav.studies.uncertainty import RISE_RTOL, DeltaSpec, one_trial_terms, run_under_delta
 
-__all__ = ["HORIZONS_DELTA", "EXPRESSION_BOUND", "BRACKET_TOL", "COST_DELTAS", "SWITCH_TRIALS", "delta_distribution",
+__all__ = ["CASE2_CONVERGENCE", "PROPOSITION1_SUMMARY", "DELTA_DISTRIBUTION", "DELTA_READINGS", "DELTA_WORST_CORNER", "DELTA_HORIZON", "RADIUS_SUMMARY", "HORIZONS_DELTA", "EXPRESSION_BOUND", "BRACKET_TOL", "COST_DELTAS", "SWITCH_TRIALS", "delta_distribution",
            "delta_readings", "exact_expression", "worst_causal_series", "causal_below_one", "fixed_causal_counterexample",
            "slowest_causal_run", "large_rises", "prop1_verification_levels", "bracket_ordered", "corrected_proposition1",
            "convergence_table", "proposition1_trials", "first_near_max"]
@@ -59,10 +59,24 @@ CONVERGENCE_ROUNDED = ("e_1", "e_2", "e_5", "e_10", "e_20", "e_50", "e_100", "wo
 STEP_COST_ROUNDED = ("final_ratio", "undamped_final_ratio", "worst_ratio_under_worst_delta")
 
 
+#: Columns of ``tables/case2_convergence.csv`` (:func:`convergence_table`; claim C10).
+CASE2_CONVERGENCE = Columns((
+    "variant", "case", "delta_norm", "seed_key", "alpha_max_rad", "q_max_rad_s", "delta_f_max_rad",
+    "delta_c_max_rad", "trials_outside_bound", "eq60_holds_fraction", "monotone_fraction", "diverged_at", "method",
+    "e_0", "e_1", "e_2", "e_5", "e_10", "e_20", "e_50", "e_100", "trials_to_0.1", "trials_to_0.01",
+    "trials_to_0.001", "worst_ratio", "final_ratio", "u_peak_rad", "u_energy_rad2_s"), table="case2_convergence")
+
+
 def convergence_table(rows) -> pd.DataFrame:
     """Table ``case2_convergence`` from the rows of :func:`~supercav.studies.experiments.run_uncertainty_cases`:
     the error norms after trial 0 and the ratios to :data:`CONVERGENCE_DIGITS` significant digits."""
     return round_significant(pd.DataFrame(rows), CONVERGENCE_ROUNDED, CONVERGENCE_DIGITS)
+
+
+#: Columns of ``tables/case2_proposition1_summary.csv`` (notebook 05: :func:`proposition1_trials` counted per
+#: (variant, case); errata P6, P13).
+PROPOSITION1_SUMMARY = Columns((
+    "variant", "case", "delta_norm", "trials", "eq60_holds", "monotone"), table="case2_proposition1_summary")
 
 
 def proposition1_trials(checks) -> pd.DataFrame:
@@ -82,6 +96,12 @@ def first_near_max(values, rtol: float = MAX_TIE_RTOL) -> int:
     """
     v = np.asarray(values, dtype=float)
     return int(np.flatnonzero(v >= np.nanmax(v) * (1.0 - rtol))[0])
+
+
+#: Columns of ``tables/case2_delta_distribution.csv`` (:func:`delta_distribution`; claim C8).
+DELTA_DISTRIBUTION = Columns((
+    "variant", "seed", "n_draws", "spread", "delta_min", "delta_median", "delta_p90", "delta_max",
+    "fraction_below_0.2", "fraction_below_1"), table="case2_delta_distribution")
 
 
 def delta_distribution(draws: dict, unc: dict, seed: int) -> pd.DataFrame:
@@ -109,6 +129,22 @@ def delta_distribution(draws: dict, unc: dict, seed: int) -> pd.DataFrame:
                      "delta_max": dn.max(), "fraction_below_0.2": float(np.mean(dn < unc["bound_small"])),
                      "fraction_below_1": float(np.mean(dn < 1.0))})
     return pd.DataFrame(rows)
+
+
+#: Columns of ``tables/case2_delta_readings.csv`` (:func:`delta_readings`' ``readings``; claim C8).
+DELTA_READINGS = Columns((
+    "variant", "reading", "perturbed", "distribution", "spread", "n_draws", "seed", "delta_median",
+    "fraction_below_bound", "delta_max", "horizon_s"), table="case2_delta_readings")
+
+
+#: Columns of ``tables/case2_delta_worst_corner.csv`` (:func:`delta_readings`' ``corners``; claim C8).
+DELTA_WORST_CORNER = Columns((
+    "variant", "reading", "delta_max", "evaluations", "passes", "corner", "seed"), table="case2_delta_worst_corner")
+
+
+#: Columns of ``tables/case2_delta_horizon.csv`` (:func:`delta_readings`' ``horizon``; claim C8 and its region).
+DELTA_HORIZON = Columns((
+    "variant", "horizon_s", "N", "n_draws", "delta_median", "fraction_below_bound", "delta_max"), table="case2_delta_horizon")
 
 
 def delta_readings(setups: dict, spread: float, n_draws: int, seed: int, bound: float) -> dict:
@@ -354,6 +390,21 @@ def bracket_ordered(R: dict) -> np.ndarray:
     """Per trial: r_cert <= r_unstructured_exact <= r_causal_one_step, to :data:`BRACKET_TOL`."""
     return ((R["r_cert"] <= R["r_unstructured_exact"] * BRACKET_TOL)
             & (R["r_unstructured_exact"] <= R["r_causal_one_step"] * BRACKET_TOL))
+
+
+#: Columns of ``tables/prop1_radius_summary.csv`` (:func:`corrected_proposition1`'s ``summary``; claims C9, C10,
+#: P1c).
+RADIUS_SUMMARY = Columns((
+    "variant", "n_trials", "r_cert_min", "r_cert_min_trial", "r_cert_min_proof", "kappa_monotone", "r_cert_last",
+    "r_cert_refined", "r_cert_rho_gain_max_if_monotone", "r_unstructured_min", "r_unstructured_min_trial",
+    "r_unstructured_max", "r_unstructured_max_trial", "r_causal_one_step_min", "bracket_rows",
+    "bracket_rows_ordered", "causal_counterexample", "causal_counterexample_method", "sweep_counterexample",
+    "sweep_counterexample_source", "verification_runs", "verification_trials_certified",
+    "verification_rises_certified", "closest_approach_ratio", "min_delta_over_rcert_at_rise",
+    "sweep_runs_below_rcert", "sweep_rises_below_rcert", "sweep_closest_ratio", "cost_delta", "cost_text",
+    "switch_runs", "switch_rises", "switch_rise_max", "switch_text", "after_switch_trials_certified",
+    "after_switch_rises_certified", "slowest_causal_run", "slowest_sweep_trials", "slowest_sweep_final_ratio",
+    "slowest_long_trials", "slowest_long_final_ratio", "large_cases", "large_cases_rising", "large_rise_text"), table="prop1_radius_summary")
 
 
 def corrected_proposition1(channels: dict, search: pd.DataFrame, adversarial: pd.DataFrame, large_runs: dict, *,

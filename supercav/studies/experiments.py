@@ -8,7 +8,6 @@ parameter perturbations of A, B, C, and a trial-by-trial check of Proposition 1 
 
 from __future__ import annotations
 
-from collections import namedtuple
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,13 +18,13 @@ from supercav.ilc.gi import gi_lyapunov_bound
 from supercav.ilc.poilc import AdaptivePOILC
 from supercav.ilc.trials import TrialResult, run_trials
 from supercav.studies.uncertainty import rises_beyond_rounding
-from supercav.report.tables import digits_fixed
+from supercav.report.tables import Columns, digits_fixed
 from supercav.ilc.lifted import ILCProblem, LiftedPlant
 from supercav.report.tables import CSV_DIGITS
-from supercav.vehicle.model import linearize, trim
+from supercav.vehicle.model import POLES_ZEROS_COLUMNS, linearize, trim
 from supercav.vehicle.scenario import VehicleILC, build_vehicle_ilc, trial_peaks
 
-__all__ = [
+__all__ = ["QD_W_EQUIVALENCE", "POLES_ZEROS",
     "CHECKPOINTS", "adaptive_from_scenario", "convergence_summary", "long_error_table",
     "qd_w_equivalence", "multiplicative_uncertainty", "perturb_matrices",
     "uncertainty_draws", "random_delta", "delta_generator", "problem_with_true_plant", "proposition1_check",
@@ -62,11 +61,14 @@ CLASSICAL_POILC = "classical POILC"
 STRICT_DECREASE_COLUMNS = ("variant", "method", "n_trials", "n_x_zero", "strict", "below_table_digits_from",
                            "below_eps_from", "stall_trial", "error_norm_at_stall")
 #: The same columns by name, for the readers: ``STRICT_DECREASE.n_x_zero == "n_x_zero"``.
-STRICT_DECREASE = namedtuple("StrictDecreaseColumns", STRICT_DECREASE_COLUMNS)(*STRICT_DECREASE_COLUMNS)
+STRICT_DECREASE = Columns(STRICT_DECREASE_COLUMNS, table="case1_strict_decrease")
 #: The computed columns of a :func:`convergence_summary` row (``tables/case1_convergence.csv``), by name; the
 #: error norms at the checkpoints are :func:`error_column`, the labels (variant, method, ...) the caller's.
 CONVERGENCE_COLUMNS = ("method", "worst_ratio", "rises_beyond_rounding", "final_ratio", "u_peak_rad", "u_energy_rad2_s")
-CONVERGENCE = namedtuple("ConvergenceColumns", CONVERGENCE_COLUMNS)(*CONVERGENCE_COLUMNS)
+CONVERGENCE = Columns(CONVERGENCE_COLUMNS, table="case1_convergence")
+#: Columns of ``tables/model_poles_zeros.csv`` (notebook 01: :func:`supercav.vehicle.model.poles_zeros_table`, which
+#: declares them; claim C1).
+POLES_ZEROS = Columns(POLES_ZEROS_COLUMNS, table="model_poles_zeros")
 
 
 def error_column(trial: int) -> str:
@@ -104,9 +106,9 @@ def classical_strict_decrease(variant: str, result: TrialResult, H, w: float) ->
     shows = np.flatnonzero(rel >= TABLE_DIGITS_DECREASE)
     below_digits = (int(shows[-1]) + 2 if shows.size else 1) if rel[-1] < TABLE_DIGITS_DECREASE else None
     stall = run_stall(result, dense, direction=direction)
-    return STRICT_DECREASE._make((variant, CLASSICAL_POILC, sd.n_trials, sd.n_x_zero, sd.strict, below_digits,
+    return STRICT_DECREASE.row((variant, CLASSICAL_POILC, sd.n_trials, sd.n_x_zero, sd.strict, below_digits,
                                   None if sd.below_eps_from is None else sd.below_eps_from + 1, stall.trial,
-                                  stall.error_norm if stall.stalled else None))._asdict()
+                                  stall.error_norm if stall.stalled else None))
 
 
 def adaptive_from_scenario(setup: VehicleILC, ilc: dict, qd_scale: float = 1.0, w: float | None = None,
@@ -165,6 +167,12 @@ def long_error_table(results: list[tuple[dict, TrialResult]]) -> pd.DataFrame:
             df.insert(0, k, v)
         frames.append(df)
     return pd.concat(frames, ignore_index=True)
+
+
+#: Columns of ``tables/case1_qd_w_equivalence.csv`` (notebook 04: the variant and :func:`qd_w_equivalence`'s row, its
+#: ``max_rel_diff`` written as the bound ``max_rel_diff_below``; claim C5).
+QD_W_EQUIVALENCE = Columns((
+    "variant", "c", "w", "w_over_c2", "p0", "final_norm_qd_scaled", "final_norm_w_scaled", "max_rel_diff_below"), table="case1_qd_w_equivalence")
 
 
 def qd_w_equivalence(setup: VehicleILC, ilc: dict, c: float, n_trials: int,

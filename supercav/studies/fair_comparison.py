@@ -15,13 +15,13 @@ import numpy as np
 import pandas as pd
 
 from supercav.ilc.learnable import DEFAULT_TARGET, learnable_split
-from supercav.report.tables import digits_fixed, significant, write_npz
+from supercav.report.tables import Columns, digits_fixed, significant, write_npz
 from supercav.studies import nmp_family as nf
 from supercav.studies import speed_robustness as sr
 from supercav.studies import tuning
 from supercav.vehicle.scenario import build_vehicle_ilc
 
-__all__ = ["vehicle_setup", "named_setup", "learnable_rows", "export_plant", "front_table", "tuned_table", "family_summary",
+__all__ = ["NMP_FAMILY", "SPEED_ROBUSTNESS", "TUNED_PEERS", "FAMILY_SUMMARY", "vehicle_setup", "named_setup", "learnable_rows", "export_plant", "front_table", "tuned_table", "family_summary",
            "RTOL_WIDE"]
 
 #: A second, wider rank tolerance: directions with sigma < 1e-3 sigma_max (learnt, if ever, very slowly).
@@ -117,6 +117,17 @@ def learnable_rows(setups) -> pd.DataFrame:
 ROUNDING_RTOL = 1e-12
 
 
+#: Columns of ``tables/nmp_family.csv`` (notebook 11: the ``nmp_family`` sweep through :func:`rounding_bounds`;
+#: claims F1, F2).
+NMP_FAMILY = Columns((
+    "method", "family", "n_trials", "position_index", "samples", "kind", "position", "zero_radius", "N",
+    "reference", "sigma_ratio_double", "sigma_ratio_double_below", "log10_sigma_ratio", "extended_precision",
+    "digits", "n_below_floor", "e0_norm", "learnable_fraction", "rank", "rtol", "unlearnable_norm",
+    "unlearnable_norm_below", "rule", "trials_to_0.001_learnable", "trials_to_0.001_e0", "final_ratio",
+    "final_ratio_below", "final_learnable_ratio", "final_learnable_ratio_below", "plateau", "plateau_below",
+    "plateau_vs_unlearnable", "plateau_vs_unlearnable_below", "diverged_at"), table="nmp_family")
+
+
 def rounding_bounds(df: pd.DataFrame) -> pd.DataFrame:
     """Values at rounding level as bounds: ``sigma_ratio_double`` below the floor N eps (extended precision
     has the true value) and ``||e*||`` below ``ROUNDING_RTOL ||e_0||`` become NaN, with ``*_below`` columns."""
@@ -157,6 +168,14 @@ def export_plant(setup, folder) -> object:
                      r=setup.problem.r, d=setup.problem.d, r_reachable=reach.r)
 
 
+#: Columns of ``tables/speed_robustness.csv`` (:func:`front_table`; claim F3).
+SPEED_ROBUSTNESS = Columns((
+    "plant", "method", "tuning", "trials_to_1e-3", "radius_trial_1", "radius_min", "certified_radius_trial_1",
+    "tuning_parameter", "rule_member", "band_rule_accepted", "band_rule_margin", "pareto", "pareto_without_inverse",
+    "applicable", "final_ratio", "final_ratio_below", "final_learnable_ratio", "final_learnable_ratio_below",
+    "monotone", "converges", "diverged_at", "note"), table="speed_robustness")
+
+
 def front_table(results: pd.DataFrame, learnable: pd.DataFrame | None = None) -> pd.DataFrame:
     """The committed ``speed_robustness`` sweep as the table ``speed_robustness``, with the Pareto column.
 
@@ -191,6 +210,13 @@ def front_table(results: pd.DataFrame, learnable: pd.DataFrame | None = None) ->
     return df[[c for c in cols if c in df.columns]]
 
 
+#: Columns of ``tables/tuned_peers.csv`` (:func:`tuned_table`; claim F1).
+TUNED_PEERS = Columns((
+    "plant", "method", "rule", "trials_to_1e-3", "final_ratio", "final_ratio_below", "final_learnable_ratio",
+    "final_learnable_ratio_below", "rule_member_converges", "band_rule_accepted", "band_rule_margin", "family",
+    "family_verdict"), table="tuned_peers")
+
+
 def tuned_table(front: pd.DataFrame) -> pd.DataFrame:
     """Each method's rule member (``rule_member``) per plant, with the verdict over its stated family.
 
@@ -221,6 +247,11 @@ def tuned_table(front: pd.DataFrame) -> pd.DataFrame:
                      "family": f"{r['tuning_parameter']} in {sorted(g['tuning'].astype(float).tolist())}",
                      "family_verdict": verdict})
     return pd.DataFrame(rows)
+
+
+#: Columns of ``tables/nmp_family_summary.csv`` (:func:`family_summary`; claims F1-F3 recompute it).
+FAMILY_SUMMARY = Columns((
+    "statement", "cases", "holds_in", "verdict", "counterexamples"), table="nmp_family_summary")
 
 
 def family_summary(family: pd.DataFrame, tuned: pd.DataFrame | None = None, front: pd.DataFrame | None = None,

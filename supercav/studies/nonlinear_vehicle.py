@@ -16,7 +16,7 @@ import math
 import numpy as np
 import pandas as pd
 
-from supercav.report.tables import bound_rounding, digits_fixed, ratios_above, significant, trimmed_above
+from supercav.report.tables import Columns, bound_rounding, digits_fixed, ratios_above, significant, trimmed_above
 from supercav.studies.experiments import adaptive_from_scenario
 from supercav.ilc.constrained import ClippedILC, ConstrainedNormOptimalILC, RateConstrainedNormOptimalILC
 from supercav.ilc.peers import ModelFreeGradientILC, NormOptimalILC, QFilteredILC, estimate_plant_gain
@@ -25,7 +25,7 @@ from supercav.vehicle.nonlinear import (InputLimits, LTVRelinearization, Nonline
                                        yaw_lifted_plant)
 from supercav.vehicle.scenario import build_vehicle_ilc
 
-__all__ = [
+__all__ = ["NONLINEAR_SUMMARY", "NONLINEAR_FIN_LQR",
     "LONG_COLUMNS", "METHODS", "MODELS", "check_study_parameters", "setups_at", "RunSpec",
     "run_specs", "long_rows", "floor_summary", "NONLINEAR_ROUNDING", "NPZ_DIGITS",
     "VALIDITY_GAP_DIGITS", "U_PEAK_DIGITS", "yaw_check_text", "nominal_npz_arrays", "peak_state", "true_floors", "fin_lqr_rows",
@@ -207,6 +207,13 @@ def long_rows(runs) -> pd.DataFrame:
     return df
 
 
+#: Columns of ``tables/nonlinear_summary.csv`` (:func:`floor_summary`; claims B1-B6).
+NONLINEAR_SUMMARY = Columns((
+    "variant", "method", "model", "condition", "level", "seed", "trials", "diverged_at", "e_0", "e_final",
+    "e_final_below", "floor", "floor_below", "noise_floor", "true_floor", "trial_reaching_floor", "monotone",
+    "max_rise_ratio", "u_peak_rad", "saturated_fraction", "experiments"), table="nonlinear_summary")
+
+
 def floor_summary(runs, N: int, tail: int = 10, within: float = 1.1, true: dict | None = None) -> pd.DataFrame:
     """Per run: e_0, final error, the floor and the trial reaching it, and experiments used.
 
@@ -349,6 +356,12 @@ def true_floors(runs, setups: dict, tail: int = 10, conditions=("noise", "noise_
 
 def _moduli_text(z) -> str:
     return "{" + ", ".join(f"{m:.4g}" for m in sorted(np.abs(z))) + "}"
+
+
+#: Columns of ``tables/nonlinear_fin_lqr.csv`` (:func:`fin_lqr_rows`; claim B0).
+NONLINEAR_FIN_LQR = Columns((
+    "variant", "K_alpha", "K_q", "closed_loop_moduli", "closed_loop_max_modulus", "closed_loop_growth_rate",
+    "open_loop_poles", "design_moduli", "trial0_exit_sample", "trial0_exit_time_s"), table="nonlinear_fin_lqr")
 
 
 def fin_lqr_rows(setups: dict, alpha_bound: float) -> pd.DataFrame:

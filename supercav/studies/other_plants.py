@@ -20,7 +20,6 @@ read these tables: :mod:`supercav.studies.claims.other_plants`.
 
 from __future__ import annotations
 
-from collections import namedtuple
 from types import SimpleNamespace
 
 import numpy as np
@@ -34,11 +33,11 @@ from supercav.ilc.gi import gi_lyapunov_bound
 from supercav.ilc.lifted import ILCProblem
 from supercav.ilc.plants import PlantSpec, plant_problem, plant_system
 from supercav.ilc.stall import reachable_floor, run_stall
-from supercav.report.tables import (BOUND_SUFFIX, ROUNDING_BOUND, digits_fixed, ratios_above, round_significant,
+from supercav.report.tables import (Columns, BOUND_SUFFIX, ROUNDING_BOUND, digits_fixed, ratios_above, round_significant,
                                     significant, trimmed_above)
 from supercav.studies import section3 as s3
 
-__all__ = ["REFERENCE", "REFERENCE_PROVENANCE", "reference_setup", "plant_setup", "plant_methods", "run_plant",
+__all__ = ["PLANT_METHODS", "PLANTS", "PLANT_HORIZONS", "PLANT_PENALTY", "REFERENCE", "REFERENCE_PROVENANCE", "reference_setup", "plant_setup", "plant_methods", "run_plant",
            "plant_rows", "true_r_cert", "horizon_rows", "merged_zeros", "model_inverse_refusal",
            "worst_ratio_above", "fixed_digits", "penalty_rows", "figure_ratios", "horizon_cases", "stall_search", "STALL_COLUMNS", "TABLES"]
 
@@ -102,6 +101,15 @@ def plant_methods(setup) -> list:
             NormOptimalILC(r_weight=NORM_OPTIMAL_R_REL * H.norm2() ** 2,
                            name=f"norm-optimal (r = {NORM_OPTIMAL_R_REL:g} ||H||^2)"),
             ModelInverseILC(), q_filtered]
+
+
+#: Columns of ``tables/other_plants_methods.csv`` (notebook 10: :func:`run_plant`'s tables; claims O3, O4, O6, O7).
+PLANT_METHODS = Columns((
+    "plant", "method", "e_0", "e_1", "e_1_below", "e_2", "e_2_below", "e_5", "e_5_below", "e_10", "e_10_below",
+    "e_20", "e_20_below", "e_50", "e_50_below", "e_100", "e_100_below", "e_200", "e_200_below", "trials_to_0.1",
+    "trials_to_0.01", "trials_to_0.001", "worst_ratio", "final_ratio", "final_ratio_below", "u_peak", "u_energy",
+    "u_unit", "trials_run", "diverged_at", "worst_ratio_above_floor", "monotone", "final_sym_rayleigh",
+    "applicable", "not_applicable_reason", "stalls"), table="other_plants_methods")
 
 
 def run_plant(setup, n_trials: int) -> tuple[pd.DataFrame, dict]:
@@ -284,6 +292,14 @@ def true_r_cert(setup) -> dict:
     return dict(_TRUE_R_CERT[key])
 
 
+#: Columns of ``tables/other_plants.csv`` (:func:`plant_rows` without its ``source``; claims O5, O6).
+PLANTS = Columns((
+    "plant", "domain", "dt_s", "N", "relative_degree_l", "discrete_zeros", "zeros_outside_unit_circle",
+    "n_positive", "n_negative", "eig_min", "eig_max", "H+H^T", "sigma_max", "sigma_min", "sigma_min_below",
+    "sigma_min_at_rounding_level", "r_cert_trial1", "r_cert_trial1_below", "r_cert_trial1_true",
+    "log10_r_cert_trial1_true", "r_cert_trial1_true_from", "provenance"), table="other_plants")
+
+
 def plant_rows(setups) -> pd.DataFrame:
     """One row per plant: provenance, N, l, discrete zeros, H + H^T, sigma_min / sigma_max = r_cert(1).
 
@@ -342,6 +358,13 @@ METHODS_INVERSE_REASON = ("H is ill-conditioned: condition number {cond:.3g} (tr
                           "exceeds max_condition = {max_condition:.3g}")
 
 
+#: Columns of ``tables/other_plants_horizons.csv`` (:func:`horizon_rows`; claims O5, O6 and their regions).
+PLANT_HORIZONS = Columns((
+    "plant", "horizon_s", "N", "zeros_outside_unit_circle", "largest_zero_modulus", "r_cert_trial1",
+    "r_cert_trial1_below", "r_cert_trial1_true", "log10_r_cert_trial1_true", "r_cert_trial1_true_from",
+    "cond_H_true", "certifies_0.001", "model_inverse_applicable", "model_inverse_reason"), table="other_plants_horizons")
+
+
 def horizon_rows(setups_by_horizon) -> pd.DataFrame:
     """Claims O5 and O6 per (plant, horizon): r_cert(1) (bound and true value) and the model inverse.
 
@@ -377,6 +400,12 @@ def horizon_rows(setups_by_horizon) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
+#: Columns of ``tables/other_plants_penalty.csv`` (:func:`penalty_rows`; the region of O3).
+PLANT_PENALTY = Columns((
+    "plant", "method", "penalty", "w", "w0_factor", "w_rel", "trials_to_1e-3", "final_ratio", "final_ratio_below",
+    "final_rho", "slowdown_from_w", "removes_slowdown", "trials_run"), table="other_plants_penalty")
+
+
 def penalty_rows(setups, n_trials: int) -> pd.DataFrame:
     """``other_plants_penalty``: :func:`supercav.studies.penalty.penalty_comparison` on the set-ups (the
     exact SVD path), its floats to :data:`PENALTY_DIGITS` (bounds to :data:`BOUND_DIGITS`)."""
@@ -407,11 +436,10 @@ def horizon_cases(specs, scales) -> list:
 #: ||e*|| / ||e_0|| below this is rounding level: ``other_plants_stalls`` writes the bound (``floor_ratio_below``).
 FLOOR_RATIO_ROUNDING = 1e-12
 #: Columns of ``tables/other_plants_stalls.csv`` (:func:`stall_search`; claims O1, O2 read them), by name:
-#: ``STALL_COLUMNS.hht == "H+H^T"``.
-STALL_COLUMNS = namedtuple("StallColumns", "plant horizon_s N n_positive hht classical_final_ratio stalls stall_trial "
-                           "floor_ratio floor_ratio_below final_sym_rayleigh")(
-    "plant", "horizon_s", "N", "n_positive", "H+H^T", "classical_final_ratio", "stalls", "stall_trial", "floor_ratio",
-    "floor_ratio_below", "final_sym_rayleigh")
+#: ``STALL_COLUMNS.H_H_T == "H+H^T"``.
+STALL_COLUMNS = Columns(("plant", "horizon_s", "N", "n_positive", "H+H^T", "classical_final_ratio", "stalls",
+                         "stall_trial", "floor_ratio", "floor_ratio_below", "final_sym_rayleigh"),
+                        table="other_plants_stalls")
 
 
 def stall_search(setups_by_horizon, n_trials: int) -> pd.DataFrame:
@@ -446,4 +474,4 @@ def stall_search(setups_by_horizon, n_trials: int) -> pd.DataFrame:
                      "floor_ratio_below": FLOOR_RATIO_ROUNDING if rounding else np.nan,
                      "final_sym_rayleigh": float(np.round(s3.sym_rayleigh(s.H, res.e[-1][None, :])[0],
                                                          s3.RAYLEIGH_DECIMALS)) + 0.0})
-    return pd.DataFrame(rows, columns=list(STALL_COLUMNS))
+    return pd.DataFrame(rows, columns=STALL_COLUMNS.names)

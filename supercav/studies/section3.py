@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from supercav.report.tables import ROUNDING_BOUND, bound_rounding, digits_fixed, significant
+from supercav.report.tables import Columns, ROUNDING_BOUND, bound_rounding, digits_fixed, significant
 from supercav.studies.experiments import adaptive_from_scenario, convergence_summary
 from supercav.ilc.gi import (
     exact_lyapunov_solution,
@@ -37,7 +37,7 @@ from supercav.ilc.trials import TrialResult, run_trials
 from supercav.ilc.lifted import ILCProblem, LiftedPlant
 from supercav.ilc.stall import run_stall
 
-__all__ = [
+__all__ = ["DESIGN", "DEFINITENESS_HORIZON", "GRADIENT_CONDITIONING", "METHOD_COMPARISON", "GI_MU_SWEEP", "GI_EXACT_COMPARISON", "GI_P0_EFFECT", 
     "dense", "definiteness_rows", "definiteness_vs_horizon", "mark_chosen", "describe_map", "arimoto_gain",
     "comparison_methods", "gradient_methods", "gradient_conditioning", "run_comparison", "worst_ratio_above_floor", "ratio_digits", "resolved_worst_ratio", "at_floor", "comparison_table", "sym_rayleigh",
     "rayleigh_by_error_trial", "random_skew", "random_well_conditioned", "min_norm_certificate",
@@ -110,6 +110,12 @@ def mark_chosen(df: pd.DataFrame, q_pitch_rate: float, dt: float) -> pd.DataFram
     return out
 
 
+#: Columns of ``tables/ilc_definiteness_horizon.csv`` (:func:`definiteness_vs_horizon`; errata P11, the regions of
+#: C2, C2b).
+DEFINITENESS_HORIZON = Columns((
+    "variant", "horizon_s", "N", "eig_min", "eig_max", "n_positive", "verdict"), table="ilc_definiteness_horizon")
+
+
 def definiteness_vs_horizon(build, definiteness_fn, variants, horizons, **build_kwargs) -> pd.DataFrame:
     """Definiteness of H + H^T against the trial length, one row per (variant, horizon).
 
@@ -160,6 +166,8 @@ def describe_map(df: pd.DataFrame) -> pd.DataFrame:
 #: Columns of ``tables/design_sensitivity.csv`` (issue 9; ``stall_trial`` added by issue 30).
 DESIGN_COLUMNS = ("variant", "q_alpha", "q_pitch_rate", "r_fin", "dt", "n_positive", "classical_final_ratio",
                   "stalls", "stall_trial", "final_sym_rayleigh")
+#: The same columns by name, for the readers (claims C2, C3, C3c): ``DESIGN.n_positive == "n_positive"``.
+DESIGN = Columns(DESIGN_COLUMNS, table="design_sensitivity")
 #: The Rayleigh quotient of a stalled run is rounding noise near 0: written rounded to this
 #: absolute precision, so that a re-run cannot change it.
 RAYLEIGH_DECIMALS = 12
@@ -285,6 +293,13 @@ def gradient_methods(setup) -> list[ILCAlgorithm]:
             GradientILC(line_search=True, name="gradient (exact line search)")]
 
 
+#: Columns of ``tables/ilc_gradient_conditioning.csv`` (notebook 02: the rows of :func:`gradient_conditioning`; claim
+#: C11).
+GRADIENT_CONDITIONING = Columns((
+    "variant", "sigma_min", "sigma_max", "sigma_ratio", "method", "trials", "final_ratio", "slowest_mode_predicted",
+    "slowest_mode_measured", "prediction_holds"), table="ilc_gradient_conditioning")
+
+
 def gradient_conditioning(setup, runs: dict) -> list[dict]:
     """Why gradient ILC is slow on H: its conditioning, checked mode by mode.
 
@@ -391,6 +406,17 @@ def at_floor(values, floor: float):
     """``values`` with the entries below ``floor`` (an absolute level) raised to it: what a figure
     draws over its floor band (:data:`FIGURE_FLOOR`), not the rounding noise below it."""
     return np.maximum(np.asarray(values, dtype=float), floor)
+
+
+#: Columns of ``tables/ilc_method_comparison.csv`` (notebook 02: :func:`comparison_table` per variant with its labels
+#: and :func:`peak_columns`; claim C11).
+METHOD_COMPARISON = Columns((
+    "variant", "H+H^T", "method", "e_0", "e_1", "e_1_below", "e_2", "e_2_below", "e_5", "e_5_below", "e_10",
+    "e_10_below", "e_20", "e_20_below", "e_50", "e_50_below", "e_100", "e_100_below", "e_200", "e_200_below",
+    "trials_to_0.1", "trials_to_0.01", "trials_to_0.001", "worst_ratio", "final_ratio", "final_ratio_below",
+    "u_peak_rad", "u_energy_rad2_s", "trials_run", "diverged_at", "worst_ratio_above_floor", "monotone",
+    "final_sym_rayleigh", "alpha_max_rad", "q_max_rad_s", "delta_f_max_rad", "delta_c_max_rad",
+    "trials_outside_bound"), table="ilc_method_comparison")
 
 
 def comparison_table(runs: dict[str, TrialResult], dt: float, label: dict | None = None,
@@ -518,6 +544,25 @@ def min_norm_certificate(H, P) -> float:
 #: 4.4e-9 relative against the pinned Haswell ones (gi_mu_sweep, gi_p0_effect); with a margin of
 #: 100 that leaves 6 digits (:func:`supercav.report.tables.digits_fixed`).
 GI_RESIDUAL_DIGITS = digits_fixed(4.4e-9)
+
+
+#: Columns of ``tables/gi_mu_sweep.csv`` (notebook 03: the variant, N and :func:`mu_sweep`'s table; claim C7).
+GI_MU_SWEEP = Columns((
+    "variant", "N", "mu_fraction", "mu", "mu_bound", "converged", "iterations", "iterations_run",
+    "initial_residual", "final_residual", "final_relative_residual", "diverged", "residual_monotone"), table="gi_mu_sweep")
+
+
+#: Columns of ``tables/gi_exact_comparison.csv`` (notebook 03's checks of GI against the exact solutions; errata P8).
+GI_EXACT_COMPARISON = Columns((
+    "seed", "case", "N", "check", "value", "value_below", "expected"), table="gi_exact_comparison")
+
+
+#: Columns of ``tables/gi_p0_effect.csv`` (notebook 03: GI and adaptive POILC from P_0 = 0 and I; errata P7).
+GI_P0_EFFECT = Columns((
+    "P0", "variant", "gi_N", "ilc_N", "gi_initial_residual", "gi_iterations_to_tol", "gi_final_relative_residual",
+    "gi_limit_dist_from_min_norm", "gi_limit_min_norm_certificate", "gi_limit_min_norm_certificate_below", "method",
+    "e_1/e_0", "e_2/e_0", "e_10/e_0", "e_final/e_0", "trials", "cos(u_1, classical u_1)", "cos(u_1, gradient u_1)",
+    "||P_1 - P_0||_2", "final_lyapunov_residual"), table="gi_p0_effect")
 
 
 def mu_sweep(H, Qd, fractions, max_iter: int, tol: float = 1e-8, P0=None):

@@ -18,10 +18,11 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from supercav.report.tables import Columns
 from supercav.studies.sweep_tasks import SweepContext
 from supercav.validation import load_json
 
-__all__ = ["SWEEPS", "read_results", "read_manifest", "sweep_status", "age_text",
+__all__ = ["SWEEP_STATUS", "SWEEPS", "read_results", "read_manifest", "sweep_status", "age_text",
            "design_map_summary", "case2_summary", "prop1_summary", "prop1_verdict", "design_map_figure",
            "case2_figure", "prop1_shift_figure", "w_range_text", "verdict_grid_summary", "verdict_grid_peers_summary",
            "verdict_grid_shift_summary", "verdict_grid_figure"]
@@ -52,6 +53,12 @@ def _fingerprint(root: Path, scenario_file: str, vehicle_file: str) -> str | Non
     if not all(p.is_file() for p in files):
         return None
     return SweepContext(*(p.read_text(encoding="utf-8") for p in files), scenario_file, vehicle_file).fingerprint
+
+
+#: Columns of :func:`sweep_status` (``tables/sweeps_status.csv``, notebook 09; the claims read it as
+#: ``sweep_status``).
+SWEEP_STATUS = Columns((
+    "sweep", "tasks", "done", "complete", "finished_utc", "current", "task_seconds_mean", "task_seconds_sum"), table="sweeps_status")
 
 
 def sweep_status(sweeps_dir: str | Path, root: str | Path, names=SWEEPS) -> pd.DataFrame:

@@ -64,11 +64,12 @@ from typing import Annotated, Any, Callable, Literal
 
 import numpy as np
 
+from supercav.report.tables import Columns
 from supercav.validation import (Bound, Check, InputFileError, Number, OneLineError, Text, ValidationError, adapter,
                                  checked, distinct, errors, interval, load_toml, model, non_empty, non_negative,
                                  one_line, one_of, positive, read_regular_file)
 
-__all__ = ["SweepParam", "TaskKind", "TASKS", "register_task", "SweepSpecError", "TaskSpec", "SweepContext",
+__all__ = ["DESIGN_MAP", "CASE2_DRAWS", "VERDICT_GRID", "VERDICT_GRID_PEERS", "VERDICT_GRID_SHIFT", "SweepParam", "TaskKind", "TASKS", "register_task", "SweepSpecError", "TaskSpec", "SweepContext",
            "Sweep", "load_sweep", "task_seconds", "estimate", "design_point", "case2_draw", "prop1_search", "prop1_delta_spec", "prop1_adversarial", "case1_point", "case1_peers", "case1_shift", "nmp_member", "speed_robustness", "selftest",
            "MAX_SWEEP_SAMPLES"]
 
@@ -259,6 +260,15 @@ def _search_columns(row: dict) -> dict:
 # --------------------------------------------------------------------------------------
 # design_point
 # --------------------------------------------------------------------------------------
+#: Columns of ``reports/sweeps/design_map/results.csv``: the runner's key, task and parameters, then
+#: :func:`design_point`'s row (claim C3c).
+DESIGN_MAP = Columns((
+    "key", "task", "variant", "method", "condition", "replicate", "seed", "dt", "horizon", "n_trials", "q_alpha",
+    "q_pitch_rate", "r_fin", "N", "eig_min", "eig_max", "n_positive", "indefinite", "classical_final_ratio",
+    "classical_stalls", "classical_stall_trial", "adaptive_final_ratio", "adaptive_monotone",
+    "adaptive_worst_ratio", "adaptive_diverged"), table="sweep:design_map")
+
+
 def design_point(spec, context) -> list[dict]:
     """Definiteness, classical stall (:func:`supercav.studies.section3.design_point`) and adaptive
     POILC's final ratio at one design point, perfect model."""
@@ -294,6 +304,15 @@ register_task(TaskKind(
 # --------------------------------------------------------------------------------------
 # case2_draw
 # --------------------------------------------------------------------------------------
+#: Columns of ``reports/sweeps/case2_n300/results.csv`` (and ``case2_n2000``): the runner's key, task and parameters,
+#: then :func:`case2_draw`'s row (claim C8).
+CASE2_DRAWS = Columns((
+    "key", "task", "variant", "method", "condition", "replicate", "seed", "dt", "horizon", "n_trials", "q_alpha",
+    "q_pitch_rate", "r_fin", "spread", "N", "delta_norm", "causal", "n_rises", "worst_ratio", "final_ratio",
+    "eq60_violations", "eq60_max_violation_rel", "cross_term_max_rel", "trials_run", "monotone",
+    "delta_below_bound_small", "delta_below_one"), table="sweep:case2_n300")
+
+
 def case2_draw(spec, context) -> list[dict]:
     """One seeded parameter-perturbation draw (eq. (57)): ||Delta||, monotonicity, final ratio.
 
@@ -510,6 +529,18 @@ def _values(spec, name: str) -> tuple[float, ...]:
     return parse_values(spec.param(name), name)
 
 
+#: Columns of ``reports/sweeps/verdict_grid/results.csv``: the runner's key, task and parameters, then
+#: :func:`case1_point`'s rows (:func:`supercav.studies.verdict_grid.case1_rows`; the regions of C3-C6).
+#: ``final_ratio_qd_<scale>`` for the scenario's Q_d scales.
+VERDICT_GRID = Columns((
+    "key", "task", "variant", "method", "condition", "replicate", "seed", "dt", "horizon", "mu_fractions",
+    "n_trials", "q_alpha", "q_pitch_rate", "qd_scales", "r_fin", "w", "mu_fraction", "path", "N", "w_over_He0_sq",
+    "trials_run", "final_ratio", "final_ratio_below", "trials_to_1e-3", "worst_ratio", "worst_ratio_below", "rises",
+    "e2_ratio", "e2_ratio_below", "stalls", "stall_trial", "final_ratio_qd_0.5", "final_ratio_qd_0.5_below",
+    "final_ratio_qd_1", "final_ratio_qd_1_below", "final_ratio_qd_2", "final_ratio_qd_2_below", "final_ratio_qd_4",
+    "final_ratio_qd_4_below", "n_x_zero", "decrease_below_eps_from", "decrease_total_below"), table="sweep:verdict_grid")
+
+
 def case1_point(spec, context) -> list[dict]:
     """One POILC method at one (variant, horizon, w) of Case 1 (:func:`supercav.studies.verdict_grid.case1_rows`):
     classical once, adaptive at every GI fraction of ``mu_fractions``, full precision."""
@@ -520,12 +551,30 @@ def case1_point(spec, context) -> list[dict]:
                       _values(spec, "mu_fractions"), _values(spec, "qd_scales"), spec.param("n_trials"))
 
 
+#: Columns of ``reports/sweeps/verdict_grid_peers/results.csv``: the runner's key, task and parameters, then
+#: :func:`case1_peers`'s rows (the region of C11).
+VERDICT_GRID_PEERS = Columns((
+    "key", "task", "variant", "method", "condition", "replicate", "seed", "dt", "horizon", "n_trials", "q_alpha",
+    "q_pitch_rate", "r_fin", "tuning", "N", "indefinite", "eig_min", "eig_max", "diverged", "trials_run",
+    "final_ratio", "final_ratio_below", "trials_to_1e-3", "worst_ratio", "worst_ratio_below", "rises", "e2_ratio",
+    "e2_ratio_below"), table="sweep:verdict_grid_peers")
+
+
 def case1_peers(spec, context) -> list[dict]:
     """One conventional method of claim C11 at each of its tunings (:func:`supercav.studies.verdict_grid.peer_rows`)."""
     from supercav.studies.section3 import arimoto_gain
     from supercav.studies.verdict_grid import peer_rows
 
     return peer_rows(_setup(spec, context), spec.method, spec.param("n_trials"), arimoto_gain)
+
+
+#: Columns of ``reports/sweeps/verdict_grid_shift/results.csv``: the runner's key, task and parameters, then
+#: :func:`case1_shift`'s rows (the regions of C9, C9b, P1c).
+VERDICT_GRID_SHIFT = Columns((
+    "key", "task", "variant", "method", "condition", "replicate", "seed", "dt", "horizon", "levels", "n_trials",
+    "q_alpha", "q_pitch_rate", "r_fin", "shift", "w", "sign", "level", "N", "causal", "trials_run", "rises",
+    "first_rise_trial", "eq60_violations", "r_cert_min", "p1c_rises", "first_p1c_trial", "worst_ratio",
+    "worst_ratio_below", "final_ratio", "final_ratio_below"), table="sweep:verdict_grid_shift")
 
 
 def case1_shift(spec, context) -> list[dict]:

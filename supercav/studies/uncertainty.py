@@ -53,10 +53,11 @@ import scipy.sparse.linalg
 
 from supercav.studies.delta_size import toeplitz_norm
 from supercav.ilc.fast import SVDGIState, ToeplitzOperator
+from supercav.report.tables import Columns
 
 __all__ = [
     "NominalChannel", "nominal_channel", "DeltaSpec", "FAMILIES", "CAUSAL_FAMILIES",
-    "COUNTEREXAMPLE_COLUMNS", "EQ60_COLUMNS", "RISE_RTOL", "RISE_FLOOR", "rises_beyond_rounding", "spectral_norm", "shift_apply", "make_delta", "is_causal",
+    "COUNTEREXAMPLE_COLUMNS", "EQ60_COLUMNS", "COUNTEREXAMPLES", "EQ60_SEARCH", "RISE_RTOL", "RISE_FLOOR", "rises_beyond_rounding", "spectral_norm", "shift_apply", "make_delta", "is_causal",
     "one_trial_terms", "worst_rank_one_delta", "run_under_delta", "search_row",
     "true_plant_row", "default_search_specs", "counterexample_search", "search_rows_from_sweeps",
 ]
@@ -68,6 +69,9 @@ COUNTEREXAMPLE_COLUMNS = ("variant", "family", "params", "delta_norm", "causal",
 EQ60_COLUMNS = ("variant", "family", "params", "delta_norm", "causal", "n_trials", "eq60_violations",
                 "eq60_max_violation_rel", "eq60_max_violation_rel_below", "cross_term_max_rel",
                 "cross_term_max_rel_below")
+#: The two tables' columns by name, for the readers (claims C9, C9b).
+COUNTEREXAMPLES = Columns(COUNTEREXAMPLE_COLUMNS, table="prop1_counterexamples")
+EQ60_SEARCH = Columns(EQ60_COLUMNS, table="prop1_eq60_search")
 #: A relative violation or cross term at or below this is rounding noise (eq. (60) holding exactly,
 #: e.g. for Delta = c I): written as this bound in the ``*_below`` column, the value left empty.
 EQ60_ROUNDING = 1e-13

@@ -40,7 +40,7 @@ from scipy import optimize
 from supercav.vehicle.params import VehicleParams, load_vehicle
 
 __all__ = [
-    "VARIANTS", "CHANNELS", "C_PITCH_RATE", "TrimPoint", "LinearModel",
+    "POLES_ZEROS_COLUMNS", "VARIANTS", "CHANNELS", "C_PITCH_RATE", "TrimPoint", "LinearModel",
     "cavitator_angle_of_attack", "cavitator_coefficients", "cavitator_force_z",
     "cavitator_moment_y", "fin_force_z", "fin_moment_y", "forces_and_moments",
     "state_derivative", "trim", "jacobian_consistent", "jacobian_complex_step",
@@ -445,6 +445,12 @@ def _fmt_complex(values) -> str:
     return " ".join(parts)
 
 
+#: Columns of ``tables/model_poles_zeros.csv`` (:func:`poles_zeros_table` with ``dt``; claim C1); the readers'
+#: attributes are :data:`supercav.studies.experiments.POLES_ZEROS` (the vehicle does not import the report).
+POLES_ZEROS_COLUMNS = ("variant", "channel", "poles", "zeros", "nonminimum_phase", "open_loop_stable", "dt_s",
+                       "discrete_poles", "discrete_zeros", "discrete_nonminimum_phase")
+
+
 def poles_zeros_table(v: VehicleParams, tp: TrimPoint | None = None, dt: float | None = None,
                       variants=VARIANTS) -> pd.DataFrame:
     """Table with columns variant, channel, poles, zeros, nonminimum_phase (+ discrete ones).
@@ -467,7 +473,7 @@ def poles_zeros_table(v: VehicleParams, tp: TrimPoint | None = None, dt: float |
                             "discrete_zeros": _fmt_complex(pd_["zeros"]),
                             "discrete_nonminimum_phase": pd_["nonminimum_phase"]})
             rows.append(row)
-    return pd.DataFrame(rows)
+    return pd.DataFrame(rows, columns=[c for c in POLES_ZEROS_COLUMNS if dt or not c.startswith(("dt", "discrete"))])
 
 
 # --------------------------------------------------------------------------------------

@@ -18,7 +18,9 @@ from typing import Callable
 import numpy as np
 import pandas as pd
 
-__all__ = ["Claim", "VARIANTS", "HOLDS", "FAILS", "PARTLY", "NOT_TESTABLE", "NOT_EVALUATED", "TRUE_BY_CONSTRUCTION",
+from supercav.report.tables import Columns
+
+__all__ = ["Claim", "CLAIMS_TABLE", "claims_columns", "VARIANTS", "HOLDS", "FAILS", "PARTLY", "NOT_TESTABLE", "NOT_EVALUATED", "TRUE_BY_CONSTRUCTION",
            "VERDICTS", "bound_text", "headline", "read_tables", "tables_read", "evaluate_claim_rows"]
 
 VARIANTS = ("paper", "consistent")
@@ -27,6 +29,19 @@ HOLDS, FAILS, PARTLY, NOT_TESTABLE, NOT_EVALUATED = "holds", "fails", "partly", 
 TRUE_BY_CONSTRUCTION = "true by construction"
 #: Every verdict a row may have.
 VERDICTS = (HOLDS, FAILS, PARTLY, NOT_TESTABLE, NOT_EVALUATED, TRUE_BY_CONSTRUCTION)
+
+
+def claims_columns(variants=VARIANTS) -> tuple[str, ...]:
+    """The claims table's columns (``tables/claims.csv``) for ``variants``: written by
+    :func:`evaluate_claim_rows` and :func:`supercav.studies.claims.space.add_choice_columns`
+    (``choices``, ``falsifier``, ``where_<variant>``)."""
+    per_variant = tuple(f"{kind}_{v}" for v in variants for kind in ("verdict", "evidence", "where"))
+    return ("claim_id", "claim", "where", "criterion", "choices", "falsifier", *per_variant, "figure")
+
+
+#: Columns of ``tables/claims.csv`` (notebook 07), by name; per variant ``verdict_<v>``, ``evidence_<v>``,
+#: ``where_<v>`` (``CLAIMS_TABLE.verdict_paper``).
+CLAIMS_TABLE = Columns(claims_columns(), table="claims")
 #: A NaN in the evidence means a number the verdict was computed from is NaN (issue 19).
 _NAN = re.compile(r"\bnan\b", re.IGNORECASE)
 
@@ -171,10 +186,11 @@ def evaluate_claim_rows(claims, tables: dict, variants=VARIANTS) -> pd.DataFrame
     """
     rows = []
     for c in claims:
-        row = {"claim_id": c.claim_id, "claim": c.claim, "where": c.where, "criterion": c.criterion}
+        row = {CLAIMS_TABLE.claim_id: c.claim_id, CLAIMS_TABLE.claim: c.claim, CLAIMS_TABLE.where: c.where,
+               CLAIMS_TABLE.criterion: c.criterion}
         for v in variants:
             row[f"verdict_{v}"], row[f"evidence_{v}"] = _verdict_of(c, tables, v)
-        row["figure"] = c.figure
+        row[CLAIMS_TABLE.figure] = c.figure
         rows.append(row)
     return pd.DataFrame(rows)
 

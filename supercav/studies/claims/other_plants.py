@@ -13,7 +13,7 @@ import pandas as pd
 
 from supercav.report.tables import value_or_bound
 from supercav.studies.claims.base import FAILS, HOLDS, NOT_TESTABLE, Claim, _table, evaluate_claim_rows, read_tables
-from supercav.studies.other_plants import STALL_COLUMNS, TABLES, TARGET
+from supercav.studies.other_plants import PLANT_HORIZONS, PLANT_METHODS, PLANTS, STALL_COLUMNS, TABLES, TARGET
 
 __all__ = ["PLANT_CLAIMS", "evaluate_plant_claims"]
 
@@ -38,7 +38,7 @@ def _stalls_iff(definite: bool):
 
     def evaluate(tables):
         df = _table(tables, "other_plants_stalls")
-        cases = df[df[S.hht] == ("definite" if definite else "indefinite")]
+        cases = df[df[S.H_H_T] == ("definite" if definite else "indefinite")]
         stalled = cases[S.stalls].astype(bool)
         bad = cases[stalled == definite]
         listed = "; ".join(_stall_text(r) for r in bad.itertuples())
@@ -55,7 +55,7 @@ def _stalls_iff(definite: bool):
 
 def _adaptive_rows(tables) -> pd.DataFrame:
     df = _table(tables, "other_plants_methods")
-    return df[df["method"].str.startswith("adaptive POILC") & df["applicable"].astype(bool)]
+    return df[df[PLANT_METHODS.method].str.startswith("adaptive POILC") & df[PLANT_METHODS.applicable].astype(bool)]
 
 
 def _adaptive_reaches(tables):
@@ -64,16 +64,16 @@ def _adaptive_reaches(tables):
     if miss.empty:
         return HOLDS, f"every one of the M = {len(rows)} (plant, P0) runs reaches {TARGET:g} ||e_0||"
     return FAILS, (f"{len(miss)} of {len(rows)} (plant, P0) runs do not reach {TARGET:g} ||e_0|| in "
-                   f"{int(rows['trials_run'].max())} trials: " + "; ".join(
+                   f"{int(rows[PLANT_METHODS.trials_run].max())} trials: " + "; ".join(
                        f"{r.plant}, {r.method}: ||e_n||/||e_0|| = {r.final_ratio:.3g}" for r in miss.itertuples()))
 
 
 def _adaptive_monotone(tables):
     rows = _adaptive_rows(tables)
-    bad = rows[~rows["monotone"].astype(bool)]
+    bad = rows[~rows[PLANT_METHODS.monotone].astype(bool)]
     if bad.empty:
         return HOLDS, (f"no counterexample among the M = {len(rows)} (plant, P0) runs; worst ||e_j+1||/||e_j|| "
-                       f"= {rows['worst_ratio_above_floor'].max():.9g}")
+                       f"= {rows[PLANT_METHODS.worst_ratio_above_floor].max():.9g}")
     return FAILS, "not monotone: " + "; ".join(f"{r.plant}, {r.method} ({r.worst_ratio_above_floor:.4g})"
                                               for r in bad.itertuples())
 
@@ -92,7 +92,7 @@ def _per_horizon(tables, nmp_ok, mp_ok=None) -> str:
     h = tables.get("other_plants_horizons")
     if h is None:
         return "per horizon: not evaluated (table other_plants_horizons missing)"
-    nmp, mp = h[h["zeros_outside_unit_circle"] > 0], h[h["zeros_outside_unit_circle"] == 0]
+    nmp, mp = h[h[PLANT_HORIZONS.zeros_outside_unit_circle] > 0], h[h[PLANT_HORIZONS.zeros_outside_unit_circle] == 0]
     ok = nmp_ok(nmp).astype(bool)
     text = (f"per horizon: it holds at {int(ok.sum())} of the M = {len(nmp)} (plant, horizon) cases with a zero "
             "outside the unit circle")
@@ -106,12 +106,12 @@ def _per_horizon(tables, nmp_ok, mp_ok=None) -> str:
 
 def _certificate_informative(tables):
     df = _table(tables, "other_plants")
-    nmp = df[df["zeros_outside_unit_circle"] > 0]
-    true = pd.to_numeric(nmp["r_cert_trial1_true"], errors="coerce") if "r_cert_trial1_true" in nmp else \
+    nmp = df[df[PLANTS.zeros_outside_unit_circle] > 0]
+    true = pd.to_numeric(nmp[PLANTS.r_cert_trial1_true], errors="coerce") if PLANTS.r_cert_trial1_true in nmp else \
         value_or_bound(nmp, "r_cert_trial1")
     low = nmp[true < TARGET]
     text = ", ".join(f"{r.plant}: {_r_cert_text(r)}" for r in nmp.itertuples())
-    ref = df[df["zeros_outside_unit_circle"] == 0]
+    ref = df[df[PLANTS.zeros_outside_unit_circle] == 0]
     ref_text = "; ".join(f"{r.plant}: {_r_cert_text(r)}" for r in ref.itertuples())
     verdict = HOLDS if len(low) == 0 else FAILS
     per = _per_horizon(tables, lambda h: h[f"certifies_{TARGET:g}"].astype(bool))
@@ -122,23 +122,23 @@ def _certificate_informative(tables):
 
 def _inverse_not_applicable(tables):
     df = _table(tables, "other_plants_methods").merge(
-        _table(tables, "other_plants")[["plant", "zeros_outside_unit_circle"]], on="plant")
-    inv = df[df["method"] == "model inverse"]
-    nmp, mp = inv[inv["zeros_outside_unit_circle"] > 0], inv[inv["zeros_outside_unit_circle"] == 0]
-    bad = pd.concat([nmp[nmp["applicable"].astype(bool)], mp[~mp["applicable"].astype(bool)]])
-    per = _per_horizon(tables, lambda h: ~h["model_inverse_applicable"].astype(bool),
-                       lambda h: h["model_inverse_applicable"].astype(bool))
+        _table(tables, "other_plants")[[PLANTS.plant, PLANTS.zeros_outside_unit_circle]], on=PLANTS.plant)
+    inv = df[df[PLANT_METHODS.method] == "model inverse"]
+    nmp, mp = inv[inv[PLANTS.zeros_outside_unit_circle] > 0], inv[inv[PLANTS.zeros_outside_unit_circle] == 0]
+    bad = pd.concat([nmp[nmp[PLANT_METHODS.applicable].astype(bool)], mp[~mp[PLANT_METHODS.applicable].astype(bool)]])
+    per = _per_horizon(tables, lambda h: ~h[PLANT_HORIZONS.model_inverse_applicable].astype(bool),
+                       lambda h: h[PLANT_HORIZONS.model_inverse_applicable].astype(bool))
     if bad.empty:
         return HOLDS, (f"not applicable on all {len(nmp)} plants with a zero z outside the unit circle at notebook "
                        f"10's horizons (cond(H) > 1e12; it grows like |z|^N), applicable on the {len(mp)} "
                        f"minimum-phase one(s); {per}")
-    return FAILS, "counterexamples: " + ", ".join(bad["plant"]) + f"; {per}"
+    return FAILS, "counterexamples: " + ", ".join(bad[PLANT_METHODS.plant]) + f"; {per}"
 
 
 def _adaptive_where_classical_stalls(tables):
     df = _table(tables, "other_plants_methods")
-    final = df.pivot_table(index="plant", columns="method", values="final_ratio", aggfunc="first")
-    stalled = df[(df["method"] == "classical POILC") & df["stalls"].astype(bool)]["plant"]
+    final = df.pivot_table(index=PLANT_METHODS.plant, columns=PLANT_METHODS.method, values=PLANT_METHODS.final_ratio, aggfunc="first")
+    stalled = df[(df[PLANT_METHODS.method] == "classical POILC") & df[PLANT_METHODS.stalls].astype(bool)][PLANT_METHODS.plant]
     if stalled.empty:
         return NOT_TESTABLE, "classical POILC stalls on none of the plants"
     parts = [f"{p}: {final.loc[p, 'adaptive POILC (P0 = 0)']:.3g} vs {final.loc[p, 'classical POILC']:.3g}"

@@ -8,7 +8,7 @@ from pathlib import Path
 import pandas as pd
 
 from supercav.report.tables import markdown_table
-from supercav.studies.claims.base import NOT_EVALUATED, NOT_TESTABLE, headline
+from supercav.studies.claims.base import CLAIMS_TABLE, NOT_EVALUATED, NOT_TESTABLE, headline
 
 __all__ = ["compact_where", "where_label", "claims_markdown", "write_claims"]
 
@@ -134,23 +134,23 @@ def claims_markdown(df: pd.DataFrame, glossary: Path | None = None) -> str:
     def cell(r, v):
         label = where_label(str(r.get(f"where_{v}", ""))) if f"where_{v}" in r.index else ""
         if len(label) > 30:
-            label = f"as {said[label]}" if said.setdefault(label, r["claim_id"]) != r["claim_id"] else label
+            label = f"as {said[label]}" if said.setdefault(label, r[CLAIMS_TABLE.claim_id]) != r[CLAIMS_TABLE.claim_id] else label
         return _verdict_cell(str(r.get(f"verdict_{v}", ""))) + (f" ({label})" if label else "")
     def row(r):
         paper, consistent = cell(r, "paper"), cell(r, "consistent")
-        claim = re.sub(r"^(Beyond the paper|Beyond the vehicle|Judged fairly): ", "", str(r["claim"]))  # the group says it
+        claim = re.sub(r"^(Beyond the paper|Beyond the vehicle|Judged fairly): ", "", str(r[CLAIMS_TABLE.claim]))  # the group says it
         claim = claim[:1].upper() + claim[1:]
-        return [r["claim_id"], claim, paper, "*same*" if consistent == paper else consistent]
+        return [r[CLAIMS_TABLE.claim_id], claim, paper, "*same*" if consistent == paper else consistent]
     rows = [row(r) for _, r in df.iterrows()]
     lines.append(markdown_table(["id", "claim", "paper", "consistent"], rows).rstrip("\n"))
     lines += ["", "**Evidence** (first clause; *both*: both variants; *as X*: as row X)", ""]
     first: dict[str, str] = {}  # headline -> the first row that gave it
     for _, r in df.iterrows():
-        p, c = headline(str(r.get("evidence_paper", ""))), headline(str(r.get("evidence_consistent", "")))
-        said = {h: f"*as {first[h]}*" if first.get(h, r["claim_id"]) != r["claim_id"] else h for h in (p, c)}
-        first.update({h: first.get(h, r["claim_id"]) for h in (p, c)})
+        p, c = headline(str(r.get(CLAIMS_TABLE.evidence_paper, ""))), headline(str(r.get(CLAIMS_TABLE.evidence_consistent, "")))
+        said = {h: f"*as {first[h]}*" if first.get(h, r[CLAIMS_TABLE.claim_id]) != r[CLAIMS_TABLE.claim_id] else h for h in (p, c)}
+        first.update({h: first.get(h, r[CLAIMS_TABLE.claim_id]) for h in (p, c)})
         text = f"*both*: {said[p]}" if p == c else f"paper: {said[p]} · consistent: {said[c]}"
-        lines.append(readable_norms(f"- **{r['claim_id']}** {text}").replace("|", "\\|"))
+        lines.append(readable_norms(f"- **{r[CLAIMS_TABLE.claim_id]}** {text}").replace("|", "\\|"))
     glossary = repo_root() / "data" / "glossary.toml" if glossary is None else glossary
     lines += ["", "## Glossary", "", glossary_table(glossary).rstrip("\n")]
     return "\n".join(lines) + "\n"
@@ -176,7 +176,7 @@ def write_claims(df: pd.DataFrame, out: dict) -> list[Path]:
 
     written = list(write_table(df, out["root"], "claims", markdown=False))
     full = df.copy()
-    full["figure"] = [f"[{Path(f).name}](../{f})" for f in full["figure"]]
+    full[CLAIMS_TABLE.figure] = [f"[{Path(f).name}](../{f})" for f in full[CLAIMS_TABLE.figure]]
     md = out["tables"] / "claims.md"
     md.write_text("**Claims of the paper, checked (every column)**\n\nSymbols: [Glossary](../README.md#glossary)\n\n"
                   + to_markdown(full), encoding="utf-8")

@@ -23,7 +23,13 @@ import numpy as np
 import pandas as pd
 
 from supercav.report.tables import value_or_bound
-from supercav.studies.claims.base import NOT_EVALUATED, TRUE_BY_CONSTRUCTION
+from supercav.studies.case2 import DELTA_HORIZON
+from supercav.studies.claims.base import CLAIMS_TABLE, NOT_EVALUATED, TRUE_BY_CONSTRUCTION
+from supercav.studies.fair_comparison import NMP_FAMILY, SPEED_ROBUSTNESS
+from supercav.studies.nonlinear_vehicle import NONLINEAR_SUMMARY
+from supercav.studies.other_plants import PLANT_HORIZONS, PLANT_PENALTY, STALL_COLUMNS
+from supercav.studies.section3 import DEFINITENESS_HORIZON, DESIGN, GI_MU_SWEEP
+from supercav.studies.sweep_tasks import VERDICT_GRID, VERDICT_GRID_PEERS, VERDICT_GRID_SHIFT
 
 __all__ = ["Choice", "CHOICES", "RowSpace", "ROW_SPACE", "TRUE_BY_CONSTRUCTION", "region_text", "add_choice_columns",
            "choices_text", "REGION_TABLES", "REGION_SWEEPS"]
@@ -242,7 +248,7 @@ def add_choice_columns(df: pd.DataFrame, tables: dict, variants=("paper", "consi
     out = df.copy()
     choices, falsifiers, wheres = [], [], {v: [] for v in variants}
     for i, r in out.iterrows():
-        space = ROW_SPACE[r["claim_id"]]
+        space = ROW_SPACE[r[CLAIMS_TABLE.claim_id]]
         choices.append(choices_text(space.choices))
         falsifiers.append(space.falsifier)
         for v in variants:
@@ -281,25 +287,25 @@ def _design_region(col_ok: Callable) -> Callable:
     """Over notebook 02's design map (q_pitch_rate x dt at the default q_alpha, r_fin)."""
     def region(tables, variant):
         d = _need(tables, "design_sensitivity")
-        d = d[d["variant"] == variant].reset_index(drop=True)
+        d = d[d[DESIGN.variant] == variant].reset_index(drop=True)
         return "design map: " + region_text(d, col_ok(d), ["q_pitch_rate", "dt"], {"dt": " s"})
     return region
 
 
 def _hht_region(tables, variant) -> str:
     d = _need(tables, "design_sensitivity")
-    d = d[d["variant"] == variant].reset_index(drop=True)
-    text = "design map: " + region_text(d, d["n_positive"].astype(int) > 0, ["q_pitch_rate", "dt"], {"dt": " s"})
+    d = d[d[DESIGN.variant] == variant].reset_index(drop=True)
+    text = "design map: " + region_text(d, d[DESIGN.n_positive].astype(int) > 0, ["q_pitch_rate", "dt"], {"dt": " s"})
     h = tables.get("ilc_definiteness_horizon")
-    if h is not None and len(h[h["variant"] == variant]):
-        h = h[h["variant"] == variant].reset_index(drop=True)
-        text += "; horizon: " + region_text(h, h["verdict"] == "indefinite", ["horizon_s"], {"horizon_s": " s"})
+    if h is not None and len(h[h[DEFINITENESS_HORIZON.variant] == variant]):
+        h = h[h[DEFINITENESS_HORIZON.variant] == variant].reset_index(drop=True)
+        text += "; horizon: " + region_text(h, h[DEFINITENESS_HORIZON.verdict] == "indefinite", ["horizon_s"], {"horizon_s": " s"})
     return text
 
 
 def _grid(tables, variant, method) -> pd.DataFrame:
     g = _need(tables, "sweep:verdict_grid")
-    return g[(g["variant"] == variant) & (g["method"] == method)].reset_index(drop=True)
+    return g[(g[VERDICT_GRID.variant] == variant) & (g[VERDICT_GRID.method] == method)].reset_index(drop=True)
 
 
 def _value(g: pd.DataFrame, col: str) -> pd.Series:
@@ -326,7 +332,7 @@ def _grid_region(method: str, ok: Callable, axes=None) -> Callable:
 
 def _near_zero_monotone(g: pd.DataFrame) -> pd.Series:
     """C4, C4b: no rise beyond rounding and ||e_n|| < 1e-2 ||e_0|| (the rows' criterion)."""
-    return (g["rises"].astype(int) == 0) & (_value(g, "final_ratio") < 1e-2)
+    return (g[VERDICT_GRID.rises].astype(int) == 0) & (_value(g, "final_ratio") < 1e-2)
 
 
 def _converges_region(method: str) -> Callable:
@@ -337,7 +343,7 @@ def _converges_region(method: str) -> Callable:
             raise KeyError(f"sweep:verdict_grid ({variant}, {method})")
         axes = [a for a in GRID_AXES if g[a].nunique() > 1]
         return (f"monotone and near zero: {region_text(g, _near_zero_monotone(g), axes, GRID_UNITS)}; monotone "
-                f"(partly): {region_text(g, g['rises'].astype(int) == 0, axes, GRID_UNITS)}")
+                f"(partly): {region_text(g, g[VERDICT_GRID.rises].astype(int) == 0, axes, GRID_UNITS)}")
     return region
 
 
@@ -356,28 +362,28 @@ def _nonlinear_region(row: str) -> Callable:
         for c in ("e_final", "floor"):  # a rounding-level value is written as its bound (an upper bound)
             if c in every:
                 every[c] = value_or_bound(every, c)
-        every = every[every["variant"] == variant]
-        if len(every) and (every["diverged_at"].astype(int) == 0).all():
+        every = every[every[NONLINEAR_SUMMARY.variant] == variant]
+        if len(every) and (every[NONLINEAR_SUMMARY.diverged_at].astype(int) == 0).all():
             return "no run (every run of the variant left the model's domain at trial 0: row B0)"
-        df = every[every["method"] == "proposed"]
+        df = every[every[NONLINEAR_SUMMARY.method] == "proposed"]
         if row in ("B1", "B2"):
-            nominal = df[df["condition"] == "nominal"]
-            levels = sorted(nominal["level"].unique())
-            runs = nominal[nominal["level"] == (levels[0] if row == "B1" else levels[-1])].reset_index(drop=True)
-            ok, axes = (runs["monotone"].astype(bool) & (runs["e_final"] / runs["e_0"] <= 1e-2)), ["model"]
+            nominal = df[df[NONLINEAR_SUMMARY.condition] == "nominal"]
+            levels = sorted(nominal[NONLINEAR_SUMMARY.level].unique())
+            runs = nominal[nominal[NONLINEAR_SUMMARY.level] == (levels[0] if row == "B1" else levels[-1])].reset_index(drop=True)
+            ok, axes = (runs[NONLINEAR_SUMMARY.monotone].astype(bool) & (runs[NONLINEAR_SUMMARY.e_final] / runs[NONLINEAR_SUMMARY.e_0] <= 1e-2)), ["model"]
         elif row == "B3":
-            ref = df[(df["condition"] == "nominal") & (df["model"] == "lti")]
-            runs = df[df["condition"] == "noise"].reset_index(drop=True)
-            ok, axes = runs["true_floor"].astype(float) > float(ref.loc[ref["level"].idxmin(), "e_final"]), ["level",
+            ref = df[(df[NONLINEAR_SUMMARY.condition] == "nominal") & (df[NONLINEAR_SUMMARY.model] == "lti")]
+            runs = df[df[NONLINEAR_SUMMARY.condition] == "noise"].reset_index(drop=True)
+            ok, axes = runs[NONLINEAR_SUMMARY.true_floor].astype(float) > float(ref.loc[ref[NONLINEAR_SUMMARY.level].idxmin(), "e_final"]), ["level",
                                                                                                           "seed"]
         elif row == "B4":
             key = ["level", "seed"]
-            runs = df[df["condition"] == "noise"][key + ["true_floor"]].merge(
-                df[df["condition"] == "noise_qfilter"][key + ["true_floor"]], on=key, suffixes=("", "_q"))
-            ok, axes = runs["true_floor_q"] < runs["true_floor"], key
+            runs = df[df[NONLINEAR_SUMMARY.condition] == "noise"][key + ["true_floor"]].merge(
+                df[df[NONLINEAR_SUMMARY.condition] == "noise_qfilter"][key + ["true_floor"]], on=key, suffixes=("", "_q"))
+            ok, axes = runs["true_floor_q"] < runs[NONLINEAR_SUMMARY.true_floor], key
         else:
-            runs = every[every["condition"] == "initial_condition"].reset_index(drop=True)
-            ok, axes = (runs["diverged_at"] < 0) & (runs["e_final"] <= runs["e_0"]), ["method", "seed"]
+            runs = every[every[NONLINEAR_SUMMARY.condition] == "initial_condition"].reset_index(drop=True)
+            ok, axes = (runs[NONLINEAR_SUMMARY.diverged_at] < 0) & (runs[NONLINEAR_SUMMARY.e_final] <= runs[NONLINEAR_SUMMARY.e_0]), ["method", "seed"]
         if runs.empty:
             raise KeyError(f"nonlinear_summary ({row} runs)")
         return "notebook 08's runs: " + region_text(runs, ok, [a for a in axes if a in runs.columns])
@@ -485,24 +491,24 @@ ROW_SPACE: dict[str, RowSpace] = {
 
 def _gi_points(tables, variant):
     t = _need(tables, "gi_mu_sweep")
-    t = t[(t["variant"] == variant) & (t["mu_fraction"].astype(float) < 1)].reset_index(drop=True)
-    return t, t["converged"].astype(str).str.lower().isin(["true", "1"])
+    t = t[(t[GI_MU_SWEEP.variant] == variant) & (t[GI_MU_SWEEP.mu_fraction].astype(float) < 1)].reset_index(drop=True)
+    return t, t[GI_MU_SWEEP.converged].astype(str).str.lower().isin(["true", "1"])
 
 
 def _delta_horizon_region(tables, variant) -> str:
     h = _need(tables, "case2_delta_horizon")
-    h = h[h["variant"] == variant].reset_index(drop=True)
+    h = h[h[DELTA_HORIZON.variant] == variant].reset_index(drop=True)
     return "largest ||Delta|| of the draws per horizon: " + region_text(
-        h, h["delta_max"].astype(float) < 0.2, ["horizon_s"], {"horizon_s": " s"})
+        h, h[DELTA_HORIZON.delta_max].astype(float) < 0.2, ["horizon_s"], {"horizon_s": " s"})
 
 
 def _prop1_region(tables, variant, column) -> str:
     """C9, C9b, P1c over (w, horizon): the causal shifts c S^k with |c| < 1 of the verdict_grid_shift sweep."""
     g = _need(tables, "sweep:verdict_grid_shift")
-    g = g[(g["variant"] == variant) & (g["level"].astype(float) < 1)]
+    g = g[(g[VERDICT_GRID_SHIFT.variant] == variant) & (g[VERDICT_GRID_SHIFT.level].astype(float) < 1)]
     if g.empty:
         raise KeyError(f"sweep:verdict_grid_shift ({variant})")
-    pts = g.groupby(["w", "horizon"], as_index=False).agg(n=(column, "size"), bad=(column, lambda c: int((c > 0).sum())))
+    pts = g.groupby([VERDICT_GRID_SHIFT.w, VERDICT_GRID_SHIFT.horizon], as_index=False).agg(n=(column, "size"), bad=(column, lambda c: int((c > 0).sum())))
     return (f"{int(pts['n'].iloc[0])} causal shifts c S^k (|c| < 1) per (w, horizon): "
             + region_text(pts, pts["bad"] == 0, ["w", "horizon"], GRID_UNITS))
 
@@ -511,30 +517,30 @@ def _peers_region(tables, variant) -> str:
     """C11 over (w, mu, horizon) and the peers' tunings: it fails where a conventional method reaches 1e-3 ||e_0||
     before adaptive POILC (P_0 = 0); where H + H^T is definite its premise does not arise."""
     peers = _need(tables, "sweep:verdict_grid_peers")
-    peers = peers[peers["variant"] == variant]
+    peers = peers[peers[VERDICT_GRID_PEERS.variant] == variant]
     grid = _grid(tables, variant, "adaptive POILC (P0 = 0)")
     if peers.empty or grid.empty:
         raise KeyError(f"sweep:verdict_grid_peers ({variant})")
-    indefinite = peers.groupby("horizon")["indefinite"].first().astype(str).str.lower() == "true"
+    indefinite = peers.groupby(VERDICT_GRID_PEERS.horizon)[VERDICT_GRID_PEERS.indefinite].first().astype(str).str.lower() == "true"
     if not indefinite.any():
         return "the premise (an indefinite H + H^T) arises at none of the grid's horizons"
-    grid = grid[grid["horizon"].isin(indefinite[indefinite].index)].reset_index(drop=True)
-    best = peers.assign(t=pd.to_numeric(peers["trials_to_1e-3"], errors="coerce")).groupby("horizon")["t"].min()
-    first = best.reindex(grid["horizon"]).to_numpy(float)
-    prop = pd.to_numeric(grid["trials_to_1e-3"], errors="coerce").to_numpy(float)
+    grid = grid[grid[VERDICT_GRID.horizon].isin(indefinite[indefinite].index)].reset_index(drop=True)
+    best = peers.assign(t=pd.to_numeric(peers[VERDICT_GRID_PEERS.trials_to_1e_3], errors="coerce")).groupby(VERDICT_GRID_PEERS.horizon)["t"].min()
+    first = best.reindex(grid[VERDICT_GRID.horizon]).to_numpy(float)
+    prop = pd.to_numeric(grid[VERDICT_GRID.trials_to_1e_3], errors="coerce").to_numpy(float)
     faster = np.isfinite(first) & (~np.isfinite(prop) | (first < prop))
     text = region_text(grid, ~faster, ["w", "mu_fraction", "horizon"], GRID_UNITS)
-    n_tunings = peers.groupby("horizon").size().iloc[0]
+    n_tunings = peers.groupby(VERDICT_GRID_PEERS.horizon).size().iloc[0]
     return f"against the best of {n_tunings} peer tunings per horizon: {text}"
 
 
 def _penalty_region(tables) -> str:
     """O3 over the gain penalty on notebook 10's plants: the constant w and the error-scaled w_0 (its factors)."""
     t = _need(tables, "other_plants_penalty")
-    t = t[t["method"].astype(str).str.startswith("adaptive POILC")].reset_index(drop=True)
-    penalty = [p if p == "constant" else f"error-scaled x{f:g}" for p, f in zip(t["penalty"], t["w0_factor"])]
-    pts = t.assign(penalty=penalty, P0=t["method"].str.extract(r"\(P0 = (\w+)\)")[0])
-    ok = pd.to_numeric(pts["trials_to_1e-3"], errors="coerce").notna()
+    t = t[t[PLANT_PENALTY.method].astype(str).str.startswith("adaptive POILC")].reset_index(drop=True)
+    penalty = [p if p == "constant" else f"error-scaled x{f:g}" for p, f in zip(t[PLANT_PENALTY.penalty], t[PLANT_PENALTY.w0_factor])]
+    pts = t.assign(penalty=penalty, P0=t[PLANT_PENALTY.method].str.extract(r"\(P0 = (\w+)\)")[0])
+    ok = pd.to_numeric(pts[PLANT_PENALTY.trials_to_1e_3], errors="coerce").notna()
     return "(plant, P_0, penalty): " + region_text(pts, ok, ["plant", "P0", "penalty"])
 
 
@@ -542,7 +548,7 @@ def _horizon_region(tables, ok) -> str:
     """O5, O6 over (plant, horizon) of notebook 10's certificate horizons (tables/other_plants_horizons.csv):
     where ``ok`` holds among the cases with a discrete zero outside the unit circle."""
     t = _need(tables, "other_plants_horizons")
-    cases = t[t["zeros_outside_unit_circle"].astype(int) > 0].reset_index(drop=True)
+    cases = t[t[PLANT_HORIZONS.zeros_outside_unit_circle].astype(int) > 0].reset_index(drop=True)
     return "(plant, horizon) cases: " + region_text(cases, ok(cases), ["plant", "horizon_s"], {"horizon_s": " s"})
 
 
@@ -551,11 +557,11 @@ def _family_reach_region(tables) -> str:
     fam = _need(tables, "nmp_family")
     col = "trials_to_0.001_learnable"
     key = ["kind", "position", "N", "reference"]
-    no = fam[fam["method"].astype(str).str.startswith("norm-optimal")].set_index(key)[col]
+    no = fam[fam[NMP_FAMILY.method].astype(str).str.startswith("norm-optimal")].set_index(key)[col]
     no = no[pd.to_numeric(no, errors="coerce").notna()]
     parts = []
     for m in ("adaptive POILC (P0 = 0)", "adaptive POILC (P0 = I)"):
-        ad = pd.to_numeric(fam[fam["method"] == m].set_index(key)[col], errors="coerce").reindex(no.index)
+        ad = pd.to_numeric(fam[fam[NMP_FAMILY.method] == m].set_index(key)[col], errors="coerce").reindex(no.index)
         pts = no.index.to_frame(index=False)
         parts.append(f"{m}: " + region_text(pts, ad.notna().to_numpy(), ["kind", "position", "N"]))
     return "family members where norm-optimal ILC reaches the target: " + "; ".join(parts)
@@ -564,25 +570,25 @@ def _family_reach_region(tables) -> str:
 def _family_plateau_region(tables) -> str:
     """F2 over the family runs that reach the target with ||e*|| >= 1e-3 ||e_0||."""
     fam = _need(tables, "nmp_family")
-    unl = pd.to_numeric(fam["unlearnable_norm"], errors="coerce")
-    reach = pd.to_numeric(fam["trials_to_0.001_learnable"], errors="coerce").notna()
-    runs = fam[reach & (unl >= 1e-3 * fam["e0_norm"])].reset_index(drop=True)
-    ok = pd.to_numeric(runs["plateau_vs_unlearnable"], errors="coerce") <= 1e-2
+    unl = pd.to_numeric(fam[NMP_FAMILY.unlearnable_norm], errors="coerce")
+    reach = pd.to_numeric(fam[NMP_FAMILY.trials_to_0_001_learnable], errors="coerce").notna()
+    runs = fam[reach & (unl >= 1e-3 * fam[NMP_FAMILY.e0_norm])].reset_index(drop=True)
+    ok = pd.to_numeric(runs[NMP_FAMILY.plateau_vs_unlearnable], errors="coerce") <= 1e-2
     return "family runs: " + region_text(runs, ok.to_numpy(), ["kind", "position", "N", "method"])
 
 
 def _front_region(tables, variant) -> str:
     """F3 over adaptive POILC's tuning family on the variant's vehicle (tables/speed_robustness.csv)."""
     f = _need(tables, "speed_robustness")
-    f = f[(f["plant"] == f"vehicle_{variant}") & (f["method"] == "adaptive POILC (P0 = 0)")].reset_index(drop=True)
+    f = f[(f[SPEED_ROBUSTNESS.plant] == f"vehicle_{variant}") & (f[SPEED_ROBUSTNESS.method] == "adaptive POILC (P0 = 0)")].reset_index(drop=True)
     if f.empty:
         raise KeyError(f"speed_robustness (vehicle_{variant})")
-    ok = f["pareto"].astype(str).str.lower().isin(["true", "1"])
+    ok = f[SPEED_ROBUSTNESS.pareto].astype(str).str.lower().isin(["true", "1"])
     return "adaptive POILC (P0 = 0) over w / ||H e_0||^2: " + region_text(f, ok.to_numpy(), ["tuning"])
 
 
 def _stall_cases(tables, definite: bool) -> str:
     t = _need(tables, "other_plants_stalls")
-    cases = t[t["H+H^T"] == ("definite" if definite else "indefinite")].reset_index(drop=True)
-    ok = cases["stalls"].astype(str).str.lower().isin(["true", "1"]) != definite
+    cases = t[t[STALL_COLUMNS.H_H_T] == ("definite" if definite else "indefinite")].reset_index(drop=True)
+    ok = cases[STALL_COLUMNS.stalls].astype(str).str.lower().isin(["true", "1"]) != definite
     return "(plant, horizon) cases: " + region_text(cases, ok, ["plant", "horizon_s"], {"horizon_s": " s"})
