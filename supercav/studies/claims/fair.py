@@ -81,8 +81,8 @@ def _plateau_is_unlearnable(tables, variant):
     if int(main[FAMILY_SUMMARY.cases]) == 0:
         return NOT_TESTABLE, "no run reaches the target with ||e*|| >= 1e-3 ||e_0||"
     verdict = HOLDS if int(main[FAMILY_SUMMARY.holds_in]) == int(main[FAMILY_SUMMARY.cases]) else FAILS
-    context = "; ".join(f"{r.statement.split('(', 1)[1].rstrip(')')}: {int(r.holds_in)} of {int(r.cases)} "
-                        f"({r.verdict.split('; ', 1)[-1]})" for r in rows.iloc[1:].itertuples())
+    context = "; ".join(f"{r[FAMILY_SUMMARY.statement].split('(', 1)[1].rstrip(')')}: {int(r[FAMILY_SUMMARY.holds_in])} of {int(r[FAMILY_SUMMARY.cases])} "
+                        f"({r[FAMILY_SUMMARY.verdict].split('; ', 1)[-1]})" for r in rows.iloc[1:].to_dict("records"))
     return verdict, (f"within 1 % in {int(main[FAMILY_SUMMARY.holds_in])} of the M = {int(main[FAMILY_SUMMARY.cases])} family runs that reach "
                      f"the target with ||e*|| >= 1e-3 ||e_0|| ({main[FAMILY_SUMMARY.verdict].split('; ', 1)[-1]}); {context}")
 

@@ -91,7 +91,7 @@ def _noise_floor_unfiltered(df, variant):
     ratio = true / runs[NONLINEAR_SUMMARY.noise_floor]
     meas = runs[NONLINEAR_SUMMARY.floor] / runs[NONLINEAR_SUMMARY.noise_floor]
     text = ", ".join(f"sigma {lv:g}: true floor / (sigma sqrt N) = {g.min():.3g}-{g.max():.3g}"
-                     for lv, g in runs.assign(r=ratio).groupby(NONLINEAR_SUMMARY.level)["r"])
+                     for lv, g in ratio.groupby(runs[NONLINEAR_SUMMARY.level]))
     ev = (f"true floor above the noise-free ||e_n|| = {e_ref:.3g} in {int((true > e_ref).sum())} of {len(runs)} runs "
           f"(levels x seeds); {text}; context: the measured floor / (sigma sqrt N) = {meas.min():.3g}-"
           f"{meas.max():.3g} is at least about 1 by construction")
@@ -105,8 +105,9 @@ def _noise_floor_filtered(df, variant):
     msg = _diverged(plain) or _diverged(filt)
     if msg:
         return FAILS, msg
-    key = ["level", "seed"]
-    m = plain[key + ["true_floor", "noise_floor"]].merge(filt[key + ["true_floor"]], on=key, suffixes=("", "_q"))
+    key = [NONLINEAR_SUMMARY.level, NONLINEAR_SUMMARY.seed]
+    m = plain[key + [NONLINEAR_SUMMARY.true_floor, NONLINEAR_SUMMARY.noise_floor]].merge(filt[key + [NONLINEAR_SUMMARY.true_floor]], on=key,
+                                                                  suffixes=("", "_q"))
     lower = m["true_floor_q"] < m[NONLINEAR_SUMMARY.true_floor]
     text = ", ".join(
         f"sigma {lv:g}: filtered/unfiltered true floor {(g['true_floor_q'] / g[NONLINEAR_SUMMARY.true_floor]).min():.3g}-"
@@ -246,7 +247,7 @@ def evaluate_beyond_claims(tables_dir: str | Path, variants=("paper", "consisten
     return evaluate_claim_rows(BEYOND_CLAIMS, tables, variants)
 
 
-def with_bounds_filled(summary: pd.DataFrame, columns=("e_final", "floor")) -> pd.DataFrame:
+def with_bounds_filled(summary: pd.DataFrame, columns=(NONLINEAR_SUMMARY.e_final, NONLINEAR_SUMMARY.floor)) -> pd.DataFrame:
     """``nonlinear_summary`` with a rounding-level ``e_final`` / ``floor`` (written as a bound, the
     ``*_below`` column: :func:`supercav.studies.nonlinear_vehicle.floor_summary`) replaced by that
     upper bound, so that "at most x" checks read it."""

@@ -26,11 +26,12 @@ def _same_for_both(evaluate):
     return lambda tables, variant: evaluate(tables)
 
 
-def _stall_text(r) -> str:
-    """One case of ``other_plants_stalls``: its final ratio and its fixed point (supercav.ilc.stall)."""
-    trial = getattr(r, "stall_trial", np.nan)
+def _stall_text(r: dict) -> str:
+    """One case (a record) of ``other_plants_stalls``: its final ratio and its fixed point (supercav.ilc.stall)."""
+    S = STALL_COLUMNS
+    trial = r.get(S.stall_trial, np.nan)
     at = "no fixed point" if pd.isna(trial) else f"a fixed point at trial {int(trial)}"
-    return f"{r.plant} at {r.horizon_s:g} s (||e_n||/||e_0|| = {r.classical_final_ratio:.3g}, {at})"
+    return f"{r[S.plant]} at {r[S.horizon_s]:g} s (||e_n||/||e_0|| = {r[S.classical_final_ratio]:.3g}, {at})"
 
 
 def _stalls_iff(definite: bool):
@@ -41,7 +42,7 @@ def _stalls_iff(definite: bool):
         cases = df[df[S.H_H_T] == ("definite" if definite else "indefinite")]
         stalled = cases[S.stalls].astype(bool)
         bad = cases[stalled == definite]
-        listed = "; ".join(_stall_text(r) for r in bad.itertuples())
+        listed = "; ".join(_stall_text(r) for r in bad.to_dict("records"))
         what = "stalls" if definite else "does not stall"
         if cases.empty:
             return NOT_TESTABLE, f"no (plant, horizon) with a {'definite' if definite else 'indefinite'} H + H^T"
@@ -65,7 +66,7 @@ def _adaptive_reaches(tables):
         return HOLDS, f"every one of the M = {len(rows)} (plant, P0) runs reaches {TARGET:g} ||e_0||"
     return FAILS, (f"{len(miss)} of {len(rows)} (plant, P0) runs do not reach {TARGET:g} ||e_0|| in "
                    f"{int(rows[PLANT_METHODS.trials_run].max())} trials: " + "; ".join(
-                       f"{r.plant}, {r.method}: ||e_n||/||e_0|| = {r.final_ratio:.3g}" for r in miss.itertuples()))
+                       f"{r[PLANT_METHODS.plant]}, {r[PLANT_METHODS.method]}: ||e_n||/||e_0|| = {r[PLANT_METHODS.final_ratio]:.3g}" for r in miss.to_dict("records")))
 
 
 def _adaptive_monotone(tables):
@@ -74,17 +75,18 @@ def _adaptive_monotone(tables):
     if bad.empty:
         return HOLDS, (f"no counterexample among the M = {len(rows)} (plant, P0) runs; worst ||e_j+1||/||e_j|| "
                        f"= {rows[PLANT_METHODS.worst_ratio_above_floor].max():.9g}")
-    return FAILS, "not monotone: " + "; ".join(f"{r.plant}, {r.method} ({r.worst_ratio_above_floor:.4g})"
-                                              for r in bad.itertuples())
+    return FAILS, "not monotone: " + "; ".join(f"{r[PLANT_METHODS.plant]}, {r[PLANT_METHODS.method]} ({r[PLANT_METHODS.worst_ratio_above_floor]:.4g})"
+                                              for r in bad.to_dict("records"))
 
 
-def _r_cert_text(r) -> str:
-    """One plant's r_cert(1): the value, or the double-precision bound and the true value beside it."""
-    below = getattr(r, "r_cert_trial1_below", np.nan)
-    true = getattr(r, "r_cert_trial1_true", np.nan)
+def _r_cert_text(r: dict) -> str:
+    """One plant's (a record of ``other_plants``) r_cert(1): the value, or the double-precision bound and the true
+    value beside it."""
+    below = r.get(PLANTS.r_cert_trial1_below, np.nan)
+    true = r.get(PLANTS.r_cert_trial1_true, np.nan)
     if pd.notna(below):
         return f"<= {below:.3g} (double-precision floor; true {true:.2g}, extended precision)"
-    return f"{r.r_cert_trial1:.3g}"
+    return f"{r[PLANTS.r_cert_trial1]:.3g}"
 
 
 def _per_horizon(tables, nmp_ok, mp_ok=None) -> str:
@@ -98,7 +100,7 @@ def _per_horizon(tables, nmp_ok, mp_ok=None) -> str:
             "outside the unit circle")
     if 0 < ok.sum() < len(nmp):  # name the smaller side
         few, word = (nmp[ok], "holds") if ok.sum() <= (~ok).sum() else (nmp[~ok], "fails")
-        text += f" ({word} at " + ", ".join(f"{r.plant} {r.horizon_s:g} s" for r in few.itertuples()) + ")"
+        text += f" ({word} at " + ", ".join(f"{r[PLANT_HORIZONS.plant]} {r[PLANT_HORIZONS.horizon_s]:g} s" for r in few.to_dict("records")) + ")"
     if mp_ok is not None:
         text += f"; the minimum-phase cases as the row requires: {int(mp_ok(mp).astype(bool).sum())} of {len(mp)}"
     return text
@@ -108,11 +110,11 @@ def _certificate_informative(tables):
     df = _table(tables, "other_plants")
     nmp = df[df[PLANTS.zeros_outside_unit_circle] > 0]
     true = pd.to_numeric(nmp[PLANTS.r_cert_trial1_true], errors="coerce") if PLANTS.r_cert_trial1_true in nmp else \
-        value_or_bound(nmp, "r_cert_trial1")
+        value_or_bound(nmp, PLANTS.r_cert_trial1)
     low = nmp[true < TARGET]
-    text = ", ".join(f"{r.plant}: {_r_cert_text(r)}" for r in nmp.itertuples())
+    text = ", ".join(f"{r[PLANTS.plant]}: {_r_cert_text(r)}" for r in nmp.to_dict("records"))
     ref = df[df[PLANTS.zeros_outside_unit_circle] == 0]
-    ref_text = "; ".join(f"{r.plant}: {_r_cert_text(r)}" for r in ref.itertuples())
+    ref_text = "; ".join(f"{r[PLANTS.plant]}: {_r_cert_text(r)}" for r in ref.to_dict("records"))
     verdict = HOLDS if len(low) == 0 else FAILS
     per = _per_horizon(tables, lambda h: h[f"certifies_{TARGET:g}"].astype(bool))
     return verdict, (f"r_cert(1) = sigma_min/sigma_max < {TARGET:g} on {len(low)} of the M = {len(nmp)} plants with "

@@ -252,10 +252,11 @@ def _adaptive_zero(tables, variant):
     fr, n = _finite(row[CONVERGENCE.final_ratio], "final ratio"), _n_trials(row)
     ev = f"worst ratio {wr:.6f}, ||e_{n}||/||e_0|| = {fr:.3g} (P_0 = 0, the scenario's: the paper gives no P_0)"
     ps = tables.get("case1_p_structure")
-    sub = _rows(ps, variant=variant) if ps is not None else pd.DataFrame(columns=["p0"])
+    sub = _rows(ps, variant=variant) if ps is not None else pd.DataFrame(columns=[P_STRUCTURE.p0])
     z, i = sub[sub[P_STRUCTURE.p0] == "zero"], sub[sub[P_STRUCTURE.p0] == "identity"]
     if len(z):
-        res = ", ".join(f"{float(r.lyapunov_residual) / float(r.qd_norm):.2g} at trial {_count(r.trial, 'trial')}"
+        res = ", ".join(f"{float(r[P_STRUCTURE.lyapunov_residual]) / float(r[P_STRUCTURE.qd_norm]):.2g} at trial "
+                        f"{_count(r[P_STRUCTURE.trial], 'trial')}"
                         for r in (z.iloc[0], z.iloc[-1]))
         ev += (f"; why: with P_0 = 0, H P_j is symmetric (defect <= {z[P_STRUCTURE.symmetry_defect_below].max():.0e}) and "
                f"H P_j + P_j^T H^T in [{z[P_STRUCTURE.eig_min].min():.3g}, {z[P_STRUCTURE.eig_max].max():.3g}] < 0 from trial 1 "
@@ -315,12 +316,12 @@ def _ilc_beats_lqr(tables, variant):
     if b is not None and len(_rows(b, variant=variant)):
         sub = _rows(b, variant=variant)
         parts, never = [], 0
-        for r in sub.itertuples():
-            j = r.ilc_beats_at_trial
+        for r in sub.to_dict("records"):
+            j = r[CASE1_BASELINES.ilc_beats_at_trial]
             never += pd.isna(j)
-            label = str(r.baseline).split(" (")[0]  # the name without its parenthetical detail
-            parts.append(f"{label} {float(r.error_norm):.3g}: "
-                         + (f"trial {int(j)}" if not pd.isna(j) else f"not in {_count(r.n_trials, 'n_trials')}"))
+            label = str(r[CASE1_BASELINES.baseline]).split(" (")[0]  # the name without its parenthetical detail
+            parts.append(f"{label} {float(r[CASE1_BASELINES.error_norm]):.3g}: "
+                         + (f"trial {int(j)}" if not pd.isna(j) else f"not in {_count(r[CASE1_BASELINES.n_trials], 'n_trials')}"))
         ev += ("; baselines (||e||: trial the ILC beats it): " + "; ".join(parts)
                + " (the least-squares preview uses the same perfect model as Case 1's ILC)")
         if verdict == "holds" and never:
@@ -337,10 +338,10 @@ def _gradient_cause(tables, variant) -> str:
     sub = _rows(g, variant=variant)
     others = g[g[GRADIENT_CONDITIONING.variant] != variant].drop_duplicates(GRADIENT_CONDITIONING.variant)
     ratio = float(sub[GRADIENT_CONDITIONING.sigma_ratio].iloc[0])
-    other = "".join(f" ({r.variant}: {float(r.sigma_ratio):.3g})" for r in others.itertuples())
-    parts = [f"{r.method}: final ratio {float(r.final_ratio):.3g}, slowest mode predicted "
-             f"{float(r.slowest_mode_predicted):.3g}, measured {float(r.slowest_mode_measured):.3g}"
-             for r in sub.itertuples()]
+    other = "".join(f" ({r[GRADIENT_CONDITIONING.variant]}: {float(r[GRADIENT_CONDITIONING.sigma_ratio]):.3g})" for r in others.to_dict("records"))
+    parts = [f"{r[GRADIENT_CONDITIONING.method]}: final ratio {float(r[GRADIENT_CONDITIONING.final_ratio]):.3g}, slowest mode predicted "
+             f"{float(r[GRADIENT_CONDITIONING.slowest_mode_predicted]):.3g}, measured {float(r[GRADIENT_CONDITIONING.slowest_mode_measured]):.3g}"
+             for r in sub.to_dict("records")]
     return (f"; why gradient ILC is slow: conditioning, not indefiniteness: sigma_min/sigma_max of H = {ratio:.3g}"
             f"{other}, and gradient ILC contracts the i-th singular direction by |1 - gamma sigma_i^2| whatever "
             "the sign of H + H^T (" + "; ".join(parts) + ")")
@@ -427,11 +428,11 @@ def _delta_small(tables, variant):
                f"below 0.2 (lowest: {lo[DELTA_READINGS.reading]})")
     if wc is not None and len(_rows(wc, variant=variant)):
         ev += "; worst corner of the box: " + ", ".join(
-            f"{r.reading.replace('worst corner ', '')} {float(r.delta_max):.3g}" for r in _rows(wc, variant=variant).itertuples())
+            f"{r[DELTA_WORST_CORNER.reading].replace('worst corner ', '')} {float(r[DELTA_WORST_CORNER.delta_max]):.3g}" for r in _rows(wc, variant=variant).to_dict("records"))
     hz = tables.get("case2_delta_horizon")
     if hz is not None and len(_rows(hz, variant=variant)):
         ev += "; median against horizon: " + ", ".join(
-            f"{float(r.horizon_s):g} s {float(r.delta_median):.3g}" for r in _rows(hz, variant=variant).itertuples())
+            f"{float(r[DELTA_HORIZON.horizon_s]):g} s {float(r[DELTA_HORIZON.delta_median]):.3g}" for r in _rows(hz, variant=variant).to_dict("records"))
     return (HOLDS if worst < bound else FAILS), ev
 
 
@@ -534,11 +535,12 @@ def _prop1_corrected(tables, variant):
     if r.empty:
         raise _Missing(f"prop1_radius_summary ({variant})")
     r = r.iloc[0]
-    n = {k: _count(r[k], k) for k in ("verification_rises_certified", "sweep_rises_below_rcert", "n_trials",
-                                      "verification_trials_certified", "r_cert_min_trial", "verification_runs",
-                                      "sweep_runs_below_rcert", "r_unstructured_min_trial", "bracket_rows",
-                                      "bracket_rows_ordered", "after_switch_rises_certified",
-                                      "after_switch_trials_certified", "switch_runs", "switch_rises")}
+    R = RADIUS_SUMMARY
+    n = {k: _count(r[k], k) for k in (R.verification_rises_certified, R.sweep_rises_below_rcert, R.n_trials,
+                                      R.verification_trials_certified, R.r_cert_min_trial, R.verification_runs,
+                                      R.sweep_runs_below_rcert, R.r_unstructured_min_trial, R.bracket_rows,
+                                      R.bracket_rows_ordered, R.after_switch_rises_certified,
+                                      R.after_switch_trials_certified, R.switch_runs, R.switch_rises)}
     rises = n[RADIUS_SUMMARY.verification_rises_certified] + n[RADIUS_SUMMARY.sweep_rises_below_rcert] + n[RADIUS_SUMMARY.after_switch_rises_certified]
     checked = n[RADIUS_SUMMARY.verification_trials_certified] + n[RADIUS_SUMMARY.after_switch_trials_certified]
     proof = {"monotone": "proved, kappa_t non-increasing", "bounded": "proved: kappa_t <= kappa_1 although kappa_t is "
@@ -679,17 +681,18 @@ def _h_eigs_effect(td):
     t = _csv(td, "case1_setup")
     if t is None:
         return "not evaluated (case1_setup missing)"
-    return "; ".join(f"{r.variant}: eig(H) = h_l = {r.h_l:.4g} (all equal), H+H^T {r.HHt_verdict}"
-                     for r in t.itertuples())
+    return "; ".join(f"{r[CASE1_SETUP.variant]}: eig(H) = h_l = {r[CASE1_SETUP.h_l]:.4g} (all equal), H+H^T {r[CASE1_SETUP.HHt_verdict]}"
+                     for r in t.to_dict("records"))
 
 
 def _eq60_effect(td):
     t = _csv(td, "case2_proposition1_summary")
     if t is None:
         return "not evaluated (case2_proposition1_summary missing)"
-    t = t[t.delta_norm < 1]
-    return (f"eq. (60) held on {int(t.eq60_holds.sum())} of {int(t.trials.sum())} trials with ||Delta|| < 1, "
-            f"while ||e|| decreased on {int(t.monotone.sum())}")
+    P = PROPOSITION1_SUMMARY
+    t = t[t[P.delta_norm] < 1]
+    return (f"eq. (60) held on {int(t[P.eq60_holds].sum())} of {int(t[P.trials].sum())} trials with ||Delta|| < 1, "
+            f"while ||e|| decreased on {int(t[P.monotone].sum())}")
 
 
 def _p0_effect(td):
@@ -724,8 +727,9 @@ def _horizon_effect(td):
         return "not evaluated (ilc_definiteness_horizon missing)"
     out = []
     for v, sub in t.groupby(DEFINITENESS_HORIZON.variant, sort=False):
-        ind = sub[sub.verdict == "indefinite"]
-        out.append(f"{v}: indefinite from {ind.horizon_s.min():g} s" if len(ind) else f"{v}: definite at every horizon tried")
+        ind = sub[sub[DEFINITENESS_HORIZON.verdict] == "indefinite"]
+        out.append(f"{v}: indefinite from {ind[DEFINITENESS_HORIZON.horizon_s].min():g} s" if len(ind)
+                   else f"{v}: definite at every horizon tried")
     return "; ".join(out)
 
 

@@ -262,8 +262,9 @@ def add_choice_columns(df: pd.DataFrame, tables: dict, variants=("paper", "consi
                 wheres[v].append(space.region(tables, v))
             except KeyError as exc:
                 wheres[v].append(f"not evaluated: table {exc} missing")
-    out.insert(out.columns.get_loc("criterion") + 1, "choices", choices)
-    out.insert(out.columns.get_loc("choices") + 1, "falsifier", falsifiers)
+    C = CLAIMS_TABLE
+    out.insert(out.columns.get_loc(C.criterion) + 1, C.choices, choices)
+    out.insert(out.columns.get_loc(C.choices) + 1, C.falsifier, falsifiers)
     for v in variants:
         out.insert(out.columns.get_loc(f"evidence_{v}") + 1, f"where_{v}", wheres[v])
     return out
@@ -288,18 +289,19 @@ def _design_region(col_ok: Callable) -> Callable:
     def region(tables, variant):
         d = _need(tables, "design_sensitivity")
         d = d[d[DESIGN.variant] == variant].reset_index(drop=True)
-        return "design map: " + region_text(d, col_ok(d), ["q_pitch_rate", "dt"], {"dt": " s"})
+        return "design map: " + region_text(d, col_ok(d), [DESIGN.q_pitch_rate, DESIGN.dt], {DESIGN.dt: " s"})
     return region
 
 
 def _hht_region(tables, variant) -> str:
     d = _need(tables, "design_sensitivity")
     d = d[d[DESIGN.variant] == variant].reset_index(drop=True)
-    text = "design map: " + region_text(d, d[DESIGN.n_positive].astype(int) > 0, ["q_pitch_rate", "dt"], {"dt": " s"})
+    text = "design map: " + region_text(d, d[DESIGN.n_positive].astype(int) > 0, [DESIGN.q_pitch_rate, DESIGN.dt], {DESIGN.dt: " s"})
     h = tables.get("ilc_definiteness_horizon")
     if h is not None and len(h[h[DEFINITENESS_HORIZON.variant] == variant]):
         h = h[h[DEFINITENESS_HORIZON.variant] == variant].reset_index(drop=True)
-        text += "; horizon: " + region_text(h, h[DEFINITENESS_HORIZON.verdict] == "indefinite", ["horizon_s"], {"horizon_s": " s"})
+        text += "; horizon: " + region_text(h, h[DEFINITENESS_HORIZON.verdict] == "indefinite", [DEFINITENESS_HORIZON.horizon_s],
+                                          {DEFINITENESS_HORIZON.horizon_s: " s"})
     return text
 
 
@@ -316,8 +318,8 @@ def _value(g: pd.DataFrame, col: str) -> pd.Series:
     return v
 
 
-GRID_AXES = ["w", "mu_fraction", "horizon"]
-GRID_UNITS = {"horizon": " s"}
+GRID_AXES = [VERDICT_GRID.w, VERDICT_GRID.mu_fraction, VERDICT_GRID.horizon]
+GRID_UNITS = {VERDICT_GRID.horizon: " s"}
 
 
 def _grid_region(method: str, ok: Callable, axes=None) -> Callable:
@@ -325,14 +327,14 @@ def _grid_region(method: str, ok: Callable, axes=None) -> Callable:
         g = _grid(tables, variant, method)
         if g.empty:
             raise KeyError(f"sweep:verdict_grid ({variant}, {method})")
-        use = [a for a in (axes or GRID_AXES) if a in g.columns and g[a].nunique() > 1] or ["w"]
+        use = [a for a in (axes or GRID_AXES) if a in g.columns and g[a].nunique() > 1] or [VERDICT_GRID.w]
         return region_text(g, ok(g), use, GRID_UNITS)
     return region
 
 
 def _near_zero_monotone(g: pd.DataFrame) -> pd.Series:
     """C4, C4b: no rise beyond rounding and ||e_n|| < 1e-2 ||e_0|| (the rows' criterion)."""
-    return (g[VERDICT_GRID.rises].astype(int) == 0) & (_value(g, "final_ratio") < 1e-2)
+    return (g[VERDICT_GRID.rises].astype(int) == 0) & (_value(g, VERDICT_GRID.final_ratio) < 1e-2)
 
 
 def _converges_region(method: str) -> Callable:
@@ -359,7 +361,7 @@ def _nonlinear_region(row: str) -> Callable:
     """B1-B5 over notebook 08's runs: update models, noise levels, seeds (tables/nonlinear_summary.csv)."""
     def region(tables, variant):
         every = _need(tables, "nonlinear_summary").copy()
-        for c in ("e_final", "floor"):  # a rounding-level value is written as its bound (an upper bound)
+        for c in (NONLINEAR_SUMMARY.e_final, NONLINEAR_SUMMARY.floor):  # a rounding-level value is written as its bound (an upper bound)
             if c in every:
                 every[c] = value_or_bound(every, c)
         every = every[every[NONLINEAR_SUMMARY.variant] == variant]
@@ -370,20 +372,20 @@ def _nonlinear_region(row: str) -> Callable:
             nominal = df[df[NONLINEAR_SUMMARY.condition] == "nominal"]
             levels = sorted(nominal[NONLINEAR_SUMMARY.level].unique())
             runs = nominal[nominal[NONLINEAR_SUMMARY.level] == (levels[0] if row == "B1" else levels[-1])].reset_index(drop=True)
-            ok, axes = (runs[NONLINEAR_SUMMARY.monotone].astype(bool) & (runs[NONLINEAR_SUMMARY.e_final] / runs[NONLINEAR_SUMMARY.e_0] <= 1e-2)), ["model"]
+            ok, axes = (runs[NONLINEAR_SUMMARY.monotone].astype(bool) & (runs[NONLINEAR_SUMMARY.e_final] / runs[NONLINEAR_SUMMARY.e_0] <= 1e-2)), [NONLINEAR_SUMMARY.model]
         elif row == "B3":
             ref = df[(df[NONLINEAR_SUMMARY.condition] == "nominal") & (df[NONLINEAR_SUMMARY.model] == "lti")]
             runs = df[df[NONLINEAR_SUMMARY.condition] == "noise"].reset_index(drop=True)
-            ok, axes = runs[NONLINEAR_SUMMARY.true_floor].astype(float) > float(ref.loc[ref[NONLINEAR_SUMMARY.level].idxmin(), "e_final"]), ["level",
-                                                                                                          "seed"]
+            ok, axes = runs[NONLINEAR_SUMMARY.true_floor].astype(float) > float(ref.loc[ref[NONLINEAR_SUMMARY.level].idxmin(), NONLINEAR_SUMMARY.e_final]), [NONLINEAR_SUMMARY.level,
+                                                                                                          NONLINEAR_SUMMARY.seed]
         elif row == "B4":
-            key = ["level", "seed"]
-            runs = df[df[NONLINEAR_SUMMARY.condition] == "noise"][key + ["true_floor"]].merge(
-                df[df[NONLINEAR_SUMMARY.condition] == "noise_qfilter"][key + ["true_floor"]], on=key, suffixes=("", "_q"))
+            key = [NONLINEAR_SUMMARY.level, NONLINEAR_SUMMARY.seed]
+            runs = df[df[NONLINEAR_SUMMARY.condition] == "noise"][key + [NONLINEAR_SUMMARY.true_floor]].merge(
+                df[df[NONLINEAR_SUMMARY.condition] == "noise_qfilter"][key + [NONLINEAR_SUMMARY.true_floor]], on=key, suffixes=("", "_q"))
             ok, axes = runs["true_floor_q"] < runs[NONLINEAR_SUMMARY.true_floor], key
         else:
             runs = every[every[NONLINEAR_SUMMARY.condition] == "initial_condition"].reset_index(drop=True)
-            ok, axes = (runs[NONLINEAR_SUMMARY.diverged_at] < 0) & (runs[NONLINEAR_SUMMARY.e_final] <= runs[NONLINEAR_SUMMARY.e_0]), ["method", "seed"]
+            ok, axes = (runs[NONLINEAR_SUMMARY.diverged_at] < 0) & (runs[NONLINEAR_SUMMARY.e_final] <= runs[NONLINEAR_SUMMARY.e_0]), [NONLINEAR_SUMMARY.method, NONLINEAR_SUMMARY.seed]
         if runs.empty:
             raise KeyError(f"nonlinear_summary ({row} runs)")
         return "notebook 08's runs: " + region_text(runs, ok, [a for a in axes if a in runs.columns])
@@ -400,12 +402,12 @@ ROW_SPACE: dict[str, RowSpace] = {
                     "is sign-definite (meant reading)", region=_hht_region),
     "C3": RowSpace(("w", "design", "dt", "horizon", "tolerance"), "classical POILC reaches 1e-3 ||e_0|| (no "
                    "fixed point above zero)",
-                   region=_grid_region("classical POILC", lambda g: g["stalls"].astype(str).str.lower() == "true",
-                                       ["w", "horizon"])),
+                   region=_grid_region("classical POILC", lambda g: g[VERDICT_GRID.stalls].astype(str).str.lower() == "true",
+                                       [VERDICT_GRID.w, VERDICT_GRID.horizon])),
     "C3b": RowSpace(("w", "horizon"), "a trial with X_j = <e_j, H e_j> = 0 at e_j != 0 (then eq. (47) gives no "
                     "decrease), or a rise beyond rounding",
-                    region=_grid_region("classical POILC", lambda g: (g["n_x_zero"].astype(int) == 0)
-                                        & (g["rises"].astype(int) == 0), ["w", "horizon"])),
+                    region=_grid_region("classical POILC", lambda g: (g[VERDICT_GRID.n_x_zero].astype(int) == 0)
+                                        & (g[VERDICT_GRID.rises].astype(int) == 0), [VERDICT_GRID.w, VERDICT_GRID.horizon])),
     "C3c": RowSpace(("design", "dt", "w", "tolerance"), "an indefinite design at which classical POILC reaches "
                     "1e-3 ||e_0|| (for 'possible only if')", region=None,
                     not_swept="a counterexample search over the design map and the design_map sweep (evidence)"),
@@ -418,20 +420,20 @@ ROW_SPACE: dict[str, RowSpace] = {
     "C5": RowSpace(("Qd", "w", "mu", "horizon"), "a larger Q_d scale ends with an error at least as large",
                    region=_grid_region("adaptive POILC (P0 = 0)", _qd_ordered)),
     "C6": RowSpace(("w", "mu", "horizon"), "||e_2|| >= ||e_0|| (the LQR alone)",
-                   region=_grid_region("adaptive POILC (P0 = 0)", lambda g: _value(g, "e2_ratio") < 1)),
+                   region=_grid_region("adaptive POILC (P0 = 0)", lambda g: _value(g, VERDICT_GRID.e2_ratio) < 1)),
     "C7": RowSpace(("mu", "horizon"), "GI diverges or stalls for a mu below bound (56)",
                    by_construction="true by construction: with A = H, B = H^T the GI residual evolves by the modes "
                    "1 - mu (lambda_i + lambda_j) of H H^T (lambda_i its eigenvalues), and bound (56) is exactly "
                    "where the largest of them reaches -1 (tests/test_gi.py checks the modes)",
                    region=lambda tables, variant: "by construction on every H and every mu below the bound; the "
-                   "runs: " + region_text(*_gi_points(tables, variant), ["mu_fraction"])),
+                   "runs: " + region_text(*_gi_points(tables, variant), [GI_MU_SWEEP.mu_fraction])),
     "C8": RowSpace(("uncertainty", "horizon"), "no ||Delta||_2 >= 0.2 among the draws, the corners and the sweep",
                    region=lambda tables, variant: _delta_horizon_region(tables, variant)),
     "C9": RowSpace(("uncertainty", "w", "horizon"), "no causal Delta with ||Delta|| < 1 makes ||e_j|| rise "
                    "(the 'for all' claim fails on one counterexample)",
-                   region=lambda tables, variant: _prop1_region(tables, variant, "rises")),
+                   region=lambda tables, variant: _prop1_region(tables, variant, VERDICT_GRID_SHIFT.rises)),
     "C9b": RowSpace(("uncertainty", "w", "horizon"), "eq. (60) holds on every trial of every causal run with "
-                    "||Delta|| < 1", region=lambda tables, variant: _prop1_region(tables, variant, "eq60_violations")),
+                    "||Delta|| < 1", region=lambda tables, variant: _prop1_region(tables, variant, VERDICT_GRID_SHIFT.eq60_violations)),
     "C10": RowSpace(("uncertainty",), "a guarantee for ||Delta|| = 1.2",
                     by_construction="true by construction: Delta = -1.2 I is a causal plant with ||Delta|| = 1.2 "
                     "that flips the plant's sign, (I + Delta) H = -0.2 H, so every update moves the error the wrong "
@@ -442,7 +444,7 @@ ROW_SPACE: dict[str, RowSpace] = {
     "P1c": RowSpace(("uncertainty", "w", "mu", "horizon", "P0", "Qd"), "a rise at a trial t of a plant fixed on "
                     "trials t-1 and t with ||Delta||_2 <= r_cert(t) (the bracket's ordering, certified <= exact <= "
                     "causal radius, is true by construction and not evidence)",
-                    region=lambda tables, variant: _prop1_region(tables, variant, "p1c_rises")),
+                    region=lambda tables, variant: _prop1_region(tables, variant, VERDICT_GRID_SHIFT.p1c_rises)),
     "B0": RowSpace(("design",), "the fin LQR of the variant leaves a closed-loop pole of the true Jacobian "
                    "outside the unit circle", region=None, not_swept="the default design (its map over the "
                    "weights is linear: notebook 02)"),
@@ -468,10 +470,10 @@ ROW_SPACE: dict[str, RowSpace] = {
                    region=None, not_swept="holds on any plant"),
     "O5": RowSpace(("plant", "horizon"), "r_cert(1) >= 1e-3 on a plant with a discrete zero outside the unit "
                    "circle", region=lambda tables, variant: _horizon_region(
-                       tables, lambda h: h["certifies_0.001"].astype(str).str.lower().isin(["true", "1"]))),
+                       tables, lambda h: h[PLANT_HORIZONS.certifies_0_001].astype(str).str.lower().isin(["true", "1"]))),
     "O6": RowSpace(("plant", "horizon"), "the model inverse runs (cond(H) <= 1e12) on a plant with a discrete "
                    "zero outside the unit circle", region=lambda tables, variant: _horizon_region(
-                       tables, lambda h: ~h["model_inverse_applicable"].astype(str).str.lower().isin(["true", "1"]))),
+                       tables, lambda h: ~h[PLANT_HORIZONS.model_inverse_applicable].astype(str).str.lower().isin(["true", "1"]))),
     "O7": RowSpace(("plant", "w", "trials"), "a plant where classical POILC's fixed point lies below adaptive "
                    "POILC's final error (not by construction: adaptive POILC from P_0 = 0 cannot stall above the "
                    "floor, but it may still be slower than classical POILC was to reach its fixed point)",
@@ -499,7 +501,7 @@ def _delta_horizon_region(tables, variant) -> str:
     h = _need(tables, "case2_delta_horizon")
     h = h[h[DELTA_HORIZON.variant] == variant].reset_index(drop=True)
     return "largest ||Delta|| of the draws per horizon: " + region_text(
-        h, h[DELTA_HORIZON.delta_max].astype(float) < 0.2, ["horizon_s"], {"horizon_s": " s"})
+        h, h[DELTA_HORIZON.delta_max].astype(float) < 0.2, [DELTA_HORIZON.horizon_s], {DELTA_HORIZON.horizon_s: " s"})
 
 
 def _prop1_region(tables, variant, column) -> str:
@@ -510,7 +512,7 @@ def _prop1_region(tables, variant, column) -> str:
         raise KeyError(f"sweep:verdict_grid_shift ({variant})")
     pts = g.groupby([VERDICT_GRID_SHIFT.w, VERDICT_GRID_SHIFT.horizon], as_index=False).agg(n=(column, "size"), bad=(column, lambda c: int((c > 0).sum())))
     return (f"{int(pts['n'].iloc[0])} causal shifts c S^k (|c| < 1) per (w, horizon): "
-            + region_text(pts, pts["bad"] == 0, ["w", "horizon"], GRID_UNITS))
+            + region_text(pts, pts["bad"] == 0, [VERDICT_GRID_SHIFT.w, VERDICT_GRID_SHIFT.horizon], GRID_UNITS))
 
 
 def _peers_region(tables, variant) -> str:
@@ -529,7 +531,7 @@ def _peers_region(tables, variant) -> str:
     first = best.reindex(grid[VERDICT_GRID.horizon]).to_numpy(float)
     prop = pd.to_numeric(grid[VERDICT_GRID.trials_to_1e_3], errors="coerce").to_numpy(float)
     faster = np.isfinite(first) & (~np.isfinite(prop) | (first < prop))
-    text = region_text(grid, ~faster, ["w", "mu_fraction", "horizon"], GRID_UNITS)
+    text = region_text(grid, ~faster, GRID_AXES, GRID_UNITS)
     n_tunings = peers.groupby(VERDICT_GRID_PEERS.horizon).size().iloc[0]
     return f"against the best of {n_tunings} peer tunings per horizon: {text}"
 
@@ -541,7 +543,7 @@ def _penalty_region(tables) -> str:
     penalty = [p if p == "constant" else f"error-scaled x{f:g}" for p, f in zip(t[PLANT_PENALTY.penalty], t[PLANT_PENALTY.w0_factor])]
     pts = t.assign(penalty=penalty, P0=t[PLANT_PENALTY.method].str.extract(r"\(P0 = (\w+)\)")[0])
     ok = pd.to_numeric(pts[PLANT_PENALTY.trials_to_1e_3], errors="coerce").notna()
-    return "(plant, P_0, penalty): " + region_text(pts, ok, ["plant", "P0", "penalty"])
+    return "(plant, P_0, penalty): " + region_text(pts, ok, [PLANT_PENALTY.plant, "P0", PLANT_PENALTY.penalty])
 
 
 def _horizon_region(tables, ok) -> str:
@@ -549,21 +551,22 @@ def _horizon_region(tables, ok) -> str:
     where ``ok`` holds among the cases with a discrete zero outside the unit circle."""
     t = _need(tables, "other_plants_horizons")
     cases = t[t[PLANT_HORIZONS.zeros_outside_unit_circle].astype(int) > 0].reset_index(drop=True)
-    return "(plant, horizon) cases: " + region_text(cases, ok(cases), ["plant", "horizon_s"], {"horizon_s": " s"})
+    return "(plant, horizon) cases: " + region_text(cases, ok(cases), [PLANT_HORIZONS.plant, PLANT_HORIZONS.horizon_s],
+                                                    {PLANT_HORIZONS.horizon_s: " s"})
 
 
 def _family_reach_region(tables) -> str:
     """F1 over the family (kind, zero position, N, reference) where norm-optimal ILC reaches the target."""
     fam = _need(tables, "nmp_family")
-    col = "trials_to_0.001_learnable"
-    key = ["kind", "position", "N", "reference"]
+    col = NMP_FAMILY.trials_to_0_001_learnable
+    key = [NMP_FAMILY.kind, NMP_FAMILY.position, NMP_FAMILY.N, NMP_FAMILY.reference]
     no = fam[fam[NMP_FAMILY.method].astype(str).str.startswith("norm-optimal")].set_index(key)[col]
     no = no[pd.to_numeric(no, errors="coerce").notna()]
     parts = []
     for m in ("adaptive POILC (P0 = 0)", "adaptive POILC (P0 = I)"):
         ad = pd.to_numeric(fam[fam[NMP_FAMILY.method] == m].set_index(key)[col], errors="coerce").reindex(no.index)
         pts = no.index.to_frame(index=False)
-        parts.append(f"{m}: " + region_text(pts, ad.notna().to_numpy(), ["kind", "position", "N"]))
+        parts.append(f"{m}: " + region_text(pts, ad.notna().to_numpy(), key[:3]))
     return "family members where norm-optimal ILC reaches the target: " + "; ".join(parts)
 
 
@@ -574,7 +577,8 @@ def _family_plateau_region(tables) -> str:
     reach = pd.to_numeric(fam[NMP_FAMILY.trials_to_0_001_learnable], errors="coerce").notna()
     runs = fam[reach & (unl >= 1e-3 * fam[NMP_FAMILY.e0_norm])].reset_index(drop=True)
     ok = pd.to_numeric(runs[NMP_FAMILY.plateau_vs_unlearnable], errors="coerce") <= 1e-2
-    return "family runs: " + region_text(runs, ok.to_numpy(), ["kind", "position", "N", "method"])
+    return "family runs: " + region_text(runs, ok.to_numpy(), [NMP_FAMILY.kind, NMP_FAMILY.position, NMP_FAMILY.N,
+                                                                NMP_FAMILY.method])
 
 
 def _front_region(tables, variant) -> str:
@@ -584,11 +588,12 @@ def _front_region(tables, variant) -> str:
     if f.empty:
         raise KeyError(f"speed_robustness (vehicle_{variant})")
     ok = f[SPEED_ROBUSTNESS.pareto].astype(str).str.lower().isin(["true", "1"])
-    return "adaptive POILC (P0 = 0) over w / ||H e_0||^2: " + region_text(f, ok.to_numpy(), ["tuning"])
+    return "adaptive POILC (P0 = 0) over w / ||H e_0||^2: " + region_text(f, ok.to_numpy(), [SPEED_ROBUSTNESS.tuning])
 
 
 def _stall_cases(tables, definite: bool) -> str:
     t = _need(tables, "other_plants_stalls")
     cases = t[t[STALL_COLUMNS.H_H_T] == ("definite" if definite else "indefinite")].reset_index(drop=True)
     ok = cases[STALL_COLUMNS.stalls].astype(str).str.lower().isin(["true", "1"]) != definite
-    return "(plant, horizon) cases: " + region_text(cases, ok, ["plant", "horizon_s"], {"horizon_s": " s"})
+    return "(plant, horizon) cases: " + region_text(cases, ok, [STALL_COLUMNS.plant, STALL_COLUMNS.horizon_s],
+                                                    {STALL_COLUMNS.horizon_s: " s"})
