@@ -31,8 +31,20 @@ BOUND_SUFFIX = "_below"
 
 
 def column_attribute(name: str) -> str:
-    """The attribute name of the column ``name`` in :class:`Columns`: every character that is not a letter,
-    digit or underscore becomes ``_`` (and a leading digit gets a ``_`` in front).
+    """The attribute name of the column ``name`` in :class:`Columns`.
+
+    Every character that is not an ASCII letter, digit or underscore becomes ``_``, and a leading digit
+    gets a ``_`` in front, so that ``trials_to_0.001`` is read as ``X.trials_to_0_001``.
+
+    Parameters
+    ----------
+    name : str
+        A column name as written in the table's header.
+
+    Returns
+    -------
+    str
+        A valid Python identifier.
 
     Examples
     --------

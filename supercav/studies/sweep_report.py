@@ -18,8 +18,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from supercav.report.tables import Columns
-from supercav.studies.sweep_tasks import SweepContext
+from supercav.studies.sweep_tasks import SWEEP_STATUS, SweepContext
 from supercav.validation import load_json
 
 __all__ = ["SWEEP_STATUS", "SWEEPS", "read_results", "read_manifest", "sweep_status", "age_text",
@@ -55,12 +54,6 @@ def _fingerprint(root: Path, scenario_file: str, vehicle_file: str) -> str | Non
     return SweepContext(*(p.read_text(encoding="utf-8") for p in files), scenario_file, vehicle_file).fingerprint
 
 
-#: Columns of :func:`sweep_status` (``tables/sweeps_status.csv``, notebook 09; the claims read it as
-#: ``sweep_status``).
-SWEEP_STATUS = Columns((
-    "sweep", "tasks", "done", "complete", "finished_utc", "current", "task_seconds_mean", "task_seconds_sum"), table="sweeps_status")
-
-
 def sweep_status(sweeps_dir: str | Path, root: str | Path, names=SWEEPS) -> pd.DataFrame:
     """One row per sweep: tasks done, complete, last run (UTC), inputs current or changed.
 
@@ -72,18 +65,15 @@ def sweep_status(sweeps_dir: str | Path, root: str | Path, names=SWEEPS) -> pd.D
     for name in names:
         m = read_manifest(sweeps_dir, name)
         if m is None:
-            rows.append({"sweep": name, "tasks": np.nan, "done": 0, "complete": False,
-                         "finished_utc": "never run", "current": False, "task_seconds_mean": np.nan,
-                         "task_seconds_sum": np.nan})
+            rows.append(SWEEP_STATUS.row((name, np.nan, 0, False, "never run", False, np.nan, np.nan)))
             continue
         sweep_file = root / m["sweep_file"]
         file_ok = sweep_file.is_file() and hashlib.sha256(sweep_file.read_bytes()).hexdigest() == m["sweep_file_sha256"]
         inputs_ok = _fingerprint(root, m["scenario_file"], m["vehicle_file"]) == m["inputs_fingerprint"]
         ts = m.get("task_seconds") or {}
-        rows.append({"sweep": name, "tasks": m["n_tasks"], "done": m["n_done"], "complete": m["complete"],
-                     "finished_utc": m["last_run"]["finished_utc"], "current": bool(file_ok and inputs_ok),
-                     "task_seconds_mean": ts.get("mean", np.nan), "task_seconds_sum": ts.get("sum", np.nan)})
-    return pd.DataFrame(rows)
+        rows.append(SWEEP_STATUS.row((name, m["n_tasks"], m["n_done"], m["complete"], m["last_run"]["finished_utc"],
+                                      bool(file_ok and inputs_ok), ts.get("mean", np.nan), ts.get("sum", np.nan))))
+    return pd.DataFrame(rows, columns=SWEEP_STATUS.names)
 
 
 def age_text(finished_utc: str, now: _dt.datetime | None = None) -> str:

@@ -69,7 +69,7 @@ from supercav.validation import (Bound, Check, InputFileError, Number, OneLineEr
                                  checked, distinct, errors, interval, load_toml, model, non_empty, non_negative,
                                  one_line, one_of, positive, read_regular_file)
 
-__all__ = ["DESIGN_MAP", "CASE2_DRAWS", "VERDICT_GRID", "VERDICT_GRID_PEERS", "VERDICT_GRID_SHIFT", "SweepParam", "TaskKind", "TASKS", "register_task", "SweepSpecError", "TaskSpec", "SweepContext",
+__all__ = ["SWEEP_STATUS", "DESIGN_MAP", "CASE2_DRAWS", "VERDICT_GRID", "VERDICT_GRID_PEERS", "VERDICT_GRID_SHIFT", "SweepParam", "TaskKind", "TASKS", "register_task", "SweepSpecError", "TaskSpec", "SweepContext",
            "Sweep", "load_sweep", "task_seconds", "estimate", "design_point", "case2_draw", "prop1_search", "prop1_delta_spec", "prop1_adversarial", "case1_point", "case1_peers", "case1_shift", "nmp_member", "speed_robustness", "selftest",
            "MAX_SWEEP_SAMPLES"]
 
@@ -822,6 +822,13 @@ class TaskSpec:
     def key(self) -> str:
         """SHA-256 (hex) of the whole spec: the name of its shard."""
         return _sha256(asdict(self)).hex()
+
+
+#: Columns of :func:`supercav.studies.sweep_report.sweep_status` (``tables/sweeps_status.csv``, notebook 09; the
+#: claims read it as ``sweep_status``): declared here, beside the fingerprint that decides ``current``, because the
+#: claims cannot import sweep_report without deepening the import graph (tests/test_layout.py).
+SWEEP_STATUS = Columns(("sweep", "tasks", "done", "complete", "finished_utc", "current", "task_seconds_mean",
+                        "task_seconds_sum"), table="sweeps_status")
 
 
 @dataclass(frozen=True)

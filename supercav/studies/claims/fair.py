@@ -22,7 +22,7 @@ from pathlib import Path
 import pandas as pd
 
 from supercav.ilc.learnable import DEFAULT_TARGET
-from supercav.studies.fair_comparison import FAMILY_SUMMARY, SPEED_ROBUSTNESS
+from supercav.studies.fair_comparison import FAMILY_SUMMARY as FAMILY, SPEED_ROBUSTNESS as FRONT
 from supercav.studies.claims.base import (FAILS, HOLDS, NOT_TESTABLE, PARTLY, Claim, _table, evaluate_claim_rows,
                                           read_tables)
 
@@ -42,7 +42,7 @@ def fair_summary(tables: dict) -> pd.DataFrame:
 
 
 def _row(summary: pd.DataFrame, starts: str, contains: str = "") -> pd.Series:
-    rows = summary[summary[FAMILY_SUMMARY.statement].str.startswith(starts) & summary[FAMILY_SUMMARY.statement].str.contains(contains,
+    rows = summary[summary[FAMILY.statement].str.startswith(starts) & summary[FAMILY.statement].str.contains(contains,
                                                                                                     regex=False)]
     if rows.empty:
         raise KeyError(f"nmp_family_summary: no statement {starts!r} ... {contains!r}")
@@ -50,8 +50,8 @@ def _row(summary: pd.DataFrame, starts: str, contains: str = "") -> pd.Series:
 
 
 def _counts(r: pd.Series) -> str:
-    text = f"{int(r[FAMILY_SUMMARY.holds_in])} of {int(r[FAMILY_SUMMARY.cases])}"
-    return text + (f" (not: {r[FAMILY_SUMMARY.counterexamples]})" if isinstance(r[FAMILY_SUMMARY.counterexamples], str) and r[FAMILY_SUMMARY.counterexamples]
+    text = f"{int(r[FAMILY.holds_in])} of {int(r[FAMILY.cases])}"
+    return text + (f" (not: {r[FAMILY.counterexamples]})" if isinstance(r[FAMILY.counterexamples], str) and r[FAMILY.counterexamples]
                    else "")
 
 
@@ -61,9 +61,9 @@ def _reaches_where_norm_optimal(tables, variant):
     parts, held = [], []
     for m in ADAPTIVE:
         fam, plants = _row(s, m, "(family)"), _row(s, m, "(plants")
-        if int(fam[FAMILY_SUMMARY.cases]) + int(plants[FAMILY_SUMMARY.cases]) == 0:
+        if int(fam[FAMILY.cases]) + int(plants[FAMILY.cases]) == 0:
             return NOT_TESTABLE, "norm-optimal ILC reaches the target on no member and no plant"
-        ok = fam[FAMILY_SUMMARY.verdict] == HOLDS and plants[FAMILY_SUMMARY.verdict] == HOLDS
+        ok = fam[FAMILY.verdict] == HOLDS and plants[FAMILY.verdict] == HOLDS
         held.append(ok)
         parts.append(f"{m}: family members {_counts(fam)}, plants (rule members) {_counts(plants)}")
     verdict = HOLDS if all(held) else PARTLY if any(held) else FAILS
@@ -74,33 +74,33 @@ def _reaches_where_norm_optimal(tables, variant):
 def _plateau_is_unlearnable(tables, variant):
     """F2: the first plateau statement is the criterion, the two others are context."""
     s = fair_summary(tables)
-    rows = s[s[FAMILY_SUMMARY.statement].str.startswith("the plateau")]
+    rows = s[s[FAMILY.statement].str.startswith("the plateau")]
     if rows.empty:
         raise KeyError("nmp_family_summary: no plateau statement")
     main = rows.iloc[0]
-    if int(main[FAMILY_SUMMARY.cases]) == 0:
+    if int(main[FAMILY.cases]) == 0:
         return NOT_TESTABLE, "no run reaches the target with ||e*|| >= 1e-3 ||e_0||"
-    verdict = HOLDS if int(main[FAMILY_SUMMARY.holds_in]) == int(main[FAMILY_SUMMARY.cases]) else FAILS
-    context = "; ".join(f"{r[FAMILY_SUMMARY.statement].split('(', 1)[1].rstrip(')')}: {int(r[FAMILY_SUMMARY.holds_in])} of {int(r[FAMILY_SUMMARY.cases])} "
-                        f"({r[FAMILY_SUMMARY.verdict].split('; ', 1)[-1]})" for r in rows.iloc[1:].to_dict("records"))
-    return verdict, (f"within 1 % in {int(main[FAMILY_SUMMARY.holds_in])} of the M = {int(main[FAMILY_SUMMARY.cases])} family runs that reach "
-                     f"the target with ||e*|| >= 1e-3 ||e_0|| ({main[FAMILY_SUMMARY.verdict].split('; ', 1)[-1]}); {context}")
+    verdict = HOLDS if int(main[FAMILY.holds_in]) == int(main[FAMILY.cases]) else FAILS
+    context = "; ".join(f"{r[FAMILY.statement].split('(', 1)[1].rstrip(')')}: {int(r[FAMILY.holds_in])} of {int(r[FAMILY.cases])} "
+                        f"({r[FAMILY.verdict].split('; ', 1)[-1]})" for r in rows.iloc[1:].to_dict("records"))
+    return verdict, (f"within 1 % in {int(main[FAMILY.holds_in])} of the M = {int(main[FAMILY.cases])} family runs that reach "
+                     f"the target with ||e*|| >= 1e-3 ||e_0|| ({main[FAMILY.verdict].split('; ', 1)[-1]}); {context}")
 
 
 def _on_the_front(tables, variant):
     """F3: the variant's vehicle, adaptive POILC (P0 = 0) over its tuning family."""
     s = fair_summary(tables)
     r = _row(s, "the paper's adaptive POILC", f"front of vehicle_{variant}")
-    if int(r[FAMILY_SUMMARY.cases]) == 0:
+    if int(r[FAMILY.cases]) == 0:
         raise KeyError(f"speed_robustness: no adaptive POILC (P0 = 0) rows of vehicle_{variant}")
     front = _table(tables, "speed_robustness")
-    f = front[(front[SPEED_ROBUSTNESS.plant] == f"vehicle_{variant}") & (front[SPEED_ROBUSTNESS.method] == ADAPTIVE[0])]
-    trials = pd.to_numeric(f[SPEED_ROBUSTNESS.trials_to_1e_3], errors="coerce")
+    f = front[(front[FRONT.plant] == f"vehicle_{variant}") & (front[FRONT.method] == ADAPTIVE[0])]
+    trials = pd.to_numeric(f[FRONT.trials_to_1e_3], errors="coerce")
     tunings = "; ".join(f"w / ||H e_0||^2 = {k:g}: " + (f"{t:g} trials" if pd.notna(t) else "1e-3 not reached")
-                        + f", radius_min {rad:.3g}" for k, t, rad in zip(f[SPEED_ROBUSTNESS.tuning], trials, f[SPEED_ROBUSTNESS.radius_min]))
-    verdict = HOLDS if int(r[FAMILY_SUMMARY.holds_in]) > 0 else FAILS
-    return verdict, (f"{int(r[FAMILY_SUMMARY.holds_in])} of its {int(r[FAMILY_SUMMARY.cases])} tunings on the front of vehicle_{variant} "
-                     f"{r[FAMILY_SUMMARY.verdict].split(' ', 1)[1]}; {tunings}")
+                        + f", radius_min {rad:.3g}" for k, t, rad in zip(f[FRONT.tuning], trials, f[FRONT.radius_min]))
+    verdict = HOLDS if int(r[FAMILY.holds_in]) > 0 else FAILS
+    return verdict, (f"{int(r[FAMILY.holds_in])} of its {int(r[FAMILY.cases])} tunings on the front of vehicle_{variant} "
+                     f"{r[FAMILY.verdict].split(' ', 1)[1]}; {tunings}")
 
 
 def _claim(cid: str, claim: str, where: str, criterion: str, figure: str, evaluate) -> Claim:

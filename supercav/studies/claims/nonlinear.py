@@ -20,7 +20,7 @@ import numpy as np
 import pandas as pd
 
 from supercav.report.tables import value_or_bound
-from supercav.studies.nonlinear_vehicle import NONLINEAR_FIN_LQR, NONLINEAR_SUMMARY
+from supercav.studies.nonlinear_vehicle import NONLINEAR_FIN_LQR as FIN, NONLINEAR_SUMMARY as NS
 from supercav.studies.claims.base import FAILS, HOLDS, NOT_TESTABLE, PARTLY, Claim, _finite, _table, evaluate_claim_rows, read_tables
 
 __all__ = ["BEYOND_CLAIMS", "evaluate_beyond_claims"]
@@ -30,7 +30,7 @@ FIN_LQR = "nonlinear_fin_lqr"
 
 
 def _runs(df: pd.DataFrame, variant: str, **eq) -> pd.DataFrame:
-    m = df[NONLINEAR_SUMMARY.variant] == variant
+    m = df[NS.variant] == variant
     for k, v in eq.items():
         m &= df[k] == v
     out = df[m]
@@ -45,33 +45,33 @@ class _Untestable(Exception):
 
 def _diverged(runs: pd.DataFrame) -> str | None:
     """None when no run left the domain; raises :class:`_Untestable` when all did at trial 0."""
-    bad = runs[runs[NONLINEAR_SUMMARY.diverged_at] >= 0]
+    bad = runs[runs[NS.diverged_at] >= 0]
     if bad.empty:
         return None
-    if len(bad) == len(runs) and int(bad[NONLINEAR_SUMMARY.diverged_at].max()) == 0:
+    if len(bad) == len(runs) and int(bad[NS.diverged_at].max()) == 0:
         raise _Untestable("every run left the model's domain at trial 0, before any update (row B0: the fin LQR "
                           f"does not stabilise it); runs: {len(runs)}")
     return (f"{len(bad)} of {len(runs)} runs left the model's domain (first at trial "
-            f"{int(bad[NONLINEAR_SUMMARY.diverged_at].min())})")
+            f"{int(bad[NS.diverged_at].min())})")
 
 
 def _monotone(level_pick):
     def evaluate(df, variant):
-        nominal = df[(df[NONLINEAR_SUMMARY.variant] == variant) & (df[NONLINEAR_SUMMARY.condition] == "nominal")]
+        nominal = df[(df[NS.variant] == variant) & (df[NS.condition] == "nominal")]
         if nominal.empty:
             raise KeyError(f"no nominal {variant} runs")
-        level = level_pick(sorted(nominal[NONLINEAR_SUMMARY.level].unique()))
+        level = level_pick(sorted(nominal[NS.level].unique()))
         runs = _runs(df, variant, condition="nominal", method="proposed", level=level)
         msg = _diverged(runs)
         if msg:
             return "fails", f"at {level:g} rad/s: {msg}"
         parts, ok = [], True
         for _, r in runs.iterrows():
-            ratio = r[NONLINEAR_SUMMARY.e_final] / r[NONLINEAR_SUMMARY.e_0]
-            good = bool(r[NONLINEAR_SUMMARY.monotone]) and ratio <= 1e-2
+            ratio = r[NS.e_final] / r[NS.e_0]
+            good = bool(r[NS.monotone]) and ratio <= 1e-2
             ok &= good
-            parts.append(f"model {r[NONLINEAR_SUMMARY.model]}: monotone {'yes' if r[NONLINEAR_SUMMARY.monotone] else 'no'} "
-                         f"(max ||e_j+1||/||e_j|| = {r[NONLINEAR_SUMMARY.max_rise_ratio]:.4g}), ||e_{int(r[NONLINEAR_SUMMARY.trials])}||/||e_0|| "
+            parts.append(f"model {r[NS.model]}: monotone {'yes' if r[NS.monotone] else 'no'} "
+                         f"(max ||e_j+1||/||e_j|| = {r[NS.max_rise_ratio]:.4g}), ||e_{int(r[NS.trials])}||/||e_0|| "
                          f"= {ratio:.3g}")
         return ("holds" if ok else "fails"), f"at {level:g} rad/s, {len(runs)} runs: " + "; ".join(parts)
     return evaluate
@@ -84,14 +84,14 @@ def _noise_floor_unfiltered(df, variant):
     if msg:
         return FAILS, msg
     ref = _runs(df, variant, condition="nominal", method="proposed", model="lti")
-    ref = ref[np.isclose(ref[NONLINEAR_SUMMARY.level], ref[NONLINEAR_SUMMARY.level].min())]
-    e_ref = _finite(ref[NONLINEAR_SUMMARY.e_final].iloc[0], "the noise-free run's final error")
-    true = runs[NONLINEAR_SUMMARY.true_floor].astype(float)
+    ref = ref[np.isclose(ref[NS.level], ref[NS.level].min())]
+    e_ref = _finite(ref[NS.e_final].iloc[0], "the noise-free run's final error")
+    true = runs[NS.true_floor].astype(float)
     above = bool(np.all(true > e_ref))
-    ratio = true / runs[NONLINEAR_SUMMARY.noise_floor]
-    meas = runs[NONLINEAR_SUMMARY.floor] / runs[NONLINEAR_SUMMARY.noise_floor]
+    ratio = true / runs[NS.noise_floor]
+    meas = runs[NS.floor] / runs[NS.noise_floor]
     text = ", ".join(f"sigma {lv:g}: true floor / (sigma sqrt N) = {g.min():.3g}-{g.max():.3g}"
-                     for lv, g in ratio.groupby(runs[NONLINEAR_SUMMARY.level]))
+                     for lv, g in ratio.groupby(runs[NS.level]))
     ev = (f"true floor above the noise-free ||e_n|| = {e_ref:.3g} in {int((true > e_ref).sum())} of {len(runs)} runs "
           f"(levels x seeds); {text}; context: the measured floor / (sigma sqrt N) = {meas.min():.3g}-"
           f"{meas.max():.3g} is at least about 1 by construction")
@@ -105,15 +105,15 @@ def _noise_floor_filtered(df, variant):
     msg = _diverged(plain) or _diverged(filt)
     if msg:
         return FAILS, msg
-    key = [NONLINEAR_SUMMARY.level, NONLINEAR_SUMMARY.seed]
-    m = plain[key + [NONLINEAR_SUMMARY.true_floor, NONLINEAR_SUMMARY.noise_floor]].merge(filt[key + [NONLINEAR_SUMMARY.true_floor]], on=key,
+    key = [NS.level, NS.seed]
+    m = plain[key + [NS.true_floor, NS.noise_floor]].merge(filt[key + [NS.true_floor]], on=key,
                                                                   suffixes=("", "_q"))
-    lower = m["true_floor_q"] < m[NONLINEAR_SUMMARY.true_floor]
+    lower = m["true_floor_q"] < m[NS.true_floor]
     text = ", ".join(
-        f"sigma {lv:g}: filtered/unfiltered true floor {(g['true_floor_q'] / g[NONLINEAR_SUMMARY.true_floor]).min():.3g}-"
-        f"{(g['true_floor_q'] / g[NONLINEAR_SUMMARY.true_floor]).max():.3g}, filtered / (sigma sqrt N) "
-        f"{(g['true_floor_q'] / g[NONLINEAR_SUMMARY.noise_floor]).mean():.3g}"
-        for lv, g in m.groupby(NONLINEAR_SUMMARY.level))
+        f"sigma {lv:g}: filtered/unfiltered true floor {(g['true_floor_q'] / g[NS.true_floor]).min():.3g}-"
+        f"{(g['true_floor_q'] / g[NS.true_floor]).max():.3g}, filtered / (sigma sqrt N) "
+        f"{(g['true_floor_q'] / g[NS.noise_floor]).mean():.3g}"
+        for lv, g in m.groupby(NS.level))
     n_low = int(lower.sum())
     verdict = HOLDS if n_low == len(m) else (PARTLY if n_low else FAILS)
     return verdict, f"true floor lower in {n_low} of {len(m)} (level, seed) pairs; {text}"
@@ -124,9 +124,9 @@ def _initial_condition(df, variant):
     msg = _diverged(runs)
     if msg:
         return "fails", msg
-    bounded = runs[NONLINEAR_SUMMARY.e_final] <= runs[NONLINEAR_SUMMARY.e_0]
-    parts = [f"{meth}: floor / ||e_0|| = {(g[NONLINEAR_SUMMARY.floor] / g[NONLINEAR_SUMMARY.e_0]).min():.3g}-{(g[NONLINEAR_SUMMARY.floor] / g[NONLINEAR_SUMMARY.e_0]).max():.3g}"
-             for meth, g in runs.groupby(NONLINEAR_SUMMARY.method)]
+    bounded = runs[NS.e_final] <= runs[NS.e_0]
+    parts = [f"{meth}: floor / ||e_0|| = {(g[NS.floor] / g[NS.e_0]).min():.3g}-{(g[NS.floor] / g[NS.e_0]).max():.3g}"
+             for meth, g in runs.groupby(NS.method)]
     verdict = "holds" if bool(bounded.all()) else "fails"
     return verdict, (f"{len(runs)} runs (methods x seeds), none diverged, final below e_0 in "
                      f"{int(bounded.sum())}; " + "; ".join(parts))
@@ -143,34 +143,34 @@ def _limits(df, variant):
     msg = _diverged(runs)
     if msg:
         return FAILS, msg
-    con = runs[runs[NONLINEAR_SUMMARY.method] == CONSTRAINED]
+    con = runs[runs[NS.method] == CONSTRAINED]
     if con.empty:
         raise KeyError(f"no {CONSTRAINED!r} run")
     con = con.iloc[0]
-    others = runs[~runs[NONLINEAR_SUMMARY.method].astype(str).str.startswith("constrained")]
-    best = others.loc[others[NONLINEAR_SUMMARY.e_final].astype(float).idxmin()]
-    ok = con[NONLINEAR_SUMMARY.e_final] <= float(best[NONLINEAR_SUMMARY.e_final]) * (1 + 1e-6) + 1e-12
-    parts = [f"{r[NONLINEAR_SUMMARY.method]}: ||e_final|| = {r[NONLINEAR_SUMMARY.e_final]:.3g}, saturated {100 * r[NONLINEAR_SUMMARY.saturated_fraction]:.1f} %"
+    others = runs[~runs[NS.method].astype(str).str.startswith("constrained")]
+    best = others.loc[others[NS.e_final].astype(float).idxmin()]
+    ok = con[NS.e_final] <= float(best[NS.e_final]) * (1 + 1e-6) + 1e-12
+    parts = [f"{r[NS.method]}: ||e_final|| = {r[NS.e_final]:.3g}, saturated {100 * r[NS.saturated_fraction]:.1f} %"
              for _, r in runs.iterrows()]
-    head = (f"{CONSTRAINED} ||e_n|| = {con[NONLINEAR_SUMMARY.e_final]:.3g} against the best other {float(best[NONLINEAR_SUMMARY.e_final]):.3g} "
-            f"({best[NONLINEAR_SUMMARY.method]})")
-    return (HOLDS if ok else FAILS), head + f"; ||e_0|| = {float(con[NONLINEAR_SUMMARY.e_0]):.3g}; " + "; ".join(parts)
+    head = (f"{CONSTRAINED} ||e_n|| = {con[NS.e_final]:.3g} against the best other {float(best[NS.e_final]):.3g} "
+            f"({best[NS.method]})")
+    return (HOLDS if ok else FAILS), head + f"; ||e_0|| = {float(con[NS.e_0]):.3g}; " + "; ".join(parts)
 
 
 def _fin_lqr_stabilises(tables, variant):
     """B0: the variant's fin LQR on the true Jacobian (the nonlinear vehicle at trim) and trial 0."""
     t = _table(tables, FIN_LQR)
-    r = t[t[NONLINEAR_FIN_LQR.variant] == variant]
+    r = t[t[FIN.variant] == variant]
     if r.empty:
         raise KeyError(f"no {variant} row in {FIN_LQR}")
     r = r.iloc[0]
-    rho = _finite(r[NONLINEAR_FIN_LQR.closed_loop_max_modulus], "closed-loop pole modulus")
-    ok = rho < 1 and int(r[NONLINEAR_FIN_LQR.trial0_exit_sample]) < 0
-    ev = (f"closed-loop pole moduli with this gain on the true Jacobian {r[NONLINEAR_FIN_LQR.closed_loop_moduli]} "
-          f"(growth rate {float(r[NONLINEAR_FIN_LQR.closed_loop_growth_rate]):+.3g} 1/s); open-loop vehicle poles "
-          f"{r[NONLINEAR_FIN_LQR.open_loop_poles]} 1/s; on the design model the moduli are {r[NONLINEAR_FIN_LQR.design_moduli]}; trial 0 of the "
-          + (f"nonlinear run leaves the domain at t = {float(r[NONLINEAR_FIN_LQR.trial0_exit_time_s]):.2f} s"
-             if int(r[NONLINEAR_FIN_LQR.trial0_exit_sample]) >= 0 else "nonlinear run stays in the domain"))
+    rho = _finite(r[FIN.closed_loop_max_modulus], "closed-loop pole modulus")
+    ok = rho < 1 and int(r[FIN.trial0_exit_sample]) < 0
+    ev = (f"closed-loop pole moduli with this gain on the true Jacobian {r[FIN.closed_loop_moduli]} "
+          f"(growth rate {float(r[FIN.closed_loop_growth_rate]):+.3g} 1/s); open-loop vehicle poles "
+          f"{r[FIN.open_loop_poles]} 1/s; on the design model the moduli are {r[FIN.design_moduli]}; trial 0 of the "
+          + (f"nonlinear run leaves the domain at t = {float(r[FIN.trial0_exit_time_s]):.2f} s"
+             if int(r[FIN.trial0_exit_sample]) >= 0 else "nonlinear run stays in the domain"))
     return (HOLDS if ok else FAILS), ev
 
 
@@ -247,7 +247,7 @@ def evaluate_beyond_claims(tables_dir: str | Path, variants=("paper", "consisten
     return evaluate_claim_rows(BEYOND_CLAIMS, tables, variants)
 
 
-def with_bounds_filled(summary: pd.DataFrame, columns=(NONLINEAR_SUMMARY.e_final, NONLINEAR_SUMMARY.floor)) -> pd.DataFrame:
+def with_bounds_filled(summary: pd.DataFrame, columns=(NS.e_final, NS.floor)) -> pd.DataFrame:
     """``nonlinear_summary`` with a rounding-level ``e_final`` / ``floor`` (written as a bound, the
     ``*_below`` column: :func:`supercav.studies.nonlinear_vehicle.floor_summary`) replaced by that
     upper bound, so that "at most x" checks read it."""

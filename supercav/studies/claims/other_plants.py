@@ -13,7 +13,8 @@ import pandas as pd
 
 from supercav.report.tables import value_or_bound
 from supercav.studies.claims.base import FAILS, HOLDS, NOT_TESTABLE, Claim, _table, evaluate_claim_rows, read_tables
-from supercav.studies.other_plants import PLANT_HORIZONS, PLANT_METHODS, PLANTS, STALL_COLUMNS, TABLES, TARGET
+from supercav.studies.other_plants import (PLANT_HORIZONS as OP_HZ, PLANT_METHODS as OP_METHODS, PLANTS, STALL_COLUMNS
+                                           as STALLS, TABLES, TARGET)
 
 __all__ = ["PLANT_CLAIMS", "evaluate_plant_claims"]
 
@@ -28,26 +29,24 @@ def _same_for_both(evaluate):
 
 def _stall_text(r: dict) -> str:
     """One case (a record) of ``other_plants_stalls``: its final ratio and its fixed point (supercav.ilc.stall)."""
-    S = STALL_COLUMNS
-    trial = r.get(S.stall_trial, np.nan)
+    trial = r.get(STALLS.stall_trial, np.nan)
     at = "no fixed point" if pd.isna(trial) else f"a fixed point at trial {int(trial)}"
-    return f"{r[S.plant]} at {r[S.horizon_s]:g} s (||e_n||/||e_0|| = {r[S.classical_final_ratio]:.3g}, {at})"
+    return f"{r[STALLS.plant]} at {r[STALLS.horizon_s]:g} s (||e_n||/||e_0|| = {r[STALLS.classical_final_ratio]:.3g}, {at})"
 
 
 def _stalls_iff(definite: bool):
-    S = STALL_COLUMNS
 
     def evaluate(tables):
         df = _table(tables, "other_plants_stalls")
-        cases = df[df[S.H_H_T] == ("definite" if definite else "indefinite")]
-        stalled = cases[S.stalls].astype(bool)
+        cases = df[df[STALLS.H_H_T] == ("definite" if definite else "indefinite")]
+        stalled = cases[STALLS.stalls].astype(bool)
         bad = cases[stalled == definite]
         listed = "; ".join(_stall_text(r) for r in bad.to_dict("records"))
         what = "stalls" if definite else "does not stall"
         if cases.empty:
             return NOT_TESTABLE, f"no (plant, horizon) with a {'definite' if definite else 'indefinite'} H + H^T"
         if bad.empty:
-            trials = cases.loc[stalled, S.stall_trial].dropna() if S.stall_trial in cases else []
+            trials = cases.loc[stalled, STALLS.stall_trial].dropna() if STALLS.stall_trial in cases else []
             where = f"; fixed points from trial {int(min(trials))} to {int(max(trials))}" if len(trials) else ""
             return HOLDS, f"no counterexample among the M = {len(cases)} (plant, horizon) cases tried{where}"
         return FAILS, f"{len(bad)} of {len(cases)} cases: classical POILC {what}: {listed}"
@@ -56,7 +55,7 @@ def _stalls_iff(definite: bool):
 
 def _adaptive_rows(tables) -> pd.DataFrame:
     df = _table(tables, "other_plants_methods")
-    return df[df[PLANT_METHODS.method].str.startswith("adaptive POILC") & df[PLANT_METHODS.applicable].astype(bool)]
+    return df[df[OP_METHODS.method].str.startswith("adaptive POILC") & df[OP_METHODS.applicable].astype(bool)]
 
 
 def _adaptive_reaches(tables):
@@ -65,17 +64,17 @@ def _adaptive_reaches(tables):
     if miss.empty:
         return HOLDS, f"every one of the M = {len(rows)} (plant, P0) runs reaches {TARGET:g} ||e_0||"
     return FAILS, (f"{len(miss)} of {len(rows)} (plant, P0) runs do not reach {TARGET:g} ||e_0|| in "
-                   f"{int(rows[PLANT_METHODS.trials_run].max())} trials: " + "; ".join(
-                       f"{r[PLANT_METHODS.plant]}, {r[PLANT_METHODS.method]}: ||e_n||/||e_0|| = {r[PLANT_METHODS.final_ratio]:.3g}" for r in miss.to_dict("records")))
+                   f"{int(rows[OP_METHODS.trials_run].max())} trials: " + "; ".join(
+                       f"{r[OP_METHODS.plant]}, {r[OP_METHODS.method]}: ||e_n||/||e_0|| = {r[OP_METHODS.final_ratio]:.3g}" for r in miss.to_dict("records")))
 
 
 def _adaptive_monotone(tables):
     rows = _adaptive_rows(tables)
-    bad = rows[~rows[PLANT_METHODS.monotone].astype(bool)]
+    bad = rows[~rows[OP_METHODS.monotone].astype(bool)]
     if bad.empty:
         return HOLDS, (f"no counterexample among the M = {len(rows)} (plant, P0) runs; worst ||e_j+1||/||e_j|| "
-                       f"= {rows[PLANT_METHODS.worst_ratio_above_floor].max():.9g}")
-    return FAILS, "not monotone: " + "; ".join(f"{r[PLANT_METHODS.plant]}, {r[PLANT_METHODS.method]} ({r[PLANT_METHODS.worst_ratio_above_floor]:.4g})"
+                       f"= {rows[OP_METHODS.worst_ratio_above_floor].max():.9g}")
+    return FAILS, "not monotone: " + "; ".join(f"{r[OP_METHODS.plant]}, {r[OP_METHODS.method]} ({r[OP_METHODS.worst_ratio_above_floor]:.4g})"
                                               for r in bad.to_dict("records"))
 
 
@@ -94,13 +93,13 @@ def _per_horizon(tables, nmp_ok, mp_ok=None) -> str:
     h = tables.get("other_plants_horizons")
     if h is None:
         return "per horizon: not evaluated (table other_plants_horizons missing)"
-    nmp, mp = h[h[PLANT_HORIZONS.zeros_outside_unit_circle] > 0], h[h[PLANT_HORIZONS.zeros_outside_unit_circle] == 0]
+    nmp, mp = h[h[OP_HZ.zeros_outside_unit_circle] > 0], h[h[OP_HZ.zeros_outside_unit_circle] == 0]
     ok = nmp_ok(nmp).astype(bool)
     text = (f"per horizon: it holds at {int(ok.sum())} of the M = {len(nmp)} (plant, horizon) cases with a zero "
             "outside the unit circle")
     if 0 < ok.sum() < len(nmp):  # name the smaller side
         few, word = (nmp[ok], "holds") if ok.sum() <= (~ok).sum() else (nmp[~ok], "fails")
-        text += f" ({word} at " + ", ".join(f"{r[PLANT_HORIZONS.plant]} {r[PLANT_HORIZONS.horizon_s]:g} s" for r in few.to_dict("records")) + ")"
+        text += f" ({word} at " + ", ".join(f"{r[OP_HZ.plant]} {r[OP_HZ.horizon_s]:g} s" for r in few.to_dict("records")) + ")"
     if mp_ok is not None:
         text += f"; the minimum-phase cases as the row requires: {int(mp_ok(mp).astype(bool).sum())} of {len(mp)}"
     return text
@@ -125,22 +124,22 @@ def _certificate_informative(tables):
 def _inverse_not_applicable(tables):
     df = _table(tables, "other_plants_methods").merge(
         _table(tables, "other_plants")[[PLANTS.plant, PLANTS.zeros_outside_unit_circle]], on=PLANTS.plant)
-    inv = df[df[PLANT_METHODS.method] == "model inverse"]
+    inv = df[df[OP_METHODS.method] == "model inverse"]
     nmp, mp = inv[inv[PLANTS.zeros_outside_unit_circle] > 0], inv[inv[PLANTS.zeros_outside_unit_circle] == 0]
-    bad = pd.concat([nmp[nmp[PLANT_METHODS.applicable].astype(bool)], mp[~mp[PLANT_METHODS.applicable].astype(bool)]])
-    per = _per_horizon(tables, lambda h: ~h[PLANT_HORIZONS.model_inverse_applicable].astype(bool),
-                       lambda h: h[PLANT_HORIZONS.model_inverse_applicable].astype(bool))
+    bad = pd.concat([nmp[nmp[OP_METHODS.applicable].astype(bool)], mp[~mp[OP_METHODS.applicable].astype(bool)]])
+    per = _per_horizon(tables, lambda h: ~h[OP_HZ.model_inverse_applicable].astype(bool),
+                       lambda h: h[OP_HZ.model_inverse_applicable].astype(bool))
     if bad.empty:
         return HOLDS, (f"not applicable on all {len(nmp)} plants with a zero z outside the unit circle at notebook "
                        f"10's horizons (cond(H) > 1e12; it grows like |z|^N), applicable on the {len(mp)} "
                        f"minimum-phase one(s); {per}")
-    return FAILS, "counterexamples: " + ", ".join(bad[PLANT_METHODS.plant]) + f"; {per}"
+    return FAILS, "counterexamples: " + ", ".join(bad[OP_METHODS.plant]) + f"; {per}"
 
 
 def _adaptive_where_classical_stalls(tables):
     df = _table(tables, "other_plants_methods")
-    final = df.pivot_table(index=PLANT_METHODS.plant, columns=PLANT_METHODS.method, values=PLANT_METHODS.final_ratio, aggfunc="first")
-    stalled = df[(df[PLANT_METHODS.method] == "classical POILC") & df[PLANT_METHODS.stalls].astype(bool)][PLANT_METHODS.plant]
+    final = df.pivot_table(index=OP_METHODS.plant, columns=OP_METHODS.method, values=OP_METHODS.final_ratio, aggfunc="first")
+    stalled = df[(df[OP_METHODS.method] == "classical POILC") & df[OP_METHODS.stalls].astype(bool)][OP_METHODS.plant]
     if stalled.empty:
         return NOT_TESTABLE, "classical POILC stalls on none of the plants"
     parts = [f"{p}: {final.loc[p, 'adaptive POILC (P0 = 0)']:.3g} vs {final.loc[p, 'classical POILC']:.3g}"

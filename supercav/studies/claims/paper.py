@@ -20,16 +20,18 @@ import pandas as pd
 
 from supercav.report.tables import CSV_DIGITS
 from supercav.studies.uncertainty import RISE_RTOL
-from supercav.studies.case1 import CASE1_BASELINES, CASE1_CONVERGENCE, CASE1_SETUP, P_DEFINITENESS, P_STRUCTURE
-from supercav.studies.case2 import (CASE2_CONVERGENCE, DELTA_DISTRIBUTION, DELTA_HORIZON, DELTA_READINGS,
-                                    DELTA_WORST_CORNER, PROPOSITION1_SUMMARY, RADIUS_SUMMARY)
-from supercav.studies.experiments import (CLASSICAL_POILC, CONVERGENCE, POLES_ZEROS, QD_W_EQUIVALENCE, STRICT_DECREASE,
-                                          error_column)
-from supercav.studies.section3 import (DEFINITENESS_HORIZON, DESIGN, GI_EXACT_COMPARISON, GI_MU_SWEEP, GI_P0_EFFECT,
-                                       GRADIENT_CONDITIONING, METHOD_COMPARISON)
-from supercav.studies.sweep_report import SWEEP_STATUS
-from supercav.studies.sweep_tasks import CASE2_DRAWS, DESIGN_MAP
-from supercav.studies.uncertainty import COUNTEREXAMPLES, EQ60_SEARCH
+from supercav.studies.case1 import (CASE1_BASELINES as BASELINES, CASE1_CONVERGENCE as CONV1, CASE1_SETUP as SETUP,
+                                    P_DEFINITENESS as PDEF, P_STRUCTURE as PSTRUCT)
+from supercav.studies.case2 import (CASE2_CONVERGENCE as CONV2, DELTA_DISTRIBUTION as DIST, DELTA_HORIZON as DELTA_HZ,
+                                    DELTA_READINGS as READINGS, DELTA_WORST_CORNER as CORNER,
+                                    PROPOSITION1_SUMMARY as PROP1, RADIUS_SUMMARY as RADIUS)
+from supercav.studies.experiments import (CLASSICAL_POILC, CONVERGENCE, POLES_ZEROS as PZ, QD_W_EQUIVALENCE as QDW,
+                                          STRICT_DECREASE, error_column)
+from supercav.studies.section3 import (DEFINITENESS_HORIZON as DEF_HZ, DESIGN, GI_EXACT_COMPARISON as GI_EXACT,
+                                       GI_MU_SWEEP as GI_MU, GI_P0_EFFECT as P0_EFFECT, GRADIENT_CONDITIONING as GRAD,
+                                       METHOD_COMPARISON as METHODS)
+from supercav.studies.sweep_tasks import CASE2_DRAWS as DRAWS, DESIGN_MAP as DMAP, SWEEP_STATUS as STATUS
+from supercav.studies.uncertainty import COUNTEREXAMPLES as SEARCH, EQ60_SEARCH as EQ60
 from supercav.studies.claims.base import (FAILS, HOLDS, NOT_TESTABLE, PARTLY, Claim, _count,
                                           _finite, _Missing, _rows, _table, _truthy, bound_text, tables_read)
 
@@ -43,41 +45,41 @@ __all__ = ["CLAIMS", "TABLES_USED", "SWEEPS_USED", "PAPER_ERRATA", "paper_errata
 def _nmp_fin(tables, variant):
     t = _rows(_table(tables, "model_poles_zeros"), variant=variant, channel="fin")
     row = t.iloc[0]
-    nmp = str(row[POLES_ZEROS.nonminimum_phase]).lower() in ("true", "1", "yes")
-    return ("holds" if nmp else "fails"), f"fin->q zero at s = {row[POLES_ZEROS.zeros]} 1/s"
+    nmp = str(row[PZ.nonminimum_phase]).lower() in ("true", "1", "yes")
+    return ("holds" if nmp else "fails"), f"fin->q zero at s = {row[PZ.zeros]} 1/s"
 
 
 def _design_choice(tables, variant, row) -> str:
     """C2, C3: the default design was chosen to make the printed H + H^T indefinite; how often the map's designs are."""
     d = _rows(_table(tables, "design_sensitivity"), variant=variant)
     n_ind = int((_count(d[DESIGN.n_positive], "n_positive") > 0).sum())
-    return (f"; the default q_pitch_rate = {float(row[CASE1_SETUP.q_pitch_rate]):g} s^2/rad^2 was chosen to make the printed "
+    return (f"; the default q_pitch_rate = {float(row[SETUP.q_pitch_rate]):g} s^2/rad^2 was chosen to make the printed "
             f"model's H + H^T indefinite, as it is at {n_ind} of the {len(d)} designs of notebook 02's map: the verdict "
             "rests on that choice")
 
 
 def _hht_indefinite(tables, variant):
     row = _rows(_table(tables, "case1_setup"), variant=variant).iloc[0]
-    ind = row[CASE1_SETUP.HHt_verdict] == "indefinite"
+    ind = row[SETUP.HHt_verdict] == "indefinite"
     return ("holds" if ind else "fails"), (
-        f"eig(H+H^T) in [{row[CASE1_SETUP.HHt_eig_min]:.3g}, {row[CASE1_SETUP.HHt_eig_max]:.3g}], "
-        f"{_count(row[CASE1_SETUP.HHt_n_positive], 'HHt_n_positive')} positive of {_count(row[CASE1_SETUP.N], 'N')} (default design)"
+        f"eig(H+H^T) in [{row[SETUP.HHt_eig_min]:.3g}, {row[SETUP.HHt_eig_max]:.3g}], "
+        f"{_count(row[SETUP.HHt_n_positive], 'HHt_n_positive')} positive of {_count(row[SETUP.N], 'N')} (default design)"
         + (_design_choice(tables, variant, row) if ind else ""))
 
 
 def _h_eigs_mixed(tables, variant):
     row = _rows(_table(tables, "case1_setup"), variant=variant).iloc[0]
-    h_l = _finite(row[CASE1_SETUP.h_l], "h_l")
-    meant = row[CASE1_SETUP.HHt_verdict] == "indefinite"
+    h_l = _finite(row[SETUP.h_l], "h_l")
+    meant = row[SETUP.HHt_verdict] == "indefinite"
     ev = (f"literal reading false by construction: H is lower triangular, so all its eigenvalues equal h_l = {h_l:.4g}; "
-          f"meant reading (H + H^T of both signs) {'holds' if meant else 'fails'}: H + H^T {row[CASE1_SETUP.HHt_verdict]}")
+          f"meant reading (H + H^T of both signs) {'holds' if meant else 'fails'}: H + H^T {row[SETUP.HHt_verdict]}")
     return (PARTLY if meant else FAILS), ev
 
 
 def _conv_row(tables, variant, method, qd_scale=None):
     t = _rows(_table(tables, "case1_convergence"), variant=variant, method=method)
     if qd_scale is not None:
-        t = t[np.isclose(t[CASE1_CONVERGENCE.qd_scale].astype(float), qd_scale)]
+        t = t[np.isclose(t[CONV1.qd_scale].astype(float), qd_scale)]
     if t.empty:
         raise _Missing(f"case1_convergence ({variant}, {method})")
     return t.iloc[0]
@@ -93,10 +95,10 @@ def _n_trials(row) -> int:
 def _default_design_row(tables, variant):
     setup = _rows(_table(tables, "case1_setup"), variant=variant).iloc[0]
     d = _rows(_table(tables, "design_sensitivity"), variant=variant)
-    at = d[np.isclose(d[DESIGN.q_alpha].astype(float), float(setup[CASE1_SETUP.q_alpha]))
-           & np.isclose(d[DESIGN.q_pitch_rate].astype(float), float(setup[CASE1_SETUP.q_pitch_rate]))
-           & np.isclose(d[DESIGN.r_fin].astype(float), float(setup[CASE1_SETUP.r_fin]))
-           & np.isclose(d[DESIGN.dt].astype(float), float(setup[CASE1_SETUP.dt]))]
+    at = d[np.isclose(d[DESIGN.q_alpha].astype(float), float(setup[SETUP.q_alpha]))
+           & np.isclose(d[DESIGN.q_pitch_rate].astype(float), float(setup[SETUP.q_pitch_rate]))
+           & np.isclose(d[DESIGN.r_fin].astype(float), float(setup[SETUP.r_fin]))
+           & np.isclose(d[DESIGN.dt].astype(float), float(setup[SETUP.dt]))]
     if at.empty:
         raise _Missing("design_sensitivity (the default design)")
     return d, at.iloc[0]
@@ -125,15 +127,15 @@ def _classical_no_zero(tables, variant):
 
 def _sweep_design_counts(tables, variant) -> str:
     sw = tables.get("sweep:design_map")
-    if sw is None or not len(sw[sw[DESIGN_MAP.variant] == variant]):
+    if sw is None or not len(sw[sw[DMAP.variant] == variant]):
         return ""
-    g = sw[sw[DESIGN_MAP.variant] == variant]
-    ind = g[g[DESIGN_MAP.indefinite].astype(bool)]
-    conv = ind[ind[DESIGN_MAP.classical_final_ratio].astype(float) < ZERO_CONVERGENCE_RATIO]
+    g = sw[sw[DMAP.variant] == variant]
+    ind = g[g[DMAP.indefinite].astype(bool)]
+    conv = ind[ind[DMAP.classical_final_ratio].astype(float) < ZERO_CONVERGENCE_RATIO]
     stall_text = ""
-    if DESIGN_MAP.classical_stalls in ind:
-        stalled = _truthy(ind[DESIGN_MAP.classical_stalls])
-        neither = ~stalled & ~(ind[DESIGN_MAP.classical_final_ratio].astype(float) < ZERO_CONVERGENCE_RATIO)
+    if DMAP.classical_stalls in ind:
+        stalled = _truthy(ind[DMAP.classical_stalls])
+        neither = ~stalled & ~(ind[DMAP.classical_final_ratio].astype(float) < ZERO_CONVERGENCE_RATIO)
         stall_text = (f", {int(stalled.sum())} stall (fixed points, supercav.ilc.stall), {int(neither.sum())} do "
                       "neither within the trials")
     return (f"; design_map sweep ({len(g)} designs, 3 sample times): {len(conv)} of {len(ind)} indefinite designs "
@@ -144,8 +146,8 @@ def _sweep_note(tables, name) -> str:
     st = tables.get("sweep_status")
     if st is None:
         return ""
-    r = st[st[SWEEP_STATUS.sweep] == name]
-    if r.empty or bool(r.iloc[0][SWEEP_STATUS.current]):
+    r = st[st[STATUS.sweep] == name]
+    if r.empty or bool(r.iloc[0][STATUS.current]):
         return ""
     return " [its inputs changed since it ran]"
 
@@ -221,10 +223,10 @@ def _classical_monotone(tables, variant):
 def _bound_note(tables, variant, name="case1_convergence") -> str:
     """' [k trials outside the small-angle bound]' for runs of a variant, or ''."""
     t = tables.get(name)
-    if t is None or CASE1_CONVERGENCE.trials_outside_bound not in t.columns:
+    if t is None or CONV1.trials_outside_bound not in t.columns:
         return ""
     sub = _rows(t, variant=variant)
-    n = int(pd.to_numeric(sub[CASE1_CONVERGENCE.trials_outside_bound], errors="coerce").fillna(0).sum())
+    n = int(pd.to_numeric(sub[CONV1.trials_outside_bound], errors="coerce").fillna(0).sum())
     return f" [rests on {n} trials outside the small-angle bound]" if n else ""
 
 
@@ -234,16 +236,16 @@ def _definite_trials_text(tables, variant) -> str:
     if pd_ is None:
         return ""
     sub = _rows(pd_, variant=variant)
-    ident = sub[sub[P_DEFINITENESS.p0] == "identity"]
+    ident = sub[sub[PDEF.p0] == "identity"]
     if ident.empty:
         return ""
-    bad = ident[~_truthy(ident[P_DEFINITENESS.definite])]
+    bad = ident[~_truthy(ident[PDEF.definite])]
     n = len(ident)
     if bad.empty:
         return f"; P_0 = I: H P_j + P_j^T H^T sign-definite on all {n} trials checked"
-    odd = int((_count(bad[P_DEFINITENESS.trial], "trial") % 2 == 1).sum())
+    odd = int((_count(bad[PDEF.trial], "trial") % 2 == 1).sum())
     return (f"; P_0 = I: H P_j + P_j^T H^T indefinite on {len(bad)} of the {n} trials (every trial checked), "
-            f"the last at trial {int(bad[P_DEFINITENESS.trial].max())} ({odd} of them odd)")
+            f"the last at trial {int(bad[PDEF.trial].max())} ({odd} of them odd)")
 
 
 def _adaptive_zero(tables, variant):
@@ -252,17 +254,17 @@ def _adaptive_zero(tables, variant):
     fr, n = _finite(row[CONVERGENCE.final_ratio], "final ratio"), _n_trials(row)
     ev = f"worst ratio {wr:.6f}, ||e_{n}||/||e_0|| = {fr:.3g} (P_0 = 0, the scenario's: the paper gives no P_0)"
     ps = tables.get("case1_p_structure")
-    sub = _rows(ps, variant=variant) if ps is not None else pd.DataFrame(columns=[P_STRUCTURE.p0])
-    z, i = sub[sub[P_STRUCTURE.p0] == "zero"], sub[sub[P_STRUCTURE.p0] == "identity"]
+    sub = _rows(ps, variant=variant) if ps is not None else pd.DataFrame(columns=[PSTRUCT.p0])
+    z, i = sub[sub[PSTRUCT.p0] == "zero"], sub[sub[PSTRUCT.p0] == "identity"]
     if len(z):
-        res = ", ".join(f"{float(r[P_STRUCTURE.lyapunov_residual]) / float(r[P_STRUCTURE.qd_norm]):.2g} at trial "
-                        f"{_count(r[P_STRUCTURE.trial], 'trial')}"
+        res = ", ".join(f"{float(r[PSTRUCT.lyapunov_residual]) / float(r[PSTRUCT.qd_norm]):.2g} at trial "
+                        f"{_count(r[PSTRUCT.trial], 'trial')}"
                         for r in (z.iloc[0], z.iloc[-1]))
-        ev += (f"; why: with P_0 = 0, H P_j is symmetric (defect <= {z[P_STRUCTURE.symmetry_defect_below].max():.0e}) and "
-               f"H P_j + P_j^T H^T in [{z[P_STRUCTURE.eig_min].min():.3g}, {z[P_STRUCTURE.eig_max].max():.3g}] < 0 from trial 1 "
+        ev += (f"; why: with P_0 = 0, H P_j is symmetric (defect <= {z[PSTRUCT.symmetry_defect_below].max():.0e}) and "
+               f"H P_j + P_j^T H^T in [{z[PSTRUCT.eig_min].min():.3g}, {z[PSTRUCT.eig_max].max():.3g}] < 0 from trial 1 "
                f"(sign-definite), while eq. (52) is solved only gradually (relative residual {res})")
     if len(i):
-        ev += f"; the verdict rests on P_0 = 0 (P_0 = I, row C4b: ||e_n||/||e_0|| = {float(i[P_STRUCTURE.final_ratio].iloc[0]):.3g})"
+        ev += f"; the verdict rests on P_0 = 0 (P_0 = I, row C4b: ||e_n||/||e_0|| = {float(i[PSTRUCT.final_ratio].iloc[0]):.3g})"
     rises = _rises(row, "case1_convergence")
     return _monotone_to_zero(rises == 0, fr, f"{_rises_text(rises)}, " + ev + _bound_note(tables, variant))
 
@@ -277,31 +279,31 @@ def _adaptive_zero_identity(tables, variant):
     i = _rows(_table(tables, "case1_p_structure"), variant=variant, p0="identity")
     if i.empty or CONVERGENCE.worst_ratio not in i.columns:
         raise _Missing("case1_p_structure (P_0 = I with worst_ratio: notebook 04)")
-    last = i.loc[_count(i[P_STRUCTURE.trial], "trial").idxmax()]
+    last = i.loc[_count(i[PSTRUCT.trial], "trial").idxmax()]
     wr, fr, n = (_finite(last[CONVERGENCE.worst_ratio], "worst ratio"), _finite(last[CONVERGENCE.final_ratio], "final ratio"),
-                 int(last[P_STRUCTURE.trial]))
+                 int(last[PSTRUCT.trial]))
     rises = _rises(last, "case1_p_structure")
     ev = (f"worst ratio {wr:.6f}, ||e_{n}||/||e_0|| = {fr:.3g} from P_0 = I (the paper gives no P_0; C4 is the "
           f"scenario's P_0 = 0){_definite_trials_text(tables, variant)}; eq. (52) residual "
-          f"{float(last[P_STRUCTURE.lyapunov_residual]):.3g} of ||Q_d||_F = {float(last[P_STRUCTURE.qd_norm]):.3g} at trial {n}")
+          f"{float(last[PSTRUCT.lyapunov_residual]):.3g} of ||Q_d||_F = {float(last[PSTRUCT.qd_norm]):.3g} at trial {n}")
     return _monotone_to_zero(rises == 0, fr, f"{_rises_text(rises)}, " + ev)
 
 
 def _qd_faster(tables, variant):
     t = _rows(_table(tables, "case1_convergence"), variant=variant, method="adaptive POILC")
-    t = t.dropna(subset=[CASE1_CONVERGENCE.qd_scale]).drop_duplicates(CASE1_CONVERGENCE.qd_scale).sort_values(CASE1_CONVERGENCE.qd_scale)
+    t = t.dropna(subset=[CONV1.qd_scale]).drop_duplicates(CONV1.qd_scale).sort_values(CONV1.qd_scale)
     if len(t) < 2:
         raise _Missing("case1_convergence (several qd_scale)")
     n = _n_trials(t.iloc[0])
     finals = t[error_column(n)].to_numpy(float)
-    scales = t[CASE1_CONVERGENCE.qd_scale].to_numpy(float)
+    scales = t[CONV1.qd_scale].to_numpy(float)
     dec = np.diff(finals) < 0
     ev = f"||e_{n}||: " + ", ".join(f"x{s:g} {f:.3g}" for s, f in zip(scales, finals))
     eq = tables.get("case1_qd_w_equivalence")
     if eq is not None:
         sub = _rows(eq, variant=variant)
         if len(sub):
-            ev += f"; same as w/c^2 to <= {sub[QD_W_EQUIVALENCE.max_rel_diff_below].max():.0e}"  # notebook 04 writes the bound
+            ev += f"; same as w/c^2 to <= {sub[QDW.max_rel_diff_below].max():.0e}"  # notebook 04 writes the bound
     if dec.all():
         return "holds", ev
     return ("partly" if dec.any() else "fails"), ev
@@ -317,11 +319,11 @@ def _ilc_beats_lqr(tables, variant):
         sub = _rows(b, variant=variant)
         parts, never = [], 0
         for r in sub.to_dict("records"):
-            j = r[CASE1_BASELINES.ilc_beats_at_trial]
+            j = r[BASELINES.ilc_beats_at_trial]
             never += pd.isna(j)
-            label = str(r[CASE1_BASELINES.baseline]).split(" (")[0]  # the name without its parenthetical detail
-            parts.append(f"{label} {float(r[CASE1_BASELINES.error_norm]):.3g}: "
-                         + (f"trial {int(j)}" if not pd.isna(j) else f"not in {_count(r[CASE1_BASELINES.n_trials], 'n_trials')}"))
+            label = str(r[BASELINES.baseline]).split(" (")[0]  # the name without its parenthetical detail
+            parts.append(f"{label} {float(r[BASELINES.error_norm]):.3g}: "
+                         + (f"trial {int(j)}" if not pd.isna(j) else f"not in {_count(r[BASELINES.n_trials], 'n_trials')}"))
         ev += ("; baselines (||e||: trial the ILC beats it): " + "; ".join(parts)
                + " (the least-squares preview uses the same perfect model as Case 1's ILC)")
         if verdict == "holds" and never:
@@ -336,11 +338,11 @@ def _gradient_cause(tables, variant) -> str:
     if g is None or not len(_rows(g, variant=variant)):
         return ""
     sub = _rows(g, variant=variant)
-    others = g[g[GRADIENT_CONDITIONING.variant] != variant].drop_duplicates(GRADIENT_CONDITIONING.variant)
-    ratio = float(sub[GRADIENT_CONDITIONING.sigma_ratio].iloc[0])
-    other = "".join(f" ({r[GRADIENT_CONDITIONING.variant]}: {float(r[GRADIENT_CONDITIONING.sigma_ratio]):.3g})" for r in others.to_dict("records"))
-    parts = [f"{r[GRADIENT_CONDITIONING.method]}: final ratio {float(r[GRADIENT_CONDITIONING.final_ratio]):.3g}, slowest mode predicted "
-             f"{float(r[GRADIENT_CONDITIONING.slowest_mode_predicted]):.3g}, measured {float(r[GRADIENT_CONDITIONING.slowest_mode_measured]):.3g}"
+    others = g[g[GRAD.variant] != variant].drop_duplicates(GRAD.variant)
+    ratio = float(sub[GRAD.sigma_ratio].iloc[0])
+    other = "".join(f" ({r[GRAD.variant]}: {float(r[GRAD.sigma_ratio]):.3g})" for r in others.to_dict("records"))
+    parts = [f"{r[GRAD.method]}: final ratio {float(r[GRAD.final_ratio]):.3g}, slowest mode predicted "
+             f"{float(r[GRAD.slowest_mode_predicted]):.3g}, measured {float(r[GRAD.slowest_mode_measured]):.3g}"
              for r in sub.to_dict("records")]
     return (f"; why gradient ILC is slow: conditioning, not indefiniteness: sigma_min/sigma_max of H = {ratio:.3g}"
             f"{other}, and gradient ILC contracts the i-th singular direction by |1 - gamma sigma_i^2| whatever "
@@ -349,23 +351,23 @@ def _gradient_cause(tables, variant) -> str:
 
 def _conventional_methods(tables, variant):
     t = _rows(_table(tables, "ilc_method_comparison"), variant=variant)
-    conventional = t[~t[METHOD_COMPARISON.method].astype(str).str.contains("POILC")]
+    conventional = t[~t[METHODS.method].astype(str).str.contains("POILC")]
     if conventional.empty:
         raise _Missing("ilc_method_comparison (conventional methods)")
-    hht = str(t[METHOD_COMPARISON.H_H_T].iloc[0])
-    ad = t[t[METHOD_COMPARISON.method].astype(str) == "adaptive POILC"]
-    j_prop = ad.iloc[0][METHOD_COMPARISON.trials_to_0_001] if len(ad) else np.nan
+    hht = str(t[METHODS.H_H_T].iloc[0])
+    ad = t[t[METHODS.method].astype(str) == "adaptive POILC"]
+    j_prop = ad.iloc[0][METHODS.trials_to_0_001] if len(ad) else np.nan
     parts, faster, others, reached = [], [], [], 0
-    for _, r in conventional.sort_values(METHOD_COMPARISON.trials_to_0_001, kind="stable").iterrows():
-        j, n = r[METHOD_COMPARISON.trials_to_0_001], _count(r[METHOD_COMPARISON.trials_run], "trials_run")
+    for _, r in conventional.sort_values(METHODS.trials_to_0_001, kind="stable").iterrows():
+        j, n = r[METHODS.trials_to_0_001], _count(r[METHODS.trials_run], "trials_run")
         ok = not pd.isna(j)
         reached += ok
-        text = f"{r[METHOD_COMPARISON.method]}: " + (f"trial {int(j)}" if ok else
-                                     f"not within {n} trials (final ratio {float(r[METHOD_COMPARISON.final_ratio]):.3g})")
+        text = f"{r[METHODS.method]}: " + (f"trial {int(j)}" if ok else
+                                     f"not within {n} trials (final ratio {float(r[METHODS.final_ratio]):.3g})")
         (faster if ok and (pd.isna(j_prop) or j < j_prop) else others).append(text)
         parts.append(text)
     prop = f"trial {int(j_prop)}" if not pd.isna(j_prop) else "not reached"
-    n_out = int(pd.to_numeric(t.get(METHOD_COMPARISON.trials_outside_bound, pd.Series(dtype=float)), errors="coerce").fillna(0).sum())
+    n_out = int(pd.to_numeric(t.get(METHODS.trials_outside_bound, pd.Series(dtype=float)), errors="coerce").fillna(0).sum())
     note = f" [rests on {n_out} trials outside the small-angle bound]" if n_out else ""
     body = "1e-3 ||e_0|| reached by " + "; ".join(parts) + f"; proposed (adaptive POILC): {prop}{note}"
     cause = _gradient_cause(tables, variant)
@@ -385,13 +387,13 @@ def _conventional_methods(tables, variant):
 def _gi_below_bound(tables, variant):
     """C7 on the variant's own H: a sweep of another variant's H is no evidence for it."""
     t = _table(tables, "gi_mu_sweep")
-    t = _rows(t, variant=variant) if GI_MU_SWEEP.variant in t.columns else t.iloc[:0]
-    frac = t[GI_MU_SWEEP.mu_fraction].astype(float)
+    t = _rows(t, variant=variant) if GI_MU.variant in t.columns else t.iloc[:0]
+    frac = t[GI_MU.mu_fraction].astype(float)
     if not (frac < 1).any():
         return NOT_TESTABLE, f"gi_mu_sweep has no run with mu/bound < 1 on the {variant} H (notebook 03)"
-    conv, div = _truthy(t[GI_MU_SWEEP.converged]), _truthy(t[GI_MU_SWEEP.diverged])
+    conv, div = _truthy(t[GI_MU.converged]), _truthy(t[GI_MU.diverged])
     below, above = frac < 1, frac > 1
-    ev = (f"on the {variant} H (N = {_count(t[GI_MU_SWEEP.N].iloc[0], 'N')}): converged for mu/bound in "
+    ev = (f"on the {variant} H (N = {_count(t[GI_MU.N].iloc[0], 'N')}): converged for mu/bound in "
           f"{sorted(frac[below & conv].round(3).tolist())}; diverged for {sorted(frac[above & div].round(3).tolist())}"
           + (f"; not converged for {sorted(frac[below & ~conv].round(3).tolist())}" if not conv[below].all() else ""))
     return (HOLDS if conv[below].all() else FAILS), ev
@@ -401,44 +403,44 @@ def _delta_small(tables, variant):
     """C8 is a bound (eq. (63)): the worst ||Delta|| found decides, the share of draws is context."""
     row = _rows(_table(tables, "case2_delta_distribution"), variant=variant).iloc[0]
     bound = 0.2
-    found = [("the criterion's draws", _finite(row[DELTA_DISTRIBUTION.delta_max], "largest ||Delta|| of the draws"))]
+    found = [("the criterion's draws", _finite(row[DIST.delta_max], "largest ||Delta|| of the draws"))]
     wc = tables.get("case2_delta_worst_corner")
     corner = None
     if wc is not None and len(_rows(wc, variant=variant)):
         sub = _rows(wc, variant=variant)
-        m = sub[sub[DELTA_READINGS.reading].astype(str).str.contains("matrix")]
+        m = sub[sub[READINGS.reading].astype(str).str.contains("matrix")]
         if len(m):
-            corner = _finite(m[DELTA_WORST_CORNER.delta_max].max(), "worst corner ||Delta||")
+            corner = _finite(m[CORNER.delta_max].max(), "worst corner ||Delta||")
             found.append(("the box's worst corner, vertex search", corner))
     sw = tables.get("sweep:case2_n300")
-    if sw is not None and len(sw[sw[CASE2_DRAWS.variant] == variant]):
-        g = sw[sw[CASE2_DRAWS.variant] == variant]
-        found.append((f"{len(g)} draws of the case2_n300 sweep", _finite(g[CASE2_DRAWS.delta_norm].max(), "sweep ||Delta||")))
+    if sw is not None and len(sw[sw[DRAWS.variant] == variant]):
+        g = sw[sw[DRAWS.variant] == variant]
+        found.append((f"{len(g)} draws of the case2_n300 sweep", _finite(g[DRAWS.delta_norm].max(), "sweep ||Delta||")))
     where, worst = max(found, key=lambda x: x[1])
-    f = float(row[DELTA_DISTRIBUTION.fraction_below_0_2])
+    f = float(row[DIST.fraction_below_0_2])
     ev = (f"worst ||Delta||_2 found {worst:.3g} ({where}) {'<' if worst < bound else '>='} {bound:g}; "
-          f"context: {100 * f:.0f}% of {_count(row[DELTA_DISTRIBUTION.n_draws], 'n_draws')} draws below 0.2 "
-          f"(median {row[DELTA_DISTRIBUTION.delta_median]:.3g}, max {row[DELTA_DISTRIBUTION.delta_max]:.3g}, seed {_count(row[DELTA_DISTRIBUTION.seed], 'seed')})")
+          f"context: {100 * f:.0f}% of {_count(row[DIST.n_draws], 'n_draws')} draws below 0.2 "
+          f"(median {row[DIST.delta_median]:.3g}, max {row[DIST.delta_max]:.3g}, seed {_count(row[DIST.seed], 'seed')})")
     rd = tables.get("case2_delta_readings")
     if rd is not None and len(_rows(rd, variant=variant)):
         sub = _rows(rd, variant=variant)
-        fr = pd.to_numeric(sub[DELTA_READINGS.fraction_below_bound], errors="coerce")
+        fr = pd.to_numeric(sub[READINGS.fraction_below_bound], errors="coerce")
         lo = sub.loc[fr.idxmin()]
         ev += (f"; the {len(sub)} readings of case2_delta_readings: {100 * fr.min():.0f}-{100 * fr.max():.0f}% "
-               f"below 0.2 (lowest: {lo[DELTA_READINGS.reading]})")
+               f"below 0.2 (lowest: {lo[READINGS.reading]})")
     if wc is not None and len(_rows(wc, variant=variant)):
         ev += "; worst corner of the box: " + ", ".join(
-            f"{r[DELTA_WORST_CORNER.reading].replace('worst corner ', '')} {float(r[DELTA_WORST_CORNER.delta_max]):.3g}" for r in _rows(wc, variant=variant).to_dict("records"))
+            f"{r[CORNER.reading].replace('worst corner ', '')} {float(r[CORNER.delta_max]):.3g}" for r in _rows(wc, variant=variant).to_dict("records"))
     hz = tables.get("case2_delta_horizon")
     if hz is not None and len(_rows(hz, variant=variant)):
         ev += "; median against horizon: " + ", ".join(
-            f"{float(r[DELTA_HORIZON.horizon_s]):g} s {float(r[DELTA_HORIZON.delta_median]):.3g}" for r in _rows(hz, variant=variant).to_dict("records"))
+            f"{float(r[DELTA_HZ.horizon_s]):g} s {float(r[DELTA_HZ.delta_median]):.3g}" for r in _rows(hz, variant=variant).to_dict("records"))
     return (HOLDS if worst < bound else FAILS), ev
 
 
 def _search_below_one(tables, variant, name="prop1_counterexamples") -> pd.DataFrame:
     t = _rows(_table(tables, name), variant=variant)
-    t = t[t[COUNTEREXAMPLES.delta_norm].astype(float) < 1.0]
+    t = t[t[SEARCH.delta_norm].astype(float) < 1.0]
     if t.empty:
         raise _Missing(f"{name} (||Delta|| < 1)")
     return t
@@ -446,28 +448,28 @@ def _search_below_one(tables, variant, name="prop1_counterexamples") -> pd.DataF
 
 def _conv_below_one(tables, variant):
     t = _search_below_one(tables, variant)
-    causal = t[_truthy(t[COUNTEREXAMPLES.causal])]
-    other = t[~_truthy(t[COUNTEREXAMPLES.causal])]
-    ce = causal[_count(causal[COUNTEREXAMPLES.n_rises], "n_rises") > 0]
+    causal = t[_truthy(t[SEARCH.causal])]
+    other = t[~_truthy(t[SEARCH.causal])]
+    ce = causal[_count(causal[SEARCH.n_rises], "n_rises") > 0]
     M = len(causal)
-    fams = ", ".join(sorted(causal[COUNTEREXAMPLES.family].unique()))
-    n_other = int((_count(other[COUNTEREXAMPLES.n_rises], "n_rises") > 0).sum())
+    fams = ", ".join(sorted(causal[SEARCH.family].unique()))
+    n_other = int((_count(other[SEARCH.n_rises], "n_rises") > 0).sum())
     tail = (f"; not causal (closed-form worst case, dense Gaussian): {n_other} of {len(other)} rise"
             if len(other) else "")
-    final = _finite(causal[COUNTEREXAMPLES.final_ratio].astype(float).max(), "largest final ratio")
+    final = _finite(causal[SEARCH.final_ratio].astype(float).max(), "largest final ratio")
     conv = (f"; every one of the {M} causal runs ends below ||e_0|| (||e_n||/||e_0|| <= {final:.3g})"
             + _long_run_text(tables, variant) if final < 1 else
             f"; not every causal run ends below ||e_0|| (largest ||e_n||/||e_0|| = {final:.3g})")
     adv = _adversarial_text(tables, variant)
     if ce.empty:
         return "holds", (f"no counterexample among {M} causal Delta with ||Delta|| < 1 ({fams}); worst "
-                         f"||e_(j+1)||/||e_j|| = {causal[COUNTEREXAMPLES.worst_ratio].max():.4g}" + conv + adv + tail)
-    w = ce.loc[ce[COUNTEREXAMPLES.worst_ratio].astype(float).idxmax()]
-    sm = ce.loc[ce[COUNTEREXAMPLES.delta_norm].astype(float).idxmin()]
+                         f"||e_(j+1)||/||e_j|| = {causal[SEARCH.worst_ratio].max():.4g}" + conv + adv + tail)
+    w = ce.loc[ce[SEARCH.worst_ratio].astype(float).idxmax()]
+    sm = ce.loc[ce[SEARCH.delta_norm].astype(float).idxmin()]
     return "fails", (f"{len(ce)} of {M} causal Delta with ||Delta|| < 1 make ||e_j|| rise; smallest ||Delta|| "
-                     f"with a rise {float(sm[COUNTEREXAMPLES.delta_norm]):.3g} ({sm[COUNTEREXAMPLES.family]}, {sm[COUNTEREXAMPLES.params]}); worst "
-                     f"||e_(j+1)||/||e_j|| = {float(w[COUNTEREXAMPLES.worst_ratio]):.4g} ({w[COUNTEREXAMPLES.family]}, {w[COUNTEREXAMPLES.params]}, "
-                     f"||Delta|| = {float(w[COUNTEREXAMPLES.delta_norm]):.3g}); families tried: {fams}" + conv + adv + tail)
+                     f"with a rise {float(sm[SEARCH.delta_norm]):.3g} ({sm[SEARCH.family]}, {sm[SEARCH.params]}); worst "
+                     f"||e_(j+1)||/||e_j|| = {float(w[SEARCH.worst_ratio]):.4g} ({w[SEARCH.family]}, {w[SEARCH.params]}, "
+                     f"||Delta|| = {float(w[SEARCH.delta_norm]):.3g}); families tried: {fams}" + conv + adv + tail)
 
 
 def _summary_row(tables, variant):
@@ -481,51 +483,51 @@ def _long_run_text(tables, variant) -> str:
     r = _summary_row(tables, variant)
     if r is None:
         return "; whether they converge is not shown (the slowest was not run longer)"
-    n, long = _count(r[RADIUS_SUMMARY.slowest_long_trials], "slowest_long_trials"), _finite(r[RADIUS_SUMMARY.slowest_long_final_ratio], "long run")
-    return (f"; the slowest ({r[RADIUS_SUMMARY.slowest_causal_run]}, {float(r[RADIUS_SUMMARY.slowest_sweep_final_ratio]):.3g} after "
-            f"{int(r[RADIUS_SUMMARY.slowest_sweep_trials])} trials) {'converges all the same' if long < 0.1 else 'has not converged'}"
+    n, long = _count(r[RADIUS.slowest_long_trials], "slowest_long_trials"), _finite(r[RADIUS.slowest_long_final_ratio], "long run")
+    return (f"; the slowest ({r[RADIUS.slowest_causal_run]}, {float(r[RADIUS.slowest_sweep_final_ratio]):.3g} after "
+            f"{int(r[RADIUS.slowest_sweep_trials])} trials) {'converges all the same' if long < 0.1 else 'has not converged'}"
             f": run for {n} trials it reaches ||e_{n}||/||e_0|| = {long:.3g}; what fails is monotonicity")
 
 
 def _adversarial_text(tables, variant) -> str:
     """The smallest fixed causal counterexample of the P1c adversarial search, if any."""
     r = _summary_row(tables, variant)
-    if r is None or pd.isna(r[RADIUS_SUMMARY.causal_counterexample]):
+    if r is None or pd.isna(r[RADIUS.causal_counterexample]):
         return ""
-    return (f"; the adversarial search of row P1c finds a smaller one: {float(r[RADIUS_SUMMARY.causal_counterexample]):.3g} "
-            f"({r[RADIUS_SUMMARY.causal_counterexample_method]})")
+    return (f"; the adversarial search of row P1c finds a smaller one: {float(r[RADIUS.causal_counterexample]):.3g} "
+            f"({r[RADIUS.causal_counterexample_method]})")
 
 
 def _eq60_bound(tables, variant):
     t = _search_below_one(tables, variant, "prop1_eq60_search")
-    t = t[_truthy(t[EQ60_SEARCH.causal])]
-    bad = t[_count(t[EQ60_SEARCH.eq60_violations], "eq60_violations") > 0]
-    n_tr, n_viol = int(t[EQ60_SEARCH.n_trials].sum()), int(t[EQ60_SEARCH.eq60_violations].sum())
+    t = t[_truthy(t[EQ60.causal])]
+    bad = t[_count(t[EQ60.eq60_violations], "eq60_violations") > 0]
+    n_tr, n_viol = int(t[EQ60.n_trials].sum()), int(t[EQ60.eq60_violations].sum())
     ev = (f"eq. (60) violated in {len(bad)} of {len(t)} causal runs with ||Delta|| < 1 ({n_viol} of {n_tr} trials); "
-          f"largest (LHS - RHS)/||e_j||^2 = {t[EQ60_SEARCH.eq60_max_violation_rel].max():.3g}; the derivation drops the "
-          f"cross term -2 alpha <e_j - alpha g, Delta g> (largest {t[EQ60_SEARCH.cross_term_max_rel].max():.3g} ||e_j||^2)")
+          f"largest (LHS - RHS)/||e_j||^2 = {t[EQ60.eq60_max_violation_rel].max():.3g}; the derivation drops the "
+          f"cross term -2 alpha <e_j - alpha g, Delta g> (largest {t[EQ60.cross_term_max_rel].max():.3g} ||e_j||^2)")
     return ("holds" if bad.empty else "fails"), ev
 
 
 def _no_guarantee_large(tables, variant):
     t = _rows(_table(tables, "case2_convergence"), variant=variant)
-    t = t[t[CASE2_CONVERGENCE.delta_norm].astype(float) > 1.0]
+    t = t[t[CONV2.delta_norm].astype(float) > 1.0]
     if t.empty:
         raise _Missing("case2_convergence (||Delta|| > 1)")
     parts, rising = [], 0
     for _, r in t.iterrows():
-        rising += _finite(r[CASE2_CONVERGENCE.worst_ratio], "worst_ratio") > 1
-        parts.append(f"{r[CASE2_CONVERGENCE.case]}: worst ||e_(j+1)||/||e_j|| = {float(r[CASE2_CONVERGENCE.worst_ratio]):.4g}, "
-                     f"||e_end||/||e_0|| = {float(r[CASE2_CONVERGENCE.final_ratio]):.3g}")
-    n_out = int(pd.to_numeric(t.get(CASE2_CONVERGENCE.trials_outside_bound, pd.Series(dtype=float)), errors="coerce").fillna(0).sum())
+        rising += _finite(r[CONV2.worst_ratio], "worst_ratio") > 1
+        parts.append(f"{r[CONV2.case]}: worst ||e_(j+1)||/||e_j|| = {float(r[CONV2.worst_ratio]):.4g}, "
+                     f"||e_end||/||e_0|| = {float(r[CONV2.final_ratio]):.3g}")
+    n_out = int(pd.to_numeric(t.get(CONV2.trials_outside_bound, pd.Series(dtype=float)), errors="coerce").fillna(0).sum())
     note = f" [rests on {n_out} trials outside the small-angle bound]" if n_out else ""
     ev = f"{rising} of {len(t)} runs with ||Delta|| > 1 rise on some trial: " + "; ".join(parts) + note
     r = _summary_row(tables, variant)
     if r is not None:  # where they rise, and the bound that makes the verdict a theorem
-        ev += (f"; where: {r[RADIUS_SUMMARY.large_rise_text]}; the verdict also follows from the radius bound: on every trial the exact "
+        ev += (f"; where: {r[RADIUS.large_rise_text]}; the verdict also follows from the radius bound: on every trial the exact "
                f"one-step radius over all Delta is f(c, rho) <= f(1, rho) = 1 < 1.2 (largest "
-               f"{_finite(r[RADIUS_SUMMARY.r_unstructured_max], 'r_unstructured_max'):.3g}, first within 1e-8 of it at trial "
-               f"{int(r[RADIUS_SUMMARY.r_unstructured_max_trial])} of {int(r[RADIUS_SUMMARY.n_trials])})")
+               f"{_finite(r[RADIUS.r_unstructured_max], 'r_unstructured_max'):.3g}, first within 1e-8 of it at trial "
+               f"{int(r[RADIUS.r_unstructured_max_trial])} of {int(r[RADIUS.n_trials])})")
     return ("holds" if rising else "fails"), ev
 
 
@@ -535,35 +537,34 @@ def _prop1_corrected(tables, variant):
     if r.empty:
         raise _Missing(f"prop1_radius_summary ({variant})")
     r = r.iloc[0]
-    R = RADIUS_SUMMARY
-    n = {k: _count(r[k], k) for k in (R.verification_rises_certified, R.sweep_rises_below_rcert, R.n_trials,
-                                      R.verification_trials_certified, R.r_cert_min_trial, R.verification_runs,
-                                      R.sweep_runs_below_rcert, R.r_unstructured_min_trial, R.bracket_rows,
-                                      R.bracket_rows_ordered, R.after_switch_rises_certified,
-                                      R.after_switch_trials_certified, R.switch_runs, R.switch_rises)}
-    rises = n[RADIUS_SUMMARY.verification_rises_certified] + n[RADIUS_SUMMARY.sweep_rises_below_rcert] + n[RADIUS_SUMMARY.after_switch_rises_certified]
-    checked = n[RADIUS_SUMMARY.verification_trials_certified] + n[RADIUS_SUMMARY.after_switch_trials_certified]
+    n = {k: _count(r[k], k) for k in (RADIUS.verification_rises_certified, RADIUS.sweep_rises_below_rcert, RADIUS.n_trials,
+                                      RADIUS.verification_trials_certified, RADIUS.r_cert_min_trial, RADIUS.verification_runs,
+                                      RADIUS.sweep_runs_below_rcert, RADIUS.r_unstructured_min_trial, RADIUS.bracket_rows,
+                                      RADIUS.bracket_rows_ordered, RADIUS.after_switch_rises_certified,
+                                      RADIUS.after_switch_trials_certified, RADIUS.switch_runs, RADIUS.switch_rises)}
+    rises = n[RADIUS.verification_rises_certified] + n[RADIUS.sweep_rises_below_rcert] + n[RADIUS.after_switch_rises_certified]
+    checked = n[RADIUS.verification_trials_certified] + n[RADIUS.after_switch_trials_certified]
     proof = {"monotone": "proved, kappa_t non-increasing", "bounded": "proved: kappa_t <= kappa_1 although kappa_t is "
-             "not monotone"}.get(str(r[RADIUS_SUMMARY.r_cert_min_proof]), "measured, not proved")  # notebook 05
-    ev = (f"r_cert = 1/sqrt(kappa_t) from {_finite(r[RADIUS_SUMMARY.r_cert_min], 'r_cert'):.3g} (trial {n[RADIUS_SUMMARY.r_cert_min_trial]}: "
-          f"sigma_min/sigma_max, {proof}) to {float(r[RADIUS_SUMMARY.r_cert_last]):.3g} (trial {n[RADIUS_SUMMARY.n_trials]}); {rises} rises at "
-          f"certified trials ({checked} trials: {n[RADIUS_SUMMARY.verification_runs]} search runs with ||Delta|| <= r_cert(t), "
-          f"closest ||e_t||/||e_(t-1)|| = {float(r[RADIUS_SUMMARY.closest_approach_ratio]):.4g}, and the fixed plant after each "
-          f"gain step; {n[RADIUS_SUMMARY.sweep_runs_below_rcert]} sweep runs below min r_cert, {n[RADIUS_SUMMARY.sweep_rises_below_rcert]} "
+             "not monotone"}.get(str(r[RADIUS.r_cert_min_proof]), "measured, not proved")  # notebook 05
+    ev = (f"r_cert = 1/sqrt(kappa_t) from {_finite(r[RADIUS.r_cert_min], 'r_cert'):.3g} (trial {n[RADIUS.r_cert_min_trial]}: "
+          f"sigma_min/sigma_max, {proof}) to {float(r[RADIUS.r_cert_last]):.3g} (trial {n[RADIUS.n_trials]}); {rises} rises at "
+          f"certified trials ({checked} trials: {n[RADIUS.verification_runs]} search runs with ||Delta|| <= r_cert(t), "
+          f"closest ||e_t||/||e_(t-1)|| = {float(r[RADIUS.closest_approach_ratio]):.4g}, and the fixed plant after each "
+          f"gain step; {n[RADIUS.sweep_runs_below_rcert]} sweep runs below min r_cert, {n[RADIUS.sweep_rises_below_rcert]} "
           f"rise); per trial on the nominal trajectory r_cert <= unstructured exact <= causal exact one-step radius "
-          f"in {n[RADIUS_SUMMARY.bracket_rows_ordered]} of {n[RADIUS_SUMMARY.bracket_rows]} trials (unstructured min "
-          f"{float(r[RADIUS_SUMMARY.r_unstructured_min]):.3g}, trial {n[RADIUS_SUMMARY.r_unstructured_min_trial]}; causal min "
-          f"{float(r[RADIUS_SUMMARY.r_causal_one_step_min]):.3g})")
-    top = r[RADIUS_SUMMARY.causal_counterexample]
-    ev += (f"; fixed-plant causal bracket [{float(r[RADIUS_SUMMARY.r_cert_min]):.3g}, "
+          f"in {n[RADIUS.bracket_rows_ordered]} of {n[RADIUS.bracket_rows]} trials (unstructured min "
+          f"{float(r[RADIUS.r_unstructured_min]):.3g}, trial {n[RADIUS.r_unstructured_min_trial]}; causal min "
+          f"{float(r[RADIUS.r_causal_one_step_min]):.3g})")
+    top = r[RADIUS.causal_counterexample]
+    ev += (f"; fixed-plant causal bracket [{float(r[RADIUS.r_cert_min]):.3g}, "
            + (f"{float(top):.3g}] (smallest fixed causal counterexample, run from trial 1 along its own trajectory: "
-              f"{r[RADIUS_SUMMARY.causal_counterexample_method]})" if not pd.isna(top) else "not found]")
-           + f", lower end {float(r[RADIUS_SUMMARY.r_cert_refined]):.3g} with the exact trial-1 causal radius; scope: one plant "
+              f"{r[RADIUS.causal_counterexample_method]})" if not pd.isna(top) else "not found]")
+           + f", lower end {float(r[RADIUS.r_cert_refined]):.3g} with the exact trial-1 causal radius; scope: one plant "
            f"on trials t-1 and t; a plant gain step of +-0.5 r_cert(t0) between trials makes the error rise at the "
-           f"switch in {n[RADIUS_SUMMARY.switch_rises]} of {n[RADIUS_SUMMARY.switch_runs]} gain steps (+0.5 r_cert(t0): {r[RADIUS_SUMMARY.switch_text]}): the input term "
+           f"switch in {n[RADIUS.switch_rises]} of {n[RADIUS.switch_runs]} gain steps (+0.5 r_cert(t0): {r[RADIUS.switch_text]}): the input term "
            f"(change x H u_(t0-1)) is not bounded by the error, so no error-relative guarantee exists there; "
-           f"monotone for ||Delta|| <= {float(r[RADIUS_SUMMARY.cost_delta]):g} by a smaller step: {r[RADIUS_SUMMARY.cost_text]}")
-    ordered = n[RADIUS_SUMMARY.bracket_rows_ordered] == n[RADIUS_SUMMARY.bracket_rows]  # r_cert > r_unstructured would refute the certificate
+           f"monotone for ||Delta|| <= {float(r[RADIUS.cost_delta]):g} by a smaller step: {r[RADIUS.cost_text]}")
+    ordered = n[RADIUS.bracket_rows_ordered] == n[RADIUS.bracket_rows]  # r_cert > r_unstructured would refute the certificate
     return (HOLDS if rises == 0 and ordered else FAILS), ev
 
 
@@ -681,7 +682,7 @@ def _h_eigs_effect(td):
     t = _csv(td, "case1_setup")
     if t is None:
         return "not evaluated (case1_setup missing)"
-    return "; ".join(f"{r[CASE1_SETUP.variant]}: eig(H) = h_l = {r[CASE1_SETUP.h_l]:.4g} (all equal), H+H^T {r[CASE1_SETUP.HHt_verdict]}"
+    return "; ".join(f"{r[SETUP.variant]}: eig(H) = h_l = {r[SETUP.h_l]:.4g} (all equal), H+H^T {r[SETUP.HHt_verdict]}"
                      for r in t.to_dict("records"))
 
 
@@ -689,19 +690,18 @@ def _eq60_effect(td):
     t = _csv(td, "case2_proposition1_summary")
     if t is None:
         return "not evaluated (case2_proposition1_summary missing)"
-    P = PROPOSITION1_SUMMARY
-    t = t[t[P.delta_norm] < 1]
-    return (f"eq. (60) held on {int(t[P.eq60_holds].sum())} of {int(t[P.trials].sum())} trials with ||Delta|| < 1, "
-            f"while ||e|| decreased on {int(t[P.monotone].sum())}")
+    t = t[t[PROP1.delta_norm] < 1]
+    return (f"eq. (60) held on {int(t[PROP1.eq60_holds].sum())} of {int(t[PROP1.trials].sum())} trials with ||Delta|| < 1, "
+            f"while ||e|| decreased on {int(t[PROP1.monotone].sum())}")
 
 
 def _p0_effect(td):
     t = _csv(td, "gi_p0_effect")
     if t is None:
         return "not evaluated (gi_p0_effect missing)"
-    parts = [f"P0 = {r[GI_P0_EFFECT.P0]}: ||e_end||/||e_0|| = {r[GI_P0_EFFECT.e_final_e_0]:.3g}" for _, r in t.iterrows()
-             if r[GI_P0_EFFECT.P0] in ("zero", "identity")]
-    return "; ".join(parts) + f" after {int(t[GI_P0_EFFECT.trials].iloc[0])} trials ({t[GI_P0_EFFECT.variant].iloc[0]} model)"
+    parts = [f"P0 = {r[P0_EFFECT.P0]}: ||e_end||/||e_0|| = {r[P0_EFFECT.e_final_e_0]:.3g}" for _, r in t.iterrows()
+             if r[P0_EFFECT.P0] in ("zero", "identity")]
+    return "; ".join(parts) + f" after {int(t[P0_EFFECT.trials].iloc[0])} trials ({t[P0_EFFECT.variant].iloc[0]} model)"
 
 
 #: |(55) - (56)| / (56) is rounding noise (two formulas for one number); written as this bound.
@@ -712,13 +712,13 @@ def _bound_effect(td):
     t = _csv(td, "gi_exact_comparison")
     if t is None:
         return "not evaluated (gi_exact_comparison missing)"
-    rows = t[t[GI_EXACT_COMPARISON.check].astype(str).str.startswith("|(55) - (56)|")]
+    rows = t[t[GI_EXACT.check].astype(str).str.startswith("|(55) - (56)|")]
     if rows.empty:
         return "not evaluated (no bound row)"
     r = rows.iloc[0]
-    if GI_EXACT_COMPARISON.value_below in rows and not pd.isna(r[GI_EXACT_COMPARISON.value_below]):  # notebook 03 writes the bound
-        return f"{r[GI_EXACT_COMPARISON.check]}: <= {float(r[GI_EXACT_COMPARISON.value_below]):.0e} (rounding)".replace("e-0", "e-")
-    return f"{r[GI_EXACT_COMPARISON.check]}: {bound_text(abs(float(r[GI_EXACT_COMPARISON.value])), BOUND_IDENTITY_TOL)} (rounding)"
+    if GI_EXACT.value_below in rows and not pd.isna(r[GI_EXACT.value_below]):  # notebook 03 writes the bound
+        return f"{r[GI_EXACT.check]}: <= {float(r[GI_EXACT.value_below]):.0e} (rounding)".replace("e-0", "e-")
+    return f"{r[GI_EXACT.check]}: {bound_text(abs(float(r[GI_EXACT.value])), BOUND_IDENTITY_TOL)} (rounding)"
 
 
 def _horizon_effect(td):
@@ -726,9 +726,9 @@ def _horizon_effect(td):
     if t is None:
         return "not evaluated (ilc_definiteness_horizon missing)"
     out = []
-    for v, sub in t.groupby(DEFINITENESS_HORIZON.variant, sort=False):
-        ind = sub[sub[DEFINITENESS_HORIZON.verdict] == "indefinite"]
-        out.append(f"{v}: indefinite from {ind[DEFINITENESS_HORIZON.horizon_s].min():g} s" if len(ind)
+    for v, sub in t.groupby(DEF_HZ.variant, sort=False):
+        ind = sub[sub[DEF_HZ.verdict] == "indefinite"]
+        out.append(f"{v}: indefinite from {ind[DEF_HZ.horizon_s].min():g} s" if len(ind)
                    else f"{v}: definite at every horizon tried")
     return "; ".join(out)
 

@@ -23,13 +23,13 @@ import numpy as np
 import pandas as pd
 
 from supercav.report.tables import value_or_bound
-from supercav.studies.case2 import DELTA_HORIZON
+from supercav.studies.case2 import DELTA_HORIZON as DELTA_HZ
 from supercav.studies.claims.base import CLAIMS_TABLE, NOT_EVALUATED, TRUE_BY_CONSTRUCTION
-from supercav.studies.fair_comparison import NMP_FAMILY, SPEED_ROBUSTNESS
-from supercav.studies.nonlinear_vehicle import NONLINEAR_SUMMARY
-from supercav.studies.other_plants import PLANT_HORIZONS, PLANT_PENALTY, STALL_COLUMNS
-from supercav.studies.section3 import DEFINITENESS_HORIZON, DESIGN, GI_MU_SWEEP
-from supercav.studies.sweep_tasks import VERDICT_GRID, VERDICT_GRID_PEERS, VERDICT_GRID_SHIFT
+from supercav.studies.fair_comparison import NMP_FAMILY as FAMILY, SPEED_ROBUSTNESS as FRONT
+from supercav.studies.nonlinear_vehicle import NONLINEAR_SUMMARY as NS
+from supercav.studies.other_plants import PLANT_HORIZONS as OP_HZ, PLANT_PENALTY as PENALTY, STALL_COLUMNS as STALLS
+from supercav.studies.section3 import DEFINITENESS_HORIZON as DEF_HZ, DESIGN, GI_MU_SWEEP as GI_MU
+from supercav.studies.sweep_tasks import VERDICT_GRID as GRID, VERDICT_GRID_PEERS as PEERS, VERDICT_GRID_SHIFT as SHIFT
 
 __all__ = ["Choice", "CHOICES", "RowSpace", "ROW_SPACE", "TRUE_BY_CONSTRUCTION", "region_text", "add_choice_columns",
            "choices_text", "REGION_TABLES", "REGION_SWEEPS"]
@@ -298,16 +298,16 @@ def _hht_region(tables, variant) -> str:
     d = d[d[DESIGN.variant] == variant].reset_index(drop=True)
     text = "design map: " + region_text(d, d[DESIGN.n_positive].astype(int) > 0, [DESIGN.q_pitch_rate, DESIGN.dt], {DESIGN.dt: " s"})
     h = tables.get("ilc_definiteness_horizon")
-    if h is not None and len(h[h[DEFINITENESS_HORIZON.variant] == variant]):
-        h = h[h[DEFINITENESS_HORIZON.variant] == variant].reset_index(drop=True)
-        text += "; horizon: " + region_text(h, h[DEFINITENESS_HORIZON.verdict] == "indefinite", [DEFINITENESS_HORIZON.horizon_s],
-                                          {DEFINITENESS_HORIZON.horizon_s: " s"})
+    if h is not None and len(h[h[DEF_HZ.variant] == variant]):
+        h = h[h[DEF_HZ.variant] == variant].reset_index(drop=True)
+        text += "; horizon: " + region_text(h, h[DEF_HZ.verdict] == "indefinite", [DEF_HZ.horizon_s],
+                                          {DEF_HZ.horizon_s: " s"})
     return text
 
 
 def _grid(tables, variant, method) -> pd.DataFrame:
     g = _need(tables, "sweep:verdict_grid")
-    return g[(g[VERDICT_GRID.variant] == variant) & (g[VERDICT_GRID.method] == method)].reset_index(drop=True)
+    return g[(g[GRID.variant] == variant) & (g[GRID.method] == method)].reset_index(drop=True)
 
 
 def _value(g: pd.DataFrame, col: str) -> pd.Series:
@@ -318,8 +318,8 @@ def _value(g: pd.DataFrame, col: str) -> pd.Series:
     return v
 
 
-GRID_AXES = [VERDICT_GRID.w, VERDICT_GRID.mu_fraction, VERDICT_GRID.horizon]
-GRID_UNITS = {VERDICT_GRID.horizon: " s"}
+GRID_AXES = [GRID.w, GRID.mu_fraction, GRID.horizon]
+GRID_UNITS = {GRID.horizon: " s"}
 
 
 def _grid_region(method: str, ok: Callable, axes=None) -> Callable:
@@ -327,14 +327,14 @@ def _grid_region(method: str, ok: Callable, axes=None) -> Callable:
         g = _grid(tables, variant, method)
         if g.empty:
             raise KeyError(f"sweep:verdict_grid ({variant}, {method})")
-        use = [a for a in (axes or GRID_AXES) if a in g.columns and g[a].nunique() > 1] or [VERDICT_GRID.w]
+        use = [a for a in (axes or GRID_AXES) if a in g.columns and g[a].nunique() > 1] or [GRID.w]
         return region_text(g, ok(g), use, GRID_UNITS)
     return region
 
 
 def _near_zero_monotone(g: pd.DataFrame) -> pd.Series:
     """C4, C4b: no rise beyond rounding and ||e_n|| < 1e-2 ||e_0|| (the rows' criterion)."""
-    return (g[VERDICT_GRID.rises].astype(int) == 0) & (_value(g, VERDICT_GRID.final_ratio) < 1e-2)
+    return (g[GRID.rises].astype(int) == 0) & (_value(g, GRID.final_ratio) < 1e-2)
 
 
 def _converges_region(method: str) -> Callable:
@@ -345,7 +345,7 @@ def _converges_region(method: str) -> Callable:
             raise KeyError(f"sweep:verdict_grid ({variant}, {method})")
         axes = [a for a in GRID_AXES if g[a].nunique() > 1]
         return (f"monotone and near zero: {region_text(g, _near_zero_monotone(g), axes, GRID_UNITS)}; monotone "
-                f"(partly): {region_text(g, g[VERDICT_GRID.rises].astype(int) == 0, axes, GRID_UNITS)}")
+                f"(partly): {region_text(g, g[GRID.rises].astype(int) == 0, axes, GRID_UNITS)}")
     return region
 
 
@@ -361,31 +361,31 @@ def _nonlinear_region(row: str) -> Callable:
     """B1-B5 over notebook 08's runs: update models, noise levels, seeds (tables/nonlinear_summary.csv)."""
     def region(tables, variant):
         every = _need(tables, "nonlinear_summary").copy()
-        for c in (NONLINEAR_SUMMARY.e_final, NONLINEAR_SUMMARY.floor):  # a rounding-level value is written as its bound (an upper bound)
+        for c in (NS.e_final, NS.floor):  # a rounding-level value is written as its bound (an upper bound)
             if c in every:
                 every[c] = value_or_bound(every, c)
-        every = every[every[NONLINEAR_SUMMARY.variant] == variant]
-        if len(every) and (every[NONLINEAR_SUMMARY.diverged_at].astype(int) == 0).all():
+        every = every[every[NS.variant] == variant]
+        if len(every) and (every[NS.diverged_at].astype(int) == 0).all():
             return "no run (every run of the variant left the model's domain at trial 0: row B0)"
-        df = every[every[NONLINEAR_SUMMARY.method] == "proposed"]
+        df = every[every[NS.method] == "proposed"]
         if row in ("B1", "B2"):
-            nominal = df[df[NONLINEAR_SUMMARY.condition] == "nominal"]
-            levels = sorted(nominal[NONLINEAR_SUMMARY.level].unique())
-            runs = nominal[nominal[NONLINEAR_SUMMARY.level] == (levels[0] if row == "B1" else levels[-1])].reset_index(drop=True)
-            ok, axes = (runs[NONLINEAR_SUMMARY.monotone].astype(bool) & (runs[NONLINEAR_SUMMARY.e_final] / runs[NONLINEAR_SUMMARY.e_0] <= 1e-2)), [NONLINEAR_SUMMARY.model]
+            nominal = df[df[NS.condition] == "nominal"]
+            levels = sorted(nominal[NS.level].unique())
+            runs = nominal[nominal[NS.level] == (levels[0] if row == "B1" else levels[-1])].reset_index(drop=True)
+            ok, axes = (runs[NS.monotone].astype(bool) & (runs[NS.e_final] / runs[NS.e_0] <= 1e-2)), [NS.model]
         elif row == "B3":
-            ref = df[(df[NONLINEAR_SUMMARY.condition] == "nominal") & (df[NONLINEAR_SUMMARY.model] == "lti")]
-            runs = df[df[NONLINEAR_SUMMARY.condition] == "noise"].reset_index(drop=True)
-            ok, axes = runs[NONLINEAR_SUMMARY.true_floor].astype(float) > float(ref.loc[ref[NONLINEAR_SUMMARY.level].idxmin(), NONLINEAR_SUMMARY.e_final]), [NONLINEAR_SUMMARY.level,
-                                                                                                          NONLINEAR_SUMMARY.seed]
+            ref = df[(df[NS.condition] == "nominal") & (df[NS.model] == "lti")]
+            runs = df[df[NS.condition] == "noise"].reset_index(drop=True)
+            ok, axes = runs[NS.true_floor].astype(float) > float(ref.loc[ref[NS.level].idxmin(), NS.e_final]), [NS.level,
+                                                                                                          NS.seed]
         elif row == "B4":
-            key = [NONLINEAR_SUMMARY.level, NONLINEAR_SUMMARY.seed]
-            runs = df[df[NONLINEAR_SUMMARY.condition] == "noise"][key + [NONLINEAR_SUMMARY.true_floor]].merge(
-                df[df[NONLINEAR_SUMMARY.condition] == "noise_qfilter"][key + [NONLINEAR_SUMMARY.true_floor]], on=key, suffixes=("", "_q"))
-            ok, axes = runs["true_floor_q"] < runs[NONLINEAR_SUMMARY.true_floor], key
+            key = [NS.level, NS.seed]
+            runs = df[df[NS.condition] == "noise"][key + [NS.true_floor]].merge(
+                df[df[NS.condition] == "noise_qfilter"][key + [NS.true_floor]], on=key, suffixes=("", "_q"))
+            ok, axes = runs["true_floor_q"] < runs[NS.true_floor], key
         else:
-            runs = every[every[NONLINEAR_SUMMARY.condition] == "initial_condition"].reset_index(drop=True)
-            ok, axes = (runs[NONLINEAR_SUMMARY.diverged_at] < 0) & (runs[NONLINEAR_SUMMARY.e_final] <= runs[NONLINEAR_SUMMARY.e_0]), [NONLINEAR_SUMMARY.method, NONLINEAR_SUMMARY.seed]
+            runs = every[every[NS.condition] == "initial_condition"].reset_index(drop=True)
+            ok, axes = (runs[NS.diverged_at] < 0) & (runs[NS.e_final] <= runs[NS.e_0]), [NS.method, NS.seed]
         if runs.empty:
             raise KeyError(f"nonlinear_summary ({row} runs)")
         return "notebook 08's runs: " + region_text(runs, ok, [a for a in axes if a in runs.columns])
@@ -402,12 +402,12 @@ ROW_SPACE: dict[str, RowSpace] = {
                     "is sign-definite (meant reading)", region=_hht_region),
     "C3": RowSpace(("w", "design", "dt", "horizon", "tolerance"), "classical POILC reaches 1e-3 ||e_0|| (no "
                    "fixed point above zero)",
-                   region=_grid_region("classical POILC", lambda g: g[VERDICT_GRID.stalls].astype(str).str.lower() == "true",
-                                       [VERDICT_GRID.w, VERDICT_GRID.horizon])),
+                   region=_grid_region("classical POILC", lambda g: g[GRID.stalls].astype(str).str.lower() == "true",
+                                       [GRID.w, GRID.horizon])),
     "C3b": RowSpace(("w", "horizon"), "a trial with X_j = <e_j, H e_j> = 0 at e_j != 0 (then eq. (47) gives no "
                     "decrease), or a rise beyond rounding",
-                    region=_grid_region("classical POILC", lambda g: (g[VERDICT_GRID.n_x_zero].astype(int) == 0)
-                                        & (g[VERDICT_GRID.rises].astype(int) == 0), [VERDICT_GRID.w, VERDICT_GRID.horizon])),
+                    region=_grid_region("classical POILC", lambda g: (g[GRID.n_x_zero].astype(int) == 0)
+                                        & (g[GRID.rises].astype(int) == 0), [GRID.w, GRID.horizon])),
     "C3c": RowSpace(("design", "dt", "w", "tolerance"), "an indefinite design at which classical POILC reaches "
                     "1e-3 ||e_0|| (for 'possible only if')", region=None,
                     not_swept="a counterexample search over the design map and the design_map sweep (evidence)"),
@@ -420,20 +420,20 @@ ROW_SPACE: dict[str, RowSpace] = {
     "C5": RowSpace(("Qd", "w", "mu", "horizon"), "a larger Q_d scale ends with an error at least as large",
                    region=_grid_region("adaptive POILC (P0 = 0)", _qd_ordered)),
     "C6": RowSpace(("w", "mu", "horizon"), "||e_2|| >= ||e_0|| (the LQR alone)",
-                   region=_grid_region("adaptive POILC (P0 = 0)", lambda g: _value(g, VERDICT_GRID.e2_ratio) < 1)),
+                   region=_grid_region("adaptive POILC (P0 = 0)", lambda g: _value(g, GRID.e2_ratio) < 1)),
     "C7": RowSpace(("mu", "horizon"), "GI diverges or stalls for a mu below bound (56)",
                    by_construction="true by construction: with A = H, B = H^T the GI residual evolves by the modes "
                    "1 - mu (lambda_i + lambda_j) of H H^T (lambda_i its eigenvalues), and bound (56) is exactly "
                    "where the largest of them reaches -1 (tests/test_gi.py checks the modes)",
                    region=lambda tables, variant: "by construction on every H and every mu below the bound; the "
-                   "runs: " + region_text(*_gi_points(tables, variant), [GI_MU_SWEEP.mu_fraction])),
+                   "runs: " + region_text(*_gi_points(tables, variant), [GI_MU.mu_fraction])),
     "C8": RowSpace(("uncertainty", "horizon"), "no ||Delta||_2 >= 0.2 among the draws, the corners and the sweep",
                    region=lambda tables, variant: _delta_horizon_region(tables, variant)),
     "C9": RowSpace(("uncertainty", "w", "horizon"), "no causal Delta with ||Delta|| < 1 makes ||e_j|| rise "
                    "(the 'for all' claim fails on one counterexample)",
-                   region=lambda tables, variant: _prop1_region(tables, variant, VERDICT_GRID_SHIFT.rises)),
+                   region=lambda tables, variant: _prop1_region(tables, variant, SHIFT.rises)),
     "C9b": RowSpace(("uncertainty", "w", "horizon"), "eq. (60) holds on every trial of every causal run with "
-                    "||Delta|| < 1", region=lambda tables, variant: _prop1_region(tables, variant, VERDICT_GRID_SHIFT.eq60_violations)),
+                    "||Delta|| < 1", region=lambda tables, variant: _prop1_region(tables, variant, SHIFT.eq60_violations)),
     "C10": RowSpace(("uncertainty",), "a guarantee for ||Delta|| = 1.2",
                     by_construction="true by construction: Delta = -1.2 I is a causal plant with ||Delta|| = 1.2 "
                     "that flips the plant's sign, (I + Delta) H = -0.2 H, so every update moves the error the wrong "
@@ -444,7 +444,7 @@ ROW_SPACE: dict[str, RowSpace] = {
     "P1c": RowSpace(("uncertainty", "w", "mu", "horizon", "P0", "Qd"), "a rise at a trial t of a plant fixed on "
                     "trials t-1 and t with ||Delta||_2 <= r_cert(t) (the bracket's ordering, certified <= exact <= "
                     "causal radius, is true by construction and not evidence)",
-                    region=lambda tables, variant: _prop1_region(tables, variant, VERDICT_GRID_SHIFT.p1c_rises)),
+                    region=lambda tables, variant: _prop1_region(tables, variant, SHIFT.p1c_rises)),
     "B0": RowSpace(("design",), "the fin LQR of the variant leaves a closed-loop pole of the true Jacobian "
                    "outside the unit circle", region=None, not_swept="the default design (its map over the "
                    "weights is linear: notebook 02)"),
@@ -470,10 +470,10 @@ ROW_SPACE: dict[str, RowSpace] = {
                    region=None, not_swept="holds on any plant"),
     "O5": RowSpace(("plant", "horizon"), "r_cert(1) >= 1e-3 on a plant with a discrete zero outside the unit "
                    "circle", region=lambda tables, variant: _horizon_region(
-                       tables, lambda h: h[PLANT_HORIZONS.certifies_0_001].astype(str).str.lower().isin(["true", "1"]))),
+                       tables, lambda h: h[OP_HZ.certifies_0_001].astype(str).str.lower().isin(["true", "1"]))),
     "O6": RowSpace(("plant", "horizon"), "the model inverse runs (cond(H) <= 1e12) on a plant with a discrete "
                    "zero outside the unit circle", region=lambda tables, variant: _horizon_region(
-                       tables, lambda h: ~h[PLANT_HORIZONS.model_inverse_applicable].astype(str).str.lower().isin(["true", "1"]))),
+                       tables, lambda h: ~h[OP_HZ.model_inverse_applicable].astype(str).str.lower().isin(["true", "1"]))),
     "O7": RowSpace(("plant", "w", "trials"), "a plant where classical POILC's fixed point lies below adaptive "
                    "POILC's final error (not by construction: adaptive POILC from P_0 = 0 cannot stall above the "
                    "floor, but it may still be slower than classical POILC was to reach its fixed point)",
@@ -493,78 +493,78 @@ ROW_SPACE: dict[str, RowSpace] = {
 
 def _gi_points(tables, variant):
     t = _need(tables, "gi_mu_sweep")
-    t = t[(t[GI_MU_SWEEP.variant] == variant) & (t[GI_MU_SWEEP.mu_fraction].astype(float) < 1)].reset_index(drop=True)
-    return t, t[GI_MU_SWEEP.converged].astype(str).str.lower().isin(["true", "1"])
+    t = t[(t[GI_MU.variant] == variant) & (t[GI_MU.mu_fraction].astype(float) < 1)].reset_index(drop=True)
+    return t, t[GI_MU.converged].astype(str).str.lower().isin(["true", "1"])
 
 
 def _delta_horizon_region(tables, variant) -> str:
     h = _need(tables, "case2_delta_horizon")
-    h = h[h[DELTA_HORIZON.variant] == variant].reset_index(drop=True)
+    h = h[h[DELTA_HZ.variant] == variant].reset_index(drop=True)
     return "largest ||Delta|| of the draws per horizon: " + region_text(
-        h, h[DELTA_HORIZON.delta_max].astype(float) < 0.2, [DELTA_HORIZON.horizon_s], {DELTA_HORIZON.horizon_s: " s"})
+        h, h[DELTA_HZ.delta_max].astype(float) < 0.2, [DELTA_HZ.horizon_s], {DELTA_HZ.horizon_s: " s"})
 
 
 def _prop1_region(tables, variant, column) -> str:
     """C9, C9b, P1c over (w, horizon): the causal shifts c S^k with |c| < 1 of the verdict_grid_shift sweep."""
     g = _need(tables, "sweep:verdict_grid_shift")
-    g = g[(g[VERDICT_GRID_SHIFT.variant] == variant) & (g[VERDICT_GRID_SHIFT.level].astype(float) < 1)]
+    g = g[(g[SHIFT.variant] == variant) & (g[SHIFT.level].astype(float) < 1)]
     if g.empty:
         raise KeyError(f"sweep:verdict_grid_shift ({variant})")
-    pts = g.groupby([VERDICT_GRID_SHIFT.w, VERDICT_GRID_SHIFT.horizon], as_index=False).agg(n=(column, "size"), bad=(column, lambda c: int((c > 0).sum())))
+    pts = g.groupby([SHIFT.w, SHIFT.horizon], as_index=False).agg(n=(column, "size"), bad=(column, lambda c: int((c > 0).sum())))
     return (f"{int(pts['n'].iloc[0])} causal shifts c S^k (|c| < 1) per (w, horizon): "
-            + region_text(pts, pts["bad"] == 0, [VERDICT_GRID_SHIFT.w, VERDICT_GRID_SHIFT.horizon], GRID_UNITS))
+            + region_text(pts, pts["bad"] == 0, [SHIFT.w, SHIFT.horizon], GRID_UNITS))
 
 
 def _peers_region(tables, variant) -> str:
     """C11 over (w, mu, horizon) and the peers' tunings: it fails where a conventional method reaches 1e-3 ||e_0||
     before adaptive POILC (P_0 = 0); where H + H^T is definite its premise does not arise."""
     peers = _need(tables, "sweep:verdict_grid_peers")
-    peers = peers[peers[VERDICT_GRID_PEERS.variant] == variant]
+    peers = peers[peers[PEERS.variant] == variant]
     grid = _grid(tables, variant, "adaptive POILC (P0 = 0)")
     if peers.empty or grid.empty:
         raise KeyError(f"sweep:verdict_grid_peers ({variant})")
-    indefinite = peers.groupby(VERDICT_GRID_PEERS.horizon)[VERDICT_GRID_PEERS.indefinite].first().astype(str).str.lower() == "true"
+    indefinite = peers.groupby(PEERS.horizon)[PEERS.indefinite].first().astype(str).str.lower() == "true"
     if not indefinite.any():
         return "the premise (an indefinite H + H^T) arises at none of the grid's horizons"
-    grid = grid[grid[VERDICT_GRID.horizon].isin(indefinite[indefinite].index)].reset_index(drop=True)
-    best = peers.assign(t=pd.to_numeric(peers[VERDICT_GRID_PEERS.trials_to_1e_3], errors="coerce")).groupby(VERDICT_GRID_PEERS.horizon)["t"].min()
-    first = best.reindex(grid[VERDICT_GRID.horizon]).to_numpy(float)
-    prop = pd.to_numeric(grid[VERDICT_GRID.trials_to_1e_3], errors="coerce").to_numpy(float)
+    grid = grid[grid[GRID.horizon].isin(indefinite[indefinite].index)].reset_index(drop=True)
+    best = peers.assign(t=pd.to_numeric(peers[PEERS.trials_to_1e_3], errors="coerce")).groupby(PEERS.horizon)["t"].min()
+    first = best.reindex(grid[GRID.horizon]).to_numpy(float)
+    prop = pd.to_numeric(grid[GRID.trials_to_1e_3], errors="coerce").to_numpy(float)
     faster = np.isfinite(first) & (~np.isfinite(prop) | (first < prop))
     text = region_text(grid, ~faster, GRID_AXES, GRID_UNITS)
-    n_tunings = peers.groupby(VERDICT_GRID_PEERS.horizon).size().iloc[0]
+    n_tunings = peers.groupby(PEERS.horizon).size().iloc[0]
     return f"against the best of {n_tunings} peer tunings per horizon: {text}"
 
 
 def _penalty_region(tables) -> str:
     """O3 over the gain penalty on notebook 10's plants: the constant w and the error-scaled w_0 (its factors)."""
     t = _need(tables, "other_plants_penalty")
-    t = t[t[PLANT_PENALTY.method].astype(str).str.startswith("adaptive POILC")].reset_index(drop=True)
-    penalty = [p if p == "constant" else f"error-scaled x{f:g}" for p, f in zip(t[PLANT_PENALTY.penalty], t[PLANT_PENALTY.w0_factor])]
-    pts = t.assign(penalty=penalty, P0=t[PLANT_PENALTY.method].str.extract(r"\(P0 = (\w+)\)")[0])
-    ok = pd.to_numeric(pts[PLANT_PENALTY.trials_to_1e_3], errors="coerce").notna()
-    return "(plant, P_0, penalty): " + region_text(pts, ok, [PLANT_PENALTY.plant, "P0", PLANT_PENALTY.penalty])
+    t = t[t[PENALTY.method].astype(str).str.startswith("adaptive POILC")].reset_index(drop=True)
+    penalty = [p if p == "constant" else f"error-scaled x{f:g}" for p, f in zip(t[PENALTY.penalty], t[PENALTY.w0_factor])]
+    pts = t.assign(penalty=penalty, P0=t[PENALTY.method].str.extract(r"\(P0 = (\w+)\)")[0])
+    ok = pd.to_numeric(pts[PENALTY.trials_to_1e_3], errors="coerce").notna()
+    return "(plant, P_0, penalty): " + region_text(pts, ok, [PENALTY.plant, "P0", PENALTY.penalty])
 
 
 def _horizon_region(tables, ok) -> str:
     """O5, O6 over (plant, horizon) of notebook 10's certificate horizons (tables/other_plants_horizons.csv):
     where ``ok`` holds among the cases with a discrete zero outside the unit circle."""
     t = _need(tables, "other_plants_horizons")
-    cases = t[t[PLANT_HORIZONS.zeros_outside_unit_circle].astype(int) > 0].reset_index(drop=True)
-    return "(plant, horizon) cases: " + region_text(cases, ok(cases), [PLANT_HORIZONS.plant, PLANT_HORIZONS.horizon_s],
-                                                    {PLANT_HORIZONS.horizon_s: " s"})
+    cases = t[t[OP_HZ.zeros_outside_unit_circle].astype(int) > 0].reset_index(drop=True)
+    return "(plant, horizon) cases: " + region_text(cases, ok(cases), [OP_HZ.plant, OP_HZ.horizon_s],
+                                                    {OP_HZ.horizon_s: " s"})
 
 
 def _family_reach_region(tables) -> str:
     """F1 over the family (kind, zero position, N, reference) where norm-optimal ILC reaches the target."""
     fam = _need(tables, "nmp_family")
-    col = NMP_FAMILY.trials_to_0_001_learnable
-    key = [NMP_FAMILY.kind, NMP_FAMILY.position, NMP_FAMILY.N, NMP_FAMILY.reference]
-    no = fam[fam[NMP_FAMILY.method].astype(str).str.startswith("norm-optimal")].set_index(key)[col]
+    col = FAMILY.trials_to_0_001_learnable
+    key = [FAMILY.kind, FAMILY.position, FAMILY.N, FAMILY.reference]
+    no = fam[fam[FAMILY.method].astype(str).str.startswith("norm-optimal")].set_index(key)[col]
     no = no[pd.to_numeric(no, errors="coerce").notna()]
     parts = []
     for m in ("adaptive POILC (P0 = 0)", "adaptive POILC (P0 = I)"):
-        ad = pd.to_numeric(fam[fam[NMP_FAMILY.method] == m].set_index(key)[col], errors="coerce").reindex(no.index)
+        ad = pd.to_numeric(fam[fam[FAMILY.method] == m].set_index(key)[col], errors="coerce").reindex(no.index)
         pts = no.index.to_frame(index=False)
         parts.append(f"{m}: " + region_text(pts, ad.notna().to_numpy(), key[:3]))
     return "family members where norm-optimal ILC reaches the target: " + "; ".join(parts)
@@ -573,27 +573,27 @@ def _family_reach_region(tables) -> str:
 def _family_plateau_region(tables) -> str:
     """F2 over the family runs that reach the target with ||e*|| >= 1e-3 ||e_0||."""
     fam = _need(tables, "nmp_family")
-    unl = pd.to_numeric(fam[NMP_FAMILY.unlearnable_norm], errors="coerce")
-    reach = pd.to_numeric(fam[NMP_FAMILY.trials_to_0_001_learnable], errors="coerce").notna()
-    runs = fam[reach & (unl >= 1e-3 * fam[NMP_FAMILY.e0_norm])].reset_index(drop=True)
-    ok = pd.to_numeric(runs[NMP_FAMILY.plateau_vs_unlearnable], errors="coerce") <= 1e-2
-    return "family runs: " + region_text(runs, ok.to_numpy(), [NMP_FAMILY.kind, NMP_FAMILY.position, NMP_FAMILY.N,
-                                                                NMP_FAMILY.method])
+    unl = pd.to_numeric(fam[FAMILY.unlearnable_norm], errors="coerce")
+    reach = pd.to_numeric(fam[FAMILY.trials_to_0_001_learnable], errors="coerce").notna()
+    runs = fam[reach & (unl >= 1e-3 * fam[FAMILY.e0_norm])].reset_index(drop=True)
+    ok = pd.to_numeric(runs[FAMILY.plateau_vs_unlearnable], errors="coerce") <= 1e-2
+    return "family runs: " + region_text(runs, ok.to_numpy(), [FAMILY.kind, FAMILY.position, FAMILY.N,
+                                                                FAMILY.method])
 
 
 def _front_region(tables, variant) -> str:
     """F3 over adaptive POILC's tuning family on the variant's vehicle (tables/speed_robustness.csv)."""
     f = _need(tables, "speed_robustness")
-    f = f[(f[SPEED_ROBUSTNESS.plant] == f"vehicle_{variant}") & (f[SPEED_ROBUSTNESS.method] == "adaptive POILC (P0 = 0)")].reset_index(drop=True)
+    f = f[(f[FRONT.plant] == f"vehicle_{variant}") & (f[FRONT.method] == "adaptive POILC (P0 = 0)")].reset_index(drop=True)
     if f.empty:
         raise KeyError(f"speed_robustness (vehicle_{variant})")
-    ok = f[SPEED_ROBUSTNESS.pareto].astype(str).str.lower().isin(["true", "1"])
-    return "adaptive POILC (P0 = 0) over w / ||H e_0||^2: " + region_text(f, ok.to_numpy(), [SPEED_ROBUSTNESS.tuning])
+    ok = f[FRONT.pareto].astype(str).str.lower().isin(["true", "1"])
+    return "adaptive POILC (P0 = 0) over w / ||H e_0||^2: " + region_text(f, ok.to_numpy(), [FRONT.tuning])
 
 
 def _stall_cases(tables, definite: bool) -> str:
     t = _need(tables, "other_plants_stalls")
-    cases = t[t[STALL_COLUMNS.H_H_T] == ("definite" if definite else "indefinite")].reset_index(drop=True)
-    ok = cases[STALL_COLUMNS.stalls].astype(str).str.lower().isin(["true", "1"]) != definite
-    return "(plant, horizon) cases: " + region_text(cases, ok, [STALL_COLUMNS.plant, STALL_COLUMNS.horizon_s],
-                                                    {STALL_COLUMNS.horizon_s: " s"})
+    cases = t[t[STALLS.H_H_T] == ("definite" if definite else "indefinite")].reset_index(drop=True)
+    ok = cases[STALLS.stalls].astype(str).str.lower().isin(["true", "1"]) != definite
+    return "(plant, horizon) cases: " + region_text(cases, ok, [STALLS.plant, STALLS.horizon_s],
+                                                    {STALLS.horizon_s: " s"})
