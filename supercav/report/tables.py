@@ -80,6 +80,8 @@ class Columns:
     (('variant', 'worst_ratio', 'trials_to_0.001'), True, True, 3)
     >>> X.row(("paper", 0.5, 3))
     {'variant': 'paper', 'worst_ratio': 0.5, 'trials_to_0.001': 3}
+    >>> X.frame([{"worst_ratio": 0.5, "variant": "paper", "trials_to_0.001": 3}]).columns.tolist()
+    ['variant', 'worst_ratio', 'trials_to_0.001']
     >>> X.rises
     Traceback (most recent call last):
     ...
@@ -124,7 +126,7 @@ class Columns:
         return f"Columns({self.names!r}, table={self.table!r})"
 
     def __dir__(self):
-        return [*self._by_attribute, "names", "table", "row"]
+        return [*self._by_attribute, "names", "table", "row", "frame"]
 
     def row(self, values) -> dict:
         """A row of the table as a dict: ``values`` in the columns' order (as many as there are columns)."""
@@ -133,6 +135,17 @@ class Columns:
             raise ValueError(f"table {self.table or '?'}: expected {len(self.names)} values "
                              f"({', '.join(self.names)}), got {len(values)}")
         return dict(zip(self.names, values))
+
+    def frame(self, rows) -> pd.DataFrame:
+        """The table of ``rows`` (dicts), its columns in the declared order; a row with other keys is a
+        ValueError naming the table and the keys, so that the writer and its declaration cannot drift."""
+        rows = list(rows)
+        declared = set(self.names)
+        for i, r in enumerate(rows):
+            if set(r) != declared:
+                raise ValueError(f"table {self.table or '?'}: row {i} has the keys {sorted(set(r) - declared)} that "
+                                 f"are not declared and lacks {sorted(declared - set(r))}")
+        return pd.DataFrame(rows, columns=list(self.names))
 
 
 class WrittenFiles(list):

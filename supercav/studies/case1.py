@@ -61,7 +61,7 @@ def setup_table(setups: dict) -> pd.DataFrame:
                      "N_r": s.fin.N_r, "h_l": s.H.h_column[0], "HHt_eig_min": dfn["eig_min"],
                      "HHt_eig_max": dfn["eig_max"], "HHt_n_positive": dfn["n_positive"],
                      "HHt_verdict": dfn["verdict"]})
-    return pd.DataFrame(rows)
+    return CASE1_SETUP.frame(rows)
 
 
 def method_runs(setups: dict, ilc: dict, qd_scales, n_trials: int, implementation: str) -> tuple[dict, dict]:
@@ -327,8 +327,8 @@ def p_structure_study(setups: dict, ilc: dict, runs: dict, n_trials: int) -> dic
                            f"{SYMMETRY_DEFECT_BOUND:g} that case1_p_structure states")
     structure.loc[zero_rows, "symmetry_defect_below"] = SYMMETRY_DEFECT_BOUND
     structure = structure.drop(columns="symmetry_defect")
-    definite = pd.DataFrame([row for v, s in setups.items() for p0 in P0_CHOICES
-                             for row in bl.p_definiteness_by_trial(s, ilc, n_trials, p0=p0)])
+    definite = P_DEFINITENESS.frame([row for v, s in setups.items() for p0 in P0_CHOICES
+                                     for row in bl.p_definiteness_by_trial(s, ilc, n_trials, p0=p0)])
     for p0 in P0_CHOICES:
         final, worst, rises = {}, {}, {}
         for v, s in setups.items():

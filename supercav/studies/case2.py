@@ -128,7 +128,7 @@ def delta_distribution(draws: dict, unc: dict, seed: int) -> pd.DataFrame:
                      "delta_min": dn.min(), "delta_median": np.median(dn), "delta_p90": np.quantile(dn, 0.9),
                      "delta_max": dn.max(), "fraction_below_0.2": float(np.mean(dn < unc["bound_small"])),
                      "fraction_below_1": float(np.mean(dn < 1.0))})
-    return pd.DataFrame(rows)
+    return DELTA_DISTRIBUTION.frame(rows)
 
 
 #: Columns of ``tables/case2_delta_readings.csv`` (:func:`delta_readings`' ``readings``; claim C8).
@@ -182,8 +182,8 @@ def delta_readings(setups: dict, spread: float, n_draws: int, seed: int, bound: 
             corner_rows.append(vertex_search(loop, kind, spread, (seed, 9, vi, ki)))
         loop_long = nominal_loop(s, n_max=int(round(max(HORIZONS_DELTA) / s.dt)) - s.problem.l + 1)
         horizon_table += horizon_rows(loop_long, list(HORIZONS_DELTA), spread, n_draws, (seed, 10, vi), bound=bound)
-    return {"readings": pd.DataFrame(reading_rows), "corners": pd.DataFrame(corner_rows),
-            "horizon": pd.DataFrame(horizon_table)}
+    return {"readings": DELTA_READINGS.frame(reading_rows), "corners": DELTA_WORST_CORNER.frame(corner_rows),
+            "horizon": DELTA_HORIZON.frame(horizon_table)}
 
 
 def exact_expression(setups: dict, draws: dict, ilc: dict, n_trials: int, implementation: str) -> pd.DataFrame:
@@ -499,6 +499,6 @@ def corrected_proposition1(channels: dict, search: pd.DataFrame, adversarial: pd
             "slowest_long_trials": long_norms.size - 1, "slowest_long_final_ratio": float(long_norms[-1] / long_norms[0]),
             "large_cases": len(large_parts), "large_cases_rising": large_rising, "large_rise_text": "; ".join(large_parts)})
     return {"radius": radius, "radius_rows": pd.DataFrame(radius_rows)[list(p1.RADIUS_COLUMNS)],
-            "summary": pd.DataFrame(summary_rows), "trial_varying": pd.concat(switch_tables, ignore_index=True),
+            "summary": RADIUS_SUMMARY.frame(summary_rows), "trial_varying": pd.concat(switch_tables, ignore_index=True),
             "step_cost": pd.concat(cost_tables, ignore_index=True),
             "bracket_top": {r["variant"]: r["causal_counterexample"] for r in summary_rows}}

@@ -246,7 +246,7 @@ def tuned_table(front: pd.DataFrame) -> pd.DataFrame:
                      "band_rule_margin": r.get("band_rule_margin", np.nan),
                      "family": f"{r['tuning_parameter']} in {sorted(g['tuning'].astype(float).tolist())}",
                      "family_verdict": verdict})
-    return pd.DataFrame(rows)
+    return TUNED_PEERS.frame(rows)
 
 
 #: Columns of ``tables/nmp_family_summary.csv`` (:func:`family_summary`; claims F1-F3 recompute it).
@@ -311,4 +311,4 @@ def family_summary(family: pd.DataFrame, tuned: pd.DataFrame | None = None, fron
                          "counterexamples": "; ".join(f"w / ||H e_0||^2 = {k:g}: trials {t:g}, radius_min {r:.3g}"
                                                       for k, t, r in f[["tuning", "trials_to_1e-3",
                                                                         "radius_min"]].to_numpy(float))})
-    return pd.DataFrame(rows)
+    return FAMILY_SUMMARY.frame(rows)

@@ -398,4 +398,4 @@ def fin_lqr_rows(setups: dict, alpha_bound: float) -> pd.DataFrame:
                      "design_moduli": _moduli_text(z_model),
                      "trial0_exit_sample": exit_k,
                      "trial0_exit_time_s": float(exit_k * s.dt) if exit_k >= 0 else float("nan")})
-    return pd.DataFrame(rows)
+    return NONLINEAR_FIN_LQR.frame(rows)

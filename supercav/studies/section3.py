@@ -134,7 +134,7 @@ def definiteness_vs_horizon(build, definiteness_fn, variants, horizons, **build_
             d = definiteness_fn(s.H)
             rows.append({"variant": v, "horizon_s": float(h), "N": s.H.N, "eig_min": d["eig_min"],
                          "eig_max": d["eig_max"], "n_positive": d["n_positive"], "verdict": d["verdict"]})
-    return pd.DataFrame(rows)
+    return DEFINITENESS_HORIZON.frame(rows)
 
 
 def describe_map(df: pd.DataFrame) -> pd.DataFrame:

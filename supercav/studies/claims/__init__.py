@@ -16,8 +16,9 @@ registry      The rows side by side (:data:`ROWS`) and :func:`evaluate_rows`.
 render        The table as text: ``tables/claims.csv`` and ``.md``, the summary's section.
 
 The tables a row reads are written by the notebooks through the studies; each table's columns are
-declared once beside the function that writes it (e.g.
-:data:`supercav.studies.experiments.STRICT_DECREASE_COLUMNS`) and imported by the rows.
+declared once beside the function that writes it, as a :class:`supercav.report.tables.Columns` (e.g.
+:data:`supercav.studies.case1.CASE1_SETUP`, ``CASE1_SETUP.HHt_verdict == "HHt_verdict"``), and the rows
+index the tables by those attributes, never by a string (tests/test_claims_columns.py).
 """
 
 from supercav.studies.claims.base import (FAILS, HOLDS, NOT_EVALUATED, NOT_TESTABLE, PARTLY, TRUE_BY_CONSTRUCTION,
