@@ -3,7 +3,7 @@
 Modules
 -------
 tables           Deterministic CSV and Markdown tables (12 significant digits; every cell
-                 escaped), data files, the output folders.
+                 escaped), data files, the output folders, a table's columns by name (Columns).
 figures          Deterministic matplotlib style and :func:`save_figure` (byte-identical PNGs,
                  shown by reference in the executed notebooks).
 plots            The figures of the paper's Sections 2-4 (each takes computed data, returns a

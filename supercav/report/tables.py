@@ -3,6 +3,8 @@
 Notebooks call :func:`output_dirs` once and then :func:`write_table` for each table: a CSV
 (floats with 12 significant digits, so re-runs are byte-identical and platform noise in the
 last bits does not show) plus, optionally, a Markdown copy that the reports summary inlines.
+A table's columns are declared once, beside the study function that writes it, as a
+:class:`Columns` (one attribute per column); the claims read the tables by those attributes.
 """
 
 from __future__ import annotations

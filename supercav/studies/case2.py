@@ -64,7 +64,7 @@ CASE2_CONVERGENCE = Columns((
     "variant", "case", "delta_norm", "seed_key", "alpha_max_rad", "q_max_rad_s", "delta_f_max_rad",
     "delta_c_max_rad", "trials_outside_bound", "eq60_holds_fraction", "monotone_fraction", "diverged_at", "method",
     "e_0", "e_1", "e_2", "e_5", "e_10", "e_20", "e_50", "e_100", "trials_to_0.1", "trials_to_0.01",
-    "trials_to_0.001", "worst_ratio", "final_ratio", "u_peak_rad", "u_energy_rad2_s"), table="case2_convergence")
+    "trials_to_0.001", "worst_ratio", "rises_beyond_rounding", "final_ratio", "u_peak_rad", "u_energy_rad2_s"), table="case2_convergence")
 
 
 def convergence_table(rows) -> pd.DataFrame:

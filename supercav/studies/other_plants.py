@@ -107,7 +107,7 @@ def plant_methods(setup) -> list:
 PLANT_METHODS = Columns((
     "plant", "method", "e_0", "e_1", "e_1_below", "e_2", "e_2_below", "e_5", "e_5_below", "e_10", "e_10_below",
     "e_20", "e_20_below", "e_50", "e_50_below", "e_100", "e_100_below", "e_200", "e_200_below", "trials_to_0.1",
-    "trials_to_0.01", "trials_to_0.001", "worst_ratio", "final_ratio", "final_ratio_below", "u_peak", "u_energy",
+    "trials_to_0.01", "trials_to_0.001", "worst_ratio", "rises_beyond_rounding", "final_ratio", "final_ratio_below", "u_peak", "u_energy",
     "u_unit", "trials_run", "diverged_at", "worst_ratio_above_floor", "monotone", "final_sym_rayleigh",
     "applicable", "not_applicable_reason", "stalls"), table="other_plants_methods")
 

@@ -413,7 +413,7 @@ def at_floor(values, floor: float):
 METHOD_COMPARISON = Columns((
     "variant", "H+H^T", "method", "e_0", "e_1", "e_1_below", "e_2", "e_2_below", "e_5", "e_5_below", "e_10",
     "e_10_below", "e_20", "e_20_below", "e_50", "e_50_below", "e_100", "e_100_below", "e_200", "e_200_below",
-    "trials_to_0.1", "trials_to_0.01", "trials_to_0.001", "worst_ratio", "final_ratio", "final_ratio_below",
+    "trials_to_0.1", "trials_to_0.01", "trials_to_0.001", "worst_ratio", "rises_beyond_rounding", "final_ratio", "final_ratio_below",
     "u_peak_rad", "u_energy_rad2_s", "trials_run", "diverged_at", "worst_ratio_above_floor", "monotone",
     "final_sym_rayleigh", "alpha_max_rad", "q_max_rad_s", "delta_f_max_rad", "delta_c_max_rad",
     "trials_outside_bound"), table="ilc_method_comparison")

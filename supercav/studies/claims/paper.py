@@ -408,7 +408,7 @@ def _delta_small(tables, variant):
     corner = None
     if wc is not None and len(_rows(wc, variant=variant)):
         sub = _rows(wc, variant=variant)
-        m = sub[sub[READINGS.reading].astype(str).str.contains("matrix")]
+        m = sub[sub[CORNER.reading].astype(str).str.contains("matrix")]
         if len(m):
             corner = _finite(m[CORNER.delta_max].max(), "worst corner ||Delta||")
             found.append(("the box's worst corner, vertex search", corner))
