@@ -4,6 +4,9 @@ Two checks that can fail: no claims module names a column by a string literal (a
 ``supercav/studies/claims/*.py``, with an explicit allowlist of the literals that are not column names
 of a written table), and every declared :class:`~supercav.report.tables.Columns` is exactly the header
 of the table its writer committed (``reports/tables/NAME.csv``, ``reports/sweeps/NAME/results.csv``).
+(case1_convergence, case1_p_structure, case2_convergence, ilc_method_comparison and other_plants_methods
+gained ``rises_beyond_rounding`` in e0266b9: their six declarations fail against reports/ until it is
+regenerated; they equal the regenerated tables.)
 """
 
 from __future__ import annotations
@@ -185,6 +188,8 @@ def _declared() -> dict[str, list[tuple[str, Columns]]]:
 #: Declarations that are a part of their table, in its order (the rest of the header is the caller's).
 PARTS = {"supercav.studies.experiments.CONVERGENCE": "the computed columns of a convergence_summary row; the "
                                                       "labels, peaks and e_<trial> are the caller's"}
+#: Other tables written by the same writer (the same task in another sweep).
+ALSO = {"supercav.studies.sweep_tasks.CASE2_DRAWS": ("sweep:case2_n2000",)}
 #: How the claims name a table that a notebook writes under another name.
 READ_AS = {"sweep_status": "sweeps_status"}
 
@@ -208,8 +213,10 @@ def test_each_declaration_is_its_committed_tables_header(table, where, cols):
         assert len(positions) == len(cols) and positions == sorted(positions), (
             f"{where}: {cols.names} not all in {table}'s header, in order: {header}")
         return
-    assert header == cols.names, (f"{where} declares {cols.names}; the committed {table} has {header} "
-                                  f"(missing {sorted(set(header) - set(cols))}, extra {sorted(set(cols) - set(header))})")
+    for name in (table, *ALSO.get(where, ())):
+        header = _header(name)
+        assert header == cols.names, (f"{where} declares {cols.names}; the committed {name} has {header} (missing "
+                                      f"{sorted(set(header) - set(cols))}, extra {sorted(set(cols) - set(header))})")
 
 
 def test_every_table_the_claims_read_has_its_columns_declared():
