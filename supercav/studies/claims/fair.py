@@ -81,9 +81,11 @@ def _plateau_is_unlearnable(tables, variant):
     if int(main[FAMILY.cases]) == 0:
         return NOT_TESTABLE, "no run reaches the target with ||e*|| >= 1e-3 ||e_0||"
     verdict = HOLDS if int(main[FAMILY.holds_in]) == int(main[FAMILY.cases]) else FAILS
-    context = "; ".join(f"{r[FAMILY.statement].split('(', 1)[1].rstrip(')')}: {int(r[FAMILY.holds_in])} of {int(r[FAMILY.cases])} "
+    context = "; ".join(f"{r[FAMILY.statement].split('(', 1)[1].rstrip(')')}: {int(r[FAMILY.holds_in])} of "
+                        f"{int(r[FAMILY.cases])} "
                         f"({r[FAMILY.verdict].split('; ', 1)[-1]})" for r in rows.iloc[1:].to_dict("records"))
-    return verdict, (f"within 1 % in {int(main[FAMILY.holds_in])} of the M = {int(main[FAMILY.cases])} family runs that reach "
+    return verdict, (f"within 1 % in {int(main[FAMILY.holds_in])} of the M = {int(main[FAMILY.cases])} family runs "
+                     "that reach "
                      f"the target with ||e*|| >= 1e-3 ||e_0|| ({main[FAMILY.verdict].split('; ', 1)[-1]}); {context}")
 
 
@@ -99,7 +101,8 @@ def _on_the_front(tables, variant):
     tunings = "; ".join(f"w / ||H e_0||^2 = {k:g}: " + (f"{t:g} trials" if pd.notna(t) else "1e-3 not reached")
                         + f", radius_min {rad:.3g}" for k, t, rad in zip(f[FRONT.tuning], trials, f[FRONT.radius_min]))
     verdict = HOLDS if int(r[FAMILY.holds_in]) > 0 else FAILS
-    return verdict, (f"{int(r[FAMILY.holds_in])} of its {int(r[FAMILY.cases])} tunings on the front of vehicle_{variant} "
+    return verdict, (f"{int(r[FAMILY.holds_in])} of its {int(r[FAMILY.cases])} tunings on the front of "
+                     f"vehicle_{variant} "
                      f"{r[FAMILY.verdict].split(' ', 1)[1]}; {tunings}")
 
 

@@ -65,7 +65,8 @@ def _adaptive_reaches(tables):
         return HOLDS, f"every one of the M = {len(rows)} (plant, P0) runs reaches {TARGET:g} ||e_0||"
     return FAILS, (f"{len(miss)} of {len(rows)} (plant, P0) runs do not reach {TARGET:g} ||e_0|| in "
                    f"{int(rows[OP_METHODS.trials_run].max())} trials: " + "; ".join(
-                       f"{r[OP_METHODS.plant]}, {r[OP_METHODS.method]}: ||e_n||/||e_0|| = {r[OP_METHODS.final_ratio]:.3g}" for r in miss.to_dict("records")))
+                       f"{r[OP_METHODS.plant]}, {r[OP_METHODS.method]}: ||e_n||/||e_0|| = "
+                       f"{r[OP_METHODS.final_ratio]:.3g}" for r in miss.to_dict("records")))
 
 
 def _adaptive_monotone(tables):
@@ -74,7 +75,8 @@ def _adaptive_monotone(tables):
     if bad.empty:
         return HOLDS, (f"no counterexample among the M = {len(rows)} (plant, P0) runs; worst ||e_j+1||/||e_j|| "
                        f"= {rows[OP_METHODS.worst_ratio_above_floor].max():.9g}")
-    return FAILS, "not monotone: " + "; ".join(f"{r[OP_METHODS.plant]}, {r[OP_METHODS.method]} ({r[OP_METHODS.worst_ratio_above_floor]:.4g})"
+    return FAILS, "not monotone: " + "; ".join(f"{r[OP_METHODS.plant]}, {r[OP_METHODS.method]} "
+                                               f"({r[OP_METHODS.worst_ratio_above_floor]:.4g})"
                                               for r in bad.to_dict("records"))
 
 

@@ -54,7 +54,8 @@ def _design_choice(tables, variant, row) -> str:
     d = _rows(_table(tables, "design_sensitivity"), variant=variant)
     n_ind = int((_count(d[DESIGN.n_positive], "n_positive") > 0).sum())
     return (f"; the default q_pitch_rate = {float(row[SETUP.q_pitch_rate]):g} s^2/rad^2 was chosen to make the printed "
-            f"model's H + H^T indefinite, as it is at {n_ind} of the {len(d)} designs of notebook 02's map: the verdict "
+            f"model's H + H^T indefinite, as it is at {n_ind} of the {len(d)} designs of notebook 02's map: the "
+            "verdict "
             "rests on that choice")
 
 
@@ -63,7 +64,8 @@ def _hht_indefinite(tables, variant):
     ind = row[SETUP.HHt_verdict] == "indefinite"
     return ("holds" if ind else "fails"), (
         f"eig(H+H^T) in [{row[SETUP.HHt_eig_min]:.3g}, {row[SETUP.HHt_eig_max]:.3g}], "
-        f"{_count(row[SETUP.HHt_n_positive], 'HHt_n_positive')} positive of {_count(row[SETUP.N], 'N')} (default design)"
+        f"{_count(row[SETUP.HHt_n_positive], 'HHt_n_positive')} positive of {_count(row[SETUP.N], 'N')} (default "
+        "design)"
         + (_design_choice(tables, variant, row) if ind else ""))
 
 
@@ -71,7 +73,8 @@ def _h_eigs_mixed(tables, variant):
     row = _rows(_table(tables, "case1_setup"), variant=variant).iloc[0]
     h_l = _finite(row[SETUP.h_l], "h_l")
     meant = row[SETUP.HHt_verdict] == "indefinite"
-    ev = (f"literal reading false by construction: H is lower triangular, so all its eigenvalues equal h_l = {h_l:.4g}; "
+    ev = ("literal reading false by construction: H is lower triangular, so all its eigenvalues equal h_l = "
+          f"{h_l:.4g}; "
           f"meant reading (H + H^T of both signs) {'holds' if meant else 'fails'}: H + H^T {row[SETUP.HHt_verdict]}")
     return (PARTLY if meant else FAILS), ev
 
@@ -118,7 +121,8 @@ def _classical_no_zero(tables, variant):
     d, row = _default_design_row(tables, variant)
     stall = str(row[DESIGN.stalls]).lower() in ("true", "1", "yes")
     indef, stalls = _count(d[DESIGN.n_positive], "n_positive") > 0, _truthy(d[DESIGN.stalls])
-    ev = (f"default design: ||e_n||/||e_0|| = {_finite(row[DESIGN.classical_final_ratio], 'classical final ratio'):.3g} "
+    ev = ("default design: ||e_n||/||e_0|| = "
+          f"{_finite(row[DESIGN.classical_final_ratio], 'classical final ratio'):.3g} "
           f"({'stalls' if stall else 'no stall'}{_stall_point_text(row) if stall else ''}); stalls at "
           f"{int((stalls & indef).sum())} of {int(indef.sum())} indefinite designs of the map and at "
           f"{int((stalls & ~indef).sum())} of {int((~indef).sum())} definite ones")
@@ -166,7 +170,8 @@ def _classical_only_if(tables, variant):
           f"indefinite designs of the map converge (||e_n|| < 1e-3 ||e_0||")
     if len(conv):
         best = conv.loc[conv[DESIGN.classical_final_ratio].astype(float).idxmin()]
-        ev += (f"; e.g. {float(best[DESIGN.classical_final_ratio]):.2g} at q_pitch_rate = {float(best[DESIGN.q_pitch_rate]):g}, "
+        ev += (f"; e.g. {float(best[DESIGN.classical_final_ratio]):.2g} at q_pitch_rate = "
+               f"{float(best[DESIGN.q_pitch_rate]):g}, "
                f"dt = {float(best[DESIGN.dt]):g} s")
     ev += ")"
     if DESIGN.stall_trial in stalled.columns and len(stalled):
@@ -261,7 +266,8 @@ def _adaptive_zero(tables, variant):
                         f"{_count(r[PSTRUCT.trial], 'trial')}"
                         for r in (z.iloc[0], z.iloc[-1]))
         ev += (f"; why: with P_0 = 0, H P_j is symmetric (defect <= {z[PSTRUCT.symmetry_defect_below].max():.0e}) and "
-               f"H P_j + P_j^T H^T in [{z[PSTRUCT.eig_min].min():.3g}, {z[PSTRUCT.eig_max].max():.3g}] < 0 from trial 1 "
+               f"H P_j + P_j^T H^T in [{z[PSTRUCT.eig_min].min():.3g}, {z[PSTRUCT.eig_max].max():.3g}] < 0 from trial "
+               "1 "
                f"(sign-definite), while eq. (52) is solved only gradually (relative residual {res})")
     if len(i):
         ev += f"; the verdict rests on P_0 = 0 (P_0 = I, row C4b: ||e_n||/||e_0|| = {float(i[PSTRUCT.final_ratio].iloc[0]):.3g})"
@@ -285,7 +291,8 @@ def _adaptive_zero_identity(tables, variant):
     rises = _rises(last, "case1_p_structure")
     ev = (f"worst ratio {wr:.6f}, ||e_{n}||/||e_0|| = {fr:.3g} from P_0 = I (the paper gives no P_0; C4 is the "
           f"scenario's P_0 = 0){_definite_trials_text(tables, variant)}; eq. (52) residual "
-          f"{float(last[PSTRUCT.lyapunov_residual]):.3g} of ||Q_d||_F = {float(last[PSTRUCT.qd_norm]):.3g} at trial {n}")
+          f"{float(last[PSTRUCT.lyapunov_residual]):.3g} of ||Q_d||_F = {float(last[PSTRUCT.qd_norm]):.3g} at trial "
+          f"{n}")
     return _monotone_to_zero(rises == 0, fr, f"{_rises_text(rises)}, " + ev)
 
 
@@ -420,7 +427,8 @@ def _delta_small(tables, variant):
     f = float(row[DIST.fraction_below_0_2])
     ev = (f"worst ||Delta||_2 found {worst:.3g} ({where}) {'<' if worst < bound else '>='} {bound:g}; "
           f"context: {100 * f:.0f}% of {_count(row[DIST.n_draws], 'n_draws')} draws below 0.2 "
-          f"(median {row[DIST.delta_median]:.3g}, max {row[DIST.delta_max]:.3g}, seed {_count(row[DIST.seed], 'seed')})")
+          f"(median {row[DIST.delta_median]:.3g}, max {row[DIST.delta_max]:.3g}, seed "
+          f"{_count(row[DIST.seed], 'seed')})")
     rd = tables.get("case2_delta_readings")
     if rd is not None and len(_rows(rd, variant=variant)):
         sub = _rows(rd, variant=variant)
@@ -467,8 +475,10 @@ def _conv_below_one(tables, variant):
     w = ce.loc[ce[SEARCH.worst_ratio].astype(float).idxmax()]
     sm = ce.loc[ce[SEARCH.delta_norm].astype(float).idxmin()]
     return "fails", (f"{len(ce)} of {M} causal Delta with ||Delta|| < 1 make ||e_j|| rise; smallest ||Delta|| "
-                     f"with a rise {float(sm[SEARCH.delta_norm]):.3g} ({sm[SEARCH.family]}, {sm[SEARCH.params]}); worst "
-                     f"||e_(j+1)||/||e_j|| = {float(w[SEARCH.worst_ratio]):.4g} ({w[SEARCH.family]}, {w[SEARCH.params]}, "
+                     f"with a rise {float(sm[SEARCH.delta_norm]):.3g} ({sm[SEARCH.family]}, {sm[SEARCH.params]}); "
+                     "worst "
+                     f"||e_(j+1)||/||e_j|| = {float(w[SEARCH.worst_ratio]):.4g} ({w[SEARCH.family]}, "
+                     f"{w[SEARCH.params]}, "
                      f"||Delta|| = {float(w[SEARCH.delta_norm]):.3g}); families tried: {fams}" + conv + adv + tail)
 
 
@@ -485,7 +495,8 @@ def _long_run_text(tables, variant) -> str:
         return "; whether they converge is not shown (the slowest was not run longer)"
     n, long = _count(r[RADIUS.slowest_long_trials], "slowest_long_trials"), _finite(r[RADIUS.slowest_long_final_ratio], "long run")
     return (f"; the slowest ({r[RADIUS.slowest_causal_run]}, {float(r[RADIUS.slowest_sweep_final_ratio]):.3g} after "
-            f"{int(r[RADIUS.slowest_sweep_trials])} trials) {'converges all the same' if long < 0.1 else 'has not converged'}"
+            f"{int(r[RADIUS.slowest_sweep_trials])} trials) "
+            f"{'converges all the same' if long < 0.1 else 'has not converged'}"
             f": run for {n} trials it reaches ||e_{n}||/||e_0|| = {long:.3g}; what fails is monotonicity")
 
 
@@ -524,7 +535,8 @@ def _no_guarantee_large(tables, variant):
     ev = f"{rising} of {len(t)} runs with ||Delta|| > 1 rise on some trial: " + "; ".join(parts) + note
     r = _summary_row(tables, variant)
     if r is not None:  # where they rise, and the bound that makes the verdict a theorem
-        ev += (f"; where: {r[RADIUS.large_rise_text]}; the verdict also follows from the radius bound: on every trial the exact "
+        ev += (f"; where: {r[RADIUS.large_rise_text]}; the verdict also follows from the radius bound: on every trial "
+               "the exact "
                f"one-step radius over all Delta is f(c, rho) <= f(1, rho) = 1 < 1.2 (largest "
                f"{_finite(r[RADIUS.r_unstructured_max], 'r_unstructured_max'):.3g}, first within 1e-8 of it at trial "
                f"{int(r[RADIUS.r_unstructured_max_trial])} of {int(r[RADIUS.n_trials])})")
@@ -546,11 +558,15 @@ def _prop1_corrected(tables, variant):
     checked = n[RADIUS.verification_trials_certified] + n[RADIUS.after_switch_trials_certified]
     proof = {"monotone": "proved, kappa_t non-increasing", "bounded": "proved: kappa_t <= kappa_1 although kappa_t is "
              "not monotone"}.get(str(r[RADIUS.r_cert_min_proof]), "measured, not proved")  # notebook 05
-    ev = (f"r_cert = 1/sqrt(kappa_t) from {_finite(r[RADIUS.r_cert_min], 'r_cert'):.3g} (trial {n[RADIUS.r_cert_min_trial]}: "
-          f"sigma_min/sigma_max, {proof}) to {float(r[RADIUS.r_cert_last]):.3g} (trial {n[RADIUS.n_trials]}); {rises} rises at "
+    ev = (f"r_cert = 1/sqrt(kappa_t) from {_finite(r[RADIUS.r_cert_min], 'r_cert'):.3g} (trial "
+          f"{n[RADIUS.r_cert_min_trial]}: "
+          f"sigma_min/sigma_max, {proof}) to {float(r[RADIUS.r_cert_last]):.3g} (trial {n[RADIUS.n_trials]}); {rises} "
+          "rises at "
           f"certified trials ({checked} trials: {n[RADIUS.verification_runs]} search runs with ||Delta|| <= r_cert(t), "
-          f"closest ||e_t||/||e_(t-1)|| = {float(r[RADIUS.closest_approach_ratio]):.4g}, and the fixed plant after each "
-          f"gain step; {n[RADIUS.sweep_runs_below_rcert]} sweep runs below min r_cert, {n[RADIUS.sweep_rises_below_rcert]} "
+          f"closest ||e_t||/||e_(t-1)|| = {float(r[RADIUS.closest_approach_ratio]):.4g}, and the fixed plant after "
+          "each "
+          f"gain step; {n[RADIUS.sweep_runs_below_rcert]} sweep runs below min r_cert, "
+          f"{n[RADIUS.sweep_rises_below_rcert]} "
           f"rise); per trial on the nominal trajectory r_cert <= unstructured exact <= causal exact one-step radius "
           f"in {n[RADIUS.bracket_rows_ordered]} of {n[RADIUS.bracket_rows]} trials (unstructured min "
           f"{float(r[RADIUS.r_unstructured_min]):.3g}, trial {n[RADIUS.r_unstructured_min_trial]}; causal min "
@@ -559,9 +575,11 @@ def _prop1_corrected(tables, variant):
     ev += (f"; fixed-plant causal bracket [{float(r[RADIUS.r_cert_min]):.3g}, "
            + (f"{float(top):.3g}] (smallest fixed causal counterexample, run from trial 1 along its own trajectory: "
               f"{r[RADIUS.causal_counterexample_method]})" if not pd.isna(top) else "not found]")
-           + f", lower end {float(r[RADIUS.r_cert_refined]):.3g} with the exact trial-1 causal radius; scope: one plant "
+           + f", lower end {float(r[RADIUS.r_cert_refined]):.3g} with the exact trial-1 causal radius; scope: one "
+             "plant "
            f"on trials t-1 and t; a plant gain step of +-0.5 r_cert(t0) between trials makes the error rise at the "
-           f"switch in {n[RADIUS.switch_rises]} of {n[RADIUS.switch_runs]} gain steps (+0.5 r_cert(t0): {r[RADIUS.switch_text]}): the input term "
+           f"switch in {n[RADIUS.switch_rises]} of {n[RADIUS.switch_runs]} gain steps (+0.5 r_cert(t0): "
+           f"{r[RADIUS.switch_text]}): the input term "
            f"(change x H u_(t0-1)) is not bounded by the error, so no error-relative guarantee exists there; "
            f"monotone for ||Delta|| <= {float(r[RADIUS.cost_delta]):g} by a smaller step: {r[RADIUS.cost_text]}")
     ordered = n[RADIUS.bracket_rows_ordered] == n[RADIUS.bracket_rows]  # r_cert > r_unstructured would refute the certificate
@@ -589,7 +607,8 @@ CLAIMS = [
     Claim("C3b", "Classical POILC error norms decrease monotonically (eq. 46)", "Section 3, eq. (46)-(47)",
           "eq. (46) is strict: ||e_(j+1)|| < ||e_j|| on every trial, judged from the closed form of eq. (47) at full "
           "precision (strict wherever X_j = <e_j, H e_j> != 0; a trial with X_j = 0 fails it), never from rounded "
-          f"norms; the trials from which the decrease no longer shows ({CSV_DIGITS} digits, double precision) are stated; "
+          f"norms; the trials from which the decrease no longer shows ({CSV_DIGITS} digits, double precision) are "
+          "stated; "
           "the non-strict reading (worst ||e_(j+1)||/||e_j|| <= 1) is reported",
           "figures/fig3_error_norm.png", _classical_monotone,
           reads=("case1_convergence", "case1_strict_decrease")),
@@ -691,7 +710,8 @@ def _eq60_effect(td):
     if t is None:
         return "not evaluated (case2_proposition1_summary missing)"
     t = t[t[PROP1.delta_norm] < 1]
-    return (f"eq. (60) held on {int(t[PROP1.eq60_holds].sum())} of {int(t[PROP1.trials].sum())} trials with ||Delta|| < 1, "
+    return (f"eq. (60) held on {int(t[PROP1.eq60_holds].sum())} of {int(t[PROP1.trials].sum())} trials with ||Delta|| "
+            "< 1, "
             f"while ||e|| decreased on {int(t[PROP1.monotone].sum())}")
 
 
@@ -750,10 +770,12 @@ PAPER_ERRATA = [
     ("P4", "Section 4.1", "'some eigenvalues of matrix H were positive and some negative'",
      "H is lower triangular with constant diagonal h_l: all its eigenvalues are h_l; only H + H^T can be indefinite",
      _h_eigs_effect),
-    ("P5", "Section 3.3, eq. (58)", "e_{j+1} = H' e_j", "e_{j+1} = (I - alpha_{j+1} H' P_{j+1}) e_j with H' = (I + Delta) H",
+    ("P5", "Section 3.3, eq. (58)", "e_{j+1} = H' e_j", "e_{j+1} = (I - alpha_{j+1} H' P_{j+1}) e_j with H' = (I + "
+                                                        "Delta) H",
      lambda td: "none on the code; the bound (60) is checked with the corrected recursion"),
     ("P6", "Section 3.3, eq. (60)", "J(alpha_{j+1}) < ||e_j||^2 - (1 - sigma^2) X/n - w sigma^2 X/n^2",
-     "the expansion of ||e - alpha (I + Delta) g||^2 has a cross term -2 alpha <e - alpha g, Delta g> that the bound drops; "
+     "the expansion of ||e - alpha (I + Delta) g||^2 has a cross term -2 alpha <e - alpha g, Delta g> that the bound "
+     "drops; "
      "it is not a valid inequality, and causal Delta with ||Delta|| < 1 exist that make ||e|| rise (claim C9)",
      _eq60_effect),
     ("P7", "Section 3.1-3.2", "P_0 (the first compensation matrix) is not given",

@@ -128,7 +128,9 @@ def claims_markdown(df: pd.DataFrame, glossary: Path | None = None) -> str:
              "`paper`. B, P rows: beyond the paper; O rows: beyond the vehicle, F rows: other plants judged fairly "
              "(one verdict). *not testable*: the experiment could not "
              "exercise the claim; *true by construction*: the row cannot fail (why: its evidence). Verdicts at the "
-             "reproduction point; in brackets: where the row holds on the grid of the open choices (M points). Choices, falsifiers, full evidence: [tables/claims.md](tables/claims.md). Symbols: [Glossary](#glossary).", ""]
+             "reproduction point; in brackets: where the row holds on the grid of the open choices (M points). "
+             "Choices, falsifiers, full evidence: [tables/claims.md](tables/claims.md). Symbols: "
+             "[Glossary](#glossary).", ""]
     said: dict[str, str] = {}  # a long label -> the first row that gave it
 
     def cell(r, v):
