@@ -246,3 +246,9 @@ def test_columns_give_attributes_in_the_tables_order_and_refuse_clashes():
         cols.variant = "x"
     with pytest.raises(ValueError, match="expected 4 values"):
         cols.row((1, 2))
+    import copy
+    import pickle
+
+    assert pickle.loads(pickle.dumps(cols)).names == copy.deepcopy(cols).names == cols.names
+    with pytest.raises(ValueError, match="row 0 has the keys \\['extra'\\].*lacks \\['H\\+H\\^T'"):
+        cols.frame([{"variant": "p", "trials_to_0.001": 1, "e_final/e_0": 2, "extra": 3}])

@@ -127,6 +127,9 @@ class Columns:
     def __repr__(self) -> str:
         return f"Columns({self.names!r}, table={self.table!r})"
 
+    def __reduce__(self):
+        return (Columns, (self.names, self.table))  # read-only: rebuilt, not set attribute by attribute
+
     def __dir__(self):
         return [*self._by_attribute, "names", "table", "row", "frame"]
 
