@@ -109,6 +109,21 @@ def _poilc_gain(e: np.ndarray, Ge: np.ndarray, w: float) -> tuple[float, float]:
 # ---------------------------------------------------------------------------
 # parameter-optimal ILC
 # ---------------------------------------------------------------------------
+def _gain_and_info(e: np.ndarray, g: np.ndarray, w_j: float, **extra) -> tuple[float, dict]:
+    """The POILC gain for the direction ``g`` (``H e`` classical, ``H P e`` adaptive) and the trial's record.
+
+    ``w_j`` is eq. (43)'s penalty on this trial; the record holds the gain and its predicted cost
+    (eqs. (44)/(50), (51)), the penalty and rho = ||g||^2 / (w_j + ||g||^2), ``extra`` (the adaptive
+    method's Lyapunov residual), the Rayleigh quotient 2 <e, g> / ||e||^2 (limit points of
+    POILC make it 0) and the normalised first-order decrease of :mod:`supercav.ilc.stall`.
+    """
+    alpha, cost = _poilc_gain(e, g, w_j)
+    ee = float(e @ e)
+    return alpha, {"alpha": alpha, "cost_predicted": cost, "penalty_w": w_j, "penalty_rho": _penalty_rho(g, w_j),
+                   **extra, "sym_rayleigh": 2.0 * float(e @ g) / ee if ee > 0 else np.nan,
+                   "first_order": first_order_decrease(e, g)}
+
+
 class ClassicalPOILC(ILCAlgorithm):
     """Classical parameter-optimal ILC, eqs. (40)-(47).
 
@@ -150,19 +165,7 @@ class ClassicalPOILC(ILCAlgorithm):
         self._He = _fast.classical_operator(model, self.implementation)
 
     def _update(self, u, e):
-        He = self._He(e)
-        w_j = penalty_weight(self.w, self.penalty, e)  # eq. (43)'s w on this trial
-        alpha, cost = _poilc_gain(e, He, w_j)
-        ee = float(e @ e)
-        info = {
-            "alpha": alpha,
-            "cost_predicted": cost,
-            "penalty_w": w_j,
-            "penalty_rho": _penalty_rho(He, w_j),
-            # e^T (H + H^T) e / ||e||^2; limit points of POILC make this 0
-            "sym_rayleigh": 2.0 * float(e @ He) / ee if ee > 0 else np.nan,
-            "first_order": first_order_decrease(e, He),  # c_j of g = H e (supercav.ilc.stall)
-        }
+        alpha, info = _gain_and_info(e, self._He(e), penalty_weight(self.w, self.penalty, e))  # g = H e
         return u + alpha * e, info  # eq. (40)
 
 
@@ -439,17 +442,7 @@ class AdaptivePOILC(ILCAlgorithm):
             Pe = self.P @ e
             HPe = self._HP @ e
             residual = self._residual
-        w_j = penalty_weight(self.w, self.penalty, e)  # eq. (43)'s w on this trial
-        alpha, cost = _poilc_gain(e, HPe, w_j)  # eqs. (50), (51)
-        ee = float(e @ e)
-        info = {
-            "alpha": alpha,
-            "cost_predicted": cost,
-            "penalty_w": w_j,
-            "penalty_rho": _penalty_rho(HPe, w_j),
-            "lyapunov_residual": residual,
-            "sym_rayleigh": 2.0 * float(e @ HPe) / ee if ee > 0 else np.nan,
-            "first_order": first_order_decrease(e, HPe),  # c_j of g = H P_{j+1} e (supercav.ilc.stall)
-        }
+        alpha, info = _gain_and_info(e, HPe, penalty_weight(self.w, self.penalty, e),  # g = H P_{j+1} e, eq. (50)
+                                     lyapunov_residual=residual)
         return u + alpha * Pe, info  # eq. (48)
 

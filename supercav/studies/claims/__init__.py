@@ -2,7 +2,7 @@
 
 One home for the claims. Open :mod:`~supercav.studies.claims.registry` first: :data:`ROWS` lists every
 row with the tables it reads, the choices it depends on and how it could fail, and
-:func:`evaluate_rows` evaluates each row once (notebooks 07 and 10).
+:func:`evaluate_rows` evaluates each row once (notebook 07).
 
 Modules
 -------
