@@ -311,8 +311,9 @@ register_task(TaskKind(
 CASE2_DRAWS = Columns((
     "key", "task", "variant", "method", "condition", "replicate", "seed", "dt", "horizon", "n_trials", "q_alpha",
     "q_pitch_rate", "r_fin", "spread", "N", "delta_norm", "causal", "n_rises", "worst_ratio", "final_ratio",
-    "eq60_violations", "eq60_max_violation_rel", "cross_term_max_rel", "trials_run", "monotone",
-    "delta_below_bound_small", "delta_below_one"), table="sweep:case2_n300")
+    "eq60_violations", "eq60_max_violation_rel", "eq60_max_violation_rel_below", "cross_term_max_rel",
+    "cross_term_max_rel_below", "trials_run", "monotone", "delta_below_bound_small", "delta_below_one"),
+    table="sweep:case2_n300")
 
 
 def case2_draw(spec, context) -> list[dict]:
