@@ -42,9 +42,12 @@ def test_the_first_task_of_a_committed_sweep_gives_its_committed_rows(name):
     committed = pd.read_csv(SWEEPS / name / "results.csv")
     committed = committed[committed["key"] == task.key[:12]].reset_index(drop=True)
     assert len(committed) == len(outcome["rows"]) > 0, f"{name}: task {task.key[:12]} not in results.csv"
-    new = pd.DataFrame(outcome["rows"])
-    spec_columns = set(task.as_dict())
-    assert set(new.columns) == set(committed.columns) - spec_columns - {"key"}, name
+    # the table's rows as the runner builds them (supercav.runner.sweep.collect): spec, then the task's columns
+    new = pd.DataFrame([{"key": task.key[:12], **task.as_dict(), **row} for row in outcome["rows"]])
+    # columns only other tasks' rows have (the table is their union) are empty in this task's rows
+    others = [c for c in committed.columns if c not in new.columns]
+    assert [c for c in committed.columns if c in new.columns] == list(new.columns), name
+    assert committed[others].isna().all().all(), (name, others)
     for column in new.columns:
         a, b = new[column], committed[column]
         if pd.api.types.is_numeric_dtype(b) and not pd.api.types.is_bool_dtype(b):

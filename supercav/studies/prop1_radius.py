@@ -173,10 +173,11 @@ def one_step_radius(c, rho):
 # --------------------------------------------------------------------------------------
 # exact one-step worst cases along a trajectory
 # --------------------------------------------------------------------------------------
-def nominal_steps(channel: NominalChannel, n_trials: int):
-    """The nominal run (Delta = 0), one tuple per update: (t, e_(t-1), g_t, alpha_t).
+def nominal_steps(channel: NominalChannel, n_trials: int, D: np.ndarray | None = None):
+    """The run, one tuple per update: (t, e_(t-1), g_t, alpha_t); nominal (Delta = 0) unless ``D``
+    (the plant (I + D) H).
 
-    Same arithmetic as :func:`supercav.studies.uncertainty.run_under_delta` with Delta = 0.
+    Same arithmetic as :func:`supercav.studies.uncertainty.run_under_delta`.
     """
     gi = copy.copy(channel.gi)
     gi.start(channel.mu)
@@ -186,7 +187,7 @@ def nominal_steps(channel: NominalChannel, n_trials: int):
         _, g = gi.apply(e)
         alpha = float(e @ g) / (channel.w + float(g @ g))  # eq. (50)
         yield t, e, g, alpha
-        e = e - alpha * g
+        e = e - alpha * (g if D is None else g + D @ g)
 
 
 def unstructured_radius(e, g, alpha: float) -> float:
@@ -481,16 +482,9 @@ def first_rise(norms: np.ndarray) -> int:
 
 def _steps_under(channel: NominalChannel, D: np.ndarray | None, target_trial: int):
     """(e_(t-1), g_t, alpha_t) of trial t = ``target_trial`` on the plant (I + D) H (D None: nominal)."""
-    gi = copy.copy(channel.gi)
-    gi.start(channel.mu)
-    e = channel.e0.copy()
-    for t in range(1, target_trial + 1):
-        gi.advance()
-        _, g = gi.apply(e)
-        alpha = float(e @ g) / (channel.w + float(g @ g))
+    for t, e, g, alpha in nominal_steps(channel, target_trial, D):
         if t == target_trial:
             return e, g, alpha
-        e = e - alpha * (g + (D @ g if D is not None else 0.0))
     raise ValueError(f"target_trial must be >= 1, got {target_trial!r}")
 
 
