@@ -191,15 +191,24 @@ def test_c9_shows_convergence_with_a_long_run(tmp_path, channels):
 
 
 def test_c10_rests_on_the_runs_and_says_the_radius_bound_decides_it(tmp_path):
-    base = {"variant": "paper", "case": "worst case -1.2 I", "delta_norm": 1.2, "final_ratio": 5.0, "worst_ratio": 1.197}
+    base = {"variant": "paper", "case": "worst case -1.2 I", "delta_norm": 1.2, "final_ratio": 5.0, "worst_ratio": 1.197,
+            "rises_beyond_rounding": 40}
     pd.DataFrame([SUMMARY]).to_csv(tmp_path / "prop1_radius_summary.csv", index=False)
     pd.DataFrame([base]).to_csv(tmp_path / "case2_convergence.csv", index=False)
     c = evaluate_claims(tmp_path, variants=("paper",)).set_index("claim_id")
     ev = c.loc["C10", "evidence_paper"]
     assert c.loc["C10", "verdict_paper"] == "holds" and "first rise at trial 1" in ev
     assert "follows from the radius bound" in ev and "f(1, rho) = 1 < 1.2 (largest 0.98, first within 1e-8 of it at trial 43 of 100)" in ev
-    pd.DataFrame([dict(base, worst_ratio=0.99, final_ratio=0.5)]).to_csv(tmp_path / "case2_convergence.csv", index=False)
+    pd.DataFrame([dict(base, worst_ratio=0.99, final_ratio=0.5, rises_beyond_rounding=0)]).to_csv(
+        tmp_path / "case2_convergence.csv", index=False)
     assert evaluate_claims(tmp_path, variants=("paper",)).set_index("claim_id").loc["C10", "verdict_paper"] == "fails"
+    # the count at full precision decides, not the rounded ratio: a rise the 12 digits hide still counts
+    pd.DataFrame([dict(base, worst_ratio=1.0, final_ratio=0.5, rises_beyond_rounding=1)]).to_csv(
+        tmp_path / "case2_convergence.csv", index=False)
+    assert evaluate_claims(tmp_path, variants=("paper",)).set_index("claim_id").loc["C10", "verdict_paper"] == "holds"
+    pd.DataFrame([{k: v for k, v in base.items() if k != "rises_beyond_rounding"}]).to_csv(
+        tmp_path / "case2_convergence.csv", index=False)
+    assert evaluate_claims(tmp_path, variants=("paper",)).set_index("claim_id").loc["C10", "verdict_paper"] == "not evaluated"
     assert p1.one_step_radius(1.0, np.linspace(0.01, 0.99, 9)) == pytest.approx(1.0, rel=1e-12)
 
 

@@ -65,13 +65,18 @@ def column_scale(values: pd.Series) -> float:
     return max(1.0, float(a.median())) if len(a) else 1.0
 
 
+#: Columns that name things, not quantities: a sweep's shard key (12 hex digits, some all decimal digits,
+#: e.g. 088310438900) and the seeds.
+IDENTIFIERS = ("key", "seed")
+
+
 def rounding_level_values(csv: Path) -> list[str]:
     """``"table column: value (row i)"`` for each value of ``csv`` at rounding level."""
     stem = csv.parent.name if csv.name == "results.csv" else csv.stem
     frame = pd.read_csv(csv)
     found = []
     for column in frame.columns:
-        if _is_bound_column(stem, column):
+        if _is_bound_column(stem, column) or column in IDENTIFIERS:
             continue
         v = pd.to_numeric(frame[column], errors="coerce")
         if v.notna().sum() == 0 or frame[column].dtype == bool:

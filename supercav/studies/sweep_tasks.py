@@ -844,7 +844,7 @@ class SweepContext:
     scenario_file: str
     vehicle_file: str
 
-    @property
+    @functools.cached_property  # every task's key holds it: parse the two files once
     def fingerprint(self) -> str:
         """16 hex digits of the SHA-256 of the two files' parsed contents (canonical JSON of their
         TOML values): a comment or a layout change leaves it, and every shard key, as it was;

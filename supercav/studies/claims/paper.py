@@ -272,7 +272,7 @@ def _adaptive_zero(tables, variant):
     if len(i):
         ev += f"; the verdict rests on P_0 = 0 (P_0 = I, row C4b: ||e_n||/||e_0|| = {float(i[PSTRUCT.final_ratio].iloc[0]):.3g})"
     rises = _rises(row, "case1_convergence")
-    return _monotone_to_zero(rises == 0, fr, f"{_rises_text(rises)}, " + ev + _bound_note(tables, variant))
+    return _monotone_to_zero(rises == 0, fr, ev + f"; {_rises_text(rises)}" + _bound_note(tables, variant))
 
 
 def _monotone_to_zero(mono: bool, final_ratio: float, ev: str):
@@ -293,7 +293,7 @@ def _adaptive_zero_identity(tables, variant):
           f"scenario's P_0 = 0){_definite_trials_text(tables, variant)}; eq. (52) residual "
           f"{float(last[PSTRUCT.lyapunov_residual]):.3g} of ||Q_d||_F = {float(last[PSTRUCT.qd_norm]):.3g} at trial "
           f"{n}")
-    return _monotone_to_zero(rises == 0, fr, f"{_rises_text(rises)}, " + ev)
+    return _monotone_to_zero(rises == 0, fr, ev + f"; {_rises_text(rises)}")
 
 
 def _qd_faster(tables, variant):
