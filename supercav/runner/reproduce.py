@@ -133,9 +133,15 @@ def _kernel_manager_class(env: Mapping[str, str], cwd: Path, connection_dir: Pat
             return self._kernel_spec
 
         async def start_kernel(self, **kw: Any) -> None:
-            self.connection_file = str(connection_dir / f"kernel-{uuid.uuid4()}.json")
+            name = uuid.uuid4().hex[:12]
+            self.connection_file = str(connection_dir / f"kernel-{name}.json")
             kw.update(env=dict(env), cwd=str(cwd))
-            if zmq.has("curve"):  # encrypt the kernel's TCP sockets when pyzmq can
+            if os.name == "posix":
+                # Unix sockets in the private connection folder, not TCP ports: two kernels starting at
+                # once could be handed the same free port (a ZMQError "Address already in use" in the
+                # kernel), and no other process can reach them.
+                self.transport, self.ip = "ipc", str(connection_dir / f"k-{name}")
+            elif zmq.has("curve"):  # encrypt the kernel's TCP sockets when pyzmq can
                 kw.setdefault("transport_encryption", "auto")
             with _LIVE_LOCK:
                 _LIVE_KERNELS.setdefault(str(connection_dir), set()).add(self)
