@@ -124,3 +124,30 @@ def test_the_claims_notebook_reads_every_notebook_whose_tables_it_reads():
         name for name in names if f"tables/{name}.csv" not in written)
     others = {nb.name for nb in notebook_params.NOTEBOOKS} - {claims_nb.name, "09_sweeps"}
     assert set(claims_nb.reads) == others
+
+
+@pytest.mark.skipif(os.name != "posix", reason="Unix sockets: POSIX only (TCP with CURVE elsewhere)")
+def test_kernels_use_unix_sockets_in_their_private_folder_not_tcp_ports(tmp_path):
+    """Two kernels starting at once cannot be handed the same TCP port: they use no port at all."""
+    import asyncio
+    import json
+
+    from supercav.runner.reproduce import _kernel_manager_class
+
+    async def start_two():
+        managers = [_kernel_manager_class(dict(os.environ), ROOT, tmp_path)() for _ in range(2)]
+        await asyncio.gather(*(km.start_kernel() for km in managers))
+        try:
+            infos = [json.loads(Path(km.connection_file).read_text()) for km in managers]
+            for km in managers:
+                kc = km.client()
+                kc.start_channels()
+                await kc.wait_for_ready(timeout=60)
+                kc.stop_channels()
+            return infos
+        finally:
+            await asyncio.gather(*(km.shutdown_kernel(now=True) for km in managers))
+
+    infos = asyncio.run(start_two())
+    assert [i["transport"] for i in infos] == ["ipc", "ipc"]
+    assert all(Path(i["ip"]).parent == tmp_path for i in infos) and infos[0]["ip"] != infos[1]["ip"]
